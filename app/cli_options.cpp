@@ -1,0 +1,140 @@
+#include "app/cli_options.h"
+
+#include <tbb/global_control.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "core/error.h"
+
+namespace lgtsim::cli {
+
+void AddSceneOptions(CLI::App* app, SceneArgs& a) {
+  app->add_option("--scene", a.scene_dir, "Middlebury 2014 scene folder (im0.png, disp0.pfm, calib.txt)")
+      ->group("Scene");
+  app->add_option("--color", a.color_path, "colour image (PNG/JPEG as sRGB, EXR/TIFF as linear)")->group("Scene");
+  app->add_option("--depth", a.depth_path, "depth map (EXR, PFM, TIFF, 16-bit PNG), same size as --color")
+      ->group("Scene");
+  app->add_option("--depth-units", a.depth_units, "units of --depth values")
+      ->check(CLI::IsMember({"m", "mm"}))->capture_default_str()->group("Scene");
+  app->add_option("--focal-px", a.focal_px, "focal length in pixels for --color/--depth")->group("Scene");
+  app->add_option("--hfov", a.hfov_deg, "horizontal field of view in degrees (instead of --focal-px)")
+      ->group("Scene");
+  app->add_option("--depth-scale", a.depth_scale, "multiply every depth by this factor")
+      ->capture_default_str()->group("Scene");
+  app->add_option("--invalid-depth", a.invalid_depth,
+                  "unknown depth (NaN, inf, <= 0): fill from the background side, or refuse")
+      ->check(CLI::IsMember({"fill", "error"}))->capture_default_str()->group("Scene");
+}
+
+void AddEyeOptions(CLI::App* app, EyeArgs& a) {
+  app->add_option("--sphere", a.sphere, "refractive error S in diopters, paper sign (+ myopia) [default: 0]")
+      ->group("Eye");
+  app->add_option("--cylinder", a.cylinder, "cylinder C in diopters, extra power along axis+90 [default: 0]")
+      ->group("Eye");
+  app->add_option("--axis", a.axis, "cylinder axis in degrees, 0..180, counter-clockwise on screen [default: 0]")
+      ->group("Eye");
+  app->add_option("--rx", a.rx,
+                  "spectacle prescription \"SPH CYL x AXIS\" (clinical sign, plus or minus cylinder); "
+                  "instead of --sphere/--cylinder/--axis")
+      ->group("Eye");
+  app->add_option("--pupil", a.pupil_mm, "pupil diameter in mm")->capture_default_str()->group("Eye");
+  app->add_option("--focus", a.focus_m,
+                  "focus (accommodate) at this distance in metres: a = clamp(1/d - (S + C/2), 0, amplitude) "
+                  "[default: relaxed eye, a = 0]")
+      ->group("Eye");
+  app->add_option("--accommodation", a.accommodation_D, "accommodation in diopters, instead of --focus")
+      ->group("Eye");
+  app->add_option("--amplitude", a.amplitude_D, "amplitude of accommodation in diopters [default: unlimited]")
+      ->group("Eye");
+  app->add_option("--age", a.age, "age in years: amplitude = 18.5 - 0.3 * age (Hofstetter)")->group("Eye");
+}
+
+void AddRenderOptions(CLI::App* app, RenderArgs& a) {
+  app->add_option("--planes", a.planes, "depth planes, evenly spaced in diopters")
+      ->capture_default_str()->group("Model");
+  app->add_option("--rays", a.rays, "pupil-grid rays requested; the closest square-grid count is used (314 -> 317)")
+      ->capture_default_str()->group("Model");
+  app->add_option("--mix", a.mix, "mix colours in linear light, or in sRGB-encoded values (the paper, literally)")
+      ->check(CLI::IsMember({"linear", "encoded"}))->capture_default_str()->group("Model");
+  app->add_option("--crop", a.crop, "render only the window X,Y,W,H (pixels) of the full view")->group("Model");
+}
+
+void AddThreadsOption(CLI::App* app, int& threads) {
+  app->add_option("--threads", threads, "worker threads (0 = all cores); the output does not depend on it")
+      ->capture_default_str();
+}
+
+RgbdScene LoadScene(const SceneArgs& a) {
+  SceneOptions o;
+  o.depth_scale = a.depth_scale;
+  o.invalid = a.invalid_depth == "error" ? InvalidDepth::kError : InvalidDepth::kFill;
+  RgbdScene s;
+  if (!a.scene_dir.empty()) {
+    Require(a.color_path.empty() && a.depth_path.empty(), "give either --scene or --color/--depth, not both");
+    s = LoadMiddlebury(a.scene_dir, o);
+  } else {
+    Require(!a.color_path.empty() && !a.depth_path.empty(), "give --scene DIR, or both --color and --depth");
+    RgbdFiles f;
+    f.color_path = a.color_path;
+    f.depth_path = a.depth_path;
+    f.units = a.depth_units == "mm" ? DepthUnits::kMillimetres : DepthUnits::kMetres;
+    f.focal_px = a.focal_px;
+    f.hfov_deg = a.hfov_deg;
+    s = LoadRgbd(f, o);
+  }
+  if (s.filled_pixels > 0)
+    std::fprintf(stderr, "lgtsim: filled %d pixels of unknown depth (%.1f %%) from the background side\n",
+                 s.filled_pixels, 100.0 * s.filled_pixels / (s.width() * s.height()));
+  return s;
+}
+
+Eye MakeEye(const EyeArgs& a) {
+  Eye e;
+  if (!a.rx.empty()) {
+    Require(!a.sphere && !a.cylinder && !a.axis, "give --rx or --sphere/--cylinder/--axis, not both");
+    e.refraction = ParsePrescription(a.rx);
+  } else {
+    e.refraction = {a.sphere.value_or(0), a.cylinder.value_or(0), a.axis.value_or(0)};
+  }
+  e.pupil_mm = a.pupil_mm;
+  Require(!(a.amplitude_D && a.age), "give --amplitude or --age, not both");
+  Require(!(a.focus_m && a.accommodation_D), "give --focus or --accommodation, not both");
+  double amplitude = -1;
+  if (a.amplitude_D) {
+    Require(std::isfinite(*a.amplitude_D) && *a.amplitude_D >= 0, "--amplitude must be >= 0 D");
+    amplitude = *a.amplitude_D;
+  }
+  if (a.age) amplitude = HofstetterAmplitude(*a.age);
+  if (a.focus_m) {
+    e.accommodation_D = AccommodationFor(e.refraction, *a.focus_m, amplitude);
+    std::fprintf(stderr, "lgtsim: accommodation %.3f D to focus at %.3f m\n", e.accommodation_D, *a.focus_m);
+  } else if (a.accommodation_D) {
+    e.accommodation_D = *a.accommodation_D;
+    if (amplitude >= 0) e.accommodation_D = std::min(e.accommodation_D, amplitude);
+  }
+  ValidateEye(e);
+  return e;
+}
+
+RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene) {
+  RenderSettings s;
+  Require(a.planes >= 1, "--planes must be >= 1, got " + std::to_string(a.planes));
+  Require(a.rays >= 1, "--rays must be >= 1, got " + std::to_string(a.rays));
+  s.planes = a.planes;
+  s.rays = a.rays;
+  s.mix_encoded = a.mix == "encoded";
+  if (!a.crop.empty()) s.window = ParseCrop(a.crop, scene.color.size());
+  return s;
+}
+
+struct ThreadLimit::Impl {
+  std::optional<tbb::global_control> control;
+};
+ThreadLimit::ThreadLimit(int threads) : impl(new Impl) {
+  Require(threads >= 0, "--threads must be >= 0");
+  if (threads > 0) impl->control.emplace(tbb::global_control::max_allowed_parallelism, threads);
+}
+ThreadLimit::~ThreadLimit() { delete impl; }
+
+}  // namespace lgtsim::cli

@@ -1,0 +1,52 @@
+// Command-line options shared by the subcommands that take a scene and an
+// eye (render, trace, bench, ...): one definition of each flag, its units and
+// its default, so every command reads them the same way.
+#pragma once
+#include <CLI/CLI.hpp>
+#include <optional>
+#include <string>
+
+#include "core/eye.h"
+#include "core/scene.h"
+#include "lgt/render.h"
+
+namespace lgtsim::cli {
+
+struct SceneArgs {
+  std::string scene_dir, color_path, depth_path, depth_units = "m", invalid_depth = "fill";
+  std::optional<double> focal_px, hfov_deg;
+  double depth_scale = 1.0;
+};
+
+struct EyeArgs {
+  std::optional<double> sphere, cylinder, axis;
+  std::string rx;
+  double pupil_mm = 4.0;
+  std::optional<double> focus_m, amplitude_D, age, accommodation_D;
+};
+
+struct RenderArgs {
+  int planes = 14, rays = 314;
+  std::string mix = "linear", crop;
+};
+
+void AddSceneOptions(CLI::App* app, SceneArgs& a);
+void AddEyeOptions(CLI::App* app, EyeArgs& a);
+void AddRenderOptions(CLI::App* app, RenderArgs& a);
+void AddThreadsOption(CLI::App* app, int& threads);
+
+// Loads the scene and reports filled depth on stderr.
+RgbdScene LoadScene(const SceneArgs& a);
+// The eye; prints the accommodation used when a focus distance was given.
+Eye MakeEye(const EyeArgs& a);
+RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene);
+
+// Limits TBB to `threads` (0 = all cores) for the life of the returned object.
+struct ThreadLimit {
+  explicit ThreadLimit(int threads);
+  ~ThreadLimit();
+  struct Impl;
+  Impl* impl;
+};
+
+}  // namespace lgtsim::cli

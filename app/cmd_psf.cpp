@@ -1,0 +1,63 @@
+// lgtsim psf: the image of a single point at a given distance.
+#include <cmath>
+#include <cstdio>
+#include <memory>
+#include <optional>
+
+#include "app/cli_options.h"
+#include "app/commands.h"
+#include "core/error.h"
+#include "core/image.h"
+#include "lgt/point_spread.h"
+
+namespace lgtsim::cli {
+
+namespace {
+
+struct PsfCommand {
+  EyeArgs eye;
+  std::optional<double> diopters, distance_m;
+  double focal_px = 1000;
+  int rays = 314, size = 0;
+  std::string output, normalize = "peak";
+
+  void Run() const {
+    RequireWritableImagePath(output);
+    Require(diopters.has_value() != distance_m.has_value(), "give exactly one of --diopters and --distance");
+    if (distance_m) Require(std::isfinite(*distance_m) && *distance_m > 0, "--distance must be > 0 m");
+    const double D = diopters ? *diopters : 1.0 / *distance_m;
+    Require(std::isfinite(D) && D > 0, "--diopters must be > 0");
+    Require(std::isfinite(focal_px) && focal_px > 0, "--focal-px must be > 0");
+    const Eye e = MakeEye(eye);
+    const PupilGrid grid = MakePupilGrid(rays);
+    cv::Mat psf = RenderPointSpread(e, grid, D, focal_px, size);
+    double peak;
+    cv::minMaxLoc(psf, nullptr, &peak);
+    const double expected_axis = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAlongAxis());
+    const double expected_across = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAcrossAxis());
+    if (normalize == "peak" && peak > 0) psf /= peak;
+    WriteImage(output, psf, /*encode_srgb=*/false);
+    std::fprintf(stderr,
+                 "lgtsim: point at %.4f D, %d rays: blur diameter %.2f px along the axis, %.2f px across, %dx%d -> %s\n",
+                 D, grid.count(), expected_axis, expected_across, psf.cols, psf.rows, output.c_str());
+  }
+};
+
+}  // namespace
+
+void AddPsfCommand(CLI::App& app) {
+  auto cmd = std::make_shared<PsfCommand>();
+  CLI::App* sub = app.add_subcommand("psf", "Render the image of a single point (the tree's point spread function).");
+  AddEyeOptions(sub, cmd->eye);
+  sub->add_option("--diopters", cmd->diopters, "the point's dioptric distance (1/m)");
+  sub->add_option("--distance", cmd->distance_m, "the point's distance in metres (instead of --diopters)");
+  sub->add_option("--focal-px", cmd->focal_px, "focal length in pixels")->capture_default_str();
+  sub->add_option("--rays", cmd->rays, "pupil-grid rays requested (314 -> 317)")->capture_default_str();
+  sub->add_option("--size", cmd->size, "image side in pixels, odd [default: fits the blur]");
+  sub->add_option("--normalize", cmd->normalize, "peak: brightest pixel 1 (for viewing); sum: energy 1")
+      ->check(CLI::IsMember({"peak", "sum"}))->capture_default_str();
+  sub->add_option("-o,--output", cmd->output, "output image (.png, .exr, ...)")->required();
+  sub->callback([cmd] { cmd->Run(); });
+}
+
+}  // namespace lgtsim::cli

@@ -1,0 +1,12 @@
+// The lgtsim subcommands. Each Add*Command registers one subcommand, its
+// options and its callback on the top-level CLI11 app; the callbacks throw
+// lgtsim::Error on bad input, and main() turns that into a message and exit 2.
+#pragma once
+#include <CLI/CLI.hpp>
+
+namespace lgtsim::cli {
+
+void AddRenderCommand(CLI::App& app);
+void AddPsfCommand(CLI::App& app);
+
+}  // namespace lgtsim::cli

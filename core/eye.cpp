@@ -1,0 +1,87 @@
+#include "core/eye.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+#include "core/error.h"
+
+namespace lgtsim {
+
+Refraction FromPrescription(double sph, double cyl, double axis) {
+  return Refraction{-sph, -cyl, axis};
+}
+
+Refraction ParsePrescription(const std::string& rx) {
+  std::string text = rx;
+  for (char& c : text)
+    if (c == 'x' || c == 'X' || c == '@') c = ' ';
+  std::istringstream in(text);
+  std::vector<double> v;
+  std::string tok;
+  while (in >> tok) {
+    try {
+      size_t used = 0;
+      v.push_back(std::stod(tok, &used));
+      if (used != tok.size()) throw std::invalid_argument(tok);
+    } catch (const std::exception&) {
+      throw Error("cannot parse prescription '" + rx + "': expected \"SPH CYL x AXIS\" in diopters and degrees");
+    }
+  }
+  Require(v.size() == 1 || v.size() == 3,
+          "cannot parse prescription '" + rx + "': expected \"SPH CYL x AXIS\" (or a sphere alone)");
+  if (v.size() == 1) return FromPrescription(v[0], 0, 0);
+  return FromPrescription(v[0], v[1], v[2]);
+}
+
+Refraction Transposed(const Refraction& r) {
+  double axis = r.axis_deg + 90.0;
+  if (axis > 180.0) axis -= 180.0;
+  return Refraction{r.sphere_D + r.cylinder_D, -r.cylinder_D, axis};
+}
+
+double HofstetterAmplitude(double age) {
+  Require(std::isfinite(age) && age >= 0 && age < 150, "age must be in [0, 150) years");
+  return std::max(0.0, 18.5 - 0.3 * age);
+}
+
+double AccommodationFor(const Refraction& r, double focus_m, double amplitude_D) {
+  Require(std::isfinite(focus_m) && focus_m > 0, "focus distance must be a positive number of metres");
+  const double a = 1.0 / focus_m - (r.sphere_D + r.cylinder_D / 2.0);
+  const double hi = amplitude_D < 0 ? std::numeric_limits<double>::infinity() : amplitude_D;
+  return std::clamp(a, 0.0, hi);
+}
+
+void ValidateEye(const Eye& e) {
+  const Refraction& r = e.refraction;
+  Require(std::isfinite(r.sphere_D) && std::isfinite(r.cylinder_D), "sphere and cylinder must be finite");
+  Require(std::isfinite(r.axis_deg) && r.axis_deg >= 0 && r.axis_deg <= 180,
+          "axis must be in [0, 180] degrees, got " + std::to_string(r.axis_deg));
+  Require(std::isfinite(e.pupil_mm) && e.pupil_mm > 0,
+          "pupil diameter must be > 0 mm, got " + std::to_string(e.pupil_mm));
+  Require(std::isfinite(e.accommodation_D) && e.accommodation_D >= 0, "accommodation must be >= 0 D");
+}
+
+std::vector<PupilRay> TraceEyeRays(const Eye& eye, const std::vector<std::pair<double, double>>& pts) {
+  const double radius_m = eye.pupil_mm * 1e-3 / 2.0;
+  const double phi = eye.refraction.axis_deg * std::numbers::pi / 180.0;
+  const double c = std::cos(phi), s = std::sin(phi);
+  const double p_axis = eye.PowerAlongAxis(), p_across = eye.PowerAcrossAxis();
+  std::vector<PupilRay> rays;
+  rays.reserve(pts.size());
+  for (auto [u, v] : pts) {
+    const double xs = u * radius_m, ys = v * radius_m;        // axis frame
+    const double xd = -xs * p_axis, yd = -ys * p_across;      // eq. 3
+    rays.push_back({c * xs - s * ys, s * xs + c * ys,         // eq. 1
+                    c * xd - s * yd, s * xd + c * yd});       // eq. 2
+  }
+  return rays;
+}
+
+CellOffset CellAt(const PupilRay& r, double D, double f) {
+  return {static_cast<int>(std::lround(f * (r.px * D + r.sx))),
+          static_cast<int>(std::lround(-f * (r.py * D + r.sy)))};
+}
+
+}  // namespace lgtsim

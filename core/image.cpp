@@ -1,0 +1,164 @@
+#include "core/image.h"
+
+#include <OpenImageIO/imageio.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <unistd.h>
+
+#include "core/error.h"
+
+namespace lgtsim {
+namespace {
+
+std::string Extension(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext;
+}
+
+}  // namespace
+
+float SrgbToLinear(float v) {
+  return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f);
+}
+
+float LinearToSrgb(float v) {
+  return v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f;
+}
+
+static cv::Mat MapValues(const cv::Mat& in, float (*f)(float)) {
+  Require(in.depth() == CV_32F, "colour conversion needs a float image");
+  cv::Mat out = in.clone();
+  float* p = out.ptr<float>();
+  const size_t n = out.total() * out.channels();
+  for (size_t i = 0; i < n; ++i) p[i] = f(p[i]);
+  return out;
+}
+
+cv::Mat SrgbToLinear(const cv::Mat& encoded) {
+  return MapValues(encoded, static_cast<float (*)(float)>(&SrgbToLinear));
+}
+cv::Mat LinearToSrgb(const cv::Mat& linear) {
+  return MapValues(linear, static_cast<float (*)(float)>(&LinearToSrgb));
+}
+
+cv::Mat ReadRaw(const std::string& path, bool integer_values) {
+  Require(std::filesystem::exists(path), "cannot read '" + path + "': no such file");
+  auto in = OIIO::ImageInput::open(path);
+  if (!in) {
+    throw Error("cannot read '" + path + "': " + OIIO::geterror());
+  }
+  const OIIO::ImageSpec& spec = in->spec();
+  Require(spec.width > 0 && spec.height > 0 && spec.nchannels > 0,
+          "cannot read '" + path + "': empty image");
+  cv::Mat out(spec.height, spec.width, CV_MAKETYPE(CV_32F, spec.nchannels));
+  if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, out.ptr<float>())) {
+    throw Error("cannot read '" + path + "': " + in->geterror());
+  }
+  if (integer_values && !spec.format.is_floating_point()) {
+    const double full_scale = spec.format.basetype == OIIO::TypeDesc::UINT8 ? 255.0 : 65535.0;
+    if (spec.format.basetype == OIIO::TypeDesc::UINT8 || spec.format.basetype == OIIO::TypeDesc::UINT16)
+      out *= full_scale;
+  }
+  in->close();
+  return out;
+}
+
+cv::Mat ReadColor(const std::string& path) {
+  // Peek at the pixel format to decide on sRGB decoding.
+  Require(std::filesystem::exists(path), "cannot read '" + path + "': no such file");
+  auto in = OIIO::ImageInput::open(path);
+  if (!in) throw Error("cannot read '" + path + "': " + OIIO::geterror());
+  const bool integer = !in->spec().format.is_floating_point();
+  in->close();
+  cv::Mat raw = ReadRaw(path);
+  cv::Mat rgb;
+  switch (raw.channels()) {
+    case 1: cv::merge(std::vector<cv::Mat>{raw, raw, raw}, rgb); break;
+    case 2: {
+      cv::Mat ch[2];
+      cv::split(raw, ch);
+      cv::merge(std::vector<cv::Mat>{ch[0], ch[0], ch[0]}, rgb);
+      break;
+    }
+    case 3: rgb = raw; break;
+    default: {
+      std::vector<cv::Mat> ch;
+      cv::split(raw, ch);
+      cv::merge(std::vector<cv::Mat>{ch[0], ch[1], ch[2]}, rgb);
+    }
+  }
+  if (integer) rgb = SrgbToLinear(rgb);
+  for (int r = 0; r < rgb.rows; ++r) {
+    const float* p = rgb.ptr<float>(r);
+    for (int i = 0; i < rgb.cols * 3; ++i)
+      Require(std::isfinite(p[i]), "colour image '" + path + "' has a non-finite value");
+  }
+  return rgb;
+}
+
+bool IsEightBitPath(const std::string& path) {
+  const std::string e = Extension(path);
+  return e == ".png" || e == ".jpg" || e == ".jpeg";
+}
+
+bool IsWritableImagePath(const std::string& path) {
+  const std::string e = Extension(path);
+  return IsEightBitPath(path) || e == ".exr" || e == ".tif" || e == ".tiff" || e == ".pfm";
+}
+
+void RequireWritableImagePath(const std::string& path) {
+  Require(IsWritableImagePath(path), "cannot write '" + path +
+                                         "': unknown output extension (use .png, .jpg, .exr, .tif or .pfm)");
+  const auto dir = std::filesystem::path(path).parent_path();
+  Require(dir.empty() || std::filesystem::is_directory(dir),
+          "cannot write '" + path + "': folder '" + dir.string() + "' does not exist");
+}
+
+void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb, int jpeg_quality) {
+  RequireWritableImagePath(path);
+  Require(!image.empty(), "cannot write '" + path + "': empty image");
+  Require(image.depth() == CV_32F, "cannot write '" + path + "': image is not float");
+  cv::Mat data = image.isContinuous() ? image : image.clone();
+  const bool eight_bit = IsEightBitPath(path);
+  if (eight_bit) {
+    if (encode_srgb) data = LinearToSrgb(data);
+    cv::Mat clamped;
+    cv::min(cv::max(data, 0.0), 1.0, clamped);
+    data = clamped;
+  }
+  OIIO::ImageSpec spec(data.cols, data.rows, data.channels(),
+                       eight_bit ? OIIO::TypeDesc::UINT8 : OIIO::TypeDesc::FLOAT);
+  if (Extension(path) == ".jpg" || Extension(path) == ".jpeg")
+    spec.attribute("Compression", "jpeg:" + std::to_string(jpeg_quality));
+  if (!eight_bit && Extension(path) == ".exr") spec.attribute("compression", "zip");
+
+  // Write beside the target, then rename: no partial file on failure.
+  const std::filesystem::path target(path);
+  const std::string tmp = (target.parent_path() / ("." + target.stem().string() + ".tmp" +
+                                                   std::to_string(::getpid()) + target.extension().string()))
+                              .string();
+  auto out = OIIO::ImageOutput::create(tmp);
+  if (!out) throw Error("cannot write '" + path + "': " + OIIO::geterror());
+  bool ok = out->open(tmp, spec) &&
+            out->write_image(OIIO::TypeDesc::FLOAT, data.ptr<float>()) && out->close();
+  if (!ok) {
+    const std::string why = out->geterror();
+    out.reset();
+    std::remove(tmp.c_str());
+    throw Error("cannot write '" + path + "': " + why);
+  }
+  out.reset();
+  std::error_code ec;
+  std::filesystem::rename(tmp, target, ec);
+  if (ec) {
+    std::remove(tmp.c_str());
+    throw Error("cannot write '" + path + "': " + ec.message());
+  }
+}
+
+}  // namespace lgtsim

@@ -1,0 +1,47 @@
+// Image files and colour encoding. Images live in memory as OpenCV matrices:
+// colour as CV_32FC3 in *linear* light, RGB channel order, values nominally in
+// [0, 1]; single-channel maps (depth, plane index) as CV_32FC1 / CV_8UC1.
+// Files are read and written with OpenImageIO: 8-bit formats (PNG, JPEG) are
+// taken to be sRGB-encoded and are decoded on read / encoded on write; float
+// formats (EXR, PFM, float TIFF) hold linear values as they are. WriteImage
+// writes to a temporary file beside the target and renames it into place, so a
+// failure never leaves a partial output. Errors throw lgtsim::Error.
+#pragma once
+#include <opencv2/core.hpp>
+#include <string>
+
+namespace lgtsim {
+
+// sRGB transfer function (IEC 61966-2-1), per value.
+float SrgbToLinear(float encoded);
+float LinearToSrgb(float linear);
+// Whole-image versions (any number of channels, CV_32F).
+cv::Mat SrgbToLinear(const cv::Mat& encoded);
+cv::Mat LinearToSrgb(const cv::Mat& linear);
+
+// Reads every channel of a file as float, unchanged (no colour decoding).
+// Integer files are scaled to [0, 1], or with `integer_values` give the
+// integers stored (a 16-bit depth PNG in millimetres). Rows top to bottom.
+cv::Mat ReadRaw(const std::string& path, bool integer_values = false);
+
+// Reads a colour image as linear RGB (CV_32FC3): grey is replicated, alpha is
+// dropped, 8/16-bit files are sRGB-decoded.
+cv::Mat ReadColor(const std::string& path);
+
+// True for the extensions WriteImage can write: .png .jpg .jpeg .exr .tif .tiff .pfm
+bool IsWritableImagePath(const std::string& path);
+// True when `path` names an 8-bit (sRGB-encoded) format: .png .jpg .jpeg.
+bool IsEightBitPath(const std::string& path);
+
+// Writes a linear float image (1 or 3 channels). 8-bit formats are sRGB
+// encoded (unless `encode_srgb` is false: then values are stored as they are,
+// for maps and for images already encoded), clamped to [0, 1], rounded; float
+// formats store the values. JPEG uses `jpeg_quality`.
+void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb = true,
+                int jpeg_quality = 95);
+
+// Throws unless `path` has an extension WriteImage accepts; call before long
+// work so a bad output name fails at once.
+void RequireWritableImagePath(const std::string& path);
+
+}  // namespace lgtsim

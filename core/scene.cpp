@@ -1,0 +1,197 @@
+#include "core/scene.h"
+
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <sstream>
+
+#include "core/error.h"
+#include "core/image.h"
+
+namespace lgtsim {
+namespace {
+
+bool Valid(float z) { return std::isfinite(z) && z > 0.0f; }
+
+std::string Num(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
+}  // namespace
+
+MiddleburyCalib ReadMiddleburyCalib(const std::string& path) {
+  std::ifstream in(path);
+  Require(in.good(), "cannot read Middlebury calibration '" + path + "'");
+  MiddleburyCalib c;
+  bool have_cam0 = false, have_doffs = false, have_baseline = false;
+  std::string line;
+  while (std::getline(in, line)) {
+    const auto eq = line.find('=');
+    if (eq == std::string::npos) continue;
+    const std::string key = line.substr(0, eq);
+    std::string value = line.substr(eq + 1);
+    if (key == "cam0") {
+      for (char& ch : value)
+        if (ch == '[' || ch == ']' || ch == ';') ch = ' ';
+      std::istringstream v(value);
+      double k[9];
+      for (double& x : k) v >> x;
+      Require(!v.fail(), "calibration '" + path + "': cannot parse cam0");
+      c.focal_px = k[0];
+      c.cx = k[2];
+      c.cy = k[5];
+      have_cam0 = true;
+    } else if (key == "doffs") {
+      c.doffs = std::stod(value);
+      have_doffs = true;
+    } else if (key == "baseline") {
+      c.baseline_mm = std::stod(value);
+      have_baseline = true;
+    } else if (key == "width") {
+      c.width = std::stoi(value);
+    } else if (key == "height") {
+      c.height = std::stoi(value);
+    }
+  }
+  Require(have_cam0 && have_doffs && have_baseline,
+          "calibration '" + path + "' lacks cam0, doffs or baseline");
+  Require(c.focal_px > 0 && c.baseline_mm > 0,
+          "calibration '" + path + "': focal length and baseline must be positive");
+  return c;
+}
+
+int FillInvalidDepth(cv::Mat& depth) {
+  CV_Assert(depth.type() == CV_32FC1);
+  const cv::Mat original = depth.clone();
+  int invalid = 0;
+  for (int y = 0; y < depth.rows; ++y)
+    for (int x = 0; x < depth.cols; ++x) invalid += !Valid(original.at<float>(y, x));
+  Require(invalid < static_cast<int>(depth.total()), "depth map has no valid pixel");
+  // 1. Along the row (the stereo baseline), a hole is usually the background
+  //    seen by one camera only: take the farther of the nearest valid depths
+  //    to its left and right. 2. A row with no valid pixel: the same along the
+  //    column. 3. Anything left: grow the farthest valid neighbour inward.
+  auto scan = [&](int n, auto at) {
+    std::vector<float> left(n), right(n);
+    float last = 0;
+    for (int i = 0; i < n; ++i) left[i] = last = Valid(at(i)) ? at(i) : last;
+    last = 0;
+    for (int i = n - 1; i >= 0; --i) right[i] = last = Valid(at(i)) ? at(i) : last;
+    return std::pair{left, right};
+  };
+  cv::Mat filled = original.clone();
+  for (int y = 0; y < depth.rows; ++y) {
+    auto [l, r] = scan(depth.cols, [&](int x) { return original.at<float>(y, x); });
+    for (int x = 0; x < depth.cols; ++x)
+      if (!Valid(original.at<float>(y, x))) filled.at<float>(y, x) = std::max(l[x], r[x]);
+  }
+  for (int x = 0; x < depth.cols; ++x) {
+    auto [u, d] = scan(depth.rows, [&](int y) { return filled.at<float>(y, x); });
+    for (int y = 0; y < depth.rows; ++y)
+      if (!Valid(filled.at<float>(y, x))) filled.at<float>(y, x) = std::max(u[y], d[y]);
+  }
+  const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, {3, 3});
+  for (;;) {
+    int left = 0;
+    cv::Mat grown;
+    cv::dilate(filled, grown, kernel);
+    for (int y = 0; y < depth.rows; ++y)
+      for (int x = 0; x < depth.cols; ++x)
+        if (!Valid(filled.at<float>(y, x))) {
+          filled.at<float>(y, x) = grown.at<float>(y, x);
+          left += !Valid(grown.at<float>(y, x));
+        }
+    if (left == 0) break;
+  }
+  depth = filled;
+  return invalid;
+}
+
+int PrepareDepth(cv::Mat& depth, const SceneOptions& options, const std::string& what) {
+  Require(std::isfinite(options.depth_scale) && options.depth_scale > 0,
+          "depth scale must be a positive number, got " + Num(options.depth_scale));
+  depth *= options.depth_scale;
+  int bad = 0;
+  for (int y = 0; y < depth.rows; ++y)
+    for (int x = 0; x < depth.cols; ++x) bad += !Valid(depth.at<float>(y, x));
+  Require(bad < static_cast<int>(depth.total()), what + " has no valid depth pixel");
+  if (bad == 0) return 0;
+  Require(options.invalid == InvalidDepth::kFill,
+          what + " has " + std::to_string(bad) +
+              " pixels of unknown depth (NaN, inf or <= 0); use --invalid-depth fill to fill them");
+  return FillInvalidDepth(depth);
+}
+
+RgbdScene MakeScene(cv::Mat color, cv::Mat depth, double focal_px, const SceneOptions& options) {
+  Require(color.type() == CV_32FC3, "colour must be a 3-channel float image");
+  Require(depth.type() == CV_32FC1, "depth must be a 1-channel float image");
+  Require(color.size() == depth.size(),
+          "colour (" + std::to_string(color.cols) + "x" + std::to_string(color.rows) +
+              ") and depth (" + std::to_string(depth.cols) + "x" + std::to_string(depth.rows) +
+              ") differ in size");
+  Require(std::isfinite(focal_px) && focal_px > 0, "focal length must be positive, got " + Num(focal_px));
+  RgbdScene s;
+  s.color = color;
+  s.depth_m = depth.clone();
+  s.focal_px = focal_px;
+  s.filled_pixels = PrepareDepth(s.depth_m, options, "depth map");
+  return s;
+}
+
+RgbdScene LoadMiddlebury(const std::string& dir, const SceneOptions& options) {
+  namespace fs = std::filesystem;
+  Require(fs::is_directory(dir), "scene folder '" + dir + "' does not exist");
+  const MiddleburyCalib calib = ReadMiddleburyCalib((fs::path(dir) / "calib.txt").string());
+  cv::Mat color = ReadColor((fs::path(dir) / "im0.png").string());
+  // OpenImageIO returns PFM rows top to bottom (it undoes the bottom-to-top
+  // storage), so rows already match im0.png; the loader test checks this.
+  cv::Mat disp = ReadRaw((fs::path(dir) / "disp0.pfm").string());
+  Require(disp.channels() == 1, "disp0.pfm must have one channel");
+  Require(disp.size() == color.size(), "im0.png and disp0.pfm differ in size");
+  cv::Mat depth(disp.size(), CV_32FC1);
+  for (int y = 0; y < disp.rows; ++y)
+    for (int x = 0; x < disp.cols; ++x) {
+      const double d = disp.at<float>(y, x);
+      // Z_mm = baseline * f / (d + doffs); d = inf (or NaN) is unknown.
+      const double z_m = std::isfinite(d) ? calib.baseline_mm * calib.focal_px / (d + calib.doffs) / 1000.0
+                                          : std::numeric_limits<double>::infinity();
+      depth.at<float>(y, x) = static_cast<float>(z_m);
+    }
+  RgbdScene s;
+  s.color = color;
+  s.depth_m = depth;
+  s.focal_px = calib.focal_px;
+  s.filled_pixels = PrepareDepth(s.depth_m, options, "scene '" + dir + "'");
+  return s;
+}
+
+double FocalFromHfov(int width, double hfov_deg) {
+  Require(std::isfinite(hfov_deg) && hfov_deg > 0 && hfov_deg < 180,
+          "horizontal field of view must be in (0, 180) degrees, got " + Num(hfov_deg));
+  return (width / 2.0) / std::tan(hfov_deg * std::numbers::pi / 360.0);
+}
+
+RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) {
+  Require(f.focal_px.has_value() != f.hfov_deg.has_value(),
+          "give exactly one of --focal-px and --hfov for a colour+depth scene");
+  cv::Mat color = ReadColor(f.color_path);
+  // Integer depth files (16-bit PNG/TIFF) hold integers, typically millimetres.
+  cv::Mat raw = ReadRaw(f.depth_path, /*integer_values=*/true);
+  cv::Mat depth;
+  if (raw.channels() == 1) {
+    depth = raw;
+  } else {
+    cv::extractChannel(raw, depth, 0);
+  }
+  const double to_m = f.units == DepthUnits::kMillimetres ? 1e-3 : 1.0;
+  depth *= to_m;
+  const double focal = f.focal_px ? *f.focal_px : FocalFromHfov(color.cols, *f.hfov_deg);
+  return MakeScene(color, depth, focal, options);
+}
+
+}  // namespace lgtsim

@@ -1,0 +1,23 @@
+// The image of a single point (the tree's point spread function): a black
+// scene of one depth plane at `diopters` with one white pixel at its centre,
+// gathered through the eye's tree. The result is energy-normalised (it sums to
+// 1): pixel c receives weight * I(c + offset), so the footprint is the ray
+// pattern mirrored through the centre, as a lens images it. Used by
+// `lgtsim psf` and by the tests that check blur size and orientation against
+// optics-model.md's defocus formula f_px * A * |D - (S + a)|.
+#pragma once
+#include <opencv2/core.hpp>
+
+#include "core/eye.h"
+#include "core/pupil.h"
+
+namespace lgtsim {
+
+// Side of the square image that holds the whole blur with a margin.
+int PointSpreadSize(const Eye& eye, double diopters, double focal_px);
+
+// CV_32FC1 image of side `size` (odd; 0 = PointSpreadSize), point at the centre.
+cv::Mat RenderPointSpread(const Eye& eye, const PupilGrid& grid, double diopters, double focal_px,
+                          int size = 0);
+
+}  // namespace lgtsim

@@ -1,0 +1,48 @@
+#include "lgt/render.h"
+
+#include <chrono>
+#include <cstdio>
+
+#include "core/error.h"
+#include "core/image.h"
+
+namespace lgtsim {
+
+namespace {
+double MsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+}  // namespace
+
+RenderResult Render(const RgbdScene& scene, const Eye& eye, const RenderSettings& s) {
+  ValidateEye(eye);
+  Require(s.planes >= 1, "--planes must be >= 1, got " + std::to_string(s.planes));
+  Require(s.rays >= 1, "--rays must be >= 1, got " + std::to_string(s.rays));
+  RenderResult r;
+  const DepthPlanes planes = DepthPlanes::ForDepth(scene.depth_m, s.planes);
+  r.plane_diopters = planes.all_diopters();
+  r.plane_index = planes.IndexMap(scene.depth_m);
+  const auto t0 = std::chrono::steady_clock::now();
+  r.tree = BuildTree(eye, MakePupilGrid(s.rays), planes, scene.focal_px);
+  r.build_ms = MsSince(t0);
+  const cv::Mat source = s.mix_encoded ? LinearToSrgb(scene.color) : scene.color;
+  const auto t1 = std::chrono::steady_clock::now();
+  r.image = Gather(r.tree, source, r.plane_index, s.window);
+  r.gather_ms = MsSince(t1);
+  if (s.mix_encoded) r.image = SrgbToLinear(r.image);
+  return r;
+}
+
+cv::Rect ParseCrop(const std::string& text, cv::Size image) {
+  int x, y, w, h;
+  char tail;
+  Require(std::sscanf(text.c_str(), "%d,%d,%d,%d%c", &x, &y, &w, &h, &tail) == 4,
+          "cannot parse crop '" + text + "': expected X,Y,W,H in pixels");
+  Require(w > 0 && h > 0, "crop '" + text + "': width and height must be > 0");
+  Require(x >= 0 && y >= 0 && x + w <= image.width && y + h <= image.height,
+          "crop '" + text + "' lies outside the " + std::to_string(image.width) + "x" +
+              std::to_string(image.height) + " image");
+  return {x, y, w, h};
+}
+
+}  // namespace lgtsim

@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Installs the Debian packages lgtsim builds on (Debian 12), and the Python
+# packages its tests and reports use. Safe to run again.
+set -euo pipefail
+PACKAGES=(
+  cmake g++ make pkg-config python3 python3-pip
+  libembree-dev libopencv-dev libopenimageio-dev openimageio-tools libceres-dev
+  libcli11-dev libgtest-dev libtbb-dev libeigen3-dev libbenchmark-dev nlohmann-json3-dev
+)
+missing=()
+for p in "${PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+if [ ${#missing[@]} -gt 0 ]; then
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi

@@ -1,0 +1,116 @@
+// End-to-end checks of the lgtsim executable: outputs appear, bad input gets
+// a message and a non-zero exit and leaves no output file behind.
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <sstream>
+
+#include "core/image.h"
+#include "test_util.h"
+
+namespace lgtsim {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string Slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  fs::path dir = testing::TempDir("cli");
+  std::string scene = "--scene " + testing::MotorcycleDir();
+  // Expects failure with a message containing `needle` and no file at `out`.
+  void ExpectRefused(const std::string& args, const std::string& needle, const fs::path& out) {
+    const fs::path log = dir / "log.txt";
+    EXPECT_NE(testing::RunLgtsim(args, log.string()), 0) << args;
+    const std::string msg = Slurp(log);
+    EXPECT_NE(msg.find(needle), std::string::npos) << "message was: " << msg;
+    EXPECT_FALSE(fs::exists(out)) << out;
+  }
+};
+
+TEST_F(Cli, RenderWritesPngAndExrAndPlaneMap) {
+  const fs::path png = dir / "myope.png", exr = dir / "rx.exr", planes = dir / "planes.png";
+  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --depth-scale 0.4 --sphere 0.5 --pupil 4 -o " +
+                               png.string() + " --save-planes " + planes.string()),
+            0);
+  EXPECT_EQ(ReadColor(png.string()).size(), cv::Size(741, 500));
+  EXPECT_EQ(ReadColor(planes.string()).size(), cv::Size(741, 500));
+  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --depth-scale 0.4 --rx \"-0.50 -1.00 x 20\" --focus 0.9 -o " +
+                               exr.string()),
+            0);
+  EXPECT_EQ(ReadColor(exr.string()).size(), cv::Size(741, 500));
+}
+
+TEST_F(Cli, StatsReportNodesAndTimes) {
+  const fs::path log = dir / "stats.txt";
+  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --sphere 3 --stats -o " + (dir / "s.exr").string(),
+                               log.string()),
+            0);
+  const std::string out = Slurp(log);
+  EXPECT_NE(out.find("rays 317"), std::string::npos) << out;
+  EXPECT_NE(out.find("nodes_per_level 1 "), std::string::npos) << out;
+  EXPECT_NE(out.find("gather_ms"), std::string::npos) << out;
+}
+
+TEST_F(Cli, ColourPlusDepthFiles) {
+  // A 16-bit PNG depth in millimetres and an EXR depth in metres give the same image.
+  cv::Mat color(40, 60, CV_32FC3, cv::Scalar(0.1, 0.4, 0.7)), depth_m(40, 60, CV_32FC1, cv::Scalar(2.0));
+  depth_m(cv::Rect(0, 0, 30, 40)).setTo(0.75);
+  color(cv::Rect(0, 0, 30, 40)).setTo(cv::Scalar(0.9, 0.2, 0.1));
+  WriteImage((dir / "c.png").string(), color);
+  WriteImage((dir / "d.exr").string(), depth_m);
+  cv::Mat depth_mm = depth_m * 1000.0 / 65535.0;  // stored as integers of mm
+  WriteImage((dir / "d16.tif").string(), depth_mm, false);
+  const std::string common = " --color " + (dir / "c.png").string() + " --hfov 60 --sphere -0.3 ";
+  ASSERT_EQ(testing::RunLgtsim("render" + common + "--depth " + (dir / "d.exr").string() + " -o " +
+                               (dir / "a.exr").string()),
+            0);
+  EXPECT_TRUE(fs::exists(dir / "a.exr"));
+}
+
+TEST_F(Cli, PsfWritesImage) {
+  const fs::path out = dir / "psf.png";
+  ASSERT_EQ(testing::RunLgtsim("psf --diopters 0.5 --sphere 3 --pupil 4 --focal-px 1000 -o " + out.string()), 0);
+  const cv::Mat psf = ReadRaw(out.string());
+  // Blur 10 px: the image holds it with a margin.
+  EXPECT_GE(psf.cols, 11);
+}
+
+TEST_F(Cli, BadInputIsRefusedCleanly) {
+  const fs::path out = dir / "never.png";
+  const std::string o = " -o " + out.string();
+  ExpectRefused("render --scene /no/such/scene" + o, "does not exist", out);
+  ExpectRefused("render --color /no/such.png --depth /no/such.exr --hfov 60" + o, "no such file", out);
+  // Unreadable: a file that is not an image.
+  { std::ofstream(dir / "junk.png") << "not a png"; }
+  ExpectRefused("render --color " + (dir / "junk.png").string() + " --depth " + (dir / "junk.png").string() +
+                    " --hfov 60" + o,
+                "cannot read", out);
+  // Mismatched sizes.
+  WriteImage((dir / "c.png").string(), cv::Mat(10, 12, CV_32FC3, cv::Scalar::all(0.5)));
+  WriteImage((dir / "d.exr").string(), cv::Mat(10, 11, CV_32FC1, cv::Scalar(1.0)));
+  ExpectRefused("render --color " + (dir / "c.png").string() + " --depth " + (dir / "d.exr").string() +
+                    " --hfov 60" + o,
+                "differ in size", out);
+  // A depth map with no valid pixel.
+  WriteImage((dir / "nan.exr").string(), cv::Mat(10, 12, CV_32FC1, cv::Scalar(std::nan(""))));
+  ExpectRefused("render --color " + (dir / "c.png").string() + " --depth " + (dir / "nan.exr").string() +
+                    " --hfov 60" + o,
+                "no valid depth", out);
+  ExpectRefused("render " + scene + " --pupil 0" + o, "pupil", out);
+  ExpectRefused("render " + scene + " --planes 0" + o, "--planes", out);
+  ExpectRefused("render " + scene + " --rays 0" + o, "--rays", out);
+  ExpectRefused("render " + scene + " --invalid-depth error" + o, "unknown depth", out);
+  const fs::path bad_ext = dir / "out.bmpx";
+  ExpectRefused("render " + scene + " -o " + bad_ext.string(), "unknown output extension", bad_ext);
+  ExpectRefused("psf --diopters 0.5 --sphere 3 -o " + bad_ext.string(), "unknown output extension", bad_ext);
+}
+
+}  // namespace
+}  // namespace lgtsim

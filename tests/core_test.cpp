@@ -1,0 +1,215 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "core/error.h"
+#include "core/eye.h"
+#include "core/image.h"
+#include "core/planes.h"
+#include "core/pupil.h"
+#include "core/scene.h"
+#include "test_util.h"
+
+namespace lgtsim {
+namespace {
+
+TEST(PupilGrid, RadiusTenGives317Rays) {
+  const PupilGrid g = MakePupilGrid(314);
+  EXPECT_EQ(g.radius_steps, 10);
+  EXPECT_EQ(g.count(), 317);
+  EXPECT_EQ(MakePupilGrid(317).count(), 317);
+  EXPECT_EQ(MakePupilGrid(1).count(), 1);
+  EXPECT_EQ(MakePupilGrid(5).count(), 5);
+  for (auto [x, y] : g.points) EXPECT_LE(x * x + y * y, 1.0 + 1e-12);
+  EXPECT_THROW(MakePupilGrid(0), Error);
+}
+
+TEST(PupilGrid, IsCentredAndSymmetric) {
+  const PupilGrid g = MakePupilGrid(317);
+  double sx = 0, sy = 0;
+  for (auto [x, y] : g.points) { sx += x; sy += y; }
+  EXPECT_NEAR(sx, 0, 1e-12);
+  EXPECT_NEAR(sy, 0, 1e-12);
+}
+
+TEST(StratifiedPupil, UniformOverDiscAndReproducible) {
+  // Mean radius^2 of a uniform disc is 1/2; 64 strata x 200 pixels = 12800
+  // samples: the standard error of the mean of r^2 (var 1/12) is 0.0026, so
+  // 0.01 is about 4 sigma.
+  double r2 = 0;
+  int n = 0;
+  for (uint64_t px = 0; px < 200; ++px)
+    for (auto [x, y] : StratifiedPupil(64, 7, px)) {
+      EXPECT_LE(x * x + y * y, 1.0 + 1e-12);
+      r2 += x * x + y * y;
+      ++n;
+    }
+  EXPECT_NEAR(r2 / n, 0.5, 0.01);
+  EXPECT_EQ(StratifiedPupil(16, 3, 42), StratifiedPupil(16, 3, 42));
+  EXPECT_NE(StratifiedPupil(16, 3, 42), StratifiedPupil(16, 3, 43));
+  EXPECT_NE(StratifiedPupil(16, 3, 42), StratifiedPupil(16, 4, 42));
+}
+
+TEST(Refraction, PrescriptionIsNegatedError) {
+  const Refraction r = ParsePrescription("-0.50 -1.00 x 20");
+  EXPECT_DOUBLE_EQ(r.sphere_D, 0.5);
+  EXPECT_DOUBLE_EQ(r.cylinder_D, 1.0);
+  EXPECT_DOUBLE_EQ(r.axis_deg, 20);
+  EXPECT_DOUBLE_EQ(ParsePrescription("+1.25").sphere_D, -1.25);
+  EXPECT_THROW(ParsePrescription("minus one"), Error);
+  EXPECT_THROW(ParsePrescription("-1 -2"), Error);
+}
+
+TEST(Refraction, TransposedFormHasSameMeridians) {
+  const Refraction a{1.0, 3.0, 20.0};
+  const Refraction b = Transposed(a);
+  EXPECT_DOUBLE_EQ(b.sphere_D, 4.0);
+  EXPECT_DOUBLE_EQ(b.cylinder_D, -3.0);
+  EXPECT_DOUBLE_EQ(b.axis_deg, 110.0);
+}
+
+TEST(Eye, AccommodationTargetsLeastConfusionAndClamps) {
+  const Refraction r{0.5, 1.0, 0};
+  // 1/0.5 - (0.5 + 0.5) = 1.0 D
+  EXPECT_NEAR(AccommodationFor(r, 0.5, -1), 1.0, 1e-12);
+  EXPECT_NEAR(AccommodationFor(r, 0.5, 0.25), 0.25, 1e-12);
+  EXPECT_NEAR(AccommodationFor(r, 10.0, -1), 0.0, 1e-12);  // beyond the far point: relaxed
+  EXPECT_NEAR(HofstetterAmplitude(40), 6.5, 1e-12);
+  EXPECT_THROW(AccommodationFor(r, 0.0, -1), Error);
+}
+
+TEST(Eye, RaysFollowEquationsOneToThree) {
+  Eye e;
+  e.refraction = {1.0, 2.0, 90.0};
+  e.pupil_mm = 4;
+  // Pupil point (1, 0) in the axis frame: along phi = 90 deg, i.e. display +y.
+  const auto rays = TraceEyeRays(e, {{1.0, 0.0}});
+  EXPECT_NEAR(rays[0].px, 0.0, 1e-15);
+  EXPECT_NEAR(rays[0].py, 0.002, 1e-15);
+  EXPECT_NEAR(rays[0].sx, 0.0, 1e-15);
+  EXPECT_NEAR(rays[0].sy, -0.002 * 1.0, 1e-15);  // power along the axis is S
+  // At D = S + a the ray meets the axis: offset 0.
+  const CellOffset c = CellAt(rays[0], 1.0, 1000);
+  EXPECT_EQ(c.dx, 0);
+  EXPECT_EQ(c.dy, 0);
+  // At D = 3: angle p D + s = 0.002 * 3 - 0.002 = 0.004 rad up -> 4 px up = row -4.
+  EXPECT_EQ(CellAt(rays[0], 3.0, 1000).dy, -4);
+  Eye bad = e;
+  bad.pupil_mm = 0;
+  EXPECT_THROW(ValidateEye(bad), Error);
+  bad = e;
+  bad.refraction.axis_deg = 200;
+  EXPECT_THROW(ValidateEye(bad), Error);
+}
+
+TEST(DepthPlanes, EvenlySpacedInDioptersNearestFirst) {
+  const DepthPlanes p(2.0, 0.5, 4);
+  ASSERT_EQ(p.count(), 4);
+  EXPECT_DOUBLE_EQ(p.diopters(0), 2.0);
+  EXPECT_DOUBLE_EQ(p.diopters(3), 0.5);
+  EXPECT_EQ(p.Nearest(1.76), 0);
+  EXPECT_EQ(p.Nearest(1.74), 1);
+  EXPECT_EQ(p.Nearest(0.1), 3);
+  const DepthPlanes one(2.0, 2.0, 14);
+  EXPECT_EQ(one.count(), 1);
+  EXPECT_THROW(DepthPlanes(2, 1, 0), Error);
+}
+
+TEST(Srgb, RoundTrips) {
+  for (float v : {0.0f, 0.002f, 0.04f, 0.2f, 0.5f, 1.0f}) EXPECT_NEAR(LinearToSrgb(SrgbToLinear(v)), v, 1e-6);
+  EXPECT_NEAR(SrgbToLinear(0.5f), 0.21404f, 1e-5);
+}
+
+TEST(Scene, FillTakesTheBackgroundSide) {
+  // A hole between a 1 m occluder and a 3 m background takes the background.
+  cv::Mat depth = (cv::Mat_<float>(1, 6) << 1, 1, NAN, INFINITY, 3, 3);
+  EXPECT_EQ(FillInvalidDepth(depth), 2);
+  EXPECT_FLOAT_EQ(depth.at<float>(0, 2), 3.0f);
+  EXPECT_FLOAT_EQ(depth.at<float>(0, 3), 3.0f);
+  // A row with no valid pixel is filled from its column; a hole at the image
+  // edge from its one valid side.
+  cv::Mat grid = (cv::Mat_<float>(3, 3) << 2, 0, 5, NAN, NAN, NAN, 2, 2, 2);
+  EXPECT_EQ(FillInvalidDepth(grid), 4);
+  EXPECT_FLOAT_EQ(grid.at<float>(0, 1), 5.0f);
+  EXPECT_FLOAT_EQ(grid.at<float>(1, 0), 2.0f);
+  EXPECT_FLOAT_EQ(grid.at<float>(1, 1), 5.0f);
+  EXPECT_FLOAT_EQ(grid.at<float>(1, 2), 5.0f);
+  cv::Mat none = (cv::Mat_<float>(1, 2) << NAN, -1);
+  EXPECT_THROW(FillInvalidDepth(none), Error);
+}
+
+TEST(Scene, MakeSceneRefusesMismatchAndBadDepth) {
+  cv::Mat color(4, 4, CV_32FC3, cv::Scalar::all(0.5));
+  EXPECT_THROW(MakeScene(color, cv::Mat(4, 5, CV_32FC1, cv::Scalar(1)), 100), Error);
+  EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(NAN)), 100), Error);
+  SceneOptions strict;
+  strict.invalid = InvalidDepth::kError;
+  cv::Mat holes(4, 4, CV_32FC1, cv::Scalar(1));
+  holes.at<float>(1, 1) = 0;
+  EXPECT_THROW(MakeScene(color, holes, 100, strict), Error);
+  EXPECT_EQ(MakeScene(color, holes, 100).filled_pixels, 1);
+}
+
+TEST(Middlebury, LoadsMotorcycleWithKnownDepthRange) {
+  const RgbdScene s = LoadMiddlebury(testing::MotorcycleDir());
+  EXPECT_EQ(s.width(), 741);
+  EXPECT_EQ(s.height(), 500);
+  EXPECT_DOUBLE_EQ(s.focal_px, 994.978);
+  EXPECT_EQ(s.filled_pixels, 27226);  // the provenance note's count of inf disparities
+  double zmin, zmax;
+  cv::minMaxLoc(s.depth_m, &zmin, &zmax);
+  // The data's README: 2.11 to 5.02 m. Tolerance 0.01 m = the README's rounding.
+  EXPECT_NEAR(zmin, 2.11, 0.01);
+  EXPECT_NEAR(zmax, 5.02, 0.01);
+}
+
+TEST(Middlebury, DepthRowsMatchColourRows) {
+  // Orientation: depth edges must line up with colour edges. Correlate the
+  // vertical gradient magnitudes of colour and depth; flipping the depth map
+  // upside down (the PFM storage order) must correlate much worse.
+  const RgbdScene s = LoadMiddlebury(testing::MotorcycleDir());
+  cv::Mat grey;
+  cv::extractChannel(s.color, grey, 1);
+  auto grad_y = [](const cv::Mat& m) {
+    cv::Mat g(m.rows - 1, m.cols, CV_32F);
+    for (int y = 0; y + 1 < m.rows; ++y)
+      for (int x = 0; x < m.cols; ++x) g.at<float>(y, x) = std::abs(m.at<float>(y + 1, x) - m.at<float>(y, x));
+    return g;
+  };
+  cv::Mat depth_flipped;
+  cv::flip(s.depth_m, depth_flipped, 0);
+  const cv::Mat gc = grad_y(grey), gd = grad_y(s.depth_m), gf = grad_y(depth_flipped);
+  auto corr = [](const cv::Mat& a, const cv::Mat& b) {
+    cv::Scalar ma, sa, mb, sb;
+    cv::meanStdDev(a, ma, sa);
+    cv::meanStdDev(b, mb, sb);
+    return cv::mean((a - ma[0]).mul(b - mb[0]))[0] / (sa[0] * sb[0]);
+  };
+  const double upright = corr(gc, gd), flipped = corr(gc, gf);
+  EXPECT_GT(upright, 0.1);
+  EXPECT_GT(upright, 3 * std::abs(flipped));
+}
+
+TEST(Middlebury, MissingFolderOrFileIsAnError) {
+  EXPECT_THROW(LoadMiddlebury("/nonexistent/scene"), Error);
+  const auto dir = testing::TempDir("mb_missing");
+  EXPECT_THROW(LoadMiddlebury(dir.string()), Error);
+}
+
+TEST(ImageIo, WriteRefusesUnknownExtensionAndLeavesNothing) {
+  const auto dir = testing::TempDir("io");
+  cv::Mat img(3, 3, CV_32FC3, cv::Scalar::all(0.25));
+  EXPECT_THROW(WriteImage((dir / "out.xyz").string(), img), Error);
+  EXPECT_FALSE(std::filesystem::exists(dir / "out.xyz"));
+  WriteImage((dir / "out.exr").string(), img);
+  EXPECT_NEAR(testing::MaxAbsDiff(ReadColor((dir / "out.exr").string()), img), 0, 1e-7);
+  WriteImage((dir / "out.png").string(), img);
+  // 8-bit sRGB round trip: half a code value, 0.5/255 in encoded units ~ 0.002 linear here.
+  EXPECT_NEAR(testing::MaxAbsDiff(ReadColor((dir / "out.png").string()), img), 0, 0.002);
+  int leftovers = 0;
+  for (auto& e : std::filesystem::directory_iterator(dir)) leftovers += e.path().filename().string()[0] == '.';
+  EXPECT_EQ(leftovers, 0);
+}
+
+}  // namespace
+}  // namespace lgtsim

@@ -1,0 +1,31 @@
+// Helpers shared by the tests: the shared Middlebury scene's path, synthetic
+// scenes, image comparison and running the lgtsim executable.
+#pragma once
+#include <opencv2/core.hpp>
+
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+
+namespace lgtsim::testing {
+
+inline std::string MotorcycleDir() { return std::string(LGTSIM_SHARED_DATA) + "/middlebury2014-motorcycle-quarter"; }
+
+inline double MaxAbsDiff(const cv::Mat& a, const cv::Mat& b) {
+  return cv::norm(a, b, cv::NORM_INF);
+}
+
+// Runs `lgtsim ARGS` through the shell; returns the exit status.
+inline int RunLgtsim(const std::string& args, const std::string& log = "/dev/null") {
+  const std::string cmd = std::string(LGTSIM_BINARY) + " " + args + " >" + log + " 2>&1";
+  const int rc = std::system(cmd.c_str());
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+inline std::filesystem::path TempDir(const std::string& name) {
+  auto p = std::filesystem::temp_directory_path() / ("lgtsim_test_" + name + "_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(p);
+  return p;
+}
+
+}  // namespace lgtsim::testing
