@@ -12,6 +12,9 @@ if(LGTSIM_NATIVE)
   add_compile_options(-march=native)
 endif()
 add_compile_options(-Wall -Wextra)
+# No fused multiply-add contraction: the scalar and SIMD gathers (and the ray
+# tracer) then round identically, so crops and packets never change a pixel.
+add_compile_options(-ffp-contract=off)
 
 find_package(OpenCV REQUIRED COMPONENTS core imgproc)
 find_package(OpenImageIO REQUIRED)

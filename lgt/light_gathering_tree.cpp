@@ -4,6 +4,8 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <cstring>
+#include <immintrin.h>
 #include <cstdlib>
 #include <unordered_map>
 
@@ -108,73 +110,184 @@ cv::Rect ResolveWindow(cv::Rect window, const cv::Mat& color, const cv::Mat& pla
 
 }  // namespace
 
+namespace {
+
+// Packed per-node record for the gather: linear offsets for the interior,
+// 2-D offsets for the clamped border.
+struct GatherNode {
+  int32_t off, parent_off;  // linear pixel offsets of the node and of its parent
+  float weight;
+  int32_t end;              // subtree end (preorder)
+  int16_t dx, dy, pdx, pdy;
+  int32_t plane;            // k = level - 1
+};
+
+std::vector<GatherNode> PackNodes(const LightGatheringTree& t, int width) {
+  std::vector<GatherNode> nodes(t.node_count());
+  for (int i = 1; i < t.node_count(); ++i) {
+    const int p = t.parent[i];
+    nodes[i] = {t.dy[i] * width + t.dx[i], t.dy[p] * width + t.dx[p], t.weight[i], t.subtree_end[i],
+                t.dx[i], t.dy[i], t.dx[p], t.dy[p], t.level[i] - 1};
+  }
+  return nodes;
+}
+
+// One pixel, cells clamped to the border: the straightforward flat walk.
+inline void GatherPixelClamped(const std::vector<GatherNode>& nodes, const float* I, const uint8_t* P, int W,
+                               int H, int cx, int cy, float* out) {
+  auto at = [&](int dx, int dy) { return std::clamp(cy + dy, 0, H - 1) * W + std::clamp(cx + dx, 0, W - 1); };
+  float r = 0, g = 0, b = 0;
+  const int n = static_cast<int>(nodes.size());
+  for (int i = 1; i < n;) {
+    const GatherNode& nd = nodes[i];
+    const int q = at(nd.dx, nd.dy);
+    const int pq = P[q];
+    if (pq > nd.plane) { ++i; continue; }                      // the ray goes on
+    const int src = 3 * (pq == nd.plane ? q : at(nd.pdx, nd.pdy));  // hit : disocclusion
+    r += nd.weight * I[src];
+    g += nd.weight * I[src + 1];
+    b += nd.weight * I[src + 2];
+    i = nd.end;
+  }
+  out[0] = r; out[1] = g; out[2] = b;
+}
+
+// A packet of kLanes horizontally adjacent pixels walks the tree together.
+// Their cells at any node are kLanes adjacent bytes of the plane map and
+// adjacent floats of each colour plane, so every access is a plain vector
+// load. A lane mask says which pixels' rays are still going at the current
+// node; a node's subtree is skipped when no lane continues into it, and a
+// stack restores the mask on leaving a subtree. Each lane adds the same terms
+// in the same order, with the same roundings (no FMA contraction), as
+// GatherPixelClamped, so both give bit-identical pixels.
+#if defined(__AVX512F__)
+constexpr int kLanes = 16;
+inline void GatherPacket(const GatherNode* nodes, int n, const float* R, const float* G, const float* B,
+                         const uint8_t* P, int c, float* out) {
+  struct Frame { int32_t end; __mmask16 mask; };
+  Frame stack[256];
+  int depth = 0;
+  __mmask16 mask = 0xFFFF;
+  __m512 r = _mm512_setzero_ps(), g = _mm512_setzero_ps(), b = _mm512_setzero_ps();
+  for (int i = 1; i < n;) {
+    const GatherNode& nd = nodes[i];
+    const __m512i pq = _mm512_cvtepu8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(P + c + nd.off)));
+    const __m512i k = _mm512_set1_epi32(nd.plane);
+    const __mmask16 stop = _mm512_mask_cmple_epi32_mask(mask, pq, k);
+    if (stop) {
+      const __mmask16 hit = _mm512_mask_cmpeq_epi32_mask(stop, pq, k);  // else disocclusion
+      const int h = c + nd.off, p = c + nd.parent_off;
+      const __m512 w = _mm512_set1_ps(nd.weight);
+      const __m512 rr = _mm512_mask_loadu_ps(_mm512_loadu_ps(R + p), hit, R + h);
+      const __m512 gg = _mm512_mask_loadu_ps(_mm512_loadu_ps(G + p), hit, G + h);
+      const __m512 bb = _mm512_mask_loadu_ps(_mm512_loadu_ps(B + p), hit, B + h);
+      r = _mm512_mask_add_ps(r, stop, r, _mm512_mul_ps(w, rr));
+      g = _mm512_mask_add_ps(g, stop, g, _mm512_mul_ps(w, gg));
+      b = _mm512_mask_add_ps(b, stop, b, _mm512_mul_ps(w, bb));
+    }
+    const __mmask16 go = mask & ~stop;
+    if (go) {
+      stack[depth++] = {nd.end, mask};
+      mask = go;
+      ++i;
+    } else {
+      i = nd.end;
+    }
+    while (depth > 0 && i == stack[depth - 1].end) mask = stack[--depth].mask;
+  }
+  alignas(64) float lanes[3][kLanes];
+  _mm512_store_ps(lanes[0], r);
+  _mm512_store_ps(lanes[1], g);
+  _mm512_store_ps(lanes[2], b);
+  for (int l = 0; l < kLanes; ++l)
+    for (int ch = 0; ch < 3; ++ch) out[3 * l + ch] = lanes[ch][l];
+}
+#elif defined(__AVX2__)
+constexpr int kLanes = 8;
+inline void GatherPacket(const GatherNode* nodes, int n, const float* R, const float* G, const float* B,
+                         const uint8_t* P, int c, float* out) {
+  struct Frame { int32_t end; __m256i mask; };
+  Frame stack[256];
+  int depth = 0;
+  __m256i mask = _mm256_set1_epi32(-1);
+  __m256 r = _mm256_setzero_ps(), g = _mm256_setzero_ps(), b = _mm256_setzero_ps();
+  for (int i = 1; i < n;) {
+    const GatherNode& nd = nodes[i];
+    const __m256i pq = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(P + c + nd.off)));
+    const __m256i k = _mm256_set1_epi32(nd.plane);
+    const __m256i beyond = _mm256_cmpgt_epi32(pq, k);
+    const __m256i stop = _mm256_andnot_si256(beyond, mask);
+    if (!_mm256_testz_si256(stop, stop)) {
+      const __m256 hit = _mm256_castsi256_ps(_mm256_cmpeq_epi32(pq, k));
+      const __m256 keep = _mm256_castsi256_ps(stop);
+      const int h = c + nd.off, p = c + nd.parent_off;
+      const __m256 w = _mm256_set1_ps(nd.weight);
+      auto term = [&](const float* ch) {
+        const __m256 v = _mm256_blendv_ps(_mm256_loadu_ps(ch + p), _mm256_loadu_ps(ch + h), hit);
+        return _mm256_and_ps(_mm256_mul_ps(w, v), keep);
+      };
+      // Adding +0 to a lane leaves it unchanged, so masked-off lanes are unaffected.
+      r = _mm256_add_ps(r, term(R));
+      g = _mm256_add_ps(g, term(G));
+      b = _mm256_add_ps(b, term(B));
+    }
+    const __m256i go = _mm256_and_si256(mask, beyond);
+    if (!_mm256_testz_si256(go, go)) {
+      stack[depth++] = {nd.end, mask};
+      mask = go;
+      ++i;
+    } else {
+      i = nd.end;
+    }
+    while (depth > 0 && i == stack[depth - 1].end) mask = stack[--depth].mask;
+  }
+  alignas(32) float lanes[3][kLanes];
+  _mm256_store_ps(lanes[0], r);
+  _mm256_store_ps(lanes[1], g);
+  _mm256_store_ps(lanes[2], b);
+  for (int l = 0; l < kLanes; ++l)
+    for (int ch = 0; ch < 3; ++ch) out[3 * l + ch] = lanes[ch][l];
+}
+#else
+constexpr int kLanes = 0;  // no SIMD: every pixel takes the scalar walk
+#endif
+
+}  // namespace
+
 cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color_in, const cv::Mat& planes_in,
-               cv::Rect window) {
+               cv::Rect window, GatherMethod method) {
   window = ResolveWindow(window, color_in, planes_in);
+  Require(tree.plane_count < 255, "too many planes for the gather");
   const cv::Mat color = color_in.isContinuous() ? color_in : color_in.clone();
   const cv::Mat planes = planes_in.isContinuous() ? planes_in : planes_in.clone();
   const int W = color.cols, H = color.rows, N = tree.node_count();
-  // Packed per-node records: linear offsets for the interior, 2-D for the border.
-  struct Node {
-    int32_t off, parent_off;  // linear pixel offsets of the node and its parent
-    float weight;
-    int32_t end;              // subtree end
-    int16_t dx, dy, pdx, pdy;
-    int32_t plane;
-  };
-  std::vector<Node> nodes(N);
-  for (int i = 1; i < N; ++i) {
-    const int p = tree.parent[i];
-    nodes[i] = {tree.dy[i] * W + tree.dx[i], tree.dy[p] * W + tree.dx[p], tree.weight[i],
-                tree.subtree_end[i], tree.dx[i], tree.dy[i], tree.dx[p], tree.dy[p], tree.level[i] - 1};
-  }
+  const std::vector<GatherNode> nodes = PackNodes(tree, W);
   const int mx = tree.MaxOffsetX(), my = tree.MaxOffsetY();
   const float* I = color.ptr<float>();
   const uint8_t* P = planes.ptr<uint8_t>();
   cv::Mat out(window.size(), CV_32FC3);
+  // Planar colour for the packet path (one load per channel per node).
+  std::vector<cv::Mat> rgb;
+  if (method == GatherMethod::kPackets) cv::split(color, rgb);
 
   tbb::parallel_for(tbb::blocked_range<int>(0, window.height), [&](const tbb::blocked_range<int>& rows) {
     for (int oy = rows.begin(); oy != rows.end(); ++oy) {
       const int cy = window.y + oy;
       float* o = out.ptr<float>(oy);
-      for (int ox = 0; ox < window.width; ++ox) {
-        const int cx = window.x + ox;
-        float r = 0, g = 0, b = 0;
-        const bool interior = cx >= mx && cx < W - mx && cy >= my && cy < H - my;
-        if (interior) {
-          const int c = cy * W + cx;
-          const uint8_t* Pc = P + c;
-          const float* Ic = I + 3 * c;
-          for (int i = 1; i < N;) {
-            const Node& n = nodes[i];
-            const int pq = Pc[n.off];
-            if (pq > n.plane) { ++i; continue; }                 // the ray goes on
-            const int src = 3 * (pq == n.plane ? n.off : n.parent_off);  // hit : disocclusion
-            r += n.weight * Ic[src];
-            g += n.weight * Ic[src + 1];
-            b += n.weight * Ic[src + 2];
-            i = n.end;
-          }
-        } else {
-          auto at = [&](int dx, int dy) {
-            return std::clamp(cy + dy, 0, H - 1) * W + std::clamp(cx + dx, 0, W - 1);
-          };
-          for (int i = 1; i < N;) {
-            const Node& n = nodes[i];
-            const int q = at(n.dx, n.dy);
-            const int pq = P[q];
-            if (pq > n.plane) { ++i; continue; }
-            const int src = 3 * (pq == n.plane ? q : at(n.pdx, n.pdy));
-            r += n.weight * I[src];
-            g += n.weight * I[src + 1];
-            b += n.weight * I[src + 2];
-            i = n.end;
-          }
-        }
-        o[3 * ox] = r;
-        o[3 * ox + 1] = g;
-        o[3 * ox + 2] = b;
+      int ox = 0;
+      if (method == GatherMethod::kPackets && cy >= my && cy < H - my) {
+        const float *R = rgb[0].ptr<float>(), *G = rgb[1].ptr<float>(), *B = rgb[2].ptr<float>();
+        // Packets whose every cell lies inside the image need no clamping.
+        const int x_lo = std::max(window.x, mx), x_hi = std::min(window.x + window.width, W - mx);
+        for (; ox < x_lo - window.x; ++ox) GatherPixelClamped(nodes, I, P, W, H, window.x + ox, cy, o + 3 * ox);
+#if defined(__AVX512F__) || defined(__AVX2__)
+        for (; window.x + ox + kLanes <= x_hi; ox += kLanes)
+          GatherPacket(nodes.data(), N, R, G, B, P, cy * W + window.x + ox, o + 3 * ox);
+#else
+        (void)R; (void)G; (void)B; (void)x_hi;
+#endif
       }
+      for (; ox < window.width; ++ox) GatherPixelClamped(nodes, I, P, W, H, window.x + ox, cy, o + 3 * ox);
     }
   });
   return out;

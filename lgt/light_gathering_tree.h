@@ -17,7 +17,8 @@
 //   P >  k: visit the children                      (the ray goes on)
 // The same tree serves every pixel (isoplanatic assumption). Gather runs over
 // pixel rows in parallel with TBB; each pixel sums in a fixed order, so the
-// result does not depend on the thread count. GatherRecursive is the paper's
+// result does not depend on the thread count. The default gather runs packets
+// of 16 adjacent pixels through the tree together (see GatherMethod). GatherRecursive is the paper's
 // literal recursive form, kept as the reference for tests and benchmarks.
 #pragma once
 #include <opencv2/core.hpp>
@@ -54,11 +55,15 @@ LightGatheringTree BuildTree(const Eye& eye, const PupilGrid& grid, const DepthP
 // The same from explicit rays (each of weight 1 / rays.size()), in their order.
 LightGatheringTree BuildTree(const std::vector<PupilRay>& rays, const DepthPlanes& planes, double focal_px);
 
+// kPackets walks the tree with a packet of adjacent pixels at once (SIMD);
+// kScalar is the straightforward one-pixel-at-a-time flat walk. Same image.
+enum class GatherMethod { kPackets, kScalar };
+
 // Algorithm 2 over the output window `window` (pixels of the full image; an
 // empty rect means the whole image). `color` CV_32FC3, `plane_index` CV_8UC1 of
 // the same size. Returns a CV_32FC3 image of the window's size.
 cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color, const cv::Mat& plane_index,
-               cv::Rect window = {});
+               cv::Rect window = {}, GatherMethod method = GatherMethod::kPackets);
 // The paper's recursive GatherLight, literally, single pixel at a time.
 cv::Mat GatherRecursive(const LightGatheringTree& tree, const cv::Mat& color, const cv::Mat& plane_index,
                         cv::Rect window = {});

@@ -176,6 +176,20 @@ TEST(Gather, FlatGatherEqualsPaperRecursion) {
   EXPECT_LT(testing::MaxAbsDiff(r.image, GatherRecursive(r.tree, s.color, r.plane_index)), 1e-5);
 }
 
+TEST(Gather, PacketsEqualScalarWalkBitForBit) {
+  // The SIMD packet walk adds the same terms in the same order with the same
+  // roundings as the one-pixel walk: the images must be identical.
+  for (double scale : {0.4, 1.0}) {
+    const RgbdScene s = Motorcycle(scale);
+    Eye e;
+    e.refraction = {1, 3, 20};
+    e.accommodation_D = 0.3;
+    const RenderResult r = Render(s, e, {});
+    const cv::Mat scalar = Gather(r.tree, s.color, r.plane_index, {}, GatherMethod::kScalar);
+    EXPECT_EQ(testing::MaxAbsDiff(r.image, scalar), 0.0) << scale;
+  }
+}
+
 TEST(Gather, CropEqualsWindowOfFullImage) {
   const RgbdScene s = Motorcycle(0.4);
   Eye e;

@@ -1,0 +1,75 @@
+// Microbenchmarks of the light-gathering tree on Motorcycle (741x500, 14
+// planes, 317 rays, S = 3 D, pupil 4 mm): tree build, the flat gather, and
+// the paper's literal recursive gather it replaces. Scene from
+// LGTSIM_SCENE (a Middlebury folder) or the shared data folder.
+//   build/bench/lgt_bench [--benchmark_filter=...]
+#include <benchmark/benchmark.h>
+
+#include <cstdlib>
+#include <string>
+
+#include "core/scene.h"
+#include "lgt/light_gathering_tree.h"
+#include "lgt/render.h"
+
+namespace {
+
+using namespace lgtsim;
+
+struct Fixture {
+  RgbdScene scene;
+  Eye eye;
+  DepthPlanes planes{1, 1, 1};
+  cv::Mat index;
+  LightGatheringTree tree;
+  Fixture() {
+    const char* dir = std::getenv("LGTSIM_SCENE");
+    scene = LoadMiddlebury(dir ? dir : std::string(LGTSIM_SHARED_DATA) + "/middlebury2014-motorcycle-quarter");
+    eye.refraction = {3, 0, 0};
+    eye.pupil_mm = 4;
+    planes = DepthPlanes::ForDepth(scene.depth_m, 14);
+    index = planes.IndexMap(scene.depth_m);
+    tree = BuildTree(eye, MakePupilGrid(317), planes, scene.focal_px);
+  }
+};
+
+const Fixture& Get() {
+  static const Fixture f;
+  return f;
+}
+
+void BM_BuildTree(benchmark::State& state) {
+  const Fixture& f = Get();
+  const PupilGrid grid = MakePupilGrid(317);
+  for (auto _ : state) benchmark::DoNotOptimize(BuildTree(f.eye, grid, f.planes, f.scene.focal_px));
+  state.counters["nodes"] = f.tree.node_count();
+}
+BENCHMARK(BM_BuildTree)->Unit(benchmark::kMillisecond);
+
+void BM_Gather(benchmark::State& state) {
+  const Fixture& f = Get();
+  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.index));
+  state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
+                                                 benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_Gather)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_GatherScalar(benchmark::State& state) {
+  const Fixture& f = Get();
+  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.index, {}, GatherMethod::kScalar));
+  state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
+                                                 benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_GatherScalar)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_GatherRecursive(benchmark::State& state) {
+  const Fixture& f = Get();
+  for (auto _ : state) benchmark::DoNotOptimize(GatherRecursive(f.tree, f.scene.color, f.index));
+  state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
+                                                 benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_GatherRecursive)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();
