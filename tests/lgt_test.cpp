@@ -8,6 +8,7 @@
 #include "core/image.h"
 #include "core/scene.h"
 #include "lgt/light_gathering_tree.h"
+#include "lgt/layered_convolution.h"
 #include "lgt/point_spread.h"
 #include "lgt/render.h"
 #include "test_util.h"
@@ -243,6 +244,32 @@ TEST(Render, RefusesImpossibleParameters) {
   EXPECT_THROW(Render(s, e, bad), Error);
   e.pupil_mm = -1;
   EXPECT_THROW(Render(s, e, {}), Error);
+}
+
+}  // namespace
+}  // namespace lgtsim
+
+namespace lgtsim {
+namespace {
+
+TEST(Layered, EqualsTreeOnOnePlaneAndConservesUniformColour) {
+  // On a single plane there is no occlusion: layered convolution and the tree
+  // gather the same footprint (filter2D sums in another order: 1e-5).
+  RgbdScene s = Motorcycle();
+  s.depth_m.setTo(2.0);
+  Eye e;
+  e.refraction = {3, 1, 30};
+  const DepthPlanes planes = DepthPlanes::ForDepth(s.depth_m, 14);
+  const cv::Mat index = planes.IndexMap(s.depth_m);
+  const cv::Mat layered = RenderLayered(s.color, index, planes, e, MakePupilGrid(317), s.focal_px);
+  const RenderResult tree = Render(s, e, {});
+  EXPECT_LT(testing::MaxAbsDiff(layered, tree.image), 1e-5);
+  // Many planes, uniform colour: compositing normalised by alpha keeps it uniform.
+  RgbdScene u = Motorcycle(0.4);
+  u.color.setTo(cv::Scalar(0.3, 0.3, 0.3));
+  const DepthPlanes p14 = DepthPlanes::ForDepth(u.depth_m, 14);
+  const cv::Mat l14 = RenderLayered(u.color, p14.IndexMap(u.depth_m), p14, e, MakePupilGrid(317), u.focal_px);
+  EXPECT_LT(testing::MaxAbsDiff(l14, cv::Mat(u.color.size(), CV_32FC3, cv::Scalar::all(0.3))), 1e-5);
 }
 
 }  // namespace
