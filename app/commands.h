@@ -8,5 +8,6 @@ namespace lgtsim::cli {
 
 void AddRenderCommand(CLI::App& app);
 void AddPsfCommand(CLI::App& app);
+void AddCompareCommand(CLI::App& app);
 
 }  // namespace lgtsim::cli

@@ -14,3 +14,10 @@ if [ ${#missing[@]} -gt 0 ]; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
+# scikit-image: the reference the SSIM/PSNR tests (tests/validate_test.cpp via
+# tests/skimage_metrics.py) compare against; they fail without it. Installed
+# for the python3 on PATH, the one the tests run.
+if ! python3 -c "import skimage" >/dev/null 2>&1; then
+  python3 -m pip install --quiet "scikit-image==0.26.0" ||
+    python3 -m pip install --quiet --break-system-packages "scikit-image==0.26.0"
+fi

@@ -1,0 +1,86 @@
+#include "validate/report_io.h"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <sstream>
+#include <unistd.h>
+
+#include "core/error.h"
+
+namespace lgtsim {
+
+void RequireWritableTextPath(const std::string& path) {
+  Require(!path.empty(), "empty output file name");
+  const auto dir = std::filesystem::path(path).parent_path();
+  Require(dir.empty() || std::filesystem::is_directory(dir),
+          "cannot write '" + path + "': folder '" + dir.string() + "' does not exist");
+}
+
+void WriteTextFile(const std::string& path, const std::string& text) {
+  RequireWritableTextPath(path);
+  const std::filesystem::path target(path);
+  const std::filesystem::path tmp =
+      target.parent_path() / ("." + target.filename().string() + ".tmp" + std::to_string(::getpid()));
+  {
+    std::ofstream out(tmp, std::ios::binary);
+    out << text;
+    out.close();
+    if (!out) {
+      std::remove(tmp.c_str());
+      throw Error("cannot write '" + path + "'");
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, target, ec);
+  if (ec) {
+    std::remove(tmp.c_str());
+    throw Error("cannot write '" + path + "': " + ec.message());
+  }
+}
+
+std::string ReadTextFile(const std::string& path) {
+  Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
+  std::ifstream in(path, std::ios::binary);
+  Require(static_cast<bool>(in), "cannot read '" + path + "'");
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+nlohmann::json ReadJsonFile(const std::string& path) {
+  const std::string text = ReadTextFile(path);
+  try {
+    return nlohmann::json::parse(text);
+  } catch (const nlohmann::json::exception& e) {
+    throw Error("cannot parse '" + path + "' as JSON: " + e.what());
+  }
+}
+
+nlohmann::json JsonNumber(double v) {
+  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
+  Require(std::isfinite(v), "cannot write a NaN to JSON");
+  return v;
+}
+
+double JsonToDouble(const nlohmann::json& j) {
+  if (j.is_number()) return j.get<double>();
+  if (j.is_string() && j.get<std::string>() == "inf") return std::numeric_limits<double>::infinity();
+  if (j.is_string() && j.get<std::string>() == "-inf") return -std::numeric_limits<double>::infinity();
+  throw Error("expected a number or \"inf\" in JSON, got " + j.dump());
+}
+
+nlohmann::json ComparisonJson(const ImageComparison& r) {
+  nlohmann::json j;
+  j["ssim"] = r.ssim;
+  j["psnr"] = JsonNumber(r.psnr);
+  j["mse"] = r.mse;
+  j["ssim_per_channel"] = {r.ssim_per_channel[0], r.ssim_per_channel[1], r.ssim_per_channel[2]};
+  j["psnr_per_channel"] = {JsonNumber(r.psnr_per_channel[0]), JsonNumber(r.psnr_per_channel[1]),
+                           JsonNumber(r.psnr_per_channel[2])};
+  return j;
+}
+
+}  // namespace lgtsim
