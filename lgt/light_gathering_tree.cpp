@@ -3,6 +3,8 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include <opencv2/imgproc.hpp>
+
 #include <algorithm>
 #include <cstring>
 #include <immintrin.h>
@@ -43,7 +45,7 @@ LightGatheringTree BuildTree(const std::vector<PupilRay>& rays, const DepthPlane
   // 1. Insert every ray's path, creating or reusing a child per cell (algorithm 1).
   struct Build {
     int dx, dy, parent, level, rays = 0;
-    std::vector<int> children;
+    std::vector<int> children = {};
   };
   std::vector<Build> nodes{{0, 0, -1, 0}};
   std::unordered_map<uint64_t, int> child_of;  // (parent, dx, dy) -> node
@@ -160,40 +162,46 @@ inline void GatherPixelClamped(const std::vector<GatherNode>& nodes, const float
 // stack restores the mask on leaving a subtree. Each lane adds the same terms
 // in the same order, with the same roundings (no FMA contraction), as
 // GatherPixelClamped, so both give bit-identical pixels.
+//
+// Levels no ray can stop at are skipped: if every cell within the tree's
+// reach of the packet lies on plane m or beyond (the plane map min-filtered
+// over the reach, `min_plane`), every ray passes planes 0..m-1, so the walk
+// starts at the nodes of plane m (`roots`, in preorder): the same terms in the
+// same order, without the tests that cannot fire. On a smooth background this
+// removes most of the work.
 #if defined(__AVX512F__)
 constexpr int kLanes = 16;
-inline void GatherPacket(const GatherNode* nodes, int n, const float* R, const float* G, const float* B,
-                         const uint8_t* P, int c, float* out) {
-  struct Frame { int32_t end; __mmask16 mask; };
-  Frame stack[256];
-  int depth = 0;
-  __mmask16 mask = 0xFFFF;
+inline void GatherPacket(const GatherNode* nodes, const int32_t* roots, int root_count, const float* R,
+                         const float* G, const float* B, const uint8_t* P, int c, float* out) {
+  // go[l]: lanes whose rays reach the children of the current level-l node.
+  // In preorder a node's parent is the last node visited one level up, so
+  // go[level - 1] is the node's lane mask: no stack is needed.
+  __mmask16 go[257];
   __m512 r = _mm512_setzero_ps(), g = _mm512_setzero_ps(), b = _mm512_setzero_ps();
-  for (int i = 1; i < n;) {
-    const GatherNode& nd = nodes[i];
-    const __m512i pq = _mm512_cvtepu8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(P + c + nd.off)));
-    const __m512i k = _mm512_set1_epi32(nd.plane);
-    const __mmask16 stop = _mm512_mask_cmple_epi32_mask(mask, pq, k);
-    if (stop) {
-      const __mmask16 hit = _mm512_mask_cmpeq_epi32_mask(stop, pq, k);  // else disocclusion
-      const int h = c + nd.off, p = c + nd.parent_off;
-      const __m512 w = _mm512_set1_ps(nd.weight);
-      const __m512 rr = _mm512_mask_loadu_ps(_mm512_loadu_ps(R + p), hit, R + h);
-      const __m512 gg = _mm512_mask_loadu_ps(_mm512_loadu_ps(G + p), hit, G + h);
-      const __m512 bb = _mm512_mask_loadu_ps(_mm512_loadu_ps(B + p), hit, B + h);
-      r = _mm512_mask_add_ps(r, stop, r, _mm512_mul_ps(w, rr));
-      g = _mm512_mask_add_ps(g, stop, g, _mm512_mul_ps(w, gg));
-      b = _mm512_mask_add_ps(b, stop, b, _mm512_mul_ps(w, bb));
+  for (int ri = 0; ri < root_count; ++ri) {
+    const int first = roots[ri], last = nodes[first].end;
+    go[nodes[first].plane] = 0xFFFF;
+    for (int i = first; i < last;) {
+      const GatherNode& nd = nodes[i];
+      const __mmask16 mask = go[nd.plane];
+      const __m512i pq = _mm512_cvtepu8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(P + c + nd.off)));
+      const __m512i k = _mm512_set1_epi32(nd.plane);
+      const __mmask16 stop = _mm512_mask_cmple_epi32_mask(mask, pq, k);
+      if (stop) {
+        const __mmask16 hit = _mm512_mask_cmpeq_epi32_mask(stop, pq, k);  // else disocclusion
+        const int h = c + nd.off, p = c + nd.parent_off;
+        const __m512 w = _mm512_set1_ps(nd.weight);
+        const __m512 rr = _mm512_mask_loadu_ps(_mm512_loadu_ps(R + p), hit, R + h);
+        const __m512 gg = _mm512_mask_loadu_ps(_mm512_loadu_ps(G + p), hit, G + h);
+        const __m512 bb = _mm512_mask_loadu_ps(_mm512_loadu_ps(B + p), hit, B + h);
+        r = _mm512_mask_add_ps(r, stop, r, _mm512_mul_ps(w, rr));
+        g = _mm512_mask_add_ps(g, stop, g, _mm512_mul_ps(w, gg));
+        b = _mm512_mask_add_ps(b, stop, b, _mm512_mul_ps(w, bb));
+      }
+      const __mmask16 next = mask & ~stop;
+      go[nd.plane + 1] = next;
+      i = next ? i + 1 : nd.end;
     }
-    const __mmask16 go = mask & ~stop;
-    if (go) {
-      stack[depth++] = {nd.end, mask};
-      mask = go;
-      ++i;
-    } else {
-      i = nd.end;
-    }
-    while (depth > 0 && i == stack[depth - 1].end) mask = stack[--depth].mask;
   }
   alignas(64) float lanes[3][kLanes];
   _mm512_store_ps(lanes[0], r);
@@ -204,14 +212,15 @@ inline void GatherPacket(const GatherNode* nodes, int n, const float* R, const f
 }
 #elif defined(__AVX2__)
 constexpr int kLanes = 8;
-inline void GatherPacket(const GatherNode* nodes, int n, const float* R, const float* G, const float* B,
-                         const uint8_t* P, int c, float* out) {
+inline void GatherPacket(const GatherNode* nodes, const int32_t* roots, int root_count, const float* R,
+                         const float* G, const float* B, const uint8_t* P, int c, float* out) {
   struct Frame { int32_t end; __m256i mask; };
   Frame stack[256];
   int depth = 0;
   __m256i mask = _mm256_set1_epi32(-1);
   __m256 r = _mm256_setzero_ps(), g = _mm256_setzero_ps(), b = _mm256_setzero_ps();
-  for (int i = 1; i < n;) {
+  for (int ri = 0; ri < root_count; ++ri)
+  for (int i = roots[ri], last = nodes[roots[ri]].end; i < last;) {
     const GatherNode& nd = nodes[i];
     const __m256i pq = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(P + c + nd.off)));
     const __m256i k = _mm256_set1_epi32(nd.plane);
@@ -266,9 +275,17 @@ cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color_in, const cv
   const float* I = color.ptr<float>();
   const uint8_t* P = planes.ptr<uint8_t>();
   cv::Mat out(window.size(), CV_32FC3);
-  // Planar colour for the packet path (one load per channel per node).
+  // Planar colour for the packet path (one load per channel per node), the
+  // plane map min-filtered over the tree's reach, and each plane's nodes.
   std::vector<cv::Mat> rgb;
-  if (method == GatherMethod::kPackets) cv::split(color, rgb);
+  cv::Mat min_plane;
+  std::vector<std::vector<int32_t>> plane_nodes(tree.plane_count);
+  if (method == GatherMethod::kPackets) {
+    cv::split(color, rgb);
+    cv::erode(planes, min_plane, cv::getStructuringElement(cv::MORPH_RECT, {2 * mx + 1, 2 * my + 1}), {-1, -1}, 1,
+              cv::BORDER_REPLICATE);
+    for (int i = 1; i < N; ++i) plane_nodes[tree.level[i] - 1].push_back(i);
+  }
 
   tbb::parallel_for(tbb::blocked_range<int>(0, window.height), [&](const tbb::blocked_range<int>& rows) {
     for (int oy = rows.begin(); oy != rows.end(); ++oy) {
@@ -281,8 +298,13 @@ cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color_in, const cv
         const int x_lo = std::max(window.x, mx), x_hi = std::min(window.x + window.width, W - mx);
         for (; ox < x_lo - window.x; ++ox) GatherPixelClamped(nodes, I, P, W, H, window.x + ox, cy, o + 3 * ox);
 #if defined(__AVX512F__) || defined(__AVX2__)
-        for (; window.x + ox + kLanes <= x_hi; ox += kLanes)
-          GatherPacket(nodes.data(), N, R, G, B, P, cy * W + window.x + ox, o + 3 * ox);
+        for (; window.x + ox + kLanes <= x_hi; ox += kLanes) {
+          const int c = cy * W + window.x + ox;
+          const uint8_t* reach = min_plane.ptr<uint8_t>() + c;
+          const int m = *std::min_element(reach, reach + kLanes);
+          const std::vector<int32_t>& roots = plane_nodes[m];
+          GatherPacket(nodes.data(), roots.data(), static_cast<int>(roots.size()), R, G, B, P, c, o + 3 * ox);
+        }
 #else
         (void)R; (void)G; (void)B; (void)x_hi;
 #endif
