@@ -194,4 +194,16 @@ RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) {
   return MakeScene(color, depth, focal, options);
 }
 
+RgbdScene Upscale(const RgbdScene& s, int factor) {
+  Require(factor >= 1 && factor <= 16, "upscale factor must be in 1..16");
+  if (factor == 1) return s;
+  RgbdScene out = s;
+  const cv::Size size(s.width() * factor, s.height() * factor);
+  cv::resize(s.color, out.color, size, 0, 0, cv::INTER_LINEAR);
+  cv::resize(s.depth_m, out.depth_m, size, 0, 0, cv::INTER_NEAREST);
+  out.focal_px = s.focal_px * factor;
+  out.filled_pixels = s.filled_pixels * factor * factor;
+  return out;
+}
+
 }  // namespace lgtsim

@@ -68,4 +68,9 @@ int FillInvalidDepth(cv::Mat& depth_m);
 RgbdScene MakeScene(cv::Mat color_linear, cv::Mat depth_m, double focal_px,
                     const SceneOptions& options = {});
 
+// The scene resampled by an integer factor (the paper's 1440x990 stand-in is
+// Motorcycle x2): colour bilinear (in linear light), depth nearest (no depth
+// invented across edges), f_px scaled by the factor, so angles are unchanged.
+RgbdScene Upscale(const RgbdScene& scene, int factor);
+
 }  // namespace lgtsim

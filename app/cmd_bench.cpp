@@ -1,0 +1,243 @@
+// lgtsim bench: speed against accuracy, measured side by side in one run
+// (issue 4): the tree (build, gather), the Embree ray tracer at 1, 2, 4, ...
+// samples per pixel, and the layered-convolution baseline, each timed on the
+// full frame and scored (SSIM, PSNR) against a converged stratified
+// reference of the same plane stack on a crop. Prints a table; --json writes
+// the same figures.
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <tbb/info.h>
+
+#include "app/cli_options.h"
+#include "app/commands.h"
+#include "core/error.h"
+#include "core/image.h"
+#include "lgt/layered_convolution.h"
+#include "lgt/render.h"
+#include "raytrace/plane_stack_tracer.h"
+#include "validate/metrics.h"
+
+namespace lgtsim::cli {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+double PeakRssMb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss / 1024.0;  // Linux: kilobytes
+}
+
+nlohmann::json Score(const ImageComparison& c) {
+  return {{"ssim", c.ssim}, {"psnr", std::isfinite(c.psnr) ? nlohmann::json(c.psnr) : nlohmann::json("inf")}};
+}
+
+struct BenchCommand {
+  SceneArgs scene;
+  EyeArgs eye;
+  RenderArgs model;
+  std::vector<int> sizes{1};
+  int runs = 5, max_spp = 64, reference_spp = 1024, threads = 0;
+  uint64_t seed = 1;
+  std::string crop, json_path;
+
+  nlohmann::json RunSize(const RgbdScene& base, int factor, const Eye& e) const {
+    const RgbdScene s = Upscale(base, factor);
+    RenderSettings settings = MakeRenderSettings(model, s);
+    Require(settings.window.empty(), "bench times the full frame; use --accuracy-crop for the scored window");
+    // The scored window: --accuracy-crop at size 1, scaled with the image; default a
+    // centred 160x120 (x factor) window with the motorcycle's depth edges.
+    cv::Rect win;
+    if (!crop.empty()) {
+      const cv::Rect c = ParseCrop(crop, base.color.size());
+      win = {c.x * factor, c.y * factor, c.width * factor, c.height * factor};
+    } else {
+      const int w = std::min(160, base.width()) * factor, h = std::min(120, base.height()) * factor;
+      win = {(s.width() - w) / 2, (s.height() - h) / 2, w, h};
+    }
+    std::fprintf(stderr, "bench: %dx%d (x%d), %d planes, %d rays requested, scored window %d,%d,%d,%d\n",
+                 s.width(), s.height(), factor, settings.planes, settings.rays, win.x, win.y, win.width,
+                 win.height);
+    // Tree: build (median of many), gather (median of `runs` warm runs).
+    const DepthPlanes planes = DepthPlanes::ForDepth(s.depth_m, settings.planes);
+    const cv::Mat index = planes.IndexMap(s.depth_m);
+    const PupilGrid grid = MakePupilGrid(settings.rays);
+    std::vector<double> build;
+    LightGatheringTree tree;
+    for (int i = 0; i < 51; ++i) {
+      Eye refocus = e;  // a focus change: the tree is rebuilt from scratch
+      refocus.accommodation_D = e.accommodation_D + 0.01 * (i % 2);
+      const auto t0 = Clock::now();
+      tree = BuildTree(i % 2 ? refocus : e, grid, planes, s.focal_px);
+      build.push_back(Ms(t0));
+    }
+    tree = BuildTree(e, grid, planes, s.focal_px);
+    const cv::Mat source = settings.mix_encoded ? LinearToSrgb(s.color) : s.color;
+    cv::Mat tree_image = Gather(tree, source, index);  // warm-up
+    std::vector<double> gather;
+    for (int i = 0; i < runs; ++i) {
+      const auto t0 = Clock::now();
+      tree_image = Gather(tree, source, index);
+      gather.push_back(Ms(t0));
+    }
+    if (settings.mix_encoded) tree_image = SrgbToLinear(tree_image);
+    const double gather_ms = Median(gather);
+    std::fprintf(stderr, "bench: tree %d nodes, build %.3f ms, gather %.2f ms\n", tree.node_count(), Median(build),
+                 gather_ms);
+
+    // The converged reference on the scored window.
+    PlaneStackTracer tracer(s, settings.planes);
+    TraceSettings ref;
+    ref.planes = settings.planes;
+    ref.sampling = PupilSampling::kStratified;
+    ref.spp = reference_spp;
+    ref.seed = seed + 1000;  // independent of the timed runs' samples
+    ref.window = win;
+    ref.mix_encoded = settings.mix_encoded;
+    std::fprintf(stderr, "bench: reference, %d spp stratified on the window...\n", reference_spp);
+    const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ref));
+    auto score = [&](const cv::Mat& full) { return Compare(reference, EncodeEightBit(full(win))); };
+
+    const ImageComparison tree_score = score(tree_image);
+    nlohmann::json out = {
+        {"width", s.width()}, {"height", s.height()}, {"upscale", factor},
+        {"lgt", {{"build_ms", Median(build)}, {"gather_ms", gather_ms}, {"gather_runs_ms", gather},
+                 {"rays", tree.ray_count}, {"planes", tree.plane_count}, {"nodes", tree.node_count()},
+                 {"ssim", tree_score.ssim}, {"psnr", Score(tree_score)["psnr"]}}},
+        {"reference", {{"spp", reference_spp}, {"sampling", "stratified"},
+                       {"window", {win.x, win.y, win.width, win.height}}}}};
+
+    // The ray tracer at 1, 2, 4, ... spp on the full frame.
+    nlohmann::json rt = nlohmann::json::array();
+    double ms_per_spp = 0;
+    for (int spp = 1; spp <= max_spp; spp *= 2) {
+      TraceSettings t;
+      t.planes = settings.planes;
+      t.sampling = PupilSampling::kStratified;
+      t.spp = spp;
+      t.seed = seed;
+      t.mix_encoded = settings.mix_encoded;
+      TraceStats stats;
+      const cv::Mat img = tracer.Trace(e, t, &stats);
+      const ImageComparison c = score(img);
+      if (spp == 1) ms_per_spp = stats.trace_ms;
+      rt.push_back({{"spp", spp}, {"ms", stats.trace_ms}, {"rays_per_s", stats.rays_per_s}, {"ssim", c.ssim},
+                    {"psnr", Score(c)["psnr"]}});
+      std::fprintf(stderr, "bench: ray tracer %3d spp: %9.1f ms, %.1f Mrays/s, SSIM %.4f\n", spp, stats.trace_ms,
+                   stats.rays_per_s * 1e-6, c.ssim);
+    }
+    out["raytrace"] = rt;
+    // Layered convolution.
+    const auto t0 = Clock::now();
+    cv::Mat layered = RenderLayered(source, index, planes, e, grid, s.focal_px);
+    const double layered_ms = Ms(t0);
+    if (settings.mix_encoded) layered = SrgbToLinear(layered);
+    const ImageComparison lc = score(layered);
+    out["layered"] = {{"ms", layered_ms}, {"ssim", lc.ssim}, {"psnr", Score(lc)["psnr"]}};
+    // Equal time: spp the tracer affords in the tree's gather time (1-spp time as the unit).
+    const double equal = gather_ms / ms_per_spp;
+    out["equal_time_spp"] = equal;
+    out["tree_over_raytrace_ratio"] = tree.ray_count / equal;
+    out["peak_rss_mb"] = PeakRssMb();
+    return out;
+  }
+
+  void Print(const nlohmann::json& r) const {
+    auto psnr = [](const nlohmann::json& v) {
+      std::ostringstream s;
+      if (v.is_string()) s << "inf"; else s << std::fixed << std::setprecision(2) << v.get<double>();
+      return s.str();
+    };
+    std::printf("\n%dx%d, %d planes, %d tree rays, %d threads; accuracy vs %d-spp stratified reference on window [%d,%d,%d,%d]\n",
+                r["width"].get<int>(), r["height"].get<int>(), r["lgt"]["planes"].get<int>(),
+                r["lgt"]["rays"].get<int>(), r["threads"].get<int>(), r["reference"]["spp"].get<int>(),
+                r["reference"]["window"][0].get<int>(), r["reference"]["window"][1].get<int>(),
+                r["reference"]["window"][2].get<int>(), r["reference"]["window"][3].get<int>());
+    std::printf("%-28s %12s %8s %9s\n", "method", "ms/frame", "SSIM", "PSNR dB");
+    std::printf("%-28s %12.3f %8s %9s\n", "tree build", r["lgt"]["build_ms"].get<double>(), "", "");
+    std::printf("%-28s %12.2f %8.4f %9s\n",
+                ("tree gather (" + std::to_string(r["lgt"]["rays"].get<int>()) + " spp)").c_str(),
+                r["lgt"]["gather_ms"].get<double>(), r["lgt"]["ssim"].get<double>(), psnr(r["lgt"]["psnr"]).c_str());
+    for (const auto& t : r["raytrace"])
+      std::printf("%-28s %12.2f %8.4f %9s\n", ("ray tracer " + std::to_string(t["spp"].get<int>()) + " spp").c_str(),
+                  t["ms"].get<double>(), t["ssim"].get<double>(), psnr(t["psnr"]).c_str());
+    std::printf("%-28s %12.2f %8.4f %9s\n", "layered convolution", r["layered"]["ms"].get<double>(),
+                r["layered"]["ssim"].get<double>(), psnr(r["layered"]["psnr"]).c_str());
+    std::printf("equal time: the ray tracer traces %.2f spp in the tree's gather time; tree/ray-tracer samples = %.1fx (paper: 314/2 = 157x)\n",
+                r["equal_time_spp"].get<double>(), r["tree_over_raytrace_ratio"].get<double>());
+    std::printf("peak RSS %.0f MB\n", r["peak_rss_mb"].get<double>());
+  }
+
+  void Run() const {
+    if (!json_path.empty()) {
+      const auto dir = std::filesystem::path(json_path).parent_path();
+      Require(dir.empty() || std::filesystem::is_directory(dir), "cannot write '" + json_path + "': no such folder");
+    }
+    Require(runs >= 1, "--runs must be >= 1");
+    Require(max_spp >= 1 && reference_spp >= 1, "--max-spp and --reference-spp must be >= 1");
+    for (int f : sizes) Require(f >= 1 && f <= 4, "--sizes takes upscale factors 1..4");
+    const ThreadLimit limit(threads);
+    const RgbdScene s = LoadScene(scene);
+    const Eye e = MakeEye(eye);
+    nlohmann::json all = nlohmann::json::array();
+    for (int f : sizes) {
+      nlohmann::json r = RunSize(s, f, e);
+      r["threads"] = threads > 0 ? threads : tbb::info::default_concurrency();
+      r["eye"] = {{"sphere", e.refraction.sphere_D}, {"cylinder", e.refraction.cylinder_D},
+                  {"axis", e.refraction.axis_deg}, {"pupil_mm", e.pupil_mm}, {"accommodation", e.accommodation_D}};
+      Print(r);
+      all.push_back(r);
+    }
+    if (!json_path.empty()) {
+      const nlohmann::json doc = all.size() == 1 ? all[0] : nlohmann::json{{"sizes", all}};
+      const std::string tmp = json_path + ".tmp";
+      { std::ofstream f(tmp); f << doc.dump(2) << "\n"; Require(f.good(), "cannot write '" + json_path + "'"); }
+      std::filesystem::rename(tmp, json_path);
+    }
+  }
+};
+
+}  // namespace
+
+void AddBenchCommand(CLI::App& app) {
+  auto cmd = std::make_shared<BenchCommand>();
+  CLI::App* sub = app.add_subcommand(
+      "bench",
+      "Speed against accuracy, measured in one run: tree build and gather, the Embree ray tracer at 1..N spp and "
+      "layered convolution, timed on the full frame and scored against a converged stratified reference.");
+  AddSceneOptions(sub, cmd->scene);
+  AddEyeOptions(sub, cmd->eye);
+  AddRenderOptions(sub, cmd->model);
+  sub->add_option("--sizes", cmd->sizes, "upscale factors to bench (2: Motorcycle 1482x1000 stands in for the paper's 1440x990)")
+      ->delimiter(',')->capture_default_str();
+  sub->add_option("--runs", cmd->runs, "warm gather runs (the median is reported)")->capture_default_str();
+  sub->add_option("--max-spp", cmd->max_spp, "ray tracer: 1, 2, 4, ... up to this many samples per pixel")
+      ->capture_default_str();
+  sub->add_option("--reference-spp", cmd->reference_spp, "stratified samples per pixel of the reference")
+      ->capture_default_str();
+  sub->add_option("--accuracy-crop", cmd->crop, "scored window X,Y,W,H at size 1 [default: centred 160x120]");
+  sub->add_option("--seed", cmd->seed, "seed of the stratified samples")->capture_default_str();
+  sub->add_option("--json", cmd->json_path, "also write the figures as JSON");
+  AddThreadsOption(sub, cmd->threads);
+  sub->callback([cmd] { cmd->Run(); });
+}
+
+}  // namespace lgtsim::cli
