@@ -1,0 +1,2 @@
+add_library(lgtsim_raytrace embree_scene.cpp plane_stack_tracer.cpp)
+target_link_libraries(lgtsim_raytrace PUBLIC lgtsim_core embree)

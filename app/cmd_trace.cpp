@@ -1,0 +1,109 @@
+// lgtsim trace: the simulated view by distributed ray tracing over the same
+// plane-discretized scene (raytrace/plane_stack_tracer.h): `grid` sampling
+// shoots the tree's own rays (and must equal `render`), `stratified` gives
+// converged references.
+#include <chrono>
+#include <cstdio>
+#include <memory>
+
+#include "app/cli_options.h"
+#include "app/commands.h"
+#include "core/error.h"
+#include "core/image.h"
+#include "raytrace/plane_stack_tracer.h"
+
+namespace lgtsim::cli {
+
+namespace {
+
+struct TraceCommand {
+  SceneArgs scene;
+  EyeArgs eye;
+  RenderArgs model;
+  std::string output, sampling = "stratified", method = "packet16";
+  int spp = 256;
+  bool spp_given = false;
+  uint64_t seed = 1;
+  bool stats = false;
+  int threads = 0;
+
+  void Run() const {
+    // Check everything cheap before the long work, so bad input fails at once.
+    Require(spp >= 1, "--spp must be >= 1 (samples per pixel), got " + std::to_string(spp));
+    RequireWritableImagePath(output);
+    TraceSettings settings;
+    settings.sampling = ParsePupilSampling(sampling);
+    settings.method = ParseTraceMethod(method);
+    Require(!(spp_given && settings.sampling == PupilSampling::kGrid),
+            "--spp applies to --sampling stratified; --sampling grid shoots the tree's --rays");
+    const ThreadLimit limit(threads);
+    const RgbdScene s = LoadScene(scene);
+    const Eye e = MakeEye(eye);
+    const RenderSettings render = MakeRenderSettings(model, s);
+    settings.planes = render.planes;
+    settings.rays = render.rays;
+    settings.mix_encoded = render.mix_encoded;
+    settings.window = render.window;
+    settings.spp = spp;
+    settings.seed = seed;
+    // Progress on stderr, at most every 2 s, once a run has taken that long.
+    const auto start = std::chrono::steady_clock::now();
+    auto last = start;
+    settings.progress = [&](int done, int total) {
+      const auto now = std::chrono::steady_clock::now();
+      if (done < total && now - last < std::chrono::seconds(2)) return;
+      if (now - start < std::chrono::seconds(2)) return;
+      last = now;
+      std::fprintf(stderr, "lgtsim: trace: %d/%d rows (%.0f %%)\n", done, total, 100.0 * done / total);
+    };
+
+    PlaneStackTracer tracer(s, settings.planes);
+    TraceStats st;
+    const cv::Mat image = tracer.Trace(e, settings, &st);
+    WriteImage(output, image);
+    std::fprintf(stderr,
+                 "lgtsim: %dx%d, %d planes, %s sampling, %d rays/pixel, %s: %lld rays in %.1f ms, "
+                 "%.2f Mrays/s (BVH %.1f ms, %lld rectangles) -> %s\n",
+                 image.cols, image.rows, tracer.planes().count(), Name(settings.sampling), st.rays_per_pixel,
+                 Name(settings.method), static_cast<long long>(st.rays), st.trace_ms, st.rays_per_s * 1e-6,
+                 tracer.build_ms(), static_cast<long long>(tracer.rectangle_count()), output.c_str());
+    if (stats) {
+      std::printf("rays %lld\nrays_per_pixel %d\nplanes %d\nrectangles %lld\nbuild_ms %.3f\ntrace_ms %.3f\n"
+                  "rays_per_s %.0f\nguard_checks %lld\ncorrections %lld\n",
+                  static_cast<long long>(st.rays), st.rays_per_pixel, tracer.planes().count(),
+                  static_cast<long long>(tracer.rectangle_count()), tracer.build_ms() + st.build_ms, st.trace_ms,
+                  st.rays_per_s, static_cast<long long>(st.guard_checks), static_cast<long long>(st.corrections));
+    }
+  }
+};
+
+}  // namespace
+
+void AddTraceCommand(CLI::App& app) {
+  auto cmd = std::make_shared<TraceCommand>();
+  CLI::App* sub = app.add_subcommand(
+      "trace",
+      "Simulate the view through an eye by distributed ray tracing (Embree) over the same depth planes as "
+      "render. --sampling grid shoots the tree's rays (the same image as render); stratified converges to "
+      "the continuous pupil. Writes PNG (8-bit sRGB), JPEG, or EXR/TIFF/PFM (linear float) by extension.");
+  AddSceneOptions(sub, cmd->scene);
+  AddEyeOptions(sub, cmd->eye);
+  AddRenderOptions(sub, cmd->model);
+  sub->add_option("--sampling", cmd->sampling, "pupil samples: the tree's grid (--rays) or stratified (--spp)")
+      ->check(CLI::IsMember({"grid", "stratified"}))->capture_default_str()->group("Model");
+  sub->add_option_function<int>(
+         "--spp", [cmd](int n) { cmd->spp = n; cmd->spp_given = true; },
+         "stratified samples per pixel (>= 1) [default: 256]")
+      ->group("Model");
+  sub->add_option("--seed", cmd->seed, "seed of the stratified samples")->capture_default_str()->group("Model");
+  sub->add_option("--method", cmd->method,
+                  "Embree query: packet16 (rtcIntersect16), single (rtcIntersect1), filter (rtcIntersect1 over "
+                  "full planes with a filter function: the plain baseline)")
+      ->check(CLI::IsMember({"packet16", "single", "filter"}))->capture_default_str()->group("Model");
+  sub->add_option("-o,--output", cmd->output, "output image (.png, .jpg, .exr, .tif, .pfm)")->required();
+  sub->add_flag("--stats", cmd->stats, "print rays, times, rays/s and guard-band checks on stdout");
+  AddThreadsOption(sub, cmd->threads);
+  sub->callback([cmd] { cmd->Run(); });
+}
+
+}  // namespace lgtsim::cli
