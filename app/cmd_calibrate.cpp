@@ -1,0 +1,105 @@
+// lgtsim calibrate: fit a trial lens' vertex distance (from its magnification),
+// transmission and dispersion from a reference and a capture of an eye chart.
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <sstream>
+
+#include "app/commands.h"
+#include "calibration/lens_calibration.h"
+#include "core/error.h"
+#include "core/image.h"
+
+namespace lgtsim::cli {
+
+namespace {
+
+struct CalibrateCommand {
+  std::string reference, capture, lens, layout, center, json;
+  double vertex_guess_mm = 54;
+
+  // The JSON goes to a temporary file beside the target, renamed into place:
+  // a failure leaves no partial output.
+  static void WriteJsonAtomically(const std::string& path, const nlohmann::json& j) {
+    namespace fs = std::filesystem;
+    const fs::path target(path);
+    const fs::path tmp = target.parent_path() / ("." + target.filename().string() + ".tmp" + std::to_string(::getpid()));
+    {
+      std::ofstream out(tmp);
+      Require(out.good(), "cannot write '" + tmp.string() + "'");
+      out << j.dump(2) << "\n";
+      out.close();
+      if (!out) {
+        std::error_code ec;
+        fs::remove(tmp, ec);
+        throw Error("cannot write '" + path + "'");
+      }
+    }
+    std::error_code ec;
+    fs::rename(tmp, target, ec);
+    if (ec) {
+      fs::remove(tmp, ec);
+      throw Error("cannot write '" + path + "': " + ec.message());
+    }
+  }
+
+  void Run() const {
+    calibration::CalibrationOptions options;
+    const calibration::TrialLens l = calibration::ParseTrialLens(lens);
+    if (!center.empty()) {
+      std::string t = center;
+      for (char& ch : t)
+        if (ch == ',') ch = ' ';
+      std::istringstream in(t);
+      double x, y;
+      std::string rest;
+      Require(static_cast<bool>(in >> x >> y) && !(in >> rest), "--center wants X,Y in pixels, got '" + center + "'");
+      options.center_px = cv::Point2d(x, y);
+    }
+    Require(vertex_guess_mm > 0 && vertex_guess_mm < 300, "--vertex-guess must be in (0, 300) mm");
+    options.vertex_guess_m = vertex_guess_mm / 1000;
+    if (!layout.empty()) options.layout = calibration::ReadChartLayout(layout);
+    const cv::Mat ref = ReadColor(reference), cap = ReadColor(capture);
+    const calibration::LensCalibration c = calibration::CalibrateCapture(ref, cap, l, options);
+    WriteJsonAtomically(json, calibration::ToJson(c));
+    for (const std::string& w : c.warnings) std::fprintf(stderr, "lgtsim: warning: %s\n", w.c_str());
+    const auto m = c.Magnification();
+    std::fprintf(stderr,
+                 "lgtsim: %d fiducials, rms %.3f px: magnification %.5f / %.5f, vertex distance %.2f +- %.2f mm, "
+                 "gain %.4f %.4f %.4f%s -> %s\n",
+                 c.fiducials_matched, c.rms_residual_px, m[0], m[1], c.vertex_distance_m.value * 1000,
+                 c.vertex_distance_m.std * 1000, c.gain[0].value, c.gain[1].value, c.gain[2].value,
+                 c.converged ? "" : " (NOT converged)", json.c_str());
+  }
+};
+
+}  // namespace
+
+void AddCalibrateCommand(CLI::App& app) {
+  auto cmd = std::make_shared<CalibrateCommand>();
+  CLI::App* sub = app.add_subcommand(
+      "calibrate",
+      "Fit a trial lens from photographs of an eye chart with dot fiducials taken without it (reference) and "
+      "through it (capture): its magnification along and across its axis about the optical centre, hence its "
+      "vertex distance for the nominal power (M = 1 / (1 - v P)), its transmission per channel from the white "
+      "areas, and its dispersion (refractive index per channel, green fixed at mu_y = 1.5085). Writes JSON.");
+  sub->add_option("--reference", cmd->reference, "photograph of the chart without the lens")->required();
+  sub->add_option("--capture", cmd->capture, "photograph of the chart through the lens, same camera and size")
+      ->required();
+  sub->add_option("--lens", cmd->lens,
+                  "nominal trial lens \"S C AXIS\" as in the paper's Table 2: sphere and cylinder in diopters, "
+                  "optical sign (+ converges and magnifies, and makes the camera myopic by that much), axis in "
+                  "degrees counter-clockwise from the horizontal as displayed; power S along the axis, S + C across")
+      ->required();
+  sub->add_option("--layout", cmd->layout, "the chart's layout JSON (from lgtsim chart): fiducials and white patches");
+  sub->add_option("--center", cmd->center, "optical centre X,Y in pixels (default: the image centre)");
+  sub->add_option("--vertex-guess", cmd->vertex_guess_mm, "vertex distance (mm) that starts the alignment")
+      ->capture_default_str();
+  sub->add_option("--json", cmd->json, "output JSON file")->required();
+  sub->callback([cmd] { cmd->Run(); });
+}
+
+}  // namespace lgtsim::cli

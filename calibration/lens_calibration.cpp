@@ -1,0 +1,675 @@
+#include "calibration/lens_calibration.h"
+
+#include <ceres/ceres.h>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <numbers>
+#include <sstream>
+
+#include "calibration/residuals.h"
+#include "core/error.h"
+
+namespace lgtsim::calibration {
+
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kDeg = std::numbers::pi / 180.0;
+// RefineCentroid's background ring reaches this far beyond its window.
+constexpr double kRingReachPx = 6.0;
+
+std::string Fmt(double v, int digits = 4) {
+  std::ostringstream s;
+  s.precision(digits);
+  s << v;
+  return s.str();
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return kNaN;
+  const size_t k = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + k, v.end());
+  return v[k];
+}
+
+// 1.4826 x median absolute deviation: sigma of the Gaussian core of `v`.
+double RobustSigma(const std::vector<double>& v) {
+  const double m = Median(v);
+  std::vector<double> d;
+  for (double x : v) d.push_back(std::abs(x - m));
+  return 1.4826 * Median(d);
+}
+
+cv::Mat Gray(const cv::Mat& rgb) {
+  cv::Mat g;
+  cv::transform(rgb, g, cv::Matx13f(1.f / 3, 1.f / 3, 1.f / 3));
+  return g;
+}
+
+bool InsideWithMargin(const cv::Point2d& p, const cv::Size& s, double margin) {
+  return p.x >= margin && p.y >= margin && p.x <= s.width - 1 - margin && p.y <= s.height - 1 - margin;
+}
+
+// The affine map x -> c + A (x - c) of a lens with magnifications m_a, m_p along axis phi.
+cv::Matx23d LensAffine(double m_a, double m_p, double axis_rad, const cv::Point2d& c) {
+  const double ux = std::cos(axis_rad), uy = -std::sin(axis_rad);
+  const cv::Matx22d a(m_a * ux * ux + m_p * uy * uy, (m_a - m_p) * ux * uy, (m_a - m_p) * ux * uy,
+                      m_a * uy * uy + m_p * ux * ux);
+  const cv::Vec2d o = cv::Vec2d(c.x, c.y) - a * cv::Vec2d(c.x, c.y);
+  return {a(0, 0), a(0, 1), o[0], a(1, 0), a(1, 1), o[1]};
+}
+
+// ECC (Evangelidis & Psarakis) affine alignment of reduced, smoothed images,
+// started from `init`; returns `init` when ECC fails.
+cv::Matx23d EccAlign(const cv::Mat& ref_gray, const cv::Mat& cap_gray, const cv::Matx23d& init) {
+  const double s = std::min(1.0, 480.0 / std::max(ref_gray.cols, ref_gray.rows));
+  cv::Mat r, c;
+  cv::resize(ref_gray, r, {}, s, s, cv::INTER_AREA);
+  cv::resize(cap_gray, c, {}, s, s, cv::INTER_AREA);
+  // Reduced pixel coordinates: x_s = s x + o, o = (s - 1) / 2.
+  const double o = (s - 1) / 2;
+  const cv::Matx33d to_small(s, 0, o, 0, s, o, 0, 0, 1), to_full = to_small.inv();
+  const cv::Matx33d init3(init(0, 0), init(0, 1), init(0, 2), init(1, 0), init(1, 1), init(1, 2), 0, 0, 1);
+  const cv::Matx33d w_small = to_small * init3 * to_full;
+  cv::Mat warp = (cv::Mat_<float>(2, 3) << w_small(0, 0), w_small(0, 1), w_small(0, 2), w_small(1, 0),
+                  w_small(1, 1), w_small(1, 2));
+  try {
+    cv::findTransformECC(r, c, warp, cv::MOTION_AFFINE,
+                         cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 200, 1e-6), cv::noArray(),
+                         5);
+  } catch (const cv::Exception&) {
+    return init;
+  }
+  const cv::Matx33d w3(warp.at<float>(0, 0), warp.at<float>(0, 1), warp.at<float>(0, 2), warp.at<float>(1, 0),
+                       warp.at<float>(1, 1), warp.at<float>(1, 2), 0, 0, 1);
+  const cv::Matx33d full = to_full * w3 * to_small;
+  return {full(0, 0), full(0, 1), full(0, 2), full(1, 0), full(1, 1), full(1, 2)};
+}
+
+struct Found {
+  int ref = -1;  // index into the reference fiducials
+  Centroid cap;
+};
+
+// Looks for every reference fiducial near its place under `w` in the capture.
+std::vector<Found> FindInCapture(const cv::Mat& cap_gray, const std::vector<cv::Point2d>& ref_pts,
+                                 const cv::Matx23d& w, double window, double search, int* expected) {
+  std::vector<Found> out;
+  int n_expected = 0;
+  for (size_t i = 0; i < ref_pts.size(); ++i) {
+    const cv::Point2d p = Apply(w, ref_pts[i]);
+    if (!InsideWithMargin(p, cap_gray.size(), window + kRingReachPx + 1)) continue;
+    ++n_expected;
+    const Centroid c = RefineCentroid(cap_gray, p.x, p.y, window, search);
+    if (c.ok) out.push_back({static_cast<int>(i), c});
+  }
+  if (expected) *expected = n_expected;
+  return out;
+}
+
+// Singular values of the 2x2 part of an affine map (largest first).
+std::array<double, 2> SingularValues(const cv::Matx23d& a) {
+  cv::Mat m = (cv::Mat_<double>(2, 2) << a(0, 0), a(0, 1), a(1, 0), a(1, 1)), w;
+  cv::SVD::compute(m, w, cv::SVD::NO_UV);
+  return {w.at<double>(0), w.at<double>(1)};
+}
+
+struct DotPair {
+  std::array<cv::Point2d, 3> ref, cap;  // per channel
+};
+
+// Step 2's problem: pose, axis offset and per-channel magnifications.
+struct MagnificationFit {
+  double pose[3] = {0, 0, 0};
+  double axis_offset = 0;
+  double m[3][2];
+  bool converged = false;
+  std::vector<double> residuals;  // rx, ry per pair and channel
+};
+
+void SolveMagnification(const std::vector<DotPair>& pairs, const cv::Point2d& c, double axis_rad,
+                        double axis_prior_rad, double sigma_px, bool robust, MagnificationFit& fit,
+                        ceres::Problem* keep = nullptr) {
+  ceres::Problem local;
+  ceres::Problem& problem = keep ? *keep : local;
+  for (const DotPair& p : pairs)
+    for (int ch = 0; ch < 3; ++ch) {
+      ceres::LossFunction* loss = robust ? static_cast<ceres::LossFunction*>(new ceres::HuberLoss(3 * sigma_px))
+                                         : static_cast<ceres::LossFunction*>(new ceres::CauchyLoss(1.0));
+      problem.AddResidualBlock(LensMagnificationResidual::Create(p.ref[ch].x, p.ref[ch].y, p.cap[ch].x, p.cap[ch].y,
+                                                                 c.x, c.y, axis_rad),
+                               loss, fit.pose, &fit.axis_offset, fit.m[ch]);
+    }
+  // The prior in px units (dphi sigma_px / sigma_phi), so that scaling the
+  // covariance by sigma_px^2 leaves it the stated prior.
+  problem.AddResidualBlock(AxisPriorResidual::Create(axis_prior_rad / sigma_px), nullptr, &fit.axis_offset);
+  ceres::Solver::Options options;
+  options.linear_solver_type = ceres::DENSE_QR;
+  options.max_num_iterations = 200;
+  options.function_tolerance = 1e-12;
+  options.parameter_tolerance = 1e-12;
+  ceres::Solver::Summary summary;
+  ceres::Solve(options, &problem, &summary);
+  fit.converged = summary.termination_type == ceres::CONVERGENCE;
+  fit.residuals.clear();
+  for (const DotPair& p : pairs)
+    for (int ch = 0; ch < 3; ++ch) {
+      LensMagnificationResidual r(p.ref[ch].x, p.ref[ch].y, p.cap[ch].x, p.cap[ch].y, c.x, c.y, axis_rad);
+      double res[2];
+      r(fit.pose, &fit.axis_offset, fit.m[ch], res);
+      fit.residuals.push_back(res[0]);
+      fit.residuals.push_back(res[1]);
+    }
+}
+
+// Standard deviations of the blocks' entries from ceres::Covariance, times `scale`.
+bool BlockStd(ceres::Problem& problem, const std::vector<std::pair<double*, int>>& blocks, double scale,
+              std::vector<std::vector<double>>& out) {
+  ceres::Covariance::Options options;
+  options.algorithm_type = ceres::DENSE_SVD;
+  ceres::Covariance cov(options);
+  std::vector<std::pair<const double*, const double*>> pairs;
+  for (const auto& b : blocks) pairs.emplace_back(b.first, b.first);
+  out.assign(blocks.size(), {});
+  if (!cov.Compute(pairs, &problem)) return false;
+  for (size_t i = 0; i < blocks.size(); ++i) {
+    const int n = blocks[i].second;
+    std::vector<double> c(n * n);
+    cov.GetCovarianceBlock(blocks[i].first, blocks[i].first, c.data());
+    for (int k = 0; k < n; ++k) out[i].push_back(scale * std::sqrt(std::max(0.0, c[k * n + k])));
+  }
+  return true;
+}
+
+ceres::Solver::Options SmallProblemOptions() {
+  ceres::Solver::Options o;
+  o.linear_solver_type = ceres::DENSE_QR;
+  o.max_num_iterations = 200;
+  o.function_tolerance = 1e-14;
+  o.parameter_tolerance = 1e-14;
+  o.gradient_tolerance = 1e-16;
+  return o;
+}
+
+}  // namespace
+
+TrialLens ParseTrialLens(const std::string& text) {
+  std::string t = text;
+  for (char& c : t)
+    if (c == 'x' || c == 'X' || c == '@' || c == ',') c = ' ';
+  std::istringstream in(t);
+  std::vector<double> v;
+  std::string tok;
+  const std::string what = "cannot parse trial lens '" + text + "': expected \"S C AXIS\" in diopters and degrees";
+  while (in >> tok) {
+    try {
+      size_t used = 0;
+      v.push_back(std::stod(tok, &used));
+      Require(used == tok.size() && std::isfinite(v.back()), what);
+    } catch (const std::logic_error&) {
+      throw Error(what);
+    }
+  }
+  Require(v.size() == 1 || v.size() == 3, what);
+  TrialLens lens{v[0], v.size() == 3 ? v[1] : 0.0, v.size() == 3 ? v[2] : 0.0};
+  Require(lens.axis_deg >= 0 && lens.axis_deg <= 180,
+          "trial lens axis must be in [0, 180] degrees, got " + Fmt(lens.axis_deg));
+  return lens;
+}
+
+ChartLayout ParseChartLayout(const nlohmann::json& j) {
+  ChartLayout l;
+  try {
+    l.width = j.at("width").get<int>();
+    l.height = j.at("height").get<int>();
+    l.distance_m = j.value("distance_m", 0.0);
+    l.focal_px = j.value("focal_px", 0.0);
+    for (const auto& f : j.at("fiducials"))
+      l.fiducials.push_back({f.at("x").get<double>(), f.at("y").get<double>(), f.at("radius_px").get<double>()});
+    if (j.contains("white_patches"))
+      for (const auto& p : j.at("white_patches"))
+        l.white_patches.emplace_back(p.at("x").get<double>(), p.at("y").get<double>(), p.at("w").get<double>(),
+                                     p.at("h").get<double>());
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(std::string("chart layout: ") + e.what());
+  }
+  Require(l.width > 0 && l.height > 0, "chart layout: width and height must be positive");
+  for (const Fiducial& f : l.fiducials)
+    Require(std::isfinite(f.x) && std::isfinite(f.y) && f.radius_px > 0, "chart layout: a fiducial has a bad position or radius");
+  return l;
+}
+
+ChartLayout ReadChartLayout(const std::string& path) {
+  std::ifstream in(path);
+  Require(in.good(), "cannot read chart layout '" + path + "'");
+  try {
+    return ParseChartLayout(nlohmann::json::parse(in));
+  } catch (const nlohmann::json::exception& e) {
+    throw Error("chart layout '" + path + "' is not JSON: " + e.what());
+  }
+}
+
+LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& capture, const TrialLens& lens,
+                                 const CalibrationOptions& opt) {
+  Require(!reference.empty() && reference.type() == CV_32FC3, "calibration: the reference must be a linear RGB float image");
+  Require(!capture.empty() && capture.type() == CV_32FC3, "calibration: the capture must be a linear RGB float image");
+  Require(reference.size() == capture.size(),
+          "calibration: the reference is " + std::to_string(reference.cols) + "x" + std::to_string(reference.rows) +
+              " but the capture is " + std::to_string(capture.cols) + "x" + std::to_string(capture.rows) +
+              "; both must come from the same camera");
+  Require(std::isfinite(lens.sphere_D) && std::isfinite(lens.cylinder_D) && lens.axis_deg >= 0 && lens.axis_deg <= 180,
+          "calibration: the trial lens needs finite powers and an axis in [0, 180] degrees");
+  LensCalibration out;
+  out.lens = lens;
+  out.center_px = opt.center_px.value_or(cv::Point2d((capture.cols - 1) / 2.0, (capture.rows - 1) / 2.0));
+  Require(InsideWithMargin(out.center_px, capture.size(), 0), "calibration: the optical centre must lie in the image");
+  const cv::Point2d c = out.center_px;
+  const double axis_rad = lens.axis_deg * kDeg;
+  const std::array<double, 2> power = {lens.PowerAlongAxis(), lens.PowerAcrossAxis()};
+  const cv::Mat ref_gray = Gray(reference), cap_gray = Gray(capture);
+  std::vector<cv::Mat> ref_ch, cap_ch;
+  cv::split(reference, ref_ch);
+  cv::split(capture, cap_ch);
+
+  // 1a. Reference fiducials: the layout's, refined in the reference, or detected.
+  std::vector<cv::Point2d> ref_pts;
+  std::vector<double> radii;
+  cv::Matx23d layout_to_ref(1, 0, 0, 0, 1, 0);
+  if (opt.layout) {
+    const ChartLayout& l = *opt.layout;
+    Require(!l.fiducials.empty(), "calibration: the chart layout lists no fiducials");
+    const double s = reference.cols / static_cast<double>(l.width);
+    Require(std::abs(reference.rows - s * l.height) < 0.01 * reference.rows + 1,
+            "calibration: the layout's chart (" + std::to_string(l.width) + "x" + std::to_string(l.height) +
+                ") does not have the reference's aspect ratio");
+    layout_to_ref = cv::Matx23d(s, 0, (s - 1) / 2, 0, s, (s - 1) / 2);
+    std::vector<cv::Point2d> from, to;
+    for (const Fiducial& f : l.fiducials) {
+      const cv::Point2d p = Apply(layout_to_ref, {f.x, f.y});
+      const double r = f.radius_px * s;
+      const Centroid ct = RefineCentroid(ref_gray, p.x, p.y, 1.5 * r + 3, 1.5 * r + 3);
+      if (!ct.ok) continue;
+      from.emplace_back(f.x, f.y);
+      to.emplace_back(ct.x, ct.y);
+      radii.push_back(r);
+    }
+    Require(to.size() >= 3, "calibration: none of the layout's " + std::to_string(l.fiducials.size()) +
+                                " fiducials is in the reference image: is it the chart of this layout?");
+    layout_to_ref = FitAffine(from, to);
+    // Keep the dots that agree with the layout (a blob of print may not).
+    for (size_t i = 0; i < to.size(); ++i)
+      if (cv::norm(Apply(layout_to_ref, from[i]) - to[i]) < 2.0) ref_pts.push_back(to[i]);
+  } else {
+    for (const Fiducial& f : DetectFiducials(ref_gray)) {
+      ref_pts.emplace_back(f.x, f.y);
+      radii.push_back(f.radius_px);
+    }
+  }
+  Require(!ref_pts.empty(), "calibration: no fiducials (dark round dots) found in the reference image");
+  Require(static_cast<int>(ref_pts.size()) >= opt.min_matched,
+          "calibration: only " + std::to_string(ref_pts.size()) + " fiducials found in the reference image, " +
+              std::to_string(opt.min_matched) + " needed");
+  out.fiducials_reference = static_cast<int>(ref_pts.size());
+  const double r_dot = Median(radii);
+  const double spacing = MedianNearestSpacing(ref_pts);
+  // Windows: wide enough for a dot blurred by a few radii, clear of its neighbours.
+  const double search = 0.3 * spacing;
+  const double max_window = std::max(r_dot + 2, 0.5 * spacing - kRingReachPx - 2);
+  const double wide_window = std::min(max_window, std::max(2.5 * r_dot, r_dot + 12));
+
+  // 1b. Coarse alignment: ECC from the nominal lens, or the nominal lens itself.
+  const cv::Matx23d nominal = LensAffine(SpectacleMagnification(power[0], opt.vertex_guess_m),
+                                         SpectacleMagnification(power[1], opt.vertex_guess_m), axis_rad, c);
+  std::vector<Found> found;
+  int expected = 0;
+  for (const cv::Matx23d& w : {EccAlign(ref_gray, cap_gray, nominal), nominal}) {
+    int e = 0;
+    std::vector<Found> f = FindInCapture(cap_gray, ref_pts, w, wide_window, search, &e);
+    if (f.size() > found.size()) found = std::move(f), expected = e;
+  }
+  // 1c. Matching: mass consistency, an affine fit, outliers out, look again.
+  auto refine_matches = [&](std::vector<Found>& f, cv::Matx23d& affine) {
+    std::vector<double> ratio;
+    std::vector<Centroid> ref_c(ref_pts.size());
+    for (const Found& m : f) {
+      ref_c[m.ref] = RefineCentroid(ref_gray, ref_pts[m.ref].x, ref_pts[m.ref].y, wide_window);
+      if (ref_c[m.ref].ok) ratio.push_back(m.cap.mass / ref_c[m.ref].mass);
+    }
+    const double med = Median(ratio);
+    std::erase_if(f, [&](const Found& m) {
+      const double r = m.cap.mass / ref_c[m.ref].mass;
+      return !ref_c[m.ref].ok || !(r > 0.6 * med && r < 1.6 * med);  // blurred dots keep their mass
+    });
+    if (f.size() < 3) return;
+    std::vector<cv::Point2d> s, d;
+    for (const Found& m : f) s.push_back(ref_pts[m.ref]), d.emplace_back(m.cap.x, m.cap.y);
+    affine = FitAffine(s, d);
+    std::vector<double> res;
+    for (size_t i = 0; i < f.size(); ++i) res.push_back(cv::norm(Apply(affine, s[i]) - d[i]));
+    const double gate = std::max(2.0, Median(res) + 5 * RobustSigma(res));
+    std::vector<cv::Point2d> s2, d2;
+    for (size_t i = 0; i < f.size(); ++i)
+      if (res[i] <= gate) s2.push_back(s[i]), d2.push_back(d[i]);
+    if (s2.size() >= 3) affine = FitAffine(s2, d2);
+  };
+  cv::Matx23d affine = nominal;
+  Require(static_cast<int>(found.size()) >= opt.min_matched,
+          "calibration: only " + std::to_string(found.size()) + " of the reference's " +
+              std::to_string(ref_pts.size()) + " fiducials were found in the capture (" + std::to_string(opt.min_matched) +
+              " needed): no fiducials there, or not the same chart");
+  refine_matches(found, affine);
+  found = FindInCapture(cap_gray, ref_pts, affine, wide_window, std::min(search, 6.0), &expected);
+  refine_matches(found, affine);
+  Require(static_cast<int>(found.size()) >= opt.min_matched &&
+              found.size() >= opt.min_matched_fraction * expected,
+          "calibration: only " + std::to_string(found.size()) + " of the " + std::to_string(expected) +
+              " fiducials expected in the capture were found there: is it a capture of the same chart?");
+
+  // Blur of the capture from the dots' second moments: trace(cap) =
+  // trace(ref) (M_a^2 + M_p^2) / 2 + trace(PSF); a pillbox of radius b has trace b^2 / 2.
+  const std::array<double, 2> sv = SingularValues(affine);
+  std::vector<double> blur_trace, ref_trace;
+  for (const Found& m : found) {
+    const Centroid r = RefineCentroid(ref_gray, ref_pts[m.ref].x, ref_pts[m.ref].y, wide_window);
+    if (!r.ok) continue;
+    blur_trace.push_back(m.cap.variance_px2 - r.variance_px2 * (sv[0] * sv[0] + sv[1] * sv[1]) / 2);
+    ref_trace.push_back(r.variance_px2 - r_dot * r_dot / 2);
+  }
+  out.blur_px = std::sqrt(2 * std::max(0.0, Median(blur_trace)));
+  const double ref_blur_px = std::sqrt(2 * std::max(0.0, Median(ref_trace)));
+  const double ref_window = std::min(max_window, r_dot + 1.3 * ref_blur_px + 3);
+  const double cap_window = std::min(max_window, sv[0] * (r_dot + 1.3 * ref_blur_px) + 1.3 * out.blur_px + 3);
+
+  // 1d. Per-channel sub-pixel centroids of the matched dots.
+  std::vector<DotPair> pairs;
+  for (const Found& m : found) {
+    DotPair p;
+    bool ok = true;
+    for (int ch = 0; ch < 3 && ok; ++ch) {
+      const Centroid r = RefineCentroid(ref_ch[ch], ref_pts[m.ref].x, ref_pts[m.ref].y, ref_window);
+      const Centroid q = RefineCentroid(cap_ch[ch], m.cap.x, m.cap.y, cap_window);
+      ok = r.ok && q.ok;
+      p.ref[ch] = {r.x, r.y}, p.cap[ch] = {q.x, q.y};
+    }
+    if (ok) pairs.push_back(p);
+  }
+  Require(static_cast<int>(pairs.size()) >= opt.min_matched,
+          "calibration: only " + std::to_string(pairs.size()) + " fiducials could be centroided in every channel");
+
+  // 2. Magnification: start from the affine fit, Cauchy pass, then Huber at
+  //    three robust sigmas, then without the dots beyond five.
+  MagnificationFit fit;
+  {
+    const cv::Vec2d u(std::cos(axis_rad), -std::sin(axis_rad)), w(std::sin(axis_rad), std::cos(axis_rad));
+    const cv::Matx22d a(affine(0, 0), affine(0, 1), affine(1, 0), affine(1, 1));
+    const double m_a = u.dot(a * u), m_p = w.dot(a * w);
+    for (auto& m : fit.m) m[0] = m_a, m[1] = m_p;
+    const cv::Matx22d lens_a = cv::Matx22d(m_a * u[0] * u[0] + m_p * w[0] * w[0], m_a * u[0] * u[1] + m_p * w[0] * w[1],
+                                           m_a * u[0] * u[1] + m_p * w[0] * w[1], m_a * u[1] * u[1] + m_p * w[1] * w[1]);
+    const cv::Vec2d at_c = cv::Vec2d(Apply(affine, c).x - c.x, Apply(affine, c).y - c.y);
+    const cv::Vec2d t = lens_a.inv() * at_c;
+    fit.pose[0] = t[0], fit.pose[1] = t[1];
+  }
+  const double prior = opt.axis_prior_deg * kDeg;
+  SolveMagnification(pairs, c, axis_rad, prior, 0.1, false, fit);
+  double sigma = std::max(1e-3, RobustSigma(fit.residuals));
+  SolveMagnification(pairs, c, axis_rad, prior, sigma, true, fit);
+  sigma = std::max(1e-3, RobustSigma(fit.residuals));
+  {
+    std::vector<DotPair> kept;
+    for (size_t i = 0; i < pairs.size(); ++i) {
+      bool ok = true;
+      for (int k = 0; k < 6; ++k) ok = ok && std::abs(fit.residuals[6 * i + k]) <= 5 * sigma;
+      if (ok) kept.push_back(pairs[i]);
+    }
+    if (static_cast<int>(kept.size()) >= opt.min_matched) pairs = std::move(kept);
+  }
+  ceres::Problem problem;
+  SolveMagnification(pairs, c, axis_rad, prior, sigma, true, fit, &problem);
+  sigma = std::max(1e-3, RobustSigma(fit.residuals));
+  out.fiducials_matched = static_cast<int>(pairs.size());
+  double ss = 0;
+  for (double r : fit.residuals) ss += r * r;
+  out.rms_residual_px = std::sqrt(2 * ss / fit.residuals.size());  // per dot, both coordinates
+  Require(out.rms_residual_px <= opt.max_rms_px,
+          "calibration: the capture does not fit the reference (rms residual " + Fmt(out.rms_residual_px) +
+              " px over " + std::to_string(pairs.size()) + " fiducials, limit " + Fmt(opt.max_rms_px) +
+              " px): is it a capture of the same chart?");
+  std::vector<std::vector<double>> sd;
+  bool cov_ok = BlockStd(problem, {{fit.pose, 3}, {&fit.axis_offset, 1}, {fit.m[0], 2}, {fit.m[1], 2}, {fit.m[2], 2}},
+                         sigma, sd);
+  if (!cov_ok) {
+    out.warnings.push_back("the magnification covariance could not be computed (rank deficient)");
+    sd.assign(5, std::vector<double>(3, kNaN));
+  }
+  out.converged = fit.converged && cov_ok;
+  out.translation_px = {Estimate{fit.pose[0], sd[0][0]}, Estimate{fit.pose[1], sd[0][1]}};
+  out.rotation_deg = {fit.pose[2] / kDeg, sd[0][2] / kDeg};
+  out.axis_offset_deg = {fit.axis_offset / kDeg, sd[1][0] / kDeg};
+  for (int ch = 0; ch < 3; ++ch)
+    for (int k = 0; k < 2; ++k) {
+      const double floor = (opt.jpeg_systematics && ch != 1) ? opt.jpeg_chroma_magnification_sigma : 0.0;
+      out.magnification[ch][k] = {fit.m[ch][k], std::hypot(sd[2 + ch][k], floor)};
+    }
+
+  // 3. Vertex distance and dispersion from the observable meridians.
+  const char* meridian_name[2] = {"along the axis", "across the axis"};
+  for (int k = 0; k < 2; ++k) {
+    out.meridian_observable[k] = std::abs(power[k]) >= opt.min_power_D;
+    const Estimate& g = out.magnification[1][k];
+    if (!out.meridian_observable[k]) {
+      out.warnings.push_back(std::string("the lens has power ") + Fmt(power[k]) + " D " + meridian_name[k] +
+                             ": that meridian says nothing about the vertex distance or the dispersion");
+      if (std::abs(g.value - 1) > 5 * g.std + 1e-3)
+        out.warnings.push_back(std::string("magnification ") + Fmt(g.value, 6) + " " + meridian_name[k] +
+                               " where the nominal lens is plano: is the nominal lens right?");
+    }
+  }
+  double vertex = opt.vertex_guess_m;
+  double index[3] = {kPaperIndex[0], kMuY, kPaperIndex[2]};
+  if (out.meridian_observable[0] || out.meridian_observable[1]) {
+    ceres::Problem vp;
+    int n = 0;
+    for (int ch = 0; ch < 3; ++ch)
+      for (int k = 0; k < 2; ++k)
+        if (out.meridian_observable[k]) {
+          const Estimate& m = out.magnification[ch][k];
+          vp.AddResidualBlock(VertexMagnificationResidual::Create(m.value, std::max(m.std, 1e-9), power[k], kMuY),
+                              nullptr, &vertex, &index[ch]);
+          ++n;
+        }
+    vp.SetParameterBlockConstant(&index[1]);  // green is the reference wavelength
+    ceres::Solver::Summary summary;
+    ceres::Solve(SmallProblemOptions(), &vp, &summary);
+    const double chi2 = n > 3 ? 2 * summary.final_cost / (n - 3) : 1.0;
+    std::vector<std::vector<double>> vsd;
+    const bool vcov = BlockStd(vp, {{&vertex, 1}, {&index[0], 1}, {&index[2], 1}}, std::sqrt(std::max(1.0, chi2)), vsd);
+    if (!vcov) vsd.assign(3, {kNaN});
+    out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && vcov;
+    out.vertex_distance_m = {vertex, vsd[0][0], true};
+    out.refractive_index = {Estimate{index[0], vsd[1][0]}, Estimate{kMuY, 0}, Estimate{index[2], vsd[2][0]}};
+    if (chi2 > 4)
+      out.warnings.push_back("the channels' magnifications disagree with one lens of one vertex distance (reduced chi2 " +
+                             Fmt(chi2) + "); standard errors inflated to match");
+    if (!(vertex > 0 && vertex < 0.3))
+      out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) + " mm is implausible: check the nominal lens");
+    for (int ch = 0; ch < 3; ++ch)
+      for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = power[k] * (index[ch] - 1) / (kMuY - 1);
+  } else {
+    out.vertex_distance_m = {kNaN, kNaN, false};
+    for (auto& e : out.refractive_index) e = {kNaN, kNaN, false};
+    for (auto& p : out.channel_power_D) p = {kNaN, kNaN};
+    out.warnings.push_back("the vertex distance and the dispersion are not observable: the lens has no power");
+  }
+
+  // 4. Gain from white cells kept clear of ink by more than the blur.
+  {
+    const int margin = static_cast<int>(std::ceil(1.5 * out.blur_px / std::max(0.5, sv[1]) + ref_blur_px + 3));
+    constexpr int kCell = 16;  // px: cells of up to 16 x 16 reference pixels
+    std::vector<cv::Rect> cell_rects;
+    cv::Mat white_mask(reference.size(), CV_8UC1, cv::Scalar(0));
+    if (opt.layout && !opt.layout->white_patches.empty()) {
+      for (const cv::Rect2d& r : opt.layout->white_patches) {
+        const cv::Point2d a = Apply(layout_to_ref, r.tl()), b = Apply(layout_to_ref, r.br());
+        cv::Rect box(cv::Point(static_cast<int>(std::ceil(std::min(a.x, b.x))) + margin,
+                               static_cast<int>(std::ceil(std::min(a.y, b.y))) + margin),
+                     cv::Point(static_cast<int>(std::floor(std::max(a.x, b.x))) - margin,
+                               static_cast<int>(std::floor(std::max(a.y, b.y))) - margin));
+        box &= cv::Rect(0, 0, reference.cols, reference.rows);
+        if (box.width < 2 || box.height < 2) continue;
+        // The patch's inner box, split evenly into cells of at most kCell px.
+        const int nx = (box.width + kCell - 1) / kCell, ny = (box.height + kCell - 1) / kCell;
+        for (int iy = 0; iy < ny; ++iy)
+          for (int ix = 0; ix < nx; ++ix)
+            cell_rects.emplace_back(cv::Point(box.x + ix * box.width / nx, box.y + iy * box.height / ny),
+                                    cv::Point(box.x + (ix + 1) * box.width / nx, box.y + (iy + 1) * box.height / ny));
+      }
+    } else {
+      // Bare paper: within 15 % of the local white, on paper (not a darker frame).
+      const int k = 2 * static_cast<int>(std::ceil(3 * r_dot)) + 1;
+      cv::Mat local_white;
+      cv::dilate(ref_gray, local_white, cv::getStructuringElement(cv::MORPH_RECT, {k, k}));
+      std::vector<double> whites;
+      for (int y = 0; y < local_white.rows; y += 9)
+        for (int x = 0; x < local_white.cols; x += 9) whites.push_back(local_white.at<float>(y, x));
+      std::sort(whites.begin(), whites.end());
+      const double paper = whites[static_cast<size_t>(0.99 * (whites.size() - 1))];
+      for (int y = 0; y < ref_gray.rows; ++y)
+        for (int x = 0; x < ref_gray.cols; ++x)
+          if (ref_gray.at<float>(y, x) > 0.85 * local_white.at<float>(y, x) && local_white.at<float>(y, x) > 0.6 * paper)
+            white_mask.at<uint8_t>(y, x) = 255;
+      cv::erode(white_mask, white_mask,
+                cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * margin + 1, 2 * margin + 1}));
+      // Cells of kCell x kCell px wholly on clear paper.
+      for (int y0 = 0; y0 + kCell <= reference.rows; y0 += kCell)
+        for (int x0 = 0; x0 + kCell <= reference.cols; x0 += kCell)
+          if (cv::countNonZero(white_mask(cv::Rect(x0, y0, kCell, kCell))) == kCell * kCell)
+            cell_rects.emplace_back(x0, y0, kCell, kCell);
+    }
+    // Each cell's means in the reference and, where the fitted model maps it, in the capture.
+    std::array<std::vector<std::pair<double, double>>, 3> cells;  // (reference mean, capture mean)
+    for (const cv::Rect& cell : cell_rects) {
+      {
+        const int x0 = cell.x, y0 = cell.y;
+        std::array<double, 3> ref_sum{}, cap_sum{};
+        bool inside = true;
+        for (int ch = 0; ch < 3 && inside; ++ch) {
+          LensMagnificationResidual model(0, 0, 0, 0, c.x, c.y, axis_rad);
+          for (int y = y0; y < y0 + cell.height && inside; ++y)
+            for (int x = x0; x < x0 + cell.width; ++x) {
+              model.ref_x = x, model.ref_y = y;
+              double p[2];
+              model(fit.pose, &fit.axis_offset, fit.m[ch], p);  // residual with cap = 0: the mapped point
+              if (!InsideWithMargin({p[0], p[1]}, capture.size(), 1)) {
+                inside = false;
+                break;
+              }
+              const int ix = static_cast<int>(std::floor(p[0])), iy = static_cast<int>(std::floor(p[1]));
+              const double fx = p[0] - ix, fy = p[1] - iy;
+              const cv::Mat& im = cap_ch[ch];
+              cap_sum[ch] += (1 - fy) * ((1 - fx) * im.at<float>(iy, ix) + fx * im.at<float>(iy, ix + 1)) +
+                             fy * ((1 - fx) * im.at<float>(iy + 1, ix) + fx * im.at<float>(iy + 1, ix + 1));
+              ref_sum[ch] += ref_ch[ch].at<float>(y, x);
+            }
+        }
+        if (!inside) continue;
+        for (int ch = 0; ch < 3; ++ch) cells[ch].emplace_back(ref_sum[ch] / cell.area(), cap_sum[ch] / cell.area());
+      }
+    }
+    out.white_cells = static_cast<int>(cells[0].size());
+    constexpr int kMinCells = 5;
+    if (out.white_cells < kMinCells) {
+      for (auto& g : out.gain) g = {kNaN, kNaN, false};
+      out.warnings.push_back("no white area clear of ink found (" + std::to_string(out.white_cells) +
+                             " cells): the gain is not observable");
+    } else {
+      for (int ch = 0; ch < 3; ++ch) {
+        std::vector<double> ratio;
+        for (const auto& [r, q] : cells[ch]) ratio.push_back(q / r);
+        double gain = Median(ratio);
+        std::vector<double> res;
+        for (const auto& [r, q] : cells[ch]) res.push_back(q - gain * r);
+        const double s = std::max(1e-6, RobustSigma(res));
+        ceres::Problem gp;
+        for (const auto& [r, q] : cells[ch])
+          gp.AddResidualBlock(ChannelGainResidual::Create(r, q), new ceres::HuberLoss(3 * s), &gain);
+        ceres::Solver::Summary summary;
+        ceres::Solve(SmallProblemOptions(), &gp, &summary);
+        std::vector<std::vector<double>> gsd;
+        const bool gcov = BlockStd(gp, {{&gain, 1}}, s, gsd);
+        out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && gcov;
+        double floor = 0;
+        if (opt.jpeg_systematics) {
+          // Half an 8-bit sRGB level at each image's white level, relative, / sqrt(3).
+          double ref_white = 0;
+          for (const auto& cell : cells[ch]) ref_white += cell.first;
+          ref_white /= cells[ch].size();
+          auto half_level_rel = [](double l) {
+            const double l0 = std::max(l, 0.0031308);
+            const double ds_dl = 1.055 / 2.4 * std::pow(l0, 1 / 2.4 - 1);  // sRGB slope
+            return 0.5 / 255 / ds_dl / l0;
+          };
+          floor = gain * std::hypot(half_level_rel(ref_white), half_level_rel(gain * ref_white)) / std::sqrt(3.0);
+        }
+        out.gain[ch] = {gain, gcov ? std::hypot(gsd[0][0], floor) : kNaN};
+      }
+    }
+  }
+  if (!out.converged) out.warnings.push_back("a solve did not converge or a covariance failed: treat the values with care");
+  return out;
+}
+
+nlohmann::json ToJson(const LensCalibration& c) {
+  using nlohmann::json;
+  auto num = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
+  auto values = [&](const auto& es, double scale = 1.0) {
+    json a = json::array();
+    for (const Estimate& e : es) a.push_back(num(e.value * scale));
+    return a;
+  };
+  auto stds = [&](const auto& es, double scale = 1.0) {
+    json a = json::array();
+    for (const Estimate& e : es) a.push_back(num(e.std * scale));
+    return a;
+  };
+  json j;
+  j["lens"] = {{"sphere_D", c.lens.sphere_D}, {"cylinder_D", c.lens.cylinder_D}, {"axis_deg", c.lens.axis_deg}};
+  j["center_px"] = {c.center_px.x, c.center_px.y};
+  j["vertex_distance_mm"] = num(c.vertex_distance_m.value * 1000);
+  j["vertex_distance_std_mm"] = num(c.vertex_distance_m.std * 1000);
+  j["vertex_distance_observable"] = c.vertex_distance_m.observable;
+  j["meridian_observable"] = {c.meridian_observable[0], c.meridian_observable[1]};
+  j["magnification"] = values(c.magnification[1]);
+  j["magnification_std"] = stds(c.magnification[1]);
+  j["magnification_per_channel"] = {values(c.magnification[0]), values(c.magnification[1]), values(c.magnification[2])};
+  j["magnification_per_channel_std"] = {stds(c.magnification[0]), stds(c.magnification[1]), stds(c.magnification[2])};
+  j["axis_offset_deg"] = num(c.axis_offset_deg.value);
+  j["axis_offset_std_deg"] = num(c.axis_offset_deg.std);
+  j["rotation_deg"] = num(c.rotation_deg.value);
+  j["translation_px"] = values(c.translation_px);
+  j["gain"] = values(c.gain);
+  j["gain_std"] = stds(c.gain);
+  j["gain_observable"] = c.gain[0].observable;
+  j["refractive_index"] = values(c.refractive_index);
+  j["refractive_index_std"] = stds(c.refractive_index);
+  j["refractive_index_observable"] = c.refractive_index[0].observable;
+  j["refractive_index_reference"] = "green fixed at mu_y = 1.5085 (the paper's reference wavelength)";
+  json power = json::array();
+  for (const auto& p : c.channel_power_D) power.push_back({num(p[0]), num(p[1])});
+  j["channel_power_D"] = power;  // [channel][axis, perp], the lens' power per channel
+  j["fiducials_reference"] = c.fiducials_reference;
+  j["fiducials_matched"] = c.fiducials_matched;
+  j["white_cells"] = c.white_cells;
+  j["rms_residual_px"] = c.rms_residual_px;
+  j["blur_px"] = c.blur_px;
+  j["converged"] = c.converged;
+  j["warnings"] = c.warnings;
+  return j;
+}
+
+}  // namespace lgtsim::calibration

@@ -1,0 +1,158 @@
+// Calibration of a trial lens from two photographs of an eye chart: the
+// reference (no lens) and the capture (through the lens). It fits the three
+// corrections of the paper's appendix A that the paper takes from nominal
+// values: the lens' anisotropic magnification (hence its vertex distance v),
+// its transmission (a gain per colour channel) and its dispersion (a
+// refractive index per channel, hence a power per channel).
+//
+// The model, in the capture's pixels (x right, y down, pixel centres at
+// integers) about the optical centre c (default: the image centre):
+//   x_cap = c + A (R(theta) (x_ref - c) + t),
+//   A = M_axis u u^T + M_perp w w^T,  u = (cos phi', -sin phi'), w = (sin phi', cos phi'),
+// i.e. the chart may move (t) and turn (theta) between the two photographs
+// (nuisance), then the lens, fixed to the camera, magnifies by M_axis along
+// its axis phi' = phi + dphi and by M_perp across it (phi counter-clockwise
+// from the horizontal as displayed, as in optics-model.md; dphi, the lens'
+// mounting error, has a prior of a few degrees so that an isotropic lens,
+// which cannot tell it, still has a covariance). Each colour channel has its
+// own (M_axis, M_perp): that is the lateral colour of a dispersive lens.
+// A change of the camera-to-chart distance between the photographs would be
+// an isotropic scale indistinguishable from M; it is assumed not to happen.
+//
+// The steps (CalibrateCapture):
+//  1. fiducials: dark dots are found in the reference (or taken from the
+//     chart layout and refined there), the capture is coarsely aligned to the
+//     reference (ECC affine on reduced images, started from the nominal
+//     lens), each dot is looked for near its predicted place in the capture,
+//     and both are centroided per channel to sub-pixel accuracy (fiducials.h);
+//  2. magnification: a Ceres problem, one LensMagnificationResidual (px) per
+//     dot and channel, Huber loss at three robust sigmas, a prior on dphi;
+//  3. vertex distance and dispersion: a second Ceres problem, one
+//     VertexMagnificationResidual per channel and observable meridian,
+//     M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)) (eq. 5 with the chromatic
+//     power of appendix A), unknowns v, mu_r and mu_b. Green is the reference
+//     wavelength (mu_g = mu_y = 1.5085, the paper's values), which fixes the
+//     otherwise free scale between v and (mu - 1). A meridian with |P| below
+//     CalibrationOptions::min_power_D carries no information on v: it is left
+//     out and flagged; with no observable meridian v and the indices are not
+//     reported (NaN) and a warning says so;
+//  4. gain: a third problem, one ChannelGainResidual per white cell (a block
+//     of pixels of a white patch, or of bare paper when no layout is given,
+//     kept clear of ink by more than the capture's blur), capture = gain x
+//     reference at the place the fitted model maps it to, Huber loss.
+// Standard errors come from ceres::Covariance, scaled by the robust (MAD)
+// estimate of the residuals' sigma; step 3 propagates step 2's standard errors
+// and is inflated by its own reduced chi-square when that exceeds 1.
+//
+// Refusals (lgtsim::Error, never a converged-looking answer): images of
+// different sizes or not CV_32FC3, no fiducials in the reference, fewer than
+// min_matched fiducials (or under min_matched_fraction of those expected in
+// the frame) found in the capture, or a fit whose rms residual exceeds
+// max_rms_px (a capture of another chart).
+#pragma once
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "calibration/fiducials.h"
+
+namespace lgtsim::calibration {
+
+// The paper's refractive indices (appendix A): 700, 510, 440 nm and the reference.
+inline constexpr std::array<double, 3> kPaperIndex = {1.4998, 1.5085, 1.5152};
+inline constexpr double kMuY = 1.5085;
+
+// A trial lens as in the paper's Table 2: sphere S and cylinder C in diopters
+// in the optical sign (+ converges and magnifies; such a lens in front of a
+// camera focused at the chart makes it myopic by the same amount, so these are
+// also the Refraction it simulates), axis phi in degrees as in optics-model.md.
+// The meridian along phi has power S, the one along phi + 90 has S + C.
+struct TrialLens {
+  double sphere_D = 0, cylinder_D = 0, axis_deg = 0;
+  double PowerAlongAxis() const { return sphere_D; }
+  double PowerAcrossAxis() const { return sphere_D + cylinder_D; }
+};
+
+// Parses "S C AXIS" ("S C x AXIS" and a lone "S" too); throws on anything else
+// or an axis outside [0, 180].
+TrialLens ParseTrialLens(const std::string& text);
+
+// Magnification of a thin lens of power P (D) at vertex distance v (m), eq. 5.
+inline double SpectacleMagnification(double power_D, double vertex_m) { return 1.0 / (1.0 - vertex_m * power_D); }
+
+// The chart's layout as `lgtsim chart` writes it (pixels of the chart image).
+struct ChartLayout {
+  int width = 0, height = 0;
+  double distance_m = 0, focal_px = 0;
+  std::vector<Fiducial> fiducials;
+  std::vector<cv::Rect2d> white_patches;
+};
+ChartLayout ParseChartLayout(const nlohmann::json& j);
+ChartLayout ReadChartLayout(const std::string& path);
+
+struct CalibrationOptions {
+  std::optional<cv::Point2d> center_px;     // optical centre; default the image centre
+  std::optional<ChartLayout> layout;        // fiducials and white patches of the chart
+  double vertex_guess_m = 0.054;            // only starts the coarse alignment (Table 2's setup)
+  double axis_prior_deg = 3.0;              // sigma of the lens' mounting error dphi
+  double min_power_D = 0.1;                 // |P| below this: the meridian says nothing on v
+  int min_matched = 8;                      // fewer fiducials than this: refuse (the 10-parameter model)
+  double min_matched_fraction = 0.5;        // of the reference fiducials expected in the frame
+  double max_rms_px = 1.0;                  // a worse fit is not this chart: refuse
+  // The inputs went through 8-bit JPEG (photographs, modelled captures): add
+  // the codec's systematic errors, which no amount of averaging removes and
+  // the residuals cannot show, to the standard errors. JPEG's colour
+  // conversion and 4:2:0 chroma coding shift a uniform colour by up to about
+  // half an 8-bit level per channel (gain: sigma = half a level at the white
+  // level found, linear and relative, / sqrt(3), for each image), and move the
+  // red and blue dots' centroids by a small fraction of their lateral colour
+  // (measured on modelled captures at quality 75-98: up to 1.1e-4 in the
+  // red/blue magnification relative to green, sigma taken as half that).
+  bool jpeg_systematics = true;
+  double jpeg_chroma_magnification_sigma = 5e-5;
+};
+
+// One fitted quantity with its standard error; NaN value when not observable.
+struct Estimate {
+  double value = 0, std = 0;
+  bool observable = true;
+};
+
+struct LensCalibration {
+  TrialLens lens;
+  cv::Point2d center_px;
+  // Step 2: magnifications [channel][0 = axis, 1 = perp], RGB order.
+  std::array<std::array<Estimate, 2>, 3> magnification;
+  Estimate axis_offset_deg, rotation_deg;  // dphi, theta (counter-clockwise as displayed)
+  std::array<Estimate, 2> translation_px;
+  // Step 3.
+  Estimate vertex_distance_m;
+  std::array<bool, 2> meridian_observable{};  // |P| >= min_power_D along axis, perp
+  std::array<Estimate, 3> refractive_index;   // green fixed at kMuY (std 0)
+  std::array<std::array<double, 2>, 3> channel_power_D{};  // P (mu_c - 1)/(mu_y - 1), NaN if unknown
+  // Step 4.
+  std::array<Estimate, 3> gain;
+  // Diagnostics.
+  int fiducials_reference = 0, fiducials_matched = 0, white_cells = 0;
+  double rms_residual_px = 0;  // step 2, over all dots and channels
+  double blur_px = 0;          // capture blur radius estimated from the dots' second moments
+  bool converged = false;      // every solve converged and every covariance was computed
+  std::vector<std::string> warnings;
+
+  // Green channel's magnification: the one that goes with the nominal power.
+  std::array<double, 2> Magnification() const { return {magnification[1][0].value, magnification[1][1].value}; }
+};
+
+// Fits the lens from a reference and a capture (CV_32FC3 linear RGB, same
+// size). Throws lgtsim::Error as listed at the top of this header.
+LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& capture, const TrialLens& lens,
+                                 const CalibrationOptions& options = {});
+
+// The JSON that `lgtsim calibrate` writes (non-observable values are null).
+nlohmann::json ToJson(const LensCalibration& c);
+
+}  // namespace lgtsim::calibration

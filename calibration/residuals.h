@@ -1,0 +1,102 @@
+// The calibration's Ceres residuals, one functor per physical effect, in the
+// style of Ceres' examples/simple_bundle_adjuster.cc: a templated operator()
+// for automatic differentiation and a static Create(). The model they share
+// is described at the top of lens_calibration.h.
+#pragma once
+#include <ceres/ceres.h>
+
+#include <cmath>
+
+namespace lgtsim::calibration {
+
+// Lens magnification: where a reference fiducial lands in the capture.
+// Parameters: pose = (tx, ty px; theta rad, counter-clockwise as displayed),
+// axis_offset = (dphi rad), magnification = (M_axis, M_perp) of one channel.
+// Residual: predicted minus observed capture position, px.
+struct LensMagnificationResidual {
+  LensMagnificationResidual(double ref_x, double ref_y, double cap_x, double cap_y, double cx, double cy,
+                            double axis_rad)
+      : ref_x(ref_x), ref_y(ref_y), cap_x(cap_x), cap_y(cap_y), cx(cx), cy(cy), axis_rad(axis_rad) {}
+
+  template <typename T>
+  bool operator()(const T* pose, const T* axis_offset, const T* magnification, T* residual) const {
+    using std::cos, std::sin;
+    // Chart pose: turn by theta (y down, so counter-clockwise on screen is
+    // (x, y) -> (c x + s y, -s x + c y)) and shift.
+    const T c = cos(pose[2]), s = sin(pose[2]);
+    const double dx = ref_x - cx, dy = ref_y - cy;
+    const T qx = c * dx + s * dy + pose[0];
+    const T qy = -s * dx + c * dy + pose[1];
+    // Lens: M_axis along u = (cos phi, -sin phi), M_perp along w = (sin phi, cos phi).
+    const T phi = axis_offset[0] + axis_rad;
+    const T ux = cos(phi), uy = -sin(phi);
+    const T along = qx * ux + qy * uy;
+    const T across = -qx * uy + qy * ux;
+    const T px = cx + magnification[0] * along * ux - magnification[1] * across * uy;
+    const T py = cy + magnification[0] * along * uy + magnification[1] * across * ux;
+    residual[0] = px - cap_x;
+    residual[1] = py - cap_y;
+    return true;
+  }
+
+  static ceres::CostFunction* Create(double ref_x, double ref_y, double cap_x, double cap_y, double cx, double cy,
+                                     double axis_rad) {
+    return new ceres::AutoDiffCostFunction<LensMagnificationResidual, 2, 3, 1, 2>(
+        new LensMagnificationResidual(ref_x, ref_y, cap_x, cap_y, cx, cy, axis_rad));
+  }
+
+  double ref_x, ref_y, cap_x, cap_y, cx, cy, axis_rad;
+};
+
+// Prior on the lens' mounting error: dphi / sigma.
+struct AxisPriorResidual {
+  explicit AxisPriorResidual(double sigma_rad) : sigma_rad(sigma_rad) {}
+  template <typename T>
+  bool operator()(const T* axis_offset, T* residual) const {
+    residual[0] = axis_offset[0] / sigma_rad;
+    return true;
+  }
+  static ceres::CostFunction* Create(double sigma_rad) {
+    return new ceres::AutoDiffCostFunction<AxisPriorResidual, 1, 1>(new AxisPriorResidual(sigma_rad));
+  }
+  double sigma_rad;
+};
+
+// Vertex distance and dispersion (appendix A, eq. 5 with the chromatic power):
+// one channel's magnification in one meridian of nominal power P (D, at mu_y)
+// is M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)).
+// Parameters: vertex = (v, m), index = (mu_c). Residual: (M - observed) / sigma.
+struct VertexMagnificationResidual {
+  VertexMagnificationResidual(double observed, double sigma, double power_D, double mu_y)
+      : observed(observed), sigma(sigma), power_D(power_D), mu_y(mu_y) {}
+  template <typename T>
+  bool operator()(const T* vertex, const T* index, T* residual) const {
+    const T channel_power = power_D * (index[0] - 1.0) / (mu_y - 1.0);
+    const T m = 1.0 / (1.0 - vertex[0] * channel_power);
+    residual[0] = (m - observed) / sigma;
+    return true;
+  }
+  static ceres::CostFunction* Create(double observed, double sigma, double power_D, double mu_y) {
+    return new ceres::AutoDiffCostFunction<VertexMagnificationResidual, 1, 1, 1>(
+        new VertexMagnificationResidual(observed, sigma, power_D, mu_y));
+  }
+  double observed, sigma, power_D, mu_y;
+};
+
+// Lens transmission: one white cell's mean in the capture against the same
+// cell's mean in the reference, for one channel. Parameter: gain.
+// Residual: capture - gain * reference (linear units).
+struct ChannelGainResidual {
+  ChannelGainResidual(double reference, double capture) : reference(reference), capture(capture) {}
+  template <typename T>
+  bool operator()(const T* gain, T* residual) const {
+    residual[0] = capture - gain[0] * reference;
+    return true;
+  }
+  static ceres::CostFunction* Create(double reference, double capture) {
+    return new ceres::AutoDiffCostFunction<ChannelGainResidual, 1, 1>(new ChannelGainResidual(reference, capture));
+  }
+  double reference, capture;
+};
+
+}  // namespace lgtsim::calibration

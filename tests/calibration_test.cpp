@@ -1,0 +1,507 @@
+// Lens calibration (calibration/): recovery of a known trial lens from
+// modelled captures, robustness, refusals, and the `lgtsim calibrate` command.
+//
+// The captures here are made by a small generator of this test's own (the
+// library does not contain it): an eye chart of dot fiducials (radius 9 px
+// on a jittered 100 px grid, 150 dots), letter-like "E" optotypes and blank
+// white cells, 1600 x 1100 px; the capture moves and turns the chart, then
+// the lens magnifies each channel about the image centre by
+// M = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)) along phi and phi + 90, blurs it
+// by the geometric defocus pillbox of the effective power (camera pupil 4 mm,
+// f = 1400 px: a 20 mm lens across a 1600 px APS-C frame), multiplies by the
+// lens' transmission per channel, and records it like the issue's default
+// camera: white at 80 % of full scale, shot noise from a 20,000 e- full well,
+// 3 e- read noise, 8-bit sRGB, JPEG quality 90. The reference is the same
+// chart without lens through the same camera.
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <numbers>
+
+#include "calibration/lens_calibration.h"
+#include "core/error.h"
+#include "core/image.h"
+#include "test_util.h"
+
+namespace lgtsim {
+namespace {
+
+namespace fs = std::filesystem;
+using calibration::CalibrateCapture;
+using calibration::CalibrationOptions;
+using calibration::LensCalibration;
+using calibration::TrialLens;
+
+constexpr double kDeg = std::numbers::pi / 180.0;
+
+// ---- The test's chart and capture generator ------------------------------------------
+
+struct Chart {
+  cv::Mat reflectance;  // CV_32FC1: paper 1, ink 0.04
+  nlohmann::json layout;
+};
+
+Chart DrawChart(uint64_t seed, bool with_dots = true, cv::Size size = {1600, 1100}) {
+  constexpr int kShift = 4, kSub = 1 << kShift;  // cv drawing at 1/16 px
+  constexpr int kSpacing = 100, kRadius = 9;
+  constexpr double kJitter = 10;
+  cv::Mat img(size, CV_8UC1, cv::Scalar(255));
+  const cv::Scalar ink(10);  // reflectance 0.04 (stored linearly, not sRGB)
+  cv::RNG rng(seed);
+  nlohmann::json layout = {{"width", size.width}, {"height", size.height}, {"distance_m", 7.0}, {"focal_px", 1400.0}};
+  layout["fiducials"] = nlohmann::json::array();
+  layout["white_patches"] = nlohmann::json::array();
+  layout["optotypes"] = nlohmann::json::array();
+  for (int y = kSpacing; y <= size.height - kSpacing; y += kSpacing)
+    for (int x = kSpacing; x <= size.width - kSpacing; x += kSpacing) {
+      const double fx = x + rng.uniform(-kJitter, kJitter), fy = y + rng.uniform(-kJitter, kJitter);
+      if (with_dots) {
+        cv::circle(img, cv::Point(cvRound(fx * kSub), cvRound(fy * kSub)), kRadius * kSub, ink, cv::FILLED,
+                   cv::LINE_AA, kShift);
+        layout["fiducials"].push_back({{"x", std::round(fx * kSub) / kSub}, {"y", std::round(fy * kSub) / kSub},
+                                       {"radius_px", kRadius}});
+      }
+    }
+  // Cells between the dots: an "E" optotype (30 px, strokes 6 px) in some, blank
+  // white patches in others; both stay > 35 px from any dot centre.
+  int cell = 0;
+  for (int y = kSpacing + kSpacing / 2; y < size.height - kSpacing; y += kSpacing)
+    for (int x = kSpacing + kSpacing / 2; x < size.width - kSpacing; x += kSpacing, ++cell) {
+      if (cell % 3 == 2) {
+        layout["white_patches"].push_back({{"x", x - 20}, {"y", y - 20}, {"w", 40}, {"h", 40}});
+        continue;
+      }
+      const int turn = rng.uniform(0, 4);
+      cv::Mat e(30, 30, CV_8UC1, cv::Scalar(255));
+      e(cv::Rect(0, 0, 6, 30)).setTo(ink);
+      for (int k = 0; k < 3; ++k) e(cv::Rect(0, 12 * k, 30, 6)).setTo(ink);
+      for (int k = 0; k < turn; ++k) cv::rotate(e, e, cv::ROTATE_90_CLOCKWISE);
+      e.copyTo(img(cv::Rect(x - 15, y - 15, 30, 30)));
+      layout["optotypes"].push_back({{"x", x - 15}, {"y", y - 15}, {"w", 30}, {"h", 30}});
+    }
+  cv::Mat f;
+  img.convertTo(f, CV_32F, 1.0 / 255);
+  return {f, layout};
+}
+
+struct CaptureSpec {
+  TrialLens lens;
+  double vertex_m = 0.054;                                // Table 2's setup
+  std::array<double, 3> gain = {0.925, 0.918, 0.905};     // lens transmission per channel
+  std::array<double, 3> mu = calibration::kPaperIndex;    // the paper's indices
+  cv::Point2d shift{0, 0};                                // chart moved between the photos, px
+  double rotation_deg = 0;                                // and turned
+  double chart_scale = 1;                                 // < 1: the chart fills part of the frame
+  cv::Point2d chart_offset{0, 0};                         // its top-left corner in the frame
+  int jpeg_quality = 90;                                  // 0: no JPEG
+  uint64_t seed = 7;
+};
+
+struct Modelled {
+  cv::Mat reference, capture;
+};
+
+// Elliptical pillbox with diameters (d_axis, d_perp) px, axis phi (display convention).
+cv::Mat DefocusKernel(double d_axis, double d_perp, double axis_rad) {
+  const double a = std::max(0.35, d_axis / 2), b = std::max(0.35, d_perp / 2);
+  const int half = static_cast<int>(std::ceil(std::max(a, b))) + 1;
+  cv::Mat k(2 * half + 1, 2 * half + 1, CV_32F, cv::Scalar(0));
+  const double ux = std::cos(axis_rad), uy = -std::sin(axis_rad);
+  constexpr int kS = 8;  // sub-samples per pixel side
+  for (int y = -half; y <= half; ++y)
+    for (int x = -half; x <= half; ++x) {
+      int in = 0;
+      for (int sy = 0; sy < kS; ++sy)
+        for (int sx = 0; sx < kS; ++sx) {
+          const double dx = x + (sx + 0.5) / kS - 0.5, dy = y + (sy + 0.5) / kS - 0.5;
+          const double along = dx * ux + dy * uy, across = -dx * uy + dy * ux;
+          in += (along * along) / (a * a) + (across * across) / (b * b) <= 1;
+        }
+      k.at<float>(y + half, x + half) = static_cast<float>(in);
+    }
+  return k / cv::sum(k)[0];
+}
+
+// Camera: exposure (white at 80 % of full scale), shot + read noise, 8-bit sRGB, JPEG; back to linear.
+cv::Mat Record(const cv::Mat& linear_rgb, int jpeg_quality, cv::RNG& rng) {
+  constexpr double kFullWell = 20000, kReadNoise = 3;
+  cv::Mat noise(linear_rgb.size(), CV_32FC3);
+  rng.fill(noise, cv::RNG::NORMAL, 0, 1);
+  cv::Mat bgr8(linear_rgb.size(), CV_8UC3);
+  for (int y = 0; y < linear_rgb.rows; ++y)
+    for (int x = 0; x < linear_rgb.cols; ++x) {
+      const cv::Vec3f v = linear_rgb.at<cv::Vec3f>(y, x), n = noise.at<cv::Vec3f>(y, x);
+      for (int c = 0; c < 3; ++c) {
+        const double e = 0.8 * std::max(0.f, v[c]) * kFullWell;
+        const double s = std::clamp((e + std::sqrt(e + kReadNoise * kReadNoise) * n[c]) / kFullWell, 0.0, 1.0);
+        bgr8.at<cv::Vec3b>(y, x)[2 - c] = cv::saturate_cast<uint8_t>(std::lround(255 * LinearToSrgb(float(s))));
+      }
+    }
+  if (jpeg_quality > 0) {
+    std::vector<uint8_t> buf;
+    cv::imencode(".jpg", bgr8, buf, {cv::IMWRITE_JPEG_QUALITY, jpeg_quality});
+    bgr8 = cv::imdecode(buf, cv::IMREAD_COLOR);
+  }
+  cv::Mat rgb, f;
+  cv::cvtColor(bgr8, rgb, cv::COLOR_BGR2RGB);
+  rgb.convertTo(f, CV_32F, 1.0 / 255);
+  return SrgbToLinear(f);
+}
+
+Modelled Model(const Chart& chart, const CaptureSpec& s) {
+  constexpr double kFocalPx = 1400, kPupilM = 0.004, kCameraSigmaPx = 0.7;
+  // The scene in the frame: the chart, possibly smaller, on a grey wall.
+  cv::Mat frame;
+  if (s.chart_scale == 1) {
+    frame = chart.reflectance.clone();
+  } else {
+    frame = cv::Mat(chart.reflectance.size(), CV_32FC1, cv::Scalar(0.35));
+    cv::Mat small;
+    cv::resize(chart.reflectance, small, {}, s.chart_scale, s.chart_scale, cv::INTER_AREA);
+    small.copyTo(frame(cv::Rect(cv::Point(cvRound(s.chart_offset.x), cvRound(s.chart_offset.y)), small.size())));
+  }
+  const cv::Point2d c((frame.cols - 1) / 2.0, (frame.rows - 1) / 2.0);
+  cv::RNG rng(s.seed);
+  Modelled m;
+  {
+    cv::Mat ref;
+    cv::GaussianBlur(frame, ref, {0, 0}, kCameraSigmaPx);
+    cv::Mat rgb;
+    cv::merge(std::vector<cv::Mat>{ref, ref, ref}, rgb);
+    m.reference = Record(rgb, s.jpeg_quality, rng);
+  }
+  // Chart pose, then the lens per channel (x_cap = c + A_c (R (x - c) + t)).
+  const double th = s.rotation_deg * kDeg, ct = std::cos(th), st = std::sin(th);
+  const cv::Matx22d rot(ct, st, -st, ct);
+  const double phi = s.lens.axis_deg * kDeg, ux = std::cos(phi), uy = -std::sin(phi);
+  const std::array<double, 2> power = {s.lens.PowerAlongAxis(), s.lens.PowerAcrossAxis()};
+  std::vector<cv::Mat> channels(3);
+  for (int ch = 0; ch < 3; ++ch) {
+    const double k = (s.mu[ch] - 1) / (calibration::kMuY - 1);
+    const double ma = calibration::SpectacleMagnification(power[0] * k, s.vertex_m);
+    const double mp = calibration::SpectacleMagnification(power[1] * k, s.vertex_m);
+    const cv::Matx22d a(ma * ux * ux + mp * uy * uy, (ma - mp) * ux * uy, (ma - mp) * ux * uy, ma * uy * uy + mp * ux * ux);
+    const cv::Matx22d l = a * rot;
+    const cv::Vec2d o = cv::Vec2d(c.x, c.y) + a * cv::Vec2d(s.shift.x, s.shift.y) - l * cv::Vec2d(c.x, c.y);
+    const cv::Mat warp = (cv::Mat_<double>(2, 3) << l(0, 0), l(0, 1), o[0], l(1, 0), l(1, 1), o[1]);
+    cv::Mat w;
+    cv::warpAffine(frame, w, warp, frame.size(), cv::INTER_CUBIC, cv::BORDER_REPLICATE);
+    // Defocus of the effective power S M (appendix A), diameter f_px A |P|.
+    const cv::Mat kernel = DefocusKernel(kFocalPx * kPupilM * std::abs(power[0] * k * ma),
+                                         kFocalPx * kPupilM * std::abs(power[1] * k * mp), phi);
+    cv::filter2D(w, w, -1, kernel, {-1, -1}, 0, cv::BORDER_REPLICATE);
+    cv::GaussianBlur(w, w, {0, 0}, kCameraSigmaPx);
+    channels[ch] = w * s.gain[ch];
+  }
+  cv::Mat rgb;
+  cv::merge(channels, rgb);
+  m.capture = Record(rgb, s.jpeg_quality, rng);
+  return m;
+}
+
+const Chart& TheChart() {
+  static const Chart chart = DrawChart(1);
+  return chart;
+}
+
+// ---- Checks --------------------------------------------------------------------------
+
+// The acceptance figures of issue 6.
+constexpr double kVertexTolM = 1e-3;     // v within 1 mm where observable
+constexpr double kGainTolRel = 0.005;    // gain within 0.5 %
+constexpr double kIndexTol = 0.001;      // per-channel refractive index within 0.001 ...
+constexpr double kPowerTolD = 0.01;      // ... or the per-channel power within 0.01 D
+constexpr double kSigmas = 3.0;          // truth within about 3 standard errors
+
+void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::string& what) {
+  SCOPED_TRACE(what);
+  EXPECT_TRUE(r.converged);
+  EXPECT_LT(r.rms_residual_px, 0.5);  // sub-pixel centroids: far below the 1 px refusal limit
+  const std::array<double, 2> power = {s.lens.PowerAlongAxis(), s.lens.PowerAcrossAxis()};
+  const bool observable = std::abs(power[0]) >= 0.1 || std::abs(power[1]) >= 0.1;
+  ASSERT_EQ(r.vertex_distance_m.observable, observable);
+  if (observable) {
+    const double err = r.vertex_distance_m.value - s.vertex_m;
+    EXPECT_LT(std::abs(err), kVertexTolM);
+    EXPECT_LT(std::abs(err), kSigmas * r.vertex_distance_m.std) << "std " << r.vertex_distance_m.std;
+    const double strongest = std::max(std::abs(power[0]), std::abs(power[1]));
+    for (int ch : {0, 2}) {
+      const double ierr = r.refractive_index[ch].value - s.mu[ch];
+      // The index is as good as the power it changes: through JPEG's chroma
+      // coding 0.001 is reached from 1 D up; below, the issue's alternative
+      // (power within 0.01 D) is what holds.
+      if (strongest >= 1.0) EXPECT_LT(std::abs(ierr), kIndexTol) << "channel " << ch;
+      for (int k = 0; k < 2; ++k) {
+        const double perr = r.channel_power_D[ch][k] - power[k] * (s.mu[ch] - 1) / (calibration::kMuY - 1);
+        EXPECT_LT(std::abs(perr), kPowerTolD) << "channel " << ch << " meridian " << k;
+      }
+      EXPECT_LT(std::abs(ierr), kSigmas * r.refractive_index[ch].std) << "channel " << ch;
+    }
+  }
+  for (int ch = 0; ch < 3; ++ch) {
+    const double gerr = r.gain[ch].value - s.gain[ch];
+    EXPECT_LT(std::abs(gerr), kGainTolRel * s.gain[ch]) << "channel " << ch;
+    EXPECT_LT(std::abs(gerr), kSigmas * r.gain[ch].std) << "channel " << ch << " std " << r.gain[ch].std;
+  }
+  // Magnification of every channel and meridian against its truth.
+  const double phi_k[2] = {power[0], power[1]};
+  for (int ch = 0; ch < 3; ++ch)
+    for (int k = 0; k < 2; ++k) {
+      const double truth =
+          calibration::SpectacleMagnification(phi_k[k] * (s.mu[ch] - 1) / (calibration::kMuY - 1), s.vertex_m);
+      EXPECT_LT(std::abs(r.magnification[ch][k].value - truth), kSigmas * r.magnification[ch][k].std + 1e-6)
+          << "channel " << ch << " meridian " << k << " std " << r.magnification[ch][k].std;
+    }
+}
+
+void Report(const LensCalibration& r, const CaptureSpec& s, const std::string& what) {
+  double perr = 0;
+  for (int ch : {0, 2})
+    for (int k = 0; k < 2; ++k) {
+      const double p = k == 0 ? s.lens.PowerAlongAxis() : s.lens.PowerAcrossAxis();
+      if (r.vertex_distance_m.observable)
+        perr = std::max(perr, std::abs(r.channel_power_D[ch][k] - p * (s.mu[ch] - 1) / (calibration::kMuY - 1)));
+    }
+  std::printf("%-28s max channel power err %.4f D\n", what.c_str(), perr);
+  std::printf("%-28s v %7.3f mm (err %+.3f, std %.3f)  gain err %+.4f%% %+.4f%% %+.4f%%  "
+              "mu_r err %+.5f (std %.5f)  mu_b err %+.5f (std %.5f)  rms %.3f px  n %d  blur %.1f px\n",
+              what.c_str(), r.vertex_distance_m.value * 1e3, (r.vertex_distance_m.value - s.vertex_m) * 1e3,
+              r.vertex_distance_m.std * 1e3, 100 * (r.gain[0].value / s.gain[0] - 1),
+              100 * (r.gain[1].value / s.gain[1] - 1), 100 * (r.gain[2].value / s.gain[2] - 1),
+              r.refractive_index[0].value - s.mu[0], r.refractive_index[0].std, r.refractive_index[2].value - s.mu[2],
+              r.refractive_index[2].std, r.rms_residual_px, r.fiducials_matched, r.blur_px);
+}
+
+const std::array<TrialLens, 5> kTable2 = {TrialLens{0, -1, 86}, TrialLens{0, -0.5, 82}, TrialLens{-0.25, -2.25, 69},
+                                          TrialLens{1, 0, 0}, TrialLens{2.25, 0, 0}};
+
+TEST(Calibration, RecoversEachTable2Lens) {
+  for (size_t row = 0; row < kTable2.size(); ++row) {
+    CaptureSpec s;
+    s.lens = kTable2[row];
+    s.shift = {6, -4};
+    s.rotation_deg = 0.4;
+    s.seed = 100 + row;
+    const Modelled m = Model(TheChart(), s);
+    const LensCalibration r = CalibrateCapture(m.reference, m.capture, s.lens);
+    const std::string name = "row " + std::to_string(row + 1);
+    Report(r, s, name);
+    ExpectRecovers(r, s, name);
+    // Row 1 and 2 are plano along their axis: flagged, not faked.
+    EXPECT_EQ(r.meridian_observable[0], row >= 2) << name;
+    EXPECT_TRUE(r.meridian_observable[1]) << name;
+  }
+}
+
+TEST(Calibration, StandardErrorsAreStatisticalWithoutJpeg) {
+  // Without JPEG (8-bit PNG-like recording) nothing is systematic: the
+  // covariance alone must cover the truth, with the JPEG floors off.
+  CalibrationOptions o;
+  o.jpeg_systematics = false;
+  for (int row : {1, 2}) {
+    CaptureSpec s;
+    s.lens = kTable2[row];
+    s.jpeg_quality = 0;
+    s.shift = {-3, 9};
+    s.rotation_deg = -0.7;
+    s.seed = 150 + row;
+    const Modelled m = Model(TheChart(), s);
+    const LensCalibration r = CalibrateCapture(m.reference, m.capture, s.lens, o);
+    const std::string name = "row " + std::to_string(row + 1) + " no JPEG";
+    Report(r, s, name);
+    ExpectRecovers(r, s, name);
+    EXPECT_LT(r.vertex_distance_m.std, 0.05e-3) << name;  // 150 dots at 0.03 px: tens of microns
+  }
+}
+
+TEST(Calibration, RobustToShiftRotationAndJpeg) {
+  struct Case {
+    int row;
+    cv::Point2d shift;
+    double rotation_deg;
+    int jpeg;
+  };
+  for (const Case& k : {Case{2, {20, -20}, 2.0, 90}, Case{4, {-20, 15}, -2.0, 75}, Case{0, {14, 20}, 1.5, 90}}) {
+    CaptureSpec s;
+    s.lens = kTable2[k.row];
+    s.shift = k.shift;
+    s.rotation_deg = k.rotation_deg;
+    s.jpeg_quality = k.jpeg;
+    s.seed = 200 + k.row;
+    const Modelled m = Model(TheChart(), s);
+    const LensCalibration r = CalibrateCapture(m.reference, m.capture, s.lens);
+    const std::string name = "row " + std::to_string(k.row + 1) + " moved+turned";
+    Report(r, s, name);
+    ExpectRecovers(r, s, name);
+    EXPECT_NEAR(r.rotation_deg.value, k.rotation_deg, 0.02);  // 0.02 deg = 0.3 px at 800 px: well resolved
+  }
+}
+
+TEST(Calibration, ChartFillingPartOfTheFrame) {
+  for (int row : {3, 2}) {
+    CaptureSpec s;
+    s.lens = kTable2[row];
+    s.chart_scale = 0.65;              // 1040 x 715 px of a 1600 x 1100 frame
+    s.chart_offset = {380, 170};       // off-centre: the optical centre is not the chart's
+    s.shift = {-10, 8};
+    s.rotation_deg = 1.0;
+    s.seed = 300 + row;
+    const Modelled m = Model(TheChart(), s);
+    const LensCalibration r = CalibrateCapture(m.reference, m.capture, s.lens);
+    const std::string name = "row " + std::to_string(row + 1) + " part of frame";
+    Report(r, s, name);
+    ExpectRecovers(r, s, name);
+  }
+}
+
+TEST(Calibration, UsesTheChartLayout) {
+  CaptureSpec s;
+  s.lens = kTable2[2];
+  s.seed = 400;
+  const Modelled m = Model(TheChart(), s);
+  CalibrationOptions o;
+  o.layout = calibration::ParseChartLayout(TheChart().layout);
+  const LensCalibration r = CalibrateCapture(m.reference, m.capture, s.lens, o);
+  Report(r, s, "row 3 with layout");
+  ExpectRecovers(r, s, "with layout");
+  EXPECT_EQ(r.fiducials_reference, 150);
+  // Gain from the layout's 40 px white patches only: a few cells each.
+  EXPECT_GT(r.white_cells, 10);
+  EXPECT_LT(r.white_cells, 200);
+}
+
+TEST(Calibration, PlanoLensLeavesVertexDistanceUnobservable) {
+  CaptureSpec s;
+  s.lens = {0, 0, 0};
+  s.shift = {5, 3};
+  s.seed = 500;
+  const Modelled m = Model(TheChart(), s);
+  const LensCalibration r = CalibrateCapture(m.reference, m.capture, s.lens);
+  EXPECT_FALSE(r.vertex_distance_m.observable);
+  EXPECT_TRUE(std::isnan(r.vertex_distance_m.value));
+  EXPECT_FALSE(r.refractive_index[0].observable);
+  EXPECT_FALSE(r.warnings.empty());
+  const nlohmann::json j = calibration::ToJson(r);
+  EXPECT_TRUE(j["vertex_distance_mm"].is_null());
+  EXPECT_FALSE(j["vertex_distance_observable"].get<bool>());
+  for (int ch = 0; ch < 3; ++ch) {
+    for (int k = 0; k < 2; ++k) EXPECT_NEAR(r.magnification[ch][k].value, 1.0, 1e-4);  // 0.07 px at 700 px
+    EXPECT_NEAR(r.gain[ch].value, s.gain[ch], kGainTolRel * s.gain[ch]);
+  }
+}
+
+TEST(Calibration, RefusesCaptureWithoutFiducials) {
+  CaptureSpec s;
+  s.lens = kTable2[3];
+  const Modelled blank = Model(DrawChart(1, false), s);
+  const Modelled good = Model(TheChart(), s);
+  try {
+    CalibrateCapture(good.reference, blank.capture, s.lens);
+    ADD_FAILURE() << "a capture with no fiducials was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("fiducials"), std::string::npos) << e.what();
+  }
+  try {
+    CalibrateCapture(blank.reference, good.capture, s.lens);
+    ADD_FAILURE() << "a reference with no fiducials was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no fiducials"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Calibration, RefusesCaptureOfAnotherChart) {
+  CaptureSpec s;
+  s.lens = kTable2[3];
+  const Modelled ours = Model(TheChart(), s);
+  const Modelled other = Model(DrawChart(99), s);  // same kind of chart, dots elsewhere
+  try {
+    CalibrateCapture(ours.reference, other.capture, s.lens);
+    ADD_FAILURE() << "a capture of another chart was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("same chart"), std::string::npos) << e.what();
+  }
+  cv::Mat smaller;
+  cv::resize(ours.capture, smaller, {800, 550});
+  EXPECT_THROW(CalibrateCapture(ours.reference, smaller, s.lens), Error);
+}
+
+TEST(Calibration, ParsesTrialLens) {
+  const TrialLens a = calibration::ParseTrialLens("-0.25 -2.25 69");
+  EXPECT_EQ(a.sphere_D, -0.25);
+  EXPECT_EQ(a.cylinder_D, -2.25);
+  EXPECT_EQ(a.axis_deg, 69);
+  EXPECT_EQ(calibration::ParseTrialLens("+2.25").sphere_D, 2.25);
+  EXPECT_EQ(calibration::ParseTrialLens("0 -1 x 86").axis_deg, 86);
+  EXPECT_THROW(calibration::ParseTrialLens("1 2"), Error);
+  EXPECT_THROW(calibration::ParseTrialLens("0 -1 200"), Error);
+  EXPECT_THROW(calibration::ParseTrialLens("one"), Error);
+}
+
+// ---- lgtsim calibrate ------------------------------------------------------------------
+
+class CalibrateCli : public ::testing::Test {
+ protected:
+  fs::path dir = testing::TempDir("calibrate");
+};
+
+TEST_F(CalibrateCli, WritesJson) {
+  CaptureSpec s;
+  s.lens = kTable2[4];
+  s.seed = 600;
+  const Modelled m = Model(TheChart(), s);
+  // Float TIFFs keep the modelled images as they are (already 8-bit/JPEG-recorded).
+  WriteImage((dir / "ref.tif").string(), m.reference);
+  WriteImage((dir / "cap.tif").string(), m.capture);
+  std::ofstream((dir / "chart.json").string()) << TheChart().layout.dump();
+  const fs::path out = dir / "cal.json";
+  ASSERT_EQ(testing::RunLgtsim("calibrate --reference " + (dir / "ref.tif").string() + " --capture " +
+                               (dir / "cap.tif").string() + " --lens \"2.25 0 0\" --layout " +
+                               (dir / "chart.json").string() + " --center 799.5,549.5 --json " + out.string()),
+            0);
+  std::ifstream in(out);
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_NEAR(j["vertex_distance_mm"].get<double>(), 54, 1.0);
+  EXPECT_GT(j["vertex_distance_std_mm"].get<double>(), 0);
+  EXPECT_EQ(j["magnification"].size(), 2u);
+  EXPECT_NEAR(j["gain"][1].get<double>(), s.gain[1], kGainTolRel * s.gain[1]);
+  EXPECT_NEAR(j["refractive_index"][0].get<double>(), s.mu[0], kIndexTol);
+  EXPECT_TRUE(j["converged"].get<bool>());
+  EXPECT_LT(j["rms_residual_px"].get<double>(), 0.5);
+  EXPECT_TRUE(j.contains("warnings"));
+}
+
+TEST_F(CalibrateCli, BadInputFailsWithoutJson) {
+  CaptureSpec s;
+  s.lens = kTable2[4];
+  const Modelled blank = Model(DrawChart(1, false), s);
+  const Modelled m = Model(TheChart(), s);
+  WriteImage((dir / "ref.tif").string(), m.reference);
+  WriteImage((dir / "blank.tif").string(), blank.capture);
+  const fs::path out = dir / "bad.json", log = dir / "log.txt";
+  const std::string common = "calibrate --reference " + (dir / "ref.tif").string() + " --json " + out.string();
+  EXPECT_NE(testing::RunLgtsim(common + " --capture " + (dir / "blank.tif").string() + " --lens \"2.25 0 0\"",
+                               log.string()),
+            0);
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_NE(testing::RunLgtsim(common + " --capture " + (dir / "missing.png").string() + " --lens \"2.25 0 0\"",
+                               log.string()),
+            0);
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_NE(testing::RunLgtsim(common + " --capture " + (dir / "ref.tif").string() + " --lens \"2.25 0 250\"",
+                               log.string()),
+            0);
+  EXPECT_FALSE(fs::exists(out));
+  std::ifstream in(log);
+  const std::string msg((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(msg.find("axis"), std::string::npos) << msg;
+  for (const auto& e : fs::directory_iterator(dir))
+    EXPECT_EQ(e.path().string().find("bad.json"), std::string::npos) << "left behind: " << e.path();
+}
+
+}  // namespace
+}  // namespace lgtsim
