@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "core/error.h"
+#include "lgt/model_budget.h"
 
 namespace lgtsim::cli {
 
@@ -51,9 +52,13 @@ void AddEyeOptions(CLI::App* app, EyeArgs& a) {
 }
 
 void AddRenderOptions(CLI::App* app, RenderArgs& a) {
-  app->add_option("--planes", a.planes, "depth planes, evenly spaced in diopters")
+  app->add_option("--planes", a.planes,
+                  "depth planes, evenly spaced in diopters, or 'auto': the fewest that keep the blur-size error "
+                  "under 0.25 px")
       ->capture_default_str()->group("Model");
-  app->add_option("--rays", a.rays, "pupil-grid rays requested; the closest square-grid count is used (314 -> 317)")
+  app->add_option("--rays", a.rays,
+                  "pupil-grid rays requested; the closest square-grid count is used (314 -> 317); or 'auto': "
+                  "the fewest whose cells lie at most 0.2 px apart at the scene's largest blur")
       ->capture_default_str()->group("Model");
   app->add_option("--mix", a.mix, "mix colours in linear light, or in sRGB-encoded values (the paper, literally)")
       ->check(CLI::IsMember({"linear", "encoded"}))->capture_default_str()->group("Model");
@@ -117,12 +122,39 @@ Eye MakeEye(const EyeArgs& a) {
   return e;
 }
 
-RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene) {
+namespace {
+int ParseCount(const std::string& text, const char* flag) {
+  try {
+    size_t used = 0;
+    const int n = std::stoi(text, &used);
+    if (used == text.size()) return n;
+  } catch (const std::exception&) {
+  }
+  throw Error(std::string(flag) + " must be a whole number or 'auto', got '" + text + "'");
+}
+}  // namespace
+
+RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, const Eye* eye) {
   RenderSettings s;
-  Require(a.planes >= 1, "--planes must be >= 1, got " + std::to_string(a.planes));
-  Require(a.rays >= 1, "--rays must be >= 1, got " + std::to_string(a.rays));
-  s.planes = a.planes;
-  s.rays = a.rays;
+  const bool auto_planes = a.planes == "auto", auto_rays = a.rays == "auto";
+  if (auto_planes || auto_rays) {
+    Require(eye != nullptr, "--planes auto / --rays auto are not available for this command");
+    const ModelChoice c = ChooseModel(scene.depth_m, *eye, scene.focal_px);
+    if (auto_planes) {
+      s.planes = c.planes;
+      std::fprintf(stderr, "lgtsim: --planes auto: %d planes (%d occupied); the scene's range moves the blur by %.2f px\n",
+                   c.planes, c.occupied_planes, c.range_blur_px);
+    }
+    if (auto_rays) {
+      s.rays = c.rays;
+      std::fprintf(stderr, "lgtsim: --rays auto: %d rays (grid radius %d) for a largest blur of %.2f px\n", c.rays,
+                   c.grid_radius, c.max_blur_px);
+    }
+  }
+  if (!auto_planes) s.planes = ParseCount(a.planes, "--planes");
+  if (!auto_rays) s.rays = ParseCount(a.rays, "--rays");
+  Require(s.planes >= 1, "--planes must be >= 1, got " + std::to_string(s.planes));
+  Require(s.rays >= 1, "--rays must be >= 1, got " + std::to_string(s.rays));
   s.mix_encoded = a.mix == "encoded";
   if (!a.crop.empty()) s.window = ParseCrop(a.crop, scene.color.size());
   return s;

@@ -26,7 +26,7 @@ struct EyeArgs {
 };
 
 struct RenderArgs {
-  int planes = 14, rays = 314;
+  std::string planes = "14", rays = "314";  // a count, or "auto"
   std::string mix = "linear", crop;
 };
 
@@ -39,7 +39,9 @@ void AddThreadsOption(CLI::App* app, int& threads);
 RgbdScene LoadScene(const SceneArgs& a);
 // The eye; prints the accommodation used when a focus distance was given.
 Eye MakeEye(const EyeArgs& a);
-RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene);
+// Resolves --planes/--rays (counts, or "auto": lgt/model_budget.h, which needs
+// the eye and prints its choice on stderr).
+RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, const Eye* eye = nullptr);
 
 // Limits TBB to `threads` (0 = all cores) for the life of the returned object.
 struct ThreadLimit {

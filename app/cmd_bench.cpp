@@ -61,7 +61,7 @@ struct BenchCommand {
 
   nlohmann::json RunSize(const RgbdScene& base, int factor, const Eye& e) const {
     const RgbdScene s = Upscale(base, factor);
-    RenderSettings settings = MakeRenderSettings(model, s);
+    RenderSettings settings = MakeRenderSettings(model, s, &e);
     Require(settings.window.empty(), "bench times the full frame; use --accuracy-crop for the scored window");
     // The scored window: --accuracy-crop at size 1, scaled with the image; default a
     // centred 160x120 (x factor) window with the motorcycle's depth edges.

@@ -27,7 +27,7 @@ struct RenderCommand {
     const ThreadLimit limit(threads);
     const RgbdScene s = LoadScene(scene);
     const Eye e = MakeEye(eye);
-    const RenderSettings settings = MakeRenderSettings(model, s);
+    const RenderSettings settings = MakeRenderSettings(model, s, &e);
     const RenderResult r = Render(s, e, settings);
     if (!save_planes.empty()) {
       const cv::Mat colored = ColorizePlaneIndex(r.plane_index, static_cast<int>(r.plane_diopters.size()));

@@ -266,7 +266,7 @@ constexpr int kLanes = 0;  // no SIMD: every pixel takes the scalar walk
 cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color_in, const cv::Mat& planes_in,
                cv::Rect window, GatherMethod method) {
   window = ResolveWindow(window, color_in, planes_in);
-  Require(tree.plane_count < 255, "too many planes for the gather");
+  Require(tree.plane_count <= 255, "at most 255 planes");
   const cv::Mat color = color_in.isContinuous() ? color_in : color_in.clone();
   const cv::Mat planes = planes_in.isContinuous() ? planes_in : planes_in.clone();
   const int W = color.cols, H = color.rows, N = tree.node_count();
