@@ -8,6 +8,7 @@ namespace lgtsim::cli {
 
 void AddRenderCommand(CLI::App& app);
 void AddPsfCommand(CLI::App& app);
+void AddTable2Command(CLI::App& app);
 void AddCalibrateCommand(CLI::App& app);
 void AddTraceCommand(CLI::App& app);
 void AddCompareCommand(CLI::App& app);

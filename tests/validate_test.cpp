@@ -9,15 +9,22 @@
 #include <limits>
 #include <numbers>
 #include <sstream>
+#include <tuple>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.h"
+#include "core/eye.h"
+#include "core/pupil.h"
 #include "core/image.h"
 #include "test_util.h"
+#include "lgt/point_spread.h"
+#include "validate/capture.h"
+#include "validate/chart.h"
 #include "validate/metrics.h"
+#include "validate/wave_psf.h"
 #include "validate/report_io.h"
 
 namespace lgtsim {
@@ -171,6 +178,80 @@ TEST(CompareCommand, JsonAgreesWithScikitImage) {
                                " --json " + json.string()),
             0);
   EXPECT_EQ(ReadJsonFile(json.string())["psnr"], "inf");
+}
+
+
+// --- The wave-optics PSF against the tree and against Airy ---------------------
+
+// At large defocus the wave PSF tends to geometric optics, whose rays are the
+// tree's (eqs. 1-3): a 3 D / 1.5 D astigmatic blur at 4 mm over the paper's
+// camera pixel (56 x 28 px) must have the tree's second moments, along both
+// meridians and crossed (orientation), within 5 % (issue 5). Measured: the
+// tree is ~2 % above a continuous disc (its 317-point lattice includes the
+// boundary), the wave PSF ~1 % below (its window cuts the diffraction tail),
+// so 3 % apart at most; cell rounding and pixel integration add ~1/12 px^2.
+TEST(WavePsf, SecondMomentsMatchTheTreeAtLargeDefocus) {
+  const double D = 1 / 7.0, f_px = kPaperCameraFocalPx;
+  for (const auto& [delta_axis, delta_across, axis] : {std::tuple{3.0, 1.5, 30.0}, std::tuple{-2.5, -2.5, 0.0},
+                                                         std::tuple{0.4, 2.6, 118.0}}) {
+    Eye eye;
+    eye.pupil_mm = 4;
+    eye.refraction = {D + delta_axis, delta_across - delta_axis, axis};
+    const cv::Mat tree = RenderPointSpread(eye, MakePupilGrid(314), D, f_px);
+    WavePsfSpec spec;
+    spec.pupil_mm = 4;
+    spec.wavelength_nm = 510;
+    spec.defocus_axis_D = delta_axis;
+    spec.defocus_across_D = delta_across;
+    spec.axis_deg = axis;
+    spec.focal_px = f_px;
+    const cv::Mat wave = WavePointSpread(spec);
+    const SpreadMoments t = MeasureMoments(tree), w = MeasureMoments(wave);
+    const double scale = std::sqrt(t.xx * t.yy);
+    std::printf("delta %.2f/%.2f D axis %.0f: tree xx %.2f yy %.2f xy %.2f | wave xx %.2f yy %.2f xy %.2f px^2\n",
+                delta_axis, delta_across, axis, t.xx, t.yy, t.xy, w.xx, w.yy, w.xy);
+    EXPECT_NEAR(w.xx / t.xx, 1.0, 0.05);
+    EXPECT_NEAR(w.yy / t.yy, 1.0, 0.05);
+    EXPECT_NEAR((w.xy - t.xy) / scale, 0.0, 0.05);  // crossed moment, relative to the blur's size
+    EXPECT_NEAR(w.mean_x, wave.cols / 2, 1e-6);     // centred: even aberrations
+    EXPECT_NEAR(w.mean_y, wave.rows / 2, 1e-6);
+  }
+}
+
+// In focus, the wave PSF is the Airy pattern (2 J1(v) / v)^2, v = pi A theta / lambda,
+// first zero at 1.22 lambda / A. Sampled at pixel centres over 1e5 px focal
+// length (first zero at 15.6 px), it must match the analytic pattern to 1 % of
+// the peak everywhere (the pupil spans >= 128 samples with an anti-aliased edge:
+// its diameter is right to ~0.1 %, the pattern to a few 1e-3 of the peak), and
+// its first minimum along x must lie at 1.22 lambda / A within 1 %.
+TEST(WavePsf, InFocusIsTheAiryPattern) {
+  WavePsfSpec spec;
+  spec.pupil_mm = 4;
+  spec.wavelength_nm = 510;
+  spec.focal_px = 1e5;
+  spec.integrate_pixel = false;
+  const cv::Mat psf = WavePointSpread(spec);
+  const int c = psf.cols / 2;
+  const double v_per_px = std::numbers::pi * spec.pupil_mm * 1e-3 / (spec.wavelength_nm * 1e-9) / spec.focal_px;
+  cv::Mat airy(psf.size(), CV_64F);
+  for (int r = 0; r < psf.rows; ++r)
+    for (int x = 0; x < psf.cols; ++x) {
+      const double v = v_per_px * std::hypot(x - c, r - c);
+      airy.at<double>(r, x) = v < 1e-12 ? 1.0 : std::pow(2 * std::cyl_bessel_j(1.0, v) / v, 2);
+    }
+  airy /= cv::sum(airy)[0];
+  double peak;
+  cv::minMaxLoc(airy, nullptr, &peak);
+  EXPECT_LT(cv::norm(psf, airy, cv::NORM_INF) / peak, 0.01);
+  // First minimum along the row through the centre, refined by a parabola.
+  const double expected = 1.22 * spec.wavelength_nm * 1e-9 / (spec.pupil_mm * 1e-3) * spec.focal_px;
+  int best = c + 1;
+  for (int x = c + 1; x < c + static_cast<int>(1.5 * expected); ++x)
+    if (psf.at<double>(c, x) < psf.at<double>(c, best)) best = x;
+  const double y0 = psf.at<double>(c, best - 1), y1 = psf.at<double>(c, best), y2 = psf.at<double>(c, best + 1);
+  const double zero = best - c + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2);
+  std::printf("Airy first zero: %.3f px (1.22 lambda/A = %.3f px)\n", zero, expected);
+  EXPECT_NEAR(zero / expected, 1.0, 0.01);
 }
 
 }  // namespace

@@ -1,0 +1,141 @@
+// lgtsim table2: the paper's Table 2 against modelled lens captures (or the
+// user's photographs), with sweeps that show where the agreement breaks.
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+
+#include "app/cli_options.h"
+#include "app/commands.h"
+#include "core/error.h"
+#include "core/image.h"
+#include "validate/report_io.h"
+#include "validate/table2.h"
+
+namespace lgtsim::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+// The first of DIR/rowN/NAME.{jpg,jpeg,png,tif,tiff} that exists, or "".
+std::string FindPhoto(const fs::path& dir, const std::string& name) {
+  for (const char* ext : {".jpg", ".jpeg", ".png", ".JPG", ".tif", ".tiff"})
+    if (fs::is_regular_file(dir / (name + ext))) return (dir / (name + ext)).string();
+  return "";
+}
+
+void WriteBytes(const std::string& path, const std::vector<uchar>& bytes) {
+  WriteTextFile(path, std::string(bytes.begin(), bytes.end()));
+}
+
+struct Table2Command {
+  std::string out_dir, photos_dir, layout_path, reference, capture, corrections_dir;
+  std::vector<int> rows;
+  bool sweeps = false, save_images = true;
+  int threads = 0;
+  Table2Options o;
+
+  void Run() {
+    const ThreadLimit limit(threads);
+    Require(!out_dir.empty(), "--out DIR is required");
+    Require(!fs::exists(out_dir) || fs::is_directory(out_dir), "--out '" + out_dir + "' is not a folder");
+    o.rows = rows;
+    Require(reference.empty() == capture.empty(), "give both --reference and --capture, or neither");
+    if (!reference.empty()) {
+      Require(rows.size() == 1, "--reference/--capture are one row's photographs: choose it with --row N");
+      o.photos[rows[0]] = {reference, capture};
+    }
+    if (!photos_dir.empty()) {
+      Require(fs::is_directory(photos_dir), "--photos '" + photos_dir + "' is not a folder");
+      for (int r = 1; r <= 5; ++r) {
+        const fs::path d = fs::path(photos_dir) / ("row" + std::to_string(r));
+        const std::string ref = FindPhoto(d, "reference"), cap = FindPhoto(d, "capture");
+        if (ref.empty() && cap.empty()) continue;
+        Require(!ref.empty() && !cap.empty(), "'" + d.string() + "' needs both reference.* and capture.*");
+        o.photos[r] = {ref, cap};
+        if (!rows.empty() && std::find(o.rows.begin(), o.rows.end(), r) == o.rows.end()) o.rows.push_back(r);
+      }
+      Require(!o.photos.empty(), "--photos '" + photos_dir + "' has no rowN/reference.* + rowN/capture.*");
+      if (layout_path.empty() && fs::is_regular_file(fs::path(photos_dir) / "layout.json"))
+        layout_path = (fs::path(photos_dir) / "layout.json").string();
+    }
+    if (!layout_path.empty()) o.photo_layout = ReadChartLayout(layout_path);
+    if (!corrections_dir.empty()) {
+      for (int r = 1; r <= 5; ++r) {
+        const fs::path f = fs::path(corrections_dir) / ("row" + std::to_string(r) + ".json");
+        if (fs::is_regular_file(f)) o.corrections[r] = CorrectionsFromJson(ReadJsonFile(f.string()));
+      }
+    }
+    // Everything is computed before anything is written.
+    const std::vector<Table2Row> table = RunTable2(o);
+    const std::string sweep_csv = sweeps ? Table2Sweeps(o) : "";
+    fs::create_directories(out_dir);
+    const fs::path dir(out_dir);
+    if (save_images) {
+      for (const Table2Row& r : table) {
+        const std::string p = "row" + std::to_string(r.paper.row) + "_";
+        if (!r.capture_jpeg.empty()) {
+          WriteBytes((dir / (p + "capture.jpg")).string(), r.capture_jpeg);
+          WriteBytes((dir / (p + "reference.jpg")).string(), r.reference_jpeg);
+          WriteTextFile((dir / (p + "truth.json")).string(), r.truth.dump(2) + "\n");
+        }
+        WriteImage((dir / (p + "sim_ca.png")).string(), DecodeEightBit(r.simulation.ca));
+        WriteImage((dir / (p + "sim_nca.png")).string(), DecodeEightBit(r.simulation.nca));
+        nlohmann::json j = {{"row", r.paper.row}, {"source", r.source}, {"rays", r.simulation.rays},
+                            {"corrections", CorrectionsToJson(r.corrections)}, {"ca", ComparisonJson(r.ca)},
+                            {"nca", ComparisonJson(r.nca)}};
+        WriteTextFile((dir / (p + "result.json")).string(), j.dump(2) + "\n");
+      }
+    }
+    if (sweeps) WriteTextFile((dir / "sweeps.csv").string(), sweep_csv);
+    WriteTextFile((dir / "table2.csv").string(), Table2Csv(table));
+    WriteTextFile((dir / "table2.md").string(), Table2Markdown(table, o));
+    std::printf("%s", Table2Csv(table).c_str());
+  }
+};
+
+}  // namespace
+
+void AddTable2Command(CLI::App& app) {
+  auto cmd = std::make_shared<Table2Command>();
+  CLI::App* sub = app.add_subcommand(
+      "table2",
+      "The paper's Table 2: five trial lenses; per lens a capture (modelled by wave optics, not photographed, "
+      "unless photographs are given), the tree's simulation of the corrected reference with and without chromatic "
+      "aberration, SSIM and PSNR. Writes DIR/table2.csv, DIR/table2.md, per-row images and JSON, and with --sweeps "
+      "DIR/sweeps.csv.");
+  Table2Options& o = cmd->o;
+  sub->add_option("--out", cmd->out_dir, "output folder")->required();
+  sub->add_option("--row", cmd->rows, "run only these rows (1..5; repeatable)")->check(CLI::Range(1, 5));
+  sub->add_flag("--sweeps", cmd->sweeps, "also write sweeps.csv: ISO 100..6400, wrong vertex distance, wrong axis");
+  sub->add_option("--photos", cmd->photos_dir,
+                  "folder of photographs: rowN/reference.{jpg,png} (no lens) and rowN/capture.{jpg,png} (with the "
+                  "row's lens), plus layout.json (white patches, focal_px, distance_m in the photographs' pixels)");
+  sub->add_option("--reference", cmd->reference, "one row's photograph without the lens (with --row N)");
+  sub->add_option("--capture", cmd->capture, "that row's photograph through the lens");
+  sub->add_option("--layout", cmd->layout_path, "chart layout JSON in the photographs' pixels");
+  sub->add_option("--corrections", cmd->corrections_dir,
+                  "folder of rowN.json corrections (geometry, gain, powers; e.g. fitted by the calibration) "
+                  "replacing the nominal appendix-A ones");
+  sub->add_option("--width", o.chart.width, "modelled chart width, px")->capture_default_str();
+  sub->add_option("--height", o.chart.height, "modelled chart height, px")->capture_default_str();
+  sub->add_option("--focal-px", o.chart.focal_px, "focal length in pixels (the paper's camera)")->capture_default_str();
+  sub->add_option("--distance", o.chart.distance_m, "chart distance, m")->capture_default_str();
+  sub->add_option("--vertex-mm", o.vertex_m, "vertex distance (set in metres internally)")
+      ->transform([](std::string v) { return std::to_string(std::stod(v) / 1000); })
+      ->default_str("54");
+  sub->add_option("--transmission", o.transmission, "trial lens transmission")->capture_default_str();
+  sub->add_option("--full-well", o.camera.full_well_e, "sensor full well, electrons")->capture_default_str();
+  sub->add_option("--read-noise", o.camera.read_noise_e, "read noise, electrons")->capture_default_str();
+  sub->add_option("--white-level", o.camera.white_level, "chart white as a fraction of full scale")
+      ->capture_default_str();
+  sub->add_option("--jpeg-quality", o.camera.jpeg_quality, "JPEG quality of the captures")->capture_default_str();
+  sub->add_option("--pupil", o.camera.pupil_mm, "camera entrance pupil, mm")->capture_default_str();
+  sub->add_option("--seed", o.seed, "noise seed")->capture_default_str();
+  sub->add_option("--rays", o.rays, "pupil-grid rays (0: >= 314 and ~1/6 px apart at the chart)")->capture_default_str();
+  sub->add_flag("!--no-images", cmd->save_images, "write only the tables");
+  AddThreadsOption(sub, cmd->threads);
+  sub->callback([cmd] { cmd->Run(); });
+}
+
+}  // namespace lgtsim::cli

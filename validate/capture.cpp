@@ -1,0 +1,193 @@
+#include "validate/capture.h"
+
+#include <cmath>
+#include <numbers>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.h"
+#include "core/image.h"
+#include "core/pupil.h"
+#include "validate/metrics.h"
+#include "validate/wave_psf.h"
+
+namespace lgtsim {
+
+namespace {
+
+// A standard normal from two hashed uniforms (Box-Muller).
+double Gaussian(uint64_t key) {
+  const double u1 = UniformFromHash(Hash64(key * 2 + 1)), u2 = UniformFromHash(Hash64(key * 2 + 2));
+  return std::sqrt(-2 * std::log(1 - u1)) * std::cos(2 * std::numbers::pi * u2);
+}
+
+// The vergence error per channel and meridian the camera pupil sees.
+struct ChannelDefocus {
+  std::array<double, 3> axis{}, across{};
+  double axis_deg = 0;
+};
+
+ChannelDefocus DefocusFor(double distance_m, const std::optional<TrialLens>& lens, const CameraModel& cam) {
+  const double base = 1 / cam.focus_m - 1 / distance_m;
+  ChannelDefocus d;
+  d.axis.fill(base);
+  d.across.fill(base);
+  if (lens) {
+    const LensOptics o = LensOpticsFor(*lens, cam.chromatic);
+    for (int c = 0; c < 3; ++c) {
+      d.axis[c] += o.power_axis_D[c];
+      d.across[c] += o.power_across_D[c];
+    }
+    d.axis_deg = lens->axis_deg;
+  }
+  return d;
+}
+
+}  // namespace
+
+void ValidateTrialLens(const TrialLens& l) {
+  Require(std::isfinite(l.sphere_D) && std::isfinite(l.cylinder_D), "lens powers must be finite");
+  Require(std::isfinite(l.axis_deg) && l.axis_deg >= 0 && l.axis_deg <= 180,
+          "lens axis must be in 0..180 degrees, got " + std::to_string(l.axis_deg));
+  Require(std::isfinite(l.vertex_m) && l.vertex_m >= 0 && l.vertex_m < 1, "vertex distance must be in [0, 1) m");
+  Require(std::isfinite(l.transmission) && l.transmission > 0 && l.transmission <= 1,
+          "lens transmission must be in (0, 1]");
+  Require(1 - l.vertex_m * l.sphere_D > 0 && 1 - l.vertex_m * (l.sphere_D + l.cylinder_D) > 0,
+          "the lens's focus lies at the camera (1 - v P <= 0): magnification undefined");
+}
+
+LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic) {
+  ValidateTrialLens(lens);
+  LensOptics o;
+  const double pa = lens.sphere_D, pc = lens.sphere_D + lens.cylinder_D;
+  o.mag_axis = 1 / (1 - lens.vertex_m * pa);    // appendix A eq. 5
+  o.mag_across = 1 / (1 - lens.vertex_m * pc);
+  o.nominal_axis_D = pa * o.mag_axis;           // effective powers S M
+  o.nominal_across_D = pc * o.mag_across;
+  for (int c = 0; c < 3; ++c) {
+    const double k = chromatic ? (kLensIndex[c] - 1) / (kLensIndexYellow - 1) : 1.0;
+    o.power_axis_D[c] = o.nominal_axis_D * k;
+    o.power_across_D[c] = o.nominal_across_D * k;
+  }
+  return o;
+}
+
+cv::Matx23d MagnificationMap(double ma, double mc, double axis_deg, cv::Size size) {
+  const double phi = axis_deg * std::numbers::pi / 180;
+  // The axis direction in image coordinates (y down) and its perpendicular.
+  const cv::Vec2d u(std::cos(phi), -std::sin(phi)), w(std::sin(phi), std::cos(phi));
+  const cv::Matx22d A = ma * (u * u.t()) + mc * (w * w.t());
+  const cv::Vec2d centre((size.width - 1) / 2.0, (size.height - 1) / 2.0);
+  const cv::Vec2d t = centre - A * centre;
+  return {A(0, 0), A(0, 1), t[0], A(1, 0), A(1, 1), t[1]};
+}
+
+std::array<cv::Mat, 3> CapturePsfs(double distance_m, const std::optional<TrialLens>& lens, const CameraModel& cam) {
+  const ChannelDefocus d = DefocusFor(distance_m, lens, cam);
+  std::array<cv::Mat, 3> psfs;
+  for (int c = 0; c < 3; ++c) {
+    WavePsfSpec s;
+    s.pupil_mm = cam.pupil_mm;
+    s.wavelength_nm = cam.wavelength_nm[c];
+    s.defocus_axis_D = d.axis[c];
+    s.defocus_across_D = d.across[c];
+    s.axis_deg = d.axis_deg;
+    s.focal_px = cam.focal_px;
+    psfs[c] = WavePointSpread(s);
+  }
+  return psfs;
+}
+
+CaptureResult CaptureChart(const cv::Mat& chart, double distance_m, const std::optional<TrialLens>& lens,
+                           const CameraModel& cam, uint64_t seed) {
+  Require(chart.type() == CV_32FC3 && !chart.empty(), "capture: the chart must be a linear RGB image");
+  Require(std::isfinite(distance_m) && distance_m > 0, "capture: chart distance must be > 0 m");
+  Require(cam.focal_px > 0 && std::isfinite(cam.focal_px), "capture: focal length must be > 0 px");
+  Require(cam.pupil_mm > 0 && cam.focus_m > 0, "capture: pupil and focus distance must be > 0");
+  Require(cam.full_well_e > 0 && cam.read_noise_e >= 0 && cam.white_level > 0 && cam.white_level <= 1,
+          "capture: full well > 0, read noise >= 0, white level in (0, 1]");
+  Require(cam.jpeg_quality >= 1 && cam.jpeg_quality <= 100, "capture: JPEG quality must be 1..100");
+  if (lens) ValidateTrialLens(*lens);
+
+  // 1. Magnification about the image centre.
+  LensOptics optics;
+  cv::Mat scene = chart;
+  if (lens) {
+    optics = LensOpticsFor(*lens, cam.chromatic);
+    const cv::Matx23d map = MagnificationMap(optics.mag_axis, optics.mag_across, lens->axis_deg, chart.size());
+    cv::warpAffine(chart, scene, cv::Mat(map), chart.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  }
+  // 2. The wave PSF per channel (filter2D correlates: flip for a convolution).
+  const std::array<cv::Mat, 3> psfs = CapturePsfs(distance_m, lens, cam);
+  std::vector<cv::Mat> ch;
+  cv::split(scene, ch);
+  for (int c = 0; c < 3; ++c) {
+    cv::Mat k, out;
+    cv::flip(psfs[c], k, -1);
+    k.convertTo(k, CV_32F);
+    cv::filter2D(ch[c], out, CV_32F, k, cv::Point(-1, -1), 0, cv::BORDER_REPLICATE);
+    ch[c] = out;
+  }
+  // 3-4. Electrons, shot and read noise, back to a linear fraction of full scale.
+  const double gain_e = cam.white_level * cam.full_well_e * (lens ? lens->transmission : 1.0);
+  for (int c = 0; c < 3; ++c) {
+    for (int r = 0; r < ch[c].rows; ++r) {
+      float* p = ch[c].ptr<float>(r);
+      for (int x = 0; x < ch[c].cols; ++x) {
+        double e = std::max(0.0, static_cast<double>(p[x])) * gain_e;
+        if (cam.noise) {
+          const uint64_t key = (Hash64(seed) ^ ((static_cast<uint64_t>(r) * ch[c].cols + x) * 3 + c)) * 2;
+          e += std::sqrt(e) * Gaussian(key) + cam.read_noise_e * Gaussian(key + 1);
+        }
+        p[x] = static_cast<float>(std::min(1.0, std::max(0.0, e / cam.full_well_e)));
+      }
+    }
+  }
+  cv::Mat linear;
+  cv::merge(ch, linear);
+  // 5. sRGB, 8 bits, JPEG (OpenCV wants BGR).
+  const cv::Mat eight = EncodeEightBit(linear);
+  cv::Mat bgr;
+  cv::cvtColor(eight, bgr, cv::COLOR_RGB2BGR);
+  CaptureResult r;
+  Require(cv::imencode(".jpg", bgr, r.jpeg, {cv::IMWRITE_JPEG_QUALITY, cam.jpeg_quality}), "capture: JPEG encoding failed");
+  const cv::Mat decoded = cv::imdecode(r.jpeg, cv::IMREAD_COLOR);
+  Require(!decoded.empty(), "capture: JPEG decoding failed");
+  cv::cvtColor(decoded, r.image, cv::COLOR_BGR2RGB);
+
+  // Truth.
+  nlohmann::json& t = r.truth;
+  t["model"] = "wave-optics capture model (validate/capture.h), not a photograph";
+  t["width"] = chart.cols;
+  t["height"] = chart.rows;
+  t["distance_m"] = distance_m;
+  t["seed"] = seed;
+  t["camera"] = {{"focal_px", cam.focal_px}, {"pupil_mm", cam.pupil_mm}, {"focus_m", cam.focus_m},
+                 {"wavelength_nm", cam.wavelength_nm}, {"full_well_e", cam.full_well_e},
+                 {"read_noise_e", cam.read_noise_e}, {"white_level", cam.white_level},
+                 {"jpeg_quality", cam.jpeg_quality}, {"noise", cam.noise}, {"chromatic", cam.chromatic}};
+  const ChannelDefocus d = DefocusFor(distance_m, lens, cam);
+  t["defocus_axis_D"] = d.axis;
+  t["defocus_across_D"] = d.across;
+  std::array<int, 3> psf_sizes{};
+  for (int c = 0; c < 3; ++c) psf_sizes[c] = psfs[c].cols;
+  t["psf_size_px"] = psf_sizes;
+  t["gain"] = gain_e / (cam.white_level * cam.full_well_e);  // brightness relative to the reference
+  t["white_electrons"] = gain_e;
+  if (lens) {
+    t["lens"] = {{"sphere_D", lens->sphere_D}, {"cylinder_D", lens->cylinder_D}, {"axis_deg", lens->axis_deg},
+                 {"vertex_m", lens->vertex_m}, {"transmission", lens->transmission}};
+    t["magnification_axis"] = optics.mag_axis;
+    t["magnification_across"] = optics.mag_across;
+    t["effective_power_axis_D"] = optics.power_axis_D;
+    t["effective_power_across_D"] = optics.power_across_D;
+    t["nominal_effective_power_axis_D"] = optics.nominal_axis_D;
+    t["nominal_effective_power_across_D"] = optics.nominal_across_D;
+  } else {
+    t["lens"] = nullptr;
+  }
+  return r;
+}
+
+}  // namespace lgtsim

@@ -1,0 +1,88 @@
+// The modelled lens capture (optics-model.md, "Lens captures"; paper section
+// 5.2 and appendix A): what the paper's camera records of a chart at
+// `distance_m` through an extra trial lens (S, C, phi) at vertex distance v,
+// from a model independent of the tree's geometric rays.
+//
+// Steps, each a physical effect:
+//  1. magnification about the optical axis (the image centre), appendix A
+//     eq. 5: M = 1 / (1 - v P) along phi (P = S) and phi + 90 (P = S + C),
+//     from the nominal (mu_y) powers; the chart is resampled bilinearly.
+//  2. blur, per colour channel: the wave PSF (validate/wave_psf.h) of the
+//     camera pupil at the channel's wavelength (700 / 510 / 440 nm), with the
+//     vergence error 1/focus - 1/distance + the lens's effective power
+//     P_c M per meridian, P_c = P (mu_c - 1) / (mu_y - 1) (chromatic; off with
+//     `chromatic` false). Lateral colour (a per-channel M) is left out, as
+//     the paper's compensation leaves it out.
+//  3. exposure: the chart's white (1.0) reaches `white_level` of the full
+//     well, times the lens's transmission.
+//  4. sensor noise: shot noise (Gaussian of variance = electrons, the Poisson
+//     limit) and read noise, from a counter-based hash of (seed, pixel,
+//     channel): reproducible and thread-independent.
+//  5. linear -> sRGB, 8-bit quantisation, JPEG (cv::imencode) at
+//     `jpeg_quality`, decoded back.
+// The reference is the same camera without the lens (M = 1, no lens power,
+// transmission 1) and an independent noise seed.
+#pragma once
+#include <opencv2/core.hpp>
+#include <nlohmann/json.hpp>
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+namespace lgtsim {
+
+// Refractive indices of the trial lens (crown glass), paper appendix A.
+inline constexpr std::array<double, 3> kLensIndex = {1.4998, 1.5085, 1.5152};  // 700, 510, 440 nm
+inline constexpr double kLensIndexYellow = 1.5085;
+
+struct TrialLens {
+  double sphere_D = 0;    // power along the axis meridian phi
+  double cylinder_D = 0;  // extra power along phi + 90
+  double axis_deg = 0;    // 0..180
+  double vertex_m = 0.054;
+  double transmission = 0.92;  // fraction of light through (reflection + absorption lost)
+};
+void ValidateTrialLens(const TrialLens& lens);
+
+// The paper's camera at ISO 100 (APS-C): see capture.h's steps.
+struct CameraModel {
+  double focal_px = 0;        // 0: take the chart's
+  double pupil_mm = 4.0;      // f = 20 mm at f/5
+  double focus_m = 7.0;
+  std::array<double, 3> wavelength_nm = {700, 510, 440};
+  double full_well_e = 20000;
+  double read_noise_e = 3;
+  double white_level = 0.8;   // the chart's white, fraction of full scale without the lens
+  int jpeg_quality = 90;
+  bool chromatic = true;      // the lens's chromatic power
+  bool noise = true;
+};
+
+// What the lens does, per appendix A.
+struct LensOptics {
+  double mag_axis = 1, mag_across = 1;            // M along phi and phi + 90
+  std::array<double, 3> power_axis_D{}, power_across_D{};  // effective P_c M per channel
+  double nominal_axis_D = 0, nominal_across_D = 0;         // effective, mu_y
+};
+LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic);
+
+// 2x3 affine map of chart pixels to capture pixels: magnification by
+// (mag_axis, mag_across) along (axis, axis + 90) about the image centre.
+cv::Matx23d MagnificationMap(double mag_axis, double mag_across, double axis_deg, cv::Size size);
+
+struct CaptureResult {
+  cv::Mat image;             // CV_8UC3 sRGB RGB, as decoded from the JPEG
+  std::vector<uchar> jpeg;   // the JPEG file's bytes
+  nlohmann::json truth;      // lens, v, magnifications, powers, gain, noise settings, seed
+};
+
+// `chart` CV_32FC3 linear; `lens` empty = the reference (no lens).
+CaptureResult CaptureChart(const cv::Mat& chart, double distance_m, const std::optional<TrialLens>& lens,
+                           const CameraModel& camera, uint64_t seed);
+
+// The wave PSFs used for one channel set (for inspection and tests).
+std::array<cv::Mat, 3> CapturePsfs(double distance_m, const std::optional<TrialLens>& lens, const CameraModel& camera);
+
+}  // namespace lgtsim

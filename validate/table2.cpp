@@ -1,0 +1,366 @@
+#include "validate/table2.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.h"
+#include "core/eye.h"
+#include "core/pupil.h"
+#include "core/scene.h"
+#include "lgt/render.h"
+#include "validate/report_io.h"
+
+namespace lgtsim {
+
+const std::vector<PaperRow>& PaperTable2() {
+  static const std::vector<PaperRow> rows = {
+      {1, 0, -1, 86, 0.959, 34.426, 0.959, 34.401},
+      {2, 0, -0.5, 82, 0.942, 32.434, 0.942, 32.411},
+      {3, -0.25, -2.25, 69, 0.952, 36.382, 0.950, 36.312},
+      {4, 1, 0, 0, 0.986, 42.220, 0.987, 42.370},
+      {5, 2.25, 0, 0, 0.991, 43.204, 0.991, 43.078},
+  };
+  return rows;
+}
+
+nlohmann::json CorrectionsToJson(const Corrections& c) {
+  const cv::Matx23d& g = c.geometry;
+  return {{"source", c.source},
+          {"geometry", {{g(0, 0), g(0, 1), g(0, 2)}, {g(1, 0), g(1, 1), g(1, 2)}}},
+          {"gain", c.gain},
+          {"axis_deg", c.axis_deg},
+          {"power_axis_D", c.power_axis_D},
+          {"power_across_D", c.power_across_D},
+          {"nominal_axis_D", c.nominal_axis_D},
+          {"nominal_across_D", c.nominal_across_D}};
+}
+
+Corrections CorrectionsFromJson(const nlohmann::json& j) {
+  try {
+    Corrections c;
+    c.source = j.value("source", std::string("calibration"));
+    const auto& g = j.at("geometry");
+    Require(g.size() == 2 && g[0].size() == 3 && g[1].size() == 3, "corrections: geometry must be a 2x3 matrix");
+    for (int r = 0; r < 2; ++r)
+      for (int k = 0; k < 3; ++k) c.geometry(r, k) = g[r][k].get<double>();
+    c.gain = j.at("gain").get<std::array<double, 3>>();
+    c.axis_deg = j.at("axis_deg").get<double>();
+    c.power_axis_D = j.at("power_axis_D").get<std::array<double, 3>>();
+    c.power_across_D = j.at("power_across_D").get<std::array<double, 3>>();
+    c.nominal_axis_D = j.at("nominal_axis_D").get<double>();
+    c.nominal_across_D = j.at("nominal_across_D").get<double>();
+    return c;
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(std::string("corrections: ") + e.what());
+  }
+}
+
+std::array<double, 3> WhitePatchGain(const ChartLayout& layout, const cv::Matx23d& g, const cv::Mat& reference8,
+                                     const cv::Mat& capture8) {
+  Require(reference8.size() == capture8.size(), "white patches: reference and capture differ in size");
+  const cv::Mat ref = DecodeEightBit(reference8), cap = DecodeEightBit(capture8);
+  const cv::Rect image(0, 0, ref.cols, ref.rows);
+  cv::Scalar sum_ref, sum_cap;
+  int used = 0;
+  for (const WhitePatch& p : layout.white_patches) {
+    // The central half of the patch: clear of the blur of any ink around it.
+    const cv::Rect r(p.x + p.w / 4, p.y + p.h / 4, std::max(1, p.w / 2), std::max(1, p.h / 2));
+    const double cx = r.x + (r.width - 1) / 2.0, cy = r.y + (r.height - 1) / 2.0;
+    const double mx = g(0, 0) * cx + g(0, 1) * cy + g(0, 2), my = g(1, 0) * cx + g(1, 1) * cy + g(1, 2);
+    const cv::Rect m(static_cast<int>(std::lround(mx - (r.width - 1) / 2.0)),
+                     static_cast<int>(std::lround(my - (r.height - 1) / 2.0)), r.width, r.height);
+    if ((r & image) != r || (m & image) != m) continue;
+    sum_ref += cv::mean(ref(r));
+    sum_cap += cv::mean(cap(m));
+    ++used;
+  }
+  Require(used > 0, "white patches: none lies inside both the reference and the capture");
+  std::array<double, 3> gain{};
+  for (int c = 0; c < 3; ++c) {
+    Require(sum_ref[c] > 0, "white patches: the reference's patches are black");
+    gain[c] = sum_cap[c] / sum_ref[c];
+  }
+  return gain;
+}
+
+Corrections NominalCorrections(const TrialLens& lens, const ChartLayout& layout, const cv::Mat& reference8,
+                               const cv::Mat& capture8) {
+  const LensOptics chromatic = LensOpticsFor(lens, true);
+  Corrections c;
+  c.geometry = MagnificationMap(chromatic.mag_axis, chromatic.mag_across, lens.axis_deg, reference8.size());
+  c.axis_deg = lens.axis_deg;
+  c.power_axis_D = chromatic.power_axis_D;
+  c.power_across_D = chromatic.power_across_D;
+  c.nominal_axis_D = chromatic.nominal_axis_D;
+  c.nominal_across_D = chromatic.nominal_across_D;
+  c.gain = WhitePatchGain(layout, c.geometry, reference8, capture8);
+  return c;
+}
+
+namespace {
+
+double MsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+Eye CameraEye(double focus_m, double pupil_mm, double power_axis, double power_across, double axis_deg) {
+  Eye e;
+  e.pupil_mm = pupil_mm;
+  // The camera focused at focus_m is an eye that focuses there (S = 1 / focus);
+  // the lens adds its effective power per meridian.
+  e.refraction = {1 / focus_m + power_axis, power_across - power_axis, axis_deg};
+  return e;
+}
+
+}  // namespace
+
+Simulation SimulateCapture(const cv::Mat& reference8, const Corrections& corr, const SimulationSettings& s) {
+  Require(reference8.type() == CV_8UC3, "simulation: the reference must be an 8-bit RGB image");
+  Require(s.focal_px > 0 && s.distance_m > 0 && s.focus_m > 0 && s.pupil_mm > 0,
+          "simulation: focal length, distances and pupil must be > 0");
+  Require(corr.axis_deg >= 0 && corr.axis_deg <= 180, "simulation: axis must be in 0..180 degrees");
+  const auto t0 = std::chrono::steady_clock::now();
+  // 1. The reference in the capture's geometry and brightness (appendix A).
+  cv::Mat warped;
+  cv::warpAffine(DecodeEightBit(reference8), warped, cv::Mat(corr.geometry), reference8.size(), cv::INTER_LINEAR,
+                 cv::BORDER_REPLICATE);
+  warped = warped.mul(cv::Scalar(corr.gain[0], corr.gain[1], corr.gain[2]));
+  const RgbdScene scene = MakeScene(warped, cv::Mat(warped.size(), CV_32FC1, cv::Scalar(s.distance_m)), s.focal_px);
+  // 2. Rays: the paper's 314, or more, so that neighbouring rays land ~1/6 px
+  // apart: each cell then gathers ~40 rays and its weight follows the power
+  // smoothly (with 314 rays over a 47 px blur the lattice is 2 px coarse, and a
+  // 0.03 D chromatic change moves no ray to another cell). The spacing is kept
+  // off simple fractions of a pixel (1/6.2): at exactly 1/4 px the rounded
+  // cells of 1.057 D and 1.071 D coincide. One plane: the gather's cost is
+  // the number of cells, not of rays.
+  double max_power = std::max(std::abs(corr.nominal_axis_D), std::abs(corr.nominal_across_D));
+  for (int c = 0; c < 3; ++c)
+    max_power = std::max({max_power, std::abs(corr.power_axis_D[c]), std::abs(corr.power_across_D[c])});
+  const double blur_px = s.focal_px * s.pupil_mm * 1e-3 * (max_power + std::abs(1 / s.focus_m - 1 / s.distance_m));
+  RenderSettings rs;
+  rs.planes = 1;
+  rs.rays = s.rays > 0 ? s.rays : std::max(314, LatticePointsInDisc(static_cast<int>(std::ceil(3.1 * blur_px))));
+  // 3. Without chromatic aberration: one tree at the nominal powers.
+  Simulation out;
+  const RenderResult nca = Render(
+      scene, CameraEye(s.focus_m, s.pupil_mm, corr.nominal_axis_D, corr.nominal_across_D, corr.axis_deg), rs);
+  out.rays = nca.tree.ray_count;
+  out.nca = EncodeEightBit(nca.image);
+  // 4. With it: each channel through its own effective powers.
+  std::vector<cv::Mat> channels(3);
+  for (int c = 0; c < 3; ++c) {
+    const RenderResult r = Render(
+        scene, CameraEye(s.focus_m, s.pupil_mm, corr.power_axis_D[c], corr.power_across_D[c], corr.axis_deg), rs);
+    cv::extractChannel(r.image, channels[c], c);
+  }
+  cv::Mat ca;
+  cv::merge(channels, ca);
+  out.ca = EncodeEightBit(ca);
+  out.render_ms = MsSince(t0);
+  return out;
+}
+
+namespace {
+
+const PaperRow& FindRow(int row) {
+  for (const PaperRow& r : PaperTable2())
+    if (r.row == row) return r;
+  throw Error("Table 2 has rows 1..5, not " + std::to_string(row));
+}
+
+double WrapAxis(double a) {
+  a = std::fmod(a, 180.0);
+  return a < 0 ? a + 180 : a;
+}
+
+}  // namespace
+
+std::vector<Table2Row> RunTable2(const Table2Options& o) {
+  // Validate everything before the long work.
+  std::vector<int> rows = o.rows;
+  if (rows.empty())
+    for (const PaperRow& r : PaperTable2()) rows.push_back(r.row);
+  for (int r : rows) FindRow(r);
+  for (const auto& [r, p] : o.photos) {
+    FindRow(r);
+    Require(std::find(rows.begin(), rows.end(), r) != rows.end(), "photographs given for row " + std::to_string(r) +
+                                                                       ", which is not among the rows run");
+  }
+  Require(o.photos.empty() || o.photo_layout.has_value(),
+          "photographs need a chart layout in their pixels (--layout) for the white patches and focal length");
+  std::map<int, std::pair<cv::Mat, cv::Mat>> photos;
+  for (const auto& [r, p] : o.photos) {
+    const cv::Mat ref = ReadEightBit(p.reference), cap = ReadEightBit(p.capture);
+    Require(ref.size() == cap.size(), "row " + std::to_string(r) + ": capture '" + p.capture + "' is " +
+                                          std::to_string(cap.cols) + "x" + std::to_string(cap.rows) +
+                                          " but reference '" + p.reference + "' is " + std::to_string(ref.cols) +
+                                          "x" + std::to_string(ref.rows));
+    Require(ref.cols == o.photo_layout->width && ref.rows == o.photo_layout->height,
+            "row " + std::to_string(r) + ": the photographs are " + std::to_string(ref.cols) + "x" +
+                std::to_string(ref.rows) + " but the layout is " + std::to_string(o.photo_layout->width) + "x" +
+                std::to_string(o.photo_layout->height));
+    photos[r] = {ref, cap};
+  }
+  Require(std::isfinite(o.axis_error_deg) && std::isfinite(o.assumed_vertex_m), "sweep assumptions must be finite");
+
+  const bool any_model = photos.size() < rows.size();
+  Chart chart;
+  cv::Mat scene;
+  CameraModel cam = o.camera;
+  if (any_model) {
+    chart = DrawChart(o.chart);
+    scene = DecodeEightBit(EncodeEightBit(chart.image));  // exactly what chart.png holds
+    if (cam.focal_px <= 0) cam.focal_px = chart.layout.focal_px;
+  }
+
+  std::vector<Table2Row> out;
+  for (int row : rows) {
+    Table2Row t;
+    t.paper = FindRow(row);
+    TrialLens lens{t.paper.sphere_D, t.paper.cylinder_D, t.paper.axis_deg, o.vertex_m, o.transmission};
+    SimulationSettings ss;
+    ss.pupil_mm = cam.pupil_mm;
+    ss.focus_m = cam.focus_m;
+    ss.rays = o.rays;
+    ChartLayout layout;
+    if (photos.count(row)) {
+      t.source = "photographs";
+      t.reference = photos[row].first;
+      t.capture = photos[row].second;
+      layout = *o.photo_layout;
+      ss.focal_px = o.camera.focal_px > 0 ? o.camera.focal_px : layout.focal_px;
+      ss.distance_m = layout.distance_m;
+    } else {
+      t.source = "model";
+      layout = chart.layout;
+      ss.focal_px = cam.focal_px;
+      ss.distance_m = layout.distance_m;
+      const uint64_t base = o.seed * 1000003ull + static_cast<uint64_t>(row) * 2;
+      CaptureResult ref = CaptureChart(scene, layout.distance_m, std::nullopt, cam, base);
+      CaptureResult cap = CaptureChart(scene, layout.distance_m, lens, cam, base + 1);
+      t.reference = ref.image;
+      t.capture = cap.image;
+      t.reference_jpeg = std::move(ref.jpeg);
+      t.capture_jpeg = std::move(cap.jpeg);
+      t.truth = {{"reference", ref.truth}, {"capture", cap.truth}};
+    }
+    // What the simulation believes about the lens.
+    TrialLens assumed = lens;
+    if (o.assumed_vertex_m >= 0) assumed.vertex_m = o.assumed_vertex_m;
+    assumed.axis_deg = WrapAxis(lens.axis_deg + o.axis_error_deg);
+    auto fitted = o.corrections.find(row);
+    t.corrections = fitted != o.corrections.end() ? fitted->second
+                                                   : NominalCorrections(assumed, layout, t.reference, t.capture);
+    t.simulation = SimulateCapture(t.reference, t.corrections, ss);
+    t.ca = Compare(t.capture, t.simulation.ca);
+    t.nca = Compare(t.capture, t.simulation.nca);
+    out.push_back(std::move(t));
+  }
+  return out;
+}
+
+std::string Table2Csv(const std::vector<Table2Row>& rows) {
+  std::ostringstream s;
+  s << "row,S,C,axis,ssim_ca,psnr_ca,ssim_nca,psnr_nca\n";
+  char buf[256];
+  for (const Table2Row& r : rows) {
+    std::snprintf(buf, sizeof buf, "%d,%g,%g,%g,%.4f,%s,%.4f,%s\n", r.paper.row, r.paper.sphere_D, r.paper.cylinder_D,
+                  r.paper.axis_deg, r.ca.ssim, FormatDecibels(r.ca.psnr, 3).c_str(), r.nca.ssim,
+                  FormatDecibels(r.nca.psnr, 3).c_str());
+    s << buf;
+  }
+  return s.str();
+}
+
+std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Options& o) {
+  std::ostringstream s;
+  char buf[512];
+  const bool modelled = std::any_of(rows.begin(), rows.end(), [](const Table2Row& r) { return r.source == "model"; });
+  s << "# Table 2: the tree's simulations against lens captures\n\n";
+  if (modelled)
+    s << "**The captures in rows marked `model` are modelled by wave optics (validate/capture.h), not "
+         "photographed.** The paper's photographs are not public; this table measures the tree against an "
+         "independent physical model of the same experiment, and the paper's figures stand beside it only as a "
+         "yardstick.\n\n";
+  s << "| row | S | C | axis | source | CA SSIM (paper) | CA PSNR dB (paper) | NCA SSIM (paper) | NCA PSNR dB (paper) "
+       "| rays |\n|---|---|---|---|---|---|---|---|---|---|\n";
+  for (const Table2Row& r : rows) {
+    std::snprintf(buf, sizeof buf, "| %d | %+.2f | %+.2f | %g | %s | %.4f (%.3f) | %s (%.3f) | %.4f (%.3f) | %s (%.3f) | %d |\n",
+                  r.paper.row, r.paper.sphere_D, r.paper.cylinder_D, r.paper.axis_deg, r.source.c_str(), r.ca.ssim,
+                  r.paper.ssim_ca, FormatDecibels(r.ca.psnr, 3).c_str(), r.paper.psnr_ca, r.nca.ssim, r.paper.ssim_nca,
+                  FormatDecibels(r.nca.psnr, 3).c_str(), r.paper.psnr_nca, r.simulation.rays);
+    s << buf;
+  }
+  s << "\nCA: the simulation renders each channel with its own effective power S_c = S M (mu_c - 1) / (mu_y - 1); "
+       "NCA: all channels at S M. Metrics: SSIM (Gaussian 11x11, sigma 1.5, 5-pixel border left out) and PSNR "
+       "(pooled MSE) on the 8-bit sRGB images, the capture as reference, as scikit-image computes them.\n\n";
+  if (modelled) {
+    const CameraModel& c = o.camera;
+    const double focal = c.focal_px > 0 ? c.focal_px : o.chart.focal_px;
+    std::snprintf(buf, sizeof buf,
+                  "## Settings\n\n"
+                  "- chart: %dx%d px at %.2f m, focal length %.1f px (the paper's camera: 20 mm over a 4.30 um "
+                  "pixel), tumbling E rows, fiducials, white patches (`lgtsim chart`)\n"
+                  "- camera: pupil %.1f mm (f/5), focused at %.2f m, wavelengths 700/510/440 nm, wave-optics PSF "
+                  "per channel integrated over each pixel\n"
+                  "- trial lens: vertex distance %.0f mm, transmission %.2f, magnification 1/(1 - v P) per meridian, "
+                  "chromatic power with mu = 1.4998/1.5085/1.5152 %s\n"
+                  "- sensor (ISO 100, APS-C): full well %.0f e-, read noise %.1f e-, the chart's white at %.0f %% of "
+                  "full scale without the lens; shot noise Gaussian with variance = electrons; sRGB, 8-bit, JPEG "
+                  "quality %d%s\n"
+                  "- compensation: magnification and effective powers from the known lens (appendix A), brightness "
+                  "from the white patches' ratio per channel\n"
+                  "- simulation: the tree with one plane at the chart's distance, the camera as the eye "
+                  "(S = 1/focus + effective power per meridian), pupil-grid rays as listed\n\n",
+                  o.chart.width, o.chart.height, o.chart.distance_m, focal, c.pupil_mm, c.focus_m, o.vertex_m * 1000,
+                  o.transmission, c.chromatic ? "(on)" : "(off in the capture)", c.full_well_e, c.read_noise_e,
+                  c.white_level * 100, c.jpeg_quality, c.noise ? "" : " (noise off)");
+    s << buf;
+  }
+  if (o.assumed_vertex_m >= 0 || o.axis_error_deg != 0) {
+    std::snprintf(buf, sizeof buf, "The simulation assumed a vertex distance of %.0f mm and an axis error of %+.1f deg.\n\n",
+                  (o.assumed_vertex_m >= 0 ? o.assumed_vertex_m : o.vertex_m) * 1000, o.axis_error_deg);
+    s << buf;
+  }
+  return s.str();
+}
+
+std::string Table2Sweeps(const Table2Options& base) {
+  std::ostringstream s;
+  s << "sweep,row,value,ssim_ca,psnr_ca,ssim_nca,psnr_nca\n";
+  char buf[256];
+  auto emit = [&](const std::string& sweep, double value, const std::vector<Table2Row>& rows) {
+    for (const Table2Row& r : rows) {
+      std::snprintf(buf, sizeof buf, "%s,%d,%g,%.4f,%s,%.4f,%s\n", sweep.c_str(), r.paper.row, value, r.ca.ssim,
+                    FormatDecibels(r.ca.psnr, 3).c_str(), r.nca.ssim, FormatDecibels(r.nca.psnr, 3).c_str());
+      s << buf;
+    }
+  };
+  // More noise: ISO 100 .. 6400 divides the full well the white fills.
+  for (double iso : {100.0, 400.0, 1600.0, 6400.0}) {
+    Table2Options o = base;
+    o.camera.full_well_e = base.camera.full_well_e * 100 / iso;
+    emit("iso", iso, RunTable2(o));
+  }
+  // A wrong vertex distance in the compensation.
+  for (double v_mm : {0.0, 27.0, 81.0, 108.0}) {
+    Table2Options o = base;
+    o.assumed_vertex_m = v_mm / 1000;
+    emit("vertex_mm", v_mm, RunTable2(o));
+  }
+  // A wrong axis, on the astigmatic rows.
+  for (double err : {2.0, 5.0, 10.0, 20.0, 45.0}) {
+    Table2Options o = base;
+    o.rows = {1, 2, 3};
+    o.axis_error_deg = err;
+    emit("axis_error_deg", err, RunTable2(o));
+  }
+  return s.str();
+}
+
+}  // namespace lgtsim
