@@ -229,6 +229,7 @@ ChartLayout ParseChartLayout(const nlohmann::json& j) {
     l.height = j.at("height").get<int>();
     l.distance_m = j.value("distance_m", 0.0);
     l.focal_px = j.value("focal_px", 0.0);
+    l.margin_px = j.value("margin_px", 0.0);
     for (const auto& f : j.at("fiducials"))
       l.fiducials.push_back({f.at("x").get<double>(), f.at("y").get<double>(), f.at("radius_px").get<double>()});
     if (j.contains("white_patches"))
@@ -514,12 +515,14 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
     std::vector<cv::Rect> cell_rects;
     cv::Mat white_mask(reference.size(), CV_8UC1, cv::Scalar(0));
     if (opt.layout && !opt.layout->white_patches.empty()) {
+      // Ink stays margin_px (when the layout says) outside each patch already.
+      const int shrink = std::max(0, margin - static_cast<int>(std::floor(opt.layout->margin_px)));
       for (const cv::Rect2d& r : opt.layout->white_patches) {
         const cv::Point2d a = Apply(layout_to_ref, r.tl()), b = Apply(layout_to_ref, r.br());
-        cv::Rect box(cv::Point(static_cast<int>(std::ceil(std::min(a.x, b.x))) + margin,
-                               static_cast<int>(std::ceil(std::min(a.y, b.y))) + margin),
-                     cv::Point(static_cast<int>(std::floor(std::max(a.x, b.x))) - margin,
-                               static_cast<int>(std::floor(std::max(a.y, b.y))) - margin));
+        cv::Rect box(cv::Point(static_cast<int>(std::ceil(std::min(a.x, b.x))) + shrink,
+                               static_cast<int>(std::ceil(std::min(a.y, b.y))) + shrink),
+                     cv::Point(static_cast<int>(std::floor(std::max(a.x, b.x))) - shrink,
+                               static_cast<int>(std::floor(std::max(a.y, b.y))) - shrink));
         box &= cv::Rect(0, 0, reference.cols, reference.rows);
         if (box.width < 2 || box.height < 2) continue;
         // The patch's inner box, split evenly into cells of at most kCell px.

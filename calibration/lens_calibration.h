@@ -42,7 +42,9 @@
 //     reference at the place the fitted model maps it to, Huber loss.
 // Standard errors come from ceres::Covariance, scaled by the robust (MAD)
 // estimate of the residuals' sigma; step 3 propagates step 2's standard errors
-// and is inflated by its own reduced chi-square when that exceeds 1.
+// and is inflated by its own reduced chi-square when that exceeds 1. For JPEG
+// inputs the codec's systematic colour errors are added in quadrature
+// (CalibrationOptions::jpeg_systematics).
 //
 // Refusals (lgtsim::Error, never a converged-looking answer): images of
 // different sizes or not CV_32FC3, no fiducials in the reference, fewer than
@@ -88,6 +90,7 @@ inline double SpectacleMagnification(double power_D, double vertex_m) { return 1
 struct ChartLayout {
   int width = 0, height = 0;
   double distance_m = 0, focal_px = 0;
+  double margin_px = 0;  // optional: how far ink keeps outside every white patch
   std::vector<Fiducial> fiducials;
   std::vector<cv::Rect2d> white_patches;
 };
