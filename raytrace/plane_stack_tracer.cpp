@@ -9,6 +9,7 @@
 #include <cmath>
 #include <limits>
 #include <mutex>
+#include <numbers>
 #include <optional>
 
 #include "core/error.h"
@@ -89,6 +90,42 @@ std::vector<CellRect> OccupancyRects(const cv::Mat& plane_index, int k) {
 inline bool NearCellEdge(double offset_px) {
   const double frac = offset_px - std::floor(offset_px);
   return std::abs(frac - 0.5) < PlaneStackTracer::kGuardPx;
+}
+
+// The unit-square point that Shirley and Chiu's concentric map sends to disc
+// point (x, y): the inverse of ConcentricDisc.
+std::pair<double, double> InverseConcentric(double x, double y) {
+  const double r = std::sqrt(x * x + y * y);
+  if (r == 0) return {0.5, 0.5};
+  double a, b;
+  if (std::abs(x) >= std::abs(y)) {  // |b| <= |a|: theta = pi/4 b/a
+    a = x > 0 ? r : -r;
+    b = a * std::atan(y / x) * (4 / std::numbers::pi);
+  } else {                           // theta = pi/2 - pi/4 a/b
+    b = y > 0 ? r : -r;
+    a = b * std::atan(x / y) * (4 / std::numbers::pi);
+  }
+  return {(a + 1) / 2, (b + 1) / 2};
+}
+
+// A pixel's stratified samples sorted by their stratum (raster order of the
+// k x k strata StratifiedPupil jitters in, k = ceil(sqrt(spp))), so the i-th
+// sample of neighbouring pixels lies in about the same place on the pupil and
+// a packet of 16 pixels' i-th rays is coherent. Only the order changes: the
+// same points, a deterministic order, the same estimate.
+std::vector<DiscPoint> InStratumOrder(const std::vector<DiscPoint>& points, int spp) {
+  const int k = static_cast<int>(std::ceil(std::sqrt(double(spp))));
+  std::vector<int> stratum(points.size()), start(size_t(k) * k + 1, 0);
+  for (size_t i = 0; i < points.size(); ++i) {
+    const auto [u, v] = InverseConcentric(points[i].first, points[i].second);
+    const int sx = std::clamp(static_cast<int>(u * k), 0, k - 1), sy = std::clamp(static_cast<int>(v * k), 0, k - 1);
+    stratum[i] = sy * k + sx;
+    ++start[stratum[i] + 1];
+  }
+  for (size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];  // counting sort, stable
+  std::vector<DiscPoint> sorted(points.size());
+  for (size_t i = 0; i < points.size(); ++i) sorted[start[stratum[i]]++] = points[i];
+  return sorted;
 }
 
 struct Counters {
@@ -380,7 +417,7 @@ cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceSta
   // Rays of one output pixel: the shared grid, or its own stratified samples.
   auto pixel_rays = [&](int cx, int cy, std::vector<PupilRay>& buffer) -> const std::vector<PupilRay>& {
     if (s.sampling == PupilSampling::kGrid) return grid.rays;
-    buffer = TraceEyeRays(eye, StratifiedPupil(s.spp, s.seed, uint64_t(cy) * m.W + cx));
+    buffer = TraceEyeRays(eye, InStratumOrder(StratifiedPupil(s.spp, s.seed, uint64_t(cy) * m.W + cx), s.spp));
     return buffer;
   };
   // Crossing tables for ray i of a pixel.

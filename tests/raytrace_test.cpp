@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <random>
@@ -155,31 +156,35 @@ TEST(PlaneStackTracer, EveryMethodAndCropEqualsTree) {
 
 TEST(PlaneStackTracer, EmbreeAgreesWithCellAtOutsideGuardBand) {
   // The design's precision claim, measured without the guard band: a
-  // checkerboard of two planes (every cell edge is an occupancy edge), random
-  // rays; wherever Embree's float plane differs from CellAt's double rule,
-  // the crossing must lie within a small fraction of kGuardPx of a cell edge.
-  const int W = 200, H = 150;
+  // checkerboard of two planes (every cell edge is an occupancy edge) of
+  // Motorcycle's size and focal length, random rays over the whole image
+  // (borders included) with slopes up to 8 mrad (blur up to about 16 px);
+  // wherever Embree's float plane differs from CellAt's double rule, the
+  // crossing must lie within a small fraction of kGuardPx of a cell edge.
+  const int W = 741, H = 500;
+  const double f = 994.978;
   cv::Mat color(H, W, CV_32FC3, cv::Scalar(0.5, 0.5, 0.5)), depth(H, W, CV_32FC1);
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x) depth.at<float>(y, x) = (x + y) % 2 ? 2.0f : 0.5f;  // plane 1 : plane 0
-  const RgbdScene scene = MakeScene(color, depth, 1000.0);
+  const RgbdScene scene = MakeScene(color, depth, f);
   PlaneStackTracer tracer(scene, 2);
   const cv::Mat& P = tracer.plane_index();
   const double D0 = tracer.planes().diopters(0);
   std::mt19937_64 rng(7);
   std::uniform_real_distribution<double> u(-1, 1);
-  std::uniform_int_distribution<int> px(20, W - 21), py(20, H - 21);
+  std::uniform_int_distribution<int> px(0, W - 1), py(0, H - 1);
   int mismatches = 0;
   double worst = 0;  // distance to the nearest cell edge, px, over mismatches
   const int n = 400000;
   for (int i = 0; i < n; ++i) {
     PupilRay r{u(rng) * 2e-3, u(rng) * 2e-3, u(rng) * 8e-3, u(rng) * 8e-3};
     const int cx = px(rng), cy = py(rng);
-    const CellOffset c = CellAt(r, D0, 1000.0);
-    const int expected = P.at<uchar>(cy + c.dy, cx + c.dx) == 0 ? 0 : 1;
+    const CellOffset c = CellAt(r, D0, f);
+    const int qx = std::clamp(cx + c.dx, 0, W - 1), qy = std::clamp(cy + c.dy, 0, H - 1);
+    const int expected = P.at<uchar>(qy, qx) == 0 ? 0 : 1;
     if (tracer.EmbreeFirstPlane(r, cx, cy) != expected) {
       ++mismatches;
-      const double ax = 1000.0 * (r.px * D0 + r.sx), ay = -1000.0 * (r.py * D0 + r.sy);
+      const double ax = f * (r.px * D0 + r.sx), ay = -f * (r.py * D0 + r.sy);
       const double dx = std::abs(ax - std::floor(ax) - 0.5), dy = std::abs(ay - std::floor(ay) - 0.5);
       worst = std::max(worst, std::min(dx, dy));
     }
