@@ -17,6 +17,8 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   lgtsim::cli::AddRenderCommand(app);
   lgtsim::cli::AddPsfCommand(app);
+  lgtsim::cli::AddChartCommand(app);
+  lgtsim::cli::AddCaptureCommand(app);
   lgtsim::cli::AddTable2Command(app);
   lgtsim::cli::AddCalibrateCommand(app);
   lgtsim::cli::AddTraceCommand(app);

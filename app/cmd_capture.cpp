@@ -1,0 +1,117 @@
+// lgtsim capture: the modelled photograph of a chart through a trial lens
+// (wave optics, validate/capture.h), its no-lens reference and the truth.
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <optional>
+
+#include "app/commands.h"
+#include "core/error.h"
+#include "core/image.h"
+#include "validate/capture.h"
+#include "validate/chart.h"
+#include "validate/report_io.h"
+
+namespace lgtsim::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+bool IsJpeg(const std::string& p) {
+  std::string e = fs::path(p).extension().string();
+  for (auto& ch : e) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  return e == ".jpg" || e == ".jpeg";
+}
+
+std::string Beside(const std::string& path, const std::string& suffix) {
+  const fs::path p(path);
+  return (p.parent_path() / (p.stem().string() + suffix)).string();
+}
+
+struct CaptureCommand {
+  std::string chart_path, layout_path, output, reference, truth;
+  TrialLens lens;
+  CameraModel camera;
+  std::optional<double> distance_m;
+  uint64_t seed = 1;
+  bool no_chromatic = false;
+
+  void Run() {
+    // Every check before any work; outputs are written only at the end.
+    Require(IsJpeg(output), "-o must name a .jpg: the capture is the camera's JPEG");
+    const std::string ref_path = reference.empty() ? Beside(output, "_reference.jpg") : reference;
+    const std::string truth_path = truth.empty() ? Beside(output, "_truth.json") : truth;
+    Require(IsJpeg(ref_path), "--reference must name a .jpg");
+    Require(ref_path != output && truth_path != output && truth_path != ref_path, "the output names must differ");
+    RequireWritableTextPath(output);
+    RequireWritableTextPath(ref_path);
+    RequireWritableTextPath(truth_path);
+    ValidateTrialLens(lens);
+    camera.chromatic = !no_chromatic;
+    const cv::Mat chart = ReadColor(chart_path);
+    std::optional<ChartLayout> layout;
+    const std::string lp = layout_path.empty() ? DefaultLayoutPath(chart_path) : layout_path;
+    if (!layout_path.empty() || fs::is_regular_file(lp)) {
+      layout = ReadChartLayout(lp);
+      Require(layout->width == chart.cols && layout->height == chart.rows,
+              "layout '" + lp + "' is " + std::to_string(layout->width) + "x" + std::to_string(layout->height) +
+                  " but the chart is " + std::to_string(chart.cols) + "x" + std::to_string(chart.rows));
+    }
+    if (camera.focal_px <= 0) {
+      Require(layout.has_value(), "give --focal-px, or a chart layout (--layout) that has it");
+      camera.focal_px = layout->focal_px;
+    }
+    const double d = distance_m ? *distance_m : layout ? layout->distance_m : 7.0;
+    const CaptureResult ref = CaptureChart(chart, d, std::nullopt, camera, seed * 2);
+    const CaptureResult cap = CaptureChart(chart, d, lens, camera, seed * 2 + 1);
+    nlohmann::json t = cap.truth;
+    t["reference"] = ref.truth;
+    t["reference_file"] = ref_path;
+    t["chart"] = chart_path;
+    WriteTextFile(ref_path, std::string(ref.jpeg.begin(), ref.jpeg.end()));
+    WriteTextFile(output, std::string(cap.jpeg.begin(), cap.jpeg.end()));
+    WriteTextFile(truth_path, t.dump(2) + "\n");
+    std::fprintf(stderr, "lgtsim: modelled capture (wave optics, not a photograph) through S %+.2f C %+.2f x %g at %.0f mm: "
+                 "M %.4f / %.4f -> %s, %s, %s\n",
+                 lens.sphere_D, lens.cylinder_D, lens.axis_deg, lens.vertex_m * 1000, t["magnification_axis"].get<double>(),
+                 t["magnification_across"].get<double>(), output.c_str(), ref_path.c_str(), truth_path.c_str());
+  }
+};
+
+}  // namespace
+
+void AddCaptureCommand(CLI::App& app) {
+  auto cmd = std::make_shared<CaptureCommand>();
+  CLI::App* sub = app.add_subcommand(
+      "capture",
+      "Model the paper's camera photographing a chart through a trial lens (S, C, axis) at a vertex distance: "
+      "magnification 1/(1 - v P) per meridian, a wave-optics PSF per channel (700/510/440 nm) with the lens's "
+      "effective and chromatic power, transmission, shot and read noise, 8-bit sRGB, JPEG. Writes the capture, "
+      "the no-lens reference and a truth JSON. A model, not a photograph.");
+  sub->add_option("--chart", cmd->chart_path, "chart image (its layout JSON beside it is read when present)")->required();
+  sub->add_option("--layout", cmd->layout_path, "chart layout JSON (focal_px, distance_m)");
+  sub->add_option("-o,--output", cmd->output, "capture, .jpg")->required();
+  sub->add_option("--reference", cmd->reference, "no-lens reference, .jpg [default: <output>_reference.jpg]");
+  sub->add_option("--truth", cmd->truth, "truth JSON [default: <output>_truth.json]");
+  sub->add_option("--sphere", cmd->lens.sphere_D, "lens power along the axis, D (+ converging)")->capture_default_str();
+  sub->add_option("--cylinder", cmd->lens.cylinder_D, "extra power along axis + 90, D")->capture_default_str();
+  sub->add_option("--axis", cmd->lens.axis_deg, "cylinder axis, degrees 0..180 counter-clockwise")->capture_default_str();
+  sub->add_option("--vertex-mm", cmd->lens.vertex_m, "vertex distance, mm")
+      ->transform([](std::string v) { return std::to_string(std::stod(v) / 1000); })
+      ->default_str("54");
+  sub->add_option("--transmission", cmd->lens.transmission, "lens transmission")->capture_default_str();
+  sub->add_option("--distance", cmd->distance_m, "chart distance, m [default: the layout's, else 7]");
+  sub->add_option("--focus", cmd->camera.focus_m, "camera focus distance, m")->capture_default_str();
+  sub->add_option("--focal-px", cmd->camera.focal_px, "camera focal length, px [default: the layout's]");
+  sub->add_option("--pupil", cmd->camera.pupil_mm, "camera entrance pupil, mm")->capture_default_str();
+  sub->add_option("--full-well", cmd->camera.full_well_e, "electrons")->capture_default_str();
+  sub->add_option("--read-noise", cmd->camera.read_noise_e, "electrons")->capture_default_str();
+  sub->add_option("--white-level", cmd->camera.white_level, "chart white, fraction of full scale")->capture_default_str();
+  sub->add_option("--jpeg-quality", cmd->camera.jpeg_quality, "1..100")->capture_default_str();
+  sub->add_flag("--no-chromatic", cmd->no_chromatic, "leave out the lens's chromatic power");
+  sub->add_option("--seed", cmd->seed, "noise seed")->capture_default_str();
+  sub->callback([cmd] { cmd->Run(); });
+}
+
+}  // namespace lgtsim::cli

@@ -1,0 +1,60 @@
+// lgtsim chart: an eye chart for a viewing distance, with its layout JSON.
+#include <cstdio>
+#include <memory>
+
+#include "app/commands.h"
+#include "core/error.h"
+#include "core/image.h"
+#include "validate/chart.h"
+#include "validate/report_io.h"
+
+namespace lgtsim::cli {
+
+namespace {
+
+struct ChartCommand {
+  ChartOptions o;
+  std::string output, layout;
+
+  void Run() const {
+    RequireWritableImagePath(output);
+    const std::string layout_path = layout.empty() ? DefaultLayoutPath(output) : layout;
+    Require(layout_path != output, "the layout would overwrite the chart: name it with --layout");
+    RequireWritableTextPath(layout_path);
+    const Chart chart = DrawChart(o);
+    WriteImage(output, chart.image);
+    WriteChartLayout(layout_path, chart.layout);
+    std::fprintf(stderr, "lgtsim: %dx%d chart for %.2f m at %.1f px focal length: %zu optotypes (logMAR %.1f to %.1f), "
+                 "%zu fiducials, %zu white patches -> %s, %s\n",
+                 o.width, o.height, o.distance_m, o.focal_px, chart.layout.optotypes.size(),
+                 chart.layout.optotypes.front().logmar, chart.layout.optotypes.back().logmar,
+                 chart.layout.fiducials.size(), chart.layout.white_patches.size(), output.c_str(), layout_path.c_str());
+  }
+};
+
+}  // namespace
+
+void AddChartCommand(CLI::App& app) {
+  auto cmd = std::make_shared<ChartCommand>();
+  CLI::App* sub = app.add_subcommand(
+      "chart",
+      "Draw an eye chart: rows of tumbling E's sized in logMAR (letter height 5 x 10^logMAR arcmin at one pixel = "
+      "1/focal_px rad), dot fiducials and white patches; the layout (pixel coordinates, x right, y down) goes to "
+      "a JSON file beside it.");
+  ChartOptions& o = cmd->o;
+  sub->add_option("-o,--output", cmd->output, "chart image (.png: 8-bit sRGB; .exr: linear)")->required();
+  sub->add_option("--layout", cmd->layout, "layout JSON [default: the chart's name with .json]");
+  sub->add_option("--distance", o.distance_m, "viewing distance, m")->capture_default_str();
+  sub->add_option("--focal-px", o.focal_px, "focal length in pixels of the camera that views it (the paper's)")
+      ->capture_default_str();
+  sub->add_option("--width", o.width, "pixels")->capture_default_str();
+  sub->add_option("--height", o.height, "pixels")->capture_default_str();
+  sub->add_option("--logmar-max", o.logmar_max, "largest row (rows that do not fit are left out)")->capture_default_str();
+  sub->add_option("--logmar-min", o.logmar_min, "smallest row")->capture_default_str();
+  sub->add_option("--letters", o.letters_per_row, "optotypes per row")->capture_default_str();
+  sub->add_option("--ink", o.ink, "linear reflectance of the print (paper = 1)")->capture_default_str();
+  sub->add_option("--seed", o.seed, "E orientations")->capture_default_str();
+  sub->callback([cmd] { cmd->Run(); });
+}
+
+}  // namespace lgtsim::cli
