@@ -130,6 +130,25 @@ TEST(PlaneStackTracer, GridEqualsTreeOnSyntheticOccluders) {
   }
 }
 
+TEST(PlaneStackTracer, BlurBeyondTheBorderMarginRebuildsAndStillEqualsTree) {
+  // A strong hyperope (S = -20 D) with an 8 mm pupil: rays reach about 90 px
+  // past their pixel, beyond the default 64-px border margin, so the tracer
+  // rebuilds its rectangles wider and the border clamp still holds.
+  const RgbdScene scene = OccluderScene(160, 120, 4);
+  const Eye eye = MakeEyeFor(-20, 0, 0, 0, 8);
+  RenderSettings rs;
+  rs.planes = 6;
+  const cv::Mat tree = Render(scene, eye, rs).image;
+  PlaneStackTracer tracer(scene, 6);
+  TraceStats st;
+  const cv::Mat traced = TraceGrid(tracer, eye, 6, {}, TraceMethod::kPacket16, &st);
+  EXPECT_GT(st.build_ms, 0.0);  // the rebuild happened
+  EXPECT_LT(testing::MaxAbsDiff(traced, tree), kEquivalence);
+  EXPECT_LT(testing::MaxAbsDiff(TraceGrid(tracer, eye, 6, cv::Rect(0, 0, 40, 30), TraceMethod::kFilterFunction),
+                                tree(cv::Rect(0, 0, 40, 30))),
+            kEquivalence);
+}
+
 TEST(PlaneStackTracer, EveryMethodAndCropEqualsTree) {
   // The single-ray and filter-function baselines, crops and encoded mixing
   // follow the same rule: all equal the tree (the filter decides with
