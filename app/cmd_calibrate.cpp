@@ -2,6 +2,7 @@
 // transmission and dispersion from a reference and a capture of an eye chart.
 #include <unistd.h>
 
+#include <cctype>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -18,7 +19,7 @@ namespace lgtsim::cli {
 namespace {
 
 struct CalibrateCommand {
-  std::string reference, capture, lens, layout, center, json;
+  std::string reference, capture, lens, layout, center, json, jpeg_systematics = "auto";
   double vertex_guess_mm = 54;
 
   // The JSON goes to a temporary file beside the target, renamed into place:
@@ -62,6 +63,12 @@ struct CalibrateCommand {
     Require(vertex_guess_mm > 0 && vertex_guess_mm < 300, "--vertex-guess must be in (0, 300) mm");
     options.vertex_guess_m = vertex_guess_mm / 1000;
     if (!layout.empty()) options.layout = calibration::ReadChartLayout(layout);
+    auto is_jpeg = [](const std::string& p) {
+      std::string ext = std::filesystem::path(p).extension().string();
+      for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+      return ext == ".jpg" || ext == ".jpeg";
+    };
+    options.jpeg_systematics = jpeg_systematics == "on" || (jpeg_systematics == "auto" && (is_jpeg(reference) || is_jpeg(capture)));
     const cv::Mat ref = ReadColor(reference), cap = ReadColor(capture);
     const calibration::LensCalibration c = calibration::CalibrateCapture(ref, cap, l, options);
     WriteJsonAtomically(json, calibration::ToJson(c));
@@ -97,6 +104,10 @@ void AddCalibrateCommand(CLI::App& app) {
   sub->add_option("--layout", cmd->layout, "the chart's layout JSON (from lgtsim chart): fiducials and white patches");
   sub->add_option("--center", cmd->center, "optical centre X,Y in pixels (default: the image centre)");
   sub->add_option("--vertex-guess", cmd->vertex_guess_mm, "vertex distance (mm) that starts the alignment")
+      ->capture_default_str();
+  sub->add_option("--jpeg-systematics", cmd->jpeg_systematics,
+                  "add JPEG's systematic colour errors to the standard errors: auto (when an input is .jpg), on, off")
+      ->check(CLI::IsMember({"auto", "on", "off"}))
       ->capture_default_str();
   sub->add_option("--json", cmd->json, "output JSON file")->required();
   sub->callback([cmd] { cmd->Run(); });

@@ -442,8 +442,11 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
               " px over " + std::to_string(pairs.size()) + " fiducials, limit " + Fmt(opt.max_rms_px) +
               " px): is it a capture of the same chart?");
   std::vector<std::vector<double>> sd;
+  // Residuals are smaller than the errors by the degrees of freedom the fit used (10 parameters).
+  const double n_res = static_cast<double>(fit.residuals.size());
+  const double sigma_errors = sigma * std::sqrt(n_res / std::max(1.0, n_res - 10));
   bool cov_ok = BlockStd(problem, {{fit.pose, 3}, {&fit.axis_offset, 1}, {fit.m[0], 2}, {fit.m[1], 2}, {fit.m[2], 2}},
-                         sigma, sd);
+                         sigma_errors, sd);
   if (!cov_ok) {
     out.warnings.push_back("the magnification covariance could not be computed (rank deficient)");
     sd.assign(5, std::vector<double>(3, kNaN));

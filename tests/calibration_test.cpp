@@ -461,7 +461,7 @@ TEST_F(CalibrateCli, WritesJson) {
   const fs::path out = dir / "cal.json";
   ASSERT_EQ(testing::RunLgtsim("calibrate --reference " + (dir / "ref.tif").string() + " --capture " +
                                (dir / "cap.tif").string() + " --lens \"2.25 0 0\" --layout " +
-                               (dir / "chart.json").string() + " --center 799.5,549.5 --json " + out.string()),
+                               (dir / "chart.json").string() + " --center 799.5,549.5 --jpeg-systematics on --json " + out.string()),
             0);
   std::ifstream in(out);
   const nlohmann::json j = nlohmann::json::parse(in);
