@@ -20,4 +20,4 @@ target_compile_definitions(validate_test PRIVATE LGTSIM_TESTS_DIR="${CMAKE_CURRE
 lgtsim_test(raytrace_test raytrace_test.cpp)
 target_link_libraries(raytrace_test PRIVATE lgtsim_raytrace lgtsim_validate)
 lgtsim_test(calibration_test calibration_test.cpp)
-target_link_libraries(calibration_test PRIVATE lgtsim_calibration opencv_imgcodecs)
+target_link_libraries(calibration_test PRIVATE lgtsim_calibration lgtsim_validate opencv_imgcodecs)

@@ -27,6 +27,8 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "test_util.h"
+#include "validate/capture.h"
+#include "validate/chart.h"
 
 namespace lgtsim {
 namespace {
@@ -440,6 +442,59 @@ TEST(Calibration, ParsesTrialLens) {
   EXPECT_THROW(calibration::ParseTrialLens("1 2"), Error);
   EXPECT_THROW(calibration::ParseTrialLens("0 -1 200"), Error);
   EXPECT_THROW(calibration::ParseTrialLens("one"), Error);
+}
+
+// ---- Captures from validate/ (issue 5's wave-optics model) ---------------------------
+
+cv::Mat LinearFromSrgb8(const cv::Mat& rgb8) {
+  cv::Mat f;
+  rgb8.convertTo(f, CV_32F, 1.0 / 255);
+  return SrgbToLinear(f);
+}
+
+TEST(Calibration, OnValidateWaveOpticsCaptures) {
+  // validate's default chart (1000 x 700 px, 12 fiducials, f = 4649 px: defocus
+  // blur up to ~48 px across) and default camera (ISO 100 noise, JPEG 90).
+  const lgtsim::Chart chart = lgtsim::DrawChart(lgtsim::ChartOptions{});
+  lgtsim::CameraModel camera;
+  camera.focal_px = chart.layout.focal_px;
+  // CaptureChart warps into a header copy of its input, i.e. into the caller's
+  // chart: each capture gets its own copy so magnifications do not compound.
+  const auto ref = lgtsim::CaptureChart(chart.image.clone(), chart.layout.distance_m, std::nullopt, camera, 11);
+  CalibrationOptions o;
+  o.layout = calibration::ParseChartLayout(lgtsim::ChartLayoutToJson(chart.layout));
+  for (size_t row = 0; row < kTable2.size(); ++row) {
+    const std::string name = "validate row " + std::to_string(row + 1);
+    SCOPED_TRACE(name);
+    lgtsim::TrialLens lens;
+    lens.sphere_D = kTable2[row].sphere_D, lens.cylinder_D = kTable2[row].cylinder_D, lens.axis_deg = kTable2[row].axis_deg;
+    const auto cap = lgtsim::CaptureChart(chart.image.clone(), chart.layout.distance_m, lens, camera, 20 + row);
+    const LensCalibration r =
+        CalibrateCapture(LinearFromSrgb8(ref.image), LinearFromSrgb8(cap.image), kTable2[row], o);
+    std::printf("%-28s v %7.3f mm (err %+.3f, std %.3f)  gain err %+.4f%% (std %.4f%%)  M %.6f %.6f (truth %.6f %.6f)  "
+                "rms %.3f px  n %d\n",
+                name.c_str(), r.vertex_distance_m.value * 1e3, (r.vertex_distance_m.value - lens.vertex_m) * 1e3,
+                r.vertex_distance_m.std * 1e3, 100 * (r.gain[1].value / lens.transmission - 1),
+                100 * r.gain[1].std / lens.transmission, r.magnification[1][0].value, r.magnification[1][1].value,
+                cap.truth["magnification_axis"].get<double>(), cap.truth["magnification_across"].get<double>(),
+                r.rms_residual_px, r.fiducials_matched);
+    EXPECT_TRUE(r.converged);
+    const double err = r.vertex_distance_m.value - lens.vertex_m;
+    EXPECT_LT(std::abs(err), kVertexTolM);
+    EXPECT_LT(std::abs(err), kSigmas * r.vertex_distance_m.std) << "std " << r.vertex_distance_m.std;
+    const double truth_m[2] = {cap.truth["magnification_axis"].get<double>(),
+                               cap.truth["magnification_across"].get<double>()};
+    for (int k = 0; k < 2; ++k)
+      EXPECT_LT(std::abs(r.magnification[1][k].value - truth_m[k]), kSigmas * r.magnification[1][k].std + 1e-6);
+    for (int ch = 0; ch < 3; ++ch) {
+      const double gerr = r.gain[ch].value - lens.transmission;
+      EXPECT_LT(std::abs(gerr), kGainTolRel * lens.transmission) << "channel " << ch;
+      EXPECT_LT(std::abs(gerr), kSigmas * r.gain[ch].std) << "channel " << ch;
+      // This capture model leaves lateral colour out (capture.h, step 2): the
+      // channels' magnifications agree, so the fitted index is mu_y's.
+      if (ch != 1) EXPECT_LT(std::abs(r.refractive_index[ch].value - calibration::kMuY), kSigmas * r.refractive_index[ch].std);
+    }
+  }
 }
 
 // ---- lgtsim calibrate ------------------------------------------------------------------
