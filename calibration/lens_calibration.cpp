@@ -504,6 +504,13 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
       out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) + " mm is implausible: check the nominal lens");
     for (int ch = 0; ch < 3; ++ch)
       for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = power[k] * (index[ch] - 1) / (kMuY - 1);
+    // Lateral colour seen? Blue's index minus red's, against its standard error.
+    const double spread = index[2] - index[0];
+    out.dispersion_resolved = spread > 3 * std::hypot(vsd[1][0], vsd[2][0]);
+    if (!out.dispersion_resolved)
+      out.warnings.push_back("no lateral colour resolved (mu_b - mu_r = " + Fmt(spread, 3) + " +- " +
+                             Fmt(std::hypot(vsd[1][0], vsd[2][0]), 2) +
+                             "): the lens is too weak for it, or the capture has none; the indices say no dispersion");
   } else {
     out.vertex_distance_m = {kNaN, kNaN, false};
     for (auto& e : out.refractive_index) e = {kNaN, kNaN, false};
@@ -664,6 +671,7 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["refractive_index"] = values(c.refractive_index);
   j["refractive_index_std"] = stds(c.refractive_index);
   j["refractive_index_observable"] = c.refractive_index[0].observable;
+  j["dispersion_resolved"] = c.dispersion_resolved;
   j["refractive_index_reference"] = "green fixed at mu_y = 1.5085 (the paper's reference wavelength)";
   json power = json::array();
   for (const auto& p : c.channel_power_D) power.push_back({num(p[0]), num(p[1])});

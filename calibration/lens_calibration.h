@@ -136,6 +136,7 @@ struct LensCalibration {
   Estimate vertex_distance_m;
   std::array<bool, 2> meridian_observable{};  // |P| >= min_power_D along axis, perp
   std::array<Estimate, 3> refractive_index;   // green fixed at kMuY (std 0)
+  bool dispersion_resolved = false;           // mu_b - mu_r > 3 standard errors: lateral colour seen
   std::array<std::array<double, 2>, 3> channel_power_D{};  // P (mu_c - 1)/(mu_y - 1), NaN if unknown
   // Step 4.
   std::array<Estimate, 3> gain;

@@ -294,6 +294,7 @@ TEST(Calibration, RecoversEachTable2Lens) {
     const std::string name = "row " + std::to_string(row + 1);
     Report(r, s, name);
     ExpectRecovers(r, s, name);
+    EXPECT_TRUE(r.dispersion_resolved) << name;  // the generator's lateral colour is seen
     // Row 1 and 2 are plano along their axis: flagged, not faked.
     EXPECT_EQ(r.meridian_observable[0], row >= 2) << name;
     EXPECT_TRUE(r.meridian_observable[1]) << name;
@@ -494,6 +495,7 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
       // channels' magnifications agree, so the fitted index is mu_y's.
       if (ch != 1) EXPECT_LT(std::abs(r.refractive_index[ch].value - calibration::kMuY), kSigmas * r.refractive_index[ch].std);
     }
+    EXPECT_FALSE(r.dispersion_resolved);
   }
 }
 
