@@ -112,7 +112,8 @@ CaptureResult CaptureChart(const cv::Mat& chart, double distance_m, const std::o
 
   // 1. Magnification about the image centre.
   LensOptics optics;
-  cv::Mat scene = chart;
+  cv::Mat scene;  // never an alias of `chart`: warpAffine must not write into the caller's image
+  if (!lens) scene = chart.clone();
   if (lens) {
     optics = LensOpticsFor(*lens, cam.chromatic);
     const cv::Matx23d map = MagnificationMap(optics.mag_axis, optics.mag_across, lens->axis_deg, chart.size());
