@@ -114,6 +114,7 @@ std::pair<double, double> InverseConcentric(double x, double y) {
 // a packet of 16 pixels' i-th rays is coherent. Only the order changes: the
 // same points, a deterministic order, the same estimate.
 std::vector<DiscPoint> InStratumOrder(const std::vector<DiscPoint>& points, int spp) {
+  if (spp < 4) return points;  // one or two strata per side: nothing to gain
   const int k = static_cast<int>(std::ceil(std::sqrt(double(spp))));
   std::vector<int> stratum(points.size()), start(size_t(k) * k + 1, 0);
   for (size_t i = 0; i < points.size(); ++i) {

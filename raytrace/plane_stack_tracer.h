@@ -45,27 +45,42 @@
 // to float rounding (the equivalence tests ask for 1e-5).
 //
 // Queries: rays of 16 adjacent pixels of a row with the same pupil sample
-// go to Embree together with rtcIntersect16 (for `grid` they share their
-// origin and differ in direction by under a pixel's angle: very coherent
-// packets, marked RTC_INTERSECT_CONTEXT_FLAG_COHERENT). Rows run in parallel
-// with TBB; each pixel sums its rays in a fixed order, so the image does not
-// depend on the thread count. Two slower methods are kept for measurement:
-// kSingleRay (rtcIntersect1 on the same occupancy geometry) and
-// kFilterFunction, the plain baseline of the issue: each plane one full quad,
-// an intersection filter function that computes the cell with CellAt and
-// rejects the hit when plane(q) > k, rtcIntersect1 per ray.
+// go to Embree together with rtcIntersect16, marked
+// RTC_INTERSECT_CONTEXT_FLAG_COHERENT (for `grid` they share their origin
+// and differ in direction by under a pixel's angle per lane; the coherent
+// flag alone makes them 3x faster than the same packets marked incoherent).
+// For `stratified` each pixel's samples are traced in the raster order of
+// their strata (InStratumOrder: the inverse concentric map gives each point's
+// stratum), so a packet's lanes hold nearby pupil points: the same points and
+// estimate, about 15 % faster than the sampler's scrambled order. The scene
+// is built RTC_SCENE_FLAG_ROBUST (watertight traversal on the shared
+// diagonal of a quad's triangles, which the guard band does not cover; it
+// costs about 6 %) at RTC_BUILD_QUALITY_HIGH. Rows run in parallel with TBB;
+// each pixel sums its rays in a fixed order, so the image does not depend on
+// the thread count. Two slower methods are kept for measurement: kSingleRay
+// (rtcIntersect1 on the same occupancy geometry) and kFilterFunction, the
+// plain baseline of the issue: each plane one full quad, an intersection
+// filter function that computes the cell with CellAt and rejects the hit
+// when plane(q) > k, rtcIntersect1 per ray.
 //
-// Measured (both cores of this 2-core Xeon (AVX-512), Motorcycle quarter size
-// 741 x 500, 14 planes, depth scale 0.4, S = 3, 4 mm pupil, the grid of 317
-// rays per pixel: 117 M rays; `lgtsim trace --sampling grid --method M`;
-// other builds shared the machine, so take +-20 %):
-//   filter    rtcIntersect1 + filter function, full planes :  3.3 Mrays/s
-//   single    rtcIntersect1, occupancy geometry             : 13.8 Mrays/s
-//   packet16  rtcIntersect16, occupancy geometry            : 41.0 Mrays/s
+// Measured on this 2-core Xeon (AVX-512), Motorcycle quarter size 741 x 500,
+// 14 planes, depth scale 0.4, S = 3, 4 mm pupil, 317 rays per pixel (117 M
+// rays), `lgtsim trace --threads 1 --method M`. Other builds shared the
+// machine (load 4 to 6), so wall clocks were unreliable; the figures are
+// rays per second of the process's CPU time less its 0.23 s start-up (image
+// loading), i.e. per core; both cores give about twice that (41 Mrays/s
+// wall for packet16 with 2 threads in a quieter moment).
+//   filter    rtcIntersect1 + filter function, full planes, grid :  3.8 Mrays/s per core
+//   single    rtcIntersect1, occupancy geometry, grid             :  6.9
+//   packet16  rtcIntersect16, occupancy geometry, grid            : 21.0
+//   packet16  stratified 317 spp (sampler, stratum order)         :  7.6
+// (the stratified rate pays for the samples: StratifiedPupil's sin/cos,
+// the stratum sort and per-ray guard-band arithmetic are about half its
+// time). The tree's gather of the same image takes 150 ms on one core.
 // The BVH over the 11,463 occupancy rectangles builds in about 7 ms.
-// Precision: of 400,000 random rays on a two-plane checkerboard, 2 got a
-// different plane from Embree than from CellAt, both within 3e-6 px of a
-// cell edge, 5000 times inside kGuardPx.
+// Precision: of 400,000 random rays over a 741 x 500 two-plane checkerboard
+// (f = 995 px), 5 got a different plane from Embree than from CellAt, all
+// within 6e-6 px of a cell edge, 2500 times inside kGuardPx.
 //
 // Errors throw lgtsim::Error (Embree's own through EmbreeDevice).
 #pragma once

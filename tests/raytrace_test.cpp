@@ -10,6 +10,7 @@
 #include <cmath>
 #include <fstream>
 #include <random>
+#include <tuple>
 #include <sstream>
 
 #include "core/error.h"
@@ -86,15 +87,19 @@ void ExpectGridEqualsRender(const RgbdScene& scene, const Eye& eye, int planes, 
 
 // ---- Equivalence with the tree ----------------------------------------------
 
-TEST(PlaneStackTracer, GridEqualsTreeOnMotorcycleDepthScale04) {
-  const RgbdScene scene = Motorcycle(0.4);
-  for (const NamedEye& e : AcceptanceEyes()) ExpectGridEqualsRender(scene, e.eye, 14, std::string(e.name) + " x0.4");
+// Motorcycle, full image, at depth scales 0.4 and 1, for each acceptance eye
+// (one test each, a few seconds apiece).
+class GridEqualsTreeOnMotorcycle : public ::testing::TestWithParam<std::tuple<double, int>> {};
+
+TEST_P(GridEqualsTreeOnMotorcycle, AtEveryPixel) {
+  const auto [depth_scale, eye_index] = GetParam();
+  const NamedEye e = AcceptanceEyes()[eye_index];
+  ExpectGridEqualsRender(Motorcycle(depth_scale), e.eye, 14,
+                         std::string(e.name) + " x" + std::to_string(depth_scale).substr(0, 3));
 }
 
-TEST(PlaneStackTracer, GridEqualsTreeOnMotorcycleDepthScale1) {
-  const RgbdScene scene = Motorcycle(1.0);
-  for (const NamedEye& e : AcceptanceEyes()) ExpectGridEqualsRender(scene, e.eye, 14, std::string(e.name) + " x1");
-}
+INSTANTIATE_TEST_SUITE_P(PlaneStackTracer, GridEqualsTreeOnMotorcycle,
+                         ::testing::Combine(::testing::Values(0.4, 1.0), ::testing::Values(0, 1, 2)));
 
 // Synthetic scenes with occluders: a textured background, near squares
 // and a slanted bar, planes at round diopters and f = 1000 px, so many grid
