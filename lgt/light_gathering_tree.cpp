@@ -116,22 +116,57 @@ namespace {
 
 // Packed per-node record for the gather: linear offsets for the interior,
 // 2-D offsets for the clamped border.
+// The gather walks a compressed copy of the tree. A chain of nodes on
+// consecutive planes k1..k2 through the same cell, each the only child of the
+// one before, is one run: the ray goes on past it iff P > k2, is hit on plane
+// P iff k1 <= P <= k2 (it passed k1..P-1, where P > k), and is disoccluded iff
+// P < k1 (as at the run's first plane). So a run is one test instead of
+// k2 - k1 + 1, with the same terms in the same order as the paper's tree. At
+// S = 3 D on Motorcycle the rays' cells move by ~0.04 px per plane, so most
+// chains are one or two runs long.
 struct GatherNode {
-  int32_t off, parent_off;  // linear pixel offsets of the node and of its parent
+  int32_t off, parent_off;  // linear pixel offsets of the run's cell and of its parent's
   float weight;
-  int32_t end;              // subtree end (preorder)
+  int32_t end;              // one past the run's last descendant (preorder)
   int16_t dx, dy, pdx, pdy;
-  int32_t plane;            // k = level - 1
+  int16_t first_plane, last_plane;  // k1, k2
+  int16_t depth;                    // runs above it on its path (0 for the root's children)
 };
 
-std::vector<GatherNode> PackNodes(const LightGatheringTree& t, int width) {
-  std::vector<GatherNode> nodes(t.node_count());
-  for (int i = 1; i < t.node_count(); ++i) {
-    const int p = t.parent[i];
-    nodes[i] = {t.dy[i] * width + t.dx[i], t.dy[p] * width + t.dx[p], t.weight[i], t.subtree_end[i],
-                t.dx[i], t.dy[i], t.dx[p], t.dy[p], t.level[i] - 1};
+struct PackedTree {
+  std::vector<GatherNode> nodes;              // node 0 unused (the root)
+  std::vector<std::vector<int32_t>> by_plane;  // runs whose [k1, k2] holds plane k, preorder
+  int max_depth = 0;
+};
+
+PackedTree PackNodes(const LightGatheringTree& t, int width) {
+  PackedTree out;
+  std::vector<GatherNode>& runs = out.nodes;
+  runs.resize(1);
+  std::vector<int> children(t.node_count(), 0), run_of(t.node_count(), 0);
+  for (int i = 1; i < t.node_count(); ++i) children[t.parent[i]]++;
+  std::vector<int> run_parent(1, -1);
+  for (int i = 1; i < t.node_count(); ++i) {  // preorder: parents before children
+    const int p = t.parent[i], k = t.level[i] - 1;
+    if (p != 0 && children[p] == 1 && t.dx[p] == t.dx[i] && t.dy[p] == t.dy[i]) {
+      run_of[i] = run_of[p];
+      runs[run_of[i]].last_plane = static_cast<int16_t>(k);
+      continue;
+    }
+    run_of[i] = static_cast<int>(runs.size());
+    const int16_t depth = p == 0 ? 0 : static_cast<int16_t>(runs[run_of[p]].depth + 1);
+    runs.push_back({t.dy[i] * width + t.dx[i], t.dy[p] * width + t.dx[p], t.weight[i], 0, t.dx[i], t.dy[i],
+                    t.dx[p], t.dy[p], static_cast<int16_t>(k), static_cast<int16_t>(k), depth});
+    run_parent.push_back(run_of[p]);
+    out.max_depth = std::max<int>(out.max_depth, depth);
   }
-  return nodes;
+  const int n = static_cast<int>(runs.size());
+  for (int r = 0; r < n; ++r) runs[r].end = r + 1;
+  for (int r = n - 1; r >= 1; --r) runs[run_parent[r]].end = std::max(runs[run_parent[r]].end, runs[r].end);
+  out.by_plane.resize(t.plane_count);
+  for (int r = 1; r < n; ++r)
+    for (int k = runs[r].first_plane; k <= runs[r].last_plane; ++k) out.by_plane[k].push_back(r);
+  return out;
 }
 
 // One pixel, cells clamped to the border: the straightforward flat walk.
@@ -144,8 +179,8 @@ inline void GatherPixelClamped(const std::vector<GatherNode>& nodes, const float
     const GatherNode& nd = nodes[i];
     const int q = at(nd.dx, nd.dy);
     const int pq = P[q];
-    if (pq > nd.plane) { ++i; continue; }                      // the ray goes on
-    const int src = 3 * (pq == nd.plane ? q : at(nd.pdx, nd.pdy));  // hit : disocclusion
+    if (pq > nd.last_plane) { ++i; continue; }                          // the ray goes on
+    const int src = 3 * (pq >= nd.first_plane ? q : at(nd.pdx, nd.pdy));  // hit : disocclusion
     r += nd.weight * I[src];
     g += nd.weight * I[src + 1];
     b += nd.weight * I[src + 2];
@@ -169,26 +204,29 @@ inline void GatherPixelClamped(const std::vector<GatherNode>& nodes, const float
 // starts at the nodes of plane m (`roots`, in preorder): the same terms in the
 // same order, without the tests that cannot fire. On a smooth background this
 // removes most of the work.
+// Runs on one path: at most one per plane.
+constexpr int kMaxRunDepth = 255;
+
 #if defined(__AVX512F__)
 constexpr int kLanes = 16;
 inline void GatherPacket(const GatherNode* nodes, const int32_t* roots, int root_count, const float* R,
                          const float* G, const float* B, const uint8_t* P, int c, float* out) {
-  // go[l]: lanes whose rays reach the children of the current level-l node.
-  // In preorder a node's parent is the last node visited one level up, so
-  // go[level - 1] is the node's lane mask: no stack is needed.
-  __mmask16 go[257];
+  // go[d]: lanes whose rays reach the children of the current run at depth
+  // d - 1. In preorder a run's parent is the last run visited one level up,
+  // so go[depth] is the run's lane mask: no stack is needed.
+  __mmask16 go[kMaxRunDepth + 2];
   __m512 r = _mm512_setzero_ps(), g = _mm512_setzero_ps(), b = _mm512_setzero_ps();
   for (int ri = 0; ri < root_count; ++ri) {
     const int first = roots[ri], last = nodes[first].end;
-    go[nodes[first].plane] = 0xFFFF;
+    go[nodes[first].depth] = 0xFFFF;
     for (int i = first; i < last;) {
       const GatherNode& nd = nodes[i];
-      const __mmask16 mask = go[nd.plane];
+      const __mmask16 mask = go[nd.depth];
       const __m512i pq = _mm512_cvtepu8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(P + c + nd.off)));
-      const __m512i k = _mm512_set1_epi32(nd.plane);
-      const __mmask16 stop = _mm512_mask_cmple_epi32_mask(mask, pq, k);
+      const __mmask16 stop = _mm512_mask_cmple_epi32_mask(mask, pq, _mm512_set1_epi32(nd.last_plane));
       if (stop) {
-        const __mmask16 hit = _mm512_mask_cmpeq_epi32_mask(stop, pq, k);  // else disocclusion
+        // hit where P >= k1, else disocclusion
+        const __mmask16 hit = _mm512_mask_cmpge_epi32_mask(stop, pq, _mm512_set1_epi32(nd.first_plane));
         const int h = c + nd.off, p = c + nd.parent_off;
         const __m512 w = _mm512_set1_ps(nd.weight);
         const __m512 rr = _mm512_mask_loadu_ps(_mm512_loadu_ps(R + p), hit, R + h);
@@ -199,7 +237,7 @@ inline void GatherPacket(const GatherNode* nodes, const int32_t* roots, int root
         b = _mm512_mask_add_ps(b, stop, b, _mm512_mul_ps(w, bb));
       }
       const __mmask16 next = mask & ~stop;
-      go[nd.plane + 1] = next;
+      go[nd.depth + 1] = next;
       i = next ? i + 1 : nd.end;
     }
   }
@@ -214,41 +252,37 @@ inline void GatherPacket(const GatherNode* nodes, const int32_t* roots, int root
 constexpr int kLanes = 8;
 inline void GatherPacket(const GatherNode* nodes, const int32_t* roots, int root_count, const float* R,
                          const float* G, const float* B, const uint8_t* P, int c, float* out) {
-  struct Frame { int32_t end; __m256i mask; };
-  Frame stack[256];
-  int depth = 0;
-  __m256i mask = _mm256_set1_epi32(-1);
+  __m256i go[kMaxRunDepth + 2];
   __m256 r = _mm256_setzero_ps(), g = _mm256_setzero_ps(), b = _mm256_setzero_ps();
-  for (int ri = 0; ri < root_count; ++ri)
-  for (int i = roots[ri], last = nodes[roots[ri]].end; i < last;) {
-    const GatherNode& nd = nodes[i];
-    const __m256i pq = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(P + c + nd.off)));
-    const __m256i k = _mm256_set1_epi32(nd.plane);
-    const __m256i beyond = _mm256_cmpgt_epi32(pq, k);
-    const __m256i stop = _mm256_andnot_si256(beyond, mask);
-    if (!_mm256_testz_si256(stop, stop)) {
-      const __m256 hit = _mm256_castsi256_ps(_mm256_cmpeq_epi32(pq, k));
-      const __m256 keep = _mm256_castsi256_ps(stop);
-      const int h = c + nd.off, p = c + nd.parent_off;
-      const __m256 w = _mm256_set1_ps(nd.weight);
-      auto term = [&](const float* ch) {
-        const __m256 v = _mm256_blendv_ps(_mm256_loadu_ps(ch + p), _mm256_loadu_ps(ch + h), hit);
-        return _mm256_and_ps(_mm256_mul_ps(w, v), keep);
-      };
-      // Adding +0 to a lane leaves it unchanged, so masked-off lanes are unaffected.
-      r = _mm256_add_ps(r, term(R));
-      g = _mm256_add_ps(g, term(G));
-      b = _mm256_add_ps(b, term(B));
+  for (int ri = 0; ri < root_count; ++ri) {
+    const int first = roots[ri], last = nodes[first].end;
+    go[nodes[first].depth] = _mm256_set1_epi32(-1);
+    for (int i = first; i < last;) {
+      const GatherNode& nd = nodes[i];
+      const __m256i mask = go[nd.depth];
+      const __m256i pq = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(P + c + nd.off)));
+      const __m256i beyond = _mm256_cmpgt_epi32(pq, _mm256_set1_epi32(nd.last_plane));
+      const __m256i stop = _mm256_andnot_si256(beyond, mask);
+      if (!_mm256_testz_si256(stop, stop)) {
+        // hit where P >= k1 (not k1 > P), else disocclusion
+        const __m256 hit = _mm256_castsi256_ps(
+            _mm256_xor_si256(_mm256_cmpgt_epi32(_mm256_set1_epi32(nd.first_plane), pq), _mm256_set1_epi32(-1)));
+        const __m256 keep = _mm256_castsi256_ps(stop);
+        const int h = c + nd.off, p = c + nd.parent_off;
+        const __m256 w = _mm256_set1_ps(nd.weight);
+        auto term = [&](const float* ch) {
+          const __m256 v = _mm256_blendv_ps(_mm256_loadu_ps(ch + p), _mm256_loadu_ps(ch + h), hit);
+          return _mm256_and_ps(_mm256_mul_ps(w, v), keep);
+        };
+        // Adding +0 to a lane leaves it unchanged, so masked-off lanes are unaffected.
+        r = _mm256_add_ps(r, term(R));
+        g = _mm256_add_ps(g, term(G));
+        b = _mm256_add_ps(b, term(B));
+      }
+      const __m256i next = _mm256_and_si256(mask, beyond);
+      go[nd.depth + 1] = next;
+      i = _mm256_testz_si256(next, next) ? nd.end : i + 1;
     }
-    const __m256i go = _mm256_and_si256(mask, beyond);
-    if (!_mm256_testz_si256(go, go)) {
-      stack[depth++] = {nd.end, mask};
-      mask = go;
-      ++i;
-    } else {
-      i = nd.end;
-    }
-    while (depth > 0 && i == stack[depth - 1].end) mask = stack[--depth].mask;
   }
   alignas(32) float lanes[3][kLanes];
   _mm256_store_ps(lanes[0], r);
@@ -269,8 +303,9 @@ cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color_in, const cv
   Require(tree.plane_count <= 255, "at most 255 planes");
   const cv::Mat color = color_in.isContinuous() ? color_in : color_in.clone();
   const cv::Mat planes = planes_in.isContinuous() ? planes_in : planes_in.clone();
-  const int W = color.cols, H = color.rows, N = tree.node_count();
-  const std::vector<GatherNode> nodes = PackNodes(tree, W);
+  const int W = color.cols, H = color.rows;
+  const PackedTree packed = PackNodes(tree, W);
+  const std::vector<GatherNode>& nodes = packed.nodes;
   const int mx = tree.MaxOffsetX(), my = tree.MaxOffsetY();
   const float* I = color.ptr<float>();
   const uint8_t* P = planes.ptr<uint8_t>();
@@ -279,12 +314,10 @@ cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color_in, const cv
   // plane map min-filtered over the tree's reach, and each plane's nodes.
   std::vector<cv::Mat> rgb;
   cv::Mat min_plane;
-  std::vector<std::vector<int32_t>> plane_nodes(tree.plane_count);
   if (method == GatherMethod::kPackets) {
     cv::split(color, rgb);
     cv::erode(planes, min_plane, cv::getStructuringElement(cv::MORPH_RECT, {2 * mx + 1, 2 * my + 1}), {-1, -1}, 1,
               cv::BORDER_REPLICATE);
-    for (int i = 1; i < N; ++i) plane_nodes[tree.level[i] - 1].push_back(i);
   }
 
   tbb::parallel_for(tbb::blocked_range<int>(0, window.height), [&](const tbb::blocked_range<int>& rows) {
@@ -302,7 +335,7 @@ cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color_in, const cv
           const int c = cy * W + window.x + ox;
           const uint8_t* reach = min_plane.ptr<uint8_t>() + c;
           const int m = *std::min_element(reach, reach + kLanes);
-          const std::vector<int32_t>& roots = plane_nodes[m];
+          const std::vector<int32_t>& roots = packed.by_plane[m];
           GatherPacket(nodes.data(), roots.data(), static_cast<int>(roots.size()), R, G, B, P, c, o + 3 * ox);
         }
 #else
