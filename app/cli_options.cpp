@@ -23,6 +23,10 @@ void AddSceneOptions(CLI::App* app, SceneArgs& a) {
       ->group("Scene");
   app->add_option("--depth-scale", a.depth_scale, "multiply every depth by this factor")
       ->capture_default_str()->group("Scene");
+  app->add_option("--upscale", a.upscale,
+                  "resample the scene by this integer factor (colour bilinear, depth nearest, f_px scaled); "
+                  "2 makes Motorcycle 1482x1000, the paper's frame size")
+      ->capture_default_str()->group("Scene");
   app->add_option("--invalid-depth", a.invalid_depth,
                   "unknown depth (NaN, inf, <= 0): fill from the background side, or refuse")
       ->check(CLI::IsMember({"fill", "error"}))->capture_default_str()->group("Scene");
@@ -88,6 +92,7 @@ RgbdScene LoadScene(const SceneArgs& a) {
     f.hfov_deg = a.hfov_deg;
     s = LoadRgbd(f, o);
   }
+  if (a.upscale != 1) s = Upscale(s, a.upscale);
   if (s.filled_pixels > 0)
     std::fprintf(stderr, "lgtsim: filled %d pixels of unknown depth (%.1f %%) from the background side\n",
                  s.filled_pixels, 100.0 * s.filled_pixels / (s.width() * s.height()));

@@ -16,6 +16,7 @@ struct SceneArgs {
   std::string scene_dir, color_path, depth_path, depth_units = "m", invalid_depth = "fill";
   std::optional<double> focal_px, hfov_deg;
   double depth_scale = 1.0;
+  int upscale = 1;
 };
 
 struct EyeArgs {

@@ -1,6 +1,8 @@
 // Microbenchmarks of the light-gathering tree on Motorcycle (741x500, 14
-// planes, 317 rays, S = 3 D, pupil 4 mm): tree build, the flat gather, and
-// the paper's literal recursive gather it replaces. Scene from
+// planes, 317 rays, S = 3 D, pupil 4 mm): tree build, the packet gather (also
+// at 2x, 1482x1000), the scalar flat walk, and the paper's literal recursive
+// gather they replace. Threads: TBB's default (all cores); pin with taskset
+// for one-core figures. Scene from
 // LGTSIM_SCENE (a Middlebury folder) or the shared data folder.
 //   build/bench/lgt_bench [--benchmark_filter=...]
 #include <benchmark/benchmark.h>
@@ -17,21 +19,24 @@ namespace {
 using namespace lgtsim;
 
 struct Fixture {
+  explicit Fixture(int upscale = 1);
   RgbdScene scene;
   Eye eye;
   DepthPlanes planes{1, 1, 1};
   cv::Mat index;
   LightGatheringTree tree;
-  Fixture() {
+};
+
+Fixture::Fixture(int upscale) {
     const char* dir = std::getenv("LGTSIM_SCENE");
-    scene = LoadMiddlebury(dir ? dir : std::string(LGTSIM_SHARED_DATA) + "/middlebury2014-motorcycle-quarter");
+    scene = Upscale(LoadMiddlebury(dir ? dir : std::string(LGTSIM_SHARED_DATA) + "/middlebury2014-motorcycle-quarter"),
+                    upscale);
     eye.refraction = {3, 0, 0};
     eye.pupil_mm = 4;
     planes = DepthPlanes::ForDepth(scene.depth_m, 14);
     index = planes.IndexMap(scene.depth_m);
     tree = BuildTree(eye, MakePupilGrid(317), planes, scene.focal_px);
-  }
-};
+}
 
 const Fixture& Get() {
   static const Fixture f;
@@ -53,6 +58,16 @@ void BM_Gather(benchmark::State& state) {
                                                  benchmark::Counter::kIsIterationInvariantRate);
 }
 BENCHMARK(BM_Gather)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The paper's frame size: Motorcycle upscaled 2x (1482x1000), f_px doubled.
+void BM_Gather2x(benchmark::State& state) {
+  static const Fixture f(2);
+  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.index));
+  state.counters["nodes"] = f.tree.node_count();
+  state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
+                                                 benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_Gather2x)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_GatherScalar(benchmark::State& state) {
   const Fixture& f = Get();
