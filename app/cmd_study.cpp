@@ -101,28 +101,28 @@ struct StudyCommand {
       std::fprintf(stderr, "study: planes 1..64 against 255\n");
       const cv::Mat ref = tree(base, e0, 255, 317);
       for (int np : {1, 2, 3, 4, 6, 8, 10, 14, 20, 32, 48, 64})
-        row("planes", np, np, 317, "255 planes, 317 rays", ScoreMasked(ref, tree(base, e0, np, 317), all));
+        row("planes", np, np, 317, "255 planes and 317 rays", ScoreMasked(ref, tree(base, e0, np, 317), all));
     }
     {
       std::fprintf(stderr, "study: pupil-grid rays against the dense grid\n");
       const cv::Mat ref = tree(base, e0, 14, dense);
       for (int n : {1, 2, 3, 4, 6, 8, 10, 12, 16, 20, 28}) {
         const int rays = LatticePointsInDisc(n);
-        row("rays", rays, 14, rays, "14 planes, dense grid", ScoreMasked(ref, tree(base, e0, 14, rays), all));
+        row("rays", rays, 14, rays, "14 planes and the dense grid", ScoreMasked(ref, tree(base, e0, 14, rays), all));
       }
     }
     for (double pupil : {2.0, 3.0, 4.0, 5.0, 6.0, 8.0}) {
       std::fprintf(stderr, "study: pupil %.0f mm\n", pupil);
       Eye e = e0;
       e.pupil_mm = pupil;
-      row("pupil_mm", pupil, 14, 317, "14 planes, dense grid",
+      row("pupil_mm", pupil, 14, 317, "14 planes and the dense grid",
           ScoreMasked(tree(base, e, 14, dense), tree(base, e, 14, 317), all));
     }
     for (double S : {0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0}) {
       std::fprintf(stderr, "study: defocus S = %.1f D\n", S);
       Eye e = e0;
       e.refraction = {S, 0, 0};
-      row("sphere_D", S, 14, 317, "14 planes, dense grid",
+      row("sphere_D", S, 14, 317, "14 planes and the dense grid",
           ScoreMasked(tree(base, e, 14, dense), tree(base, e, 14, 317), all));
     }
     for (double k : {0.2, 0.4, 0.7, 1.0, 1.5, 2.0}) {
@@ -130,7 +130,7 @@ struct StudyCommand {
       RgbdScene s = base;
       s.depth_m = base.depth_m.clone();  // a copy: the scene shares its maps
       s.depth_m *= k;
-      row("depth_scale", k, 14, 317, "255 planes, dense grid",
+      row("depth_scale", k, 14, 317, "255 planes and the dense grid",
           ScoreMasked(tree(s, e0, 255, dense), tree(s, e0, 14, 317), all));
     }
     sweeps.close();

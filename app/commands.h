@@ -8,11 +8,13 @@ namespace lgtsim::cli {
 
 void AddRenderCommand(CLI::App& app);
 void AddPsfCommand(CLI::App& app);
-void AddChartCommand(CLI::App& app);
-void AddCaptureCommand(CLI::App& app);
-void AddTable2Command(CLI::App& app);
 void AddCalibrateCommand(CLI::App& app);
 void AddTraceCommand(CLI::App& app);
 void AddCompareCommand(CLI::App& app);
+void AddTable2Command(CLI::App& app);
+void AddChartCommand(CLI::App& app);
+void AddCaptureCommand(CLI::App& app);
+void AddBenchCommand(CLI::App& app);
+void AddStudyCommand(CLI::App& app);
 
 }  // namespace lgtsim::cli

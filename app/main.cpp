@@ -17,12 +17,14 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   lgtsim::cli::AddRenderCommand(app);
   lgtsim::cli::AddPsfCommand(app);
-  lgtsim::cli::AddChartCommand(app);
-  lgtsim::cli::AddCaptureCommand(app);
-  lgtsim::cli::AddTable2Command(app);
   lgtsim::cli::AddCalibrateCommand(app);
   lgtsim::cli::AddTraceCommand(app);
   lgtsim::cli::AddCompareCommand(app);
+  lgtsim::cli::AddTable2Command(app);
+  lgtsim::cli::AddChartCommand(app);
+  lgtsim::cli::AddCaptureCommand(app);
+  lgtsim::cli::AddBenchCommand(app);
+  lgtsim::cli::AddStudyCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -80,6 +80,7 @@ def main():
     ap.add_argument("--lgtsim", default=os.path.join(ROOT, "build", "app", "lgtsim"))
     ap.add_argument("--scene", default=os.path.join(ROOT, "data", "motorcycle"))
     ap.add_argument("--quick", action="store_true", help="smaller sample counts (a smoke run, not the report)")
+    ap.add_argument("--reuse", action="store_true", help="reuse bench/table2/study data already in reports/data")
     a = ap.parse_args()
     L = a.lgtsim
     scene = a.scene
@@ -99,9 +100,10 @@ def main():
     bench_json = os.path.join(DATA, "bench.json")
     bench_cmd = [L, "bench", "--scene", scene, "--sphere", "3", "--pupil", "4", "--sizes", "1,2",
                  "--reference-spp", ref_spp, "--max-spp", "16" if a.quick else "64", "--json", bench_json]
-    out, _ = run(bench_cmd)
-    with open(os.path.join(DATA, "bench.txt"), "w") as f:
-        f.write(out)
+    if not (a.reuse and os.path.exists(bench_json)):
+        out, _ = run(bench_cmd)
+        with open(os.path.join(DATA, "bench.txt"), "w") as f:
+            f.write(out)
     bench = json.load(open(bench_json))["sizes"]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, r in zip(axes, bench):
@@ -162,7 +164,8 @@ def main():
     # ---- Table 2.
     t2dir = os.path.join(DATA, "table2")
     t2cmd = [L, "table2", "--out", t2dir, "--sweeps"]
-    run(t2cmd)
+    if not (a.reuse and os.path.exists(os.path.join(t2dir, "table2.csv"))):
+        run(t2cmd)
     rows = read_csv(os.path.join(t2dir, "table2.csv"))
     paper = {1: (0.959, 34.426, 0.959, 34.401), 2: (0.942, 32.434, 0.942, 32.411), 3: (0.952, 36.382, 0.950, 36.312),
              4: (0.986, 42.220, 0.987, 42.370), 5: (0.991, 43.204, 0.991, 43.078)}
@@ -191,10 +194,10 @@ def main():
         axes = axes if len(kinds) > 1 else [axes]
         for ax, k in zip(axes, kinds):
             for row in sorted({r["row"] for r in sw if r["sweep"] == k}):
-                pts = [(float(r["value"]), num(r["ssim"])) for r in sw if r["sweep"] == k and r["row"] == row]
+                pts = [(float(r["value"]), num(r["ssim_ca"])) for r in sw if r["sweep"] == k and r["row"] == row]
                 ax.plot(*zip(*pts), "o-", label=f"row {row}")
             ax.set_title(k)
-            ax.set_ylabel("SSIM")
+            ax.set_ylabel("SSIM (with CA)")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
         f_sw = savefig(fig, "table2_sweeps.png", " ".join(["lgtsim"] + t2cmd[1:]).replace(ROOT + "/", ""))
@@ -247,7 +250,8 @@ def main():
     sdir = os.path.join(DATA, "study")
     scmd = [L, "study", "--scene", scene, "--depth-scale", "0.4", "--sphere", "3", "--out", sdir,
             "--reference-spp", ref_spp]
-    run(scmd)
+    if not (a.reuse and os.path.exists(os.path.join(sdir, "raytrace_noise.csv"))):
+        run(scmd)
     scap = " ".join(["lgtsim"] + scmd[1:]).replace(ROOT + "/", "")
     sw = read_csv(os.path.join(sdir, "sweeps.csv"))
     labels = {"planes": "planes (317 rays) vs 255 planes", "rays": "pupil-grid rays (14 planes) vs dense grid",
