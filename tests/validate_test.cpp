@@ -449,6 +449,25 @@ TEST(Table2, PhotographsTakeTheCapturesPlace) {
   EXPECT_THROW(RunTable2(o), Error);
 }
 
+// The sweeps' claim: agreement breaks when the compensation is wrong. On row 2
+// (C -0.5 x 82, the cheapest), a 20 degree axis error or ignoring the vertex
+// distance (v = 0: no magnification, M across = 0.974 misregisters the
+// chart's edge by ~13 px) must cost more than 3 dB: the noise and JPEG floor
+// varies by ~0.1 dB between seeds, so 3 dB is a change the model causes.
+TEST(Table2, AgreementBreaksWithAWrongAxisOrVertexDistance) {
+  Table2Options o;
+  o.rows = {2};
+  const double good = RunTable2(o)[0].nca.psnr;
+  Table2Options axis = o;
+  axis.axis_error_deg = 20;
+  Table2Options vertex = o;
+  vertex.assumed_vertex_m = 0;
+  const double bad_axis = RunTable2(axis)[0].nca.psnr, bad_vertex = RunTable2(vertex)[0].nca.psnr;
+  std::printf("row 2 NCA PSNR: %.2f dB, axis +20: %.2f dB, v = 0: %.2f dB\n", good, bad_axis, bad_vertex);
+  EXPECT_LT(bad_axis, good - 3);
+  EXPECT_LT(bad_vertex, good - 3);
+}
+
 TEST(Table2, CorrectionsRoundTripThroughJson) {
   Corrections c;
   c.source = "fit";
