@@ -637,6 +637,49 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
   return out;
 }
 
+cv::Matx23d LensCalibration::Geometry(int channel) const {
+  const double phi = (lens.axis_deg + axis_offset_deg.value) * kDeg;
+  const cv::Matx23d lens_map = LensAffine(magnification[channel][0].value, magnification[channel][1].value, phi, center_px);
+  // x_cap = c + A (R (x - c) + t) = lens_map(c + R (x - c) + t).
+  const double th = rotation_deg.value * kDeg, ct = std::cos(th), st = std::sin(th);
+  const cv::Matx33d pose(ct, st, center_px.x - ct * center_px.x - st * center_px.y + translation_px[0].value, -st, ct,
+                         center_px.y + st * center_px.x - ct * center_px.y + translation_px[1].value, 0, 0, 1);
+  const cv::Matx33d l(lens_map(0, 0), lens_map(0, 1), lens_map(0, 2), lens_map(1, 0), lens_map(1, 1), lens_map(1, 2), 0, 0,
+                      1);
+  const cv::Matx33d g = l * pose;
+  return {g(0, 0), g(0, 1), g(0, 2), g(1, 0), g(1, 1), g(1, 2)};
+}
+
+nlohmann::json CorrectionsJson(const LensCalibration& c) {
+  // Effective powers S M (appendix A) with the fitted green magnification,
+  // chromatic ones S M (mu_c - 1) / (mu_y - 1) with the fitted indices when
+  // the lateral colour was resolved, else the paper's (not observable here).
+  const bool fitted_index = c.vertex_distance_m.observable && c.dispersion_resolved;
+  const std::array<double, 2> power = {c.lens.PowerAlongAxis(), c.lens.PowerAcrossAxis()};
+  std::array<double, 3> pa{}, pp{};
+  for (int ch = 0; ch < 3; ++ch) {
+    const double mu = fitted_index ? c.refractive_index[ch].value : kPaperIndex[ch];
+    const double k = (mu - 1) / (kMuY - 1);
+    pa[ch] = power[0] * c.magnification[1][0].value * k;
+    pp[ch] = power[1] * c.magnification[1][1].value * k;
+  }
+  const cv::Matx23d g = c.Geometry(1);
+  double axis = std::fmod(c.lens.axis_deg + c.axis_offset_deg.value, 180.0);
+  if (axis < 0) axis += 180;
+  nlohmann::json gain = nlohmann::json::array();
+  for (const Estimate& e : c.gain) gain.push_back(e.observable ? e.value : 1.0);
+  return {{"source", std::string("calibration (lgtsim calibrate): fitted geometry and gain") +
+                         (c.gain[0].observable ? "" : " (gain not observable: 1)") +
+                         (fitted_index ? ", fitted refractive indices" : ", the paper's refractive indices (dispersion not resolved)")},
+          {"geometry", {{g(0, 0), g(0, 1), g(0, 2)}, {g(1, 0), g(1, 1), g(1, 2)}}},
+          {"gain", gain},
+          {"axis_deg", axis},
+          {"power_axis_D", pa},
+          {"power_across_D", pp},
+          {"nominal_axis_D", power[0] * c.magnification[1][0].value},
+          {"nominal_across_D", power[1] * c.magnification[1][1].value}};
+}
+
 nlohmann::json ToJson(const LensCalibration& c) {
   using nlohmann::json;
   auto num = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
@@ -683,6 +726,7 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["blur_px"] = c.blur_px;
   j["converged"] = c.converged;
   j["warnings"] = c.warnings;
+  j["corrections"] = CorrectionsJson(c);
   return j;
 }
 

@@ -149,14 +149,23 @@ struct LensCalibration {
 
   // Green channel's magnification: the one that goes with the nominal power.
   std::array<double, 2> Magnification() const { return {magnification[1][0].value, magnification[1][1].value}; }
+  // The fitted map reference pixel -> capture pixel of one channel (2x3).
+  cv::Matx23d Geometry(int channel = 1) const;
 };
+
+// The corrections validate's table2 applies (validate/table2.h Corrections,
+// CorrectionsFromJson's keys): geometry (green), gain, the lens axis with its
+// fitted offset, effective powers S M per meridian and per channel.
 
 // Fits the lens from a reference and a capture (CV_32FC3 linear RGB, same
 // size). Throws lgtsim::Error as listed at the top of this header.
 LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& capture, const TrialLens& lens,
                                  const CalibrationOptions& options = {});
 
-// The JSON that `lgtsim calibrate` writes (non-observable values are null).
+nlohmann::json CorrectionsJson(const LensCalibration& c);
+
+// The JSON that `lgtsim calibrate` writes (non-observable values are null),
+// with CorrectionsJson under "corrections".
 nlohmann::json ToJson(const LensCalibration& c);
 
 }  // namespace lgtsim::calibration

@@ -29,6 +29,7 @@
 #include "test_util.h"
 #include "validate/capture.h"
 #include "validate/chart.h"
+#include "validate/table2.h"
 
 namespace lgtsim {
 namespace {
@@ -155,6 +156,22 @@ cv::Mat Record(const cv::Mat& linear_rgb, int jpeg_quality, cv::RNG& rng) {
   return SrgbToLinear(f);
 }
 
+// The generator's map of one channel, frame pixel -> capture pixel:
+// x_cap = c + A_c (R (x - c) + t) about the frame centre c.
+cv::Matx23d TrueMap(const CaptureSpec& s, int ch, cv::Size frame) {
+  const cv::Point2d c((frame.width - 1) / 2.0, (frame.height - 1) / 2.0);
+  const double th = s.rotation_deg * kDeg, ct = std::cos(th), st = std::sin(th);
+  const cv::Matx22d rot(ct, st, -st, ct);
+  const double phi = s.lens.axis_deg * kDeg, ux = std::cos(phi), uy = -std::sin(phi);
+  const double k = (s.mu[ch] - 1) / (calibration::kMuY - 1);
+  const double ma = calibration::SpectacleMagnification(s.lens.PowerAlongAxis() * k, s.vertex_m);
+  const double mp = calibration::SpectacleMagnification(s.lens.PowerAcrossAxis() * k, s.vertex_m);
+  const cv::Matx22d a(ma * ux * ux + mp * uy * uy, (ma - mp) * ux * uy, (ma - mp) * ux * uy, ma * uy * uy + mp * ux * ux);
+  const cv::Matx22d l = a * rot;
+  const cv::Vec2d o = cv::Vec2d(c.x, c.y) + a * cv::Vec2d(s.shift.x, s.shift.y) - l * cv::Vec2d(c.x, c.y);
+  return {l(0, 0), l(0, 1), o[0], l(1, 0), l(1, 1), o[1]};
+}
+
 Modelled Model(const Chart& chart, const CaptureSpec& s) {
   constexpr double kFocalPx = 1400, kPupilM = 0.004, kCameraSigmaPx = 0.7;
   // The scene in the frame: the chart, possibly smaller, on a grey wall.
@@ -178,19 +195,14 @@ Modelled Model(const Chart& chart, const CaptureSpec& s) {
     m.reference = Record(rgb, s.jpeg_quality, rng);
   }
   // Chart pose, then the lens per channel (x_cap = c + A_c (R (x - c) + t)).
-  const double th = s.rotation_deg * kDeg, ct = std::cos(th), st = std::sin(th);
-  const cv::Matx22d rot(ct, st, -st, ct);
-  const double phi = s.lens.axis_deg * kDeg, ux = std::cos(phi), uy = -std::sin(phi);
+  const double phi = s.lens.axis_deg * kDeg;
   const std::array<double, 2> power = {s.lens.PowerAlongAxis(), s.lens.PowerAcrossAxis()};
   std::vector<cv::Mat> channels(3);
   for (int ch = 0; ch < 3; ++ch) {
     const double k = (s.mu[ch] - 1) / (calibration::kMuY - 1);
     const double ma = calibration::SpectacleMagnification(power[0] * k, s.vertex_m);
     const double mp = calibration::SpectacleMagnification(power[1] * k, s.vertex_m);
-    const cv::Matx22d a(ma * ux * ux + mp * uy * uy, (ma - mp) * ux * uy, (ma - mp) * ux * uy, ma * uy * uy + mp * ux * ux);
-    const cv::Matx22d l = a * rot;
-    const cv::Vec2d o = cv::Vec2d(c.x, c.y) + a * cv::Vec2d(s.shift.x, s.shift.y) - l * cv::Vec2d(c.x, c.y);
-    const cv::Mat warp = (cv::Mat_<double>(2, 3) << l(0, 0), l(0, 1), o[0], l(1, 0), l(1, 1), o[1]);
+    const cv::Mat warp(TrueMap(s, ch, frame.size()));
     cv::Mat w;
     cv::warpAffine(frame, w, warp, frame.size(), cv::INTER_CUBIC, cv::BORDER_REPLICATE);
     // Defocus of the effective power S M (appendix A), diameter f_px A |P|.
@@ -249,6 +261,16 @@ void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::s
     const double gerr = r.gain[ch].value - s.gain[ch];
     EXPECT_LT(std::abs(gerr), kGainTolRel * s.gain[ch]) << "channel " << ch;
     EXPECT_LT(std::abs(gerr), kSigmas * r.gain[ch].std) << "channel " << ch << " std " << r.gain[ch].std;
+  }
+  // The fitted map of each channel against the generator's, at the corners:
+  // green within a tenth of a pixel (3 standard errors of a 3e-5
+  // magnification at 970 px are 0.09 px); red and blue within 0.25 px, adding
+  // JPEG's chroma systematics (3 x 5e-5 x 970 px = 0.15 px) when present.
+  for (int ch = 0; ch < 3; ++ch) {
+    const double tol = (ch == 1 || s.jpeg_quality == 0) ? 0.1 : 0.25;
+    for (const cv::Point2d p : {cv::Point2d(0, 0), cv::Point2d(1599, 0), cv::Point2d(0, 1099), cv::Point2d(1599, 1099)})
+      EXPECT_LT(cv::norm(calibration::Apply(r.Geometry(ch), p) - calibration::Apply(TrueMap(s, ch, {1600, 1100}), p)), tol)
+          << "channel " << ch << " at " << p;
   }
   // Magnification of every channel and meridian against its truth.
   const double phi_k[2] = {power[0], power[1]};
@@ -496,6 +518,23 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
       if (ch != 1) EXPECT_LT(std::abs(r.refractive_index[ch].value - calibration::kMuY), kSigmas * r.refractive_index[ch].std);
     }
     EXPECT_FALSE(r.dispersion_resolved);
+    // The corrections table2 reads (CorrectionsFromJson): the fitted geometry
+    // lands within a quarter pixel of the true map at the frame's corners
+    // (3 standard errors of the magnification, up to ~1.5e-4 with 12 dots under
+    // the heaviest blur, are 0.1 px at the corners' 610 px, plus the
+    // translation's), and the effective powers within 0.01 D of the truth.
+    const lgtsim::Corrections corr = lgtsim::CorrectionsFromJson(calibration::CorrectionsJson(r));
+    const cv::Matx23d truth_map =
+        lgtsim::MagnificationMap(truth_m[0], truth_m[1], lens.axis_deg, chart.image.size());
+    for (const cv::Point2d corner : {cv::Point2d(0, 0), cv::Point2d(999, 0), cv::Point2d(0, 699), cv::Point2d(999, 699)})
+      EXPECT_LT(cv::norm(calibration::Apply(corr.geometry, corner) - calibration::Apply(truth_map, corner)), 0.25);
+    EXPECT_NEAR(corr.nominal_axis_D, cap.truth["nominal_effective_power_axis_D"].get<double>(), kPowerTolD);
+    EXPECT_NEAR(corr.nominal_across_D, cap.truth["nominal_effective_power_across_D"].get<double>(), kPowerTolD);
+    for (int ch = 0; ch < 3; ++ch) {
+      EXPECT_NEAR(corr.power_axis_D[ch], cap.truth["effective_power_axis_D"][ch].get<double>(), kPowerTolD);
+      EXPECT_NEAR(corr.power_across_D[ch], cap.truth["effective_power_across_D"][ch].get<double>(), kPowerTolD);
+      EXPECT_NEAR(corr.gain[ch], lens.transmission, kGainTolRel * lens.transmission);
+    }
   }
 }
 
