@@ -115,8 +115,8 @@ void AddTable2Command(CLI::App& app) {
   sub->add_option("--capture", cmd->capture, "that row's photograph through the lens");
   sub->add_option("--layout", cmd->layout_path, "chart layout JSON in the photographs' pixels");
   sub->add_option("--corrections", cmd->corrections_dir,
-                  "folder of rowN.json corrections (geometry, gain, powers; e.g. fitted by the calibration) "
-                  "replacing the nominal appendix-A ones");
+                  "folder of rowN.json corrections (geometry, gain, powers: the keys of rowN_result.json's "
+                  "\"corrections\", or lgtsim calibrate's JSON) replacing the nominal appendix-A ones");
   sub->add_option("--width", o.chart.width, "modelled chart width, px")->capture_default_str();
   sub->add_option("--height", o.chart.height, "modelled chart height, px")->capture_default_str();
   sub->add_option("--focal-px", o.chart.focal_px, "focal length in pixels (the paper's camera)")->capture_default_str();

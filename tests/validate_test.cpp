@@ -483,6 +483,8 @@ TEST(Table2, CorrectionsRoundTripThroughJson) {
   EXPECT_EQ(back.geometry, c.geometry);
   EXPECT_EQ(back.gain, c.gain);
   EXPECT_EQ(back.power_across_D, c.power_across_D);
+  // lgtsim calibrate writes them under "corrections".
+  EXPECT_EQ(CorrectionsFromJson(nlohmann::json{{"corrections", CorrectionsToJson(c)}}).gain, c.gain);
   EXPECT_THROW(CorrectionsFromJson(nlohmann::json{{"gain", {1, 1, 1}}}), Error);
 }
 

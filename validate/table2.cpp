@@ -40,7 +40,9 @@ nlohmann::json CorrectionsToJson(const Corrections& c) {
           {"nominal_across_D", c.nominal_across_D}};
 }
 
-Corrections CorrectionsFromJson(const nlohmann::json& j) {
+Corrections CorrectionsFromJson(const nlohmann::json& whole) {
+  // `lgtsim calibrate`'s output holds them under "corrections".
+  const nlohmann::json& j = whole.contains("corrections") ? whole.at("corrections") : whole;
   try {
     Corrections c;
     c.source = j.value("source", std::string("calibration"));
@@ -296,7 +298,10 @@ std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Optio
                   FormatDecibels(r.nca.psnr, 3).c_str(), r.paper.psnr_nca, r.simulation.rays);
     s << buf;
   }
-  s << "\nCA: the simulation renders each channel with its own effective power S_c = S M (mu_c - 1) / (mu_y - 1); "
+  for (const Table2Row& r : rows)
+    if (r.corrections.source != Corrections{}.source)
+      s << "\nRow " << r.paper.row << " corrections: " << r.corrections.source << ".";
+  s << "\n\nCA: the simulation renders each channel with its own effective power S_c = S M (mu_c - 1) / (mu_y - 1); "
        "NCA: all channels at S M. Metrics: SSIM (Gaussian 11x11, sigma 1.5, 5-pixel border left out) and PSNR "
        "(pooled MSE) on the 8-bit sRGB images, the capture as reference, as scikit-image computes them.\n\n";
   if (modelled) {
@@ -313,7 +318,8 @@ std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Optio
                   "- sensor (ISO 100, APS-C): full well %.0f e-, read noise %.1f e-, the chart's white at %.0f %% of "
                   "full scale without the lens; shot noise Gaussian with variance = electrons; sRGB, 8-bit, JPEG "
                   "quality %d%s\n"
-                  "- compensation: magnification and effective powers from the known lens (appendix A), brightness "
+                  "- compensation (where no other corrections are listed above): magnification and effective powers from "
+                  "the known lens (appendix A), brightness "
                   "from the white patches' ratio per channel\n"
                   "- simulation: the tree with one plane at the chart's distance, the camera as the eye "
                   "(S = 1/focus + effective power per meridian), pupil-grid rays as listed\n\n",

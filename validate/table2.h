@@ -48,7 +48,9 @@ struct Corrections {
   double nominal_axis_D = 0, nominal_across_D = 0;         // effective powers at mu_y (NCA)
 };
 nlohmann::json CorrectionsToJson(const Corrections& c);
-Corrections CorrectionsFromJson(const nlohmann::json& j);  // throws on missing keys
+// Reads those keys, at the top level or under "corrections" (lgtsim calibrate's
+// output); throws on missing keys.
+Corrections CorrectionsFromJson(const nlohmann::json& j);
 
 // Per-channel brightness ratio capture / reference over the central half of
 // every white patch that stays inside the capture after `geometry` (appendix A).
