@@ -18,6 +18,7 @@
 #include "core/pupil.h"
 #include "core/scene.h"
 #include "lgt/render.h"
+#include "raytrace/embree_scene.h"
 #include "raytrace/plane_stack_tracer.h"
 #include "test_util.h"
 #include "validate/metrics.h"
@@ -332,6 +333,27 @@ TEST(PlaneStackTracer, RefusesBadSettings) {
   EXPECT_THROW(ParsePupilSampling("random"), Error);
   EXPECT_THROW(ParseTraceMethod("stream"), Error);
   EXPECT_THROW(PlaneStackTracer(scene, 0), Error);
+}
+
+TEST(EmbreeScene, EmbreeErrorsBecomeLgtsimErrors) {
+  // Embree's error callback is routed to lgtsim::Error: a geometry ID used
+  // twice is Embree's "invalid argument", reported with Embree's message.
+  const EmbreeDevice device;
+  EmbreeScene scene(device, RTC_SCENE_FLAG_NONE, RTC_BUILD_QUALITY_MEDIUM);
+  EmbreeGeometry quad(device, RTC_GEOMETRY_TYPE_QUAD);
+  auto* v = static_cast<float*>(quad.NewBuffer(RTC_BUFFER_TYPE_VERTEX, RTC_FORMAT_FLOAT3, 12, 4));
+  auto* q = static_cast<unsigned*>(quad.NewBuffer(RTC_BUFFER_TYPE_INDEX, RTC_FORMAT_UINT4, 16, 1));
+  const float corners[12] = {0, 0, 1, 1, 0, 1, 1, 1, 1, 0, 1, 1};
+  std::copy(corners, corners + 12, v);
+  for (unsigned i = 0; i < 4; ++i) q[i] = i;
+  quad.Commit();
+  scene.Attach(quad, 3);
+  try {
+    scene.Attach(quad, 3);
+    FAIL() << "attaching twice under one ID should throw";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("Embree"), std::string::npos) << e.what();
+  }
 }
 
 // ---- lgtsim trace -----------------------------------------------------------
