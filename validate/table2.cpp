@@ -366,6 +366,12 @@ std::string Table2Sweeps(const Table2Options& base) {
     o.axis_error_deg = err;
     emit("axis_error_deg", err, RunTable2(o));
   }
+  // The paper's 314 rays instead of ~1/6 px spacing (compare with iso,100).
+  if (base.rays == 0) {
+    Table2Options o = base;
+    o.rays = 314;
+    emit("rays", 314, RunTable2(o));
+  }
   return s.str();
 }
 

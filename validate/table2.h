@@ -112,7 +112,7 @@ std::string Table2Csv(const std::vector<Table2Row>& rows);
 std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Options& options);
 
 // Where agreement breaks: more noise (ISO), a wrong vertex distance, a wrong
-// axis. CSV: sweep,row,value,ssim_ca,psnr_ca,ssim_nca,psnr_nca.
+// axis; and the paper's 314 rays. CSV: sweep,row,value,ssim_ca,psnr_ca,ssim_nca,psnr_nca.
 std::string Table2Sweeps(const Table2Options& options);
 
 }  // namespace lgtsim
