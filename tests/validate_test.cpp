@@ -53,16 +53,31 @@ std::string Capture(const std::string& cmd, int& rc) {
   return out;
 }
 
-// scikit-image's figures for two PNG files (tests/skimage_metrics.py). Fails
-// the test, never skips, when Python or scikit-image is missing.
-nlohmann::json SkimageMetrics(const fs::path& a, const fs::path& b, const std::string& roi = "") {
+// scikit-image's figures for pairs of PNG files (tests/skimage_metrics.py, one
+// process for all). Fails the test, never skips, when Python or scikit-image
+// is missing.
+struct SkimagePair {
+  fs::path a, b;
+  std::string roi;
+};
+std::vector<nlohmann::json> SkimageMetrics(const std::vector<SkimagePair>& pairs) {
+  std::string cmd = Python() + " " + LGTSIM_TESTS_DIR + "/skimage_metrics.py";
+  for (size_t i = 0; i < pairs.size(); ++i)
+    cmd += (i ? " -- " : " ") + pairs[i].a.string() + " " + pairs[i].b.string() + (pairs[i].roi.empty() ? "" : " " + pairs[i].roi);
   int rc = 0;
-  const std::string cmd = Python() + " " + LGTSIM_TESTS_DIR + "/skimage_metrics.py " + a.string() + " " +
-                          b.string() + (roi.empty() ? "" : " " + roi) + " 2>&1";
-  const std::string out = Capture(cmd, rc);
+  const std::string out = Capture(cmd + " 2>&1", rc);
   EXPECT_EQ(rc, 0) << "scikit-image reference failed (run scripts/install-deps.sh):\n" << out;
-  if (rc != 0) return {};
-  return nlohmann::json::parse(out);
+  std::vector<nlohmann::json> results;
+  if (rc != 0) return results;
+  std::istringstream lines(out);
+  for (std::string line; std::getline(lines, line);)
+    if (!line.empty() && line[0] == '{') results.push_back(nlohmann::json::parse(line));
+  EXPECT_EQ(results.size(), pairs.size()) << out;
+  return results;
+}
+nlohmann::json SkimageMetrics(const fs::path& a, const fs::path& b, const std::string& roi = "") {
+  const auto r = SkimageMetrics({{a, b, roi}});
+  return r.empty() ? nlohmann::json() : r[0];
 }
 
 void WritePng(const fs::path& p, const cv::Mat& rgb8) {
@@ -78,33 +93,49 @@ cv::Mat Motorcycle() { return ReadEightBit(testing::MotorcycleDir() + "/im0.png"
 // orders of magnitude; the bounds are the acceptance's, not loosened.
 constexpr double kSsimAgreement = 1e-4, kPsnrAgreement = 1e-3;
 
-void ExpectAgreesWithSkimage(const cv::Mat& a, const cv::Mat& b, const std::string& name, cv::Rect roi = {}) {
+struct MetricsCase {
+  std::string name;
+  cv::Mat a, b;
+  cv::Rect roi;
+};
+
+// Every case against scikit-image, in one Python process.
+void ExpectAgreeWithSkimage(const std::vector<MetricsCase>& cases) {
   const fs::path dir = testing::TempDir("metrics");
-  const fs::path pa = dir / (name + "_a.png"), pb = dir / (name + "_b.png");
-  WritePng(pa, a);
-  WritePng(pb, b);
-  const std::string roi_text = roi.empty() ? "" : std::to_string(roi.x) + "," + std::to_string(roi.y) + "," +
-                                                      std::to_string(roi.width) + "," + std::to_string(roi.height);
-  const nlohmann::json ref = SkimageMetrics(pa, pb, roi_text);
-  ASSERT_FALSE(ref.is_null()) << name;
-  CompareOptions o;
-  o.roi = roi;
-  const ImageComparison r = Compare(ReadEightBit(pa.string()), ReadEightBit(pb.string()), o);
-  EXPECT_NEAR(r.ssim, ref["ssim"].get<double>(), kSsimAgreement) << name;
-  for (int c = 0; c < 3; ++c)
-    EXPECT_NEAR(r.ssim_per_channel[c], ref["ssim_per_channel"][c].get<double>(), kSsimAgreement) << name << " " << c;
-  const double ref_psnr = JsonToDouble(ref["psnr"]);
-  if (std::isinf(ref_psnr))
-    EXPECT_TRUE(std::isinf(r.psnr)) << name;
-  else
-    EXPECT_NEAR(r.psnr, ref_psnr, kPsnrAgreement) << name;
-  for (int c = 0; c < 3; ++c) {
-    const double rc = JsonToDouble(ref["psnr_per_channel"][c]);
-    if (std::isinf(rc)) EXPECT_TRUE(std::isinf(r.psnr_per_channel[c]));
-    else EXPECT_NEAR(r.psnr_per_channel[c], rc, kPsnrAgreement) << name << " " << c;
+  std::vector<SkimagePair> pairs;
+  for (const MetricsCase& c : cases) {
+    const fs::path pa = dir / (c.name + "_a.png"), pb = dir / (c.name + "_b.png");
+    WritePng(pa, c.a);
+    WritePng(pb, c.b);
+    const cv::Rect& r = c.roi;
+    pairs.push_back({pa, pb, r.empty() ? "" : std::to_string(r.x) + "," + std::to_string(r.y) + "," +
+                                                 std::to_string(r.width) + "," + std::to_string(r.height)});
   }
-  std::printf("%-10s ssim %.6f (skimage %.6f)  psnr %s dB (skimage %s)\n", name.c_str(), r.ssim,
-              ref["ssim"].get<double>(), FormatDecibels(r.psnr, 4).c_str(), FormatDecibels(ref_psnr, 4).c_str());
+  const std::vector<nlohmann::json> refs = SkimageMetrics(pairs);
+  ASSERT_EQ(refs.size(), cases.size());
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const std::string& name = cases[i].name;
+    const nlohmann::json& ref = refs[i];
+    CompareOptions o;
+    o.roi = cases[i].roi;
+    const ImageComparison r = Compare(ReadEightBit(pairs[i].a.string()), ReadEightBit(pairs[i].b.string()), o);
+    EXPECT_NEAR(r.ssim, ref["ssim"].get<double>(), kSsimAgreement) << name;
+    for (int c = 0; c < 3; ++c)
+      EXPECT_NEAR(r.ssim_per_channel[c], ref["ssim_per_channel"][c].get<double>(), kSsimAgreement) << name << " " << c;
+    const double ref_psnr = JsonToDouble(ref["psnr"]);
+    if (std::isinf(ref_psnr))
+      EXPECT_TRUE(std::isinf(r.psnr)) << name;
+    else
+      EXPECT_NEAR(r.psnr, ref_psnr, kPsnrAgreement) << name;
+    for (int c = 0; c < 3; ++c) {
+      const double rc = JsonToDouble(ref["psnr_per_channel"][c]);
+      if (std::isinf(rc)) EXPECT_TRUE(std::isinf(r.psnr_per_channel[c]));
+      else EXPECT_NEAR(r.psnr_per_channel[c], rc, kPsnrAgreement) << name << " " << c;
+    }
+    std::printf("%-10s ssim %.6f (skimage %.6f, diff %.1e)  psnr %s dB (skimage %s)\n", name.c_str(), r.ssim,
+                ref["ssim"].get<double>(), std::abs(r.ssim - ref["ssim"].get<double>()),
+                FormatDecibels(r.psnr, 6).c_str(), FormatDecibels(ref_psnr, 6).c_str());
+  }
 }
 
 TEST(Metrics, AgreeWithScikitImageOnBlurredNoisyAndJpegVariants) {
@@ -121,11 +152,12 @@ TEST(Metrics, AgreeWithScikitImageOnBlurredNoisyAndJpegVariants) {
   cv::imencode(".jpg", a, bytes, {cv::IMWRITE_JPEG_QUALITY, 60});
   jpeg = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
   blurred.convertTo(mixed, CV_8U, 0.9, 10);  // dimmed and lifted: the luminance term at work
-  ExpectAgreesWithSkimage(a, blurred, "blurred");
-  ExpectAgreesWithSkimage(a, noisy, "noisy");
-  ExpectAgreesWithSkimage(a, jpeg, "jpeg");
-  ExpectAgreesWithSkimage(noisy, mixed, "dimmed");
-  ExpectAgreesWithSkimage(a, noisy, "roi", cv::Rect(13, 17, 200, 101));
+  ExpectAgreeWithSkimage({{"blurred", a, blurred, {}},
+                          {"noisy", a, noisy, {}},
+                          {"jpeg", a, jpeg, {}},
+                          {"dimmed", noisy, mixed, {}},
+                          {"roi", a, noisy, cv::Rect(13, 17, 200, 101)},
+                          {"identical", a, a, {}}});
 }
 
 TEST(Metrics, IdenticalImagesGiveOneAndInfinity) {
@@ -137,7 +169,6 @@ TEST(Metrics, IdenticalImagesGiveOneAndInfinity) {
   EXPECT_EQ(r.ssim_map.size(), a.size());
   EXPECT_EQ(FormatDecibels(r.psnr), "inf");
   EXPECT_EQ(JsonNumber(r.psnr), "inf");
-  ExpectAgreesWithSkimage(a, a, "identical");
 }
 
 TEST(Metrics, RefuseMismatchedSizesAndRoisOutside) {
