@@ -98,7 +98,13 @@ void AddCaptureCommand(CLI::App& app) {
   sub->add_option("--cylinder", cmd->lens.cylinder_D, "extra power along axis + 90, D")->capture_default_str();
   sub->add_option("--axis", cmd->lens.axis_deg, "cylinder axis, degrees 0..180 counter-clockwise")->capture_default_str();
   sub->add_option("--vertex-mm", cmd->lens.vertex_m, "vertex distance, mm")
-      ->transform([](std::string v) { return std::to_string(std::stod(v) / 1000); })
+      ->transform([](std::string v) {
+        try {
+          return std::to_string(std::stod(v) / 1000);
+        } catch (const std::exception&) {
+          throw CLI::ValidationError("--vertex-mm", "'" + v + "' is not a number of millimetres");
+        }
+      })
       ->default_str("54");
   sub->add_option("--transmission", cmd->lens.transmission, "lens transmission")->capture_default_str();
   sub->add_option("--distance", cmd->distance_m, "chart distance, m [default: the layout's, else 7]");

@@ -122,7 +122,13 @@ void AddTable2Command(CLI::App& app) {
   sub->add_option("--focal-px", o.chart.focal_px, "focal length in pixels (the paper's camera)")->capture_default_str();
   sub->add_option("--distance", o.chart.distance_m, "chart distance, m")->capture_default_str();
   sub->add_option("--vertex-mm", o.vertex_m, "vertex distance (set in metres internally)")
-      ->transform([](std::string v) { return std::to_string(std::stod(v) / 1000); })
+      ->transform([](std::string v) {
+        try {
+          return std::to_string(std::stod(v) / 1000);
+        } catch (const std::exception&) {
+          throw CLI::ValidationError("--vertex-mm", "'" + v + "' is not a number of millimetres");
+        }
+      })
       ->default_str("54");
   sub->add_option("--transmission", o.transmission, "trial lens transmission")->capture_default_str();
   sub->add_option("--full-well", o.camera.full_well_e, "sensor full well, electrons")->capture_default_str();

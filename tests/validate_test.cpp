@@ -274,7 +274,9 @@ TEST(WavePsf, InFocusIsTheAiryPattern) {
   airy /= cv::sum(airy)[0];
   double peak;
   cv::minMaxLoc(airy, nullptr, &peak);
-  EXPECT_LT(cv::norm(psf, airy, cv::NORM_INF) / peak, 0.01);
+  const double deviation = cv::norm(psf, airy, cv::NORM_INF) / peak;
+  std::printf("largest deviation from (2 J1(v)/v)^2: %.2e of the peak\n", deviation);
+  EXPECT_LT(deviation, 0.01);
   // First minimum along the row through the centre, refined by a parabola.
   const double expected = 1.22 * spec.wavelength_nm * 1e-9 / (spec.pupil_mm * 1e-3) * spec.focal_px;
   int best = c + 1;
