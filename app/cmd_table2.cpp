@@ -1,6 +1,7 @@
 // lgtsim table2: the paper's Table 2 against modelled lens captures (or the
 // user's photographs), with sweeps that show where the agreement breaks.
 #include <cstdio>
+#include <algorithm>
 #include <filesystem>
 #include <memory>
 
@@ -51,9 +52,9 @@ struct Table2Command {
         const fs::path d = fs::path(photos_dir) / ("row" + std::to_string(r));
         const std::string ref = FindPhoto(d, "reference"), cap = FindPhoto(d, "capture");
         if (ref.empty() && cap.empty()) continue;
+        if (!rows.empty() && std::find(rows.begin(), rows.end(), r) == rows.end()) continue;  // not asked for
         Require(!ref.empty() && !cap.empty(), "'" + d.string() + "' needs both reference.* and capture.*");
         o.photos[r] = {ref, cap};
-        if (!rows.empty() && std::find(o.rows.begin(), o.rows.end(), r) == o.rows.end()) o.rows.push_back(r);
       }
       Require(!o.photos.empty(), "--photos '" + photos_dir + "' has no rowN/reference.* + rowN/capture.*");
       if (layout_path.empty() && fs::is_regular_file(fs::path(photos_dir) / "layout.json"))
