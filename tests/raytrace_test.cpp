@@ -95,8 +95,19 @@ class GridEqualsTreeOnMotorcycle : public ::testing::TestWithParam<std::tuple<do
 TEST_P(GridEqualsTreeOnMotorcycle, AtEveryPixel) {
   const auto [depth_scale, eye_index] = GetParam();
   const NamedEye e = AcceptanceEyes()[eye_index];
-  ExpectGridEqualsRender(Motorcycle(depth_scale), e.eye, 14,
-                         std::string(e.name) + " x" + std::to_string(depth_scale).substr(0, 3));
+  RgbdScene scene = Motorcycle(depth_scale);
+  ExpectGridEqualsRender(scene, e.eye, 14, std::string(e.name) + " x" + std::to_string(depth_scale).substr(0, 3));
+  // The same depth with white-noise colours on a window across the bike's
+  // edges: there one ray with another cell than the tree's moves its pixel by
+  // about 0.3 / 317 = 1e-3, a hundred times the tolerance, so equal images
+  // mean equal cell choices, even where the photograph is flat.
+  cv::randu(scene.color, 0.0, 1.0);
+  const cv::Rect crop(250, 150, 200, 150);
+  RenderSettings rs;
+  rs.window = crop;
+  PlaneStackTracer tracer(scene, 14);
+  EXPECT_LT(testing::MaxAbsDiff(TraceGrid(tracer, e.eye, 14, crop), Render(scene, e.eye, rs).image), kEquivalence)
+      << e.name << " noise colours";
 }
 
 INSTANTIATE_TEST_SUITE_P(PlaneStackTracer, GridEqualsTreeOnMotorcycle,
