@@ -74,9 +74,12 @@
 //   single    rtcIntersect1, occupancy geometry, grid             :  6.9
 //   packet16  rtcIntersect16, occupancy geometry, grid            : 21.0
 //   packet16  stratified 317 spp (sampler, stratum order)         :  7.6
-// (the stratified rate pays for the samples: StratifiedPupil's sin/cos,
-// the stratum sort and per-ray guard-band arithmetic are about half its
-// time). The tree's gather of the same image takes 150 ms on one core.
+// The stratified rate pays for its samples: StratifiedPupil's sin/cos, the
+// stratum sort and the per-ray guard-band arithmetic are about half its
+// time. Tried and dropped: 4 x 4 pixel tiles per packet instead of 1 x 16
+// rows, and rtcIntersectNM streams of 16 to 64 such packets: both within
+// 5 % of packet16, no faster. The tree's gather of the same image takes
+// 150 ms on one core (the same 117 M ray-paths: about 40x the tracer).
 // The BVH over the 11,463 occupancy rectangles builds in about 7 ms.
 // Precision: of 400,000 random rays over a 741 x 500 two-plane checkerboard
 // (f = 995 px), 5 got a different plane from Embree than from CellAt, all
