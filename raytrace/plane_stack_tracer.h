@@ -65,21 +65,22 @@
 //
 // Measured on this 2-core Xeon (AVX-512), Motorcycle quarter size 741 x 500,
 // 14 planes, depth scale 0.4, S = 3, 4 mm pupil, 317 rays per pixel (117 M
-// rays), `lgtsim trace --threads 1 --method M`. Other builds shared the
-// machine (load 4 to 6), so wall clocks were unreliable; the figures are
-// rays per second of the process's CPU time less its 0.23 s start-up (image
-// loading), i.e. per core; both cores give about twice that (41 Mrays/s
-// wall for packet16 with 2 threads in a quieter moment).
-//   filter    rtcIntersect1 + filter function, full planes, grid :  3.8 Mrays/s per core
-//   single    rtcIntersect1, occupancy geometry, grid             :  6.9
-//   packet16  rtcIntersect16, occupancy geometry, grid            : 21.0
-//   packet16  stratified 317 spp (sampler, stratum order)         :  7.6
+// rays), `lgtsim trace --method M`: wall-clock rays/s with both cores (load
+// about 2 from other work), and rays per second of the process's CPU time
+// with --threads 1, less its 0.23 s start-up (load 4 to 6; CPU time is the
+// steadier figure on a shared machine):
+//                                                           2 cores, wall   per core, CPU
+//   filter    rtcIntersect1 + filter function, full planes    7.7 Mrays/s    3.8 Mrays/s
+//   single    rtcIntersect1, occupancy geometry              13.8            6.9
+//   packet16  rtcIntersect16, occupancy geometry             42.6           21.0
+//   packet16  stratified, 317 spp in stratum order           15.5            7.6
+// (the first three with the grid's rays.)
 // The stratified rate pays for its samples: StratifiedPupil's sin/cos, the
 // stratum sort and the per-ray guard-band arithmetic are about half its
 // time. Tried and dropped: 4 x 4 pixel tiles per packet instead of 1 x 16
 // rows, and rtcIntersectNM streams of 16 to 64 such packets: both within
 // 5 % of packet16, no faster. The tree's gather of the same image takes
-// 150 ms on one core (the same 117 M ray-paths: about 40x the tracer).
+// 150 ms on one core: the same 117 M ray paths in 1/37 of packet16's CPU time.
 // The BVH over the 11,463 occupancy rectangles builds in about 7 ms.
 // Precision: of 400,000 random rays over a 741 x 500 two-plane checkerboard
 // (f = 995 px), 5 got a different plane from Embree than from CellAt, all
