@@ -163,7 +163,8 @@ class PlaneStackTracer {
   double build_ms() const;              // the last BVH build (occupancy geometry)
 
   // The simulated view of the window (CV_32FC3, linear). Throws on a bad eye
-  // or settings.
+  // or settings. Runs its rows in parallel itself; one Trace at a time per
+  // tracer (it may rebuild the rectangles for a wider margin).
   cv::Mat Trace(const Eye& eye, const TraceSettings& settings, TraceStats* stats = nullptr);
 
   // Embree's raw answer for one ray of output pixel (cx, cy): the plane of the
