@@ -39,7 +39,7 @@ struct TraceCommand {
     const ThreadLimit limit(threads);
     const RgbdScene s = LoadScene(scene);
     const Eye e = MakeEye(eye);
-    const RenderSettings render = MakeRenderSettings(model, s);
+    const RenderSettings render = MakeRenderSettings(model, s, &e);  // --planes/--rays auto need the eye
     settings.planes = render.planes;
     settings.rays = render.rays;
     settings.mix_encoded = render.mix_encoded;

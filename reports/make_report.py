@@ -68,7 +68,7 @@ def num(v):
 
 def savefig(fig, name, caption_cmd):
     path = os.path.join(FIG, name)
-    fig.text(0.01, 0.005, f"{MACHINE}\n{caption_cmd}", fontsize=6, color="0.35", va="bottom")
+    fig.text(0.01, -0.01, f"{MACHINE}\n{caption_cmd}", fontsize=6, color="0.35", va="top")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return rel(path).replace("reports/", "")
@@ -93,8 +93,9 @@ def main():
 
     md.append("# lgtsim report\n")
     md.append(f"Generated {datetime.datetime.utcnow():%Y-%m-%d %H:%M} UTC by `bash reports/run.sh` "
-              f"on {MACHINE}. Every figure below is measured by the command printed under it; timings "
-              "are CPU timings on this machine, taken while nothing else of ours ran.\n")
+              f"on {MACHINE}. Every figure below is measured by the command printed under it. Timings are "
+              f"wall-clock on this machine with TBB's default threads; the load average when the run began was "
+              f"{os.getloadavg()[0]:.2f} (other work on the machine slows them).\n")
 
     # ---- Speed against accuracy (lgtsim bench), both sizes.
     bench_json = os.path.join(DATA, "bench.json")
@@ -143,6 +144,26 @@ def main():
                  f'SSIM of {small["lgt"]["ssim"]:.4f}.'))
     md.append(f'Layered convolution costs {small["layered"]["ms"]:.0f} ms and scores SSIM {small["layered"]["ssim"]:.4f}: '
               'it blurs each plane in isolation, so its error sits at depth edges (see the stability study).\n')
+
+    md.append("Accuracy of the tree at the README's prescriptions (Motorcycle, depth scale 0.4, 14 planes, 317 "
+              f"rays, against a {ref_spp}-spp stratified reference on the centred 160x120 window):\n")
+    md.append("| eye | tree gather ms | tree SSIM | tree PSNR dB | layered SSIM | layered PSNR dB |")
+    md.append("|---|---|---|---|---|---|")
+    for name, eye in (("0.5 D myope, relaxed", ["--sphere", "0.5"]),
+                      ("0.5 D myope, focus 0.85 m", ["--sphere", "0.5", "--focus", "0.85"]),
+                      ("-0.3 D hyperope", ["--sphere", "-0.3"]),
+                      ("S 1, C 3, axis 20", ["--sphere", "1", "--cylinder", "3", "--axis", "20"]),
+                      ("S 3", ["--sphere", "3"])):
+        pj = os.path.join(DATA, "bench_" + re.sub(r"[^0-9a-z]+", "_", name.lower()).strip("_") + ".json")
+        if not (a.reuse and os.path.exists(pj)):
+            run([L, "bench", "--scene", scene, "--depth-scale", "0.4", *eye, "--max-spp", "1", "--runs", "3",
+                 "--reference-spp", ref_spp, "--json", pj])
+        r = json.load(open(pj))
+        fmt = lambda v: v if isinstance(v, str) else f"{v:.2f}"
+        md.append(f'| {name} | {r["lgt"]["gather_ms"]:.1f} | {r["lgt"]["ssim"]:.4f} | {fmt(r["lgt"]["psnr"])} | '
+                  f'{r["layered"]["ssim"]:.4f} | {fmt(r["layered"]["psnr"])} |')
+    md.append("\nCommand: `lgtsim bench --scene data/motorcycle --depth-scale 0.4 <eye> --max-spp 1 --runs 3 "
+              f"--reference-spp {ref_spp} --json F`.\n")
 
     # ---- Equal-time comparison image (the paper's Fig. 11).
     eq_spp = max(1, int(small["equal_time_spp"]))
@@ -220,7 +241,9 @@ def main():
     md.append("## Point spread functions of the paper's prescriptions\n")
     md.append(f"![PSFs]({f_psf})\n")
     md.append("Diameters follow f_px A |D - (S + a)| (tests: `PointSpread.*`); the astigmatic one is a line-like "
-              "ellipse along axis + 90 = 110 degrees, as in the paper's Fig. 14.\n")
+              "ellipse along axis + 90 = 110 degrees, as in the paper's Fig. 14. The large disc shows the regular "
+              "pupil grid's weakness: a lattice row or column whose rays all round into the same cells leaves a "
+              "darker (or brighter) cross through the footprint; `--rays auto` uses a finer grid where it matters.\n")
     maps = []
     for k in ("1", "0.4"):
         path = os.path.join(FIG, f"planes_depth_scale_{k}.png")
@@ -283,8 +306,14 @@ def main():
                       f"{next(p[1] for p in pts if p[0] == 317):.1f} dB; the error is not monotonic in the ray count "
                       "because the square lattice beats against the pixel grid.\n")
         else:
-            md.append(f"Worst at {label.split(' ')[0]} = {worst[0]:g}: {worst[1]:.1f} dB (SSIM {worst[2]:.4f}); best "
-                      f"at {best[0]:g}: {best[1]:.1f} dB.\n")
+            short = {"pupil_mm": "a pupil of", "sphere_D": "S =", "depth_scale": "depth scale"}[k]
+            unit = {"pupil_mm": " mm", "sphere_D": " D", "depth_scale": ""}[k]
+            md.append(f"Worst at {short} {worst[0]:g}{unit}: {worst[1]:.1f} dB (SSIM {worst[2]:.4f}); best at "
+                      f"{short} {best[0]:g}{unit}: {best[1]:.1f} dB. 317 rays stay above 40 dB across the sweep"
+                      if worst[1] >= 40 else
+                      f"Worst at {short} {worst[0]:g}{unit}: {worst[1]:.1f} dB (SSIM {worst[2]:.4f}), below the "
+                      f"40 dB budget; best at {short} {best[0]:g}{unit}: {best[1]:.1f} dB")
+            md[-1] += ".\n"
     reg = read_csv(os.path.join(sdir, "regions.csv"))
     methods = []
     for r in reg:

@@ -13,24 +13,12 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string Slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 class Cli : public ::testing::Test {
  protected:
   fs::path dir = testing::TempDir("cli");
   std::string scene = "--scene " + testing::MotorcycleDir();
-  // Expects failure with a message containing `needle` and no file at `out`.
   void ExpectRefused(const std::string& args, const std::string& needle, const fs::path& out) {
-    const fs::path log = dir / "log.txt";
-    EXPECT_NE(testing::RunLgtsim(args, log.string()), 0) << args;
-    const std::string msg = Slurp(log);
-    EXPECT_NE(msg.find(needle), std::string::npos) << "message was: " << msg;
-    EXPECT_FALSE(fs::exists(out)) << out;
+    testing::ExpectRefused(args, needle, {out}, dir / "log.txt");
   }
 };
 
@@ -52,7 +40,7 @@ TEST_F(Cli, StatsReportNodesAndTimes) {
   ASSERT_EQ(testing::RunLgtsim("render " + scene + " --sphere 3 --stats -o " + (dir / "s.exr").string(),
                                log.string()),
             0);
-  const std::string out = Slurp(log);
+  const std::string out = testing::ReadText(log);
   EXPECT_NE(out.find("rays 317"), std::string::npos) << out;
   EXPECT_NE(out.find("nodes_per_level 1 "), std::string::npos) << out;
   EXPECT_NE(out.find("gather_ms"), std::string::npos) << out;
@@ -72,6 +60,24 @@ TEST_F(Cli, ColourPlusDepthFiles) {
                                (dir / "a.exr").string()),
             0);
   EXPECT_TRUE(fs::exists(dir / "a.exr"));
+}
+
+TEST_F(Cli, AutoPlanesAndRaysArePrintedAndUsed) {
+  const fs::path log = dir / "auto.txt", out = dir / "auto.exr";
+  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --sphere 3 --planes auto --rays auto --stats -o " + out.string(),
+                               log.string()),
+            0);
+  const std::string text = testing::ReadText(log);
+  EXPECT_NE(text.find("--planes auto: 4 planes"), std::string::npos) << text;  // depth scale 1: see ModelBudget
+  EXPECT_NE(text.find("planes 4\n"), std::string::npos) << text;
+  ExpectRefused("render " + scene + " --planes many -o " + (dir / "x.png").string(), "--planes must be",
+                dir / "x.png");
+  // The ray tracer takes the same choice.
+  ASSERT_EQ(testing::RunLgtsim("trace " + scene + " --sphere 3 --planes auto --sampling grid --rays auto --crop "
+                               "300,200,32,16 -o " + (dir / "t.exr").string(),
+                               log.string()),
+            0)
+      << testing::ReadText(log);
 }
 
 TEST_F(Cli, PsfWritesImage) {

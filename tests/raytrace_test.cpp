@@ -369,23 +369,12 @@ TEST(EmbreeScene, EmbreeErrorsBecomeLgtsimErrors) {
 
 // ---- lgtsim trace -----------------------------------------------------------
 
-std::string Slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 class TraceCli : public ::testing::Test {
  protected:
   fs::path dir = testing::TempDir("trace");
   std::string scene = "--scene " + testing::MotorcycleDir() + " --depth-scale 0.4";
   void ExpectRefused(const std::string& args, const std::string& needle, const fs::path& out) {
-    const fs::path log = dir / "log.txt";
-    EXPECT_NE(testing::RunLgtsim(args, log.string()), 0) << args;
-    const std::string msg = Slurp(log);
-    EXPECT_NE(msg.find(needle), std::string::npos) << "message was: " << msg;
-    EXPECT_FALSE(fs::exists(out)) << out;
+    testing::ExpectRefused(args, needle, {out}, dir / "log.txt");
   }
 };
 
@@ -395,15 +384,15 @@ TEST_F(TraceCli, WritesPngAndExrAndReportsRaysPerSecond) {
                                    png.string(),
                                log.string()),
             0)
-      << Slurp(log);
+      << testing::ReadText(log);
   EXPECT_EQ(ReadColor(png.string()).size(), cv::Size(80, 60));
-  EXPECT_NE(Slurp(log).find("Mrays/s"), std::string::npos) << Slurp(log);
+  EXPECT_NE(testing::ReadText(log).find("Mrays/s"), std::string::npos) << testing::ReadText(log);
   ASSERT_EQ(testing::RunLgtsim("trace " + scene + " --rx \"-0.50 -1.00 x 20\" --focus 0.9 --sampling grid "
                                    "--crop 300,200,64,48 --stats --threads 1 -o " + exr.string(),
                                log.string()),
             0)
-      << Slurp(log);
-  EXPECT_NE(Slurp(log).find("rays_per_s"), std::string::npos) << Slurp(log);
+      << testing::ReadText(log);
+  EXPECT_NE(testing::ReadText(log).find("rays_per_s"), std::string::npos) << testing::ReadText(log);
   // The EXR holds linear floats: equal to render's window to the equivalence tolerance.
   const fs::path tree = dir / "tree.exr";
   ASSERT_EQ(testing::RunLgtsim("render " + scene + " --rx \"-0.50 -1.00 x 20\" --focus 0.9 --crop 300,200,64,48 -o " +

@@ -1,10 +1,14 @@
 // Helpers shared by the tests: the shared Middlebury scene's path, synthetic
 // scenes, image comparison and running the lgtsim executable.
 #pragma once
+#include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <vector>
 #include <string>
 
 namespace lgtsim::testing {
@@ -26,6 +30,23 @@ inline std::filesystem::path TempDir(const std::string& name) {
   auto p = std::filesystem::temp_directory_path() / ("lgtsim_test_" + name + "_" + std::to_string(::getpid()));
   std::filesystem::create_directories(p);
   return p;
+}
+
+inline std::string ReadText(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// Runs `lgtsim ARGS` expecting a refusal: a non-zero exit, `needle` in the
+// message, and none of `outputs` left behind. The message goes to `log`.
+inline void ExpectRefused(const std::string& args, const std::string& needle,
+                          const std::vector<std::filesystem::path>& outputs, const std::filesystem::path& log) {
+  EXPECT_NE(RunLgtsim(args, log.string()), 0) << args;
+  const std::string msg = ReadText(log);
+  EXPECT_NE(msg.find(needle), std::string::npos) << "message was: " << msg;
+  for (const auto& out : outputs) EXPECT_FALSE(std::filesystem::exists(out)) << out;
 }
 
 }  // namespace lgtsim::testing
