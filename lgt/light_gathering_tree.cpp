@@ -207,7 +207,7 @@ inline void GatherPixelClamped(const std::vector<GatherNode>& nodes, const float
 // Runs on one path: at most one per plane.
 constexpr int kMaxRunDepth = 255;
 
-#if defined(__AVX512F__)
+#if defined(__AVX512F__) && defined(__AVX512BW__) && defined(__AVX512VL__)
 constexpr int kLanes = 16;
 inline void GatherPacket(const GatherNode* nodes, const int32_t* roots, int root_count, const float* R,
                          const float* G, const float* B, const uint8_t* P, int c, float* out) {
@@ -222,16 +222,21 @@ inline void GatherPacket(const GatherNode* nodes, const int32_t* roots, int root
     for (int i = first; i < last;) {
       const GatherNode& nd = nodes[i];
       const __mmask16 mask = go[nd.depth];
-      const __m512i pq = _mm512_cvtepu8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(P + c + nd.off)));
-      const __mmask16 stop = _mm512_mask_cmple_epi32_mask(mask, pq, _mm512_set1_epi32(nd.last_plane));
+      // The 16 plane bytes compared as bytes (AVX-512 BW/VL).
+      const __m128i pq = _mm_loadu_si128(reinterpret_cast<const __m128i*>(P + c + nd.off));
+      const __mmask16 stop = _mm_mask_cmple_epu8_mask(mask, pq, _mm_set1_epi8(static_cast<char>(nd.last_plane)));
       if (stop) {
         // hit where P >= k1, else disocclusion
-        const __mmask16 hit = _mm512_mask_cmpge_epi32_mask(stop, pq, _mm512_set1_epi32(nd.first_plane));
+        const __mmask16 hit = _mm_mask_cmpge_epu8_mask(stop, pq, _mm_set1_epi8(static_cast<char>(nd.first_plane)));
         const int h = c + nd.off, p = c + nd.parent_off;
         const __m512 w = _mm512_set1_ps(nd.weight);
-        const __m512 rr = _mm512_mask_loadu_ps(_mm512_loadu_ps(R + p), hit, R + h);
-        const __m512 gg = _mm512_mask_loadu_ps(_mm512_loadu_ps(G + p), hit, G + h);
-        const __m512 bb = _mm512_mask_loadu_ps(_mm512_loadu_ps(B + p), hit, B + h);
+        __m512 rr = _mm512_loadu_ps(R + h), gg = _mm512_loadu_ps(G + h), bb = _mm512_loadu_ps(B + h);
+        const __mmask16 disoccluded = stop & ~hit;
+        if (disoccluded) {  // rare: only at depth edges
+          rr = _mm512_mask_loadu_ps(rr, disoccluded, R + p);
+          gg = _mm512_mask_loadu_ps(gg, disoccluded, G + p);
+          bb = _mm512_mask_loadu_ps(bb, disoccluded, B + p);
+        }
         r = _mm512_mask_add_ps(r, stop, r, _mm512_mul_ps(w, rr));
         g = _mm512_mask_add_ps(g, stop, g, _mm512_mul_ps(w, gg));
         b = _mm512_mask_add_ps(b, stop, b, _mm512_mul_ps(w, bb));
