@@ -363,6 +363,13 @@ TEST(Capture, IsReproducibleFromItsSeed) {
   EXPECT_NEAR(a.truth["effective_power_axis_D"][0].get<double>(), 1 / (1 - 0.054) * 0.4998 / 0.5085, 1e-12);
   EXPECT_NEAR(a.truth["effective_power_axis_D"][2].get<double>(), 1 / (1 - 0.054) * 0.5152 / 0.5085, 1e-12);
   EXPECT_NEAR(a.truth["gain"].get<double>(), 0.92, 1e-12);
+  // Lateral colour: M_c = 1 / (1 - v P_c), P_c = P (mu_c - 1) / (mu_y - 1); green is the nominal M.
+  for (int c = 0; c < 3; ++c) {
+    const double k = (kLensIndex[c] - 1) / (kLensIndexYellow - 1);
+    EXPECT_NEAR(a.truth["magnification_axis_per_channel"][c].get<double>(), 1 / (1 - 0.054 * k), 1e-12) << c;
+    EXPECT_NEAR(a.truth["magnification_across_per_channel"][c].get<double>(), 1 / (1 - 0.054 * 0.5 * k), 1e-12) << c;
+  }
+  EXPECT_EQ(a.truth["magnification_axis_per_channel"][1].get<double>(), a.truth["magnification_axis"].get<double>());
 }
 
 // Flat white through the sensor model at JPEG quality 100: the noise must be
@@ -394,11 +401,19 @@ TEST(Capture, NoiseIsTheSensorsShotAndReadNoise) {
   EXPECT_NEAR(sd[0] / expected, 1.0, 0.10);
 }
 
-// The lens magnifies about the image centre as eq. 5 says: a fiducial's
-// centroid in a noise-free capture sits where MagnificationMap sends it, to
-// 0.15 px (the PSF is centro-symmetric, so blur does not move a centroid; what
-// is left is the bilinear resampling and 8-bit rounding of the blurred dot).
+// The lens magnifies about the image centre as eq. 5 says, each channel by its
+// own M_c = 1 / (1 - v P_c) (lateral colour): a fiducial's centroid in a
+// noise-free capture sits, in every channel, where MagnificationMap(M_c)
+// sends it. Before the JPEG step it does so to 0.05 px (measured: the PSF is
+// centro-symmetric, so blur does not move a centroid; what is left is the
+// bilinear resampling and 8-bit rounding). JPEG's 4:2:0 chroma coding (even at
+// quality 100) then moves the centroids of channels that are misregistered
+// against each other by up to 0.37 px (measured on these two lenses, green
+// included), hence 0.4 px. The lateral colour itself, red and blue against
+// green, reaches 0.84 / 1.29 px at these dots, more than twice that: a
+// capture without it fails the red/blue checks.
 TEST(Capture, FiducialsMoveAsEquationFive) {
+  constexpr double kTolPx = 0.4;
   const Chart chart = DrawChart({});
   CameraModel cam = PaperCamera();
   cam.noise = false;
@@ -406,24 +421,33 @@ TEST(Capture, FiducialsMoveAsEquationFive) {
   for (const TrialLens& lens : {TrialLens{2.25, 0, 0}, TrialLens{-0.25, -2.25, 69}}) {
     const CaptureResult r = CaptureChart(chart.image, 7, lens, cam, 1);
     const LensOptics o = LensOpticsFor(lens, true);
-    const cv::Matx23d g = MagnificationMap(o.mag_axis, o.mag_across, lens.axis_deg, chart.image.size());
     const cv::Mat lin = DecodeEightBit(r.image);
-    int checked = 0;
-    for (const Fiducial& f : chart.layout.fiducials) {
-      const double px = g(0, 0) * f.x + g(0, 1) * f.y + g(0, 2), py = g(1, 0) * f.x + g(1, 1) * f.y + g(1, 2);
-      const int reach = 45;
-      if (px < reach || py < reach || px > lin.cols - reach - 1 || py > lin.rows - reach - 1) continue;
-      double sw = 0, sx = 0, sy = 0;
-      for (int y = static_cast<int>(py) - reach; y <= static_cast<int>(py) + reach; ++y)
-        for (int x = static_cast<int>(px) - reach; x <= static_cast<int>(px) + reach; ++x) {
-          const double w = std::max(0.0, 0.736 - lin.at<cv::Vec3f>(y, x)[1]);  // ink below the lit white
-          sw += w; sx += w * x; sy += w * y;
-        }
-      EXPECT_NEAR(sx / sw, px, 0.15) << f.x << "," << f.y;
-      EXPECT_NEAR(sy / sw, py, 0.15) << f.x << "," << f.y;
-      ++checked;
+    double max_lateral = 0;  // largest red/blue displacement from green's place
+    for (int c = 0; c < 3; ++c) {
+      const cv::Matx23d g = MagnificationMap(o.mag_axis_c[c], o.mag_across_c[c], lens.axis_deg, chart.image.size());
+      const cv::Matx23d green = MagnificationMap(o.mag_axis, o.mag_across, lens.axis_deg, chart.image.size());
+      int checked = 0;
+      for (const Fiducial& f : chart.layout.fiducials) {
+        const double px = g(0, 0) * f.x + g(0, 1) * f.y + g(0, 2), py = g(1, 0) * f.x + g(1, 1) * f.y + g(1, 2);
+        const int reach = 45;
+        if (px < reach || py < reach || px > lin.cols - reach - 1 || py > lin.rows - reach - 1) continue;
+        max_lateral = std::max(max_lateral, std::hypot(px - (green(0, 0) * f.x + green(0, 1) * f.y + green(0, 2)),
+                                                       py - (green(1, 0) * f.x + green(1, 1) * f.y + green(1, 2))));
+        double sw = 0, sx = 0, sy = 0;
+        for (int y = static_cast<int>(py) - reach; y <= static_cast<int>(py) + reach; ++y)
+          for (int x = static_cast<int>(px) - reach; x <= static_cast<int>(px) + reach; ++x) {
+            const double w = std::max(0.0, 0.736 - lin.at<cv::Vec3f>(y, x)[c]);  // ink below the lit white
+            sw += w; sx += w * x; sy += w * y;
+          }
+        EXPECT_NEAR(sx / sw, px, kTolPx) << "channel " << c << " at " << f.x << "," << f.y;
+        EXPECT_NEAR(sy / sw, py, kTolPx) << "channel " << c << " at " << f.x << "," << f.y;
+        ++checked;
+      }
+      EXPECT_GE(checked, 6);
     }
-    EXPECT_GE(checked, 6);
+    std::printf("lens %+.2f %+.2f x %g: red/blue fiducials up to %.2f px from green's place\n", lens.sphere_D,
+                lens.cylinder_D, lens.axis_deg, max_lateral);
+    EXPECT_GT(max_lateral, 2 * kTolPx);  // the checks tell a capture with lateral colour from one without
   }
 }
 

@@ -69,6 +69,9 @@ LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic) {
     const double k = chromatic ? (kLensIndex[c] - 1) / (kLensIndexYellow - 1) : 1.0;
     o.power_axis_D[c] = o.nominal_axis_D * k;
     o.power_across_D[c] = o.nominal_across_D * k;
+    // Lateral colour: eq. 5 with the channel's own power P_c = P k.
+    o.mag_axis_c[c] = 1 / (1 - lens.vertex_m * pa * k);
+    o.mag_across_c[c] = 1 / (1 - lens.vertex_m * pc * k);
   }
   return o;
 }
@@ -107,22 +110,28 @@ CaptureResult CaptureChart(const cv::Mat& chart, double distance_m, const std::o
   Require(cam.pupil_mm > 0 && cam.focus_m > 0, "capture: pupil and focus distance must be > 0");
   Require(cam.full_well_e > 0 && cam.read_noise_e >= 0 && cam.white_level > 0 && cam.white_level <= 1,
           "capture: full well > 0, read noise >= 0, white level in (0, 1]");
-  Require(cam.jpeg_quality >= 1 && cam.jpeg_quality <= 100, "capture: JPEG quality must be 1..100");
+  Require(cam.jpeg_quality >= 0 && cam.jpeg_quality <= 100, "capture: JPEG quality must be 1..100 (0: no JPEG)");
   if (lens) ValidateTrialLens(*lens);
 
-  // 1. Magnification about the image centre.
+  // 1. Magnification about the image centre, per channel (lateral colour).
   LensOptics optics;
-  cv::Mat scene;  // never an alias of `chart`: warpAffine must not write into the caller's image
-  if (!lens) scene = chart.clone();
+  std::array<double, 3> mag_axis{1, 1, 1}, mag_across{1, 1, 1};
+  std::vector<cv::Mat> ch;  // split copies: warpAffine never writes into the caller's image
+  cv::split(chart, ch);
   if (lens) {
     optics = LensOpticsFor(*lens, cam.chromatic);
-    const cv::Matx23d map = MagnificationMap(optics.mag_axis, optics.mag_across, lens->axis_deg, chart.size());
-    cv::warpAffine(chart, scene, cv::Mat(map), chart.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    const bool lateral = cam.chromatic && cam.lateral_colour;
+    for (int c = 0; c < 3; ++c) {
+      mag_axis[c] = lateral ? optics.mag_axis_c[c] : optics.mag_axis;
+      mag_across[c] = lateral ? optics.mag_across_c[c] : optics.mag_across;
+      const cv::Matx23d map = MagnificationMap(mag_axis[c], mag_across[c], lens->axis_deg, chart.size());
+      cv::Mat warped;
+      cv::warpAffine(ch[c], warped, cv::Mat(map), chart.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+      ch[c] = warped;
+    }
   }
   // 2. The wave PSF per channel (filter2D correlates: flip for a convolution).
   const std::array<cv::Mat, 3> psfs = CapturePsfs(distance_m, lens, cam);
-  std::vector<cv::Mat> ch;
-  cv::split(scene, ch);
   for (int c = 0; c < 3; ++c) {
     cv::Mat k, out;
     cv::flip(psfs[c], k, -1);
@@ -152,7 +161,10 @@ CaptureResult CaptureChart(const cv::Mat& chart, double distance_m, const std::o
   cv::Mat bgr;
   cv::cvtColor(eight, bgr, cv::COLOR_RGB2BGR);
   CaptureResult r;
-  Require(cv::imencode(".jpg", bgr, r.jpeg, {cv::IMWRITE_JPEG_QUALITY, cam.jpeg_quality}), "capture: JPEG encoding failed");
+  if (cam.jpeg_quality > 0)
+    Require(cv::imencode(".jpg", bgr, r.jpeg, {cv::IMWRITE_JPEG_QUALITY, cam.jpeg_quality}), "capture: JPEG encoding failed");
+  else  // no JPEG (to isolate the codec's effects): the 8-bit image, losslessly as PNG
+    Require(cv::imencode(".png", bgr, r.jpeg), "capture: PNG encoding failed");
   const cv::Mat decoded = cv::imdecode(r.jpeg, cv::IMREAD_COLOR);
   Require(!decoded.empty(), "capture: JPEG decoding failed");
   cv::cvtColor(decoded, r.image, cv::COLOR_BGR2RGB);
@@ -167,7 +179,8 @@ CaptureResult CaptureChart(const cv::Mat& chart, double distance_m, const std::o
   t["camera"] = {{"focal_px", cam.focal_px}, {"pupil_mm", cam.pupil_mm}, {"focus_m", cam.focus_m},
                  {"wavelength_nm", cam.wavelength_nm}, {"full_well_e", cam.full_well_e},
                  {"read_noise_e", cam.read_noise_e}, {"white_level", cam.white_level},
-                 {"jpeg_quality", cam.jpeg_quality}, {"noise", cam.noise}, {"chromatic", cam.chromatic}};
+                 {"jpeg_quality", cam.jpeg_quality}, {"noise", cam.noise}, {"chromatic", cam.chromatic},
+                 {"lateral_colour", cam.chromatic && cam.lateral_colour}};
   const ChannelDefocus d = DefocusFor(distance_m, lens, cam);
   t["defocus_axis_D"] = d.axis;
   t["defocus_across_D"] = d.across;
@@ -181,6 +194,8 @@ CaptureResult CaptureChart(const cv::Mat& chart, double distance_m, const std::o
                  {"vertex_m", lens->vertex_m}, {"transmission", lens->transmission}};
     t["magnification_axis"] = optics.mag_axis;
     t["magnification_across"] = optics.mag_across;
+    t["magnification_axis_per_channel"] = mag_axis;      // the M_c each channel was resampled with (R, G, B)
+    t["magnification_across_per_channel"] = mag_across;
     t["effective_power_axis_D"] = optics.power_axis_D;
     t["effective_power_across_D"] = optics.power_across_D;
     t["nominal_effective_power_axis_D"] = optics.nominal_axis_D;

@@ -5,21 +5,26 @@
 //
 // Steps, each a physical effect:
 //  1. magnification about the optical axis (the image centre), appendix A
-//     eq. 5: M = 1 / (1 - v P) along phi (P = S) and phi + 90 (P = S + C),
-//     from the nominal (mu_y) powers; the chart is resampled bilinearly.
+//     eq. 5 per colour channel: M_c = 1 / (1 - v P_c) along phi (P = S) and
+//     phi + 90 (P = S + C), P_c = P (mu_c - 1) / (mu_y - 1), so red is
+//     magnified less and blue more than green (lateral colour; green's
+//     mu_g = mu_y gives the nominal M); each channel is resampled bilinearly
+//     with its own map (`lateral_colour` false, or `chromatic` false: every
+//     channel at the nominal M).
 //  2. blur, per colour channel: the wave PSF (validate/wave_psf.h) of the
 //     camera pupil at the channel's wavelength (700 / 510 / 440 nm), with the
 //     vergence error 1/focus - 1/distance + the lens's effective power
 //     P_c M per meridian, P_c = P (mu_c - 1) / (mu_y - 1) (chromatic; off with
-//     `chromatic` false). Lateral colour (a per-channel M) is left out, as
-//     the paper's compensation leaves it out.
+//     `chromatic` false). The defocus keeps the appendix's P_c M with the
+//     nominal M (the exact P_c M_c differs by < 0.01 D for Table 2's lenses).
 //  3. exposure: the chart's white (1.0) reaches `white_level` of the full
 //     well, times the lens's transmission.
 //  4. sensor noise: shot noise (Gaussian of variance = electrons, the Poisson
 //     limit) and read noise, from a counter-based hash of (seed, pixel,
 //     channel): reproducible and thread-independent.
-//  5. linear -> sRGB, 8-bit quantisation, JPEG (cv::imencode) at
-//     `jpeg_quality`, decoded back.
+//  5. linear -> sRGB, 8-bit quantisation, JPEG (cv::imencode, 4:2:0) at
+//     `jpeg_quality`, decoded back. Its chroma coding moves the centroids of
+//     channels misregistered by the lateral colour by up to ~0.4 px.
 // The reference is the same camera without the lens (M = 1, no lens power,
 // transmission 1) and an independent noise seed.
 #pragma once
@@ -55,14 +60,17 @@ struct CameraModel {
   double full_well_e = 20000;
   double read_noise_e = 3;
   double white_level = 0.8;   // the chart's white, fraction of full scale without the lens
-  int jpeg_quality = 90;
+  int jpeg_quality = 90;      // 0: no JPEG (CaptureResult::jpeg then holds a PNG), to isolate the codec
   bool chromatic = true;      // the lens's chromatic power
+  bool lateral_colour = true; // per-channel magnification M_c (only with `chromatic`)
   bool noise = true;
 };
 
 // What the lens does, per appendix A.
 struct LensOptics {
-  double mag_axis = 1, mag_across = 1;            // M along phi and phi + 90
+  double mag_axis = 1, mag_across = 1;            // M along phi and phi + 90 (nominal, mu_y)
+  // M_c = 1 / (1 - v P_c) per channel (lateral colour); all = M when not chromatic.
+  std::array<double, 3> mag_axis_c{1, 1, 1}, mag_across_c{1, 1, 1};
   std::array<double, 3> power_axis_D{}, power_across_D{};  // effective P_c M per channel
   double nominal_axis_D = 0, nominal_across_D = 0;         // effective, mu_y
 };
