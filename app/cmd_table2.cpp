@@ -7,6 +7,7 @@
 
 #include "app/cli_options.h"
 #include "app/commands.h"
+#include "calibration/table2_fit.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "validate/report_io.h"
@@ -32,7 +33,7 @@ void WriteBytes(const std::string& path, const std::vector<uchar>& bytes) {
 struct Table2Command {
   std::string out_dir, photos_dir, layout_path, reference, capture, corrections_dir;
   std::vector<int> rows;
-  bool sweeps = false, save_images = true;
+  bool sweeps = false, save_images = true, calibrate = true;
   int threads = 0;
   Table2Options o;
 
@@ -67,8 +68,14 @@ struct Table2Command {
         if (fs::is_regular_file(f)) o.corrections[r] = CorrectionsFromJson(ReadJsonFile(f.string()));
       }
     }
+    // The calibration fits each row's corrections (rows with --corrections files keep those).
+    if (calibrate) o.fitter = calibration::Table2Fitter();
     // Everything is computed before anything is written.
     const std::vector<Table2Row> table = RunTable2(o);
+    for (const Table2Row& r : table)
+      if (r.fit)
+        for (const std::string& w : r.fit->warnings)
+          std::fprintf(stderr, "lgtsim: warning: row %d calibration: %s\n", r.paper.row, w.c_str());
     const std::string sweep_csv = sweeps ? Table2Sweeps(o) : "";
     fs::create_directories(out_dir);
     const fs::path dir(out_dir);
@@ -84,7 +91,10 @@ struct Table2Command {
         WriteImage((dir / (p + "sim_nca.png")).string(), DecodeEightBit(r.simulation.nca));
         nlohmann::json j = {{"row", r.paper.row}, {"source", r.source}, {"rays", r.simulation.rays},
                             {"corrections", CorrectionsToJson(r.corrections)}, {"ca", ComparisonJson(r.ca)},
-                            {"nca", ComparisonJson(r.nca)}};
+                            {"nca", ComparisonJson(r.nca)}, {"corrections_kind", r.corrections_kind},
+                            {"nominal_corrections", CorrectionsToJson(r.nominal)},
+                            {"ca_nominal", ComparisonJson(r.ca_nominal)}, {"nca_nominal", ComparisonJson(r.nca_nominal)}};
+        if (r.fit) j["calibration"] = r.fit->details;
         WriteTextFile((dir / (p + "result.json")).string(), j.dump(2) + "\n");
       }
     }
@@ -115,6 +125,10 @@ void AddTable2Command(CLI::App& app) {
   sub->add_option("--reference", cmd->reference, "one row's photograph without the lens (with --row N)");
   sub->add_option("--capture", cmd->capture, "that row's photograph through the lens");
   sub->add_option("--layout", cmd->layout_path, "chart layout JSON in the photographs' pixels");
+  sub->add_flag("--calibrate,!--no-calibrate", cmd->calibrate,
+                "fit each row's corrections (magnification, axis, pose, gain, dispersion) from its reference and "
+                "capture with the calibration (lgtsim calibrate's fit) and simulate with them, reporting the "
+                "nominal appendix-A corrections' figures beside them (default: on; --no-calibrate: nominal only)");
   sub->add_option("--corrections", cmd->corrections_dir,
                   "folder of rowN.json corrections (geometry, gain, powers: the keys of rowN_result.json's "
                   "\"corrections\", or lgtsim calibrate's JSON) replacing the nominal appendix-A ones");

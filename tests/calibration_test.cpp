@@ -22,8 +22,11 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <numbers>
+#include <sstream>
+#include <algorithm>
 
 #include "calibration/lens_calibration.h"
+#include "calibration/table2_fit.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "test_util.h"
@@ -594,6 +597,75 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
   }
 }
 
+// ---- table2 with the calibration's fitted corrections (issue 6, item 3) ------------------
+
+// Splits one CSV line.
+std::vector<std::string> CsvFields(const std::string& line) {
+  std::vector<std::string> f;
+  std::stringstream in(line);
+  for (std::string x; std::getline(in, x, ',');) f.push_back(x);
+  return f;
+}
+
+// What `lgtsim table2` does by default: the calibration fits each row's
+// corrections from the row's own reference and capture; table2 simulates with
+// them and reports the nominal (appendix A) corrections' figures beside them.
+// Row 5 (+2.25 D): v observable in both meridians.
+TEST(Calibration, Table2UsesFittedCorrections) {
+  lgtsim::Table2Options o;
+  o.rows = {5};
+  const std::vector<lgtsim::Table2Row> nominal = lgtsim::RunTable2(o);
+  o.fitter = calibration::Table2Fitter();
+  const std::vector<lgtsim::Table2Row> rows = lgtsim::RunTable2(o);
+  ASSERT_EQ(rows.size(), 1u);
+  const lgtsim::Table2Row& r = rows[0];
+  ASSERT_EQ(r.corrections_kind, "fitted");
+  ASSERT_TRUE(r.fit.has_value());
+  std::printf("table2 row 5 fitted: v %.3f +- %.3f mm, gain %.4f %.4f %.4f, mu_r %.5f mu_b %.5f; CA %.5f / %.3f dB "
+              "(nominal %.5f / %.3f dB), NCA %.5f / %.3f dB (nominal %.5f / %.3f dB)\n",
+              r.fit->vertex_m * 1e3, r.fit->vertex_std_m * 1e3, r.corrections.gain[0], r.corrections.gain[1],
+              r.corrections.gain[2], r.fit->refractive_index[0], r.fit->refractive_index[2], r.ca.ssim, r.ca.psnr,
+              r.ca_nominal.ssim, r.ca_nominal.psnr, r.nca.ssim, r.nca.psnr, r.nca_nominal.ssim, r.nca_nominal.psnr);
+  EXPECT_NE(r.corrections.source.find("calibration"), std::string::npos) << r.corrections.source;
+  // Issue 6's figures on this modelled capture: v within 1 mm of the true
+  // 54 mm and inside 3 standard errors, gain within 0.5 % of the 0.92 transmission.
+  EXPECT_LT(std::abs(r.fit->vertex_m - 0.054), kVertexTolM);
+  EXPECT_LT(std::abs(r.fit->vertex_m - 0.054), kSigmas * r.fit->vertex_std_m);
+  for (int ch = 0; ch < 3; ++ch) EXPECT_NEAR(r.corrections.gain[ch], 0.92, kGainTolRel * 0.92) << ch;
+  EXPECT_TRUE(r.fit->dispersion_resolved);
+  // The fitted corrections are the ones simulated (not the nominal ones), and
+  // the nominal figures are exactly those of a run without the fitter.
+  EXPECT_NE(r.corrections.geometry, r.nominal.geometry);
+  EXPECT_EQ(r.ca_nominal.psnr, nominal[0].ca.psnr);
+  EXPECT_EQ(r.nca_nominal.ssim, nominal[0].nca.ssim);
+  EXPECT_NE(r.ca.psnr, r.ca_nominal.psnr);
+  // Issue 5's acceptance holds with the fitted corrections too.
+  EXPECT_GE(r.ca.ssim, r.paper.ssim_ca);
+  EXPECT_GE(r.ca.psnr, r.paper.psnr_ca);
+  EXPECT_GE(r.nca.ssim, r.paper.ssim_nca);
+  EXPECT_GE(r.nca.psnr, r.paper.psnr_nca);
+  // table2.csv: the required columns from the fitted corrections, then the nominal ones' and the fitted values.
+  const std::string csv = lgtsim::Table2Csv(rows);
+  const std::vector<std::string> head = CsvFields(csv.substr(0, csv.find('\n')));
+  const std::vector<std::string> line = CsvFields(csv.substr(csv.find('\n') + 1, csv.find('\n', csv.find('\n') + 1) - csv.find('\n') - 1));
+  ASSERT_EQ(head.size(), line.size());
+  const std::vector<std::string> required = {"row", "S", "C", "axis", "ssim_ca", "psnr_ca", "ssim_nca", "psnr_nca"};
+  EXPECT_EQ(std::vector<std::string>(head.begin(), head.begin() + 8), required);
+  auto col = [&](const std::string& name) {
+    const auto it = std::find(head.begin(), head.end(), name);
+    EXPECT_NE(it, head.end()) << name;
+    return it == head.end() ? std::string() : line[it - head.begin()];
+  };
+  EXPECT_EQ(col("corrections"), "fitted");
+  EXPECT_NEAR(std::stod(col("v_fit_mm")), 54.0, 1.0);
+  EXPECT_GT(std::stod(col("v_fit_std_mm")), 0.0);
+  EXPECT_NEAR(std::stod(col("psnr_ca_nominal")), r.ca_nominal.psnr, 1e-3);  // printed to 3 decimals
+  EXPECT_NEAR(std::stod(col("gain_g")), 0.92, kGainTolRel * 0.92);
+  const std::string md = lgtsim::Table2Markdown(rows, o);
+  EXPECT_NE(md.find("fitted / nominal"), std::string::npos);
+  EXPECT_NE(md.find("Fitted by the calibration"), std::string::npos);
+}
+
 // ---- lgtsim calibrate ------------------------------------------------------------------
 
 class CalibrateCli : public ::testing::Test {
@@ -625,6 +697,25 @@ TEST_F(CalibrateCli, WritesJson) {
   EXPECT_TRUE(j["converged"].get<bool>());
   EXPECT_LT(j["rms_residual_px"].get<double>(), 0.5);
   EXPECT_TRUE(j.contains("warnings"));
+}
+
+// lgtsim table2 calibrates by default; --no-calibrate keeps the nominal corrections.
+TEST_F(CalibrateCli, Table2CalibratesByDefault) {
+  for (const bool calibrate : {true, false}) {
+    const fs::path out = dir / (calibrate ? "t2" : "t2n");
+    ASSERT_EQ(testing::RunLgtsim("table2 --row 4 --no-images --out " + out.string() + (calibrate ? "" : " --no-calibrate")), 0);
+    std::ifstream in(out / "table2.csv");
+    std::string head, line;
+    std::getline(in, head);
+    std::getline(in, line);
+    const std::vector<std::string> h = CsvFields(head), v = CsvFields(line);
+    ASSERT_EQ(h.size(), v.size());
+    const size_t k = std::find(h.begin(), h.end(), "corrections") - h.begin(), m = std::find(h.begin(), h.end(), "v_fit_mm") - h.begin();
+    ASSERT_LT(std::max(k, m), h.size());
+    EXPECT_EQ(v[k], calibrate ? "fitted" : "nominal");
+    if (calibrate) EXPECT_NEAR(std::stod(v[m]), 54.0, 1.0);  // row 4, +1 D: v observable
+    else EXPECT_EQ(v[m], "nan");
+  }
 }
 
 TEST_F(CalibrateCli, BadInputFailsWithoutJson) {

@@ -478,7 +478,13 @@ TEST(Table2, EveryRowMeetsThePaperAtDefaultSettings) {
     for (double g : r.corrections.gain) EXPECT_NEAR(g, 0.92, 0.005) << r.paper.row;
   }
   const std::string csv = Table2Csv(rows);
-  EXPECT_EQ(csv.substr(0, csv.find('\n')), "row,S,C,axis,ssim_ca,psnr_ca,ssim_nca,psnr_nca");
+  // The required columns first; the nominal-correction figures and the fitted values follow.
+  EXPECT_EQ(csv.substr(0, csv.find('\n')).substr(0, 47), "row,S,C,axis,ssim_ca,psnr_ca,ssim_nca,psnr_nca,");
+  for (const Table2Row& r : rows) {  // no fitter, no files: the nominal corrections, reported as such
+    EXPECT_EQ(r.corrections_kind, "nominal");
+    EXPECT_FALSE(r.fit.has_value());
+    EXPECT_EQ(r.ca_nominal.psnr, r.ca.psnr);
+  }
   EXPECT_NE(Table2Markdown(rows, {}).find("not photographed"), std::string::npos);
 }
 

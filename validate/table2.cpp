@@ -1,6 +1,7 @@
 #include "validate/table2.h"
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -175,6 +176,12 @@ const PaperRow& FindRow(int row) {
   throw Error("Table 2 has rows 1..5, not " + std::to_string(row));
 }
 
+bool IsJpegPath(const std::string& path) {
+  std::string ext = path.substr(std::min(path.size(), path.find_last_of('.')));
+  for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  return ext == ".jpg" || ext == ".jpeg";
+}
+
 double WrapAxis(double a) {
   a = std::fmod(a, 180.0);
   return a < 0 ? a + 180 : a;
@@ -255,25 +262,73 @@ std::vector<Table2Row> RunTable2(const Table2Options& o) {
     TrialLens assumed = lens;
     if (o.assumed_vertex_m >= 0) assumed.vertex_m = o.assumed_vertex_m;
     assumed.axis_deg = WrapAxis(lens.axis_deg + o.axis_error_deg);
-    auto fitted = o.corrections.find(row);
-    t.corrections = fitted != o.corrections.end() ? fitted->second
-                                                   : NominalCorrections(assumed, layout, t.reference, t.capture);
+    t.nominal = NominalCorrections(assumed, layout, t.reference, t.capture);
+    t.corrections = t.nominal;
+    if (auto file = o.corrections.find(row); file != o.corrections.end()) {
+      t.corrections = file->second;
+      t.corrections_kind = "file";
+    } else if (o.fitter) {
+      FitInput in;
+      in.row = row;
+      in.lens = assumed;
+      in.layout = layout;
+      in.reference8 = t.reference;
+      in.capture8 = t.capture;
+      in.jpeg = t.source == "model" || IsJpegPath(o.photos.at(row).reference) || IsJpegPath(o.photos.at(row).capture);
+      FittedCorrections f;
+      try {
+        f = o.fitter(in);
+      } catch (const Error& e) {
+        throw Error("row " + std::to_string(row) + ": " + e.what() +
+                    " (table2 --no-calibrate uses the nominal corrections)");
+      }
+      t.corrections = f.corrections;
+      t.fit = f.fit;
+      t.corrections_kind = "fitted";
+    }
     t.simulation = SimulateCapture(t.reference, t.corrections, ss);
     t.ca = Compare(t.capture, t.simulation.ca);
     t.nca = Compare(t.capture, t.simulation.nca);
+    if (t.corrections_kind == "nominal") {
+      t.ca_nominal = t.ca;
+      t.nca_nominal = t.nca;
+    } else {
+      const Simulation nominal = SimulateCapture(t.reference, t.nominal, ss);
+      t.ca_nominal = Compare(t.capture, nominal.ca);
+      t.nca_nominal = Compare(t.capture, nominal.nca);
+    }
     out.push_back(std::move(t));
   }
   return out;
 }
 
+namespace {
+
+std::string Num(double v, const char* fmt = "%.4f") {
+  if (!std::isfinite(v)) return "nan";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, fmt, v);
+  return buf;
+}
+
+}  // namespace
+
 std::string Table2Csv(const std::vector<Table2Row>& rows) {
   std::ostringstream s;
-  s << "row,S,C,axis,ssim_ca,psnr_ca,ssim_nca,psnr_nca\n";
-  char buf[256];
+  s << "row,S,C,axis,ssim_ca,psnr_ca,ssim_nca,psnr_nca,ssim_ca_nominal,psnr_ca_nominal,ssim_nca_nominal,"
+       "psnr_nca_nominal,corrections,v_fit_mm,v_fit_std_mm,gain_r,gain_g,gain_b,mu_r_fit,mu_b_fit\n";
+  char buf[512];
   for (const Table2Row& r : rows) {
-    std::snprintf(buf, sizeof buf, "%d,%g,%g,%g,%.4f,%s,%.4f,%s\n", r.paper.row, r.paper.sphere_D, r.paper.cylinder_D,
-                  r.paper.axis_deg, r.ca.ssim, FormatDecibels(r.ca.psnr, 3).c_str(), r.nca.ssim,
-                  FormatDecibels(r.nca.psnr, 3).c_str());
+    const FitSummary f = r.fit.value_or(FitSummary{});
+    std::snprintf(buf, sizeof buf, "%d,%g,%g,%g,%.4f,%s,%.4f,%s,%.4f,%s,%.4f,%s,%s,%s,%s,%s,%s,%s,%s,%s\n", r.paper.row,
+                  r.paper.sphere_D, r.paper.cylinder_D, r.paper.axis_deg, r.ca.ssim, FormatDecibels(r.ca.psnr, 3).c_str(),
+                  r.nca.ssim, FormatDecibels(r.nca.psnr, 3).c_str(), r.ca_nominal.ssim,
+                  FormatDecibels(r.ca_nominal.psnr, 3).c_str(), r.nca_nominal.ssim,
+                  FormatDecibels(r.nca_nominal.psnr, 3).c_str(), r.corrections_kind.c_str(),
+                  Num(f.vertex_m * 1000, "%.3f").c_str(), Num(f.vertex_std_m * 1000, "%.3f").c_str(),
+                  Num(r.corrections.gain[0], "%.5f").c_str(), Num(r.corrections.gain[1], "%.5f").c_str(),
+                  Num(r.corrections.gain[2], "%.5f").c_str(), Num(f.refractive_index[0], "%.5f").c_str(),
+                  Num(f.refractive_index[2], "%.5f").c_str());
     s << buf;
   }
   return s.str();
@@ -281,7 +336,7 @@ std::string Table2Csv(const std::vector<Table2Row>& rows) {
 
 std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Options& o) {
   std::ostringstream s;
-  char buf[512];
+  char buf[4096];  // the settings paragraph is ~1.2 kB
   const bool modelled = std::any_of(rows.begin(), rows.end(), [](const Table2Row& r) { return r.source == "model"; });
   s << "# Table 2: the tree's simulations against lens captures\n\n";
   if (modelled)
@@ -297,6 +352,41 @@ std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Optio
                   r.paper.ssim_ca, FormatDecibels(r.ca.psnr, 3).c_str(), r.paper.psnr_ca, r.nca.ssim, r.paper.ssim_nca,
                   FormatDecibels(r.nca.psnr, 3).c_str(), r.paper.psnr_nca, r.simulation.rays);
     s << buf;
+  }
+  const bool any_other = std::any_of(rows.begin(), rows.end(), [](const Table2Row& r) { return r.corrections_kind != "nominal"; });
+  if (any_other) {
+    s << "\nThe figures above use each row's fitted corrections (or those read from a file); with the nominal "
+         "(appendix A) corrections instead:\n\n"
+         "| row | corrections | CA SSIM fitted / nominal | CA PSNR dB fitted / nominal | NCA SSIM fitted / nominal "
+         "| NCA PSNR dB fitted / nominal |\n|---|---|---|---|---|---|\n";
+    for (const Table2Row& r : rows) {
+      std::snprintf(buf, sizeof buf, "| %d | %s | %.4f / %.4f | %s / %s | %.4f / %.4f | %s / %s |\n", r.paper.row,
+                    r.corrections_kind.c_str(), r.ca.ssim, r.ca_nominal.ssim, FormatDecibels(r.ca.psnr, 3).c_str(),
+                    FormatDecibels(r.ca_nominal.psnr, 3).c_str(), r.nca.ssim, r.nca_nominal.ssim,
+                    FormatDecibels(r.nca.psnr, 3).c_str(), FormatDecibels(r.nca_nominal.psnr, 3).c_str());
+      s << buf;
+    }
+  }
+  const bool any_fit = std::any_of(rows.begin(), rows.end(), [](const Table2Row& r) { return r.fit.has_value(); });
+  if (any_fit) {
+    s << "\nFitted by the calibration (`calibration::CalibrateCapture` on the row's reference and capture, "
+         "+- one standard error; nominal: v = "
+      << Num(o.vertex_m * 1000, "%.0f") << " mm, transmission " << Num(o.transmission, "%.2f")
+      << ", mu_r " << Num(kLensIndex[0], "%.4f") << ", mu_b " << Num(kLensIndex[2], "%.4f")
+      << "; green is the reference, mu_g = mu_y):\n\n"
+         "| row | v mm | gain R | gain G | gain B | mu_r | mu_b | lateral colour resolved | rms px |\n"
+         "|---|---|---|---|---|---|---|---|---|\n";
+    for (const Table2Row& r : rows) {
+      if (!r.fit) continue;
+      const FitSummary& f = *r.fit;
+      auto pm = [](double v, double sd, const char* fmt) { return Num(v, fmt) + " +- " + Num(sd, fmt); };
+      s << "| " << r.paper.row << " | " << pm(f.vertex_m * 1000, f.vertex_std_m * 1000, "%.2f") << " | "
+        << pm(r.corrections.gain[0], f.gain_std[0], "%.4f") << " | " << pm(r.corrections.gain[1], f.gain_std[1], "%.4f")
+        << " | " << pm(r.corrections.gain[2], f.gain_std[2], "%.4f") << " | "
+        << pm(f.refractive_index[0], f.refractive_index_std[0], "%.4f") << " | "
+        << pm(f.refractive_index[2], f.refractive_index_std[2], "%.4f") << " | "
+        << (f.dispersion_resolved ? "yes" : "no") << " | " << Num(f.rms_residual_px, "%.3f") << " |\n";
+    }
   }
   for (const Table2Row& r : rows)
     if (r.corrections.source != Corrections{}.source)
@@ -314,13 +404,14 @@ std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Optio
                   "- camera: pupil %.1f mm (f/5), focused at %.2f m, wavelengths 700/510/440 nm, wave-optics PSF "
                   "per channel integrated over each pixel\n"
                   "- trial lens: vertex distance %.0f mm, transmission %.2f, magnification 1/(1 - v P) per meridian, "
-                  "chromatic power with mu = 1.4998/1.5085/1.5152 %s\n"
+                  "chromatic power and lateral colour (a magnification per channel) with mu = 1.4998/1.5085/1.5152 %s\n"
                   "- sensor (ISO 100, APS-C): full well %.0f e-, read noise %.1f e-, the chart's white at %.0f %% of "
                   "full scale without the lens; shot noise Gaussian with variance = electrons; sRGB, 8-bit, JPEG "
                   "quality %d%s\n"
-                  "- compensation (where no other corrections are listed above): magnification and effective powers from "
-                  "the known lens (appendix A), brightness "
-                  "from the white patches' ratio per channel\n"
+                  "- compensation: fitted per row where listed above (magnification per meridian, axis, pose, gain per "
+                  "channel and refractive indices, from the chart's fiducials and white patches); nominal: "
+                  "magnification and effective powers from the known lens (appendix A), brightness from the white "
+                  "patches' ratio per channel\n"
                   "- simulation: the tree with one plane at the chart's distance, the camera as the eye "
                   "(S = 1/focus + effective power per meridian), pupil-grid rays as listed\n\n",
                   o.chart.width, o.chart.height, o.chart.distance_m, focal, c.pupil_mm, c.focus_m, o.vertex_m * 1000,
@@ -336,7 +427,9 @@ std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Optio
   return s.str();
 }
 
-std::string Table2Sweeps(const Table2Options& base) {
+std::string Table2Sweeps(const Table2Options& options) {
+  Table2Options base = options;
+  base.fitter = {};  // the sweeps vary the nominal compensation's assumptions
   std::ostringstream s;
   s << "sweep,row,value,ssim_ca,psnr_ca,ssim_nca,psnr_nca\n";
   char buf[256];
