@@ -62,7 +62,7 @@ struct CalibrateCommand {
     }
     Require(vertex_guess_mm > 0 && vertex_guess_mm < 300, "--vertex-guess must be in (0, 300) mm");
     options.vertex_guess_m = vertex_guess_mm / 1000;
-    if (!layout.empty()) options.layout = calibration::ReadChartLayout(layout);
+    if (!layout.empty()) options.layout = ReadChartLayout(layout);  // validate/chart.h
     auto is_jpeg = [](const std::string& p) {
       std::string ext = std::filesystem::path(p).extension().string();
       for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));

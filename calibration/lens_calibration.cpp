@@ -222,39 +222,6 @@ TrialLens ParseTrialLens(const std::string& text) {
   return lens;
 }
 
-ChartLayout ParseChartLayout(const nlohmann::json& j) {
-  ChartLayout l;
-  try {
-    l.width = j.at("width").get<int>();
-    l.height = j.at("height").get<int>();
-    l.distance_m = j.value("distance_m", 0.0);
-    l.focal_px = j.value("focal_px", 0.0);
-    l.margin_px = j.value("margin_px", 0.0);
-    for (const auto& f : j.at("fiducials"))
-      l.fiducials.push_back({f.at("x").get<double>(), f.at("y").get<double>(), f.at("radius_px").get<double>()});
-    if (j.contains("white_patches"))
-      for (const auto& p : j.at("white_patches"))
-        l.white_patches.emplace_back(p.at("x").get<double>(), p.at("y").get<double>(), p.at("w").get<double>(),
-                                     p.at("h").get<double>());
-  } catch (const nlohmann::json::exception& e) {
-    throw Error(std::string("chart layout: ") + e.what());
-  }
-  Require(l.width > 0 && l.height > 0, "chart layout: width and height must be positive");
-  for (const Fiducial& f : l.fiducials)
-    Require(std::isfinite(f.x) && std::isfinite(f.y) && f.radius_px > 0, "chart layout: a fiducial has a bad position or radius");
-  return l;
-}
-
-ChartLayout ReadChartLayout(const std::string& path) {
-  std::ifstream in(path);
-  Require(in.good(), "cannot read chart layout '" + path + "'");
-  try {
-    return ParseChartLayout(nlohmann::json::parse(in));
-  } catch (const nlohmann::json::exception& e) {
-    throw Error("chart layout '" + path + "' is not JSON: " + e.what());
-  }
-}
-
 LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& capture, const TrialLens& lens,
                                  const CalibrationOptions& opt) {
   Require(!reference.empty() && reference.type() == CV_32FC3, "calibration: the reference must be a linear RGB float image");
@@ -290,7 +257,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
                 ") does not have the reference's aspect ratio");
     layout_to_ref = cv::Matx23d(s, 0, (s - 1) / 2, 0, s, (s - 1) / 2);
     std::vector<cv::Point2d> from, to;
-    for (const Fiducial& f : l.fiducials) {
+    for (const auto& f : l.fiducials) {
       const cv::Point2d p = Apply(layout_to_ref, {f.x, f.y});
       const double r = f.radius_px * s;
       const Centroid ct = RefineCentroid(ref_gray, p.x, p.y, 1.5 * r + 3, 1.5 * r + 3);
@@ -527,7 +494,8 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
     if (opt.layout && !opt.layout->white_patches.empty()) {
       // Ink stays margin_px (when the layout says) outside each patch already.
       const int shrink = std::max(0, margin - static_cast<int>(std::floor(opt.layout->margin_px)));
-      for (const cv::Rect2d& r : opt.layout->white_patches) {
+      for (const WhitePatch& p : opt.layout->white_patches) {
+        const cv::Rect2d r(p.x, p.y, p.w, p.h);  // pixels [x, x + w) x [y, y + h)
         const cv::Point2d a = Apply(layout_to_ref, r.tl()), b = Apply(layout_to_ref, r.br());
         cv::Rect box(cv::Point(static_cast<int>(std::ceil(std::min(a.x, b.x))) + shrink,
                                static_cast<int>(std::ceil(std::min(a.y, b.y))) + shrink),

@@ -61,6 +61,7 @@
 #include <vector>
 
 #include "calibration/fiducials.h"
+#include "validate/chart.h"
 
 namespace lgtsim::calibration {
 
@@ -86,20 +87,10 @@ TrialLens ParseTrialLens(const std::string& text);
 // Magnification of a thin lens of power P (D) at vertex distance v (m), eq. 5.
 inline double SpectacleMagnification(double power_D, double vertex_m) { return 1.0 / (1.0 - vertex_m * power_D); }
 
-// The chart's layout as `lgtsim chart` writes it (pixels of the chart image).
-struct ChartLayout {
-  int width = 0, height = 0;
-  double distance_m = 0, focal_px = 0;
-  double margin_px = 0;  // optional: how far ink keeps outside every white patch
-  std::vector<Fiducial> fiducials;
-  std::vector<cv::Rect2d> white_patches;
-};
-ChartLayout ParseChartLayout(const nlohmann::json& j);
-ChartLayout ReadChartLayout(const std::string& path);
 
 struct CalibrationOptions {
   std::optional<cv::Point2d> center_px;     // optical centre; default the image centre
-  std::optional<ChartLayout> layout;        // fiducials and white patches of the chart
+  std::optional<ChartLayout> layout;  // validate/chart.h: what `lgtsim chart` writes        // fiducials and white patches of the chart
   double vertex_guess_m = 0.054;            // only starts the coarse alignment (Table 2's setup)
   double axis_prior_deg = 3.0;              // sigma of the lens' mounting error dphi
   double min_power_D = 0.1;                 // |P| below this: the meridian says nothing on v

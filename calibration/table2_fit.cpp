@@ -9,7 +9,7 @@ namespace lgtsim::calibration {
 lgtsim::CorrectionsFitter Table2Fitter(CalibrationOptions base) {
   return [base](const lgtsim::FitInput& in) {
     CalibrationOptions o = base;
-    o.layout = ParseChartLayout(lgtsim::ChartLayoutToJson(in.layout));
+    o.layout = in.layout;
     o.vertex_guess_m = in.lens.vertex_m > 0 ? in.lens.vertex_m : base.vertex_guess_m;
     o.jpeg_systematics = in.jpeg;
     const TrialLens lens{in.lens.sphere_D, in.lens.cylinder_D, in.lens.axis_deg};

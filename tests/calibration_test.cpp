@@ -88,7 +88,8 @@ Chart DrawChart(uint64_t seed, bool with_dots = true, cv::Size size = {1600, 110
       for (int k = 0; k < 3; ++k) e(cv::Rect(0, 12 * k, 30, 6)).setTo(ink);
       for (int k = 0; k < turn; ++k) cv::rotate(e, e, cv::ROTATE_90_CLOCKWISE);
       e.copyTo(img(cv::Rect(x - 15, y - 15, 30, 30)));
-      layout["optotypes"].push_back({{"x", x - 15}, {"y", y - 15}, {"w", 30}, {"h", 30}});
+      layout["optotypes"].push_back(  // the agreed keys: centre, letter height, logMAR at focal_px 1400
+          {{"logmar", std::log10(30.0 / (1400.0 * 5 * M_PI / 10800))}, {"x", x}, {"y", y}, {"size_px", 30}});
     }
   cv::Mat f;
   img.convertTo(f, CV_32F, 1.0 / 255);
@@ -393,7 +394,7 @@ TEST(Calibration, UsesTheChartLayout) {
   s.seed = 400;
   const Modelled m = Model(TheChart(), s);
   CalibrationOptions o;
-  o.layout = calibration::ParseChartLayout(TheChart().layout);
+  o.layout = lgtsim::ChartLayoutFromJson(TheChart().layout);
   const LensCalibration r = CalibrateCapture(m.reference, m.capture, s.lens, o);
   Report(r, s, "row 3 with layout");
   ExpectRecovers(r, s, "with layout");
@@ -505,7 +506,7 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
   camera.jpeg_quality = quality;
   const auto ref = lgtsim::CaptureChart(chart.image, chart.layout.distance_m, std::nullopt, camera, 11);
   CalibrationOptions o;
-  o.layout = calibration::ParseChartLayout(lgtsim::ChartLayoutToJson(chart.layout));
+  o.layout = chart.layout;
   o.jpeg_systematics = jpeg;
   for (size_t row = 0; row < kTable2.size(); ++row) {
     const std::string name = "validate row " + std::to_string(row + 1) + (jpeg ? " jpeg90" : " no-jpeg");

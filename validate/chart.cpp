@@ -169,9 +169,11 @@ ChartLayout ChartLayoutFromJson(const nlohmann::json& j) {
     L.margin_px = j.value("margin_px", 0);
     for (const auto& f : j.at("fiducials"))
       L.fiducials.push_back({f.at("x").get<double>(), f.at("y").get<double>(), f.at("radius_px").get<double>()});
-    for (const auto& p : j.at("white_patches"))
+    // White patches and optotypes may be absent (a photographed chart's layout
+    // needs only its fiducials); entries that are there must be complete.
+    for (const auto& p : j.value("white_patches", nlohmann::json::array()))
       L.white_patches.push_back({p.at("x").get<int>(), p.at("y").get<int>(), p.at("w").get<int>(), p.at("h").get<int>()});
-    for (const auto& e : j.at("optotypes"))
+    for (const auto& e : j.value("optotypes", nlohmann::json::array()))
       L.optotypes.push_back({e.at("logmar").get<double>(), e.at("x").get<double>(), e.at("y").get<double>(),
                              e.at("size_px").get<double>(), e.value("orientation_deg", 0)});
     Require(L.width > 0 && L.height > 0 && L.distance_m > 0 && L.focal_px > 0,
