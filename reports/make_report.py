@@ -15,6 +15,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 
 import matplotlib
@@ -87,6 +88,8 @@ def main():
     MACHINE = machine()
     os.makedirs(FIG, exist_ok=True)
     os.makedirs(DATA, exist_ok=True)
+    global SCRATCH
+    SCRATCH = tempfile.mkdtemp(prefix="lgtsim_report_")  # images a step needs but the report does not keep
     started = time.time()
     md = []
     ref_spp = "256" if a.quick else "1024"
@@ -193,13 +196,18 @@ def main():
     md.append("## Table 2: the tree against modelled lens captures\n")
     md.append("The captures are **modelled** by wave optics (`lgtsim capture`), not photographed: the paper's "
               "photographs are not public. Paper's figures in parentheses.\n")
-    md.append("| row | S | C | axis | SSIM CA | PSNR CA | SSIM NCA | PSNR NCA |")
-    md.append("|---|---|---|---|---|---|---|---|")
+    md.append("Each row's magnification, gain and dispersion corrections are fitted from the capture itself by "
+              "the Ceres calibration (`lgtsim calibrate`); the figures with the paper's nominal corrections "
+              "(appendix A) are beside them in `reports/data/table2/table2.md`.\n")
+    md.append("| row | S | C | axis | SSIM CA | PSNR CA | SSIM NCA | PSNR NCA | fitted v mm (truth 54) | PSNR CA, nominal corrections |")
+    md.append("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         p = paper[int(r["row"])]
         md.append(f'| {r["row"]} | {r["S"]} | {r["C"]} | {r["axis"]} | {float(r["ssim_ca"]):.3f} ({p[0]}) | '
                   f'{float(r["psnr_ca"]):.2f} ({p[1]}) | {float(r["ssim_nca"]):.3f} ({p[2]}) | '
-                  f'{float(r["psnr_nca"]):.2f} ({p[3]}) |')
+                  f'{float(r["psnr_nca"]):.2f} ({p[3]}) | '
+                  f'{r.get("v_fit_mm", "")}{(" +- " + r["v_fit_std_mm"]) if r.get("v_fit_std_mm") not in (None, "", "nan") else ""} | '
+                  f'{r.get("psnr_ca_nominal", "")} |')
     worse = [r["row"] for r in rows if float(r["ssim_ca"]) < paper[int(r["row"])][0]
              or float(r["psnr_ca"]) < paper[int(r["row"])][1]]
     md.append("")
@@ -248,7 +256,7 @@ def main():
     for k in ("1", "0.4"):
         path = os.path.join(FIG, f"planes_depth_scale_{k}.png")
         run([L, "render", "--scene", scene, "--depth-scale", k, "--sphere", "0.5", "--save-planes", path,
-             "-o", os.path.join(DATA, "unused.png")])
+             "-o", os.path.join(SCRATCH, "unused.png")])
         maps.append(f"![planes at depth scale {k}](figures/planes_depth_scale_{k}.png)")
     md.append("## Plane-index maps (14 planes; colours as docs/model-choices.md: red nearest to white farthest)\n")
     md.append("Depth scale 1 (left) and 0.4 (right): `lgtsim render --save-planes F`.\n\n" + " ".join(maps) + "\n")
@@ -260,7 +268,7 @@ def main():
     for k in ("1", "0.4"):
         for eye in (["--sphere", "3"], ["--sphere", "0.5"], ["--sphere", "1", "--cylinder", "3", "--axis", "20"]):
             _, err = run([L, "render", "--scene", scene, "--depth-scale", k, *eye, "--planes", "auto", "--rays", "auto",
-                          "-o", os.path.join(DATA, "auto.png")])
+                          "-o", os.path.join(SCRATCH, "auto.png")])
             pm = re.search(r"--planes auto: (\d+) planes \((\d+) occupied\)", err)
             rm = re.search(r"--rays auto: (\d+) rays \(grid radius \d+\) for a largest blur of ([\d.]+) px", err)
             md.append(f"| {k} | {' '.join(eye)} | {pm.group(1)} | {pm.group(2)} | {rm.group(1)} | {rm.group(2)} |")
