@@ -5,6 +5,7 @@
 #include <memory>
 #include <optional>
 
+#include "app/capture_options.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
@@ -97,24 +98,11 @@ void AddCaptureCommand(CLI::App& app) {
   sub->add_option("--sphere", cmd->lens.sphere_D, "lens power along the axis, D (+ converging)")->capture_default_str();
   sub->add_option("--cylinder", cmd->lens.cylinder_D, "extra power along axis + 90, D")->capture_default_str();
   sub->add_option("--axis", cmd->lens.axis_deg, "cylinder axis, degrees 0..180 counter-clockwise")->capture_default_str();
-  sub->add_option("--vertex-mm", cmd->lens.vertex_m, "vertex distance, mm")
-      ->transform([](std::string v) {
-        try {
-          return std::to_string(std::stod(v) / 1000);
-        } catch (const std::exception&) {
-          throw CLI::ValidationError("--vertex-mm", "'" + v + "' is not a number of millimetres");
-        }
-      })
-      ->default_str("54");
-  sub->add_option("--transmission", cmd->lens.transmission, "lens transmission")->capture_default_str();
+  AddTrialLensOptions(sub, cmd->lens.vertex_m, cmd->lens.transmission);
   sub->add_option("--distance", cmd->distance_m, "chart distance, m [default: the layout's, else 7]");
   sub->add_option("--focus", cmd->camera.focus_m, "camera focus distance, m")->capture_default_str();
   sub->add_option("--focal-px", cmd->camera.focal_px, "camera focal length, px [default: the layout's]");
-  sub->add_option("--pupil", cmd->camera.pupil_mm, "camera entrance pupil, mm")->capture_default_str();
-  sub->add_option("--full-well", cmd->camera.full_well_e, "electrons")->capture_default_str();
-  sub->add_option("--read-noise", cmd->camera.read_noise_e, "electrons")->capture_default_str();
-  sub->add_option("--white-level", cmd->camera.white_level, "chart white, fraction of full scale")->capture_default_str();
-  sub->add_option("--jpeg-quality", cmd->camera.jpeg_quality, "1..100")->capture_default_str();
+  AddCameraOptions(sub, cmd->camera);
   sub->add_flag("--no-chromatic", cmd->no_chromatic, "leave out the lens's chromatic power");
   sub->add_option("--seed", cmd->seed, "noise seed")->capture_default_str();
   sub->callback([cmd] { cmd->Run(); });

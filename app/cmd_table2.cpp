@@ -6,6 +6,7 @@
 #include <memory>
 
 #include "app/cli_options.h"
+#include "app/capture_options.h"
 #include "app/commands.h"
 #include "calibration/table2_fit.h"
 #include "core/error.h"
@@ -136,22 +137,8 @@ void AddTable2Command(CLI::App& app) {
   sub->add_option("--height", o.chart.height, "modelled chart height, px")->capture_default_str();
   sub->add_option("--focal-px", o.chart.focal_px, "focal length in pixels (the paper's camera)")->capture_default_str();
   sub->add_option("--distance", o.chart.distance_m, "chart distance, m")->capture_default_str();
-  sub->add_option("--vertex-mm", o.vertex_m, "vertex distance (set in metres internally)")
-      ->transform([](std::string v) {
-        try {
-          return std::to_string(std::stod(v) / 1000);
-        } catch (const std::exception&) {
-          throw CLI::ValidationError("--vertex-mm", "'" + v + "' is not a number of millimetres");
-        }
-      })
-      ->default_str("54");
-  sub->add_option("--transmission", o.transmission, "trial lens transmission")->capture_default_str();
-  sub->add_option("--full-well", o.camera.full_well_e, "sensor full well, electrons")->capture_default_str();
-  sub->add_option("--read-noise", o.camera.read_noise_e, "read noise, electrons")->capture_default_str();
-  sub->add_option("--white-level", o.camera.white_level, "chart white as a fraction of full scale")
-      ->capture_default_str();
-  sub->add_option("--jpeg-quality", o.camera.jpeg_quality, "JPEG quality of the captures")->capture_default_str();
-  sub->add_option("--pupil", o.camera.pupil_mm, "camera entrance pupil, mm")->capture_default_str();
+  AddTrialLensOptions(sub, o.vertex_m, o.transmission);
+  AddCameraOptions(sub, o.camera);
   sub->add_option("--seed", o.seed, "noise seed")->capture_default_str();
   sub->add_option("--rays", o.rays, "pupil-grid rays (0: >= 314 and ~1/6 px apart at the chart)")->capture_default_str();
   sub->add_flag("!--no-images", cmd->save_images, "write only the tables");
