@@ -253,7 +253,9 @@ void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::s
       // The index is as good as the power it changes: through JPEG's chroma
       // coding 0.001 is reached from 1 D up; below, the alternative
       // (power within 0.01 D) is what holds.
-      if (strongest >= 1.0) EXPECT_LT(std::abs(ierr), kIndexTol) << "channel " << ch;
+      if (strongest >= 1.0) {
+        EXPECT_LT(std::abs(ierr), kIndexTol) << "channel " << ch;
+      }
       for (int k = 0; k < 2; ++k) {
         const double perr = r.channel_power_D[ch][k] - power[k] * (s.mu[ch] - 1) / (calibration::kMuY - 1);
         EXPECT_LT(std::abs(perr), kPowerTolD) << "channel " << ch << " meridian " << k;
@@ -553,10 +555,11 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
       for (int k = 0; k < 2; ++k) {
         const char* key = k == 0 ? "magnification_axis_per_channel" : "magnification_across_per_channel";
         const double truth = cap.truth[key][ch].get<double>();
-        if (ch == 1 || !jpeg)
+        if (ch == 1 || !jpeg) {
           EXPECT_LT(std::abs(r.magnification[ch][k].value - truth), sigmas * r.magnification[ch][k].std + 1e-6)
               << "channel " << ch << " meridian " << k << ": " << r.magnification[ch][k].value << " truth " << truth
               << " std " << r.magnification[ch][k].std;
+        }
       }
     std::printf("%-28s mu_r %.5f (err %+.5f, std %.5f)  mu_b %.5f (err %+.5f, std %.5f)  resolved %d\n", name.c_str(),
                 r.refractive_index[0].value, r.refractive_index[0].value - kLensIndex[0], r.refractive_index[0].std,
@@ -566,7 +569,9 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
       const double ierr = r.refractive_index[ch].value - kLensIndex[ch];
       if (strongest >= 1.0) {
         EXPECT_LT(std::abs(ierr), jpeg ? kJpegIndexTol : kIndexTol) << "channel " << ch;
-        if (!jpeg) EXPECT_LT(std::abs(ierr), kSigmas * r.refractive_index[ch].std) << "channel " << ch;
+        if (!jpeg) {
+          EXPECT_LT(std::abs(ierr), kSigmas * r.refractive_index[ch].std) << "channel " << ch;
+        }
       }
       for (int k = 0; k < 2; ++k) {
         const double p = k == 0 ? kTable2[row].PowerAlongAxis() : kTable2[row].PowerAcrossAxis();
@@ -575,7 +580,9 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
         EXPECT_LT(std::abs(perr), jpeg ? kJpegPowerTolD : kPowerTolD) << "channel " << ch << " meridian " << k;
       }
     }
-    if (strongest >= 1.0) EXPECT_TRUE(r.dispersion_resolved);
+    if (strongest >= 1.0) {
+      EXPECT_TRUE(r.dispersion_resolved);
+    }
     // The corrections table2 reads (CorrectionsFromJson): the fitted geometry
     // lands within a quarter pixel of the true map at the frame's corners
     // (3 standard errors of the magnification, up to ~1.5e-4 with 12 dots under
