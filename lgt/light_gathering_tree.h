@@ -17,9 +17,13 @@
 //   P >  k: visit the children                      (the ray goes on)
 // The same tree serves every pixel (isoplanatic assumption). Gather runs over
 // pixel rows in parallel with TBB; each pixel sums in a fixed order, so the
-// result does not depend on the thread count. The default gather runs packets
-// of 16 adjacent pixels through the tree together (see GatherMethod). GatherRecursive is the paper's
-// literal recursive form, kept as the reference for tests and benchmarks.
+// result does not depend on the thread count. The gather walks a packed copy
+// of the tree in which a chain through one cell on consecutive planes is one
+// run (one test), with packets of 16 (AVX-512) or 8 (AVX2) adjacent pixels
+// walking it together and the planes no ray of a packet can stop at skipped;
+// each pixel still adds the same terms in the same order (see GatherMethod
+// and light_gathering_tree.cpp). GatherRecursive is the paper's literal
+// recursive form, kept as the reference for tests and benchmarks.
 #pragma once
 #include <opencv2/core.hpp>
 #include <cstdint>
