@@ -422,10 +422,35 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
   out.translation_px = {Estimate{fit.pose[0], sd[0][0]}, Estimate{fit.pose[1], sd[0][1]}};
   out.rotation_deg = {fit.pose[2] / kDeg, sd[0][2] / kDeg};
   out.axis_offset_deg = {fit.axis_offset / kDeg, sd[1][0] / kDeg};
+  // JPEG's chroma coding (CalibrationOptions::jpeg_chroma_lateral_fraction):
+  // a fixed floor plus a fraction of the lateral colour, which 4:2:0
+  // subsampling and chroma quantisation partly erase or distort. The shift is
+  // much the same for the dots of a ring (radial, the lateral colour's own
+  // pattern), so the residuals do not show it; it averages down only over
+  // dots at different block phases, hence / sqrt(dots). The lateral colour is
+  // the larger of the fitted one and the one the paper's dispersion predicts
+  // at the green-fitted vertex distance, over both meridians (the codec mixes
+  // them: a plano meridian's red/blue magnification moves too).
+  std::array<std::array<double, 2>, 3> chroma_floor{};
+  if (opt.jpeg_systematics)
+    for (int ch : {0, 2}) {
+      double lateral = 0;
+      for (int k = 0; k < 2; ++k) {
+        const double m_g = fit.m[1][k];
+        lateral = std::max(lateral, std::abs(fit.m[ch][k] - m_g));
+        if (std::abs(power[k]) >= opt.min_power_D && std::isfinite(m_g) && m_g > 0) {
+          const double v = (1 - 1 / m_g) / power[k];  // green: eq. 5 at mu_y
+          const double p_c = power[k] * (kPaperIndex[ch] - 1) / (kMuY - 1);
+          lateral = std::max(lateral, std::abs(SpectacleMagnification(p_c, v) - m_g));
+        }
+      }
+      const double fraction = opt.jpeg_chroma_lateral_fraction / std::sqrt(static_cast<double>(pairs.size()));
+      for (int k = 0; k < 2; ++k)
+        chroma_floor[ch][k] = std::hypot(opt.jpeg_chroma_magnification_sigma, fraction * lateral);
+    }
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) {
-      const double floor = (opt.jpeg_systematics && ch != 1) ? opt.jpeg_chroma_magnification_sigma : 0.0;
-      out.magnification[ch][k] = {fit.m[ch][k], std::hypot(sd[2 + ch][k], floor)};
+      out.magnification[ch][k] = {fit.m[ch][k], std::hypot(sd[2 + ch][k], chroma_floor[ch][k])};
     }
 
   // 3. Vertex distance and dispersion from the observable meridians.

@@ -106,8 +106,18 @@ struct CalibrationOptions {
   // red and blue dots' centroids by a small fraction of their lateral colour
   // (measured on modelled captures at quality 75-98: up to 1.1e-4 in the
   // red/blue magnification relative to green, sigma taken as half that).
+  // On top of that, in quadrature, a fraction of the lateral colour itself
+  // (|M_c - M_g|, the larger of the fitted and the paper's-dispersion one,
+  // over both meridians), jpeg_chroma_lateral_fraction / sqrt(dots): the
+  // codec erases or distorts part of the red/blue fringes of blurred dots
+  // much alike for every dot, invisible in the residuals. Measured on
+  // validate's wave-optics captures (12 dots, blur 4-17 px, JPEG 90): red/blue
+  // minus green magnification errors up to 0.57 of the lateral colour, i.e.
+  // sigma 0.29 (half that) at 12 dots = 1.0 / sqrt(12); on this library's
+  // 150-dot tests that is 0.08 of it, covering the ~0.04 measured there.
   bool jpeg_systematics = true;
   double jpeg_chroma_magnification_sigma = 5e-5;
+  double jpeg_chroma_lateral_fraction = 1.0;
 };
 
 // One fitted quantity with its standard error; NaN value when not observable.

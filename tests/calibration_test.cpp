@@ -490,16 +490,22 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
   // 6's acceptance (index within 0.001 where a meridian has >= 1 D, truth
   // within 3 standard errors, per-channel power within 0.01 D) is checked on
   // the captures without JPEG, where it holds (measured: index errors
-  // <= 4.3e-4, power errors <= 0.002 D). Through JPEG 90 it does NOT hold:
-  // the codec's 4:2:0 chroma coding moves the misregistered red and blue
-  // dots by up to ~0.4 px (tests/validate_test.cpp, FiducialsMoveAsEquationFive),
-  // i.e. up to ~7e-4 in magnification over only 12 dots, while the calibration
-  // budgets 5e-5 for JPEG chroma (CalibrationOptions, measured on its own
-  // 150-dot, lightly blurred chart). Measured through JPEG: index errors up to
-  // 0.0039, per-channel power errors up to 0.019 D, truth outside 3 standard
-  // errors. Those are asserted only as a regression bound (kJpegIndexTol,
-  // kJpegPowerTolD) and reported as a shortfall, not as the figure.
-  constexpr double kJpegIndexTol = 0.005, kJpegPowerTolD = 0.025;
+  // <= 4.3e-4, power errors <= 0.002 D). Through JPEG 90 the accuracy does NOT
+  // hold: the codec's 4:2:0 chroma coding moves the misregistered red and
+  // blue dots by up to ~0.4 px (tests/validate_test.cpp,
+  // FiducialsMoveAsEquationFive), i.e. red/blue-minus-green magnification
+  // errors up to ~0.57 of the lateral colour over only 12 dots, much alike for
+  // every dot (invisible in the residuals). Measured through JPEG: index
+  // errors up to 0.0039, per-channel power errors up to 0.019 D. The standard
+  // errors are honest there: the calibration budgets a fraction of the
+  // lateral colour / sqrt(dots) for JPEG chroma
+  // (CalibrationOptions::jpeg_chroma_lateral_fraction), and every channel's
+  // magnification and index has its truth within 3 standard errors (measured:
+  // index within 1.9 of them, index std 0.0015-0.0032). The accuracy itself
+  // is asserted as a regression bound just above the measured figures
+  // (kJpegIndexTol, kJpegPowerTolD) and reported as a shortfall, not as the
+  // issue's figure.
+  constexpr double kJpegIndexTol = 0.0045, kJpegPowerTolD = 0.022;
   const lgtsim::Chart chart = lgtsim::DrawChart(lgtsim::ChartOptions{});
   for (int quality : {90, 0}) {
   const bool jpeg = quality > 0;
@@ -555,11 +561,9 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
       for (int k = 0; k < 2; ++k) {
         const char* key = k == 0 ? "magnification_axis_per_channel" : "magnification_across_per_channel";
         const double truth = cap.truth[key][ch].get<double>();
-        if (ch == 1 || !jpeg) {
-          EXPECT_LT(std::abs(r.magnification[ch][k].value - truth), sigmas * r.magnification[ch][k].std + 1e-6)
-              << "channel " << ch << " meridian " << k << ": " << r.magnification[ch][k].value << " truth " << truth
-              << " std " << r.magnification[ch][k].std;
-        }
+        EXPECT_LT(std::abs(r.magnification[ch][k].value - truth), sigmas * r.magnification[ch][k].std + 1e-6)
+            << "channel " << ch << " meridian " << k << ": " << r.magnification[ch][k].value << " truth " << truth
+            << " std " << r.magnification[ch][k].std;
       }
     std::printf("%-28s mu_r %.5f (err %+.5f, std %.5f)  mu_b %.5f (err %+.5f, std %.5f)  resolved %d\n", name.c_str(),
                 r.refractive_index[0].value, r.refractive_index[0].value - kLensIndex[0], r.refractive_index[0].std,
@@ -569,9 +573,7 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
       const double ierr = r.refractive_index[ch].value - kLensIndex[ch];
       if (strongest >= 1.0) {
         EXPECT_LT(std::abs(ierr), jpeg ? kJpegIndexTol : kIndexTol) << "channel " << ch;
-        if (!jpeg) {
-          EXPECT_LT(std::abs(ierr), kSigmas * r.refractive_index[ch].std) << "channel " << ch;
-        }
+        EXPECT_LT(std::abs(ierr), kSigmas * r.refractive_index[ch].std) << "channel " << ch;
       }
       for (int k = 0; k < 2; ++k) {
         const double p = k == 0 ? kTable2[row].PowerAlongAxis() : kTable2[row].PowerAcrossAxis();
