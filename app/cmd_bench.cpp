@@ -10,8 +10,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <filesystem>
-#include <fstream>
 #include <iomanip>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -26,6 +24,7 @@
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
 #include "validate/metrics.h"
+#include "validate/report_io.h"
 
 namespace lgtsim::cli {
 
@@ -46,9 +45,6 @@ double PeakRssMb() {
   return u.ru_maxrss / 1024.0;  // Linux: kilobytes
 }
 
-nlohmann::json Score(const ImageComparison& c) {
-  return {{"ssim", c.ssim}, {"psnr", std::isfinite(c.psnr) ? nlohmann::json(c.psnr) : nlohmann::json("inf")}};
-}
 
 struct BenchCommand {
   SceneArgs scene;
@@ -121,7 +117,7 @@ struct BenchCommand {
         {"width", s.width()}, {"height", s.height()}, {"upscale", factor},
         {"lgt", {{"build_ms", Median(build)}, {"gather_ms", gather_ms}, {"gather_runs_ms", gather},
                  {"rays", tree.ray_count}, {"planes", tree.plane_count}, {"nodes", tree.node_count()},
-                 {"ssim", tree_score.ssim}, {"psnr", Score(tree_score)["psnr"]}}},
+                 {"ssim", tree_score.ssim}, {"psnr", JsonNumber(tree_score.psnr)}}},
         {"reference", {{"spp", reference_spp}, {"sampling", "stratified"},
                        {"window", {win.x, win.y, win.width, win.height}}}}};
 
@@ -140,7 +136,7 @@ struct BenchCommand {
       const ImageComparison c = score(img);
       if (spp == 1) ms_per_spp = stats.trace_ms;
       rt.push_back({{"spp", spp}, {"ms", stats.trace_ms}, {"rays_per_s", stats.rays_per_s}, {"ssim", c.ssim},
-                    {"psnr", Score(c)["psnr"]}});
+                    {"psnr", JsonNumber(c.psnr)}});
       std::fprintf(stderr, "bench: ray tracer %3d spp: %9.1f ms, %.1f Mrays/s, SSIM %.4f\n", spp, stats.trace_ms,
                    stats.rays_per_s * 1e-6, c.ssim);
     }
@@ -151,7 +147,7 @@ struct BenchCommand {
     const double layered_ms = Ms(t0);
     if (settings.mix_encoded) layered = SrgbToLinear(layered);
     const ImageComparison lc = score(layered);
-    out["layered"] = {{"ms", layered_ms}, {"ssim", lc.ssim}, {"psnr", Score(lc)["psnr"]}};
+    out["layered"] = {{"ms", layered_ms}, {"ssim", lc.ssim}, {"psnr", JsonNumber(lc.psnr)}};
     // Equal time: spp the tracer affords in the tree's gather time (1-spp time as the unit).
     const double equal = gather_ms / ms_per_spp;
     out["equal_time_spp"] = equal;
@@ -187,10 +183,7 @@ struct BenchCommand {
   }
 
   void Run() const {
-    if (!json_path.empty()) {
-      const auto dir = std::filesystem::path(json_path).parent_path();
-      Require(dir.empty() || std::filesystem::is_directory(dir), "cannot write '" + json_path + "': no such folder");
-    }
+    if (!json_path.empty()) RequireWritableTextPath(json_path);
     Require(runs >= 1, "--runs must be >= 1");
     Require(max_spp >= 1 && reference_spp >= 1, "--max-spp and --reference-spp must be >= 1");
     for (int f : sizes) Require(f >= 1 && f <= 4, "--sizes takes upscale factors 1..4");
@@ -208,9 +201,7 @@ struct BenchCommand {
     }
     if (!json_path.empty()) {
       const nlohmann::json doc = all.size() == 1 ? all[0] : nlohmann::json{{"sizes", all}};
-      const std::string tmp = json_path + ".tmp";
-      { std::ofstream f(tmp); f << doc.dump(2) << "\n"; Require(f.good(), "cannot write '" + json_path + "'"); }
-      std::filesystem::rename(tmp, json_path);
+      WriteTextFile(json_path, doc.dump(2) + "\n");  // atomic: no partial file
     }
   }
 };

@@ -13,6 +13,7 @@
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "validate/report_io.h"
 
 namespace lgtsim::cli {
 
@@ -22,32 +23,8 @@ struct CalibrateCommand {
   std::string reference, capture, lens, layout, center, json, jpeg_systematics = "auto";
   double vertex_guess_mm = 54;
 
-  // The JSON goes to a temporary file beside the target, renamed into place:
-  // a failure leaves no partial output.
-  static void WriteJsonAtomically(const std::string& path, const nlohmann::json& j) {
-    namespace fs = std::filesystem;
-    const fs::path target(path);
-    const fs::path tmp = target.parent_path() / ("." + target.filename().string() + ".tmp" + std::to_string(::getpid()));
-    {
-      std::ofstream out(tmp);
-      Require(out.good(), "cannot write '" + tmp.string() + "'");
-      out << j.dump(2) << "\n";
-      out.close();
-      if (!out) {
-        std::error_code ec;
-        fs::remove(tmp, ec);
-        throw Error("cannot write '" + path + "'");
-      }
-    }
-    std::error_code ec;
-    fs::rename(tmp, target, ec);
-    if (ec) {
-      fs::remove(tmp, ec);
-      throw Error("cannot write '" + path + "': " + ec.message());
-    }
-  }
-
   void Run() const {
+    RequireWritableTextPath(json);  // fail before the long fit, not after
     calibration::CalibrationOptions options;
     const calibration::TrialLens l = calibration::ParseTrialLens(lens);
     if (!center.empty()) {
@@ -71,7 +48,7 @@ struct CalibrateCommand {
     options.jpeg_systematics = jpeg_systematics == "on" || (jpeg_systematics == "auto" && (is_jpeg(reference) || is_jpeg(capture)));
     const cv::Mat ref = ReadColor(reference), cap = ReadColor(capture);
     const calibration::LensCalibration c = calibration::CalibrateCapture(ref, cap, l, options);
-    WriteJsonAtomically(json, calibration::ToJson(c));
+    WriteTextFile(json, calibration::ToJson(c).dump(2) + "\n");  // validate/report_io.h: atomic
     for (const std::string& w : c.warnings) std::fprintf(stderr, "lgtsim: warning: %s\n", w.c_str());
     const auto m = c.Magnification();
     std::fprintf(stderr,

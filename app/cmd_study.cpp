@@ -10,7 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
+#include <sstream>
 #include <memory>
 
 #include "app/cli_options.h"
@@ -21,6 +21,7 @@
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
 #include "validate/metrics.h"
+#include "validate/report_io.h"
 
 namespace lgtsim::cli {
 
@@ -91,7 +92,7 @@ struct StudyCommand {
     std::fprintf(stderr, "study: window %d,%d,%d,%d; dense grid %d rays\n", win.x, win.y, win.width, win.height, dense);
 
     // 1. Sweeps of the tree's model against a finer model of the same scene.
-    std::ofstream sweeps(fs::path(out_dir) / "sweeps.csv");
+    std::ostringstream sweeps;
     sweeps << "sweep,value,planes,rays,reference,psnr,ssim,rmse\n";
     auto row = [&](const char* sweep, double value, int planes, int rays, const char* ref, const Score& s) {
       sweeps << sweep << "," << Num(value) << "," << planes << "," << rays << "," << ref << "," << Num(s.psnr) << ","
@@ -133,7 +134,7 @@ struct StudyCommand {
       row("depth_scale", k, 14, 317, "255 planes and the dense grid",
           ScoreMasked(tree(s, e0, 255, dense), tree(s, e0, 14, 317), all));
     }
-    sweeps.close();
+    WriteTextFile((fs::path(out_dir) / "sweeps.csv").string(), sweeps.str());
 
     // 2. Depth edges and filled pixels, against the converged ray tracer
     //    (stratified, `reference_spp`) of the same 14-plane stack.
@@ -172,7 +173,7 @@ struct StudyCommand {
     filled = filled(win).clone();
     cv::Mat not_filled;
     cv::bitwise_not(filled, not_filled);
-    std::ofstream regions(fs::path(out_dir) / "regions.csv");
+    std::ostringstream regions;
     regions << "method,region,pixels,psnr,ssim,rmse\n";
     auto region_rows = [&](const std::string& method, const cv::Mat& img) {
       for (auto [name, mask] : {std::pair<const char*, const cv::Mat*>{"edge_band", &band}, {"away_from_edges", &off_band},
@@ -197,7 +198,7 @@ struct StudyCommand {
       region_rows("layered", EncodeEightBit(layered(win)));
     }
     // 3. The ray tracer's noise against samples per pixel.
-    std::ofstream noise(fs::path(out_dir) / "raytrace_noise.csv");
+    std::ostringstream noise;
     noise << "spp,psnr,ssim,rmse,ms\n";
     for (int spp = 1; spp <= 256; spp *= 2) {
       TraceSettings ts = t;
@@ -211,11 +212,15 @@ struct StudyCommand {
       if (spp == 1 || spp == 4 || spp == 16) region_rows("raytrace_" + std::to_string(spp) + "spp", img);
       std::fprintf(stderr, "study: ray tracer %d spp: RMSE %.2f\n", spp, s.rmse);
     }
-    std::ofstream meta(fs::path(out_dir) / "study.txt");
+    std::ostringstream meta;
     meta << "window " << win.x << "," << win.y << "," << win.width << "," << win.height << "\nreference_spp "
          << reference_spp << "\ndense_rays " << dense << "\nedge_band_px " << band_px << "\nsphere "
          << e0.refraction.sphere_D << "\ncylinder " << e0.refraction.cylinder_D << "\naxis " << e0.refraction.axis_deg
          << "\npupil_mm " << e0.pupil_mm << "\nfilled_pixels " << base.filled_pixels << "\n";
+    // Each file is written whole (validate/report_io.h), so a failed run leaves none half-done.
+    WriteTextFile((fs::path(out_dir) / "regions.csv").string(), regions.str());
+    WriteTextFile((fs::path(out_dir) / "raytrace_noise.csv").string(), noise.str());
+    WriteTextFile((fs::path(out_dir) / "study.txt").string(), meta.str());
     std::fprintf(stderr, "study: CSV files in %s\n", out_dir.c_str());
   }
 };
