@@ -53,6 +53,14 @@ void AddChartCommand(CLI::App& app) {
   sub->add_option("--logmar-min", o.logmar_min, "smallest row")->capture_default_str();
   sub->add_option("--letters", o.letters_per_row, "optotypes per row")->capture_default_str();
   sub->add_option("--ink", o.ink, "linear reflectance of the print (paper = 1)")->capture_default_str();
+  sub->add_option("--fiducials-per-row", o.fiducials_per_row, "dots along the top and along the bottom")
+      ->capture_default_str();
+  sub->add_option("--fiducials-per-side", o.fiducials_per_side, "dots on the left and on the right, between the rows")
+      ->capture_default_str();
+  sub->add_option("--fiducial-radius", o.fiducial_radius_px,
+                  "dot radius, px (0: 2.3 % of the short side; larger dots keep their colour fringes through JPEG "
+                  "under strong defocus)")
+      ->capture_default_str();
   sub->add_option("--seed", o.seed, "E orientations")->capture_default_str();
   sub->callback([cmd] { cmd->Run(); });
 }

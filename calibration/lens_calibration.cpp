@@ -431,7 +431,11 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
   // the larger of the fitted one and the one the paper's dispersion predicts
   // at the green-fitted vertex distance, over both meridians (the codec mixes
   // them: a plano meridian's red/blue magnification moves too).
+  // Every channel, green included, also gets jpeg_magnification_sigma: the
+  // 8 x 8 luma quantisation moves a heavily blurred, low-contrast dot by a
+  // few hundredths of a pixel, much alike over the ring.
   std::array<std::array<double, 2>, 3> chroma_floor{};
+  if (opt.jpeg_systematics) chroma_floor[1] = {opt.jpeg_magnification_sigma, opt.jpeg_magnification_sigma};
   if (opt.jpeg_systematics)
     for (int ch : {0, 2}) {
       double lateral = 0;
@@ -446,7 +450,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
       }
       const double fraction = opt.jpeg_chroma_lateral_fraction / std::sqrt(static_cast<double>(pairs.size()));
       for (int k = 0; k < 2; ++k)
-        chroma_floor[ch][k] = std::hypot(opt.jpeg_chroma_magnification_sigma, fraction * lateral);
+        chroma_floor[ch][k] = std::hypot(opt.jpeg_magnification_sigma, fraction * lateral);
     }
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) {
@@ -661,16 +665,24 @@ nlohmann::json CorrectionsJson(const LensCalibration& c) {
   if (axis < 0) axis += 180;
   nlohmann::json gain = nlohmann::json::array();
   for (const Estimate& e : c.gain) gain.push_back(e.observable ? e.value : 1.0);
-  return {{"source", std::string("calibration (lgtsim calibrate): fitted geometry and gain") +
-                         (c.gain[0].observable ? "" : " (gain not observable: 1)") +
-                         (fitted_index ? ", fitted refractive indices" : ", the paper's refractive indices (dispersion not resolved)")},
-          {"geometry", {{g(0, 0), g(0, 1), g(0, 2)}, {g(1, 0), g(1, 1), g(1, 2)}}},
-          {"gain", gain},
-          {"axis_deg", axis},
-          {"power_axis_D", pa},
-          {"power_across_D", pp},
-          {"nominal_axis_D", power[0] * c.magnification[1][0].value},
-          {"nominal_across_D", power[1] * c.magnification[1][1].value}};
+  auto affine = [](const cv::Matx23d& a) {
+    return nlohmann::json{{a(0, 0), a(0, 1), a(0, 2)}, {a(1, 0), a(1, 1), a(1, 2)}};
+  };
+  nlohmann::json j = {
+      {"source", std::string("calibration (lgtsim calibrate): fitted geometry and gain") +
+                     (c.gain[0].observable ? "" : " (gain not observable: 1)") +
+                     (fitted_index ? ", fitted refractive indices and lateral colour"
+                                   : ", the paper's refractive indices (dispersion not resolved)")},
+      {"geometry", affine(g)},
+      {"gain", gain},
+      {"axis_deg", axis},
+      {"power_axis_D", pa},
+      {"power_across_D", pp},
+      {"nominal_axis_D", power[0] * c.magnification[1][0].value},
+      {"nominal_across_D", power[1] * c.magnification[1][1].value}};
+  // Each channel's own fitted map (lateral colour), when the dispersion was resolved.
+  if (fitted_index) j["channel_geometry"] = {affine(c.Geometry(0)), affine(g), affine(c.Geometry(2))};
+  return j;
 }
 
 nlohmann::json ToJson(const LensCalibration& c) {

@@ -102,21 +102,23 @@ struct CalibrationOptions {
   // the residuals cannot show, to the standard errors. JPEG's colour
   // conversion and 4:2:0 chroma coding shift a uniform colour by up to about
   // half an 8-bit level per channel (gain: sigma = half a level at the white
-  // level found, linear and relative, / sqrt(3), for each image), and move the
-  // red and blue dots' centroids by a small fraction of their lateral colour
-  // (measured on modelled captures at quality 75-98: up to 1.1e-4 in the
-  // red/blue magnification relative to green, sigma taken as half that).
-  // On top of that, in quadrature, a fraction of the lateral colour itself
-  // (|M_c - M_g|, the larger of the fitted and the paper's-dispersion one,
-  // over both meridians), jpeg_chroma_lateral_fraction / sqrt(dots): the
-  // codec erases or distorts part of the red/blue fringes of blurred dots
-  // much alike for every dot, invisible in the residuals. Measured on
-  // validate's wave-optics captures (12 dots, blur 4-17 px, JPEG 90): red/blue
-  // minus green magnification errors up to 0.57 of the lateral colour, i.e.
-  // sigma 0.29 (half that) at 12 dots = 1.0 / sqrt(12); on this library's
-  // 150-dot tests that is 0.08 of it, covering the ~0.04 measured there.
+  // level found, linear and relative, / sqrt(3), for each image); its 8 x 8
+  // quantisation moves a blurred, low-contrast dot in every channel, green
+  // included, by a few hundredths of a pixel much alike over the ring (every
+  // magnification: jpeg_magnification_sigma, measured on validate's captures
+  // up to 1.5e-4 at 2.25 D with standard errors of 3.5e-5 without it). On top
+  // of that, for red and blue in quadrature, a fraction of the lateral colour
+  // itself (|M_c - M_g|, the larger of the fitted and the paper's-dispersion
+  // one, over both meridians), jpeg_chroma_lateral_fraction / sqrt(dots): the
+  // codec's chroma quantisation erases or distorts part of the red/blue
+  // fringes of blurred dots. Measured on validate's wave-optics captures
+  // (JPEG 90) with its earlier 12-dot chart (radius 8 px): red/blue minus
+  // green magnification errors up to 0.57 of the lateral colour, i.e. sigma
+  // 0.29 (half that) = 1.0 / sqrt(12); with today's 28 dots of radius 16 px
+  // the indices land within 1.4 of these standard errors, on this library's
+  // 150-dot tests within about 1.
   bool jpeg_systematics = true;
-  double jpeg_chroma_magnification_sigma = 5e-5;
+  double jpeg_magnification_sigma = 5e-5;
   double jpeg_chroma_lateral_fraction = 1.0;
 };
 

@@ -3,7 +3,8 @@
 // layout (fiducials, white patches), and CorrectionsJson's corrections
 // (fitted geometry of green, gain per channel, axis with its fitted offset,
 // effective powers S M per meridian and, where the lateral colour was
-// resolved, per channel from the fitted refractive indices).
+// resolved, per channel from the fitted refractive indices, with each
+// channel's own fitted map for the CA simulation).
 //
 // The calibration links validate for this; validate does not link the
 // calibration (table2 takes the fitter as a callback, Table2Options::fitter).

@@ -318,6 +318,36 @@ TEST(Chart, OptotypesAreSizedInLogMarForTheCamera) {
   }
 }
 
+// The fiducial ring: 9 along the top and the bottom and 5 on each side by
+// default (28), radius 2.3 % of the short side, none within 4 radii of
+// another, all in view at the 14 % magnification of Table 2's +2.25 D lens
+// (dot and its ~42 px blur inside the frame); a radius that would crowd them
+// is refused.
+TEST(Chart, FiducialRingKeepsDotsApartAndInViewOfTheLenses) {
+  const Chart chart = DrawChart({});
+  const ChartLayout& L = chart.layout;
+  ASSERT_EQ(L.fiducials.size(), 28u);
+  const double cx = (L.width - 1) / 2.0, cy = (L.height - 1) / 2.0;
+  for (size_t i = 0; i < L.fiducials.size(); ++i) {
+    const Fiducial& f = L.fiducials[i];
+    EXPECT_EQ(f.radius_px, 16.0);
+    for (size_t j = 0; j < i; ++j)
+      EXPECT_GT(std::hypot(f.x - L.fiducials[j].x, f.y - L.fiducials[j].y), 4 * f.radius_px) << i << " " << j;
+    const double reach = 1.138 * f.radius_px + 21;  // magnified dot plus the blur's radius at 2.25 D
+    const double mx = cx + 1.138 * (f.x - cx), my = cy + 1.138 * (f.y - cy);
+    EXPECT_TRUE(mx - reach > 0 && my - reach > 0 && mx + reach < L.width - 1 && my + reach < L.height - 1) << i;
+  }
+  ChartOptions o;
+  o.fiducials_per_row = 5, o.fiducials_per_side = 1, o.fiducial_radius_px = 8;
+  const Chart small = DrawChart(o);
+  EXPECT_EQ(small.layout.fiducials.size(), 12u);
+  EXPECT_EQ(small.layout.fiducials[0].radius_px, 8.0);
+  o.fiducials_per_row = 9, o.fiducial_radius_px = 30;  // 100 px apart along the rows
+  EXPECT_THROW(DrawChart(o), Error);
+  o.fiducial_radius_px = 16, o.fiducials_per_row = 1;
+  EXPECT_THROW(DrawChart(o), Error);
+}
+
 TEST(Chart, LayoutJsonRoundTripsWithTheAgreedKeys) {
   const Chart chart = DrawChart({});
   const fs::path p = testing::TempDir("chart") / "chart.json";
@@ -546,6 +576,19 @@ TEST(Table2, CorrectionsRoundTripThroughJson) {
   EXPECT_EQ(back.geometry, c.geometry);
   EXPECT_EQ(back.gain, c.gain);
   EXPECT_EQ(back.power_across_D, c.power_across_D);
+  // Without per-channel maps every channel takes the green geometry.
+  EXPECT_FALSE(back.lateral_colour);
+  EXPECT_EQ(back.channel_geometry[0], c.geometry);
+  EXPECT_EQ(back.channel_geometry[2], c.geometry);
+  c.lateral_colour = true;
+  c.channel_geometry = {cv::Matx23d(1.009, 0.002, -2.9, 0.001, 0.979, 4), c.geometry,
+                        cv::Matx23d(1.011, 0.002, -3.1, 0.001, 0.981, 4)};
+  const Corrections lateral = CorrectionsFromJson(nlohmann::json::parse(CorrectionsToJson(c).dump()));
+  EXPECT_TRUE(lateral.lateral_colour);
+  for (int ch = 0; ch < 3; ++ch) EXPECT_EQ(lateral.channel_geometry[ch], c.channel_geometry[ch]) << ch;
+  nlohmann::json two = CorrectionsToJson(c);
+  two["channel_geometry"].erase(2);
+  EXPECT_THROW(CorrectionsFromJson(two), Error);
   // lgtsim calibrate writes them under "corrections".
   EXPECT_EQ(CorrectionsFromJson(nlohmann::json{{"corrections", CorrectionsToJson(c)}}).gain, c.gain);
   EXPECT_THROW(CorrectionsFromJson(nlohmann::json{{"gain", {1, 1, 1}}}), Error);

@@ -60,6 +60,8 @@ Chart DrawChart(const ChartOptions& o) {
   Require(o.letters_per_row >= 1, "a chart row needs at least one letter");
   Require(o.logmar_step > 0 && o.logmar_max >= o.logmar_min, "logMAR range must be increasing with a step > 0");
   Require(o.supersample >= 1 && o.supersample <= 16, "supersampling must be 1..16");
+  Require(o.fiducials_per_row >= 2 && o.fiducials_per_side >= 0 && o.fiducial_radius_px >= 0,
+          "a chart needs at least 2 fiducials per row, none or more per side, and a radius >= 0 (0: automatic)");
   Require(o.ink >= 0 && o.ink < o.white && o.white <= 1, "chart reflectances must satisfy 0 <= ink < white <= 1");
   ChartLayout L;
   L.width = o.width;
@@ -75,12 +77,21 @@ Chart DrawChart(const ChartOptions& o) {
   L.margin_px = static_cast<int>(std::lround(0.06 * short_side));
 
   // Fiducials: a ring over the field at 80 % / 75 % of the half-sizes, inside
-  // what a 14 % magnification still keeps in view.
-  const double rf = std::max(3.0, std::round(0.012 * short_side));
-  for (double fx : {-0.8, -0.4, 0.0, 0.4, 0.8})
-    for (double fy : {-0.75, 0.75}) L.fiducials.push_back({cx + fx * hw, cy + fy * hh, rf});
-  L.fiducials.push_back({cx - 0.8 * hw, cy, rf});
-  L.fiducials.push_back({cx + 0.8 * hw, cy, rf});
+  // what a 14 % magnification still keeps in view: `fiducials_per_row` along
+  // the top and the bottom, `fiducials_per_side` between them on the left and
+  // the right. Their number and size are what make a lens's dispersion
+  // measurable through JPEG (docs/validation.md, "Dispersion recovery"): a dot
+  // blurred by a pillbox wider than itself keeps only (r_dot / r_blur)^2 of
+  // its contrast, and its colour fringes then fall below the codec's chroma
+  // quantisation step.
+  const double rf = o.fiducial_radius_px > 0 ? o.fiducial_radius_px : std::max(3.0, std::round(0.023 * short_side));
+  const double row_spacing = 1.6 * hw / (o.fiducials_per_row - 1), side_spacing = 1.5 * hh / (o.fiducials_per_side + 1);
+  Require(4 * rf < std::min(row_spacing, side_spacing),
+          "fiducials of radius " + std::to_string(rf) + " px would crowd each other: fewer or smaller ones, or a larger chart");
+  for (int i = 0; i < o.fiducials_per_row; ++i)
+    for (double fy : {-0.75, 0.75}) L.fiducials.push_back({cx - 0.8 * hw + i * row_spacing, cy + fy * hh, rf});
+  for (int j = 1; j <= o.fiducials_per_side; ++j)
+    for (double fx : {-0.8, 0.8}) L.fiducials.push_back({cx + fx * hw, cy - 0.75 * hh + j * side_spacing, rf});
 
   // White patches: four, left and right of the letters.
   const int pw = static_cast<int>(std::lround(0.12 * hw)), ph = pw;

@@ -46,6 +46,9 @@ struct ChartOptions {
   double white = 1.0, ink = 0.0;    // linear reflectance of paper and print
   uint64_t seed = 1;                // E orientations
   int supersample = 4;              // drawing resolution per pixel and axis
+  // Dot fiducials: along the top and bottom, and between them on each side.
+  int fiducials_per_row = 9, fiducials_per_side = 5;
+  double fiducial_radius_px = 0;    // 0: 2.3 % of the short side (16 px at 1000 x 700)
 };
 
 struct Fiducial { double x = 0, y = 0, radius_px = 0; };

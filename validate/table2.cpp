@@ -29,16 +29,35 @@ const std::vector<PaperRow>& PaperTable2() {
   return rows;
 }
 
+namespace {
+
+nlohmann::json AffineJson(const cv::Matx23d& g) {
+  return {{g(0, 0), g(0, 1), g(0, 2)}, {g(1, 0), g(1, 1), g(1, 2)}};
+}
+
+cv::Matx23d AffineFromJson(const nlohmann::json& g, const std::string& what) {
+  Require(g.is_array() && g.size() == 2 && g[0].size() == 3 && g[1].size() == 3, "corrections: " + what + " must be a 2x3 matrix");
+  cv::Matx23d a;
+  for (int r = 0; r < 2; ++r)
+    for (int k = 0; k < 3; ++k) a(r, k) = g[r][k].get<double>();
+  return a;
+}
+
+}  // namespace
+
 nlohmann::json CorrectionsToJson(const Corrections& c) {
-  const cv::Matx23d& g = c.geometry;
-  return {{"source", c.source},
-          {"geometry", {{g(0, 0), g(0, 1), g(0, 2)}, {g(1, 0), g(1, 1), g(1, 2)}}},
+  nlohmann::json j = {{"source", c.source},
+          {"geometry", AffineJson(c.geometry)},
           {"gain", c.gain},
           {"axis_deg", c.axis_deg},
           {"power_axis_D", c.power_axis_D},
           {"power_across_D", c.power_across_D},
           {"nominal_axis_D", c.nominal_axis_D},
           {"nominal_across_D", c.nominal_across_D}};
+  if (c.lateral_colour)
+    j["channel_geometry"] = {AffineJson(c.channel_geometry[0]), AffineJson(c.channel_geometry[1]),
+                             AffineJson(c.channel_geometry[2])};
+  return j;
 }
 
 Corrections CorrectionsFromJson(const nlohmann::json& whole) {
@@ -47,10 +66,14 @@ Corrections CorrectionsFromJson(const nlohmann::json& whole) {
   try {
     Corrections c;
     c.source = j.value("source", std::string("calibration"));
-    const auto& g = j.at("geometry");
-    Require(g.size() == 2 && g[0].size() == 3 && g[1].size() == 3, "corrections: geometry must be a 2x3 matrix");
-    for (int r = 0; r < 2; ++r)
-      for (int k = 0; k < 3; ++k) c.geometry(r, k) = g[r][k].get<double>();
+    c.geometry = AffineFromJson(j.at("geometry"), "geometry");
+    c.channel_geometry = {c.geometry, c.geometry, c.geometry};
+    if (j.contains("channel_geometry")) {
+      const auto& cg = j.at("channel_geometry");
+      Require(cg.is_array() && cg.size() == 3, "corrections: channel_geometry must hold three 2x3 matrices (R, G, B)");
+      c.lateral_colour = true;
+      for (int ch = 0; ch < 3; ++ch) c.channel_geometry[ch] = AffineFromJson(cg[ch], "channel_geometry");
+    }
     c.gain = j.at("gain").get<std::array<double, 3>>();
     c.axis_deg = j.at("axis_deg").get<double>();
     c.power_axis_D = j.at("power_axis_D").get<std::array<double, 3>>();
@@ -96,6 +119,10 @@ Corrections NominalCorrections(const TrialLens& lens, const ChartLayout& layout,
   const LensOptics chromatic = LensOpticsFor(lens, true);
   Corrections c;
   c.geometry = MagnificationMap(chromatic.mag_axis, chromatic.mag_across, lens.axis_deg, reference8.size());
+  c.lateral_colour = true;
+  for (int ch = 0; ch < 3; ++ch)
+    c.channel_geometry[ch] =
+        MagnificationMap(chromatic.mag_axis_c[ch], chromatic.mag_across_c[ch], lens.axis_deg, reference8.size());
   c.axis_deg = lens.axis_deg;
   c.power_axis_D = chromatic.power_axis_D;
   c.power_across_D = chromatic.power_across_D;
@@ -129,11 +156,14 @@ Simulation SimulateCapture(const cv::Mat& reference8, const Corrections& corr, c
   Require(corr.axis_deg >= 0 && corr.axis_deg <= 180, "simulation: axis must be in 0..180 degrees");
   const auto t0 = std::chrono::steady_clock::now();
   // 1. The reference in the capture's geometry and brightness (appendix A).
-  cv::Mat warped;
-  cv::warpAffine(DecodeEightBit(reference8), warped, cv::Mat(corr.geometry), reference8.size(), cv::INTER_LINEAR,
-                 cv::BORDER_REPLICATE);
-  warped = warped.mul(cv::Scalar(corr.gain[0], corr.gain[1], corr.gain[2]));
-  const RgbdScene scene = MakeScene(warped, cv::Mat(warped.size(), CV_32FC1, cv::Scalar(s.distance_m)), s.focal_px);
+  const cv::Mat reference = DecodeEightBit(reference8);
+  auto corrected_scene = [&](const cv::Matx23d& geometry) {
+    cv::Mat warped;
+    cv::warpAffine(reference, warped, cv::Mat(geometry), reference.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    warped = warped.mul(cv::Scalar(corr.gain[0], corr.gain[1], corr.gain[2]));
+    return MakeScene(warped, cv::Mat(warped.size(), CV_32FC1, cv::Scalar(s.distance_m)), s.focal_px);
+  };
+  const RgbdScene scene = corrected_scene(corr.geometry);
   // 2. Rays: the paper's 314, or more, so that neighbouring rays land ~1/6 px
   // apart: each cell then gathers ~40 rays and its weight follows the power
   // smoothly (with 314 rays over a 47 px blur the lattice is 2 px coarse, and a
@@ -154,11 +184,14 @@ Simulation SimulateCapture(const cv::Mat& reference8, const Corrections& corr, c
       scene, CameraEye(s.focus_m, s.pupil_mm, corr.nominal_axis_D, corr.nominal_across_D, corr.axis_deg), rs);
   out.rays = nca.tree.ray_count;
   out.nca = EncodeEightBit(nca.image);
-  // 4. With it: each channel through its own effective powers.
+  // 4. With it: each channel through its own effective powers and, with
+  //    lateral colour, from the reference in its own geometry.
   std::vector<cv::Mat> channels(3);
   for (int c = 0; c < 3; ++c) {
+    const bool own = corr.lateral_colour && corr.channel_geometry[c] != corr.geometry;
     const RenderResult r = Render(
-        scene, CameraEye(s.focus_m, s.pupil_mm, corr.power_axis_D[c], corr.power_across_D[c], corr.axis_deg), rs);
+        own ? corrected_scene(corr.channel_geometry[c]) : scene,
+        CameraEye(s.focus_m, s.pupil_mm, corr.power_axis_D[c], corr.power_across_D[c], corr.axis_deg), rs);
     cv::extractChannel(r.image, channels[c], c);
   }
   cv::Mat ca;
@@ -391,8 +424,10 @@ std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Optio
   for (const Table2Row& r : rows)
     if (r.corrections.source != Corrections{}.source)
       s << "\nRow " << r.paper.row << " corrections: " << r.corrections.source << ".";
-  s << "\n\nCA: the simulation renders each channel with its own effective power S_c = S M (mu_c - 1) / (mu_y - 1); "
-       "NCA: all channels at S M. Metrics: SSIM (Gaussian 11x11, sigma 1.5, 5-pixel border left out) and PSNR "
+  s << "\n\nCA: the simulation renders each channel with its own effective power S_c = S M (mu_c - 1) / (mu_y - 1) "
+       "from the reference warped by that channel's magnification M_c (lateral colour: nominal M_c = 1 / (1 - v P_c), "
+       "or the fitted per-channel maps where the calibration resolved the dispersion); NCA: all channels at S M, "
+       "warped by green's magnification, as the paper does. Metrics: SSIM (Gaussian 11x11, sigma 1.5, 5-pixel border left out) and PSNR "
        "(pooled MSE) on the 8-bit sRGB images, the capture as reference, as scikit-image computes them.\n\n";
   if (modelled) {
     const CameraModel& c = o.camera;

@@ -3,9 +3,11 @@
 // capture) and without it (the reference); the reference is brought to the
 // capture's geometry and brightness (Corrections), the tree simulates the
 // lens's blur on it with one plane at the chart's distance, with chromatic
-// aberration (each channel through its own effective power) and without
-// (the nominal mu_y power), and both are compared with the capture by SSIM
-// and PSNR (validate/metrics.h).
+// aberration (each channel through its own effective power, from the
+// reference in that channel's own magnification: longitudinal and lateral
+// colour) and without (the nominal mu_y power, green's magnification for
+// every channel, as the paper), and both are compared with the capture by
+// SSIM and PSNR (validate/metrics.h).
 //
 // Corrections is the hook for the calibration (issue 6): NominalCorrections
 // derives it from the known lens as the paper's appendix does (magnification
@@ -47,7 +49,13 @@ const std::vector<PaperRow>& PaperTable2();
 
 struct Corrections {
   std::string source = "nominal (appendix A)";
-  cv::Matx23d geometry = cv::Matx23d(1, 0, 0, 0, 1, 0);  // reference pixel -> capture pixel
+  cv::Matx23d geometry = cv::Matx23d(1, 0, 0, 0, 1, 0);  // reference pixel -> capture pixel (green; NCA)
+  // Lateral colour: each channel's own map (its magnification M_c), used by
+  // the CA simulation when `lateral_colour` is set; NCA warps every channel
+  // with `geometry`, as the paper does.
+  bool lateral_colour = false;
+  std::array<cv::Matx23d, 3> channel_geometry = {cv::Matx23d(1, 0, 0, 0, 1, 0), cv::Matx23d(1, 0, 0, 0, 1, 0),
+                                                 cv::Matx23d(1, 0, 0, 0, 1, 0)};
   std::array<double, 3> gain = {1, 1, 1};                // capture / reference, linear light
   double axis_deg = 0;                                   // the simulated cylinder axis
   std::array<double, 3> power_axis_D{}, power_across_D{};  // effective powers per channel (CA)
