@@ -198,7 +198,9 @@ def main():
               "photographs are not public. Paper's figures in parentheses.\n")
     md.append("Each row's magnification, gain and dispersion corrections are fitted from the capture itself by "
               "the Ceres calibration (`lgtsim calibrate`); the figures with the paper's nominal corrections "
-              "(appendix A) are beside them in `reports/data/table2/table2.md`.\n")
+              "(appendix A) are beside them in `reports/data/table2/table2.md`. CA renders each channel with its "
+              "own power and from the reference in its own magnification (the lens's longitudinal and lateral "
+              "colour); NCA renders all channels at green's, as the paper does.\n")
     md.append("| row | S | C | axis | SSIM CA | PSNR CA | SSIM NCA | PSNR NCA | fitted v mm (truth 54) | PSNR CA, nominal corrections |")
     md.append("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
