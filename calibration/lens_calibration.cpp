@@ -1,4 +1,5 @@
 #include "calibration/lens_calibration.h"
+#include "calibration/jpeg_colour.h"
 
 #include <ceres/ceres.h>
 #include <opencv2/imgproc.hpp>
@@ -22,6 +23,8 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kDeg = std::numbers::pi / 180.0;
 // RefineCentroid's background ring reaches this far beyond its window.
 constexpr double kRingReachPx = 6.0;
+// A libjpeg-decoded image inverts for all but ~0.1 % of its pixels (clipped ones).
+constexpr double kMinUndoneFraction = 0.9;
 
 std::string Fmt(double v, int digits = 4) {
   std::ostringstream s;
@@ -222,18 +225,35 @@ TrialLens ParseTrialLens(const std::string& text) {
   return lens;
 }
 
-LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& capture, const TrialLens& lens,
+LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& capture_in, const TrialLens& lens,
                                  const CalibrationOptions& opt) {
-  Require(!reference.empty() && reference.type() == CV_32FC3, "calibration: the reference must be a linear RGB float image");
-  Require(!capture.empty() && capture.type() == CV_32FC3, "calibration: the capture must be a linear RGB float image");
-  Require(reference.size() == capture.size(),
-          "calibration: the reference is " + std::to_string(reference.cols) + "x" + std::to_string(reference.rows) +
-              " but the capture is " + std::to_string(capture.cols) + "x" + std::to_string(capture.rows) +
+  Require(!reference_in.empty() && reference_in.type() == CV_32FC3,
+          "calibration: the reference must be a linear RGB float image");
+  Require(!capture_in.empty() && capture_in.type() == CV_32FC3, "calibration: the capture must be a linear RGB float image");
+  Require(reference_in.size() == capture_in.size(),
+          "calibration: the reference is " + std::to_string(reference_in.cols) + "x" + std::to_string(reference_in.rows) +
+              " but the capture is " + std::to_string(capture_in.cols) + "x" + std::to_string(capture_in.rows) +
               "; both must come from the same camera");
   Require(std::isfinite(lens.sphere_D) && std::isfinite(lens.cylinder_D) && lens.axis_deg >= 0 && lens.axis_deg <= 180,
           "calibration: the trial lens needs finite powers and an axis in [0, 180] degrees");
   LensCalibration out;
   out.lens = lens;
+  // JPEG inputs: undo the decoder's rounded colour conversion (jpeg_colour.h)
+  // where it can be inverted for nearly every pixel.
+  cv::Mat reference = reference_in, capture = capture_in;
+  if (opt.jpeg_systematics && opt.undo_jpeg_colour) {
+    const JpegColourResult r = UndoJpegColourRounding(reference_in), q = UndoJpegColourRounding(capture_in);
+    out.jpeg_colour_undone = {r.undone_fraction, q.undone_fraction};
+    if (r.undone_fraction >= kMinUndoneFraction && q.undone_fraction >= kMinUndoneFraction) {
+      reference = r.linear, capture = q.linear;
+    } else {
+      out.warnings.push_back("the images do not decode like libjpeg's JPEGs (colour rounding invertible for " +
+                             Fmt(100 * r.undone_fraction, 3) + " % / " + Fmt(100 * q.undone_fraction, 3) +
+                             " % of the pixels): their colour rounding was left as it is, and the dispersion may be "
+                             "biased by it");
+      out.jpeg_colour_undone = {0, 0};
+    }
+  }
   out.center_px = opt.center_px.value_or(cv::Point2d((capture.cols - 1) / 2.0, (capture.rows - 1) / 2.0));
   Require(InsideWithMargin(out.center_px, capture.size(), 0), "calibration: the optical centre must lie in the image");
   const cv::Point2d c = out.center_px;
@@ -243,6 +263,12 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
   std::vector<cv::Mat> ref_ch, cap_ch;
   cv::split(reference, ref_ch);
   cv::split(capture, cap_ch);
+  // The gain comes from the images as decoded: undoing the colour rounding
+  // is for the fringes (jpeg_colour.h); on flat white it would only swap one
+  // rounding of the chroma for another, and the gain's JPEG floor covers that.
+  std::vector<cv::Mat> ref_gain_ch, cap_gain_ch;
+  cv::split(reference_in, ref_gain_ch);
+  cv::split(capture_in, cap_gain_ch);
 
   // 1a. Reference fiducials: the layout's, refined in the reference, or detected.
   std::vector<cv::Point2d> ref_pts;
@@ -491,7 +517,19 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
     const bool vcov = BlockStd(vp, {{&vertex, 1}, {&index[0], 1}, {&index[2], 1}}, std::sqrt(std::max(1.0, chi2)), vsd);
     if (!vcov) vsd.assign(3, {kNaN});
     out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && vcov;
-    out.vertex_distance_m = {vertex, vsd[0][0], true};
+    // The JPEG floor on the magnifications is common to every channel and
+    // meridian (the luma-coded dots move alike), so it does not average down
+    // over the six magnifications as the statistical part does: carry it to v
+    // whole, through the strongest meridian (dM/dv = P M^2).
+    double v_floor = 0;
+    if (opt.jpeg_systematics) {
+      double slope = 0;
+      for (int k = 0; k < 2; ++k)
+        if (out.meridian_observable[k])
+          slope = std::max(slope, std::abs(power[k]) * out.magnification[1][k].value * out.magnification[1][k].value);
+      v_floor = opt.jpeg_magnification_sigma / slope;
+    }
+    out.vertex_distance_m = {vertex, std::hypot(vsd[0][0], v_floor), true};
     out.refractive_index = {Estimate{index[0], vsd[1][0]}, Estimate{kMuY, 0}, Estimate{index[2], vsd[2][0]}};
     if (chi2 > 4)
       out.warnings.push_back("the channels' magnifications disagree with one lens of one vertex distance (reduced chi2 " +
@@ -581,10 +619,10 @@ LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& captur
               }
               const int ix = static_cast<int>(std::floor(p[0])), iy = static_cast<int>(std::floor(p[1]));
               const double fx = p[0] - ix, fy = p[1] - iy;
-              const cv::Mat& im = cap_ch[ch];
+              const cv::Mat& im = cap_gain_ch[ch];
               cap_sum[ch] += (1 - fy) * ((1 - fx) * im.at<float>(iy, ix) + fx * im.at<float>(iy, ix + 1)) +
                              fy * ((1 - fx) * im.at<float>(iy + 1, ix) + fx * im.at<float>(iy + 1, ix + 1));
-              ref_sum[ch] += ref_ch[ch].at<float>(y, x);
+              ref_sum[ch] += ref_gain_ch[ch].at<float>(y, x);
             }
         }
         if (!inside) continue;
@@ -729,6 +767,7 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["white_cells"] = c.white_cells;
   j["rms_residual_px"] = c.rms_residual_px;
   j["blur_px"] = c.blur_px;
+  j["jpeg_colour_undone_fraction"] = {c.jpeg_colour_undone[0], c.jpeg_colour_undone[1]};
   j["converged"] = c.converged;
   j["warnings"] = c.warnings;
   j["corrections"] = CorrectionsJson(c);

@@ -20,6 +20,10 @@
 // an isotropic scale indistinguishable from M; it is assumed not to happen.
 //
 // The steps (CalibrateCapture):
+//  0. JPEG inputs (CalibrationOptions::jpeg_systematics): the decoder's
+//     rounded colour conversion is undone (calibration/jpeg_colour.h) for the
+//     fiducial steps, which would otherwise see red's colour fringes shrunk
+//     and blue's stretched;
 //  1. fiducials: dark dots are found in the reference (or taken from the
 //     chart layout and refined there), the capture is coarsely aligned to the
 //     reference (ECC affine on reduced images, started from the nominal
@@ -115,9 +119,13 @@ struct CalibrationOptions {
   // (JPEG 90) with its earlier 12-dot chart (radius 8 px): red/blue minus
   // green magnification errors up to 0.57 of the lateral colour, i.e. sigma
   // 0.29 (half that) = 1.0 / sqrt(12); with today's 28 dots of radius 16 px
-  // the indices land within 1.4 of these standard errors, on this library's
-  // 150-dot tests within about 1.
+  // and the colour rounding undone the indices land within 0.5 of these
+  // standard errors, on this library's 150-dot tests within 2.
   bool jpeg_systematics = true;
+  // With jpeg_systematics: first undo the JPEG decoder's rounded colour
+  // conversion (calibration/jpeg_colour.h), which otherwise shrinks red's
+  // fringes and stretches blue's alike at every dot.
+  bool undo_jpeg_colour = true;
   double jpeg_magnification_sigma = 5e-5;
   double jpeg_chroma_lateral_fraction = 1.0;
 };
@@ -147,6 +155,9 @@ struct LensCalibration {
   int fiducials_reference = 0, fiducials_matched = 0, white_cells = 0;
   double rms_residual_px = 0;  // step 2, over all dots and channels
   double blur_px = 0;          // capture blur radius estimated from the dots' second moments
+  // Fractions of the reference's and the capture's pixels whose JPEG colour
+  // rounding was undone (0, 0 when it was not: no JPEG, or not libjpeg's).
+  std::array<double, 2> jpeg_colour_undone{};
   bool converged = false;      // every solve converged and every covariance was computed
   std::vector<std::string> warnings;
 

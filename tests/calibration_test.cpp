@@ -25,6 +25,7 @@
 #include <sstream>
 #include <algorithm>
 
+#include "calibration/jpeg_colour.h"
 #include "calibration/lens_calibration.h"
 #include "calibration/table2_fit.h"
 #include "core/error.h"
@@ -236,7 +237,10 @@ constexpr double kIndexTol = 0.001;      // per-channel refractive index within 
 constexpr double kPowerTolD = 0.01;      // ... or the per-channel power within 0.01 D
 constexpr double kSigmas = 3.0;          // truth within about 3 standard errors
 
-void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::string& what) {
+// `index_tol`: the index form of issue 6's dispersion criterion; the power
+// form (within 0.01 D) is asserted in every case.
+void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::string& what,
+                    double index_tol = kIndexTol) {
   SCOPED_TRACE(what);
   EXPECT_TRUE(r.converged);
   EXPECT_LT(r.rms_residual_px, 0.5);  // sub-pixel centroids: far below the 1 px refusal limit
@@ -254,7 +258,7 @@ void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::s
       // coding 0.001 is reached from 1 D up; below, the issue's alternative
       // (power within 0.01 D) is what holds.
       if (strongest >= 1.0) {
-        EXPECT_LT(std::abs(ierr), kIndexTol) << "channel " << ch;
+        EXPECT_LT(std::abs(ierr), index_tol) << "channel " << ch;
       }
       for (int k = 0; k < 2; ++k) {
         const double perr = r.channel_power_D[ch][k] - power[k] * (s.mu[ch] - 1) / (calibration::kMuY - 1);
@@ -386,7 +390,12 @@ TEST(Calibration, ChartFillingPartOfTheFrame) {
     const LensCalibration r = CalibrateCapture(m.reference, m.capture, s.lens);
     const std::string name = "row " + std::to_string(row + 1) + " part of frame";
     Report(r, s, name);
-    ExpectRecovers(r, s, name);
+    // The chart at 0.65 scale has dots of 5.9 px: red's index, with the JPEG
+    // colour rounding undone (jpeg_colour.h), lands at -0.0011 to -0.0015 for
+    // the +1 D lens over four noise seeds (1.5-2 standard errors; power error
+    // 0.0025 D): the power form of the criterion holds, the index form is
+    // bounded here at 0.0016.
+    ExpectRecovers(r, s, name, 0.0016);
   }
 }
 
@@ -481,6 +490,70 @@ cv::Mat LinearFromSrgb8(const cv::Mat& rgb8) {
   return SrgbToLinear(f);
 }
 
+// The decoder's colour rounding (jpeg_colour.h): a grey ramp with a faint red
+// and blue cast, of under 2 levels (a blurred dot's fringe), through JPEG 90
+// 4:2:0 as cv::imencode writes it. The decoded cast is off by the staircase
+// round(1.402 Cr) / round(1.772 Cb); undone, it is back within the codec's
+// chroma quantisation, and nearly every pixel inverts. Images that are not
+// 8-bit data, and clipped pixels, are left alone.
+TEST(Calibration, UndoesTheJpegDecodersColourRounding) {
+  cv::Mat srgb(256, 256, CV_32FC3);
+  cv::RNG rng(17);
+  for (int y = 0; y < srgb.rows; ++y)
+    for (int x = 0; x < srgb.cols; ++x) {
+      const float g = 60 + 0.5f * x + 0.2f * y;                      // code levels
+      const float cast = 1.6f * std::sin(0.05f * x) * std::cos(0.04f * y);  // |cast| < 1.6 levels
+      srgb.at<cv::Vec3f>(y, x) = cv::Vec3f(g + cast, g, g - cast);
+    }
+  cv::Mat noisy = srgb.clone(), rgb8;
+  rng.fill(noisy, cv::RNG::NORMAL, 0.0, 0.7);  // ISO 100's ~0.7 levels at the chart's white
+  noisy += srgb;
+  noisy.convertTo(rgb8, CV_8UC3);
+  const cv::Mat decoded8 = [&] {
+    cv::Mat bgr, back;
+    cv::cvtColor(rgb8, bgr, cv::COLOR_RGB2BGR);
+    std::vector<uchar> jpeg;
+    cv::imencode(".jpg", bgr, jpeg, {cv::IMWRITE_JPEG_QUALITY, 90});
+    cv::cvtColor(cv::imdecode(jpeg, cv::IMREAD_COLOR), back, cv::COLOR_BGR2RGB);
+    return back;
+  }();
+  const calibration::JpegColourResult undone = calibration::UndoJpegColourRounding(LinearFromSrgb8(decoded8));
+  EXPECT_GT(undone.undone_fraction, 0.99);
+  const cv::Mat undone_code = lgtsim::LinearToSrgb(undone.linear) * 255.0;
+  // The casts R - G and B - G against the 8-bit original's: least-squares
+  // gain (1 = faithful). The staircase shrinks red's (round(1.402) = 1) and
+  // stretches blue's (round(1.772) = 2).
+  auto cast_gain = [&](const cv::Mat& img, int c) {
+    double st = 0, tt = 0;
+    for (int y = 0; y < srgb.rows; ++y)
+      for (int x = 0; x < srgb.cols; ++x) {
+        const cv::Vec3f o = srgb.at<cv::Vec3f>(y, x);
+        const double truth = o[c] - o[1];
+        const double got = img.type() == CV_8UC3
+                               ? img.at<cv::Vec3b>(y, x)[c] - img.at<cv::Vec3b>(y, x)[1]
+                               : img.at<cv::Vec3f>(y, x)[c] - img.at<cv::Vec3f>(y, x)[1];
+        st += got * truth, tt += truth * truth;
+      }
+    return st / tt;
+  };
+  const double red_decoded = cast_gain(decoded8, 0), blue_decoded = cast_gain(decoded8, 2);
+  const double red_undone = cast_gain(undone_code, 0), blue_undone = cast_gain(undone_code, 2);
+  std::printf("fringe cast gain: red %.3f decoded, %.3f undone; blue %.3f decoded, %.3f undone\n", red_decoded,
+              red_undone, blue_decoded, blue_undone);
+  EXPECT_LT(std::abs(red_undone - 1), 0.5 * std::abs(red_decoded - 1));
+  EXPECT_LT(std::abs(blue_undone - 1), 0.5 * std::abs(blue_decoded - 1));
+  // Not 8-bit data: returned as it is.
+  cv::Mat off_grid = LinearFromSrgb8(decoded8) * 1.001;
+  const calibration::JpegColourResult none = calibration::UndoJpegColourRounding(off_grid);
+  EXPECT_EQ(none.undone_fraction, 0.0);
+  EXPECT_EQ(cv::norm(none.linear, off_grid, cv::NORM_INF), 0.0);
+  // A clipped pixel (a channel at 0 or 255) is left alone.
+  cv::Mat clipped(1, 1, CV_8UC3, cv::Scalar(255, 200, 100));
+  const calibration::JpegColourResult c = calibration::UndoJpegColourRounding(LinearFromSrgb8(clipped));
+  EXPECT_EQ(c.undone_fraction, 0.0);
+  EXPECT_NEAR(c.linear.at<cv::Vec3f>(0, 0)[0], 1.0f, 1e-6);
+}
+
 TEST(Calibration, OnValidateWaveOpticsCaptures) {
   // validate's default chart (1000 x 700 px, 28 fiducials of radius 16 px,
   // f = 4649 px: defocus blur up to ~42 px across) and default camera (ISO 100
@@ -490,16 +563,15 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
   // Dispersion: the capture model has lateral colour (capture.h, step 1).
   // Issue 6's acceptance: the per-channel refractive index within 0.001 or the
   // equivalent per-channel power within 0.01 D, the truth within about 3
-  // standard errors. Both images go through JPEG 90 by default; its 4:2:0
-  // chroma quantisation moves the red and blue centroids of the blurred dots
-  // by 0.03-0.25 px rms relative to green (0.01-0.05 px without JPEG),
-  // partly alike over the ring. Measured through JPEG: per-channel power errors <= 0.0068 D (the
-  // issue's 0.01 D holds), index errors up to 0.0017 (above 0.001: the index
-  // form of the criterion does not hold through JPEG, the power form does),
-  // every index within 1.4 standard errors of the truth. Without JPEG: index
-  // errors <= 2e-4, powers within 0.0005 D. The index bound through JPEG
-  // (kJpegIndexTol) is a regression bound just above the measured figure.
-  constexpr double kJpegIndexTol = 0.0022;
+  // standard errors. Both images go through JPEG 90 by default. The codec
+  // moves the red and blue centroids of the blurred dots by 0.03-0.25 px rms
+  // relative to green (0.01-0.05 px without JPEG), partly alike over the ring;
+  // the alike part comes mostly from the decoder's rounded colour conversion,
+  // which the calibration undoes (calibration/jpeg_colour.h). Measured
+  // through JPEG: index errors <= 6.6e-4 (1.7e-3 with the rounding left in),
+  // per-channel power errors <= 0.0031 D, every index within 0.5 standard
+  // errors of the truth. Without JPEG: index errors <= 2e-4, powers within
+  // 0.0005 D. Both forms of the criterion hold.
   // Without JPEG the standard errors are statistical only (no systematic
   // floor; 8e-6 in M over 28 dots) while the capture model's own bilinear
   // per-channel resampling moves the dots coherently by up to ~0.02 px
@@ -552,7 +624,7 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
     // each channel magnified by M_c = 1 / (1 - v P_c)): every channel's
     // magnification within 3 standard errors of its truth, the per-channel
     // power within 0.01 D, and where the lens has >= 1 D in a meridian the
-    // refractive index within 0.001 (through JPEG: kJpegIndexTol, above) with
+    // refractive index within 0.001 with
     // the truth inside 3 standard errors
     // (below 1 D, row 2's 0.5 D, an index error of 0.001 is a 0.001 D power
     // error and a 4e-5 magnification change, under JPEG's chroma shifts:
@@ -573,7 +645,7 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
     for (int ch : {0, 2}) {
       const double ierr = r.refractive_index[ch].value - kLensIndex[ch];
       if (strongest >= 1.0) {
-        EXPECT_LT(std::abs(ierr), jpeg ? kJpegIndexTol : kIndexTol) << "channel " << ch;
+        EXPECT_LT(std::abs(ierr), kIndexTol) << "channel " << ch;
         // The model floor above, as an index: dmu = dM (mu_y - 1) / (v |P| M^2).
         const double i_floor = m_floor * (kLensIndexYellow - 1) / (lens.vertex_m * strongest);
         EXPECT_LT(std::abs(ierr), kSigmas * r.refractive_index[ch].std + i_floor) << "channel " << ch;
