@@ -83,7 +83,9 @@ void AddCalibrateCommand(CLI::App& app) {
   sub->add_option("--vertex-guess", cmd->vertex_guess_mm, "vertex distance (mm) that starts the alignment")
       ->capture_default_str();
   sub->add_option("--jpeg-systematics", cmd->jpeg_systematics,
-                  "add JPEG's systematic colour errors to the standard errors: auto (when an input is .jpg), on, off")
+                  "the inputs went through JPEG: undo the decoder's rounded colour conversion before centroiding "
+                  "the dots, and add the codec's systematic errors to the standard errors: auto (when an input is "
+                  ".jpg), on, off")
       ->check(CLI::IsMember({"auto", "on", "off"}))
       ->capture_default_str();
   sub->add_option("--json", cmd->json, "output JSON file")->required();

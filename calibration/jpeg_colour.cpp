@@ -28,6 +28,7 @@ bool Undo(int r, int g, int b, cv::Vec3f& out) {
   for (int dy = -2; dy <= 2; ++dy) {
     if (std::abs(dy) >= best) continue;
     const int y = y0 + dy;
+    if (y < 0 || y > 255) continue;
     const int cr0 = static_cast<int>(std::floor((r - y) / 1.402)), cb0 = static_cast<int>(std::floor((b - y) / 1.772));
     for (int cr = cr0 - 1; cr <= cr0 + 2; ++cr) {
       if (DecodedR(y, cr) != r) continue;
