@@ -33,6 +33,7 @@
 #include "test_util.h"
 #include "validate/capture.h"
 #include "validate/chart.h"
+#include "validate/report_io.h"
 #include "validate/table2.h"
 
 namespace lgtsim {
@@ -785,6 +786,33 @@ TEST_F(CalibrateCli, WritesJson) {
 }
 
 // lgtsim table2 calibrates by default; --no-calibrate keeps the nominal corrections.
+// The user's path end to end: `lgtsim chart`, `lgtsim capture` (JPEG files)
+// and `lgtsim calibrate` reading them through OpenImageIO, with the JPEG
+// treatment on by the .jpg extension: the decoder's colour rounding is undone
+// for (nearly) every pixel and issue 6's figures hold for the +2.25 D lens.
+TEST_F(CalibrateCli, ChartCaptureCalibrateFromJpegFiles) {
+  const std::string d = dir.string();
+  ASSERT_EQ(testing::RunLgtsim("chart -o " + d + "/chart.png"), 0);
+  ASSERT_EQ(testing::RunLgtsim("capture --chart " + d + "/chart.png --sphere 2.25 -o " + d + "/cap.jpg"), 0);
+  ASSERT_EQ(testing::RunLgtsim("calibrate --reference " + d + "/cap_reference.jpg --capture " + d +
+                               "/cap.jpg --lens \"2.25 0 0\" --layout " + d + "/chart.json --json " + d + "/cal.json"),
+            0);
+  const nlohmann::json j = lgtsim::ReadJsonFile(d + "/cal.json");
+  const nlohmann::json truth = lgtsim::ReadJsonFile(d + "/cap_truth.json");
+  EXPECT_GT(j["jpeg_colour_undone_fraction"][0].get<double>(), 0.9);  // clipped black dot cores stay
+  EXPECT_GT(j["jpeg_colour_undone_fraction"][1].get<double>(), 0.9);
+  const double v = j["vertex_distance_mm"].get<double>(), v_std = j["vertex_distance_std_mm"].get<double>();
+  EXPECT_LT(std::abs(v - 54), 1.0);
+  EXPECT_LT(std::abs(v - 54), kSigmas * v_std);
+  for (int ch : {0, 2}) {
+    const double mu = j["refractive_index"][ch].get<double>(), std = j["refractive_index_std"][ch].get<double>();
+    EXPECT_LT(std::abs(mu - kLensIndex[ch]), kIndexTol) << ch;
+    EXPECT_LT(std::abs(mu - kLensIndex[ch]), kSigmas * std) << ch;
+  }
+  for (int ch = 0; ch < 3; ++ch)
+    EXPECT_NEAR(j["gain"][ch].get<double>(), truth["lens"]["transmission"].get<double>(), kGainTolRel * 0.92) << ch;
+}
+
 TEST_F(CalibrateCli, Table2CalibratesByDefault) {
   for (const bool calibrate : {true, false}) {
     const fs::path out = dir / (calibrate ? "t2" : "t2n");
