@@ -14,6 +14,7 @@
 
 #include "calibration/residuals.h"
 #include "core/error.h"
+#include "validate/table2.h"
 
 namespace lgtsim::calibration {
 
@@ -266,9 +267,14 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   // The gain comes from the images as decoded: undoing the colour rounding
   // is for the fringes (jpeg_colour.h); on flat white it would only swap one
   // rounding of the chroma for another, and the gain's JPEG floor covers that.
+  // (Split into fresh vectors: cv::split writes into Mats of the right size.)
   std::vector<cv::Mat> ref_gain_ch, cap_gain_ch;
-  cv::split(reference_in, ref_gain_ch);
-  cv::split(capture_in, cap_gain_ch);
+  if (reference.data == reference_in.data) {
+    ref_gain_ch = ref_ch, cap_gain_ch = cap_ch;
+  } else {
+    cv::split(reference_in, ref_gain_ch);
+    cv::split(capture_in, cap_gain_ch);
+  }
 
   // 1a. Reference fiducials: the layout's, refined in the reference, or detected.
   std::vector<cv::Point2d> ref_pts;
@@ -461,8 +467,8 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   // 8 x 8 luma quantisation moves a heavily blurred, low-contrast dot by a
   // few hundredths of a pixel, much alike over the ring.
   std::array<std::array<double, 2>, 3> chroma_floor{};
-  if (opt.jpeg_systematics) chroma_floor[1] = {opt.jpeg_magnification_sigma, opt.jpeg_magnification_sigma};
-  if (opt.jpeg_systematics)
+  if (opt.jpeg_systematics) {
+    chroma_floor[1] = {opt.jpeg_magnification_sigma, opt.jpeg_magnification_sigma};
     for (int ch : {0, 2}) {
       double lateral = 0;
       for (int k = 0; k < 2; ++k) {
@@ -478,6 +484,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
       for (int k = 0; k < 2; ++k)
         chroma_floor[ch][k] = std::hypot(opt.jpeg_magnification_sigma, fraction * lateral);
     }
+  }
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) {
       out.magnification[ch][k] = {fit.m[ch][k], std::hypot(sd[2 + ch][k], chroma_floor[ch][k])};
@@ -698,29 +705,24 @@ nlohmann::json CorrectionsJson(const LensCalibration& c) {
     pa[ch] = power[0] * c.magnification[1][0].value * k;
     pp[ch] = power[1] * c.magnification[1][1].value * k;
   }
-  const cv::Matx23d g = c.Geometry(1);
-  double axis = std::fmod(c.lens.axis_deg + c.axis_offset_deg.value, 180.0);
-  if (axis < 0) axis += 180;
-  nlohmann::json gain = nlohmann::json::array();
-  for (const Estimate& e : c.gain) gain.push_back(e.observable ? e.value : 1.0);
-  auto affine = [](const cv::Matx23d& a) {
-    return nlohmann::json{{a(0, 0), a(0, 1), a(0, 2)}, {a(1, 0), a(1, 1), a(1, 2)}};
-  };
-  nlohmann::json j = {
-      {"source", std::string("calibration (lgtsim calibrate): fitted geometry and gain") +
-                     (c.gain[0].observable ? "" : " (gain not observable: 1)") +
-                     (fitted_index ? ", fitted refractive indices and lateral colour"
-                                   : ", the paper's refractive indices (dispersion not resolved)")},
-      {"geometry", affine(g)},
-      {"gain", gain},
-      {"axis_deg", axis},
-      {"power_axis_D", pa},
-      {"power_across_D", pp},
-      {"nominal_axis_D", power[0] * c.magnification[1][0].value},
-      {"nominal_across_D", power[1] * c.magnification[1][1].value}};
+  // validate's Corrections, serialised by validate (the keys table2 reads).
+  Corrections corr;
+  corr.source = std::string("calibration (lgtsim calibrate): fitted geometry and gain") +
+                (c.gain[0].observable ? "" : " (gain not observable: 1)") +
+                (fitted_index ? ", fitted refractive indices and lateral colour"
+                              : ", the paper's refractive indices (dispersion not resolved)");
+  corr.geometry = c.Geometry(1);
+  for (int ch = 0; ch < 3; ++ch) corr.gain[ch] = c.gain[ch].observable ? c.gain[ch].value : 1.0;
+  corr.axis_deg = std::fmod(c.lens.axis_deg + c.axis_offset_deg.value, 180.0);
+  if (corr.axis_deg < 0) corr.axis_deg += 180;
+  corr.power_axis_D = pa;
+  corr.power_across_D = pp;
+  corr.nominal_axis_D = power[0] * c.magnification[1][0].value;
+  corr.nominal_across_D = power[1] * c.magnification[1][1].value;
   // Each channel's own fitted map (lateral colour), when the dispersion was resolved.
-  if (fitted_index) j["channel_geometry"] = {affine(c.Geometry(0)), affine(g), affine(c.Geometry(2))};
-  return j;
+  corr.lateral_colour = fitted_index;
+  if (fitted_index) corr.channel_geometry = {c.Geometry(0), corr.geometry, c.Geometry(2)};
+  return CorrectionsToJson(corr);
 }
 
 nlohmann::json ToJson(const LensCalibration& c) {
