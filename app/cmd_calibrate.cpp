@@ -26,7 +26,7 @@ struct CalibrateCommand {
   void Run() const {
     RequireWritableTextPath(json);  // fail before the long fit, not after
     calibration::CalibrationOptions options;
-    const calibration::TrialLens l = calibration::ParseTrialLens(lens);
+    TrialLens l = ParseTrialLens(lens);
     if (!center.empty()) {
       std::string t = center;
       for (char& ch : t)
@@ -38,7 +38,7 @@ struct CalibrateCommand {
       options.center_px = cv::Point2d(x, y);
     }
     Require(vertex_guess_mm > 0 && vertex_guess_mm < 300, "--vertex-guess must be in (0, 300) mm");
-    options.vertex_guess_m = vertex_guess_mm / 1000;
+    l.vertex_m = vertex_guess_mm / 1000;  // the nominal vertex distance starts the alignment
     if (!layout.empty()) options.layout = ReadChartLayout(layout);  // validate/chart.h
     auto is_jpeg = [](const std::string& p) {
       std::string ext = std::filesystem::path(p).extension().string();

@@ -59,15 +59,6 @@ bool InsideWithMargin(const cv::Point2d& p, const cv::Size& s, double margin) {
   return p.x >= margin && p.y >= margin && p.x <= s.width - 1 - margin && p.y <= s.height - 1 - margin;
 }
 
-// The affine map x -> c + A (x - c) of a lens with magnifications m_a, m_p along axis phi.
-cv::Matx23d LensAffine(double m_a, double m_p, double axis_rad, const cv::Point2d& c) {
-  const double ux = std::cos(axis_rad), uy = -std::sin(axis_rad);
-  const cv::Matx22d a(m_a * ux * ux + m_p * uy * uy, (m_a - m_p) * ux * uy, (m_a - m_p) * ux * uy,
-                      m_a * uy * uy + m_p * ux * ux);
-  const cv::Vec2d o = cv::Vec2d(c.x, c.y) - a * cv::Vec2d(c.x, c.y);
-  return {a(0, 0), a(0, 1), o[0], a(1, 0), a(1, 1), o[1]};
-}
-
 // ECC (Evangelidis & Psarakis) affine alignment of reduced, smoothed images,
 // started from `init`; returns `init` when ECC fails.
 cv::Matx23d EccAlign(const cv::Mat& ref_gray, const cv::Mat& cap_gray, const cv::Matx23d& init) {
@@ -202,30 +193,6 @@ ceres::Solver::Options SmallProblemOptions() {
 
 }  // namespace
 
-TrialLens ParseTrialLens(const std::string& text) {
-  std::string t = text;
-  for (char& c : t)
-    if (c == 'x' || c == 'X' || c == '@' || c == ',') c = ' ';
-  std::istringstream in(t);
-  std::vector<double> v;
-  std::string tok;
-  const std::string what = "cannot parse trial lens '" + text + "': expected \"S C AXIS\" in diopters and degrees";
-  while (in >> tok) {
-    try {
-      size_t used = 0;
-      v.push_back(std::stod(tok, &used));
-      Require(used == tok.size() && std::isfinite(v.back()), what);
-    } catch (const std::logic_error&) {
-      throw Error(what);
-    }
-  }
-  Require(v.size() == 1 || v.size() == 3, what);
-  TrialLens lens{v[0], v.size() == 3 ? v[1] : 0.0, v.size() == 3 ? v[2] : 0.0};
-  Require(lens.axis_deg >= 0 && lens.axis_deg <= 180,
-          "trial lens axis must be in [0, 180] degrees, got " + Fmt(lens.axis_deg));
-  return lens;
-}
-
 LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& capture_in, const TrialLens& lens,
                                  const CalibrationOptions& opt) {
   Require(!reference_in.empty() && reference_in.type() == CV_32FC3,
@@ -323,8 +290,8 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   const double wide_window = std::min(max_window, std::max(2.5 * r_dot, r_dot + 12));
 
   // 1b. Coarse alignment: ECC from the nominal lens, or the nominal lens itself.
-  const cv::Matx23d nominal = LensAffine(SpectacleMagnification(power[0], opt.vertex_guess_m),
-                                         SpectacleMagnification(power[1], opt.vertex_guess_m), axis_rad, c);
+  const cv::Matx23d nominal = MagnificationMap(SpectacleMagnification(power[0], lens.vertex_m),
+                                               SpectacleMagnification(power[1], lens.vertex_m), lens.axis_deg, c);
   std::vector<Found> found;
   int expected = 0;
   for (const cv::Matx23d& w : {EccAlign(ref_gray, cap_gray, nominal), nominal}) {
@@ -476,7 +443,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
         lateral = std::max(lateral, std::abs(fit.m[ch][k] - m_g));
         if (std::abs(power[k]) >= opt.min_power_D && std::isfinite(m_g) && m_g > 0) {
           const double v = (1 - 1 / m_g) / power[k];  // green: eq. 5 at mu_y
-          const double p_c = power[k] * (kPaperIndex[ch] - 1) / (kMuY - 1);
+          const double p_c = ChromaticPower(power[k], kLensIndex[ch]);
           lateral = std::max(lateral, std::abs(SpectacleMagnification(p_c, v) - m_g));
         }
       }
@@ -503,8 +470,8 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
                                " where the nominal lens is plano: is the nominal lens right?");
     }
   }
-  double vertex = opt.vertex_guess_m;
-  double index[3] = {kPaperIndex[0], kMuY, kPaperIndex[2]};
+  double vertex = lens.vertex_m;
+  double index[3] = {kLensIndex[0], kLensIndexYellow, kLensIndex[2]};
   if (out.meridian_observable[0] || out.meridian_observable[1]) {
     ceres::Problem vp;
     int n = 0;
@@ -512,7 +479,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
       for (int k = 0; k < 2; ++k)
         if (out.meridian_observable[k]) {
           const Estimate& m = out.magnification[ch][k];
-          vp.AddResidualBlock(VertexMagnificationResidual::Create(m.value, std::max(m.std, 1e-9), power[k], kMuY),
+          vp.AddResidualBlock(VertexMagnificationResidual::Create(m.value, std::max(m.std, 1e-9), power[k], kLensIndexYellow),
                               nullptr, &vertex, &index[ch]);
           ++n;
         }
@@ -537,14 +504,14 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
       v_floor = opt.jpeg_magnification_sigma / slope;
     }
     out.vertex_distance_m = {vertex, std::hypot(vsd[0][0], v_floor), true};
-    out.refractive_index = {Estimate{index[0], vsd[1][0]}, Estimate{kMuY, 0}, Estimate{index[2], vsd[2][0]}};
+    out.refractive_index = {Estimate{index[0], vsd[1][0]}, Estimate{kLensIndexYellow, 0}, Estimate{index[2], vsd[2][0]}};
     if (chi2 > 4)
       out.warnings.push_back("the channels' magnifications disagree with one lens of one vertex distance (reduced chi2 " +
                              Fmt(chi2) + "); standard errors inflated to match");
     if (!(vertex > 0 && vertex < 0.3))
       out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) + " mm is implausible: check the nominal lens");
     for (int ch = 0; ch < 3; ++ch)
-      for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = power[k] * (index[ch] - 1) / (kMuY - 1);
+      for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = ChromaticPower(power[k], index[ch]);
     // Lateral colour seen? Blue's index minus red's, against its standard error.
     const double spread = index[2] - index[0];
     out.dispersion_resolved = spread > 3 * std::hypot(vsd[1][0], vsd[2][0]);
@@ -680,8 +647,8 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
 }
 
 cv::Matx23d LensCalibration::Geometry(int channel) const {
-  const double phi = (lens.axis_deg + axis_offset_deg.value) * kDeg;
-  const cv::Matx23d lens_map = LensAffine(magnification[channel][0].value, magnification[channel][1].value, phi, center_px);
+  const cv::Matx23d lens_map = MagnificationMap(magnification[channel][0].value, magnification[channel][1].value,
+                                                lens.axis_deg + axis_offset_deg.value, center_px);
   // x_cap = c + A (R (x - c) + t) = lens_map(c + R (x - c) + t).
   const double th = rotation_deg.value * kDeg, ct = std::cos(th), st = std::sin(th);
   const cv::Matx33d pose(ct, st, center_px.x - ct * center_px.x - st * center_px.y + translation_px[0].value, -st, ct,
@@ -700,10 +667,9 @@ nlohmann::json CorrectionsJson(const LensCalibration& c) {
   const std::array<double, 2> power = {c.lens.PowerAlongAxis(), c.lens.PowerAcrossAxis()};
   std::array<double, 3> pa{}, pp{};
   for (int ch = 0; ch < 3; ++ch) {
-    const double mu = fitted_index ? c.refractive_index[ch].value : kPaperIndex[ch];
-    const double k = (mu - 1) / (kMuY - 1);
-    pa[ch] = power[0] * c.magnification[1][0].value * k;
-    pp[ch] = power[1] * c.magnification[1][1].value * k;
+    const double mu = fitted_index ? c.refractive_index[ch].value : kLensIndex[ch];
+    pa[ch] = ChromaticPower(power[0] * c.magnification[1][0].value, mu);
+    pp[ch] = ChromaticPower(power[1] * c.magnification[1][1].value, mu);
   }
   // validate's Corrections, serialised by validate (the keys table2 reads).
   Corrections corr;

@@ -65,37 +65,14 @@
 #include <vector>
 
 #include "calibration/fiducials.h"
+#include "core/spectacle_lens.h"
 #include "validate/chart.h"
 
 namespace lgtsim::calibration {
 
-// The paper's refractive indices (appendix A): 700, 510, 440 nm and the reference.
-inline constexpr std::array<double, 3> kPaperIndex = {1.4998, 1.5085, 1.5152};
-inline constexpr double kMuY = 1.5085;
-
-// A trial lens as in the paper's Table 2: sphere S and cylinder C in diopters
-// in the optical sign (+ converges and magnifies; such a lens in front of a
-// camera focused at the chart makes it myopic by the same amount, so these are
-// also the Refraction it simulates), axis phi in degrees as in optics-model.md.
-// The meridian along phi has power S, the one along phi + 90 has S + C.
-struct TrialLens {
-  double sphere_D = 0, cylinder_D = 0, axis_deg = 0;
-  double PowerAlongAxis() const { return sphere_D; }
-  double PowerAcrossAxis() const { return sphere_D + cylinder_D; }
-};
-
-// Parses "S C AXIS" ("S C x AXIS" and a lone "S" too); throws on anything else
-// or an axis outside [0, 180].
-TrialLens ParseTrialLens(const std::string& text);
-
-// Magnification of a thin lens of power P (D) at vertex distance v (m), eq. 5.
-inline double SpectacleMagnification(double power_D, double vertex_m) { return 1.0 / (1.0 - vertex_m * power_D); }
-
-
 struct CalibrationOptions {
   std::optional<cv::Point2d> center_px;     // optical centre; default the image centre
   std::optional<ChartLayout> layout;  // validate/chart.h: what `lgtsim chart` writes        // fiducials and white patches of the chart
-  double vertex_guess_m = 0.054;            // only starts the coarse alignment (Table 2's setup)
   double axis_prior_deg = 3.0;              // sigma of the lens' mounting error dphi
   double min_power_D = 0.1;                 // |P| below this: the meridian says nothing on v
   int min_matched = 8;                      // fewer fiducials than this: refuse (the 10-parameter model)
@@ -146,7 +123,7 @@ struct LensCalibration {
   // Step 3.
   Estimate vertex_distance_m;
   std::array<bool, 2> meridian_observable{};  // |P| >= min_power_D along axis, perp
-  std::array<Estimate, 3> refractive_index;   // green fixed at kMuY (std 0)
+  std::array<Estimate, 3> refractive_index;   // green fixed at kLensIndexYellow (std 0)
   bool dispersion_resolved = false;           // mu_b - mu_r > 3 standard errors: lateral colour seen
   std::array<std::array<double, 2>, 3> channel_power_D{};  // P (mu_c - 1)/(mu_y - 1), NaN if unknown
   // Step 4.
@@ -172,7 +149,10 @@ struct LensCalibration {
 // fitted offset, effective powers S M per meridian and per channel.
 
 // Fits the lens from a reference and a capture (CV_32FC3 linear RGB, same
-// size). Throws lgtsim::Error as listed at the top of this header.
+// size). `lens` is the nominal lens (core/spectacle_lens.h): its powers and
+// axis are taken as known, its vertex distance only starts the coarse
+// alignment and the vertex fit. Throws lgtsim::Error as listed at the top of
+// this header.
 LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& capture, const TrialLens& lens,
                                  const CalibrationOptions& options = {});
 

@@ -7,6 +7,8 @@
 
 #include <cmath>
 
+#include "core/spectacle_lens.h"
+
 namespace lgtsim::calibration {
 
 // Lens magnification: where a reference fiducial lands in the capture.
@@ -71,8 +73,7 @@ struct VertexMagnificationResidual {
       : observed(observed), sigma(sigma), power_D(power_D), mu_y(mu_y) {}
   template <typename T>
   bool operator()(const T* vertex, const T* index, T* residual) const {
-    const T channel_power = power_D * (index[0] - 1.0) / (mu_y - 1.0);
-    const T m = 1.0 / (1.0 - vertex[0] * channel_power);
+    const T m = SpectacleMagnification(ChromaticPower(power_D, index[0], mu_y), vertex[0]);
     residual[0] = (m - observed) / sigma;
     return true;
   }

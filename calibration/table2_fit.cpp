@@ -10,11 +10,9 @@ lgtsim::CorrectionsFitter Table2Fitter(CalibrationOptions base) {
   return [base](const lgtsim::FitInput& in) {
     CalibrationOptions o = base;
     o.layout = in.layout;
-    o.vertex_guess_m = in.lens.vertex_m > 0 ? in.lens.vertex_m : base.vertex_guess_m;
     o.jpeg_systematics = in.jpeg;
-    const TrialLens lens{in.lens.sphere_D, in.lens.cylinder_D, in.lens.axis_deg};
     const LensCalibration c = CalibrateCapture(lgtsim::DecodeEightBit(in.reference8),
-                                               lgtsim::DecodeEightBit(in.capture8), lens, o);
+                                               lgtsim::DecodeEightBit(in.capture8), in.lens, o);
     lgtsim::FittedCorrections f;
     f.corrections = lgtsim::CorrectionsFromJson(CorrectionsJson(c));
     lgtsim::FitSummary& s = f.fit;

@@ -3,9 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
-#include <sstream>
 
 #include "core/error.h"
+#include "core/spectacle_lens.h"
 
 namespace lgtsim {
 
@@ -14,25 +14,8 @@ Refraction FromPrescription(double sph, double cyl, double axis) {
 }
 
 Refraction ParsePrescription(const std::string& rx) {
-  std::string text = rx;
-  for (char& c : text)
-    if (c == 'x' || c == 'X' || c == '@') c = ' ';
-  std::istringstream in(text);
-  std::vector<double> v;
-  std::string tok;
-  while (in >> tok) {
-    try {
-      size_t used = 0;
-      v.push_back(std::stod(tok, &used));
-      if (used != tok.size()) throw std::invalid_argument(tok);
-    } catch (const std::exception&) {
-      throw Error("cannot parse prescription '" + rx + "': expected \"SPH CYL x AXIS\" in diopters and degrees");
-    }
-  }
-  Require(v.size() == 1 || v.size() == 3,
-          "cannot parse prescription '" + rx + "': expected \"SPH CYL x AXIS\" (or a sphere alone)");
-  if (v.size() == 1) return FromPrescription(v[0], 0, 0);
-  return FromPrescription(v[0], v[1], v[2]);
+  const SphereCylinderAxis p = ParseSphereCylinderAxis(rx, "prescription", "SPH CYL x AXIS");  // core/spectacle_lens.h
+  return FromPrescription(p.sphere_D, p.cylinder_D, p.axis_deg);
 }
 
 Refraction Transposed(const Refraction& r) {

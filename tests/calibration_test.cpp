@@ -43,7 +43,6 @@ namespace fs = std::filesystem;
 using calibration::CalibrateCapture;
 using calibration::CalibrationOptions;
 using calibration::LensCalibration;
-using calibration::TrialLens;
 
 constexpr double kDeg = std::numbers::pi / 180.0;
 
@@ -102,7 +101,7 @@ struct CaptureSpec {
   TrialLens lens;
   double vertex_m = 0.054;                                // Table 2's setup
   std::array<double, 3> gain = {0.925, 0.918, 0.905};     // lens transmission per channel
-  std::array<double, 3> mu = calibration::kPaperIndex;    // the paper's indices
+  std::array<double, 3> mu = kLensIndex;    // the paper's indices
   cv::Point2d shift{0, 0};                                // chart moved between the photos, px
   double rotation_deg = 0;                                // and turned
   double chart_scale = 1;                                 // < 1: the chart fills part of the frame
@@ -169,9 +168,9 @@ cv::Matx23d TrueMap(const CaptureSpec& s, int ch, cv::Size frame) {
   const double th = s.rotation_deg * kDeg, ct = std::cos(th), st = std::sin(th);
   const cv::Matx22d rot(ct, st, -st, ct);
   const double phi = s.lens.axis_deg * kDeg, ux = std::cos(phi), uy = -std::sin(phi);
-  const double k = (s.mu[ch] - 1) / (calibration::kMuY - 1);
-  const double ma = calibration::SpectacleMagnification(s.lens.PowerAlongAxis() * k, s.vertex_m);
-  const double mp = calibration::SpectacleMagnification(s.lens.PowerAcrossAxis() * k, s.vertex_m);
+  const double k = (s.mu[ch] - 1) / (kLensIndexYellow - 1);
+  const double ma = SpectacleMagnification(s.lens.PowerAlongAxis() * k, s.vertex_m);
+  const double mp = SpectacleMagnification(s.lens.PowerAcrossAxis() * k, s.vertex_m);
   const cv::Matx22d a(ma * ux * ux + mp * uy * uy, (ma - mp) * ux * uy, (ma - mp) * ux * uy, ma * uy * uy + mp * ux * ux);
   const cv::Matx22d l = a * rot;
   const cv::Vec2d o = cv::Vec2d(c.x, c.y) + a * cv::Vec2d(s.shift.x, s.shift.y) - l * cv::Vec2d(c.x, c.y);
@@ -205,9 +204,9 @@ Modelled Model(const Chart& chart, const CaptureSpec& s) {
   const std::array<double, 2> power = {s.lens.PowerAlongAxis(), s.lens.PowerAcrossAxis()};
   std::vector<cv::Mat> channels(3);
   for (int ch = 0; ch < 3; ++ch) {
-    const double k = (s.mu[ch] - 1) / (calibration::kMuY - 1);
-    const double ma = calibration::SpectacleMagnification(power[0] * k, s.vertex_m);
-    const double mp = calibration::SpectacleMagnification(power[1] * k, s.vertex_m);
+    const double k = (s.mu[ch] - 1) / (kLensIndexYellow - 1);
+    const double ma = SpectacleMagnification(power[0] * k, s.vertex_m);
+    const double mp = SpectacleMagnification(power[1] * k, s.vertex_m);
     const cv::Mat warp(TrueMap(s, ch, frame.size()));
     cv::Mat w;
     cv::warpAffine(frame, w, warp, frame.size(), cv::INTER_CUBIC, cv::BORDER_REPLICATE);
@@ -262,7 +261,7 @@ void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::s
         EXPECT_LT(std::abs(ierr), index_tol) << "channel " << ch;
       }
       for (int k = 0; k < 2; ++k) {
-        const double perr = r.channel_power_D[ch][k] - power[k] * (s.mu[ch] - 1) / (calibration::kMuY - 1);
+        const double perr = r.channel_power_D[ch][k] - power[k] * (s.mu[ch] - 1) / (kLensIndexYellow - 1);
         EXPECT_LT(std::abs(perr), kPowerTolD) << "channel " << ch << " meridian " << k;
       }
       EXPECT_LT(std::abs(ierr), kSigmas * r.refractive_index[ch].std) << "channel " << ch;
@@ -288,7 +287,7 @@ void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::s
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) {
       const double truth =
-          calibration::SpectacleMagnification(phi_k[k] * (s.mu[ch] - 1) / (calibration::kMuY - 1), s.vertex_m);
+          SpectacleMagnification(phi_k[k] * (s.mu[ch] - 1) / (kLensIndexYellow - 1), s.vertex_m);
       EXPECT_LT(std::abs(r.magnification[ch][k].value - truth), kSigmas * r.magnification[ch][k].std + 1e-6)
           << "channel " << ch << " meridian " << k << " std " << r.magnification[ch][k].std;
     }
@@ -300,7 +299,7 @@ void Report(const LensCalibration& r, const CaptureSpec& s, const std::string& w
     for (int k = 0; k < 2; ++k) {
       const double p = k == 0 ? s.lens.PowerAlongAxis() : s.lens.PowerAcrossAxis();
       if (r.vertex_distance_m.observable)
-        perr = std::max(perr, std::abs(r.channel_power_D[ch][k] - p * (s.mu[ch] - 1) / (calibration::kMuY - 1)));
+        perr = std::max(perr, std::abs(r.channel_power_D[ch][k] - p * (s.mu[ch] - 1) / (kLensIndexYellow - 1)));
     }
   std::printf("%-28s max channel power err %.4f D\n", what.c_str(), perr);
   std::printf("%-28s v %7.3f mm (err %+.3f, std %.3f)  gain err %+.4f%% %+.4f%% %+.4f%%  "
@@ -472,15 +471,15 @@ TEST(Calibration, RefusesCaptureOfAnotherChart) {
 }
 
 TEST(Calibration, ParsesTrialLens) {
-  const TrialLens a = calibration::ParseTrialLens("-0.25 -2.25 69");
+  const TrialLens a = ParseTrialLens("-0.25 -2.25 69");
   EXPECT_EQ(a.sphere_D, -0.25);
   EXPECT_EQ(a.cylinder_D, -2.25);
   EXPECT_EQ(a.axis_deg, 69);
-  EXPECT_EQ(calibration::ParseTrialLens("+2.25").sphere_D, 2.25);
-  EXPECT_EQ(calibration::ParseTrialLens("0 -1 x 86").axis_deg, 86);
-  EXPECT_THROW(calibration::ParseTrialLens("1 2"), Error);
-  EXPECT_THROW(calibration::ParseTrialLens("0 -1 200"), Error);
-  EXPECT_THROW(calibration::ParseTrialLens("one"), Error);
+  EXPECT_EQ(ParseTrialLens("+2.25").sphere_D, 2.25);
+  EXPECT_EQ(ParseTrialLens("0 -1 x 86").axis_deg, 86);
+  EXPECT_THROW(ParseTrialLens("1 2"), Error);
+  EXPECT_THROW(ParseTrialLens("0 -1 200"), Error);
+  EXPECT_THROW(ParseTrialLens("one"), Error);
 }
 
 // ---- Captures from validate/ (issue 5's wave-optics model) ---------------------------

@@ -46,46 +46,6 @@ ChannelDefocus DefocusFor(double distance_m, const std::optional<TrialLens>& len
 
 }  // namespace
 
-void ValidateTrialLens(const TrialLens& l) {
-  Require(std::isfinite(l.sphere_D) && std::isfinite(l.cylinder_D), "lens powers must be finite");
-  Require(std::isfinite(l.axis_deg) && l.axis_deg >= 0 && l.axis_deg <= 180,
-          "lens axis must be in 0..180 degrees, got " + std::to_string(l.axis_deg));
-  Require(std::isfinite(l.vertex_m) && l.vertex_m >= 0 && l.vertex_m < 1, "vertex distance must be in [0, 1) m");
-  Require(std::isfinite(l.transmission) && l.transmission > 0 && l.transmission <= 1,
-          "lens transmission must be in (0, 1]");
-  Require(1 - l.vertex_m * l.sphere_D > 0 && 1 - l.vertex_m * (l.sphere_D + l.cylinder_D) > 0,
-          "the lens's focus lies at the camera (1 - v P <= 0): magnification undefined");
-}
-
-LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic) {
-  ValidateTrialLens(lens);
-  LensOptics o;
-  const double pa = lens.sphere_D, pc = lens.sphere_D + lens.cylinder_D;
-  o.mag_axis = 1 / (1 - lens.vertex_m * pa);    // appendix A eq. 5
-  o.mag_across = 1 / (1 - lens.vertex_m * pc);
-  o.nominal_axis_D = pa * o.mag_axis;           // effective powers S M
-  o.nominal_across_D = pc * o.mag_across;
-  for (int c = 0; c < 3; ++c) {
-    const double k = chromatic ? (kLensIndex[c] - 1) / (kLensIndexYellow - 1) : 1.0;
-    o.power_axis_D[c] = o.nominal_axis_D * k;
-    o.power_across_D[c] = o.nominal_across_D * k;
-    // Lateral colour: eq. 5 with the channel's own power P_c = P k.
-    o.mag_axis_c[c] = 1 / (1 - lens.vertex_m * pa * k);
-    o.mag_across_c[c] = 1 / (1 - lens.vertex_m * pc * k);
-  }
-  return o;
-}
-
-cv::Matx23d MagnificationMap(double ma, double mc, double axis_deg, cv::Size size) {
-  const double phi = axis_deg * std::numbers::pi / 180;
-  // The axis direction in image coordinates (y down) and its perpendicular.
-  const cv::Vec2d u(std::cos(phi), -std::sin(phi)), w(std::sin(phi), std::cos(phi));
-  const cv::Matx22d A = ma * (u * u.t()) + mc * (w * w.t());
-  const cv::Vec2d centre((size.width - 1) / 2.0, (size.height - 1) / 2.0);
-  const cv::Vec2d t = centre - A * centre;
-  return {A(0, 0), A(0, 1), t[0], A(1, 0), A(1, 1), t[1]};
-}
-
 std::array<cv::Mat, 3> CapturePsfs(double distance_m, const std::optional<TrialLens>& lens, const CameraModel& cam) {
   const ChannelDefocus d = DefocusFor(distance_m, lens, cam);
   std::array<cv::Mat, 3> psfs;

@@ -5,7 +5,7 @@
 //
 // Steps, each a physical effect:
 //  1. magnification about the optical axis (the image centre), appendix A
-//     eq. 5 per colour channel: M_c = 1 / (1 - v P_c) along phi (P = S) and
+//     eq. 5 per colour channel (core/spectacle_lens.h: LensOpticsFor): M_c = 1 / (1 - v P_c) along phi (P = S) and
 //     phi + 90 (P = S + C), P_c = P (mu_c - 1) / (mu_y - 1), so red is
 //     magnified less and blue more than green (lateral colour; green's
 //     mu_g = mu_y gives the nominal M); each channel is resampled bilinearly
@@ -36,20 +36,9 @@
 #include <optional>
 #include <vector>
 
+#include "core/spectacle_lens.h"
+
 namespace lgtsim {
-
-// Refractive indices of the trial lens (crown glass), paper appendix A.
-inline constexpr std::array<double, 3> kLensIndex = {1.4998, 1.5085, 1.5152};  // 700, 510, 440 nm
-inline constexpr double kLensIndexYellow = 1.5085;
-
-struct TrialLens {
-  double sphere_D = 0;    // power along the axis meridian phi
-  double cylinder_D = 0;  // extra power along phi + 90
-  double axis_deg = 0;    // 0..180
-  double vertex_m = 0.054;
-  double transmission = 0.92;  // fraction of light through (reflection + absorption lost)
-};
-void ValidateTrialLens(const TrialLens& lens);
 
 // The paper's camera at ISO 100 (APS-C): see capture.h's steps.
 struct CameraModel {
@@ -65,20 +54,6 @@ struct CameraModel {
   bool lateral_colour = true; // per-channel magnification M_c (only with `chromatic`)
   bool noise = true;
 };
-
-// What the lens does, per appendix A.
-struct LensOptics {
-  double mag_axis = 1, mag_across = 1;            // M along phi and phi + 90 (nominal, mu_y)
-  // M_c = 1 / (1 - v P_c) per channel (lateral colour); all = M when not chromatic.
-  std::array<double, 3> mag_axis_c{1, 1, 1}, mag_across_c{1, 1, 1};
-  std::array<double, 3> power_axis_D{}, power_across_D{};  // effective P_c M per channel
-  double nominal_axis_D = 0, nominal_across_D = 0;         // effective, mu_y
-};
-LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic);
-
-// 2x3 affine map of chart pixels to capture pixels: magnification by
-// (mag_axis, mag_across) along (axis, axis + 90) about the image centre.
-cv::Matx23d MagnificationMap(double mag_axis, double mag_across, double axis_deg, cv::Size size);
 
 struct CaptureResult {
   cv::Mat image;             // CV_8UC3 sRGB RGB, as decoded from the JPEG

@@ -1,0 +1,91 @@
+#include "core/spectacle_lens.h"
+
+#include <cmath>
+#include <numbers>
+#include <sstream>
+#include <stdexcept>
+#include <vector>
+
+#include "core/error.h"
+
+namespace lgtsim {
+
+void ValidateTrialLens(const TrialLens& l) {
+  Require(std::isfinite(l.sphere_D) && std::isfinite(l.cylinder_D), "lens powers must be finite");
+  Require(std::isfinite(l.axis_deg) && l.axis_deg >= 0 && l.axis_deg <= 180,
+          "lens axis must be in 0..180 degrees, got " + std::to_string(l.axis_deg));
+  Require(std::isfinite(l.vertex_m) && l.vertex_m >= 0 && l.vertex_m < 1, "vertex distance must be in [0, 1) m");
+  Require(std::isfinite(l.transmission) && l.transmission > 0 && l.transmission <= 1,
+          "lens transmission must be in (0, 1]");
+  Require(1 - l.vertex_m * l.PowerAlongAxis() > 0 && 1 - l.vertex_m * l.PowerAcrossAxis() > 0,
+          "the lens's focus lies at the camera (1 - v P <= 0): magnification undefined");
+}
+
+SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::string& what, const std::string& form) {
+  std::string t = text;
+  for (char& c : t)
+    if (c == 'x' || c == 'X' || c == '@' || c == ',') c = ' ';
+  const std::string message =
+      "cannot parse " + what + " '" + text + "': expected \"" + form + "\" in diopters and degrees (or a sphere alone)";
+  std::istringstream in(t);
+  std::vector<double> v;
+  std::string tok;
+  while (in >> tok) {
+    size_t used = 0;
+    try {
+      v.push_back(std::stod(tok, &used));
+    } catch (const std::logic_error&) {  // invalid_argument, out_of_range
+      throw Error(message);
+    }
+    Require(used == tok.size() && std::isfinite(v.back()), message);
+  }
+  Require(v.size() == 1 || v.size() == 3, message);
+  if (v.size() == 1) return {v[0], 0.0, 0.0};
+  return {v[0], v[1], v[2]};
+}
+
+TrialLens ParseTrialLens(const std::string& text) {
+  const SphereCylinderAxis p = ParseSphereCylinderAxis(text, "trial lens", "S C AXIS");
+  TrialLens lens;
+  lens.sphere_D = p.sphere_D;
+  lens.cylinder_D = p.cylinder_D;
+  lens.axis_deg = p.axis_deg;
+  Require(lens.axis_deg >= 0 && lens.axis_deg <= 180,
+          "trial lens axis must be in [0, 180] degrees, got " + std::to_string(lens.axis_deg));
+  return lens;
+}
+
+LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic) {
+  ValidateTrialLens(lens);
+  LensOptics o;
+  const double pa = lens.PowerAlongAxis(), pc = lens.PowerAcrossAxis(), v = lens.vertex_m;
+  o.mag_axis = SpectacleMagnification(pa, v);
+  o.mag_across = SpectacleMagnification(pc, v);
+  o.nominal_axis_D = EffectivePower(pa, v);
+  o.nominal_across_D = EffectivePower(pc, v);
+  for (int c = 0; c < 3; ++c) {
+    const double mu = chromatic ? kLensIndex[c] : kLensIndexYellow;
+    o.power_axis_D[c] = ChromaticPower(o.nominal_axis_D, mu);
+    o.power_across_D[c] = ChromaticPower(o.nominal_across_D, mu);
+    // Lateral colour: eq. 5 with the channel's own power.
+    o.mag_axis_c[c] = SpectacleMagnification(ChromaticPower(pa, mu), v);
+    o.mag_across_c[c] = SpectacleMagnification(ChromaticPower(pc, mu), v);
+  }
+  return o;
+}
+
+cv::Matx23d MagnificationMap(double mag_axis, double mag_across, double axis_deg, const cv::Point2d& centre) {
+  const double phi = axis_deg * std::numbers::pi / 180;
+  // The axis direction in image coordinates (y down) and its perpendicular.
+  const cv::Vec2d u(std::cos(phi), -std::sin(phi)), w(std::sin(phi), std::cos(phi));
+  const cv::Matx22d A = mag_axis * (u * u.t()) + mag_across * (w * w.t());
+  const cv::Vec2d c(centre.x, centre.y);
+  const cv::Vec2d t = c - A * c;
+  return {A(0, 0), A(0, 1), t[0], A(1, 0), A(1, 1), t[1]};
+}
+
+cv::Matx23d MagnificationMap(double mag_axis, double mag_across, double axis_deg, cv::Size size) {
+  return MagnificationMap(mag_axis, mag_across, axis_deg, cv::Point2d((size.width - 1) / 2.0, (size.height - 1) / 2.0));
+}
+
+}  // namespace lgtsim
