@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "core/error.h"
+#include "core/pupil_model.h"
 #include "lgt/model_budget.h"
 
 namespace lgtsim::cli {
@@ -37,13 +38,23 @@ void AddEyeOptions(CLI::App* app, EyeArgs& a) {
       ->group("Eye");
   app->add_option("--cylinder", a.cylinder, "cylinder C in diopters, extra power along axis+90 [default: 0]")
       ->group("Eye");
-  app->add_option("--axis", a.axis, "cylinder axis in degrees, 0..180, counter-clockwise on screen [default: 0]")
+  app->add_option("--axis", a.axis,
+                  "cylinder axis phi in degrees, 0..180, counter-clockwise on screen as the wearer sees it "
+                  "[default: 0]")
       ->group("Eye");
   app->add_option("--rx", a.rx,
-                  "spectacle prescription \"SPH CYL x AXIS\" (clinical sign, plus or minus cylinder); "
-                  "instead of --sphere/--cylinder/--axis")
+                  "spectacle prescription \"SPH CYL x AXIS\" (clinical sign, plus or minus cylinder, axis by "
+                  "ISO 8429 as written on a prescription: seen facing the wearer, so the wearer's view has "
+                  "phi = 180 - AXIS); instead of --sphere/--cylinder/--axis")
       ->group("Eye");
-  app->add_option("--pupil", a.pupil_mm, "pupil diameter in mm")->capture_default_str()->group("Eye");
+  app->add_option("--pupil", a.pupil,
+                  "pupil diameter in mm, or 'auto': Watson & Yellott's (2012) unified formula from --luminance, "
+                  "--adapting-field and --age")
+      ->capture_default_str()->group("Eye");
+  app->add_option("--luminance", a.luminance_cd_m2, "adapting luminance in cd/m^2, for --pupil auto")->group("Eye");
+  app->add_option("--adapting-field", a.adapting_field_deg,
+                  "diameter in degrees of the adapting field seen by both eyes, for --pupil auto")
+      ->capture_default_str()->group("Eye");
   app->add_option("--focus", a.focus_m,
                   "focus (accommodate) at this distance in metres: a = clamp(1/d - (S + C/2), 0, amplitude) "
                   "[default: relaxed eye, a = 0]")
@@ -99,7 +110,31 @@ RgbdScene LoadScene(const SceneArgs& a) {
   return s;
 }
 
-Eye MakeEye(const EyeArgs& a) {
+namespace {
+double ParsePupil(const std::string& text) {
+  try {
+    size_t used = 0;
+    const double mm = std::stod(text, &used);
+    if (used == text.size()) return mm;
+  } catch (const std::exception&) {
+  }
+  throw Error("--pupil must be a diameter in mm or 'auto', got '" + text + "'");
+}
+
+void Warn(EyeNotes& notes, const std::string& text) {
+  std::fprintf(stderr, "lgtsim: warning: %s\n", text.c_str());
+  notes.warnings.push_back(text);
+}
+
+std::string Format(const char* fmt, double a, double b = 0, double c = 0, double d = 0) {
+  char buf[400];
+  std::snprintf(buf, sizeof buf, fmt, a, b, c, d);
+  return buf;
+}
+}  // namespace
+
+Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
+  EyeNotes notes;
   Eye e;
   if (!a.rx.empty()) {
     Require(!a.sphere && !a.cylinder && !a.axis, "give --rx or --sphere/--cylinder/--axis, not both");
@@ -107,24 +142,81 @@ Eye MakeEye(const EyeArgs& a) {
   } else {
     e.refraction = {a.sphere.value_or(0), a.cylinder.value_or(0), a.axis.value_or(0)};
   }
-  e.pupil_mm = a.pupil_mm;
+  if (a.pupil == "auto") {
+    Require(a.luminance_cd_m2.has_value(), "--pupil auto needs --luminance CD_M2 (the adapting luminance)");
+    PupilLight light;
+    light.luminance_cd_m2 = *a.luminance_cd_m2;
+    light.field_diameter_deg = a.adapting_field_deg;
+    light.age_years = a.age;
+    e.pupil_mm = WatsonYellottPupil(light);
+    notes.auto_pupil_mm = e.pupil_mm;
+    std::fprintf(stderr, "lgtsim: --pupil auto: %.2f mm at %g cd/m^2 over a %g deg field, age %s (Watson & Yellott 2012)\n",
+                 e.pupil_mm, light.luminance_cd_m2, light.field_diameter_deg,
+                 a.age ? Format("%g", *a.age).c_str() : "28.58 (the formula's reference)");
+    if (a.age && (*a.age < 20 || *a.age > 83))
+      Warn(notes, Format("Watson & Yellott's age term was fitted on 20 to 83 years; age %g is extrapolated", *a.age));
+  } else {
+    Require(!a.luminance_cd_m2, "--luminance is used only with --pupil auto");
+    e.pupil_mm = ParsePupil(a.pupil);
+  }
   Require(!(a.amplitude_D && a.age), "give --amplitude or --age, not both");
   Require(!(a.focus_m && a.accommodation_D), "give --focus or --accommodation, not both");
   double amplitude = -1;
+  std::string amplitude_source;
   if (a.amplitude_D) {
     Require(std::isfinite(*a.amplitude_D) && *a.amplitude_D >= 0, "--amplitude must be >= 0 D");
     amplitude = *a.amplitude_D;
+    amplitude_source = Format("--amplitude %.3f D", amplitude);
   }
-  if (a.age) amplitude = HofstetterAmplitude(*a.age);
+  if (a.age) {
+    amplitude = HofstetterAmplitude(*a.age);
+    amplitude_source = Format("amplitude %.3f D at age %g (Hofstetter)", amplitude, *a.age);
+  }
   if (a.focus_m) {
-    e.accommodation_D = AccommodationFor(e.refraction, *a.focus_m, amplitude);
-    std::fprintf(stderr, "lgtsim: accommodation %.3f D to focus at %.3f m\n", e.accommodation_D, *a.focus_m);
+    const AccommodationPlan p = PlanAccommodation(e.refraction, *a.focus_m, amplitude);
+    e.accommodation_D = p.accommodation_D;
+    notes.focus = p;
+    if (p.reached()) {
+      std::fprintf(stderr, "lgtsim: accommodation %.3f D to focus at %.3f m\n", e.accommodation_D, *a.focus_m);
+    } else if (p.needed_D < 0) {
+      // The target is beyond the relaxed eye's focus (least confusion at S + C/2).
+      Warn(notes, Format("cannot focus at %.3f m: the relaxed eye focuses at %.3f D (%.3f m) and cannot relax "
+                         "further; %.3f D of defocus remains at the target (accommodation 0 D)",
+                         *a.focus_m, e.refraction.sphere_D + e.refraction.cylinder_D / 2,
+                         1 / (e.refraction.sphere_D + e.refraction.cylinder_D / 2), -p.target_defocus_D));
+    } else {
+      Warn(notes, Format("cannot focus at %.3f m: it needs %.3f D of accommodation, beyond the ", *a.focus_m,
+                         p.needed_D) +
+                      amplitude_source +
+                      Format("; %.3f D of defocus remains at the target (accommodation %.3f D)", p.target_defocus_D,
+                             p.accommodation_D));
+    }
   } else if (a.accommodation_D) {
+    notes.requested_accommodation_D = *a.accommodation_D;
     e.accommodation_D = *a.accommodation_D;
-    if (amplitude >= 0) e.accommodation_D = std::min(e.accommodation_D, amplitude);
+    if (amplitude >= 0 && e.accommodation_D > amplitude) {
+      e.accommodation_D = amplitude;
+      notes.accommodation_clamped = true;
+      Warn(notes, Format("--accommodation %.3f D is beyond the ", *a.accommodation_D) + amplitude_source +
+                      Format("; using %.3f D", amplitude));
+    }
   }
   ValidateEye(e);
+  if (const std::string w = PupilRangeWarning(e.pupil_mm); !w.empty()) Warn(notes, w);
+  if (notes_out) *notes_out = std::move(notes);
   return e;
+}
+
+std::string EyeNotesStats(const Eye& e, const EyeNotes& n) {
+  std::string s = Format("pupil_mm %.4f\naccommodation_D %.6f\n", e.pupil_mm, e.accommodation_D);
+  if (n.focus)
+    s += Format("focus_target_D %.6f\naccommodation_needed_D %.6f\ntarget_defocus_D %.6f\ntarget_reached %.0f\n",
+                n.focus->target_D, n.focus->needed_D, n.focus->target_defocus_D, n.focus->reached() ? 1.0 : 0.0);
+  if (n.requested_accommodation_D)
+    s += Format("accommodation_requested_D %.6f\naccommodation_clamped %.0f\n", *n.requested_accommodation_D,
+                n.accommodation_clamped ? 1.0 : 0.0);
+  s += Format("warnings %.0f\n", static_cast<double>(n.warnings.size()));
+  return s;
 }
 
 namespace {

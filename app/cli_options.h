@@ -5,6 +5,7 @@
 #include <CLI/CLI.hpp>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "core/eye.h"
 #include "core/scene.h"
@@ -22,8 +23,20 @@ struct SceneArgs {
 struct EyeArgs {
   std::optional<double> sphere, cylinder, axis;
   std::string rx;
-  double pupil_mm = 4.0;
+  std::string pupil = "4";  // mm, or "auto" (Watson & Yellott 2012 from --luminance)
+  std::optional<double> luminance_cd_m2;
+  double adapting_field_deg = 60;
   std::optional<double> focus_m, amplitude_D, age, accommodation_D;
+};
+
+// What MakeEye decided about the eye and told the user on stderr, for the
+// commands' stats and JSON.
+struct EyeNotes {
+  std::optional<AccommodationPlan> focus;            // --focus given
+  std::optional<double> requested_accommodation_D;   // --accommodation given (before any clamp)
+  bool accommodation_clamped = false;
+  std::optional<double> auto_pupil_mm;               // --pupil auto
+  std::vector<std::string> warnings;                 // as printed, without the "lgtsim: warning: " prefix
 };
 
 struct RenderArgs {
@@ -38,8 +51,13 @@ void AddThreadsOption(CLI::App* app, int& threads);
 
 // Loads the scene and reports filled depth on stderr.
 RgbdScene LoadScene(const SceneArgs& a);
-// The eye; prints the accommodation used when a focus distance was given.
-Eye MakeEye(const EyeArgs& a);
+// The eye. Prints on stderr the accommodation used when a focus distance was
+// given, and warnings: a target the eye cannot focus (with the defocus left
+// there), a requested accommodation clamped by the amplitude, a pupil outside
+// 2-8 mm. `notes`, when given, receives the same facts.
+Eye MakeEye(const EyeArgs& a, EyeNotes* notes = nullptr);
+// `key value` lines for --stats (accommodation, target defocus, pupil).
+std::string EyeNotesStats(const Eye& eye, const EyeNotes& notes);
 // Resolves --planes/--rays (counts, or "auto": lgt/model_budget.h, which needs
 // the eye and prints its choice on stderr).
 RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, const Eye* eye = nullptr);

@@ -189,13 +189,18 @@ struct BenchCommand {
     for (int f : sizes) Require(f >= 1 && f <= 4, "--sizes takes upscale factors 1..4");
     const ThreadLimit limit(threads);
     const RgbdScene s = LoadScene(scene);
-    const Eye e = MakeEye(eye);
+    EyeNotes notes;
+    const Eye e = MakeEye(eye, &notes);
     nlohmann::json all = nlohmann::json::array();
     for (int f : sizes) {
       nlohmann::json r = RunSize(s, f, e);
       r["threads"] = threads > 0 ? threads : tbb::info::default_concurrency();
       r["eye"] = {{"sphere", e.refraction.sphere_D}, {"cylinder", e.refraction.cylinder_D},
                   {"axis", e.refraction.axis_deg}, {"pupil_mm", e.pupil_mm}, {"accommodation", e.accommodation_D}};
+      if (notes.focus) {
+        r["eye"]["target_defocus_D"] = notes.focus->target_defocus_D;
+        r["eye"]["target_reached"] = notes.focus->reached();
+      }
       Print(r);
       all.push_back(r);
     }

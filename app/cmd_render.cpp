@@ -26,7 +26,8 @@ struct RenderCommand {
     if (!save_planes.empty()) RequireWritableImagePath(save_planes);
     const ThreadLimit limit(threads);
     const RgbdScene s = LoadScene(scene);
-    const Eye e = MakeEye(eye);
+    EyeNotes notes;
+    const Eye e = MakeEye(eye, &notes);
     const RenderSettings settings = MakeRenderSettings(model, s, &e);
     const RenderResult r = Render(s, e, settings);
     if (!save_planes.empty()) {
@@ -46,6 +47,7 @@ struct RenderCommand {
       for (double d : r.plane_diopters) std::printf(" %.4f", d);
       std::printf("\nfilled_depth_pixels %d\nbuild_ms %.4f\ngather_ms %.3f\n", s.filled_pixels, r.build_ms,
                   r.gather_ms);
+      std::printf("%s", EyeNotesStats(e, notes).c_str());
     }
   }
 };

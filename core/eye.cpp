@@ -3,19 +3,44 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <limits>
 
 #include "core/error.h"
 #include "core/spectacle_lens.h"
 
 namespace lgtsim {
 
-Refraction FromPrescription(double sph, double cyl, double axis) {
-  return Refraction{-sph, -cyl, axis};
+double DisplayAxisFromClinical(double alpha) {
+  Require(std::isfinite(alpha) && alpha >= 0 && alpha <= 180,
+          "a clinical axis must be in [0, 180] degrees, got " + std::to_string(alpha));
+  return std::fmod(180.0 - alpha, 180.0);
+}
+
+Refraction FromPrescription(double sph, double cyl, double clinical_axis) {
+  return Refraction{-sph, -cyl, DisplayAxisFromClinical(clinical_axis)};
 }
 
 Refraction ParsePrescription(const std::string& rx) {
   const SphereCylinderAxis p = ParseSphereCylinderAxis(rx, "prescription", "SPH CYL x AXIS");  // core/spectacle_lens.h
   return FromPrescription(p.sphere_D, p.cylinder_D, p.axis_deg);
+}
+
+PowerMatrix ToPowerMatrix(const Refraction& r) {
+  const double phi = r.axis_deg * std::numbers::pi / 180.0;
+  const double nx = -std::sin(phi), ny = std::cos(phi);  // along phi + 90
+  return {r.sphere_D + r.cylinder_D * nx * nx, r.cylinder_D * nx * ny, r.sphere_D + r.cylinder_D * ny * ny};
+}
+
+Refraction FromPowerMatrix(const PowerMatrix& m) {
+  // Eigenvalues lo <= hi; the axis (power lo = S) is lo's eigenvector, C = hi - lo >= 0.
+  const double mean = (m.xx + m.yy) / 2, half_diff = (m.xx - m.yy) / 2;
+  const double radius = std::hypot(half_diff, m.xy);
+  const double lo = mean - radius, hi = mean + radius;
+  if (radius == 0) return Refraction{mean, 0, 0};
+  // hi's eigenvector is at angle theta = atan2(xy, half_diff) / 2; the axis is 90 deg from it.
+  double axis = std::atan2(m.xy, half_diff) / 2 * 180.0 / std::numbers::pi + 90.0;
+  axis = std::fmod(axis + 360.0, 180.0);
+  return Refraction{lo, hi - lo, axis};
 }
 
 Refraction Transposed(const Refraction& r) {
@@ -29,11 +54,20 @@ double HofstetterAmplitude(double age) {
   return std::max(0.0, 18.5 - 0.3 * age);
 }
 
-double AccommodationFor(const Refraction& r, double focus_m, double amplitude_D) {
+AccommodationPlan PlanAccommodation(const Refraction& r, double focus_m, double amplitude_D) {
   Require(std::isfinite(focus_m) && focus_m > 0, "focus distance must be a positive number of metres");
-  const double a = 1.0 / focus_m - (r.sphere_D + r.cylinder_D / 2.0);
+  AccommodationPlan p;
+  p.target_D = 1.0 / focus_m;
+  p.needed_D = p.target_D - (r.sphere_D + r.cylinder_D / 2.0);
+  p.amplitude_D = amplitude_D;
   const double hi = amplitude_D < 0 ? std::numeric_limits<double>::infinity() : amplitude_D;
-  return std::clamp(a, 0.0, hi);
+  p.accommodation_D = std::clamp(p.needed_D, 0.0, hi);
+  p.target_defocus_D = p.needed_D - p.accommodation_D;
+  return p;
+}
+
+double AccommodationFor(const Refraction& r, double focus_m, double amplitude_D) {
+  return PlanAccommodation(r, focus_m, amplitude_D).accommodation_D;
 }
 
 void ValidateEye(const Eye& e) {

@@ -54,7 +54,7 @@ TEST(Refraction, PrescriptionIsNegatedError) {
   const Refraction r = ParsePrescription("-0.50 -1.00 x 20");
   EXPECT_DOUBLE_EQ(r.sphere_D, 0.5);
   EXPECT_DOUBLE_EQ(r.cylinder_D, 1.0);
-  EXPECT_DOUBLE_EQ(r.axis_deg, 20);
+  EXPECT_DOUBLE_EQ(r.axis_deg, 160);  // clinical 20 (ISO 8429) is 160 in the wearer's view
   EXPECT_DOUBLE_EQ(ParsePrescription("+1.25").sphere_D, -1.25);
   EXPECT_THROW(ParsePrescription("minus one"), Error);
   EXPECT_THROW(ParsePrescription("-1 -2"), Error);

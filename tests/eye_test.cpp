@@ -1,0 +1,274 @@
+// The eye users bring from the clinic (issue 12): clinical axes as the wearer
+// sees them (ISO 8429), power matrices, honest accommodation, the pupil from
+// the light level, and the messages the CLI prints about each.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <random>
+
+#include "core/error.h"
+#include "core/eye.h"
+#include "core/image.h"
+#include "core/pupil.h"
+#include "core/pupil_model.h"
+#include "lgt/point_spread.h"
+#include "test_util.h"
+
+namespace lgtsim {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Orientation (degrees, counter-clockwise on screen: x right, y up, in [0, 180))
+// of the principal axis of an image's intensity distribution, from its second
+// moments; `elongation` receives the ratio of the principal standard deviations.
+double BlurOrientationDeg(const cv::Mat& gray, double* elongation = nullptr) {
+  double m = 0, mx = 0, my = 0;
+  for (int r = 0; r < gray.rows; ++r)
+    for (int c = 0; c < gray.cols; ++c) {
+      const double w = gray.at<float>(r, c);
+      m += w, mx += w * c, my += w * -r;  // y up
+    }
+  mx /= m, my /= m;
+  double sxx = 0, sxy = 0, syy = 0;
+  for (int r = 0; r < gray.rows; ++r)
+    for (int c = 0; c < gray.cols; ++c) {
+      const double w = gray.at<float>(r, c) / m, dx = c - mx, dy = -r - my;
+      sxx += w * dx * dx, sxy += w * dx * dy, syy += w * dy * dy;
+    }
+  const double mean = (sxx + syy) / 2, rad = std::hypot((sxx - syy) / 2, sxy);
+  if (elongation) *elongation = std::sqrt((mean + rad) / std::max(mean - rad, 1e-12));
+  const double deg = 0.5 * std::atan2(2 * sxy, sxx - syy) * 180 / std::numbers::pi;
+  return std::fmod(deg + 180.0, 180.0);
+}
+
+double AxisDistanceDeg(double a, double b) {
+  const double d = std::fmod(std::abs(a - b), 180.0);
+  return std::min(d, 180.0 - d);
+}
+
+cv::Mat Gray(const cv::Mat& color) {
+  cv::Mat g;
+  cv::extractChannel(color, g, 1);
+  return g;
+}
+
+// ---------------------------------------------------------------- axis
+
+TEST(ClinicalAxis, Iso8429IsMirroredInTheWearersView) {
+  EXPECT_DOUBLE_EQ(DisplayAxisFromClinical(0), 0);
+  EXPECT_DOUBLE_EQ(DisplayAxisFromClinical(180), 0);
+  EXPECT_DOUBLE_EQ(DisplayAxisFromClinical(90), 90);
+  EXPECT_DOUBLE_EQ(DisplayAxisFromClinical(45), 135);
+  EXPECT_DOUBLE_EQ(DisplayAxisFromClinical(86), 94);  // Table 2, row 1
+  EXPECT_DOUBLE_EQ(DisplayAxisFromClinical(DisplayAxisFromClinical(20)), 20);
+  EXPECT_THROW(DisplayAxisFromClinical(181), Error);
+  const Refraction r = ParsePrescription("-0.50 -1.00 x 20");
+  EXPECT_DOUBLE_EQ(r.sphere_D, 0.5);
+  EXPECT_DOUBLE_EQ(r.cylinder_D, 1.0);
+  EXPECT_DOUBLE_EQ(r.axis_deg, 160);
+  EXPECT_THROW(ParsePrescription("-1 -1 x 190"), Error);
+}
+
+// "plano -2.00 x 45" (TABO): the eye is 2 D myopic in the 135-deg meridian as
+// seen facing the wearer, emmetropic at 45. A far point blurs into a line in
+// the myopic meridian: 135 deg seen from outside, i.e. 45 deg (up and to the
+// right) in the wearer's view. The old pass-through convention put it at 135.
+TEST(ClinicalAxis, ObliqueCylinderBlurLineHasTheWearersOrientation) {
+  Eye e;
+  e.refraction = ParsePrescription("0.00 -2.00 x 45");
+  e.pupil_mm = 4;
+  const cv::Mat psf = RenderPointSpread(e, MakePupilGrid(314), 0.001, 1000);
+  double elongation = 0;
+  const double deg = BlurOrientationDeg(psf, &elongation);
+  // The line is f A C = 8 px long and about one cell wide: the lattice's cell
+  // rounding leaves it within a few degrees of 45 (a tolerance of 3 deg still
+  // separates it from the mirrored 135 by 87 deg).
+  EXPECT_LT(AxisDistanceDeg(deg, 45), 3.0) << deg;
+  EXPECT_GT(elongation, 3.0);
+}
+
+// The same through the executable: a rendered image of one white point 1 km
+// away, and `lgtsim psf`, both with an oblique --rx.
+TEST(ClinicalAxis, RenderedPointAndPsfCommandAgree) {
+  const fs::path dir = testing::TempDir("eye_axis");
+  cv::Mat color = cv::Mat::zeros(41, 41, CV_32FC3), depth(41, 41, CV_32FC1, cv::Scalar(1000.0));
+  color.at<cv::Vec3f>(20, 20) = cv::Vec3f(1, 1, 1);
+  WriteImage((dir / "c.exr").string(), color, false);
+  WriteImage((dir / "d.exr").string(), depth, false);
+  // "0.00 -2.00 x 30": myopic in the 120 meridian seen from outside -> 60 for the wearer.
+  // "-2.00 +2.00 x 60" (plus cylinder; = "0.00 -2.00 x 150"): myopic at 60 outside -> 120.
+  for (const auto& [rx, wearer_deg] : {std::pair{std::string("0.00 -2.00 x 30"), 60.0}, std::pair{std::string("-2.00 +2.00 x 60"), 120.0}}) {
+    const fs::path out = dir / "r.exr", psf = dir / "p.exr";
+    ASSERT_EQ(testing::RunLgtsim("render --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
+                                 " --focal-px 1000 --pupil 4 --rx \"" + rx + "\" -o " + out.string()),
+              0);
+    EXPECT_LT(AxisDistanceDeg(BlurOrientationDeg(Gray(ReadColor(out.string()))), wearer_deg), 3.0) << rx;
+    ASSERT_EQ(testing::RunLgtsim("psf --distance 1000 --pupil 4 --rx \"" + rx + "\" -o " + psf.string()), 0);
+    EXPECT_LT(AxisDistanceDeg(BlurOrientationDeg(Gray(ReadColor(psf.string()))), wearer_deg), 3.0) << rx;
+  }
+}
+
+// ---------------------------------------------------------------- power matrices
+
+TEST(PowerMatrix, RoundTripsAndPlusMinusCylinderFormsAgree) {
+  std::mt19937 rng(12);
+  std::uniform_real_distribution<double> power(-8, 8), axis(0, 180);
+  for (int i = 0; i < 200; ++i) {
+    const Refraction r{power(rng), power(rng), axis(rng)};
+    const PowerMatrix a = ToPowerMatrix(r), b = ToPowerMatrix(Transposed(r));
+    EXPECT_NEAR(a.xx, b.xx, 1e-12);
+    EXPECT_NEAR(a.xy, b.xy, 1e-12);
+    EXPECT_NEAR(a.yy, b.yy, 1e-12);
+    const PowerMatrix c = ToPowerMatrix(FromPowerMatrix(a));
+    EXPECT_NEAR(a.xx, c.xx, 1e-12);
+    EXPECT_NEAR(a.xy, c.xy, 1e-12);
+    EXPECT_NEAR(a.yy, c.yy, 1e-12);
+    EXPECT_GE(FromPowerMatrix(a).cylinder_D, 0);
+  }
+}
+
+// Two +1.00 D cylinders with axes 45 deg apart, against the closed form of
+// obliquely crossed cylinders (Thompson's formulas): C = sqrt(C1^2 + C2^2 +
+// 2 C1 C2 cos 2(a2 - a1)) = sqrt(2), S = (C1 + C2 - C) / 2, and for equal
+// cylinders the resultant axis bisects theirs. Tolerance: double rounding.
+TEST(PowerMatrix, ObliqueCylindersCombineByThompsonsFormula) {
+  const PowerMatrix sum = ToPowerMatrix({0, 1, 0}) + ToPowerMatrix({0, 1, 45});
+  const Refraction r = FromPowerMatrix(sum);
+  const double c = std::sqrt(1 + 1 + 2 * std::cos(2 * 45 * std::numbers::pi / 180));
+  EXPECT_NEAR(r.cylinder_D, c, 1e-12);
+  EXPECT_NEAR(r.sphere_D, (1 + 1 - c) / 2, 1e-12);
+  EXPECT_NEAR(r.axis_deg, 22.5, 1e-9);  // the resultant axis bisects equal cylinders' axes
+}
+
+// ---------------------------------------------------------------- accommodation
+
+TEST(Accommodation, PlanSaysWhatIsLeftAtTheTarget) {
+  // Age 60: amplitude 0.5 D; 0.4 m needs 2.5 D: 2 D left (the target is nearer than the eye can focus).
+  const AccommodationPlan near = PlanAccommodation({0, 0, 0}, 0.4, HofstetterAmplitude(60));
+  EXPECT_NEAR(near.needed_D, 2.5, 1e-12);
+  EXPECT_NEAR(near.accommodation_D, 0.5, 1e-12);
+  EXPECT_NEAR(near.target_defocus_D, 2.0, 1e-12);
+  EXPECT_FALSE(near.reached());
+  // A 2 D myope cannot relax to 3 m: 1/3 - 2 D left (the target is beyond the far point).
+  const AccommodationPlan far = PlanAccommodation({2, 0, 0}, 3.0, -1);
+  EXPECT_NEAR(far.accommodation_D, 0, 1e-12);
+  EXPECT_NEAR(far.target_defocus_D, 1.0 / 3 - 2, 1e-12);
+  // Reachable: nothing left.
+  const AccommodationPlan ok = PlanAccommodation({0.5, 1.0, 0}, 0.5, -1);
+  EXPECT_NEAR(ok.accommodation_D, 1.0, 1e-12);
+  EXPECT_TRUE(ok.reached());
+}
+
+class EyeMessages : public ::testing::Test {
+ protected:
+  fs::path dir = testing::TempDir("eye_msg");
+  std::string Run(const std::string& args, int expected_status = 0) {
+    const fs::path log = dir / "log.txt";
+    EXPECT_EQ(testing::RunLgtsim(args, log.string()), expected_status) << args;
+    return testing::ReadText(log);
+  }
+  std::string Psf(const std::string& eye) { return Run("psf --diopters 0.5 " + eye + " -o " + (dir / "p.png").string()); }
+  static bool Has(const std::string& text, const std::string& needle) { return text.find(needle) != std::string::npos; }
+};
+
+TEST_F(EyeMessages, TargetNearerThanTheAmplitudeAllows) {
+  const std::string m = Psf("--age 60 --focus 0.4");
+  EXPECT_TRUE(Has(m, "lgtsim: warning: cannot focus at 0.400 m: it needs 2.500 D of accommodation, beyond the "
+                     "amplitude 0.500 D at age 60 (Hofstetter); 2.000 D of defocus remains at the target"))
+      << m;
+  EXPECT_FALSE(Has(m, "to focus at")) << m;  // not the old "accommodation 0.500 D to focus at 0.400 m"
+}
+
+TEST_F(EyeMessages, TargetBeyondTheFarPoint) {
+  const std::string m = Psf("--sphere 2 --focus 3");
+  EXPECT_TRUE(Has(m, "lgtsim: warning: cannot focus at 3.000 m: the relaxed eye focuses at 2.000 D (0.500 m)")) << m;
+  EXPECT_TRUE(Has(m, "1.667 D of defocus remains at the target")) << m;
+}
+
+TEST_F(EyeMessages, ReachableTargetStatesTheAccommodation) {
+  const std::string m = Psf("--sphere 0.5 --focus 1 --age 30");
+  EXPECT_TRUE(Has(m, "lgtsim: accommodation 0.500 D to focus at 1.000 m")) << m;
+  EXPECT_FALSE(Has(m, "warning")) << m;
+}
+
+TEST_F(EyeMessages, ClampedAccommodationIsSaid) {
+  const std::string m = Psf("--accommodation 3 --age 60");
+  EXPECT_TRUE(Has(m, "lgtsim: warning: --accommodation 3.000 D is beyond the amplitude 0.500 D at age 60 "
+                     "(Hofstetter); using 0.500 D"))
+      << m;
+  const std::string a = Psf("--accommodation 3 --amplitude 2");
+  EXPECT_TRUE(Has(a, "--accommodation 3.000 D is beyond the --amplitude 2.000 D; using 2.000 D")) << a;
+  EXPECT_FALSE(Has(Psf("--accommodation 1 --amplitude 2"), "warning"));
+}
+
+// The render's --stats carry the same facts as the message.
+TEST_F(EyeMessages, RenderStatsCarryTheTargetDefocus) {
+  cv::Mat color(20, 30, CV_32FC3, cv::Scalar(0.5, 0.5, 0.5)), depth(20, 30, CV_32FC1, cv::Scalar(0.4));
+  WriteImage((dir / "c.exr").string(), color, false);
+  WriteImage((dir / "d.exr").string(), depth, false);
+  const std::string common = "render --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
+                             " --hfov 60 --stats -o " + (dir / "o.exr").string();
+  const std::string s = Run(common + " --age 60 --focus 0.4");
+  EXPECT_TRUE(Has(s, "accommodation_D 0.500000\n")) << s;
+  EXPECT_TRUE(Has(s, "target_defocus_D 2.000000\n")) << s;
+  EXPECT_TRUE(Has(s, "target_reached 0\n")) << s;
+  const std::string c = Run(common + " --accommodation 3 --age 60");
+  EXPECT_TRUE(Has(c, "accommodation_requested_D 3.000000\naccommodation_clamped 1\n")) << c;
+}
+
+// ---------------------------------------------------------------- pupil
+
+// Hand calculation from W&Y 2012 eq. 21 (python, double precision):
+// L = 100 cd/m^2, 60-deg field (a = 900 pi deg^2), two eyes: F = 282743.3,
+// (F/846)^0.41 = 10.8357, D_SD = 7.75 - 5.75 * 10.8357 / 12.8357 = 2.895953 mm;
+// age 60: + (60 - 28.58) (0.02132 - 0.009562 * 2.895953) = 2.695773 mm;
+// L = 1, one eye (M = 0.1), age 45: 5.710908 mm. Tolerance 1e-6 mm: the hand
+// values are rounded to 6 decimals.
+TEST(PupilModel, WatsonYellottMatchesTheHandCalculation) {
+  PupilLight l;
+  l.luminance_cd_m2 = 100;
+  EXPECT_NEAR(WatsonYellottPupil(l), 2.895953, 1e-6);
+  l.age_years = 60;
+  EXPECT_NEAR(WatsonYellottPupil(l), 2.695773, 1e-6);
+  l.luminance_cd_m2 = 1, l.eyes = 1, l.age_years = 45;
+  EXPECT_NEAR(WatsonYellottPupil(l), 5.710908, 1e-6);
+  // Limits of Stanley & Davies' form: 7.75 mm in the dark, 2 mm in bright light.
+  EXPECT_NEAR(StanleyDaviesPupil(1e-12), 7.75, 1e-3);
+  EXPECT_NEAR(StanleyDaviesPupil(1e30), 2.0, 1e-3);
+  l.luminance_cd_m2 = 0;
+  EXPECT_THROW(WatsonYellottPupil(l), Error);
+}
+
+TEST_F(EyeMessages, AutoPupilIsPrintedAndUsed) {
+  const std::string m = Psf("--pupil auto --luminance 100 --age 60");
+  EXPECT_TRUE(Has(m, "lgtsim: --pupil auto: 2.70 mm at 100 cd/m^2 over a 60 deg field, age 60")) << m;
+  EXPECT_FALSE(Has(m, "warning")) << m;
+  // 0.5 D at f = 1000 px, pupil 2.695773 mm: blur 1.35 px.
+  EXPECT_TRUE(Has(m, "blur diameter 1.35 px")) << m;
+}
+
+TEST_F(EyeMessages, PupilOutsideTwoToEightMillimetresIsWarned) {
+  EXPECT_TRUE(Has(Psf("--pupil 1.5"), "lgtsim: warning: pupil 1.50 mm is outside the usual range of a human pupil "
+                                      "(2 to 8 mm)"));
+  EXPECT_TRUE(Has(Psf("--pupil 9"), "lgtsim: warning: pupil 9.00 mm is outside"));
+  EXPECT_FALSE(Has(Psf("--pupil 8"), "warning"));
+  const std::string dark = Psf("--pupil auto --luminance 0.001 --age 10");
+  EXPECT_TRUE(Has(dark, "--pupil auto: 8.42 mm")) << dark;
+  EXPECT_TRUE(Has(dark, "lgtsim: warning: pupil 8.42 mm is outside")) << dark;
+  EXPECT_TRUE(Has(dark, "age 10 is extrapolated")) << dark;
+}
+
+TEST_F(EyeMessages, AutoPupilNeedsALuminance) {
+  testing::ExpectRefused("psf --diopters 0.5 --pupil auto -o " + (dir / "x.png").string(),
+                         "lgtsim: --pupil auto needs --luminance", {dir / "x.png"}, dir / "log.txt");
+  testing::ExpectRefused("psf --diopters 0.5 --pupil 4 --luminance 10 -o " + (dir / "x.png").string(),
+                         "--luminance is used only with --pupil auto", {dir / "x.png"}, dir / "log.txt");
+  testing::ExpectRefused("psf --diopters 0.5 --pupil wide -o " + (dir / "x.png").string(),
+                         "--pupil must be a diameter in mm or 'auto'", {dir / "x.png"}, dir / "log.txt");
+  EXPECT_EQ(testing::RunLgtsim("psf --diopters 0.5 --pupil auto -o " + (dir / "x.png").string()), 2);
+}
+
+}  // namespace
+}  // namespace lgtsim
