@@ -26,6 +26,21 @@ find_package(Ceres REQUIRED)
 find_package(GTest REQUIRED)
 find_package(benchmark REQUIRED)
 
+# The Motorcycle scene the tests and the bench read: the shared data folder's
+# copy when it is there, else data/motorcycle, which scripts/fetch_motorcycle.py
+# fills (the ctest fixture `fetch_motorcycle` runs it before the tests).
+set(LGTSIM_SHARED_DATA "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH
+    "shared test data folder, used when it holds middlebury2014-motorcycle-quarter")
+set(LGTSIM_SCENE "" CACHE PATH "Motorcycle scene folder for tests and bench (empty: shared data if present, else data/motorcycle)")
+if(LGTSIM_SCENE)
+  set(LGTSIM_SCENE_DIR "${LGTSIM_SCENE}")
+elseif(EXISTS "${LGTSIM_SHARED_DATA}/middlebury2014-motorcycle-quarter/im0.png")
+  set(LGTSIM_SCENE_DIR "${LGTSIM_SHARED_DATA}/middlebury2014-motorcycle-quarter")
+else()
+  set(LGTSIM_SCENE_DIR "${PROJECT_SOURCE_DIR}/data/motorcycle")
+endif()
+message(STATUS "lgtsim: test scene ${LGTSIM_SCENE_DIR}")
+
 enable_testing()
 add_subdirectory(core)
 add_subdirectory(lgt)

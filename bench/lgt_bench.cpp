@@ -3,7 +3,9 @@
 // at 2x, 1482x1000), the scalar flat walk, and the paper's literal recursive
 // gather they replace. Threads: TBB's default (all cores); pin with taskset
 // for one-core figures. Scene from
-// LGTSIM_SCENE (a Middlebury folder) or the shared data folder.
+// the environment's LGTSIM_SCENE (a Middlebury folder), else CMake's
+// LGTSIM_SCENE_DIR (the shared copy, or data/motorcycle from
+// scripts/fetch_motorcycle.py).
 //   build/bench/lgt_bench [--benchmark_filter=...]
 #include <benchmark/benchmark.h>
 
@@ -29,7 +31,7 @@ struct Fixture {
 
 Fixture::Fixture(int upscale) {
     const char* dir = std::getenv("LGTSIM_SCENE");
-    scene = Upscale(LoadMiddlebury(dir ? dir : std::string(LGTSIM_SHARED_DATA) + "/middlebury2014-motorcycle-quarter"),
+    scene = Upscale(LoadMiddlebury(dir ? dir : LGTSIM_SCENE_DIR),
                     upscale);
     eye.refraction = {3, 0, 0};
     eye.pupil_mm = 4;

@@ -1,13 +1,18 @@
 include(GoogleTest)
-set(LGTSIM_SHARED_DATA "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "shared test data folder")
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+
+# Fetches the scene (a no-op when the folder already holds it) before any test.
+add_test(NAME fetch_motorcycle
+         COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/fetch_motorcycle.py ${LGTSIM_SCENE_DIR})
+set_tests_properties(fetch_motorcycle PROPERTIES FIXTURES_SETUP motorcycle TIMEOUT 300)
 
 function(lgtsim_test name)
   add_executable(${name} ${ARGN})
   target_link_libraries(${name} PRIVATE ${LGTSIM_TEST_LIBS} GTest::gtest_main)
-  target_compile_definitions(${name} PRIVATE LGTSIM_SHARED_DATA="${LGTSIM_SHARED_DATA}"
+  target_compile_definitions(${name} PRIVATE LGTSIM_SCENE_DIR="${LGTSIM_SCENE_DIR}"
                                              LGTSIM_BINARY="$<TARGET_FILE:lgtsim>")
   add_dependencies(${name} lgtsim)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES FIXTURES_REQUIRED motorcycle)
 endfunction()
 
 set(LGTSIM_TEST_LIBS lgtsim_lgt)

@@ -1,4 +1,4 @@
-// Helpers shared by the tests: the shared Middlebury scene's path, synthetic
+// Helpers shared by the tests: the Middlebury scene's path, synthetic
 // scenes, image comparison and running the lgtsim executable.
 #pragma once
 #include <gtest/gtest.h>
@@ -13,7 +13,9 @@
 
 namespace lgtsim::testing {
 
-inline std::string MotorcycleDir() { return std::string(LGTSIM_SHARED_DATA) + "/middlebury2014-motorcycle-quarter"; }
+// The Motorcycle scene (CMake's LGTSIM_SCENE_DIR: the shared copy, or the
+// fetched data/motorcycle).
+inline std::string MotorcycleDir() { return LGTSIM_SCENE_DIR; }
 
 inline double MaxAbsDiff(const cv::Mat& a, const cv::Mat& b) {
   return cv::norm(a, b, cv::NORM_INF);
