@@ -29,3 +29,11 @@ target_link_libraries(calibration_test PRIVATE lgtsim_calibration lgtsim_validat
 lgtsim_test(model_budget_test model_budget_test.cpp)
 target_link_libraries(model_budget_test PRIVATE lgtsim_validate)
 lgtsim_test(eye_test eye_test.cpp)
+
+# find_package(lgtsim) from another CMake project, against an install of this
+# build into a temporary prefix.
+add_test(NAME find_package_test
+         COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${PROJECT_BINARY_DIR} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
+                 -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/find_package_work -DCXX=${CMAKE_CXX_COMPILER}
+                 -P ${CMAKE_CURRENT_SOURCE_DIR}/find_package_test.cmake)
+set_tests_properties(find_package_test PROPERTIES TIMEOUT 600 LABELS install)
