@@ -80,6 +80,22 @@ void AddRenderOptions(CLI::App* app, RenderArgs& a) {
   app->add_option("--crop", a.crop, "render only the window X,Y,W,H (pixels) of the full view")->group("Model");
 }
 
+void AddGatherOptions(CLI::App* app, RenderArgs& a) {
+  app->add_option("--gather", a.gather,
+                  "footprint: pupil cells as beams over box-filtered planes, clean at any blur for a bounded cost "
+                  "(the default); tree: the paper's light-gathering tree of --rays point rays, equal to "
+                  "'trace --sampling grid'")
+      ->check(CLI::IsMember({"footprint", "tree"}))->capture_default_str()->group("Model");
+  app->add_option("--lattice", a.lattice,
+                  "footprint gather: pupil lattice radius in cells (1-64), or 'auto': cells at most 1.5 px apart "
+                  "at the largest blur, 3 to 6")
+      ->capture_default_str()->group("Model");
+  app->add_option("--border", a.border,
+                  "what lies beyond the image: clamp (repeat the edge), mirror, or crop (write only the pixels "
+                  "that do not depend on the border rule)")
+      ->check(CLI::IsMember({"clamp", "mirror", "crop"}))->capture_default_str()->group("Model");
+}
+
 void AddThreadsOption(CLI::App* app, int& threads) {
   app->add_option("--threads", threads, "worker threads (0 = all cores); the output does not depend on it")
       ->capture_default_str();
@@ -254,6 +270,13 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
   Require(s.rays >= 1, "--rays must be >= 1, got " + std::to_string(s.rays));
   s.mix_encoded = a.mix == "encoded";
   if (!a.crop.empty()) s.window = ParseCrop(a.crop, scene.color.size());
+  s.model = a.gather == "tree" ? GatherModel::kTree : GatherModel::kFootprint;
+  if (a.lattice != "auto") {
+    s.lattice_radius = ParseCount(a.lattice, "--lattice");
+    Require(s.lattice_radius >= 1 && s.lattice_radius <= 64,
+            "--lattice must be 1 to 64 cells or 'auto', got " + a.lattice);
+  }
+  s.border = a.border == "mirror" ? BorderRule::kMirror : BorderRule::kClamp;
   return s;
 }
 

@@ -42,11 +42,14 @@ struct EyeNotes {
 struct RenderArgs {
   std::string planes = "14", rays = "314";  // a count, or "auto"
   std::string mix = "linear", crop;
+  std::string gather = "footprint", lattice = "auto", border = "clamp";  // AddGatherOptions
 };
 
 void AddSceneOptions(CLI::App* app, SceneArgs& a);
 void AddEyeOptions(CLI::App* app, EyeArgs& a);
 void AddRenderOptions(CLI::App* app, RenderArgs& a);
+// --gather footprint|tree, --lattice N|auto, --border clamp|mirror|crop.
+void AddGatherOptions(CLI::App* app, RenderArgs& a);
 void AddThreadsOption(CLI::App* app, int& threads);
 
 // Loads the scene and reports filled depth on stderr.

@@ -13,6 +13,32 @@ namespace lgtsim::cli {
 
 namespace {
 
+// The part of the rendered window whose pixels do not depend on the border
+// rule: at least border_band_px from every image edge.
+cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image) {
+  if (window.empty()) window = {0, 0, image.width, image.height};
+  const int b = r.border_band_px;
+  const cv::Rect inner = cv::Rect(b, b, image.width - 2 * b, image.height - 2 * b) & window;
+  Require(inner.area() > 0, "--border crop: every pixel depends on the border rule (the blur reaches " +
+                                std::to_string(b) + " px)");
+  return r.image(inner - window.tl()).clone();
+}
+
+void PrintStats(const RenderResult& r, const RenderSettings& settings, const RgbdScene& s) {
+  std::printf("gather %s\nrays %d\nplanes %zu\n", Name(settings.model), r.ray_count, r.plane_diopters.size());
+  if (settings.model == GatherModel::kTree) {
+    std::printf("nodes %d\nnodes_per_level", r.tree.node_count());
+    for (int n : r.tree.NodesPerLevel()) std::printf(" %d", n);
+    std::printf("\n");
+  } else {
+    std::printf("lattice_radius %d\npyramid_levels %d\n", r.footprints.radius_steps, r.footprints.max_level());
+  }
+  std::printf("plane_diopters");
+  for (double d : r.plane_diopters) std::printf(" %.4f", d);
+  std::printf("\nborder_band_px %d\nfilled_depth_pixels %d\nbuild_ms %.4f\ngather_ms %.3f\n", r.border_band_px,
+              s.filled_pixels, r.build_ms, r.gather_ms);
+}
+
 struct RenderCommand {
   SceneArgs scene;
   EyeArgs eye;
@@ -34,19 +60,13 @@ struct RenderCommand {
       const cv::Mat colored = ColorizePlaneIndex(r.plane_index, static_cast<int>(r.plane_diopters.size()));
       WriteImage(save_planes, settings.window.empty() ? colored : colored(settings.window).clone());
     }
-    WriteImage(output, r.image);
-    std::fprintf(stderr, "lgtsim: %dx%d, %zu planes (%.3f to %.3f D), %d rays, %d nodes: build %.3f ms, gather %.1f ms -> %s\n",
-                 r.image.cols, r.image.rows, r.plane_diopters.size(), r.plane_diopters.front(),
-                 r.plane_diopters.back(), r.tree.ray_count, r.tree.node_count(), r.build_ms, r.gather_ms,
-                 output.c_str());
+    const cv::Mat image = model.border == "crop" ? InteriorOf(r, settings.window, s.color.size()) : r.image;
+    WriteImage(output, image);
+    std::fprintf(stderr, "lgtsim: %dx%d, %zu planes (%.3f to %.3f D), %s gather, %d rays: build %.3f ms, gather %.1f ms -> %s\n",
+                 image.cols, image.rows, r.plane_diopters.size(), r.plane_diopters.front(), r.plane_diopters.back(),
+                 Name(settings.model), r.ray_count, r.build_ms, r.gather_ms, output.c_str());
     if (stats) {
-      std::printf("rays %d\nplanes %zu\nnodes %d\nnodes_per_level", r.tree.ray_count, r.plane_diopters.size(),
-                  r.tree.node_count());
-      for (int n : r.tree.NodesPerLevel()) std::printf(" %d", n);
-      std::printf("\nplane_diopters");
-      for (double d : r.plane_diopters) std::printf(" %.4f", d);
-      std::printf("\nfilled_depth_pixels %d\nbuild_ms %.4f\ngather_ms %.3f\n", s.filled_pixels, r.build_ms,
-                  r.gather_ms);
+      PrintStats(r, settings, s);
       std::printf("%s", EyeNotesStats(e, notes).c_str());
     }
   }
@@ -58,14 +78,16 @@ void AddRenderCommand(CLI::App& app) {
   auto cmd = std::make_shared<RenderCommand>();
   CLI::App* sub = app.add_subcommand(
       "render",
-      "Simulate the view through an eye with a light-gathering tree. Writes PNG (8-bit sRGB), JPEG, or "
+      "Simulate the view through an eye (the footprint gather, or the paper's light-gathering tree). Writes PNG (8-bit sRGB), JPEG, or "
       "EXR/TIFF/PFM (linear float) by extension.");
   AddSceneOptions(sub, cmd->scene);
   AddEyeOptions(sub, cmd->eye);
   AddRenderOptions(sub, cmd->model);
+  AddGatherOptions(sub, cmd->model);
   sub->add_option("-o,--output", cmd->output, "output image (.png, .jpg, .exr, .tif, .pfm)")->required();
   sub->add_option("--save-planes", cmd->save_planes, "also write the plane-index map in Table 1's colours");
-  sub->add_flag("--stats", cmd->stats, "print nodes per level, build and gather time on stdout");
+  sub->add_flag("--stats", cmd->stats,
+                "print rays, nodes per level (tree), the border band, build and gather time on stdout");
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });
 }

@@ -82,7 +82,7 @@ struct StudyCommand {
                              : ParseCrop(window_text, base.color.size());
     const cv::Mat all(win.size(), CV_8U, cv::Scalar(255));
     auto tree = [&](const RgbdScene& s, const Eye& e, int planes, int rays) {
-      RenderSettings r;
+      RenderSettings r = TreeSettings();
       r.planes = planes;
       r.rays = rays;
       r.window = win;

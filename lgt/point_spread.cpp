@@ -15,19 +15,44 @@ int PointSpreadSize(const Eye& eye, double D, double focal_px) {
   return 2 * half + 1;
 }
 
-cv::Mat RenderPointSpread(const Eye& eye, const PupilGrid& grid, double D, double focal_px, int size) {
+namespace {
+
+// A black one-plane scene of side `size` with one white pixel at its centre.
+struct PointScene {
+  cv::Mat color, planes;
+};
+PointScene MakePointScene(const Eye& eye, double D, double focal_px, int& size) {
   Require(std::isfinite(D) && D > 0, "the point's dioptric distance must be > 0");
   if (size == 0) size = PointSpreadSize(eye, D, focal_px);
   Require(size >= 1 && size % 2 == 1 && size <= 8191, "the PSF image side must be odd and at most 8191 px");
-  const DepthPlanes plane(D, D, 1);
-  const LightGatheringTree tree = BuildTree(eye, grid, plane, focal_px);
-  cv::Mat color = cv::Mat::zeros(size, size, CV_32FC3);
-  color.at<cv::Vec3f>(size / 2, size / 2) = cv::Vec3f(1, 1, 1);
-  const cv::Mat planes = cv::Mat::zeros(size, size, CV_8UC1);
-  cv::Mat rgb = Gather(tree, color, planes);
+  PointScene p{cv::Mat::zeros(size, size, CV_32FC3), cv::Mat::zeros(size, size, CV_8UC1)};
+  p.color.at<cv::Vec3f>(size / 2, size / 2) = cv::Vec3f(1, 1, 1);
+  return p;
+}
+
+cv::Mat FirstChannel(const cv::Mat& rgb) {
   cv::Mat psf;
   cv::extractChannel(rgb, psf, 0);
   return psf;
+}
+
+}  // namespace
+
+cv::Mat RenderPointSpread(const Eye& eye, const PupilGrid& grid, double D, double focal_px, int size) {
+  const PointScene p = MakePointScene(eye, D, focal_px, size);
+  const LightGatheringTree tree = BuildTree(eye, grid, DepthPlanes(D, D, 1), focal_px);
+  return FirstChannel(Gather(tree, p.color, p.planes));
+}
+
+cv::Mat RenderFootprintPointSpread(const Eye& eye, int n, double D, double focal_px, int size) {
+  const DepthPlanes plane(D, D, 1);
+  if (n == 0) n = ChooseLattice(focal_px * eye.pupil_mm * 1e-3 *
+                                std::max(std::abs(D - eye.PowerAlongAxis()), std::abs(D - eye.PowerAcrossAxis())));
+  const FootprintRays rays = MakeFootprintRays(eye, n, plane, focal_px);
+  if (size == 0) size = std::max(PointSpreadSize(eye, D, focal_px), 2 * rays.reach_px() + 1);
+  const PointScene p = MakePointScene(eye, D, focal_px, size);
+  const PlanePyramid pyramid(p.color, p.planes, 1, rays.max_level(), FootprintPad(rays));
+  return FirstChannel(GatherFootprints(rays, p.color, p.planes, pyramid));
 }
 
 }  // namespace lgtsim

@@ -10,6 +10,7 @@
 
 #include "core/eye.h"
 #include "core/pupil.h"
+#include "lgt/footprint_gather.h"
 
 namespace lgtsim {
 
@@ -19,5 +20,9 @@ int PointSpreadSize(const Eye& eye, double diopters, double focal_px);
 // CV_32FC1 image of side `size` (odd; 0 = PointSpreadSize), point at the centre.
 cv::Mat RenderPointSpread(const Eye& eye, const PupilGrid& grid, double diopters, double focal_px,
                           int size = 0);
+// The same through the footprint gather with a pupil lattice of radius
+// `lattice_radius` (0: ChooseLattice for this blur).
+cv::Mat RenderFootprintPointSpread(const Eye& eye, int lattice_radius, double diopters, double focal_px,
+                                   int size = 0);
 
 }  // namespace lgtsim

@@ -37,7 +37,7 @@ TEST_F(Cli, RenderWritesPngAndExrAndPlaneMap) {
 
 TEST_F(Cli, StatsReportNodesAndTimes) {
   const fs::path log = dir / "stats.txt";
-  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --sphere 3 --stats -o " + (dir / "s.exr").string(),
+  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --gather tree --sphere 3 --stats -o " + (dir / "s.exr").string(),
                                log.string()),
             0);
   const std::string out = testing::ReadText(log);
@@ -64,7 +64,7 @@ TEST_F(Cli, ColourPlusDepthFiles) {
 
 TEST_F(Cli, AutoPlanesAndRaysArePrintedAndUsed) {
   const fs::path log = dir / "auto.txt", out = dir / "auto.exr";
-  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --sphere 3 --planes auto --rays auto --stats -o " + out.string(),
+  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --gather tree --sphere 3 --planes auto --rays auto --stats -o " + out.string(),
                                log.string()),
             0);
   const std::string text = testing::ReadText(log);

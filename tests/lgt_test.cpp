@@ -98,7 +98,7 @@ TEST(Render, PlaneInFocusIsIdenticalToInput) {
   s.depth_m.setTo(0.5);  // one plane at 2 D
   Eye e;
   e.refraction = {2.0, 0, 0};
-  const RenderResult r = Render(s, e, {});
+  const RenderResult r = Render(s, e, TreeSettings());
   EXPECT_EQ(r.tree.node_count(), 2);  // root + one cell: every ray meets at the centre
   EXPECT_EQ(testing::MaxAbsDiff(r.image, s.color), 0.0);
 }
@@ -110,7 +110,7 @@ TEST(Render, UniformColourStaysUniform) {
   s.color.setTo(cv::Scalar(0.2, 0.5, 0.8));
   Eye e;
   e.refraction = {1, 3, 20};
-  const RenderResult r = Render(s, e, {});
+  const RenderResult r = Render(s, e, TreeSettings());
   cv::Mat expected(s.color.size(), CV_32FC3, cv::Scalar(0.2, 0.5, 0.8));
   EXPECT_LT(testing::MaxAbsDiff(r.image, expected), 1e-6);
   double total = 0;
@@ -124,7 +124,7 @@ TEST(Render, PlusAndMinusCylinderFormsAgree) {
   Eye minus, plus;
   minus.refraction = ParsePrescription("-0.50 -1.00 x 20");
   plus.refraction = ParsePrescription("-1.50 +1.00 x 110");
-  const RenderResult a = Render(s, minus, {}), b = Render(s, plus, {});
+  const RenderResult a = Render(s, minus, TreeSettings()), b = Render(s, plus, TreeSettings());
   // The 90-degree-rotated square grid is the same ray set, summed in another
   // order: equal to float rounding of ~317 terms.
   EXPECT_LT(testing::MaxAbsDiff(a.image, b.image), 1e-5);
@@ -170,7 +170,7 @@ TEST(Gather, FlatGatherEqualsPaperRecursion) {
   const RgbdScene s = Motorcycle(0.4);
   Eye e;
   e.refraction = {1, 3, 20};
-  const RenderResult r = Render(s, e, {});
+  const RenderResult r = Render(s, e, TreeSettings());
   // Same nodes and terms; the recursion sums per subtree, the flat gather in
   // one running sum: float rounding of ~317 terms of values <= 1, bounded by
   // 317 * 2^-24 = 2e-5 and in practice ~1e-6. Tolerance 1e-5.
@@ -185,7 +185,7 @@ TEST(Gather, PacketsEqualScalarWalkBitForBit) {
     Eye e;
     e.refraction = {1, 3, 20};
     e.accommodation_D = 0.3;
-    const RenderResult r = Render(s, e, {});
+    const RenderResult r = Render(s, e, TreeSettings());
     const cv::Mat scalar = Gather(r.tree, s.color, r.plane_index, {}, GatherMethod::kScalar);
     EXPECT_EQ(testing::MaxAbsDiff(r.image, scalar), 0.0) << scale;
   }
@@ -195,7 +195,7 @@ TEST(Gather, CropEqualsWindowOfFullImage) {
   const RgbdScene s = Motorcycle(0.4);
   Eye e;
   e.refraction = {3, 0, 0};
-  RenderSettings settings;
+  RenderSettings settings = TreeSettings();
   const RenderResult full = Render(s, e, settings);
   settings.window = {0, 400, 120, 100};  // touches the border
   const RenderResult crop = Render(s, e, settings);
@@ -209,11 +209,11 @@ TEST(Gather, SameOutputForOneAndTwoThreads) {
   cv::Mat one, two;
   {
     tbb::global_control c(tbb::global_control::max_allowed_parallelism, 1);
-    one = Render(s, e, {}).image;
+    one = Render(s, e, TreeSettings()).image;
   }
   {
     tbb::global_control c(tbb::global_control::max_allowed_parallelism, 2);
-    two = Render(s, e, {}).image;
+    two = Render(s, e, TreeSettings()).image;
   }
   EXPECT_EQ(testing::MaxAbsDiff(one, two), 0.0);
 }
@@ -222,7 +222,7 @@ TEST(Tree, Uses317RaysAndOneLevelPerPlane) {
   const RgbdScene s = Motorcycle();
   Eye e;
   e.refraction = {3, 0, 0};
-  const RenderResult r = Render(s, e, {});
+  const RenderResult r = Render(s, e, TreeSettings());
   EXPECT_EQ(r.tree.ray_count, 317);
   const auto per_level = r.tree.NodesPerLevel();
   ASSERT_EQ(per_level.size(), 15u);
@@ -236,14 +236,14 @@ TEST(Tree, Uses317RaysAndOneLevelPerPlane) {
 TEST(Render, RefusesImpossibleParameters) {
   const RgbdScene s = Motorcycle();
   Eye e;
-  RenderSettings bad;
+  RenderSettings bad = TreeSettings();
   bad.planes = 0;
   EXPECT_THROW(Render(s, e, bad), Error);
   bad = {};
   bad.rays = 0;
   EXPECT_THROW(Render(s, e, bad), Error);
   e.pupil_mm = -1;
-  EXPECT_THROW(Render(s, e, {}), Error);
+  EXPECT_THROW(Render(s, e, TreeSettings()), Error);
 }
 
 }  // namespace
@@ -262,7 +262,7 @@ TEST(Layered, EqualsTreeOnOnePlaneAndConservesUniformColour) {
   const DepthPlanes planes = DepthPlanes::ForDepth(s.depth_m, 14);
   const cv::Mat index = planes.IndexMap(s.depth_m);
   const cv::Mat layered = RenderLayered(s.color, index, planes, e, MakePupilGrid(317), s.focal_px);
-  const RenderResult tree = Render(s, e, {});
+  const RenderResult tree = Render(s, e, TreeSettings());
   EXPECT_LT(testing::MaxAbsDiff(layered, tree.image), 1e-5);
   // Many planes, uniform colour: compositing normalised by alpha keeps it uniform.
   RgbdScene u = Motorcycle(0.4);

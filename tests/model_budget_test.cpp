@@ -26,7 +26,7 @@ struct Outcome {
 // dense tree is costly on the whole frame; the window holds depth edges).
 Outcome Check(const RgbdScene& s, const Eye& e, cv::Rect window) {
   const ModelChoice c = ChooseModel(s.depth_m, e, s.focal_px);
-  RenderSettings chosen;
+  RenderSettings chosen = TreeSettings();
   chosen.planes = c.planes;
   chosen.rays = c.rays;
   chosen.window = window;

@@ -71,7 +71,7 @@ cv::Mat TraceGrid(PlaneStackTracer& tracer, const Eye& eye, int planes, cv::Rect
 }
 
 void ExpectGridEqualsRender(const RgbdScene& scene, const Eye& eye, int planes, const std::string& what) {
-  RenderSettings rs;
+  RenderSettings rs = TreeSettings();
   rs.planes = planes;
   const cv::Mat tree = Render(scene, eye, rs).image;
   PlaneStackTracer tracer(scene, planes);
@@ -103,7 +103,7 @@ TEST_P(GridEqualsTreeOnMotorcycle, AtEveryPixel) {
   // mean equal cell choices, even where the photograph is flat.
   cv::randu(scene.color, 0.0, 1.0);
   const cv::Rect crop(250, 150, 200, 150);
-  RenderSettings rs;
+  RenderSettings rs = TreeSettings();
   rs.window = crop;
   PlaneStackTracer tracer(scene, 14);
   EXPECT_LT(testing::MaxAbsDiff(TraceGrid(tracer, e.eye, 14, crop), Render(scene, e.eye, rs).image), kEquivalence)
@@ -153,7 +153,7 @@ TEST(PlaneStackTracer, BlurBeyondTheBorderMarginRebuildsAndStillEqualsTree) {
   // rebuilds its rectangles wider and the border clamp still holds.
   const RgbdScene scene = OccluderScene(160, 120, 4);
   const Eye eye = MakeEyeFor(-20, 0, 0, 0, 8);
-  RenderSettings rs;
+  RenderSettings rs = TreeSettings();
   rs.planes = 6;
   const cv::Mat tree = Render(scene, eye, rs).image;
   PlaneStackTracer tracer(scene, 6);
@@ -173,7 +173,7 @@ TEST(PlaneStackTracer, EveryMethodAndCropEqualsTree) {
   const RgbdScene scene = Motorcycle(0.4);
   const cv::Rect crop(300, 180, 90, 60);
   for (const NamedEye& e : AcceptanceEyes()) {
-    RenderSettings rs;
+    RenderSettings rs = TreeSettings();
     rs.window = crop;
     const cv::Mat tree = Render(scene, e.eye, rs).image;
     PlaneStackTracer tracer(scene, 14);
@@ -273,7 +273,7 @@ TEST(PlaneStackTracer, StratifiedErrorHalvesWhenSamplesQuadruple) {
   }
   // The tree's 317 grid rays against the same reference: a deterministic
   // quadrature on par with a few hundred stratified samples.
-  RenderSettings rs;
+  RenderSettings rs = TreeSettings();
   rs.window = crop;
   const double tree = Rmse(Render(scene, eye, rs).image, reference);
   std::printf("[ convergence ] tree (317 grid rays) RMSE vs 4096 spp: %.5f\n", tree);
@@ -290,7 +290,7 @@ TEST(PlaneStackTracer, TreeWithinSsim099OfConvergedImage) {
   const cv::Rect crop(60, 250, 160, 120);
   PlaneStackTracer tracer(scene, 14);
   const cv::Mat reference = TraceStratified(tracer, eye, 4096, 1, crop);
-  RenderSettings rs;
+  RenderSettings rs = TreeSettings();
   rs.window = crop;
   const cv::Mat tree = Render(scene, eye, rs).image;
   const ImageComparison c = Compare(EncodeEightBit(reference), EncodeEightBit(tree));
@@ -395,7 +395,7 @@ TEST_F(TraceCli, WritesPngAndExrAndReportsRaysPerSecond) {
   EXPECT_NE(testing::ReadText(log).find("rays_per_s"), std::string::npos) << testing::ReadText(log);
   // The EXR holds linear floats: equal to render's window to the equivalence tolerance.
   const fs::path tree = dir / "tree.exr";
-  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --rx \"-0.50 -1.00 x 20\" --focus 0.9 --crop 300,200,64,48 -o " +
+  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --gather tree --rx \"-0.50 -1.00 x 20\" --focus 0.9 --crop 300,200,64,48 -o " +
                                tree.string()),
             0);
   EXPECT_LT(testing::MaxAbsDiff(ReadRaw(exr.string()), ReadRaw(tree.string())), kEquivalence);

@@ -176,6 +176,7 @@ Simulation SimulateCapture(const cv::Mat& reference8, const Corrections& corr, c
     max_power = std::max({max_power, std::abs(corr.power_axis_D[c]), std::abs(corr.power_across_D[c])});
   const double blur_px = s.focal_px * s.pupil_mm * 1e-3 * (max_power + std::abs(1 / s.focus_m - 1 / s.distance_m));
   RenderSettings rs;
+  rs.model = GatherModel::kTree;  // Table 2 reproduces the paper: its tree
   rs.planes = 1;
   rs.rays = s.rays > 0 ? s.rays : std::max(314, LatticePointsInDisc(static_cast<int>(std::ceil(3.1 * blur_px))));
   // 3. Without chromatic aberration: one tree at the nominal powers.

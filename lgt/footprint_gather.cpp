@@ -1,0 +1,540 @@
+#include "lgt/footprint_gather.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <immintrin.h>
+
+#include "core/error.h"
+
+namespace lgtsim {
+
+namespace {
+
+// Area (fraction of the cell) and centroid of the part of the cell
+// [x0, x0 + h] x [y0, y0 + h] inside the unit disc, by a 64 x 64 midpoint
+// rule (cells the rim does not cut are exact; a rim cell's area is then good
+// to about 1e-3 of the cell, well under the rim's own staircase error).
+struct CellPart {
+  double area, cx, cy, ex, ey;  // area fraction, centre and size of the inside part's bounding box
+};
+CellPart InsideDisc(double x0, double y0, double h) {
+  constexpr int kSub = 64;
+  int inside = 0, i0 = kSub, i1 = -1, j0 = kSub, j1 = -1;
+  for (int j = 0; j < kSub; ++j)
+    for (int i = 0; i < kSub; ++i) {
+      const double x = x0 + (i + 0.5) * h / kSub, y = y0 + (j + 0.5) * h / kSub;
+      if (x * x + y * y > 1.0) continue;
+      ++inside;
+      i0 = std::min(i0, i); i1 = std::max(i1, i); j0 = std::min(j0, j); j1 = std::max(j1, j);
+    }
+  if (inside == 0) return {0, 0, 0, 0, 0};
+  const double step = h / kSub;
+  return {double(inside) / (kSub * kSub), x0 + (i0 + i1 + 1) * step / 2, y0 + (j0 + j1 + 1) * step / 2,
+          (i1 - i0 + 1) * step, (j1 - j0 + 1) * step};
+}
+
+}  // namespace
+
+std::vector<PupilCell> PupilCells(int n) {
+  Require(n >= 1 && n <= 64, "the pupil lattice radius must be 1 to 64 steps, got " + std::to_string(n));
+  const double h = 1.0 / n;
+  std::vector<PupilCell> cells;
+  double total = 0;
+  for (int j = -n; j <= n; ++j)
+    for (int i = -n; i <= n; ++i) {
+      const CellPart part = InsideDisc((i - 0.5) * h, (j - 0.5) * h, h);
+      if (part.area <= 0) continue;
+      // A rim cell's beam covers the bounding box of its part inside the pupil.
+      cells.push_back({part.cx, part.cy, part.ex, part.ey, part.area});
+      total += part.area;
+    }
+  for (PupilCell& c : cells) c.weight /= total;
+  return cells;
+}
+
+int ChooseLattice(double max_blur_px, double spacing_px, int min_radius, int max_radius) {
+  Require(std::isfinite(max_blur_px) && max_blur_px >= 0, "the largest blur must be finite and >= 0");
+  Require(spacing_px > 0 && min_radius >= 1 && max_radius >= min_radius, "bad lattice spacing or radius range");
+  const double n = std::ceil(max_blur_px / (2 * spacing_px));
+  return static_cast<int>(std::clamp(n, double(min_radius), double(max_radius)));
+}
+
+int FootprintRays::max_level() const {
+  int m = 0;
+  for (const Footprint& f : footprint) m = std::max(m, f.level);
+  return m;
+}
+
+int FootprintRays::reach_px() const {
+  double m = 0;
+  for (const Footprint& f : footprint) {
+    const double texel = std::ldexp(1.0, f.level);
+    m = std::max({m, std::abs(f.ox) + f.wx / 2 + texel, std::abs(f.oy) + f.wy / 2 + texel});
+  }
+  return static_cast<int>(std::ceil(m)) + 1;
+}
+
+FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes, double focal_px) {
+  ValidateEye(eye);
+  Require(focal_px > 0, "focal length must be positive");
+  const std::vector<PupilCell> cells = PupilCells(n);
+  // TraceEyeRays takes axis-frame points; the lattice is square in the display
+  // frame, so rotate each cell centre by -phi first.
+  const double phi = eye.refraction.axis_deg * M_PI / 180, c = std::cos(phi), s = std::sin(phi);
+  auto to_axis = [&](double x, double y) { return std::make_pair(c * x + s * y, -s * x + c * y); };
+  constexpr double kStep = 1e-3;  // rays are linear in the pupil point, so the difference is exact
+  FootprintRays out;
+  out.radius_steps = n;
+  out.plane_count = planes.count();
+  for (const PupilCell& cell : cells) {
+    const std::vector<PupilRay> r = TraceEyeRays(
+        eye, {to_axis(cell.x, cell.y), to_axis(cell.x + kStep, cell.y), to_axis(cell.x, cell.y + kStep)});
+    out.weight.push_back(float(cell.weight));
+    for (int k = 0; k < planes.count(); ++k) {
+      const double D = planes.diopters(k);
+      auto offset = [&](const PupilRay& ray) {
+        return std::array<double, 2>{focal_px * (ray.px * D + ray.sx), -focal_px * (ray.py * D + ray.sy)};
+      };
+      const auto o = offset(r[0]), ox = offset(r[1]), oy = offset(r[2]);
+      // The cell's image is the parallelogram spanned by J (width, 0) and J (0, height).
+      const double wx = std::max(std::abs(ox[0] - o[0]) * cell.width, std::abs(oy[0] - o[0]) * cell.height) / kStep;
+      const double wy = std::max(std::abs(ox[1] - o[1]) * cell.width, std::abs(oy[1] - o[1]) * cell.height) / kStep;
+      Require(std::abs(o[0]) + wx < 30000 && std::abs(o[1]) + wy < 30000,
+              "blur too large: a footprint reaches beyond 30000 px");
+      const double w = std::max(wx, wy);
+      // Level 0 below 2 px; above, the level whose texels are 1/2 to 1 footprint wide.
+      const int level = w < 2 ? 0 : static_cast<int>(std::floor(std::log2(w)));
+      out.footprint.push_back({float(o[0]), float(o[1]), float(wx), float(wy), level});
+    }
+  }
+  return out;
+}
+
+namespace {
+
+// 2 x 2 box means, the last row/column repeated when a side is odd.
+cv::Mat HalveBox(const cv::Mat& in) {
+  const int W = (in.cols + 1) / 2, H = (in.rows + 1) / 2, ch = in.channels();
+  cv::Mat out(H, W, in.type());
+  tbb::parallel_for(0, H, [&](int y) {
+    const float* r0 = in.ptr<float>(std::min(2 * y, in.rows - 1));
+    const float* r1 = in.ptr<float>(std::min(2 * y + 1, in.rows - 1));
+    float* o = out.ptr<float>(y);
+    for (int x = 0; x < W; ++x) {
+      const int x0 = 2 * x * ch, x1 = std::min(2 * x + 1, in.cols - 1) * ch;
+      for (int c = 0; c < ch; ++c) o[x * ch + c] = 0.25f * (r0[x0 + c] + r0[x1 + c] + r1[x0 + c] + r1[x1 + c]);
+    }
+  });
+  return out;
+}
+
+// Level 1 of plane k: the 2 x 2 means of [P == k], [P < k] and I [P == k].
+cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
+  cv::Mat m(color.size(), CV_32FC(5));
+  for (int y = 0; y < color.rows; ++y) {
+    const uint8_t* p = index.ptr<uint8_t>(y);
+    const float* c = color.ptr<float>(y);
+    float* o = m.ptr<float>(y);
+    for (int x = 0; x < color.cols; ++x) {
+      const float hit = p[x] == k ? 1.f : 0.f;
+      o[5 * x] = hit;
+      o[5 * x + 1] = p[x] < k ? 1.f : 0.f;
+      for (int i = 0; i < 3; ++i) o[5 * x + 2 + i] = hit * c[3 * x + i];
+    }
+  }
+  return HalveBox(m);
+}
+
+}  // namespace
+
+PlanePyramid::PlanePyramid(const cv::Mat& color, const cv::Mat& plane_index, int plane_count, int levels, int pad,
+                           BorderRule border)
+    : plane_count_(plane_count), pad_(pad), border_(border), size_(color.size()) {
+  Require(color.type() == CV_32FC3 && plane_index.type() == CV_8UC1 && color.size() == plane_index.size(),
+          "the pyramid needs float RGB and a plane map of one size");
+  Require(levels >= 0 && levels <= 16, "pyramid levels must be 0 to 16");
+  Require(plane_count >= 1 && plane_count <= 255, "the plane count must be 1 to 255");
+  Require(pad >= 0 && pad <= 1 << 15, "the border pad must be 0 to 32768 px");
+  const int mode = border == BorderRule::kClamp ? cv::BORDER_REPLICATE : cv::BORDER_REFLECT;
+  cv::Mat padded_color;
+  cv::copyMakeBorder(color, padded_color, pad, pad, pad, pad, mode);
+  cv::copyMakeBorder(plane_index, index_, pad, pad, pad, pad, mode);
+  cv::split(padded_color, channels_);
+  if (levels == 0) return;
+  std::vector<cv::Mat> base(plane_count);
+  tbb::parallel_for(0, plane_count, [&](int k) { base[k] = PlaneLevel1(padded_color, index_, k); });
+  planes_.push_back(std::move(base));
+  color_.push_back(HalveBox(padded_color));
+  for (int L = 2; L <= levels; ++L) {
+    std::vector<cv::Mat> next(plane_count);
+    tbb::parallel_for(0, plane_count, [&](int k) { next[k] = HalveBox(planes_.back()[k]); });
+    planes_.push_back(std::move(next));
+    color_.push_back(HalveBox(color_.back()));
+  }
+}
+
+namespace {
+
+// Weights along one axis of the footprint [x - w/2, x + w/2] over the
+// samples it touches, normalised to sum 1. At level 0 (w < 2) the image between
+// pixel centres (at integers) is the linear interpolation of its samples (a
+// tent per sample): an in-focus footprint (w = 0 at an integer) is the pixel
+// itself, and any sub-pixel offset or width blends neighbours. At levels
+// L >= 1 (footprints 1 to 2 texels wide) a texel is a 2^L box (texel j
+// covering [j, j + 1) in texel units), which adds little smear.
+struct AxisWeights {
+  int j0;
+  float w[4];  // samples j0 .. j0 + 3 (a footprint under 2 samples wide touches at most 4)
+};
+// Integral of the unit tent from -inf to d.
+double TentCdf(double d) {
+  if (d <= -1) return 0;
+  if (d <= 0) return 0.5 * (d + 1) * (d + 1);
+  if (d < 1) return 1 - 0.5 * (1 - d) * (1 - d);
+  return 1;
+}
+AxisWeights TentWeights(double x, double w) {
+  AxisWeights a{int(std::floor(x - w / 2)), {0, 0, 0, 0}};
+  if (w < 1e-6) {  // a point: linear interpolation
+    const double f = x - a.j0;
+    a.w[0] = float(1 - f);
+    a.w[1] = float(f);
+    return a;
+  }
+  const double lo = x - w / 2, hi = x + w / 2;
+  for (int i = 0; i < 4; ++i) a.w[i] = float((TentCdf(hi - (a.j0 + i)) - TentCdf(lo - (a.j0 + i))) / w);
+  return a;
+}
+// w in [1, 2) texels here, so at most 3 texels.
+AxisWeights BoxWeights(double u, double w) {
+  const double lo = u - w / 2, hi = u + w / 2;
+  AxisWeights a{int(std::floor(lo)), {0, 0, 0, 0}};
+  for (int i = 0; i < 4; ++i) {
+    const double a0 = std::max(lo, double(a.j0 + i)), a1 = std::min(hi, double(a.j0 + i + 1));
+    a.w[i] = a1 > a0 ? float((a1 - a0) / w) : 0.f;
+  }
+  return a;
+}
+
+// One beam's step on one plane, precomputed for every pixel. Level 0: the
+// weights are the same for every pixel (the offset's fractional part is);
+// level L: they depend on the pixel's phase (padded coordinate mod 2^L).
+constexpr int kLanes = 16;
+
+// At level L >= 1 the kLanes pixels of a packet share texels: for a packet
+// whose first pixel has phase p, lane l's weight for the packet's q-th texel
+// (from the first lane's first one, `first[p]`) is lanes[p][q * kLanes + l].
+struct PacketWeights {
+  std::vector<int> first, texels;
+  std::vector<std::vector<float>> lanes;
+};
+
+struct Step {
+  int level;
+  std::vector<AxisWeights> x, y;  // level 0: one each; level L: 2^L phases
+  PacketWeights packet;           // level L >= 1
+};
+
+PacketWeights MakePacketWeights(const std::vector<AxisWeights>& x, int level) {
+  const int n = 1 << level;
+  PacketWeights pw;
+  for (int p = 0; p < n; ++p) {
+    int lo = 1 << 30, hi = -(1 << 30);
+    auto rel = [&](int l) { return ((p + l) >> level) + x[(p + l) & (n - 1)].j0; };
+    for (int l = 0; l < kLanes; ++l) { lo = std::min(lo, rel(l)); hi = std::max(hi, rel(l) + 3); }
+    std::vector<float> w(size_t(hi - lo + 1) * kLanes, 0.f);
+    for (int l = 0; l < kLanes; ++l)
+      for (int i = 0; i < 4; ++i) w[size_t(rel(l) - lo + i) * kLanes + l] = x[(p + l) & (n - 1)].w[i];
+    pw.first.push_back(lo);
+    pw.texels.push_back(hi - lo + 1);
+    pw.lanes.push_back(std::move(w));
+  }
+  return pw;
+}
+
+Step MakeStep(const Footprint& f) {
+  Step s{f.level, {}, {}, {}};
+  if (f.level == 0) {
+    s.x.push_back(TentWeights(f.ox, f.wx));
+    s.y.push_back(TentWeights(f.oy, f.wy));
+    return s;
+  }
+  const int n = 1 << f.level;
+  for (int phase = 0; phase < n; ++phase) {
+    s.x.push_back(BoxWeights((phase + f.ox + 0.5) / n, f.wx / n));
+    s.y.push_back(BoxWeights((phase + f.oy + 0.5) / n, f.wy / n));
+  }
+  s.packet = MakePacketWeights(s.x, f.level);
+  return s;
+}
+
+// What a packet of adjacent pixels' footprints see on one plane.
+struct Seen {
+  float a[kLanes], n[kLanes], c[3][kLanes], f[3][kLanes];
+};
+
+// Level 0, pixels x0 .. x0 + lanes - 1 of padded row y0 (the step's offsets
+// not yet applied): the weights are shared, so every access is contiguous.
+void SeeBase(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, int lanes, Seen& s) {
+  const AxisWeights& ax = st.x[0];
+  const AxisWeights& ay = st.y[0];
+  for (int j = 0; j < 4; ++j) {
+    if (ay.w[j] == 0) continue;
+    const int row = y0 + ay.j0 + j, col = x0 + ax.j0;
+    const uint8_t* P = pyr.index().ptr<uint8_t>(row) + col;
+    const float* R = pyr.channel(0).ptr<float>(row) + col;
+    const float* G = pyr.channel(1).ptr<float>(row) + col;
+    const float* B = pyr.channel(2).ptr<float>(row) + col;
+    for (int i = 0; i < 4; ++i) {
+      const float w = ax.w[i] * ay.w[j];
+      if (w == 0) continue;
+      for (int l = 0; l < lanes; ++l) {
+        const int p = P[i + l];
+        const float hit = p == k ? w : 0.f, near = p < k ? w : 0.f;
+        s.a[l] += hit;
+        s.n[l] += near;
+        s.c[0][l] += hit * R[i + l];
+        s.c[1][l] += hit * G[i + l];
+        s.c[2][l] += hit * B[i + l];
+        s.f[0][l] += w * R[i + l];
+        s.f[1][l] += w * G[i + l];
+        s.f[2][l] += w * B[i + l];
+      }
+    }
+  }
+}
+
+// Level L >= 1: each lane looks up its own phase's weights.
+void SeeLevel(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, int lanes, Seen& s) {
+  const int L = st.level, mask = (1 << L) - 1;
+  const cv::Mat& planes = pyr.plane(L, k);
+  const cv::Mat& colors = pyr.color(L);
+  const AxisWeights& ay = st.y[y0 & mask];
+  const int ty = (y0 >> L) + ay.j0;
+  for (int l = 0; l < lanes; ++l) {
+    const int x = x0 + l;
+    const AxisWeights& ax = st.x[x & mask];
+    const int tx = (x >> L) + ax.j0;
+    float a = 0, n = 0, c[3] = {0, 0, 0}, f[3] = {0, 0, 0};
+    for (int j = 0; j < 4; ++j) {
+      if (ay.w[j] == 0) continue;
+      const float* q = planes.ptr<float>(ty + j) + 5 * tx;
+      const float* col = colors.ptr<float>(ty + j) + 3 * tx;
+      for (int i = 0; i < 4; ++i) {
+        const float w = ax.w[i] * ay.w[j];
+        if (w == 0) continue;
+        a += w * q[5 * i];
+        n += w * q[5 * i + 1];
+        for (int ch = 0; ch < 3; ++ch) {
+          c[ch] += w * q[5 * i + 2 + ch];
+          f[ch] += w * col[3 * i + ch];
+        }
+      }
+    }
+    s.a[l] = a;
+    s.n[l] = n;
+    for (int ch = 0; ch < 3; ++ch) { s.c[ch][l] = c[ch]; s.f[ch][l] = f[ch]; }
+  }
+}
+
+struct GatherContext {
+  const FootprintRays& rays;
+  const PlanePyramid& pyramid;
+  const std::vector<Step>& steps;  // ray-major, like rays.footprint
+  const cv::Mat& first_plane;      // CV_8UC1, unpadded
+};
+
+// A packet of `lanes` adjacent output pixels (cx .. cx + lanes - 1, cy): every
+// beam, plane after plane, until all of the packet's beams are spent. Each lane
+// adds the same terms in the same order whatever packet it is in, so crops
+// and thread counts do not change a pixel.
+void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out) {
+  const PlanePyramid& pyr = g.pyramid;
+  const int pad = pyr.pad(), np = g.rays.plane_count, x0 = cx + pad, y0 = cy + pad;
+  const uint8_t* first = g.first_plane.ptr<uint8_t>(cy) + cx;
+  const int k0 = *std::min_element(first, first + lanes);
+  float acc[3][kLanes] = {};
+  for (int r = 0; r < g.rays.ray_count(); ++r) {
+    const float weight = g.rays.weight[r];
+    float t[kLanes], parent[3][kLanes];
+    for (int l = 0; l < lanes; ++l) {
+      t[l] = 1;
+      for (int ch = 0; ch < 3; ++ch) parent[ch][l] = pyr.channel(ch).ptr<float>(y0)[x0 + l];
+    }
+    for (int k = k0; k < np; ++k) {
+      const Step& st = g.steps[size_t(r) * np + k];
+      Seen s{};
+      if (st.level == 0) SeeBase(pyr, st, k, x0, y0, lanes, s);
+      else SeeLevel(pyr, st, k, x0, y0, lanes, s);
+      bool going = false;
+      for (int l = 0; l < lanes; ++l) {
+        const float wt = weight * t[l];
+        for (int ch = 0; ch < 3; ++ch) {
+          acc[ch][l] += wt * (s.c[ch][l] + s.n[l] * parent[ch][l]);
+          parent[ch][l] = s.f[ch][l];
+        }
+        const float next = t[l] * std::max(0.f, 1.f - s.a[l] - s.n[l]);
+        t[l] = next > 1e-7f ? next : 0.f;  // a spent beam adds exact zeros from here on
+        going |= t[l] > 0;
+      }
+      if (!going) break;
+    }
+  }
+  for (int l = 0; l < lanes; ++l)
+    for (int ch = 0; ch < 3; ++ch) out[3 * l + ch] = acc[ch][l];
+}
+
+
+// The same packet with AVX-512 (F, BW, VL): one lane per pixel in one
+// register, the same operations in the same order (no FMA contraction), so
+// the result is bit-identical to GatherPacket's.
+#define LGTSIM_AVX512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq")))
+struct SeenV {
+  __m512 a, n, c[3], f[3];
+};
+
+LGTSIM_AVX512 void SeeBaseV(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, __mmask16 m, SeenV& s) {
+  const AxisWeights& ax = st.x[0];
+  const AxisWeights& ay = st.y[0];
+  const __m512i kv = _mm512_set1_epi32(k);
+  for (int j = 0; j < 4; ++j) {
+    if (ay.w[j] == 0) continue;
+    const int row = y0 + ay.j0 + j, col = x0 + ax.j0;
+    const uint8_t* P = pyr.index().ptr<uint8_t>(row) + col;
+    const float* RGB[3] = {pyr.channel(0).ptr<float>(row) + col, pyr.channel(1).ptr<float>(row) + col,
+                           pyr.channel(2).ptr<float>(row) + col};
+    for (int i = 0; i < 4; ++i) {
+      const float w = ax.w[i] * ay.w[j];
+      if (w == 0) continue;
+      const __m512 wv = _mm512_set1_ps(w);
+      const __m512i p = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(m, P + i));
+      const __mmask16 hit = _mm512_cmpeq_epi32_mask(p, kv), near = _mm512_cmplt_epi32_mask(p, kv);
+      s.a = _mm512_mask_add_ps(s.a, hit, s.a, wv);
+      s.n = _mm512_mask_add_ps(s.n, near, s.n, wv);
+      for (int ch = 0; ch < 3; ++ch) {
+        const __m512 wc = _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, RGB[ch] + i));
+        s.c[ch] = _mm512_mask_add_ps(s.c[ch], hit, s.c[ch], wc);
+        s.f[ch] = _mm512_add_ps(s.f[ch], wc);
+      }
+    }
+  }
+}
+
+// Level L >= 1: each texel the packet touches is read once and spread over
+// the lanes with their weights (PacketWeights); a lane's terms come in the
+// same order as in SeeLevel, and zero weights add exact zeros.
+LGTSIM_AVX512 void SeeLevelV(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, SeenV& s) {
+  const int L = st.level, mask = (1 << L) - 1, p = x0 & mask;
+  const cv::Mat& planes = pyr.plane(L, k);
+  const cv::Mat& colors = pyr.color(L);
+  const AxisWeights& ay = st.y[y0 & mask];
+  const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + st.packet.first[p], texels = st.packet.texels[p];
+  const float* wx = st.packet.lanes[p].data();
+  for (int j = 0; j < 4; ++j) {
+    if (ay.w[j] == 0) continue;
+    const __m512 wy = _mm512_set1_ps(ay.w[j]);
+    const float* q = planes.ptr<float>(ty + j) + 5 * tx;
+    const float* col = colors.ptr<float>(ty + j) + 3 * tx;
+    for (int i = 0; i < texels; ++i) {
+      const __m512 w = _mm512_mul_ps(_mm512_loadu_ps(wx + i * kLanes), wy);
+      s.a = _mm512_add_ps(s.a, _mm512_mul_ps(w, _mm512_set1_ps(q[5 * i])));
+      s.n = _mm512_add_ps(s.n, _mm512_mul_ps(w, _mm512_set1_ps(q[5 * i + 1])));
+      for (int ch = 0; ch < 3; ++ch) {
+        s.c[ch] = _mm512_add_ps(s.c[ch], _mm512_mul_ps(w, _mm512_set1_ps(q[5 * i + 2 + ch])));
+        s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(w, _mm512_set1_ps(col[3 * i + ch])));
+      }
+    }
+  }
+}
+
+LGTSIM_AVX512 void GatherPacketV(const GatherContext& g, int cx, int cy, int lanes, float* out) {
+  const PlanePyramid& pyr = g.pyramid;
+  const int pad = pyr.pad(), np = g.rays.plane_count, x0 = cx + pad, y0 = cy + pad;
+  const __mmask16 m = static_cast<__mmask16>((1u << lanes) - 1);
+  const uint8_t* first = g.first_plane.ptr<uint8_t>(cy) + cx;
+  const int k0 = *std::min_element(first, first + lanes);
+  const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.f), eps = _mm512_set1_ps(1e-7f);
+  __m512 acc[3] = {zero, zero, zero}, center[3];
+  for (int ch = 0; ch < 3; ++ch) center[ch] = _mm512_maskz_loadu_ps(m, pyr.channel(ch).ptr<float>(y0) + x0);
+  for (int r = 0; r < g.rays.ray_count(); ++r) {
+    const __m512 weight = _mm512_set1_ps(g.rays.weight[r]);
+    __m512 t = one, parent[3] = {center[0], center[1], center[2]};
+    for (int k = k0; k < np; ++k) {
+      const Step& st = g.steps[size_t(r) * np + k];
+      SeenV s{zero, zero, {zero, zero, zero}, {zero, zero, zero}};
+      if (st.level == 0) SeeBaseV(pyr, st, k, x0, y0, m, s);
+      else SeeLevelV(pyr, st, k, x0, y0, s);
+      const __m512 wt = _mm512_mul_ps(weight, t);
+      for (int ch = 0; ch < 3; ++ch) {
+        acc[ch] = _mm512_add_ps(acc[ch], _mm512_mul_ps(wt, _mm512_add_ps(s.c[ch], _mm512_mul_ps(s.n, parent[ch]))));
+        parent[ch] = s.f[ch];
+      }
+      const __m512 next = _mm512_mul_ps(t, _mm512_max_ps(zero, _mm512_sub_ps(_mm512_sub_ps(one, s.a), s.n)));
+      const __mmask16 live = _mm512_mask_cmp_ps_mask(m, next, eps, _CMP_GT_OQ);
+      t = _mm512_maskz_mov_ps(live, next);
+      if (live == 0) break;
+    }
+  }
+  alignas(64) float a[3][kLanes];
+  for (int ch = 0; ch < 3; ++ch) _mm512_store_ps(a[ch], acc[ch]);
+  for (int l = 0; l < lanes; ++l)
+    for (int ch = 0; ch < 3; ++ch) out[3 * l + ch] = a[ch][l];
+}
+
+bool HasAvx512() {
+  return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+         __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512dq");
+}
+
+}  // namespace
+
+int FootprintPad(const FootprintRays& rays) { return rays.reach_px() + kLanes; }
+
+bool FootprintKernelAvailable(FootprintKernel kernel) {
+  return kernel != FootprintKernel::kAvx512 || HasAvx512();
+}
+
+cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const cv::Mat& plane_index,
+                         const PlanePyramid& pyramid, cv::Rect window, FootprintKernel kernel) {
+  if (kernel == FootprintKernel::kAuto) kernel = HasAvx512() ? FootprintKernel::kAvx512 : FootprintKernel::kPortable;
+  Require(FootprintKernelAvailable(kernel), "this CPU lacks AVX-512 (F, BW, VL, DQ)");
+  Require(color.type() == CV_32FC3 && plane_index.type() == CV_8UC1, "gather needs float RGB and a plane map");
+  Require(color.size() == plane_index.size() && color.size() == pyramid.size(),
+          "colour, plane map and pyramid differ in size");
+  Require(pyramid.levels() >= rays.max_level(), "the plane pyramid has too few levels for these footprints");
+  Require(pyramid.pad() >= FootprintPad(rays), "the plane pyramid's border pad is narrower than FootprintPad");
+  Require(rays.plane_count == pyramid.plane_count(), "the pyramid and the footprints have different plane counts");
+  const cv::Rect full(0, 0, color.cols, color.rows);
+  if (window.empty()) window = full;
+  Require((window & full) == window, "the crop window lies outside the image");
+  // Planes nearer than every plane within reach of a pixel are skipped: no
+  // footprint can meet them, so they change neither the sum nor t.
+  const int reach = rays.reach_px();
+  cv::Mat first_plane;
+  cv::erode(plane_index, first_plane, cv::getStructuringElement(cv::MORPH_RECT, {2 * reach + 1, 2 * reach + 1}),
+            {-1, -1}, 1, pyramid.border() == BorderRule::kClamp ? cv::BORDER_REPLICATE : cv::BORDER_REFLECT);
+  std::vector<Step> steps;
+  steps.reserve(rays.footprint.size());
+  for (const Footprint& f : rays.footprint) steps.push_back(MakeStep(f));
+  const GatherContext g{rays, pyramid, steps, first_plane};
+  cv::Mat out(window.size(), CV_32FC3);
+  tbb::parallel_for(tbb::blocked_range<int>(0, window.height), [&](const tbb::blocked_range<int>& rows) {
+    for (int y = rows.begin(); y < rows.end(); ++y) {
+      float* o = out.ptr<float>(y);
+      for (int x = 0; x < window.width; x += kLanes) {
+        const int lanes = std::min(kLanes, window.width - x);
+        if (kernel == FootprintKernel::kAvx512) GatherPacketV(g, window.x + x, window.y + y, lanes, o + 3 * x);
+        else GatherPacket(g, window.x + x, window.y + y, lanes, o + 3 * x);
+      }
+    }
+  });
+  return out;
+}
+
+}  // namespace lgtsim

@@ -1,0 +1,115 @@
+// The footprint gather: lgtsim's default method, the light-gathering rule
+// at any blur for a bounded cost (docs/model-choices.md, "Footprint gather").
+//
+// The pupil is cut into the cells of a square lattice (pitch 1/n of the
+// pupil radius, in the display frame); each cell is one ray, weighted by the
+// cell's area inside the pupil disc, so the weights integrate the disc
+// exactly up to the cells the rim cuts. At the plane of dioptric distance D_k
+// a cell's rays cover a footprint around the ray's (fractional, unrounded)
+// offset; the footprint is approximated by an axis-aligned box of the cell's
+// extent, and the plane images are box-filtered over it: exactly for
+// footprints under a pixel, and from a box pyramid of the plane stack (the
+// level whose texels are at least as large as the footprint) above that.
+// A ray becomes a beam with a transmission t (1 at the pupil). At plane k the
+// filtered footprint has a fraction A on plane k (hit), N on nearer planes
+// (the optics model's disocclusion: the parent footprint's mean colour), and
+// the rest on farther planes, through which the beam goes on:
+//   out += w t (C_k + N F_{k-1}),  t *= 1 - A - N,
+// with C_k the footprint's mean of I [plane == k] and F_{k-1} the mean colour
+// of the beam's footprint on plane k-1 (I(c) at the root). When footprints
+// shrink to points this is the tree's rule on a continuous pupil: the limit
+// the stratified ray tracer converges to. The cost per pixel is rays x planes
+// visited, independent of the blur once the lattice is capped (ChooseLattice).
+#pragma once
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "core/eye.h"
+#include "core/planes.h"
+
+namespace lgtsim {
+
+enum class BorderRule { kClamp, kMirror };
+
+// One pupil cell, clipped to the unit disc (display frame): the centre and
+// size of the bounding box of its part inside the disc, and its weight (that
+// part's area over the disc's; the weights sum to 1).
+struct PupilCell {
+  double x, y, width, height, weight;
+};
+// The cells of the lattice of radius n (pitch 1/n) that overlap the unit disc.
+std::vector<PupilCell> PupilCells(int radius_steps);
+
+// Lattice radius for the footprint gather: cells at most `spacing_px` apart at
+// the largest blur `max_blur_px`, between `min_radius` and `max_radius`
+// (the cap is what bounds the cost at large blur).
+int ChooseLattice(double max_blur_px, double spacing_px = 1.5, int min_radius = 3, int max_radius = 6);
+
+// One beam's footprint on one plane: centre offset (columns right, rows down),
+// box size (pixels) and the pyramid level it is filtered at.
+struct Footprint {
+  float ox, oy, wx, wy;
+  int level;
+};
+
+struct FootprintRays {
+  int radius_steps = 0;
+  int plane_count = 0;
+  std::vector<float> weight;           // per ray
+  std::vector<Footprint> footprint;    // ray-major: footprint[r * plane_count + k]
+  int ray_count() const { return static_cast<int>(weight.size()); }
+  int max_level() const;
+  // How far from a pixel (pixels, either axis) a footprint reaches: the band
+  // at the image border whose pixels depend on the border rule.
+  int reach_px() const;
+};
+
+FootprintRays MakeFootprintRays(const Eye& eye, int radius_steps, const DepthPlanes& planes, double focal_px);
+
+// The plane stack as the footprint gather reads it, padded by `pad` pixels
+// on every side by the border rule: the plane map and the colour channels
+// (level 0), and a box pyramid: for each level L >= 1 and plane k, the 2^L x
+// 2^L means of [plane == k], [plane < k] and I [plane == k], and the means of
+// I. Eye-independent: built once per scene, plane stack and border (a pad of
+// at least FootprintPad(rays)).
+class PlanePyramid {
+ public:
+  PlanePyramid(const cv::Mat& color, const cv::Mat& plane_index, int plane_count, int levels, int pad,
+               BorderRule border = BorderRule::kClamp);
+  int levels() const { return static_cast<int>(color_.size()); }
+  int plane_count() const { return plane_count_; }
+  int pad() const { return pad_; }
+  BorderRule border() const { return border_; }
+  cv::Size size() const { return size_; }  // the unpadded image
+  const cv::Mat& index() const { return index_; }             // CV_8UC1, padded
+  const cv::Mat& channel(int c) const { return channels_[c]; }  // CV_32FC1 R, G, B, padded
+  // Level L >= 1: CV_32FC(5) (A, N, C r g b) of plane k; CV_32FC3 mean colour.
+  const cv::Mat& plane(int level, int k) const { return planes_[level - 1][k]; }
+  const cv::Mat& color(int level) const { return color_[level - 1]; }
+
+ private:
+  int plane_count_, pad_;
+  BorderRule border_;
+  cv::Size size_;
+  cv::Mat index_;
+  std::vector<cv::Mat> channels_;
+  std::vector<std::vector<cv::Mat>> planes_;
+  std::vector<cv::Mat> color_;
+};
+
+// The footprint gather over `window` (empty = whole image) of the scene the
+// pyramid was built from (`color` CV_32FC3 and `plane_index` CV_8UC1 are its
+// unpadded inputs); the pyramid needs rays.max_level() levels and a pad of
+// FootprintPad(rays).
+// The border pad a pyramid needs for these rays: their reach, plus a packet.
+int FootprintPad(const FootprintRays& rays);
+
+// kAuto picks AVX-512 when the CPU has it (checked at run time), else the
+// portable kernel; both give bit-identical images.
+enum class FootprintKernel { kAuto, kPortable, kAvx512 };
+bool FootprintKernelAvailable(FootprintKernel kernel);
+cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const cv::Mat& plane_index,
+                         const PlanePyramid& pyramid, cv::Rect window = {},
+                         FootprintKernel kernel = FootprintKernel::kAuto);
+
+}  // namespace lgtsim
