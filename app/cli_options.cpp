@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/pupil_model.h"
+#include "core/worn_lens.h"
 #include "lgt/model_budget.h"
 
 namespace lgtsim::cli {
@@ -64,6 +65,12 @@ void AddEyeOptions(CLI::App* app, EyeArgs& a) {
   app->add_option("--amplitude", a.amplitude_D, "amplitude of accommodation in diopters [default: unlimited]")
       ->group("Eye");
   app->add_option("--age", a.age, "age in years: amplitude = 18.5 - 0.3 * age (Hofstetter)")->group("Eye");
+  app->add_option("--wearing", a.wearing,
+                  "a worn correction \"SPH CYL x AXIS\" as prescribed (clinical axis): the eye sees through it, "
+                  "with its effective power F/(1 - vF) and spectacle magnification 1/(1 - vF) per meridian")
+      ->group("Eye");
+  app->add_option("--vertex-mm", a.vertex_mm, "vertex distance of --wearing in mm (0: a contact lens)")
+      ->capture_default_str()->group("Eye");
 }
 
 void AddRenderOptions(CLI::App* app, RenderArgs& a) {
@@ -158,6 +165,23 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
   } else {
     e.refraction = {a.sphere.value_or(0), a.cylinder.value_or(0), a.axis.value_or(0)};
   }
+  notes.eye_error = e.refraction;
+  if (!a.wearing.empty()) {
+    Require(std::isfinite(a.vertex_mm) && a.vertex_mm >= 0 && a.vertex_mm <= 30,
+            "--vertex-mm must be in [0, 30] mm, got " + std::to_string(a.vertex_mm));
+    const TrialLens lens = WornLensFromPrescription(a.wearing, a.vertex_mm * 1e-3);
+    notes.worn_lens = lens;
+    e.refraction = ResidualRefraction(notes.eye_error, lens);
+    const TrialLens full = FullCorrection(notes.eye_error, lens.vertex_m);
+    std::fprintf(stderr,
+                 "lgtsim: wearing %s at %g mm: residual error %+.3f D, cylinder %+.3f D x %.1f deg on screen (paper "
+                 "sign); spectacle magnification %.4f along %.1f deg on screen, %.4f across; the full correction there is %s\n",
+                 PrescriptionText(lens).c_str(), a.vertex_mm, e.refraction.sphere_D, e.refraction.cylinder_D,
+                 e.refraction.axis_deg, SpectacleMagnification(lens.PowerAlongAxis(), lens.vertex_m), lens.axis_deg,
+                 SpectacleMagnification(lens.PowerAcrossAxis(), lens.vertex_m), PrescriptionText(full).c_str());
+  } else {
+    Require(a.vertex_mm == 12, "--vertex-mm is used only with --wearing");
+  }
   if (a.pupil == "auto") {
     Require(a.luminance_cd_m2.has_value(), "--pupil auto needs --luminance CD_M2 (the adapting luminance)");
     PupilLight light;
@@ -189,7 +213,9 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
     amplitude_source = Format("amplitude %.3f D at age %g (Hofstetter)", amplitude, *a.age);
   }
   if (a.focus_m) {
-    const AccommodationPlan p = PlanAccommodation(e.refraction, *a.focus_m, amplitude);
+    Require(std::isfinite(*a.focus_m) && *a.focus_m > 0, "--focus must be a positive number of metres");
+    const double target_D = notes.worn_lens ? RenderDiopters(1 / *a.focus_m, *notes.worn_lens) : 1 / *a.focus_m;
+    const AccommodationPlan p = PlanAccommodationAt(e.refraction, target_D, amplitude);
     e.accommodation_D = p.accommodation_D;
     notes.focus = p;
     if (p.reached()) {
@@ -221,6 +247,10 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
   if (const std::string w = PupilRangeWarning(e.pupil_mm); !w.empty()) Warn(notes, w);
   if (notes_out) *notes_out = std::move(notes);
   return e;
+}
+
+RgbdScene SceneForEye(const RgbdScene& scene, const EyeNotes& notes) {
+  return notes.worn_lens ? SceneThroughLens(scene, *notes.worn_lens) : scene;
 }
 
 std::string EyeNotesStats(const Eye& e, const EyeNotes& n) {

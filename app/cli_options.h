@@ -9,6 +9,7 @@
 
 #include "core/eye.h"
 #include "core/scene.h"
+#include "core/spectacle_lens.h"
 #include "lgt/render.h"
 
 namespace lgtsim::cli {
@@ -27,6 +28,8 @@ struct EyeArgs {
   std::optional<double> luminance_cd_m2;
   double adapting_field_deg = 60;
   std::optional<double> focus_m, amplitude_D, age, accommodation_D;
+  std::string wearing;      // a worn correction "SPH CYL x AXIS"
+  double vertex_mm = 12;    // its vertex distance (0: contact lens)
 };
 
 // What MakeEye decided about the eye and told the user on stderr, for the
@@ -36,6 +39,8 @@ struct EyeNotes {
   std::optional<double> requested_accommodation_D;   // --accommodation given (before any clamp)
   bool accommodation_clamped = false;
   std::optional<double> auto_pupil_mm;               // --pupil auto
+  std::optional<TrialLens> worn_lens;                // --wearing
+  Refraction eye_error;                              // the eye without the worn lens
   std::vector<std::string> warnings;                 // as printed, without the "lgtsim: warning: " prefix
 };
 
@@ -59,6 +64,9 @@ RgbdScene LoadScene(const SceneArgs& a);
 // there), a requested accommodation clamped by the amplitude, a pupil outside
 // 2-8 mm. `notes`, when given, receives the same facts.
 Eye MakeEye(const EyeArgs& a, EyeNotes* notes = nullptr);
+// The scene as the eye sees it: through the worn lens when there is one
+// (core/worn_lens.h: magnified per meridian, depths moved), else unchanged.
+RgbdScene SceneForEye(const RgbdScene& scene, const EyeNotes& notes);
 // `key value` lines for --stats (accommodation, target defocus, pupil).
 std::string EyeNotesStats(const Eye& eye, const EyeNotes& notes);
 // Resolves --planes/--rays (counts, or "auto": lgt/model_budget.h, which needs

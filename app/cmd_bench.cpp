@@ -188,9 +188,9 @@ struct BenchCommand {
     Require(max_spp >= 1 && reference_spp >= 1, "--max-spp and --reference-spp must be >= 1");
     for (int f : sizes) Require(f >= 1 && f <= 4, "--sizes takes upscale factors 1..4");
     const ThreadLimit limit(threads);
-    const RgbdScene s = LoadScene(scene);
     EyeNotes notes;
     const Eye e = MakeEye(eye, &notes);
+    const RgbdScene s = SceneForEye(LoadScene(scene), notes);
     nlohmann::json all = nlohmann::json::array();
     for (int f : sizes) {
       nlohmann::json r = RunSize(s, f, e);

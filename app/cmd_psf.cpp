@@ -8,6 +8,7 @@
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "core/worn_lens.h"
 #include "lgt/point_spread.h"
 
 namespace lgtsim::cli {
@@ -25,10 +26,13 @@ struct PsfCommand {
     RequireWritableImagePath(output);
     Require(diopters.has_value() != distance_m.has_value(), "give exactly one of --diopters and --distance");
     if (distance_m) Require(std::isfinite(*distance_m) && *distance_m > 0, "--distance must be > 0 m");
-    const double D = diopters ? *diopters : 1.0 / *distance_m;
-    Require(std::isfinite(D) && D > 0, "--diopters must be > 0");
+    const double object_D = diopters ? *diopters : 1.0 / *distance_m;
+    Require(std::isfinite(object_D) && object_D > 0, "--diopters must be > 0");
     Require(std::isfinite(focal_px) && focal_px > 0, "--focal-px must be > 0");
-    const Eye e = MakeEye(eye);
+    EyeNotes notes;
+    const Eye e = MakeEye(eye, &notes);
+    // Through a worn lens the point is seen at RenderDiopters (core/worn_lens.h).
+    const double D = notes.worn_lens ? RenderDiopters(object_D, *notes.worn_lens) : object_D;
     const PupilGrid grid = MakePupilGrid(rays);
     cv::Mat psf = RenderPointSpread(e, grid, D, focal_px, size);
     double peak;

@@ -51,9 +51,9 @@ struct RenderCommand {
     RequireWritableImagePath(output);
     if (!save_planes.empty()) RequireWritableImagePath(save_planes);
     const ThreadLimit limit(threads);
-    const RgbdScene s = LoadScene(scene);
     EyeNotes notes;
     const Eye e = MakeEye(eye, &notes);
+    const RgbdScene s = SceneForEye(LoadScene(scene), notes);
     const RenderSettings settings = MakeRenderSettings(model, s, &e);
     const RenderResult r = Render(s, e, settings);
     if (!save_planes.empty()) {

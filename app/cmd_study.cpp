@@ -73,6 +73,7 @@ struct StudyCommand {
   void Run() const {
     Require(!out_dir.empty(), "--out is required");
     fs::create_directories(out_dir);
+    Require(eye.wearing.empty(), "study sweeps the bare eye: --wearing is not available here");
     const ThreadLimit limit(threads);
     const RgbdScene base = LoadScene(scene);
     const Eye e0 = MakeEye(eye);

@@ -37,8 +37,9 @@ struct TraceCommand {
     Require(!(spp_given && settings.sampling == PupilSampling::kGrid),
             "--spp applies to --sampling stratified; --sampling grid shoots the tree's --rays");
     const ThreadLimit limit(threads);
-    const RgbdScene s = LoadScene(scene);
-    const Eye e = MakeEye(eye);
+    EyeNotes notes;
+    const Eye e = MakeEye(eye, &notes);
+    const RgbdScene s = SceneForEye(LoadScene(scene), notes);
     const RenderSettings render = MakeRenderSettings(model, s, &e);  // --planes/--rays auto need the eye
     settings.planes = render.planes;
     settings.rays = render.rays;

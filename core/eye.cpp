@@ -56,8 +56,13 @@ double HofstetterAmplitude(double age) {
 
 AccommodationPlan PlanAccommodation(const Refraction& r, double focus_m, double amplitude_D) {
   Require(std::isfinite(focus_m) && focus_m > 0, "focus distance must be a positive number of metres");
+  return PlanAccommodationAt(r, 1.0 / focus_m, amplitude_D);
+}
+
+AccommodationPlan PlanAccommodationAt(const Refraction& r, double target_D, double amplitude_D) {
+  Require(std::isfinite(target_D) && target_D > 0, "the target's dioptric distance must be > 0");
   AccommodationPlan p;
-  p.target_D = 1.0 / focus_m;
+  p.target_D = target_D;
   p.needed_D = p.target_D - (r.sphere_D + r.cylinder_D / 2.0);
   p.amplitude_D = amplitude_D;
   const double hi = amplitude_D < 0 ? std::numeric_limits<double>::infinity() : amplitude_D;

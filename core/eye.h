@@ -76,6 +76,9 @@ struct AccommodationPlan {
 };
 // `amplitude_D` < 0 means unlimited.
 AccommodationPlan PlanAccommodation(const Refraction& r, double focus_m, double amplitude_D);
+// The same for a target at dioptric distance `target_D` (> 0) as the eye
+// sees it (through a worn lens: core/worn_lens.h's RenderDiopters).
+AccommodationPlan PlanAccommodationAt(const Refraction& r, double target_D, double amplitude_D);
 // PlanAccommodation(...).accommodation_D: clamp(1/focus - (S + C/2), 0, amplitude).
 double AccommodationFor(const Refraction& r, double focus_m, double amplitude_D);
 

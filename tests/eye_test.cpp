@@ -3,6 +3,8 @@
 // the light level, and the messages the CLI prints about each.
 #include <gtest/gtest.h>
 
+#include <opencv2/imgproc.hpp>
+
 #include <cmath>
 #include <numbers>
 #include <random>
@@ -12,7 +14,11 @@
 #include "core/image.h"
 #include "core/pupil.h"
 #include "core/pupil_model.h"
+#include "core/scene.h"
+#include "core/worn_lens.h"
 #include "lgt/point_spread.h"
+#include "lgt/render.h"
+#include "validate/metrics.h"
 #include "test_util.h"
 
 namespace lgtsim {
@@ -268,6 +274,148 @@ TEST_F(EyeMessages, AutoPupilNeedsALuminance) {
   testing::ExpectRefused("psf --diopters 0.5 --pupil wide -o " + (dir / "x.png").string(),
                          "--pupil must be a diameter in mm or 'auto'", {dir / "x.png"}, dir / "log.txt");
   EXPECT_EQ(testing::RunLgtsim("psf --diopters 0.5 --pupil auto -o " + (dir / "x.png").string()), 2);
+}
+
+// ---------------------------------------------------------------- wearing a correction
+
+// Effective power F / (1 - v F) per principal meridian, combined as matrices:
+// a sphere lens adds F_e I; the residual of an eye and its full correction is
+// zero to rounding, with an oblique cylinder and at any vertex distance.
+TEST(WornLens, EffectivePowerPerMeridianAndFullCorrection) {
+  const TrialLens minus8 = WornLensFromPrescription("-8.00", 0.012);
+  const PowerMatrix m = EffectivePowerMatrix(minus8);
+  EXPECT_NEAR(m.xx, -8 / (1 + 0.096), 1e-12);
+  EXPECT_NEAR(m.yy, -8 / (1 + 0.096), 1e-12);
+  EXPECT_NEAR(m.xy, 0, 1e-12);
+  const Refraction eye = ParsePrescription("-3.00 -1.50 x 30");
+  for (double v : {0.0, 0.012, 0.02}) {
+    const Refraction r = ResidualRefraction(eye, FullCorrection(eye, v));
+    EXPECT_NEAR(r.sphere_D, 0, 1e-12) << v;
+    EXPECT_NEAR(r.cylinder_D, 0, 1e-12) << v;
+  }
+  // A contact lens with the prescription as written is the full correction.
+  const Refraction contact = ResidualRefraction(eye, WornLensFromPrescription("-3.00 -1.50 x 30", 0));
+  EXPECT_NEAR(contact.sphere_D, 0, 1e-12);
+  EXPECT_NEAR(contact.cylinder_D, 0, 1e-12);
+  // The same lens turned to the unmirrored axis (150 as written = 30 on screen)
+  // leaves a crossed-cylinder residual: the lens follows the same ISO 8429 rule.
+  const Refraction wrong = ResidualRefraction(eye, WornLensFromPrescription("-3.00 -1.50 x 150", 0));
+  EXPECT_GT(wrong.cylinder_D, 2.5);
+}
+
+// A near point through the lens, by hand: D = 2.5 (0.4 m), F = +2.5, v = 12 mm:
+// at the lens 1/(0.4 - 0.012) = 2.5773196 D, after it 0.0773196 D, seen from
+// the eye 0.0773196 / (1 + 0.012 * 0.0773196) = 0.0772479 D. Tolerance 1e-6 D
+// (hand rounding). At v = 0 the depth is unchanged; far points stay far, with
+// the lens's longitudinal magnification dD*/dD = 1 / (1 - v F)^2 at D = 0.
+TEST(WornLens, NearPointsThroughTheLens) {
+  EXPECT_NEAR(DioptersThroughLens(2.5, 2.5, 0.012), 0.0772479, 1e-6);
+  const TrialLens reading = WornLensFromPrescription("+2.50", 0.012);
+  EXPECT_NEAR(RenderDiopters(2.5, reading), 0.0772479 + 2.5 / (1 - 0.03), 1e-6);
+  EXPECT_NEAR(RenderDiopters(1e-9, reading) / 1e-9, 1 / (0.97 * 0.97), 1e-6);
+  EXPECT_DOUBLE_EQ(RenderDiopters(2.5, WornLensFromPrescription("+2.50", 0)), 2.5);
+}
+
+// The image map is eq. 5 per meridian, the calibration's formula
+// (core/spectacle_lens.h's SpectacleMagnification, which calibration/residuals.h
+// fits): its eigenvalues are 1 / (1 - v F) along phi and phi + 90 to 1e-6
+// (observed: double rounding, ~1e-16).
+TEST(WornLens, MagnificationIsTheCalibrationsFormula) {
+  const TrialLens lens = WornLensFromPrescription("-4.00 -2.00 x 30", 0.012);  // phi = 150 on screen
+  const cv::Matx23d map = WornLensMagnificationMap(lens, cv::Size(741, 500));
+  const double phi = 150 * std::numbers::pi / 180;
+  const cv::Vec2d u(std::cos(phi), -std::sin(phi)), w(std::sin(phi), std::cos(phi));  // image rows down
+  const cv::Matx22d A(map(0, 0), map(0, 1), map(1, 0), map(1, 1));
+  const cv::Vec2d au = A * u, aw = A * w;
+  EXPECT_NEAR(au.dot(u), 1 / (1 - 0.012 * -4.0), 1e-6);
+  EXPECT_NEAR(aw.dot(w), 1 / (1 - 0.012 * -6.0), 1e-6);
+  EXPECT_NEAR(au.dot(w), 0, 1e-6);
+  EXPECT_NEAR(au.dot(u), SpectacleMagnification(-4.0, 0.012), 1e-12);
+  // The centre of view stays put.
+  EXPECT_NEAR(map(0, 0) * 370 + map(0, 1) * 249.5 + map(0, 2), 370, 1e-9);
+}
+
+// Full correction, spectacles at 12 mm (oblique astigmat, the lens from
+// FullCorrection) and the prescription as a contact lens: the far Motorcycle
+// (depths x 1000, 1-2 km) looks as sharp as to an emmetrope looking through
+// the same lens, SSIM >= 0.999 (the bound); the bare eye does not.
+TEST(WornLens, FullCorrectionSeesFarObjectsSharp) {
+  SceneOptions o;
+  o.depth_scale = 1000;
+  const RgbdScene far = LoadMiddlebury(testing::MotorcycleDir(), o);
+  const Refraction astigmat = ParsePrescription("-3.00 -1.50 x 30");
+  RenderSettings rs;
+  rs.window = cv::Rect(200, 120, 320, 240);
+  for (const TrialLens& lens : {FullCorrection(astigmat, 0.012), WornLensFromPrescription("-3.00 -1.50 x 30", 0)}) {
+    const RgbdScene seen = SceneThroughLens(far, lens);
+    Eye wearer, emmetrope, bare;
+    wearer.refraction = ResidualRefraction(astigmat, lens);
+    bare.refraction = astigmat;
+    const cv::Mat sharp = EncodeEightBit(Render(seen, emmetrope, rs).image);
+    const double ssim = Compare(sharp, EncodeEightBit(Render(seen, wearer, rs).image)).ssim;
+    const double bare_ssim = Compare(sharp, EncodeEightBit(Render(seen, bare, rs).image)).ssim;
+    std::fprintf(stderr, "v = %.3f m: SSIM corrected %.6f, bare eye %.4f\n", lens.vertex_m, ssim, bare_ssim);
+    EXPECT_GE(ssim, 0.999) << lens.vertex_m;
+    EXPECT_LT(bare_ssim, 0.9) << lens.vertex_m;
+  }
+}
+
+// The same through the executable: --wearing as a contact lens against the
+// emmetrope's render, scored by `lgtsim compare`.
+TEST(WornLens, ContactLensThroughTheCli) {
+  const fs::path dir = testing::TempDir("eye_wear");
+  const std::string scene = "--scene " + testing::MotorcycleDir() + " --depth-scale 1000 --crop 200,120,320,240 ";
+  ASSERT_EQ(testing::RunLgtsim("render " + scene + "-o " + (dir / "e.png").string()), 0);
+  ASSERT_EQ(testing::RunLgtsim("render " + scene + "--rx \"-3.00 -1.50 x 30\" --wearing \"-3.00 -1.50 x 30\" "
+                               "--vertex-mm 0 -o " + (dir / "w.png").string()),
+            0);
+  const ImageComparison c = Compare(ReadEightBit((dir / "e.png").string()), ReadEightBit((dir / "w.png").string()));
+  EXPECT_GE(c.ssim, 0.999);
+}
+
+// A presbyope (age 60, amplitude 0.5 D) with +2.50 reading glasses at 12 mm
+// focuses 0.4 m (0.077 D of accommodation through the lens) and sees it sharp;
+// without them 2 D remain.
+TEST_F(EyeMessages, ReadingGlassesBringTheTargetIntoReach) {
+  const std::string m = Run("psf --distance 0.4 --age 60 --focus 0.4 --wearing \"+2.50\" -o " + (dir / "p.png").string());
+  EXPECT_TRUE(Has(m, "lgtsim: wearing +2.50 +0.00 x 0 at 12 mm")) << m;
+  EXPECT_TRUE(Has(m, "lgtsim: accommodation 0.077 D to focus at 0.400 m")) << m;
+  EXPECT_TRUE(Has(m, "blur diameter 0.00 px along the axis, 0.00 px across")) << m;
+  EXPECT_FALSE(Has(m, "warning")) << m;
+  const std::string bare = Run("psf --distance 0.4 --age 60 --focus 0.4 -o " + (dir / "p.png").string());
+  EXPECT_TRUE(Has(bare, "2.000 D of defocus remains at the target")) << bare;
+}
+
+// A -8 D (ocular) myope in the spectacles that correct it at 12 mm
+// (F = -8 / (1 - 0.096) = -8.85 D) sees the world minified by
+// 1 / (1 - v F) = 1 - v e = 0.904: two far points 300 px
+// apart come out 300 M apart. Tolerance 0.05 px: the centroids of blurred,
+// bilinearly resampled dots.
+TEST(WornLens, MinusEightSpectaclesMinify) {
+  const fs::path dir = testing::TempDir("eye_minify");
+  cv::Mat color = cv::Mat::zeros(201, 401, CV_32FC3), depth(201, 401, CV_32FC1, cv::Scalar(1000.0));
+  for (int x : {50, 350}) cv::circle(color, cv::Point(x, 100), 4, cv::Scalar(1, 1, 1), cv::FILLED);
+  WriteImage((dir / "c.exr").string(), color, false);
+  WriteImage((dir / "d.exr").string(), depth, false);
+  const TrialLens lens = FullCorrection(Refraction{8, 0, 0}, 0.012);
+  char wearing[64];
+  std::snprintf(wearing, sizeof wearing, "%.9f", lens.sphere_D);
+  const fs::path out = dir / "o.exr";
+  ASSERT_EQ(testing::RunLgtsim("render --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
+                               " --focal-px 1000 --sphere 8 --wearing " + wearing + " -o " + out.string()),
+            0);
+  const cv::Mat g = Gray(ReadColor(out.string()));
+  auto centroid_x = [&](int x0, int x1) {
+    double m = 0, mx = 0;
+    for (int r = 0; r < g.rows; ++r)
+      for (int c = x0; c < x1; ++c) m += g.at<float>(r, c), mx += g.at<float>(r, c) * c;
+    return mx / m;
+  };
+  const double M = 1 / (1 - 0.012 * lens.sphere_D);
+  EXPECT_NEAR(M, 0.904, 1e-12);
+  const double spacing = centroid_x(200, 401) - centroid_x(0, 200);
+  std::fprintf(stderr, "measured spacing %.4f px, expected %.4f px\n", spacing, 300 * M);
+  EXPECT_NEAR(spacing, 300 * M, 0.05);
 }
 
 }  // namespace
