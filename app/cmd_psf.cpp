@@ -6,6 +6,8 @@
 
 #include "app/cli_options.h"
 #include "app/commands.h"
+#include "app/lca_render.h"
+#include "core/chromatic_eye.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "core/worn_lens.h"
@@ -21,6 +23,7 @@ struct PsfCommand {
   double focal_px = 1000;
   int rays = 314, size = 0;
   std::string output, normalize = "peak";
+  bool lca = false;
 
   void Run() const {
     RequireWritableImagePath(output);
@@ -34,9 +37,9 @@ struct PsfCommand {
     // Through a worn lens the point is seen at RenderDiopters (core/worn_lens.h).
     const double D = notes.worn_lens ? RenderDiopters(object_D, *notes.worn_lens) : object_D;
     const PupilGrid grid = MakePupilGrid(rays);
-    cv::Mat psf = RenderPointSpread(e, grid, D, focal_px, size);
+    cv::Mat psf = lca ? PointSpreadWithLca(e, grid, D, focal_px, size) : RenderPointSpread(e, grid, D, focal_px, size);
     double peak;
-    cv::minMaxLoc(psf, nullptr, &peak);
+    cv::minMaxLoc(psf.reshape(1), nullptr, &peak);  // one peak over all channels keeps the colours
     const double expected_axis = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAlongAxis());
     const double expected_across = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAcrossAxis());
     if (normalize == "peak" && peak > 0) psf /= peak;
@@ -44,6 +47,16 @@ struct PsfCommand {
     std::fprintf(stderr,
                  "lgtsim: point at %.4f D, %d rays: blur diameter %.2f px along the axis, %.2f px across, %dx%d -> %s\n",
                  D, grid.count(), expected_axis, expected_across, psf.cols, psf.rows, output.c_str());
+    if (lca) {
+      std::fprintf(stderr, "%s", LcaMessage().c_str());
+      const char* names[] = {"R", "G", "B"};
+      for (int c = 0; c < 3; ++c) {
+        const Eye ec = ChannelEye(e, c);
+        std::fprintf(stderr, "lgtsim: --lca %s: blur diameter %.2f px along the axis, %.2f px across\n", names[c],
+                     focal_px * ec.pupil_mm * 1e-3 * std::abs(D - ec.PowerAlongAxis()),
+                     focal_px * ec.pupil_mm * 1e-3 * std::abs(D - ec.PowerAcrossAxis()));
+      }
+    }
   }
 };
 
@@ -60,6 +73,7 @@ void AddPsfCommand(CLI::App& app) {
   sub->add_option("--size", cmd->size, "image side in pixels, odd [default: fits the blur]");
   sub->add_option("--normalize", cmd->normalize, "peak: brightest pixel 1 (for viewing); sum: energy 1")
       ->check(CLI::IsMember({"peak", "sum"}))->capture_default_str();
+  AddLcaOption(sub, cmd->lca);
   sub->add_option("-o,--output", cmd->output, "output image (.png, .exr, ...)")->required();
   sub->callback([cmd] { cmd->Run(); });
 }

@@ -4,6 +4,8 @@
 
 #include "app/cli_options.h"
 #include "app/commands.h"
+#include "app/lca_render.h"
+#include "core/chromatic_eye.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "core/planes.h"
@@ -44,7 +46,7 @@ struct RenderCommand {
   EyeArgs eye;
   RenderArgs model;
   std::string output, save_planes;
-  bool stats = false;
+  bool stats = false, lca = false;
   int threads = 0;
 
   void Run() const {
@@ -55,7 +57,8 @@ struct RenderCommand {
     const Eye e = MakeEye(eye, &notes);
     const RgbdScene s = SceneForEye(LoadScene(scene), notes);
     const RenderSettings settings = MakeRenderSettings(model, s, &e);
-    const RenderResult r = Render(s, e, settings);
+    if (lca) std::fprintf(stderr, "%s", LcaMessage().c_str());
+    const RenderResult r = lca ? RenderWithLca(s, e, settings) : Render(s, e, settings);
     if (!save_planes.empty()) {
       const cv::Mat colored = ColorizePlaneIndex(r.plane_index, static_cast<int>(r.plane_diopters.size()));
       WriteImage(save_planes, settings.window.empty() ? colored : colored(settings.window).clone());
@@ -68,6 +71,10 @@ struct RenderCommand {
     if (stats) {
       PrintStats(r, settings, s);
       std::printf("%s", EyeNotesStats(e, notes).c_str());
+      if (lca) {
+        const auto d = ChannelChromaticDefocus();
+        std::printf("lca_defocus_D %.6f %.6f %.6f\n", d[0], d[1], d[2]);
+      }
     }
   }
 };
@@ -84,6 +91,7 @@ void AddRenderCommand(CLI::App& app) {
   AddEyeOptions(sub, cmd->eye);
   AddRenderOptions(sub, cmd->model);
   AddGatherOptions(sub, cmd->model);
+  AddLcaOption(sub, cmd->lca);
   sub->add_option("-o,--output", cmd->output, "output image (.png, .jpg, .exr, .tif, .pfm)")->required();
   sub->add_option("--save-planes", cmd->save_planes, "also write the plane-index map in Table 1's colours");
   sub->add_flag("--stats", cmd->stats,

@@ -29,7 +29,7 @@ target_link_libraries(calibration_test PRIVATE lgtsim_calibration lgtsim_validat
 lgtsim_test(model_budget_test model_budget_test.cpp)
 target_link_libraries(model_budget_test PRIVATE lgtsim_validate)
 lgtsim_test(eye_test eye_test.cpp)
-target_link_libraries(eye_test PRIVATE lgtsim_validate)
+target_link_libraries(eye_test PRIVATE lgtsim_validate lgtsim_cli)
 
 # find_package(lgtsim) from another CMake project, against an install of this
 # build into a temporary prefix.

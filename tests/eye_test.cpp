@@ -9,6 +9,7 @@
 #include <numbers>
 #include <random>
 
+#include "core/chromatic_eye.h"
 #include "core/error.h"
 #include "core/eye.h"
 #include "core/image.h"
@@ -416,6 +417,74 @@ TEST(WornLens, MinusEightSpectaclesMinify) {
   const double spacing = centroid_x(200, 401) - centroid_x(0, 200);
   std::fprintf(stderr, "measured spacing %.4f px, expected %.4f px\n", spacing, 300 * M);
   EXPECT_NEAR(spacing, 300 * M, 0.05);
+}
+
+// ---------------------------------------------------------------- chromatic aberration
+
+// dS_c = q / (lambda_c - c) - q / (0.555 - c), Thibos et al. 1992; by hand
+// (python, double): R (611 nm) -0.262180, G (549 nm) +0.033291, B (464 nm)
+// +0.676655 D. Tolerance 1e-6 D (hand rounding). The formula's zero is at
+// c + q / p = 0.589987 um, the sodium line their refractions were referred to.
+TEST(Lca, ChannelDefocusIsThibosFormula) {
+  const auto d = ChannelChromaticDefocus();
+  EXPECT_NEAR(d[0], -0.262180, 1e-6);
+  EXPECT_NEAR(d[1], 0.033291, 1e-6);
+  EXPECT_NEAR(d[2], 0.676655, 1e-6);
+  EXPECT_NEAR(ChromaticDifferenceOfRefraction(0.589987), 0, 1e-5);
+  EXPECT_NEAR(ChromaticDefocus(kLcaReferenceWavelengthUm), 0, 1e-15);
+  Eye e;
+  e.refraction = {1.0, -0.5, 30};
+  const Eye blue = ChannelEye(e, 2);
+  EXPECT_NEAR(blue.refraction.sphere_D, 1.0 + 0.676655, 1e-6);
+  EXPECT_EQ(blue.refraction.cylinder_D, -0.5);
+  EXPECT_EQ(blue.refraction.axis_deg, 30);
+  EXPECT_THROW(ChromaticDifferenceOfRefraction(0.2), Error);
+}
+
+// psf --lca: each channel's blur is f A |dS_c| for an eye focused on the point
+// (f = 1000 px, A = 4 mm): R 1.05, G 0.13, B 2.71 px.
+TEST_F(EyeMessages, LcaPsfStatesEachChannelsBlur) {
+  const std::string m = Run("psf --diopters 1 --accommodation 1 --lca -o " + (dir / "p.exr").string());
+  EXPECT_TRUE(Has(m, "--lca: the eye's chromatic defocus R -0.262 D, G +0.033 D, B +0.677 D")) << m;
+  EXPECT_TRUE(Has(m, "--lca R: blur diameter 1.05 px")) << m;
+  EXPECT_TRUE(Has(m, "--lca G: blur diameter 0.13 px")) << m;
+  EXPECT_TRUE(Has(m, "--lca B: blur diameter 2.71 px")) << m;
+  const cv::Mat psf = ReadColor((dir / "p.exr").string());
+  ASSERT_EQ(psf.channels(), 3);
+}
+
+// A black/white vertical edge at 2 m, the eye focused on it (at 555 nm):
+// with --lca, blue (0.68 D of defocus, 2.7 px blur) spreads across the edge
+// and red (0.26 D, 1.0 px) hardly does, so the dark side gets a blue fringe
+// and the bright side a red-yellow one; without it the channels are equal.
+// Expected at the columns next to the edge, from the tree's rounded cell
+// offsets: about 0.27 of blue's rays cross one column, under 0.01 of red's
+// (measured: tree 0.287 / 0.003; the default footprint gather, whose
+// box-filtered planes spread every channel a little, 0.279 / 0.113); the
+// bound 0.1 on the difference leaves room for either gather.
+TEST(Lca, BlackWhiteEdgeGetsColourFringes) {
+  const fs::path dir = testing::TempDir("eye_lca");
+  cv::Mat color = cv::Mat::zeros(21, 81, CV_32FC3), depth(21, 81, CV_32FC1, cv::Scalar(2.0));
+  color(cv::Rect(40, 0, 41, 21)).setTo(cv::Scalar(1, 1, 1));
+  WriteImage((dir / "c.exr").string(), color, false);
+  WriteImage((dir / "d.exr").string(), depth, false);
+  const std::string common = "render --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
+                             " --focal-px 1000 --pupil 4 --focus 2 ";
+  ASSERT_EQ(testing::RunLgtsim(common + "--lca -o " + (dir / "lca.exr").string()), 0);
+  ASSERT_EQ(testing::RunLgtsim(common + "-o " + (dir / "plain.exr").string()), 0);
+  const cv::Mat lca = ReadColor((dir / "lca.exr").string()), plain = ReadColor((dir / "plain.exr").string());
+  auto at = [](const cv::Mat& m, int col) { return m.at<cv::Vec3f>(10, col); };
+  const cv::Vec3f dark = at(lca, 39), bright = at(lca, 40);
+  std::fprintf(stderr, "dark side RGB %.3f %.3f %.3f, bright side %.3f %.3f %.3f\n", dark[0], dark[1], dark[2],
+               bright[0], bright[1], bright[2]);
+  EXPECT_GT(dark[2] - dark[0], 0.1);      // blue fringe on the dark side
+  EXPECT_GT(bright[0] - bright[2], 0.1);  // blue missing on the bright side
+  for (int col : {5, 75}) {               // far from the edge: neutral
+    EXPECT_NEAR(at(lca, col)[0], at(lca, col)[2], 1e-6) << col;
+  }
+  double max_plain_fringe = 0;
+  for (int col = 0; col < 81; ++col) max_plain_fringe = std::max<double>(max_plain_fringe, std::abs(at(plain, col)[0] - at(plain, col)[2]));
+  EXPECT_EQ(max_plain_fringe, 0.0);
 }
 
 }  // namespace
