@@ -12,6 +12,7 @@
 #include "app/commands.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
+#include "core/eye.h"
 #include "core/image.h"
 #include "validate/report_io.h"
 
@@ -27,6 +28,7 @@ struct CalibrateCommand {
     RequireWritableTextPath(json);  // fail before the long fit, not after
     calibration::CalibrationOptions options;
     TrialLens l = ParseTrialLens(lens);
+    l.axis_deg = DisplayAxisFromClinical(l.axis_deg);  // ISO 8429 on the frame -> the camera's view
     if (!center.empty()) {
       std::string t = center;
       for (char& ch : t)
@@ -75,8 +77,9 @@ void AddCalibrateCommand(CLI::App& app) {
       ->required();
   sub->add_option("--lens", cmd->lens,
                   "nominal trial lens \"S C AXIS\" as in the paper's Table 2: sphere and cylinder in diopters, "
-                  "optical sign (+ converges and magnifies, and makes the camera myopic by that much), axis in "
-                  "degrees counter-clockwise from the horizontal as displayed; power S along the axis, S + C across")
+                  "optical sign (+ converges and magnifies, and makes the camera myopic by that much), axis as "
+                  "marked on the trial frame (ISO 8429, seen facing the camera: the camera's view has 180 - axis); "
+                  "power S along the axis, S + C across")
       ->required();
   sub->add_option("--layout", cmd->layout, "the chart's layout JSON (from lgtsim chart): fiducials and white patches");
   sub->add_option("--center", cmd->center, "optical centre X,Y in pixels (default: the image centre)");

@@ -8,6 +8,7 @@
 #include "app/capture_options.h"
 #include "app/commands.h"
 #include "core/error.h"
+#include "core/eye.h"
 #include "core/image.h"
 #include "validate/capture.h"
 #include "validate/chart.h"
@@ -49,6 +50,8 @@ struct CaptureCommand {
     RequireWritableTextPath(ref_path);
     RequireWritableTextPath(truth_path);
     ValidateTrialLens(lens);
+    const double frame_axis_deg = lens.axis_deg;
+    lens.axis_deg = DisplayAxisFromClinical(frame_axis_deg);  // ISO 8429 on the frame -> the camera's view
     camera.chromatic = !no_chromatic;
     const cv::Mat chart = ReadColor(chart_path);
     std::optional<ChartLayout> layout;
@@ -73,9 +76,9 @@ struct CaptureCommand {
     WriteTextFile(ref_path, std::string(ref.jpeg.begin(), ref.jpeg.end()));
     WriteTextFile(output, std::string(cap.jpeg.begin(), cap.jpeg.end()));
     WriteTextFile(truth_path, t.dump(2) + "\n");
-    std::fprintf(stderr, "lgtsim: modelled capture (wave optics, not a photograph) through S %+.2f C %+.2f x %g at %.0f mm: "
-                 "M %.4f / %.4f -> %s, %s, %s\n",
-                 lens.sphere_D, lens.cylinder_D, lens.axis_deg, lens.vertex_m * 1000, t["magnification_axis"].get<double>(),
+    std::fprintf(stderr, "lgtsim: modelled capture (wave optics, not a photograph) through S %+.2f C %+.2f x %g "
+                 "(%g on screen) at %.0f mm: M %.4f / %.4f -> %s, %s, %s\n",
+                 lens.sphere_D, lens.cylinder_D, frame_axis_deg, lens.axis_deg, lens.vertex_m * 1000, t["magnification_axis"].get<double>(),
                  t["magnification_across"].get<double>(), output.c_str(), ref_path.c_str(), truth_path.c_str());
   }
 };
@@ -97,7 +100,10 @@ void AddCaptureCommand(CLI::App& app) {
   sub->add_option("--truth", cmd->truth, "truth JSON [default: <output>_truth.json]");
   sub->add_option("--sphere", cmd->lens.sphere_D, "lens power along the axis, D (+ converging)")->capture_default_str();
   sub->add_option("--cylinder", cmd->lens.cylinder_D, "extra power along axis + 90, D")->capture_default_str();
-  sub->add_option("--axis", cmd->lens.axis_deg, "cylinder axis, degrees 0..180 counter-clockwise")->capture_default_str();
+  sub->add_option("--axis", cmd->lens.axis_deg,
+                  "cylinder axis as marked on the trial frame, degrees 0..180 (ISO 8429: seen facing the camera; "
+                  "the camera's view has 180 - axis)")
+      ->capture_default_str();
   AddTrialLensOptions(sub, cmd->lens.vertex_m, cmd->lens.transmission);
   sub->add_option("--distance", cmd->distance_m, "chart distance, m [default: the layout's, else 7]");
   sub->add_option("--focus", cmd->camera.focus_m, "camera focus distance, m")->capture_default_str();

@@ -117,6 +117,26 @@ TEST(ClinicalAxis, RenderedPointAndPsfCommandAgree) {
   }
 }
 
+// The trial lens follows the same rule: `capture --axis 45` is the axis marked
+// on the trial frame, and the modelled camera behind it sees 135 (its truth
+// JSON records the lens as the camera sees it).
+TEST(ClinicalAxis, TrialLensAxisIsMirroredForTheCamera) {
+  const fs::path dir = testing::TempDir("eye_trial");
+  ASSERT_EQ(testing::RunLgtsim("chart --width 300 --height 220 --focal-px 1500 -o " + (dir / "chart.png").string()), 0);
+  const fs::path log = dir / "log.txt";
+  ASSERT_EQ(testing::RunLgtsim("capture --chart " + (dir / "chart.png").string() + " --cylinder -1 --axis 45 -o " +
+                                   (dir / "cap.jpg").string(),
+                               log.string()),
+            0);
+  const std::string truth = testing::ReadText(dir / "cap_truth.json");
+  const size_t lens = truth.find("\"lens\"");
+  ASSERT_NE(lens, std::string::npos) << truth;
+  const size_t axis = truth.find("\"axis_deg\"", lens);
+  ASSERT_NE(axis, std::string::npos);
+  EXPECT_NEAR(std::stod(truth.substr(truth.find(':', axis) + 1)), 135.0, 1e-9);
+  EXPECT_NE(testing::ReadText(log).find("x 45 (135 on screen)"), std::string::npos) << testing::ReadText(log);
+}
+
 // ---------------------------------------------------------------- power matrices
 
 TEST(PowerMatrix, RoundTripsAndPlusMinusCylinderFormsAgree) {

@@ -265,7 +265,10 @@ std::vector<Table2Row> RunTable2(const Table2Options& o) {
   for (int row : rows) {
     Table2Row t;
     t.paper = FindRow(row);
-    TrialLens lens{t.paper.sphere_D, t.paper.cylinder_D, t.paper.axis_deg, o.vertex_m, o.transmission};
+    // The paper's axes are marked on the trial frame (ISO 8429, seen facing the camera); the camera
+    // looks through the lens from behind, so its view has the mirrored angle (core/eye.h).
+    TrialLens lens{t.paper.sphere_D, t.paper.cylinder_D, DisplayAxisFromClinical(t.paper.axis_deg), o.vertex_m,
+                   o.transmission};
     SimulationSettings ss;
     ss.pupil_mm = cam.pupil_mm;
     ss.focus_m = cam.focus_m;
