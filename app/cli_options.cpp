@@ -8,6 +8,7 @@
 #include "core/error.h"
 #include "core/pupil_model.h"
 #include "core/worn_lens.h"
+#include "core/zernike.h"
 #include "lgt/model_budget.h"
 
 namespace lgtsim::cli {
@@ -47,6 +48,11 @@ void AddEyeOptions(CLI::App* app, EyeArgs& a) {
                   "spectacle prescription \"SPH CYL x AXIS\" (clinical sign, plus or minus cylinder, axis by "
                   "ISO 8429 as written on a prescription: seen facing the wearer, so the wearer's view has "
                   "phi = 180 - AXIS); instead of --sphere/--cylinder/--axis")
+      ->group("Eye");
+  app->add_option("--zernike", a.zernike,
+                  "OSA/ANSI Zernike coefficients (a file: 'pupil_mm D', then 'j c_um' lines), instead of "
+                  "--rx/--sphere: the second order, rescaled to --pupil (Schwiegerling 2002), gives the refraction; "
+                  "higher orders are reported, not simulated")
       ->group("Eye");
   app->add_option("--pupil", a.pupil,
                   "pupil diameter in mm, or 'auto': Watson & Yellott's (2012) unified formula from --luminance, "
@@ -154,34 +160,7 @@ std::string Format(const char* fmt, double a, double b = 0, double c = 0, double
   std::snprintf(buf, sizeof buf, fmt, a, b, c, d);
   return buf;
 }
-}  // namespace
-
-Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
-  EyeNotes notes;
-  Eye e;
-  if (!a.rx.empty()) {
-    Require(!a.sphere && !a.cylinder && !a.axis, "give --rx or --sphere/--cylinder/--axis, not both");
-    e.refraction = ParsePrescription(a.rx);
-  } else {
-    e.refraction = {a.sphere.value_or(0), a.cylinder.value_or(0), a.axis.value_or(0)};
-  }
-  notes.eye_error = e.refraction;
-  if (!a.wearing.empty()) {
-    Require(std::isfinite(a.vertex_mm) && a.vertex_mm >= 0 && a.vertex_mm <= 30,
-            "--vertex-mm must be in [0, 30] mm, got " + std::to_string(a.vertex_mm));
-    const TrialLens lens = WornLensFromPrescription(a.wearing, a.vertex_mm * 1e-3);
-    notes.worn_lens = lens;
-    e.refraction = ResidualRefraction(notes.eye_error, lens);
-    const TrialLens full = FullCorrection(notes.eye_error, lens.vertex_m);
-    std::fprintf(stderr,
-                 "lgtsim: wearing %s at %g mm: residual error %+.3f D, cylinder %+.3f D x %.1f deg on screen (paper "
-                 "sign); spectacle magnification %.4f along %.1f deg on screen, %.4f across; the full correction there is %s\n",
-                 PrescriptionText(lens).c_str(), a.vertex_mm, e.refraction.sphere_D, e.refraction.cylinder_D,
-                 e.refraction.axis_deg, SpectacleMagnification(lens.PowerAlongAxis(), lens.vertex_m), lens.axis_deg,
-                 SpectacleMagnification(lens.PowerAcrossAxis(), lens.vertex_m), PrescriptionText(full).c_str());
-  } else {
-    Require(a.vertex_mm == 12, "--vertex-mm is used only with --wearing");
-  }
+void SetPupil(const EyeArgs& a, Eye& e, EyeNotes& notes) {
   if (a.pupil == "auto") {
     Require(a.luminance_cd_m2.has_value(), "--pupil auto needs --luminance CD_M2 (the adapting luminance)");
     PupilLight light;
@@ -198,6 +177,56 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
   } else {
     Require(!a.luminance_cd_m2, "--luminance is used only with --pupil auto");
     e.pupil_mm = ParsePupil(a.pupil);
+  }
+}
+
+Refraction RefractionFromZernikeFile(const EyeArgs& a, double pupil_mm, EyeNotes& notes) {
+  Require(a.rx.empty() && !a.sphere && !a.cylinder && !a.axis,
+          "give --zernike or --rx/--sphere/--cylinder/--axis, not both");
+  const ZernikeWavefront measured = ReadZernikeFile(a.zernike);
+  const double hoa_rms = HigherOrderRms(measured);
+  Require(pupil_mm <= measured.pupil_mm || hoa_rms == 0,
+          "--zernike: the pupil (" + Format("%.2f", pupil_mm) + " mm) is larger than the " +
+              Format("%.2f", measured.pupil_mm) + " mm the higher orders were measured over");
+  const ZernikeWavefront w = pupil_mm <= measured.pupil_mm ? RescaleZernike(measured, pupil_mm) : measured;
+  const SphereCylinder rx = PrescriptionFromZernike(w);
+  std::fprintf(stderr, "lgtsim: --zernike: over %.2f mm the second order is %+.3f %+.3f x %.1f (clinical)\n",
+               w.pupil_mm, rx.sphere_D, rx.cylinder_D, rx.axis_deg);
+  if (hoa_rms > 0)
+    Warn(notes, Format("--zernike: higher orders (RMS %.4f um over %.2f mm) are not simulated", HigherOrderRms(w),
+                       w.pupil_mm));
+  return FromPrescription(rx.sphere_D, rx.cylinder_D, rx.axis_deg);
+}
+}  // namespace
+
+Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
+  EyeNotes notes;
+  Eye e;
+  if (!a.rx.empty()) {
+    Require(!a.sphere && !a.cylinder && !a.axis, "give --rx or --sphere/--cylinder/--axis, not both");
+    e.refraction = ParsePrescription(a.rx);
+  } else if (a.zernike.empty()) {
+    e.refraction = {a.sphere.value_or(0), a.cylinder.value_or(0), a.axis.value_or(0)};
+  }
+  // The pupil first: a Zernike wavefront is rescaled to it.
+  SetPupil(a, e, notes);
+  if (!a.zernike.empty()) e.refraction = RefractionFromZernikeFile(a, e.pupil_mm, notes);
+  notes.eye_error = e.refraction;
+  if (!a.wearing.empty()) {
+    Require(std::isfinite(a.vertex_mm) && a.vertex_mm >= 0 && a.vertex_mm <= 30,
+            "--vertex-mm must be in [0, 30] mm, got " + std::to_string(a.vertex_mm));
+    const TrialLens lens = WornLensFromPrescription(a.wearing, a.vertex_mm * 1e-3);
+    notes.worn_lens = lens;
+    e.refraction = ResidualRefraction(notes.eye_error, lens);
+    const TrialLens full = FullCorrection(notes.eye_error, lens.vertex_m);
+    std::fprintf(stderr,
+                 "lgtsim: wearing %s at %g mm: residual error %+.3f D, cylinder %+.3f D x %.1f deg on screen (paper "
+                 "sign); spectacle magnification %.4f along %.1f deg on screen, %.4f across; the full correction there is %s\n",
+                 PrescriptionText(lens).c_str(), a.vertex_mm, e.refraction.sphere_D, e.refraction.cylinder_D,
+                 e.refraction.axis_deg, SpectacleMagnification(lens.PowerAlongAxis(), lens.vertex_m), lens.axis_deg,
+                 SpectacleMagnification(lens.PowerAcrossAxis(), lens.vertex_m), PrescriptionText(full).c_str());
+  } else {
+    Require(a.vertex_mm == 12, "--vertex-mm is used only with --wearing");
   }
   Require(!(a.amplitude_D && a.age), "give --amplitude or --age, not both");
   Require(!(a.focus_m && a.accommodation_D), "give --focus or --accommodation, not both");

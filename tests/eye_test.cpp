@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
+#include <fstream>
 #include <numbers>
 #include <random>
 
@@ -17,6 +18,7 @@
 #include "core/pupil_model.h"
 #include "core/scene.h"
 #include "core/worn_lens.h"
+#include "core/zernike.h"
 #include "lgt/point_spread.h"
 #include "lgt/render.h"
 #include "validate/metrics.h"
@@ -505,6 +507,99 @@ TEST(Lca, BlackWhiteEdgeGetsColourFringes) {
   double max_plain_fringe = 0;
   for (int col = 0; col < 81; ++col) max_plain_fringe = std::max<double>(max_plain_fringe, std::abs(at(plain, col)[0] - at(plain, col)[2]));
   EXPECT_EQ(max_plain_fringe, 0.0);
+}
+
+// ---------------------------------------------------------------- Zernike (second order)
+
+TEST(Zernike, OsaIndexRoundTrips) {
+  EXPECT_EQ(OsaIndex(2, 0), 4);
+  EXPECT_EQ(OsaIndex(2, -2), 3);
+  EXPECT_EQ(OsaIndex(4, 0), 12);
+  for (int j = 0; j <= 65; ++j) EXPECT_EQ(OsaIndex(OsaOrders(j).first, OsaOrders(j).second), j) << j;
+}
+
+// Prescription -> second-order Zernike -> prescription, minus-cylinder forms
+// over several pupils and axes: 1e-9 D and deg (the bound; observed
+// ~1e-14). A plus-cylinder input comes back as its minus-cylinder transpose.
+TEST(Zernike, LowOrderRoundTripsToOneNanoDiopter) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> sph(-10, 10), cyl(-6, -0.01), axis(0, 179.9), pupil(2, 8);
+  for (int i = 0; i < 500; ++i) {
+    const SphereCylinder rx{sph(rng), cyl(rng), axis(rng)};
+    const SphereCylinder back = PrescriptionFromZernike(ZernikeFromPrescription(rx, pupil(rng)));
+    EXPECT_NEAR(back.sphere_D, rx.sphere_D, 1e-9);
+    EXPECT_NEAR(back.cylinder_D, rx.cylinder_D, 1e-9);
+    EXPECT_NEAR(back.axis_deg, rx.axis_deg, 1e-9);
+  }
+  const SphereCylinder plus = PrescriptionFromZernike(ZernikeFromPrescription({-2.0, +1.0, 30}, 5));
+  EXPECT_NEAR(plus.sphere_D, -1.0, 1e-9);
+  EXPECT_NEAR(plus.cylinder_D, -1.0, 1e-9);
+  EXPECT_NEAR(plus.axis_deg, 120, 1e-9);
+  // By hand: c(2,0) = +1 um over 6 mm is M = -4 sqrt(3) / 9 = -0.769800 D (myopia).
+  ZernikeWavefront w;
+  w.pupil_mm = 6;
+  w.coefficients_um[4] = 1.0;
+  EXPECT_NEAR(PrescriptionFromZernike(w).sphere_D, -0.769800, 1e-6);
+}
+
+// Pupil rescaling against the closed form worked out from the polynomials
+// (as in Schwiegerling 2002): c'(2,0) = eps^2 [c(2,0) - sqrt(15) (1 - eps^2)
+// c(4,0)], c'(4,0) = eps^4 c(4,0); and against evaluating the wavefront
+// itself at a point. Tolerance 1e-12 um (double rounding).
+TEST(Zernike, RescalingMatchesTheClosedForm) {
+  ZernikeWavefront w;
+  w.pupil_mm = 6;
+  w.coefficients_um = {{4, 0.3}, {12, 0.1}, {3, -0.05}, {7, 0.2}};
+  const double eps = 4.0 / 6.0;
+  const ZernikeWavefront s = RescaleZernike(w, 4);
+  EXPECT_NEAR(s.coefficients_um.at(4), eps * eps * (0.3 - std::sqrt(15.0) * (1 - eps * eps) * 0.1), 1e-12);
+  EXPECT_NEAR(s.coefficients_um.at(12), std::pow(eps, 4) * 0.1, 1e-12);
+  EXPECT_NEAR(s.coefficients_um.at(3), eps * eps * -0.05, 1e-12);
+  // Coma (3,-1) at j = 7 feeds tilt (1,-1) at j = 1: c'(1,-1) = 2 sqrt(2) (eps^3 - eps) c(3,-1) ... checked
+  // through the wavefront: W(rho = 1 on the small pupil) equals W(rho = eps on the large one) along y.
+  auto coma = [](double rho) { return std::sqrt(8.0) * (3 * rho * rho * rho - 2 * rho); };  // Z(3,-1) at theta = 90
+  auto tilt = [](double rho) { return 2 * rho; };                                              // Z(1,-1) at theta = 90
+  const double big = 0.2 * coma(eps);
+  const double small = s.coefficients_um.at(7) * coma(1) + s.coefficients_um.at(1) * tilt(1);
+  EXPECT_NEAR(small, big, 1e-12);
+  EXPECT_THROW(RescaleZernike(w, 7), Error);
+}
+
+TEST(Zernike, WearersViewMirrorsOddAndSineTerms) {
+  ZernikeWavefront w;
+  w.pupil_mm = 5;
+  w.coefficients_um = {{3, 0.1}, {5, 0.2}, {7, 0.3}, {8, 0.4}, {12, 0.5}};
+  const ZernikeWavefront v = ToWearersView(w);
+  EXPECT_EQ(v.coefficients_um.at(3), -0.1);  // (2,-2): oblique astigmatism flips
+  EXPECT_EQ(v.coefficients_um.at(5), 0.2);   // (2,2)
+  EXPECT_EQ(v.coefficients_um.at(7), 0.3);   // (3,-1): vertical coma stays
+  EXPECT_EQ(v.coefficients_um.at(8), -0.4);  // (3,1): horizontal coma flips
+  EXPECT_EQ(v.coefficients_um.at(12), 0.5);  // spherical aberration
+  EXPECT_EQ(ToWearersView(v).coefficients_um, w.coefficients_um);
+}
+
+// --zernike through the CLI: the second order over the simulated pupil gives
+// the eye, higher orders are reported as not simulated; bad files are refused.
+TEST_F(EyeMessages, ZernikeFileGivesTheSecondOrderAndSaysTheRestIsNotSimulated) {
+  const fs::path f = dir / "eye.zer";
+  {
+    std::ofstream o(f);
+    o << "# an aberrometer export\npupil_mm 6\n4 1.0\n12 0.1\n";
+  }
+  const std::string m = Psf("--zernike " + f.string() + " --pupil 6");
+  EXPECT_TRUE(Has(m, "lgtsim: --zernike: over 6.00 mm the second order is -0.770 +0.000 x 0.0 (clinical)")) << m;
+  EXPECT_TRUE(Has(m, "lgtsim: warning: --zernike: higher orders (RMS 0.1000 um over 6.00 mm) are not simulated")) << m;
+  const std::string small = Psf("--zernike " + f.string() + " --pupil 4");
+  // c'(2,0) = (4/9) (1 - sqrt(15) (5/9) 0.1) = 0.348835 um over 4 mm: M = -4 sqrt(3) 0.348835 / 4 = -0.604.
+  EXPECT_TRUE(Has(small, "over 4.00 mm the second order is -0.604")) << small;
+  testing::ExpectRefused("psf --diopters 0.5 --zernike " + f.string() + " --pupil 7 -o " + (dir / "x.png").string(),
+                         "larger than the 6.00 mm", {dir / "x.png"}, dir / "log.txt");
+  {
+    std::ofstream o(dir / "bad.zer");
+    o << "pupil_mm 6\n4 1.0\n4 2.0\n";
+  }
+  testing::ExpectRefused("psf --diopters 0.5 --zernike " + (dir / "bad.zer").string() + " -o " + (dir / "x.png").string(),
+                         "index 4 given twice", {dir / "x.png"}, dir / "log.txt");
 }
 
 }  // namespace
