@@ -24,7 +24,7 @@
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
 #include "validate/metrics.h"
-#include "validate/report_io.h"
+#include "core/text_io.h"
 
 namespace lgtsim::cli {
 

@@ -1,11 +1,7 @@
 // lgtsim calibrate: fit a trial lens' vertex distance (from its magnification),
 // transmission and dispersion from a reference and a capture of an eye chart.
-#include <unistd.h>
 
-#include <cctype>
 #include <cstdio>
-#include <filesystem>
-#include <fstream>
 #include <memory>
 #include <sstream>
 
@@ -14,7 +10,7 @@
 #include "core/error.h"
 #include "core/eye.h"
 #include "core/image.h"
-#include "validate/report_io.h"
+#include "core/text_io.h"
 
 namespace lgtsim::cli {
 
@@ -42,15 +38,11 @@ struct CalibrateCommand {
     Require(vertex_guess_mm > 0 && vertex_guess_mm < 300, "--vertex-guess must be in (0, 300) mm");
     l.vertex_m = vertex_guess_mm / 1000;  // the nominal vertex distance starts the alignment
     if (!layout.empty()) options.layout = ReadChartLayout(layout);  // validate/chart.h
-    auto is_jpeg = [](const std::string& p) {
-      std::string ext = std::filesystem::path(p).extension().string();
-      for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-      return ext == ".jpg" || ext == ".jpeg";
-    };
-    options.jpeg_systematics = jpeg_systematics == "on" || (jpeg_systematics == "auto" && (is_jpeg(reference) || is_jpeg(capture)));
+    options.jpeg_systematics =
+        jpeg_systematics == "on" || (jpeg_systematics == "auto" && (IsJpegPath(reference) || IsJpegPath(capture)));
     const cv::Mat ref = ReadColor(reference), cap = ReadColor(capture);
     const calibration::LensCalibration c = calibration::CalibrateCapture(ref, cap, l, options);
-    WriteTextFile(json, calibration::ToJson(c).dump(2) + "\n");  // validate/report_io.h: atomic
+    WriteTextFile(json, calibration::ToJson(c).dump(2) + "\n");  // core/text_io.h: atomic
     for (const std::string& w : c.warnings) std::fprintf(stderr, "lgtsim: warning: %s\n", w.c_str());
     const auto m = c.Magnification();
     std::fprintf(stderr,

@@ -12,19 +12,13 @@
 #include "core/image.h"
 #include "validate/capture.h"
 #include "validate/chart.h"
-#include "validate/report_io.h"
+#include "core/text_io.h"
 
 namespace lgtsim::cli {
 
 namespace {
 
 namespace fs = std::filesystem;
-
-bool IsJpeg(const std::string& p) {
-  std::string e = fs::path(p).extension().string();
-  for (auto& ch : e) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-  return e == ".jpg" || e == ".jpeg";
-}
 
 std::string Beside(const std::string& path, const std::string& suffix) {
   const fs::path p(path);
@@ -41,10 +35,10 @@ struct CaptureCommand {
 
   void Run() {
     // Every check before any work; outputs are written only at the end.
-    Require(IsJpeg(output), "-o must name a .jpg: the capture is the camera's JPEG");
+    Require(IsJpegPath(output), "-o must name a .jpg: the capture is the camera's JPEG");
     const std::string ref_path = reference.empty() ? Beside(output, "_reference.jpg") : reference;
     const std::string truth_path = truth.empty() ? Beside(output, "_truth.json") : truth;
-    Require(IsJpeg(ref_path), "--reference must name a .jpg");
+    Require(IsJpegPath(ref_path), "--reference must name a .jpg");
     Require(ref_path != output && truth_path != output && truth_path != ref_path, "the output names must differ");
     RequireWritableTextPath(output);
     RequireWritableTextPath(ref_path);

@@ -6,7 +6,7 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "validate/chart.h"
-#include "validate/report_io.h"
+#include "core/text_io.h"
 
 namespace lgtsim::cli {
 

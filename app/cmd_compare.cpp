@@ -11,7 +11,7 @@
 #include "core/image.h"
 #include "lgt/render.h"
 #include "validate/metrics.h"
-#include "validate/report_io.h"
+#include "core/text_io.h"
 
 namespace lgtsim::cli {
 

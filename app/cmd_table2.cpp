@@ -8,11 +8,10 @@
 #include "app/cli_options.h"
 #include "app/capture_options.h"
 #include "app/commands.h"
-#include "calibration/table2_fit.h"
 #include "core/error.h"
 #include "core/image.h"
-#include "validate/report_io.h"
-#include "validate/table2.h"
+#include "core/text_io.h"
+#include "experiments/table2.h"
 
 namespace lgtsim::cli {
 
@@ -70,7 +69,7 @@ struct Table2Command {
       }
     }
     // The calibration fits each row's corrections (rows with --corrections files keep those).
-    if (calibrate) o.fitter = calibration::Table2Fitter();
+    o.calibrate = calibrate;
     // Everything is computed before anything is written.
     const std::vector<Table2Row> table = RunTable2(o);
     for (const Table2Row& r : table)
@@ -95,7 +94,7 @@ struct Table2Command {
                             {"nca", ComparisonJson(r.nca)}, {"corrections_kind", r.corrections_kind},
                             {"nominal_corrections", CorrectionsToJson(r.nominal)},
                             {"ca_nominal", ComparisonJson(r.ca_nominal)}, {"nca_nominal", ComparisonJson(r.nca_nominal)}};
-        if (r.fit) j["calibration"] = r.fit->details;
+        if (r.fit) j["calibration"] = calibration::ToJson(*r.fit);
         WriteTextFile((dir / (p + "result.json")).string(), j.dump(2) + "\n");
       }
     }

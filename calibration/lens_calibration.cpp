@@ -14,7 +14,6 @@
 
 #include "calibration/residuals.h"
 #include "core/error.h"
-#include "validate/table2.h"
 
 namespace lgtsim::calibration {
 
@@ -191,475 +190,8 @@ ceres::Solver::Options SmallProblemOptions() {
   return o;
 }
 
-}  // namespace
-
-LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& capture_in, const TrialLens& lens,
-                                 const CalibrationOptions& opt) {
-  Require(!reference_in.empty() && reference_in.type() == CV_32FC3,
-          "calibration: the reference must be a linear RGB float image");
-  Require(!capture_in.empty() && capture_in.type() == CV_32FC3, "calibration: the capture must be a linear RGB float image");
-  Require(reference_in.size() == capture_in.size(),
-          "calibration: the reference is " + std::to_string(reference_in.cols) + "x" + std::to_string(reference_in.rows) +
-              " but the capture is " + std::to_string(capture_in.cols) + "x" + std::to_string(capture_in.rows) +
-              "; both must come from the same camera");
-  Require(std::isfinite(lens.sphere_D) && std::isfinite(lens.cylinder_D) && lens.axis_deg >= 0 && lens.axis_deg <= 180,
-          "calibration: the trial lens needs finite powers and an axis in [0, 180] degrees");
-  LensCalibration out;
-  out.lens = lens;
-  // JPEG inputs: undo the decoder's rounded colour conversion (jpeg_colour.h)
-  // where it can be inverted for nearly every pixel.
-  cv::Mat reference = reference_in, capture = capture_in;
-  if (opt.jpeg_systematics && opt.undo_jpeg_colour) {
-    const JpegColourResult r = UndoJpegColourRounding(reference_in), q = UndoJpegColourRounding(capture_in);
-    out.jpeg_colour_undone = {r.undone_fraction, q.undone_fraction};
-    if (r.undone_fraction >= kMinUndoneFraction && q.undone_fraction >= kMinUndoneFraction) {
-      reference = r.linear, capture = q.linear;
-    } else {
-      out.warnings.push_back("the images do not decode like libjpeg's JPEGs (colour rounding invertible for " +
-                             Fmt(100 * r.undone_fraction, 3) + " % / " + Fmt(100 * q.undone_fraction, 3) +
-                             " % of the pixels): their colour rounding was left as it is, and the dispersion may be "
-                             "biased by it");
-      out.jpeg_colour_undone = {0, 0};
-    }
-  }
-  out.center_px = opt.center_px.value_or(cv::Point2d((capture.cols - 1) / 2.0, (capture.rows - 1) / 2.0));
-  Require(InsideWithMargin(out.center_px, capture.size(), 0), "calibration: the optical centre must lie in the image");
-  const cv::Point2d c = out.center_px;
-  const double axis_rad = lens.axis_deg * kDeg;
-  const std::array<double, 2> power = {lens.PowerAlongAxis(), lens.PowerAcrossAxis()};
-  const cv::Mat ref_gray = Gray(reference), cap_gray = Gray(capture);
-  std::vector<cv::Mat> ref_ch, cap_ch;
-  cv::split(reference, ref_ch);
-  cv::split(capture, cap_ch);
-  // The gain comes from the images as decoded: undoing the colour rounding
-  // is for the fringes (jpeg_colour.h); on flat white it would only swap one
-  // rounding of the chroma for another, and the gain's JPEG floor covers that.
-  // (Split into fresh vectors: cv::split writes into Mats of the right size.)
-  std::vector<cv::Mat> ref_gain_ch, cap_gain_ch;
-  if (reference.data == reference_in.data) {
-    ref_gain_ch = ref_ch, cap_gain_ch = cap_ch;
-  } else {
-    cv::split(reference_in, ref_gain_ch);
-    cv::split(capture_in, cap_gain_ch);
-  }
-
-  // 1a. Reference fiducials: the layout's, refined in the reference, or detected.
-  std::vector<cv::Point2d> ref_pts;
-  std::vector<double> radii;
-  cv::Matx23d layout_to_ref(1, 0, 0, 0, 1, 0);
-  if (opt.layout) {
-    const ChartLayout& l = *opt.layout;
-    Require(!l.fiducials.empty(), "calibration: the chart layout lists no fiducials");
-    const double s = reference.cols / static_cast<double>(l.width);
-    Require(std::abs(reference.rows - s * l.height) < 0.01 * reference.rows + 1,
-            "calibration: the layout's chart (" + std::to_string(l.width) + "x" + std::to_string(l.height) +
-                ") does not have the reference's aspect ratio");
-    layout_to_ref = cv::Matx23d(s, 0, (s - 1) / 2, 0, s, (s - 1) / 2);
-    std::vector<cv::Point2d> from, to;
-    for (const auto& f : l.fiducials) {
-      const cv::Point2d p = Apply(layout_to_ref, {f.x, f.y});
-      const double r = f.radius_px * s;
-      const Centroid ct = RefineCentroid(ref_gray, p.x, p.y, 1.5 * r + 3, 1.5 * r + 3);
-      if (!ct.ok) continue;
-      from.emplace_back(f.x, f.y);
-      to.emplace_back(ct.x, ct.y);
-      radii.push_back(r);
-    }
-    Require(to.size() >= 3, "calibration: none of the layout's " + std::to_string(l.fiducials.size()) +
-                                " fiducials is in the reference image: is it the chart of this layout?");
-    layout_to_ref = FitAffine(from, to);
-    // Keep the dots that agree with the layout (a blob of print may not).
-    for (size_t i = 0; i < to.size(); ++i)
-      if (cv::norm(Apply(layout_to_ref, from[i]) - to[i]) < 2.0) ref_pts.push_back(to[i]);
-  } else {
-    for (const Fiducial& f : DetectFiducials(ref_gray)) {
-      ref_pts.emplace_back(f.x, f.y);
-      radii.push_back(f.radius_px);
-    }
-  }
-  Require(!ref_pts.empty(), "calibration: no fiducials (dark round dots) found in the reference image");
-  Require(static_cast<int>(ref_pts.size()) >= opt.min_matched,
-          "calibration: only " + std::to_string(ref_pts.size()) + " fiducials found in the reference image, " +
-              std::to_string(opt.min_matched) + " needed");
-  out.fiducials_reference = static_cast<int>(ref_pts.size());
-  const double r_dot = Median(radii);
-  const double spacing = MedianNearestSpacing(ref_pts);
-  // Windows: wide enough for a dot blurred by a few radii, clear of its neighbours.
-  const double search = 0.3 * spacing;
-  const double max_window = std::max(r_dot + 2, 0.5 * spacing - kRingReachPx - 2);
-  const double wide_window = std::min(max_window, std::max(2.5 * r_dot, r_dot + 12));
-
-  // 1b. Coarse alignment: ECC from the nominal lens, or the nominal lens itself.
-  const cv::Matx23d nominal = MagnificationMap(SpectacleMagnification(power[0], lens.vertex_m),
-                                               SpectacleMagnification(power[1], lens.vertex_m), lens.axis_deg, c);
-  std::vector<Found> found;
-  int expected = 0;
-  for (const cv::Matx23d& w : {EccAlign(ref_gray, cap_gray, nominal), nominal}) {
-    int e = 0;
-    std::vector<Found> f = FindInCapture(cap_gray, ref_pts, w, wide_window, search, &e);
-    if (f.size() > found.size()) found = std::move(f), expected = e;
-  }
-  // 1c. Matching: mass consistency, an affine fit, outliers out, look again.
-  auto refine_matches = [&](std::vector<Found>& f, cv::Matx23d& affine) {
-    std::vector<double> ratio;
-    std::vector<Centroid> ref_c(ref_pts.size());
-    for (const Found& m : f) {
-      ref_c[m.ref] = RefineCentroid(ref_gray, ref_pts[m.ref].x, ref_pts[m.ref].y, wide_window);
-      if (ref_c[m.ref].ok) ratio.push_back(m.cap.mass / ref_c[m.ref].mass);
-    }
-    const double med = Median(ratio);
-    std::erase_if(f, [&](const Found& m) {
-      const double r = m.cap.mass / ref_c[m.ref].mass;
-      return !ref_c[m.ref].ok || !(r > 0.6 * med && r < 1.6 * med);  // blurred dots keep their mass
-    });
-    if (f.size() < 3) return;
-    std::vector<cv::Point2d> s, d;
-    for (const Found& m : f) s.push_back(ref_pts[m.ref]), d.emplace_back(m.cap.x, m.cap.y);
-    affine = FitAffine(s, d);
-    std::vector<double> res;
-    for (size_t i = 0; i < f.size(); ++i) res.push_back(cv::norm(Apply(affine, s[i]) - d[i]));
-    const double gate = std::max(2.0, Median(res) + 5 * RobustSigma(res));
-    std::vector<cv::Point2d> s2, d2;
-    for (size_t i = 0; i < f.size(); ++i)
-      if (res[i] <= gate) s2.push_back(s[i]), d2.push_back(d[i]);
-    if (s2.size() >= 3) affine = FitAffine(s2, d2);
-  };
-  cv::Matx23d affine = nominal;
-  Require(static_cast<int>(found.size()) >= opt.min_matched,
-          "calibration: only " + std::to_string(found.size()) + " of the reference's " +
-              std::to_string(ref_pts.size()) + " fiducials were found in the capture (" + std::to_string(opt.min_matched) +
-              " needed): no fiducials there, or not the same chart");
-  refine_matches(found, affine);
-  found = FindInCapture(cap_gray, ref_pts, affine, wide_window, std::min(search, 6.0), &expected);
-  refine_matches(found, affine);
-  Require(static_cast<int>(found.size()) >= opt.min_matched &&
-              found.size() >= opt.min_matched_fraction * expected,
-          "calibration: only " + std::to_string(found.size()) + " of the " + std::to_string(expected) +
-              " fiducials expected in the capture were found there: is it a capture of the same chart?");
-
-  // Blur of the capture from the dots' second moments: trace(cap) =
-  // trace(ref) (M_a^2 + M_p^2) / 2 + trace(PSF); a pillbox of radius b has trace b^2 / 2.
-  const std::array<double, 2> sv = SingularValues(affine);
-  std::vector<double> blur_trace, ref_trace;
-  for (const Found& m : found) {
-    const Centroid r = RefineCentroid(ref_gray, ref_pts[m.ref].x, ref_pts[m.ref].y, wide_window);
-    if (!r.ok) continue;
-    blur_trace.push_back(m.cap.variance_px2 - r.variance_px2 * (sv[0] * sv[0] + sv[1] * sv[1]) / 2);
-    ref_trace.push_back(r.variance_px2 - r_dot * r_dot / 2);
-  }
-  out.blur_px = std::sqrt(2 * std::max(0.0, Median(blur_trace)));
-  const double ref_blur_px = std::sqrt(2 * std::max(0.0, Median(ref_trace)));
-  const double ref_window = std::min(max_window, r_dot + 1.3 * ref_blur_px + 3);
-  const double cap_window = std::min(max_window, sv[0] * (r_dot + 1.3 * ref_blur_px) + 1.3 * out.blur_px + 3);
-
-  // 1d. Per-channel sub-pixel centroids of the matched dots.
-  std::vector<DotPair> pairs;
-  for (const Found& m : found) {
-    DotPair p;
-    bool ok = true;
-    for (int ch = 0; ch < 3 && ok; ++ch) {
-      const Centroid r = RefineCentroid(ref_ch[ch], ref_pts[m.ref].x, ref_pts[m.ref].y, ref_window);
-      const Centroid q = RefineCentroid(cap_ch[ch], m.cap.x, m.cap.y, cap_window);
-      ok = r.ok && q.ok;
-      p.ref[ch] = {r.x, r.y}, p.cap[ch] = {q.x, q.y};
-    }
-    if (ok) pairs.push_back(p);
-  }
-  Require(static_cast<int>(pairs.size()) >= opt.min_matched,
-          "calibration: only " + std::to_string(pairs.size()) + " fiducials could be centroided in every channel");
-
-  // 2. Magnification: start from the affine fit, Cauchy pass, then Huber at
-  //    three robust sigmas, then without the dots beyond five.
-  MagnificationFit fit;
-  {
-    const cv::Vec2d u(std::cos(axis_rad), -std::sin(axis_rad)), w(std::sin(axis_rad), std::cos(axis_rad));
-    const cv::Matx22d a(affine(0, 0), affine(0, 1), affine(1, 0), affine(1, 1));
-    const double m_a = u.dot(a * u), m_p = w.dot(a * w);
-    for (auto& m : fit.m) m[0] = m_a, m[1] = m_p;
-    const cv::Matx22d lens_a = cv::Matx22d(m_a * u[0] * u[0] + m_p * w[0] * w[0], m_a * u[0] * u[1] + m_p * w[0] * w[1],
-                                           m_a * u[0] * u[1] + m_p * w[0] * w[1], m_a * u[1] * u[1] + m_p * w[1] * w[1]);
-    const cv::Vec2d at_c = cv::Vec2d(Apply(affine, c).x - c.x, Apply(affine, c).y - c.y);
-    const cv::Vec2d t = lens_a.inv() * at_c;
-    fit.pose[0] = t[0], fit.pose[1] = t[1];
-  }
-  const double prior = opt.axis_prior_deg * kDeg;
-  SolveMagnification(pairs, c, axis_rad, prior, 0.1, false, fit);
-  double sigma = std::max(1e-3, RobustSigma(fit.residuals));
-  SolveMagnification(pairs, c, axis_rad, prior, sigma, true, fit);
-  sigma = std::max(1e-3, RobustSigma(fit.residuals));
-  {
-    std::vector<DotPair> kept;
-    for (size_t i = 0; i < pairs.size(); ++i) {
-      bool ok = true;
-      for (int k = 0; k < 6; ++k) ok = ok && std::abs(fit.residuals[6 * i + k]) <= 5 * sigma;
-      if (ok) kept.push_back(pairs[i]);
-    }
-    if (static_cast<int>(kept.size()) >= opt.min_matched) pairs = std::move(kept);
-  }
-  ceres::Problem problem;
-  SolveMagnification(pairs, c, axis_rad, prior, sigma, true, fit, &problem);
-  sigma = std::max(1e-3, RobustSigma(fit.residuals));
-  out.fiducials_matched = static_cast<int>(pairs.size());
-  double ss = 0;
-  for (double r : fit.residuals) ss += r * r;
-  out.rms_residual_px = std::sqrt(2 * ss / fit.residuals.size());  // per dot, both coordinates
-  Require(out.rms_residual_px <= opt.max_rms_px,
-          "calibration: the capture does not fit the reference (rms residual " + Fmt(out.rms_residual_px) +
-              " px over " + std::to_string(pairs.size()) + " fiducials, limit " + Fmt(opt.max_rms_px) +
-              " px): is it a capture of the same chart?");
-  std::vector<std::vector<double>> sd;
-  // Residuals are smaller than the errors by the degrees of freedom the fit used (10 parameters).
-  const double n_res = static_cast<double>(fit.residuals.size());
-  const double sigma_errors = sigma * std::sqrt(n_res / std::max(1.0, n_res - 10));
-  bool cov_ok = BlockStd(problem, {{fit.pose, 3}, {&fit.axis_offset, 1}, {fit.m[0], 2}, {fit.m[1], 2}, {fit.m[2], 2}},
-                         sigma_errors, sd);
-  if (!cov_ok) {
-    out.warnings.push_back("the magnification covariance could not be computed (rank deficient)");
-    sd.assign(5, std::vector<double>(3, kNaN));
-  }
-  out.converged = fit.converged && cov_ok;
-  out.translation_px = {Estimate{fit.pose[0], sd[0][0]}, Estimate{fit.pose[1], sd[0][1]}};
-  out.rotation_deg = {fit.pose[2] / kDeg, sd[0][2] / kDeg};
-  out.axis_offset_deg = {fit.axis_offset / kDeg, sd[1][0] / kDeg};
-  // JPEG's chroma coding (CalibrationOptions::jpeg_chroma_lateral_fraction):
-  // a fixed floor plus a fraction of the lateral colour, which 4:2:0
-  // subsampling and chroma quantisation partly erase or distort. The shift is
-  // much the same for the dots of a ring (radial, the lateral colour's own
-  // pattern), so the residuals do not show it; it averages down only over
-  // dots at different block phases, hence / sqrt(dots). The lateral colour is
-  // the larger of the fitted one and the one the paper's dispersion predicts
-  // at the green-fitted vertex distance, over both meridians (the codec mixes
-  // them: a plano meridian's red/blue magnification moves too).
-  // Every channel, green included, also gets jpeg_magnification_sigma: the
-  // 8 x 8 luma quantisation moves a heavily blurred, low-contrast dot by a
-  // few hundredths of a pixel, much alike over the ring.
-  std::array<std::array<double, 2>, 3> chroma_floor{};
-  if (opt.jpeg_systematics) {
-    chroma_floor[1] = {opt.jpeg_magnification_sigma, opt.jpeg_magnification_sigma};
-    for (int ch : {0, 2}) {
-      double lateral = 0;
-      for (int k = 0; k < 2; ++k) {
-        const double m_g = fit.m[1][k];
-        lateral = std::max(lateral, std::abs(fit.m[ch][k] - m_g));
-        if (std::abs(power[k]) >= opt.min_power_D && std::isfinite(m_g) && m_g > 0) {
-          const double v = (1 - 1 / m_g) / power[k];  // green: eq. 5 at mu_y
-          const double p_c = ChromaticPower(power[k], kLensIndex[ch]);
-          lateral = std::max(lateral, std::abs(SpectacleMagnification(p_c, v) - m_g));
-        }
-      }
-      const double fraction = opt.jpeg_chroma_lateral_fraction / std::sqrt(static_cast<double>(pairs.size()));
-      for (int k = 0; k < 2; ++k)
-        chroma_floor[ch][k] = std::hypot(opt.jpeg_magnification_sigma, fraction * lateral);
-    }
-  }
-  for (int ch = 0; ch < 3; ++ch)
-    for (int k = 0; k < 2; ++k) {
-      out.magnification[ch][k] = {fit.m[ch][k], std::hypot(sd[2 + ch][k], chroma_floor[ch][k])};
-    }
-
-  // 3. Vertex distance and dispersion from the observable meridians.
-  const char* meridian_name[2] = {"along the axis", "across the axis"};
-  for (int k = 0; k < 2; ++k) {
-    out.meridian_observable[k] = std::abs(power[k]) >= opt.min_power_D;
-    const Estimate& g = out.magnification[1][k];
-    if (!out.meridian_observable[k]) {
-      out.warnings.push_back(std::string("the lens has power ") + Fmt(power[k]) + " D " + meridian_name[k] +
-                             ": that meridian says nothing about the vertex distance or the dispersion");
-      if (std::abs(g.value - 1) > 5 * g.std + 1e-3)
-        out.warnings.push_back(std::string("magnification ") + Fmt(g.value, 6) + " " + meridian_name[k] +
-                               " where the nominal lens is plano: is the nominal lens right?");
-    }
-  }
-  double vertex = lens.vertex_m;
-  double index[3] = {kLensIndex[0], kLensIndexYellow, kLensIndex[2]};
-  if (out.meridian_observable[0] || out.meridian_observable[1]) {
-    ceres::Problem vp;
-    int n = 0;
-    for (int ch = 0; ch < 3; ++ch)
-      for (int k = 0; k < 2; ++k)
-        if (out.meridian_observable[k]) {
-          const Estimate& m = out.magnification[ch][k];
-          vp.AddResidualBlock(VertexMagnificationResidual::Create(m.value, std::max(m.std, 1e-9), power[k], kLensIndexYellow),
-                              nullptr, &vertex, &index[ch]);
-          ++n;
-        }
-    vp.SetParameterBlockConstant(&index[1]);  // green is the reference wavelength
-    ceres::Solver::Summary summary;
-    ceres::Solve(SmallProblemOptions(), &vp, &summary);
-    const double chi2 = n > 3 ? 2 * summary.final_cost / (n - 3) : 1.0;
-    std::vector<std::vector<double>> vsd;
-    const bool vcov = BlockStd(vp, {{&vertex, 1}, {&index[0], 1}, {&index[2], 1}}, std::sqrt(std::max(1.0, chi2)), vsd);
-    if (!vcov) vsd.assign(3, {kNaN});
-    out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && vcov;
-    // The JPEG floor on the magnifications is common to every channel and
-    // meridian (the luma-coded dots move alike), so it does not average down
-    // over the six magnifications as the statistical part does: carry it to v
-    // whole, through the strongest meridian (dM/dv = P M^2).
-    double v_floor = 0;
-    if (opt.jpeg_systematics) {
-      double slope = 0;
-      for (int k = 0; k < 2; ++k)
-        if (out.meridian_observable[k])
-          slope = std::max(slope, std::abs(power[k]) * out.magnification[1][k].value * out.magnification[1][k].value);
-      v_floor = opt.jpeg_magnification_sigma / slope;
-    }
-    out.vertex_distance_m = {vertex, std::hypot(vsd[0][0], v_floor), true};
-    out.refractive_index = {Estimate{index[0], vsd[1][0]}, Estimate{kLensIndexYellow, 0}, Estimate{index[2], vsd[2][0]}};
-    if (chi2 > 4)
-      out.warnings.push_back("the channels' magnifications disagree with one lens of one vertex distance (reduced chi2 " +
-                             Fmt(chi2) + "); standard errors inflated to match");
-    if (!(vertex > 0 && vertex < 0.3))
-      out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) + " mm is implausible: check the nominal lens");
-    for (int ch = 0; ch < 3; ++ch)
-      for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = ChromaticPower(power[k], index[ch]);
-    // Lateral colour seen? Blue's index minus red's, against its standard error.
-    const double spread = index[2] - index[0];
-    out.dispersion_resolved = spread > 3 * std::hypot(vsd[1][0], vsd[2][0]);
-    if (!out.dispersion_resolved)
-      out.warnings.push_back("no lateral colour resolved (mu_b - mu_r = " + Fmt(spread, 3) + " +- " +
-                             Fmt(std::hypot(vsd[1][0], vsd[2][0]), 2) +
-                             "): the lens is too weak for it, or the capture has none; the indices say no dispersion");
-  } else {
-    out.vertex_distance_m = {kNaN, kNaN, false};
-    for (auto& e : out.refractive_index) e = {kNaN, kNaN, false};
-    for (auto& p : out.channel_power_D) p = {kNaN, kNaN};
-    out.warnings.push_back("the vertex distance and the dispersion are not observable: the lens has no power");
-  }
-
-  // 4. Gain from white cells kept clear of ink by more than the blur.
-  {
-    const int margin = static_cast<int>(std::ceil(1.5 * out.blur_px / std::max(0.5, sv[1]) + ref_blur_px + 3));
-    constexpr int kCell = 16;  // px: cells of up to 16 x 16 reference pixels
-    std::vector<cv::Rect> cell_rects;
-    cv::Mat white_mask(reference.size(), CV_8UC1, cv::Scalar(0));
-    if (opt.layout && !opt.layout->white_patches.empty()) {
-      // Ink stays margin_px (when the layout says) outside each patch already.
-      const int shrink = std::max(0, margin - static_cast<int>(std::floor(opt.layout->margin_px)));
-      for (const WhitePatch& p : opt.layout->white_patches) {
-        const cv::Rect2d r(p.x, p.y, p.w, p.h);  // pixels [x, x + w) x [y, y + h)
-        const cv::Point2d a = Apply(layout_to_ref, r.tl()), b = Apply(layout_to_ref, r.br());
-        cv::Rect box(cv::Point(static_cast<int>(std::ceil(std::min(a.x, b.x))) + shrink,
-                               static_cast<int>(std::ceil(std::min(a.y, b.y))) + shrink),
-                     cv::Point(static_cast<int>(std::floor(std::max(a.x, b.x))) - shrink,
-                               static_cast<int>(std::floor(std::max(a.y, b.y))) - shrink));
-        box &= cv::Rect(0, 0, reference.cols, reference.rows);
-        if (box.width < 2 || box.height < 2) continue;
-        // The patch's inner box, split evenly into cells of at most kCell px.
-        const int nx = (box.width + kCell - 1) / kCell, ny = (box.height + kCell - 1) / kCell;
-        for (int iy = 0; iy < ny; ++iy)
-          for (int ix = 0; ix < nx; ++ix)
-            cell_rects.emplace_back(cv::Point(box.x + ix * box.width / nx, box.y + iy * box.height / ny),
-                                    cv::Point(box.x + (ix + 1) * box.width / nx, box.y + (iy + 1) * box.height / ny));
-      }
-    } else {
-      // Bare paper: within 15 % of the local white, on paper (not a darker frame).
-      const int k = 2 * static_cast<int>(std::ceil(3 * r_dot)) + 1;
-      cv::Mat local_white;
-      cv::dilate(ref_gray, local_white, cv::getStructuringElement(cv::MORPH_RECT, {k, k}));
-      std::vector<double> whites;
-      for (int y = 0; y < local_white.rows; y += 9)
-        for (int x = 0; x < local_white.cols; x += 9) whites.push_back(local_white.at<float>(y, x));
-      std::sort(whites.begin(), whites.end());
-      const double paper = whites[static_cast<size_t>(0.99 * (whites.size() - 1))];
-      for (int y = 0; y < ref_gray.rows; ++y)
-        for (int x = 0; x < ref_gray.cols; ++x)
-          if (ref_gray.at<float>(y, x) > 0.85 * local_white.at<float>(y, x) && local_white.at<float>(y, x) > 0.6 * paper)
-            white_mask.at<uint8_t>(y, x) = 255;
-      cv::erode(white_mask, white_mask,
-                cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * margin + 1, 2 * margin + 1}));
-      // Cells of kCell x kCell px wholly on clear paper.
-      for (int y0 = 0; y0 + kCell <= reference.rows; y0 += kCell)
-        for (int x0 = 0; x0 + kCell <= reference.cols; x0 += kCell)
-          if (cv::countNonZero(white_mask(cv::Rect(x0, y0, kCell, kCell))) == kCell * kCell)
-            cell_rects.emplace_back(x0, y0, kCell, kCell);
-    }
-    // Each cell's means in the reference and, where the fitted model maps it, in the capture.
-    std::array<std::vector<std::pair<double, double>>, 3> cells;  // (reference mean, capture mean)
-    for (const cv::Rect& cell : cell_rects) {
-      {
-        const int x0 = cell.x, y0 = cell.y;
-        std::array<double, 3> ref_sum{}, cap_sum{};
-        bool inside = true;
-        for (int ch = 0; ch < 3 && inside; ++ch) {
-          LensMagnificationResidual model(0, 0, 0, 0, c.x, c.y, axis_rad);
-          for (int y = y0; y < y0 + cell.height && inside; ++y)
-            for (int x = x0; x < x0 + cell.width; ++x) {
-              model.ref_x = x, model.ref_y = y;
-              double p[2];
-              model(fit.pose, &fit.axis_offset, fit.m[ch], p);  // residual with cap = 0: the mapped point
-              if (!InsideWithMargin({p[0], p[1]}, capture.size(), 1)) {
-                inside = false;
-                break;
-              }
-              const int ix = static_cast<int>(std::floor(p[0])), iy = static_cast<int>(std::floor(p[1]));
-              const double fx = p[0] - ix, fy = p[1] - iy;
-              const cv::Mat& im = cap_gain_ch[ch];
-              cap_sum[ch] += (1 - fy) * ((1 - fx) * im.at<float>(iy, ix) + fx * im.at<float>(iy, ix + 1)) +
-                             fy * ((1 - fx) * im.at<float>(iy + 1, ix) + fx * im.at<float>(iy + 1, ix + 1));
-              ref_sum[ch] += ref_gain_ch[ch].at<float>(y, x);
-            }
-        }
-        if (!inside) continue;
-        for (int ch = 0; ch < 3; ++ch) cells[ch].emplace_back(ref_sum[ch] / cell.area(), cap_sum[ch] / cell.area());
-      }
-    }
-    out.white_cells = static_cast<int>(cells[0].size());
-    constexpr int kMinCells = 5;
-    if (out.white_cells < kMinCells) {
-      for (auto& g : out.gain) g = {kNaN, kNaN, false};
-      out.warnings.push_back("no white area clear of ink found (" + std::to_string(out.white_cells) +
-                             " cells): the gain is not observable");
-    } else {
-      for (int ch = 0; ch < 3; ++ch) {
-        std::vector<double> ratio;
-        for (const auto& [r, q] : cells[ch]) ratio.push_back(q / r);
-        double gain = Median(ratio);
-        std::vector<double> res;
-        for (const auto& [r, q] : cells[ch]) res.push_back(q - gain * r);
-        const double s = std::max(1e-6, RobustSigma(res));
-        ceres::Problem gp;
-        for (const auto& [r, q] : cells[ch])
-          gp.AddResidualBlock(ChannelGainResidual::Create(r, q), new ceres::HuberLoss(3 * s), &gain);
-        ceres::Solver::Summary summary;
-        ceres::Solve(SmallProblemOptions(), &gp, &summary);
-        std::vector<std::vector<double>> gsd;
-        const bool gcov = BlockStd(gp, {{&gain, 1}}, s, gsd);
-        out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && gcov;
-        double floor = 0;
-        if (opt.jpeg_systematics) {
-          // Half an 8-bit sRGB level at each image's white level, relative, / sqrt(3).
-          double ref_white = 0;
-          for (const auto& cell : cells[ch]) ref_white += cell.first;
-          ref_white /= cells[ch].size();
-          auto half_level_rel = [](double l) {
-            const double l0 = std::max(l, 0.0031308);
-            const double ds_dl = 1.055 / 2.4 * std::pow(l0, 1 / 2.4 - 1);  // sRGB slope
-            return 0.5 / 255 / ds_dl / l0;
-          };
-          floor = gain * std::hypot(half_level_rel(ref_white), half_level_rel(gain * ref_white)) / std::sqrt(3.0);
-        }
-        out.gain[ch] = {gain, gcov ? std::hypot(gsd[0][0], floor) : kNaN};
-      }
-    }
-  }
-  if (!out.converged) out.warnings.push_back("a solve did not converge or a covariance failed: treat the values with care");
-  return out;
-}
-
-cv::Matx23d LensCalibration::Geometry(int channel) const {
-  const cv::Matx23d lens_map = MagnificationMap(magnification[channel][0].value, magnification[channel][1].value,
-                                                lens.axis_deg + axis_offset_deg.value, center_px);
-  // x_cap = c + A (R (x - c) + t) = lens_map(c + R (x - c) + t).
-  const double th = rotation_deg.value * kDeg, ct = std::cos(th), st = std::sin(th);
-  const cv::Matx33d pose(ct, st, center_px.x - ct * center_px.x - st * center_px.y + translation_px[0].value, -st, ct,
-                         center_px.y + st * center_px.x - ct * center_px.y + translation_px[1].value, 0, 0, 1);
-  const cv::Matx33d l(lens_map(0, 0), lens_map(0, 1), lens_map(0, 2), lens_map(1, 0), lens_map(1, 1), lens_map(1, 2), 0, 0,
-                      1);
-  const cv::Matx33d g = l * pose;
-  return {g(0, 0), g(0, 1), g(0, 2), g(1, 0), g(1, 1), g(1, 2)};
-}
-
-nlohmann::json CorrectionsJson(const LensCalibration& c) {
+// Step 5: the corrections table2 applies, from the fit.
+Corrections FittedCorrections(const LensCalibration& c) {
   // Effective powers S M (appendix A) with the fitted green magnification,
   // chromatic ones S M (mu_c - 1) / (mu_y - 1) with the fitted indices when
   // the lateral colour was resolved, else the paper's (not observable here).
@@ -671,7 +203,6 @@ nlohmann::json CorrectionsJson(const LensCalibration& c) {
     pa[ch] = ChromaticPower(power[0] * c.magnification[1][0].value, mu);
     pp[ch] = ChromaticPower(power[1] * c.magnification[1][1].value, mu);
   }
-  // validate's Corrections, serialised by validate (the keys table2 reads).
   Corrections corr;
   corr.source = std::string("calibration (lgtsim calibrate): fitted geometry and gain") +
                 (c.gain[0].observable ? "" : " (gain not observable: 1)") +
@@ -687,8 +218,624 @@ nlohmann::json CorrectionsJson(const LensCalibration& c) {
   corr.nominal_across_D = power[1] * c.magnification[1][1].value;
   // Each channel's own fitted map (lateral colour), when the dispersion was resolved.
   corr.lateral_colour = fitted_index;
+  corr.channel_geometry = {corr.geometry, corr.geometry, corr.geometry};
   if (fitted_index) corr.channel_geometry = {c.Geometry(0), corr.geometry, c.Geometry(2)};
-  return CorrectionsToJson(corr);
+  return corr;
+}
+
+// ---- Step 0: the inputs, and the images every step works on ----------------------------
+
+void RequireInputs(const cv::Mat& reference, const cv::Mat& capture, const TrialLens& lens) {
+  Require(!reference.empty() && reference.type() == CV_32FC3, "calibration: the reference must be a linear RGB float image");
+  Require(!capture.empty() && capture.type() == CV_32FC3, "calibration: the capture must be a linear RGB float image");
+  Require(reference.size() == capture.size(),
+          "calibration: the reference is " + std::to_string(reference.cols) + "x" + std::to_string(reference.rows) +
+              " but the capture is " + std::to_string(capture.cols) + "x" + std::to_string(capture.rows) +
+              "; both must come from the same camera");
+  Require(std::isfinite(lens.sphere_D) && std::isfinite(lens.cylinder_D) && lens.axis_deg >= 0 && lens.axis_deg <= 180,
+          "calibration: the trial lens needs finite powers and an axis in [0, 180] degrees");
+}
+
+struct Images {
+  cv::Mat reference, capture;  // linear RGB, the JPEG colour rounding undone where it could be
+  cv::Mat ref_gray, cap_gray;  // their channel means
+  std::vector<cv::Mat> ref_ch, cap_ch;            // their channels: the fiducial centroids
+  std::vector<cv::Mat> ref_gain_ch, cap_gain_ch;  // the channels as decoded: the gain
+};
+
+// JPEG inputs: the decoder's rounded colour conversion undone (jpeg_colour.h)
+// where it can be inverted for nearly every pixel, else left with a warning.
+Images PrepareImages(const cv::Mat& reference_in, const cv::Mat& capture_in, const CalibrationOptions& opt,
+                     LensCalibration& out) {
+  Images im;
+  im.reference = reference_in, im.capture = capture_in;
+  if (opt.jpeg_systematics && opt.undo_jpeg_colour) {
+    const JpegColourResult r = UndoJpegColourRounding(reference_in), q = UndoJpegColourRounding(capture_in);
+    out.jpeg_colour_undone = {r.undone_fraction, q.undone_fraction};
+    if (r.undone_fraction >= kMinUndoneFraction && q.undone_fraction >= kMinUndoneFraction) {
+      im.reference = r.linear, im.capture = q.linear;
+    } else {
+      out.warnings.push_back("the images do not decode like libjpeg's JPEGs (colour rounding invertible for " +
+                             Fmt(100 * r.undone_fraction, 3) + " % / " + Fmt(100 * q.undone_fraction, 3) +
+                             " % of the pixels): their colour rounding was left as it is, and the dispersion may be "
+                             "biased by it");
+      out.jpeg_colour_undone = {0, 0};
+    }
+  }
+  im.ref_gray = Gray(im.reference), im.cap_gray = Gray(im.capture);
+  cv::split(im.reference, im.ref_ch);
+  cv::split(im.capture, im.cap_ch);
+  // The gain comes from the images as decoded: undoing the colour rounding
+  // is for the fringes (jpeg_colour.h); on flat white it would only swap one
+  // rounding of the chroma for another, and the gain's JPEG floor covers that.
+  // (Split into fresh vectors: cv::split writes into Mats of the right size.)
+  if (im.reference.data == reference_in.data) {
+    im.ref_gain_ch = im.ref_ch, im.cap_gain_ch = im.cap_ch;
+  } else {
+    cv::split(reference_in, im.ref_gain_ch);
+    cv::split(capture_in, im.cap_gain_ch);
+  }
+  return im;
+}
+
+// ---- Step 1: fiducials in the reference, matched in the capture, centroided per channel --
+
+struct ReferenceDots {
+  std::vector<cv::Point2d> pts;  // centres in the reference, px
+  std::vector<double> radii;     // px
+  cv::Matx23d layout_to_ref = cv::Matx23d(1, 0, 0, 0, 1, 0);  // layout pixel -> reference pixel
+};
+
+// The layout's fiducials refined in the reference; those that agree with the
+// layout's affine fit (a blob of print may not).
+ReferenceDots LayoutDotsInReference(const ChartLayout& l, const cv::Mat& ref_gray) {
+  ReferenceDots d;
+  Require(!l.fiducials.empty(), "calibration: the chart layout lists no fiducials");
+  const double s = ref_gray.cols / static_cast<double>(l.width);
+  Require(std::abs(ref_gray.rows - s * l.height) < 0.01 * ref_gray.rows + 1,
+          "calibration: the layout's chart (" + std::to_string(l.width) + "x" + std::to_string(l.height) +
+              ") does not have the reference's aspect ratio");
+  d.layout_to_ref = cv::Matx23d(s, 0, (s - 1) / 2, 0, s, (s - 1) / 2);
+  std::vector<cv::Point2d> from, to;
+  for (const auto& f : l.fiducials) {
+    const cv::Point2d p = Apply(d.layout_to_ref, {f.x, f.y});
+    const double r = f.radius_px * s;
+    const Centroid ct = RefineCentroid(ref_gray, p.x, p.y, 1.5 * r + 3, 1.5 * r + 3);
+    if (!ct.ok) continue;
+    from.emplace_back(f.x, f.y);
+    to.emplace_back(ct.x, ct.y);
+    d.radii.push_back(r);
+  }
+  Require(to.size() >= 3, "calibration: none of the layout's " + std::to_string(l.fiducials.size()) +
+                              " fiducials is in the reference image: is it the chart of this layout?");
+  d.layout_to_ref = FitAffine(from, to);
+  for (size_t i = 0; i < to.size(); ++i)
+    if (cv::norm(Apply(d.layout_to_ref, from[i]) - to[i]) < 2.0) d.pts.push_back(to[i]);
+  return d;
+}
+
+// 1a. The reference's fiducials: the layout's, refined there, or detected.
+ReferenceDots FindReferenceDots(const cv::Mat& ref_gray, const CalibrationOptions& opt) {
+  ReferenceDots d;
+  if (opt.layout) {
+    d = LayoutDotsInReference(*opt.layout, ref_gray);
+  } else {
+    for (const Fiducial& f : DetectFiducials(ref_gray)) {
+      d.pts.emplace_back(f.x, f.y);
+      d.radii.push_back(f.radius_px);
+    }
+  }
+  Require(!d.pts.empty(), "calibration: no fiducials (dark round dots) found in the reference image");
+  Require(static_cast<int>(d.pts.size()) >= opt.min_matched,
+          "calibration: only " + std::to_string(d.pts.size()) + " fiducials found in the reference image, " +
+              std::to_string(opt.min_matched) + " needed");
+  return d;
+}
+
+// Windows: wide enough for a dot blurred by a few radii, clear of its neighbours.
+struct DotWindows {
+  double r_dot = 0;        // median dot radius, px
+  double search = 0;       // how far from its predicted place a dot is looked for
+  double max_window = 0;   // the widest window clear of the neighbours' rings
+  double wide_window = 0;  // the matching window
+};
+
+DotWindows WindowsFor(const ReferenceDots& d) {
+  DotWindows w;
+  w.r_dot = Median(d.radii);
+  const double spacing = MedianNearestSpacing(d.pts);
+  w.search = 0.3 * spacing;
+  w.max_window = std::max(w.r_dot + 2, 0.5 * spacing - kRingReachPx - 2);
+  w.wide_window = std::min(w.max_window, std::max(2.5 * w.r_dot, w.r_dot + 12));
+  return w;
+}
+
+// 1c. Mass consistency (blurred dots keep their mass), an affine fit,
+// outliers beyond five robust sigmas out, the affine map refitted.
+void RefineMatches(const cv::Mat& ref_gray, const std::vector<cv::Point2d>& ref_pts, double wide_window,
+                   std::vector<Found>& f, cv::Matx23d& affine) {
+  std::vector<double> ratio;
+  std::vector<Centroid> ref_c(ref_pts.size());
+  for (const Found& m : f) {
+    ref_c[m.ref] = RefineCentroid(ref_gray, ref_pts[m.ref].x, ref_pts[m.ref].y, wide_window);
+    if (ref_c[m.ref].ok) ratio.push_back(m.cap.mass / ref_c[m.ref].mass);
+  }
+  const double med = Median(ratio);
+  std::erase_if(f, [&](const Found& m) {
+    const double r = m.cap.mass / ref_c[m.ref].mass;
+    return !ref_c[m.ref].ok || !(r > 0.6 * med && r < 1.6 * med);
+  });
+  if (f.size() < 3) return;
+  std::vector<cv::Point2d> s, d;
+  for (const Found& m : f) s.push_back(ref_pts[m.ref]), d.emplace_back(m.cap.x, m.cap.y);
+  affine = FitAffine(s, d);
+  std::vector<double> res;
+  for (size_t i = 0; i < f.size(); ++i) res.push_back(cv::norm(Apply(affine, s[i]) - d[i]));
+  const double gate = std::max(2.0, Median(res) + 5 * RobustSigma(res));
+  std::vector<cv::Point2d> s2, d2;
+  for (size_t i = 0; i < f.size(); ++i)
+    if (res[i] <= gate) s2.push_back(s[i]), d2.push_back(d[i]);
+  if (s2.size() >= 3) affine = FitAffine(s2, d2);
+}
+
+struct Matches {
+  std::vector<Found> found;
+  cv::Matx23d affine;  // reference -> capture, fitted to the matches
+  int expected = 0;    // reference dots whose predicted place lies inside the capture
+};
+
+// 1b-1c. Coarse alignment (ECC from the nominal lens, or the nominal lens
+// itself, whichever finds more dots), matching, and a second look with the
+// matches' affine map.
+Matches MatchInCapture(const Images& im, const ReferenceDots& d, const DotWindows& w, const cv::Matx23d& nominal,
+                       const CalibrationOptions& opt) {
+  Matches m;
+  for (const cv::Matx23d& a : {EccAlign(im.ref_gray, im.cap_gray, nominal), nominal}) {
+    int e = 0;
+    std::vector<Found> f = FindInCapture(im.cap_gray, d.pts, a, w.wide_window, w.search, &e);
+    if (f.size() > m.found.size()) m.found = std::move(f), m.expected = e;
+  }
+  m.affine = nominal;
+  Require(static_cast<int>(m.found.size()) >= opt.min_matched,
+          "calibration: only " + std::to_string(m.found.size()) + " of the reference's " + std::to_string(d.pts.size()) +
+              " fiducials were found in the capture (" + std::to_string(opt.min_matched) +
+              " needed): no fiducials there, or not the same chart");
+  RefineMatches(im.ref_gray, d.pts, w.wide_window, m.found, m.affine);
+  m.found = FindInCapture(im.cap_gray, d.pts, m.affine, w.wide_window, std::min(w.search, 6.0), &m.expected);
+  RefineMatches(im.ref_gray, d.pts, w.wide_window, m.found, m.affine);
+  Require(static_cast<int>(m.found.size()) >= opt.min_matched && m.found.size() >= opt.min_matched_fraction * m.expected,
+          "calibration: only " + std::to_string(m.found.size()) + " of the " + std::to_string(m.expected) +
+              " fiducials expected in the capture were found there: is it a capture of the same chart?");
+  return m;
+}
+
+struct Blur {
+  std::array<double, 2> sv{};                // singular values of the matches' affine map
+  double capture_px = 0, reference_px = 0;   // blur radii
+  double ref_window = 0, cap_window = 0;     // the centroid windows that hold a blurred dot
+};
+
+// Blur of the capture from the dots' second moments: trace(cap) =
+// trace(ref) (M_a^2 + M_p^2) / 2 + trace(PSF); a pillbox of radius b has trace b^2 / 2.
+Blur EstimateBlur(const Images& im, const ReferenceDots& d, const DotWindows& w, const Matches& m) {
+  Blur b;
+  b.sv = SingularValues(m.affine);
+  std::vector<double> blur_trace, ref_trace;
+  for (const Found& f : m.found) {
+    const Centroid r = RefineCentroid(im.ref_gray, d.pts[f.ref].x, d.pts[f.ref].y, w.wide_window);
+    if (!r.ok) continue;
+    blur_trace.push_back(f.cap.variance_px2 - r.variance_px2 * (b.sv[0] * b.sv[0] + b.sv[1] * b.sv[1]) / 2);
+    ref_trace.push_back(r.variance_px2 - w.r_dot * w.r_dot / 2);
+  }
+  b.capture_px = std::sqrt(2 * std::max(0.0, Median(blur_trace)));
+  b.reference_px = std::sqrt(2 * std::max(0.0, Median(ref_trace)));
+  b.ref_window = std::min(w.max_window, w.r_dot + 1.3 * b.reference_px + 3);
+  b.cap_window = std::min(w.max_window, b.sv[0] * (w.r_dot + 1.3 * b.reference_px) + 1.3 * b.capture_px + 3);
+  return b;
+}
+
+// 1d. Per-channel sub-pixel centroids of the matched dots (those centroided in every channel).
+std::vector<DotPair> ChannelCentroids(const Images& im, const ReferenceDots& d, const Matches& m, const Blur& b,
+                                      int min_matched) {
+  std::vector<DotPair> pairs;
+  for (const Found& f : m.found) {
+    DotPair p;
+    bool ok = true;
+    for (int ch = 0; ch < 3 && ok; ++ch) {
+      const Centroid r = RefineCentroid(im.ref_ch[ch], d.pts[f.ref].x, d.pts[f.ref].y, b.ref_window);
+      const Centroid q = RefineCentroid(im.cap_ch[ch], f.cap.x, f.cap.y, b.cap_window);
+      ok = r.ok && q.ok;
+      p.ref[ch] = {r.x, r.y}, p.cap[ch] = {q.x, q.y};
+    }
+    if (ok) pairs.push_back(p);
+  }
+  Require(static_cast<int>(pairs.size()) >= min_matched,
+          "calibration: only " + std::to_string(pairs.size()) + " fiducials could be centroided in every channel");
+  return pairs;
+}
+
+// ---- Step 2: magnification per channel and meridian, pose and axis offset ---------------
+
+// The fit's start: the matches' affine map read along and across the axis,
+// and the shift it gives the optical centre.
+MagnificationFit StartFromAffine(const cv::Matx23d& affine, double axis_rad, const cv::Point2d& c) {
+  MagnificationFit fit;
+  const cv::Vec2d u(std::cos(axis_rad), -std::sin(axis_rad)), w(std::sin(axis_rad), std::cos(axis_rad));
+  const cv::Matx22d a(affine(0, 0), affine(0, 1), affine(1, 0), affine(1, 1));
+  const double m_a = u.dot(a * u), m_p = w.dot(a * w);
+  for (auto& m : fit.m) m[0] = m_a, m[1] = m_p;
+  const cv::Matx22d lens_a = cv::Matx22d(m_a * u[0] * u[0] + m_p * w[0] * w[0], m_a * u[0] * u[1] + m_p * w[0] * w[1],
+                                         m_a * u[0] * u[1] + m_p * w[0] * w[1], m_a * u[1] * u[1] + m_p * w[1] * w[1]);
+  const cv::Vec2d at_c = cv::Vec2d(Apply(affine, c).x - c.x, Apply(affine, c).y - c.y);
+  const cv::Vec2d t = lens_a.inv() * at_c;
+  fit.pose[0] = t[0], fit.pose[1] = t[1];
+  return fit;
+}
+
+// A Cauchy pass, then Huber at three robust sigmas, then without the dots
+// beyond five, that last one into `problem` (for the covariance). Returns the
+// residuals' robust sigma.
+double SolveMagnificationPasses(std::vector<DotPair>& pairs, const cv::Point2d& c, double axis_rad,
+                                const CalibrationOptions& opt, MagnificationFit& fit, ceres::Problem& problem) {
+  const double prior = opt.axis_prior_deg * kDeg;
+  SolveMagnification(pairs, c, axis_rad, prior, 0.1, false, fit);
+  double sigma = std::max(1e-3, RobustSigma(fit.residuals));
+  SolveMagnification(pairs, c, axis_rad, prior, sigma, true, fit);
+  sigma = std::max(1e-3, RobustSigma(fit.residuals));
+  std::vector<DotPair> kept;
+  for (size_t i = 0; i < pairs.size(); ++i) {
+    bool ok = true;
+    for (int k = 0; k < 6; ++k) ok = ok && std::abs(fit.residuals[6 * i + k]) <= 5 * sigma;
+    if (ok) kept.push_back(pairs[i]);
+  }
+  if (static_cast<int>(kept.size()) >= opt.min_matched) pairs = std::move(kept);
+  SolveMagnification(pairs, c, axis_rad, prior, sigma, true, fit, &problem);
+  return std::max(1e-3, RobustSigma(fit.residuals));
+}
+
+// JPEG's chroma coding (CalibrationOptions::jpeg_chroma_lateral_fraction):
+// a fixed floor plus a fraction of the lateral colour, which 4:2:0
+// subsampling and chroma quantisation partly erase or distort. The shift is
+// much the same for the dots of a ring (radial, the lateral colour's own
+// pattern), so the residuals do not show it; it averages down only over
+// dots at different block phases, hence / sqrt(dots). The lateral colour is
+// the larger of the fitted one and the one the paper's dispersion predicts
+// at the green-fitted vertex distance, over both meridians (the codec mixes
+// them: a plano meridian's red/blue magnification moves too).
+// Every channel, green included, also gets jpeg_magnification_sigma: the
+// 8 x 8 luma quantisation moves a heavily blurred, low-contrast dot by a
+// few hundredths of a pixel, much alike over the ring.
+std::array<std::array<double, 2>, 3> JpegMagnificationFloor(const MagnificationFit& fit,
+                                                            const std::array<double, 2>& power, size_t dots,
+                                                            const CalibrationOptions& opt) {
+  std::array<std::array<double, 2>, 3> floor{};
+  if (!opt.jpeg_systematics) return floor;
+  floor[1] = {opt.jpeg_magnification_sigma, opt.jpeg_magnification_sigma};
+  for (int ch : {0, 2}) {
+    double lateral = 0;
+    for (int k = 0; k < 2; ++k) {
+      const double m_g = fit.m[1][k];
+      lateral = std::max(lateral, std::abs(fit.m[ch][k] - m_g));
+      if (std::abs(power[k]) >= opt.min_power_D && std::isfinite(m_g) && m_g > 0) {
+        const double v = (1 - 1 / m_g) / power[k];  // green: eq. 5 at mu_y, solved for v
+        const double p_c = ChromaticPower(power[k], kLensIndex[ch]);
+        lateral = std::max(lateral, std::abs(SpectacleMagnification(p_c, v) - m_g));
+      }
+    }
+    const double fraction = opt.jpeg_chroma_lateral_fraction / std::sqrt(static_cast<double>(dots));
+    for (int k = 0; k < 2; ++k) floor[ch][k] = std::hypot(opt.jpeg_magnification_sigma, fraction * lateral);
+  }
+  return floor;
+}
+
+// Step 2: the fit, refused when its rms residual shows another chart; its
+// values and standard errors (scaled by the residuals' sigma, the JPEG floor
+// added) into `out`.
+MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d& affine, const cv::Point2d& c,
+                                  double axis_rad, const std::array<double, 2>& power, const CalibrationOptions& opt,
+                                  LensCalibration& out) {
+  MagnificationFit fit = StartFromAffine(affine, axis_rad, c);
+  ceres::Problem problem;
+  const double sigma = SolveMagnificationPasses(pairs, c, axis_rad, opt, fit, problem);
+  out.fiducials_matched = static_cast<int>(pairs.size());
+  double ss = 0;
+  for (double r : fit.residuals) ss += r * r;
+  out.rms_residual_px = std::sqrt(2 * ss / fit.residuals.size());  // per dot, both coordinates
+  Require(out.rms_residual_px <= opt.max_rms_px,
+          "calibration: the capture does not fit the reference (rms residual " + Fmt(out.rms_residual_px) +
+              " px over " + std::to_string(pairs.size()) + " fiducials, limit " + Fmt(opt.max_rms_px) +
+              " px): is it a capture of the same chart?");
+  std::vector<std::vector<double>> sd;
+  // Residuals are smaller than the errors by the degrees of freedom the fit used (10 parameters).
+  const double n_res = static_cast<double>(fit.residuals.size());
+  const double sigma_errors = sigma * std::sqrt(n_res / std::max(1.0, n_res - 10));
+  const bool cov_ok = BlockStd(
+      problem, {{fit.pose, 3}, {&fit.axis_offset, 1}, {fit.m[0], 2}, {fit.m[1], 2}, {fit.m[2], 2}}, sigma_errors, sd);
+  if (!cov_ok) {
+    out.warnings.push_back("the magnification covariance could not be computed (rank deficient)");
+    sd.assign(5, std::vector<double>(3, kNaN));
+  }
+  out.converged = fit.converged && cov_ok;
+  out.translation_px = {Estimate{fit.pose[0], sd[0][0]}, Estimate{fit.pose[1], sd[0][1]}};
+  out.rotation_deg = {fit.pose[2] / kDeg, sd[0][2] / kDeg};
+  out.axis_offset_deg = {fit.axis_offset / kDeg, sd[1][0] / kDeg};
+  const auto floor = JpegMagnificationFloor(fit, power, pairs.size(), opt);
+  for (int ch = 0; ch < 3; ++ch)
+    for (int k = 0; k < 2; ++k) out.magnification[ch][k] = {fit.m[ch][k], std::hypot(sd[2 + ch][k], floor[ch][k])};
+  return fit;
+}
+
+// ---- Step 3: vertex distance and dispersion from the observable meridians ---------------
+
+// A meridian with |P| below min_power_D says nothing on v: flagged, and
+// checked for a magnification that contradicts a plano meridian.
+void CheckMeridians(const std::array<double, 2>& power, const CalibrationOptions& opt, LensCalibration& out) {
+  const char* meridian_name[2] = {"along the axis", "across the axis"};
+  for (int k = 0; k < 2; ++k) {
+    out.meridian_observable[k] = std::abs(power[k]) >= opt.min_power_D;
+    const Estimate& g = out.magnification[1][k];
+    if (!out.meridian_observable[k]) {
+      out.warnings.push_back(std::string("the lens has power ") + Fmt(power[k]) + " D " + meridian_name[k] +
+                             ": that meridian says nothing about the vertex distance or the dispersion");
+      if (std::abs(g.value - 1) > 5 * g.std + 1e-3)
+        out.warnings.push_back(std::string("magnification ") + Fmt(g.value, 6) + " " + meridian_name[k] +
+                               " where the nominal lens is plano: is the nominal lens right?");
+    }
+  }
+}
+
+// The JPEG floor on the magnifications is common to every channel and
+// meridian (the luma-coded dots move alike), so it does not average down
+// over the six magnifications as the statistical part does: carried to v
+// whole, through the strongest meridian (dM/dv = P M^2).
+double JpegVertexFloor(const std::array<double, 2>& power, const CalibrationOptions& opt, const LensCalibration& out) {
+  if (!opt.jpeg_systematics) return 0;
+  double slope = 0;
+  for (int k = 0; k < 2; ++k)
+    if (out.meridian_observable[k])
+      slope = std::max(slope, std::abs(power[k]) * out.magnification[1][k].value * out.magnification[1][k].value);
+  return opt.jpeg_magnification_sigma / slope;
+}
+
+// Step 3: M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)) per channel and
+// observable meridian, unknowns v, mu_r and mu_b (green fixed at mu_y).
+void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt, LensCalibration& out) {
+  const std::array<double, 2> power = {lens.PowerAlongAxis(), lens.PowerAcrossAxis()};
+  CheckMeridians(power, opt, out);
+  if (!out.meridian_observable[0] && !out.meridian_observable[1]) {
+    out.vertex_distance_m = {kNaN, kNaN, false};
+    for (auto& e : out.refractive_index) e = {kNaN, kNaN, false};
+    for (auto& p : out.channel_power_D) p = {kNaN, kNaN};
+    out.warnings.push_back("the vertex distance and the dispersion are not observable: the lens has no power");
+    return;
+  }
+  double vertex = lens.vertex_m;
+  double index[3] = {kLensIndex[0], kLensIndexYellow, kLensIndex[2]};
+  ceres::Problem vp;
+  int n = 0;
+  for (int ch = 0; ch < 3; ++ch)
+    for (int k = 0; k < 2; ++k)
+      if (out.meridian_observable[k]) {
+        const Estimate& m = out.magnification[ch][k];
+        vp.AddResidualBlock(VertexMagnificationResidual::Create(m.value, std::max(m.std, 1e-9), power[k], kLensIndexYellow),
+                            nullptr, &vertex, &index[ch]);
+        ++n;
+      }
+  vp.SetParameterBlockConstant(&index[1]);  // green is the reference wavelength
+  ceres::Solver::Summary summary;
+  ceres::Solve(SmallProblemOptions(), &vp, &summary);
+  const double chi2 = n > 3 ? 2 * summary.final_cost / (n - 3) : 1.0;
+  std::vector<std::vector<double>> vsd;
+  const bool vcov = BlockStd(vp, {{&vertex, 1}, {&index[0], 1}, {&index[2], 1}}, std::sqrt(std::max(1.0, chi2)), vsd);
+  if (!vcov) vsd.assign(3, {kNaN});
+  out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && vcov;
+  out.vertex_distance_m = {vertex, std::hypot(vsd[0][0], JpegVertexFloor(power, opt, out)), true};
+  out.refractive_index = {Estimate{index[0], vsd[1][0]}, Estimate{kLensIndexYellow, 0}, Estimate{index[2], vsd[2][0]}};
+  if (chi2 > 4)
+    out.warnings.push_back("the channels' magnifications disagree with one lens of one vertex distance (reduced chi2 " +
+                           Fmt(chi2) + "); standard errors inflated to match");
+  if (!(vertex > 0 && vertex < 0.3))
+    out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) + " mm is implausible: check the nominal lens");
+  for (int ch = 0; ch < 3; ++ch)
+    for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = ChromaticPower(power[k], index[ch]);
+  // Lateral colour seen? Blue's index minus red's, against its standard error.
+  const double spread = index[2] - index[0];
+  out.dispersion_resolved = spread > 3 * std::hypot(vsd[1][0], vsd[2][0]);
+  if (!out.dispersion_resolved)
+    out.warnings.push_back("no lateral colour resolved (mu_b - mu_r = " + Fmt(spread, 3) + " +- " +
+                           Fmt(std::hypot(vsd[1][0], vsd[2][0]), 2) +
+                           "): the lens is too weak for it, or the capture has none; the indices say no dispersion");
+}
+
+// ---- Step 4: gain per channel from white cells clear of ink -----------------------------
+
+constexpr int kCell = 16;  // px: cells of up to 16 x 16 reference pixels
+
+// The layout's white patches in the reference, shrunk by what ink margin
+// the layout does not already keep, split evenly into cells of at most kCell px.
+std::vector<cv::Rect> LayoutWhiteCells(const ChartLayout& layout, const cv::Matx23d& layout_to_ref, cv::Size size,
+                                       int margin) {
+  std::vector<cv::Rect> cells;
+  const int shrink = std::max(0, margin - static_cast<int>(std::floor(layout.margin_px)));
+  for (const WhitePatch& p : layout.white_patches) {
+    const cv::Rect2d r(p.x, p.y, p.w, p.h);  // pixels [x, x + w) x [y, y + h)
+    const cv::Point2d a = Apply(layout_to_ref, r.tl()), b = Apply(layout_to_ref, r.br());
+    cv::Rect box(cv::Point(static_cast<int>(std::ceil(std::min(a.x, b.x))) + shrink,
+                           static_cast<int>(std::ceil(std::min(a.y, b.y))) + shrink),
+                 cv::Point(static_cast<int>(std::floor(std::max(a.x, b.x))) - shrink,
+                           static_cast<int>(std::floor(std::max(a.y, b.y))) - shrink));
+    box &= cv::Rect(0, 0, size.width, size.height);
+    if (box.width < 2 || box.height < 2) continue;
+    const int nx = (box.width + kCell - 1) / kCell, ny = (box.height + kCell - 1) / kCell;
+    for (int iy = 0; iy < ny; ++iy)
+      for (int ix = 0; ix < nx; ++ix)
+        cells.emplace_back(cv::Point(box.x + ix * box.width / nx, box.y + iy * box.height / ny),
+                           cv::Point(box.x + (ix + 1) * box.width / nx, box.y + (iy + 1) * box.height / ny));
+  }
+  return cells;
+}
+
+// Bare paper (no layout): within 15 % of the local white, on paper (not a
+// darker frame), more than `margin` from any ink; cells of kCell x kCell px
+// wholly on it.
+std::vector<cv::Rect> PaperWhiteCells(const cv::Mat& ref_gray, double r_dot, int margin) {
+  const int k = 2 * static_cast<int>(std::ceil(3 * r_dot)) + 1;
+  cv::Mat local_white;
+  cv::dilate(ref_gray, local_white, cv::getStructuringElement(cv::MORPH_RECT, {k, k}));
+  std::vector<double> whites;
+  for (int y = 0; y < local_white.rows; y += 9)
+    for (int x = 0; x < local_white.cols; x += 9) whites.push_back(local_white.at<float>(y, x));
+  std::sort(whites.begin(), whites.end());
+  const double paper = whites[static_cast<size_t>(0.99 * (whites.size() - 1))];
+  cv::Mat white_mask(ref_gray.size(), CV_8UC1, cv::Scalar(0));
+  for (int y = 0; y < ref_gray.rows; ++y)
+    for (int x = 0; x < ref_gray.cols; ++x)
+      if (ref_gray.at<float>(y, x) > 0.85 * local_white.at<float>(y, x) && local_white.at<float>(y, x) > 0.6 * paper)
+        white_mask.at<uint8_t>(y, x) = 255;
+  cv::erode(white_mask, white_mask, cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * margin + 1, 2 * margin + 1}));
+  std::vector<cv::Rect> cells;
+  for (int y0 = 0; y0 + kCell <= ref_gray.rows; y0 += kCell)
+    for (int x0 = 0; x0 + kCell <= ref_gray.cols; x0 += kCell)
+      if (cv::countNonZero(white_mask(cv::Rect(x0, y0, kCell, kCell))) == kCell * kCell)
+        cells.emplace_back(x0, y0, kCell, kCell);
+  return cells;
+}
+
+using CellMeans = std::array<std::vector<std::pair<double, double>>, 3>;  // per channel: (reference, capture)
+
+// Each cell's mean in the reference and, bilinearly where the fitted model
+// maps it, in the capture; cells that leave the capture are dropped.
+CellMeans WhiteCellMeans(const std::vector<cv::Rect>& cell_rects, const Images& im, const MagnificationFit& fit,
+                         const cv::Point2d& c, double axis_rad) {
+  CellMeans cells;
+  for (const cv::Rect& cell : cell_rects) {
+    std::array<double, 3> ref_sum{}, cap_sum{};
+    bool inside = true;
+    for (int ch = 0; ch < 3 && inside; ++ch) {
+      LensMagnificationResidual model(0, 0, 0, 0, c.x, c.y, axis_rad);
+      for (int y = cell.y; y < cell.y + cell.height && inside; ++y)
+        for (int x = cell.x; x < cell.x + cell.width; ++x) {
+          model.ref_x = x, model.ref_y = y;
+          double p[2];
+          model(fit.pose, &fit.axis_offset, fit.m[ch], p);  // residual with cap = 0: the mapped point
+          if (!InsideWithMargin({p[0], p[1]}, im.capture.size(), 1)) {
+            inside = false;
+            break;
+          }
+          const int ix = static_cast<int>(std::floor(p[0])), iy = static_cast<int>(std::floor(p[1]));
+          const double fx = p[0] - ix, fy = p[1] - iy;
+          const cv::Mat& q = im.cap_gain_ch[ch];
+          cap_sum[ch] += (1 - fy) * ((1 - fx) * q.at<float>(iy, ix) + fx * q.at<float>(iy, ix + 1)) +
+                         fy * ((1 - fx) * q.at<float>(iy + 1, ix) + fx * q.at<float>(iy + 1, ix + 1));
+          ref_sum[ch] += im.ref_gain_ch[ch].at<float>(y, x);
+        }
+    }
+    if (!inside) continue;
+    for (int ch = 0; ch < 3; ++ch) cells[ch].emplace_back(ref_sum[ch] / cell.area(), cap_sum[ch] / cell.area());
+  }
+  return cells;
+}
+
+// Half an 8-bit sRGB level at linear level l, relative to l.
+double HalfLevelRelative(double l) {
+  const double l0 = std::max(l, 0.0031308);
+  const double ds_dl = 1.055 / 2.4 * std::pow(l0, 1 / 2.4 - 1);  // sRGB slope
+  return 0.5 / 255 / ds_dl / l0;
+}
+
+// One channel's gain: capture = gain x reference over the cells, Huber at
+// three robust sigmas from the median ratio; with JPEG, half a level at each
+// image's white level / sqrt(3) added to its standard error.
+Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, bool jpeg_systematics, bool& converged) {
+  std::vector<double> ratio;
+  for (const auto& [r, q] : cells) ratio.push_back(q / r);
+  double gain = Median(ratio);
+  std::vector<double> res;
+  for (const auto& [r, q] : cells) res.push_back(q - gain * r);
+  const double s = std::max(1e-6, RobustSigma(res));
+  ceres::Problem gp;
+  for (const auto& [r, q] : cells) gp.AddResidualBlock(ChannelGainResidual::Create(r, q), new ceres::HuberLoss(3 * s), &gain);
+  ceres::Solver::Summary summary;
+  ceres::Solve(SmallProblemOptions(), &gp, &summary);
+  std::vector<std::vector<double>> gsd;
+  const bool gcov = BlockStd(gp, {{&gain, 1}}, s, gsd);
+  converged = converged && summary.termination_type == ceres::CONVERGENCE && gcov;
+  double floor = 0;
+  if (jpeg_systematics) {
+    double ref_white = 0;
+    for (const auto& cell : cells) ref_white += cell.first;
+    ref_white /= cells.size();
+    floor = gain * std::hypot(HalfLevelRelative(ref_white), HalfLevelRelative(gain * ref_white)) / std::sqrt(3.0);
+  }
+  return {gain, gcov ? std::hypot(gsd[0][0], floor) : kNaN};
+}
+
+// Step 4: white cells kept clear of ink by more than the blur, then a gain per channel.
+void FitGain(const Images& im, const ReferenceDots& dots, const DotWindows& w, const Blur& blur,
+             const MagnificationFit& fit, const cv::Point2d& c, double axis_rad, const CalibrationOptions& opt,
+             LensCalibration& out) {
+  const int margin = static_cast<int>(std::ceil(1.5 * blur.capture_px / std::max(0.5, blur.sv[1]) + blur.reference_px + 3));
+  // Ink stays margin_px (when the layout says) outside each patch already.
+  const std::vector<cv::Rect> rects = opt.layout && !opt.layout->white_patches.empty()
+                                          ? LayoutWhiteCells(*opt.layout, dots.layout_to_ref, im.reference.size(), margin)
+                                          : PaperWhiteCells(im.ref_gray, w.r_dot, margin);
+  const CellMeans cells = WhiteCellMeans(rects, im, fit, c, axis_rad);
+  out.white_cells = static_cast<int>(cells[0].size());
+  constexpr int kMinCells = 5;
+  if (out.white_cells < kMinCells) {
+    for (auto& g : out.gain) g = {kNaN, kNaN, false};
+    out.warnings.push_back("no white area clear of ink found (" + std::to_string(out.white_cells) +
+                           " cells): the gain is not observable");
+    return;
+  }
+  for (int ch = 0; ch < 3; ++ch) out.gain[ch] = FitChannelGain(cells[ch], opt.jpeg_systematics, out.converged);
+}
+
+}  // namespace
+
+LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& capture_in, const TrialLens& lens,
+                                 const CalibrationOptions& opt) {
+  RequireInputs(reference_in, capture_in, lens);
+  LensCalibration out;
+  out.lens = lens;
+  const Images im = PrepareImages(reference_in, capture_in, opt, out);  // 0. JPEG colour rounding undone
+  out.center_px = opt.center_px.value_or(cv::Point2d((im.capture.cols - 1) / 2.0, (im.capture.rows - 1) / 2.0));
+  Require(InsideWithMargin(out.center_px, im.capture.size(), 0), "calibration: the optical centre must lie in the image");
+  const cv::Point2d c = out.center_px;
+  const double axis_rad = lens.axis_deg * kDeg;
+  const std::array<double, 2> power = {lens.PowerAlongAxis(), lens.PowerAcrossAxis()};
+
+  // 1. Fiducials: in the reference, matched in the capture from the nominal
+  //    lens's map, then centroided per channel.
+  const ReferenceDots dots = FindReferenceDots(im.ref_gray, opt);
+  out.fiducials_reference = static_cast<int>(dots.pts.size());
+  const DotWindows windows = WindowsFor(dots);
+  const cv::Matx23d nominal = MagnificationMap(SpectacleMagnification(power[0], lens.vertex_m),
+                                               SpectacleMagnification(power[1], lens.vertex_m), lens.axis_deg, c);
+  const Matches matches = MatchInCapture(im, dots, windows, nominal, opt);
+  const Blur blur = EstimateBlur(im, dots, windows, matches);
+  out.blur_px = blur.capture_px;
+  std::vector<DotPair> pairs = ChannelCentroids(im, dots, matches, blur, opt.min_matched);
+
+  const MagnificationFit fit = FitMagnification(pairs, matches.affine, c, axis_rad, power, opt, out);  // 2.
+  FitVertexAndDispersion(lens, opt, out);                                                             // 3.
+  FitGain(im, dots, windows, blur, fit, c, axis_rad, opt, out);                                        // 4.
+  if (!out.converged) out.warnings.push_back("a solve did not converge or a covariance failed: treat the values with care");
+  out.corrections = FittedCorrections(out);                                                            // 5.
+  return out;
+}
+
+cv::Matx23d LensCalibration::Geometry(int channel) const {
+  const cv::Matx23d lens_map = MagnificationMap(magnification[channel][0].value, magnification[channel][1].value,
+                                                lens.axis_deg + axis_offset_deg.value, center_px);
+  // x_cap = c + A (R (x - c) + t) = lens_map(c + R (x - c) + t).
+  const double th = rotation_deg.value * kDeg, ct = std::cos(th), st = std::sin(th);
+  const cv::Matx33d pose(ct, st, center_px.x - ct * center_px.x - st * center_px.y + translation_px[0].value, -st, ct,
+                         center_px.y + st * center_px.x - ct * center_px.y + translation_px[1].value, 0, 0, 1);
+  const cv::Matx33d l(lens_map(0, 0), lens_map(0, 1), lens_map(0, 2), lens_map(1, 0), lens_map(1, 1), lens_map(1, 2), 0, 0,
+                      1);
+  const cv::Matx33d g = l * pose;
+  return {g(0, 0), g(0, 1), g(0, 2), g(1, 0), g(1, 1), g(1, 2)};
 }
 
 nlohmann::json ToJson(const LensCalibration& c) {
@@ -738,7 +885,7 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["jpeg_colour_undone_fraction"] = {c.jpeg_colour_undone[0], c.jpeg_colour_undone[1]};
   j["converged"] = c.converged;
   j["warnings"] = c.warnings;
-  j["corrections"] = CorrectionsJson(c);
+  j["corrections"] = CorrectionsToJson(c.corrections);
   return j;
 }
 

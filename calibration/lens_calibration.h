@@ -44,6 +44,12 @@
 //     of pixels of a white patch, or of bare paper when no layout is given,
 //     kept clear of ink by more than the capture's blur), capture = gain x
 //     reference at the place the fitted model maps it to, Huber loss.
+//  5. corrections: what Table 2 applies (validate/corrections.h), from the
+//     fit (LensCalibration::corrections).
+// Each step is a function of lens_calibration.cpp (PrepareImages,
+// FindReferenceDots, MatchInCapture, EstimateBlur, ChannelCentroids,
+// FitMagnification, FitVertexAndDispersion, FitGain, FittedCorrections);
+// CalibrateCapture runs them in this order.
 // Standard errors come from ceres::Covariance, scaled by the robust (MAD)
 // estimate of the residuals' sigma; step 3 propagates step 2's standard errors
 // and is inflated by its own reduced chi-square when that exceeds 1. For JPEG
@@ -67,6 +73,7 @@
 #include "calibration/fiducials.h"
 #include "core/spectacle_lens.h"
 #include "validate/chart.h"
+#include "validate/corrections.h"
 
 namespace lgtsim::calibration {
 
@@ -137,16 +144,18 @@ struct LensCalibration {
   std::array<double, 2> jpeg_colour_undone{};
   bool converged = false;      // every solve converged and every covariance was computed
   std::vector<std::string> warnings;
+  // Step 5: what Table 2 applies (validate/corrections.h): green's fitted
+  // geometry, the gain (1 where not observable), the axis with its fitted
+  // offset, effective powers S M with the fitted green magnification, per
+  // channel with the fitted indices (and each channel's own map: lateral
+  // colour) where the dispersion was resolved, else the paper's indices.
+  Corrections corrections;
 
   // Green channel's magnification: the one that goes with the nominal power.
   std::array<double, 2> Magnification() const { return {magnification[1][0].value, magnification[1][1].value}; }
   // The fitted map reference pixel -> capture pixel of one channel (2x3).
   cv::Matx23d Geometry(int channel = 1) const;
 };
-
-// The corrections validate's table2 applies (validate/table2.h Corrections,
-// CorrectionsFromJson's keys): geometry (green), gain, the lens axis with its
-// fitted offset, effective powers S M per meridian and per channel.
 
 // Fits the lens from a reference and a capture (CV_32FC3 linear RGB, same
 // size). `lens` is the nominal lens (core/spectacle_lens.h): its powers and
@@ -156,10 +165,8 @@ struct LensCalibration {
 LensCalibration CalibrateCapture(const cv::Mat& reference, const cv::Mat& capture, const TrialLens& lens,
                                  const CalibrationOptions& options = {});
 
-nlohmann::json CorrectionsJson(const LensCalibration& c);
-
 // The JSON that `lgtsim calibrate` writes (non-observable values are null),
-// with CorrectionsJson under "corrections".
+// with CorrectionsToJson(corrections) under "corrections".
 nlohmann::json ToJson(const LensCalibration& c);
 
 }  // namespace lgtsim::calibration

@@ -1,3 +1,4 @@
 add_library(lgtsim_core error.cpp image.cpp scene.cpp eye.cpp pupil.cpp pupil_model.cpp planes.cpp spectacle_lens.cpp worn_lens.cpp chromatic_eye.cpp zernike.cpp)
+target_sources(lgtsim_core PRIVATE text_io.cpp)
 target_include_directories(lgtsim_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
-target_link_libraries(lgtsim_core PUBLIC opencv_core opencv_imgproc OpenImageIO::OpenImageIO TBB::tbb)
+target_link_libraries(lgtsim_core PUBLIC opencv_core opencv_imgproc OpenImageIO::OpenImageIO TBB::tbb nlohmann_json::nlohmann_json)

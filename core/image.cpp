@@ -3,10 +3,12 @@
 #include <OpenImageIO/imageio.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <vector>
 #include <unistd.h>
 
 #include "core/error.h"
@@ -159,6 +161,59 @@ void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb,
     std::remove(tmp.c_str());
     throw Error("cannot write '" + path + "': " + ec.message());
   }
+}
+
+cv::Mat EncodeEightBit(const cv::Mat& linear) {
+  Require(linear.type() == CV_32FC3 || linear.type() == CV_32FC1, "EncodeEightBit needs a float image");
+  const cv::Mat encoded = LinearToSrgb(linear);
+  cv::Mat out(encoded.size(), CV_MAKETYPE(CV_8U, encoded.channels()));
+  const int n = encoded.cols * encoded.channels();
+  for (int r = 0; r < encoded.rows; ++r) {
+    const float* p = encoded.ptr<float>(r);
+    uchar* q = out.ptr<uchar>(r);
+    // OpenImageIO's float -> uint8: clamp(v * 255 + 0.5) truncated, i.e. round half up.
+    for (int i = 0; i < n; ++i) {
+      const float v = std::isfinite(p[i]) ? std::min(std::max(p[i], 0.0f), 1.0f) : 0.0f;
+      q[i] = static_cast<uchar>(v * 255.0f + 0.5f);
+    }
+  }
+  return out;
+}
+
+cv::Mat DecodeEightBit(const cv::Mat& encoded) {
+  Require(encoded.depth() == CV_8U, "DecodeEightBit needs an 8-bit image");
+  cv::Mat f;
+  encoded.convertTo(f, CV_32F, 1.0 / 255.0);
+  return SrgbToLinear(f);
+}
+
+cv::Mat ReadEightBit(const std::string& path) {
+  Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
+  bool eight_bit = false;
+  {
+    auto in = OIIO::ImageInput::open(path);
+    if (!in) throw Error("cannot read '" + path + "': " + OIIO::geterror());
+    eight_bit = in->spec().format.basetype == OIIO::TypeDesc::UINT8;
+    in->close();
+  }
+  if (!eight_bit) return EncodeEightBit(ReadColor(path));
+  const cv::Mat raw = ReadRaw(path, /*integer_values=*/true);
+  std::vector<cv::Mat> ch;
+  cv::split(raw, ch);
+  cv::Mat rgb;
+  if (ch.size() <= 2)
+    cv::merge(std::vector<cv::Mat>{ch[0], ch[0], ch[0]}, rgb);
+  else
+    cv::merge(std::vector<cv::Mat>{ch[0], ch[1], ch[2]}, rgb);
+  cv::Mat out;
+  rgb.convertTo(out, CV_8U);  // the stored integers, exactly
+  return out;
+}
+
+bool IsJpegPath(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  return ext == ".jpg" || ext == ".jpeg";
 }
 
 }  // namespace lgtsim

@@ -44,4 +44,19 @@ void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb 
 // work so a bad output name fails at once.
 void RequireWritableImagePath(const std::string& path);
 
+// 8-bit sRGB in memory, as the files hold it (what metrics and JPEG codecs
+// see). Linear-light CV_32FC3 (or C1) -> CV_8U sRGB, exactly as WriteImage
+// stores a PNG (encode, clamp to [0, 1], round half up), so in-memory
+// metrics equal those of the written files.
+cv::Mat EncodeEightBit(const cv::Mat& linear);
+// Reads an image file as the CV_8UC3 RGB values a metric sees: 8-bit files
+// as stored (grey replicated, alpha dropped); 16-bit and float files are
+// decoded to linear light and encoded with EncodeEightBit.
+cv::Mat ReadEightBit(const std::string& path);
+// The inverse of EncodeEightBit's encoding: CV_8UC3 sRGB -> linear CV_32FC3.
+cv::Mat DecodeEightBit(const cv::Mat& encoded);
+
+// True when `path` ends in .jpg or .jpeg (any case): the file went through JPEG.
+bool IsJpegPath(const std::string& path);
+
 }  // namespace lgtsim

@@ -27,14 +27,13 @@
 
 #include "calibration/jpeg_colour.h"
 #include "calibration/lens_calibration.h"
-#include "calibration/table2_fit.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "test_util.h"
 #include "validate/capture.h"
 #include "validate/chart.h"
-#include "validate/report_io.h"
-#include "validate/table2.h"
+#include "core/text_io.h"
+#include "experiments/table2.h"
 
 namespace lgtsim {
 namespace {
@@ -660,12 +659,12 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
     if (strongest >= 1.0) {
       EXPECT_TRUE(r.dispersion_resolved);
     }
-    // The corrections table2 reads (CorrectionsFromJson): the fitted geometry
+    // The corrections the calibration returns for table2: the fitted geometry
     // lands within a quarter pixel of the true map at the frame's corners
     // (3 standard errors of the magnification, up to ~2e-4 under the heaviest
     // blur through JPEG, are 0.12 px at the corners' 610 px, plus the
     // translation's), and the effective powers within 0.01 D of the truth.
-    const lgtsim::Corrections corr = lgtsim::CorrectionsFromJson(calibration::CorrectionsJson(r));
+    const lgtsim::Corrections& corr = r.corrections;
     const cv::Matx23d truth_map =
         lgtsim::MagnificationMap(truth_m[0], truth_m[1], lens.axis_deg, chart.image.size());
     for (const cv::Point2d corner : {cv::Point2d(0, 0), cv::Point2d(999, 0), cv::Point2d(0, 699), cv::Point2d(999, 699)})
@@ -700,7 +699,7 @@ TEST(Calibration, Table2UsesFittedCorrections) {
   lgtsim::Table2Options o;
   o.rows = {5};
   const std::vector<lgtsim::Table2Row> nominal = lgtsim::RunTable2(o);
-  o.fitter = calibration::Table2Fitter();
+  o.calibrate = true;
   const std::vector<lgtsim::Table2Row> rows = lgtsim::RunTable2(o);
   ASSERT_EQ(rows.size(), 1u);
   const lgtsim::Table2Row& r = rows[0];
@@ -708,18 +707,18 @@ TEST(Calibration, Table2UsesFittedCorrections) {
   ASSERT_TRUE(r.fit.has_value());
   std::printf("table2 row 5 fitted: v %.3f +- %.3f mm, gain %.4f %.4f %.4f, mu_r %.5f mu_b %.5f; CA %.5f / %.3f dB "
               "(nominal %.5f / %.3f dB), NCA %.5f / %.3f dB (nominal %.5f / %.3f dB)\n",
-              r.fit->vertex_m * 1e3, r.fit->vertex_std_m * 1e3, r.corrections.gain[0], r.corrections.gain[1],
-              r.corrections.gain[2], r.fit->refractive_index[0], r.fit->refractive_index[2], r.ca.ssim, r.ca.psnr,
+              r.fit->vertex_distance_m.value * 1e3, r.fit->vertex_distance_m.std * 1e3, r.corrections.gain[0], r.corrections.gain[1],
+              r.corrections.gain[2], r.fit->refractive_index[0].value, r.fit->refractive_index[2].value, r.ca.ssim, r.ca.psnr,
               r.ca_nominal.ssim, r.ca_nominal.psnr, r.nca.ssim, r.nca.psnr, r.nca_nominal.ssim, r.nca_nominal.psnr);
   EXPECT_NE(r.corrections.source.find("calibration"), std::string::npos) << r.corrections.source;
   // Issue 6's figures on this modelled capture: v within 1 mm of the true
   // 54 mm and inside 3 standard errors, gain within 0.5 % of the 0.92 transmission.
-  EXPECT_LT(std::abs(r.fit->vertex_m - 0.054), kVertexTolM);
-  EXPECT_LT(std::abs(r.fit->vertex_m - 0.054), kSigmas * r.fit->vertex_std_m);
+  EXPECT_LT(std::abs(r.fit->vertex_distance_m.value - 0.054), kVertexTolM);
+  EXPECT_LT(std::abs(r.fit->vertex_distance_m.value - 0.054), kSigmas * r.fit->vertex_distance_m.std);
   for (int ch = 0; ch < 3; ++ch) EXPECT_NEAR(r.corrections.gain[ch], 0.92, kGainTolRel * 0.92) << ch;
   EXPECT_TRUE(r.fit->dispersion_resolved);
   // The fitted corrections are the ones simulated (not the nominal ones), and
-  // the nominal figures are exactly those of a run without the fitter.
+  // the nominal figures are exactly those of a run without the calibration.
   EXPECT_NE(r.corrections.geometry, r.nominal.geometry);
   EXPECT_EQ(r.ca_nominal.psnr, nominal[0].ca.psnr);
   EXPECT_EQ(r.nca_nominal.ssim, nominal[0].nca.ssim);

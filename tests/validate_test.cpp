@@ -25,8 +25,8 @@
 #include "validate/chart.h"
 #include "validate/metrics.h"
 #include "validate/wave_psf.h"
-#include "validate/report_io.h"
-#include "validate/table2.h"
+#include "core/text_io.h"
+#include "experiments/table2.h"
 
 namespace lgtsim {
 namespace {
@@ -510,7 +510,7 @@ TEST(Table2, EveryRowMeetsThePaperAtDefaultSettings) {
   const std::string csv = Table2Csv(rows);
   // The required columns first; the nominal-correction figures and the fitted values follow.
   EXPECT_EQ(csv.substr(0, csv.find('\n')).substr(0, 47), "row,S,C,axis,ssim_ca,psnr_ca,ssim_nca,psnr_nca,");
-  for (const Table2Row& r : rows) {  // no fitter, no files: the nominal corrections, reported as such
+  for (const Table2Row& r : rows) {  // no calibration, no files: the nominal corrections, reported as such
     EXPECT_EQ(r.corrections_kind, "nominal");
     EXPECT_FALSE(r.fit.has_value());
     EXPECT_EQ(r.ca_nominal.psnr, r.ca.psnr);

@@ -9,7 +9,7 @@
 
 #include "core/error.h"
 #include "core/pupil.h"
-#include "validate/report_io.h"
+#include "core/text_io.h"
 
 namespace lgtsim {
 namespace {

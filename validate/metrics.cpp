@@ -1,16 +1,14 @@
 #include "validate/metrics.h"
 
-#include <OpenImageIO/imageio.h>
-
 #include <cmath>
 #include <cstdio>
-#include <filesystem>
 #include <vector>
 
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.h"
 #include "core/image.h"
+#include "core/text_io.h"
 
 namespace lgtsim {
 namespace {
@@ -110,58 +108,22 @@ ImageComparison Compare(const cv::Mat& a_full, const cv::Mat& b_full, const Comp
   return r;
 }
 
-cv::Mat EncodeEightBit(const cv::Mat& linear) {
-  Require(linear.type() == CV_32FC3 || linear.type() == CV_32FC1, "EncodeEightBit needs a float image");
-  const cv::Mat encoded = LinearToSrgb(linear);
-  cv::Mat out(encoded.size(), CV_MAKETYPE(CV_8U, encoded.channels()));
-  const int n = encoded.cols * encoded.channels();
-  for (int r = 0; r < encoded.rows; ++r) {
-    const float* p = encoded.ptr<float>(r);
-    uchar* q = out.ptr<uchar>(r);
-    // OpenImageIO's float -> uint8: clamp(v * 255 + 0.5) truncated, i.e. round half up.
-    for (int i = 0; i < n; ++i) {
-      const float v = std::isfinite(p[i]) ? std::min(std::max(p[i], 0.0f), 1.0f) : 0.0f;
-      q[i] = static_cast<uchar>(v * 255.0f + 0.5f);
-    }
-  }
-  return out;
-}
-
-cv::Mat DecodeEightBit(const cv::Mat& encoded) {
-  Require(encoded.depth() == CV_8U, "DecodeEightBit needs an 8-bit image");
-  cv::Mat f;
-  encoded.convertTo(f, CV_32F, 1.0 / 255.0);
-  return SrgbToLinear(f);
-}
-
-cv::Mat ReadEightBit(const std::string& path) {
-  Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
-  bool eight_bit = false;
-  {
-    auto in = OIIO::ImageInput::open(path);
-    if (!in) throw Error("cannot read '" + path + "': " + OIIO::geterror());
-    eight_bit = in->spec().format.basetype == OIIO::TypeDesc::UINT8;
-    in->close();
-  }
-  if (!eight_bit) return EncodeEightBit(ReadColor(path));
-  const cv::Mat raw = ReadRaw(path, /*integer_values=*/true);
-  std::vector<cv::Mat> ch;
-  cv::split(raw, ch);
-  cv::Mat rgb;
-  if (ch.size() <= 2)
-    cv::merge(std::vector<cv::Mat>{ch[0], ch[0], ch[0]}, rgb);
-  else
-    cv::merge(std::vector<cv::Mat>{ch[0], ch[1], ch[2]}, rgb);
-  cv::Mat out;
-  rgb.convertTo(out, CV_8U);  // the stored integers, exactly
-  return out;
-}
-
 std::string FormatDecibels(double psnr, int digits) {
   if (std::isinf(psnr)) return psnr > 0 ? "inf" : "-inf";
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.*f", digits, psnr);
   return buf;
+}
+
+nlohmann::json ComparisonJson(const ImageComparison& r) {
+  nlohmann::json j;
+  j["ssim"] = r.ssim;
+  j["psnr"] = JsonNumber(r.psnr);
+  j["mse"] = r.mse;
+  j["ssim_per_channel"] = {r.ssim_per_channel[0], r.ssim_per_channel[1], r.ssim_per_channel[2]};
+  j["psnr_per_channel"] = {JsonNumber(r.psnr_per_channel[0]), JsonNumber(r.psnr_per_channel[1]),
+                           JsonNumber(r.psnr_per_channel[2])};
+  return j;
 }
 
 }  // namespace lgtsim

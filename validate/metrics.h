@@ -20,11 +20,14 @@
 // reports all print. Errors (size or type mismatch, an ROI outside the image,
 // an image smaller than the window) throw lgtsim::Error.
 #pragma once
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
 #include <array>
 #include <limits>
 #include <string>
+
+#include "core/image.h"  // EncodeEightBit / DecodeEightBit / ReadEightBit: the 8-bit images compared
 
 namespace lgtsim {
 
@@ -52,16 +55,10 @@ inline constexpr int kSsimBorder = (kSsimWindow - 1) / 2;  // 5 pixels left out
 // reference ("image_true"), `b` the test image; both metrics are symmetric.
 ImageComparison Compare(const cv::Mat& a, const cv::Mat& b, const CompareOptions& options = {});
 
-// Linear-light CV_32FC3 -> CV_8UC3 sRGB, exactly as WriteImage stores a PNG
-// (encode, clamp to [0, 1], round half up), so in-memory metrics equal those
-// of the written files.
-cv::Mat EncodeEightBit(const cv::Mat& linear);
-// Reads an image file as the CV_8UC3 RGB values a metric sees: 8-bit files
-// as stored (grey replicated, alpha dropped); 16-bit and float files are
-// decoded to linear light and encoded with EncodeEightBit.
-cv::Mat ReadEightBit(const std::string& path);
-// The inverse of EncodeEightBit's encoding: CV_8UC3 sRGB -> linear CV_32FC3.
-cv::Mat DecodeEightBit(const cv::Mat& encoded);
+// {"ssim", "psnr", "mse", "ssim_per_channel": [r, g, b], "psnr_per_channel": [r, g, b]},
+// an infinite PSNR as "inf" (core/text_io.h JsonNumber): the one JSON form
+// that `compare --json`, `capture` and `table2` share.
+nlohmann::json ComparisonJson(const ImageComparison& r);
 
 // "inf" for +infinity, else the value with `digits` decimals.
 std::string FormatDecibels(double psnr, int digits = 3);

@@ -1,21 +1,19 @@
-// Writing the validation's text outputs (JSON, CSV, Markdown) the way
-// WriteImage writes images: to a temporary file beside the target, renamed
-// into place, so a failed command never leaves a partial file. Also the one
-// JSON form of an ImageComparison that `compare --json`, `capture` and
-// `table2` share. JSON has no infinity: an infinite PSNR is written as the
-// string "inf" (and read back as +infinity by JsonToDouble).
+// Text outputs (JSON, CSV, Markdown, encoded image bytes) written the way
+// WriteImage writes images (core/image.h): to a temporary file beside the
+// target, renamed into place, so a failed command never leaves a partial
+// file; text and JSON inputs read with the file named in every error. JSON
+// has no infinity: JsonNumber writes +-infinity as the strings "inf" /
+// "-inf" and JsonToDouble reads them back. Errors throw lgtsim::Error.
 #pragma once
 #include <nlohmann/json.hpp>
 
 #include <string>
 
-#include "validate/metrics.h"
-
 namespace lgtsim {
 
 // Throws unless the folder of `path` exists (the file itself may not).
 void RequireWritableTextPath(const std::string& path);
-// Writes `text` atomically; throws Error on failure.
+// Writes `text` (any bytes) atomically; throws Error on failure.
 void WriteTextFile(const std::string& path, const std::string& text);
 // Reads a whole text file; throws Error when it cannot.
 std::string ReadTextFile(const std::string& path);
@@ -26,8 +24,5 @@ nlohmann::json ReadJsonFile(const std::string& path);
 nlohmann::json JsonNumber(double v);
 // The inverse: a number, or "inf" / "-inf".
 double JsonToDouble(const nlohmann::json& j);
-
-// {"ssim", "psnr", "mse", "ssim_per_channel": [r, g, b], "psnr_per_channel": [r, g, b]}.
-nlohmann::json ComparisonJson(const ImageComparison& r);
 
 }  // namespace lgtsim

@@ -1,4 +1,4 @@
-#include "validate/report_io.h"
+#include "core/text_io.h"
 
 #include <cmath>
 #include <cstdio>
@@ -70,17 +70,6 @@ double JsonToDouble(const nlohmann::json& j) {
   if (j.is_string() && j.get<std::string>() == "inf") return std::numeric_limits<double>::infinity();
   if (j.is_string() && j.get<std::string>() == "-inf") return -std::numeric_limits<double>::infinity();
   throw Error("expected a number or \"inf\" in JSON, got " + j.dump());
-}
-
-nlohmann::json ComparisonJson(const ImageComparison& r) {
-  nlohmann::json j;
-  j["ssim"] = r.ssim;
-  j["psnr"] = JsonNumber(r.psnr);
-  j["mse"] = r.mse;
-  j["ssim_per_channel"] = {r.ssim_per_channel[0], r.ssim_per_channel[1], r.ssim_per_channel[2]};
-  j["psnr_per_channel"] = {JsonNumber(r.psnr_per_channel[0]), JsonNumber(r.psnr_per_channel[1]),
-                           JsonNumber(r.psnr_per_channel[2])};
-  return j;
 }
 
 }  // namespace lgtsim

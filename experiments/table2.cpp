@@ -1,20 +1,20 @@
-#include "validate/table2.h"
+#include "experiments/table2.h"
 
 #include <algorithm>
-#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <sstream>
 
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.h"
 #include "core/eye.h"
+#include "core/image.h"
 #include "core/pupil.h"
 #include "core/scene.h"
 #include "lgt/render.h"
-#include "validate/report_io.h"
 
 namespace lgtsim {
 
@@ -27,109 +27,6 @@ const std::vector<PaperRow>& PaperTable2() {
       {5, 2.25, 0, 0, 0.991, 43.204, 0.991, 43.078},
   };
   return rows;
-}
-
-namespace {
-
-nlohmann::json AffineJson(const cv::Matx23d& g) {
-  return {{g(0, 0), g(0, 1), g(0, 2)}, {g(1, 0), g(1, 1), g(1, 2)}};
-}
-
-cv::Matx23d AffineFromJson(const nlohmann::json& g, const std::string& what) {
-  Require(g.is_array() && g.size() == 2 && g[0].size() == 3 && g[1].size() == 3, "corrections: " + what + " must be a 2x3 matrix");
-  cv::Matx23d a;
-  for (int r = 0; r < 2; ++r)
-    for (int k = 0; k < 3; ++k) a(r, k) = g[r][k].get<double>();
-  return a;
-}
-
-}  // namespace
-
-nlohmann::json CorrectionsToJson(const Corrections& c) {
-  nlohmann::json j = {{"source", c.source},
-          {"geometry", AffineJson(c.geometry)},
-          {"gain", c.gain},
-          {"axis_deg", c.axis_deg},
-          {"power_axis_D", c.power_axis_D},
-          {"power_across_D", c.power_across_D},
-          {"nominal_axis_D", c.nominal_axis_D},
-          {"nominal_across_D", c.nominal_across_D}};
-  if (c.lateral_colour)
-    j["channel_geometry"] = {AffineJson(c.channel_geometry[0]), AffineJson(c.channel_geometry[1]),
-                             AffineJson(c.channel_geometry[2])};
-  return j;
-}
-
-Corrections CorrectionsFromJson(const nlohmann::json& whole) {
-  // `lgtsim calibrate`'s output holds them under "corrections".
-  const nlohmann::json& j = whole.contains("corrections") ? whole.at("corrections") : whole;
-  try {
-    Corrections c;
-    c.source = j.value("source", std::string("calibration"));
-    c.geometry = AffineFromJson(j.at("geometry"), "geometry");
-    c.channel_geometry = {c.geometry, c.geometry, c.geometry};
-    if (j.contains("channel_geometry")) {
-      const auto& cg = j.at("channel_geometry");
-      Require(cg.is_array() && cg.size() == 3, "corrections: channel_geometry must hold three 2x3 matrices (R, G, B)");
-      c.lateral_colour = true;
-      for (int ch = 0; ch < 3; ++ch) c.channel_geometry[ch] = AffineFromJson(cg[ch], "channel_geometry");
-    }
-    c.gain = j.at("gain").get<std::array<double, 3>>();
-    c.axis_deg = j.at("axis_deg").get<double>();
-    c.power_axis_D = j.at("power_axis_D").get<std::array<double, 3>>();
-    c.power_across_D = j.at("power_across_D").get<std::array<double, 3>>();
-    c.nominal_axis_D = j.at("nominal_axis_D").get<double>();
-    c.nominal_across_D = j.at("nominal_across_D").get<double>();
-    return c;
-  } catch (const nlohmann::json::exception& e) {
-    throw Error(std::string("corrections: ") + e.what());
-  }
-}
-
-std::array<double, 3> WhitePatchGain(const ChartLayout& layout, const cv::Matx23d& g, const cv::Mat& reference8,
-                                     const cv::Mat& capture8) {
-  Require(reference8.size() == capture8.size(), "white patches: reference and capture differ in size");
-  const cv::Mat ref = DecodeEightBit(reference8), cap = DecodeEightBit(capture8);
-  const cv::Rect image(0, 0, ref.cols, ref.rows);
-  cv::Scalar sum_ref, sum_cap;
-  int used = 0;
-  for (const WhitePatch& p : layout.white_patches) {
-    // The central half of the patch: clear of the blur of any ink around it.
-    const cv::Rect r(p.x + p.w / 4, p.y + p.h / 4, std::max(1, p.w / 2), std::max(1, p.h / 2));
-    const double cx = r.x + (r.width - 1) / 2.0, cy = r.y + (r.height - 1) / 2.0;
-    const double mx = g(0, 0) * cx + g(0, 1) * cy + g(0, 2), my = g(1, 0) * cx + g(1, 1) * cy + g(1, 2);
-    const cv::Rect m(static_cast<int>(std::lround(mx - (r.width - 1) / 2.0)),
-                     static_cast<int>(std::lround(my - (r.height - 1) / 2.0)), r.width, r.height);
-    if ((r & image) != r || (m & image) != m) continue;
-    sum_ref += cv::mean(ref(r));
-    sum_cap += cv::mean(cap(m));
-    ++used;
-  }
-  Require(used > 0, "white patches: none lies inside both the reference and the capture");
-  std::array<double, 3> gain{};
-  for (int c = 0; c < 3; ++c) {
-    Require(sum_ref[c] > 0, "white patches: the reference's patches are black");
-    gain[c] = sum_cap[c] / sum_ref[c];
-  }
-  return gain;
-}
-
-Corrections NominalCorrections(const TrialLens& lens, const ChartLayout& layout, const cv::Mat& reference8,
-                               const cv::Mat& capture8) {
-  const LensOptics chromatic = LensOpticsFor(lens, true);
-  Corrections c;
-  c.geometry = MagnificationMap(chromatic.mag_axis, chromatic.mag_across, lens.axis_deg, reference8.size());
-  c.lateral_colour = true;
-  for (int ch = 0; ch < 3; ++ch)
-    c.channel_geometry[ch] =
-        MagnificationMap(chromatic.mag_axis_c[ch], chromatic.mag_across_c[ch], lens.axis_deg, reference8.size());
-  c.axis_deg = lens.axis_deg;
-  c.power_axis_D = chromatic.power_axis_D;
-  c.power_across_D = chromatic.power_across_D;
-  c.nominal_axis_D = chromatic.nominal_axis_D;
-  c.nominal_across_D = chromatic.nominal_across_D;
-  c.gain = WhitePatchGain(layout, c.geometry, reference8, capture8);
-  return c;
 }
 
 namespace {
@@ -210,15 +107,27 @@ const PaperRow& FindRow(int row) {
   throw Error("Table 2 has rows 1..5, not " + std::to_string(row));
 }
 
-bool IsJpegPath(const std::string& path) {
-  std::string ext = path.substr(std::min(path.size(), path.find_last_of('.')));
-  for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-  return ext == ".jpg" || ext == ".jpeg";
-}
-
 double WrapAxis(double a) {
   a = std::fmod(a, 180.0);
   return a < 0 ? a + 180 : a;
+}
+
+// The calibration on one row's images: the chart's layout, the nominal lens
+// (its vertex distance starts the alignment), JPEG systematics for JPEG
+// inputs. A fit that did not converge is refused.
+calibration::LensCalibration FitRow(int row, const TrialLens& lens, const ChartLayout& layout, const cv::Mat& reference8,
+                                    const cv::Mat& capture8, bool jpeg, calibration::CalibrationOptions options) {
+  options.layout = layout;
+  options.jpeg_systematics = jpeg;
+  try {
+    calibration::LensCalibration c =
+        calibration::CalibrateCapture(DecodeEightBit(reference8), DecodeEightBit(capture8), lens, options);
+    Require(c.converged, "calibration did not converge (" + std::to_string(c.warnings.size()) + " warnings" +
+                             (c.warnings.empty() ? "" : ": " + c.warnings.back()) + ")");
+    return c;
+  } catch (const Error& e) {
+    throw Error("row " + std::to_string(row) + ": " + e.what() + " (table2 --no-calibrate uses the nominal corrections)");
+  }
 }
 
 }  // namespace
@@ -304,23 +213,11 @@ std::vector<Table2Row> RunTable2(const Table2Options& o) {
     if (auto file = o.corrections.find(row); file != o.corrections.end()) {
       t.corrections = file->second;
       t.corrections_kind = "file";
-    } else if (o.fitter) {
-      FitInput in;
-      in.row = row;
-      in.lens = assumed;
-      in.layout = layout;
-      in.reference8 = t.reference;
-      in.capture8 = t.capture;
-      in.jpeg = t.source == "model" || IsJpegPath(o.photos.at(row).reference) || IsJpegPath(o.photos.at(row).capture);
-      FittedCorrections f;
-      try {
-        f = o.fitter(in);
-      } catch (const Error& e) {
-        throw Error("row " + std::to_string(row) + ": " + e.what() +
-                    " (table2 --no-calibrate uses the nominal corrections)");
-      }
-      t.corrections = f.corrections;
-      t.fit = f.fit;
+    } else if (o.calibrate) {
+      const bool jpeg = t.source == "model" || IsJpegPath(o.photos.at(row).reference) ||
+                        IsJpegPath(o.photos.at(row).capture);
+      t.fit = FitRow(row, assumed, layout, t.reference, t.capture, jpeg, o.calibration);
+      t.corrections = t.fit->corrections;
       t.corrections_kind = "fitted";
     }
     t.simulation = SimulateCapture(t.reference, t.corrections, ss);
@@ -356,16 +253,19 @@ std::string Table2Csv(const std::vector<Table2Row>& rows) {
        "psnr_nca_nominal,corrections,v_fit_mm,v_fit_std_mm,gain_r,gain_g,gain_b,mu_r_fit,mu_b_fit\n";
   char buf[512];
   for (const Table2Row& r : rows) {
-    const FitSummary f = r.fit.value_or(FitSummary{});
+    constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();  // "nan": not fitted
+    const double v = r.fit ? r.fit->vertex_distance_m.value : kNaN, v_std = r.fit ? r.fit->vertex_distance_m.std : kNaN;
+    const double mu_r = r.fit ? r.fit->refractive_index[0].value : kNaN;
+    const double mu_b = r.fit ? r.fit->refractive_index[2].value : kNaN;
     std::snprintf(buf, sizeof buf, "%d,%g,%g,%g,%.4f,%s,%.4f,%s,%.4f,%s,%.4f,%s,%s,%s,%s,%s,%s,%s,%s,%s\n", r.paper.row,
                   r.paper.sphere_D, r.paper.cylinder_D, r.paper.axis_deg, r.ca.ssim, FormatDecibels(r.ca.psnr, 3).c_str(),
                   r.nca.ssim, FormatDecibels(r.nca.psnr, 3).c_str(), r.ca_nominal.ssim,
                   FormatDecibels(r.ca_nominal.psnr, 3).c_str(), r.nca_nominal.ssim,
                   FormatDecibels(r.nca_nominal.psnr, 3).c_str(), r.corrections_kind.c_str(),
-                  Num(f.vertex_m * 1000, "%.3f").c_str(), Num(f.vertex_std_m * 1000, "%.3f").c_str(),
+                  Num(v * 1000, "%.3f").c_str(), Num(v_std * 1000, "%.3f").c_str(),
                   Num(r.corrections.gain[0], "%.5f").c_str(), Num(r.corrections.gain[1], "%.5f").c_str(),
-                  Num(r.corrections.gain[2], "%.5f").c_str(), Num(f.refractive_index[0], "%.5f").c_str(),
-                  Num(f.refractive_index[2], "%.5f").c_str());
+                  Num(r.corrections.gain[2], "%.5f").c_str(), Num(mu_r, "%.5f").c_str(),
+                  Num(mu_b, "%.5f").c_str());
     s << buf;
   }
   return s.str();
@@ -415,13 +315,13 @@ std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Optio
          "|---|---|---|---|---|---|---|---|---|\n";
     for (const Table2Row& r : rows) {
       if (!r.fit) continue;
-      const FitSummary& f = *r.fit;
+      const calibration::LensCalibration& f = *r.fit;
       auto pm = [](double v, double sd, const char* fmt) { return Num(v, fmt) + " +- " + Num(sd, fmt); };
-      s << "| " << r.paper.row << " | " << pm(f.vertex_m * 1000, f.vertex_std_m * 1000, "%.2f") << " | "
-        << pm(r.corrections.gain[0], f.gain_std[0], "%.4f") << " | " << pm(r.corrections.gain[1], f.gain_std[1], "%.4f")
-        << " | " << pm(r.corrections.gain[2], f.gain_std[2], "%.4f") << " | "
-        << pm(f.refractive_index[0], f.refractive_index_std[0], "%.4f") << " | "
-        << pm(f.refractive_index[2], f.refractive_index_std[2], "%.4f") << " | "
+      auto index = [&](int ch) { return pm(f.refractive_index[ch].value, f.refractive_index[ch].std, "%.4f"); };
+      s << "| " << r.paper.row << " | "
+        << pm(f.vertex_distance_m.value * 1000, f.vertex_distance_m.std * 1000, "%.2f") << " | "
+        << pm(r.corrections.gain[0], f.gain[0].std, "%.4f") << " | " << pm(r.corrections.gain[1], f.gain[1].std, "%.4f")
+        << " | " << pm(r.corrections.gain[2], f.gain[2].std, "%.4f") << " | " << index(0) << " | " << index(2) << " | "
         << (f.dispersion_resolved ? "yes" : "no") << " | " << Num(f.rms_residual_px, "%.3f") << " |\n";
     }
   }
@@ -468,7 +368,7 @@ std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Optio
 
 std::string Table2Sweeps(const Table2Options& options) {
   Table2Options base = options;
-  base.fitter = {};  // the sweeps vary the nominal compensation's assumptions
+  base.calibrate = false;  // the sweeps vary the nominal compensation's assumptions
   std::ostringstream s;
   s << "sweep,row,value,ssim_ca,psnr_ca,ssim_nca,psnr_nca\n";
   char buf[256];
