@@ -179,28 +179,4 @@ cv::Matx23d FitAffine(const std::vector<cv::Point2d>& src, const std::vector<cv:
   return {px.at<double>(0), px.at<double>(1), px.at<double>(2), py.at<double>(0), py.at<double>(1), py.at<double>(2)};
 }
 
-std::vector<int> MatchNearest(const std::vector<cv::Point2d>& src, const std::vector<cv::Point2d>& dst,
-                              const cv::Matx23d& a, double gate) {
-  auto nearest = [](const cv::Point2d& q, const std::vector<cv::Point2d>& set, double& dist) {
-    int best = -1;
-    dist = 1e300;
-    for (size_t j = 0; j < set.size(); ++j) {
-      const double d = cv::norm(q - set[j]);
-      if (d < dist) dist = d, best = static_cast<int>(j);
-    }
-    return best;
-  };
-  std::vector<cv::Point2d> mapped;
-  for (const auto& p : src) mapped.push_back(Apply(a, p));
-  std::vector<int> match(src.size(), -1);
-  for (size_t i = 0; i < src.size(); ++i) {
-    double d;
-    const int j = nearest(mapped[i], dst, d);
-    if (j < 0 || d > gate) continue;
-    double back;
-    if (nearest(dst[j], mapped, back) == static_cast<int>(i)) match[i] = j;
-  }
-  return match;
-}
-
 }  // namespace lgtsim::calibration

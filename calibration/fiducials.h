@@ -1,4 +1,4 @@
-// Dot fiducials of an eye chart: detection, sub-pixel centroids, matching.
+// Dot fiducials of an eye chart: detection, sub-pixel centroids, affine fits.
 //
 // A fiducial is a dark round dot on white paper. DetectFiducials finds them
 // in one image: the local white level is a max filter larger than a dot, the
@@ -61,10 +61,5 @@ cv::Matx23d FitAffine(const std::vector<cv::Point2d>& src, const std::vector<cv:
 inline cv::Point2d Apply(const cv::Matx23d& a, const cv::Point2d& p) {
   return {a(0, 0) * p.x + a(0, 1) * p.y + a(0, 2), a(1, 0) * p.x + a(1, 1) * p.y + a(1, 2)};
 }
-
-// For each src point mapped by `a`, the index of the nearest dst point within
-// `gate_px`, when that nearest is mutual (-1 otherwise).
-std::vector<int> MatchNearest(const std::vector<cv::Point2d>& src, const std::vector<cv::Point2d>& dst,
-                              const cv::Matx23d& a, double gate_px);
 
 }  // namespace lgtsim::calibration

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <limits>
 #include <sstream>
+#include <tuple>
 
 #include <opencv2/imgproc.hpp>
 
@@ -130,10 +131,8 @@ calibration::LensCalibration FitRow(int row, const TrialLens& lens, const ChartL
   }
 }
 
-}  // namespace
-
-std::vector<Table2Row> RunTable2(const Table2Options& o) {
-  // Validate everything before the long work.
+// The rows asked for (all five when none), each checked, photographs only for them.
+std::vector<int> RowsToRun(const Table2Options& o) {
   std::vector<int> rows = o.rows;
   if (rows.empty())
     for (const PaperRow& r : PaperTable2()) rows.push_back(r.row);
@@ -145,6 +144,12 @@ std::vector<Table2Row> RunTable2(const Table2Options& o) {
   }
   Require(o.photos.empty() || o.photo_layout.has_value(),
           "photographs need a chart layout in their pixels (--layout) for the white patches and focal length");
+  return rows;
+}
+
+// The photographs (reference, capture) per row, read and checked against
+// each other and against the layout.
+std::map<int, std::pair<cv::Mat, cv::Mat>> ReadPhotographs(const Table2Options& o) {
   std::map<int, std::pair<cv::Mat, cv::Mat>> photos;
   for (const auto& [r, p] : o.photos) {
     const cv::Mat ref = ReadEightBit(p.reference), cap = ReadEightBit(p.capture);
@@ -158,17 +163,81 @@ std::vector<Table2Row> RunTable2(const Table2Options& o) {
                 std::to_string(o.photo_layout->height));
     photos[r] = {ref, cap};
   }
-  Require(std::isfinite(o.axis_error_deg) && std::isfinite(o.assumed_vertex_m), "sweep assumptions must be finite");
+  return photos;
+}
 
-  const bool any_model = photos.size() < rows.size();
+// What the modelled rows share: the chart, the scene the camera sees (exactly
+// what chart.png holds) and the camera (focal length from the chart unless given).
+struct ModelledSetup {
   Chart chart;
   cv::Mat scene;
-  CameraModel cam = o.camera;
-  if (any_model) {
-    chart = DrawChart(o.chart);
-    scene = DecodeEightBit(EncodeEightBit(chart.image));  // exactly what chart.png holds
-    if (cam.focal_px <= 0) cam.focal_px = chart.layout.focal_px;
+  CameraModel camera;
+};
+
+ModelledSetup SetUpModel(const Table2Options& o, bool any_model) {
+  ModelledSetup m;
+  m.camera = o.camera;
+  if (!any_model) return m;
+  m.chart = DrawChart(o.chart);
+  m.scene = DecodeEightBit(EncodeEightBit(m.chart.image));
+  if (m.camera.focal_px <= 0) m.camera.focal_px = m.chart.layout.focal_px;
+  return m;
+}
+
+// A modelled row's reference (no lens) and capture (through `lens`), with their JPEG bytes and truth.
+void CaptureRow(const ModelledSetup& m, const TrialLens& lens, uint64_t seed, Table2Row& t) {
+  const uint64_t base = seed * 1000003ull + static_cast<uint64_t>(t.paper.row) * 2;
+  CaptureResult ref = CaptureChart(m.scene, m.chart.layout.distance_m, std::nullopt, m.camera, base);
+  CaptureResult cap = CaptureChart(m.scene, m.chart.layout.distance_m, lens, m.camera, base + 1);
+  t.reference = ref.image;
+  t.capture = cap.image;
+  t.reference_jpeg = std::move(ref.jpeg);
+  t.capture_jpeg = std::move(cap.jpeg);
+  t.truth = {{"reference", ref.truth}, {"capture", cap.truth}};
+}
+
+// The row's corrections: the nominal ones for what the simulation believes
+// about the lens (`assumed`), replaced by a file's or by the calibration's fit.
+void CorrectRow(const Table2Options& o, const TrialLens& assumed, const ChartLayout& layout, Table2Row& t) {
+  const int row = t.paper.row;
+  t.nominal = NominalCorrections(assumed, layout, t.reference, t.capture);
+  t.corrections = t.nominal;
+  if (auto file = o.corrections.find(row); file != o.corrections.end()) {
+    t.corrections = file->second;
+    t.corrections_kind = "file";
+  } else if (o.calibrate) {
+    const bool jpeg =
+        t.source == "model" || IsJpegPath(o.photos.at(row).reference) || IsJpegPath(o.photos.at(row).capture);
+    t.fit = FitRow(row, assumed, layout, t.reference, t.capture, jpeg, o.calibration);
+    t.corrections = t.fit->corrections;
+    t.corrections_kind = "fitted";
   }
+}
+
+// The tree with the corrections used, scored against the capture; and with
+// the nominal ones when those differ.
+void SimulateRow(const SimulationSettings& ss, Table2Row& t) {
+  t.simulation = SimulateCapture(t.reference, t.corrections, ss);
+  t.ca = Compare(t.capture, t.simulation.ca);
+  t.nca = Compare(t.capture, t.simulation.nca);
+  if (t.corrections_kind == "nominal") {
+    t.ca_nominal = t.ca;
+    t.nca_nominal = t.nca;
+  } else {
+    const Simulation nominal = SimulateCapture(t.reference, t.nominal, ss);
+    t.ca_nominal = Compare(t.capture, nominal.ca);
+    t.nca_nominal = Compare(t.capture, nominal.nca);
+  }
+}
+
+}  // namespace
+
+std::vector<Table2Row> RunTable2(const Table2Options& o) {
+  // Validate everything before the long work.
+  const std::vector<int> rows = RowsToRun(o);
+  std::map<int, std::pair<cv::Mat, cv::Mat>> photos = ReadPhotographs(o);
+  Require(std::isfinite(o.axis_error_deg) && std::isfinite(o.assumed_vertex_m), "sweep assumptions must be finite");
+  const ModelledSetup model = SetUpModel(o, photos.size() < rows.size());
 
   std::vector<Table2Row> out;
   for (int row : rows) {
@@ -176,61 +245,31 @@ std::vector<Table2Row> RunTable2(const Table2Options& o) {
     t.paper = FindRow(row);
     // The paper's axes are marked on the trial frame (ISO 8429, seen facing the camera); the camera
     // looks through the lens from behind, so its view has the mirrored angle (core/eye.h).
-    TrialLens lens{t.paper.sphere_D, t.paper.cylinder_D, DisplayAxisFromClinical(t.paper.axis_deg), o.vertex_m,
-                   o.transmission};
+    const TrialLens lens{t.paper.sphere_D, t.paper.cylinder_D, DisplayAxisFromClinical(t.paper.axis_deg), o.vertex_m,
+                         o.transmission};
     SimulationSettings ss;
-    ss.pupil_mm = cam.pupil_mm;
-    ss.focus_m = cam.focus_m;
+    ss.pupil_mm = model.camera.pupil_mm;
+    ss.focus_m = model.camera.focus_m;
     ss.rays = o.rays;
     ChartLayout layout;
     if (photos.count(row)) {
       t.source = "photographs";
-      t.reference = photos[row].first;
-      t.capture = photos[row].second;
+      std::tie(t.reference, t.capture) = photos[row];
       layout = *o.photo_layout;
       ss.focal_px = o.camera.focal_px > 0 ? o.camera.focal_px : layout.focal_px;
-      ss.distance_m = layout.distance_m;
     } else {
       t.source = "model";
-      layout = chart.layout;
-      ss.focal_px = cam.focal_px;
-      ss.distance_m = layout.distance_m;
-      const uint64_t base = o.seed * 1000003ull + static_cast<uint64_t>(row) * 2;
-      CaptureResult ref = CaptureChart(scene, layout.distance_m, std::nullopt, cam, base);
-      CaptureResult cap = CaptureChart(scene, layout.distance_m, lens, cam, base + 1);
-      t.reference = ref.image;
-      t.capture = cap.image;
-      t.reference_jpeg = std::move(ref.jpeg);
-      t.capture_jpeg = std::move(cap.jpeg);
-      t.truth = {{"reference", ref.truth}, {"capture", cap.truth}};
+      layout = model.chart.layout;
+      ss.focal_px = model.camera.focal_px;
+      CaptureRow(model, lens, o.seed, t);
     }
+    ss.distance_m = layout.distance_m;
     // What the simulation believes about the lens.
     TrialLens assumed = lens;
     if (o.assumed_vertex_m >= 0) assumed.vertex_m = o.assumed_vertex_m;
     assumed.axis_deg = WrapAxis(lens.axis_deg + o.axis_error_deg);
-    t.nominal = NominalCorrections(assumed, layout, t.reference, t.capture);
-    t.corrections = t.nominal;
-    if (auto file = o.corrections.find(row); file != o.corrections.end()) {
-      t.corrections = file->second;
-      t.corrections_kind = "file";
-    } else if (o.calibrate) {
-      const bool jpeg = t.source == "model" || IsJpegPath(o.photos.at(row).reference) ||
-                        IsJpegPath(o.photos.at(row).capture);
-      t.fit = FitRow(row, assumed, layout, t.reference, t.capture, jpeg, o.calibration);
-      t.corrections = t.fit->corrections;
-      t.corrections_kind = "fitted";
-    }
-    t.simulation = SimulateCapture(t.reference, t.corrections, ss);
-    t.ca = Compare(t.capture, t.simulation.ca);
-    t.nca = Compare(t.capture, t.simulation.nca);
-    if (t.corrections_kind == "nominal") {
-      t.ca_nominal = t.ca;
-      t.nca_nominal = t.nca;
-    } else {
-      const Simulation nominal = SimulateCapture(t.reference, t.nominal, ss);
-      t.ca_nominal = Compare(t.capture, nominal.ca);
-      t.nca_nominal = Compare(t.capture, nominal.nca);
-    }
+    CorrectRow(o, assumed, layout, t);
+    SimulateRow(ss, t);
     out.push_back(std::move(t));
   }
   return out;

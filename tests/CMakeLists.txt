@@ -17,6 +17,7 @@ endfunction()
 
 set(LGTSIM_TEST_LIBS lgtsim_lgt)
 lgtsim_test(core_test core_test.cpp)
+lgtsim_test(spectacle_lens_test spectacle_lens_test.cpp)
 lgtsim_test(lgt_test lgt_test.cpp)
 lgtsim_test(cli_test cli_test.cpp)
 lgtsim_test(validate_test validate_test.cpp)

@@ -1,0 +1,91 @@
+// core/spectacle_lens.h (the trial lens's optics, appendix A) and
+// core/statistics.h (the median): exact values where the formula gives them,
+// the parser's refusals.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include "core/error.h"
+#include "core/eye.h"
+#include "core/spectacle_lens.h"
+#include "core/statistics.h"
+
+namespace lgtsim {
+namespace {
+
+// Formulas evaluated in double: 1e-15 relative is a few ulps.
+constexpr double kUlps = 1e-15;
+
+TEST(SpectacleLens, EquationFiveAndEffectivePower) {
+  // +2.25 D at 54 mm: M = 1 / (1 - 0.1215), F_e = 2.25 M.
+  const double m = SpectacleMagnification(2.25, 0.054);
+  EXPECT_NEAR(m, 1 / 0.8785, kUlps);
+  EXPECT_NEAR(EffectivePower(2.25, 0.054), 2.25 / 0.8785, kUlps);
+  // A minus lens minifies, and at v = 0 nothing changes.
+  EXPECT_LT(SpectacleMagnification(-3.0, 0.012), 1.0);
+  EXPECT_EQ(SpectacleMagnification(-3.0, 0.0), 1.0);
+  EXPECT_EQ(EffectivePower(-3.0, 0.0), -3.0);
+  // Chromatic power: green (mu_y) is the nominal power, red less, blue more.
+  EXPECT_EQ(ChromaticPower(1.0, kLensIndexYellow), 1.0);
+  EXPECT_NEAR(ChromaticPower(1.0, kLensIndex[0]), (1.4998 - 1) / (1.5085 - 1), kUlps);
+  EXPECT_GT(ChromaticPower(1.0, kLensIndex[2]), 1.0);
+}
+
+TEST(SpectacleLens, OpticsPerChannelAndMagnificationMap) {
+  TrialLens lens;
+  lens.sphere_D = -0.25, lens.cylinder_D = -2.25, lens.axis_deg = 69;
+  const LensOptics o = LensOpticsFor(lens, true);
+  EXPECT_EQ(o.mag_axis, SpectacleMagnification(-0.25, 0.054));
+  EXPECT_EQ(o.mag_across, SpectacleMagnification(-2.5, 0.054));
+  EXPECT_EQ(o.mag_axis_c[1], o.mag_axis);  // green is the nominal channel
+  EXPECT_LT(o.mag_across_c[2], o.mag_across_c[0]);  // minus lens: blue minified more than red
+  // The map magnifies along the axis direction (cos, -sin in image rows) by
+  // M_axis and across by M_across, about the centre, which stays put.
+  const cv::Point2d c(499.5, 349.5);
+  const cv::Matx23d a = MagnificationMap(1.1, 0.9, 30, c);
+  const double phi = 30 * std::acos(-1.0) / 180;
+  const cv::Vec3d centre(c.x, c.y, 1), along(c.x + std::cos(phi), c.y - std::sin(phi), 1),
+      across(c.x + std::sin(phi), c.y + std::cos(phi), 1);
+  EXPECT_NEAR(cv::norm(a * centre - cv::Vec2d(c.x, c.y)), 0, 1e-12);
+  EXPECT_NEAR(cv::norm(a * along - cv::Vec2d(c.x, c.y)), 1.1, 1e-12);
+  EXPECT_NEAR(cv::norm(a * across - cv::Vec2d(c.x, c.y)), 0.9, 1e-12);
+  EXPECT_EQ(MagnificationMap(1.1, 0.9, 30, cv::Size(1000, 700)), a);
+}
+
+TEST(SpectacleLens, RefusesUnphysicalLenses) {
+  TrialLens lens;
+  lens.sphere_D = 1 / 0.054;  // focus at the pupil: 1 - v F = 0
+  EXPECT_THROW(ValidateTrialLens(lens), Error);
+  lens.sphere_D = 1, lens.axis_deg = 181;
+  EXPECT_THROW(ValidateTrialLens(lens), Error);
+  lens.axis_deg = 0, lens.transmission = 0;
+  EXPECT_THROW(ValidateTrialLens(lens), Error);
+}
+
+TEST(SpectacleLens, OneParserForLensesAndPrescriptions) {
+  const SphereCylinderAxis p = ParseSphereCylinderAxis("-0.25, -2.25 @ 69", "lens", "S C AXIS");
+  EXPECT_EQ(p.sphere_D, -0.25);
+  EXPECT_EQ(p.cylinder_D, -2.25);
+  EXPECT_EQ(p.axis_deg, 69);
+  EXPECT_EQ(ParseTrialLens("+1").cylinder_D, 0);
+  EXPECT_THROW(ParseTrialLens("1 inf 20"), Error);
+  EXPECT_THROW(ParseTrialLens("1 2 3 4"), Error);
+  // The prescription goes through the same parser: its message names it.
+  try {
+    ParsePrescription("-1 -2");
+    ADD_FAILURE() << "two numbers accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("prescription"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Statistics, MedianOfOddEvenAndNone) {
+  EXPECT_EQ(Median({3, 1, 2}), 2);
+  EXPECT_EQ(Median({4, 1, 3, 2}), 2.5);
+  EXPECT_EQ(Median({7}), 7);
+  EXPECT_TRUE(std::isnan(Median({})));
+}
+
+}  // namespace
+}  // namespace lgtsim
