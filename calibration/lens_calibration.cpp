@@ -14,6 +14,7 @@
 
 #include "calibration/residuals.h"
 #include "core/error.h"
+#include "core/statistics.h"
 
 namespace lgtsim::calibration {
 
@@ -31,13 +32,6 @@ std::string Fmt(double v, int digits = 4) {
   s.precision(digits);
   s << v;
   return s.str();
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return kNaN;
-  const size_t k = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + k, v.end());
-  return v[k];
 }
 
 // 1.4826 x median absolute deviation: sigma of the Gaussian core of `v`.
@@ -818,10 +812,10 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   std::vector<DotPair> pairs = ChannelCentroids(im, dots, matches, blur, opt.min_matched);
 
   const MagnificationFit fit = FitMagnification(pairs, matches.affine, c, axis_rad, power, opt, out);  // 2.
-  FitVertexAndDispersion(lens, opt, out);                                                             // 3.
-  FitGain(im, dots, windows, blur, fit, c, axis_rad, opt, out);                                        // 4.
+  FitVertexAndDispersion(lens, opt, out);  // 3.
+  FitGain(im, dots, windows, blur, fit, c, axis_rad, opt, out);  // 4.
   if (!out.converged) out.warnings.push_back("a solve did not converge or a covariance failed: treat the values with care");
-  out.corrections = FittedCorrections(out);                                                            // 5.
+  out.corrections = FittedCorrections(out);  // 5.
   return out;
 }
 
