@@ -66,7 +66,8 @@ struct AxisPriorResidual {
 
 // Vertex distance and dispersion (appendix A, eq. 5 with the chromatic power):
 // one channel's magnification in one meridian of nominal power P (D, at mu_y)
-// is M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)).
+// is M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)) (SpectacleMagnification of the
+// ChromaticPower, core/spectacle_lens.h).
 // Parameters: vertex = (v, m), index = (mu_c). Residual: (M - observed) / sigma.
 struct VertexMagnificationResidual {
   VertexMagnificationResidual(double observed, double sigma, double power_D, double mu_y)
