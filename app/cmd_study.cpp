@@ -218,7 +218,7 @@ struct StudyCommand {
          << reference_spp << "\ndense_rays " << dense << "\nedge_band_px " << band_px << "\nsphere "
          << e0.refraction.sphere_D << "\ncylinder " << e0.refraction.cylinder_D << "\naxis " << e0.refraction.axis_deg
          << "\npupil_mm " << e0.pupil_mm << "\nfilled_pixels " << base.filled_pixels << "\n";
-    // Each file is written whole (validate/report_io.h), so a failed run leaves none half-done.
+    // Each file is written whole (core/text_io.h), so a failed run leaves none half-done.
     WriteTextFile((fs::path(out_dir) / "regions.csv").string(), regions.str());
     WriteTextFile((fs::path(out_dir) / "raytrace_noise.csv").string(), noise.str());
     WriteTextFile((fs::path(out_dir) / "study.txt").string(), meta.str());
