@@ -21,8 +21,8 @@ struct PsfCommand {
   EyeArgs eye;
   std::optional<double> diopters, distance_m;
   double focal_px = 1000;
-  int rays = 314, size = 0;
-  std::string output, normalize = "peak";
+  int rays = 314, size = 0, lattice = 0;
+  std::string output, normalize = "peak", gather = "footprint";
   bool lca = false;
 
   void Run() const {
@@ -36,8 +36,22 @@ struct PsfCommand {
     const Eye e = MakeEye(eye, &notes);
     // Through a worn lens the point is seen at RenderDiopters (core/worn_lens.h).
     const double D = notes.worn_lens ? RenderDiopters(object_D, *notes.worn_lens) : object_D;
-    const PupilGrid grid = MakePupilGrid(rays);
-    cv::Mat psf = lca ? PointSpreadWithLca(e, grid, D, focal_px, size) : RenderPointSpread(e, grid, D, focal_px, size);
+    Require(lattice >= 0 && lattice <= 64, "--lattice must be 0 (auto) to 64 cells");
+    const bool tree = gather == "tree";
+    const PupilGrid grid = tree ? MakePupilGrid(rays) : PupilGrid{};
+    cv::Mat psf;
+    if (tree) {
+      psf = lca ? PointSpreadWithLca(e, grid, D, focal_px, size) : RenderPointSpread(e, grid, D, focal_px, size);
+    } else if (!lca) {
+      psf = RenderFootprintPointSpread(e, lattice, D, focal_px, size);
+    } else {  // one footprint PSF per channel eye, on one common size
+      int side = size;
+      for (int c = 0; c < 3 && size == 0; ++c)
+        side = std::max(side, RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, focal_px).rows);
+      std::vector<cv::Mat> channels(3);
+      for (int c = 0; c < 3; ++c) channels[c] = RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, focal_px, side);
+      cv::merge(channels, psf);
+    }
     double peak;
     cv::minMaxLoc(psf.reshape(1), nullptr, &peak);  // one peak over all channels keeps the colours
     const double expected_axis = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAlongAxis());
@@ -45,8 +59,8 @@ struct PsfCommand {
     if (normalize == "peak" && peak > 0) psf /= peak;
     WriteImage(output, psf, /*encode_srgb=*/false);
     std::fprintf(stderr,
-                 "lgtsim: point at %.4f D, %d rays: blur diameter %.2f px along the axis, %.2f px across, %dx%d -> %s\n",
-                 D, grid.count(), expected_axis, expected_across, psf.cols, psf.rows, output.c_str());
+                 "lgtsim: point at %.4f D, %s gather: blur diameter %.2f px along the axis, %.2f px across, %dx%d -> %s\n",
+                 D, tree ? ("tree, " + std::to_string(grid.count()) + " rays").c_str() : "footprint", expected_axis, expected_across, psf.cols, psf.rows, output.c_str());
     if (lca) {
       std::fprintf(stderr, "%s", LcaMessage().c_str());
       const char* names[] = {"R", "G", "B"};
@@ -64,12 +78,15 @@ struct PsfCommand {
 
 void AddPsfCommand(CLI::App& app) {
   auto cmd = std::make_shared<PsfCommand>();
-  CLI::App* sub = app.add_subcommand("psf", "Render the image of a single point (the tree's point spread function).");
+  CLI::App* sub = app.add_subcommand("psf", "Render the image of a single point (the point spread function of the footprint gather or the tree).");
   AddEyeOptions(sub, cmd->eye);
   sub->add_option("--diopters", cmd->diopters, "the point's dioptric distance (1/m)");
   sub->add_option("--distance", cmd->distance_m, "the point's distance in metres (instead of --diopters)");
   sub->add_option("--focal-px", cmd->focal_px, "focal length in pixels")->capture_default_str();
-  sub->add_option("--rays", cmd->rays, "pupil-grid rays requested (314 -> 317)")->capture_default_str();
+  sub->add_option("--gather", cmd->gather, "footprint (the default) or tree (the paper's, with --rays)")
+      ->check(CLI::IsMember({"footprint", "tree"}))->capture_default_str();
+  sub->add_option("--rays", cmd->rays, "tree: pupil-grid rays requested (314 -> 317)")->capture_default_str();
+  sub->add_option("--lattice", cmd->lattice, "footprint: pupil lattice radius in cells, 0 = auto")->capture_default_str();
   sub->add_option("--size", cmd->size, "image side in pixels, odd [default: fits the blur]");
   sub->add_option("--normalize", cmd->normalize, "peak: brightest pixel 1 (for viewing); sum: energy 1")
       ->check(CLI::IsMember({"peak", "sum"}))->capture_default_str();

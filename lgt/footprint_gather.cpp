@@ -107,11 +107,22 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
       const double wy = std::max(std::abs(ox[1] - o[1]) * cell.width, std::abs(oy[1] - o[1]) * cell.height) / kStep;
       Require(std::abs(o[0]) + wx < 30000 && std::abs(o[1]) + wy < 30000,
               "blur too large: a footprint reaches beyond 30000 px");
-      const double w = std::max(wx, wy);
-      // Level 0 below 2 px; above, the level whose texels are 1/2 to 1 footprint wide.
-      const int level = w < 2 ? 0 : static_cast<int>(std::floor(std::log2(w)));
-      out.footprint.push_back({float(o[0]), float(o[1]), float(wx), float(wy), level});
+      out.footprint.push_back({float(o[0]), float(o[1]), float(wx), float(wy), 0});
     }
+  }
+  // One level per plane, from its widest footprint: level 0 below 2 px, above
+  // that the level whose texels are 1/2 to 1 of it. A coarse texel moves a
+  // point to the texel's centre, so the cells of one plane must share a level
+  // or their footprints would no longer tile.
+  const int nr = out.ray_count(), np = out.plane_count;
+  for (int k = 0; k < np; ++k) {
+    double w = 0;
+    for (int r = 0; r < nr; ++r) {
+      const Footprint& f = out.footprint[size_t(r) * np + k];
+      w = std::max({w, double(f.wx), double(f.wy)});
+    }
+    const int level = w < 2 ? 0 : static_cast<int>(std::floor(std::log2(w)));
+    for (int r = 0; r < nr; ++r) out.footprint[size_t(r) * np + k].level = level;
   }
   return out;
 }

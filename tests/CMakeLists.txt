@@ -31,6 +31,8 @@ lgtsim_test(model_budget_test model_budget_test.cpp)
 target_link_libraries(model_budget_test PRIVATE lgtsim_validate)
 lgtsim_test(eye_test eye_test.cpp)
 target_link_libraries(eye_test PRIVATE lgtsim_validate lgtsim_cli)
+lgtsim_test(footprint_test footprint_test.cpp)
+target_link_libraries(footprint_test PRIVATE lgtsim_raytrace lgtsim_validate)
 
 # find_package(lgtsim) from another CMake project, against an install of this
 # build into a temporary prefix.

@@ -1,0 +1,271 @@
+// The footprint gather (lgt/footprint_gather.h): clean discs at any blur,
+// sub-pixel blur, exact identities (in focus, uniform images, kernels, crops,
+// threads, border band), and convergence to the stratified ray tracer.
+#include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <cmath>
+#include <random>
+
+#include "core/scene.h"
+#include "lgt/footprint_gather.h"
+#include "lgt/point_spread.h"
+#include "lgt/render.h"
+#include "raytrace/plane_stack_tracer.h"
+#include "validate/metrics.h"
+#include "test_util.h"
+
+namespace lgtsim {
+namespace {
+
+struct Spread {
+  double sum, diameter, major, minor, angle_deg;  // moment diameters 4 sqrt(variance); angle x right, y up
+};
+Spread MeasureSpread(const cv::Mat& psf) {
+  double s = 0, mx = 0, my = 0;
+  for (int r = 0; r < psf.rows; ++r)
+    for (int c = 0; c < psf.cols; ++c) {
+      const double w = psf.at<float>(r, c);
+      s += w; mx += w * c; my -= w * r;
+    }
+  mx /= s; my /= s;
+  double xx = 0, yy = 0, xy = 0;
+  for (int r = 0; r < psf.rows; ++r)
+    for (int c = 0; c < psf.cols; ++c) {
+      const double w = psf.at<float>(r, c) / s, x = c - mx, y = -r - my;
+      xx += w * x * x; yy += w * y * y; xy += w * x * y;
+    }
+  const double tr = xx + yy, det = xx * yy - xy * xy, l1 = tr / 2 + std::sqrt(std::max(0.0, tr * tr / 4 - det));
+  double angle = 0.5 * std::atan2(2 * xy, xx - yy) * 180 / M_PI;
+  if (angle < 0) angle += 180;
+  return {s, 4 * std::sqrt(tr / 2), 4 * std::sqrt(l1), 4 * std::sqrt(std::max(0.0, tr - l1)), angle};
+}
+
+// The exact image of one pixel through a disc of diameter b, as the footprint
+// gather defines it: the disc convolved with the linear-interpolation tent,
+// sampled at pixel centres (a fine lattice of disc points, each splatted with
+// bilinear weights).
+cv::Mat IdealDisc(double b, int size) {
+  cv::Mat out = cv::Mat::zeros(size, size, CV_64FC1);
+  const int n = 600;
+  const double c = size / 2;
+  double total = 0;
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < n; ++i) {
+      const double x = (i + 0.5) / n * 2 - 1, y = (j + 0.5) / n * 2 - 1;
+      if (x * x + y * y > 1) continue;
+      const double px = c + x * b / 2, py = c + y * b / 2;
+      const int x0 = int(std::floor(px)), y0 = int(std::floor(py));
+      const double fx = px - x0, fy = py - y0;
+      out.at<double>(y0, x0) += (1 - fx) * (1 - fy);
+      out.at<double>(y0, x0 + 1) += fx * (1 - fy);
+      out.at<double>(y0 + 1, x0) += (1 - fx) * fy;
+      out.at<double>(y0 + 1, x0 + 1) += fx * fy;
+      total += 1;
+    }
+  cv::Mat f;
+  out.convertTo(f, CV_32F, 1.0 / total);
+  return f;
+}
+
+// Coefficient of variation (std / mean) inside 0.7 of the radius.
+double InnerVariation(const cv::Mat& psf, double radius) {
+  const double c = psf.rows / 2;
+  double m = 0, m2 = 0;
+  int n = 0;
+  for (int r = 0; r < psf.rows; ++r)
+    for (int k = 0; k < psf.cols; ++k)
+      if (std::hypot(k - c, r - c) <= 0.7 * radius) {
+        const double v = psf.at<float>(r, k);
+        m += v; m2 += v * v; ++n;
+      }
+  m /= n;
+  return std::sqrt(std::max(0.0, m2 / n - m * m)) / m;
+}
+
+Eye Myope(double S, double pupil_mm = 4) {
+  Eye e;
+  e.refraction = {S, 0, 0};
+  e.pupil_mm = pupil_mm;
+  return e;
+}
+
+TEST(FootprintPsf, UniformDiscAtAnyBlur) {
+  // f = 1000 px, 4 mm pupil, relaxed 1 D myope; the point at 1 + b / 4 D.
+  // Tolerances: moment diameter within 2 % of the disc convolved with the
+  // interpolation tent, 4 sqrt(b^2/16 + 1/6) (the target; the tent
+  // term is what any pixel image of a point adds); coefficient of variation
+  // under 0.05 inside 0.7 R where that region holds at least ~30 pixels
+  // (b >= 10); total-variation distance to the exact disc under 0.08: the
+  // rim is smeared over about one pyramid texel (2^L ~ b / 12 px) and the
+  // pupil rim's cells are boxes (measured 0.008 at 2 px to 0.060 at 100 px).
+  for (double b : {2.0, 3.0, 5.0, 10.0, 30.0, 100.0}) {
+    const Eye e = Myope(1.0);
+    const double D = 1.0 + b / (1000 * 4e-3);
+    const cv::Mat psf = RenderFootprintPointSpread(e, 0, D, 1000);
+    const Spread m = MeasureSpread(psf);
+    EXPECT_NEAR(m.sum, 1.0, 1e-4) << b;
+    const double expected = 4 * std::sqrt(b * b / 16 + 1.0 / 6);
+    EXPECT_NEAR(m.diameter / expected, 1.0, 0.02) << "blur " << b << " px: moment diameter " << m.diameter;
+    if (b >= 10) EXPECT_LE(InnerVariation(psf, b / 2), 0.05) << b;
+    const double tv = cv::norm(psf, IdealDisc(b, psf.rows), cv::NORM_L1) / 2;
+    EXPECT_LE(tv, 0.08) << "blur " << b << " px";
+  }
+}
+
+TEST(FootprintPsf, TreeLatticeShowsTheCrossTheFootprintRemoves) {
+  // The demo's PSF (S = 3 D, point at 0.5 D, f = 995 px: a 10 px disc): the
+  // paper's 317-ray tree has a coefficient of variation of about 0.24 inside
+  // 0.7 R; the footprint gather stays under 0.05.
+  const Eye e = Myope(3.0);
+  const double b = 995 * 4e-3 * 2.5;
+  const cv::Mat tree = RenderPointSpread(e, MakePupilGrid(314), 0.5, 995, 31);
+  const cv::Mat fp = RenderFootprintPointSpread(e, 0, 0.5, 995, 31);
+  EXPECT_GT(InnerVariation(tree, b / 2), 0.15);
+  EXPECT_LT(InnerVariation(fp, b / 2), 0.05);
+}
+
+TEST(FootprintPsf, EllipseHasTheMeridians) {
+  // S = 1, C = 2 at display axis 30: a point at 1 + 6/4 D has blur diameters
+  // f A |D - S| = 6 px along 30 degrees and f A |D - S - C| = 2 px across,
+  // convolved with the tent. Axes within 3 %, orientation within 2 degrees
+  // (the oblique footprint is the bounding box of the cell's parallelogram).
+  Eye e;
+  e.refraction = {1, 2, 30};
+  const double f = 4000, D = 1 + 24.0 / (f * 4e-3);
+  const cv::Mat psf = RenderFootprintPointSpread(e, 0, D, f);
+  const Spread m = MeasureSpread(psf);
+  EXPECT_NEAR(m.major / (4 * std::sqrt(24.0 * 24 / 16 + 1.0 / 6)), 1.0, 0.03);
+  EXPECT_NEAR(m.minor / (4 * std::sqrt(8.0 * 8 / 16 + 1.0 / 6)), 1.0, 0.03);
+  EXPECT_NEAR(m.angle_deg, 30, 2);
+}
+
+RgbdScene NoiseScene(int w, int h, double depth_m, double focal_px, uint32_t seed) {
+  RgbdScene s;
+  s.color.create(h, w, CV_32FC3);
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(0, 1);
+  for (int r = 0; r < h; ++r)
+    for (int c = 0; c < w; ++c) s.color.at<cv::Vec3f>(r, c) = {u(rng), u(rng), u(rng)};
+  s.depth_m = cv::Mat(h, w, CV_32FC1, cv::Scalar(depth_m));
+  s.focal_px = focal_px;
+  return s;
+}
+
+TEST(FootprintRender, PointLightIsAUniformDisc) {
+  // A white pixel on a black plane at 1 m, through a 4 D myope with a 4 mm
+  // pupil at f = 2000 px: a 24 px disc, as in FootprintPsf.
+  RgbdScene s;
+  s.color = cv::Mat::zeros(81, 81, CV_32FC3);
+  s.color.at<cv::Vec3f>(40, 40) = {1, 1, 1};
+  s.depth_m = cv::Mat(81, 81, CV_32FC1, cv::Scalar(1.0));
+  s.focal_px = 2000;
+  const RenderResult r = Render(s, Myope(4.0), {});
+  cv::Mat psf;
+  cv::extractChannel(r.image, psf, 0);
+  const Spread m = MeasureSpread(psf);
+  EXPECT_NEAR(m.diameter / (4 * std::sqrt(24.0 * 24 / 16 + 1.0 / 6)), 1.0, 0.02);
+  EXPECT_LE(InnerVariation(psf, 12), 0.05);
+}
+
+TEST(FootprintRender, SubPixelBlurChangesTheImageAndFocusKeepsIt) {
+  // A random texture at 1 m, f = 250 px, 4 mm pupil: defocus of 0.5 or 1 px
+  // must change pixels (by > 0.01 somewhere), an eye in focus must not
+  // (exact to float rounding of the tent weights, 1e-6).
+  const RgbdScene s = NoiseScene(64, 48, 1.0, 250, 7);
+  const cv::Mat in_focus = Render(s, Myope(1.0), {}).image;
+  EXPECT_LT(testing::MaxAbsDiff(in_focus, s.color), 1e-6);
+  for (double blur : {0.5, 1.0}) {
+    const cv::Mat blurred = Render(s, Myope(1.0 + blur / (250 * 4e-3)), {}).image;
+    EXPECT_GT(testing::MaxAbsDiff(blurred, s.color), 0.01) << blur;
+  }
+  // The paper's tree rounds a 0.8 px blur away.
+  EXPECT_EQ(testing::MaxAbsDiff(Render(s, Myope(1.0 + 0.8 / (250 * 4e-3)), TreeSettings()).image, s.color), 0);
+}
+
+RgbdScene Motorcycle() { return LoadMiddlebury(testing::MotorcycleDir()); }
+
+TEST(FootprintRender, UniformColourStaysUniform) {
+  // Every beam's weights sum to 1 and the disocclusion rule only moves
+  // weight, so a uniform image stays uniform over Motorcycle's depth edges
+  // (1e-5: float sums of up to ~10^4 terms).
+  RgbdScene s = Motorcycle();
+  s.color.setTo(cv::Scalar(0.25, 0.5, 0.75));
+  for (double S : {3.0, 24.0}) {
+    RenderSettings rs;
+    rs.window = {300, 200, 96, 64};
+    const cv::Mat out = Render(s, Myope(S), rs).image;
+    cv::Mat expected(out.size(), CV_32FC3, cv::Scalar(0.25, 0.5, 0.75));
+    EXPECT_LT(testing::MaxAbsDiff(out, expected), 1e-5) << S;
+  }
+}
+
+TEST(FootprintRender, KernelsCropsAndThreadsAgreeBitForBit) {
+  // The AVX-512 and portable kernels, a crop against the full frame, and 1
+  // against 2 threads give identical pixels (S = 3: level-0 footprints; S =
+  // 24: pyramid levels up to 4).
+  const RgbdScene s = Motorcycle();
+  const DepthPlanes planes = DepthPlanes::ForDepth(s.depth_m, 14);
+  const cv::Mat index = planes.IndexMap(s.depth_m);
+  for (double S : {3.0, 24.0}) {
+    const FootprintRays rays = MakeFootprintRays(Myope(S), S > 10 ? 6 : 4, planes, s.focal_px);
+    const PlanePyramid pyr(s.color, index, 14, rays.max_level(), FootprintPad(rays));
+    const cv::Rect crop(5, 200, 77, 40), sub(21, 7, 33, 20);
+    const cv::Mat portable = GatherFootprints(rays, s.color, index, pyr, crop, FootprintKernel::kPortable);
+    if (FootprintKernelAvailable(FootprintKernel::kAvx512)) {
+      const cv::Mat avx = GatherFootprints(rays, s.color, index, pyr, crop, FootprintKernel::kAvx512);
+      EXPECT_EQ(testing::MaxAbsDiff(portable, avx), 0) << S;
+    } else {
+      ADD_FAILURE() << "no AVX-512 here: only the portable kernel was checked";
+    }
+    const cv::Mat inner = GatherFootprints(rays, s.color, index, pyr, sub + crop.tl());
+    EXPECT_EQ(testing::MaxAbsDiff(portable(sub), inner), 0) << S;
+    cv::Mat one;
+    {
+      tbb::global_control limit(tbb::global_control::max_allowed_parallelism, 1);
+      one = GatherFootprints(rays, s.color, index, pyr, crop);
+    }
+    EXPECT_EQ(testing::MaxAbsDiff(portable, one), 0) << S;
+  }
+}
+
+TEST(FootprintRender, BorderRuleChangesOnlyTheBand) {
+  // Clamp and mirror differ, and only within border_band_px of the edges.
+  const RgbdScene s = NoiseScene(120, 90, 1.0, 500, 3);
+  RenderSettings clamp, mirror;
+  mirror.border = BorderRule::kMirror;
+  const RenderResult a = Render(s, Myope(1.0 + 12.0 / (500 * 4e-3)), clamp);
+  const RenderResult b = Render(s, Myope(1.0 + 12.0 / (500 * 4e-3)), mirror);
+  const int band = a.border_band_px;
+  ASSERT_GT(band, 6);
+  ASSERT_LT(2 * band, 90);
+  EXPECT_GT(testing::MaxAbsDiff(a.image, b.image), 1e-3);
+  const cv::Rect inner(band, band, 120 - 2 * band, 90 - 2 * band);
+  EXPECT_EQ(testing::MaxAbsDiff(a.image(inner), b.image(inner)), 0);
+}
+
+TEST(FootprintRender, ConvergesToTheStratifiedTrace) {
+  // Motorcycle at S = 6 D (blur up to 23 px) on a window across the
+  // motorcycle's depth edges, against a 1024-spp stratified trace of the same
+  // plane stack: the footprint gather's PSNR is >= 40 dB and above the
+  // paper's 317-ray tree's (whose rays no longer share cells at this blur).
+  const RgbdScene s = Motorcycle();
+  const Eye e = Myope(6.0);
+  const cv::Rect win(60, 250, 96, 64);
+  PlaneStackTracer tracer(s, 14);
+  TraceSettings ts;
+  ts.spp = 1024;
+  ts.window = win;
+  const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ts));
+  RenderSettings rs;
+  rs.window = win;
+  RenderSettings tree = TreeSettings();
+  tree.window = win;
+  const double fp = Compare(reference, EncodeEightBit(Render(s, e, rs).image)).psnr;
+  const double tr = Compare(reference, EncodeEightBit(Render(s, e, tree).image)).psnr;
+  EXPECT_GE(fp, 40) << "tree " << tr;
+  EXPECT_GT(fp, tr);
+}
+
+}  // namespace
+}  // namespace lgtsim
