@@ -101,7 +101,7 @@ void AddGatherOptions(CLI::App* app, RenderArgs& a) {
       ->check(CLI::IsMember({"footprint", "tree"}))->capture_default_str()->group("Model");
   app->add_option("--lattice", a.lattice,
                   "footprint gather: pupil lattice radius in cells (1-64), or 'auto': cells at most 1.5 px apart "
-                  "at the largest blur, 3 to 6")
+                  "at the largest blur, 3 to 4")
       ->capture_default_str()->group("Model");
   app->add_option("--border", a.border,
                   "what lies beyond the image: clamp (repeat the edge), mirror, or crop (write only the pixels "

@@ -16,6 +16,7 @@
 #include <sstream>
 #include <tbb/info.h>
 
+#include "app/blur_sweep.h"
 #include "app/cli_options.h"
 #include "app/commands.h"
 #include "core/error.h"
@@ -54,6 +55,23 @@ struct BenchCommand {
   int runs = 5, max_spp = 64, reference_spp = 1024, threads = 0;
   uint64_t seed = 1;
   std::string crop, json_path;
+  bool blur_sweep = false;
+  std::vector<double> blurs{1, 3, 10, 30, 100};
+  CLI::Option* reference_spp_option = nullptr;
+
+  void RunBlurSweep(const RgbdScene& s) const {
+    BlurSweepOptions o;
+    o.sizes = sizes;
+    o.blurs_px = blurs;
+    EyeNotes notes;
+    o.pupil_mm = MakeEye(eye, &notes).pupil_mm;
+    o.runs = runs;
+    o.seed = seed;
+    if (reference_spp_option->count() > 0) o.reference_spp = reference_spp;
+    const nlohmann::json sweep = BlurSweep(s, o);
+    PrintBlurSweep(sweep);
+    if (!json_path.empty()) WriteTextFile(json_path, sweep.dump(2) + "\n");
+  }
 
   nlohmann::json RunSize(const RgbdScene& base, int factor, const Eye& e) const {
     const RgbdScene s = Upscale(base, factor);
@@ -188,6 +206,10 @@ struct BenchCommand {
     Require(max_spp >= 1 && reference_spp >= 1, "--max-spp and --reference-spp must be >= 1");
     for (int f : sizes) Require(f >= 1 && f <= 4, "--sizes takes upscale factors 1..4");
     const ThreadLimit limit(threads);
+    if (blur_sweep) {
+      for (double b : blurs) Require(std::isfinite(b) && b > 0 && b <= 400, "--blurs takes diameters in (0, 400] px");
+      return RunBlurSweep(LoadScene(scene));
+    }
     EyeNotes notes;
     const Eye e = MakeEye(eye, &notes);
     const RgbdScene s = SceneForEye(LoadScene(scene), notes);
@@ -227,8 +249,15 @@ void AddBenchCommand(CLI::App& app) {
   sub->add_option("--runs", cmd->runs, "warm gather runs (the median is reported)")->capture_default_str();
   sub->add_option("--max-spp", cmd->max_spp, "ray tracer: 1, 2, 4, ... up to this many samples per pixel")
       ->capture_default_str();
-  sub->add_option("--reference-spp", cmd->reference_spp, "stratified samples per pixel of the reference")
-      ->capture_default_str();
+  cmd->reference_spp_option =
+      sub->add_option("--reference-spp", cmd->reference_spp,
+                      "stratified samples per pixel of the reference [--blur-sweep: 4096]")
+          ->capture_default_str();
+  sub->add_flag("--blur-sweep", cmd->blur_sweep,
+                "time and score every method over the largest blur (--blurs) at each of --sizes, against "
+                "converged traces on windows across depth edges (the eye's pupil; the sphere is set per point)");
+  sub->add_option("--blurs", cmd->blurs, "--blur-sweep: largest blur diameters, pixels at each size")
+      ->delimiter(',')->capture_default_str();
   sub->add_option("--accuracy-crop", cmd->crop, "scored window X,Y,W,H at size 1 [default: centred 160x120]");
   sub->add_option("--seed", cmd->seed, "seed of the stratified samples")->capture_default_str();
   sub->add_option("--json", cmd->json_path, "also write the figures as JSON");

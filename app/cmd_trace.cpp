@@ -20,7 +20,7 @@ struct TraceCommand {
   SceneArgs scene;
   EyeArgs eye;
   RenderArgs model;
-  std::string output, sampling = "stratified", method = "packet16";
+  std::string output, sampling = "stratified", method = "packet16", reconstruction = "nearest";
   int spp = 256;
   bool spp_given = false;
   uint64_t seed = 1;
@@ -34,6 +34,7 @@ struct TraceCommand {
     TraceSettings settings;
     settings.sampling = ParsePupilSampling(sampling);
     settings.method = ParseTraceMethod(method);
+    settings.reconstruction = reconstruction == "linear" ? Reconstruction::kLinear : Reconstruction::kNearest;
     Require(!(spp_given && settings.sampling == PupilSampling::kGrid),
             "--spp applies to --sampling stratified; --sampling grid shoots the tree's --rays");
     const ThreadLimit limit(threads);
@@ -97,6 +98,11 @@ void AddTraceCommand(CLI::App& app) {
          "stratified samples per pixel (>= 1) [default: 256]")
       ->group("Model");
   sub->add_option("--seed", cmd->seed, "seed of the stratified samples")->capture_default_str()->group("Model");
+  sub->add_option("--reconstruction", cmd->reconstruction,
+                  "nearest: each ray reads its cell (the tree's model, with Embree); linear: the images "
+                  "interpolated between pixel centres, the model the default footprint gather converges to (a "
+                  "plane walk, without Embree)")
+      ->check(CLI::IsMember({"nearest", "linear"}))->capture_default_str();
   sub->add_option("--method", cmd->method,
                   "Embree query: packet16 (rtcIntersect16), single (rtcIntersect1), filter (rtcIntersect1 over "
                   "full planes with a filter function: the plain baseline)")

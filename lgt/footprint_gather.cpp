@@ -102,7 +102,8 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
         return std::array<double, 2>{focal_px * (ray.px * D + ray.sx), -focal_px * (ray.py * D + ray.sy)};
       };
       const auto o = offset(r[0]), ox = offset(r[1]), oy = offset(r[2]);
-      // The cell's image is the parallelogram spanned by J (width, 0) and J (0, height).
+      // The cell's image is the parallelogram spanned by J (width, 0) and J (0, height);
+      // the box spans its larger edge projection on each axis (exact when J is diagonal).
       const double wx = std::max(std::abs(ox[0] - o[0]) * cell.width, std::abs(oy[0] - o[0]) * cell.height) / kStep;
       const double wy = std::max(std::abs(ox[1] - o[1]) * cell.width, std::abs(oy[1] - o[1]) * cell.height) / kStep;
       Require(std::abs(o[0]) + wx < 30000 && std::abs(o[1]) + wy < 30000,
@@ -354,6 +355,38 @@ void SeeLevel(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, in
   }
 }
 
+// True when no footprint of the packet meets plane k or a nearer one (every
+// tap of every lane is on a farther plane): the step then adds exact zeros
+// and leaves t as it is, so it is skipped, and its mean colour (the next
+// step's parent) is only computed if a later step needs it.
+bool Untouched(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, int lanes) {
+  if (st.level == 0) {
+    const AxisWeights& ax = st.x[0];
+    const AxisWeights& ay = st.y[0];
+    int i0 = 4, i1 = -1;
+    for (int i = 0; i < 4; ++i)
+      if (ax.w[i] != 0) { i0 = std::min(i0, i); i1 = i; }
+    for (int j = 0; j < 4; ++j) {
+      if (ay.w[j] == 0) continue;
+      const uint8_t* P = pyr.index().ptr<uint8_t>(y0 + ay.j0 + j) + x0 + ax.j0;
+      uint8_t lo = 255;
+      for (int x = i0; x < i1 + lanes; ++x) lo = std::min(lo, P[x]);
+      if (lo <= k) return false;
+    }
+    return true;
+  }
+  const int L = st.level, p = x0 & ((1 << L) - 1);
+  const AxisWeights& ay = st.y[y0 & ((1 << L) - 1)];
+  const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + st.packet.first[p];
+  for (int j = 0; j < 4; ++j) {
+    if (ay.w[j] == 0) continue;
+    const float* q = pyr.plane(L, k).ptr<float>(ty + j) + 5 * tx;
+    for (int i = 0; i < st.packet.texels[p]; ++i)
+      if (q[5 * i] + q[5 * i + 1] > 0) return false;
+  }
+  return true;
+}
+
 struct GatherContext {
   const FootprintRays& rays;
   const PlanePyramid& pyramid;
@@ -378,11 +411,26 @@ void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out)
       t[l] = 1;
       for (int ch = 0; ch < 3; ++ch) parent[ch][l] = pyr.channel(ch).ptr<float>(y0)[x0 + l];
     }
-    for (int k = k0; k < np; ++k) {
+    int pending = -1;  // a skipped plane whose mean colour is the parent, not yet computed
+    auto see = [&](int k, Seen& s) {
       const Step& st = g.steps[size_t(r) * np + k];
-      Seen s{};
       if (st.level == 0) SeeBase(pyr, st, k, x0, y0, lanes, s);
       else SeeLevel(pyr, st, k, x0, y0, lanes, s);
+    };
+    for (int k = k0; k < np; ++k) {
+      if (Untouched(pyr, g.steps[size_t(r) * np + k], k, x0, y0, lanes)) {
+        pending = k;
+        continue;
+      }
+      Seen s{};
+      see(k, s);
+      if (pending >= 0 && *std::max_element(s.n, s.n + lanes) > 0) {
+        Seen p{};
+        see(pending, p);
+        for (int l = 0; l < lanes; ++l)
+          for (int ch = 0; ch < 3; ++ch) parent[ch][l] = p.f[ch][l];
+      }
+      pending = -1;
       bool going = false;
       for (int l = 0; l < lanes; ++l) {
         const float wt = weight * t[l];
@@ -476,11 +524,26 @@ LGTSIM_AVX512 void GatherPacketV(const GatherContext& g, int cx, int cy, int lan
   for (int r = 0; r < g.rays.ray_count(); ++r) {
     const __m512 weight = _mm512_set1_ps(g.rays.weight[r]);
     __m512 t = one, parent[3] = {center[0], center[1], center[2]};
-    for (int k = k0; k < np; ++k) {
+    int pending = -1;  // as in GatherPacket
+    auto see = [&](int k, SeenV& s) {
       const Step& st = g.steps[size_t(r) * np + k];
-      SeenV s{zero, zero, {zero, zero, zero}, {zero, zero, zero}};
+      s = SeenV{zero, zero, {zero, zero, zero}, {zero, zero, zero}};
       if (st.level == 0) SeeBaseV(pyr, st, k, x0, y0, m, s);
       else SeeLevelV(pyr, st, k, x0, y0, s);
+    };
+    for (int k = k0; k < np; ++k) {
+      if (Untouched(pyr, g.steps[size_t(r) * np + k], k, x0, y0, lanes)) {
+        pending = k;
+        continue;
+      }
+      SeenV s;
+      see(k, s);
+      if (pending >= 0 && _mm512_mask_cmp_ps_mask(m, s.n, zero, _CMP_GT_OQ) != 0) {
+        SeenV p;
+        see(pending, p);
+        for (int ch = 0; ch < 3; ++ch) parent[ch] = p.f[ch];
+      }
+      pending = -1;
       const __m512 wt = _mm512_mul_ps(weight, t);
       for (int ch = 0; ch < 3; ++ch) {
         acc[ch] = _mm512_add_ps(acc[ch], _mm512_mul_ps(wt, _mm512_add_ps(s.c[ch], _mm512_mul_ps(s.n, parent[ch]))));

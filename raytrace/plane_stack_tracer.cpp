@@ -375,6 +375,90 @@ int PlaneStackTracer::EmbreeFirstPlane(const PupilRay& ray, int cx, int cy) {
   return impl_->PlaneFromHit(rh.hit.geomID);
 }
 
+namespace {
+
+// kLinear: one pixel's beams through the plane stack, bilinear taps at each
+// crossing, clamped to the border (the footprint gather's rule at a point).
+struct LinearStack {
+  const float* I;
+  const uint8_t* P;
+  int W, H, np;
+  const std::vector<double>& diopters;
+  double f;
+
+  void Taps(double x, double y, int k, double& a, double& n, double c[3], double fc[3]) const {
+    const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
+    const double fx = x - x0, fy = y - y0;
+    a = n = 0;
+    for (int ch = 0; ch < 3; ++ch) c[ch] = fc[ch] = 0;
+    for (int j = 0; j < 2; ++j)
+      for (int i = 0; i < 2; ++i) {
+        const double w = (i ? fx : 1 - fx) * (j ? fy : 1 - fy);
+        if (w == 0) continue;
+        const int q = std::clamp(y0 + j, 0, H - 1) * W + std::clamp(x0 + i, 0, W - 1);
+        const bool hit = P[q] == k;
+        if (hit) a += w;
+        if (P[q] < k) n += w;
+        for (int ch = 0; ch < 3; ++ch) {
+          fc[ch] += w * I[3 * q + ch];
+          if (hit) c[ch] += w * I[3 * q + ch];
+        }
+      }
+  }
+
+  void Beam(const PupilRay& ray, int cx, int cy, double acc[3]) const {
+    double t = 1, parent[3];
+    for (int ch = 0; ch < 3; ++ch) parent[ch] = I[3 * (cy * W + cx) + ch];
+    for (int k = 0; k < np && t > 0; ++k) {
+      const double D = diopters[k];
+      double a, n, c[3], fc[3];
+      Taps(cx + f * (ray.px * D + ray.sx), cy - f * (ray.py * D + ray.sy), k, a, n, c, fc);
+      for (int ch = 0; ch < 3; ++ch) {
+        acc[ch] += t * (c[ch] + n * parent[ch]);
+        parent[ch] = fc[ch];
+      }
+      t *= std::max(0.0, 1 - a - n);
+    }
+  }
+};
+
+}  // namespace
+
+cv::Mat PlaneStackTracer::TraceLinear(const Eye& eye, const TraceSettings& s, cv::Rect window, TraceStats& st) {
+  const Impl& m = *impl_;
+  const cv::Mat source = s.mix_encoded ? LinearToSrgb(m.color) : m.color;
+  const LinearStack stack{source.ptr<float>(), m.index.ptr<uint8_t>(), m.W, m.H, m.np, m.diopters, m.f};
+  const std::vector<PupilRay> grid =
+      s.sampling == PupilSampling::kGrid ? TraceEyeRays(eye, MakePupilGrid(s.rays).points) : std::vector<PupilRay>{};
+  st.rays_per_pixel = s.sampling == PupilSampling::kGrid ? static_cast<int>(grid.size()) : s.spp;
+  cv::Mat out(window.size(), CV_32FC3);
+  std::atomic<int> rows_done{0};
+  std::mutex progress_mutex;
+  const auto t0 = std::chrono::steady_clock::now();
+  tbb::parallel_for(0, window.height, [&](int oy) {
+    const int cy = window.y + oy;
+    for (int ox = 0; ox < window.width; ++ox) {
+      const int cx = window.x + ox;
+      const std::vector<PupilRay> own =
+          grid.empty() ? TraceEyeRays(eye, StratifiedPupil(s.spp, s.seed, uint64_t(cy) * m.W + cx))
+                       : std::vector<PupilRay>{};
+      const std::vector<PupilRay>& rays = grid.empty() ? own : grid;
+      double acc[3] = {0, 0, 0};
+      for (const PupilRay& ray : rays) stack.Beam(ray, cx, cy, acc);
+      for (int ch = 0; ch < 3; ++ch) out.at<cv::Vec3f>(oy, ox)[ch] = static_cast<float>(acc[ch] / rays.size());
+    }
+    const int done = ++rows_done;
+    if (s.progress) {
+      const std::lock_guard<std::mutex> lock(progress_mutex);
+      s.progress(done, window.height);
+    }
+  });
+  st.trace_ms = MsSince(t0);
+  st.rays = int64_t(window.area()) * st.rays_per_pixel;
+  st.rays_per_s = st.trace_ms > 0 ? st.rays / (st.trace_ms * 1e-3) : 0;
+  return s.mix_encoded ? SrgbToLinear(out) : out;
+}
+
 cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceStats* stats) {
   Impl& m = *impl_;
   ValidateEye(eye);
@@ -394,6 +478,11 @@ cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceSta
   } else {
     Require(s.spp >= 1, "--spp must be >= 1 (samples per pixel), got " + std::to_string(s.spp));
     st.rays_per_pixel = s.spp;
+  }
+  if (s.reconstruction == Reconstruction::kLinear) {
+    cv::Mat image = TraceLinear(eye, s, window, st);
+    if (stats) *stats = st;
+    return image;
   }
   // 2. Border rectangles must reach past every ray's crossing (the clamp).
   const double reach = m.MaxOffsetPx(eye) + 2;

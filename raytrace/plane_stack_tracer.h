@@ -118,6 +118,17 @@ TraceMethod ParseTraceMethod(const std::string& text);
 const char* Name(PupilSampling sampling);
 const char* Name(TraceMethod method);
 
+// How a ray reads the plane images at its crossing. kNearest: the optics
+// model's cell, round(offset) (Embree's occupancy geometry; equal to the
+// tree). kLinear: the images linearly interpolated between pixel centres, as
+// the footprint gather reads them: the ray is a beam whose crossing of plane
+// k takes the interpolated fraction A on plane k (hit), N on nearer planes
+// (disocclusion: the previous crossing's interpolated colour) and passes on
+// with 1 - A - N. It walks the planes directly (no Embree: a fractional
+// coverage has no first hit). With stratified samples it converges to the
+// continuous-pupil image the footprint gather approximates.
+enum class Reconstruction { kNearest, kLinear };
+
 struct TraceSettings {
   int planes = 14;        // NP (must match the tracer's plane stack)
   int rays = 314;         // grid: requested NR, the closest pupil grid is used (314 -> 317)
@@ -126,7 +137,8 @@ struct TraceSettings {
   uint64_t seed = 1;      // stratified
   cv::Rect window;        // output window in full-image pixels; empty = whole image
   bool mix_encoded = false;  // mix sRGB-encoded values (the paper, literally); default linear
-  TraceMethod method = TraceMethod::kPacket16;
+  TraceMethod method = TraceMethod::kPacket16;  // kNearest only
+  Reconstruction reconstruction = Reconstruction::kNearest;
   // Called after each finished output row with (rows done, rows in total),
   // from worker threads, one call at a time.
   std::function<void(int, int)> progress;
@@ -175,6 +187,7 @@ class PlaneStackTracer {
   struct Impl;
 
  private:
+  cv::Mat TraceLinear(const Eye& eye, const TraceSettings& settings, cv::Rect window, TraceStats& stats);
   std::unique_ptr<Impl> impl_;
 };
 
