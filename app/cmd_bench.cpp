@@ -131,11 +131,30 @@ struct BenchCommand {
     auto score = [&](const cv::Mat& full) { return Compare(reference, EncodeEightBit(full(win))); };
 
     const ImageComparison tree_score = score(tree_image);
+    // The default footprint gather, scored against the trace of its model
+    // (linear reconstruction) on the same window.
+    RenderSettings fp_settings = settings;
+    fp_settings.model = GatherModel::kFootprint;
+    RenderResult fp = Render(s, e, fp_settings);  // warm-up
+    std::vector<double> fp_gather, fp_build;
+    for (int i = 0; i < runs; ++i) {
+      fp = Render(s, e, fp_settings);
+      fp_gather.push_back(fp.gather_ms);
+      fp_build.push_back(fp.build_ms);
+    }
+    ref.reconstruction = Reconstruction::kLinear;
+    const cv::Mat linear_reference = EncodeEightBit(tracer.Trace(e, ref));
+    const ImageComparison fp_score = Compare(linear_reference, EncodeEightBit(fp.image(win)));
+    std::fprintf(stderr, "bench: footprint gather %d cells, build %.2f ms, gather %.2f ms\n", fp.ray_count,
+                 Median(fp_build), Median(fp_gather));
     nlohmann::json out = {
         {"width", s.width()}, {"height", s.height()}, {"upscale", factor},
         {"lgt", {{"build_ms", Median(build)}, {"gather_ms", gather_ms}, {"gather_runs_ms", gather},
                  {"rays", tree.ray_count}, {"planes", tree.plane_count}, {"nodes", tree.node_count()},
                  {"ssim", tree_score.ssim}, {"psnr", JsonNumber(tree_score.psnr)}}},
+        {"footprint", {{"build_ms", Median(fp_build)}, {"gather_ms", Median(fp_gather)}, {"cells", fp.ray_count},
+                       {"lattice_radius", fp.footprints.radius_steps}, {"ssim", fp_score.ssim},
+                       {"psnr", JsonNumber(fp_score.psnr)}, {"reference", "stratified, linear reconstruction"}}},
         {"reference", {{"spp", reference_spp}, {"sampling", "stratified"},
                        {"window", {win.x, win.y, win.width, win.height}}}}};
 
@@ -170,6 +189,7 @@ struct BenchCommand {
     const double equal = gather_ms / ms_per_spp;
     out["equal_time_spp"] = equal;
     out["tree_over_raytrace_ratio"] = tree.ray_count / equal;
+    out["footprint_over_one_spp"] = (Median(fp_build) + Median(fp_gather)) / ms_per_spp;
     out["peak_rss_mb"] = PeakRssMb();
     return out;
   }
@@ -193,10 +213,16 @@ struct BenchCommand {
     for (const auto& t : r["raytrace"])
       std::printf("%-28s %12.2f %8.4f %9s\n", ("ray tracer " + std::to_string(t["spp"].get<int>()) + " spp").c_str(),
                   t["ms"].get<double>(), t["ssim"].get<double>(), psnr(t["psnr"]).c_str());
+    std::printf("%-28s %12.2f %8.4f %9s\n",
+                ("footprint gather (" + std::to_string(r["footprint"]["cells"].get<int>()) + " cells)").c_str(),
+                r["footprint"]["build_ms"].get<double>() + r["footprint"]["gather_ms"].get<double>(),
+                r["footprint"]["ssim"].get<double>(), psnr(r["footprint"]["psnr"]).c_str());
     std::printf("%-28s %12.2f %8.4f %9s\n", "layered convolution", r["layered"]["ms"].get<double>(),
                 r["layered"]["ssim"].get<double>(), psnr(r["layered"]["psnr"]).c_str());
     std::printf("equal time: the ray tracer traces %.2f spp in the tree's gather time; tree/ray-tracer samples = %.1fx (paper: 314/2 = 157x)\n",
                 r["equal_time_spp"].get<double>(), r["tree_over_raytrace_ratio"].get<double>());
+    std::printf("footprint gather (build + gather) = %.3f of the 1-spp trace's time (scored against the linear-reconstruction trace)\n",
+                r["footprint_over_one_spp"].get<double>());
     std::printf("peak RSS %.0f MB\n", r["peak_rss_mb"].get<double>());
   }
 

@@ -82,6 +82,8 @@ def main():
     ap.add_argument("--scene", default=os.path.join(ROOT, "data", "motorcycle"))
     ap.add_argument("--quick", action="store_true", help="smaller sample counts (a smoke run, not the report)")
     ap.add_argument("--reuse", action="store_true", help="reuse bench/table2/study data already in reports/data")
+    ap.add_argument("--reuse-sweep", action="store_true", help="reuse reports/data/blur_sweep.json (the blur sweep "
+                    "takes about an hour on 2 busy cores)")
     a = ap.parse_args()
     L = a.lgtsim
     scene = a.scene
@@ -119,6 +121,9 @@ def main():
         ax.plot([r["lgt"]["gather_ms"]], [r["lgt"]["ssim"]], "r*", ms=14,
                 label=f'light-gathering tree ({r["lgt"]["rays"]} rays)')
         ax.plot([r["layered"]["ms"]], [r["layered"]["ssim"]], "gs", ms=9, label="layered convolution")
+        fpt = r["footprint"]
+        ax.plot([fpt["build_ms"] + fpt["gather_ms"]], [fpt["ssim"]], "mD", ms=9,
+                label=f'footprint gather, the default ({fpt["cells"]} cells; vs linear-reconstruction trace)')
         ax.set_xscale("log")
         ax.set_xlabel("ms per frame (2 threads)")
         ax.set_ylabel(f'SSIM vs {r["reference"]["spp"]}-spp stratified reference')
@@ -128,14 +133,22 @@ def main():
     f_speed = savefig(fig, "speed_accuracy.png", " ".join(["lgtsim"] + bench_cmd[1:]).replace(ROOT + "/", ""))
     md.append("## Speed against accuracy\n")
     md.append(f"![speed against accuracy]({f_speed})\n")
-    md.append("| size | tree build ms | tree gather ms | tree SSIM | tree PSNR | ray tracer 1 spp ms | "
+    md.append("| size | tree build ms | tree gather ms | tree SSIM | tree PSNR | footprint build + gather ms | "
+              "footprint SSIM | footprint PSNR | footprint / 1-spp trace | ray tracer 1 spp ms | "
               "equal-time spp | samples ratio (paper 157x) | layered ms | layered SSIM | peak RSS MB |")
-    md.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    md.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    pf = lambda v: v if isinstance(v, str) else f"{v:.2f}"
     for r in bench:
+        fpt = r["footprint"]
         md.append(f'| {r["width"]}x{r["height"]} | {r["lgt"]["build_ms"]:.3f} | {r["lgt"]["gather_ms"]:.1f} | '
-                  f'{r["lgt"]["ssim"]:.4f} | {r["lgt"]["psnr"] if isinstance(r["lgt"]["psnr"], str) else round(r["lgt"]["psnr"], 2)} | '
+                  f'{r["lgt"]["ssim"]:.4f} | {pf(r["lgt"]["psnr"])} | '
+                  f'{fpt["build_ms"]:.1f} + {fpt["gather_ms"]:.1f} | {fpt["ssim"]:.4f} | {pf(fpt["psnr"])} | '
+                  f'{r["footprint_over_one_spp"]:.2f} | '
                   f'{r["raytrace"][0]["ms"]:.1f} | {r["equal_time_spp"]:.2f} | {r["tree_over_raytrace_ratio"]:.0f}x | '
                   f'{r["layered"]["ms"]:.0f} | {r["layered"]["ssim"]:.4f} | {r["peak_rss_mb"]:.0f} |')
+    md.append("\nThe tree is scored against the nearest-cell trace (its model), the footprint gather against the "
+              "trace with linear reconstruction (`trace --reconstruction linear`, its model); "
+              "docs/model-choices.md says how the two models differ.")
     small = bench[0]
     rt_match = next((t for t in small["raytrace"] if t["ssim"] >= small["lgt"]["ssim"]), None)
     md.append("")
@@ -184,6 +197,66 @@ def main():
     md.append(f"![tree](figures/equal_time_tree.png) ![ray tracer](figures/equal_time_raytrace.png)\n")
     md.append(f"`{' '.join(['lgtsim'] + c1[1:]).replace(ROOT + '/', '')}` and "
               f"`{' '.join(['lgtsim'] + c2[1:]).replace(ROOT + '/', '')}`\n")
+
+    # ---- The blur sweep (issue 11): every method from 1 to 100 px of blur, at both sizes.
+    sweep_json = os.path.join(DATA, "blur_sweep.json")
+    sweep_cmd = [L, "bench", "--scene", scene, "--blur-sweep", "--sizes", "1,2", "--runs", "1",
+                 "--json", sweep_json] + (["--reference-spp", "256", "--blurs", "3,30"] if a.quick else [])
+    if not ((a.reuse or a.reuse_sweep) and os.path.exists(sweep_json)):
+        out, _ = run(sweep_cmd)
+        with open(os.path.join(DATA, "blur_sweep.txt"), "w") as f:
+            f.write(out)
+    sweep = json.load(open(sweep_json))
+    methods = [("footprint", "footprint gather (default)", "mD-"), ("tree_317", "tree, 317 rays", "r*-"),
+               ("tree_auto", "tree, --rays auto", "k^--"), ("layered", "layered convolution", "gs-")]
+    fig, axes = plt.subplots(len(sweep["sizes"]), 2, figsize=(11, 4 * len(sweep["sizes"])), squeeze=False)
+    for (axq, axt), size in zip(axes, sweep["sizes"]):
+        pts = size["points"]
+        blur = [p["blur_px"] for p in pts]
+        for key, label, style in methods:
+            axq.plot(blur, [num(p[key]["psnr"]) for p in pts], style, label=label)
+            axt.plot(blur, [p[key]["ms"] for p in pts], style, label=label)
+        axq.plot(blur, [num(p["raytrace"]["equal_time"]["psnr"]) for p in pts], "co-", label="ray tracer, equal time")
+        axt.plot(blur, [p["raytrace"]["equal_quality"]["ms"] for p in pts], "co-",
+                 label="ray tracer, equal SSIM to the default")
+        axt.plot(blur, [p["raytrace"]["one_spp_ms"] for p in pts], "c:", label="ray tracer, 1 spp")
+        axq.axhline(40, color="gray", lw=0.8)
+        for ax, yl in ((axq, "PSNR dB vs converged trace (window)"), (axt, "ms per frame")):
+            ax.set_xscale("log")
+            ax.set_xlabel("largest blur diameter in the frame (px)")
+            ax.set_ylabel(yl)
+            ax.set_title(f'{size["width"]}x{size["height"]}')
+            ax.grid(True, which="both", alpha=0.3)
+        axt.set_yscale("log")
+        axq.legend(fontsize=7)
+        axt.legend(fontsize=7)
+    f_sweep = savefig(fig, "blur_sweep.png", " ".join(["lgtsim"] + sweep_cmd[1:]).replace(ROOT + "/", ""))
+    md.append("## Any blur: the blur sweep\n")
+    md.append("A relaxed myope whose far plane blurs by 1 to 100 px (the sphere set per point), 4 mm pupil, 14 "
+              f"planes; each method scored on a {pts[0]['window'][2]}x{pts[0]['window'][3]} window chosen for the "
+              f"most depth-edge pixels, against {sweep['reference_spp']}-spp stratified traces: the footprint gather "
+              "against the linear-reconstruction trace (its model), the others against the nearest-cell trace "
+              f"(theirs); 'band' is the pixels within {sweep['edge_band_px']} px of a depth jump of two planes or "
+              "more. Times are full frames (the tree with --rays auto is timed on the window and scaled by area); "
+              "the equal-SSIM ray tracer is the stratified trace with the fewest spp (doubling) that reaches the "
+              "default's SSIM on the window.\n")
+    md.append(f"![blur sweep]({f_sweep})\n")
+    md.append("| size | blur px | footprint ms | footprint SSIM / PSNR (band) | tree 317 ms | tree 317 SSIM / PSNR | "
+              "tree auto rays | tree auto SSIM / PSNR | layered SSIM / PSNR | trace equal-time spp, SSIM | "
+              "trace equal-SSIM spp, time / default's | default / 1-spp trace |")
+    md.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    pf = lambda v: v if isinstance(v, str) else f"{v:.1f}"
+    for size in sweep["sizes"]:
+        for p in size["points"]:
+            fp, t3, ta, lc, rt = p["footprint"], p["tree_317"], p["tree_auto"], p["layered"], p["raytrace"]
+            md.append(f'| {size["width"]}x{size["height"]} | {p["blur_px"]:.0f} | {fp["ms"]:.0f} | '
+                      f'{fp["ssim"]:.4f} / {pf(fp["psnr"])} ({fp["band_ssim"]:.4f} / {pf(fp["band_psnr"])}) | '
+                      f'{t3["ms"]:.0f} | {t3["ssim"]:.4f} / {pf(t3["psnr"])} | {ta["rays"]} | '
+                      f'{ta["ssim"]:.4f} / {pf(ta["psnr"])} | {lc["ssim"]:.4f} / {pf(lc["psnr"])} | '
+                      f'{rt["equal_time"]["spp"]}, {rt["equal_time"]["ssim"]:.4f} | '
+                      f'{rt["equal_quality"]["spp"]}{"" if rt["equal_quality"]["reached"] else " (not reached)"}, '
+                      f'{rt["equal_quality"]["time_over_default"]:.1f}x | {fp["ms"] / rt["one_spp_ms"]:.2f} |')
+    md.append(f"\nCommand: `{' '.join(['lgtsim'] + sweep_cmd[1:]).replace(ROOT + '/', '')}`.\n")
 
     # ---- Table 2.
     t2dir = os.path.join(DATA, "table2")
@@ -239,21 +312,27 @@ def main():
             ("-0.3 D hyperope, point at 1 D", ["--sphere", "-0.3", "--diopters", "1"]),
             ("S 1, C 3, axis 20, point at 0.5 D", ["--sphere", "1", "--cylinder", "3", "--axis", "20", "--diopters", "0.5"]),
             ("S 3, point at 0.3 D", ["--sphere", "3", "--diopters", "0.3"])]
-    fig, axes = plt.subplots(1, len(psfs), figsize=(3.2 * len(psfs), 3.4))
-    for ax, (title, args) in zip(axes, psfs):
-        png = os.path.join(FIG, "psf_" + re.sub(r"[^0-9a-z]+", "_", title.lower()).strip("_") + ".png")
-        run([L, "psf", "--focal-px", "995", "--size", "41", "--normalize", "peak", "-o", png] + args)
-        img = plt.imread(png)
-        ax.imshow(img, cmap="gray", interpolation="nearest")
-        ax.set_title(title, fontsize=8)
-        ax.axis("off")
-    f_psf = savefig(fig, "psf_gallery.png", "lgtsim psf --focal-px 995 --size 41 ... (pupil 4 mm, 317 rays)")
+    fig, axes = plt.subplots(2, len(psfs), figsize=(3.2 * len(psfs), 6.8))
+    for col, (title, args) in enumerate(psfs):
+        for row, gather in enumerate(("tree", "footprint")):
+            ax = axes[row][col]
+            png = os.path.join(FIG, f"psf_{gather}_" + re.sub(r"[^0-9a-z]+", "_", title.lower()).strip("_") + ".png")
+            run([L, "psf", "--gather", gather, "--focal-px", "995", "--size", "41", "--normalize", "peak", "-o", png]
+                + args)
+            ax.imshow(plt.imread(png), cmap="gray", interpolation="nearest")
+            ax.set_title(f"{title}\n{'tree, 317 rays' if gather == 'tree' else 'footprint gather (default)'}",
+                         fontsize=8)
+            ax.axis("off")
+    f_psf = savefig(fig, "psf_gallery.png",
+                    "lgtsim psf --gather tree|footprint --focal-px 995 --size 41 ... (pupil 4 mm)")
     md.append("## Point spread functions of the paper's prescriptions\n")
     md.append(f"![PSFs]({f_psf})\n")
-    md.append("Diameters follow f_px A |D - (S + a)| (tests: `PointSpread.*`); the astigmatic one is a line-like "
-              "ellipse along axis + 90 = 110 degrees, as in the paper's Fig. 14. The large disc shows the regular "
-              "pupil grid's weakness: a lattice row or column whose rays all round into the same cells leaves a "
-              "darker (or brighter) cross through the footprint; `--rays auto` uses a finer grid where it matters.\n")
+    md.append("Top: the paper's tree; bottom: the footprint gather, lgtsim's default. Diameters follow "
+              "f_px A |D - (S + a)| (tests: `PointSpread.*`, `FootprintPsf.*`); the astigmatic one is a line-like "
+              "ellipse along axis + 90 = 110 degrees, as in the paper's Fig. 14. The tree's large disc shows the "
+              "regular pupil grid's weakness: a lattice row or column whose rays all round into the same cells "
+              "leaves a darker (or brighter) cross through the footprint. The footprint gather's cells are boxes "
+              "that tile the pupil, so its discs are uniform at any size.\n")
     maps = []
     for k in ("1", "0.4"):
         path = os.path.join(FIG, f"planes_depth_scale_{k}.png")
