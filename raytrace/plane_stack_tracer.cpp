@@ -459,6 +459,133 @@ cv::Mat PlaneStackTracer::TraceLinear(const Eye& eye, const TraceSettings& s, cv
   return s.mix_encoded ? SrgbToLinear(out) : out;
 }
 
+namespace {
+
+// One Trace call's rows: the pupil rays of each pixel, Embree's queries and
+// the rule's colour, summed per pixel in a fixed order.
+struct RowTracer {
+  PlaneStackTracer::Impl& m;
+  const Eye& eye;
+  const TraceSettings& s;
+  const cv::Rect window;
+  const PlaneStackTracer::Impl::GridTable& grid;
+  const float* I;
+  const double weight;
+  const int rays_per_pixel;
+  cv::Mat& out;
+
+  // Rays of one output pixel: the shared grid, or its own stratified samples.
+  const std::vector<PupilRay>& PixelRays(int cx, int cy, std::vector<PupilRay>& buffer) const {
+    if (s.sampling == PupilSampling::kGrid) return grid.rays;
+    buffer = TraceEyeRays(eye, InStratumOrder(StratifiedPupil(s.spp, s.seed, uint64_t(cy) * m.W + cx), s.spp));
+    return buffer;
+  }
+  // The cell ray i of pixel (cx, cy) takes its colour from, given Embree's hit plane e.
+  int Source(int e, int cx, int cy, const PupilRay& ray, int i, Counters& n) const {
+    if (s.sampling == PupilSampling::kGrid) {
+      const CellOffset* cells = &grid.cells[size_t(i) * m.np];
+      const uint8_t* amb = &grid.ambiguous[size_t(i) * m.np];
+      return m.Resolve(e, cx, cy, [&](int k) { return amb[k] != 0; }, [&](int k) { return cells[k]; }, n);
+    }
+    return m.Resolve(e, cx, cy, [&](int k) { return m.AmbiguousAt(ray, k); },
+                     [&](int k) { return CellAt(ray, m.diopters[k], m.f); }, n);
+  }
+
+  void Row(int oy, Counters& n) const {
+    if (s.method == TraceMethod::kPacket16) {
+      for (int bx = 0; bx < window.width; bx += kPacket) PacketOf16(oy, bx, n);
+    } else {
+      std::vector<PupilRay> buffer;
+      for (int ox = 0; ox < window.width; ++ox) SinglePixel(oy, ox, buffer, n);
+    }
+  }
+
+  static constexpr int kPacket = 16;
+
+  // 16 adjacent pixels of a row, one pupil sample at a time, in one rtcIntersect16.
+  void PacketOf16(int oy, int bx, Counters& n) const {
+    const int cy = window.y + oy, lanes = std::min(kPacket, window.width - bx);
+    std::vector<PupilRay> buffers[kPacket];
+    const std::vector<PupilRay>* lane_rays[kPacket];
+    double acc[kPacket][3] = {};
+    for (int l = 0; l < lanes; ++l) lane_rays[l] = &PixelRays(window.x + bx + l, cy, buffers[l]);
+    alignas(64) int valid[kPacket];
+    for (int l = 0; l < kPacket; ++l) valid[l] = l < lanes ? -1 : 0;
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    for (int i = 0; i < rays_per_pixel; ++i) {
+      alignas(64) RTCRayHit16 rh;
+      for (int l = 0; l < kPacket; ++l) {
+        const int cx = window.x + bx + std::min(l, lanes - 1);
+        float org[3], dir[3];
+        m.SetRay((*lane_rays[std::min(l, lanes - 1)])[i], cx, cy, org, dir);
+        rh.ray.org_x[l] = org[0]; rh.ray.org_y[l] = org[1]; rh.ray.org_z[l] = org[2];
+        rh.ray.dir_x[l] = dir[0]; rh.ray.dir_y[l] = dir[1]; rh.ray.dir_z[l] = dir[2];
+        rh.ray.tnear[l] = 0.0f;
+        rh.ray.tfar[l] = std::numeric_limits<float>::infinity();
+        rh.ray.time[l] = 0.0f;
+        rh.ray.mask[l] = 0xffffffffu;
+        rh.ray.id[l] = static_cast<unsigned>(l);
+        rh.ray.flags[l] = 0;
+        rh.hit.geomID[l] = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.instID[0][l] = RTC_INVALID_GEOMETRY_ID;
+      }
+      rtcIntersect16(valid, m.occupancy->get(), &ctx, &rh);
+      for (int l = 0; l < lanes; ++l) {
+        const int src = 3 * Source(m.PlaneFromHit(rh.hit.geomID[l]), window.x + bx + l, cy, (*lane_rays[l])[i], i, n);
+        for (int ch = 0; ch < 3; ++ch) acc[l][ch] += I[src + ch];
+      }
+    }
+    float* o = out.ptr<float>(oy);
+    for (int l = 0; l < lanes; ++l)
+      for (int ch = 0; ch < 3; ++ch) o[3 * (bx + l) + ch] = static_cast<float>(acc[l][ch] * weight);
+  }
+
+  // One pixel with rtcIntersect1: the occupancy geometry, or the baseline's full planes with the filter.
+  void SinglePixel(int oy, int ox, std::vector<PupilRay>& buffer, Counters& n) const {
+    const int cx = window.x + ox, cy = window.y + oy;
+    const std::vector<PupilRay>& rays = PixelRays(cx, cy, buffer);
+    double acc[3] = {};
+    for (int i = 0; i < static_cast<int>(rays.size()); ++i) {
+      FilterContext fc;
+      rtcInitIntersectContext(&fc.base);
+      fc.impl = &m;
+      fc.ray = &rays[i];
+      fc.cx = cx;
+      fc.cy = cy;
+      RTCRayHit rh;
+      float org[3], dir[3];
+      m.SetRay(rays[i], cx, cy, org, dir);
+      rh.ray.org_x = org[0]; rh.ray.org_y = org[1]; rh.ray.org_z = org[2];
+      rh.ray.dir_x = dir[0]; rh.ray.dir_y = dir[1]; rh.ray.dir_z = dir[2];
+      rh.ray.tnear = 0.0f;
+      rh.ray.tfar = std::numeric_limits<float>::infinity();
+      rh.ray.time = 0.0f;
+      rh.ray.mask = 0xffffffffu;
+      rh.ray.id = 0;
+      rh.ray.flags = 0;
+      rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+      rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+      int src;
+      if (s.method == TraceMethod::kFilterFunction) {
+        rtcIntersect1(m.full_planes->get(), &fc.base, &rh);
+        // The filter decided occupancy with CellAt: the plane is exact, no guard band.
+        src = m.Resolve(m.PlaneFromHit(rh.hit.geomID), cx, cy, [](int) { return false; },
+                        [&](int k) { return CellAt(rays[i], m.diopters[k], m.f); }, n);
+      } else {
+        rtcIntersect1(m.occupancy->get(), &fc.base, &rh);
+        src = Source(m.PlaneFromHit(rh.hit.geomID), cx, cy, rays[i], i, n);
+      }
+      for (int ch = 0; ch < 3; ++ch) acc[ch] += I[3 * src + ch];
+    }
+    float* o = out.ptr<float>(oy);
+    for (int ch = 0; ch < 3; ++ch) o[3 * ox + ch] = static_cast<float>(acc[ch] * weight);
+  }
+};
+
+}  // namespace
+
 cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceStats* stats) {
   Impl& m = *impl_;
   ValidateEye(eye);
@@ -494,134 +621,18 @@ cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceSta
   }
   if (s.method == TraceMethod::kFilterFunction && !m.full_planes) m.BuildFullPlanes();
 
+  // 3. Trace the rows in parallel; each pixel sums its rays in a fixed order.
   const cv::Mat source = s.mix_encoded ? LinearToSrgb(m.color) : m.color;
-  const float* I = source.ptr<float>();
-  const double weight = 1.0 / st.rays_per_pixel;
   cv::Mat out(window.size(), CV_32FC3);
+  const RowTracer rows{m, eye, s, window, grid, source.ptr<float>(), 1.0 / st.rays_per_pixel, st.rays_per_pixel, out};
   std::atomic<int64_t> checks{0}, corrections{0};
   std::atomic<int> rows_done{0};
   std::mutex progress_mutex;
-  const RTCScene occupancy = m.occupancy->get();
-  const RTCScene full_planes = m.full_planes ? m.full_planes->get() : nullptr;
-
-  // Rays of one output pixel: the shared grid, or its own stratified samples.
-  auto pixel_rays = [&](int cx, int cy, std::vector<PupilRay>& buffer) -> const std::vector<PupilRay>& {
-    if (s.sampling == PupilSampling::kGrid) return grid.rays;
-    buffer = TraceEyeRays(eye, InStratumOrder(StratifiedPupil(s.spp, s.seed, uint64_t(cy) * m.W + cx), s.spp));
-    return buffer;
-  };
-  // Crossing tables for ray i of a pixel.
-  auto resolve = [&](int e, int cx, int cy, const PupilRay& ray, int i, Counters& n) {
-    if (s.sampling == PupilSampling::kGrid) {
-      const CellOffset* cells = &grid.cells[size_t(i) * m.np];
-      const uint8_t* amb = &grid.ambiguous[size_t(i) * m.np];
-      return m.Resolve(e, cx, cy, [&](int k) { return amb[k] != 0; }, [&](int k) { return cells[k]; }, n);
-    }
-    return m.Resolve(e, cx, cy, [&](int k) { return m.AmbiguousAt(ray, k); },
-                     [&](int k) { return CellAt(ray, m.diopters[k], m.f); }, n);
-  };
-
-  auto trace_row = [&](int oy, Counters& n) {
-    const int cy = window.y + oy;
-    float* o = out.ptr<float>(oy);
-    if (s.method == TraceMethod::kPacket16) {
-      constexpr int kLanes = 16;
-      std::vector<PupilRay> buffers[kLanes];
-      const std::vector<PupilRay>* lane_rays[kLanes];
-      for (int bx = 0; bx < window.width; bx += kLanes) {
-        const int lanes = std::min(kLanes, window.width - bx);
-        double acc[kLanes][3] = {};
-        for (int l = 0; l < lanes; ++l) lane_rays[l] = &pixel_rays(window.x + bx + l, cy, buffers[l]);
-        const int nr = st.rays_per_pixel;
-        alignas(64) int valid[kLanes];
-        for (int l = 0; l < kLanes; ++l) valid[l] = l < lanes ? -1 : 0;
-        RTCIntersectContext ctx;
-        rtcInitIntersectContext(&ctx);
-        ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-        for (int i = 0; i < nr; ++i) {
-          alignas(64) RTCRayHit16 rh;
-          for (int l = 0; l < kLanes; ++l) {
-            const int cx = window.x + bx + std::min(l, lanes - 1);
-            const PupilRay& ray = (*lane_rays[std::min(l, lanes - 1)])[i];
-            float org[3], dir[3];
-            m.SetRay(ray, cx, cy, org, dir);
-            rh.ray.org_x[l] = org[0]; rh.ray.org_y[l] = org[1]; rh.ray.org_z[l] = org[2];
-            rh.ray.dir_x[l] = dir[0]; rh.ray.dir_y[l] = dir[1]; rh.ray.dir_z[l] = dir[2];
-            rh.ray.tnear[l] = 0.0f;
-            rh.ray.tfar[l] = std::numeric_limits<float>::infinity();
-            rh.ray.time[l] = 0.0f;
-            rh.ray.mask[l] = 0xffffffffu;
-            rh.ray.id[l] = static_cast<unsigned>(l);
-            rh.ray.flags[l] = 0;
-            rh.hit.geomID[l] = RTC_INVALID_GEOMETRY_ID;
-            rh.hit.instID[0][l] = RTC_INVALID_GEOMETRY_ID;
-          }
-          rtcIntersect16(valid, occupancy, &ctx, &rh);
-          for (int l = 0; l < lanes; ++l) {
-            const int cx = window.x + bx + l;
-            const int src = 3 * resolve(m.PlaneFromHit(rh.hit.geomID[l]), cx, cy, (*lane_rays[l])[i], i, n);
-            acc[l][0] += I[src];
-            acc[l][1] += I[src + 1];
-            acc[l][2] += I[src + 2];
-          }
-        }
-        for (int l = 0; l < lanes; ++l)
-          for (int ch = 0; ch < 3; ++ch) o[3 * (bx + l) + ch] = static_cast<float>(acc[l][ch] * weight);
-      }
-      return;
-    }
-    // Single rays: the occupancy geometry, or the baseline's full planes with the filter.
-    std::vector<PupilRay> buffer;
-    for (int ox = 0; ox < window.width; ++ox) {
-      const int cx = window.x + ox;
-      const std::vector<PupilRay>& rays = pixel_rays(cx, cy, buffer);
-      double acc[3] = {};
-      for (int i = 0; i < static_cast<int>(rays.size()); ++i) {
-        FilterContext fc;
-        rtcInitIntersectContext(&fc.base);
-        fc.impl = &m;
-        fc.ray = &rays[i];
-        fc.cx = cx;
-        fc.cy = cy;
-        RTCRayHit rh;
-        float org[3], dir[3];
-        m.SetRay(rays[i], cx, cy, org, dir);
-        rh.ray.org_x = org[0]; rh.ray.org_y = org[1]; rh.ray.org_z = org[2];
-        rh.ray.dir_x = dir[0]; rh.ray.dir_y = dir[1]; rh.ray.dir_z = dir[2];
-        rh.ray.tnear = 0.0f;
-        rh.ray.tfar = std::numeric_limits<float>::infinity();
-        rh.ray.time = 0.0f;
-        rh.ray.mask = 0xffffffffu;
-        rh.ray.id = 0;
-        rh.ray.flags = 0;
-        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-        rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-        int src;
-        if (s.method == TraceMethod::kFilterFunction) {
-          rtcIntersect1(full_planes, &fc.base, &rh);
-          // The filter decided occupancy with CellAt: the plane is exact, no guard band.
-          const int t = m.PlaneFromHit(rh.hit.geomID);
-          src = m.Resolve(t, cx, cy, [](int) { return false; },
-                          [&](int k) { return CellAt(rays[i], m.diopters[k], m.f); }, n);
-        } else {
-          rtcIntersect1(occupancy, &fc.base, &rh);
-          src = resolve(m.PlaneFromHit(rh.hit.geomID), cx, cy, rays[i], i, n);
-        }
-        src *= 3;
-        acc[0] += I[src];
-        acc[1] += I[src + 1];
-        acc[2] += I[src + 2];
-      }
-      for (int ch = 0; ch < 3; ++ch) o[3 * ox + ch] = static_cast<float>(acc[ch] * weight);
-    }
-  };
-
-  // 3. Trace the rows in parallel; each pixel sums its rays in a fixed order.
   const auto t0 = std::chrono::steady_clock::now();
-  tbb::parallel_for(tbb::blocked_range<int>(0, window.height, 1), [&](const tbb::blocked_range<int>& rows) {
+  tbb::parallel_for(tbb::blocked_range<int>(0, window.height, 1), [&](const tbb::blocked_range<int>& range) {
     Counters n;
-    for (int oy = rows.begin(); oy != rows.end(); ++oy) {
-      trace_row(oy, n);
+    for (int oy = range.begin(); oy != range.end(); ++oy) {
+      rows.Row(oy, n);
       const int done = ++rows_done;
       if (s.progress) {
         const std::lock_guard<std::mutex> lock(progress_mutex);
@@ -642,13 +653,5 @@ cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceSta
   return s.mix_encoded ? SrgbToLinear(out) : out;
 }
 
-cv::Mat TraceImage(const RgbdScene& scene, const Eye& eye, const TraceSettings& settings, TraceStats* stats) {
-  Require(settings.planes >= 1, "--planes must be >= 1, got " + std::to_string(settings.planes));
-  PlaneStackTracer tracer(scene, settings.planes);
-  const double build_ms = tracer.build_ms();
-  cv::Mat image = tracer.Trace(eye, settings, stats);
-  if (stats) stats->build_ms += build_ms;
-  return image;
-}
 
 }  // namespace lgtsim

@@ -107,7 +107,9 @@ TEST(FootprintPsf, UniformDiscAtAnyBlur) {
     EXPECT_NEAR(m.sum, 1.0, 1e-4) << b;
     const double expected = 4 * std::sqrt(b * b / 16 + 1.0 / 6);
     EXPECT_NEAR(m.diameter / expected, 1.0, 0.02) << "blur " << b << " px: moment diameter " << m.diameter;
-    if (b >= 10) EXPECT_LE(InnerVariation(psf, b / 2), 0.05) << b;
+    if (b >= 10) {
+      EXPECT_LE(InnerVariation(psf, b / 2), 0.05) << b;
+    }
     const double tv = cv::norm(psf, IdealDisc(b, psf.rows), cv::NORM_L1) / 2;
     EXPECT_LE(tv, 0.08) << "blur " << b << " px";
   }
