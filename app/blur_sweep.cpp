@@ -13,7 +13,8 @@
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
 #include "validate/metrics.h"
-#include "validate/report_io.h"
+#include "core/statistics.h"
+#include "core/text_io.h"
 
 namespace lgtsim::cli {
 
@@ -30,8 +31,7 @@ double MedianMs(int runs, F&& f) {
     f();
     t.push_back(Ms(t0));
   }
-  std::sort(t.begin(), t.end());
-  return t[t.size() / 2];
+  return Median(t);
 }
 
 // The scored window: the `side` x `side` window (clipped to the image) whose

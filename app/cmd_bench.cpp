@@ -21,6 +21,7 @@
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "core/statistics.h"
 #include "lgt/layered_convolution.h"
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
@@ -34,11 +35,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double Ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-double Median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
 
 double PeakRssMb() {
   rusage u{};
