@@ -1,5 +1,5 @@
 add_library(lgtsim_cli cli_options.cpp lca_render.cpp)
-target_link_libraries(lgtsim_cli PUBLIC lgtsim_lgt CLI11::CLI11)
+target_link_libraries(lgtsim_cli PUBLIC lgtsim_lgt lgtsim_raytrace CLI11::CLI11)
 
 add_executable(lgtsim main.cpp cmd_render.cpp cmd_psf.cpp cmd_trace.cpp cmd_compare.cpp cmd_table2.cpp cmd_chart.cpp cmd_capture.cpp cmd_bench.cpp cmd_study.cpp)
 target_link_libraries(lgtsim PRIVATE lgtsim_cli lgtsim_raytrace lgtsim_validate)

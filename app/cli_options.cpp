@@ -2,16 +2,143 @@
 
 #include <tbb/global_control.h>
 
+#include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
+#include <sstream>
 
 #include "core/error.h"
+#include "core/pupil.h"
 #include "core/pupil_model.h"
 #include "core/worn_lens.h"
 #include "core/zernike.h"
 #include "lgt/model_budget.h"
 
 namespace lgtsim::cli {
+
+namespace {
+std::string Num(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+}  // namespace
+
+CLI::Validator InRange(double lo, double hi, const std::string& unit) {
+  const std::string range = Num(lo) + ".." + Num(hi) + (unit.empty() ? "" : " " + unit);
+  return CLI::Validator(
+      [lo, hi, range](std::string& text) -> std::string {
+        double v = 0;
+        if (!CLI::detail::lexical_cast(text, v)) return "'" + text + "' is not a number";
+        if (!(v >= lo && v <= hi)) return text + " is outside " + range;
+        return {};
+      },
+      "[" + range + "]");
+}
+
+CLI::Validator WholeInRange(long long lo, long long hi, const std::string& unit) {
+  const std::string range = std::to_string(lo) + ".." + std::to_string(hi) + (unit.empty() ? "" : " " + unit);
+  return CLI::Validator(
+      [lo, hi, range](std::string& text) -> std::string {
+        long long v = 0;
+        const char* end = text.data() + text.size();
+        const auto [ptr, ec] = std::from_chars(text.data() + (!text.empty() && text[0] == '+'), end, v);
+        if (ec == std::errc::result_out_of_range) return text + " is outside " + range;
+        if (ec != std::errc() || ptr != end || text.empty()) return "'" + text + "' is not a whole number";
+        if (v < lo || v > hi) return text + " is outside " + range;
+        return {};
+      },
+      "[" + range + "]");
+}
+
+CLI::Validator NumberOrAuto(double lo, double hi, const std::string& unit) {
+  const CLI::Validator range = InRange(lo, hi, unit);
+  return CLI::Validator(
+      [range](std::string& text) -> std::string {
+        double v = 0;
+        if (text == "auto" || !CLI::detail::lexical_cast(text, v)) return {};  // the option's parser names it
+        std::string t = text;
+        const std::string why = range(t);
+        return why.empty() ? why : why + " (or 'auto')";
+      },
+      "[" + Num(lo) + ".." + Num(hi) + " " + unit + " or auto]");
+}
+
+CLI::Validator CountOrAuto(long long lo, long long hi) {
+  const CLI::Validator whole = WholeInRange(lo, hi);
+  return CLI::Validator(
+      [whole](std::string& text) -> std::string {
+        if (text == "auto") return {};
+        std::string t = text;
+        const std::string why = whole(t);
+        return why.empty() ? why : why + " (or 'auto')";
+      },
+      "[" + std::to_string(lo) + ".." + std::to_string(hi) + " or auto]");
+}
+
+void RequireDistinctFiles(const std::vector<std::pair<std::string, std::string>>& outputs,
+                          const std::vector<std::pair<std::string, std::string>>& inputs) {
+  namespace fs = std::filesystem;
+  auto same = [](const std::string& a, const std::string& b) {
+    std::error_code ea, eb;
+    if (fs::exists(a, ea) && fs::exists(b, eb)) return fs::equivalent(a, b, ea);
+    const fs::path ca = fs::weakly_canonical(fs::absolute(a), ea), cb = fs::weakly_canonical(fs::absolute(b), eb);
+    return !ea && !eb ? ca == cb : fs::absolute(a).lexically_normal() == fs::absolute(b).lexically_normal();
+  };
+  for (size_t i = 0; i < outputs.size(); ++i) {
+    const auto& [flag, path] = outputs[i];
+    if (path.empty()) continue;
+    for (const auto& [in_flag, in_path] : inputs)
+      Require(in_path.empty() || !same(path, in_path),
+              flag + " '" + path + "' names the input " + in_flag + " '" + in_path +
+                  "': writing it would destroy the input; choose another output name");
+    for (size_t j = 0; j < i; ++j)
+      Require(outputs[j].second.empty() || !same(path, outputs[j].second),
+              flag + " '" + path + "' and " + outputs[j].first + " '" + outputs[j].second +
+                  "' name the same file; give them different names");
+  }
+}
+
+void RequireFeasible(const std::string& what, double work, double units_per_s, double max_s,
+                     const std::string& advice) {
+  const double seconds = work / units_per_s;
+  if (seconds <= max_s) return;
+  std::ostringstream m;
+  m.precision(3);
+  m << what << " would take about " << (seconds >= 7200 ? seconds / 3600 : seconds / 60)
+    << (seconds >= 7200 ? " hours" : " minutes") << " at the measured " << units_per_s << " per second on 2 cores"
+    << " (limit: " << max_s / 60 << " minutes); " << advice;
+  throw Error(m.str());
+}
+
+cv::Rect ParseCrop(const std::string& text, cv::Size image, const std::string& flag) {
+  long long v[4];
+  char tail;
+  Require(std::sscanf(text.c_str(), "%lld,%lld,%lld,%lld%c", &v[0], &v[1], &v[2], &v[3], &tail) == 4,
+          flag + " '" + text + "': expected X,Y,W,H in pixels");
+  const long long x = v[0], y = v[1], w = v[2], h = v[3];
+  Require(w > 0 && h > 0, flag + " '" + text + "': width and height must be > 0");
+  // 64-bit sums of values sscanf clamps to +-2^63: no overflow for any text.
+  Require(x >= 0 && y >= 0 && w <= image.width && h <= image.height && x <= image.width - w &&
+              y <= image.height - h,
+          flag + " '" + text + "' lies outside the " + std::to_string(image.width) + "x" +
+              std::to_string(image.height) + " image");
+  return {static_cast<int>(x), static_cast<int>(y), static_cast<int>(w), static_cast<int>(h)};
+}
+
+PupilSampling ParsePupilSampling(const std::string& text) {
+  if (text == "grid") return PupilSampling::kGrid;
+  if (text == "stratified") return PupilSampling::kStratified;
+  throw Error("unknown --sampling '" + text + "': expected grid or stratified");
+}
+
+TraceMethod ParseTraceMethod(const std::string& text) {
+  if (text == "packet16") return TraceMethod::kPacket16;
+  if (text == "single") return TraceMethod::kSingleRay;
+  if (text == "filter") return TraceMethod::kFilterFunction;
+  throw Error("unknown --method '" + text + "': expected packet16, single or filter");
+}
 
 void AddSceneOptions(CLI::App* app, SceneArgs& a) {
   app->add_option("--scene", a.scene_dir, "Middlebury 2014 scene folder (im0.png, disp0.pfm, calib.txt)")
@@ -21,15 +148,16 @@ void AddSceneOptions(CLI::App* app, SceneArgs& a) {
       ->group("Scene");
   app->add_option("--depth-units", a.depth_units, "units of --depth values")
       ->check(CLI::IsMember({"m", "mm"}))->capture_default_str()->group("Scene");
-  app->add_option("--focal-px", a.focal_px, "focal length in pixels for --color/--depth")->group("Scene");
+  app->add_option("--focal-px", a.focal_px, "focal length in pixels for --color/--depth")
+      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))->group("Scene");
   app->add_option("--hfov", a.hfov_deg, "horizontal field of view in degrees (instead of --focal-px)")
-      ->group("Scene");
+      ->check(InRange(0.1, 179, "degrees"))->group("Scene");
   app->add_option("--depth-scale", a.depth_scale, "multiply every depth by this factor")
-      ->capture_default_str()->group("Scene");
+      ->check(InRange(kMinDepthScale, kMaxDepthScale, ""))->capture_default_str()->group("Scene");
   app->add_option("--upscale", a.upscale,
                   "resample the scene by this integer factor (colour bilinear, depth nearest, f_px scaled); "
                   "2 makes Motorcycle 1482x1000, the paper's frame size")
-      ->capture_default_str()->group("Scene");
+      ->check(WholeInRange(1, 16))->capture_default_str()->group("Scene");
   app->add_option("--invalid-depth", a.invalid_depth,
                   "unknown depth (NaN, inf, <= 0): fill from the background side, or refuse")
       ->check(CLI::IsMember({"fill", "error"}))->capture_default_str()->group("Scene");
@@ -37,13 +165,13 @@ void AddSceneOptions(CLI::App* app, SceneArgs& a) {
 
 void AddEyeOptions(CLI::App* app, EyeArgs& a) {
   app->add_option("--sphere", a.sphere, "refractive error S in diopters, paper sign (+ myopia) [default: 0]")
-      ->group("Eye");
+      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))->group("Eye");
   app->add_option("--cylinder", a.cylinder, "cylinder C in diopters, extra power along axis+90 [default: 0]")
-      ->group("Eye");
+      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))->group("Eye");
   app->add_option("--axis", a.axis,
                   "cylinder axis phi in degrees, 0..180, counter-clockwise on screen as the wearer sees it "
                   "[default: 0]")
-      ->group("Eye");
+      ->check(InRange(0, 180, "degrees"))->group("Eye");
   app->add_option("--rx", a.rx,
                   "spectacle prescription \"SPH CYL x AXIS\" (clinical sign, plus or minus cylinder, axis by "
                   "ISO 8429 as written on a prescription: seen facing the wearer, so the wearer's view has "
@@ -57,37 +185,39 @@ void AddEyeOptions(CLI::App* app, EyeArgs& a) {
   app->add_option("--pupil", a.pupil,
                   "pupil diameter in mm, or 'auto': Watson & Yellott's (2012) unified formula from --luminance, "
                   "--adapting-field and --age")
-      ->capture_default_str()->group("Eye");
-  app->add_option("--luminance", a.luminance_cd_m2, "adapting luminance in cd/m^2, for --pupil auto")->group("Eye");
+      ->check(NumberOrAuto(kMinPupilMm, kMaxPupilMm, "mm"))->capture_default_str()->group("Eye");
+  app->add_option("--luminance", a.luminance_cd_m2, "adapting luminance in cd/m^2, for --pupil auto")
+      ->check(InRange(1e-6, 1e9, "cd/m^2"))->group("Eye");
   app->add_option("--adapting-field", a.adapting_field_deg,
                   "diameter in degrees of the adapting field seen by both eyes, for --pupil auto")
-      ->capture_default_str()->group("Eye");
+      ->check(InRange(0.1, 180, "degrees"))->capture_default_str()->group("Eye");
   app->add_option("--focus", a.focus_m,
                   "focus (accommodate) at this distance in metres: a = clamp(1/d - (S + C/2), 0, amplitude) "
                   "[default: relaxed eye, a = 0]")
-      ->group("Eye");
+      ->check(InRange(kMinFocusM, 1e9, "m"))->group("Eye");
   app->add_option("--accommodation", a.accommodation_D, "accommodation in diopters, instead of --focus")
-      ->group("Eye");
+      ->check(InRange(0, kMaxAccommodationD, "D"))->group("Eye");
   app->add_option("--amplitude", a.amplitude_D, "amplitude of accommodation in diopters [default: unlimited]")
-      ->group("Eye");
-  app->add_option("--age", a.age, "age in years: amplitude = 18.5 - 0.3 * age (Hofstetter)")->group("Eye");
+      ->check(InRange(0, kMaxAccommodationD, "D"))->group("Eye");
+  app->add_option("--age", a.age, "age in years: amplitude = 18.5 - 0.3 * age (Hofstetter)")
+      ->check(InRange(0, 120, "years"))->group("Eye");
   app->add_option("--wearing", a.wearing,
                   "a worn correction \"SPH CYL x AXIS\" as prescribed (clinical axis): the eye sees through it, "
                   "with its effective power F/(1 - vF) and spectacle magnification 1/(1 - vF) per meridian")
       ->group("Eye");
   app->add_option("--vertex-mm", a.vertex_mm, "vertex distance of --wearing in mm (0: a contact lens)")
-      ->capture_default_str()->group("Eye");
+      ->check(InRange(0, 100, "mm"))->capture_default_str()->group("Eye");
 }
 
 void AddRenderOptions(CLI::App* app, RenderArgs& a) {
   app->add_option("--planes", a.planes,
                   "depth planes, evenly spaced in diopters, or 'auto': the fewest that keep the blur-size error "
                   "under 0.25 px")
-      ->capture_default_str()->group("Model");
+      ->check(CountOrAuto(1, 255))->capture_default_str()->group("Model");
   app->add_option("--rays", a.rays,
                   "pupil-grid rays requested; the closest square-grid count is used (314 -> 317); or 'auto': "
                   "the fewest whose cells lie at most 0.2 px apart at the scene's largest blur")
-      ->capture_default_str()->group("Model");
+      ->check(CountOrAuto(1, kMaxPupilRays))->capture_default_str()->group("Model");
   app->add_option("--mix", a.mix, "mix colours in linear light, or in sRGB-encoded values (the paper, literally)")
       ->check(CLI::IsMember({"linear", "encoded"}))->capture_default_str()->group("Model");
   app->add_option("--crop", a.crop, "render only the window X,Y,W,H (pixels) of the full view")->group("Model");
@@ -111,7 +241,7 @@ void AddGatherOptions(CLI::App* app, RenderArgs& a) {
 
 void AddThreadsOption(CLI::App* app, int& threads) {
   app->add_option("--threads", threads, "worker threads (0 = all cores); the output does not depend on it")
-      ->capture_default_str();
+      ->check(WholeInRange(0, 1024))->capture_default_str();
 }
 
 RgbdScene LoadScene(const SceneArgs& a) {
@@ -124,6 +254,8 @@ RgbdScene LoadScene(const SceneArgs& a) {
     s = LoadMiddlebury(a.scene_dir, o);
   } else {
     Require(!a.color_path.empty() && !a.depth_path.empty(), "give --scene DIR, or both --color and --depth");
+    Require(a.focal_px.has_value() != a.hfov_deg.has_value(),
+            "give exactly one of --focal-px and --hfov for a --color/--depth scene");
     RgbdFiles f;
     f.color_path = a.color_path;
     f.depth_path = a.depth_path;
@@ -205,6 +337,9 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
   if (!a.rx.empty()) {
     Require(!a.sphere && !a.cylinder && !a.axis, "give --rx or --sphere/--cylinder/--axis, not both");
     e.refraction = ParsePrescription(a.rx);
+    Require(std::abs(e.refraction.sphere_D) <= kMaxPowerD && std::abs(e.refraction.cylinder_D) <= kMaxPowerD,
+            "--rx '" + a.rx + "': sphere and cylinder must lie within -" + Num(kMaxPowerD) + ".." +
+                Num(kMaxPowerD) + " D");
   } else if (a.zernike.empty()) {
     e.refraction = {a.sphere.value_or(0), a.cylinder.value_or(0), a.axis.value_or(0)};
   }
@@ -325,8 +460,9 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
   }
   if (!auto_planes) s.planes = ParseCount(a.planes, "--planes");
   if (!auto_rays) s.rays = ParseCount(a.rays, "--rays");
-  Require(s.planes >= 1, "--planes must be >= 1, got " + std::to_string(s.planes));
-  Require(s.rays >= 1, "--rays must be >= 1, got " + std::to_string(s.rays));
+  Require(s.planes >= 1 && s.planes <= 255, "--planes must be in 1..255, got " + std::to_string(s.planes));
+  Require(s.rays >= 1 && s.rays <= kMaxPupilRays,
+          "--rays must be in 1.." + std::to_string(kMaxPupilRays) + ", got " + std::to_string(s.rays));
   s.mix_encoded = a.mix == "encoded";
   if (!a.crop.empty()) s.window = ParseCrop(a.crop, scene.color.size());
   s.model = a.gather == "tree" ? GatherModel::kTree : GatherModel::kFootprint;
@@ -342,10 +478,11 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
 struct ThreadLimit::Impl {
   std::optional<tbb::global_control> control;
 };
-ThreadLimit::ThreadLimit(int threads) : impl(new Impl) {
-  Require(threads >= 0, "--threads must be >= 0");
+ThreadLimit::ThreadLimit(int threads) {
+  Require(threads >= 0, "--threads must be >= 0, got " + std::to_string(threads));  // before any allocation
+  impl = std::make_unique<Impl>();
   if (threads > 0) impl->control.emplace(tbb::global_control::max_allowed_parallelism, threads);
 }
-ThreadLimit::~ThreadLimit() { delete impl; }
+ThreadLimit::~ThreadLimit() = default;
 
 }  // namespace lgtsim::cli

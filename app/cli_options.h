@@ -3,6 +3,7 @@
 // its default, so every command reads them the same way.
 #pragma once
 #include <CLI/CLI.hpp>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -11,6 +12,7 @@
 #include "core/scene.h"
 #include "core/spectacle_lens.h"
 #include "lgt/render.h"
+#include "raytrace/plane_stack_tracer.h"
 
 namespace lgtsim::cli {
 
@@ -51,6 +53,52 @@ struct RenderArgs {
   std::string gather = "footprint", lattice = "auto", border = "clamp";  // AddGatherOptions
 };
 
+// Physical ranges of the command-line values: a value outside is refused while
+// the command line is parsed, before any work, with the range in the message.
+inline constexpr double kMaxPowerD = 30;          // |sphere|, |cylinder|, trial lens powers
+inline constexpr double kMaxAccommodationD = 20;  // accommodation and its amplitude
+inline constexpr double kMinPupilMm = 0.5, kMaxPupilMm = 12;
+inline constexpr double kMinFocusM = 0.05;        // 20 D
+inline constexpr double kMinFocalPx = 1, kMaxFocalPx = 1e6;
+inline constexpr long long kMaxSeed = (1LL << 53) - 1;  // seeds: exact in JSON's doubles
+inline constexpr int kMaxImageSide = 16384;       // images the commands draw (charts, PSFs)
+// Work refused up front (RequireFeasible): more than an hour at the rate
+// measured on the 2-core machine for Embree's stratified trace (15.5 Mrays/s,
+// raytrace/plane_stack_tracer.h). The tree's gather needs no such limit: its
+// cost follows the tree's nodes, which merge rays (10^6 rays on Motorcycle:
+// 2631 nodes, 0.1 s), and --rays is bounded by kMaxPupilRays.
+inline constexpr double kMaxRunSeconds = 3600;
+inline constexpr double kTraceRaysPerSecond = 15e6;
+
+// A CLI11 check that a number lies in [lo, hi]: the message names the value,
+// the range and the unit ("--sphere: 1e+20 is outside -30..30 D").
+CLI::Validator InRange(double lo, double hi, const std::string& unit);
+// The same for whole numbers (no fraction, no sign beyond the range).
+CLI::Validator WholeInRange(long long lo, long long hi, const std::string& unit = "");
+
+// A number in [lo, hi], or "auto" (other text passes, for the option's own parser).
+CLI::Validator NumberOrAuto(double lo, double hi, const std::string& unit);
+// A count in [lo, hi], or "auto".
+CLI::Validator CountOrAuto(long long lo, long long hi);
+
+// Refuses an output that names one of the inputs, or another output (the same
+// file by any path), before any work: writing it would destroy the input.
+void RequireDistinctFiles(const std::vector<std::pair<std::string, std::string>>& outputs,
+                          const std::vector<std::pair<std::string, std::string>>& inputs);
+
+// Refuses, up front, work estimated to run for hours: `work` units at about
+// `units_per_s` (a measured rate on 2 cores), limit `max_s` seconds; `what`
+// says what was counted and `advice` what to lower.
+void RequireFeasible(const std::string& what, double work, double units_per_s, double max_s,
+                     const std::string& advice);
+
+// Parses "X,Y,W,H" (pixels) and checks it against the image size (`flag`
+// names the option in messages).
+cv::Rect ParseCrop(const std::string& text, cv::Size image, const std::string& flag = "--crop");
+// Parses "grid" / "stratified" and "packet16" / "single" / "filter"; throws on anything else.
+PupilSampling ParsePupilSampling(const std::string& text);
+TraceMethod ParseTraceMethod(const std::string& text);
+
 void AddSceneOptions(CLI::App* app, SceneArgs& a);
 void AddEyeOptions(CLI::App* app, EyeArgs& a);
 void AddRenderOptions(CLI::App* app, RenderArgs& a);
@@ -79,7 +127,7 @@ struct ThreadLimit {
   explicit ThreadLimit(int threads);
   ~ThreadLimit();
   struct Impl;
-  Impl* impl;
+  std::unique_ptr<Impl> impl;
 };
 
 }  // namespace lgtsim::cli

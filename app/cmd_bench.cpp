@@ -63,7 +63,7 @@ struct BenchCommand {
     // centred 160x120 (x factor) window with the motorcycle's depth edges.
     cv::Rect win;
     if (!crop.empty()) {
-      const cv::Rect c = ParseCrop(crop, base.color.size());
+      const cv::Rect c = ParseCrop(crop, base.color.size(), "--accuracy-crop");
       win = {c.x * factor, c.y * factor, c.width * factor, c.height * factor};
     } else {
       const int w = std::min(160, base.width()) * factor, h = std::min(120, base.height()) * factor;
@@ -184,6 +184,8 @@ struct BenchCommand {
 
   void Run() const {
     if (!json_path.empty()) RequireWritableTextPath(json_path);
+    RequireDistinctFiles({{"--json", json_path}}, {{"--color", scene.color_path}, {"--depth", scene.depth_path},
+                                                   {"--scene calib.txt", scene.scene_dir.empty() ? "" : scene.scene_dir + "/calib.txt"}});
     Require(runs >= 1, "--runs must be >= 1");
     Require(max_spp >= 1 && reference_spp >= 1, "--max-spp and --reference-spp must be >= 1");
     for (int f : sizes) Require(f >= 1 && f <= 4, "--sizes takes upscale factors 1..4");
@@ -191,6 +193,10 @@ struct BenchCommand {
     EyeNotes notes;
     const Eye e = MakeEye(eye, &notes);
     const RgbdScene s = SceneForEye(LoadScene(scene), notes);
+    double rays = 0;  // the ray tracer at 1, 2, 4, ... max_spp samples on each full frame
+    for (int f : sizes) rays += 2.0 * max_spp * s.width() * f * s.height() * f;
+    RequireFeasible("bench's ray tracer up to --max-spp " + std::to_string(max_spp), rays, kTraceRaysPerSecond,
+                    kMaxRunSeconds, "lower --max-spp or --sizes");
     nlohmann::json all = nlohmann::json::array();
     for (int f : sizes) {
       nlohmann::json r = RunSize(s, f, e);
@@ -223,14 +229,16 @@ void AddBenchCommand(CLI::App& app) {
   AddEyeOptions(sub, cmd->eye);
   AddRenderOptions(sub, cmd->model);
   sub->add_option("--sizes", cmd->sizes, "upscale factors to bench (2: Motorcycle 1482x1000 stands in for the paper's 1440x990)")
-      ->delimiter(',')->capture_default_str();
-  sub->add_option("--runs", cmd->runs, "warm gather runs (the median is reported)")->capture_default_str();
+      ->delimiter(',')->check(WholeInRange(1, 4))->capture_default_str();
+  sub->add_option("--runs", cmd->runs, "warm gather runs (the median is reported)")
+      ->check(WholeInRange(1, 1000))->capture_default_str();
   sub->add_option("--max-spp", cmd->max_spp, "ray tracer: 1, 2, 4, ... up to this many samples per pixel")
-      ->capture_default_str();
+      ->check(WholeInRange(1, kMaxPupilRays))->capture_default_str();
   sub->add_option("--reference-spp", cmd->reference_spp, "stratified samples per pixel of the reference")
-      ->capture_default_str();
+      ->check(WholeInRange(1, kMaxPupilRays))->capture_default_str();
   sub->add_option("--accuracy-crop", cmd->crop, "scored window X,Y,W,H at size 1 [default: centred 160x120]");
-  sub->add_option("--seed", cmd->seed, "seed of the stratified samples")->capture_default_str();
+  sub->add_option("--seed", cmd->seed, "seed of the stratified samples")
+      ->check(WholeInRange(0, kMaxSeed))->capture_default_str();
   sub->add_option("--json", cmd->json_path, "also write the figures as JSON");
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });

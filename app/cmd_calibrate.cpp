@@ -5,6 +5,7 @@
 #include <memory>
 #include <sstream>
 
+#include "app/cli_options.h"
 #include "app/commands.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
@@ -22,8 +23,12 @@ struct CalibrateCommand {
 
   void Run() const {
     RequireWritableTextPath(json);  // fail before the long fit, not after
+    RequireDistinctFiles({{"--json", json}},
+                         {{"--reference", reference}, {"--capture", capture}, {"--layout", layout}});
     calibration::CalibrationOptions options;
     TrialLens l = ParseTrialLens(lens);
+    Require(std::abs(l.sphere_D) <= kMaxPowerD && std::abs(l.cylinder_D) <= kMaxPowerD,
+            "--lens '" + lens + "': sphere and cylinder must lie within -30..30 D (outside the physical range)");
     l.axis_deg = DisplayAxisFromClinical(l.axis_deg);  // ISO 8429 on the frame -> the camera's view
     if (!center.empty()) {
       std::string t = center;

@@ -43,6 +43,8 @@ struct CaptureCommand {
     RequireWritableTextPath(output);
     RequireWritableTextPath(ref_path);
     RequireWritableTextPath(truth_path);
+    RequireDistinctFiles({{"--output", output}, {"--reference", ref_path}, {"--truth", truth_path}},
+                         {{"--chart", chart_path}, {"--layout", layout_path}});
     ValidateTrialLens(lens);
     const double frame_axis_deg = lens.axis_deg;
     lens.axis_deg = DisplayAxisFromClinical(frame_axis_deg);  // ISO 8429 on the frame -> the camera's view
@@ -92,19 +94,24 @@ void AddCaptureCommand(CLI::App& app) {
   sub->add_option("-o,--output", cmd->output, "capture, .jpg")->required();
   sub->add_option("--reference", cmd->reference, "no-lens reference, .jpg [default: <output>_reference.jpg]");
   sub->add_option("--truth", cmd->truth, "truth JSON [default: <output>_truth.json]");
-  sub->add_option("--sphere", cmd->lens.sphere_D, "lens power along the axis, D (+ converging)")->capture_default_str();
-  sub->add_option("--cylinder", cmd->lens.cylinder_D, "extra power along axis + 90, D")->capture_default_str();
+  sub->add_option("--sphere", cmd->lens.sphere_D, "lens power along the axis, D (+ converging)")
+      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))->capture_default_str();
+  sub->add_option("--cylinder", cmd->lens.cylinder_D, "extra power along axis + 90, D")
+      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))->capture_default_str();
   sub->add_option("--axis", cmd->lens.axis_deg,
                   "cylinder axis as marked on the trial frame, degrees 0..180 (ISO 8429: seen facing the camera; "
                   "the camera's view has 180 - axis)")
-      ->capture_default_str();
+      ->check(InRange(0, 180, "degrees"))->capture_default_str();
   AddTrialLensOptions(sub, cmd->lens.vertex_m, cmd->lens.transmission);
-  sub->add_option("--distance", cmd->distance_m, "chart distance, m [default: the layout's, else 7]");
-  sub->add_option("--focus", cmd->camera.focus_m, "camera focus distance, m")->capture_default_str();
-  sub->add_option("--focal-px", cmd->camera.focal_px, "camera focal length, px [default: the layout's]");
+  sub->add_option("--distance", cmd->distance_m, "chart distance, m [default: the layout's, else 7]")
+      ->check(InRange(0.1, 100, "m"));
+  sub->add_option("--focus", cmd->camera.focus_m, "camera focus distance, m")
+      ->check(InRange(0.1, 1e9, "m"))->capture_default_str();
+  sub->add_option("--focal-px", cmd->camera.focal_px, "camera focal length, px [default: the layout's]")
+      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"));
   AddCameraOptions(sub, cmd->camera);
   sub->add_flag("--no-chromatic", cmd->no_chromatic, "leave out the lens's chromatic power");
-  sub->add_option("--seed", cmd->seed, "noise seed")->capture_default_str();
+  sub->add_option("--seed", cmd->seed, "noise seed")->check(WholeInRange(0, kMaxSeed))->capture_default_str();
   sub->callback([cmd] { cmd->Run(); });
 }
 

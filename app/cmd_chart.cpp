@@ -2,6 +2,7 @@
 #include <cstdio>
 #include <memory>
 
+#include "app/cli_options.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
@@ -44,24 +45,25 @@ void AddChartCommand(CLI::App& app) {
   ChartOptions& o = cmd->o;
   sub->add_option("-o,--output", cmd->output, "chart image (.png: 8-bit sRGB; .exr: linear)")->required();
   sub->add_option("--layout", cmd->layout, "layout JSON [default: the chart's name with .json]");
-  sub->add_option("--distance", o.distance_m, "viewing distance, m")->capture_default_str();
+  sub->add_option("--distance", o.distance_m, "viewing distance, m")->check(InRange(0.1, 100, "m"))->capture_default_str();
   sub->add_option("--focal-px", o.focal_px, "focal length in pixels of the camera that views it (the paper's)")
-      ->capture_default_str();
-  sub->add_option("--width", o.width, "pixels")->capture_default_str();
-  sub->add_option("--height", o.height, "pixels")->capture_default_str();
-  sub->add_option("--logmar-max", o.logmar_max, "largest row (rows that do not fit are left out)")->capture_default_str();
-  sub->add_option("--logmar-min", o.logmar_min, "smallest row")->capture_default_str();
-  sub->add_option("--letters", o.letters_per_row, "optotypes per row")->capture_default_str();
-  sub->add_option("--ink", o.ink, "linear reflectance of the print (paper = 1)")->capture_default_str();
+      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))->capture_default_str();
+  sub->add_option("--width", o.width, "pixels")->check(WholeInRange(16, kMaxImageSide))->capture_default_str();
+  sub->add_option("--height", o.height, "pixels")->check(WholeInRange(16, kMaxImageSide))->capture_default_str();
+  sub->add_option("--logmar-max", o.logmar_max, "largest row (rows that do not fit are left out)")
+      ->check(InRange(-1, 3, "logMAR"))->capture_default_str();
+  sub->add_option("--logmar-min", o.logmar_min, "smallest row")->check(InRange(-1, 3, "logMAR"))->capture_default_str();
+  sub->add_option("--letters", o.letters_per_row, "optotypes per row")->check(WholeInRange(1, 100))->capture_default_str();
+  sub->add_option("--ink", o.ink, "linear reflectance of the print (paper = 1)")->check(InRange(0, 1, ""))->capture_default_str();
   sub->add_option("--fiducials-per-row", o.fiducials_per_row, "dots along the top and along the bottom")
-      ->capture_default_str();
+      ->check(WholeInRange(0, 1000))->capture_default_str();
   sub->add_option("--fiducials-per-side", o.fiducials_per_side, "dots on the left and on the right, between the rows")
-      ->capture_default_str();
+      ->check(WholeInRange(0, 1000))->capture_default_str();
   sub->add_option("--fiducial-radius", o.fiducial_radius_px,
                   "dot radius, px (0: 2.3 % of the short side; larger dots keep their colour fringes through JPEG "
                   "under strong defocus)")
-      ->capture_default_str();
-  sub->add_option("--seed", o.seed, "E orientations")->capture_default_str();
+      ->check(InRange(0, 1000, "px"))->capture_default_str();
+  sub->add_option("--seed", o.seed, "E orientations")->check(WholeInRange(0, kMaxSeed))->capture_default_str();
   sub->callback([cmd] { cmd->Run(); });
 }
 

@@ -6,10 +6,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include "app/cli_options.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
-#include "lgt/render.h"
 #include "validate/metrics.h"
 #include "core/text_io.h"
 
@@ -24,13 +24,14 @@ struct CompareCommand {
     // Check every output name before any work, so a bad one leaves nothing behind.
     if (!ssim_map.empty()) RequireWritableImagePath(ssim_map);
     if (!json_path.empty()) RequireWritableTextPath(json_path);
+    RequireDistinctFiles({{"--ssim-map", ssim_map}, {"--json", json_path}}, {{"A", a_path}, {"B", b_path}});
     const cv::Mat a = ReadEightBit(a_path), b = ReadEightBit(b_path);
     Require(a.size() == b.size(), "cannot compare '" + a_path + "' (" + std::to_string(a.cols) + "x" +
                                       std::to_string(a.rows) + ") with '" + b_path + "' (" +
                                       std::to_string(b.cols) + "x" + std::to_string(b.rows) +
                                       "): the images differ in size");
     CompareOptions options;
-    if (!roi.empty()) options.roi = ParseCrop(roi, a.size());
+    if (!roi.empty()) options.roi = ParseCrop(roi, a.size(), "--roi");
     options.want_map = !ssim_map.empty();
     const ImageComparison r = Compare(a, b, options);
     std::printf("ssim %.6f (R %.6f, G %.6f, B %.6f)\npsnr %s dB (R %s, G %s, B %s)\n", r.ssim,

@@ -66,11 +66,15 @@ void AddPsfCommand(CLI::App& app) {
   auto cmd = std::make_shared<PsfCommand>();
   CLI::App* sub = app.add_subcommand("psf", "Render the image of a single point (the tree's point spread function).");
   AddEyeOptions(sub, cmd->eye);
-  sub->add_option("--diopters", cmd->diopters, "the point's dioptric distance (1/m)");
-  sub->add_option("--distance", cmd->distance_m, "the point's distance in metres (instead of --diopters)");
-  sub->add_option("--focal-px", cmd->focal_px, "focal length in pixels")->capture_default_str();
-  sub->add_option("--rays", cmd->rays, "pupil-grid rays requested (314 -> 317)")->capture_default_str();
-  sub->add_option("--size", cmd->size, "image side in pixels, odd [default: fits the blur]");
+  sub->add_option("--diopters", cmd->diopters, "the point's dioptric distance (1/m)")->check(InRange(1e-3, 100, "D"));
+  sub->add_option("--distance", cmd->distance_m, "the point's distance in metres (instead of --diopters)")
+      ->check(InRange(0.01, 1e9, "m"));
+  sub->add_option("--focal-px", cmd->focal_px, "focal length in pixels")
+      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))->capture_default_str();
+  sub->add_option("--rays", cmd->rays, "pupil-grid rays requested (314 -> 317)")
+      ->check(WholeInRange(1, kMaxPupilRays))->capture_default_str();
+  sub->add_option("--size", cmd->size, "image side in pixels, odd [default: fits the blur]")
+      ->check(WholeInRange(0, 8191));
   sub->add_option("--normalize", cmd->normalize, "peak: brightest pixel 1 (for viewing); sum: energy 1")
       ->check(CLI::IsMember({"peak", "sum"}))->capture_default_str();
   AddLcaOption(sub, cmd->lca);

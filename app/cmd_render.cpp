@@ -52,6 +52,8 @@ struct RenderCommand {
   void Run() const {
     RequireWritableImagePath(output);
     if (!save_planes.empty()) RequireWritableImagePath(save_planes);
+    RequireDistinctFiles({{"--output", output}, {"--save-planes", save_planes}},
+                         {{"--color", scene.color_path}, {"--depth", scene.depth_path}});
     const ThreadLimit limit(threads);
     EyeNotes notes;
     const Eye e = MakeEye(eye, &notes);

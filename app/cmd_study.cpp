@@ -72,7 +72,6 @@ struct StudyCommand {
 
   void Run() const {
     Require(!out_dir.empty(), "--out is required");
-    fs::create_directories(out_dir);
     Require(eye.wearing.empty(), "study sweeps the bare eye: --wearing is not available here");
     const ThreadLimit limit(threads);
     const RgbdScene base = LoadScene(scene);
@@ -80,7 +79,8 @@ struct StudyCommand {
     const cv::Rect win = window_text.empty()
                              ? cv::Rect(std::max(0, base.width() / 2 - 160), std::max(0, base.height() / 2 - 120),
                                         std::min(320, base.width()), std::min(240, base.height()))
-                             : ParseCrop(window_text, base.color.size());
+                             : ParseCrop(window_text, base.color.size(), "--window");
+    fs::create_directories(out_dir);  // after the checks: a refused command creates nothing
     const cv::Mat all(win.size(), CV_8U, cv::Scalar(255));
     auto tree = [&](const RgbdScene& s, const Eye& e, int planes, int rays) {
       RenderSettings r = TreeSettings();
@@ -238,9 +238,9 @@ void AddStudyCommand(CLI::App& app) {
   sub->add_option("--out", cmd->out_dir, "output folder for the CSV files")->required();
   sub->add_option("--window", cmd->window_text, "scored window X,Y,W,H [default: centred 320x240]");
   sub->add_option("--reference-spp", cmd->reference_spp, "stratified samples of the ray-traced reference")
-      ->capture_default_str();
+      ->check(WholeInRange(1, kMaxPupilRays))->capture_default_str();
   sub->add_option("--dense-radius", cmd->dense_radius, "pupil-grid radius (lattice steps) of the dense reference")
-      ->capture_default_str();
+      ->check(WholeInRange(1, 578))->capture_default_str();
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });
 }

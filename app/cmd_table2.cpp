@@ -41,6 +41,9 @@ struct Table2Command {
     const ThreadLimit limit(threads);
     Require(!out_dir.empty(), "--out DIR is required");
     Require(!fs::exists(out_dir) || fs::is_directory(out_dir), "--out '" + out_dir + "' is not a folder");
+    for (size_t i = 0; i < rows.size(); ++i)
+      for (size_t j = 0; j < i; ++j)
+        Require(rows[i] != rows[j], "--row " + std::to_string(rows[i]) + " is given twice");
     o.rows = rows;
     Require(reference.empty() == capture.empty(), "give both --reference and --capture, or neither");
     if (!reference.empty()) {
@@ -63,6 +66,7 @@ struct Table2Command {
     }
     if (!layout_path.empty()) o.photo_layout = ReadChartLayout(layout_path);
     if (!corrections_dir.empty()) {
+      Require(fs::is_directory(corrections_dir), "--corrections '" + corrections_dir + "' is not a folder");
       for (int r = 1; r <= 5; ++r) {
         const fs::path f = fs::path(corrections_dir) / ("row" + std::to_string(r) + ".json");
         if (fs::is_regular_file(f)) o.corrections[r] = CorrectionsFromJson(ReadJsonFile(f.string()));
@@ -132,14 +136,19 @@ void AddTable2Command(CLI::App& app) {
   sub->add_option("--corrections", cmd->corrections_dir,
                   "folder of rowN.json corrections (geometry, gain, powers: the keys of rowN_result.json's "
                   "\"corrections\", or lgtsim calibrate's JSON) replacing the nominal appendix-A ones");
-  sub->add_option("--width", o.chart.width, "modelled chart width, px")->capture_default_str();
-  sub->add_option("--height", o.chart.height, "modelled chart height, px")->capture_default_str();
-  sub->add_option("--focal-px", o.chart.focal_px, "focal length in pixels (the paper's camera)")->capture_default_str();
-  sub->add_option("--distance", o.chart.distance_m, "chart distance, m")->capture_default_str();
+  sub->add_option("--width", o.chart.width, "modelled chart width, px")
+      ->check(WholeInRange(16, kMaxImageSide))->capture_default_str();
+  sub->add_option("--height", o.chart.height, "modelled chart height, px")
+      ->check(WholeInRange(16, kMaxImageSide))->capture_default_str();
+  sub->add_option("--focal-px", o.chart.focal_px, "focal length in pixels (the paper's camera)")
+      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))->capture_default_str();
+  sub->add_option("--distance", o.chart.distance_m, "chart distance, m")
+      ->check(InRange(0.1, 100, "m"))->capture_default_str();
   AddTrialLensOptions(sub, o.vertex_m, o.transmission);
   AddCameraOptions(sub, o.camera);
-  sub->add_option("--seed", o.seed, "noise seed")->capture_default_str();
-  sub->add_option("--rays", o.rays, "pupil-grid rays (0: >= 314 and ~1/6 px apart at the chart)")->capture_default_str();
+  sub->add_option("--seed", o.seed, "noise seed")->check(WholeInRange(0, kMaxSeed))->capture_default_str();
+  sub->add_option("--rays", o.rays, "pupil-grid rays (0: >= 314 and ~1/6 px apart at the chart)")
+      ->check(WholeInRange(0, kMaxPupilRays))->capture_default_str();
   sub->add_flag("!--no-images", cmd->save_images, "write only the tables");
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });

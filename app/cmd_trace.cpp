@@ -31,6 +31,7 @@ struct TraceCommand {
     // Check everything cheap before the long work, so bad input fails at once.
     Require(spp >= 1, "--spp must be >= 1 (samples per pixel), got " + std::to_string(spp));
     RequireWritableImagePath(output);
+    RequireDistinctFiles({{"--output", output}}, {{"--color", scene.color_path}, {"--depth", scene.depth_path}});
     TraceSettings settings;
     settings.sampling = ParsePupilSampling(sampling);
     settings.method = ParseTraceMethod(method);
@@ -47,6 +48,13 @@ struct TraceCommand {
     settings.window = render.window;
     settings.spp = spp;
     settings.seed = seed;
+    const cv::Size size = render.window.empty() ? s.color.size() : render.window.size();
+    const bool grid = settings.sampling == PupilSampling::kGrid;
+    const int per_pixel = grid ? settings.rays : spp;
+    RequireFeasible("tracing " + std::to_string(size.width) + "x" + std::to_string(size.height) + " pixels at " +
+                        std::to_string(per_pixel) + " rays per pixel",
+                    double(size.area()) * per_pixel, kTraceRaysPerSecond, kMaxRunSeconds,
+                    grid ? "lower --rays, or trace a --crop" : "lower --spp, or trace a --crop");
     // Progress on stderr, at most every 2 s, once a run has taken that long.
     const auto start = std::chrono::steady_clock::now();
     auto last = start;
@@ -95,8 +103,9 @@ void AddTraceCommand(CLI::App& app) {
   sub->add_option_function<int>(
          "--spp", [cmd](int n) { cmd->spp = n; cmd->spp_given = true; },
          "stratified samples per pixel (>= 1) [default: 256]")
-      ->group("Model");
-  sub->add_option("--seed", cmd->seed, "seed of the stratified samples")->capture_default_str()->group("Model");
+      ->check(WholeInRange(1, kMaxPupilRays))->group("Model");
+  sub->add_option("--seed", cmd->seed, "seed of the stratified samples")
+      ->check(WholeInRange(0, kMaxSeed))->capture_default_str()->group("Model");
   sub->add_option("--method", cmd->method,
                   "Embree query: packet16 (rtcIntersect16), single (rtcIntersect1), filter (rtcIntersect1 over "
                   "full planes with a filter function: the plain baseline)")

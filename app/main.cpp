@@ -1,15 +1,52 @@
 // lgtsim: simulate how an eye with myopia, hyperopia or astigmatism sees an
 // RGB-D scene, with light-gathering trees (and the methods it is measured
 // against). A thin layer of subcommands over the libraries.
+//
+// Every failure, the command line's included, ends the same way: a message
+// "lgtsim: ..." on stderr that names the problem, and exit status 2.
 #include <CLI/CLI.hpp>
 
+#include <csignal>
 #include <cstdio>
 #include <exception>
+#include <new>
+#include <string>
 
 #include "app/commands.h"
 #include "core/error.h"
 
+namespace {
+
+// The message for a command-line error: an unknown command, option or
+// argument explains a failure better than what CLI11 met first (a missing
+// required option, or "a subcommand is required").
+std::string UsageMessage(CLI::App& app, const CLI::ParseError& e) {
+  std::string names;
+  for (const CLI::App* sub : app.get_subcommands({})) names += (names.empty() ? "" : ", ") + sub->get_name();
+  const std::vector<CLI::App*> chosen = app.get_subcommands();
+  if (chosen.empty()) {
+    const std::vector<std::string> left = app.remaining();
+    if (!left.empty() && !left.front().empty() && left.front()[0] != '-')
+      return "unknown command '" + left.front() + "' (commands: " + names + ")";
+    if (!left.empty()) return "unknown option '" + left.front() + "'; give a command first (" + names + ")";
+    if (dynamic_cast<const CLI::RequiredError*>(&e)) return "a command is required: " + names + " (lgtsim --help)";
+  }
+  for (CLI::App* sub : chosen) {
+    const std::vector<std::string> left = sub->remaining();
+    if (!left.empty())
+      return sub->get_name() + ": unknown option or extra argument '" + left.front() + "' (lgtsim " +
+             sub->get_name() + " --help lists the options)";
+  }
+  const std::string where = chosen.empty() ? "" : chosen.front()->get_name() + ": ";
+  return where + e.what();
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
+  // A write past the file-size limit then fails with EFBIG, and the error path
+  // removes the temporary output, instead of the signal killing the process.
+  std::signal(SIGXFSZ, SIG_IGN);
   CLI::App app{
       "lgtsim: real-time simulation of accommodation and low-order aberrations of the eye with "
       "light-gathering trees (Cunha Lima et al.). Distances in metres, powers in diopters, the pupil in mm, "
@@ -28,9 +65,14 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help
+    std::fprintf(stderr, "lgtsim: %s\n", UsageMessage(app, e).c_str());
+    return 2;
   } catch (const lgtsim::Error& e) {
     std::fprintf(stderr, "lgtsim: %s\n", e.what());
+    return 2;
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "lgtsim: out of memory\n");
     return 2;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "lgtsim: error: %s\n", e.what());

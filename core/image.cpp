@@ -7,8 +7,10 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <vector>
+#include <sstream>
 #include <unistd.h>
 
 #include "core/error.h"
@@ -22,7 +24,90 @@ std::string Extension(const std::string& path) {
   return ext;
 }
 
+std::string Bytes(long long n) {
+  std::ostringstream s;
+  if (n >= (1LL << 30)) s << double(n) / (1LL << 30) << " GiB";
+  else if (n >= (1LL << 20)) s << double(n) / (1LL << 20) << " MiB";
+  else s << n << " bytes";
+  return s.str();
+}
+
+// The byte offset where a PFM's pixels start (after its three header lines).
+long long PfmHeaderBytes(const std::string& path) {
+  // "PF\n", "W H\n", "scale\n": four whitespace-separated tokens and one
+  // whitespace character after the last.
+  std::ifstream in(path, std::ios::binary);
+  long long offset = 0;
+  int tokens = 0;
+  char c;
+  bool in_token = false;
+  while (tokens < 4 && in.get(c)) {
+    ++offset;
+    const bool space = std::isspace(static_cast<unsigned char>(c));
+    if (!space && !in_token) in_token = true;
+    if (space && in_token) in_token = false, ++tokens;
+  }
+  return offset;
+}
+
+// True when the last 4 KiB of a JPEG hold its end-of-image marker FF D9.
+bool JpegHasEnd(const std::string& path, long long size) {
+  std::ifstream in(path, std::ios::binary);
+  const long long tail = std::min<long long>(size, 4096);
+  in.seekg(size - tail);
+  std::string buf(static_cast<size_t>(tail), '\0');
+  in.read(buf.data(), tail);
+  for (long long i = tail - 2; i >= 0; --i)
+    if (static_cast<unsigned char>(buf[i]) == 0xFF && static_cast<unsigned char>(buf[i + 1]) == 0xD9) return true;
+  return false;
+}
+
 }  // namespace
+
+ImageFileInfo ProbeImage(const std::string& path) {
+  Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
+  std::error_code ec;
+  const long long size = static_cast<long long>(std::filesystem::file_size(path, ec));
+  Require(!ec, "cannot read '" + path + "': " + ec.message());
+  auto in = OIIO::ImageInput::open(path);
+  if (!in) {
+    const std::string why = OIIO::geterror();
+    throw Error("cannot read '" + path + "': " + (why.empty() ? "not an image file this program reads" : why));
+  }
+  const OIIO::ImageSpec& spec = in->spec();
+  ImageFileInfo info;
+  info.width = spec.width;
+  info.height = spec.height;
+  info.channels = spec.nchannels;
+  info.is_float = spec.format.is_floating_point();
+  info.bits = static_cast<int>(spec.format.size() * 8);
+  const std::string format = in->format_name();
+  in->close();
+  Require(info.width > 0 && info.height > 0 && info.channels > 0, "cannot read '" + path + "': empty image");
+  const long long pixels = static_cast<long long>(info.width) * info.height;
+  const long long float_bytes = pixels * info.channels * 4;
+  const std::string declared = std::to_string(info.width) + "x" + std::to_string(info.height) + " with " +
+                               std::to_string(info.channels) + " channels";
+  Require(pixels <= kMaxImagePixels && float_bytes <= kMaxImageBytes,
+          "cannot read '" + path + "': its header declares " + declared + " (" + Bytes(float_bytes) +
+              " as float), over the limit of " + std::to_string(kMaxImagePixels) + " pixels and " +
+              Bytes(kMaxImageBytes));
+  const long long stored = pixels * info.channels * (info.bits / 8);
+  if (format == "pfm") {
+    const long long body = size - PfmHeaderBytes(path);
+    Require(body >= stored, "cannot read '" + path + "': truncated: its header declares " + declared + " (" +
+                                std::to_string(stored) + " bytes of pixels) but " +
+                                std::to_string(std::max(0LL, body)) + " bytes follow the header");
+  } else if (format == "png") {
+    Require(stored <= 1032 * size + (1 << 20),
+            "cannot read '" + path + "': its header declares " + declared + ", more than a " + Bytes(size) +
+                " PNG can hold (deflate compresses at most 1032:1): the file is corrupt or truncated");
+  } else if (format == "jpeg") {
+    Require(JpegHasEnd(path, size),
+            "cannot read '" + path + "': truncated JPEG (no end-of-image marker)");
+  }
+  return info;
+}
 
 float SrgbToLinear(float v) {
   return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f);
@@ -49,7 +134,7 @@ cv::Mat LinearToSrgb(const cv::Mat& linear) {
 }
 
 cv::Mat ReadRaw(const std::string& path, bool integer_values) {
-  Require(std::filesystem::exists(path), "cannot read '" + path + "': no such file");
+  ProbeImage(path);  // sizes against the file and the memory limit, before allocating
   auto in = OIIO::ImageInput::open(path);
   if (!in) {
     throw Error("cannot read '" + path + "': " + OIIO::geterror());
@@ -59,7 +144,8 @@ cv::Mat ReadRaw(const std::string& path, bool integer_values) {
           "cannot read '" + path + "': empty image");
   cv::Mat out(spec.height, spec.width, CV_MAKETYPE(CV_32F, spec.nchannels));
   if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, out.ptr<float>())) {
-    throw Error("cannot read '" + path + "': " + in->geterror());
+    const std::string why = in->geterror();
+    throw Error("cannot read '" + path + "': " + (why.empty() ? "the pixel data is truncated or corrupt" : why));
   }
   if (integer_values && !spec.format.is_floating_point()) {
     const double full_scale = spec.format.basetype == OIIO::TypeDesc::UINT8 ? 255.0 : 65535.0;

@@ -19,6 +19,22 @@ float LinearToSrgb(float linear);
 cv::Mat SrgbToLinear(const cv::Mat& encoded);
 cv::Mat LinearToSrgb(const cv::Mat& linear);
 
+// What an image file's header declares, checked before any pixel is read:
+// the size is refused when it exceeds the memory limit below, when it is more
+// than the file's length can hold (PFM: its exact byte count; PNG: deflate's
+// 1032:1 bound), and a JPEG without its end-of-image marker is refused as
+// truncated.
+struct ImageFileInfo {
+  int width = 0, height = 0, channels = 0;
+  bool is_float = false;  // float or half samples
+  int bits = 0;           // bits per sample (8, 16, 32, ...)
+};
+// The memory limit on one image read: at most kMaxImagePixels pixels (8192 x
+// 6144 is 50 M) and kMaxImageBytes as float samples.
+inline constexpr long long kMaxImagePixels = 1LL << 28;
+inline constexpr long long kMaxImageBytes = 4LL << 30;
+ImageFileInfo ProbeImage(const std::string& path);
+
 // Reads every channel of a file as float, unchanged (no colour decoding).
 // Integer files are scaled to [0, 1], or with `integer_values` give the
 // integers stored (a 16-bit depth PNG in millimetres). Rows top to bottom.

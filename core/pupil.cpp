@@ -9,18 +9,27 @@
 namespace lgtsim {
 
 int LatticePointsInDisc(int n) {
-  int count = 0;
-  for (int j = -n; j <= n; ++j)
-    for (int i = -n; i <= n; ++i) count += (i * i + j * j <= n * n);
-  return count;
+  Require(n >= 0 && n <= (1 << 15), "the pupil grid radius must be in 0..32768 steps, got " + std::to_string(n));
+  // Row j holds the i with i^2 <= n^2 - j^2: 2 floor(sqrt(n^2 - j^2)) + 1 points.
+  const int64_t n2 = int64_t(n) * n;
+  int64_t count = 0;
+  for (int64_t j = -n; j <= n; ++j) {
+    const int64_t r2 = n2 - j * j;
+    int64_t i = static_cast<int64_t>(std::sqrt(double(r2)));
+    while (i * i > r2) --i;
+    while ((i + 1) * (i + 1) <= r2) ++i;
+    count += 2 * i + 1;
+  }
+  return static_cast<int>(count);
 }
 
 PupilGrid MakePupilGrid(int requested) {
-  Require(requested >= 1, "the pupil grid needs at least 1 ray, got " + std::to_string(requested));
-  int best = 0;
+  Require(requested >= 1 && requested <= kMaxPupilRays,
+          "the pupil grid takes 1 to " + std::to_string(kMaxPupilRays) + " rays, got " + std::to_string(requested));
+  int best = 0, best_count = 1;
   for (int n = 1;; ++n) {
     const int c = LatticePointsInDisc(n);
-    if (std::abs(c - requested) <= std::abs(LatticePointsInDisc(best) - requested)) best = n;
+    if (std::abs(c - requested) <= std::abs(best_count - requested)) best = n, best_count = c;
     if (c > requested) break;
   }
   PupilGrid g;
@@ -57,24 +66,26 @@ uint64_t Hash64(uint64_t x) {
 double UniformFromHash(uint64_t h) { return (h >> 11) * (1.0 / 9007199254740992.0); }
 
 std::vector<DiscPoint> StratifiedPupil(int spp, uint64_t seed, uint64_t pixel) {
-  Require(spp >= 1, "samples per pixel must be >= 1, got " + std::to_string(spp));
-  const int k = static_cast<int>(std::ceil(std::sqrt(double(spp))));
+  Require(spp >= 1 && spp <= kMaxPupilRays, "samples per pixel must be in 1.." + std::to_string(kMaxPupilRays) +
+                                                 ", got " + std::to_string(spp));
+  // 64-bit strata arithmetic: k * k and start + i * stride stay exact.
+  const int64_t k = static_cast<int64_t>(std::ceil(std::sqrt(double(spp))));
   const uint64_t base = Hash64(seed ^ Hash64(pixel + 0x51ed27ull));
   // A per-pixel random rotation of the strata order decorrelates which strata
   // are left out when spp is not a square.
-  const int strata = k * k;
-  const int start = static_cast<int>(Hash64(base) % uint64_t(strata));
-  const int stride = [&] {  // a stride coprime with strata visits every stratum once
-    int s = 1 + static_cast<int>(Hash64(base + 1) % uint64_t(strata));
-    auto gcd = [](int a, int b) { while (b) { int t = a % b; a = b; b = t; } return a; };
+  const int64_t strata = k * k;
+  const int64_t start = static_cast<int64_t>(Hash64(base) % uint64_t(strata));
+  const int64_t stride = [&] {  // a stride coprime with strata visits every stratum once
+    int64_t s = 1 + static_cast<int64_t>(Hash64(base + 1) % uint64_t(strata));
+    auto gcd = [](int64_t a, int64_t b) { while (b) { int64_t t = a % b; a = b; b = t; } return a; };
     while (gcd(s, strata) != 1) ++s;
     return s;
   }();
   std::vector<DiscPoint> pts;
   pts.reserve(spp);
   for (int i = 0; i < spp; ++i) {
-    const int cell = (start + i * stride) % strata;
-    const int cx = cell % k, cy = cell / k;
+    const int64_t cell = (start + i * stride) % strata;
+    const int64_t cx = cell % k, cy = cell / k;
     const uint64_t h = Hash64(base + 2 + 2 * uint64_t(i));
     const double u = (cx + UniformFromHash(h)) / k;
     const double v = (cy + UniformFromHash(Hash64(h))) / k;

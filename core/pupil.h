@@ -27,9 +27,15 @@ struct PupilGrid {
   int count() const { return static_cast<int>(points.size()); }
 };
 
-// Number of lattice points with i^2 + j^2 <= n^2 (Gauss's circle problem).
+// The most rays a pupil grid or a pixel's stratified samples may have: 2^20
+// (a grid radius of 578 steps). Beyond it the counts are no longer a model
+// choice, and their arithmetic would near int's range.
+inline constexpr int kMaxPupilRays = 1 << 20;
+
+// Number of lattice points with i^2 + j^2 <= n^2 (Gauss's circle problem);
+// 0 <= n <= 2^15.
 int LatticePointsInDisc(int radius_steps);
-// The grid whose count is closest to `requested_rays` (>= 1).
+// The grid whose count is closest to `requested_rays` (1..kMaxPupilRays).
 PupilGrid MakePupilGrid(int requested_rays);
 
 // Shirley-Chiu concentric map of the unit square onto the unit disc.
@@ -39,7 +45,7 @@ DiscPoint ConcentricDisc(double u, double v);
 uint64_t Hash64(uint64_t x);
 double UniformFromHash(uint64_t h);
 
-// `spp` stratified jittered points on the unit disc for one pixel.
+// `spp` (1..kMaxPupilRays) stratified jittered points on the unit disc for one pixel.
 std::vector<DiscPoint> StratifiedPupil(int spp, uint64_t seed, uint64_t pixel_index);
 
 }  // namespace lgtsim

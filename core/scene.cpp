@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <numbers>
 #include <sstream>
 
@@ -20,6 +21,22 @@ std::string Num(double v) {
   std::ostringstream s;
   s << v;
   return s.str();
+}
+
+// The number `text` (the value of `key` in calibration `path`), or Error.
+double CalibNumber(const std::string& text, const std::string& key, const std::string& path) {
+  std::istringstream in(text);
+  double v;
+  std::string rest;
+  Require(static_cast<bool>(in >> v) && !(in >> rest) && std::isfinite(v),
+          "calibration '" + path + "': " + key + " must be a number, got '" + text + "'");
+  return v;
+}
+
+int CalibSize(double v, const std::string& key, const std::string& path) {
+  Require(v >= 0 && v <= 1e6 && v == std::floor(v),
+          "calibration '" + path + "': " + key + " must be a whole number of pixels, got " + Num(v));
+  return static_cast<int>(v);
 }
 
 }  // namespace
@@ -41,21 +58,22 @@ MiddleburyCalib ReadMiddleburyCalib(const std::string& path) {
       std::istringstream v(value);
       double k[9];
       for (double& x : k) v >> x;
-      Require(!v.fail(), "calibration '" + path + "': cannot parse cam0");
+      Require(!v.fail() && std::isfinite(k[0]) && std::isfinite(k[2]) && std::isfinite(k[5]),
+              "calibration '" + path + "': cannot parse cam0");
       c.focal_px = k[0];
       c.cx = k[2];
       c.cy = k[5];
       have_cam0 = true;
     } else if (key == "doffs") {
-      c.doffs = std::stod(value);
+      c.doffs = CalibNumber(value, key, path);
       have_doffs = true;
     } else if (key == "baseline") {
-      c.baseline_mm = std::stod(value);
+      c.baseline_mm = CalibNumber(value, key, path);
       have_baseline = true;
     } else if (key == "width") {
-      c.width = std::stoi(value);
+      c.width = CalibSize(CalibNumber(value, key, path), key, path);
     } else if (key == "height") {
-      c.height = std::stoi(value);
+      c.height = CalibSize(CalibNumber(value, key, path), key, path);
     }
   }
   Require(have_cam0 && have_doffs && have_baseline,
@@ -113,17 +131,34 @@ int FillInvalidDepth(cv::Mat& depth) {
 }
 
 int PrepareDepth(cv::Mat& depth, const SceneOptions& options, const std::string& what) {
-  Require(std::isfinite(options.depth_scale) && options.depth_scale > 0,
-          "depth scale must be a positive number, got " + Num(options.depth_scale));
+  Require(std::isfinite(options.depth_scale) && options.depth_scale >= kMinDepthScale &&
+              options.depth_scale <= kMaxDepthScale,
+          "depth scale must be in " + Num(kMinDepthScale) + ".." + Num(kMaxDepthScale) + ", got " +
+              Num(options.depth_scale));
   depth *= options.depth_scale;
   int bad = 0;
   for (int y = 0; y < depth.rows; ++y)
     for (int x = 0; x < depth.cols; ++x) bad += !Valid(depth.at<float>(y, x));
   Require(bad < static_cast<int>(depth.total()), what + " has no valid depth pixel");
+  // Plausibility: a map in the wrong units (metres read as millimetres puts
+  // the scene at 500 D; millimetres read as metres, kilometres away) or a
+  // wrong scale would otherwise render as a pinhole image, or a blur of
+  // thousands of pixels, without a word.
+  double nearest = std::numeric_limits<double>::infinity();
+  for (int y = 0; y < depth.rows; ++y)
+    for (int x = 0; x < depth.cols; ++x)
+      if (Valid(depth.at<float>(y, x))) nearest = std::min(nearest, double(depth.at<float>(y, x)));
+  Require(nearest >= kMinDepthM, what + ": the nearest depth is " + Num(nearest) + " m (" + Num(1 / nearest) +
+                                     " D), nearer than " + Num(kMinDepthM) + " m (" + Num(1 / kMinDepthM) +
+                                     " D): are the depth units or the depth scale wrong?");
+  Require(nearest <= kMaxNearestDepthM, what + ": the nearest depth is " + Num(nearest) + " m, farther than " +
+                                            Num(kMaxNearestDepthM) +
+                                            " m: every point is at infinity for the eye; are the depth units "
+                                            "(millimetres?) or the depth scale wrong?");
   if (bad == 0) return 0;
   Require(options.invalid == InvalidDepth::kFill,
           what + " has " + std::to_string(bad) +
-              " pixels of unknown depth (NaN, inf or <= 0); use --invalid-depth fill to fill them");
+              " pixels of unknown depth (NaN, inf or <= 0), and the options refuse them rather than fill them");
   return FillInvalidDepth(depth);
 }
 
@@ -178,7 +213,15 @@ double FocalFromHfov(int width, double hfov_deg) {
 
 RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) {
   Require(f.focal_px.has_value() != f.hfov_deg.has_value(),
-          "give exactly one of --focal-px and --hfov for a colour+depth scene");
+          "a colour+depth scene needs exactly one of a focal length in pixels and a horizontal field of view");
+  // An 8-bit or colour integer file is an image, not a depth map.
+  const ImageFileInfo info = ProbeImage(f.depth_path);
+  Require(info.is_float || info.bits >= 16,
+          "depth map '" + f.depth_path + "' has 8-bit samples: a depth map needs float (EXR, PFM, TIFF) or 16-bit "
+          "integer values");
+  Require(info.is_float || info.channels <= 2,
+          "depth map '" + f.depth_path + "' is an integer image with " + std::to_string(info.channels) +
+              " channels: a depth map has one");
   cv::Mat color = ReadColor(f.color_path);
   // Integer depth files (16-bit PNG/TIFF) hold integers, typically millimetres.
   cv::Mat raw = ReadRaw(f.depth_path, /*integer_values=*/true);

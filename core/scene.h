@@ -28,6 +28,16 @@ struct RgbdScene {
 
 enum class InvalidDepth { kFill, kError };
 
+// Physical limits of a scene (PrepareDepth refuses a map outside them): the
+// nearest depth, after the scale, lies in [kMinDepthM, kMaxNearestDepthM]
+// (1 cm is 100 D; a scene whose nearest point is 1 km away is all at
+// infinity for an eye, the mark of millimetres read as metres), and the
+// depth scale in [kMinDepthScale, kMaxDepthScale].
+inline constexpr double kMinDepthM = 0.01;
+inline constexpr double kMaxNearestDepthM = 1000;
+inline constexpr double kMinDepthScale = 1e-3;
+inline constexpr double kMaxDepthScale = 1e3;
+
 struct SceneOptions {
   double depth_scale = 1.0;  // multiplies every depth
   InvalidDepth invalid = InvalidDepth::kFill;

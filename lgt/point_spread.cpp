@@ -11,8 +11,10 @@ namespace lgtsim {
 int PointSpreadSize(const Eye& eye, double D, double focal_px) {
   const double blur = focal_px * eye.pupil_mm * 1e-3 *
                       std::max(std::abs(D - eye.PowerAlongAxis()), std::abs(D - eye.PowerAcrossAxis()));
-  const int half = static_cast<int>(std::ceil(blur / 2)) + 4;
-  return 2 * half + 1;
+  // In double: an absurd eye's blur (1e20 px) must not overflow int; any size
+  // past RenderPointSpread's limit reads as "too large".
+  const double side = 2 * (std::ceil(blur / 2) + 4) + 1;
+  return std::isfinite(side) && side < 1e9 ? static_cast<int>(side) : 1'000'000'001;
 }
 
 namespace {
@@ -24,7 +26,9 @@ struct PointScene {
 PointScene MakePointScene(const Eye& eye, double D, double focal_px, int& size) {
   Require(std::isfinite(D) && D > 0, "the point's dioptric distance must be > 0");
   if (size == 0) size = PointSpreadSize(eye, D, focal_px);
-  Require(size >= 1 && size % 2 == 1 && size <= 8191, "the PSF image side must be odd and at most 8191 px");
+  Require(size >= 1 && size % 2 == 1 && size <= 8191,
+          "the PSF image side must be odd and at most 8191 px, got " + std::to_string(size) +
+              (size > 8191 ? " (the blur is too large)" : ""));
   PointScene p{cv::Mat::zeros(size, size, CV_32FC3), cv::Mat::zeros(size, size, CV_8UC1)};
   p.color.at<cv::Vec3f>(size / 2, size / 2) = cv::Vec3f(1, 1, 1);
   return p;

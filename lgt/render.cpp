@@ -7,14 +7,9 @@
 
 #include "core/error.h"
 #include "core/image.h"
+#include "core/timer.h"
 
 namespace lgtsim {
-
-namespace {
-double MsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-}  // namespace
 
 double MaxBlurPx(const Eye& eye, const DepthPlanes& planes, double focal_px) {
   double m = 0;
@@ -27,8 +22,8 @@ const char* Name(GatherModel model) { return model == GatherModel::kTree ? "tree
 
 RenderResult Render(const RgbdScene& scene, const Eye& eye, const RenderSettings& s) {
   ValidateEye(eye);
-  Require(s.planes >= 1, "--planes must be >= 1, got " + std::to_string(s.planes));
-  Require(s.rays >= 1, "--rays must be >= 1, got " + std::to_string(s.rays));
+  Require(s.planes >= 1, "the depth plane count must be >= 1, got " + std::to_string(s.planes));
+  Require(s.rays >= 1, "the pupil ray count must be >= 1, got " + std::to_string(s.rays));
   RenderResult r;
   const DepthPlanes planes = DepthPlanes::ForDepth(scene.depth_m, s.planes);
   r.plane_diopters = planes.all_diopters();
@@ -57,18 +52,6 @@ RenderResult Render(const RgbdScene& scene, const Eye& eye, const RenderSettings
   }
   if (s.mix_encoded) r.image = SrgbToLinear(r.image);
   return r;
-}
-
-cv::Rect ParseCrop(const std::string& text, cv::Size image) {
-  int x, y, w, h;
-  char tail;
-  Require(std::sscanf(text.c_str(), "%d,%d,%d,%d%c", &x, &y, &w, &h, &tail) == 4,
-          "cannot parse crop '" + text + "': expected X,Y,W,H in pixels");
-  Require(w > 0 && h > 0, "crop '" + text + "': width and height must be > 0");
-  Require(x >= 0 && y >= 0 && x + w <= image.width && y + h <= image.height,
-          "crop '" + text + "' lies outside the " + std::to_string(image.width) + "x" +
-              std::to_string(image.height) + " image");
-  return {x, y, w, h};
 }
 
 }  // namespace lgtsim

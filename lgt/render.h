@@ -54,7 +54,4 @@ inline RenderSettings TreeSettings() {
 double MaxBlurPx(const Eye& eye, const DepthPlanes& planes, double focal_px);
 const char* Name(GatherModel model);
 
-// Parses "X,Y,W,H" (pixels) and checks it against the image size.
-cv::Rect ParseCrop(const std::string& text, cv::Size image);
-
 }  // namespace lgtsim

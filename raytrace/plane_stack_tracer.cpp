@@ -15,22 +15,10 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "core/pupil.h"
+#include "core/timer.h"
 #include "raytrace/embree_scene.h"
 
 namespace lgtsim {
-
-PupilSampling ParsePupilSampling(const std::string& text) {
-  if (text == "grid") return PupilSampling::kGrid;
-  if (text == "stratified") return PupilSampling::kStratified;
-  throw Error("unknown pupil sampling '" + text + "': expected grid or stratified");
-}
-
-TraceMethod ParseTraceMethod(const std::string& text) {
-  if (text == "packet16") return TraceMethod::kPacket16;
-  if (text == "single") return TraceMethod::kSingleRay;
-  if (text == "filter") return TraceMethod::kFilterFunction;
-  throw Error("unknown trace method '" + text + "': expected packet16, single or filter");
-}
 
 const char* Name(PupilSampling s) { return s == PupilSampling::kGrid ? "grid" : "stratified"; }
 const char* Name(TraceMethod m) {
@@ -43,10 +31,6 @@ const char* Name(TraceMethod m) {
 }
 
 namespace {
-
-double MsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
 
 // A rectangle of whole cells, inclusive bounds.
 struct CellRect {
@@ -388,11 +372,11 @@ cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceSta
   // 1. The pupil rays: the tree's grid, or per-pixel stratified samples.
   Impl::GridTable grid;
   if (s.sampling == PupilSampling::kGrid) {
-    Require(s.rays >= 1, "--rays must be >= 1, got " + std::to_string(s.rays));
+    Require(s.rays >= 1, "the pupil ray count must be >= 1, got " + std::to_string(s.rays));
     grid = m.TabulateGrid(TraceEyeRays(eye, MakePupilGrid(s.rays).points));
     st.rays_per_pixel = static_cast<int>(grid.rays.size());
   } else {
-    Require(s.spp >= 1, "--spp must be >= 1 (samples per pixel), got " + std::to_string(s.spp));
+    Require(s.spp >= 1, "the samples per pixel must be >= 1, got " + std::to_string(s.spp));
     st.rays_per_pixel = s.spp;
   }
   // 2. Border rectangles must reach past every ray's crossing (the clamp).
@@ -551,15 +535,6 @@ cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceSta
   st.corrections = corrections;
   if (stats) *stats = st;
   return s.mix_encoded ? SrgbToLinear(out) : out;
-}
-
-cv::Mat TraceImage(const RgbdScene& scene, const Eye& eye, const TraceSettings& settings, TraceStats* stats) {
-  Require(settings.planes >= 1, "--planes must be >= 1, got " + std::to_string(settings.planes));
-  PlaneStackTracer tracer(scene, settings.planes);
-  const double build_ms = tracer.build_ms();
-  cv::Mat image = tracer.Trace(eye, settings, stats);
-  if (stats) stats->build_ms += build_ms;
-  return image;
 }
 
 }  // namespace lgtsim

@@ -112,9 +112,8 @@ enum class TraceMethod {
   kFilterFunction,  // rtcIntersect1 over full planes with a filter function (the plain baseline)
 };
 
-// Parses "grid" / "stratified" and "packet16" / "single" / "filter"; throws on anything else.
-PupilSampling ParsePupilSampling(const std::string& text);
-TraceMethod ParseTraceMethod(const std::string& text);
+// "grid", "stratified"; "packet16", "single", "filter" (the command line's
+// parsers are in app/cli_options.h).
 const char* Name(PupilSampling sampling);
 const char* Name(TraceMethod method);
 
@@ -177,10 +176,5 @@ class PlaneStackTracer {
  private:
   std::unique_ptr<Impl> impl_;
 };
-
-// One-shot convenience: builds a PlaneStackTracer and traces (benchmarks
-// that time tracing alone should keep a tracer instead).
-cv::Mat TraceImage(const RgbdScene& scene, const Eye& eye, const TraceSettings& settings,
-                   TraceStats* stats = nullptr);
 
 }  // namespace lgtsim

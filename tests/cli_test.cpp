@@ -5,6 +5,8 @@
 #include <fstream>
 #include <sstream>
 
+#include "app/cli_options.h"
+#include "core/error.h"
 #include "core/image.h"
 #include "test_util.h"
 
@@ -21,6 +23,42 @@ class Cli : public ::testing::Test {
     testing::ExpectRefused(args, needle, {out}, dir / "log.txt");
   }
 };
+
+TEST(CliOptions, ParsersRefuseOverflowAndUnknownNames) {
+  const cv::Size size(741, 500);
+  EXPECT_EQ(cli::ParseCrop("10,20,30,40", size), cv::Rect(10, 20, 30, 40));
+  for (const char* bad : {"1,1,2147483647,2147483647", "2147483647,0,10,10", "-1,0,10,10", "0,0,0,10",
+                          "99999999999999999999,0,1,1", "1,2,3", "1,2,3,4x"})
+    EXPECT_THROW(cli::ParseCrop(bad, size), Error) << bad;
+  EXPECT_EQ(cli::ParsePupilSampling("grid"), PupilSampling::kGrid);
+  EXPECT_EQ(cli::ParseTraceMethod("filter"), TraceMethod::kFilterFunction);
+  EXPECT_THROW(cli::ParsePupilSampling("random"), Error);
+  EXPECT_THROW(cli::ParseTraceMethod("stream"), Error);
+  EXPECT_THROW(cli::ThreadLimit(-1), Error);
+}
+
+TEST(CliOptions, RangeChecksNameTheRange) {
+  std::string v = "1e20";
+  EXPECT_EQ(cli::InRange(-30, 30, "D")(v), "1e20 is outside -30..30 D");
+  v = "nan";
+  EXPECT_NE(cli::InRange(-30, 30, "D")(v), "");
+  v = "-30";
+  EXPECT_EQ(cli::InRange(-30, 30, "D")(v), "");
+  v = "2147483648";
+  EXPECT_EQ(cli::WholeInRange(1, 255)(v), "2147483648 is outside 1..255");
+  v = "2.5";
+  EXPECT_EQ(cli::WholeInRange(1, 255)(v), "'2.5' is not a whole number");
+}
+
+TEST(CliOptions, AnOutputNamingAnInputIsRefused) {
+  const fs::path dir = testing::TempDir("distinct");
+  std::ofstream(dir / "c.png") << "x";
+  const std::string c = (dir / "c.png").string(), alias = (dir / "." / "c.png").string();
+  EXPECT_THROW(cli::RequireDistinctFiles({{"-o", alias}}, {{"--color", c}}), Error);
+  EXPECT_THROW(cli::RequireDistinctFiles({{"-o", (dir / "x.png").string()}, {"--save-planes", (dir / "x.png").string()}}, {}),
+               Error);
+  EXPECT_NO_THROW(cli::RequireDistinctFiles({{"-o", (dir / "x.png").string()}}, {{"--color", c}}));
+}
 
 TEST_F(Cli, RenderWritesPngAndExrAndPlaneMap) {
   const fs::path png = dir / "myope.png", exr = dir / "rx.exr", planes = dir / "planes.png";
@@ -70,7 +108,7 @@ TEST_F(Cli, AutoPlanesAndRaysArePrintedAndUsed) {
   const std::string text = testing::ReadText(log);
   EXPECT_NE(text.find("--planes auto: 4 planes"), std::string::npos) << text;  // depth scale 1: see ModelBudget
   EXPECT_NE(text.find("planes 4\n"), std::string::npos) << text;
-  ExpectRefused("render " + scene + " --planes many -o " + (dir / "x.png").string(), "--planes must be",
+  ExpectRefused("render " + scene + " --planes many -o " + (dir / "x.png").string(), "--planes: 'many' is not a whole number",
                 dir / "x.png");
   // The ray tracer takes the same choice.
   ASSERT_EQ(testing::RunLgtsim("trace " + scene + " --sphere 3 --planes auto --sampling grid --rays auto --crop "

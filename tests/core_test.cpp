@@ -1,6 +1,9 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <iterator>
 
 #include "core/error.h"
 #include "core/eye.h"
@@ -48,6 +51,45 @@ TEST(StratifiedPupil, UniformOverDiscAndReproducible) {
   EXPECT_EQ(StratifiedPupil(16, 3, 42), StratifiedPupil(16, 3, 42));
   EXPECT_NE(StratifiedPupil(16, 3, 42), StratifiedPupil(16, 3, 43));
   EXPECT_NE(StratifiedPupil(16, 3, 42), StratifiedPupil(16, 4, 42));
+}
+
+TEST(PupilGrid, CountsMatchBruteForceAndLimitsHold) {
+  for (int n = 0; n <= 60; ++n) {
+    int brute = 0;
+    for (int j = -n; j <= n; ++j)
+      for (int i = -n; i <= n; ++i) brute += i * i + j * j <= n * n;
+    EXPECT_EQ(LatticePointsInDisc(n), brute) << n;
+  }
+  // The largest grid is found at once (the search was O(n^3)), its count near the request.
+  const PupilGrid g = MakePupilGrid(kMaxPupilRays);
+  EXPECT_NEAR(g.count(), kMaxPupilRays, 2500);
+  EXPECT_THROW(MakePupilGrid(kMaxPupilRays + 1), Error);
+  EXPECT_THROW(MakePupilGrid(0), Error);
+}
+
+TEST(StratifiedPupil, LargeCountsUseEveryStratumOnce) {
+  // spp = 65536 = 256^2: start + i * stride passes 2^31 (it overflowed int and
+  // doubled some strata). Each stratum of the square holds exactly one point.
+  const int k = 256, spp = k * k;
+  const std::vector<DiscPoint> pts = StratifiedPupil(spp, 1, 12345);
+  ASSERT_EQ(static_cast<int>(pts.size()), spp);
+  std::vector<int> hits(spp, 0);
+  for (const auto& [x, y] : pts) {
+    // The inverse of Shirley-Chiu's concentric map.
+    const double r = std::hypot(x, y);
+    double phi = std::atan2(y, x);
+    if (phi < -M_PI / 4) phi += 2 * M_PI;
+    double a, b;
+    if (phi < M_PI / 4) a = r, b = phi * 4 / M_PI * r;
+    else if (phi < 3 * M_PI / 4) b = r, a = -(phi - M_PI / 2) * 4 / M_PI * r;
+    else if (phi < 5 * M_PI / 4) a = -r, b = (phi - M_PI) * 4 / M_PI * -r;
+    else b = -r, a = (phi - 3 * M_PI / 2) * 4 / M_PI * r;
+    const int cx = std::clamp(static_cast<int>((a + 1) / 2 * k), 0, k - 1);
+    const int cy = std::clamp(static_cast<int>((b + 1) / 2 * k), 0, k - 1);
+    ++hits[cy * k + cx];
+  }
+  EXPECT_EQ(*std::max_element(hits.begin(), hits.end()), 1);
+  EXPECT_THROW(StratifiedPupil(kMaxPupilRays + 1, 1, 0), Error);
 }
 
 TEST(Refraction, PrescriptionIsNegatedError) {
@@ -194,6 +236,48 @@ TEST(Middlebury, MissingFolderOrFileIsAnError) {
   EXPECT_THROW(LoadMiddlebury("/nonexistent/scene"), Error);
   const auto dir = testing::TempDir("mb_missing");
   EXPECT_THROW(LoadMiddlebury(dir.string()), Error);
+}
+
+TEST(Middlebury, BadNumberInCalibrationIsNamed) {
+  const auto dir = testing::TempDir("calib");
+  std::ofstream(dir / "calib.txt") << "cam0=[994.978 0 311.193; 0 994.978 254.877; 0 0 1]\ndoffs=abc\nbaseline=193\n";
+  try {
+    ReadMiddleburyCalib((dir / "calib.txt").string());
+    FAIL() << "accepted doffs=abc";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("doffs must be a number, got 'abc'"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Scene, ImplausibleDepthsAreRefused) {
+  const cv::Mat color(4, 4, CV_32FC3, cv::Scalar(0.5, 0.5, 0.5));
+  EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(0.002)), 100), Error);  // metres read as mm
+  EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(2500.0)), 100), Error);  // mm read as metres
+  EXPECT_NO_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(0.3)), 100));
+  SceneOptions tiny;
+  tiny.depth_scale = 1e-30;
+  EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(2.0)), 100, tiny), Error);
+}
+
+TEST(ImageIo, DeclaredSizesAreCheckedBeforeReading) {
+  const auto dir = testing::TempDir("probe");
+  const auto pfm = (dir / "huge.pfm").string(), trunc = (dir / "trunc.pfm").string();
+  std::ofstream(pfm, std::ios::binary) << "Pf\n100000 100000\n-1.0\n" << std::string(64, '\0');
+  std::ofstream(trunc, std::ios::binary) << "Pf\n100 100\n-1.0\n" << std::string(400, '\0');
+  for (const auto& [path, needle] : {std::pair{pfm, "over the limit"}, std::pair{trunc, "truncated"}}) {
+    try {
+      ReadRaw(path);
+      FAIL() << path;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  }
+  WriteImage((dir / "ok.jpg").string(), cv::Mat(32, 32, CV_32FC3, cv::Scalar(0.2, 0.4, 0.6)));
+  std::ifstream in(dir / "ok.jpg", std::ios::binary);
+  std::string jpeg((std::istreambuf_iterator<char>(in)), {});
+  std::ofstream(dir / "cut.jpg", std::ios::binary) << jpeg.substr(0, jpeg.size() - 40);
+  EXPECT_NO_THROW(ReadColor((dir / "ok.jpg").string()));
+  EXPECT_THROW(ReadColor((dir / "cut.jpg").string()), Error);
 }
 
 TEST(ImageIo, WriteRefusesUnknownExtensionAndLeavesNothing) {
