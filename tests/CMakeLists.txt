@@ -6,13 +6,21 @@ add_test(NAME fetch_motorcycle
          COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/fetch_motorcycle.py ${LGTSIM_SCENE_DIR})
 set_tests_properties(fetch_motorcycle PROPERTIES FIXTURES_SETUP motorcycle TIMEOUT 300)
 
+# lgtsim_test(NAME SOURCES...): a GoogleTest executable, each test its own
+# ctest test. Tests of executables in LGTSIM_SANITIZE_TESTS also carry the
+# label `sanitize`: the subset CI runs under ASan+UBSan (.ci/run).
+set(LGTSIM_SANITIZE_TESTS core_test lgt_test cli_test)
 function(lgtsim_test name)
   add_executable(${name} ${ARGN})
+  set(labels unit)
+  if(name IN_LIST LGTSIM_SANITIZE_TESTS)
+    set(labels "unit;sanitize")
+  endif()
   target_link_libraries(${name} PRIVATE ${LGTSIM_TEST_LIBS} GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE LGTSIM_SCENE_DIR="${LGTSIM_SCENE_DIR}"
                                              LGTSIM_BINARY="$<TARGET_FILE:lgtsim>")
   add_dependencies(${name} lgtsim)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES FIXTURES_REQUIRED motorcycle)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES FIXTURES_REQUIRED motorcycle LABELS "${labels}")
 endfunction()
 
 set(LGTSIM_TEST_LIBS lgtsim_lgt)
@@ -20,6 +28,7 @@ lgtsim_test(core_test core_test.cpp)
 lgtsim_test(spectacle_lens_test spectacle_lens_test.cpp)
 lgtsim_test(lgt_test lgt_test.cpp)
 lgtsim_test(cli_test cli_test.cpp)
+target_link_libraries(cli_test PRIVATE lgtsim_cli)
 lgtsim_test(validate_test validate_test.cpp)
 target_link_libraries(validate_test PRIVATE lgtsim_validate lgtsim_experiments)
 target_compile_definitions(validate_test PRIVATE LGTSIM_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
@@ -39,3 +48,11 @@ add_test(NAME find_package_test
                  -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/find_package_work -DCXX=${CMAKE_CXX_COMPILER}
                  -P ${CMAKE_CURRENT_SOURCE_DIR}/find_package_test.cmake)
 set_tests_properties(find_package_test PROPERTIES TIMEOUT 600 LABELS install)
+
+# The bad-input campaign (tests/bad_input/campaign.sh): every subcommand, each
+# case refused with exit 2 and a message, no crash, hang or partial output.
+add_test(NAME bad_input_campaign
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bad_input/campaign.sh $<TARGET_FILE:lgtsim> ${LGTSIM_SCENE_DIR}
+                 ${CMAKE_CURRENT_BINARY_DIR}/bad_input_work)
+set_tests_properties(bad_input_campaign PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 1800
+                     LABELS "campaign;sanitize")

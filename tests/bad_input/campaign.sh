@@ -1,0 +1,324 @@
+#!/usr/bin/env bash
+# The bad-input campaign: lgtsim through every subcommand (render, psf, trace,
+# bench, compare, chart, capture, table2, calibrate, study) with corrupt,
+# truncated and huge files, absurd and overflowing numbers, outputs that name
+# inputs, unwritable outputs, parameters that would run for hours, a full disk
+# (SIGXFSZ) and command-line mistakes. Every case must
+#   - exit with status 2 (no crash: no signal; no sanitizer report),
+#   - print a "lgtsim: " message that contains the case's expected text,
+#   - finish within the time limit (no hang),
+#   - leave every file in the input and output folders byte-identical, and
+#     no new file (no partial output, no temporary file left behind).
+# ctest runs it (bad_input_campaign) on the release build and, in CI, on the
+# ASan+UBSan build.
+#   campaign.sh LGTSIM_BINARY SCENE_DIR WORK_DIR [--list]
+set -uo pipefail
+L=$(realpath "$1"); SCENE=$(realpath "$2"); W=$3
+LIMIT=${CAMPAIGN_TIMEOUT:-60}   # seconds per case
+rm -rf "$W"; mkdir -p "$W/in" "$W/out"; W=$(realpath "$W")
+I=$W/in; O=$W/out
+export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=0:detect_leaks=1}
+
+# ---- inputs -------------------------------------------------------------
+mkdir -p "$I/scene"; cp "$SCENE"/{im0.png,disp0.pfm,calib.txt} "$I/scene/"
+S="--scene $I/scene"
+setup() { "$L" "$@" >/dev/null 2>&1 || { echo "campaign: setup failed: lgtsim $*" >&2; exit 1; }; }
+setup render $S --depth-scale 0.4 --crop 300,200,64,48 -o "$I/c.png"
+setup render $S --depth-scale 0.4 --crop 300,200,64,48 -o "$I/c.jpg"
+setup render $S --depth-scale 0.4 --crop 300,200,64,48 -o "$I/c.exr"
+setup render $S --depth-scale 0.4 --crop 300,200,80,48 -o "$I/wide.png"
+setup chart -o "$I/chart.png" --width 480 --height 320
+setup capture --chart "$I/chart.png" --sphere 1 -o "$I/cap.jpg"
+python3 - "$I" <<'EOF'
+import os, struct, sys, zlib
+d = sys.argv[1]
+def pfm(path, w, h, values, header=None):
+    with open(path, "wb") as f:
+        f.write(header or f"Pf\n{w} {h}\n-1.0\n".encode())
+        f.write(struct.pack(f"<{len(values)}f", *values))
+def png(path, w, h, bits, channels, body):
+    def chunk(t, data):
+        return struct.pack(">I", len(data)) + t + data + struct.pack(">I", zlib.crc32(t + data))
+    colour = {1: 0, 3: 2}[channels]
+    ihdr = struct.pack(">IIBBBBB", w, h, bits, colour, 0, 0, 0)
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(body)) + chunk(b"IEND", b""))
+# depth maps for the 64x48 colour image
+pfm(f"{d}/depth_m.pfm", 64, 48, [1.0 + 3.0 * x / 63 for y in range(48) for x in range(64)])
+pfm(f"{d}/depth_nan.pfm", 64, 48, [float("nan")] * (64 * 48))
+pfm(f"{d}/depth_small.pfm", 32, 24, [2.0] * (32 * 24))
+rows16 = b"".join(b"\0" + b"".join(struct.pack(">H", 1500 + 40 * x) for x in range(64)) for y in range(48))
+png(f"{d}/depth_mm16.png", 64, 48, 16, 1, rows16)
+# headers that declare huge sizes over short bodies
+pfm(f"{d}/huge.pfm", 0, 0, [0.0] * 16, header=b"Pf\n100000 100000\n-1.0\n")
+png(f"{d}/huge.png", 100000, 100000, 8, 3, b"\0" * 64)
+png(f"{d}/short.png", 6000, 6000, 8, 3, b"\0" * 64)
+exr = open(f"{d}/c.exr", "rb").read()
+i = exr.index(b"dataWindow\0box2i\0") + len(b"dataWindow\0box2i\0") + 4
+huge = exr[:i] + struct.pack("<iiii", 0, 0, 199999, 199999) + exr[i + 16:]
+open(f"{d}/huge.exr", "wb").write(huge)
+# truncated files
+disp = open(f"{d}/scene/disp0.pfm", "rb").read()
+for name, data in [("trunc.pfm", disp[: len(disp) // 2]), ("trunc.jpg", None), ("trunc.png", None)]:
+    if data is None:
+        src = open(f"{d}/c.{name.split('.')[1]}", "rb").read()
+        data = src[: len(src) * 2 // 3]
+    open(f"{d}/{name}", "wb").write(data)
+open(f"{d}/empty.png", "wb").close()
+open(f"{d}/text.png", "w").write("not an image\n")
+# scenes with a broken calibration or disparity
+for name, edit in [("scene_badcalib", lambda s: s.replace("doffs=31.086", "doffs=abc")),
+                   ("scene_nocam", lambda s: s.replace("cam0=", "camX=")),
+                   ("scene_truncpfm", None), ("scene_hugepfm", None)]:
+    os.makedirs(f"{d}/{name}")
+    calib = open(f"{d}/scene/calib.txt").read()
+    open(f"{d}/{name}/calib.txt", "w").write(edit(calib) if edit else calib)
+    os.link(f"{d}/scene/im0.png", f"{d}/{name}/im0.png")
+    src = {"scene_truncpfm": "trunc.pfm", "scene_hugepfm": "huge.pfm"}.get(name, "scene/disp0.pfm")
+    open(f"{d}/{name}/disp0.pfm", "wb").write(open(f"{d}/{src}", "rb").read())
+os.makedirs(f"{d}/corr")
+open(f"{d}/corr/row1.json", "w").write("{ not json")
+EOF
+[ $? -eq 0 ] || { echo "campaign: could not make the inputs" >&2; exit 1; }
+# existing outputs that a failed command must leave alone
+cp "$I/c.png" "$O/existing.png"; cp "$I/c.exr" "$O/existing.exr"; echo '{"keep": true}' > "$O/existing.json"
+mkdir -p "$O/t2"; echo keep > "$O/t2/table2.csv"
+CD="--color $I/c.png --depth $I/depth_m.pfm --focal-px 100"
+
+snapshot() { (cd "$W" && find in out -print0 | sort -z | xargs -0 -I{} sh -c 'if [ -f "{}" ]; then md5sum "{}"; else echo "dir {}"; fi'); }
+BASE=$(snapshot)
+
+n=0; failed=0
+# case NEEDLE ARGS...: lgtsim ARGS must be refused as described above.
+case_() {
+  local needle=$1; shift
+  n=$((n + 1))
+  if [ -n "${LIST:-}" ]; then echo "$n: lgtsim $* => $needle"; return; fi
+  local rc why=""
+  (cd "$O" && exec timeout -s KILL "$LIMIT" "$L" "$@") >"$W/log" 2>&1; rc=$?
+  if [ $rc -eq 137 ]; then why="hang (killed after ${LIMIT}s)"
+  elif [ $rc -gt 128 ]; then why="crash (signal $((rc - 128)))"
+  elif grep -qE "runtime error:|AddressSanitizer|LeakSanitizer|UndefinedBehaviorSanitizer" "$W/log"; then why="sanitizer report"
+  elif [ $rc -ne 2 ]; then why="exit status $rc, not 2"
+  elif ! grep -q "^lgtsim: " "$W/log"; then why="no 'lgtsim: ' message"
+  elif ! grep -qF -- "$needle" "$W/log"; then why="message lacks '$needle'"
+  fi
+  local now; now=$(snapshot)
+  if [ -z "$why" ] && [ "$now" != "$BASE" ]; then
+    why="files changed: $(diff <(echo "$BASE") <(echo "$now") | grep '^[<>]' | head -3 | tr '\n' ' ')"
+  fi
+  if [ -n "$why" ]; then
+    failed=$((failed + 1))
+    echo "FAIL $n: lgtsim $*"
+    echo "    $why"
+    sed 's/^/    | /' "$W/log" | head -8
+  fi
+  if [ "$now" != "$BASE" ]; then echo "campaign: the folders changed; later cases are unreliable" >&2; exit 1; fi
+}
+[ "${4:-}" = "--list" ] && LIST=1
+
+# ---- the command line ------------------------------------------------------
+case_ "a command is required"
+case_ "unknown command 'bogus'" bogus
+case_ "unknown option '--bogus'" --bogus
+case_ "unknown option or extra argument '--bogus-option'" render $S --bogus-option -o x.png
+case_ "unknown option or extra argument 'stray'" render $S stray -o x.png
+case_ "--output" render $S
+case_ "--sphere" render $S -o x.png --sphere
+case_ "is not a number" render $S --sphere abc -o x.png
+
+# ---- render: absurd values, each refused with its range ----------------------
+case_ "outside -30..30 D" render $S --sphere 1e20 -o x.png
+case_ "outside -30..30 D" render $S --sphere nan -o x.png
+case_ "outside -30..30 D" render $S --cylinder 1e20 -o x.png
+case_ "outside -30..30 D" render $S --cylinder -31 -o x.png
+case_ "outside 0..180 degrees" render $S --axis 181 -o x.png
+case_ "outside 0.5..12 mm" render $S --pupil 0 -o x.png
+case_ "outside 0.5..12 mm" render $S --pupil 1e300 -o x.png
+case_ "outside 0..20 D" render $S --accommodation 1e20 -o x.png
+case_ "outside 0..20 D" render $S --accommodation -1 -o x.png
+case_ "outside 0.05..1e+09 m" render $S --focus 1e-300 -o x.png
+case_ "outside 0.05..1e+09 m" render $S --focus -2 -o x.png
+case_ "outside 0..20 D" render $S --amplitude -1 -o x.png
+case_ "outside 0..120 years" render $S --age 500 -o x.png
+case_ "sphere and cylinder must lie within" render $S --rx "-50 -1 x 20" -o x.png
+case_ "outside 0.001..1000" render $S --depth-scale 1e-30 -o x.png
+case_ "outside 0.001..1000" render $S --depth-scale -1 -o x.png
+case_ "outside 1..16" render $S --upscale 0 -o x.png
+case_ "outside 1..16" render $S --upscale 1000 -o x.png
+case_ "outside 1..255" render $S --planes 0 -o x.png
+case_ "outside 1..255" render $S --planes 256 -o x.png
+case_ "outside 1..255" render $S --planes 99999999999999999999 -o x.png
+case_ "is not a whole number" render $S --planes 2.5 -o x.png
+case_ "outside 1..1048576" render $S --rays 0 -o x.png
+case_ "outside 1..1048576" render $S --rays -5 -o x.png
+case_ "outside 1..1048576" render $S --rays 2147483647 -o x.png
+case_ "lies outside the 741x500 image" render $S --crop 1,1,2147483647,2147483647 -o x.png
+case_ "lies outside the 741x500 image" render $S --crop 2147483647,0,10,10 -o x.png
+case_ "lies outside the 741x500 image" render $S --crop -1,0,10,10 -o x.png
+case_ "width and height must be > 0" render $S --crop 0,0,0,10 -o x.png
+case_ "expected X,Y,W,H" render $S --crop 1,2,3 -o x.png
+case_ "outside 0..1024" render $S --threads -1 -o x.png
+case_ "outside 0..1024" render $S --threads 100000 -o x.png
+case_ "outside 1..1e+06 px" render $CD --focal-px 0 -o x.png
+case_ "outside 0.1..179 degrees" render --color "$I/c.png" --depth "$I/depth_m.pfm" --hfov 180 -o x.png
+case_ "exactly one of --focal-px and --hfov" render --color "$I/c.png" --depth "$I/depth_m.pfm" -o x.png
+
+# ---- render: outputs ---------------------------------------------------------
+case_ "unknown output extension" render $S -o x.xyz
+case_ "does not exist" render $S -o /nonexistent/dir/x.png
+case_ "names the input --color" render $CD -o "$I/c.png"
+case_ "names the input --depth" render $CD -o "$I/depth_m.pfm"
+case_ "names the input --color" render $CD -o "../in/./c.png"
+case_ "name the same file" render $S -o x.png --save-planes ./x.png
+case_ "outside -30..30 D" render $S --sphere 1e20 -o existing.png
+
+# ---- render: files -----------------------------------------------------------
+case_ "does not exist" render --scene /nonexistent -o x.png
+case_ "doffs must be a number" render --scene "$I/scene_badcalib" -o x.png
+case_ "lacks cam0" render --scene "$I/scene_nocam" -o x.png
+case_ "truncated" render --scene "$I/scene_truncpfm" -o x.png
+case_ "over the limit" render --scene "$I/scene_hugepfm" -o x.png
+case_ "over the limit" render --color "$I/huge.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+case_ "more than a" render --color "$I/short.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+case_ "cannot read '$I/huge.exr'" render --color "$I/huge.exr" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+case_ "cannot read '$I/huge.exr'" render --color "$I/c.png" --depth "$I/huge.exr" --focal-px 100 -o x.png
+case_ "truncated JPEG" render --color "$I/trunc.jpg" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+case_ "cannot read" render --color "$I/trunc.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+case_ "cannot read" render --color "$I/empty.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+case_ "cannot read" render --color "$I/text.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+case_ "no such file" render --color "$I/none.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+case_ "8-bit samples" render --color "$I/c.png" --depth "$I/c.png" --focal-px 100 -o x.png
+case_ "nearer than 0.01 m" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-units mm --focal-px 100 -o x.png
+case_ "farther than 1000 m" render --color "$I/c.png" --depth "$I/depth_mm16.png" --depth-units m --focal-px 100 -o x.png
+case_ "nearer than 0.01 m" render $S --depth-scale 0.001 -o x.png
+case_ "no valid depth pixel" render --color "$I/c.png" --depth "$I/depth_nan.pfm" --focal-px 100 -o x.png
+case_ "differ in size" render --color "$I/c.png" --depth "$I/depth_small.pfm" --focal-px 100 -o x.png
+case_ "unknown depth" render $S --invalid-depth error -o x.png
+
+# ---- psf -----------------------------------------------------------------------
+case_ "outside -30..30 D" psf --diopters 1 --sphere 1e20 -o p.png
+case_ "outside 0.001..100 D" psf --diopters 0 -o p.png
+case_ "outside 0.001..100 D" psf --diopters 1e20 -o p.png
+case_ "outside 0.01..1e+09 m" psf --distance -1 -o p.png
+case_ "exactly one of --diopters and --distance" psf -o p.png
+case_ "outside 1..1e+06 px" psf --diopters 1 --focal-px 0 -o p.png
+case_ "outside 1..1048576" psf --diopters 1 --rays 2147483647 -o p.png
+case_ "outside 1..1048576" psf --diopters 1 --rays 0 -o p.png
+case_ "odd" psf --diopters 1 --size 4 -o p.png
+case_ "outside 0..8191" psf --diopters 1 --size 100000 -o p.png
+case_ "8191" psf --diopters 100 --sphere -30 --pupil 12 --focal-px 1e6 -o p.png
+case_ "unknown output extension" psf --diopters 1 -o p.txt
+
+# ---- trace ---------------------------------------------------------------------
+case_ "outside 1..1048576" trace $S --spp 0 -o t.png
+case_ "outside 1..1048576" trace $S --spp 2147483647 -o t.png
+case_ "would take about" trace $S --spp 1048576 -o t.png
+case_ "outside 0..9007199254740991" trace $S --seed -1 -o t.png
+case_ "--spp applies to --sampling stratified" trace $S --sampling grid --spp 4 -o t.png
+case_ "--method" trace $S --method stream -o t.png
+case_ "--sampling" trace $S --sampling random -o t.png
+case_ "outside 1..1048576" trace $S --sampling grid --rays 2147483647 -o t.png
+case_ "would take about" trace $S --sampling grid --rays 1000000 -o t.png
+case_ "outside -30..30 D" trace $S --sphere 1e20 -o t.png
+case_ "names the input --color" trace $CD -o "$I/c.png"
+case_ "truncated JPEG" trace --color "$I/trunc.jpg" --depth "$I/depth_m.pfm" --focal-px 100 -o t.png
+
+# ---- compare -------------------------------------------------------------------
+case_ "names the input A" compare "$I/c.png" "$I/c.jpg" --json "$I/c.png"
+case_ "names the input B" compare "$I/c.png" "$I/c.jpg" --ssim-map "$I/c.jpg"
+case_ "no such file" compare "$I/c.png" "$I/none.png"
+case_ "differ in size" compare "$I/c.png" "$I/wide.png"
+case_ "lies outside" compare "$I/c.png" "$I/c.jpg" --roi 0,0,2147483647,2147483647
+case_ "lies outside" compare "$I/c.png" "$I/c.jpg" --roi -5,0,10,10
+case_ "expected X,Y,W,H" compare "$I/c.png" "$I/c.jpg" --roi 1,2,3
+case_ "truncated JPEG" compare "$I/trunc.jpg" "$I/c.jpg"
+case_ "over the limit" compare "$I/huge.png" "$I/c.png"
+case_ "does not exist" compare "$I/c.png" "$I/c.jpg" --json /nonexistent/r.json
+
+# ---- chart ---------------------------------------------------------------------
+case_ "outside 16..16384" chart -o ch.png --width 0
+case_ "outside 16..16384" chart -o ch.png --height 100000
+case_ "outside 0.1..100 m" chart -o ch.png --distance 0
+case_ "outside 0.1..100 m" chart -o ch.png --distance 1e300
+case_ "outside 1..1e+06 px" chart -o ch.png --focal-px 0
+case_ "outside 0..1" chart -o ch.png --ink 2
+case_ "outside 1..100" chart -o ch.png --letters 0
+case_ "outside 0..1000" chart -o ch.png --fiducials-per-row 100000
+case_ "outside 0..1000" chart -o ch.png --fiducial-radius -1
+case_ "would overwrite the chart" chart -o ch.png --layout ch.png
+case_ "unknown output extension" chart -o ch.xyz
+case_ "outside 0..9007199254740991" chart -o ch.png --seed -1
+
+# ---- capture -------------------------------------------------------------------
+case_ "no such file" capture --chart "$I/none.png" -o cap.jpg
+case_ "outside -30..30 D" capture --chart "$I/chart.png" --sphere 1e20 -o cap.jpg
+case_ "outside -30..30 D" capture --chart "$I/chart.png" --cylinder -1e20 -o cap.jpg
+case_ "outside 0..180 degrees" capture --chart "$I/chart.png" --axis 400 -o cap.jpg
+case_ "outside 0..100 mm" capture --chart "$I/chart.png" --vertex-mm -1 -o cap.jpg
+case_ "not a number of millimetres" capture --chart "$I/chart.png" --vertex-mm abc -o cap.jpg
+case_ "outside 0..1" capture --chart "$I/chart.png" --transmission 2 -o cap.jpg
+case_ "outside 0.1..100 m" capture --chart "$I/chart.png" --distance 0 -o cap.jpg
+case_ "outside 0.5..100 mm" capture --chart "$I/chart.png" --pupil 0 -o cap.jpg
+case_ "outside 0..100" capture --chart "$I/chart.png" --jpeg-quality 101 -o cap.jpg
+case_ "outside 0..1" capture --chart "$I/chart.png" --white-level 2 -o cap.jpg
+case_ "must name a .jpg" capture --chart "$I/chart.png" -o cap.png
+case_ "names the input --chart" capture --chart "$I/cap.jpg" -o "$I/cap.jpg"
+case_ "truncated JPEG" capture --chart "$I/trunc.jpg" -o cap.jpg
+case_ "outside 0..9007199254740991" capture --chart "$I/chart.png" --seed -1 -o cap.jpg
+
+# ---- calibrate -----------------------------------------------------------------
+C="--reference $I/cap_reference.jpg --capture $I/cap.jpg --layout $I/chart.json"
+case_ "no such file" calibrate --reference "$I/none.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
+case_ "lens" calibrate $C --lens "abc" --json r.json
+case_ "outside" calibrate $C --lens "1e20 0 0" --json r.json
+case_ "--vertex-guess" calibrate $C --lens "1 0 0" --vertex-guess 0 --json r.json
+case_ "--center wants X,Y" calibrate $C --lens "1 0 0" --center abc --json r.json
+case_ "names the input --capture" calibrate $C --lens "1 0 0" --json "$I/cap.jpg"
+case_ "truncated JPEG" calibrate --reference "$I/trunc.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
+case_ "--jpeg-systematics" calibrate $C --lens "1 0 0" --jpeg-systematics maybe --json r.json
+
+# ---- table2 --------------------------------------------------------------------
+case_ "--corrections '/nonexistent'" table2 --out t2 --corrections /nonexistent
+case_ "row1.json" table2 --out t2 --corrections "$I/corr"
+case_ "outside 0..1048576" table2 --out t2 --rays -1
+case_ "--row 1 is given twice" table2 --out t2 --row 1 --row 1
+case_ "--row" table2 --out t2 --row 6
+case_ "is not a folder" table2 --out "$O/existing.json"
+case_ "--photos" table2 --out t2 --photos /nonexistent
+case_ "give both --reference and --capture" table2 --out t2 --row 1 --reference "$I/cap_reference.jpg"
+case_ "outside 16..16384" table2 --out t2 --width 0
+case_ "outside 0.1..100 m" table2 --out t2 --distance 0
+case_ "outside 0..100 mm" table2 --out t2 --vertex-mm -1
+case_ "outside 0..9007199254740991" table2 --out t2 --seed -1
+case_ "no such file" table2 --out t2 --layout /nonexistent.json
+
+# ---- bench and study -------------------------------------------------------------
+case_ "outside -30..30 D" bench $S --sphere 1e20
+case_ "outside 1..4" bench $S --sizes 9
+case_ "outside 1..1000" bench $S --runs 0
+case_ "outside 1..1048576" bench $S --max-spp 0
+case_ "outside 1..1048576" bench $S --reference-spp 2147483647
+case_ "would take about" bench $S --max-spp 1000000
+case_ "names the input" bench $S --json "$I/scene/calib.txt"
+case_ "outside -30..30 D" study $S --sphere 1e20 --out st
+case_ "outside 1..1048576" study $S --reference-spp 0 --out st
+case_ "outside 1..578" study $S --dense-radius 100000 --out st
+case_ "lies outside" study $S --window 0,0,2147483647,10 --out st
+
+# ---- a full disk: writes fail with EFBIG (SIGXFSZ ignored), nothing is left ----
+ulimit_case() {
+  local needle=$1; shift
+  (ulimit -f 4; failed=0; case_ "$needle" "$@"; exit $failed)
+  local f=$?; failed=$((failed + f)); n=$((n + 1))
+}
+if [ -z "${LIST:-}" ]; then
+  ulimit_case "cannot write" render $S --depth-scale 0.4 --rays 21 -o big.exr
+  ulimit_case "cannot write" render $S --depth-scale 0.4 --rays 21 -o existing.exr
+  ulimit_case "cannot write" compare "$I/c.png" "$I/c.jpg" --ssim-map big.exr --json r.json
+else
+  n=$((n + 3))
+fi
+
+echo "campaign: $n cases, $failed failed"
+[ $failed -eq 0 ]
