@@ -141,9 +141,9 @@ int PrepareDepth(cv::Mat& depth, const SceneOptions& options, const std::string&
     for (int x = 0; x < depth.cols; ++x) bad += !Valid(depth.at<float>(y, x));
   Require(bad < static_cast<int>(depth.total()), what + " has no valid depth pixel");
   // Plausibility: a map in the wrong units (metres read as millimetres puts
-  // the scene at 500 D; millimetres read as metres, kilometres away) or a
-  // wrong scale would otherwise render as a pinhole image, or a blur of
-  // thousands of pixels, without a word.
+  // the scene at 500 D) or a wrong scale would otherwise render a blur of
+  // thousands of pixels without a word. (A far scene is legitimate: a depth
+  // scale of 1000 puts Motorcycle at infinity.)
   double nearest = std::numeric_limits<double>::infinity();
   for (int y = 0; y < depth.rows; ++y)
     for (int x = 0; x < depth.cols; ++x)
@@ -151,10 +151,6 @@ int PrepareDepth(cv::Mat& depth, const SceneOptions& options, const std::string&
   Require(nearest >= kMinDepthM, what + ": the nearest depth is " + Num(nearest) + " m (" + Num(1 / nearest) +
                                      " D), nearer than " + Num(kMinDepthM) + " m (" + Num(1 / kMinDepthM) +
                                      " D): are the depth units or the depth scale wrong?");
-  Require(nearest <= kMaxNearestDepthM, what + ": the nearest depth is " + Num(nearest) + " m, farther than " +
-                                            Num(kMaxNearestDepthM) +
-                                            " m: every point is at infinity for the eye; are the depth units "
-                                            "(millimetres?) or the depth scale wrong?");
   if (bad == 0) return 0;
   Require(options.invalid == InvalidDepth::kFill,
           what + " has " + std::to_string(bad) +

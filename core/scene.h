@@ -29,12 +29,10 @@ struct RgbdScene {
 enum class InvalidDepth { kFill, kError };
 
 // Physical limits of a scene (PrepareDepth refuses a map outside them): the
-// nearest depth, after the scale, lies in [kMinDepthM, kMaxNearestDepthM]
-// (1 cm is 100 D; a scene whose nearest point is 1 km away is all at
-// infinity for an eye, the mark of millimetres read as metres), and the
-// depth scale in [kMinDepthScale, kMaxDepthScale].
+// nearest depth, after the scale, is at least kMinDepthM (1 cm is 100 D:
+// nearer is the mark of metres read as millimetres), and the depth scale lies
+// in [kMinDepthScale, kMaxDepthScale].
 inline constexpr double kMinDepthM = 0.01;
-inline constexpr double kMaxNearestDepthM = 1000;
 inline constexpr double kMinDepthScale = 1e-3;
 inline constexpr double kMaxDepthScale = 1e3;
 

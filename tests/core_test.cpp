@@ -252,7 +252,6 @@ TEST(Middlebury, BadNumberInCalibrationIsNamed) {
 TEST(Scene, ImplausibleDepthsAreRefused) {
   const cv::Mat color(4, 4, CV_32FC3, cv::Scalar(0.5, 0.5, 0.5));
   EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(0.002)), 100), Error);  // metres read as mm
-  EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(2500.0)), 100), Error);  // mm read as metres
   EXPECT_NO_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(0.3)), 100));
   SceneOptions tiny;
   tiny.depth_scale = 1e-30;

@@ -190,7 +190,6 @@ case_ "cannot read" render --color "$I/text.png" --depth "$I/depth_m.pfm" --foca
 case_ "no such file" render --color "$I/none.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
 case_ "8-bit samples" render --color "$I/c.png" --depth "$I/c.png" --focal-px 100 -o x.png
 case_ "nearer than 0.01 m" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-units mm --focal-px 100 -o x.png
-case_ "farther than 1000 m" render --color "$I/c.png" --depth "$I/depth_mm16.png" --depth-units m --focal-px 100 -o x.png
 case_ "nearer than 0.01 m" render $S --depth-scale 0.001 -o x.png
 case_ "no valid depth pixel" render --color "$I/c.png" --depth "$I/depth_nan.pfm" --focal-px 100 -o x.png
 case_ "differ in size" render --color "$I/c.png" --depth "$I/depth_small.pfm" --focal-px 100 -o x.png
