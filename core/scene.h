@@ -28,6 +28,14 @@ struct RgbdScene {
 
 enum class InvalidDepth { kFill, kError };
 
+// Physical limits of a scene (PrepareDepth refuses a map outside them): the
+// nearest depth, after the scale, is at least kMinDepthM (1 cm is 100 D:
+// nearer is the mark of metres read as millimetres), and the depth scale lies
+// in [kMinDepthScale, kMaxDepthScale].
+inline constexpr double kMinDepthM = 0.01;
+inline constexpr double kMinDepthScale = 1e-3;
+inline constexpr double kMaxDepthScale = 1e3;
+
 struct SceneOptions {
   double depth_scale = 1.0;  // multiplies every depth
   InvalidDepth invalid = InvalidDepth::kFill;

@@ -37,9 +37,8 @@ enum class TraceMethod {
   kFilterFunction,  // rtcIntersect1 over full planes with a filter function (the plain baseline)
 };
 
-// Parses "grid" / "stratified" and "packet16" / "single" / "filter"; throws on anything else.
-PupilSampling ParsePupilSampling(const std::string& text);
-TraceMethod ParseTraceMethod(const std::string& text);
+// "grid", "stratified"; "packet16", "single", "filter" (the command line's
+// parsers are in app/cli_options.h).
 const char* Name(PupilSampling sampling);
 const char* Name(TraceMethod method);
 
