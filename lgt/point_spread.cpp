@@ -50,6 +50,11 @@ cv::Mat RenderPointSpread(const Eye& eye, const PupilGrid& grid, double D, doubl
 
 cv::Mat RenderFootprintPointSpread(const Eye& eye, int n, double D, double focal_px, int size) {
   const DepthPlanes plane(D, D, 1);
+  if (size == 0) {  // refuse a blur too large for any PSF image before tracing its footprints
+    const int need = PointSpreadSize(eye, D, focal_px);
+    Require(need <= 8191, "the PSF image side must be odd and at most 8191 px, got " + std::to_string(need) +
+                              " (the blur is too large)");
+  }
   if (n == 0) n = ChooseLattice(focal_px * eye.pupil_mm * 1e-3 *
                                 std::max(std::abs(D - eye.PowerAlongAxis()), std::abs(D - eye.PowerAcrossAxis())));
   const FootprintRays rays = MakeFootprintRays(eye, n, plane, focal_px);
