@@ -13,33 +13,13 @@
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
 #include "validate/metrics.h"
+#include "psf_moments.h"
 #include "test_util.h"
 
 namespace lgtsim {
 namespace {
 
-struct Spread {
-  double sum, diameter, major, minor, angle_deg;  // moment diameters 4 sqrt(variance); angle x right, y up
-};
-Spread MeasureSpread(const cv::Mat& psf) {
-  double s = 0, mx = 0, my = 0;
-  for (int r = 0; r < psf.rows; ++r)
-    for (int c = 0; c < psf.cols; ++c) {
-      const double w = psf.at<float>(r, c);
-      s += w; mx += w * c; my -= w * r;
-    }
-  mx /= s; my /= s;
-  double xx = 0, yy = 0, xy = 0;
-  for (int r = 0; r < psf.rows; ++r)
-    for (int c = 0; c < psf.cols; ++c) {
-      const double w = psf.at<float>(r, c) / s, x = c - mx, y = -r - my;
-      xx += w * x * x; yy += w * y * y; xy += w * x * y;
-    }
-  const double tr = xx + yy, det = xx * yy - xy * xy, l1 = tr / 2 + std::sqrt(std::max(0.0, tr * tr / 4 - det));
-  double angle = 0.5 * std::atan2(2 * xy, xx - yy) * 180 / M_PI;
-  if (angle < 0) angle += 180;
-  return {s, 4 * std::sqrt(tr / 2), 4 * std::sqrt(l1), 4 * std::sqrt(std::max(0.0, tr - l1)), angle};
-}
+using testing::MeasureSpread;
 
 // The exact image of one pixel through a disc of diameter b, as the footprint
 // gather defines it: the disc convolved with the linear-interpolation tent,
@@ -103,10 +83,10 @@ TEST(FootprintPsf, UniformDiscAtAnyBlur) {
     const Eye e = Myope(1.0);
     const double D = 1.0 + b / (1000 * 4e-3);
     const cv::Mat psf = RenderFootprintPointSpread(e, 0, D, 1000);
-    const Spread m = MeasureSpread(psf);
+    const testing::Moments m = MeasureSpread(psf);
     EXPECT_NEAR(m.sum, 1.0, 1e-4) << b;
     const double expected = 4 * std::sqrt(b * b / 16 + 1.0 / 6);
-    EXPECT_NEAR(m.diameter / expected, 1.0, 0.02) << "blur " << b << " px: moment diameter " << m.diameter;
+    EXPECT_NEAR(m.mean_diameter / expected, 1.0, 0.02) << "blur " << b << " px: moment diameter " << m.mean_diameter;
     if (b >= 10) {
       EXPECT_LE(InnerVariation(psf, b / 2), 0.05) << b;
     }
@@ -138,10 +118,10 @@ TEST(FootprintPsf, EllipseHasTheMeridians) {
   e.refraction = {1, 2, 30};
   const double f = 4000, D = 1 + 24.0 / (f * 4e-3);
   const cv::Mat psf = RenderFootprintPointSpread(e, 0, D, f);
-  const Spread m = MeasureSpread(psf);
-  EXPECT_NEAR(m.major / (4 * std::sqrt(24.0 * 24 / 16 + 1.0 / 6)), 1.0, 0.03);
-  EXPECT_NEAR(m.minor / (4 * std::sqrt(8.0 * 8 / 16 + 1.0 / 6)), 1.0, 0.06);
-  EXPECT_NEAR(m.angle_deg, 30, 2);
+  const testing::Moments m = MeasureSpread(psf);
+  EXPECT_NEAR(m.major_diameter / (4 * std::sqrt(24.0 * 24 / 16 + 1.0 / 6)), 1.0, 0.03);
+  EXPECT_NEAR(m.minor_diameter / (4 * std::sqrt(8.0 * 8 / 16 + 1.0 / 6)), 1.0, 0.06);
+  EXPECT_NEAR(m.major_angle_deg, 30, 2);
 }
 
 RgbdScene NoiseScene(int w, int h, double depth_m, double focal_px, uint32_t seed) {
@@ -167,8 +147,8 @@ TEST(FootprintRender, PointLightIsAUniformDisc) {
   const RenderResult r = Render(s, Myope(4.0), {});
   cv::Mat psf;
   cv::extractChannel(r.image, psf, 0);
-  const Spread m = MeasureSpread(psf);
-  EXPECT_NEAR(m.diameter / (4 * std::sqrt(24.0 * 24 / 16 + 1.0 / 6)), 1.0, 0.02);
+  const testing::Moments m = MeasureSpread(psf);
+  EXPECT_NEAR(m.mean_diameter / (4 * std::sqrt(24.0 * 24 / 16 + 1.0 / 6)), 1.0, 0.02);
   EXPECT_LE(InnerVariation(psf, 12), 0.05);
 }
 
