@@ -14,6 +14,7 @@
 #include <unistd.h>
 
 #include "core/error.h"
+#include "core/text_io.h"
 
 namespace lgtsim {
 namespace {
@@ -241,12 +242,7 @@ void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb,
     throw Error("cannot write '" + path + "': " + why);
   }
   out.reset();
-  std::error_code ec;
-  std::filesystem::rename(tmp, target, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    throw Error("cannot write '" + path + "': " + ec.message());
-  }
+  CommitWrittenFile(tmp, path);
 }
 
 cv::Mat EncodeEightBit(const cv::Mat& linear) {

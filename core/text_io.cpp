@@ -19,6 +19,15 @@ void RequireWritableTextPath(const std::string& path) {
           "cannot write '" + path + "': folder '" + dir.string() + "' does not exist");
 }
 
+void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path) {
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) {
+    std::remove(tmp.c_str());
+    throw Error("cannot write '" + path + "': " + ec.message());
+  }
+}
+
 void WriteTextFile(const std::string& path, const std::string& text) {
   RequireWritableTextPath(path);
   const std::filesystem::path target(path);
@@ -33,12 +42,7 @@ void WriteTextFile(const std::string& path, const std::string& text) {
       throw Error("cannot write '" + path + "'");
     }
   }
-  std::error_code ec;
-  std::filesystem::rename(tmp, target, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    throw Error("cannot write '" + path + "': " + ec.message());
-  }
+  CommitWrittenFile(tmp, path);
 }
 
 std::string ReadTextFile(const std::string& path) {

@@ -7,6 +7,7 @@
 #pragma once
 #include <nlohmann/json.hpp>
 
+#include <filesystem>
 #include <string>
 
 namespace lgtsim {
@@ -14,6 +15,9 @@ namespace lgtsim {
 // Throws unless the folder of `path` exists (the file itself may not).
 void RequireWritableTextPath(const std::string& path);
 // Writes `text` (any bytes) atomically; throws Error on failure.
+// Renames a fully written temporary file `tmp` onto `path` (atomic on one
+// file system); on failure removes `tmp` and throws naming `path`.
+void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path);
 void WriteTextFile(const std::string& path, const std::string& text);
 // Reads a whole text file; throws Error when it cannot.
 std::string ReadTextFile(const std::string& path);
