@@ -1,4 +1,5 @@
 #include "app/blur_sweep.h"
+#include "app/messages.h"
 
 #include <algorithm>
 #include <chrono>
@@ -184,7 +185,7 @@ nlohmann::json SweepPoint(const RgbdScene& s, PlaneStackTracer& tracer, double b
   ref.spp = o.reference_spp;
   ref.seed = o.seed + 1000;
   ref.window = win;
-  std::fprintf(stderr, "blur sweep: %dx%d, %.0f px (S = %.3f D): %d-spp reference on %d,%d,%d,%d...\n", s.width(),
+  Info("blur sweep: %dx%d, %.0f px (S = %.3f D): %d-spp reference on %d,%d,%d,%d...\n", s.width(),
                s.height(), blur, e.refraction.sphere_D, o.reference_spp, win.x, win.y, win.width, win.height);
   const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ref));
   ref.reconstruction = Reconstruction::kLinear;

@@ -1,4 +1,5 @@
 #include "app/cli_options.h"
+#include "app/messages.h"
 
 #include <tbb/global_control.h>
 
@@ -266,7 +267,7 @@ RgbdScene LoadScene(const SceneArgs& a) {
   }
   if (a.upscale != 1) s = Upscale(s, a.upscale);
   if (s.filled_pixels > 0)
-    std::fprintf(stderr, "lgtsim: filled %d pixels of unknown depth (%.1f %%) from the background side\n",
+    Info("lgtsim: filled %d pixels of unknown depth (%.1f %%) from the background side\n",
                  s.filled_pixels, 100.0 * s.filled_pixels / (s.width() * s.height()));
   return s;
 }
@@ -301,7 +302,7 @@ void SetPupil(const EyeArgs& a, Eye& e, EyeNotes& notes) {
     light.age_years = a.age;
     e.pupil_mm = WatsonYellottPupil(light);
     notes.auto_pupil_mm = e.pupil_mm;
-    std::fprintf(stderr, "lgtsim: --pupil auto: %.2f mm at %g cd/m^2 over a %g deg field, age %s (Watson & Yellott 2012)\n",
+    Info("lgtsim: --pupil auto: %.2f mm at %g cd/m^2 over a %g deg field, age %s (Watson & Yellott 2012)\n",
                  e.pupil_mm, light.luminance_cd_m2, light.field_diameter_deg,
                  a.age ? Format("%g", *a.age).c_str() : "28.58 (the formula's reference)");
     if (a.age && (*a.age < 20 || *a.age > 83))
@@ -322,7 +323,7 @@ Refraction RefractionFromZernikeFile(const EyeArgs& a, double pupil_mm, EyeNotes
               Format("%.2f", measured.pupil_mm) + " mm the higher orders were measured over");
   const ZernikeWavefront w = pupil_mm <= measured.pupil_mm ? RescaleZernike(measured, pupil_mm) : measured;
   const SphereCylinder rx = PrescriptionFromZernike(w);
-  std::fprintf(stderr, "lgtsim: --zernike: over %.2f mm the second order is %+.3f %+.3f x %.1f (clinical)\n",
+  Info("lgtsim: --zernike: over %.2f mm the second order is %+.3f %+.3f x %.1f (clinical)\n",
                w.pupil_mm, rx.sphere_D, rx.cylinder_D, rx.axis_deg);
   if (hoa_rms > 0)
     Warn(notes, Format("--zernike: higher orders (RMS %.4f um over %.2f mm) are not simulated", HigherOrderRms(w),
@@ -354,7 +355,7 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
     notes.worn_lens = lens;
     e.refraction = ResidualRefraction(notes.eye_error, lens);
     const TrialLens full = FullCorrection(notes.eye_error, lens.vertex_m);
-    std::fprintf(stderr,
+    Info(
                  "lgtsim: wearing %s at %g mm: residual error %+.3f D, cylinder %+.3f D x %.1f deg on screen (paper "
                  "sign); spectacle magnification %.4f along %.1f deg on screen, %.4f across; the full correction there is %s\n",
                  PrescriptionText(lens).c_str(), a.vertex_mm, e.refraction.sphere_D, e.refraction.cylinder_D,
@@ -383,7 +384,7 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
     e.accommodation_D = p.accommodation_D;
     notes.focus = p;
     if (p.reached()) {
-      std::fprintf(stderr, "lgtsim: accommodation %.3f D to focus at %.3f m\n", e.accommodation_D, *a.focus_m);
+      Info("lgtsim: accommodation %.3f D to focus at %.3f m\n", e.accommodation_D, *a.focus_m);
     } else if (p.needed_D < 0) {
       // The target is beyond the relaxed eye's focus (least confusion at S + C/2).
       Warn(notes, Format("cannot focus at %.3f m: the relaxed eye focuses at %.3f D (%.3f m) and cannot relax "
@@ -449,12 +450,12 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
     const ModelChoice c = ChooseModel(scene.depth_m, *eye, scene.focal_px);
     if (auto_planes) {
       s.planes = c.planes;
-      std::fprintf(stderr, "lgtsim: --planes auto: %d planes (%d occupied); the scene's range moves the blur by %.2f px\n",
+      Info("lgtsim: --planes auto: %d planes (%d occupied); the scene's range moves the blur by %.2f px\n",
                    c.planes, c.occupied_planes, c.range_blur_px);
     }
     if (auto_rays) {
       s.rays = c.rays;
-      std::fprintf(stderr, "lgtsim: --rays auto: %d rays (grid radius %d) for a largest blur of %.2f px\n", c.rays,
+      Info("lgtsim: --rays auto: %d rays (grid radius %d) for a largest blur of %.2f px\n", c.rays,
                    c.grid_radius, c.max_blur_px);
     }
   }

@@ -17,6 +17,7 @@
 #include <tbb/info.h>
 
 #include "app/blur_sweep.h"
+#include "app/messages.h"
 #include "app/cli_options.h"
 #include "app/commands.h"
 #include "core/error.h"
@@ -83,7 +84,7 @@ struct BenchCommand {
       const int w = std::min(160, base.width()) * factor, h = std::min(120, base.height()) * factor;
       win = {(s.width() - w) / 2, (s.height() - h) / 2, w, h};
     }
-    std::fprintf(stderr, "bench: %dx%d (x%d), %d planes, %d rays requested, scored window %d,%d,%d,%d\n",
+    Info("bench: %dx%d (x%d), %d planes, %d rays requested, scored window %d,%d,%d,%d\n",
                  s.width(), s.height(), factor, settings.planes, settings.rays, win.x, win.y, win.width,
                  win.height);
     // Tree: build (median of many), gather (median of `runs` warm runs).
@@ -110,7 +111,7 @@ struct BenchCommand {
     }
     if (settings.mix_encoded) tree_image = SrgbToLinear(tree_image);
     const double gather_ms = Median(gather);
-    std::fprintf(stderr, "bench: tree %d nodes, build %.3f ms, gather %.2f ms\n", tree.node_count(), Median(build),
+    Info("bench: tree %d nodes, build %.3f ms, gather %.2f ms\n", tree.node_count(), Median(build),
                  gather_ms);
 
     // The converged reference on the scored window.
@@ -122,7 +123,7 @@ struct BenchCommand {
     ref.seed = seed + 1000;  // independent of the timed runs' samples
     ref.window = win;
     ref.mix_encoded = settings.mix_encoded;
-    std::fprintf(stderr, "bench: reference, %d spp stratified on the window...\n", reference_spp);
+    Info("bench: reference, %d spp stratified on the window...\n", reference_spp);
     const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ref));
     auto score = [&](const cv::Mat& full) { return Compare(reference, EncodeEightBit(full(win))); };
 
@@ -141,7 +142,7 @@ struct BenchCommand {
     ref.reconstruction = Reconstruction::kLinear;
     const cv::Mat linear_reference = EncodeEightBit(tracer.Trace(e, ref));
     const ImageComparison fp_score = Compare(linear_reference, EncodeEightBit(fp.image(win)));
-    std::fprintf(stderr, "bench: footprint gather %d cells, build %.2f ms, gather %.2f ms\n", fp.ray_count,
+    Info("bench: footprint gather %d cells, build %.2f ms, gather %.2f ms\n", fp.ray_count,
                  Median(fp_build), Median(fp_gather));
     nlohmann::json out = {
         {"width", s.width()}, {"height", s.height()}, {"upscale", factor},
@@ -170,7 +171,7 @@ struct BenchCommand {
       if (spp == 1) ms_per_spp = stats.trace_ms;
       rt.push_back({{"spp", spp}, {"ms", stats.trace_ms}, {"rays_per_s", stats.rays_per_s}, {"ssim", c.ssim},
                     {"psnr", JsonNumber(c.psnr)}});
-      std::fprintf(stderr, "bench: ray tracer %3d spp: %9.1f ms, %.1f Mrays/s, SSIM %.4f\n", spp, stats.trace_ms,
+      Info("bench: ray tracer %3d spp: %9.1f ms, %.1f Mrays/s, SSIM %.4f\n", spp, stats.trace_ms,
                    stats.rays_per_s * 1e-6, c.ssim);
     }
     out["raytrace"] = rt;

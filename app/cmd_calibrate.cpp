@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "app/cli_options.h"
+#include "app/messages.h"
 #include "app/commands.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
@@ -50,7 +51,7 @@ struct CalibrateCommand {
     WriteTextFile(json, calibration::ToJson(c).dump(2) + "\n");  // core/text_io.h: atomic
     for (const std::string& w : c.warnings) std::fprintf(stderr, "lgtsim: warning: %s\n", w.c_str());
     const auto m = c.Magnification();
-    std::fprintf(stderr,
+    Info(
                  "lgtsim: %d fiducials, rms %.3f px: magnification %.5f / %.5f, vertex distance %.2f +- %.2f mm, "
                  "gain %.4f %.4f %.4f%s -> %s\n",
                  c.fiducials_matched, c.rms_residual_px, m[0], m[1], c.vertex_distance_m.value * 1000,

@@ -6,6 +6,7 @@
 #include <optional>
 
 #include "app/capture_options.h"
+#include "app/messages.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/eye.h"
@@ -72,7 +73,7 @@ struct CaptureCommand {
     WriteTextFile(ref_path, std::string(ref.jpeg.begin(), ref.jpeg.end()));
     WriteTextFile(output, std::string(cap.jpeg.begin(), cap.jpeg.end()));
     WriteTextFile(truth_path, t.dump(2) + "\n");
-    std::fprintf(stderr, "lgtsim: modelled capture (wave optics, not a photograph) through S %+.2f C %+.2f x %g "
+    Info("lgtsim: modelled capture (wave optics, not a photograph) through S %+.2f C %+.2f x %g "
                  "(%g on screen) at %.0f mm: M %.4f / %.4f -> %s, %s, %s\n",
                  lens.sphere_D, lens.cylinder_D, frame_axis_deg, lens.axis_deg, lens.vertex_m * 1000, t["magnification_axis"].get<double>(),
                  t["magnification_across"].get<double>(), output.c_str(), ref_path.c_str(), truth_path.c_str());

@@ -3,6 +3,7 @@
 #include <memory>
 
 #include "app/cli_options.h"
+#include "app/messages.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
@@ -25,7 +26,7 @@ struct ChartCommand {
     const Chart chart = DrawChart(o);
     WriteImage(output, chart.image);
     WriteChartLayout(layout_path, chart.layout);
-    std::fprintf(stderr, "lgtsim: %dx%d chart for %.2f m at %.1f px focal length: %zu optotypes (logMAR %.1f to %.1f), "
+    Info("lgtsim: %dx%d chart for %.2f m at %.1f px focal length: %zu optotypes (logMAR %.1f to %.1f), "
                  "%zu fiducials, %zu white patches -> %s, %s\n",
                  o.width, o.height, o.distance_m, o.focal_px, chart.layout.optotypes.size(),
                  chart.layout.optotypes.front().logmar, chart.layout.optotypes.back().logmar,

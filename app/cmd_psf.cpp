@@ -5,6 +5,7 @@
 #include <optional>
 
 #include "app/cli_options.h"
+#include "app/messages.h"
 #include "app/commands.h"
 #include "app/lca_render.h"
 #include "core/chromatic_eye.h"
@@ -58,15 +59,15 @@ struct PsfCommand {
     const double expected_across = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAcrossAxis());
     if (normalize == "peak" && peak > 0) psf /= peak;
     WriteImage(output, psf, /*encode_srgb=*/false);
-    std::fprintf(stderr,
+    Info(
                  "lgtsim: point at %.4f D, %s gather: blur diameter %.2f px along the axis, %.2f px across, %dx%d -> %s\n",
                  D, tree ? ("tree, " + std::to_string(grid.count()) + " rays").c_str() : "footprint", expected_axis, expected_across, psf.cols, psf.rows, output.c_str());
     if (lca) {
-      std::fprintf(stderr, "%s", LcaMessage().c_str());
+      Info("%s", LcaMessage().c_str());
       const char* names[] = {"R", "G", "B"};
       for (int c = 0; c < 3; ++c) {
         const Eye ec = ChannelEye(e, c);
-        std::fprintf(stderr, "lgtsim: --lca %s: blur diameter %.2f px along the axis, %.2f px across\n", names[c],
+        Info("lgtsim: --lca %s: blur diameter %.2f px along the axis, %.2f px across\n", names[c],
                      focal_px * ec.pupil_mm * 1e-3 * std::abs(D - ec.PowerAlongAxis()),
                      focal_px * ec.pupil_mm * 1e-3 * std::abs(D - ec.PowerAcrossAxis()));
       }

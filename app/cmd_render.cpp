@@ -3,6 +3,7 @@
 #include <memory>
 
 #include "app/cli_options.h"
+#include "app/messages.h"
 #include "app/commands.h"
 #include "app/lca_render.h"
 #include "core/chromatic_eye.h"
@@ -59,7 +60,7 @@ struct RenderCommand {
     const Eye e = MakeEye(eye, &notes);
     const RgbdScene s = SceneForEye(LoadScene(scene), notes);
     const RenderSettings settings = MakeRenderSettings(model, s, &e);
-    if (lca) std::fprintf(stderr, "%s", LcaMessage().c_str());
+    if (lca) Info("%s", LcaMessage().c_str());
     const RenderResult r = lca ? RenderWithLca(s, e, settings) : Render(s, e, settings);
     if (!save_planes.empty()) {
       const cv::Mat colored = ColorizePlaneIndex(r.plane_index, static_cast<int>(r.plane_diopters.size()));
@@ -67,7 +68,7 @@ struct RenderCommand {
     }
     const cv::Mat image = model.border == "crop" ? InteriorOf(r, settings.window, s.color.size()) : r.image;
     WriteImage(output, image);
-    std::fprintf(stderr, "lgtsim: %dx%d, %zu planes (%.3f to %.3f D), %s gather, %d rays: build %.3f ms, gather %.1f ms -> %s\n",
+    Info("lgtsim: %dx%d, %zu planes (%.3f to %.3f D), %s gather, %d rays: build %.3f ms, gather %.1f ms -> %s\n",
                  image.cols, image.rows, r.plane_diopters.size(), r.plane_diopters.front(), r.plane_diopters.back(),
                  Name(settings.model), r.ray_count, r.build_ms, r.gather_ms, output.c_str());
     if (stats) {

@@ -14,6 +14,7 @@
 #include <memory>
 
 #include "app/cli_options.h"
+#include "app/messages.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
@@ -90,7 +91,7 @@ struct StudyCommand {
       return EncodeEightBit(Render(s, e, r).image);
     };
     const int dense = LatticePointsInDisc(dense_radius);
-    std::fprintf(stderr, "study: window %d,%d,%d,%d; dense grid %d rays\n", win.x, win.y, win.width, win.height, dense);
+    Info("study: window %d,%d,%d,%d; dense grid %d rays\n", win.x, win.y, win.width, win.height, dense);
 
     // 1. Sweeps of the tree's model against a finer model of the same scene.
     std::ostringstream sweeps;
@@ -100,13 +101,13 @@ struct StudyCommand {
              << Num(s.ssim) << "," << Num(s.rmse) << "\n";
     };
     {
-      std::fprintf(stderr, "study: planes 1..64 against 255\n");
+      Info("study: planes 1..64 against 255\n");
       const cv::Mat ref = tree(base, e0, 255, 317);
       for (int np : {1, 2, 3, 4, 6, 8, 10, 14, 20, 32, 48, 64})
         row("planes", np, np, 317, "255 planes and 317 rays", ScoreMasked(ref, tree(base, e0, np, 317), all));
     }
     {
-      std::fprintf(stderr, "study: pupil-grid rays against the dense grid\n");
+      Info("study: pupil-grid rays against the dense grid\n");
       const cv::Mat ref = tree(base, e0, 14, dense);
       for (int n : {1, 2, 3, 4, 6, 8, 10, 12, 16, 20, 28}) {
         const int rays = LatticePointsInDisc(n);
@@ -114,21 +115,21 @@ struct StudyCommand {
       }
     }
     for (double pupil : {2.0, 3.0, 4.0, 5.0, 6.0, 8.0}) {
-      std::fprintf(stderr, "study: pupil %.0f mm\n", pupil);
+      Info("study: pupil %.0f mm\n", pupil);
       Eye e = e0;
       e.pupil_mm = pupil;
       row("pupil_mm", pupil, 14, 317, "14 planes and the dense grid",
           ScoreMasked(tree(base, e, 14, dense), tree(base, e, 14, 317), all));
     }
     for (double S : {0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0}) {
-      std::fprintf(stderr, "study: defocus S = %.1f D\n", S);
+      Info("study: defocus S = %.1f D\n", S);
       Eye e = e0;
       e.refraction = {S, 0, 0};
       row("sphere_D", S, 14, 317, "14 planes and the dense grid",
           ScoreMasked(tree(base, e, 14, dense), tree(base, e, 14, 317), all));
     }
     for (double k : {0.2, 0.4, 0.7, 1.0, 1.5, 2.0}) {
-      std::fprintf(stderr, "study: depth scale %.1f\n", k);
+      Info("study: depth scale %.1f\n", k);
       RgbdScene s = base;
       s.depth_m = base.depth_m.clone();  // a copy: the scene shares its maps
       s.depth_m *= k;
@@ -139,7 +140,7 @@ struct StudyCommand {
 
     // 2. Depth edges and filled pixels, against the converged ray tracer
     //    (stratified, `reference_spp`) of the same 14-plane stack.
-    std::fprintf(stderr, "study: ray-traced reference, %d spp stratified on the window...\n", reference_spp);
+    Info("study: ray-traced reference, %d spp stratified on the window...\n", reference_spp);
     PlaneStackTracer tracer(base, 14);
     TraceSettings t;
     t.planes = 14;
@@ -211,7 +212,7 @@ struct StudyCommand {
       noise << spp << "," << Num(s.psnr) << "," << Num(s.ssim) << "," << Num(s.rmse) << "," << Num(stats.trace_ms)
             << "\n";
       if (spp == 1 || spp == 4 || spp == 16) region_rows("raytrace_" + std::to_string(spp) + "spp", img);
-      std::fprintf(stderr, "study: ray tracer %d spp: RMSE %.2f\n", spp, s.rmse);
+      Info("study: ray tracer %d spp: RMSE %.2f\n", spp, s.rmse);
     }
     std::ostringstream meta;
     meta << "window " << win.x << "," << win.y << "," << win.width << "," << win.height << "\nreference_spp "
@@ -222,7 +223,7 @@ struct StudyCommand {
     WriteTextFile((fs::path(out_dir) / "regions.csv").string(), regions.str());
     WriteTextFile((fs::path(out_dir) / "raytrace_noise.csv").string(), noise.str());
     WriteTextFile((fs::path(out_dir) / "study.txt").string(), meta.str());
-    std::fprintf(stderr, "study: CSV files in %s\n", out_dir.c_str());
+    Info("study: CSV files in %s\n", out_dir.c_str());
   }
 };
 

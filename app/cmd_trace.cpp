@@ -7,6 +7,7 @@
 #include <memory>
 
 #include "app/cli_options.h"
+#include "app/messages.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
@@ -64,14 +65,14 @@ struct TraceCommand {
       if (done < total && now - last < std::chrono::seconds(2)) return;
       if (now - start < std::chrono::seconds(2)) return;
       last = now;
-      std::fprintf(stderr, "lgtsim: trace: %d/%d rows (%.0f %%)\n", done, total, 100.0 * done / total);
+      Info("lgtsim: trace: %d/%d rows (%.0f %%)\n", done, total, 100.0 * done / total);
     };
 
     PlaneStackTracer tracer(s, settings.planes);
     TraceStats st;
     const cv::Mat image = tracer.Trace(e, settings, &st);
     WriteImage(output, image);
-    std::fprintf(stderr,
+    Info(
                  "lgtsim: %dx%d, %d planes, %s sampling, %d rays/pixel, %s: %lld rays in %.1f ms, "
                  "%.2f Mrays/s (BVH %.1f ms, %lld rectangles) -> %s\n",
                  image.cols, image.rows, tracer.planes().count(), Name(settings.sampling), st.rays_per_pixel,

@@ -13,7 +13,9 @@
 #include <string>
 
 #include "app/commands.h"
+#include "app/messages.h"
 #include "core/error.h"
+#include "core/version.h"
 
 namespace {
 
@@ -32,7 +34,9 @@ std::string UsageMessage(CLI::App& app, const CLI::ParseError& e) {
     if (dynamic_cast<const CLI::RequiredError*>(&e)) return "a command is required: " + names + " (lgtsim --help)";
   }
   for (CLI::App* sub : chosen) {
-    const std::vector<std::string> left = sub->remaining();
+    // What the command did not take falls through to the top level (--quiet).
+    std::vector<std::string> left = sub->remaining();
+    if (left.empty()) left = app.remaining();
     if (!left.empty())
       return sub->get_name() + ": unknown option or extra argument '" + left.front() + "' (lgtsim " +
              sub->get_name() + " --help lists the options)";
@@ -52,6 +56,11 @@ int main(int argc, char** argv) {
       "light-gathering trees (Cunha Lima et al.). Distances in metres, powers in diopters, the pupil in mm, "
       "angles in degrees."};
   app.require_subcommand(1);
+  app.set_version_flag("--version", std::string("lgtsim ") + lgtsim::Version(), "print the version and exit");
+  // --quiet before or after the command's name: the commands fall through to it.
+  app.fallthrough();
+  app.add_flag_callback("--quiet,-q", [] { lgtsim::cli::SetQuiet(true); },
+                        "no progress or information lines on stderr (warnings and errors still print)");
   lgtsim::cli::AddRenderCommand(app);
   lgtsim::cli::AddPsfCommand(app);
   lgtsim::cli::AddCalibrateCommand(app);
@@ -65,7 +74,7 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    if (e.get_exit_code() == 0) return app.exit(e);  // --help
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help, --version
     std::fprintf(stderr, "lgtsim: %s\n", UsageMessage(app, e).c_str());
     return 2;
   } catch (const lgtsim::Error& e) {

@@ -8,6 +8,7 @@
 #include "app/cli_options.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "core/version.h"
 #include "test_util.h"
 
 namespace lgtsim {
@@ -58,6 +59,33 @@ TEST(CliOptions, AnOutputNamingAnInputIsRefused) {
   EXPECT_THROW(cli::RequireDistinctFiles({{"-o", (dir / "x.png").string()}, {"--save-planes", (dir / "x.png").string()}}, {}),
                Error);
   EXPECT_NO_THROW(cli::RequireDistinctFiles({{"-o", (dir / "x.png").string()}}, {{"--color", c}}));
+}
+
+TEST_F(Cli, VersionQuietAndUsageErrors) {
+  const fs::path log = dir / "version.txt";
+  ASSERT_EQ(testing::RunLgtsim("--version", log.string()), 0);
+  EXPECT_EQ(testing::ReadText(log), std::string("lgtsim ") + Version() + "\n");
+  // --quiet silences the information lines (before or after the command); a
+  // warning (a 1 mm pupil) still prints.
+  const std::string small = "render " + scene + " --crop 300,200,32,24 --planes auto -o " + (dir / "q.png").string();
+  ASSERT_EQ(testing::RunLgtsim(small, log.string()), 0);
+  EXPECT_NE(testing::ReadText(log).find("lgtsim: --planes auto:"), std::string::npos);
+  ASSERT_EQ(testing::RunLgtsim("--quiet " + small, log.string()), 0);
+  EXPECT_EQ(testing::ReadText(log), "");
+  ASSERT_EQ(testing::RunLgtsim(small + " --quiet --pupil 1", log.string()), 0);
+  EXPECT_EQ(testing::ReadText(log).rfind("lgtsim: warning: pupil 1.00 mm", 0), 0u) << testing::ReadText(log);
+  // Every usage error: status 2, the prefix, the flag or command named.
+  const std::vector<std::pair<std::string, std::string>> usage = {
+      {"bogus", "lgtsim: unknown command 'bogus'"},
+      {"render " + scene + " -o x.png --sphere", "lgtsim: render: --sphere"},
+      {"render " + scene + " -o x.png --sphere abc", "lgtsim: render: --sphere: 'abc' is not a number"},
+      {"render " + scene + " -o x.png --bogus", "lgtsim: render: unknown option or extra argument '--bogus'"},
+      {"--quiet psf --diopters 1 -o x.png --bogus", "lgtsim: psf: unknown option or extra argument '--bogus'"},
+      {"render " + scene, "lgtsim: render: --output"}};
+  for (const auto& [args, needle] : usage) {
+    EXPECT_EQ(testing::RunLgtsim(args, log.string()), 2) << args;
+    EXPECT_EQ(testing::ReadText(log).rfind(needle, 0), 0u) << args << ": " << testing::ReadText(log);
+  }
 }
 
 TEST_F(Cli, RenderWritesPngAndExrAndPlaneMap) {

@@ -126,6 +126,9 @@ case_ "unknown option or extra argument 'stray'" render $S stray -o x.png
 case_ "--output" render $S
 case_ "--sphere" render $S -o x.png --sphere
 case_ "is not a number" render $S --sphere abc -o x.png
+case_ "render: --crop" render $S -o x.png --crop
+case_ "unknown option or extra argument '--bogus'" --quiet render $S -o x.png --bogus
+case_ "psf: unknown option or extra argument 'stray'" psf --diopters 1 -o p.png --quiet stray
 
 # ---- render: absurd values, each refused with its range ----------------------
 case_ "outside -30..30 D" render $S --sphere 1e20 -o x.png
