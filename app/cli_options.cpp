@@ -145,14 +145,47 @@ void AddSceneOptions(CLI::App* app, SceneArgs& a) {
   app->add_option("--scene", a.scene_dir, "Middlebury 2014 scene folder (im0.png, disp0.pfm, calib.txt)")
       ->group("Scene");
   app->add_option("--color", a.color_path, "colour image (PNG/JPEG as sRGB, EXR/TIFF as linear)")->group("Scene");
-  app->add_option("--depth", a.depth_path, "depth map (EXR, PFM, TIFF, 16-bit PNG), same size as --color")
+  app->add_option("--depth", a.depth_path,
+                  "depth source (EXR, PFM, TIFF, PNG), same size as --color; what its values are: --depth-kind")
       ->group("Scene");
-  app->add_option("--depth-units", a.depth_units, "units of --depth values")
-      ->check(CLI::IsMember({"m", "mm"}))->capture_default_str()->group("Scene");
-  app->add_option("--focal-px", a.focal_px, "focal length in pixels for --color/--depth")
+  app->add_option("--depth-kind", a.depth_kind,
+                  "metric (distance, --depth-units), disparity (px: Z = baseline * f / (d + doffs), --calib or "
+                  "--baseline/--doffs), inverse (relative inverse depth as MiDaS/Depth Anything give it: 1/Z[m] = A * "
+                  "v + B, --depth-scale-shift A,B or two --depth-anchor), diopters (Z = 1/v)")
+      ->check(CLI::IsMember({"metric", "disparity", "inverse", "diopters"}))->capture_default_str()->group("Scene");
+  app->add_option("--depth-units", a.depth_units,
+                  "units of a metric --depth [default: m for float files; integer files (8/16-bit PNG, TIFF) are "
+                  "refused unless units or a kind are given]")
+      ->check(CLI::IsMember({"m", "mm"}))->group("Scene");
+  app->add_option("--calib", a.calib_path,
+                  "disparity: a Middlebury calib.txt giving baseline, doffs and the focal length (cam0)")
+      ->group("Scene");
+  app->add_option("--baseline", a.baseline_mm, "disparity: stereo baseline in mm")
+      ->check(InRange(1e-3, 1e6, "mm"))->group("Scene");
+  app->add_option("--doffs", a.doffs_px, "disparity: x-difference of the principal points in px [default: 0]")
+      ->check(InRange(-1e6, 1e6, "px"))->group("Scene");
+  app->add_option("--depth-scale-shift", a.depth_scale_shift,
+                  "inverse: A,B with 1/Z[m] = A * value + B (MiDaS's scale and shift, fitted elsewhere)")
+      ->group("Scene");
+  app->add_option("--depth-anchor", a.depth_anchors,
+                  "inverse: X,Y,METRES, a pixel (column, row) at a known distance; give it twice, and A, B are "
+                  "fitted through the two")
+      ->group("Scene");
+  app->add_option("--distance", a.flat_distance_m, "a flat image at this distance in metres (no --depth)")
+      ->check(InRange(kMinDepthM, 1e9, "m"))->group("Scene");
+  app->add_option("--focal-px", a.focal_px, "focal length in pixels for --color")
       ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))->group("Scene");
   app->add_option("--hfov", a.hfov_deg, "horizontal field of view in degrees (instead of --focal-px)")
       ->check(InRange(0.1, 179, "degrees"))->group("Scene");
+  app->add_option("--view-distance", a.view_distance_m,
+                  "the image seen on a display from this distance in metres, with --pixel-pitch: f_px = distance / "
+                  "pitch (instead of --focal-px)")
+      ->check(InRange(0.01, 1e3, "m"))->group("Scene");
+  app->add_option("--pixel-pitch", a.pixel_pitch_mm, "the display's pixel pitch in mm, with --view-distance")
+      ->check(InRange(1e-4, 100, "mm"))->group("Scene");
+  app->add_option("--ppd", a.pixels_per_degree,
+                  "pixels per degree at the image centre: f_px = ppd * 180 / pi (instead of --focal-px)")
+      ->check(InRange(0.01, 1e4, "px/degree"))->group("Scene");
   app->add_option("--depth-scale", a.depth_scale, "multiply every depth by this factor")
       ->check(InRange(kMinDepthScale, kMaxDepthScale, ""))->capture_default_str()->group("Scene");
   app->add_option("--upscale", a.upscale,
@@ -162,6 +195,79 @@ void AddSceneOptions(CLI::App* app, SceneArgs& a) {
   app->add_option("--invalid-depth", a.invalid_depth,
                   "unknown depth (NaN, inf, <= 0): fill from the background side, or refuse")
       ->check(CLI::IsMember({"fill", "error"}))->capture_default_str()->group("Scene");
+}
+
+namespace {
+// "A,B" or "X,Y,Z" as numbers; throws naming the flag.
+std::vector<double> ParseNumbers(const std::string& text, size_t count, const std::string& flag,
+                                 const std::string& form) {
+  std::vector<double> v;
+  std::stringstream in(text);
+  std::string item;
+  while (std::getline(in, item, ',')) {
+    double x = 0;
+    Require(CLI::detail::lexical_cast(item, x) && std::isfinite(x), flag + " '" + text + "': expected " + form);
+    v.push_back(x);
+  }
+  Require(v.size() == count, flag + " '" + text + "': expected " + form);
+  return v;
+}
+}  // namespace
+
+RgbdFiles MakeRgbdFiles(const SceneArgs& a) {
+  RgbdFiles f;
+  f.color_path = a.color_path;
+  f.depth_path = a.depth_path;
+  f.flat_distance_m = a.flat_distance_m;
+  Require(a.depth_path.empty() != !a.flat_distance_m, "give --depth FILE or --distance M (a flat image), one of them");
+  DepthEncoding& e = f.depth;
+  e.kind = ParseDepthKind(a.depth_kind);
+  const bool metric = e.kind == DepthKind::kMetric, disparity = e.kind == DepthKind::kDisparity,
+             inverse = e.kind == DepthKind::kInverse;
+  Require(a.depth_units.empty() || metric, "--depth-units applies to --depth-kind metric only");
+  if (!a.depth_units.empty()) e.units = a.depth_units == "mm" ? DepthUnits::kMillimetres : DepthUnits::kMetres;
+  Require(disparity || (a.calib_path.empty() && !a.baseline_mm && !a.doffs_px),
+          "--calib, --baseline and --doffs apply to --depth-kind disparity only");
+  Require(inverse || (a.depth_scale_shift.empty() && a.depth_anchors.empty()),
+          "--depth-scale-shift and --depth-anchor apply to --depth-kind inverse only");
+  f.focal = {a.focal_px, a.hfov_deg, a.view_distance_m, a.pixel_pitch_mm, a.pixels_per_degree};
+  if (disparity) {
+    Require(a.calib_path.empty() != !a.baseline_mm,
+            "--depth-kind disparity needs --calib calib.txt, or --baseline MM (with --doffs PX, default 0)");
+    if (!a.calib_path.empty()) {
+      Require(!a.doffs_px, "--doffs comes from --calib; give one of them");
+      const MiddleburyCalib c = ReadMiddleburyCalib(a.calib_path);
+      e.baseline_mm = c.baseline_mm;
+      e.doffs_px = c.doffs;
+      e.disparity_focal_px = c.focal_px;
+      const FocalSpec& g = f.focal;
+      if (!g.focal_px && !g.hfov_deg && !g.view_distance_m && !g.pixel_pitch_mm && !g.pixels_per_degree)
+        f.focal.focal_px = c.focal_px;  // the camera's own focal length
+    } else {
+      e.baseline_mm = *a.baseline_mm;
+      e.doffs_px = a.doffs_px.value_or(0);
+    }
+  }
+  if (inverse) {
+    Require(a.depth_scale_shift.empty() != a.depth_anchors.empty(),
+            "--depth-kind inverse needs --depth-scale-shift A,B or two --depth-anchor X,Y,METRES, one of them");
+    if (!a.depth_scale_shift.empty()) {
+      const std::vector<double> ab = ParseNumbers(a.depth_scale_shift, 2, "--depth-scale-shift", "A,B");
+      e.scale = ab[0];
+      e.shift = ab[1];
+    }
+    Require(a.depth_anchors.empty() || a.depth_anchors.size() == 2,
+            "--depth-anchor is given twice (two pixels of known distance), got " +
+                std::to_string(a.depth_anchors.size()));
+    for (const std::string& text : a.depth_anchors) {
+      const std::vector<double> v = ParseNumbers(text, 3, "--depth-anchor", "X,Y,METRES");
+      Require(v[0] >= 0 && v[1] >= 0 && v[0] == std::floor(v[0]) && v[1] == std::floor(v[1]) && v[0] < 1e6 &&
+                  v[1] < 1e6 && v[2] > 0,
+              "--depth-anchor '" + text + "': X,Y are a pixel's column and row, METRES a distance > 0");
+      e.anchors.push_back({static_cast<int>(v[0]), static_cast<int>(v[1]), v[2]});
+    }
+  }
+  return f;
 }
 
 void AddEyeOptions(CLI::App* app, EyeArgs& a) {
@@ -251,18 +357,24 @@ RgbdScene LoadScene(const SceneArgs& a) {
   o.invalid = a.invalid_depth == "error" ? InvalidDepth::kError : InvalidDepth::kFill;
   RgbdScene s;
   if (!a.scene_dir.empty()) {
-    Require(a.color_path.empty() && a.depth_path.empty(), "give either --scene or --color/--depth, not both");
+    Require(a.color_path.empty() && a.depth_path.empty() && !a.flat_distance_m,
+            "give either --scene or --color/--depth, not both");
+    Require(a.depth_kind == "metric" && a.depth_units.empty() && a.calib_path.empty() && !a.baseline_mm &&
+                !a.doffs_px && a.depth_scale_shift.empty() && a.depth_anchors.empty() && !a.focal_px &&
+                !a.hfov_deg && !a.view_distance_m && !a.pixel_pitch_mm && !a.pixels_per_degree,
+            "--scene reads its depth (disp0.pfm) and focal length (calib.txt) itself: the depth-source and "
+            "focal-length options apply to --color");
     s = LoadMiddlebury(a.scene_dir, o);
   } else {
-    Require(!a.color_path.empty() && !a.depth_path.empty(), "give --scene DIR, or both --color and --depth");
-    Require(a.focal_px.has_value() != a.hfov_deg.has_value(),
-            "give exactly one of --focal-px and --hfov for a --color/--depth scene");
-    RgbdFiles f;
-    f.color_path = a.color_path;
-    f.depth_path = a.depth_path;
-    f.units = a.depth_units == "mm" ? DepthUnits::kMillimetres : DepthUnits::kMetres;
-    f.focal_px = a.focal_px;
-    f.hfov_deg = a.hfov_deg;
+    Require(!a.color_path.empty() && (!a.depth_path.empty() || a.flat_distance_m),
+            "give --scene DIR, or --color with --depth (or --distance for a flat image)");
+    const RgbdFiles f = MakeRgbdFiles(a);
+    const FocalSpec& g = f.focal;
+    Require(g.focal_px.has_value() + g.hfov_deg.has_value() + (g.view_distance_m || g.pixel_pitch_mm) +
+                    g.pixels_per_degree.has_value() == 1,
+            "give exactly one of --focal-px, --hfov, --view-distance with --pixel-pitch, and --ppd for a --color "
+            "scene");
+    Require(!g.view_distance_m == !g.pixel_pitch_mm, "--view-distance and --pixel-pitch go together");
     s = LoadRgbd(f, o);
   }
   if (a.upscale != 1) s = Upscale(s, a.upscale);

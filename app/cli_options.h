@@ -17,11 +17,18 @@
 namespace lgtsim::cli {
 
 struct SceneArgs {
-  std::string scene_dir, color_path, depth_path, depth_units = "m", invalid_depth = "fill";
-  std::optional<double> focal_px, hfov_deg;
+  std::string scene_dir, color_path, depth_path, invalid_depth = "fill";
+  std::string depth_kind = "metric", depth_units;  // units empty: not stated
+  std::string calib_path, depth_scale_shift;       // Middlebury calib.txt; "A,B"
+  std::vector<std::string> depth_anchors;          // "X,Y,METRES", twice
+  std::optional<double> baseline_mm, doffs_px, flat_distance_m;
+  std::optional<double> focal_px, hfov_deg, view_distance_m, pixel_pitch_mm, pixels_per_degree;
   double depth_scale = 1.0;
   int upscale = 1;
 };
+// The --color scene's depth source and focal length as the library takes them
+// (core/scene.h), with --calib read; throws naming the flag at fault.
+RgbdFiles MakeRgbdFiles(const SceneArgs& a);
 
 struct EyeArgs {
   std::optional<double> sphere, cylinder, axis;

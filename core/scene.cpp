@@ -8,6 +8,7 @@
 #include <limits>
 #include <numbers>
 #include <sstream>
+#include <tuple>
 
 #include "core/error.h"
 #include "core/image.h"
@@ -207,30 +208,148 @@ double FocalFromHfov(int width, double hfov_deg) {
   return (width / 2.0) / std::tan(hfov_deg * std::numbers::pi / 360.0);
 }
 
+const char* Name(DepthKind kind) {
+  switch (kind) {
+    case DepthKind::kMetric: return "metric";
+    case DepthKind::kDisparity: return "disparity";
+    case DepthKind::kInverse: return "inverse";
+    case DepthKind::kDiopters: return "diopters";
+  }
+  return "?";
+}
+
+DepthKind ParseDepthKind(const std::string& text) {
+  for (DepthKind k : {DepthKind::kMetric, DepthKind::kDisparity, DepthKind::kInverse, DepthKind::kDiopters})
+    if (text == Name(k)) return k;
+  throw Error("unknown depth kind '" + text + "': expected metric, disparity, inverse or diopters");
+}
+
+std::pair<double, double> InverseDepthThroughAnchors(const cv::Mat& values, const std::vector<DepthAnchor>& anchors,
+                                                     const std::string& what) {
+  Require(anchors.size() == 2, what + ": an inverse depth map is fitted through exactly two anchors, got " +
+                                   std::to_string(anchors.size()));
+  double v[2], inv[2];
+  for (int i = 0; i < 2; ++i) {
+    const DepthAnchor& a = anchors[i];
+    const std::string name = "anchor " + std::to_string(a.x) + "," + std::to_string(a.y);
+    Require(a.x >= 0 && a.y >= 0 && a.x < values.cols && a.y < values.rows,
+            what + ": " + name + " lies outside the " + std::to_string(values.cols) + "x" +
+                std::to_string(values.rows) + " map");
+    Require(std::isfinite(a.depth_m) && a.depth_m > 0, what + ": " + name + ": the distance must be > 0 m");
+    v[i] = values.at<float>(a.y, a.x);
+    Require(std::isfinite(v[i]), what + ": " + name + " has no value (" + Num(v[i]) + ")");
+    inv[i] = 1 / a.depth_m;
+  }
+  Require(v[0] != v[1], what + ": the two anchors hold the same value " + Num(v[0]) +
+                            ": no scale and shift pass through both; choose pixels at different distances");
+  const double scale = (inv[0] - inv[1]) / (v[0] - v[1]);
+  return {scale, inv[0] - scale * v[0]};
+}
+
+cv::Mat DepthFromValues(const cv::Mat& values, const DepthEncoding& e, const std::string& what) {
+  CV_Assert(values.type() == CV_32FC1);
+  constexpr float kUnknown = std::numeric_limits<float>::infinity();
+  double scale = 0, shift = 0;
+  if (e.kind == DepthKind::kInverse) {
+    Require(e.scale.has_value() == e.shift.has_value(), what + ": give the inverse map's scale and shift together");
+    Require(e.scale.has_value() != !e.anchors.empty(),
+            what + ": an inverse depth map needs either a scale and shift or two anchors of known distance");
+    if (e.scale) {
+      scale = *e.scale;
+      shift = *e.shift;
+      Require(std::isfinite(scale) && std::isfinite(shift) && scale != 0,
+              what + ": the inverse map's scale must be finite and non-zero, and its shift finite");
+    } else {
+      std::tie(scale, shift) = InverseDepthThroughAnchors(values, e.anchors, what);
+    }
+  } else {
+    Require(!e.scale && !e.shift && e.anchors.empty(), what + ": a scale, shift or anchors apply to an inverse map only");
+  }
+  Require(!e.units || e.kind == DepthKind::kMetric, what + ": depth units apply to a metric depth map only");
+  if (e.kind == DepthKind::kDisparity)
+    Require(std::isfinite(e.baseline_mm) && e.baseline_mm > 0 && std::isfinite(e.disparity_focal_px) &&
+                e.disparity_focal_px > 0 && std::isfinite(e.doffs_px),
+            what + ": a disparity map needs a baseline > 0 mm, a focal length > 0 px and a finite doffs");
+  const double metric = e.units == DepthUnits::kMillimetres ? 1e-3 : 1.0;
+  cv::Mat depth(values.size(), CV_32FC1);
+  for (int y = 0; y < values.rows; ++y) {
+    const float* in = values.ptr<float>(y);
+    float* out = depth.ptr<float>(y);
+    for (int x = 0; x < values.cols; ++x) {
+      const double v = in[x];
+      double z = kUnknown;
+      switch (e.kind) {
+        case DepthKind::kMetric: z = v * metric; break;
+        // The Middlebury formula, as LoadMiddlebury evaluates it (same rounding).
+        case DepthKind::kDisparity:
+          z = std::isfinite(v) ? e.baseline_mm * e.disparity_focal_px / (v + e.doffs_px) / 1000.0 : kUnknown;
+          break;
+        case DepthKind::kInverse: z = 1 / (scale * v + shift); break;
+        case DepthKind::kDiopters: z = 1 / v; break;
+      }
+      out[x] = std::isfinite(z) && z > 0 ? static_cast<float>(z) : kUnknown;
+    }
+  }
+  return depth;
+}
+
+double ResolveFocalPx(const FocalSpec& f, int width) {
+  const bool view = f.view_distance_m.has_value() || f.pixel_pitch_mm.has_value();
+  const int ways = f.focal_px.has_value() + f.hfov_deg.has_value() + view + f.pixels_per_degree.has_value();
+  Require(ways == 1,
+          "give exactly one focal length: in pixels, a horizontal field of view, a viewing distance with a pixel "
+          "pitch, or pixels per degree");
+  double focal = 0;
+  if (f.focal_px) focal = *f.focal_px;
+  if (f.hfov_deg) focal = FocalFromHfov(width, *f.hfov_deg);
+  if (view) {
+    Require(f.view_distance_m && f.pixel_pitch_mm, "a viewing distance needs a pixel pitch, and a pitch a distance");
+    Require(std::isfinite(*f.view_distance_m) && *f.view_distance_m > 0 && std::isfinite(*f.pixel_pitch_mm) &&
+                *f.pixel_pitch_mm > 0,
+            "the viewing distance and the pixel pitch must be > 0");
+    focal = *f.view_distance_m / (*f.pixel_pitch_mm * 1e-3);
+  }
+  if (f.pixels_per_degree) focal = *f.pixels_per_degree * 180 / std::numbers::pi;
+  Require(std::isfinite(focal) && focal > 0, "focal length must be positive, got " + Num(focal));
+  return focal;
+}
+
 RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) {
-  Require(f.focal_px.has_value() != f.hfov_deg.has_value(),
-          "a colour+depth scene needs exactly one of a focal length in pixels and a horizontal field of view");
-  // An 8-bit or colour integer file is an image, not a depth map.
+  cv::Mat color = ReadColor(f.color_path);
+  const double focal = ResolveFocalPx(f.focal, color.cols);
+  if (f.depth_path.empty()) {
+    Require(f.flat_distance_m.has_value(), "a colour image needs a depth map or a single distance");
+    Require(!f.depth.stated() && !f.depth.scale && f.depth.anchors.empty(),
+            "a flat image at a single distance takes no depth kind, units, scale or anchors");
+    Require(std::isfinite(*f.flat_distance_m) && *f.flat_distance_m > 0,
+            "the distance must be > 0 m, got " + Num(*f.flat_distance_m));
+    return MakeScene(color, cv::Mat(color.size(), CV_32FC1, cv::Scalar(*f.flat_distance_m)), focal, options);
+  }
+  Require(!f.flat_distance_m, "give a depth map or a single distance, not both");
   const ImageFileInfo info = ProbeImage(f.depth_path);
-  Require(info.is_float || info.bits >= 16,
-          "depth map '" + f.depth_path + "' has 8-bit samples: a depth map needs float (EXR, PFM, TIFF) or 16-bit "
-          "integer values");
+  // An integer file holds numbers in no known unit: an 8-bit PNG is as likely a
+  // picture of depth as depth, a 16-bit one millimetres or disparity x 256.
+  Require(info.is_float || f.depth.stated(),
+          "depth map '" + f.depth_path + "' has " + std::to_string(info.bits) +
+              "-bit samples" + " (integers without units): state what they are with the depth units (m, mm) or "
+              "the depth kind (disparity, inverse, diopters)");
   Require(info.is_float || info.channels <= 2,
           "depth map '" + f.depth_path + "' is an integer image with " + std::to_string(info.channels) +
               " channels: a depth map has one");
-  cv::Mat color = ReadColor(f.color_path);
-  // Integer depth files (16-bit PNG/TIFF) hold integers, typically millimetres.
+  // Integer files give the integers stored.
   cv::Mat raw = ReadRaw(f.depth_path, /*integer_values=*/true);
-  cv::Mat depth;
+  cv::Mat values;
   if (raw.channels() == 1) {
-    depth = raw;
+    values = raw;
   } else {
-    cv::extractChannel(raw, depth, 0);
+    cv::extractChannel(raw, values, 0);
   }
-  const double to_m = f.units == DepthUnits::kMillimetres ? 1e-3 : 1.0;
-  depth *= to_m;
-  const double focal = f.focal_px ? *f.focal_px : FocalFromHfov(color.cols, *f.hfov_deg);
-  return MakeScene(color, depth, focal, options);
+  Require(values.size() == color.size(),
+          "colour (" + std::to_string(color.cols) + "x" + std::to_string(color.rows) + ") and depth (" +
+              std::to_string(values.cols) + "x" + std::to_string(values.rows) + ") differ in size");
+  DepthEncoding e = f.depth;
+  if (e.kind == DepthKind::kDisparity && e.disparity_focal_px == 0) e.disparity_focal_px = focal;
+  return MakeScene(color, DepthFromValues(values, e, "depth map '" + f.depth_path + "'"), focal, options);
 }
 
 RgbdScene Upscale(const RgbdScene& s, int factor) {

@@ -8,6 +8,7 @@
 #include "app/cli_options.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "core/scene.h"
 #include "core/version.h"
 #include "test_util.h"
 
@@ -126,6 +127,105 @@ TEST_F(Cli, ColourPlusDepthFiles) {
                                (dir / "a.exr").string()),
             0);
   EXPECT_TRUE(fs::exists(dir / "a.exr"));
+}
+
+// Motorcycle's depth in metres as stored (unknown pixels NaN), from its disparity.
+cv::Mat MotorcycleMetricDepth(const MiddleburyCalib& c) {
+  const cv::Mat disp = ReadRaw(testing::MotorcycleDir() + "/disp0.pfm");
+  cv::Mat z(disp.size(), CV_32FC1);
+  for (int y = 0; y < disp.rows; ++y)
+    for (int x = 0; x < disp.cols; ++x) {
+      const double d = disp.at<float>(y, x);
+      z.at<float>(y, x) = std::isfinite(d) ? static_cast<float>(c.baseline_mm * c.focal_px / (d + c.doffs) / 1000.0)
+                                           : std::nanf("");
+    }
+  return z;
+}
+
+TEST_F(Cli, DepthSourcesGiveTheSameImage) {
+  // Motorcycle as metric depth (EXR, metres), as its own disparity with calib.txt,
+  // and as relative inverse depth (v = 3/Z + 0.2, unknown NaN) fitted through two
+  // pixels of known distance: the same render to 1e-5 (the inverse map's floats
+  // carry the depth to ~1e-7 relative; 1e-5 leaves room for the gather's sums).
+  const std::string m = testing::MotorcycleDir();
+  const MiddleburyCalib c = ReadMiddleburyCalib(m + "/calib.txt");
+  const cv::Mat z = MotorcycleMetricDepth(c);
+  cv::Mat inverse(z.size(), CV_32FC1);
+  for (int i = 0; i < static_cast<int>(z.total()); ++i)
+    inverse.at<float>(i) = std::isfinite(z.at<float>(i)) ? static_cast<float>(3.0 / z.at<float>(i) + 0.2) : std::nanf("");
+  WriteImage((dir / "z.exr").string(), z);
+  WriteImage((dir / "inv.exr").string(), inverse);
+  auto anchor = [&](int x, int y) {
+    char buf[80];
+    std::snprintf(buf, sizeof buf, " --depth-anchor %d,%d,%.17g", x, y, double(z.at<float>(y, x)));
+    return std::string(buf);
+  };
+  ASSERT_TRUE(std::isfinite(z.at<float>(250, 100)) && std::isfinite(z.at<float>(400, 600)));
+  char focal[64];
+  std::snprintf(focal, sizeof focal, " --focal-px %.17g", c.focal_px);
+  const std::string eye = " --sphere 2 --pupil 5 -o ";
+  const std::string color = " --color " + m + "/im0.png";
+  const std::vector<std::pair<std::string, std::string>> runs = {
+      {"scene.exr", scene},
+      {"metric.exr", color + " --depth " + (dir / "z.exr").string() + focal},
+      {"disparity.exr", color + " --depth " + m + "/disp0.pfm --depth-kind disparity --calib " + m + "/calib.txt"},
+      {"inverse.exr", color + " --depth " + (dir / "inv.exr").string() + " --depth-kind inverse" + anchor(100, 250) +
+                          anchor(600, 400) + focal}};
+  for (const auto& [out, args] : runs)
+    ASSERT_EQ(testing::RunLgtsim("-q render " + args + eye + (dir / out).string(), (dir / "log.txt").string()), 0)
+        << args << testing::ReadText(dir / "log.txt");
+  const cv::Mat reference = ReadRaw((dir / "scene.exr").string());
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "disparity.exr").string()), reference), 0);  // the same formula
+  EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "metric.exr").string()), reference), 1e-5);
+  EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "inverse.exr").string()), reference), 1e-5);
+  // The same inverse map with the scale and shift stated: 1/Z = (v - 0.2) / 3.
+  ASSERT_EQ(testing::RunLgtsim("-q render" + color + " --depth " + (dir / "inv.exr").string() +
+                               " --depth-kind inverse --depth-scale-shift 0.3333333333333333,-0.06666666666666667" +
+                               focal + eye + (dir / "ab.exr").string()),
+            0);
+  EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "ab.exr").string()), reference), 1e-5);
+}
+
+TEST_F(Cli, FlatImagesFocalWaysAndIntegerDepth) {
+  cv::Mat color(40, 60, CV_32FC3, cv::Scalar(0.1, 0.4, 0.7));
+  color(cv::Rect(20, 10, 20, 20)).setTo(cv::Scalar(0.9, 0.9, 0.2));
+  WriteImage((dir / "col.exr").string(), color);
+  WriteImage((dir / "flat.exr").string(), cv::Mat(40, 60, CV_32FC1, cv::Scalar(0.5)));
+  WriteImage((dir / "dio.exr").string(), cv::Mat(40, 60, CV_32FC1, cv::Scalar(2.0)));
+  const std::string c = "-q render --color " + (dir / "col.exr").string() + " --sphere -1 --pupil 4 ";
+  // 0.5 m flat: --distance, a constant depth map, diopters; f = 1000 px four ways
+  // (0.5 m / 0.5 mm; 1000 * pi / 180 px per degree; hfov 2 atan(30 / 1000)).
+  const std::vector<std::pair<std::string, std::string>> runs = {
+      {"a.exr", "--distance 0.5 --focal-px 1000"},
+      {"b.exr", "--depth " + (dir / "flat.exr").string() + " --view-distance 0.5 --pixel-pitch 0.5"},
+      {"c.exr", "--depth " + (dir / "dio.exr").string() + " --depth-kind diopters --ppd 17.453292519943293"},
+      {"d.exr", "--distance 0.5 --hfov 3.4367160033109143"}};
+  for (const auto& [out, args] : runs)
+    ASSERT_EQ(testing::RunLgtsim(c + args + " -o " + (dir / out).string(), (dir / "log.txt").string()), 0)
+        << args << testing::ReadText(dir / "log.txt");
+  const cv::Mat a = ReadRaw((dir / "a.exr").string());
+  EXPECT_GT(cv::norm(a, color, cv::NORM_INF), 0.1);  // 3 D of defocus (hyperope 1 D, 2 D away) at 1000 px, 4 mm: 12 px
+  for (const char* other : {"b.exr", "c.exr", "d.exr"})  // 1e-5: f and Z equal to a few roundings
+    EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / other).string()), a), 1e-5) << other;
+  // Integer depth files: refused without units or a kind, read with them.
+  WriteImage((dir / "d8.png").string(), cv::Mat(40, 60, CV_32FC1, cv::Scalar(0.5)), false);
+  const fs::path out = dir / "never.exr";
+  ExpectRefused(c + "--depth " + (dir / "d8.png").string() + " --focal-px 500 -o " + out.string(),
+                "8-bit samples (integers without units)", out);
+  ASSERT_EQ(testing::RunLgtsim(c + "--depth " + (dir / "d8.png").string() +
+                               " --depth-kind inverse --depth-scale-shift 0.015625,0 --focal-px 1000 -o " +
+                               (dir / "p.exr").string()),
+            0);  // 128 stored: 1/Z = 2 D
+  EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "p.exr").string()), a), 1e-5);
+  ExpectRefused(c + "--distance 0.5 --depth " + (dir / "flat.exr").string() + " --focal-px 500 -o " + out.string(),
+                "one of them", out);
+  ExpectRefused(c + "--distance 0.5 --focal-px 500 --ppd 10 -o " + out.string(), "exactly one of", out);
+  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-kind inverse --focal-px 500 -o " + out.string(),
+                "--depth-scale-shift", out);
+  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-kind disparity --focal-px 500 -o " + out.string(),
+                "--calib", out);
+  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-anchor 1,1,2 --focal-px 500 -o " + out.string(),
+                "apply to --depth-kind inverse only", out);
 }
 
 TEST_F(Cli, AutoPlanesAndRaysArePrintedAndUsed) {

@@ -249,6 +249,82 @@ TEST(Middlebury, BadNumberInCalibrationIsNamed) {
   }
 }
 
+TEST(DepthSources, EachKindGivesMetres) {
+  // 1/Z in diopters, disparity for baseline 100 mm, f 500 px, doffs 10 px,
+  // and inverse values v with 1/Z = 0.25 v + 0.1, of the same depths 0.5..4 m.
+  const std::vector<double> z = {0.5, 1.0, 2.0, 4.0};
+  cv::Mat metric(1, 4, CV_32FC1), diopters(1, 4, CV_32FC1), disparity(1, 4, CV_32FC1), inverse(1, 4, CV_32FC1);
+  for (int i = 0; i < 4; ++i) {
+    metric.at<float>(i) = static_cast<float>(z[i] * 1000);
+    diopters.at<float>(i) = static_cast<float>(1 / z[i]);
+    disparity.at<float>(i) = static_cast<float>(100 * 500 / (z[i] * 1000) - 10);
+    inverse.at<float>(i) = static_cast<float>((1 / z[i] - 0.1) / 0.25);
+  }
+  DepthEncoding mm;
+  mm.units = DepthUnits::kMillimetres;
+  DepthEncoding dio;
+  dio.kind = DepthKind::kDiopters;
+  DepthEncoding disp;
+  disp.kind = DepthKind::kDisparity;
+  disp.baseline_mm = 100, disp.disparity_focal_px = 500, disp.doffs_px = 10;
+  DepthEncoding inv;
+  inv.kind = DepthKind::kInverse;
+  inv.scale = 0.25, inv.shift = 0.1;
+  DepthEncoding anchored;
+  anchored.kind = DepthKind::kInverse;
+  anchored.anchors = {{0, 0, 0.5}, {3, 0, 4.0}};
+  // The values are floats: 1e-6 relative is a few float roundings.
+  for (const auto& [values, e] : std::vector<std::pair<cv::Mat, DepthEncoding>>{
+           {metric, mm}, {diopters, dio}, {disparity, disp}, {inverse, inv}, {inverse, anchored}}) {
+    const cv::Mat d = DepthFromValues(values, e, "test");
+    for (int i = 0; i < 4; ++i) EXPECT_NEAR(d.at<float>(i), z[i], 1e-6 * z[i]) << Name(e.kind) << " " << i;
+  }
+  const auto [a, b] = InverseDepthThroughAnchors(inverse, anchored.anchors, "test");
+  EXPECT_NEAR(a, 0.25, 1e-6);
+  EXPECT_NEAR(b, 0.1, 1e-6);
+  // Values no encoding turns into a distance become unknown (+inf).
+  cv::Mat bad = (cv::Mat_<float>(1, 3) << -1.0f, -0.4f, std::nanf(""));  // -0.4: 1/Z = 0 for inv
+  for (const DepthEncoding& e : {dio, inv})
+    for (int i = 0; i < 3; ++i) EXPECT_TRUE(std::isinf(DepthFromValues(bad, e, "t").at<float>(i))) << i;
+  cv::Mat minus_doffs = (cv::Mat_<float>(1, 1) << -10.0f);  // d + doffs = 0
+  EXPECT_TRUE(std::isinf(DepthFromValues(minus_doffs, disp, "t").at<float>(0)));
+  // Refusals: anchors at the same value, outside the map, a half-given encoding.
+  DepthEncoding same = anchored;
+  same.anchors = {{1, 0, 1.0}, {1, 0, 2.0}};
+  EXPECT_THROW(DepthFromValues(inverse, same, "t"), Error);
+  same.anchors = {{9, 0, 1.0}, {1, 0, 2.0}};
+  EXPECT_THROW(DepthFromValues(inverse, same, "t"), Error);
+  DepthEncoding half = inv;
+  half.shift.reset();
+  EXPECT_THROW(DepthFromValues(inverse, half, "t"), Error);
+  DepthEncoding nobase = disp;
+  nobase.baseline_mm = 0;
+  EXPECT_THROW(DepthFromValues(disparity, nobase, "t"), Error);
+  EXPECT_EQ(ParseDepthKind("disparity"), DepthKind::kDisparity);
+  EXPECT_THROW(ParseDepthKind("log"), Error);
+}
+
+TEST(DepthSources, FocalLengthFromEachWay) {
+  FocalSpec f;
+  f.focal_px = 800;
+  EXPECT_EQ(ResolveFocalPx(f, 640), 800);
+  f = {};
+  f.hfov_deg = 90;
+  EXPECT_NEAR(ResolveFocalPx(f, 640), 320, 1e-9);
+  f = {};
+  f.view_distance_m = 0.6, f.pixel_pitch_mm = 0.25;  // 0.25 mm pixels at 60 cm: 2400 px per radian
+  EXPECT_NEAR(ResolveFocalPx(f, 640), 2400, 1e-9);
+  f = {};
+  f.pixels_per_degree = 60;  // 60 px per degree at the centre: f = 60 * 180 / pi
+  EXPECT_NEAR(ResolveFocalPx(f, 640), 3437.746770784939, 1e-9);
+  f.focal_px = 100;  // two ways at once
+  EXPECT_THROW(ResolveFocalPx(f, 640), Error);
+  f = {};
+  f.view_distance_m = 0.6;  // a distance without a pitch
+  EXPECT_THROW(ResolveFocalPx(f, 640), Error);
+  EXPECT_THROW(ResolveFocalPx({}, 640), Error);
+}
+
 TEST(Scene, ImplausibleDepthsAreRefused) {
   const cv::Mat color(4, 4, CV_32FC3, cv::Scalar(0.5, 0.5, 0.5));
   EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(0.002)), 100), Error);  // metres read as mm

@@ -165,7 +165,7 @@ case_ "outside 0..1024" render $S --threads -1 -o x.png
 case_ "outside 0..1024" render $S --threads 100000 -o x.png
 case_ "outside 1..1e+06 px" render $CD --focal-px 0 -o x.png
 case_ "outside 0.1..179 degrees" render --color "$I/c.png" --depth "$I/depth_m.pfm" --hfov 180 -o x.png
-case_ "exactly one of --focal-px and --hfov" render --color "$I/c.png" --depth "$I/depth_m.pfm" -o x.png
+case_ "exactly one of --focal-px, --hfov" render --color "$I/c.png" --depth "$I/depth_m.pfm" -o x.png
 
 # ---- render: outputs ---------------------------------------------------------
 case_ "unknown output extension" render $S -o x.xyz
@@ -195,6 +195,24 @@ case_ "8-bit samples" render --color "$I/c.png" --depth "$I/c.png" --focal-px 10
 case_ "nearer than 0.01 m" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-units mm --focal-px 100 -o x.png
 case_ "nearer than 0.01 m" render $S --depth-scale 0.001 -o x.png
 case_ "no valid depth pixel" render --color "$I/c.png" --depth "$I/depth_nan.pfm" --focal-px 100 -o x.png
+case_ "16-bit samples (integers without units)" render --color "$I/c.png" --depth "$I/depth_mm16.png" --focal-px 100 -o x.png
+case_ "same value" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-anchor 0,0,1 --depth-anchor 0,5,2 --focal-px 100 -o x.png
+case_ "lies outside the 64x48 map" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-anchor 0,0,1 --depth-anchor 64,5,2 --focal-px 100 -o x.png
+case_ "--depth-anchor is given twice" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-anchor 0,0,1 --focal-px 100 -o x.png
+case_ "expected X,Y,METRES" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-anchor 0,0 --depth-anchor 1,1,1 --focal-px 100 -o x.png
+case_ "expected A,B" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-scale-shift 1,nan --focal-px 100 -o x.png
+case_ "scale must be finite and non-zero" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-scale-shift 0,1 --focal-px 100 -o x.png
+case_ "needs --calib" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind disparity --focal-px 100 -o x.png
+case_ "cannot read Middlebury calibration" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind disparity --calib "$I/none.txt" -o x.png
+case_ "outside 0.001..1e+06 mm" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind disparity --baseline 0 --focal-px 100 -o x.png
+case_ "--depth-units applies to --depth-kind metric only" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind diopters --depth-units mm --focal-px 100 -o x.png
+case_ "--depth-kind" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind log --focal-px 100 -o x.png
+case_ "one of them" render --color "$I/c.png" --depth "$I/depth_m.pfm" --distance 2 --focal-px 100 -o x.png
+case_ "outside 0.01..1e+09 m" render --color "$I/c.png" --distance 0 --focal-px 100 -o x.png
+case_ "exactly one of --focal-px, --hfov" render --color "$I/c.png" --distance 2 --hfov 60 --ppd 30 -o x.png
+case_ "--view-distance and --pixel-pitch go together" render --color "$I/c.png" --distance 2 --view-distance 0.5 -o x.png
+case_ "outside 0.01..10000 px/degree" render --color "$I/c.png" --distance 2 --ppd 0 -o x.png
+case_ "apply to --color" render $S --depth-kind disparity -o x.png
 case_ "differ in size" render --color "$I/c.png" --depth "$I/depth_small.pfm" --focal-px 100 -o x.png
 case_ "unknown depth" render $S --invalid-depth error -o x.png
 
