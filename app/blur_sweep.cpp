@@ -99,8 +99,7 @@ struct Point {
   const BlurSweepOptions& o;
 };
 
-nlohmann::json Gathers(const Point& p, const DepthPlanes& planes, const cv::Mat& index, double* default_ssim,
-                       double* default_ms) {
+nlohmann::json Gathers(const Point& p, const PlaneStack& stack, double* default_ssim, double* default_ms) {
   nlohmann::json out;
   auto score = [&](const cv::Mat& img) { return ScoreWindow(p.reference, EncodeEightBit(img(p.window)), p.band); };
   RenderSettings fp;
@@ -135,7 +134,7 @@ nlohmann::json Gathers(const Point& p, const DepthPlanes& planes, const cv::Mat&
   // Layered convolution, with the same ray count's kernels (its PSFs).
   const PupilGrid grid = MakePupilGrid(std::min(c.rays, 20000));
   cv::Mat layered;
-  const double lc_ms = MedianMs(1, [&] { layered = RenderLayered(p.scene.color, index, planes, p.eye, grid, p.scene.focal_px); });
+  const double lc_ms = MedianMs(1, [&] { layered = RenderLayered(p.scene.color, stack, p.eye, grid, p.scene.focal_px); });
   out["layered"] = ToJson(score(layered), lc_ms);
   return out;
 }
@@ -191,7 +190,7 @@ nlohmann::json SweepPoint(const RgbdScene& s, PlaneStackTracer& tracer, double b
   const cv::Mat linear = EncodeEightBit(tracer.Trace(e, ref));
   const Point p{s, e, win, band, reference, linear, o};
   double default_ssim = 0, default_ms = 0;
-  nlohmann::json out = Gathers(p, planes, tracer.plane_index(), &default_ssim, &default_ms);
+  nlohmann::json out = Gathers(p, tracer.stack(), &default_ssim, &default_ms);
   out["raytrace"] = Tracer(p, tracer, default_ssim, default_ms);
   out["blur_px"] = blur;
   out["sphere_D"] = e.refraction.sphere_D;

@@ -87,8 +87,8 @@ struct BenchCommand {
                  s.width(), s.height(), factor, settings.planes, settings.rays, win.x, win.y, win.width,
                  win.height);
     // Tree: build (median of many), gather (median of `runs` warm runs).
-    const DepthPlanes planes = DepthPlanes::ForDepth(s.depth_m, settings.planes);
-    const cv::Mat index = planes.IndexMap(s.depth_m);
+    const PlaneStack stack = MakePlaneStack(s, settings.planes);
+    const DepthPlanes& planes = stack.planes;
     const PupilGrid grid = MakePupilGrid(settings.rays);
     std::vector<double> build;
     LightGatheringTree tree;
@@ -101,11 +101,11 @@ struct BenchCommand {
     }
     tree = BuildTree(e, grid, planes, s.focal_px);
     const cv::Mat source = settings.mix_encoded ? LinearToSrgb(s.color) : s.color;
-    cv::Mat tree_image = Gather(tree, source, index);  // warm-up
+    cv::Mat tree_image = Gather(tree, source, stack);  // warm-up
     std::vector<double> gather;
     for (int i = 0; i < runs; ++i) {
       const auto t0 = Clock::now();
-      tree_image = Gather(tree, source, index);
+      tree_image = Gather(tree, source, stack);
       gather.push_back(Ms(t0));
     }
     if (settings.mix_encoded) tree_image = SrgbToLinear(tree_image);
@@ -114,7 +114,7 @@ struct BenchCommand {
                  gather_ms);
 
     // The converged reference on the scored window.
-    PlaneStackTracer tracer(s, settings.planes);
+    PlaneStackTracer tracer(s, stack);
     TraceSettings ref;
     ref.planes = settings.planes;
     ref.sampling = PupilSampling::kStratified;
@@ -176,7 +176,7 @@ struct BenchCommand {
     out["raytrace"] = rt;
     // Layered convolution.
     const auto t0 = Clock::now();
-    cv::Mat layered = RenderLayered(source, index, planes, e, grid, s.focal_px);
+    cv::Mat layered = RenderLayered(source, stack, e, grid, s.focal_px);
     const double layered_ms = Ms(t0);
     if (settings.mix_encoded) layered = SrgbToLinear(layered);
     const ImageComparison lc = score(layered);

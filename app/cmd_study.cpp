@@ -194,8 +194,7 @@ struct StudyCommand {
       WriteImage((fs::path(out_dir) / "edge_band.png").string(), band_f, /*encode_srgb=*/false);
     }
     {
-      const DepthPlanes planes = tracer.planes();
-      const cv::Mat layered = RenderLayered(base.color, index, planes, e0, MakePupilGrid(317), base.focal_px);
+      const cv::Mat layered = RenderLayered(base.color, tracer.stack(), e0, MakePupilGrid(317), base.focal_px);
       region_rows("layered", EncodeEightBit(layered(win)));
     }
     // 3. The ray tracer's noise against samples per pixel.

@@ -24,8 +24,7 @@ struct Fixture {
   explicit Fixture(int upscale = 1);
   RgbdScene scene;
   Eye eye;
-  DepthPlanes planes{1, 1, 1};
-  cv::Mat index;
+  PlaneStack stack{DepthPlanes{1, 1, 1}, {}};
   LightGatheringTree tree;
 };
 
@@ -35,9 +34,8 @@ Fixture::Fixture(int upscale) {
                     upscale);
     eye.refraction = {3, 0, 0};
     eye.pupil_mm = 4;
-    planes = DepthPlanes::ForDepth(scene.depth_m, 14);
-    index = planes.IndexMap(scene.depth_m);
-    tree = BuildTree(eye, MakePupilGrid(317), planes, scene.focal_px);
+    stack = MakePlaneStack(scene, 14);
+    tree = BuildTree(eye, MakePupilGrid(317), stack.planes, scene.focal_px);
 }
 
 const Fixture& Get() {
@@ -48,14 +46,14 @@ const Fixture& Get() {
 void BM_BuildTree(benchmark::State& state) {
   const Fixture& f = Get();
   const PupilGrid grid = MakePupilGrid(317);
-  for (auto _ : state) benchmark::DoNotOptimize(BuildTree(f.eye, grid, f.planes, f.scene.focal_px));
+  for (auto _ : state) benchmark::DoNotOptimize(BuildTree(f.eye, grid, f.stack.planes, f.scene.focal_px));
   state.counters["nodes"] = f.tree.node_count();
 }
 BENCHMARK(BM_BuildTree)->Unit(benchmark::kMillisecond);
 
 void BM_Gather(benchmark::State& state) {
   const Fixture& f = Get();
-  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.index));
+  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.stack));
   state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
                                                  benchmark::Counter::kIsIterationInvariantRate);
 }
@@ -64,7 +62,7 @@ BENCHMARK(BM_Gather)->Unit(benchmark::kMillisecond)->UseRealTime();
 // The paper's frame size: Motorcycle upscaled 2x (1482x1000), f_px doubled.
 void BM_Gather2x(benchmark::State& state) {
   static const Fixture f(2);
-  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.index));
+  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.stack));
   state.counters["nodes"] = f.tree.node_count();
   state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
                                                  benchmark::Counter::kIsIterationInvariantRate);
@@ -73,7 +71,7 @@ BENCHMARK(BM_Gather2x)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_GatherScalar(benchmark::State& state) {
   const Fixture& f = Get();
-  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.index, {}, GatherMethod::kScalar));
+  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.stack, {}, GatherMethod::kScalar));
   state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
                                                  benchmark::Counter::kIsIterationInvariantRate);
 }
@@ -81,7 +79,7 @@ BENCHMARK(BM_GatherScalar)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_GatherRecursive(benchmark::State& state) {
   const Fixture& f = Get();
-  for (auto _ : state) benchmark::DoNotOptimize(GatherRecursive(f.tree, f.scene.color, f.index));
+  for (auto _ : state) benchmark::DoNotOptimize(GatherRecursive(f.tree, f.scene.color, f.stack));
   state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
                                                  benchmark::Counter::kIsIterationInvariantRate);
 }

@@ -28,6 +28,7 @@ struct Refraction {
   double sphere_D = 0;    // S, paper sign (+ = myopia)
   double cylinder_D = 0;  // C, extra power along axis + 90
   double axis_deg = 0;    // phi, in [0, 180]
+  bool operator==(const Refraction&) const = default;
 };
 
 // ISO 8429 clinical axis alpha (0..180, as seen facing the wearer) -> the
@@ -88,6 +89,7 @@ struct Eye {
   double accommodation_D = 0.0;
   double PowerAlongAxis() const { return refraction.sphere_D + accommodation_D; }
   double PowerAcrossAxis() const { return refraction.sphere_D + refraction.cylinder_D + accommodation_D; }
+  bool operator==(const Eye&) const = default;
 };
 
 // Throws unless the eye is physical: finite values, pupil > 0, axis in [0, 180],

@@ -37,7 +37,7 @@ int DepthPlanes::Nearest(double D) const {
 }
 
 cv::Mat DepthPlanes::IndexMap(const cv::Mat& depth_m) const {
-  CV_Assert(depth_m.type() == CV_32FC1);
+  Require(depth_m.type() == CV_32FC1, "the plane index map needs a float depth map");
   cv::Mat index(depth_m.size(), CV_8UC1);
   for (int y = 0; y < depth_m.rows; ++y) {
     const float* z = depth_m.ptr<float>(y);
@@ -45,6 +45,23 @@ cv::Mat DepthPlanes::IndexMap(const cv::Mat& depth_m) const {
     for (int x = 0; x < depth_m.cols; ++x) out[x] = static_cast<uchar>(Nearest(1.0 / z[x]));
   }
   return index;
+}
+
+PlaneStack MakePlaneStack(const cv::Mat& depth_m, int plane_count) {
+  Require(depth_m.type() == CV_32FC1 && !depth_m.empty(), "the plane stack needs a float depth map");
+  DepthPlanes planes = DepthPlanes::ForDepth(depth_m, plane_count);
+  cv::Mat index = planes.IndexMap(depth_m);
+  return {std::move(planes), std::move(index)};
+}
+
+PlaneStack MakePlaneStack(const RgbdScene& scene, int plane_count) {
+  return MakePlaneStack(scene.depth_m, plane_count);
+}
+
+void RequireStackOfSize(const PlaneStack& stack, cv::Size size, const std::string& what) {
+  Require(stack.index.type() == CV_8UC1 && stack.index.isContinuous(),
+          what + " needs a continuous one-byte plane index map");
+  Require(stack.index.size() == size, what + ": the plane stack and the colour image differ in size");
 }
 
 cv::Mat ColorizePlaneIndex(const cv::Mat& index_map, int plane_count) {

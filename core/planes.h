@@ -3,11 +3,18 @@
 // D_far (plane NP - 1); each pixel belongs to the nearest plane in diopters.
 // NP = 1, or a scene of one depth, is a single plane (at the midpoint of the
 // dioptric range when NP = 1 but the scene spans several depths).
-// PlaneIndexMap is what the tree and the ray tracer both read: one byte per
-// pixel, so at most 255 planes.
+// The plane index map is one byte per pixel, so at most 255 planes.
+//
+// A PlaneStack is the discretised scene every renderer reads: the planes and
+// the plane of each pixel, built once by MakePlaneStack and passed as one
+// value to the tree's gather, the ray tracer, the footprint pyramid and the
+// layered convolution, so "tree == tracer" holds because they read the same
+// stack, not because each rebuilt it the same way.
 #pragma once
 #include <opencv2/core.hpp>
 #include <vector>
+
+#include "core/scene.h"
 
 namespace lgtsim {
 
@@ -29,6 +36,19 @@ class DepthPlanes {
  private:
   std::vector<double> diopters_;  // plane 0 nearest (largest D)
 };
+
+struct PlaneStack {
+  DepthPlanes planes;
+  cv::Mat index;  // CV_8UC1, continuous: the plane of each pixel, < planes.count()
+  int count() const { return planes.count(); }
+  cv::Size size() const { return index.size(); }
+};
+// DepthPlanes::ForDepth and IndexMap of a depth map (CV_32FC1, metres, finite
+// and > 0), or of a scene's.
+PlaneStack MakePlaneStack(const cv::Mat& depth_m, int plane_count);
+PlaneStack MakePlaneStack(const RgbdScene& scene, int plane_count);
+// Throws unless `stack` is a CV_8UC1 map of `size` (`what`: who reads it).
+void RequireStackOfSize(const PlaneStack& stack, cv::Size size, const std::string& what);
 
 // The plane-index map coloured like the paper's Table 1 (CV_32FC3, linear
 // RGB): a fixed 14-colour palette from plane 0 (nearest) to 13, interpolated

@@ -165,9 +165,10 @@ cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
 
 }  // namespace
 
-PlanePyramid::PlanePyramid(const cv::Mat& color, const cv::Mat& plane_index, int plane_count, int levels, int pad,
-                           BorderRule border)
-    : plane_count_(plane_count), pad_(pad), border_(border), size_(color.size()) {
+PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int levels, int pad, BorderRule border)
+    : plane_count_(stack.count()), pad_(pad), border_(border), size_(color.size()) {
+  const cv::Mat& plane_index = stack.index;
+  const int plane_count = stack.count();
   Require(color.type() == CV_32FC3 && plane_index.type() == CV_8UC1 && color.size() == plane_index.size(),
           "the pyramid needs float RGB and a plane map of one size");
   Require(levels >= 0 && levels <= 16, "pyramid levels must be 0 to 16");
@@ -574,8 +575,9 @@ bool FootprintKernelAvailable(FootprintKernel kernel) {
   return kernel != FootprintKernel::kAvx512 || HasAvx512();
 }
 
-cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const cv::Mat& plane_index,
+cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const PlaneStack& stack,
                          const PlanePyramid& pyramid, cv::Rect window, FootprintKernel kernel) {
+  const cv::Mat& plane_index = stack.index;
   if (kernel == FootprintKernel::kAuto) kernel = HasAvx512() ? FootprintKernel::kAvx512 : FootprintKernel::kPortable;
   Require(FootprintKernelAvailable(kernel), "this CPU lacks AVX-512 (F, BW, VL, DQ)");
   Require(color.type() == CV_32FC3 && plane_index.type() == CV_8UC1, "gather needs float RGB and a plane map");

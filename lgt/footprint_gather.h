@@ -74,7 +74,7 @@ FootprintRays MakeFootprintRays(const Eye& eye, int radius_steps, const DepthPla
 // at least FootprintPad(rays)).
 class PlanePyramid {
  public:
-  PlanePyramid(const cv::Mat& color, const cv::Mat& plane_index, int plane_count, int levels, int pad,
+  PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int levels, int pad,
                BorderRule border = BorderRule::kClamp);
   int levels() const { return static_cast<int>(color_.size()); }
   int plane_count() const { return plane_count_; }
@@ -98,8 +98,8 @@ class PlanePyramid {
 };
 
 // The footprint gather over `window` (empty = whole image) of the scene the
-// pyramid was built from (`color` CV_32FC3 and `plane_index` CV_8UC1 are its
-// unpadded inputs); the pyramid needs rays.max_level() levels and a pad of
+// pyramid was built from (`color` CV_32FC3 and `stack` are its unpadded
+// inputs); the pyramid needs rays.max_level() levels and a pad of
 // FootprintPad(rays).
 // The border pad a pyramid needs for these rays: their reach, plus a packet.
 int FootprintPad(const FootprintRays& rays);
@@ -108,7 +108,7 @@ int FootprintPad(const FootprintRays& rays);
 // portable kernel; both give bit-identical images.
 enum class FootprintKernel { kAuto, kPortable, kAvx512 };
 bool FootprintKernelAvailable(FootprintKernel kernel);
-cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const cv::Mat& plane_index,
+cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const PlaneStack& stack,
                          const PlanePyramid& pyramid, cv::Rect window = {},
                          FootprintKernel kernel = FootprintKernel::kAuto);
 

@@ -17,10 +17,12 @@ cv::Mat PlaneKernel(const Eye& eye, const PupilGrid& grid, double D, double foca
   return k;
 }
 
-cv::Mat RenderLayered(const cv::Mat& color, const cv::Mat& plane_index, const DepthPlanes& planes, const Eye& eye,
-                      const PupilGrid& grid, double focal_px) {
-  Require(color.type() == CV_32FC3 && plane_index.type() == CV_8UC1 && color.size() == plane_index.size(),
-          "layered convolution needs float RGB and a plane map of the same size");
+cv::Mat RenderLayered(const cv::Mat& color, const PlaneStack& stack, const Eye& eye, const PupilGrid& grid,
+                      double focal_px) {
+  Require(color.type() == CV_32FC3, "layered convolution needs float RGB");
+  RequireStackOfSize(stack, color.size(), "layered convolution");
+  const cv::Mat& plane_index = stack.index;
+  const DepthPlanes& planes = stack.planes;
   cv::Mat sum = cv::Mat::zeros(color.size(), CV_32FC3);
   cv::Mat alpha_sum = cv::Mat::zeros(color.size(), CV_32FC1);
   cv::Mat transmittance(color.size(), CV_32FC1, cv::Scalar(1));

@@ -20,8 +20,8 @@ namespace lgtsim {
 // oriented for correlation: out(c) = sum kernel(o) I(c + o).
 cv::Mat PlaneKernel(const Eye& eye, const PupilGrid& grid, double diopters, double focal_px);
 
-// `color` CV_32FC3 linear, `plane_index` CV_8UC1 from `planes`.
-cv::Mat RenderLayered(const cv::Mat& color, const cv::Mat& plane_index, const DepthPlanes& planes, const Eye& eye,
-                      const PupilGrid& grid, double focal_px);
+// `color` CV_32FC3 linear, of the stack's size.
+cv::Mat RenderLayered(const cv::Mat& color, const PlaneStack& stack, const Eye& eye, const PupilGrid& grid,
+                      double focal_px);
 
 }  // namespace lgtsim

@@ -101,9 +101,12 @@ LightGatheringTree BuildTree(const std::vector<PupilRay>& rays, const DepthPlane
 
 namespace {
 
-cv::Rect ResolveWindow(cv::Rect window, const cv::Mat& color, const cv::Mat& plane_index) {
-  Require(color.type() == CV_32FC3 && plane_index.type() == CV_8UC1, "gather needs float RGB and a plane map");
-  Require(color.size() == plane_index.size(), "colour and plane map differ in size");
+cv::Rect ResolveWindow(cv::Rect window, const LightGatheringTree& tree, const cv::Mat& color,
+                       const PlaneStack& stack) {
+  Require(color.type() == CV_32FC3, "gather needs float RGB");
+  RequireStackOfSize(stack, color.size(), "the tree's gather");
+  Require(tree.plane_count == stack.count(), "the tree was built for " + std::to_string(tree.plane_count) +
+                                                 " planes, the plane stack has " + std::to_string(stack.count()));
   const cv::Rect full(0, 0, color.cols, color.rows);
   if (window.empty()) return full;
   Require((window & full) == window, "the crop window lies outside the image");
@@ -302,12 +305,12 @@ constexpr int kLanes = 0;  // no SIMD: every pixel takes the scalar walk
 
 }  // namespace
 
-cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color_in, const cv::Mat& planes_in,
+cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color_in, const PlaneStack& stack,
                cv::Rect window, GatherMethod method) {
-  window = ResolveWindow(window, color_in, planes_in);
+  window = ResolveWindow(window, tree, color_in, stack);
   Require(tree.plane_count <= 255, "at most 255 planes");
   const cv::Mat color = color_in.isContinuous() ? color_in : color_in.clone();
-  const cv::Mat planes = planes_in.isContinuous() ? planes_in : planes_in.clone();
+  const cv::Mat& planes = stack.index;
   const int W = color.cols, H = color.rows;
   const PackedTree packed = PackNodes(tree, W);
   const std::vector<GatherNode>& nodes = packed.nodes;
@@ -387,9 +390,10 @@ struct RecursiveGather {
 
 }  // namespace
 
-cv::Mat GatherRecursive(const LightGatheringTree& tree, const cv::Mat& color, const cv::Mat& planes,
+cv::Mat GatherRecursive(const LightGatheringTree& tree, const cv::Mat& color, const PlaneStack& stack,
                         cv::Rect window) {
-  window = ResolveWindow(window, color, planes);
+  window = ResolveWindow(window, tree, color, stack);
+  const cv::Mat& planes = stack.index;
   std::vector<std::vector<int>> children(tree.node_count());
   for (int i = 1; i < tree.node_count(); ++i) children[tree.parent[i]].push_back(i);
   const RecursiveGather g{tree, color, planes, children};

@@ -64,12 +64,13 @@ LightGatheringTree BuildTree(const std::vector<PupilRay>& rays, const DepthPlane
 enum class GatherMethod { kPackets, kScalar };
 
 // Algorithm 2 over the output window `window` (pixels of the full image; an
-// empty rect means the whole image). `color` CV_32FC3, `plane_index` CV_8UC1 of
-// the same size. Returns a CV_32FC3 image of the window's size.
-cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color, const cv::Mat& plane_index,
+// empty rect means the whole image). `color` CV_32FC3 of the stack's size; the
+// tree must have been built on the stack's planes. Returns a CV_32FC3 image of
+// the window's size.
+cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color, const PlaneStack& stack,
                cv::Rect window = {}, GatherMethod method = GatherMethod::kPackets);
 // The paper's recursive GatherLight, literally, single pixel at a time.
-cv::Mat GatherRecursive(const LightGatheringTree& tree, const cv::Mat& color, const cv::Mat& plane_index,
+cv::Mat GatherRecursive(const LightGatheringTree& tree, const cv::Mat& color, const PlaneStack& stack,
                         cv::Rect window = {});
 
 }  // namespace lgtsim

@@ -21,7 +21,8 @@ namespace {
 
 // A black one-plane scene of side `size` with one white pixel at its centre.
 struct PointScene {
-  cv::Mat color, planes;
+  cv::Mat color;
+  PlaneStack stack;  // one plane at D, every pixel on it
 };
 PointScene MakePointScene(const Eye& eye, double D, double focal_px, int& size) {
   Require(std::isfinite(D) && D > 0, "the point's dioptric distance must be > 0");
@@ -29,7 +30,7 @@ PointScene MakePointScene(const Eye& eye, double D, double focal_px, int& size) 
   Require(size >= 1 && size % 2 == 1 && size <= 8191,
           "the PSF image side must be odd and at most 8191 px, got " + std::to_string(size) +
               (size > 8191 ? " (the blur is too large)" : ""));
-  PointScene p{cv::Mat::zeros(size, size, CV_32FC3), cv::Mat::zeros(size, size, CV_8UC1)};
+  PointScene p{cv::Mat::zeros(size, size, CV_32FC3), {DepthPlanes(D, D, 1), cv::Mat::zeros(size, size, CV_8UC1)}};
   p.color.at<cv::Vec3f>(size / 2, size / 2) = cv::Vec3f(1, 1, 1);
   return p;
 }
@@ -44,8 +45,8 @@ cv::Mat FirstChannel(const cv::Mat& rgb) {
 
 cv::Mat RenderPointSpread(const Eye& eye, const PupilGrid& grid, double D, double focal_px, int size) {
   const PointScene p = MakePointScene(eye, D, focal_px, size);
-  const LightGatheringTree tree = BuildTree(eye, grid, DepthPlanes(D, D, 1), focal_px);
-  return FirstChannel(Gather(tree, p.color, p.planes));
+  const LightGatheringTree tree = BuildTree(eye, grid, p.stack.planes, focal_px);
+  return FirstChannel(Gather(tree, p.color, p.stack));
 }
 
 cv::Mat RenderFootprintPointSpread(const Eye& eye, int n, double D, double focal_px, int size) {
@@ -60,8 +61,8 @@ cv::Mat RenderFootprintPointSpread(const Eye& eye, int n, double D, double focal
   const FootprintRays rays = MakeFootprintRays(eye, n, plane, focal_px);
   if (size == 0) size = std::max(PointSpreadSize(eye, D, focal_px), 2 * rays.reach_px() + 1);
   const PointScene p = MakePointScene(eye, D, focal_px, size);
-  const PlanePyramid pyramid(p.color, p.planes, 1, rays.max_level(), FootprintPad(rays));
-  return FirstChannel(GatherFootprints(rays, p.color, p.planes, pyramid));
+  const PlanePyramid pyramid(p.color, p.stack, rays.max_level(), FootprintPad(rays));
+  return FirstChannel(GatherFootprints(rays, p.color, p.stack, pyramid));
 }
 
 }  // namespace lgtsim

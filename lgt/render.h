@@ -8,6 +8,7 @@
 // runs on encoded values and the result is decoded back to linear.
 #pragma once
 #include <opencv2/core.hpp>
+#include <optional>
 #include <vector>
 
 #include "core/eye.h"
@@ -42,7 +43,49 @@ struct RenderResult {
   double build_ms = 0, gather_ms = 0;
 };
 
+// One render: Renderer(scene, settings).Render(eye), the same image bit for bit.
 RenderResult Render(const RgbdScene& scene, const Eye& eye, const RenderSettings& settings);
+
+// A scene kept ready for many renders (a live viewer, the Python bindings, a
+// sweep over eyes). It holds the scene, its PlaneStack (rebuilt only when
+// the plane count changes) and, for the footprint gather, the eye-independent
+// PlanePyramid (built on first use, rebuilt larger only when an eye needs
+// more levels or a wider pad, or when the border rule or the colour mixing
+// changes). The rays or the tree are rebuilt only when the eye or a setting
+// they depend on (model, planes, rays, lattice_radius) changed since the last
+// Render; a window change needs nothing rebuilt. The pyramid's pad is a
+// multiple of its coarsest texel, with a texel to spare, so a grown pyramid
+// gives every pixel the same texels as a fresh one: Render(eye) equals
+// lgtsim::Render(scene(), eye, settings()) bit for bit whatever came before.
+// One Render at a time per Renderer.
+class Renderer {
+ public:
+  explicit Renderer(RgbdScene scene, RenderSettings settings = {});
+  RenderResult Render(const Eye& eye);
+  void SetSettings(const RenderSettings& settings);
+
+  const RgbdScene& scene() const { return scene_; }
+  const RenderSettings& settings() const { return settings_; }
+  const PlaneStack& stack() const { return stack_; }
+  // How many times the rays (or the tree) and the pyramid have been built.
+  int ray_builds() const { return ray_builds_; }
+  int pyramid_builds() const { return pyramid_builds_; }
+
+ private:
+  bool BuildRays(const Eye& eye);  // false when the last eye's rays still hold
+  bool EnsurePyramid();            // false when the pyramid already suffices
+
+  RgbdScene scene_;
+  RenderSettings settings_;
+  PlaneStack stack_;
+  cv::Mat source_;  // the colour the gathers read: linear, or encoded when mix_encoded
+  std::optional<Eye> rays_eye_;  // the eye tree_ / footprints_ were built for; empty: none valid
+  LightGatheringTree tree_;
+  FootprintRays footprints_;
+  std::optional<PlanePyramid> pyramid_;
+  int ray_builds_ = 0, pyramid_builds_ = 0;
+};
+
 // The paper's setting: the tree, 14 planes, 317 rays.
 inline RenderSettings TreeSettings() {
   RenderSettings s;

@@ -131,8 +131,9 @@ struct FilterContext {
 struct PlaneStackTracer::Impl {
   std::unique_ptr<EmbreeDevice> device = std::make_unique<EmbreeDevice>();
   cv::Mat color;        // CV_32FC3 linear, continuous
-  cv::Mat index;        // CV_8UC1 plane per pixel, continuous
-  DepthPlanes planes;
+  PlaneStack stack;     // shared with the tree's renderer; never reassigned
+  const cv::Mat& index = stack.index;       // CV_8UC1 plane per pixel, continuous
+  const DepthPlanes& planes = stack.planes;
   std::vector<double> diopters;
   int W = 0, H = 0, np = 0;
   double f = 0, cx0 = 0, cy0 = 0;  // focal length (px), image centre
@@ -141,14 +142,11 @@ struct PlaneStackTracer::Impl {
   int64_t rect_count = 0;
   double build_ms = 0;
 
-  Impl(const RgbdScene& scene, int plane_count)
-      : planes(DepthPlanes::ForDepth(scene.depth_m, plane_count)) {
-    Require(scene.color.type() == CV_32FC3 && scene.depth_m.type() == CV_32FC1,
-            "the ray tracer needs a float RGB image and a float depth map");
-    Require(scene.color.size() == scene.depth_m.size(), "colour and depth differ in size");
+  Impl(const RgbdScene& scene, PlaneStack plane_stack) : stack(std::move(plane_stack)) {
+    Require(scene.color.type() == CV_32FC3, "the ray tracer needs a float RGB image");
+    RequireStackOfSize(stack, scene.color.size(), "the ray tracer");
     Require(scene.focal_px > 0 && std::isfinite(scene.focal_px), "focal length must be positive");
     color = scene.color.isContinuous() ? scene.color : scene.color.clone();
-    index = planes.IndexMap(scene.depth_m);
     diopters = planes.all_diopters();
     W = color.cols;
     H = color.rows;
@@ -326,7 +324,10 @@ struct PlaneStackTracer::Impl {
 };
 
 PlaneStackTracer::PlaneStackTracer(const RgbdScene& scene, int plane_count, int margin_px)
-    : impl_(std::make_unique<Impl>(scene, plane_count)) {
+    : PlaneStackTracer(scene, MakePlaneStack(scene, plane_count), margin_px) {}
+
+PlaneStackTracer::PlaneStackTracer(const RgbdScene& scene, PlaneStack stack, int margin_px)
+    : impl_(std::make_unique<Impl>(scene, std::move(stack))) {
   Require(margin_px >= 1, "the tracer's border margin must be >= 1 px");
   impl_->margin = margin_px;
   impl_->BuildOccupancy();
@@ -338,6 +339,7 @@ PlaneStackTracer& PlaneStackTracer::operator=(PlaneStackTracer&&) noexcept = def
 
 const DepthPlanes& PlaneStackTracer::planes() const { return impl_->planes; }
 const cv::Mat& PlaneStackTracer::plane_index() const { return impl_->index; }
+const PlaneStack& PlaneStackTracer::stack() const { return impl_->stack; }
 int64_t PlaneStackTracer::rectangle_count() const { return impl_->rect_count; }
 double PlaneStackTracer::build_ms() const { return impl_->build_ms; }
 

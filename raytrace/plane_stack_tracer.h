@@ -84,10 +84,13 @@ class PlaneStackTracer {
   // a cell edge; see the header comment.
   static constexpr double kGuardPx = 1.0 / 64.0;
 
-  // Builds the plane stack of `scene` (DepthPlanes::ForDepth, IndexMap: the
-  // tree's) and the Embree scene. Border rectangles extend `margin_px` beyond
-  // the image; a later trace whose rays reach further rebuilds with a larger
-  // margin. The scene's images are shared, not copied.
+  // Builds the Embree scene over `stack` (the tree's plane stack: pass the
+  // renderer's, lgt/render.h's Renderer::stack(), to trace exactly what it
+  // gathers), or over MakePlaneStack(scene, plane_count). Border rectangles
+  // extend `margin_px` beyond the image; a later trace whose rays reach
+  // further rebuilds with a larger margin. The scene's images are shared, not
+  // copied; the scene's depth is not read.
+  PlaneStackTracer(const RgbdScene& scene, PlaneStack stack, int margin_px = 64);
   PlaneStackTracer(const RgbdScene& scene, int plane_count, int margin_px = 64);
   ~PlaneStackTracer();
   PlaneStackTracer(PlaneStackTracer&&) noexcept;
@@ -95,6 +98,7 @@ class PlaneStackTracer {
 
   const DepthPlanes& planes() const;
   const cv::Mat& plane_index() const;   // CV_8UC1, full image
+  const PlaneStack& stack() const;      // planes() and plane_index() together
   int64_t rectangle_count() const;      // occupancy rectangles over all planes
   double build_ms() const;              // the last BVH build (occupancy geometry)
 

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <random>
 
+#include "core/error.h"
 #include "core/scene.h"
 #include "lgt/footprint_gather.h"
 #include "lgt/point_spread.h"
@@ -189,25 +190,24 @@ TEST(FootprintRender, KernelsCropsAndThreadsAgreeBitForBit) {
   // against 2 threads give identical pixels (S = 3: level-0 footprints; S =
   // 24: pyramid levels up to 4).
   const RgbdScene s = Motorcycle();
-  const DepthPlanes planes = DepthPlanes::ForDepth(s.depth_m, 14);
-  const cv::Mat index = planes.IndexMap(s.depth_m);
+  const PlaneStack stack = MakePlaneStack(s, 14);
   for (double S : {3.0, 24.0}) {
-    const FootprintRays rays = MakeFootprintRays(Myope(S), S > 10 ? 5 : 4, planes, s.focal_px);
-    const PlanePyramid pyr(s.color, index, 14, rays.max_level(), FootprintPad(rays));
+    const FootprintRays rays = MakeFootprintRays(Myope(S), S > 10 ? 5 : 4, stack.planes, s.focal_px);
+    const PlanePyramid pyr(s.color, stack, rays.max_level(), FootprintPad(rays));
     const cv::Rect crop(5, 200, 77, 40), sub(21, 7, 33, 20);
-    const cv::Mat portable = GatherFootprints(rays, s.color, index, pyr, crop, FootprintKernel::kPortable);
+    const cv::Mat portable = GatherFootprints(rays, s.color, stack, pyr, crop, FootprintKernel::kPortable);
     if (FootprintKernelAvailable(FootprintKernel::kAvx512)) {
-      const cv::Mat avx = GatherFootprints(rays, s.color, index, pyr, crop, FootprintKernel::kAvx512);
+      const cv::Mat avx = GatherFootprints(rays, s.color, stack, pyr, crop, FootprintKernel::kAvx512);
       EXPECT_EQ(testing::MaxAbsDiff(portable, avx), 0) << S;
     } else {
       ADD_FAILURE() << "no AVX-512 here: only the portable kernel was checked";
     }
-    const cv::Mat inner = GatherFootprints(rays, s.color, index, pyr, sub + crop.tl());
+    const cv::Mat inner = GatherFootprints(rays, s.color, stack, pyr, sub + crop.tl());
     EXPECT_EQ(testing::MaxAbsDiff(portable(sub), inner), 0) << S;
     cv::Mat one;
     {
       tbb::global_control limit(tbb::global_control::max_allowed_parallelism, 1);
-      one = GatherFootprints(rays, s.color, index, pyr, crop);
+      one = GatherFootprints(rays, s.color, stack, pyr, crop);
     }
     EXPECT_EQ(testing::MaxAbsDiff(portable, one), 0) << S;
   }
@@ -265,6 +265,96 @@ TEST(LinearTrace, GridRaysOnAnInFocusPlaneAreTheImage) {
   ts.spp = 16;
   ts.reconstruction = Reconstruction::kLinear;
   EXPECT_LT(testing::MaxAbsDiff(tracer.Trace(Myope(0.5), ts), s.color), 1e-6);
+}
+
+}  // namespace
+}  // namespace lgtsim
+
+namespace lgtsim {
+namespace {
+
+// A noise texture on three depths (0.5, 1 and 2 m in vertical bands), so the
+// plane stack has occlusion edges and several planes.
+RgbdScene BandedNoiseScene() {
+  RgbdScene s = NoiseScene(150, 100, 1.0, 500, 11);
+  s.depth_m(cv::Rect(0, 0, 50, 100)).setTo(0.5);
+  s.depth_m(cv::Rect(100, 0, 50, 100)).setTo(2.0);
+  return s;
+}
+
+TEST(Renderer, EqualsOneShotRenderBitForBitWhateverCameBefore) {
+  // A persistent Renderer keeps its pyramid across eyes and grows it for a
+  // larger blur; every image must still equal a fresh lgtsim::Render exactly
+  // (tolerance 0: same terms, same texels, same order). S = 1.5 needs level 0
+  // only, S = 14 pyramid levels up to 4, so the second render grows the
+  // pyramid and the third runs a small blur on the grown one.
+  const RgbdScene s = BandedNoiseScene();
+  for (BorderRule border : {BorderRule::kClamp, BorderRule::kMirror}) {
+    for (GatherModel model : {GatherModel::kFootprint, GatherModel::kTree}) {
+      RenderSettings rs;
+      rs.model = model;
+      rs.border = border;
+      Renderer renderer(s, rs);
+      for (double S : {1.5, 14.0, 1.5, 6.0, 5.0, 9.0, 4.0}) {
+        const RenderResult kept = renderer.Render(Myope(S));
+        const RenderResult fresh = Render(s, Myope(S), rs);
+        EXPECT_EQ(testing::MaxAbsDiff(kept.image, fresh.image), 0)
+            << Name(model) << " border " << int(border) << " S " << S;
+        EXPECT_EQ(kept.ray_count, fresh.ray_count);
+        EXPECT_EQ(kept.border_band_px, fresh.border_band_px);
+      }
+      if (model == GatherModel::kFootprint) EXPECT_EQ(renderer.pyramid_builds(), 2) << "built, then grown once";
+    }
+  }
+}
+
+TEST(Renderer, SameEyeSkipsTheBuildAndSettingsRebuildOnlyWhatTheyChange) {
+  const RgbdScene s = BandedNoiseScene();
+  Renderer renderer(s);
+  const Eye e = Myope(8.0);
+  const RenderResult first = renderer.Render(e);
+  EXPECT_GT(first.build_ms, 0);
+  EXPECT_EQ(renderer.ray_builds(), 1);
+  EXPECT_EQ(renderer.pyramid_builds(), 1);
+  const RenderResult second = renderer.Render(e);
+  EXPECT_EQ(second.build_ms, 0);  // nothing built: exactly zero, not a small time
+  EXPECT_EQ(renderer.ray_builds(), 1);
+  EXPECT_EQ(testing::MaxAbsDiff(first.image, second.image), 0);
+  // A window needs nothing rebuilt, and is the window of the full image.
+  RenderSettings windowed = renderer.settings();
+  windowed.window = {10, 20, 60, 30};
+  renderer.SetSettings(windowed);
+  EXPECT_EQ(testing::MaxAbsDiff(renderer.Render(e).image, first.image(windowed.window)), 0);
+  EXPECT_EQ(renderer.ray_builds(), 1);
+  EXPECT_EQ(renderer.pyramid_builds(), 1);
+  // Another eye rebuilds the rays, not the pyramid it fits in.
+  renderer.Render(Myope(7.0));
+  EXPECT_EQ(renderer.ray_builds(), 2);
+  EXPECT_EQ(renderer.pyramid_builds(), 1);
+  // A plane count change rebuilds the stack, the rays and the pyramid.
+  RenderSettings fewer = windowed;
+  fewer.planes = 5;
+  renderer.SetSettings(fewer);
+  EXPECT_EQ(renderer.stack().count(), 5);
+  const RenderResult five = renderer.Render(Myope(7.0));
+  EXPECT_EQ(renderer.ray_builds(), 3);
+  EXPECT_EQ(renderer.pyramid_builds(), 2);
+  EXPECT_EQ(testing::MaxAbsDiff(five.image, Render(s, Myope(7.0), fewer).image), 0);
+  // A refused eye leaves the renderer usable.
+  Eye bad = e;
+  bad.pupil_mm = -1;
+  EXPECT_THROW(renderer.Render(bad), Error);
+  EXPECT_EQ(testing::MaxAbsDiff(renderer.Render(Myope(7.0)).image, five.image), 0);
+}
+
+TEST(PlaneStack, OneValueForTreeTracerAndFootprints) {
+  // The tracer built on the renderer's stack reads the very same index map.
+  const RgbdScene s = BandedNoiseScene();
+  const Renderer renderer(s);
+  const PlaneStackTracer tracer(s, renderer.stack());
+  EXPECT_EQ(tracer.stack().index.data, renderer.stack().index.data);
+  EXPECT_EQ(tracer.planes().all_diopters(), renderer.stack().planes.all_diopters());
+  EXPECT_EQ(renderer.stack().count(), 14);
 }
 
 }  // namespace

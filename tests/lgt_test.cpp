@@ -124,8 +124,8 @@ TEST(Gather, TwoPlaneOccluderByHand) {
     color.at<cv::Vec3f>(0, x) = cv::Vec3f(x, 10 * x, 100 * x) / 1000.0f;
     depth.at<float>(0, x) = x <= 4 ? 0.5f : 1.0f;
   }
-  const cv::Mat index = planes.IndexMap(depth);
-  const cv::Mat out = Gather(t, color, index);
+  const PlaneStack stack{planes, planes.IndexMap(depth)};
+  const cv::Mat out = Gather(t, color, stack);
   auto I = [&](int x) { return color.at<cv::Vec3f>(0, x); };
   // Pixel 7: A hits 7; B passes 11, hits 9; C hits the occluder at 3;
   // E passes 5, then meets the occluder (3) behind it: disocclusion, takes 5.
@@ -140,7 +140,7 @@ TEST(Gather, TwoPlaneOccluderByHand) {
     EXPECT_NEAR(out.at<cv::Vec3f>(0, 2)[ch], p2[ch], 1e-7);
     EXPECT_NEAR(out.at<cv::Vec3f>(0, 9)[ch], p9[ch], 1e-7);
   }
-  EXPECT_LT(testing::MaxAbsDiff(out, GatherRecursive(t, color, index)), 1e-7);
+  EXPECT_LT(testing::MaxAbsDiff(out, GatherRecursive(t, color, stack)), 1e-7);
 }
 
 TEST(Gather, FlatGatherEqualsPaperRecursion) {
@@ -151,7 +151,7 @@ TEST(Gather, FlatGatherEqualsPaperRecursion) {
   // Same nodes and terms; the recursion sums per subtree, the flat gather in
   // one running sum: float rounding of ~317 terms of values <= 1, bounded by
   // 317 * 2^-24 = 2e-5 and in practice ~1e-6. Tolerance 1e-5.
-  EXPECT_LT(testing::MaxAbsDiff(r.image, GatherRecursive(r.tree, s.color, r.plane_index)), 1e-5);
+  EXPECT_LT(testing::MaxAbsDiff(r.image, GatherRecursive(r.tree, s.color, MakePlaneStack(s, 14))), 1e-5);
 }
 
 TEST(Gather, PacketsEqualScalarWalkBitForBit) {
@@ -163,7 +163,7 @@ TEST(Gather, PacketsEqualScalarWalkBitForBit) {
     e.refraction = {1, 3, 20};
     e.accommodation_D = 0.3;
     const RenderResult r = Render(s, e, TreeSettings());
-    const cv::Mat scalar = Gather(r.tree, s.color, r.plane_index, {}, GatherMethod::kScalar);
+    const cv::Mat scalar = Gather(r.tree, s.color, MakePlaneStack(s, 14), {}, GatherMethod::kScalar);
     EXPECT_EQ(testing::MaxAbsDiff(r.image, scalar), 0.0) << scale;
   }
 }
@@ -236,16 +236,13 @@ TEST(Layered, EqualsTreeOnOnePlaneAndConservesUniformColour) {
   s.depth_m.setTo(2.0);
   Eye e;
   e.refraction = {3, 1, 30};
-  const DepthPlanes planes = DepthPlanes::ForDepth(s.depth_m, 14);
-  const cv::Mat index = planes.IndexMap(s.depth_m);
-  const cv::Mat layered = RenderLayered(s.color, index, planes, e, MakePupilGrid(317), s.focal_px);
+  const cv::Mat layered = RenderLayered(s.color, MakePlaneStack(s, 14), e, MakePupilGrid(317), s.focal_px);
   const RenderResult tree = Render(s, e, TreeSettings());
   EXPECT_LT(testing::MaxAbsDiff(layered, tree.image), 1e-5);
   // Many planes, uniform colour: compositing normalised by alpha keeps it uniform.
   RgbdScene u = Motorcycle(0.4);
   u.color.setTo(cv::Scalar(0.3, 0.3, 0.3));
-  const DepthPlanes p14 = DepthPlanes::ForDepth(u.depth_m, 14);
-  const cv::Mat l14 = RenderLayered(u.color, p14.IndexMap(u.depth_m), p14, e, MakePupilGrid(317), u.focal_px);
+  const cv::Mat l14 = RenderLayered(u.color, MakePlaneStack(u, 14), e, MakePupilGrid(317), u.focal_px);
   EXPECT_LT(testing::MaxAbsDiff(l14, cv::Mat(u.color.size(), CV_32FC3, cv::Scalar::all(0.3))), 1e-5);
 }
 
