@@ -1,4 +1,5 @@
 // lgtsim psf: the image of a single point at a given distance.
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -6,11 +7,13 @@
 
 #include "app/cli_options.h"
 #include "app/messages.h"
+#include "app/provenance.h"
 #include "app/commands.h"
 #include "app/lca_render.h"
 #include "core/chromatic_eye.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "core/timer.h"
 #include "core/worn_lens.h"
 #include "lgt/point_spread.h"
 
@@ -23,11 +26,15 @@ struct PsfCommand {
   std::optional<double> diopters, distance_m;
   double focal_px = 1000;
   int rays = 314, size = 0, lattice = 0;
-  std::string output, normalize = "peak", gather = "footprint";
-  bool lca = false;
+  std::string output, normalize = "peak", gather = "footprint", from_sidecar;
+  bool lca = false, no_sidecar = false;
 
-  void Run() const {
+  void Run(const CLI::App& sub) const {
+    const auto start = std::chrono::steady_clock::now();
+    Require(from_sidecar.empty(), "--from-sidecar follows the command's name: lgtsim psf --from-sidecar FILE -o OUT");
     RequireWritableImagePath(output);
+    RequireDistinctFiles({{"--output", output}, {"the sidecar of --output", no_sidecar ? "" : SidecarPath(output)}},
+                         {{"--zernike", eye.zernike}});
     Require(diopters.has_value() != distance_m.has_value(), "give exactly one of --diopters and --distance");
     if (distance_m) Require(std::isfinite(*distance_m) && *distance_m > 0, "--distance must be > 0 m");
     const double object_D = diopters ? *diopters : 1.0 / *distance_m;
@@ -58,7 +65,13 @@ struct PsfCommand {
     const double expected_axis = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAlongAxis());
     const double expected_across = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAcrossAxis());
     if (normalize == "peak" && peak > 0) psf /= peak;
-    WriteImage(output, psf, /*encode_srgb=*/false);
+    nlohmann::json fields = CommandJson(sub, "psf", {"--output", "--from-sidecar"});
+    fields["eye"] = EyeJson(e, notes);
+    fields["point"] = {{"diopters_seen", D}, {"blur_diameter_px", {expected_axis, expected_across}},
+                       {"size_px", psf.cols}};
+    fields["inputs"] = InputsJson({{"--zernike", eye.zernike}});
+    fields["timings_ms"] = {{"total", MsSince(start)}};
+    WriteImageWithSidecar(output, psf, /*encode_srgb=*/false, Sidecar(fields), !no_sidecar);
     Info(
                  "lgtsim: point at %.4f D, %s gather: blur diameter %.2f px along the axis, %.2f px across, %dx%d -> %s\n",
                  D, tree ? ("tree, " + std::to_string(grid.count()) + " rays").c_str() : "footprint", expected_axis, expected_across, psf.cols, psf.rows, output.c_str());
@@ -97,8 +110,9 @@ void AddPsfCommand(CLI::App& app) {
   sub->add_option("--normalize", cmd->normalize, "peak: brightest pixel 1 (for viewing); sum: energy 1")
       ->check(CLI::IsMember({"peak", "sum"}))->capture_default_str();
   AddLcaOption(sub, cmd->lca);
-  sub->add_option("-o,--output", cmd->output, "output image (.png, .exr, ...)")->required();
-  sub->callback([cmd] { cmd->Run(); });
+  sub->add_option("-o,--output", cmd->output, "output image (.png, .exr, .tif, .pfm, .npy)")->required();
+  AddSidecarOptions(sub, cmd->from_sidecar, cmd->no_sidecar);
+  sub->callback([cmd, sub] { cmd->Run(*sub); });
 }
 
 }  // namespace lgtsim::cli

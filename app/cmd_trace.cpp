@@ -8,9 +8,11 @@
 
 #include "app/cli_options.h"
 #include "app/messages.h"
+#include "app/provenance.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "core/timer.h"
 #include "raytrace/plane_stack_tracer.h"
 
 namespace lgtsim::cli {
@@ -25,14 +27,22 @@ struct TraceCommand {
   int spp = 256;
   bool spp_given = false;
   uint64_t seed = 1;
-  bool stats = false;
+  bool stats = false, no_sidecar = false;
   int threads = 0;
+  std::string from_sidecar;
 
-  void Run() const {
+  std::vector<std::pair<std::string, std::string>> Inputs() const {
+    return {{"--scene", scene.scene_dir}, {"--color", scene.color_path}, {"--depth", scene.depth_path},
+            {"--calib", scene.calib_path}, {"--zernike", eye.zernike}};
+  }
+
+  void Run(const CLI::App& sub) const {
     // Check everything cheap before the long work, so bad input fails at once.
+    Require(from_sidecar.empty(), "--from-sidecar follows the command's name: lgtsim trace --from-sidecar FILE -o OUT");
     Require(spp >= 1, "--spp must be >= 1 (samples per pixel), got " + std::to_string(spp));
     RequireWritableImagePath(output);
-    RequireDistinctFiles({{"--output", output}}, {{"--color", scene.color_path}, {"--depth", scene.depth_path}});
+    RequireDistinctFiles({{"--output", output}, {"the sidecar of --output", no_sidecar ? "" : SidecarPath(output)}},
+                         Inputs());
     TraceSettings settings;
     settings.sampling = ParsePupilSampling(sampling);
     settings.method = ParseTraceMethod(method);
@@ -42,7 +52,9 @@ struct TraceCommand {
     const ThreadLimit limit(threads);
     EyeNotes notes;
     const Eye e = MakeEye(eye, &notes);
+    const auto load_start = std::chrono::steady_clock::now();
     const RgbdScene s = SceneForEye(LoadScene(scene), notes);
+    const double load_ms = MsSince(load_start);
     const RenderSettings render = MakeRenderSettings(model, s, &e);  // --planes/--rays auto need the eye
     settings.planes = render.planes;
     settings.rays = render.rays;
@@ -71,7 +83,13 @@ struct TraceCommand {
     PlaneStackTracer tracer(s, settings.planes);
     TraceStats st;
     const cv::Mat image = tracer.Trace(e, settings, &st);
-    WriteImage(output, image);
+    nlohmann::json fields = CommandJson(sub, "trace", {"--output", "--from-sidecar"});
+    fields["eye"] = EyeJson(e, notes);
+    fields["scene"] = {{"width", s.width()}, {"height", s.height()}, {"focal_px", s.focal_px},
+                       {"filled_depth_pixels", s.filled_pixels}};
+    fields["inputs"] = InputsJson(Inputs());
+    fields["timings_ms"] = {{"scene_load", load_ms}, {"bvh_build", tracer.build_ms()}, {"trace", st.trace_ms}};
+    WriteImageWithSidecar(output, image, true, Sidecar(fields), !no_sidecar);
     Info(
                  "lgtsim: %dx%d, %d planes, %s sampling, %d rays/pixel, %s: %lld rays in %.1f ms, "
                  "%.2f Mrays/s (BVH %.1f ms, %lld rectangles) -> %s\n",
@@ -117,10 +135,11 @@ void AddTraceCommand(CLI::App& app) {
                   "Embree query: packet16 (rtcIntersect16), single (rtcIntersect1), filter (rtcIntersect1 over "
                   "full planes with a filter function: the plain baseline)")
       ->check(CLI::IsMember({"packet16", "single", "filter"}))->capture_default_str()->group("Model");
-  sub->add_option("-o,--output", cmd->output, "output image (.png, .jpg, .exr, .tif, .pfm)")->required();
+  sub->add_option("-o,--output", cmd->output, "output image (.png, .jpg, .exr, .tif, .pfm, .npy)")->required();
+  AddSidecarOptions(sub, cmd->from_sidecar, cmd->no_sidecar);
   sub->add_flag("--stats", cmd->stats, "print rays, times, rays/s and guard-band checks on stdout");
   AddThreadsOption(sub, cmd->threads);
-  sub->callback([cmd] { cmd->Run(); });
+  sub->callback([cmd, sub] { cmd->Run(*sub); });
 }
 
 }  // namespace lgtsim::cli

@@ -16,5 +16,6 @@ void AddChartCommand(CLI::App& app);
 void AddCaptureCommand(CLI::App& app);
 void AddBenchCommand(CLI::App& app);
 void AddStudyCommand(CLI::App& app);
+void AddBatchCommand(CLI::App& app);
 
 }  // namespace lgtsim::cli

@@ -14,6 +14,7 @@
 
 #include "app/commands.h"
 #include "app/messages.h"
+#include "app/provenance.h"
 #include "core/error.h"
 #include "core/version.h"
 
@@ -71,8 +72,12 @@ int main(int argc, char** argv) {
   lgtsim::cli::AddCaptureCommand(app);
   lgtsim::cli::AddBenchCommand(app);
   lgtsim::cli::AddStudyCommand(app);
+  lgtsim::cli::AddBatchCommand(app);
   try {
-    app.parse(argc, argv);
+    // --from-sidecar FILE stands for the command the sidecar recorded.
+    const std::vector<std::string> expanded = lgtsim::cli::ExpandFromSidecar({argv, argv + argc});
+    std::vector<std::string> reversed(expanded.rbegin(), expanded.rend() - 1);  // CLI11 takes them reversed
+    app.parse(reversed);
   } catch (const CLI::ParseError& e) {
     if (e.get_exit_code() == 0) return app.exit(e);  // --help, --version
     std::fprintf(stderr, "lgtsim: %s\n", UsageMessage(app, e).c_str());

@@ -3,6 +3,9 @@
 #include <OpenImageIO/imageio.h>
 
 #include <algorithm>
+#include <bit>
+#include <cerrno>
+#include <cstring>
 #include <cctype>
 #include <cmath>
 #include <cstdio>
@@ -63,6 +66,54 @@ bool JpegHasEnd(const std::string& path, long long size) {
   return false;
 }
 
+// A .npy file's header: element size, shape and where the data start.
+struct NpyHeader {
+  int element_bytes = 0;
+  std::vector<long long> shape;
+  long long data_offset = 0;
+};
+
+NpyHeader ReadNpyHeader(const std::string& path, long long file_size) {
+  std::ifstream in(path, std::ios::binary);
+  char magic[10] = {};
+  in.read(magic, 10);
+  const std::string bad = "cannot read '" + path + "': ";
+  Require(in.gcount() == 10 && std::string(magic, 6) == "\x93NUMPY", bad + "not a .npy file (no \\x93NUMPY magic)");
+  const int major = static_cast<unsigned char>(magic[6]);
+  long long header_len = static_cast<unsigned char>(magic[8]) | (static_cast<unsigned char>(magic[9]) << 8);
+  long long offset = 10;
+  if (major >= 2) {  // versions 2 and 3: a 4-byte length
+    char more[2];
+    in.read(more, 2);
+    header_len |= (static_cast<long long>(static_cast<unsigned char>(more[0])) << 16) |
+                  (static_cast<long long>(static_cast<unsigned char>(more[1])) << 24);
+    offset = 12;
+  }
+  Require(header_len > 0 && header_len < (1 << 20) && offset + header_len <= file_size, bad + "truncated .npy header");
+  std::string h(static_cast<size_t>(header_len), '\0');
+  in.read(h.data(), header_len);
+  NpyHeader n;
+  n.data_offset = offset + header_len;
+  if (h.find("'<f4'") != std::string::npos) n.element_bytes = 4;
+  else if (h.find("'<f8'") != std::string::npos) n.element_bytes = 8;
+  Require(n.element_bytes > 0, bad + "a .npy image must hold little-endian float32 or float64 ('<f4', '<f8')");
+  Require(h.find("'fortran_order': False") != std::string::npos, bad + "a .npy image must be in C order");
+  const auto open = h.find('(', h.find("'shape'")), close = h.find(')', open);
+  Require(open != std::string::npos && close != std::string::npos, bad + "no shape in the .npy header");
+  std::stringstream dims(h.substr(open + 1, close - open - 1));
+  std::string item;
+  while (std::getline(dims, item, ',')) {
+    if (item.find_first_not_of(' ') == std::string::npos) continue;
+    long long d = -1;
+    try { d = std::stoll(item); } catch (const std::exception&) {}
+    Require(d > 0 && d <= (1LL << 31), bad + "bad .npy shape dimension '" + item + "'");
+    n.shape.push_back(d);
+  }
+  Require(n.shape.size() == 2 || (n.shape.size() == 3 && n.shape[2] <= 4),
+          bad + "a .npy image has shape (H, W) or (H, W, C) with C <= 4");
+  return n;
+}
+
 }  // namespace
 
 ImageFileInfo ProbeImage(const std::string& path) {
@@ -70,6 +121,18 @@ ImageFileInfo ProbeImage(const std::string& path) {
   std::error_code ec;
   const long long size = static_cast<long long>(std::filesystem::file_size(path, ec));
   Require(!ec, "cannot read '" + path + "': " + ec.message());
+  if (Extension(path) == ".npy") {
+    const NpyHeader n = ReadNpyHeader(path, size);
+    ImageFileInfo info{static_cast<int>(n.shape[1]), static_cast<int>(n.shape[0]),
+                       n.shape.size() == 3 ? static_cast<int>(n.shape[2]) : 1, true, n.element_bytes * 8};
+    const long long pixels = n.shape[0] * n.shape[1];
+    Require(pixels <= kMaxImagePixels && pixels * info.channels * 4 <= kMaxImageBytes,
+            "cannot read '" + path + "': its header declares " + std::to_string(info.width) + "x" +
+                std::to_string(info.height) + ", over the limit of " + std::to_string(kMaxImagePixels) + " pixels");
+    Require(size - n.data_offset >= pixels * info.channels * n.element_bytes,
+            "cannot read '" + path + "': truncated: the header declares more data than the file holds");
+    return info;
+  }
   auto in = OIIO::ImageInput::open(path);
   if (!in) {
     const std::string why = OIIO::geterror();
@@ -134,8 +197,29 @@ cv::Mat LinearToSrgb(const cv::Mat& linear) {
   return MapValues(linear, static_cast<float (*)(float)>(&LinearToSrgb));
 }
 
+cv::Mat ReadNpy(const std::string& path) {
+  const ImageFileInfo info = ProbeImage(path);
+  Require(Extension(path) == ".npy", "cannot read '" + path + "' as .npy: the name does not end in .npy");
+  std::error_code ec;
+  const NpyHeader n = ReadNpyHeader(path, static_cast<long long>(std::filesystem::file_size(path, ec)));
+  std::ifstream in(path, std::ios::binary);
+  in.seekg(n.data_offset);
+  const size_t count = static_cast<size_t>(info.width) * info.height * info.channels;
+  cv::Mat out(info.height, info.width, CV_MAKETYPE(CV_32F, info.channels));
+  if (n.element_bytes == 4) {
+    in.read(reinterpret_cast<char*>(out.ptr<float>()), static_cast<std::streamsize>(count * 4));
+  } else {
+    std::vector<double> d(count);
+    in.read(reinterpret_cast<char*>(d.data()), static_cast<std::streamsize>(count * 8));
+    for (size_t i = 0; i < count; ++i) out.ptr<float>()[i] = static_cast<float>(d[i]);
+  }
+  Require(static_cast<bool>(in), "cannot read '" + path + "': truncated .npy data");
+  return out;
+}
+
 cv::Mat ReadRaw(const std::string& path, bool integer_values) {
   ProbeImage(path);  // sizes against the file and the memory limit, before allocating
+  if (Extension(path) == ".npy") return ReadNpy(path);
   auto in = OIIO::ImageInput::open(path);
   if (!in) {
     throw Error("cannot read '" + path + "': " + OIIO::geterror());
@@ -159,11 +243,7 @@ cv::Mat ReadRaw(const std::string& path, bool integer_values) {
 
 cv::Mat ReadColor(const std::string& path) {
   // Peek at the pixel format to decide on sRGB decoding.
-  Require(std::filesystem::exists(path), "cannot read '" + path + "': no such file");
-  auto in = OIIO::ImageInput::open(path);
-  if (!in) throw Error("cannot read '" + path + "': " + OIIO::geterror());
-  const bool integer = !in->spec().format.is_floating_point();
-  in->close();
+  const bool integer = !ProbeImage(path).is_float;
   cv::Mat raw = ReadRaw(path);
   cv::Mat rgb;
   switch (raw.channels()) {
@@ -197,21 +277,93 @@ bool IsEightBitPath(const std::string& path) {
 
 bool IsWritableImagePath(const std::string& path) {
   const std::string e = Extension(path);
-  return IsEightBitPath(path) || e == ".exr" || e == ".tif" || e == ".tiff" || e == ".pfm";
+  return IsEightBitPath(path) || e == ".exr" || e == ".tif" || e == ".tiff" || e == ".pfm" || e == ".npy";
 }
 
 void RequireWritableImagePath(const std::string& path) {
   Require(IsWritableImagePath(path), "cannot write '" + path +
-                                         "': unknown output extension (use .png, .jpg, .exr, .tif or .pfm)");
+                                         "': unknown output extension (use .png, .jpg, .exr, .tif, .pfm or .npy)");
+  const std::string e = Extension(path);
+  if (e != ".pfm" && e != ".npy") {  // the others go through OpenImageIO: is its writer here?
+    auto out = OIIO::ImageOutput::create(path);
+    Require(out != nullptr, "cannot write '" + path + "': this OpenImageIO has no writer for " + e + " (" +
+                                OIIO::geterror() + ")");
+  }
   const auto dir = std::filesystem::path(path).parent_path();
   Require(dir.empty() || std::filesystem::is_directory(dir),
           "cannot write '" + path + "': folder '" + dir.string() + "' does not exist");
+  Require(::access(dir.empty() ? "." : dir.c_str(), W_OK) == 0,
+          "cannot write '" + path + "': folder '" + (dir.empty() ? std::string(".") : dir.string()) +
+              "' is not writable");
+  std::error_code ec;
+  Require(!std::filesystem::is_directory(path, ec), "cannot write '" + path + "': it is a folder");
 }
 
-void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb, int jpeg_quality) {
+namespace {
+// Writes `bytes` of `data` after `header` to `file`; throws naming `target`.
+void WriteBinary(const std::string& file, const std::string& header, const char* data, size_t bytes,
+                 const std::string& target) {
+  std::ofstream out(file, std::ios::binary);
+  out.write(header.data(), static_cast<std::streamsize>(header.size()));
+  out.write(data, static_cast<std::streamsize>(bytes));
+  out.close();
+  if (!out) {
+    const std::string why = std::strerror(errno);
+    std::remove(file.c_str());
+    throw Error("cannot write '" + target + "': " + why);
+  }
+}
+
+cv::Mat ContinuousFloat(const cv::Mat& image, const std::string& path) {
+  Require(!image.empty() && image.depth() == CV_32F && (image.channels() == 1 || image.channels() == 3),
+          "cannot write '" + path + "': a 1- or 3-channel float image is needed");
+  return image.isContinuous() ? image : image.clone();
+}
+}  // namespace
+
+namespace {
+void WritePfmTo(const std::string& file, const cv::Mat& image, const std::string& target) {
+  static_assert(std::endian::native == std::endian::little, "PFM with scale -1 is written little-endian");
+  const cv::Mat data = ContinuousFloat(image, target);
+  cv::Mat flipped;
+  cv::flip(data, flipped, 0);  // PFM stores the bottom row first
+  const std::string header = std::string(data.channels() == 3 ? "PF" : "Pf") + "\n" + std::to_string(data.cols) +
+                             " " + std::to_string(data.rows) + "\n-1.0\n";
+  WriteBinary(file, header, reinterpret_cast<const char*>(flipped.ptr<float>()), data.total() * data.elemSize(),
+              target);
+}
+
+void WriteNpyTo(const std::string& file, const cv::Mat& image, const std::string& target) {
+  static_assert(std::endian::native == std::endian::little, ".npy is written as '<f4'");
+  const cv::Mat data = ContinuousFloat(image, target);
+  std::string dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(data.rows) + ", " +
+                     std::to_string(data.cols) + (data.channels() == 3 ? ", 3), }" : "), }");
+  const size_t unpadded = 10 + dict.size() + 1;  // magic, version, length; the newline
+  dict += std::string((64 - unpadded % 64) % 64, ' ') + "\n";
+  std::string header = "\x93NUMPY";
+  header += '\x01';
+  header += '\x00';
+  header += static_cast<char>(dict.size() & 0xff);
+  header += static_cast<char>(dict.size() >> 8);
+  header += dict;
+  WriteBinary(file, header, reinterpret_cast<const char*>(data.ptr<float>()), data.total() * data.elemSize(), target);
+}
+}  // namespace
+
+void WritePfmFile(const std::string& file, const cv::Mat& image) { WritePfmTo(file, image, file); }
+void WriteNpyFile(const std::string& file, const cv::Mat& image) { WriteNpyTo(file, image, file); }
+
+PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, bool encode_srgb, int jpeg_quality,
+                              const ImageMetadata& metadata) {
   RequireWritableImagePath(path);
   Require(!image.empty(), "cannot write '" + path + "': empty image");
   Require(image.depth() == CV_32F, "cannot write '" + path + "': image is not float");
+  const std::string tmp = TemporaryPathFor(path).string();
+  const std::string ext = Extension(path);
+  if (ext == ".pfm" || ext == ".npy") {  // written here: Debian's OpenImageIO cannot write PFM; none writes .npy
+    ext == ".pfm" ? WritePfmTo(tmp, image, path) : WriteNpyTo(tmp, image, path);  // removes tmp on failure
+    return PendingFile(tmp, path);
+  }
   cv::Mat data = image.isContinuous() ? image : image.clone();
   const bool eight_bit = IsEightBitPath(path);
   if (eight_bit) {
@@ -222,15 +374,11 @@ void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb,
   }
   OIIO::ImageSpec spec(data.cols, data.rows, data.channels(),
                        eight_bit ? OIIO::TypeDesc::UINT8 : OIIO::TypeDesc::FLOAT);
-  if (Extension(path) == ".jpg" || Extension(path) == ".jpeg")
-    spec.attribute("Compression", "jpeg:" + std::to_string(jpeg_quality));
-  if (!eight_bit && Extension(path) == ".exr") spec.attribute("compression", "zip");
+  if (ext == ".jpg" || ext == ".jpeg") spec.attribute("Compression", "jpeg:" + std::to_string(jpeg_quality));
+  if (!eight_bit && ext == ".exr") spec.attribute("compression", "zip");
+  for (const auto& [name, value] : metadata) spec.attribute(name, value);
 
-  // Write beside the target, then rename: no partial file on failure.
-  const std::filesystem::path target(path);
-  const std::string tmp = (target.parent_path() / ("." + target.stem().string() + ".tmp" +
-                                                   std::to_string(::getpid()) + target.extension().string()))
-                              .string();
+  // Write beside the target; the caller's Commit renames: no partial file on failure.
   auto out = OIIO::ImageOutput::create(tmp);
   if (!out) throw Error("cannot write '" + path + "': " + OIIO::geterror());
   bool ok = out->open(tmp, spec) &&
@@ -242,7 +390,12 @@ void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb,
     throw Error("cannot write '" + path + "': " + why);
   }
   out.reset();
-  CommitWrittenFile(tmp, path);
+  return PendingFile(tmp, path);
+}
+
+void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb, int jpeg_quality,
+                const ImageMetadata& metadata) {
+  WriteImagePending(path, image, encode_srgb, jpeg_quality, metadata).Commit();
 }
 
 cv::Mat EncodeEightBit(const cv::Mat& linear) {

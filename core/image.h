@@ -9,6 +9,10 @@
 #pragma once
 #include <opencv2/core.hpp>
 #include <string>
+#include <utility>
+#include <vector>
+
+#include "core/text_io.h"
 
 namespace lgtsim {
 
@@ -44,20 +48,43 @@ cv::Mat ReadRaw(const std::string& path, bool integer_values = false);
 // dropped, 8/16-bit files are sRGB-decoded.
 cv::Mat ReadColor(const std::string& path);
 
-// True for the extensions WriteImage can write: .png .jpg .jpeg .exr .tif .tiff .pfm
+// True for the extensions WriteImage can write: .png .jpg .jpeg .exr .tif .tiff .pfm .npy
 bool IsWritableImagePath(const std::string& path);
 // True when `path` names an 8-bit (sRGB-encoded) format: .png .jpg .jpeg.
 bool IsEightBitPath(const std::string& path);
 
+// Text attributes stored in the file where its format has room (EXR and TIFF
+// headers, PNG text chunks, JPEG comments via OpenImageIO), e.g. "Software",
+// "ImageDescription"; PFM and .npy have none.
+using ImageMetadata = std::vector<std::pair<std::string, std::string>>;
+
 // Writes a linear float image (1 or 3 channels). 8-bit formats are sRGB
 // encoded (unless `encode_srgb` is false: then values are stored as they are,
 // for maps and for images already encoded), clamped to [0, 1], rounded; float
-// formats store the values. JPEG uses `jpeg_quality`.
+// formats store the values. JPEG uses `jpeg_quality`. PFM and .npy are
+// written by lgtsim itself (WritePfm, WriteNpy), the rest by OpenImageIO.
 void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb = true,
-                int jpeg_quality = 95);
+                int jpeg_quality = 95, const ImageMetadata& metadata = {});
+// The same, left in its temporary until the returned file is committed.
+PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, bool encode_srgb = true,
+                              int jpeg_quality = 95, const ImageMetadata& metadata = {});
 
-// Throws unless `path` has an extension WriteImage accepts; call before long
-// work so a bad output name fails at once.
+// The standard Portable Float Map: "PF" (3 channels) or "Pf" (1), "W H", the
+// scale -1 (negative: little-endian), then float32 rows bottom to top.
+void WritePfmFile(const std::string& file, const cv::Mat& image);
+// NumPy's .npy format 1.0: the magic "\x93NUMPY", version 1.0, a little-endian
+// uint16 header length, the header dict {'descr': '<f4', 'fortran_order':
+// False, 'shape': (H, W, 3), } (or (H, W) for one channel) padded with spaces
+// and a newline to a multiple of 64 bytes, then float32 row-major data:
+// numpy.load reads it as an (H, W, 3) float32 array of linear RGB.
+void WriteNpyFile(const std::string& file, const cv::Mat& image);
+// Reads a .npy file of float32 or float64, shape (H, W) or (H, W, C), C-order.
+cv::Mat ReadNpy(const std::string& path);
+
+// Throws unless `path` can be written by WriteImage: a known extension
+// (OpenImageIO's writer for it present: the one on this system is asked), an
+// existing folder that is writable. Call before long work so a bad output
+// name fails at once.
 void RequireWritableImagePath(const std::string& path);
 
 // 8-bit sRGB in memory, as the files hold it (what metrics and JPEG codecs

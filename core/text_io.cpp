@@ -1,5 +1,7 @@
 #include "core/text_io.h"
 
+#include <atomic>
+
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -28,11 +30,30 @@ void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path
   }
 }
 
-void WriteTextFile(const std::string& path, const std::string& text) {
+std::filesystem::path TemporaryPathFor(const std::string& target) {
+  static std::atomic<unsigned> counter{0};  // threads of one process (batch) write side by side
+  const std::filesystem::path t(target);
+  return t.parent_path() / ("." + t.stem().string() + ".tmp" + std::to_string(::getpid()) + "_" +
+                            std::to_string(counter++) + t.extension().string());
+}
+
+PendingFile::PendingFile(std::filesystem::path tmp, std::string target)
+    : tmp_(std::move(tmp)), target_(std::move(target)) {}
+PendingFile::PendingFile(PendingFile&& o) noexcept : tmp_(std::move(o.tmp_)), target_(std::move(o.target_)), done_(o.done_) {
+  o.done_ = true;
+}
+PendingFile::~PendingFile() {
+  if (!done_) std::remove(tmp_.c_str());
+}
+void PendingFile::Commit() {
+  Require(!done_, "cannot write '" + target_ + "': committed twice");
+  done_ = true;
+  CommitWrittenFile(tmp_, target_);
+}
+
+PendingFile WriteTextPending(const std::string& path, const std::string& text) {
   RequireWritableTextPath(path);
-  const std::filesystem::path target(path);
-  const std::filesystem::path tmp =
-      target.parent_path() / ("." + target.filename().string() + ".tmp" + std::to_string(::getpid()));
+  const std::filesystem::path tmp = TemporaryPathFor(path);
   {
     std::ofstream out(tmp, std::ios::binary);
     out << text;
@@ -42,8 +63,10 @@ void WriteTextFile(const std::string& path, const std::string& text) {
       throw Error("cannot write '" + path + "'");
     }
   }
-  CommitWrittenFile(tmp, path);
+  return PendingFile(tmp, path);
 }
+
+void WriteTextFile(const std::string& path, const std::string& text) { WriteTextPending(path, text).Commit(); }
 
 std::string ReadTextFile(const std::string& path) {
   Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");

@@ -19,6 +19,31 @@ void RequireWritableTextPath(const std::string& path);
 // file system); on failure removes `tmp` and throws naming `path`.
 void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path);
 void WriteTextFile(const std::string& path, const std::string& text);
+
+// A file fully written to its temporary beside `target` but not yet in place:
+// Commit renames it onto the target (CommitWrittenFile); destroyed uncommitted,
+// it removes the temporary. Two outputs that must appear together (an image
+// and its sidecar JSON) are both written first, then committed.
+class PendingFile {
+ public:
+  PendingFile(std::filesystem::path tmp, std::string target);
+  PendingFile(PendingFile&& other) noexcept;
+  PendingFile& operator=(PendingFile&&) = delete;
+  PendingFile(const PendingFile&) = delete;
+  ~PendingFile();
+  void Commit();
+  const std::string& target() const { return target_; }
+
+ private:
+  std::filesystem::path tmp_;
+  std::string target_;
+  bool done_ = false;
+};
+// The temporary name WriteTextFile and WriteImage write `target` to: hidden,
+// in the same folder (so the rename is atomic), unique to this process.
+std::filesystem::path TemporaryPathFor(const std::string& target);
+// `text` written to TemporaryPathFor(path), to commit later.
+PendingFile WriteTextPending(const std::string& path, const std::string& text);
 // Reads a whole text file; throws Error when it cannot.
 std::string ReadTextFile(const std::string& path);
 // Parses a JSON file; throws Error naming the file on a syntax error.

@@ -5,10 +5,19 @@
 #include <fstream>
 #include <sstream>
 
+#include <OpenImageIO/imageio.h>
+#include <nlohmann/json.hpp>
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <map>
+
+#include "app/batch.h"
 #include "app/cli_options.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "core/scene.h"
+#include "core/text_io.h"
 #include "core/version.h"
 #include "test_util.h"
 
@@ -226,6 +235,160 @@ TEST_F(Cli, FlatImagesFocalWaysAndIntegerDepth) {
                 "--calib", out);
   ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-anchor 1,1,2 --focal-px 500 -o " + out.string(),
                 "apply to --depth-kind inverse only", out);
+}
+
+TEST_F(Cli, OutputsPeopleCanReadAndTheirSidecars) {
+  const std::string crop = " --crop 300,200,40,24 --sphere 2 --pupil 5 ";
+  // PFM and .npy, written by lgtsim, hold the EXR's values.
+  for (const char* name : {"r.exr", "r.pfm", "r.npy", "r.png"})
+    ASSERT_EQ(testing::RunLgtsim("-q render " + scene + crop + "-o " + (dir / name).string()), 0) << name;
+  const cv::Mat exr = ReadRaw((dir / "r.exr").string());
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "r.pfm").string()), exr), 0);
+  EXPECT_EQ(testing::MaxAbsDiff(ReadNpy((dir / "r.npy").string()), exr), 0);
+  // The sidecar: version, the eye, the inputs' SHA-256, timings.
+  const nlohmann::json side = nlohmann::json::parse(testing::ReadText(dir / "r.png.json"));
+  EXPECT_EQ(side["lgtsim_version"], Version());
+  EXPECT_EQ(side["output"], "r.png");
+  EXPECT_EQ(side["eye"]["sphere_D"], 2.0);
+  EXPECT_EQ(side["eye"]["pupil_mm"], 5.0);
+  EXPECT_EQ(side["parameters"]["sphere"], "2");
+  EXPECT_EQ(side["parameters"]["planes"], "14");  // a default, recorded too
+  ASSERT_EQ(side["inputs"].size(), 3u);           // the scene's im0.png, disp0.pfm, calib.txt
+  for (const auto& in : side["inputs"]) EXPECT_EQ(in["sha256"].get<std::string>().size(), 64u);
+  EXPECT_GT(side["timings_ms"]["gather"].get<double>(), 0);
+  // The same JSON in the EXR's and PNG's metadata.
+  for (const char* name : {"r.exr", "r.png"}) {
+    auto in = OIIO::ImageInput::open((dir / name).string());
+    ASSERT_TRUE(in) << name;
+    EXPECT_EQ(in->spec().get_string_attribute("Software"), std::string("lgtsim ") + Version()) << name;
+    const auto meta = nlohmann::json::parse(in->spec().get_string_attribute("ImageDescription"));
+    EXPECT_EQ(meta["command"], side["command"]) << name;
+  }
+  // The sidecar replays the render: the same image, bit for bit (from another folder).
+  const fs::path again = dir / "again.png";
+  ASSERT_EQ(testing::RunLgtsim("-q render --from-sidecar " + (dir / "r.png.json").string() + " -o " + again.string(),
+                               (dir / "log.txt").string()),
+            0)
+      << testing::ReadText(dir / "log.txt");
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw(again.string()), ReadRaw((dir / "r.png").string())), 0);
+  // Options given beside it replace the recorded ones.
+  ASSERT_EQ(testing::RunLgtsim("-q render --from-sidecar " + (dir / "r.exr.json").string() + " --sphere 0 -o " +
+                               (dir / "s0.exr").string()),
+            0);
+  EXPECT_GT(testing::MaxAbsDiff(ReadRaw((dir / "s0.exr").string()), exr), 0.01);
+  // psf and trace write sidecars too.
+  ASSERT_EQ(testing::RunLgtsim("-q psf --diopters 0.5 --sphere 3 -o " + (dir / "p.npy").string()), 0);
+  EXPECT_TRUE(fs::exists(dir / "p.npy.json"));
+  ASSERT_EQ(testing::RunLgtsim("-q trace " + scene + crop + "--spp 4 -o " + (dir / "t.pfm").string()), 0);
+  EXPECT_EQ(nlohmann::json::parse(testing::ReadText(dir / "t.pfm.json"))["command"][0], "trace");
+}
+
+TEST_F(Cli, SidecarRefusesChangedInputsAndOutputsAreCheckedFirst) {
+  cv::Mat color(24, 32, CV_32FC3, cv::Scalar(0.2, 0.5, 0.8));
+  WriteImage((dir / "c.exr").string(), color);
+  const std::string args = "-q render --color " + (dir / "c.exr").string() + " --distance 1 --hfov 40 --sphere 1 -o ";
+  ASSERT_EQ(testing::RunLgtsim(args + (dir / "a.png").string()), 0);
+  color.at<cv::Vec3f>(3, 3) = {1, 1, 1};
+  WriteImage((dir / "c.exr").string(), color);
+  const fs::path out = dir / "b.png";
+  ExpectRefused("render --from-sidecar " + (dir / "a.png.json").string() + " -o " + out.string(),
+                "changed since the sidecar was written", out);
+  ExpectRefused("psf --from-sidecar " + (dir / "a.png.json").string() + " -o " + out.string(),
+                "records a 'render' command, not 'psf'", out);
+  // Unknown or unwritable outputs fail before any work, naming the path.
+  ExpectRefused(args + (dir / "x.bmpx").string(), "cannot write '" + (dir / "x.bmpx").string() + "'", dir / "x.bmpx");
+  ExpectRefused(args + (dir / "c.exr" / "x.png").string(), "does not exist", dir / "c.exr" / "x.png");
+}
+
+// A manifest of `eyes` eyes (sphere 0.1 k D) on a Motorcycle crop.
+nlohmann::json SmallManifest(int eyes) {
+  nlohmann::json m = {{"output_dir", "out"},
+                      {"defaults", {{"crop", "300,200,32,24"}, {"pupil", 4}}},
+                      {"scenes", {{"moto", {{"scene", testing::MotorcycleDir()}}}}},
+                      {"output", "{scene}_{eye}.exr"}};
+  for (int k = 0; k < eyes; ++k) m["eyes"]["s" + std::to_string(k)] = {{"sphere", 0.1 * k}};
+  return m;
+}
+
+TEST_F(Cli, BatchRunsInOneProcessAndResumes) {
+  // 20 jobs in one process: the scene is loaded once.
+  WriteTextFile((dir / "m.json").string(), SmallManifest(20).dump(2));
+  const fs::path log = dir / "batch.txt";
+  ASSERT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 0) << testing::ReadText(log);
+  EXPECT_NE(testing::ReadText(log).find("20 done, 0 skipped (already written), 0 failed"), std::string::npos)
+      << testing::ReadText(log);
+  EXPECT_NE(testing::ReadText(log).find("1 scenes loaded"), std::string::npos);
+  // Each job is the render command with the same flags: identical output.
+  ASSERT_EQ(testing::RunLgtsim("-q render " + scene + " --crop 300,200,32,24 --pupil 4 --sphere 0.7 -o " +
+                               (dir / "one.exr").string()),
+            0);
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "out/moto_s7.exr").string()), ReadRaw((dir / "one.exr").string())), 0);
+  // An interrupted run: 5 outputs never written, one written without its sidecar
+  // (killed between the two renames). The rerun redoes those 6 and leaves the
+  // other 14 untouched (same inode and modification time).
+  std::map<std::string, std::pair<ino_t, fs::file_time_type>> before;
+  for (int k = 0; k < 20; ++k) {
+    const fs::path p = dir / "out" / ("moto_s" + std::to_string(k) + ".exr");
+    struct stat st{};
+    ASSERT_EQ(::stat(p.c_str(), &st), 0);
+    before[p.string()] = {st.st_ino, fs::last_write_time(p)};
+  }
+  for (int k : {2, 5, 11, 12, 19}) fs::remove(dir / "out" / ("moto_s" + std::to_string(k) + ".exr"));
+  fs::remove(dir / "out" / "moto_s8.exr.json");
+  ASSERT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 0);
+  EXPECT_NE(testing::ReadText(log).find("6 done, 14 skipped (already written), 0 failed"), std::string::npos)
+      << testing::ReadText(log);
+  for (const auto& [path, id] : before) {
+    struct stat st{};
+    ASSERT_EQ(::stat(path.c_str(), &st), 0) << path;
+    const bool redone = path.find("_s2.") != std::string::npos || path.find("_s5.") != std::string::npos ||
+                        path.find("_s11.") != std::string::npos || path.find("_s12.") != std::string::npos ||
+                        path.find("_s19.") != std::string::npos || path.find("_s8.") != std::string::npos;
+    if (!redone) EXPECT_TRUE(st.st_ino == id.first && fs::last_write_time(path) == id.second) << path;
+    EXPECT_TRUE(fs::exists(path + ".json")) << path;
+  }
+  // --list prints each job as its render command.
+  ASSERT_EQ(testing::RunLgtsim("batch --list " + (dir / "m.json").string(), log.string()), 0);
+  const std::string list = testing::ReadText(log);
+  EXPECT_EQ(std::count(list.begin(), list.end(), '\n'), 20);
+}
+
+TEST_F(Cli, BatchReportsABadJobAndKeepsTheOthers) {
+  nlohmann::json m = SmallManifest(3);
+  m["eyes"]["bad"] = {{"sphere", "abc"}};
+  m["eyes"]["far"] = {{"sphere", 1e20}};
+  WriteTextFile((dir / "m.json").string(), m.dump(2));
+  const fs::path log = dir / "bad.txt";
+  EXPECT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 2);
+  const std::string text = testing::ReadText(log);
+  EXPECT_NE(text.find("moto_bad: FAILED: --sphere: 'abc' is not a number"), std::string::npos) << text;
+  EXPECT_NE(text.find("moto_far: FAILED: --sphere: 1e+20 is outside -30..30 D"), std::string::npos) << text;
+  EXPECT_NE(text.find("lgtsim: batch: 2 of 5 jobs failed (moto_bad, moto_far)"), std::string::npos) << text;
+  for (int k = 0; k < 3; ++k) EXPECT_TRUE(fs::exists(dir / "out" / ("moto_s" + std::to_string(k) + ".exr")));
+  EXPECT_FALSE(fs::exists(dir / "out" / "moto_bad.exr"));
+}
+
+TEST(Batch, ManifestParsing) {
+  const nlohmann::json m = {{"scenes", {{"a", {{"color", "c.png"}, {"distance", 2}, {"hfov", 60}}}}},
+                            {"eyes", {{"e", {{"rx", "-1 -1 x 20"}, {"lca", true}, {"depth-anchor", {"1,1,1", "2,2,2"}}}}}},
+                            {"defaults", {{"pupil", 5}}}};
+  const std::vector<cli::BatchJob> jobs = cli::ParseManifest(m, "/data");
+  ASSERT_EQ(jobs.size(), 1u);
+  EXPECT_EQ(jobs[0].name, "a_e");
+  const std::vector<std::string> want = {"--color", "/data/c.png", "--depth-anchor", "1,1,1", "--depth-anchor",
+                                         "2,2,2", "--distance", "2", "--hfov", "60", "--lca", "--pupil", "5",
+                                         "--rx", "-1 -1 x 20", "--output", "/data/a_e.png"};
+  EXPECT_EQ(jobs[0].args, want);
+  const nlohmann::json none = nlohmann::json::object();
+  nlohmann::json unknown_scene = {{"scenes", {{"a", none}}}};
+  unknown_scene["jobs"] = nlohmann::json::array({{{"scene", "nope"}, {"output", "x.png"}}});
+  EXPECT_THROW(cli::ParseManifest(unknown_scene, "."), Error);
+  EXPECT_THROW(cli::ParseManifest({{"scene", none}}, "."), Error);  // unknown key
+  const nlohmann::json one_output = {{"scenes", {{"a", none}, {"b", none}}}, {"eyes", {{"e", none}}}, {"output", "x.png"}};
+  EXPECT_THROW(cli::ParseManifest(one_output, "."), Error);  // two jobs, one output
+  nlohmann::json fine = one_output;
+  fine["output"] = "{scene}{eye}.png";
+  EXPECT_EQ(cli::ParseManifest(fine, ".").size(), 2u);
 }
 
 TEST_F(Cli, AutoPlanesAndRaysArePrintedAndUsed) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <iterator>
 
@@ -11,6 +12,7 @@
 #include "core/planes.h"
 #include "core/pupil.h"
 #include "core/scene.h"
+#include "core/sha256.h"
 #include "test_util.h"
 
 namespace lgtsim {
@@ -353,6 +355,53 @@ TEST(ImageIo, DeclaredSizesAreCheckedBeforeReading) {
   std::ofstream(dir / "cut.jpg", std::ios::binary) << jpeg.substr(0, jpeg.size() - 40);
   EXPECT_NO_THROW(ReadColor((dir / "ok.jpg").string()));
   EXPECT_THROW(ReadColor((dir / "cut.jpg").string()), Error);
+}
+
+TEST(Sha256, PublishedTestVectors) {
+  // FIPS 180-4 examples (NIST CSRC "SHA256.pdf") and the million-'a' message.
+  EXPECT_EQ(Sha256Hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+  EXPECT_EQ(Sha256Hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+  EXPECT_EQ(Sha256Hex("abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq"),
+            "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1");
+  EXPECT_EQ(Sha256Hex(std::string(1000000, 'a')), "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0");
+  Sha256 pieces;  // fed in uneven pieces across block boundaries
+  const std::string msg = std::string(200, 'x') + "abc";
+  for (size_t i = 0; i < msg.size(); i += 7) pieces.Update(msg.data() + i, std::min<size_t>(7, msg.size() - i));
+  EXPECT_EQ(pieces.HexDigest(), Sha256Hex(msg));
+}
+
+TEST(ImageIo, PfmAndNpyWrittenByLgtsimReadBack) {
+  const auto dir = testing::TempDir("pfm_npy");
+  cv::Mat rgb(5, 7, CV_32FC3), grey(5, 7, CV_32FC1);
+  for (int y = 0; y < 5; ++y)
+    for (int x = 0; x < 7; ++x) {
+      rgb.at<cv::Vec3f>(y, x) = {0.1f * x, 0.25f * y, 3.5f + x * y};  // float values beyond [0, 1] kept
+      grey.at<float>(y, x) = 1.0f + y * 10 + x;
+    }
+  for (const cv::Mat& m : {rgb, grey}) {
+    const std::string pfm = (dir / "a.pfm").string(), npy = (dir / "a.npy").string();
+    WriteImage(pfm, m);
+    WriteImage(npy, m);
+    // OpenImageIO reads our PFM (it undoes the bottom-to-top rows): exactly the values.
+    EXPECT_EQ(testing::MaxAbsDiff(ReadRaw(pfm), m), 0);
+    EXPECT_EQ(testing::MaxAbsDiff(ReadNpy(npy), m), 0);
+    // The bytes: PFM's first stored row is the image's last; .npy's header is 64-byte aligned.
+    const std::string bytes = testing::ReadText(pfm);
+    const std::string head = std::string(m.channels() == 3 ? "PF" : "Pf") + "\n7 5\n-1.0\n";
+    ASSERT_EQ(bytes.substr(0, head.size()), head);
+    float first;
+    std::memcpy(&first, bytes.data() + head.size(), 4);
+    EXPECT_EQ(first, m.ptr<float>(4)[0]);
+    const std::string n = testing::ReadText(npy);
+    EXPECT_EQ(n.substr(0, 8), std::string("\x93NUMPY\x01\x00", 8));
+    const size_t header = static_cast<unsigned char>(n[8]) | (static_cast<unsigned char>(n[9]) << 8);
+    EXPECT_EQ((10 + header) % 64, 0u);
+    EXPECT_NE(n.find(m.channels() == 3 ? "'shape': (5, 7, 3)" : "'shape': (5, 7)"), std::string::npos) << n.substr(0, 80);
+    EXPECT_EQ(n.size(), 10 + header + m.total() * m.channels() * 4);
+  }
+  // A .npy that is not one is refused by name.
+  { std::ofstream(dir / "bad.npy") << "not numpy"; }
+  EXPECT_THROW(ReadRaw((dir / "bad.npy").string()), Error);
 }
 
 TEST(ImageIo, WriteRefusesUnknownExtensionAndLeavesNothing) {

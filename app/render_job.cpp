@@ -1,0 +1,126 @@
+#include "app/render_job.h"
+
+#include <chrono>
+
+#include "app/lca_render.h"
+#include "app/messages.h"
+#include "app/provenance.h"
+#include "core/error.h"
+#include "core/image.h"
+#include "core/planes.h"
+#include "core/timer.h"
+
+namespace lgtsim::cli {
+
+namespace {
+
+// The part of the rendered window whose pixels do not depend on the border
+// rule: at least border_band_px from every image edge.
+cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image) {
+  if (window.empty()) window = {0, 0, image.width, image.height};
+  const int b = r.border_band_px;
+  const cv::Rect inner = cv::Rect(b, b, image.width - 2 * b, image.height - 2 * b) & window;
+  Require(inner.area() > 0, "--border crop: every pixel depends on the border rule (the blur reaches " +
+                                std::to_string(b) + " px)");
+  return r.image(inner - window.tl()).clone();
+}
+
+// The scene options as one string: the cache's key.
+std::string SceneKey(const SceneArgs& a) {
+  nlohmann::json j = {a.scene_dir, a.color_path, a.depth_path, a.invalid_depth, a.depth_kind, a.depth_units,
+                      a.calib_path, a.depth_scale_shift, a.depth_anchors, a.depth_scale, a.upscale};
+  for (const std::optional<double>& v : {a.baseline_mm, a.doffs_px, a.flat_distance_m, a.focal_px, a.hfov_deg,
+                                         a.view_distance_m, a.pixel_pitch_mm, a.pixels_per_degree})
+    j.push_back(v ? nlohmann::json(*v) : nlohmann::json(nullptr));
+  return j.dump();
+}
+
+}  // namespace
+
+void AddRenderJobOptions(CLI::App* sub, RenderJob& job) {
+  AddSceneOptions(sub, job.scene);
+  AddEyeOptions(sub, job.eye);
+  AddRenderOptions(sub, job.model);
+  AddGatherOptions(sub, job.model);
+  AddLcaOption(sub, job.lca);
+  sub->add_option("-o,--output", job.output,
+                  "output image (.png, .jpg: 8-bit sRGB; .exr, .tif, .pfm: linear float; .npy: float32 (H, W, 3) "
+                  "linear RGB for numpy.load)")
+      ->required()->group("Output");
+  sub->add_option("--save-planes", job.save_planes, "also write the plane-index map in Table 1's colours")
+      ->group("Output");
+  AddSidecarOptions(sub, job.from_sidecar, job.no_sidecar);
+}
+
+std::vector<std::pair<std::string, std::string>> RenderInputs(const RenderJob& j) {
+  return {{"--scene", j.scene.scene_dir}, {"--color", j.scene.color_path}, {"--depth", j.scene.depth_path},
+          {"--calib", j.scene.calib_path}, {"--zernike", j.eye.zernike}};
+}
+
+void CheckRenderOutputs(const RenderJob& job) {
+  Require(job.from_sidecar.empty(), "--from-sidecar follows the command's name: lgtsim render --from-sidecar FILE -o OUT");
+  RequireWritableImagePath(job.output);
+  if (!job.save_planes.empty()) RequireWritableImagePath(job.save_planes);
+  std::vector<std::pair<std::string, std::string>> outputs = {{"--output", job.output},
+                                                              {"--save-planes", job.save_planes}};
+  if (!job.no_sidecar) outputs.push_back({"the sidecar of --output", SidecarPath(job.output)});
+  RequireDistinctFiles(outputs, RenderInputs(job));
+}
+
+std::shared_ptr<const RgbdScene> SceneCache::Get(const SceneArgs& args, double* load_ms) {
+  const std::string key = SceneKey(args);
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (auto it = scenes_.find(key); it != scenes_.end()) {
+      ++hits_;
+      if (load_ms) *load_ms = 0;
+      return it->second;
+    }
+  }
+  const auto start = std::chrono::steady_clock::now();
+  auto scene = std::make_shared<const RgbdScene>(LoadScene(args));
+  if (load_ms) *load_ms = MsSince(start);
+  std::lock_guard<std::mutex> lock(mutex_);
+  ++loads_;
+  return scenes_.emplace(key, scene).first->second;
+}
+
+RenderOutcome RunRender(const RenderJob& job, SceneCache& cache) {
+  RenderOutcome o;
+  o.eye = MakeEye(job.eye, &o.notes);
+  const std::shared_ptr<const RgbdScene> loaded = cache.Get(job.scene, &o.load_ms);
+  const auto start = std::chrono::steady_clock::now();
+  const RgbdScene s = SceneForEye(*loaded, o.notes);
+  o.settings = MakeRenderSettings(job.model, s, &o.eye);
+  if (job.lca) Info("%s", LcaMessage().c_str());
+  o.result = job.lca ? RenderWithLca(s, o.eye, o.settings) : Render(s, o.eye, o.settings);
+  o.image = job.model.border == "crop" ? InteriorOf(o.result, o.settings.window, s.color.size()) : o.result.image;
+  o.render_ms = MsSince(start);
+  o.scene_size = s.color.size();
+  o.focal_px = s.focal_px;
+  o.filled_pixels = s.filled_pixels;
+  return o;
+}
+
+void WriteRenderOutputs(const RenderJob& job, const RenderOutcome& o, const nlohmann::json& command) {
+  const RenderResult& r = o.result;
+  nlohmann::json fields = command;
+  fields["eye"] = EyeJson(o.eye, o.notes);
+  fields["scene"] = {{"width", o.scene_size.width}, {"height", o.scene_size.height}, {"focal_px", o.focal_px},
+                     {"filled_depth_pixels", o.filled_pixels}};
+  fields["model"] = {{"gather", Name(o.settings.model)}, {"rays", r.ray_count},
+                     {"planes", r.plane_diopters.size()}, {"plane_diopters", r.plane_diopters},
+                     {"border_band_px", r.border_band_px}};
+  fields["inputs"] = InputsJson(RenderInputs(job));
+  fields["timings_ms"] = {{"scene_load", o.load_ms}, {"render", o.render_ms}, {"build", r.build_ms},
+                          {"gather", r.gather_ms}};
+  const nlohmann::json sidecar = Sidecar(fields);
+  if (!job.save_planes.empty()) {
+    const cv::Mat colored = ColorizePlaneIndex(r.plane_index, static_cast<int>(r.plane_diopters.size()));
+    WriteImageWithSidecar(job.save_planes, o.settings.window.empty() ? colored : colored(o.settings.window).clone(),
+                          true, sidecar, /*write_sidecar=*/false);
+  }
+  WriteImageWithSidecar(job.output, o.image, true, sidecar, !job.no_sidecar);
+}
+
+}  // namespace lgtsim::cli

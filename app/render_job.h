@@ -1,0 +1,75 @@
+// One `lgtsim render` as a value: its options (scene, eye, model, outputs),
+// how it runs (RunRender, with scenes shared through a SceneCache) and how
+// its outputs are written (WriteRenderOutputs: image, plane map, sidecar
+// JSON). The render command and the batch (app/batch.h) both run renders
+// through these, so a batch job is exactly the render command with the same
+// flags; the Python package binds the same functions.
+#pragma once
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "app/cli_options.h"
+
+namespace lgtsim::cli {
+
+struct RenderJob {
+  SceneArgs scene;
+  EyeArgs eye;
+  RenderArgs model;
+  std::string output, save_planes, from_sidecar;
+  bool lca = false, no_sidecar = false;
+};
+
+// Every render flag (scene, eye, model, gather, --lca, -o, --save-planes,
+// --from-sidecar, --no-sidecar) bound to `job`.
+void AddRenderJobOptions(CLI::App* app, RenderJob& job);
+
+// The job's input files as (flag, path): --scene, --color, --depth, --calib, --zernike.
+std::vector<std::pair<std::string, std::string>> RenderInputs(const RenderJob& job);
+
+// Refuses, before any work, outputs that cannot be written (extension,
+// folder) or that name an input or each other (the sidecar included).
+void CheckRenderOutputs(const RenderJob& job);
+
+// Loaded scenes by their scene options: a batch loads each scene once.
+class SceneCache {
+ public:
+  // The scene for `args` (loaded on first use); `load_ms` receives the time
+  // spent loading it now (0 when it was cached).
+  std::shared_ptr<const RgbdScene> Get(const SceneArgs& args, double* load_ms = nullptr);
+  int loads() const { return loads_; }
+  int hits() const { return hits_; }
+
+ private:
+  std::mutex mutex_;
+  std::map<std::string, std::shared_ptr<const RgbdScene>> scenes_;
+  int loads_ = 0, hits_ = 0;
+};
+
+struct RenderOutcome {
+  cv::Mat image;  // what is written: the window, or its interior with --border crop
+  RenderResult result;
+  RenderSettings settings;
+  Eye eye;
+  EyeNotes notes;
+  cv::Size scene_size;
+  double focal_px = 0;
+  int filled_pixels = 0;
+  double load_ms = 0, render_ms = 0;
+};
+
+// Builds the eye, takes the scene from the cache, renders.
+RenderOutcome RunRender(const RenderJob& job, SceneCache& cache);
+
+// Writes the image (and --save-planes), each output with its sidecar JSON:
+// `command` is CommandJson of the parsed options; timings are added here.
+void WriteRenderOutputs(const RenderJob& job, const RenderOutcome& outcome, const nlohmann::json& command);
+
+}  // namespace lgtsim::cli
