@@ -109,8 +109,10 @@ void WriteImageWithSidecar(const std::string& path, const cv::Mat& image, bool e
                            const nlohmann::json& sidecar, bool write_sidecar) {
   nlohmann::json full = sidecar;
   full["output"] = fs::path(path).filename().string();
-  const ImageMetadata metadata = {{"Software", std::string("lgtsim ") + Version()},
-                                  {"ImageDescription", full.dump()}};
+  ImageMetadata metadata = {{"Software", std::string("lgtsim ") + Version()}};
+  // The JSON in EXR, TIFF and PNG headers; not in JPEG's EXIF, where a few KB
+  // of text pushes the image data out of the truncation check's reach.
+  if (!IsJpegPath(path)) metadata.push_back({"ImageDescription", full.dump()});
   PendingFile img = WriteImagePending(path, image, encode_srgb, 95, metadata);
   if (!write_sidecar) return img.Commit();
   PendingFile side = WriteTextPending(SidecarPath(path), full.dump(2) + "\n");

@@ -3,8 +3,9 @@
 // given ones, replayable, and every one with its default), the eye as
 // simulated, the lgtsim version, timings and the SHA-256 of each input file;
 // the image itself carries the same JSON where its format has room (EXR,
-// TIFF, PNG, JPEG metadata via OpenImageIO). The output and its sidecar are
-// both written to temporaries, then renamed into place, the sidecar last: a
+// TIFF and PNG metadata via OpenImageIO; JPEG only names the software). The
+// output and its sidecar are both written to temporaries, then renamed into
+// place, the sidecar last: a
 // sidecar's presence means its output is complete (batch resumes by it).
 // `lgtsim render --from-sidecar out.png.json -o again.png` replays the
 // command, after checking that no input changed since.

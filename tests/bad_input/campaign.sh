@@ -176,6 +176,20 @@ case_ "names the input --color" render $CD -o "../in/./c.png"
 case_ "name the same file" render $S -o x.png --save-planes ./x.png
 case_ "outside -30..30 D" render $S --sphere 1e20 -o existing.png
 
+case_ "cannot write '/nonexistent/x.npy'" render $S -o /nonexistent/x.npy
+case_ "unknown output extension" render $S -o x.npz
+
+# ---- sidecars and batch --------------------------------------------------------
+case_ "no such file" render --from-sidecar "$I/none.json" -o x.png
+case_ "not an lgtsim sidecar" render --from-sidecar "$O/existing.json" -o x.png
+case_ "--from-sidecar needs a sidecar JSON file" render -o x.png --from-sidecar
+case_ "records a 'render' command, not 'psf'" psf --from-sidecar "$I/c.png.json" -o p.png
+case_ "--output" render --from-sidecar "$I/c.png.json"
+case_ "outside -30..30 D" render --from-sidecar "$I/c.png.json" --sphere 1e20 -o x.png
+case_ "no such file" batch "$I/none.json"
+case_ "unknown key \"keep\"" batch "$O/existing.json"
+case_ "cannot parse" batch "$I/corr/row1.json"
+
 # ---- render: files -----------------------------------------------------------
 case_ "does not exist" render --scene /nonexistent -o x.png
 case_ "doffs must be a number" render --scene "$I/scene_badcalib" -o x.png
