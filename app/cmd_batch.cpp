@@ -75,9 +75,9 @@ void AddBatchCommand(CLI::App& app) {
   auto cmd = std::make_shared<BatchCommand>();
   CLI::App* sub = app.add_subcommand(
       "batch",
-      "Render every job of a manifest (scenes x eyes, JSON: README 'Batch') in one process: each scene is loaded "
-      "once; a job whose output and sidecar exist is skipped (resumable); a failed job is reported and the others "
-      "run; exit status 2 when any failed.");
+      "Render every job of a manifest (scenes x eyes, JSON; the README's `batch` entry and app/batch.h describe "
+      "it) in one process: each scene is loaded once; a job whose output and sidecar exist is skipped "
+      "(resumable); a failed job is reported and the others run; exit status 2 when any failed.");
   sub->add_option("manifest", cmd->manifest, "the manifest (JSON)")->required();
   sub->add_flag("--list", cmd->list, "print each job as its `lgtsim render` command line, and run nothing");
   AddThreadsOption(sub, cmd->threads);
