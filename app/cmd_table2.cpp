@@ -74,8 +74,15 @@ struct Table2Command {
     }
     // The calibration fits each row's corrections (rows with --corrections files keep those).
     o.calibrate = calibrate;
+    Require(o.photos.empty() || o.photo_layout.has_value(),
+            "photographs need a chart layout in their pixels (--layout) for the white patches and focal length");
     // Everything is computed before anything is written.
-    const std::vector<Table2Row> table = RunTable2(o);
+    std::vector<Table2Row> table;
+    try {
+      table = RunTable2(o);
+    } catch (const RowCalibrationError& e) {  // the library's value, the command's flag
+      throw Error(std::string(e.what()) + " (table2 --no-calibrate uses the nominal corrections)");
+    }
     for (const Table2Row& r : table)
       if (r.fit)
         for (const std::string& w : r.fit->warnings)

@@ -14,6 +14,7 @@
 
 #include "app/commands.h"
 #include "core/error.h"
+#include "core/text_io.h"
 
 namespace {
 
@@ -47,6 +48,8 @@ int main(int argc, char** argv) {
   // A write past the file-size limit then fails with EFBIG, and the error path
   // removes the temporary output, instead of the signal killing the process.
   std::signal(SIGXFSZ, SIG_IGN);
+  // SIGINT / SIGTERM / SIGHUP mid-write remove the hidden temporary output.
+  lgtsim::RemoveTemporariesOnSignal();
   CLI::App app{
       "lgtsim: real-time simulation of accommodation and low-order aberrations of the eye with "
       "light-gathering trees (Cunha Lima et al.). Distances in metres, powers in diopters, the pupil in mm, "

@@ -71,7 +71,7 @@ BENCHMARK(BM_Gather2x)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_GatherScalar(benchmark::State& state) {
   const Fixture& f = Get();
-  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.stack, {}, GatherMethod::kScalar));
+  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.stack, {}, TreeKernel::kScalar));
   state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
                                                  benchmark::Counter::kIsIterationInvariantRate);
 }

@@ -231,6 +231,7 @@ void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb,
   const std::string tmp = (target.parent_path() / ("." + target.stem().string() + ".tmp" +
                                                    std::to_string(::getpid()) + target.extension().string()))
                               .string();
+  const RegisteredTemporary registered(tmp);  // unlinked if a signal ends the process mid-write
   auto out = OIIO::ImageOutput::create(tmp);
   if (!out) throw Error("cannot write '" + path + "': " + OIIO::geterror());
   bool ok = out->open(tmp, spec) &&

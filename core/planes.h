@@ -39,7 +39,9 @@ class DepthPlanes {
 
 struct PlaneStack {
   DepthPlanes planes;
-  cv::Mat index;  // CV_8UC1, continuous: the plane of each pixel, < planes.count()
+  // CV_8UC1, continuous: the plane of each pixel, < planes.count(). Copies
+  // of a stack share these pixels: readers never write into them.
+  cv::Mat index;
   int count() const { return planes.count(); }
   cv::Size size() const { return index.size(); }
 };

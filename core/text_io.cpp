@@ -1,7 +1,10 @@
 #include "core/text_io.h"
 
+#include <atomic>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <limits>
@@ -28,11 +31,57 @@ void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path
   }
 }
 
+namespace {
+
+// Slot states: 0 free, 1 being filled or emptied, 2 holds a path to unlink.
+constexpr int kTemporarySlots = 64;
+constexpr size_t kTemporaryPathMax = 4096;
+std::atomic<int> g_slot_state[kTemporarySlots];
+char g_slot_path[kTemporarySlots][kTemporaryPathMax];
+
+extern "C" void UnlinkTemporariesAndReraise(int sig) {
+  for (int i = 0; i < kTemporarySlots; ++i)
+    if (g_slot_state[i].load(std::memory_order_acquire) == 2) ::unlink(g_slot_path[i]);
+  std::signal(sig, SIG_DFL);
+  std::raise(sig);
+}
+
+}  // namespace
+
+RegisteredTemporary::RegisteredTemporary(const std::filesystem::path& tmp) : slot_(-1) {
+  const std::string path = std::filesystem::absolute(tmp).string();
+  if (path.size() >= kTemporaryPathMax) return;
+  for (int i = 0; i < kTemporarySlots; ++i) {
+    int free = 0;
+    if (!g_slot_state[i].compare_exchange_strong(free, 1, std::memory_order_acquire)) continue;
+    std::memcpy(g_slot_path[i], path.c_str(), path.size() + 1);
+    g_slot_state[i].store(2, std::memory_order_release);
+    slot_ = i;
+    return;
+  }
+}
+
+RegisteredTemporary::~RegisteredTemporary() {
+  if (slot_ >= 0) g_slot_state[slot_].store(0, std::memory_order_release);
+}
+
+void RemoveTemporariesOnSignal() {
+  for (int sig : {SIGINT, SIGTERM, SIGHUP}) {
+    struct sigaction old {};
+    if (sigaction(sig, nullptr, &old) == 0 && old.sa_handler == SIG_IGN) continue;
+    struct sigaction act {};
+    act.sa_handler = &UnlinkTemporariesAndReraise;
+    sigemptyset(&act.sa_mask);
+    sigaction(sig, &act, nullptr);
+  }
+}
+
 void WriteTextFile(const std::string& path, const std::string& text) {
   RequireWritableTextPath(path);
   const std::filesystem::path target(path);
   const std::filesystem::path tmp =
       target.parent_path() / ("." + target.filename().string() + ".tmp" + std::to_string(::getpid()));
+  const RegisteredTemporary registered(tmp);
   {
     std::ofstream out(tmp, std::ios::binary);
     out << text;

@@ -18,6 +18,27 @@ void RequireWritableTextPath(const std::string& path);
 // Renames a fully written temporary file `tmp` onto `path` (atomic on one
 // file system); on failure removes `tmp` and throws naming `path`.
 void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path);
+
+// A temporary output registered for as long as it may exist on disk, so that
+// the handler RemoveTemporariesOnSignal installs can unlink it when SIGINT,
+// SIGTERM or SIGHUP ends the process mid-write (up to 64 at once; more are
+// written unregistered). Registration copies the path into a fixed slot; the
+// handler only calls unlink(), which is async-signal-safe.
+class RegisteredTemporary {
+ public:
+  explicit RegisteredTemporary(const std::filesystem::path& tmp);
+  ~RegisteredTemporary();
+  RegisteredTemporary(const RegisteredTemporary&) = delete;
+  RegisteredTemporary& operator=(const RegisteredTemporary&) = delete;
+
+ private:
+  int slot_;  // -1: not registered
+};
+// Installs the handler for SIGINT, SIGTERM and SIGHUP (not where the signal
+// is ignored, as for a background job): it unlinks every registered
+// temporary, then restores the default action and re-raises the signal, so
+// the process still ends by it (exit status 128 + signal in a shell).
+void RemoveTemporariesOnSignal();
 void WriteTextFile(const std::string& path, const std::string& text);
 // Reads a whole text file; throws Error when it cannot.
 std::string ReadTextFile(const std::string& path);

@@ -15,6 +15,7 @@
 #include "core/image.h"
 #include "core/pupil.h"
 #include "core/scene.h"
+#include "core/timer.h"
 #include "lgt/render.h"
 
 namespace lgtsim {
@@ -31,10 +32,6 @@ const std::vector<PaperRow>& PaperTable2() {
 }
 
 namespace {
-
-double MsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
 
 Eye CameraEye(double focus_m, double pupil_mm, double power_axis, double power_across, double axis_deg) {
   Eye e;
@@ -127,7 +124,7 @@ calibration::LensCalibration FitRow(int row, const TrialLens& lens, const ChartL
                              (c.warnings.empty() ? "" : ": " + c.warnings.back()) + ")");
     return c;
   } catch (const Error& e) {
-    throw Error("row " + std::to_string(row) + ": " + e.what() + " (table2 --no-calibrate uses the nominal corrections)");
+    throw RowCalibrationError(row, "row " + std::to_string(row) + ": " + e.what());
   }
 }
 
@@ -143,7 +140,7 @@ std::vector<int> RowsToRun(const Table2Options& o) {
                                                                        ", which is not among the rows run");
   }
   Require(o.photos.empty() || o.photo_layout.has_value(),
-          "photographs need a chart layout in their pixels (--layout) for the white patches and focal length");
+          "photographs need a chart layout in their pixels (photo_layout) for the white patches and focal length");
   return rows;
 }
 

@@ -31,6 +31,7 @@
 #include <vector>
 
 #include "calibration/lens_calibration.h"
+#include "core/error.h"
 #include "core/spectacle_lens.h"
 #include "validate/capture.h"
 #include "validate/chart.h"
@@ -101,7 +102,16 @@ struct Table2Row {
   nlohmann::json truth;
 };
 
+// A row whose calibration failed or did not converge (Table2Options::calibrate
+// false runs it with the nominal corrections instead).
+class RowCalibrationError : public Error {
+ public:
+  RowCalibrationError(int row, const std::string& message) : Error(message), row(row) {}
+  int row;
+};
+
 // Validates every input first (sizes, files, axes), then runs the rows.
+// Throws RowCalibrationError for a failed fit, Error for anything else.
 std::vector<Table2Row> RunTable2(const Table2Options& options);
 
 // table2.csv: row,S,C,axis,ssim_ca,psnr_ca,ssim_nca,psnr_nca (the corrections

@@ -17,13 +17,14 @@
 //   P >  k: visit the children                      (the ray goes on)
 // The same tree serves every pixel (isoplanatic assumption). Gather runs over
 // pixel rows in parallel with TBB; each pixel sums in a fixed order, so the
-// result does not depend on the thread count. The gather walks a packed copy
-// of the tree in which a chain through one cell on consecutive planes is one
-// run (one test), with packets of 16 (AVX-512) or 8 (AVX2) adjacent pixels
-// walking it together and the planes no ray of a packet can stop at skipped;
-// each pixel still adds the same terms in the same order (see GatherMethod
-// and light_gathering_tree.cpp). GatherRecursive is the paper's literal
-// recursive form, kept as the reference for tests and benchmarks.
+// result does not depend on the thread count. The gather walks the packed
+// tree (lgt/packed_tree.h: a chain through one cell on consecutive planes is
+// one run, one test), with packets of 16 (AVX-512) or 8 (AVX2) adjacent
+// pixels walking it together and the planes no ray of a packet can stop at
+// skipped; each pixel still adds the same terms in the same order, so every
+// TreeKernel gives the same image bit for bit. GatherRecursive is the paper's
+// literal recursive form, kept as the reference for tests and benchmarks.
+// Build, pack and gather are tree_build.cpp, packed_tree.cpp, tree_gather.cpp.
 #pragma once
 #include <opencv2/core.hpp>
 #include <cstdint>
@@ -59,16 +60,21 @@ LightGatheringTree BuildTree(const Eye& eye, const PupilGrid& grid, const DepthP
 // The same from explicit rays (each of weight 1 / rays.size()), in their order.
 LightGatheringTree BuildTree(const std::vector<PupilRay>& rays, const DepthPlanes& planes, double focal_px);
 
-// kPackets walks the tree with a packet of adjacent pixels at once (SIMD);
-// kScalar is the straightforward one-pixel-at-a-time flat walk. Same image.
-enum class GatherMethod { kPackets, kScalar };
+// The gather's kernel, chosen at run time: kScalar is the straightforward
+// one-pixel-at-a-time flat walk; kAvx2 and kAvx512 walk the tree with packets
+// of 8 or 16 adjacent pixels; kAuto takes the widest the CPU has. Every
+// kernel gives the same image bit for bit; one the CPU lacks is refused.
+enum class TreeKernel { kAuto, kScalar, kAvx2, kAvx512 };
+bool TreeKernelAvailable(TreeKernel kernel);
+const char* Name(TreeKernel kernel);  // "auto", "scalar", "avx2", "avx512"
 
 // Algorithm 2 over the output window `window` (pixels of the full image; an
 // empty rect means the whole image). `color` CV_32FC3 of the stack's size; the
 // tree must have been built on the stack's planes. Returns a CV_32FC3 image of
-// the window's size.
+// the window's size. Packs the tree first: to gather one tree many times,
+// pack it once (lgt/packed_tree.h) and call that header's Gather.
 cv::Mat Gather(const LightGatheringTree& tree, const cv::Mat& color, const PlaneStack& stack,
-               cv::Rect window = {}, GatherMethod method = GatherMethod::kPackets);
+               cv::Rect window = {}, TreeKernel kernel = TreeKernel::kAuto);
 // The paper's recursive GatherLight, literally, single pixel at a time.
 cv::Mat GatherRecursive(const LightGatheringTree& tree, const cv::Mat& color, const PlaneStack& stack,
                         cv::Rect window = {});

@@ -68,6 +68,7 @@ bool Renderer::BuildRays(const Eye& eye) {
   const RenderSettings& s = settings_;
   if (s.model == GatherModel::kTree) {
     tree_ = BuildTree(eye, MakePupilGrid(s.rays), stack_.planes, scene_.focal_px);
+    packed_ = PackTree(tree_, scene_.width());
   } else {
     const int n = s.lattice_radius > 0 ? s.lattice_radius
                                        : ChooseLattice(MaxBlurPx(eye, stack_.planes, scene_.focal_px));
@@ -104,7 +105,7 @@ RenderResult Renderer::Render(const Eye& eye) {
     r.tree = tree_;
     r.ray_count = tree_.ray_count;
     r.border_band_px = std::max(tree_.MaxOffsetX(), tree_.MaxOffsetY());
-    r.image = Gather(tree_, source_, stack_, s.window);
+    r.image = Gather(packed_, source_, stack_, s.window);
   } else {
     r.footprints = footprints_;
     r.ray_count = footprints_.ray_count();

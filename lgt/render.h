@@ -17,6 +17,7 @@
 #include "core/scene.h"
 #include "lgt/footprint_gather.h"
 #include "lgt/light_gathering_tree.h"
+#include "lgt/packed_tree.h"
 
 namespace lgtsim {
 
@@ -51,9 +52,9 @@ RenderResult Render(const RgbdScene& scene, const Eye& eye, const RenderSettings
 // the plane count changes) and, for the footprint gather, the eye-independent
 // PlanePyramid (built on first use, rebuilt larger only when an eye needs
 // more levels or a wider pad, or when the border rule or the colour mixing
-// changes). The rays or the tree are rebuilt only when the eye or a setting
-// they depend on (model, planes, rays, lattice_radius) changed since the last
-// Render; a window change needs nothing rebuilt. The pyramid's pad is a
+// changes). The rays, or the tree and its packing, are rebuilt only when the
+// eye or a setting they depend on (model, planes, rays, lattice_radius)
+// changed since the last Render; a window change needs nothing rebuilt. The pyramid's pad is a
 // multiple of its coarsest texel, with a texel to spare, so a grown pyramid
 // gives every pixel the same texels as a fresh one: Render(eye) equals
 // lgtsim::Render(scene(), eye, settings()) bit for bit whatever came before.
@@ -81,6 +82,7 @@ class Renderer {
   cv::Mat source_;  // the colour the gathers read: linear, or encoded when mix_encoded
   std::optional<Eye> rays_eye_;  // the eye tree_ / footprints_ were built for; empty: none valid
   LightGatheringTree tree_;
+  PackedTree packed_;  // tree_, packed once for the scene's width
   FootprintRays footprints_;
   std::optional<PlanePyramid> pyramid_;
   int ray_builds_ = 0, pyramid_builds_ = 0;

@@ -7,20 +7,21 @@ add_test(NAME fetch_motorcycle
 set_tests_properties(fetch_motorcycle PROPERTIES FIXTURES_SETUP motorcycle TIMEOUT 300)
 
 # lgtsim_test(NAME SOURCES...): a GoogleTest executable, each test its own
-# ctest test. Tests of executables in LGTSIM_SANITIZE_TESTS also carry the
-# label `sanitize`: the subset CI runs under ASan+UBSan (.ci/run).
+# ctest test, labelled `unit`. Tests of executables in LGTSIM_SANITIZE_TESTS
+# also carry the label `sanitize`: the subset CI runs under ASan+UBSan
+# (.ci/run). That label is set after discovery, by sanitize_labels.cmake
+# below: gtest_discover_tests flattens PROPERTIES into one list, so a
+# two-label value there ("unit;sanitize") would turn `sanitize` into a
+# property name, and no escaping survives its build-time discovery.
 set(LGTSIM_SANITIZE_TESTS core_test lgt_test cli_test)
 function(lgtsim_test name)
   add_executable(${name} ${ARGN})
-  set(labels unit)
-  if(name IN_LIST LGTSIM_SANITIZE_TESTS)
-    set(labels "unit;sanitize")
-  endif()
   target_link_libraries(${name} PRIVATE ${LGTSIM_TEST_LIBS} GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE LGTSIM_SCENE_DIR="${LGTSIM_SCENE_DIR}"
                                              LGTSIM_BINARY="$<TARGET_FILE:lgtsim>")
   add_dependencies(${name} lgtsim)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES FIXTURES_REQUIRED motorcycle LABELS "${labels}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_LIST ${name}_TESTS
+                       PROPERTIES FIXTURES_REQUIRED motorcycle LABELS unit)
 endfunction()
 
 set(LGTSIM_TEST_LIBS lgtsim_lgt)
@@ -43,6 +44,16 @@ target_link_libraries(eye_test PRIVATE lgtsim_validate lgtsim_cli)
 lgtsim_test(footprint_test footprint_test.cpp)
 target_link_libraries(footprint_test PRIVATE lgtsim_raytrace lgtsim_validate)
 
+# Read by ctest after the discovered tests' include files (each sets NAME_TESTS).
+set(_labels_script "")
+foreach(_t IN LISTS LGTSIM_SANITIZE_TESTS)
+  string(APPEND _labels_script "foreach(t IN LISTS ${_t}_TESTS)\n"
+                               "  set_tests_properties(\"\${t}\" PROPERTIES LABELS \"unit;sanitize\")\n"
+                               "endforeach()\n")
+endforeach()
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/sanitize_labels.cmake "${_labels_script}")
+set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_BINARY_DIR}/sanitize_labels.cmake)
+
 # find_package(lgtsim) from another CMake project, against an install of this
 # build into a temporary prefix.
 add_test(NAME find_package_test
@@ -58,3 +69,9 @@ add_test(NAME bad_input_campaign
                  ${CMAKE_CURRENT_BINARY_DIR}/bad_input_work)
 set_tests_properties(bad_input_campaign PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 1800
                      LABELS "campaign;sanitize")
+
+# The house limit: no library function over 150 lines (a brace-matching scan
+# of core/ lgt/ raytrace/ validate/ calibration/ experiments/; under a second).
+add_test(NAME function_length
+         COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/check_function_length.py ${PROJECT_SOURCE_DIR})
+set_tests_properties(function_length PROPERTIES TIMEOUT 60 LABELS lint)

@@ -303,7 +303,9 @@ TEST(Renderer, EqualsOneShotRenderBitForBitWhateverCameBefore) {
         EXPECT_EQ(kept.ray_count, fresh.ray_count);
         EXPECT_EQ(kept.border_band_px, fresh.border_band_px);
       }
-      if (model == GatherModel::kFootprint) EXPECT_EQ(renderer.pyramid_builds(), 2) << "built, then grown once";
+      if (model == GatherModel::kFootprint) {
+        EXPECT_EQ(renderer.pyramid_builds(), 2) << "built, then grown once";
+      }
     }
   }
 }

@@ -2,6 +2,7 @@
 #include <tbb/global_control.h>
 
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 
 #include "core/error.h"
@@ -9,6 +10,7 @@
 #include "core/scene.h"
 #include "lgt/light_gathering_tree.h"
 #include "lgt/layered_convolution.h"
+#include "lgt/packed_tree.h"
 #include "lgt/point_spread.h"
 #include "lgt/render.h"
 #include "psf_moments.h"
@@ -154,18 +156,45 @@ TEST(Gather, FlatGatherEqualsPaperRecursion) {
   EXPECT_LT(testing::MaxAbsDiff(r.image, GatherRecursive(r.tree, s.color, MakePlaneStack(s, 14))), 1e-5);
 }
 
-TEST(Gather, PacketsEqualScalarWalkBitForBit) {
-  // The SIMD packet walk adds the same terms in the same order with the same
-  // roundings as the one-pixel walk: the images must be identical.
+TEST(Gather, EveryKernelEqualsScalarWalkBitForBit) {
+  // Each packet kernel adds the same terms in the same order with the same
+  // roundings as the one-pixel walk: forced one by one (runtime dispatch, so
+  // the AVX2 kernel runs on an AVX-512 machine too), the images must be
+  // identical (tolerance 0), on the full frame and on a crop at the border.
+  int checked = 0;
   for (double scale : {0.4, 1.0}) {
     const RgbdScene s = Motorcycle(scale);
     Eye e;
     e.refraction = {1, 3, 20};
     e.accommodation_D = 0.3;
-    const RenderResult r = Render(s, e, TreeSettings());
-    const cv::Mat scalar = Gather(r.tree, s.color, MakePlaneStack(s, 14), {}, GatherMethod::kScalar);
-    EXPECT_EQ(testing::MaxAbsDiff(r.image, scalar), 0.0) << scale;
+    const PlaneStack stack = MakePlaneStack(s, 14);
+    const PackedTree packed = PackTree(BuildTree(e, MakePupilGrid(317), stack.planes, s.focal_px), s.width());
+    for (cv::Rect window : {cv::Rect(), cv::Rect(0, 380, 133, 117)}) {
+      const cv::Mat scalar = Gather(packed, s.color, stack, window, TreeKernel::kScalar);
+      for (TreeKernel k : {TreeKernel::kAvx2, TreeKernel::kAvx512, TreeKernel::kAuto}) {
+        if (!TreeKernelAvailable(k)) {
+          std::printf("tree kernel %s: not on this CPU, not checked\n", Name(k));
+          continue;
+        }
+        EXPECT_EQ(testing::MaxAbsDiff(Gather(packed, s.color, stack, window, k), scalar), 0.0)
+            << Name(k) << " scale " << scale;
+        ++checked;
+      }
+    }
   }
+  EXPECT_GE(checked, 4) << "at least AVX2 and auto on every x86-64 machine CI runs on";
+}
+
+TEST(Gather, RefusesAKernelTheCpuLacksAndAMismatchedPacking) {
+  const RgbdScene s = Motorcycle(0.4);
+  Eye e;
+  e.refraction = {3, 0, 0};
+  const PlaneStack stack = MakePlaneStack(s, 14);
+  const LightGatheringTree tree = BuildTree(e, MakePupilGrid(317), stack.planes, s.focal_px);
+  for (TreeKernel k : {TreeKernel::kAvx2, TreeKernel::kAvx512})
+    if (!TreeKernelAvailable(k)) EXPECT_THROW(Gather(tree, s.color, stack, {}, k), Error);
+  EXPECT_THROW(Gather(PackTree(tree, s.width() + 1), s.color, stack), Error);
+  EXPECT_THROW(Gather(tree, s.color, MakePlaneStack(s, 7)), Error);
 }
 
 TEST(Gather, CropEqualsWindowOfFullImage) {

@@ -18,6 +18,8 @@ LIMIT=${CAMPAIGN_TIMEOUT:-60}   # seconds per case
 rm -rf "$W"; mkdir -p "$W/in" "$W/out"; W=$(realpath "$W")
 I=$W/in; O=$W/out
 export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=0:detect_leaks=1}
+# The one third-party leak (OpenImageIO, tests/lsan.supp) is suppressed here too.
+export LSAN_OPTIONS=${LSAN_OPTIONS:-suppressions=$(realpath "$(dirname "$0")/../lsan.supp")}
 
 # ---- inputs -------------------------------------------------------------
 mkdir -p "$I/scene"; cp "$SCENE"/{im0.png,disp0.pfm,calib.txt} "$I/scene/"
@@ -318,6 +320,44 @@ if [ -z "${LIST:-}" ]; then
 else
   n=$((n + 3))
 fi
+
+# ---- a signal: SIGINT / SIGTERM end the process and leave no file -------------
+# signal_case SIG WHEN ARGS...: lgtsim ARGS (which writes big.exr) gets SIG,
+# WHEN = "render": 1 s in, by `timeout -s SIG` (before any output exists);
+# WHEN = "write": the moment its hidden temporary .big.tmp<pid>.exr appears
+# (the pid is read from that name). It must end by the signal (status
+# 128 + SIG) and leave the folders as they were: no output, no temporary.
+signal_case() {
+  local sig=$1 when=$2; shift 2
+  n=$((n + 1))
+  if [ -n "${LIST:-}" ]; then echo "$n: lgtsim $* <- SIG$sig during the $when"; return; fi
+  local rc why="" watcher="" want=$((128 + $(kill -l "$sig")))
+  if [ "$when" = write ]; then
+    (cd "$O" && for _ in $(seq $((LIMIT * 50))); do
+       t=$(ls -A | grep -m1 -E '^\.big\.tmp[0-9]+\.exr$') && { kill -s "$sig" "${t//[^0-9]/}"; exit 0; }
+       sleep 0.02
+     done; exit 1) &
+    watcher=$!
+    (cd "$O" && exec timeout -s KILL "$LIMIT" "$L" "$@") >"$W/log" 2>&1; rc=$?
+    wait "$watcher" || why="the temporary output never appeared"
+  else
+    (cd "$O" && exec timeout --preserve-status -k "$LIMIT" -s "$sig" 1 "$L" "$@") >"$W/log" 2>&1; rc=$?
+  fi
+  [ -z "$why" ] && [ "$rc" -ne "$want" ] && why="exit status $rc, not $want (ended by SIG$sig)"
+  grep -qE "AddressSanitizer|LeakSanitizer|runtime error:" "$W/log" && why="sanitizer report"
+  local now; now=$(snapshot)
+  [ -z "$why" ] && [ "$now" != "$BASE" ] && why="files left: $(diff <(echo "$BASE") <(echo "$now") | grep '^[<>]' | head -3 | tr '\n' ' ')"
+  if [ -n "$why" ]; then
+    failed=$((failed + 1)); echo "FAIL $n: lgtsim $* <- SIG$sig during the $when"; echo "    $why"
+    sed 's/^/    | /' "$W/log" | head -8
+    (cd "$O" && find . -name '.big.tmp*' -delete; rm -f big.exr)
+  fi
+}
+BIG="render $S --upscale 3 -o big.exr"
+signal_case INT render $BIG
+signal_case TERM render $BIG
+signal_case INT write $BIG
+signal_case TERM write $BIG
 
 echo "campaign: $n cases, $failed failed"
 [ $failed -eq 0 ]
