@@ -61,6 +61,10 @@ RegisteredTemporary::RegisteredTemporary(const std::filesystem::path& tmp) : slo
   }
 }
 
+RegisteredTemporary::RegisteredTemporary(RegisteredTemporary&& other) noexcept : slot_(other.slot_) {
+  other.slot_ = -1;
+}
+
 RegisteredTemporary::~RegisteredTemporary() {
   if (slot_ >= 0) g_slot_state[slot_].store(0, std::memory_order_release);
 }
@@ -76,12 +80,32 @@ void RemoveTemporariesOnSignal() {
   }
 }
 
-void WriteTextFile(const std::string& path, const std::string& text) {
+std::filesystem::path TemporaryPathFor(const std::string& target) {
+  static std::atomic<unsigned> counter{0};  // threads of one process (batch) write side by side
+  const std::filesystem::path t(target);
+  return t.parent_path() / ("." + t.stem().string() + ".tmp" + std::to_string(::getpid()) + "_" +
+                            std::to_string(counter++) + t.extension().string());
+}
+
+PendingFile::PendingFile(std::filesystem::path tmp, std::string target)
+    : tmp_(std::move(tmp)), target_(std::move(target)), registered_(tmp_) {}
+PendingFile::PendingFile(PendingFile&& o) noexcept : tmp_(std::move(o.tmp_)), target_(std::move(o.target_)), done_(o.done_),
+      registered_(std::move(o.registered_)) {
+  o.done_ = true;
+}
+PendingFile::~PendingFile() {
+  if (!done_) std::remove(tmp_.c_str());
+}
+void PendingFile::Commit() {
+  Require(!done_, "cannot write '" + target_ + "': committed twice");
+  done_ = true;
+  CommitWrittenFile(tmp_, target_);
+}
+
+PendingFile WriteTextPending(const std::string& path, const std::string& text) {
   RequireWritableTextPath(path);
-  const std::filesystem::path target(path);
-  const std::filesystem::path tmp =
-      target.parent_path() / ("." + target.filename().string() + ".tmp" + std::to_string(::getpid()));
-  const RegisteredTemporary registered(tmp);
+  const std::filesystem::path tmp = TemporaryPathFor(path);
+  const RegisteredTemporary registered(tmp);  // until the PendingFile below holds it
   {
     std::ofstream out(tmp, std::ios::binary);
     out << text;
@@ -91,8 +115,10 @@ void WriteTextFile(const std::string& path, const std::string& text) {
       throw Error("cannot write '" + path + "'");
     }
   }
-  CommitWrittenFile(tmp, path);
+  return PendingFile(tmp, path);
 }
+
+void WriteTextFile(const std::string& path, const std::string& text) { WriteTextPending(path, text).Commit(); }
 
 std::string ReadTextFile(const std::string& path) {
   Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");

@@ -5,9 +5,20 @@
 #include <fstream>
 #include <sstream>
 
+#include <OpenImageIO/imageio.h>
+#include <nlohmann/json.hpp>
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <map>
+
+#include "app/batch.h"
 #include "app/cli_options.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "core/scene.h"
+#include "core/text_io.h"
+#include "core/version.h"
 #include "test_util.h"
 
 namespace lgtsim {
@@ -60,6 +71,33 @@ TEST(CliOptions, AnOutputNamingAnInputIsRefused) {
   EXPECT_NO_THROW(cli::RequireDistinctFiles({{"-o", (dir / "x.png").string()}}, {{"--color", c}}));
 }
 
+TEST_F(Cli, VersionQuietAndUsageErrors) {
+  const fs::path log = dir / "version.txt";
+  ASSERT_EQ(testing::RunLgtsim("--version", log.string()), 0);
+  EXPECT_EQ(testing::ReadText(log), std::string("lgtsim ") + Version() + "\n");
+  // --quiet silences the information lines (before or after the command); a
+  // warning (a 1 mm pupil) still prints.
+  const std::string small = "render " + scene + " --crop 300,200,32,24 --planes auto -o " + (dir / "q.png").string();
+  ASSERT_EQ(testing::RunLgtsim(small, log.string()), 0);
+  EXPECT_NE(testing::ReadText(log).find("lgtsim: --planes auto:"), std::string::npos);
+  ASSERT_EQ(testing::RunLgtsim("--quiet " + small, log.string()), 0);
+  EXPECT_EQ(testing::ReadText(log), "");
+  ASSERT_EQ(testing::RunLgtsim(small + " --quiet --pupil 1", log.string()), 0);
+  EXPECT_EQ(testing::ReadText(log).rfind("lgtsim: warning: pupil 1.00 mm", 0), 0u) << testing::ReadText(log);
+  // Every usage error: status 2, the prefix, the flag or command named.
+  const std::vector<std::pair<std::string, std::string>> usage = {
+      {"bogus", "lgtsim: unknown command 'bogus'"},
+      {"render " + scene + " -o x.png --sphere", "lgtsim: render: --sphere"},
+      {"render " + scene + " -o x.png --sphere abc", "lgtsim: render: --sphere: 'abc' is not a number"},
+      {"render " + scene + " -o x.png --bogus", "lgtsim: render: unknown option or extra argument '--bogus'"},
+      {"--quiet psf --diopters 1 -o x.png --bogus", "lgtsim: psf: unknown option or extra argument '--bogus'"},
+      {"render " + scene, "lgtsim: render: --output"}};
+  for (const auto& [args, needle] : usage) {
+    EXPECT_EQ(testing::RunLgtsim(args, log.string()), 2) << args;
+    EXPECT_EQ(testing::ReadText(log).rfind(needle, 0), 0u) << args << ": " << testing::ReadText(log);
+  }
+}
+
 TEST_F(Cli, RenderWritesPngAndExrAndPlaneMap) {
   const fs::path png = dir / "myope.png", exr = dir / "rx.exr", planes = dir / "planes.png";
   ASSERT_EQ(testing::RunLgtsim("render " + scene + " --depth-scale 0.4 --sphere 0.5 --pupil 4 -o " +
@@ -98,6 +136,259 @@ TEST_F(Cli, ColourPlusDepthFiles) {
                                (dir / "a.exr").string()),
             0);
   EXPECT_TRUE(fs::exists(dir / "a.exr"));
+}
+
+// Motorcycle's depth in metres as stored (unknown pixels NaN), from its disparity.
+cv::Mat MotorcycleMetricDepth(const MiddleburyCalib& c) {
+  const cv::Mat disp = ReadRaw(testing::MotorcycleDir() + "/disp0.pfm");
+  cv::Mat z(disp.size(), CV_32FC1);
+  for (int y = 0; y < disp.rows; ++y)
+    for (int x = 0; x < disp.cols; ++x) {
+      const double d = disp.at<float>(y, x);
+      z.at<float>(y, x) = std::isfinite(d) ? static_cast<float>(c.baseline_mm * c.focal_px / (d + c.doffs) / 1000.0)
+                                           : std::nanf("");
+    }
+  return z;
+}
+
+TEST_F(Cli, DepthSourcesGiveTheSameImage) {
+  // Motorcycle as metric depth (EXR, metres), as its own disparity with calib.txt,
+  // and as relative inverse depth (v = 3/Z + 0.2, unknown NaN) fitted through two
+  // pixels of known distance: the same render to 1e-5 (the inverse map's floats
+  // carry the depth to ~1e-7 relative; 1e-5 leaves room for the gather's sums).
+  const std::string m = testing::MotorcycleDir();
+  const MiddleburyCalib c = ReadMiddleburyCalib(m + "/calib.txt");
+  const cv::Mat z = MotorcycleMetricDepth(c);
+  cv::Mat inverse(z.size(), CV_32FC1);
+  for (int i = 0; i < static_cast<int>(z.total()); ++i)
+    inverse.at<float>(i) = std::isfinite(z.at<float>(i)) ? static_cast<float>(3.0 / z.at<float>(i) + 0.2) : std::nanf("");
+  WriteImage((dir / "z.exr").string(), z);
+  WriteImage((dir / "inv.exr").string(), inverse);
+  auto anchor = [&](int x, int y) {
+    char buf[80];
+    std::snprintf(buf, sizeof buf, " --depth-anchor %d,%d,%.17g", x, y, double(z.at<float>(y, x)));
+    return std::string(buf);
+  };
+  ASSERT_TRUE(std::isfinite(z.at<float>(250, 100)) && std::isfinite(z.at<float>(400, 600)));
+  char focal[64];
+  std::snprintf(focal, sizeof focal, " --focal-px %.17g", c.focal_px);
+  const std::string eye = " --sphere 2 --pupil 5 -o ";
+  const std::string color = " --color " + m + "/im0.png";
+  const std::vector<std::pair<std::string, std::string>> runs = {
+      {"scene.exr", scene},
+      {"metric.exr", color + " --depth " + (dir / "z.exr").string() + focal},
+      {"disparity.exr", color + " --depth " + m + "/disp0.pfm --depth-kind disparity --calib " + m + "/calib.txt"},
+      {"inverse.exr", color + " --depth " + (dir / "inv.exr").string() + " --depth-kind inverse" + anchor(100, 250) +
+                          anchor(600, 400) + focal}};
+  for (const auto& [out, args] : runs)
+    ASSERT_EQ(testing::RunLgtsim("-q render " + args + eye + (dir / out).string(), (dir / "log.txt").string()), 0)
+        << args << testing::ReadText(dir / "log.txt");
+  const cv::Mat reference = ReadRaw((dir / "scene.exr").string());
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "disparity.exr").string()), reference), 0);  // the same formula
+  EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "metric.exr").string()), reference), 1e-5);
+  EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "inverse.exr").string()), reference), 1e-5);
+  // The same inverse map with the scale and shift stated: 1/Z = (v - 0.2) / 3.
+  ASSERT_EQ(testing::RunLgtsim("-q render" + color + " --depth " + (dir / "inv.exr").string() +
+                               " --depth-kind inverse --depth-scale-shift 0.3333333333333333,-0.06666666666666667" +
+                               focal + eye + (dir / "ab.exr").string()),
+            0);
+  EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "ab.exr").string()), reference), 1e-5);
+}
+
+TEST_F(Cli, FlatImagesFocalWaysAndIntegerDepth) {
+  cv::Mat color(40, 60, CV_32FC3, cv::Scalar(0.1, 0.4, 0.7));
+  color(cv::Rect(20, 10, 20, 20)).setTo(cv::Scalar(0.9, 0.9, 0.2));
+  WriteImage((dir / "col.exr").string(), color);
+  WriteImage((dir / "flat.exr").string(), cv::Mat(40, 60, CV_32FC1, cv::Scalar(0.5)));
+  WriteImage((dir / "dio.exr").string(), cv::Mat(40, 60, CV_32FC1, cv::Scalar(2.0)));
+  const std::string c = "-q render --color " + (dir / "col.exr").string() + " --sphere -1 --pupil 4 ";
+  // 0.5 m flat: --distance, a constant depth map, diopters; f = 1000 px four ways
+  // (0.5 m / 0.5 mm; 1000 * pi / 180 px per degree; hfov 2 atan(30 / 1000)).
+  const std::vector<std::pair<std::string, std::string>> runs = {
+      {"a.exr", "--distance 0.5 --focal-px 1000"},
+      {"b.exr", "--depth " + (dir / "flat.exr").string() + " --view-distance 0.5 --pixel-pitch 0.5"},
+      {"c.exr", "--depth " + (dir / "dio.exr").string() + " --depth-kind diopters --ppd 17.453292519943293"},
+      {"d.exr", "--distance 0.5 --hfov 3.4367160033109143"}};
+  for (const auto& [out, args] : runs)
+    ASSERT_EQ(testing::RunLgtsim(c + args + " -o " + (dir / out).string(), (dir / "log.txt").string()), 0)
+        << args << testing::ReadText(dir / "log.txt");
+  const cv::Mat a = ReadRaw((dir / "a.exr").string());
+  EXPECT_GT(cv::norm(a, color, cv::NORM_INF), 0.1);  // 3 D of defocus (hyperope 1 D, 2 D away) at 1000 px, 4 mm: 12 px
+  for (const char* other : {"b.exr", "c.exr", "d.exr"})  // 1e-5: f and Z equal to a few roundings
+    EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / other).string()), a), 1e-5) << other;
+  // Integer depth files: refused without units or a kind, read with them.
+  WriteImage((dir / "d8.png").string(), cv::Mat(40, 60, CV_32FC1, cv::Scalar(0.5)), false);
+  const fs::path out = dir / "never.exr";
+  ExpectRefused(c + "--depth " + (dir / "d8.png").string() + " --focal-px 500 -o " + out.string(),
+                "8-bit samples (integers without units)", out);
+  ASSERT_EQ(testing::RunLgtsim(c + "--depth " + (dir / "d8.png").string() +
+                               " --depth-kind inverse --depth-scale-shift 0.015625,0 --focal-px 1000 -o " +
+                               (dir / "p.exr").string()),
+            0);  // 128 stored: 1/Z = 2 D
+  EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "p.exr").string()), a), 1e-5);
+  ExpectRefused(c + "--distance 0.5 --depth " + (dir / "flat.exr").string() + " --focal-px 500 -o " + out.string(),
+                "one of them", out);
+  ExpectRefused(c + "--distance 0.5 --focal-px 500 --ppd 10 -o " + out.string(), "exactly one of", out);
+  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-kind inverse --focal-px 500 -o " + out.string(),
+                "--depth-scale-shift", out);
+  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-kind disparity --focal-px 500 -o " + out.string(),
+                "--calib", out);
+  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-anchor 1,1,2 --focal-px 500 -o " + out.string(),
+                "apply to --depth-kind inverse only", out);
+}
+
+TEST_F(Cli, OutputsPeopleCanReadAndTheirSidecars) {
+  const std::string crop = " --crop 300,200,40,24 --sphere 2 --pupil 5 ";
+  // PFM and .npy, written by lgtsim, hold the EXR's values.
+  for (const char* name : {"r.exr", "r.pfm", "r.npy", "r.png"})
+    ASSERT_EQ(testing::RunLgtsim("-q render " + scene + crop + "-o " + (dir / name).string()), 0) << name;
+  const cv::Mat exr = ReadRaw((dir / "r.exr").string());
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "r.pfm").string()), exr), 0);
+  EXPECT_EQ(testing::MaxAbsDiff(ReadNpy((dir / "r.npy").string()), exr), 0);
+  // The sidecar: version, the eye, the inputs' SHA-256, timings.
+  const nlohmann::json side = nlohmann::json::parse(testing::ReadText(dir / "r.png.json"));
+  EXPECT_EQ(side["lgtsim_version"], Version());
+  EXPECT_EQ(side["output"], "r.png");
+  EXPECT_EQ(side["eye"]["sphere_D"], 2.0);
+  EXPECT_EQ(side["eye"]["pupil_mm"], 5.0);
+  EXPECT_EQ(side["parameters"]["sphere"], "2");
+  EXPECT_EQ(side["parameters"]["planes"], "14");  // a default, recorded too
+  ASSERT_EQ(side["inputs"].size(), 3u);           // the scene's im0.png, disp0.pfm, calib.txt
+  for (const auto& in : side["inputs"]) EXPECT_EQ(in["sha256"].get<std::string>().size(), 64u);
+  EXPECT_GT(side["timings_ms"]["gather"].get<double>(), 0);
+  // The same JSON in the EXR's and PNG's metadata.
+  for (const char* name : {"r.exr", "r.png"}) {
+    auto in = OIIO::ImageInput::open((dir / name).string());
+    ASSERT_TRUE(in) << name;
+    EXPECT_EQ(in->spec().get_string_attribute("Software"), std::string("lgtsim ") + Version()) << name;
+    const auto meta = nlohmann::json::parse(in->spec().get_string_attribute("ImageDescription"));
+    EXPECT_EQ(meta["command"], side["command"]) << name;
+  }
+  // The sidecar replays the render: the same image, bit for bit (from another folder).
+  const fs::path again = dir / "again.png";
+  ASSERT_EQ(testing::RunLgtsim("-q render --from-sidecar " + (dir / "r.png.json").string() + " -o " + again.string(),
+                               (dir / "log.txt").string()),
+            0)
+      << testing::ReadText(dir / "log.txt");
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw(again.string()), ReadRaw((dir / "r.png").string())), 0);
+  // Options given beside it replace the recorded ones.
+  ASSERT_EQ(testing::RunLgtsim("-q render --from-sidecar " + (dir / "r.exr.json").string() + " --sphere 0 -o " +
+                               (dir / "s0.exr").string()),
+            0);
+  EXPECT_GT(testing::MaxAbsDiff(ReadRaw((dir / "s0.exr").string()), exr), 0.01);
+  // psf and trace write sidecars too.
+  ASSERT_EQ(testing::RunLgtsim("-q psf --diopters 0.5 --sphere 3 -o " + (dir / "p.npy").string()), 0);
+  EXPECT_TRUE(fs::exists(dir / "p.npy.json"));
+  ASSERT_EQ(testing::RunLgtsim("-q trace " + scene + crop + "--spp 4 -o " + (dir / "t.pfm").string()), 0);
+  EXPECT_EQ(nlohmann::json::parse(testing::ReadText(dir / "t.pfm.json"))["command"][0], "trace");
+}
+
+TEST_F(Cli, SidecarRefusesChangedInputsAndOutputsAreCheckedFirst) {
+  cv::Mat color(24, 32, CV_32FC3, cv::Scalar(0.2, 0.5, 0.8));
+  WriteImage((dir / "c.exr").string(), color);
+  const std::string args = "-q render --color " + (dir / "c.exr").string() + " --distance 1 --hfov 40 --sphere 1 -o ";
+  ASSERT_EQ(testing::RunLgtsim(args + (dir / "a.png").string()), 0);
+  color.at<cv::Vec3f>(3, 3) = {1, 1, 1};
+  WriteImage((dir / "c.exr").string(), color);
+  const fs::path out = dir / "b.png";
+  ExpectRefused("render --from-sidecar " + (dir / "a.png.json").string() + " -o " + out.string(),
+                "changed since the sidecar was written", out);
+  ExpectRefused("psf --from-sidecar " + (dir / "a.png.json").string() + " -o " + out.string(),
+                "records a 'render' command, not 'psf'", out);
+  // Unknown or unwritable outputs fail before any work, naming the path.
+  ExpectRefused(args + (dir / "x.bmpx").string(), "cannot write '" + (dir / "x.bmpx").string() + "'", dir / "x.bmpx");
+  ExpectRefused(args + (dir / "c.exr" / "x.png").string(), "does not exist", dir / "c.exr" / "x.png");
+}
+
+// A manifest of `eyes` eyes (sphere 0.1 k D) on a Motorcycle crop.
+nlohmann::json SmallManifest(int eyes) {
+  nlohmann::json m = {{"output_dir", "out"},
+                      {"defaults", {{"crop", "300,200,32,24"}, {"pupil", 4}}},
+                      {"scenes", {{"moto", {{"scene", testing::MotorcycleDir()}}}}},
+                      {"output", "{scene}_{eye}.exr"}};
+  for (int k = 0; k < eyes; ++k) m["eyes"]["s" + std::to_string(k)] = {{"sphere", 0.1 * k}};
+  return m;
+}
+
+TEST_F(Cli, BatchRunsInOneProcessAndResumes) {
+  // 20 jobs in one process: the scene is loaded once.
+  WriteTextFile((dir / "m.json").string(), SmallManifest(20).dump(2));
+  const fs::path log = dir / "batch.txt";
+  ASSERT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 0) << testing::ReadText(log);
+  EXPECT_NE(testing::ReadText(log).find("20 done, 0 skipped (already written), 0 failed"), std::string::npos)
+      << testing::ReadText(log);
+  EXPECT_NE(testing::ReadText(log).find("1 scenes loaded"), std::string::npos);
+  // Each job is the render command with the same flags: identical output.
+  ASSERT_EQ(testing::RunLgtsim("-q render " + scene + " --crop 300,200,32,24 --pupil 4 --sphere 0.7 -o " +
+                               (dir / "one.exr").string()),
+            0);
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "out/moto_s7.exr").string()), ReadRaw((dir / "one.exr").string())), 0);
+  // An interrupted run: 5 outputs never written, one written without its sidecar
+  // (killed between the two renames). The rerun redoes those 6 and leaves the
+  // other 14 untouched (same inode and modification time).
+  std::map<std::string, std::pair<ino_t, fs::file_time_type>> before;
+  for (int k = 0; k < 20; ++k) {
+    const fs::path p = dir / "out" / ("moto_s" + std::to_string(k) + ".exr");
+    struct stat st{};
+    ASSERT_EQ(::stat(p.c_str(), &st), 0);
+    before[p.string()] = {st.st_ino, fs::last_write_time(p)};
+  }
+  for (int k : {2, 5, 11, 12, 19}) fs::remove(dir / "out" / ("moto_s" + std::to_string(k) + ".exr"));
+  fs::remove(dir / "out" / "moto_s8.exr.json");
+  ASSERT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 0);
+  EXPECT_NE(testing::ReadText(log).find("6 done, 14 skipped (already written), 0 failed"), std::string::npos)
+      << testing::ReadText(log);
+  for (const auto& [path, id] : before) {
+    struct stat st{};
+    ASSERT_EQ(::stat(path.c_str(), &st), 0) << path;
+    const bool redone = path.find("_s2.") != std::string::npos || path.find("_s5.") != std::string::npos ||
+                        path.find("_s11.") != std::string::npos || path.find("_s12.") != std::string::npos ||
+                        path.find("_s19.") != std::string::npos || path.find("_s8.") != std::string::npos;
+    if (!redone) EXPECT_TRUE(st.st_ino == id.first && fs::last_write_time(path) == id.second) << path;
+    EXPECT_TRUE(fs::exists(path + ".json")) << path;
+  }
+  // --list prints each job as its render command.
+  ASSERT_EQ(testing::RunLgtsim("batch --list " + (dir / "m.json").string(), log.string()), 0);
+  const std::string list = testing::ReadText(log);
+  EXPECT_EQ(std::count(list.begin(), list.end(), '\n'), 20);
+}
+
+TEST_F(Cli, BatchReportsABadJobAndKeepsTheOthers) {
+  nlohmann::json m = SmallManifest(3);
+  m["eyes"]["bad"] = {{"sphere", "abc"}};
+  m["eyes"]["far"] = {{"sphere", 1e20}};
+  WriteTextFile((dir / "m.json").string(), m.dump(2));
+  const fs::path log = dir / "bad.txt";
+  EXPECT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 2);
+  const std::string text = testing::ReadText(log);
+  EXPECT_NE(text.find("moto_bad: FAILED: --sphere: 'abc' is not a number"), std::string::npos) << text;
+  EXPECT_NE(text.find("moto_far: FAILED: --sphere: 1e+20 is outside -30..30 D"), std::string::npos) << text;
+  EXPECT_NE(text.find("lgtsim: batch: 2 of 5 jobs failed (moto_bad, moto_far)"), std::string::npos) << text;
+  for (int k = 0; k < 3; ++k) EXPECT_TRUE(fs::exists(dir / "out" / ("moto_s" + std::to_string(k) + ".exr")));
+  EXPECT_FALSE(fs::exists(dir / "out" / "moto_bad.exr"));
+}
+
+TEST(Batch, ManifestParsing) {
+  const nlohmann::json m = {{"scenes", {{"a", {{"color", "c.png"}, {"distance", 2}, {"hfov", 60}}}}},
+                            {"eyes", {{"e", {{"rx", "-1 -1 x 20"}, {"lca", true}, {"depth-anchor", {"1,1,1", "2,2,2"}}}}}},
+                            {"defaults", {{"pupil", 5}}}};
+  const std::vector<cli::BatchJob> jobs = cli::ParseManifest(m, "/data");
+  ASSERT_EQ(jobs.size(), 1u);
+  EXPECT_EQ(jobs[0].name, "a_e");
+  const std::vector<std::string> want = {"--color", "/data/c.png", "--depth-anchor", "1,1,1", "--depth-anchor",
+                                         "2,2,2", "--distance", "2", "--hfov", "60", "--lca", "--pupil", "5",
+                                         "--rx", "-1 -1 x 20", "--output", "/data/a_e.png"};
+  EXPECT_EQ(jobs[0].args, want);
+  const nlohmann::json none = nlohmann::json::object();
+  nlohmann::json unknown_scene = {{"scenes", {{"a", none}}}};
+  unknown_scene["jobs"] = nlohmann::json::array({{{"scene", "nope"}, {"output", "x.png"}}});
+  EXPECT_THROW(cli::ParseManifest(unknown_scene, "."), Error);
+  EXPECT_THROW(cli::ParseManifest({{"scene", none}}, "."), Error);  // unknown key
+  const nlohmann::json one_output = {{"scenes", {{"a", none}, {"b", none}}}, {"eyes", {{"e", none}}}, {"output", "x.png"}};
+  EXPECT_THROW(cli::ParseManifest(one_output, "."), Error);  // two jobs, one output
+  nlohmann::json fine = one_output;
+  fine["output"] = "{scene}{eye}.png";
+  EXPECT_EQ(cli::ParseManifest(fine, ".").size(), 2u);
 }
 
 TEST_F(Cli, AutoPlanesAndRaysArePrintedAndUsed) {
