@@ -359,6 +359,7 @@ PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, boo
   Require(!image.empty(), "cannot write '" + path + "': empty image");
   Require(image.depth() == CV_32F, "cannot write '" + path + "': image is not float");
   const std::string tmp = TemporaryPathFor(path).string();
+  const RegisteredTemporary registered(tmp);  // unlinked if a signal ends the process mid-write
   const std::string ext = Extension(path);
   if (ext == ".pfm" || ext == ".npy") {  // written here: Debian's OpenImageIO cannot write PFM; none writes .npy
     ext == ".pfm" ? WritePfmTo(tmp, image, path) : WriteNpyTo(tmp, image, path);  // removes tmp on failure

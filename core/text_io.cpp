@@ -1,9 +1,10 @@
 #include "core/text_io.h"
 
 #include <atomic>
-
 #include <cmath>
+#include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <limits>
@@ -30,6 +31,55 @@ void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path
   }
 }
 
+namespace {
+
+// Slot states: 0 free, 1 being filled or emptied, 2 holds a path to unlink.
+constexpr int kTemporarySlots = 64;
+constexpr size_t kTemporaryPathMax = 4096;
+std::atomic<int> g_slot_state[kTemporarySlots];
+char g_slot_path[kTemporarySlots][kTemporaryPathMax];
+
+extern "C" void UnlinkTemporariesAndReraise(int sig) {
+  for (int i = 0; i < kTemporarySlots; ++i)
+    if (g_slot_state[i].load(std::memory_order_acquire) == 2) ::unlink(g_slot_path[i]);
+  std::signal(sig, SIG_DFL);
+  std::raise(sig);
+}
+
+}  // namespace
+
+RegisteredTemporary::RegisteredTemporary(const std::filesystem::path& tmp) : slot_(-1) {
+  const std::string path = std::filesystem::absolute(tmp).string();
+  if (path.size() >= kTemporaryPathMax) return;
+  for (int i = 0; i < kTemporarySlots; ++i) {
+    int free = 0;
+    if (!g_slot_state[i].compare_exchange_strong(free, 1, std::memory_order_acquire)) continue;
+    std::memcpy(g_slot_path[i], path.c_str(), path.size() + 1);
+    g_slot_state[i].store(2, std::memory_order_release);
+    slot_ = i;
+    return;
+  }
+}
+
+RegisteredTemporary::RegisteredTemporary(RegisteredTemporary&& other) noexcept : slot_(other.slot_) {
+  other.slot_ = -1;
+}
+
+RegisteredTemporary::~RegisteredTemporary() {
+  if (slot_ >= 0) g_slot_state[slot_].store(0, std::memory_order_release);
+}
+
+void RemoveTemporariesOnSignal() {
+  for (int sig : {SIGINT, SIGTERM, SIGHUP}) {
+    struct sigaction old {};
+    if (sigaction(sig, nullptr, &old) == 0 && old.sa_handler == SIG_IGN) continue;
+    struct sigaction act {};
+    act.sa_handler = &UnlinkTemporariesAndReraise;
+    sigemptyset(&act.sa_mask);
+    sigaction(sig, &act, nullptr);
+  }
+}
+
 std::filesystem::path TemporaryPathFor(const std::string& target) {
   static std::atomic<unsigned> counter{0};  // threads of one process (batch) write side by side
   const std::filesystem::path t(target);
@@ -38,8 +88,9 @@ std::filesystem::path TemporaryPathFor(const std::string& target) {
 }
 
 PendingFile::PendingFile(std::filesystem::path tmp, std::string target)
-    : tmp_(std::move(tmp)), target_(std::move(target)) {}
-PendingFile::PendingFile(PendingFile&& o) noexcept : tmp_(std::move(o.tmp_)), target_(std::move(o.target_)), done_(o.done_) {
+    : tmp_(std::move(tmp)), target_(std::move(target)), registered_(tmp_) {}
+PendingFile::PendingFile(PendingFile&& o) noexcept : tmp_(std::move(o.tmp_)), target_(std::move(o.target_)), done_(o.done_),
+      registered_(std::move(o.registered_)) {
   o.done_ = true;
 }
 PendingFile::~PendingFile() {
@@ -54,6 +105,7 @@ void PendingFile::Commit() {
 PendingFile WriteTextPending(const std::string& path, const std::string& text) {
   RequireWritableTextPath(path);
   const std::filesystem::path tmp = TemporaryPathFor(path);
+  const RegisteredTemporary registered(tmp);  // until the PendingFile below holds it
   {
     std::ofstream out(tmp, std::ios::binary);
     out << text;
