@@ -178,9 +178,10 @@ void AddEyeOptions(CLI::App* app, EyeArgs& a) {
                   "phi = 180 - AXIS); instead of --sphere/--cylinder/--axis")
       ->group("Eye");
   app->add_option("--zernike", a.zernike,
-                  "OSA/ANSI Zernike coefficients (a file: 'pupil_mm D', then 'j c_um' lines), instead of "
-                  "--rx/--sphere: the second order, rescaled to --pupil (Schwiegerling 2002), gives the refraction; "
-                  "higher orders are reported, not simulated")
+                  "OSA/ANSI Zernike coefficients, a file ('pupil_mm D', then 'j c_um' lines) or a preset (young: "
+                  "the mean young eye's spherical aberration; keratoconus: vertical coma), rescaled to --pupil "
+                  "(Schwiegerling 2002): the second order gives the refraction (instead of --rx/--sphere), the "
+                  "higher orders bend each pupil ray by the wavefront's gradient")
       ->group("Eye");
   app->add_option("--pupil", a.pupil,
                   "pupil diameter in mm, or 'auto': Watson & Yellott's (2012) unified formula from --luminance, "
@@ -312,22 +313,31 @@ void SetPupil(const EyeArgs& a, Eye& e, EyeNotes& notes) {
   }
 }
 
-Refraction RefractionFromZernikeFile(const EyeArgs& a, double pupil_mm, EyeNotes& notes) {
-  Require(a.rx.empty() && !a.sphere && !a.cylinder && !a.axis,
-          "give --zernike or --rx/--sphere/--cylinder/--axis, not both");
-  const ZernikeWavefront measured = ReadZernikeFile(a.zernike);
+// --zernike: a preset's name or a file. Its second order over the simulated
+// pupil gives the refraction, its higher orders the eye's wavefront. With
+// --rx/--sphere (only when the stated second order is zero: a preset) the
+// second order that rescaling brings out of the higher orders is added to
+// theirs by power matrices: the same physical wavefront.
+void ApplyZernike(const EyeArgs& a, Eye& e) {
+  const std::optional<ZernikeWavefront> preset = ZernikePreset(a.zernike);
+  const ZernikeWavefront measured = preset ? *preset : ReadZernikeFile(a.zernike);
   const double hoa_rms = HigherOrderRms(measured);
-  Require(pupil_mm <= measured.pupil_mm || hoa_rms == 0,
-          "--zernike: the pupil (" + Format("%.2f", pupil_mm) + " mm) is larger than the " +
+  Require(e.pupil_mm <= measured.pupil_mm || hoa_rms == 0,
+          "--zernike: the pupil (" + Format("%.2f", e.pupil_mm) + " mm) is larger than the " +
               Format("%.2f", measured.pupil_mm) + " mm the higher orders were measured over");
-  const ZernikeWavefront w = pupil_mm <= measured.pupil_mm ? RescaleZernike(measured, pupil_mm) : measured;
-  const SphereCylinder rx = PrescriptionFromZernike(w);
-  std::fprintf(stderr, "lgtsim: --zernike: over %.2f mm the second order is %+.3f %+.3f x %.1f (clinical)\n",
-               w.pupil_mm, rx.sphere_D, rx.cylinder_D, rx.axis_deg);
-  if (hoa_rms > 0)
-    Warn(notes, Format("--zernike: higher orders (RMS %.4f um over %.2f mm) are not simulated", HigherOrderRms(w),
-                       w.pupil_mm));
-  return FromPrescription(rx.sphere_D, rx.cylinder_D, rx.axis_deg);
+  const ZernikeWavefront w = e.pupil_mm <= measured.pupil_mm ? RescaleZernike(measured, e.pupil_mm) : measured;
+  const SphereCylinder rx = PrescriptionFromZernike(w), stated = PrescriptionFromZernike(measured);
+  const bool second_order = stated.sphere_D != 0 || stated.cylinder_D != 0;
+  const bool eye_given = !a.rx.empty() || a.sphere || a.cylinder || a.axis;
+  Require(!(second_order && eye_given), "--zernike '" + a.zernike + "' has second-order terms: give them there or "
+                                        "with --rx/--sphere/--cylinder/--axis, not both");
+  std::fprintf(stderr, "lgtsim: --zernike%s: over %.2f mm the second order is %+.3f %+.3f x %.1f (clinical)",
+               preset ? (" " + a.zernike).c_str() : "", w.pupil_mm, rx.sphere_D, rx.cylinder_D, rx.axis_deg);
+  if (hoa_rms > 0) std::fprintf(stderr, ", higher orders RMS %.4f um (in the rays)", HigherOrderRms(w));
+  std::fprintf(stderr, eye_given ? ", added to the given refraction\n" : "\n");
+  const Refraction from_zernike = FromPrescription(rx.sphere_D, rx.cylinder_D, rx.axis_deg);
+  e.refraction = eye_given ? FromPowerMatrix(ToPowerMatrix(e.refraction) + ToPowerMatrix(from_zernike)) : from_zernike;
+  e.higher_order = EyeHigherOrders(measured, e.pupil_mm);
 }
 }  // namespace
 
@@ -340,12 +350,12 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
     Require(std::abs(e.refraction.sphere_D) <= kMaxPowerD && std::abs(e.refraction.cylinder_D) <= kMaxPowerD,
             "--rx '" + a.rx + "': sphere and cylinder must lie within -" + Num(kMaxPowerD) + ".." +
                 Num(kMaxPowerD) + " D");
-  } else if (a.zernike.empty()) {
+  } else {
     e.refraction = {a.sphere.value_or(0), a.cylinder.value_or(0), a.axis.value_or(0)};
   }
   // The pupil first: a Zernike wavefront is rescaled to it.
   SetPupil(a, e, notes);
-  if (!a.zernike.empty()) e.refraction = RefractionFromZernikeFile(a, e.pupil_mm, notes);
+  if (!a.zernike.empty()) ApplyZernike(a, e);
   notes.eye_error = e.refraction;
   if (!a.wearing.empty()) {
     Require(std::isfinite(a.vertex_mm) && a.vertex_mm >= 0 && a.vertex_mm <= 30,

@@ -30,7 +30,7 @@ struct EyeArgs {
   std::optional<double> luminance_cd_m2;
   double adapting_field_deg = 60;
   std::optional<double> focus_m, amplitude_D, age, accommodation_D;
-  std::string zernike;      // OSA/ANSI Zernike file (second order simulated)
+  std::string zernike;      // OSA/ANSI Zernike file or preset name
   std::string wearing;      // a worn correction "SPH CYL x AXIS"
   double vertex_mm = 12;    // its vertex distance (0: contact lens)
 };

@@ -11,6 +11,7 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "core/worn_lens.h"
+#include "lgt/diffraction.h"
 #include "lgt/point_spread.h"
 
 namespace lgtsim::cli {
@@ -23,7 +24,7 @@ struct PsfCommand {
   double focal_px = 1000;
   int rays = 314, size = 0, lattice = 0;
   std::string output, normalize = "peak", gather = "footprint";
-  bool lca = false;
+  bool lca = false, diffraction = false;
 
   void Run() const {
     RequireWritableImagePath(output);
@@ -51,6 +52,14 @@ struct PsfCommand {
       std::vector<cv::Mat> channels(3);
       for (int c = 0; c < 3; ++c) channels[c] = RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, focal_px, side);
       cv::merge(channels, psf);
+    }
+    if (diffraction) {  // one channel: the refraction's 555 nm; with --lca each primary's own
+      const double ref_nm = kLcaReferenceWavelengthUm * 1e3;
+      psf = PointSpreadWithDiffraction(psf, e.pupil_mm, focal_px,
+                                       lca ? ChannelWavelengthsNm() : std::array{ref_nm, ref_nm, ref_nm}, size);
+      std::fprintf(stderr, "lgtsim: --diffraction: Airy first zero %.3f px at %g nm\n",
+                   AiryFirstZeroPx(e.pupil_mm, lca ? ChannelWavelengthsNm()[1] : ref_nm, focal_px),
+                   lca ? ChannelWavelengthsNm()[1] : ref_nm);
     }
     double peak;
     cv::minMaxLoc(psf.reshape(1), nullptr, &peak);  // one peak over all channels keeps the colours
@@ -96,6 +105,7 @@ void AddPsfCommand(CLI::App& app) {
   sub->add_option("--normalize", cmd->normalize, "peak: brightest pixel 1 (for viewing); sum: energy 1")
       ->check(CLI::IsMember({"peak", "sum"}))->capture_default_str();
   AddLcaOption(sub, cmd->lca);
+  AddDiffractionOption(sub, cmd->diffraction);
   sub->add_option("-o,--output", cmd->output, "output image (.png, .exr, ...)")->required();
   sub->callback([cmd] { cmd->Run(); });
 }

@@ -9,6 +9,7 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "core/planes.h"
+#include "lgt/diffraction.h"
 #include "lgt/render.h"
 
 namespace lgtsim::cli {
@@ -46,7 +47,7 @@ struct RenderCommand {
   EyeArgs eye;
   RenderArgs model;
   std::string output, save_planes;
-  bool stats = false, lca = false;
+  bool stats = false, lca = false, diffraction = false;
   int threads = 0;
 
   void Run() const {
@@ -60,7 +61,14 @@ struct RenderCommand {
     const RgbdScene s = SceneForEye(LoadScene(scene), notes);
     const RenderSettings settings = MakeRenderSettings(model, s, &e);
     if (lca) std::fprintf(stderr, "%s", LcaMessage().c_str());
-    const RenderResult r = lca ? RenderWithLca(s, e, settings) : Render(s, e, settings);
+    RenderResult r = lca ? RenderWithLca(s, e, settings) : Render(s, e, settings);
+    if (diffraction) {  // each channel at its primary's wavelength (core/chromatic_eye.h)
+      r.image = WithDiffraction(r.image, e.pupil_mm, s.focal_px, ChannelWavelengthsNm());
+      std::fprintf(stderr, "lgtsim: --diffraction: Airy first zero %.3f/%.3f/%.3f px (R/G/B)\n",
+                   AiryFirstZeroPx(e.pupil_mm, ChannelWavelengthsNm()[0], s.focal_px),
+                   AiryFirstZeroPx(e.pupil_mm, ChannelWavelengthsNm()[1], s.focal_px),
+                   AiryFirstZeroPx(e.pupil_mm, ChannelWavelengthsNm()[2], s.focal_px));
+    }
     if (!save_planes.empty()) {
       const cv::Mat colored = ColorizePlaneIndex(r.plane_index, static_cast<int>(r.plane_diopters.size()));
       WriteImage(save_planes, settings.window.empty() ? colored : colored(settings.window).clone());
@@ -94,6 +102,7 @@ void AddRenderCommand(CLI::App& app) {
   AddRenderOptions(sub, cmd->model);
   AddGatherOptions(sub, cmd->model);
   AddLcaOption(sub, cmd->lca);
+  AddDiffractionOption(sub, cmd->diffraction);
   sub->add_option("-o,--output", cmd->output, "output image (.png, .jpg, .exr, .tif, .pfm)")->required();
   sub->add_option("--save-planes", cmd->save_planes, "also write the plane-index map in Table 1's colours");
   sub->add_flag("--stats", cmd->stats,

@@ -16,6 +16,17 @@ void AddLcaOption(CLI::App* app, bool& lca) {
       ->group("Eye");
 }
 
+void AddDiffractionOption(CLI::App* app, bool& diffraction) {
+  app->add_flag("--diffraction", diffraction,
+                "diffraction by the pupil: the image convolved with the Airy pattern (first zero 1.22 lambda / A) at "
+                "each channel's wavelength (611/549/464 nm; psf: 555 nm unless --lca) [default: off]")
+      ->group("Eye");
+}
+
+std::array<double, 3> ChannelWavelengthsNm() {
+  return {kSrgbEffectiveWavelengthUm[0] * 1e3, kSrgbEffectiveWavelengthUm[1] * 1e3, kSrgbEffectiveWavelengthUm[2] * 1e3};
+}
+
 std::string LcaMessage() {
   const auto d = ChannelChromaticDefocus();
   char buf[300];

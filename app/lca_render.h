@@ -6,6 +6,7 @@
 #include <CLI/CLI.hpp>
 #include <opencv2/core.hpp>
 
+#include <array>
 #include <string>
 
 #include "core/eye.h"
@@ -21,6 +22,11 @@ namespace lgtsim::cli {
 // border band the widest.
 // Adds --lca (off by default; docs/model-choices.md says why).
 void AddLcaOption(CLI::App* app, bool& lca);
+// Adds --diffraction (off by default; docs/model-choices.md says why).
+void AddDiffractionOption(CLI::App* app, bool& diffraction);
+// The channels' effective wavelengths in nm (R, G, B: the sRGB primaries'), for lgt/diffraction.h.
+std::array<double, 3> ChannelWavelengthsNm();
+
 // "lgtsim: --lca: ..." the channels' defocus and its source, one line.
 std::string LcaMessage();
 

@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/spectacle_lens.h"
+#include "core/zernike.h"
 
 namespace lgtsim {
 
@@ -83,6 +84,13 @@ void ValidateEye(const Eye& e) {
   Require(std::isfinite(e.pupil_mm) && e.pupil_mm > 0,
           "pupil diameter must be > 0 mm, got " + std::to_string(e.pupil_mm));
   Require(std::isfinite(e.accommodation_D) && e.accommodation_D >= 0, "accommodation must be >= 0 D");
+  Require(!e.higher_order || e.higher_order->pupil_mm() >= e.pupil_mm * (1 - 1e-12),
+          "the higher-order aberrations must be stated over a pupil no smaller than the eye's");
+}
+
+double MaxRayOffsetPx(const Eye& e, double D, double focal_px) {
+  const double defocus = std::max(std::abs(D - e.PowerAlongAxis()), std::abs(D - e.PowerAcrossAxis()));
+  return focal_px * (e.pupil_mm * 1e-3 / 2 * defocus + (e.higher_order ? e.higher_order->MaxSlope() : 0.0));
 }
 
 std::vector<PupilRay> TraceEyeRays(const Eye& eye, const std::vector<std::pair<double, double>>& pts) {
@@ -92,11 +100,18 @@ std::vector<PupilRay> TraceEyeRays(const Eye& eye, const std::vector<std::pair<d
   const double p_axis = eye.PowerAlongAxis(), p_across = eye.PowerAcrossAxis();
   std::vector<PupilRay> rays;
   rays.reserve(pts.size());
+  const HigherOrderWavefront* hoa = eye.higher_order.get();
   for (auto [u, v] : pts) {
     const double xs = u * radius_m, ys = v * radius_m;        // axis frame
     const double xd = -xs * p_axis, yd = -ys * p_across;      // eq. 3
-    rays.push_back({c * xs - s * ys, s * xs + c * ys,         // eq. 1
-                    c * xd - s * yd, s * xd + c * yd});       // eq. 2
+    PupilRay ray{c * xs - s * ys, s * xs + c * ys,            // eq. 1
+                 c * xd - s * yd, s * xd + c * yd};           // eq. 2
+    if (hoa) {                                                // rays are normal to the wavefront
+      const auto g = hoa->Gradient(ray.px, ray.py);
+      ray.sx -= g[0];
+      ray.sy -= g[1];
+    }
+    rays.push_back(ray);
   }
   return rays;
 }

@@ -19,10 +19,20 @@
 // offset is p D + s, i.e. pixel offset f_px (p D + s), y flipped for rows.
 #pragma once
 #include <cmath>
+#include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
 namespace lgtsim {
+
+// Zernike coefficients (core/zernike.h): OSA/ANSI single index j, micrometres,
+// over a pupil of `pupil_mm` diameter.
+struct ZernikeWavefront {
+  double pupil_mm = 0;                   // diameter the coefficients are stated over
+  std::map<int, double> coefficients_um; // by OSA index j
+};
+class HigherOrderWavefront;  // core/zernike.h
 
 struct Refraction {
   double sphere_D = 0;    // S, paper sign (+ = myopia)
@@ -86,13 +96,21 @@ struct Eye {
   Refraction refraction;
   double pupil_mm = 4.0;
   double accommodation_D = 0.0;
+  // Aberrations of radial order >= 3 in the wearer's view, stated over a
+  // pupil at least this one's (null: none). Shared and immutable.
+  std::shared_ptr<const HigherOrderWavefront> higher_order;
   double PowerAlongAxis() const { return refraction.sphere_D + accommodation_D; }
   double PowerAcrossAxis() const { return refraction.sphere_D + refraction.cylinder_D + accommodation_D; }
 };
 
 // Throws unless the eye is physical: finite values, pupil > 0, axis in [0, 180],
-// accommodation >= 0.
+// accommodation >= 0, higher orders stated over a pupil no smaller than it.
 void ValidateEye(const Eye& eye);
+
+// A bound on how far (pixels) any ray of the eye lands from the pixel at the
+// plane of dioptric distance D: f (r max(|D - P_axis|, |D - P_across|) + max
+// |grad W|), r the pupil radius, W the higher orders.
+double MaxRayOffsetPx(const Eye& eye, double diopters, double focal_px);
 
 struct PupilRay {
   double px, py;  // start on the pupil, metres, display frame (x right, y up)
@@ -101,7 +119,8 @@ struct PupilRay {
 
 // Rays for pupil points given in the axis frame on the unit disc (x' along phi),
 // scaled to the pupil radius, eqs. 1-3: x'_d = -x'_s (S + a), y'_d = -y'_s (S + C + a),
-// both rotated by phi into the display frame.
+// both rotated by phi into the display frame; with higher orders the slope
+// also gets -grad W at the ray's pupil point (core/zernike.h).
 std::vector<PupilRay> TraceEyeRays(const Eye& eye, const std::vector<std::pair<double, double>>& unit_disc_points);
 
 struct CellOffset {

@@ -1,7 +1,9 @@
 #include "core/zernike.h"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <memory>
 #include <numbers>
 #include <sstream>
 #include <vector>
@@ -143,6 +145,105 @@ ZernikeWavefront ZernikeFromPrescription(const SphereCylinder& rx, double pupil_
   w.coefficients_um[OsaIndex(2, 0)] = -M * r2 / (4 * std::sqrt(3.0));
   w.coefficients_um[OsaIndex(2, 2)] = -J0 * r2 / (2 * std::sqrt(6.0));
   w.coefficients_um[OsaIndex(2, -2)] = -J45 * r2 / (2 * std::sqrt(6.0));
+  return w;
+}
+
+double ZernikeValue(int j, double rho, double theta) {
+  const auto [n, m] = OsaOrders(j);
+  const std::vector<double> a = RadialMonomials(n, m);
+  double r = 0;
+  for (int k = n; k >= 0; --k) r = r * rho + a[k];
+  return r * (m >= 0 ? std::cos(m * theta) : std::sin(-m * theta));
+}
+
+namespace {
+constexpr int kSide = kMaxOrder + 1;  // monomial exponents 0..10 in u and in v
+
+double Binomial(int n, int k) { return Factorial(n) / (Factorial(k) * Factorial(n - k)); }
+
+// Adds c * N R_n^|m|(rho) {cos m theta | sin |m| theta} as monomials u^p v^q:
+// rho^k {cos|sin}(M theta) = (u^2 + v^2)^((k - M) / 2) {Re|Im} (u + i v)^M.
+void AddTermMonomials(int n, int m, double c, std::vector<double>& out) {
+  const int M = std::abs(m);
+  const std::vector<double> radial = RadialMonomials(n, m);
+  for (int k = M; k <= n; k += 2) {
+    if (radial[k] == 0) continue;
+    const int t = (k - M) / 2;
+    for (int l = (m >= 0 ? 0 : 1); l <= M; l += 2) {  // Re: even powers of i v, Im: odd
+      const double i_power = ((l / 2) % 2) ? -1.0 : 1.0;  // i^l = +-1 (Re) or +-i (Im)
+      const double angular = Binomial(M, l) * i_power;
+      for (int s = 0; s <= t; ++s) {
+        const int p = M - l + 2 * s, q = l + 2 * (t - s);
+        out[p * kSide + q] += c * radial[k] * angular * Binomial(t, s);
+      }
+    }
+  }
+}
+}  // namespace
+
+HigherOrderWavefront::HigherOrderWavefront(const ZernikeWavefront& w) {
+  Require(std::isfinite(w.pupil_mm) && w.pupil_mm > 0, "higher-order aberrations need the pupil they are stated over");
+  w_.pupil_mm = w.pupil_mm;
+  radius_m_ = w.pupil_mm * 1e-3 / 2;
+  monomials_m_.assign(kSide * kSide, 0.0);
+  for (const auto& [j, c] : w.coefficients_um) {
+    const auto [n, m] = OsaOrders(j);
+    Require(std::isfinite(c), "Zernike coefficients must be finite");
+    if (n < 3 || c == 0) continue;
+    Require(n <= kMaxOrder, "Zernike terms above order 10 are not supported");
+    w_.coefficients_um[j] = c;
+    AddTermMonomials(n, m, c * 1e-6, monomials_m_);
+  }
+  constexpr int kRadii = 96, kAngles = 256;
+  for (int i = 0; i <= kRadii; ++i)
+    for (int a = 0; a < kAngles; ++a) {
+      const double r = radius_m_ * i / kRadii, t = 2 * std::numbers::pi * a / kAngles;
+      const auto g = Gradient(r * std::cos(t), r * std::sin(t));
+      max_slope_ = std::max(max_slope_, std::hypot(g[0], g[1]));
+    }
+  max_slope_ *= 1.02;
+}
+
+double HigherOrderWavefront::WavefrontM(double x, double y) const {
+  const double u = x / radius_m_, v = y / radius_m_;
+  double sum = 0;
+  for (int p = kMaxOrder; p >= 0; --p) {
+    double row = 0;
+    for (int q = kMaxOrder - p; q >= 0; --q) row = row * v + monomials_m_[p * kSide + q];
+    sum = sum * u + row;
+  }
+  return sum;
+}
+
+std::array<double, 2> HigherOrderWavefront::Gradient(double x, double y) const {
+  const double u = x / radius_m_, v = y / radius_m_;
+  double gx = 0, gy = 0;
+  // d/du: sum p a_pq u^(p-1) v^q; d/dv: sum q a_pq u^p v^(q-1), both by Horner.
+  for (int p = kMaxOrder; p >= 0; --p) {
+    double row_x = 0, row_y = 0;
+    for (int q = kMaxOrder - p; q >= 0; --q) {
+      const double a = monomials_m_[p * kSide + q];
+      row_x = row_x * v + p * a;
+      if (q >= 1) row_y = row_y * v + q * a;
+    }
+    if (p >= 1) gx = gx * u + row_x;
+    gy = gy * u + row_y;
+  }
+  return {gx / radius_m_, gy / radius_m_};
+}
+
+std::shared_ptr<const HigherOrderWavefront> EyeHigherOrders(const ZernikeWavefront& osa, double pupil_mm) {
+  const ZernikeWavefront w = ToWearersView(pupil_mm < osa.pupil_mm ? RescaleZernike(osa, pupil_mm) : osa);
+  auto hoa = std::make_shared<const HigherOrderWavefront>(w);
+  return hoa->empty() ? nullptr : hoa;
+}
+
+std::optional<ZernikeWavefront> ZernikePreset(const std::string& name) {
+  ZernikeWavefront w;
+  w.pupil_mm = 6;
+  if (name == "young") w.coefficients_um[OsaIndex(4, 0)] = 0.13;
+  else if (name == "keratoconus") w.coefficients_um[OsaIndex(3, -1)] = -2.0;
+  else return std::nullopt;
   return w;
 }
 

@@ -23,10 +23,19 @@
 //   M = -4 sqrt(3) c(2,0) / r^2,  J0 = -2 sqrt(6) c(2,2) / r^2,
 //   J45 = -2 sqrt(6) c(2,-2) / r^2,  C = -2 sqrt(J0^2 + J45^2),  S = M - C/2,
 //   axis = atan2(J45, J0) / 2 (minus-cylinder form).
+//
+// Higher orders in the image (HigherOrderWavefront): the terms of radial
+// order >= 3 as one polynomial in pupil x, y with its analytic gradient;
+// each pupil ray's slope gets -grad W (core/eye.h's TraceEyeRays), the sign
+// that makes c(2,0) > 0 a myope's rays (OSA: W > 0 where the wavefront
+// leads). A point's image then lies at +f grad W on screen (x right, y up).
 #pragma once
+#include <array>
 #include <map>
+#include <optional>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "core/eye.h"
 
@@ -36,10 +45,6 @@ namespace lgtsim {
 int OsaIndex(int n, int m);
 std::pair<int, int> OsaOrders(int j);
 
-struct ZernikeWavefront {
-  double pupil_mm = 0;                   // diameter the coefficients are stated over
-  std::map<int, double> coefficients_um; // by OSA index j
-};
 
 // Reads "pupil_mm D" then lines "j c_um" ('#' starts a comment); throws with
 // the file and line on anything else, a repeated j, or j > 65 (order 10).
@@ -60,5 +65,48 @@ ZernikeWavefront ZernikeFromPrescription(const SphereCylinder& rx, double pupil_
 
 // RMS (um) of the terms of radial order >= 3.
 double HigherOrderRms(const ZernikeWavefront& w);
+
+// The value of Z_j (unit-variance OSA normalisation) at polar (rho, theta).
+double ZernikeValue(int j, double rho, double theta_rad);
+
+// The terms of radial order >= 3 of a display-frame (wearer's view)
+// wavefront, W(x, y) = sum c_j Z_j(x / R, y / R), R the radius it is stated
+// over, expanded once into monomials u^p v^q (u = x / R): value and gradient
+// are then exact polynomial evaluations. Lower orders are left out (they are
+// the Eye's Refraction). Immutable, so one object may serve many threads.
+class HigherOrderWavefront {
+ public:
+  explicit HigherOrderWavefront(const ZernikeWavefront& display_frame);
+  const ZernikeWavefront& zernike() const { return w_; }  // the kept terms (order >= 3)
+  double pupil_mm() const { return w_.pupil_mm; }
+  bool empty() const { return w_.coefficients_um.empty(); }
+  // W in metres at pupil point (x, y), metres, display frame.
+  double WavefrontM(double x_m, double y_m) const;
+  // (dW/dx, dW/dy), dimensionless (metres per metre).
+  std::array<double, 2> Gradient(double x_m, double y_m) const;
+  // The largest |grad W| over the stated pupil: the maximum over a polar
+  // grid of 97 radii x 256 angles, plus 2 % (a bound for the PSF and border
+  // sizes; the polynomial is smooth at that spacing).
+  double MaxSlope() const { return max_slope_; }
+
+ private:
+  ZernikeWavefront w_;
+  double radius_m_ = 0;
+  std::vector<double> monomials_m_;  // [p * kSide + q]: coefficient of u^p v^q, metres
+  double max_slope_ = 0;
+};
+
+// Named wavefronts (OSA frame, 6 mm pupil; docs/model-choices.md gives the
+// sources): "young", the population-mean young eye (c(4,0) = +0.13 um, the
+// only mean higher-order term that is not near zero: Thibos, Hong, Bradley &
+// Cheng 2002; magnitude from Salmon & van de Pol 2006), and "keratoconus",
+// vertical coma c(3,-1) = -2.0 um of an inferior cone. Higher orders only.
+// Empty for any other name.
+std::optional<ZernikeWavefront> ZernikePreset(const std::string& name);
+
+// The higher orders of a wavefront given in the OSA frame over the stated
+// pupil, as the Eye takes them: rescaled to `pupil_mm`, mirrored into the
+// wearer's view; null when no term of order >= 3 is non-zero.
+std::shared_ptr<const HigherOrderWavefront> EyeHigherOrders(const ZernikeWavefront& osa_frame, double pupil_mm);
 
 }  // namespace lgtsim

@@ -88,7 +88,9 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
   // frame, so rotate each cell centre by -phi first.
   const double phi = eye.refraction.axis_deg * M_PI / 180, c = std::cos(phi), s = std::sin(phi);
   auto to_axis = [&](double x, double y) { return std::make_pair(c * x + s * y, -s * x + c * y); };
-  constexpr double kStep = 1e-3;  // rays are linear in the pupil point, so the difference is exact
+  // Sphero-cylinder rays are linear in the pupil point, so the difference is
+  // exact; with higher orders it is the local Jacobian (to O(kStep)).
+  constexpr double kStep = 1e-3;
   FootprintRays out;
   out.radius_steps = n;
   out.plane_count = planes.count();

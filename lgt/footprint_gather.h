@@ -44,6 +44,11 @@ std::vector<PupilCell> PupilCells(int radius_steps);
 // the largest blur `max_blur_px`, between `min_radius` and `max_radius`
 // (the cap is what bounds the cost at large blur).
 int ChooseLattice(double max_blur_px, double spacing_px = 1.5, int min_radius = 3, int max_radius = 4);
+// The lattice for an eye with higher-order aberrations: its rays' Jacobian
+// varies across a cell, which one box per cell follows only for small cells
+// (16: moments within 3 % of prysm's for coma, trefoil, spherical
+// aberration, tests/hoa_test.cpp; 4 left 10-20 %, 10-12 up to 6 %).
+inline constexpr int kHigherOrderLattice = 16;
 
 // One beam's footprint on one plane: centre offset (columns right, rows down),
 // box size (pixels) and the pyramid level it is filtered at.

@@ -32,9 +32,7 @@ ModelChoice ChooseModel(const cv::Mat& depth_m, const Eye& eye, double focal_px,
     c.occupied_planes = static_cast<int>(std::count_if(hist.begin(), hist.end(), [](int n) { return n > 0; }));
   }
   // Rays: the largest blur is at an end of the range, in one of the meridians.
-  for (double D : {d_near, d_far})
-    for (double P : {eye.PowerAlongAxis(), eye.PowerAcrossAxis()})
-      c.max_blur_px = std::max(c.max_blur_px, scale * std::abs(D - P));
+  for (double D : {d_near, d_far}) c.max_blur_px = std::max(c.max_blur_px, 2 * MaxRayOffsetPx(eye, D, focal_px));
   c.grid_radius = c.max_blur_px < b.ray_spacing_px
                       ? 0
                       : std::max(b.min_grid_radius,

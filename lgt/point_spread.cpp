@@ -9,11 +9,10 @@
 namespace lgtsim {
 
 int PointSpreadSize(const Eye& eye, double D, double focal_px) {
-  const double blur = focal_px * eye.pupil_mm * 1e-3 *
-                      std::max(std::abs(D - eye.PowerAlongAxis()), std::abs(D - eye.PowerAcrossAxis()));
+  const double reach = MaxRayOffsetPx(eye, D, focal_px);  // the blur's radius, higher orders included
   // In double: an absurd eye's blur (1e20 px) must not overflow int; any size
   // past RenderPointSpread's limit reads as "too large".
-  const double side = 2 * (std::ceil(blur / 2) + 4) + 1;
+  const double side = 2 * (std::ceil(reach) + 4) + 1;
   return std::isfinite(side) && side < 1e9 ? static_cast<int>(side) : 1'000'000'001;
 }
 
@@ -55,8 +54,7 @@ cv::Mat RenderFootprintPointSpread(const Eye& eye, int n, double D, double focal
     Require(need <= 8191, "the PSF image side must be odd and at most 8191 px, got " + std::to_string(need) +
                               " (the blur is too large)");
   }
-  if (n == 0) n = ChooseLattice(focal_px * eye.pupil_mm * 1e-3 *
-                                std::max(std::abs(D - eye.PowerAlongAxis()), std::abs(D - eye.PowerAcrossAxis())));
+  if (n == 0) n = eye.higher_order ? kHigherOrderLattice : ChooseLattice(2 * MaxRayOffsetPx(eye, D, focal_px));
   const FootprintRays rays = MakeFootprintRays(eye, n, plane, focal_px);
   if (size == 0) size = std::max(PointSpreadSize(eye, D, focal_px), 2 * rays.reach_px() + 1);
   const PointScene p = MakePointScene(eye, D, focal_px, size);

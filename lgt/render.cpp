@@ -13,9 +13,8 @@ namespace lgtsim {
 
 double MaxBlurPx(const Eye& eye, const DepthPlanes& planes, double focal_px) {
   double m = 0;
-  for (double D : planes.all_diopters())
-    m = std::max({m, std::abs(D - eye.PowerAlongAxis()), std::abs(D - eye.PowerAcrossAxis())});
-  return focal_px * eye.pupil_mm * 1e-3 * m;
+  for (double D : planes.all_diopters()) m = std::max(m, 2 * MaxRayOffsetPx(eye, D, focal_px));
+  return m;
 }
 
 const char* Name(GatherModel model) { return model == GatherModel::kTree ? "tree" : "footprint"; }
@@ -39,7 +38,8 @@ RenderResult Render(const RgbdScene& scene, const Eye& eye, const RenderSettings
     r.image = Gather(r.tree, source, r.plane_index, s.window);
     r.gather_ms = MsSince(t1);
   } else {
-    const int n = s.lattice_radius > 0 ? s.lattice_radius : ChooseLattice(MaxBlurPx(eye, planes, scene.focal_px));
+    const int n = s.lattice_radius > 0 ? s.lattice_radius : eye.higher_order ? kHigherOrderLattice
+                                                                : ChooseLattice(MaxBlurPx(eye, planes, scene.focal_px));
     r.footprints = MakeFootprintRays(eye, n, planes, scene.focal_px);
     r.ray_count = r.footprints.ray_count();
     r.border_band_px = r.footprints.reach_px();

@@ -233,14 +233,12 @@ struct PlaneStackTracer::Impl {
 
   int Clamped(int x, int y) const { return std::clamp(y, 0, H - 1) * W + std::clamp(x, 0, W - 1); }
 
-  // Largest |offset| in pixels any ray of this eye reaches on any plane:
-  // |p D + s| <= r max(|D - P_axis|, |D - P_across|) for a pupil point of radius <= r.
+  // Largest |offset| in pixels any ray of this eye reaches on any plane
+  // (core/eye.h's bound, higher orders included).
   double MaxOffsetPx(const Eye& eye) const {
-    const double r = eye.pupil_mm * 1e-3 / 2;
     double m = 0;
-    for (double d : diopters)
-      m = std::max({m, std::abs(d - eye.PowerAlongAxis()), std::abs(d - eye.PowerAcrossAxis())});
-    return f * r * m;
+    for (double d : diopters) m = std::max(m, MaxRayOffsetPx(eye, d, f));
+    return m;
   }
 
   // The ray of output pixel (cx, cy) in eye space.

@@ -21,3 +21,11 @@ if ! python3 -c "import skimage" >/dev/null 2>&1; then
   python3 -m pip install --quiet "scikit-image==0.26.0" ||
     python3 -m pip install --quiet --break-system-packages "scikit-image==0.26.0"
 fi
+# prysm: the independent wave-optics reference that the higher-order
+# aberration and diffraction tests (tests/hoa_test.cpp, diffraction_test.cpp
+# via tests/python/prysm_psf.py) and reports/psf_presets.py compare against;
+# those tests fail without it.
+if ! python3 -c "import prysm" >/dev/null 2>&1; then
+  python3 -m pip install --quiet "prysm==0.21.1" ||
+    python3 -m pip install --quiet --break-system-packages "prysm==0.21.1"
+fi

@@ -42,6 +42,13 @@ lgtsim_test(eye_test eye_test.cpp)
 target_link_libraries(eye_test PRIVATE lgtsim_validate lgtsim_cli)
 lgtsim_test(footprint_test footprint_test.cpp)
 target_link_libraries(footprint_test PRIVATE lgtsim_raytrace lgtsim_validate)
+# Higher-order aberrations; prysm (tests/python/prysm_psf.py) is the reference.
+lgtsim_test(hoa_test hoa_test.cpp)
+target_link_libraries(hoa_test PRIVATE lgtsim_raytrace lgtsim_validate)
+target_compile_definitions(hoa_test PRIVATE LGTSIM_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+lgtsim_test(diffraction_test diffraction_test.cpp)
+target_link_libraries(diffraction_test PRIVATE lgtsim_validate)
+target_compile_definitions(diffraction_test PRIVATE LGTSIM_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 
 # find_package(lgtsim) from another CMake project, against an install of this
 # build into a temporary prefix.

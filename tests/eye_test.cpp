@@ -579,16 +579,16 @@ TEST(Zernike, WearersViewMirrorsOddAndSineTerms) {
 }
 
 // --zernike through the CLI: the second order over the simulated pupil gives
-// the eye, higher orders are reported as not simulated; bad files are refused.
-TEST_F(EyeMessages, ZernikeFileGivesTheSecondOrderAndSaysTheRestIsNotSimulated) {
+// the eye, the higher orders' RMS is stated; bad files are refused.
+TEST_F(EyeMessages, ZernikeFileGivesTheSecondOrderAndStatesTheHigherOrders) {
   const fs::path f = dir / "eye.zer";
   {
     std::ofstream o(f);
     o << "# an aberrometer export\npupil_mm 6\n4 1.0\n12 0.1\n";
   }
   const std::string m = Psf("--zernike " + f.string() + " --pupil 6");
-  EXPECT_TRUE(Has(m, "lgtsim: --zernike: over 6.00 mm the second order is -0.770 +0.000 x 0.0 (clinical)")) << m;
-  EXPECT_TRUE(Has(m, "lgtsim: warning: --zernike: higher orders (RMS 0.1000 um over 6.00 mm) are not simulated")) << m;
+  EXPECT_TRUE(Has(m, "lgtsim: --zernike: over 6.00 mm the second order is -0.770 +0.000 x 0.0 (clinical), "
+                     "higher orders RMS 0.1000 um (in the rays)")) << m;
   const std::string small = Psf("--zernike " + f.string() + " --pupil 4");
   // c'(2,0) = (4/9) (1 - sqrt(15) (5/9) 0.1) = 0.348835 um over 4 mm: M = -4 sqrt(3) 0.348835 / 4 = -0.604.
   EXPECT_TRUE(Has(small, "over 4.00 mm the second order is -0.604")) << small;

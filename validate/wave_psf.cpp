@@ -5,6 +5,7 @@
 #include <numbers>
 
 #include "core/error.h"
+#include "core/zernike.h"
 
 namespace lgtsim {
 
@@ -14,7 +15,8 @@ double AiryRadiusPx(const WavePsfSpec& s) { return 1.22 * s.wavelength_nm * 1e-9
 
 int WavePsfSize(const WavePsfSpec& s) {
   const double blur = s.focal_px * s.pupil_mm * 1e-3 * std::max(std::abs(s.defocus_axis_D), std::abs(s.defocus_across_D));
-  const int half = static_cast<int>(std::ceil(blur / 2 + std::max(4.0, 4 * AiryRadiusPx(s)))) + 1;
+  const double hoa = s.higher_order ? s.focal_px * s.higher_order->MaxSlope() : 0.0;
+  const int half = static_cast<int>(std::ceil(blur / 2 + hoa + std::max(4.0, 4 * AiryRadiusPx(s)))) + 1;
   return 2 * half + 1;
 }
 
@@ -24,6 +26,8 @@ cv::Mat WavePointSpread(const WavePsfSpec& s) {
   Require(std::isfinite(s.focal_px) && s.focal_px > 0, "wave PSF: focal length must be > 0 px");
   Require(std::isfinite(s.defocus_axis_D) && std::isfinite(s.defocus_across_D) && std::isfinite(s.axis_deg),
           "wave PSF: defocus and axis must be finite");
+  Require(!s.higher_order || s.higher_order->pupil_mm() >= s.pupil_mm * (1 - 1e-12),
+          "wave PSF: the higher orders must be stated over a pupil no smaller than the PSF's");
   const int size = s.size > 0 ? s.size : WavePsfSize(s);
   Require(size % 2 == 1 && size <= 4095, "wave PSF: the side must be odd and at most 4095 px");
   const double lambda = s.wavelength_nm * 1e-9, A = s.pupil_mm * 1e-3;
@@ -71,8 +75,9 @@ cv::Mat WavePointSpread(const WavePsfSpec& s) {
         cover = static_cast<double>(inside) / (kSub * kSub);
       }
       const double xa = c * x + sn * y, ya = -sn * x + c * y;  // axis frame
-      const double w = -(s.defocus_axis_D * xa * xa + s.defocus_across_D * ya * ya) / 2;
-      const double phase = 2 * std::numbers::pi * w / lambda;
+      double w = -(s.defocus_axis_D * xa * xa + s.defocus_across_D * ya * ya) / 2;
+      if (s.higher_order) w -= s.higher_order->WavefrontM(x, y);
+      const double phase = -2 * std::numbers::pi * w / lambda;  // conjugate: the renderer's orientation
       row[q] = cv::Vec2d(cover * std::cos(phase), cover * std::sin(phase));
     }
   }

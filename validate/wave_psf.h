@@ -8,6 +8,11 @@
 // x' along the axis phi (counter-clockwise, y up on screen). Its gradient is
 // the geometric ray's angle, -delta * p: the same rays as the tree's eqs. 1-3,
 // so at large defocus the wave PSF tends to the tree's disc or ellipse.
+// Higher orders (the Eye's HigherOrderWavefront, core/zernike.h) subtract
+// their W_hoa from W, as the rays' slopes subtract grad W_hoa. The image is
+// oriented as the renderer's: a pixel sees the point where its backward ray
+// lands, minus the ray's angle, i.e. |FFT|^2 reflected through the centre;
+// the field is conjugated for that (nothing changes for an even W).
 //
 // Sampling: an FFT of N samples spaced dx on the pupil gives angles spaced
 // lambda / (N dx). We want `k` samples per image pixel (1 / focal_px rad), so
@@ -22,6 +27,10 @@
 #pragma once
 #include <opencv2/core.hpp>
 
+#include <memory>
+
+#include "core/eye.h"
+
 namespace lgtsim {
 
 struct WavePsfSpec {
@@ -34,9 +43,11 @@ struct WavePsfSpec {
   int size = 0;                 // odd side in pixels; 0 = WavePsfSize
   bool integrate_pixel = true;
   int oversample = 0;           // fine samples per pixel, odd; 0 = the least without aliasing
+  std::shared_ptr<const HigherOrderWavefront> higher_order;  // stated over >= pupil_mm; null: none
 };
 
-// A side that holds the geometric blur plus four Airy radii (at least 4 px) each side.
+// A side that holds the geometric blur (higher orders' largest slope
+// included) plus four Airy radii (at least 4 px) each side.
 int WavePsfSize(const WavePsfSpec& spec);
 // CV_64FC1, odd side, sums to 1.
 cv::Mat WavePointSpread(const WavePsfSpec& spec);

@@ -1,0 +1,38 @@
+// Diffraction by the eye's pupil (`--diffraction` in render and psf): the
+// geometric image convolved with the in-focus Airy pattern of the pupil,
+//   I(theta) = (2 J1(v) / v)^2,  v = pi A theta / lambda,
+// A the pupil diameter, first zero at theta = 1.22 lambda / A, integrated
+// over each pixel (one pixel = 1 / focal_px rad). The Airy pattern is the
+// same at every depth, so convolving each plane's blur with it is convolving
+// the image: at focus the PSF is the Airy pattern exactly, at large defocus
+// the variances add as the wave PSF's do (docs/model-choices.md, "Diffraction",
+// says what is left out: the ring structure of a slightly defocused PSF).
+// Each colour channel takes its own wavelength.
+#pragma once
+#include <opencv2/core.hpp>
+
+#include <array>
+
+namespace lgtsim {
+
+// The Airy pattern's first zero in pixels: 1.22 lambda / A * focal_px.
+double AiryFirstZeroPx(double pupil_mm, double wavelength_nm, double focal_px);
+
+// CV_32FC1, odd side 2 R + 1, summing to 1, the pattern integrated over each
+// pixel by 9 x 9 samples (more when the first zero is under 2 px). R is 16
+// first-zero radii (the rings beyond hold about 1 % of the energy), at least
+// 2 px; throws beyond 1024 px.
+cv::Mat AiryPattern(double pupil_mm, double wavelength_nm, double focal_px);
+
+// `image` (CV_32FC1 or CV_32FC3) with channel c convolved with
+// AiryPattern(pupil, wavelengths_nm[c], focal_px); beyond the edges as
+// `border` (an OpenCV border: repeated for a scene, zero for a PSF).
+cv::Mat WithDiffraction(const cv::Mat& image, double pupil_mm, double focal_px,
+                        const std::array<double, 3>& wavelengths_nm, int border = cv::BORDER_REPLICATE);
+
+// A point spread image with diffraction: zero-padded to hold the widest
+// channel's Airy pattern too, then convolved; `side` > 0 crops the centre to it.
+cv::Mat PointSpreadWithDiffraction(const cv::Mat& psf, double pupil_mm, double focal_px,
+                                   const std::array<double, 3>& wavelengths_nm, int side = 0);
+
+}  // namespace lgtsim

@@ -1,0 +1,163 @@
+// Diffraction (`--diffraction`, lgt/diffraction.h): the geometric PSF
+// convolved with the pupil's Airy pattern has the wave-optics size from 0 to
+// 10 waves of defocus (prysm, tests/python/prysm_psf.py, is the reference),
+// its in-focus first dark ring lies at 1.22 lambda / A, and the options
+// reach the psf and render commands.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "core/eye.h"
+#include "core/image.h"
+#include "core/pupil.h"
+#include "core/scene.h"
+#include "lgt/diffraction.h"
+#include "lgt/point_spread.h"
+#include "prysm_reference.h"
+#include "test_util.h"
+#include "validate/wave_psf.h"
+
+namespace lgtsim {
+namespace {
+
+constexpr double kLambdaNm = 555, kPupilMm = 4;
+
+// Second-moment diameter 4 sqrt((xx + yy) / 2) about the centre pixel,
+// counting only the pixels within `window` px of it (the Airy pattern's
+// second moment diverges, so both PSFs are measured in the same window).
+double WindowedDiameter(const cv::Mat& psf, double window) {
+  const int c = psf.rows / 2;
+  double sum = 0, m2 = 0;
+  for (int r = 0; r < psf.rows; ++r)
+    for (int q = 0; q < psf.cols; ++q) {
+      const double d2 = double(r - c) * (r - c) + double(q - c) * (q - c);
+      if (d2 > window * window) continue;
+      const double w = psf.at<float>(r, q);
+      sum += w;
+      m2 += w * d2;
+    }
+  return 4 * std::sqrt(m2 / sum / 2);
+}
+
+// Defocus of `waves` (peak W020 = waves lambda at the pupil's edge): delta = 2 waves lambda / r^2.
+double DefocusForWaves(double waves) {
+  const double r = kPupilMm * 1e-3 / 2;
+  return 2 * waves * kLambdaNm * 1e-9 / (r * r);
+}
+
+// 0 to 10 waves of defocus: the tree's PSF (20000 rays) and the footprint
+// gather's, each with diffraction, against prysm. The measure: the
+// second-moment diameter in a circle of radius (geometric blur radius + 5
+// first-zero radii + 1 px) about the point, the same window for both. Bound
+// 5 % (the issue's) at f = 12000 px (first zero 2.03 px, 0.25 waves = 3.3 px
+// of blur). Without diffraction the tree is more than 10 % off somewhere in
+// 0-2 waves, so the test can tell. At f = 3000 px (first zero 0.51 px) a
+// blur under 2 px is mostly the pixel cells' rounding (the tree's) or box
+// filter (the footprint's), not optics: there the bound holds at 0 and from
+// 1 wave (tree) or 2 waves (footprint) on, and the figures are printed.
+void ExpectMomentsMatch(double f, double tree_from_waves, double footprint_from_waves) {
+  const std::vector<double> waves = {0, 0.25, 0.5, 1, 1.5, 2, 3, 5, 7, 10};
+  std::vector<testing::PsfCase> cases;
+  std::vector<int> sizes;
+  const double zero = AiryFirstZeroPx(kPupilMm, kLambdaNm, f);
+  for (double w : waves) {
+    cases.push_back({"waves " + std::to_string(w), kPupilMm, DefocusForWaves(w), kPupilMm, {}});
+    sizes.push_back(2 * static_cast<int>(std::ceil(f * kPupilMm * 1e-3 * DefocusForWaves(w) / 2 + 5 * zero + 4)) + 1);
+  }
+  const std::vector<cv::Mat> ref = testing::PrysmPsfs(cases, sizes, f, kLambdaNm);
+  const PupilGrid grid = MakePupilGrid(20000);
+  double worst_plain = 0;
+  for (size_t i = 0; i < waves.size(); ++i) {
+    Eye eye;
+    eye.refraction = {1.0 + cases[i].defocus_D, 0, 0};  // the point at 1 D
+    eye.pupil_mm = kPupilMm;
+    const double window = f * kPupilMm * 1e-3 * cases[i].defocus_D / 2 + 5 * zero + 1;
+    const double wave = WindowedDiameter(ref[i], window);
+    const cv::Mat tree = RenderPointSpread(eye, grid, 1.0, f, sizes[i]);
+    const cv::Mat footprint = RenderFootprintPointSpread(eye, 0, 1.0, f, sizes[i]);
+    const std::array<double, 3> mono = {kLambdaNm, kLambdaNm, kLambdaNm};
+    const double t = WindowedDiameter(PointSpreadWithDiffraction(tree, kPupilMm, f, mono, sizes[i]), window);
+    const double p = WindowedDiameter(PointSpreadWithDiffraction(footprint, kPupilMm, f, mono, sizes[i]), window);
+    const double plain = WindowedDiameter(tree, window);
+    worst_plain = std::max(worst_plain, std::abs(plain / wave - 1));
+    std::printf("[ diffraction f=%g ] %5.2f waves (%.3f D): window %.1f px, prysm %.3f px, tree+Airy %.3f (%+.1f %%), "
+                "footprint+Airy %.3f (%+.1f %%), tree alone %.3f (%+.1f %%)\n",
+                f, waves[i], cases[i].defocus_D, window, wave, t, 100 * (t / wave - 1), p, 100 * (p / wave - 1), plain,
+                100 * (plain / wave - 1));
+    if (waves[i] == 0 || waves[i] >= tree_from_waves) EXPECT_NEAR(t / wave, 1, 0.05) << waves[i] << " waves, tree";
+    if (waves[i] == 0 || waves[i] >= footprint_from_waves)
+      EXPECT_NEAR(p / wave, 1, 0.05) << waves[i] << " waves, footprint";
+  }
+  EXPECT_GT(worst_plain, 0.10);
+}
+
+TEST(Diffraction, MomentDiameterMatchesWaveOpticsFrom0To10Waves) { ExpectMomentsMatch(12000, 0, 0); }
+TEST(Diffraction, MomentDiameterAtAnOrdinaryFocalLength) { ExpectMomentsMatch(3000, 1, 2); }
+
+// The in-focus PSF with diffraction is the Airy pattern: its first dark ring,
+// found as the minimum of the profile along the row through the centre (a
+// parabola through the three lowest pixels), at 1.22 lambda / A f_px =
+// 10.16 px at f = 60000 px. Tolerance 2 %: integrating over the 1-px pixel
+// moves the minimum out by 1.2-1.4 % (measured; the wave model,
+// validate/wave_psf, measured the same way, shows the same shift).
+TEST(Diffraction, InFocusFirstAiryZeroAt122LambdaOverD) {
+  const double f = 60000, expected = AiryFirstZeroPx(kPupilMm, kLambdaNm, f);
+  Eye eye;
+  eye.refraction = {1.0, 0, 0};
+  eye.pupil_mm = kPupilMm;
+  const cv::Mat psf = PointSpreadWithDiffraction(RenderPointSpread(eye, MakePupilGrid(314), 1.0, f),
+                                                 kPupilMm, f, {kLambdaNm, kLambdaNm, kLambdaNm});
+  WavePsfSpec ws;
+  ws.pupil_mm = kPupilMm;
+  ws.wavelength_nm = kLambdaNm;
+  ws.focal_px = f;
+  ws.size = 61;
+  cv::Mat wave;
+  WavePointSpread(ws).convertTo(wave, CV_32F);
+  auto first_zero = [](const cv::Mat& p) {
+    const int c = p.rows / 2;
+    int k = 1;
+    while (k + 1 < c && p.at<float>(c, c + k + 1) < p.at<float>(c, c + k)) ++k;
+    const double a = p.at<float>(c, c + k - 1), b = p.at<float>(c, c + k), d = p.at<float>(c, c + k + 1);
+    return k + 0.5 * (a - d) / (a - 2 * b + d);
+  };
+  const double ours = first_zero(psf), theirs = first_zero(wave);
+  std::printf("[ airy zero ] expected %.3f px, --diffraction %.3f px, wave model %.3f px\n", expected, ours, theirs);
+  EXPECT_NEAR(ours, expected, 0.02 * expected);
+  EXPECT_NEAR(theirs, expected, 0.02 * expected);
+}
+
+// The options reach the commands: psf states the first zero and the image
+// grows to hold the rings; render writes an image that differs from the
+// plain one (a small synthetic scene at f = 20000 px, Airy zero 3.4 px).
+TEST(Diffraction, PsfAndRenderOptions) {
+  const auto dir = testing::TempDir("diffraction_cli");
+  const auto log = dir / "log.txt";
+  ASSERT_EQ(testing::RunLgtsim("psf --diopters 1 --sphere 1 --focal-px 3000 --diffraction --normalize sum -o " +
+                                   (dir / "p.exr").string(), log.string()), 0) << testing::ReadText(log);
+  const std::string m = testing::ReadText(log);
+  EXPECT_NE(m.find("lgtsim: --diffraction: Airy first zero 0.508 px at 555 nm"), std::string::npos) << m;
+  EXPECT_NE(m.find("27x27"), std::string::npos) << m;  // 9 px geometric + 2 x 9 px of rings (16 zero radii)
+  ASSERT_EQ(testing::RunLgtsim("psf --diopters 1 --sphere 1 --focal-px 3000 --diffraction --lca -o " +
+                                   (dir / "c.png").string(), log.string()), 0) << testing::ReadText(log);
+  cv::Mat color(40, 40, CV_32FC3, cv::Scalar::all(0)), depth(40, 40, CV_32FC1, cv::Scalar(1.0));
+  color(cv::Rect(20, 0, 20, 40)).setTo(cv::Scalar::all(1));
+  WriteImage((dir / "c.exr").string(), color, false);
+  WriteImage((dir / "d.exr").string(), depth, false);
+  const std::string scene = " --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
+                            " --focal-px 20000 --sphere 1";
+  ASSERT_EQ(testing::RunLgtsim("render" + scene + " --diffraction -o " + (dir / "with.exr").string(), log.string()), 0)
+      << testing::ReadText(log);
+  EXPECT_NE(testing::ReadText(log).find("Airy first zero 3.727/3.349/2.830 px (R/G/B)"), std::string::npos)
+      << testing::ReadText(log);
+  ASSERT_EQ(testing::RunLgtsim("render" + scene + " -o " + (dir / "plain.exr").string(), log.string()), 0);
+  const cv::Mat with = ReadRaw((dir / "with.exr").string()), plain = ReadRaw((dir / "plain.exr").string());
+  // The in-focus edge is sharp without diffraction and spread over a few pixels with it.
+  EXPECT_NEAR(plain.at<cv::Vec3f>(20, 18)[1], 0.0, 1e-6);
+  EXPECT_GT(with.at<cv::Vec3f>(20, 18)[1], 0.01);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace lgtsim
