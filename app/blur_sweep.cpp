@@ -1,4 +1,5 @@
 #include "app/blur_sweep.h"
+#include "app/messages.h"
 
 #include <algorithm>
 #include <chrono>
@@ -99,8 +100,7 @@ struct Point {
   const BlurSweepOptions& o;
 };
 
-nlohmann::json Gathers(const Point& p, const DepthPlanes& planes, const cv::Mat& index, double* default_ssim,
-                       double* default_ms) {
+nlohmann::json Gathers(const Point& p, const PlaneStack& stack, double* default_ssim, double* default_ms) {
   nlohmann::json out;
   auto score = [&](const cv::Mat& img) { return ScoreWindow(p.reference, EncodeEightBit(img(p.window)), p.band); };
   RenderSettings fp;
@@ -135,7 +135,7 @@ nlohmann::json Gathers(const Point& p, const DepthPlanes& planes, const cv::Mat&
   // Layered convolution, with the same ray count's kernels (its PSFs).
   const PupilGrid grid = MakePupilGrid(std::min(c.rays, 20000));
   cv::Mat layered;
-  const double lc_ms = MedianMs(1, [&] { layered = RenderLayered(p.scene.color, index, planes, p.eye, grid, p.scene.focal_px); });
+  const double lc_ms = MedianMs(1, [&] { layered = RenderLayered(p.scene.color, stack, p.eye, grid, p.scene.focal_px); });
   out["layered"] = ToJson(score(layered), lc_ms);
   return out;
 }
@@ -184,14 +184,14 @@ nlohmann::json SweepPoint(const RgbdScene& s, PlaneStackTracer& tracer, double b
   ref.spp = o.reference_spp;
   ref.seed = o.seed + 1000;
   ref.window = win;
-  std::fprintf(stderr, "blur sweep: %dx%d, %.0f px (S = %.3f D): %d-spp reference on %d,%d,%d,%d...\n", s.width(),
+  Info("blur sweep: %dx%d, %.0f px (S = %.3f D): %d-spp reference on %d,%d,%d,%d...\n", s.width(),
                s.height(), blur, e.refraction.sphere_D, o.reference_spp, win.x, win.y, win.width, win.height);
   const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ref));
   ref.reconstruction = Reconstruction::kLinear;
   const cv::Mat linear = EncodeEightBit(tracer.Trace(e, ref));
   const Point p{s, e, win, band, reference, linear, o};
   double default_ssim = 0, default_ms = 0;
-  nlohmann::json out = Gathers(p, planes, tracer.plane_index(), &default_ssim, &default_ms);
+  nlohmann::json out = Gathers(p, tracer.stack(), &default_ssim, &default_ms);
   out["raytrace"] = Tracer(p, tracer, default_ssim, default_ms);
   out["blur_px"] = blur;
   out["sphere_D"] = e.refraction.sphere_D;
