@@ -72,6 +72,9 @@ cv::Mat WithDiffraction(const cv::Mat& image, double pupil_mm, double focal_px,
   for (size_t c = 0; c < ch.size(); ++c)
     cv::filter2D(ch[c], ch[c], CV_32F, AiryPattern(pupil_mm, wavelengths_nm[c], focal_px), cv::Point(-1, -1), 0,
                  border);
+  // Large kernels go through the DFT, whose rounding leaves ~1e-9 of either
+  // sign where the image is black; light is not negative.
+  for (cv::Mat& c : ch) cv::max(c, 0.0, c);
   cv::Mat out;
   cv::merge(ch, out);
   return out;

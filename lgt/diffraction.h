@@ -26,7 +26,8 @@ cv::Mat AiryPattern(double pupil_mm, double wavelength_nm, double focal_px);
 
 // `image` (CV_32FC1 or CV_32FC3) with channel c convolved with
 // AiryPattern(pupil, wavelengths_nm[c], focal_px); beyond the edges as
-// `border` (an OpenCV border: repeated for a scene, zero for a PSF).
+// `border` (an OpenCV border: repeated for a scene, zero for a PSF); the
+// DFT's rounding below zero is clipped to 0.
 cv::Mat WithDiffraction(const cv::Mat& image, double pupil_mm, double focal_px,
                         const std::array<double, 3>& wavelengths_nm, int border = cv::BORDER_REPLICATE);
 

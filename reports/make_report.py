@@ -333,6 +333,10 @@ def main():
               "regular pupil grid's weakness: a lattice row or column whose rays all round into the same cells "
               "leaves a darker (or brighter) cross through the footprint. The footprint gather's cells are boxes "
               "that tile the pupil, so its discs are uniform at any size.\n")
+    # The eye presets' gallery (reports/psf_presets.py, with prysm), run before this script by run.sh.
+    presets_md = os.path.join(DATA, "psf_presets.md")
+    if os.path.exists(presets_md):
+        md.append(open(presets_md).read())
     maps = []
     for k in ("1", "0.4"):
         path = os.path.join(FIG, f"planes_depth_scale_{k}.png")

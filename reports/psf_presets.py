@@ -55,7 +55,7 @@ def lgtsim_psf(lgtsim, tmp, preset, defocus, diffraction, size=0):
         cmd += ["--size", str(size)]
     print("+", " ".join(cmd), flush=True)
     subprocess.run(cmd, check=True, capture_output=True)
-    subprocess.run(["oiiotool", exr, "--ch", "R", "-d", "float", "--compression", "none", "-o", tif], check=True)
+    subprocess.run(["oiiotool", exr, "-d", "float", "--compression", "none", "-o", tif], check=True)
     img = imread(tif).astype(float)
     return (img[..., 0] if img.ndim == 3 else img), " ".join(cmd[1:]).replace(exr, "F.exr")
 
@@ -105,7 +105,7 @@ def main():
             ax.set_xticks([])
             ax.set_yticks([])
             ax.set_title(f"{title}\n{preset} {defocus:+.1f} D: {d[col]:.1f} px", fontsize=7)
-    fig.text(0.01, -0.01, f"lgtsim {cmds[0]} (and the other rows; without --diffraction for column 1); "
+    fig.text(0.01, -0.01, f"lgtsim {cmds[0]}\n(the other rows alike; column 1 without --diffraction); "
              f"prysm {prysm_psf.prysm.__version__}; square-root intensity", fontsize=6, color="0.35", va="top")
     os.makedirs(os.path.join(ROOT, "reports", "figures"), exist_ok=True)
     fig.savefig(os.path.join(ROOT, "reports", "figures", "psf_presets.png"), dpi=110, bbox_inches="tight")
@@ -117,10 +117,15 @@ def main():
           "(footprint gather), the same with `--diffraction`, and prysm's wave-optics PSF of the same wavefront "
           "(`python3 reports/psf_presets.py`). Second-moment diameters, in a circle of the blur's reach plus 5 Airy "
           "zero radii about the point:\n", "\n".join(table) + "\n",
-          "The young eye in focus is nearly diffraction-limited: without diffraction lgtsim draws a few-pixel "
-          "caustic, with it the Airy core and rings that prysm shows. Keratoconus's coma is large enough (3.6 "
-          "waves RMS) that the geometric flare already has the wave PSF's size, and diffraction only softens it; "
-          "its flare points down in the wearer's view (an inferior cone: a steeper lower cornea).\n"]
+          "Sizes agree within 3 % without diffraction in every row. The young eye's spherical aberration (0.23 "
+          "waves RMS) is small: its geometric PSF is a core in a halo, prysm's a diffraction core with faint "
+          "rings of about the same second moment, and adding the Airy pattern to the geometric core makes it 10 % "
+          "too large in focus (the convolution adds diffraction's variance to a blur that, at under a wave, "
+          "already stands for it; at 0.5 D it is 3.5 % large). Keratoconus's coma (3.6 waves RMS) points its "
+          "flare down in the wearer's view (an inferior cone: a steeper lower cornea) in lgtsim and in prysm "
+          "alike, and diffraction changes its size by 0.1 %. The footprint gather draws the coma's sharp caustic "
+          "edges as a smooth teardrop: each pupil cell's beam is a box, not the curved patch a cell of a coma "
+          "wavefront maps to (the tree's point rays keep the edges, `HigherOrders.*` has both within 3 % in size).\n"]
     with open(os.path.join(ROOT, "reports", "data", "psf_presets.md"), "w") as f:
         f.write("\n".join(md))
     print("\n".join(table))

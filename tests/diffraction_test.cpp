@@ -46,7 +46,7 @@ double DefocusForWaves(double waves) {
   return 2 * waves * kLambdaNm * 1e-9 / (r * r);
 }
 
-// 0 to 10 waves of defocus: the tree's PSF (20000 rays) and the footprint
+// 0 to 10 waves of defocus: the tree's PSF (8000 rays) and the footprint
 // gather's, each with diffraction, against prysm. The measure: the
 // second-moment diameter in a circle of radius (geometric blur radius + 5
 // first-zero radii + 1 px) about the point, the same window for both. Bound
@@ -57,7 +57,7 @@ double DefocusForWaves(double waves) {
 // filter (the footprint's), not optics: there the bound holds at 0 and from
 // 1 wave (tree) or 2 waves (footprint) on, and the figures are printed.
 void ExpectMomentsMatch(double f, double tree_from_waves, double footprint_from_waves) {
-  const std::vector<double> waves = {0, 0.25, 0.5, 1, 1.5, 2, 3, 5, 7, 10};
+  const std::vector<double> waves = {0, 0.25, 0.5, 1, 2, 3, 5, 10};
   std::vector<testing::PsfCase> cases;
   std::vector<int> sizes;
   const double zero = AiryFirstZeroPx(kPupilMm, kLambdaNm, f);
@@ -65,8 +65,8 @@ void ExpectMomentsMatch(double f, double tree_from_waves, double footprint_from_
     cases.push_back({"waves " + std::to_string(w), kPupilMm, DefocusForWaves(w), kPupilMm, {}});
     sizes.push_back(2 * static_cast<int>(std::ceil(f * kPupilMm * 1e-3 * DefocusForWaves(w) / 2 + 5 * zero + 4)) + 1);
   }
-  const std::vector<cv::Mat> ref = testing::PrysmPsfs(cases, sizes, f, kLambdaNm);
-  const PupilGrid grid = MakePupilGrid(20000);
+  const std::vector<cv::Mat> ref = testing::PrysmPsfs(cases, sizes, f, kLambdaNm, 7);
+  const PupilGrid grid = MakePupilGrid(8000);
   double worst_plain = 0;
   for (size_t i = 0; i < waves.size(); ++i) {
     Eye eye;

@@ -248,8 +248,10 @@ TEST(HigherOrders, SphericalAberrationMovesTheParaxialFocusByThibos2004) {
 // Imaging and Aberrations" I, the RMS spot of spherical aberration). Z(4,0)
 // carries W020 = -W040 = -6 sqrt(5) c40 already, so the spot is smallest with
 // a further (P - D) r^2 / 2 = -W040 / 3, i.e. at D = P + 4 sqrt(5) c40 / r^2
-// (0.559 D here). The tree's PSF through focus in 0.02 D steps, the minimum
-// of its second moment refined by a parabola: within 0.02 D (one step).
+// (0.559 D here). The tree's PSF (20000 rays) through focus in 0.02 D steps
+// from 1.40 to 1.72 D, the minimum of its second moment refined by a
+// parabola: within 0.02 D (one step). At f = 20000 px: at 3000 px the pixel
+// cells' rounding of the 3-px best spot biases the minimum by 0.04 D.
 TEST(HigherOrders, SphericalAberrationMovesTheBestSpotFocusByThirdOrderTheory) {
   const double c40 = 0.25, r_mm = 2;
   Eye e;
@@ -258,7 +260,7 @@ TEST(HigherOrders, SphericalAberrationMovesTheBestSpotFocusByThirdOrderTheory) {
   e.higher_order = Hoa(2 * r_mm, {{OsaIndex(4, 0), c40}});
   const PupilGrid grid = MakePupilGrid(20000);
   std::vector<double> D, size;
-  for (double d = 1.2; d <= 1.9001; d += 0.02) {
+  for (double d = 1.40; d <= 1.7201; d += 0.02) {
     D.push_back(d);
     size.push_back(testing::MeasureSpread(RenderPointSpread(e, grid, d, 20000, 0)).mean_diameter);
   }

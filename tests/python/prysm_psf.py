@@ -12,12 +12,13 @@ as raw little-endian float64, size x size, row-major, rows down, summing to
    "pupil_mm", "wavelength_nm", "focal_px" (one pixel = 1 / focal_px rad),
    "defocus_D": the eye's power minus the point's dioptric distance (P - D),
    "zernike_um": {"j": c, ...} OSA/ANSI, the wearer's view (display frame),
-   "zernike_pupil_mm": the diameter they are stated over}
+   "zernike_pupil_mm": the diameter they are stated over,
+   "sub": samples per pixel side (odd; default 15)}
 
 The wavefront, OSA sign (W > 0 leads): W = defocus_D |p|^2 / 2 + sum c_j Z_j
 (p / R). prysm puts the image of a leading tilt at +grad W with its y up the
 rows; lgtsim's image has y down the rows, so prysm's PSF is flipped up-down.
-Each pixel integrates 15 x 15 samples of prysm's matrix-DFT focus; the pupil
+Each pixel integrates sub x sub samples of prysm's matrix-DFT focus; the pupil
 has 1024 samples across. Exits non-zero when prysm is missing: the test must
 fail then, never skip (scripts/install-deps.sh installs it).
 """
@@ -32,7 +33,7 @@ from prysm.polynomials import ansi_j_to_nm, zernike_nm
 from prysm.propagation import Wavefront
 
 PUPIL_SAMPLES = 1024
-SUB = 15  # samples per pixel side
+SUB = 15  # samples per pixel side unless the spec says "sub"
 
 
 def prysm_psf(spec, size):
@@ -48,9 +49,10 @@ def prysm_psf(spec, size):
         w_m = w_m + c * 1e-6 * zernike_nm(n, m, r / rz, t, norm=True)
     wf = Wavefront.from_amp_and_phase(amp, w_m * 1e9, spec["wavelength_nm"] * 1e-3, x[0, 1] - x[0, 0])
     # One pixel is 1 / focal_px rad: with 1 um pixels the focal length is focal_px um.
-    field = wf.focus_fixed_sampling(spec["focal_px"] * 1e-3, 1.0 / SUB, size * SUB)
+    sub = int(spec.get("sub", SUB))
+    field = wf.focus_fixed_sampling(spec["focal_px"] * 1e-3, 1.0 / sub, size * sub)
     fine = np.abs(field.data) ** 2
-    psf = fine.reshape(size, SUB, size, SUB).sum(axis=(1, 3))
+    psf = fine.reshape(size, sub, size, sub).sum(axis=(1, 3))
     psf = np.flipud(psf)
     return psf / psf.sum()
 
