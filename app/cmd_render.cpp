@@ -12,6 +12,7 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "core/planes.h"
+#include "lgt/diffraction.h"
 #include "lgt/render.h"
 
 namespace lgtsim::cli {

@@ -12,6 +12,7 @@
 #include "core/text_io.h"
 #include "core/version.h"
 #include "core/worn_lens.h"
+#include "core/zernike.h"
 
 namespace lgtsim::cli {
 
@@ -49,7 +50,8 @@ nlohmann::json CommandJson(const CLI::App& app, const std::string& name, const s
     }
     std::vector<std::string> values = o->results();
     if (kPathOptions.count(flag))
-      for (std::string& v : values) v = fs::absolute(v).lexically_normal().string();
+      for (std::string& v : values)
+        if (!(flag == "--zernike" && ZernikePreset(v))) v = fs::absolute(v).lexically_normal().string();  // a preset is a name
     parameters[key] = IsFlag(o) ? nlohmann::json(true) : values.size() == 1 ? nlohmann::json(values[0]) : nlohmann::json(values);
     if (not_replayed.count(flag)) continue;
     if (IsFlag(o)) {
@@ -64,7 +66,7 @@ nlohmann::json CommandJson(const CLI::App& app, const std::string& name, const s
 nlohmann::json InputsJson(const std::vector<std::pair<std::string, std::string>>& inputs) {
   nlohmann::json out = nlohmann::json::array();
   for (const auto& [flag, path] : inputs) {
-    if (path.empty()) continue;
+    if (path.empty() || (flag == "--zernike" && ZernikePreset(path))) continue;  // a preset is no file
     std::vector<fs::path> files;
     if (fs::is_directory(path)) {  // a Middlebury folder: the files its loader reads
       for (const char* name : {"calib.txt", "disp0.pfm", "im0.png"})
@@ -96,6 +98,12 @@ nlohmann::json EyeJson(const Eye& e, const EyeNotes& n) {
                              {"axis_deg", n.eye_error.axis_deg}};
   }
   if (n.focus) j["focus"] = {{"target_D", n.focus->target_D}, {"target_defocus_D", n.focus->target_defocus_D}};
+  if (e.higher_order) {
+    nlohmann::json c = nlohmann::json::object();
+    for (const auto& [index, um] : e.higher_order->zernike().coefficients_um) c[std::to_string(index)] = um;
+    j["higher_order"] = {{"pupil_mm", e.higher_order->pupil_mm()}, {"frame", "wearer's view (OSA x mirrored)"},
+                         {"coefficients_um", c}};
+  }
   return j;
 }
 

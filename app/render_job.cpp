@@ -3,6 +3,7 @@
 #include <chrono>
 
 #include "app/lca_render.h"
+#include "lgt/diffraction.h"
 #include "app/messages.h"
 #include "app/provenance.h"
 #include "core/error.h"
@@ -43,6 +44,7 @@ void AddRenderJobOptions(CLI::App* sub, RenderJob& job) {
   AddRenderOptions(sub, job.model);
   AddGatherOptions(sub, job.model);
   AddLcaOption(sub, job.lca);
+  AddDiffractionOption(sub, job.diffraction);
   sub->add_option("-o,--output", job.output,
                   "output image (.png, .jpg: 8-bit sRGB; .exr, .tif, .pfm: linear float; .npy: float32 (H, W, 3) "
                   "linear RGB for numpy.load)")
@@ -94,6 +96,12 @@ RenderOutcome RunRender(const RenderJob& job, SceneCache& cache) {
   o.settings = MakeRenderSettings(job.model, s, &o.eye);
   if (job.lca) Info("%s", LcaMessage().c_str());
   o.result = job.lca ? RenderWithLca(s, o.eye, o.settings) : Render(s, o.eye, o.settings);
+  if (job.diffraction) {  // each channel at its primary's wavelength (core/chromatic_eye.h)
+    const std::array<double, 3> nm = ChannelWavelengthsNm();
+    o.result.image = WithDiffraction(o.result.image, o.eye.pupil_mm, s.focal_px, nm);
+    Info("lgtsim: --diffraction: Airy first zero %.3f/%.3f/%.3f px (R/G/B)\n", AiryFirstZeroPx(o.eye.pupil_mm, nm[0], s.focal_px),
+         AiryFirstZeroPx(o.eye.pupil_mm, nm[1], s.focal_px), AiryFirstZeroPx(o.eye.pupil_mm, nm[2], s.focal_px));
+  }
   o.image = job.model.border == "crop" ? InteriorOf(o.result, o.settings.window, s.color.size()) : o.result.image;
   o.render_ms = MsSince(start);
   o.scene_size = s.color.size();

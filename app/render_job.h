@@ -24,7 +24,7 @@ struct RenderJob {
   EyeArgs eye;
   RenderArgs model;
   std::string output, save_planes, from_sidecar;
-  bool lca = false, no_sidecar = false;
+  bool lca = false, diffraction = false, no_sidecar = false;
 };
 
 // Every render flag (scene, eye, model, gather, --lca, -o, --save-planes,

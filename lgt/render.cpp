@@ -13,9 +13,8 @@ namespace lgtsim {
 
 double MaxBlurPx(const Eye& eye, const DepthPlanes& planes, double focal_px) {
   double m = 0;
-  for (double D : planes.all_diopters())
-    m = std::max({m, std::abs(D - eye.PowerAlongAxis()), std::abs(D - eye.PowerAcrossAxis())});
-  return focal_px * eye.pupil_mm * 1e-3 * m;
+  for (double D : planes.all_diopters()) m = std::max(m, 2 * MaxRayOffsetPx(eye, D, focal_px));
+  return m;
 }
 
 const char* Name(GatherModel model) { return model == GatherModel::kTree ? "tree" : "footprint"; }
@@ -71,7 +70,8 @@ bool Renderer::BuildRays(const Eye& eye) {
     packed_ = PackTree(tree_, scene_.width());
   } else {
     const int n = s.lattice_radius > 0 ? s.lattice_radius
-                                       : ChooseLattice(MaxBlurPx(eye, stack_.planes, scene_.focal_px));
+                  : eye.higher_order     ? kHigherOrderLattice
+                                         : ChooseLattice(MaxBlurPx(eye, stack_.planes, scene_.focal_px));
     footprints_ = MakeFootprintRays(eye, n, stack_.planes, scene_.focal_px);
   }
   rays_eye_ = eye;
