@@ -1,0 +1,143 @@
+"""lgtsim from Python: simulated myopic, hyperopic and astigmatic vision of RGB-D scenes.
+
+Arrays are numpy float32 in linear light: colour (H, W, 3), depth (H, W) in
+metres. Options are the command line's, spelled as keywords (``focal_px`` for
+``--focal-px``); they are parsed and checked by the same code as ``lgtsim``'s
+flags, so a value means the same and is refused with the same message
+(``ValueError``). Results equal the CLI's bit for bit.
+
+    import lgtsim
+    scene = lgtsim.load_scene("data/motorcycle", depth_scale=0.4)
+    r = lgtsim.Renderer(scene)                  # or Renderer(color, depth, focal_px=...)
+    img = r.render(lgtsim.Eye(sphere=0.5, pupil=4))
+    lgtsim.write_image("myope.png", img)
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Optional, Union
+
+import numpy as np
+
+from ._lgtsim import Scene, __version__, read_image, read_raw, set_threads, write_image
+from . import _lgtsim
+
+__all__ = ["Eye", "Scene", "Renderer", "load_scene", "render", "trace", "psf", "compare",
+           "read_image", "read_raw", "write_image", "set_threads", "__version__"]
+
+
+def _flags(**options) -> list[str]:
+    """Keyword options as CLI flags: focal_px=1000 -> ['--focal-px', '1000']; None is left out."""
+    out: list[str] = []
+    for key, value in options.items():
+        if value is None or value is False:
+            continue
+        flag = "--" + key.replace("_", "-")
+        if value is True:
+            out.append(flag)
+        elif isinstance(value, float):
+            out += [flag, repr(value)]  # shortest round-trip text: the same double as the CLI reads
+        else:
+            out += [flag, str(value)]
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Eye:
+    """The simulated eye: the CLI's eye options (``lgtsim render --help``, group "Eye").
+
+    Powers in diopters (paper sign: + is myopia for ``sphere``; ``rx`` and
+    ``wearing`` take the clinical form "SPH CYL x AXIS"), the pupil in mm or
+    "auto" (with ``luminance`` in cd/m^2), distances in metres.
+    """
+    sphere: Optional[float] = None
+    cylinder: Optional[float] = None
+    axis: Optional[float] = None
+    rx: Optional[str] = None
+    pupil: Union[float, str] = 4.0
+    luminance: Optional[float] = None
+    adapting_field: Optional[float] = None
+    focus: Optional[float] = None
+    accommodation: Optional[float] = None
+    amplitude: Optional[float] = None
+    age: Optional[float] = None
+    zernike: Optional[str] = None
+    wearing: Optional[str] = None
+    vertex_mm: Optional[float] = None
+
+    def __post_init__(self):
+        _lgtsim._check_eye(self.flags())
+
+    def flags(self) -> list[str]:
+        """The eye as ``lgtsim`` command-line flags."""
+        values = dataclasses.asdict(self)
+        values = {k: (float(v) if isinstance(v, int) and not isinstance(v, bool) else v) for k, v in values.items()}
+        return _flags(**values)
+
+
+def load_scene(scene: Optional[str] = None, **options) -> Scene:
+    """Loads a scene as ``lgtsim render`` does: a Middlebury folder, or color=..., depth=... files
+    with the scene options (depth_units, depth_scale, focal_px, hfov, invalid_depth, upscale, ...)."""
+    return _lgtsim._load_scene(_flags(scene=scene, **options))
+
+
+def _as_scene(scene_or_color, depth=None, focal_px=None) -> Scene:
+    if isinstance(scene_or_color, Scene):
+        if depth is not None or focal_px is not None:
+            raise ValueError("give a Scene, or color, depth and focal_px, not both")
+        return scene_or_color
+    if depth is None or focal_px is None:
+        raise ValueError("give a Scene, or color (H, W, 3), depth (H, W) in metres and focal_px")
+    return Scene(np.ascontiguousarray(scene_or_color, dtype=np.float32),
+                 np.ascontiguousarray(depth, dtype=np.float32), float(focal_px))
+
+
+class Renderer:
+    """A scene held across frames: ``render(eye)`` renders it as ``lgtsim render`` would.
+
+    Render options (the CLI's): planes, rays, gather ("footprint" or "tree"),
+    lattice, border ("clamp", "mirror", "crop"), mix, crop.
+    """
+
+    def __init__(self, scene_or_color, depth=None, *, focal_px=None, **render_options):
+        self._r = _lgtsim._Renderer(_as_scene(scene_or_color, depth, focal_px), _flags(**render_options))
+
+    def render(self, eye: Eye, *, lca: bool = False) -> np.ndarray:
+        """The view through ``eye``: float32 (H, W, 3) linear RGB (the GIL is released meanwhile)."""
+        return self._r.render(eye.flags(), lca)
+
+    @property
+    def scene(self) -> Scene:
+        return self._r.scene
+
+    @property
+    def stats(self) -> dict:
+        """The last render's counts and timings (build_ms, gather_ms, rays, planes, ...), as ``--stats``."""
+        s = self._r.stats()
+        s["eye"] = dict(line.split(" ", 1) for line in s["eye"].splitlines() if " " in line)
+        return s
+
+
+def render(scene_or_color, eye: Eye, depth=None, *, focal_px=None, lca: bool = False, **render_options):
+    """One frame: ``Renderer(...).render(eye)``."""
+    return Renderer(scene_or_color, depth, focal_px=focal_px, **render_options).render(eye, lca=lca)
+
+
+def trace(scene: Scene, eye: Eye, *, spp: int = 256, sampling: str = "stratified", seed: int = 1,
+          method: str = "packet16", reconstruction: str = "nearest", **render_options) -> np.ndarray:
+    """The Embree ray tracer over the scene's plane stack, as ``lgtsim trace``."""
+    return _lgtsim._trace(scene, eye.flags(), _flags(**render_options), spp, sampling, seed, method,
+                          reconstruction)
+
+
+def psf(eye: Eye, diopters: float, focal_px: float, *, size: int = 0, gather: str = "footprint",
+        rays: int = 314, lattice: int = 0) -> np.ndarray:
+    """The image (H, W) of a point at ``diopters`` (1 / distance in m), as ``lgtsim psf`` without --lca."""
+    return _lgtsim._psf(eye.flags(), float(diopters), float(focal_px), size, gather, rays, lattice)
+
+
+def compare(a: np.ndarray, b: np.ndarray) -> dict:
+    """SSIM and PSNR of two linear images after 8-bit sRGB encoding, as ``lgtsim compare --json``."""
+    return json.loads(_lgtsim._compare(np.ascontiguousarray(a, dtype=np.float32),
+                                       np.ascontiguousarray(b, dtype=np.float32)))

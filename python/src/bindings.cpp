@@ -1,0 +1,278 @@
+// The module's bindings. Options reach C++ as the CLI's own flags (a list of
+// strings built by lgtsim/__init__.py from keyword arguments) and are parsed
+// by the CLI's option definitions (app/cli_options.h), so a value means and is
+// checked exactly as on the command line, and a flag added there is at once
+// available from Python.
+#include <CLI/CLI.hpp>
+#include <nanobind/stl/optional.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+#include <tbb/global_control.h>
+
+#include <memory>
+
+#include "app/cli_options.h"
+#include "app/lca_render.h"
+#include "arrays.h"
+#include "bindings.h"
+#include "calibration/lens_calibration.h"
+#include "core/error.h"
+#include "core/image.h"
+#include "core/pupil.h"
+#include "core/worn_lens.h"
+#include "lgt/point_spread.h"
+#include "validate/chart.h"
+#include "validate/metrics.h"
+
+namespace lgtsim::python {
+
+namespace nb = nanobind;
+using namespace nb::literals;
+using Flags = std::vector<std::string>;
+
+namespace {
+
+// Parses `flags` with the options `add` defines, as the CLI would; a parse
+// error becomes lgtsim::Error naming the flag.
+template <class Args, class Add>
+Args ParseFlags(const Flags& flags, const char* what, Add add) {
+  Args args;
+  CLI::App app(what);
+  add(&app, args);
+  std::vector<std::string> reversed(flags.rbegin(), flags.rend());
+  try {
+    app.parse(reversed);
+  } catch (const CLI::ParseError& e) {
+    throw Error(std::string(what) + ": " + e.what());
+  }
+  return args;
+}
+
+cli::EyeArgs ParseEye(const Flags& f) { return ParseFlags<cli::EyeArgs>(f, "eye", cli::AddEyeOptions); }
+cli::SceneArgs ParseScene(const Flags& f) { return ParseFlags<cli::SceneArgs>(f, "scene", cli::AddSceneOptions); }
+cli::RenderArgs ParseRender(const Flags& f) {
+  return ParseFlags<cli::RenderArgs>(f, "render", [](CLI::App* app, cli::RenderArgs& a) {
+    cli::AddRenderOptions(app, a);
+    cli::AddGatherOptions(app, a);
+  });
+}
+
+// The eye, resolved as `lgtsim render` resolves it (MakeEye: accommodation,
+// pupil, worn lens), with its notes.
+struct ResolvedEye {
+  Eye eye;
+  cli::EyeNotes notes;
+};
+ResolvedEye Resolve(const Flags& eye_flags) {
+  ResolvedEye r;
+  r.eye = cli::MakeEye(ParseEye(eye_flags), &r.notes);
+  return r;
+}
+
+// The interior crop of --border crop (as app/cmd_render.cpp).
+cv::Mat Interior(const RenderResult& r, cv::Rect window, cv::Size image) {
+  if (window.empty()) window = {0, 0, image.width, image.height};
+  const int b = r.border_band_px;
+  const cv::Rect inner = cv::Rect(b, b, image.width - 2 * b, image.height - 2 * b) & window;
+  Require(inner.area() > 0, "border crop: every pixel depends on the border rule (the blur reaches " +
+                                std::to_string(b) + " px)");
+  return r.image(inner - window.tl()).clone();
+}
+
+}  // namespace
+
+void BindEye(nb::module_& m) {
+  m.def(
+      "_check_eye", [](const Flags& f) { Resolve(f); },
+      "Parses and resolves eye flags (the CLI's), raising ValueError as the CLI would refuse them.");
+}
+
+void BindScene(nb::module_& m) {
+  nb::class_<RgbdScene>(m, "Scene",
+                        "An RGB-D scene: colour (H, W, 3) linear RGB, depth (H, W) metres, focal_px.")
+      .def(
+          "__init__",
+          [](RgbdScene* s, const ColorArray& color, const DepthArray& depth, double focal_px) {
+            const cv::Mat c = ColorView(color, "color"), d = DepthView(depth, "depth");
+            Require(c.size() == d.size(), "color and depth sizes differ");
+            new (s) RgbdScene(MakeScene(c.clone(), d.clone(), focal_px));
+          },
+          "color"_a, "depth"_a, "focal_px"_a)
+      .def_prop_ro("color", [](const RgbdScene& s) { return ToArray(s.color.clone()); })
+      .def_prop_ro("depth", [](const RgbdScene& s) { return ToArray(s.depth_m.clone()); })
+      .def_ro("focal_px", &RgbdScene::focal_px)
+      .def_ro("filled_pixels", &RgbdScene::filled_pixels)
+      .def_prop_ro("width", &RgbdScene::width)
+      .def_prop_ro("height", &RgbdScene::height);
+  m.def(
+      "_load_scene", [](const Flags& f) { return cli::LoadScene(ParseScene(f)); }, "flags"_a,
+      nb::call_guard<nb::gil_scoped_release>());
+}
+
+namespace {
+
+// lgtsim.Renderer: a scene and render options held across frames, rendered
+// for one eye at a time as `lgtsim render` renders it. Calls on one renderer
+// are serialised.
+class PersistentRenderer {
+ public:
+  PersistentRenderer(RgbdScene scene, const Flags& render_flags)
+      : scene_(std::move(scene)), args_(ParseRender(render_flags)) {}
+
+  FloatArray Render(const Flags& eye_flags, bool lca) {
+    cv::Mat image;
+    {
+      nb::gil_scoped_release release;
+      std::lock_guard lock(mutex_);
+      image = RenderImage(Resolve(eye_flags), lca);
+    }
+    return ToArray(std::move(image));
+  }
+
+  nb::dict Stats() const {
+    std::lock_guard lock(mutex_);
+    nb::dict d;
+    d["gather"] = Name(settings_.model);
+    d["rays"] = last_.ray_count;
+    d["planes"] = static_cast<int>(last_.plane_diopters.size());
+    d["plane_diopters"] = last_.plane_diopters;
+    d["border_band_px"] = last_.border_band_px;
+    d["build_ms"] = last_.build_ms;
+    d["gather_ms"] = last_.gather_ms;
+    d["eye"] = eye_stats_;
+    return d;
+  }
+  const RgbdScene& scene() const { return scene_; }
+
+ private:
+  cv::Mat RenderImage(const ResolvedEye& r, bool lca) {
+    const RgbdScene worn = r.notes.worn_lens ? cli::SceneForEye(scene_, r.notes) : RgbdScene{};
+    const RgbdScene& s = r.notes.worn_lens ? worn : scene_;
+    settings_ = cli::MakeRenderSettings(args_, s, &r.eye);
+    last_ = lca ? cli::RenderWithLca(s, r.eye, settings_) : lgtsim::Render(s, r.eye, settings_);
+    eye_stats_ = cli::EyeNotesStats(r.eye, r.notes);
+    last_.tree = {};  // the result keeps the image and the counts, not the tree
+    if (args_.border == "crop") return Interior(last_, settings_.window, s.color.size());
+    return last_.image;
+  }
+
+  RgbdScene scene_;
+  cli::RenderArgs args_;
+  RenderSettings settings_;
+  RenderResult last_;
+  std::string eye_stats_;
+  mutable std::mutex mutex_;
+};
+
+}  // namespace
+
+void BindRenderer(nb::module_& m) {
+  nb::class_<PersistentRenderer>(m, "_Renderer")
+      .def(nb::init<RgbdScene, const Flags&>(), "scene"_a, "render_flags"_a)
+      .def("render", &PersistentRenderer::Render, "eye_flags"_a, "lca"_a = false)
+      .def("stats", &PersistentRenderer::Stats)
+      .def_prop_ro("scene", &PersistentRenderer::scene, nb::rv_policy::reference_internal);
+}
+
+namespace {
+
+// As `lgtsim trace` (app/cmd_trace.cpp): the tracer over the scene's plane stack.
+cv::Mat Trace(const RgbdScene& scene, const Flags& eye_flags, const Flags& render_flags, int spp,
+              const std::string& sampling, uint64_t seed, const std::string& method,
+              const std::string& reconstruction) {
+  Require(spp >= 1, "spp must be >= 1 (samples per pixel), got " + std::to_string(spp));
+  TraceSettings settings;
+  settings.sampling = cli::ParsePupilSampling(sampling);
+  settings.method = cli::ParseTraceMethod(method);
+  Require(reconstruction == "nearest" || reconstruction == "linear",
+          "reconstruction must be 'nearest' or 'linear', got '" + reconstruction + "'");
+  settings.reconstruction = reconstruction == "linear" ? Reconstruction::kLinear : Reconstruction::kNearest;
+  const ResolvedEye r = Resolve(eye_flags);
+  const RgbdScene s = cli::SceneForEye(scene, r.notes);
+  const RenderSettings render = cli::MakeRenderSettings(ParseRender(render_flags), s, &r.eye);
+  settings.planes = render.planes;
+  settings.rays = render.rays;
+  settings.mix_encoded = render.mix_encoded;
+  settings.window = render.window;
+  settings.spp = spp;
+  settings.seed = seed;
+  PlaneStackTracer tracer(s, settings.planes);
+  return tracer.Trace(r.eye, settings);
+}
+
+// As `lgtsim psf` (app/cmd_psf.cpp) without --lca: the image of a point at
+// `diopters` (seen through the worn lens when there is one).
+cv::Mat PointSpread(const Flags& eye_flags, double diopters, double focal_px, int size, const std::string& gather,
+                    int rays, int lattice) {
+  Require(std::isfinite(diopters) && diopters > 0, "diopters must be > 0");
+  Require(std::isfinite(focal_px) && focal_px > 0, "focal_px must be > 0");
+  Require(gather == "tree" || gather == "footprint", "gather must be 'footprint' or 'tree', got '" + gather + "'");
+  Require(lattice >= 0 && lattice <= 64, "lattice must be 0 (auto) to 64 cells");
+  const ResolvedEye r = Resolve(eye_flags);
+  const double D = r.notes.worn_lens ? RenderDiopters(diopters, *r.notes.worn_lens) : diopters;
+  if (gather == "tree") return RenderPointSpread(r.eye, MakePupilGrid(rays), D, focal_px, size);
+  return RenderFootprintPointSpread(r.eye, lattice, D, focal_px, size);
+}
+
+// As `lgtsim compare`: both images encoded to 8-bit sRGB as files hold them.
+std::string CompareImages(const ColorArray& a, const ColorArray& b) {
+  const cv::Mat ea = EncodeEightBit(ColorView(a, "a")), eb = EncodeEightBit(ColorView(b, "b"));
+  Require(ea.size() == eb.size(), "cannot compare images of different sizes");
+  return ComparisonJson(Compare(ea, eb)).dump();
+}
+
+std::unique_ptr<tbb::global_control> thread_limit;
+
+}  // namespace
+
+void BindFunctions(nb::module_& m) {
+  const auto release = nb::call_guard<nb::gil_scoped_release>();
+  m.def(
+      "_trace",
+      [](const RgbdScene& s, const Flags& eye, const Flags& render, int spp, const std::string& sampling,
+         uint64_t seed, const std::string& method, const std::string& reconstruction) {
+        cv::Mat image;
+        {
+          nb::gil_scoped_release unlocked;
+          image = Trace(s, eye, render, spp, sampling, seed, method, reconstruction);
+        }
+        return ToArray(std::move(image));
+      },
+      "scene"_a, "eye_flags"_a, "render_flags"_a, "spp"_a, "sampling"_a, "seed"_a, "method"_a, "reconstruction"_a);
+  m.def(
+      "_psf",
+      [](const Flags& eye, double diopters, double focal_px, int size, const std::string& gather, int rays,
+         int lattice) { return ToArray(PointSpread(eye, diopters, focal_px, size, gather, rays, lattice)); },
+      "eye_flags"_a, "diopters"_a, "focal_px"_a, "size"_a, "gather"_a, "rays"_a, "lattice"_a);
+  m.def("_compare", &CompareImages, "a"_a, "b"_a, release);
+  m.def(
+      "read_image", [](const std::string& path) { return ToArray(ReadColor(path)); }, "path"_a,
+      "Reads a colour image as linear RGB float32 (H, W, 3): 8/16-bit files are sRGB-decoded.");
+  m.def(
+      "read_raw", [](const std::string& path) { return ToArray(ReadRaw(path)); }, "path"_a,
+      "Reads a 1- or 3-channel image as float32, values unchanged (integers scaled to [0, 1]).");
+  m.def(
+      "write_image",
+      [](const std::string& path, nb::ndarray<const float, nb::c_contig, nb::device::cpu> a, bool encode_srgb) {
+        Require(a.ndim() == 2 || (a.ndim() == 3 && (a.shape(2) == 3 || a.shape(2) == 1)),
+                "write_image: expected (H, W) or (H, W, 3) float32");
+        const int type = a.ndim() == 2 || a.shape(2) == 1 ? CV_32FC1 : CV_32FC3;
+        const cv::Mat view(static_cast<int>(a.shape(0)), static_cast<int>(a.shape(1)), type,
+                           const_cast<float*>(a.data()));
+        nb::gil_scoped_release unlocked;
+        WriteImage(path, view, encode_srgb);
+      },
+      "path"_a, "image"_a, "encode_srgb"_a = true,
+      "Writes linear float32 (H, W[, 3]) atomically; 8-bit formats are sRGB-encoded (unless encode_srgb=False).");
+  m.def(
+      "set_threads",
+      [](int n) {
+        Require(n >= 0 && n <= 1024, "threads must be 0 (all cores) to 1024, got " + std::to_string(n));
+        thread_limit.reset();
+        if (n > 0) thread_limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, n);
+      },
+      "n"_a, "Limits lgtsim's worker threads to n (0: all cores). Results do not depend on it.");
+  m.attr("__version__") = LGTSIM_VERSION;
+}
+
+}  // namespace lgtsim::python
