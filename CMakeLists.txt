@@ -20,6 +20,7 @@ option(LGTSIM_PYTHON "Build the Python package lgtsim (needs nanobind and Python
 if(LGTSIM_PYTHON)
   # The libraries are linked into the Python extension module.
   set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+  find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
 endif()
 option(LGTSIM_SANITIZE "Build everything with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 if(LGTSIM_SANITIZE)

@@ -2,7 +2,6 @@
 # Python lgtsim/__init__.py. Built into ${CMAKE_BINARY_DIR}/python/lgtsim, so
 # the tests import it from the build tree; `pip install .` (scikit-build-core,
 # pyproject.toml) installs the component `python`.
-find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
 execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
                 OUTPUT_VARIABLE nanobind_ROOT OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE nb_rc)
 if(NOT nb_rc EQUAL 0)

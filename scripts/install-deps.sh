@@ -3,7 +3,7 @@
 # packages its tests and reports use. Safe to run again.
 set -euo pipefail
 PACKAGES=(
-  cmake g++ make pkg-config python3 python3-pip
+  cmake g++ make pkg-config python3 python3-pip python3-dev
   libembree-dev libopencv-dev libopenimageio-dev openimageio-tools libceres-dev
   libcli11-dev libgtest-dev libtbb-dev libeigen3-dev libbenchmark-dev nlohmann-json3-dev
 )
@@ -20,4 +20,11 @@ fi
 if ! python3 -c "import skimage" >/dev/null 2>&1; then
   python3 -m pip install --quiet "scikit-image==0.26.0" ||
     python3 -m pip install --quiet --break-system-packages "scikit-image==0.26.0"
+fi
+# The Python package's build (nanobind, scikit-build-core: pyproject.toml) and
+# its tests (pytest, numpy), for the same python3.
+if ! python3 -c "import nanobind, scikit_build_core, pytest, numpy" >/dev/null 2>&1; then
+  PY_PACKAGES=("nanobind>=2.0" "scikit-build-core>=0.10" pytest numpy)
+  python3 -m pip install --quiet "${PY_PACKAGES[@]}" ||
+    python3 -m pip install --quiet --break-system-packages "${PY_PACKAGES[@]}"
 fi

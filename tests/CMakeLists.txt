@@ -58,3 +58,12 @@ add_test(NAME bad_input_campaign
                  ${CMAKE_CURRENT_BINARY_DIR}/bad_input_work)
 set_tests_properties(bad_input_campaign PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 1800
                      LABELS "campaign;sanitize")
+
+# The Python package (pytest, tests/python): against the CLI bit for bit, its
+# refusals, threads and the GIL. It imports the package from the build tree.
+if(LGTSIM_PYTHON)
+  add_test(NAME python_package
+           COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python)
+  set_tests_properties(python_package PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 900 LABELS python
+                       ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;LGTSIM_EXE=$<TARGET_FILE:lgtsim>;LGTSIM_SCENE_DIR=${LGTSIM_SCENE_DIR}")
+endif()

@@ -133,7 +133,7 @@ def trace(scene: Scene, eye: Eye, *, spp: int = 256, sampling: str = "stratified
 
 def psf(eye: Eye, diopters: float, focal_px: float, *, size: int = 0, gather: str = "footprint",
         rays: int = 314, lattice: int = 0) -> np.ndarray:
-    """The image (H, W) of a point at ``diopters`` (1 / distance in m), as ``lgtsim psf`` without --lca."""
+    """The image (H, W) of a point at ``diopters`` (1 / distance in m), as ``lgtsim psf --normalize sum`` (energy 1), without --lca."""
     return _lgtsim._psf(eye.flags(), float(diopters), float(focal_px), size, gather, rays, lattice)
 
 

@@ -98,8 +98,8 @@ void BindScene(nb::module_& m) {
             new (s) RgbdScene(MakeScene(c.clone(), d.clone(), focal_px));
           },
           "color"_a, "depth"_a, "focal_px"_a)
-      .def_prop_ro("color", [](const RgbdScene& s) { return ToArray(s.color.clone()); })
-      .def_prop_ro("depth", [](const RgbdScene& s) { return ToArray(s.depth_m.clone()); })
+      .def_prop_ro("color", [](const RgbdScene& s) { return ToArray(s.color.clone()); }, nb::rv_policy::move)
+      .def_prop_ro("depth", [](const RgbdScene& s) { return ToArray(s.depth_m.clone()); }, nb::rv_policy::move)
       .def_ro("focal_px", &RgbdScene::focal_px)
       .def_ro("filled_pixels", &RgbdScene::filled_pixels)
       .def_prop_ro("width", &RgbdScene::width)

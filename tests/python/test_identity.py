@@ -1,0 +1,54 @@
+"""The Python package against the CLI: the same inputs give the same floats,
+bit for bit (np.array_equal, no tolerance: both make the same library calls
+in the same order, and the EXR files the CLI writes hold float32 exactly)."""
+import numpy as np
+import pytest
+
+import lgtsim
+from conftest import cli_image
+
+MOTORCYCLE = ("--depth-scale", "0.4")
+
+
+@pytest.mark.parametrize("eye,extra", [
+    (dict(sphere=0.5, pupil=4), ()),                                   # the default footprint gather
+    (dict(rx="-0.50 -1.00 x 20", focus=0.9), ("--gather", "tree")),   # the paper's tree, clinical Rx
+    (dict(sphere=3, pupil=6), ("--border", "mirror", "--planes", "auto")),
+])
+def test_render_equals_cli(exe, scene_dir, scene, tmp_path, eye, extra):
+    e = lgtsim.Eye(**eye)
+    want = cli_image(exe, tmp_path, "render", "--scene", scene_dir, *MOTORCYCLE, *e.flags(), *extra)
+    options = {extra[i].lstrip("-"): extra[i + 1] for i in range(0, len(extra), 2)}
+    got = lgtsim.Renderer(scene, **options).render(e)
+    assert got.dtype == np.float32 and got.shape == (scene.height, scene.width, 3)
+    assert np.array_equal(got, want)
+
+
+def test_scene_from_arrays_equals_loaded_scene(scene):
+    """Renderer(color, depth, focal_px=...) from numpy gives the loaded scene's image."""
+    e = lgtsim.Eye(sphere=1.0)
+    a = lgtsim.Renderer(scene).render(e)
+    b = lgtsim.Renderer(scene.color, scene.depth, focal_px=scene.focal_px).render(e)
+    assert np.array_equal(a, b)
+
+
+def test_trace_grid_equals_cli(exe, scene_dir, scene, tmp_path):
+    e = lgtsim.Eye(sphere=1.0)
+    crop = "300,200,64,48"
+    want = cli_image(exe, tmp_path, "trace", "--scene", scene_dir, *MOTORCYCLE, *e.flags(), "--sampling", "grid",
+                     "--crop", crop)
+    got = lgtsim.trace(scene, e, sampling="grid", crop=crop)
+    assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("gather", ["footprint", "tree"])
+def test_psf_equals_cli(exe, tmp_path, gather):
+    e = lgtsim.Eye(sphere=3, pupil=4)
+    out = tmp_path / "psf.exr"
+    from conftest import run_cli
+    status, _, err = run_cli(exe, "psf", "--diopters", 0.5, *e.flags(), "--focal-px", 995, "--gather", gather,
+                             "--normalize", "sum", "-o", out)
+    assert status == 0, err
+    want = lgtsim.read_raw(str(out))
+    got = lgtsim.psf(e, 0.5, 995, gather=gather)
+    assert np.array_equal(got, want[..., 0] if want.ndim == 3 else want)

@@ -1,0 +1,94 @@
+"""The package's own behaviour: refusals, the persistent renderer, threads,
+the GIL, arrays in and out."""
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import lgtsim
+
+
+def test_bad_eye_is_refused_with_the_cli_message():
+    with pytest.raises(ValueError, match=r"--sphere: 40(\.0)? is outside -30\.\.30 D"):
+        lgtsim.Eye(sphere=40)
+    with pytest.raises(ValueError, match="--pupil"):
+        lgtsim.Eye(pupil=50)
+    with pytest.raises(ValueError, match="not both"):
+        lgtsim.Eye(rx="-1.00", sphere=1)
+
+
+def test_bad_scene_arrays_are_refused(scene):
+    c, d = scene.color, scene.depth
+    with pytest.raises(ValueError, match="sizes differ"):
+        lgtsim.Scene(c, d[:-1], scene.focal_px)
+    with pytest.raises(ValueError, match="shape"):
+        lgtsim.Scene(np.ascontiguousarray(c[..., :2]), d, scene.focal_px)
+    bad = d.copy()
+    bad[0, 0] = np.nan
+    lgtsim.Scene(c, bad, scene.focal_px)  # unknown depth is filled, as the loaders do
+    with pytest.raises(ValueError):
+        lgtsim.Renderer(c, d)  # no focal length
+    with pytest.raises(ValueError, match="--planes"):
+        lgtsim.Renderer(scene, planes=0)
+
+
+def test_missing_file_is_named(tmp_path):
+    with pytest.raises(ValueError, match="nope.png"):
+        lgtsim.read_image(str(tmp_path / "nope.png"))
+    with pytest.raises(ValueError, match="nope"):
+        lgtsim.load_scene(str(tmp_path / "nope"))
+
+
+def test_same_image_whatever_the_thread_count(scene):
+    e = lgtsim.Eye(sphere=2, pupil=5)
+    r = lgtsim.Renderer(scene)
+    lgtsim.set_threads(1)
+    try:
+        one = r.render(e)
+    finally:
+        lgtsim.set_threads(0)
+    assert np.array_equal(one, r.render(e))
+
+
+def test_render_releases_the_gil(scene):
+    """Another Python thread runs while a render is in C++: with the GIL held it could not count."""
+    r = lgtsim.Renderer(scene)
+    e = lgtsim.Eye(sphere=3, pupil=6)
+    counts, done = [0], threading.Event()
+
+    def count():
+        while not done.is_set():
+            counts[0] += 1
+    t = threading.Thread(target=count)
+    t.start()
+    try:
+        before = counts[0]
+        r.render(e)
+        during = counts[0] - before
+    finally:
+        done.set()
+        t.join()
+    assert during > 1000, f"the counting thread advanced only {during} times during the render"
+
+
+def test_stats_and_write_read_round_trip(scene, tmp_path):
+    r = lgtsim.Renderer(scene, gather="tree")
+    img = r.render(lgtsim.Eye(sphere=0.5))
+    s = r.stats
+    assert s["gather"] == "tree" and s["planes"] == 14 and s["rays"] == 317
+    assert s["gather_ms"] > 0 and len(s["plane_diopters"]) == 14
+    path = tmp_path / "x.exr"
+    lgtsim.write_image(str(path), img)
+    assert np.array_equal(lgtsim.read_raw(str(path)), img)
+    with pytest.raises(ValueError):
+        lgtsim.write_image(str(tmp_path / "x.bogus"), img)
+
+
+def test_compare(scene):
+    a = lgtsim.render(scene, lgtsim.Eye(sphere=0.5))
+    same = lgtsim.compare(a, a)
+    # SSIM's mean of 1s in double rounds to within a few ulps of 1; PSNR of equal images is "inf".
+    assert same["ssim"] == pytest.approx(1.0, abs=1e-12) and same["mse"] == 0 and same["psnr"] == "inf"
+    other = lgtsim.compare(a, scene.color)
+    assert 0 < other["ssim"] < 0.999 and 10 < other["psnr"] < 60
