@@ -112,8 +112,9 @@ void BindScene(nb::module_& m) {
 namespace {
 
 // lgtsim.Renderer: a scene and render options held across frames, rendered
-// for one eye at a time as `lgtsim render` renders it. Calls on one renderer
-// are serialised.
+// for one eye at a time as `lgtsim render` renders it, through lgt/render.h's
+// Renderer, which builds the plane stack and pyramid once and the rays only
+// when the eye changes. Calls on one renderer are serialised.
 class PersistentRenderer {
  public:
   PersistentRenderer(RgbdScene scene, const Flags& render_flags)
@@ -139,6 +140,7 @@ class PersistentRenderer {
     d["border_band_px"] = last_.border_band_px;
     d["build_ms"] = last_.build_ms;
     d["gather_ms"] = last_.gather_ms;
+    d["ray_builds"] = renderer_ ? renderer_->ray_builds() : 0;
     d["eye"] = eye_stats_;
     return d;
   }
@@ -149,7 +151,13 @@ class PersistentRenderer {
     const RgbdScene worn = r.notes.worn_lens ? cli::SceneForEye(scene_, r.notes) : RgbdScene{};
     const RgbdScene& s = r.notes.worn_lens ? worn : scene_;
     settings_ = cli::MakeRenderSettings(args_, s, &r.eye);
-    last_ = lca ? cli::RenderWithLca(s, r.eye, settings_) : lgtsim::Render(s, r.eye, settings_);
+    if (lca || r.notes.worn_lens) {  // another scene per channel / per lens: one-off renders
+      last_ = lca ? cli::RenderWithLca(s, r.eye, settings_) : lgtsim::Render(s, r.eye, settings_);
+    } else {  // the held plane stack and pyramid; the rays only when the eye changed
+      if (!renderer_) renderer_.emplace(scene_, settings_);
+      renderer_->SetSettings(settings_);
+      last_ = renderer_->Render(r.eye);
+    }
     eye_stats_ = cli::EyeNotesStats(r.eye, r.notes);
     last_.tree = {};  // the result keeps the image and the counts, not the tree
     if (args_.border == "crop") return Interior(last_, settings_.window, s.color.size());
@@ -157,6 +165,7 @@ class PersistentRenderer {
   }
 
   RgbdScene scene_;
+  std::optional<Renderer> renderer_;  // lgt/render.h, over scene_
   cli::RenderArgs args_;
   RenderSettings settings_;
   RenderResult last_;

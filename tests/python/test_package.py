@@ -92,3 +92,16 @@ def test_compare(scene):
     assert same["ssim"] == pytest.approx(1.0, abs=1e-12) and same["mse"] == 0 and same["psnr"] == "inf"
     other = lgtsim.compare(a, scene.color)
     assert 0 < other["ssim"] < 0.999 and 10 < other["psnr"] < 60
+
+
+def test_renderer_builds_rays_only_when_the_eye_changes(scene):
+    r = lgtsim.Renderer(scene)
+    a, b = lgtsim.Eye(sphere=1), lgtsim.Eye(sphere=2)
+    first = r.render(a)
+    assert r.stats["ray_builds"] == 1
+    again = r.render(a)
+    assert r.stats["ray_builds"] == 1 and r.stats["build_ms"] == 0
+    assert np.array_equal(first, again)
+    r.render(b)
+    assert r.stats["ray_builds"] == 2
+    assert np.array_equal(r.render(a), lgtsim.render(scene, a))  # the held state changes nothing
