@@ -36,6 +36,9 @@ def _flags(**options) -> list[str]:
         flag = "--" + key.replace("_", "-")
         if value is True:
             out.append(flag)
+        elif isinstance(value, (list, tuple)):  # a repeated flag: depth_anchor=["10,20,1.5", "300,40,4"]
+            for v in value:
+                out += [flag, str(v)]
         elif isinstance(value, float):
             out += [flag, repr(value)]  # shortest round-trip text: the same double as the CLI reads
         else:
