@@ -105,3 +105,19 @@ def test_renderer_builds_rays_only_when_the_eye_changes(scene):
     r.render(b)
     assert r.stats["ray_builds"] == 2
     assert np.array_equal(r.render(a), lgtsim.render(scene, a))  # the held state changes nothing
+
+
+def test_depth_sources_through_load_scene(scene_dir, scene, tmp_path):
+    """The CLI's depth sources reach Python as keywords: Motorcycle's own disparity gives the folder's scene
+    exactly (the same formula); relative inverse depth through two known pixels gives it to 1e-5 relative
+    (float32 inverse values carry 1/Z to ~1e-7; 1e-5 leaves room for the two-point fit)."""
+    color = f"{scene_dir}/im0.png"
+    disparity = lgtsim.load_scene(color=color, depth=f"{scene_dir}/disp0.pfm", depth_kind="disparity",
+                                  calib=f"{scene_dir}/calib.txt", depth_scale=0.4)
+    assert np.array_equal(disparity.depth, scene.depth)
+    z = scene.depth
+    lgtsim.write_image(str(tmp_path / "inv.exr"), (3.0 / z + 0.2).astype(np.float32))
+    anchors = [f"{x},{y},{float(z[y, x])!r}" for x, y in ((100, 250), (600, 400))]
+    inverse = lgtsim.load_scene(color=color, depth=str(tmp_path / "inv.exr"), depth_kind="inverse",
+                                depth_anchor=anchors, focal_px=scene.focal_px)
+    assert np.max(np.abs(inverse.depth / z - 1)) < 1e-5
