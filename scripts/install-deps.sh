@@ -22,9 +22,9 @@ if ! python3 -c "import skimage" >/dev/null 2>&1; then
     python3 -m pip install --quiet --break-system-packages "scikit-image==0.26.0"
 fi
 # The Python package's build (nanobind, scikit-build-core: pyproject.toml) and
-# its tests (pytest, numpy), for the same python3.
-if ! python3 -c "import nanobind, scikit_build_core, pytest, numpy" >/dev/null 2>&1; then
-  PY_PACKAGES=("nanobind>=2.0" "scikit-build-core>=0.10" pytest numpy)
+# its tests (pytest, numpy) and lgtsim.batch (dask.distributed), for the same python3.
+if ! python3 -c "import nanobind, scikit_build_core, pytest, numpy, distributed" >/dev/null 2>&1; then
+  PY_PACKAGES=("nanobind>=2.0" "scikit-build-core>=0.10" pytest numpy dask distributed)
   python3 -m pip install --quiet "${PY_PACKAGES[@]}" ||
     python3 -m pip install --quiet --break-system-packages "${PY_PACKAGES[@]}"
 fi

@@ -22,9 +22,10 @@ import numpy as np
 
 from ._lgtsim import Scene, __version__, read_image, read_raw, set_threads, write_image
 from . import _lgtsim
+from .batch import batch, jobs as batch_jobs
 
 __all__ = ["Eye", "Scene", "Renderer", "load_scene", "render", "trace", "psf", "compare",
-           "read_image", "read_raw", "write_image", "set_threads", "__version__"]
+           "read_image", "read_raw", "write_image", "set_threads", "batch", "batch_jobs", "__version__"]
 
 
 def _flags(**options) -> list[str]:

@@ -6,11 +6,13 @@
 #include <CLI/CLI.hpp>
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
+#include <nanobind/stl/pair.h>
 #include <nanobind/stl/vector.h>
 #include <tbb/global_control.h>
 
 #include <memory>
 
+#include "app/batch.h"
 #include "app/cli_options.h"
 #include "app/lca_render.h"
 #include "arrays.h"
@@ -232,6 +234,30 @@ std::string CompareImages(const ColorArray& a, const ColorArray& b) {
 
 std::unique_ptr<tbb::global_control> thread_limit;
 
+// `lgtsim batch`'s jobs, one process's scene cache shared by its calls.
+std::vector<std::pair<std::string, Flags>> Jobs(const std::vector<cli::BatchJob>& jobs) {
+  std::vector<std::pair<std::string, Flags>> out;
+  for (const cli::BatchJob& j : jobs) out.emplace_back(j.name, j.args);
+  return out;
+}
+nb::dict RunJob(const std::string& name, const Flags& args) {
+  static std::mutex mutex;
+  static cli::SceneCache cache;
+  cli::BatchJobResult r;
+  {
+    nb::gil_scoped_release unlocked;
+    std::lock_guard lock(mutex);
+    r = cli::RunBatchJob({name, args}, cache);
+  }
+  nb::dict d;
+  d["name"] = r.name;
+  d["output"] = r.output;
+  d["status"] = cli::Name(r.status);
+  d["message"] = r.message;
+  d["ms"] = r.ms;
+  return d;
+}
+
 }  // namespace
 
 void BindFunctions(nb::module_& m) {
@@ -281,6 +307,21 @@ void BindFunctions(nb::module_& m) {
         if (n > 0) thread_limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, n);
       },
       "n"_a, "Limits lgtsim's worker threads to n (0: all cores). Results do not depend on it.");
+  m.def(
+      "_read_manifest", [](const std::string& path) { return Jobs(cli::ReadManifest(path)); }, "path"_a);
+  m.def(
+      "_parse_manifest",
+      [](const std::string& text, const std::string& base_dir) {
+        nlohmann::json j;
+        try {
+          j = nlohmann::json::parse(text);
+        } catch (const nlohmann::json::exception& e) {
+          throw Error(std::string("batch manifest: not JSON: ") + e.what());
+        }
+        return Jobs(cli::ParseManifest(j, base_dir));
+      },
+      "text"_a, "base_dir"_a);
+  m.def("_run_batch_job", &RunJob, "name"_a, "args"_a);
   m.attr("__version__") = LGTSIM_VERSION;
 }
 
