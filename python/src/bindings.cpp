@@ -21,6 +21,7 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "core/pupil.h"
+#include "core/version.h"
 #include "core/worn_lens.h"
 #include "lgt/point_spread.h"
 #include "validate/chart.h"
@@ -322,7 +323,7 @@ void BindFunctions(nb::module_& m) {
       },
       "text"_a, "base_dir"_a);
   m.def("_run_batch_job", &RunJob, "name"_a, "args"_a);
-  m.attr("__version__") = LGTSIM_VERSION;
+  m.attr("__version__") = Version();
 }
 
 }  // namespace lgtsim::python

@@ -121,3 +121,9 @@ def test_depth_sources_through_load_scene(scene_dir, scene, tmp_path):
     inverse = lgtsim.load_scene(color=color, depth=str(tmp_path / "inv.exr"), depth_kind="inverse",
                                 depth_anchor=anchors, focal_px=scene.focal_px)
     assert np.max(np.abs(inverse.depth / z - 1)) < 1e-5
+
+
+def test_version_is_the_cli_s(exe):
+    from conftest import run_cli
+    status, out, _ = run_cli(exe, "--version")
+    assert status == 0 and out.strip() == f"lgtsim {lgtsim.__version__}"
