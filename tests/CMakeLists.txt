@@ -82,3 +82,12 @@ set_tests_properties(bad_input_campaign PROPERTIES FIXTURES_REQUIRED motorcycle 
 add_test(NAME function_length
          COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/check_function_length.py ${PROJECT_SOURCE_DIR})
 set_tests_properties(function_length PROPERTIES TIMEOUT 60 LABELS lint)
+
+# The Python package (pytest, tests/python): against the CLI bit for bit, its
+# refusals, threads and the GIL. It imports the package from the build tree.
+if(LGTSIM_PYTHON)
+  add_test(NAME python_package
+           COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python)
+  set_tests_properties(python_package PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 900 LABELS python
+                       ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;LGTSIM_EXE=$<TARGET_FILE:lgtsim>;LGTSIM_SCENE_DIR=${LGTSIM_SCENE_DIR}")
+endif()
