@@ -14,7 +14,6 @@ namespace lgtsim {
 
 // Throws unless the folder of `path` exists (the file itself may not).
 void RequireWritableTextPath(const std::string& path);
-// Writes `text` (any bytes) atomically; throws Error on failure.
 // Renames a fully written temporary file `tmp` onto `path` (atomic on one
 // file system); on failure removes `tmp` and throws naming `path`.
 void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path);
@@ -27,6 +26,7 @@ void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path
 class RegisteredTemporary {
  public:
   explicit RegisteredTemporary(const std::filesystem::path& tmp);
+  RegisteredTemporary(RegisteredTemporary&& other) noexcept;
   ~RegisteredTemporary();
   RegisteredTemporary(const RegisteredTemporary&) = delete;
   RegisteredTemporary& operator=(const RegisteredTemporary&) = delete;
@@ -39,6 +39,8 @@ class RegisteredTemporary {
 // temporary, then restores the default action and re-raises the signal, so
 // the process still ends by it (exit status 128 + signal in a shell).
 void RemoveTemporariesOnSignal();
+
+// Writes `text` (any bytes) atomically; throws Error on failure.
 void WriteTextFile(const std::string& path, const std::string& text);
 
 // A file fully written to its temporary beside `target` but not yet in place:
@@ -59,6 +61,7 @@ class PendingFile {
   std::filesystem::path tmp_;
   std::string target_;
   bool done_ = false;
+  RegisteredTemporary registered_;  // a signal before Commit removes tmp_ too
 };
 // The temporary name WriteTextFile and WriteImage write `target` to: hidden,
 // in the same folder (so the rename is atomic), unique to this process.

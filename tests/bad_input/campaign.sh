@@ -345,7 +345,7 @@ fi
 # ---- a signal: SIGINT / SIGTERM end the process and leave no file -------------
 # signal_case SIG WHEN ARGS...: lgtsim ARGS (which writes big.exr) gets SIG,
 # WHEN = "render": 1 s in, by `timeout -s SIG` (before any output exists);
-# WHEN = "write": the moment its hidden temporary .big.tmp<pid>.exr appears
+# WHEN = "write": the moment its hidden temporary .big.tmp<pid>_<n>.exr appears
 # (the pid is read from that name). It must end by the signal (status
 # 128 + SIG) and leave the folders as they were: no output, no temporary.
 signal_case() {
@@ -355,7 +355,7 @@ signal_case() {
   local rc why="" watcher="" want=$((128 + $(kill -l "$sig")))
   if [ "$when" = write ]; then
     (cd "$O" && for _ in $(seq $((LIMIT * 50))); do
-       t=$(ls -A | grep -m1 -E '^\.big\.tmp[0-9]+\.exr$') && { kill -s "$sig" "${t//[^0-9]/}"; exit 0; }
+       t=$(ls -A | grep -m1 -E '^\.big\.tmp[0-9]+(_[0-9]+)?\.exr$') && { t=${t#.big.tmp}; kill -s "$sig" "${t%%[_.]*}"; exit 0; }
        sleep 0.02
      done; exit 1) &
     watcher=$!
