@@ -1,6 +1,7 @@
 // lgtsim calibrate: fit a trial lens' vertex distance (from its magnification),
 // transmission and dispersion from a reference and a capture of an eye chart.
 
+#include <cmath>
 #include <cstdio>
 #include <memory>
 #include <sstream>
@@ -19,7 +20,7 @@ namespace {
 
 struct CalibrateCommand {
   std::string reference, capture, lens, layout, center, json, jpeg_systematics = "auto";
-  double vertex_guess_mm = 54;
+  double vertex_guess_mm = 54, distance_m = 0;
 
   void Run() const {
     RequireWritableTextPath(json);  // fail before the long fit, not after
@@ -43,6 +44,10 @@ struct CalibrateCommand {
     Require(vertex_guess_mm > 0 && vertex_guess_mm < 300, "--vertex-guess must be in (0, 300) mm");
     l.vertex_m = vertex_guess_mm / 1000;  // the nominal vertex distance starts the alignment
     if (!layout.empty()) options.layout = ReadChartLayout(layout);  // validate/chart.h
+    if (distance_m != 0) {
+      Require(std::isfinite(distance_m) && distance_m > 0.1, "--distance must be > 0.1 m");
+      options.chart_distance_m = distance_m;
+    }
     options.jpeg_systematics =
         jpeg_systematics == "on" || (jpeg_systematics == "auto" && (IsJpegPath(reference) || IsJpegPath(capture)));
     const cv::Mat ref = ReadColor(reference), cap = ReadColor(capture);
@@ -79,6 +84,9 @@ void AddCalibrateCommand(CLI::App& app) {
                   "power S along the axis, S + C across")
       ->required();
   sub->add_option("--layout", cmd->layout, "the chart's layout JSON (from lgtsim chart): fiducials and white patches");
+  sub->add_option("--distance", cmd->distance_m,
+                  "the chart's distance from the camera (m), in the magnification 1 / (1 - v P (1 - v / d)); "
+                  "default the layout's distance_m");
   sub->add_option("--center", cmd->center, "optical centre X,Y in pixels (default: the image centre)");
   sub->add_option("--vertex-guess", cmd->vertex_guess_mm, "vertex distance (mm) that starts the alignment")
       ->capture_default_str();

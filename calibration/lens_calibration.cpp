@@ -192,10 +192,17 @@ Corrections FittedCorrections(const LensCalibration& c) {
   const bool fitted_index = c.vertex_distance_m.observable && c.dispersion_resolved;
   const std::array<double, 2> power = {c.lens.PowerAlongAxis(), c.lens.PowerAcrossAxis()};
   std::array<double, 3> pa{}, pp{};
+  // The effective power's M is eq. 5's at the fitted v (the defocus of a lens
+  // at v, whatever the chart's distance and the camera's scale did to the
+  // observed magnification); green's observed M where v is not observable.
+  std::array<double, 2> m{};
+  for (int k = 0; k < 2; ++k)
+    m[k] = c.vertex_distance_m.observable ? SpectacleMagnification(power[k], c.vertex_distance_m.value)
+                                          : c.magnification[1][k].value;
   for (int ch = 0; ch < 3; ++ch) {
     const double mu = fitted_index ? c.refractive_index[ch].value : kLensIndex[ch];
-    pa[ch] = ChromaticPower(power[0] * c.magnification[1][0].value, mu);
-    pp[ch] = ChromaticPower(power[1] * c.magnification[1][1].value, mu);
+    pa[ch] = ChromaticPower(power[0] * m[0], mu);
+    pp[ch] = ChromaticPower(power[1] * m[1], mu);
   }
   Corrections corr;
   corr.source = std::string("calibration (lgtsim calibrate): fitted geometry and gain") +
@@ -208,13 +215,31 @@ Corrections FittedCorrections(const LensCalibration& c) {
   if (corr.axis_deg < 0) corr.axis_deg += 180;
   corr.power_axis_D = pa;
   corr.power_across_D = pp;
-  corr.nominal_axis_D = power[0] * c.magnification[1][0].value;
-  corr.nominal_across_D = power[1] * c.magnification[1][1].value;
+  corr.nominal_axis_D = power[0] * m[0];
+  corr.nominal_across_D = power[1] * m[1];
   // Each channel's own fitted map (lateral colour), when the dispersion was resolved.
   corr.lateral_colour = fitted_index;
   corr.channel_geometry = {corr.geometry, corr.geometry, corr.geometry};
   if (fitted_index) corr.channel_geometry = {c.Geometry(0), corr.geometry, c.Geometry(2)};
   return corr;
+}
+
+// The chart's distance for the magnification: the option, else the layout's,
+// else infinity (eq. 5) with a warning of the bias that leaves in v.
+double ChartDistance(const CalibrationOptions& opt, const TrialLens& lens, LensCalibration& out) {
+  const std::optional<double> d =
+      opt.chart_distance_m ? opt.chart_distance_m
+                           : (opt.layout && opt.layout->distance_m > 0 ? std::optional<double>(opt.layout->distance_m)
+                                                                       : std::nullopt);
+  if (!d) {
+    out.warnings.push_back("the chart's distance is not known (no layout, no --distance): the distant-object "
+                           "magnification 1 / (1 - v P) is used, and v comes out short by about v^2 / d (0.4 mm at "
+                           "7 m for 54 mm)");
+    return std::numeric_limits<double>::infinity();
+  }
+  Require(std::isfinite(*d) && *d > std::max(lens.vertex_m, 0.1),
+          "calibration: the chart's distance must be finite and beyond the lens (> 0.1 m), got " + Fmt(*d) + " m");
+  return *d;
 }
 
 // ---- Step 0: the inputs, and the images every step works on ----------------------------
@@ -501,7 +526,7 @@ double SolveMagnificationPasses(std::vector<DotPair>& pairs, const cv::Point2d& 
 // few hundredths of a pixel, much alike over the ring.
 std::array<std::array<double, 2>, 3> JpegMagnificationFloor(const MagnificationFit& fit,
                                                             const std::array<double, 2>& power, size_t dots,
-                                                            const CalibrationOptions& opt) {
+                                                            double distance_m, const CalibrationOptions& opt) {
   std::array<std::array<double, 2>, 3> floor{};
   if (!opt.jpeg_systematics) return floor;
   floor[1] = {opt.jpeg_magnification_sigma, opt.jpeg_magnification_sigma};
@@ -511,9 +536,9 @@ std::array<std::array<double, 2>, 3> JpegMagnificationFloor(const MagnificationF
       const double m_g = fit.m[1][k];
       lateral = std::max(lateral, std::abs(fit.m[ch][k] - m_g));
       if (std::abs(power[k]) >= opt.min_power_D && std::isfinite(m_g) && m_g > 0) {
-        const double v = (1 - 1 / m_g) / power[k];  // green: eq. 5 at mu_y, solved for v
+        const double v = VertexFromMagnification(m_g, power[k], distance_m);  // green at mu_y, solved for v
         const double p_c = ChromaticPower(power[k], kLensIndex[ch]);
-        lateral = std::max(lateral, std::abs(SpectacleMagnification(p_c, v) - m_g));
+        if (std::isfinite(v)) lateral = std::max(lateral, std::abs(SpectacleMagnification(p_c, v, distance_m) - m_g));
       }
     }
     const double fraction = opt.jpeg_chroma_lateral_fraction / std::sqrt(static_cast<double>(dots));
@@ -553,7 +578,7 @@ MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d
   out.translation_px = {Estimate{fit.pose[0], sd[0][0]}, Estimate{fit.pose[1], sd[0][1]}};
   out.rotation_deg = {fit.pose[2] / kDeg, sd[0][2] / kDeg};
   out.axis_offset_deg = {fit.axis_offset / kDeg, sd[1][0] / kDeg};
-  const auto floor = JpegMagnificationFloor(fit, power, pairs.size(), opt);
+  const auto floor = JpegMagnificationFloor(fit, power, pairs.size(), out.chart_distance_m, opt);
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) out.magnification[ch][k] = {fit.m[ch][k], std::hypot(sd[2 + ch][k], floor[ch][k])};
   return fit;
@@ -611,7 +636,8 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
     for (int k = 0; k < 2; ++k)
       if (out.meridian_observable[k]) {
         const Estimate& m = out.magnification[ch][k];
-        vp.AddResidualBlock(VertexMagnificationResidual::Create(m.value, std::max(m.std, 1e-9), power[k], kLensIndexYellow),
+        vp.AddResidualBlock(VertexMagnificationResidual::Create(m.value, std::max(m.std, 1e-9), power[k],
+                                                                kLensIndexYellow, out.chart_distance_m),
                             nullptr, &vertex, &index[ch]);
         ++n;
       }
@@ -798,14 +824,16 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   const cv::Point2d c = out.center_px;
   const double axis_rad = lens.axis_deg * kDeg;
   const std::array<double, 2> power = {lens.PowerAlongAxis(), lens.PowerAcrossAxis()};
+  out.chart_distance_m = ChartDistance(opt, lens, out);
 
   // 1. Fiducials: in the reference, matched in the capture from the nominal
   //    lens's map, then centroided per channel.
   const ReferenceDots dots = FindReferenceDots(im.ref_gray, opt);
   out.fiducials_reference = static_cast<int>(dots.pts.size());
   const DotWindows windows = WindowsFor(dots);
-  const cv::Matx23d nominal = MagnificationMap(SpectacleMagnification(power[0], lens.vertex_m),
-                                               SpectacleMagnification(power[1], lens.vertex_m), lens.axis_deg, c);
+  const cv::Matx23d nominal =
+      MagnificationMap(SpectacleMagnification(power[0], lens.vertex_m, out.chart_distance_m),
+                       SpectacleMagnification(power[1], lens.vertex_m, out.chart_distance_m), lens.axis_deg, c);
   const Matches matches = MatchInCapture(im, dots, windows, nominal, opt);
   const Blur blur = EstimateBlur(im, dots, windows, matches);
   out.blur_px = blur.capture_px;
@@ -848,6 +876,7 @@ nlohmann::json ToJson(const LensCalibration& c) {
   json j;
   j["lens"] = {{"sphere_D", c.lens.sphere_D}, {"cylinder_D", c.lens.cylinder_D}, {"axis_deg", c.lens.axis_deg}};
   j["center_px"] = {c.center_px.x, c.center_px.y};
+  j["chart_distance_m"] = num(c.chart_distance_m);  // null: infinity (eq. 5)
   j["vertex_distance_mm"] = num(c.vertex_distance_m.value * 1000);
   j["vertex_distance_std_mm"] = num(c.vertex_distance_m.std * 1000);
   j["vertex_distance_observable"] = c.vertex_distance_m.observable;

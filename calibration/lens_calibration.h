@@ -33,8 +33,9 @@
 //     dot and channel, Huber loss at three robust sigmas, a prior on dphi;
 //  3. vertex distance and dispersion: a second Ceres problem, one
 //     VertexMagnificationResidual per channel and observable meridian,
-//     M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)) (eq. 5 with the chromatic
-//     power of appendix A), unknowns v, mu_r and mu_b. Green is the reference
+//     M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1)
+//     (eq. 5 for a chart at distance d, core/spectacle_lens.h, with the
+//     chromatic power of appendix A), unknowns v, mu_r and mu_b. Green is the reference
 //     wavelength (mu_g = mu_y = 1.5085, the paper's values), which fixes the
 //     otherwise free scale between v and (mu - 1). A meridian with |P| below
 //     CalibrationOptions::min_power_D carries no information on v: it is left
@@ -79,7 +80,12 @@ namespace lgtsim::calibration {
 
 struct CalibrationOptions {
   std::optional<cv::Point2d> center_px;     // optical centre; default the image centre
-  std::optional<ChartLayout> layout;  // validate/chart.h: what `lgtsim chart` writes        // fiducials and white patches of the chart
+  std::optional<ChartLayout> layout;        // validate/chart.h, what `lgtsim chart` writes: fiducials, white patches
+  // The chart's distance from the camera's pupil (m), in the magnification
+  // 1 / (1 - v P (1 - v / d)) (core/spectacle_lens.h); default the layout's
+  // distance_m, else infinity (eq. 5, with a warning: v then comes out
+  // short by about v^2 / d).
+  std::optional<double> chart_distance_m;
   double axis_prior_deg = 3.0;              // sigma of the lens' mounting error dphi
   double min_power_D = 0.1;                 // |P| below this: the meridian says nothing on v
   int min_matched = 8;                      // fewer fiducials than this: refuse (the 10-parameter model)
@@ -123,12 +129,14 @@ struct Estimate {
 struct LensCalibration {
   TrialLens lens;
   cv::Point2d center_px;
+  double chart_distance_m = 0;  // used in the magnification (infinity: eq. 5)
   // Step 2: magnifications [channel][0 = axis, 1 = perp], RGB order.
   std::array<std::array<Estimate, 2>, 3> magnification;
   Estimate axis_offset_deg, rotation_deg;  // dphi, theta (counter-clockwise as displayed)
   std::array<Estimate, 2> translation_px;
   // Step 3.
   Estimate vertex_distance_m;
+  Estimate camera_scale{1, 0, false};  // the camera's scale change between the shots (observable: fitted)
   std::array<bool, 2> meridian_observable{};  // |P| >= min_power_D along axis, perp
   std::array<Estimate, 3> refractive_index;   // green fixed at kLensIndexYellow (std 0)
   bool dispersion_resolved = false;           // mu_b - mu_r > 3 standard errors: lateral colour seen

@@ -64,25 +64,26 @@ struct AxisPriorResidual {
   double sigma_rad;
 };
 
-// Vertex distance and dispersion (appendix A, eq. 5 with the chromatic power):
-// one channel's magnification in one meridian of nominal power P (D, at mu_y)
-// is M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)) (SpectacleMagnification of the
-// ChromaticPower, core/spectacle_lens.h).
+// Vertex distance and dispersion (appendix A, eq. 5 with the chromatic power,
+// for the chart at distance d): one channel's magnification in one meridian
+// of nominal power P (D, at mu_y) is
+// M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1)
+// (SpectacleMagnification of the ChromaticPower, core/spectacle_lens.h).
 // Parameters: vertex = (v, m), index = (mu_c). Residual: (M - observed) / sigma.
 struct VertexMagnificationResidual {
-  VertexMagnificationResidual(double observed, double sigma, double power_D, double mu_y)
-      : observed(observed), sigma(sigma), power_D(power_D), mu_y(mu_y) {}
+  VertexMagnificationResidual(double observed, double sigma, double power_D, double mu_y, double distance_m)
+      : observed(observed), sigma(sigma), power_D(power_D), mu_y(mu_y), distance_m(distance_m) {}
   template <typename T>
   bool operator()(const T* vertex, const T* index, T* residual) const {
-    const T m = SpectacleMagnification(ChromaticPower(power_D, index[0], mu_y), vertex[0]);
+    const T m = SpectacleMagnification(ChromaticPower(power_D, index[0], mu_y), vertex[0], distance_m);
     residual[0] = (m - observed) / sigma;
     return true;
   }
-  static ceres::CostFunction* Create(double observed, double sigma, double power_D, double mu_y) {
+  static ceres::CostFunction* Create(double observed, double sigma, double power_D, double mu_y, double distance_m) {
     return new ceres::AutoDiffCostFunction<VertexMagnificationResidual, 1, 1, 1>(
-        new VertexMagnificationResidual(observed, sigma, power_D, mu_y));
+        new VertexMagnificationResidual(observed, sigma, power_D, mu_y, distance_m));
   }
-  double observed, sigma, power_D, mu_y;
+  double observed, sigma, power_D, mu_y, distance_m;
 };
 
 // Lens transmission: one white cell's mean in the capture against the same

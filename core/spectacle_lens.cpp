@@ -1,6 +1,7 @@
 #include "core/spectacle_lens.h"
 
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <sstream>
 #include <stdexcept>
@@ -55,12 +56,22 @@ TrialLens ParseTrialLens(const std::string& text) {
   return lens;
 }
 
-LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic) {
+double VertexFromMagnification(double magnification, double power_D, double object_distance_m) {
+  if (!(power_D != 0) || !(magnification > 0)) return std::numeric_limits<double>::quiet_NaN();
+  const double q = 1 - 1 / magnification;
+  const double inverse_distance = std::isfinite(object_distance_m) ? 1 / object_distance_m : 0.0;
+  const double disc = 1 - 4 * q * inverse_distance / power_D;
+  if (!(disc >= 0)) return std::numeric_limits<double>::quiet_NaN();
+  return 2 * q / power_D / (1 + std::sqrt(disc));
+}
+
+LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic, double d) {
   ValidateTrialLens(lens);
+  Require(!(d <= lens.vertex_m), "the chart must lie beyond the lens (distance > vertex distance)");
   LensOptics o;
   const double pa = lens.PowerAlongAxis(), pc = lens.PowerAcrossAxis(), v = lens.vertex_m;
-  o.mag_axis = SpectacleMagnification(pa, v);
-  o.mag_across = SpectacleMagnification(pc, v);
+  o.mag_axis = SpectacleMagnification(pa, v, d);
+  o.mag_across = SpectacleMagnification(pc, v, d);
   o.nominal_axis_D = EffectivePower(pa, v);
   o.nominal_across_D = EffectivePower(pc, v);
   for (int c = 0; c < 3; ++c) {
@@ -68,8 +79,8 @@ LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic) {
     o.power_axis_D[c] = ChromaticPower(o.nominal_axis_D, mu);
     o.power_across_D[c] = ChromaticPower(o.nominal_across_D, mu);
     // Lateral colour: eq. 5 with the channel's own power.
-    o.mag_axis_c[c] = SpectacleMagnification(ChromaticPower(pa, mu), v);
-    o.mag_across_c[c] = SpectacleMagnification(ChromaticPower(pc, mu), v);
+    o.mag_axis_c[c] = SpectacleMagnification(ChromaticPower(pa, mu), v, d);
+    o.mag_across_c[c] = SpectacleMagnification(ChromaticPower(pc, mu), v, d);
   }
   return o;
 }

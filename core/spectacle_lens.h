@@ -26,6 +26,8 @@
 #include <opencv2/core.hpp>
 
 #include <array>
+#include <cmath>
+#include <limits>
 #include <string>
 
 namespace lgtsim {
@@ -36,14 +38,41 @@ inline constexpr std::array<double, 3> kLensIndex = {1.4998, 1.5085, 1.5152};
 // ... and mu_y, the index at which a lens's nominal power is stated (green's).
 inline constexpr double kLensIndexYellow = 1.5085;
 
-// Appendix A eq. 5: the magnification of a thin lens of power `power_D` (D)
-// at `vertex_m` (m) from the pupil, 1 / (1 - v F), in one meridian. A
-// template so that Ceres' automatic differentiation (calibration/residuals.h)
-// runs through the same expression; plain doubles give a double.
+// The magnification of a thin lens of power `power_D` (D) at `vertex_m` (m)
+// in front of the pupil, in one meridian, for an object (the chart) at
+// `object_distance_m` from the pupil: the angle the object's image subtends
+// at the pupil through the lens over the angle without it,
+//   M = 1 / (1 - v F (1 - v / d)).
+// Derivation (thin lens, paraxial, distances from the pupil, vergences in D):
+// the object, height h, lies d - v before the lens, vergence L = -1 / (d - v);
+// behind the lens L' = L + F, and the lens images it with height h L / L' at
+// -1 / L' from the lens, i.e. v - 1 / L' from the pupil. The angle is
+// h L / L' / (v - 1 / L') = h L / (v L' - 1) against h / d without the lens:
+// M = d L / (v L' - 1) = d / (d - v F (d - v)) = 1 / (1 - v F (1 - v / d)).
+// For d -> infinity it is appendix A's eq. 5, 1 / (1 - v F), which a chart at
+// d metres misses by a factor (1 - v / d) on v F: fitting eq. 5 to a chart at
+// d gives v short by about v^2 / d (0.42 mm at 54 mm and 7 m). A template so
+// that Ceres' automatic differentiation (calibration/residuals.h) runs
+// through the same expression; plain doubles give a double. d must be > v;
+// infinity gives eq. 5 exactly.
+template <typename Power, typename Vertex>
+auto SpectacleMagnification(const Power& power_D, const Vertex& vertex_m, double object_distance_m) {
+  const double inverse_distance = std::isfinite(object_distance_m) ? 1.0 / object_distance_m : 0.0;
+  return 1.0 / (1.0 - vertex_m * power_D * (1.0 - vertex_m * inverse_distance));
+}
+
+// Appendix A eq. 5: the distant-object magnification 1 / (1 - v F), the
+// above with d = infinity.
 template <typename Power, typename Vertex>
 auto SpectacleMagnification(const Power& power_D, const Vertex& vertex_m) {
-  return 1.0 / (1.0 - vertex_m * power_D);
+  return SpectacleMagnification(power_D, vertex_m, std::numeric_limits<double>::infinity());
 }
+
+// The vertex distance for which a lens of power `power_D` (D, nonzero)
+// magnifies an object at `object_distance_m` by `magnification`: the smaller
+// root of (F / d) v^2 - F v + (1 - 1 / M) = 0, v = 2 q / F / (1 + sqrt(1 -
+// 4 q / (F d))), q = 1 - 1 / M (q / F at d = infinity). NaN when no real root.
+double VertexFromMagnification(double magnification, double power_D, double object_distance_m);
 
 // The power the lens adds at the eye (or camera) behind it, in one meridian:
 // F / (1 - v F), i.e. F times its spectacle magnification.
@@ -95,8 +124,11 @@ struct LensOptics {
   std::array<double, 3> power_axis_D{}, power_across_D{};  // effective chromatic powers F_c M
   double nominal_axis_D = 0, nominal_across_D = 0;         // effective powers F M (mu_y)
 };
-// Validates `lens` (ValidateTrialLens) first.
-LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic);
+// Validates `lens` (ValidateTrialLens) first. `object_distance_m`: the
+// chart's distance from the pupil, in the magnifications (infinity: eq. 5);
+// the effective powers stay F M with eq. 5's M, the appendix's defocus.
+LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic,
+                         double object_distance_m = std::numeric_limits<double>::infinity());
 
 // The 2x3 affine map image pixel -> magnified image pixel of a lens that
 // magnifies by `mag_axis` along the meridian at `axis_deg` and by

@@ -21,6 +21,7 @@
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <limits>
 #include <numbers>
 #include <sstream>
 #include <algorithm>
@@ -99,6 +100,7 @@ Chart DrawChart(uint64_t seed, bool with_dots = true, cv::Size size = {1600, 110
 struct CaptureSpec {
   TrialLens lens;
   double vertex_m = 0.054;                                // Table 2's setup
+  double distance_m = std::numeric_limits<double>::infinity();  // the chart's, in M (spectacle_lens.h)
   std::array<double, 3> gain = {0.925, 0.918, 0.905};     // lens transmission per channel
   std::array<double, 3> mu = kLensIndex;    // the paper's indices
   cv::Point2d shift{0, 0};                                // chart moved between the photos, px
@@ -168,8 +170,8 @@ cv::Matx23d TrueMap(const CaptureSpec& s, int ch, cv::Size frame) {
   const cv::Matx22d rot(ct, st, -st, ct);
   const double phi = s.lens.axis_deg * kDeg, ux = std::cos(phi), uy = -std::sin(phi);
   const double k = (s.mu[ch] - 1) / (kLensIndexYellow - 1);
-  const double ma = SpectacleMagnification(s.lens.PowerAlongAxis() * k, s.vertex_m);
-  const double mp = SpectacleMagnification(s.lens.PowerAcrossAxis() * k, s.vertex_m);
+  const double ma = SpectacleMagnification(s.lens.PowerAlongAxis() * k, s.vertex_m, s.distance_m);
+  const double mp = SpectacleMagnification(s.lens.PowerAcrossAxis() * k, s.vertex_m, s.distance_m);
   const cv::Matx22d a(ma * ux * ux + mp * uy * uy, (ma - mp) * ux * uy, (ma - mp) * ux * uy, ma * uy * uy + mp * ux * ux);
   const cv::Matx22d l = a * rot;
   const cv::Vec2d o = cv::Vec2d(c.x, c.y) + a * cv::Vec2d(s.shift.x, s.shift.y) - l * cv::Vec2d(c.x, c.y);
@@ -286,7 +288,7 @@ void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::s
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) {
       const double truth =
-          SpectacleMagnification(phi_k[k] * (s.mu[ch] - 1) / (kLensIndexYellow - 1), s.vertex_m);
+          SpectacleMagnification(phi_k[k] * (s.mu[ch] - 1) / (kLensIndexYellow - 1), s.vertex_m, s.distance_m);
       EXPECT_LT(std::abs(r.magnification[ch][k].value - truth), kSigmas * r.magnification[ch][k].std + 1e-6)
           << "channel " << ch << " meridian " << k << " std " << r.magnification[ch][k].std;
     }
@@ -402,6 +404,7 @@ TEST(Calibration, UsesTheChartLayout) {
   CaptureSpec s;
   s.lens = kTable2[2];
   s.seed = 400;
+  s.distance_m = 7.0;  // the layout's distance_m: the calibration takes it into M
   const Modelled m = Model(TheChart(), s);
   CalibrationOptions o;
   o.layout = lgtsim::ChartLayoutFromJson(TheChart().layout);

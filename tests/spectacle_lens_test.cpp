@@ -32,6 +32,38 @@ TEST(SpectacleLens, EquationFiveAndEffectivePower) {
   EXPECT_GT(ChromaticPower(1.0, kLensIndex[2]), 1.0);
 }
 
+// The finite-distance magnification against an independent paraxial ray
+// trace: a ray from the pupil's centre leaving at angle a reaches the lens
+// at height v a, is bent by -F y, and travels d - v to the chart; the chart
+// height it hits, over the height a d it hits without the lens, is 1 / M
+// (angles seen from the pupil). Ray transfer matrices, no shared code.
+TEST(SpectacleLens, MagnificationOfAChartAtFiniteDistance) {
+  for (const double d : {0.5, 3.0, 7.0})
+    for (const double f : {2.25, -2.5, 1.0}) {
+      const double v = 0.054, a = 1e-3;
+      const double y_lens = v * a, a_after = a - f * y_lens;
+      const double y_chart = y_lens + (d - v) * a_after;
+      const double m = (a * d) / y_chart;  // same chart point: seen at angle a d / y_chart times larger
+      EXPECT_NEAR(SpectacleMagnification(f, v, d), m, 1e-12) << d << " m, " << f << " D";
+      EXPECT_NEAR(VertexFromMagnification(m, f, d), v, 1e-12) << d << " m, " << f << " D";
+    }
+  // Infinity is eq. 5; at 7 m, fitting eq. 5 would give v short by ~v^2 / d.
+  EXPECT_EQ(SpectacleMagnification(2.25, 0.054, std::numeric_limits<double>::infinity()),
+            SpectacleMagnification(2.25, 0.054));
+  const double v_eq5 = VertexFromMagnification(SpectacleMagnification(2.25, 0.054, 7.0), 2.25,
+                                               std::numeric_limits<double>::infinity());
+  EXPECT_NEAR(0.054 - v_eq5, 0.054 * 0.054 / 7, 0.02e-3);  // 0.42 mm, the 0.44 mm at 7 m
+  EXPECT_TRUE(std::isnan(VertexFromMagnification(1.1, 0.0, 7.0)));
+  // LensOpticsFor takes the distance into every channel's magnification.
+  TrialLens lens;
+  lens.sphere_D = 2.25;
+  const LensOptics o = LensOpticsFor(lens, true, 3.0);
+  EXPECT_EQ(o.mag_axis, SpectacleMagnification(2.25, 0.054, 3.0));
+  EXPECT_EQ(o.mag_axis_c[2], SpectacleMagnification(ChromaticPower(2.25, kLensIndex[2]), 0.054, 3.0));
+  EXPECT_EQ(o.nominal_axis_D, EffectivePower(2.25, 0.054));  // the defocus keeps eq. 5's M
+  EXPECT_THROW(LensOpticsFor(lens, true, 0.05), Error);  // chart inside the lens
+}
+
 TEST(SpectacleLens, OpticsPerChannelAndMagnificationMap) {
   TrialLens lens;
   lens.sphere_D = -0.25, lens.cylinder_D = -2.25, lens.axis_deg = 69;

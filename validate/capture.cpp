@@ -190,7 +190,7 @@ CaptureResult CaptureChart(const cv::Mat& chart, double distance_m, const std::o
   ChannelMagnification m;
   std::vector<cv::Mat> ch;
   if (lens) {
-    optics = LensOpticsFor(*lens, cam.chromatic);
+    optics = LensOpticsFor(*lens, cam.chromatic, distance_m);  // the chart's distance in M
     ch = MagnifiedChannels(chart, *lens, optics, cam.chromatic && cam.lateral_colour, m);  // 1.
   } else {
     cv::split(chart, ch);

@@ -5,7 +5,8 @@
 //
 // Steps, each a physical effect:
 //  1. magnification about the optical axis (the image centre), appendix A
-//     eq. 5 per colour channel (core/spectacle_lens.h: LensOpticsFor): M_c = 1 / (1 - v P_c) along phi (P = S) and
+//     eq. 5 for the chart at `distance_m` per colour channel
+//     (core/spectacle_lens.h: LensOpticsFor): M_c = 1 / (1 - v P_c (1 - v / d)) along phi (P = S) and
 //     phi + 90 (P = S + C), P_c = P (mu_c - 1) / (mu_y - 1), so red is
 //     magnified less and blue more than green (lateral colour; green's
 //     mu_g = mu_y gives the nominal M); each channel is resampled bilinearly

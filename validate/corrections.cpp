@@ -1,5 +1,7 @@
 #include "validate/corrections.h"
 
+#include <limits>
+
 #include <algorithm>
 #include <cmath>
 
@@ -95,7 +97,9 @@ std::array<double, 3> WhitePatchGain(const ChartLayout& layout, const cv::Matx23
 
 Corrections NominalCorrections(const TrialLens& lens, const ChartLayout& layout, const cv::Mat& reference8,
                                const cv::Mat& capture8) {
-  const LensOptics chromatic = LensOpticsFor(lens, true);
+  // The chart's distance in the magnification (core/spectacle_lens.h), as the capture has it.
+  const double distance = layout.distance_m > 0 ? layout.distance_m : std::numeric_limits<double>::infinity();
+  const LensOptics chromatic = LensOpticsFor(lens, true, distance);
   Corrections c;
   c.geometry = MagnificationMap(chromatic.mag_axis, chromatic.mag_across, lens.axis_deg, reference8.size());
   c.lateral_colour = true;
