@@ -19,13 +19,16 @@ namespace lgtsim::cli {
 namespace {
 
 struct CalibrateCommand {
-  std::string reference, capture, lens, layout, center, json, jpeg_systematics = "auto";
-  double vertex_guess_mm = 54, distance_m = 0;
+  std::string reference, capture, lens, layout, center, json, camera, jpeg_systematics = "auto";
+  double vertex_guess_mm = 54, distance_m = 0, pupil_mm = 4.0, focal_px = 0, scale_tolerance_pct = 0.05;
+  bool strict = false;
 
   void Run() const {
     RequireWritableTextPath(json);  // fail before the long fit, not after
-    RequireDistinctFiles({{"--json", json}},
-                         {{"--reference", reference}, {"--capture", capture}, {"--layout", layout}});
+    RequireDistinctFiles({{"--json", json}}, {{"--reference", reference},
+                                              {"--capture", capture},
+                                              {"--layout", layout},
+                                              {"--camera", camera}});
     calibration::CalibrationOptions options;
     TrialLens l = ParseTrialLens(lens);
     Require(std::abs(l.sphere_D) <= kMaxPowerD && std::abs(l.cylinder_D) <= kMaxPowerD,
@@ -44,6 +47,15 @@ struct CalibrateCommand {
     Require(vertex_guess_mm > 0 && vertex_guess_mm < 300, "--vertex-guess must be in (0, 300) mm");
     l.vertex_m = vertex_guess_mm / 1000;  // the nominal vertex distance starts the alignment
     if (!layout.empty()) options.layout = ReadChartLayout(layout);  // validate/chart.h
+    if (!camera.empty()) options.camera = calibration::ReadCameraOptics(camera);  // OpenCV's camera model
+    Require(std::isfinite(pupil_mm) && pupil_mm >= 0 && pupil_mm < 200, "--aperture-mm must be in [0, 200) mm");
+    Require(std::isfinite(focal_px) && focal_px >= 0 && focal_px < 1e6, "--focal-px must be in [0, 1e6) px");
+    options.camera_pupil_mm = pupil_mm;
+    if (focal_px > 0) options.focal_px = focal_px;
+    options.strict_blur = strict;
+    Require(std::isfinite(scale_tolerance_pct) && scale_tolerance_pct >= 0 && scale_tolerance_pct < 10,
+            "--camera-scale-tolerance must be in [0, 10) %");
+    options.camera_scale_tolerance = scale_tolerance_pct / 100;
     if (distance_m != 0) {
       Require(std::isfinite(distance_m) && distance_m > 0.1, "--distance must be > 0.1 m");
       options.chart_distance_m = distance_m;
@@ -87,6 +99,22 @@ void AddCalibrateCommand(CLI::App& app) {
   sub->add_option("--distance", cmd->distance_m,
                   "the chart's distance from the camera (m), in the magnification 1 / (1 - v P (1 - v / d)); "
                   "default the layout's distance_m");
+  sub->add_option("--camera", cmd->camera,
+                  "the camera's optics as cv::calibrateCamera fits them, in cv::FileStorage YAML/XML/JSON "
+                  "(camera_matrix, distortion_coefficients): both photographs are undistorted with them first");
+  sub->add_option("--aperture-mm", cmd->pupil_mm,
+                  "the camera's aperture diameter (focal length / f-number) in mm, for the check of the measured "
+                  "blur against the nominal lens's defocus; 0: no check")
+      ->capture_default_str();
+  sub->add_option("--focal-px", cmd->focal_px,
+                  "the camera's focal length in the photographs' pixels (default the layout's focal_px)");
+  sub->add_option("--camera-scale-tolerance", cmd->scale_tolerance_pct,
+                  "how much (%) the camera's scale may have changed between the shots (focus, zoom, the camera "
+                  "moved), where a spherical lens cannot tell it from its own magnification: it enters the vertex "
+                  "distance's standard error (a cylinder's meridians fit it instead)")
+      ->capture_default_str();
+  sub->add_flag("--strict", cmd->strict,
+                "refuse (exit 2) when the measured blur disagrees with the nominal lens's defocus, instead of warning");
   sub->add_option("--center", cmd->center, "optical centre X,Y in pixels (default: the image centre)");
   sub->add_option("--vertex-guess", cmd->vertex_guess_mm, "vertex distance (mm) that starts the alignment")
       ->capture_default_str();

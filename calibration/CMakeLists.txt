@@ -1,5 +1,5 @@
 find_package(OpenCV REQUIRED COMPONENTS core imgproc video calib3d)
 # The Ceres fit of a trial lens: validate for the chart layout and the
 # Corrections it returns; no renderer.
-add_library(lgtsim_calibration fiducials.cpp jpeg_colour.cpp lens_calibration.cpp)
+add_library(lgtsim_calibration camera_optics.cpp fiducials.cpp jpeg_colour.cpp lens_calibration.cpp)
 target_link_libraries(lgtsim_calibration PUBLIC lgtsim_core lgtsim_validate Ceres::ceres nlohmann_json::nlohmann_json opencv_video opencv_calib3d)

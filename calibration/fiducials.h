@@ -7,7 +7,12 @@
 // size are kept. RefineCentroid then gives the sub-pixel centre of one dot in
 // one channel: the darkness (background - I) is summed with its pixel
 // coordinates in a circular window re-centred until it stops moving, the
-// background being the median of a ring just outside the window. Blur by any
+// background being the median of a ring just outside the window. A plane
+// fitted to the ring tells its paper from what is not: ring pixels more than
+// 12 % off it are left out of the median, and when they are more than 3 % of
+// the ring, something that is not paper crosses it (an occluder's edge) and
+// the dot is refused (occluded), not centroided. (Vignetting's ramp is taken
+// off the whole image before, lens_calibration.h step 0b.) Blur by any
 // point-symmetric PSF (defocus, astigmatism, diffraction) moves the darkness
 // but not its centroid, and an affine map of the image maps the centroid
 // affinely, which is what the lens calibration relies on. The darkness is not
@@ -41,13 +46,17 @@ struct Centroid {
   double x = 0, y = 0;      // px
   double mass = 0;          // summed darkness (linear units x px^2)
   double variance_px2 = 0;  // trace of the darkness' second moments about the centre
+  double background = 0;    // the background plane's level at the centre
+  double ring_outliers = 0; // fraction of the ring off the background plane
+  bool occluded = false;    // the ring is not paper (an occluder's edge): not centroided
 };
 
 // Sub-pixel centre of the dot near (x0, y0) in a single-channel CV_32F
 // image, with a circular window of `window_radius_px`. With `search_radius_px`
 // > 0 the dot may lie that far from (x0, y0): the nearest dark blob in reach
 // is taken first. Fails (ok = false) when the window leaves the image, no dark
-// blob is in reach, or the darkness does not sum to a positive mass.
+// blob is in reach, the darkness does not sum to a positive mass, or the
+// ring is occluded (Centroid::occluded).
 Centroid RefineCentroid(const cv::Mat& channel, double x0, double y0, double window_radius_px,
                         double search_radius_px = 0);
 

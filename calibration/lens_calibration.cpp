@@ -7,6 +7,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <limits>
 #include <numbers>
@@ -24,6 +26,8 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kDeg = std::numbers::pi / 180.0;
 // RefineCentroid's background ring reaches this far beyond its window.
 constexpr double kRingReachPx = 6.0;
+// No trial lens sits closer to the camera's pupil than this (its mount).
+constexpr double kMinVertexM = 0.005;
 // A libjpeg-decoded image inverts for all but ~0.1 % of its pixels (clipped ones).
 constexpr double kMinUndoneFraction = 0.9;
 
@@ -32,6 +36,13 @@ std::string Fmt(double v, int digits = 4) {
   s.precision(digits);
   s << v;
   return s.str();
+}
+
+// The chi-square distribution's 99.9 % point for k degrees of freedom
+// (Wilson-Hilferty; within 1 % of the exact value from k = 1 up).
+double ChiSquareQuantile999(int k) {
+  const double z = 3.0902, a = 2.0 / (9.0 * k);
+  return k * std::pow(1 - a + z * std::sqrt(a), 3);
 }
 
 // 1.4826 x median absolute deviation: sigma of the Gaussian core of `v`.
@@ -86,15 +97,18 @@ struct Found {
 
 // Looks for every reference fiducial near its place under `w` in the capture.
 std::vector<Found> FindInCapture(const cv::Mat& cap_gray, const std::vector<cv::Point2d>& ref_pts,
-                                 const cv::Matx23d& w, double window, double search, int* expected) {
+                                 const cv::Matx23d& w, double window, double search, int* expected,
+                                 int* occluded = nullptr) {
   std::vector<Found> out;
   int n_expected = 0;
+  if (occluded) *occluded = 0;
   for (size_t i = 0; i < ref_pts.size(); ++i) {
     const cv::Point2d p = Apply(w, ref_pts[i]);
     if (!InsideWithMargin(p, cap_gray.size(), window + kRingReachPx + 1)) continue;
     ++n_expected;
     const Centroid c = RefineCentroid(cap_gray, p.x, p.y, window, search);
     if (c.ok) out.push_back({static_cast<int>(i), c});
+    if (c.occluded && occluded) ++*occluded;
   }
   if (expected) *expected = n_expected;
   return out;
@@ -281,6 +295,11 @@ Images PrepareImages(const cv::Mat& reference_in, const cv::Mat& capture_in, con
       out.jpeg_colour_undone = {0, 0};
     }
   }
+  const bool undone = im.reference.data != reference_in.data;
+  if (opt.camera) {  // the camera's distortion undone (camera_optics.h), after the JPEG colour rounding
+    im.reference = Undistort(im.reference, *opt.camera), im.capture = Undistort(im.capture, *opt.camera);
+    out.undistorted = true;
+  }
   im.ref_gray = Gray(im.reference), im.cap_gray = Gray(im.capture);
   cv::split(im.reference, im.ref_ch);
   cv::split(im.capture, im.cap_ch);
@@ -288,11 +307,11 @@ Images PrepareImages(const cv::Mat& reference_in, const cv::Mat& capture_in, con
   // is for the fringes (jpeg_colour.h); on flat white it would only swap one
   // rounding of the chroma for another, and the gain's JPEG floor covers that.
   // (Split into fresh vectors: cv::split writes into Mats of the right size.)
-  if (im.reference.data == reference_in.data) {
+  if (!undone) {
     im.ref_gain_ch = im.ref_ch, im.cap_gain_ch = im.cap_ch;
   } else {
-    cv::split(reference_in, im.ref_gain_ch);
-    cv::split(capture_in, im.cap_gain_ch);
+    cv::split(opt.camera ? Undistort(reference_in, *opt.camera) : reference_in, im.ref_gain_ch);
+    cv::split(opt.camera ? Undistort(capture_in, *opt.camera) : capture_in, im.cap_gain_ch);
   }
   return im;
 }
@@ -351,6 +370,16 @@ ReferenceDots FindReferenceDots(const cv::Mat& ref_gray, const CalibrationOption
   return d;
 }
 
+// The focal length in the reference's pixels: the option, else the layout's
+// (in its own pixels) times the layout-to-reference scale; 0 when unknown.
+double FocalLength(const CalibrationOptions& opt, const ReferenceDots& d, cv::Size) {
+  if (opt.focal_px) return *opt.focal_px;
+  if (!opt.layout || !(opt.layout->focal_px > 0)) return 0;
+  const double scale = std::sqrt(std::abs(d.layout_to_ref(0, 0) * d.layout_to_ref(1, 1) -
+                                          d.layout_to_ref(0, 1) * d.layout_to_ref(1, 0)));
+  return opt.layout->focal_px * scale;
+}
+
 // Windows: wide enough for a dot blurred by a few radii, clear of its neighbours.
 struct DotWindows {
   double r_dot = 0;        // median dot radius, px
@@ -375,14 +404,17 @@ void RefineMatches(const cv::Mat& ref_gray, const std::vector<cv::Point2d>& ref_
                    std::vector<Found>& f, cv::Matx23d& affine) {
   std::vector<double> ratio;
   std::vector<Centroid> ref_c(ref_pts.size());
+  // Mass relative to the local background: vignetting scales both alike.
+  auto relative_mass = [](const Centroid& c) { return c.mass / std::max(1e-6, c.background); };
   for (const Found& m : f) {
     ref_c[m.ref] = RefineCentroid(ref_gray, ref_pts[m.ref].x, ref_pts[m.ref].y, wide_window);
-    if (ref_c[m.ref].ok) ratio.push_back(m.cap.mass / ref_c[m.ref].mass);
+    if (ref_c[m.ref].ok) ratio.push_back(relative_mass(m.cap) / relative_mass(ref_c[m.ref]));
   }
   const double med = Median(ratio);
   std::erase_if(f, [&](const Found& m) {
-    const double r = m.cap.mass / ref_c[m.ref].mass;
-    return !ref_c[m.ref].ok || !(r > 0.6 * med && r < 1.6 * med);
+    if (!ref_c[m.ref].ok) return true;
+    const double r = relative_mass(m.cap) / relative_mass(ref_c[m.ref]);
+    return !(r > 0.6 * med && r < 1.6 * med);
   });
   if (f.size() < 3) return;
   std::vector<cv::Point2d> s, d;
@@ -401,6 +433,7 @@ struct Matches {
   std::vector<Found> found;
   cv::Matx23d affine;  // reference -> capture, fitted to the matches
   int expected = 0;    // reference dots whose predicted place lies inside the capture
+  int occluded = 0;    // of those, the ones whose background ring is not paper (fiducials.h)
 };
 
 // 1b-1c. Coarse alignment (ECC from the nominal lens, or the nominal lens
@@ -409,7 +442,8 @@ struct Matches {
 Matches MatchInCapture(const Images& im, const ReferenceDots& d, const DotWindows& w, const cv::Matx23d& nominal,
                        const CalibrationOptions& opt) {
   Matches m;
-  for (const cv::Matx23d& a : {EccAlign(im.ref_gray, im.cap_gray, nominal), nominal}) {
+  // The identity too: a capture without the lens (refused later, by its v) still matches.
+  for (const cv::Matx23d& a : {EccAlign(im.ref_gray, im.cap_gray, nominal), nominal, cv::Matx23d(1, 0, 0, 0, 1, 0)}) {
     int e = 0;
     std::vector<Found> f = FindInCapture(im.cap_gray, d.pts, a, w.wide_window, w.search, &e);
     if (f.size() > m.found.size()) m.found = std::move(f), m.expected = e;
@@ -420,7 +454,8 @@ Matches MatchInCapture(const Images& im, const ReferenceDots& d, const DotWindow
               " fiducials were found in the capture (" + std::to_string(opt.min_matched) +
               " needed): no fiducials there, or not the same chart");
   RefineMatches(im.ref_gray, d.pts, w.wide_window, m.found, m.affine);
-  m.found = FindInCapture(im.cap_gray, d.pts, m.affine, w.wide_window, std::min(w.search, 6.0), &m.expected);
+  m.found = FindInCapture(im.cap_gray, d.pts, m.affine, w.wide_window, std::min(w.search, 6.0), &m.expected,
+                          &m.occluded);
   RefineMatches(im.ref_gray, d.pts, w.wide_window, m.found, m.affine);
   Require(static_cast<int>(m.found.size()) >= opt.min_matched && m.found.size() >= opt.min_matched_fraction * m.expected,
           "calibration: only " + std::to_string(m.found.size()) + " of the " + std::to_string(m.expected) +
@@ -431,6 +466,7 @@ Matches MatchInCapture(const Images& im, const ReferenceDots& d, const DotWindow
 struct Blur {
   std::array<double, 2> sv{};                // singular values of the matches' affine map
   double capture_px = 0, reference_px = 0;   // blur radii
+  double capture_std_px = 0;                 // the capture's blur radius's standard error
   double ref_window = 0, cap_window = 0;     // the centroid windows that hold a blurred dot
 };
 
@@ -448,6 +484,9 @@ Blur EstimateBlur(const Images& im, const ReferenceDots& d, const DotWindows& w,
   }
   b.capture_px = std::sqrt(2 * std::max(0.0, Median(blur_trace)));
   b.reference_px = std::sqrt(2 * std::max(0.0, Median(ref_trace)));
+  // The median's standard error (1.25 sigma / sqrt(n)), carried to the radius: db = dt / b.
+  const double trace_se = 1.25 * RobustSigma(blur_trace) / std::sqrt(std::max<size_t>(1, blur_trace.size()));
+  b.capture_std_px = trace_se / std::max(0.5, b.capture_px);
   b.ref_window = std::min(w.max_window, w.r_dot + 1.3 * b.reference_px + 3);
   b.cap_window = std::min(w.max_window, b.sv[0] * (w.r_dot + 1.3 * b.reference_px) + 1.3 * b.capture_px + 3);
   return b;
@@ -455,22 +494,70 @@ Blur EstimateBlur(const Images& im, const ReferenceDots& d, const DotWindows& w,
 
 // 1d. Per-channel sub-pixel centroids of the matched dots (those centroided in every channel).
 std::vector<DotPair> ChannelCentroids(const Images& im, const ReferenceDots& d, const Matches& m, const Blur& b,
-                                      int min_matched) {
+                                      int min_matched, LensCalibration& out) {
   std::vector<DotPair> pairs;
+  int occluded = m.occluded;
   for (const Found& f : m.found) {
     DotPair p;
-    bool ok = true;
+    bool ok = true, cut = false;
     for (int ch = 0; ch < 3 && ok; ++ch) {
       const Centroid r = RefineCentroid(im.ref_ch[ch], d.pts[f.ref].x, d.pts[f.ref].y, b.ref_window);
       const Centroid q = RefineCentroid(im.cap_ch[ch], f.cap.x, f.cap.y, b.cap_window);
       ok = r.ok && q.ok;
+      cut = r.occluded || q.occluded;
       p.ref[ch] = {r.x, r.y}, p.cap[ch] = {q.x, q.y};
     }
     if (ok) pairs.push_back(p);
+    occluded += cut;
   }
+  out.fiducials_occluded = occluded;
+  out.fiducials_lost = std::max(0, m.expected - static_cast<int>(pairs.size()));
+  if (out.fiducials_lost > 0)
+    out.warnings.push_back(std::to_string(out.fiducials_lost) + " of the " + std::to_string(m.expected) +
+                           " fiducials expected in the capture were left out, not centroided (" +
+                           std::to_string(occluded) +
+                           " with something other than paper across their background ring: an occluder's edge, "
+                           "glare; the rest not found where the chart's other dots put them)");
   Require(static_cast<int>(pairs.size()) >= min_matched,
           "calibration: only " + std::to_string(pairs.size()) + " fiducials could be centroided in every channel");
   return pairs;
+}
+
+// 1e. The measured blur against the nominal lens's defocus: a geometric
+// pillbox of radius f D |F M| / 2 per meridian (f the focal length in px, D
+// the aperture diameter, F M the effective power), whose second moments
+// give the radius sqrt((b_axis^2 + b_across^2) / 2) that EstimateBlur
+// measures. They agree within 3 standard errors of the measurement plus
+// CalibrationOptions::blur_tolerance of the expectation plus 0.5 px (aperture
+// and focus not exactly known, diffraction, the windows' truncation of the
+// blurred dots' tails), plus 2 px for JPEG inputs. A wrong nominal power (or no lens) breaks that:
+// warned, refused with `strict_blur`.
+void CheckBlur(const Blur& b, const TrialLens& lens, double focal_px, const CalibrationOptions& opt,
+               LensCalibration& out) {
+  if (!(focal_px > 0) || !(opt.camera_pupil_mm > 0)) {
+    out.warnings.push_back("the blur was not checked against the nominal lens: the focal length in pixels is not "
+                           "known (no layout, no --focal-px)");
+    return;
+  }
+  const double px_per_d = 0.5 * focal_px * opt.camera_pupil_mm * 1e-3;
+  const double ba = px_per_d * std::abs(EffectivePower(lens.PowerAlongAxis(), lens.vertex_m));
+  const double bp = px_per_d * std::abs(EffectivePower(lens.PowerAcrossAxis(), lens.vertex_m));
+  out.blur_expected_px = std::sqrt((ba * ba + bp * bp) / 2);
+  out.blur_std_px = b.capture_std_px;
+  // JPEG's 8 x 8 quantisation widens a blurred, low-contrast dot's second
+  // moments more than a sharp one's: measured up to +1.4 px on validate's
+  // captures (JPEG 90, the -0.5 D cylinder's 3.2 px blur); 2 px allowed.
+  const double allowed = 3 * b.capture_std_px + opt.blur_tolerance * out.blur_expected_px + 0.5 +
+                         (opt.jpeg_systematics ? 2.0 : 0.0);
+  out.blur_agrees = std::abs(b.capture_px - out.blur_expected_px) <= allowed;
+  if (out.blur_agrees) return;
+  const std::string message =
+      "the capture's blur (radius " + Fmt(b.capture_px, 3) + " +- " + Fmt(b.capture_std_px, 2) +
+      " px) disagrees with the nominal lens's defocus (" + Fmt(out.blur_expected_px, 3) + " px for " +
+      Fmt(lens.sphere_D) + " " + Fmt(lens.cylinder_D) + " D at an aperture of " + Fmt(opt.camera_pupil_mm) +
+      " mm, allowed +- " + Fmt(allowed, 2) + " px): is the nominal lens right, and the capture taken through it?";
+  Require(!opt.strict_blur, "calibration: " + message + " (refused: --strict)");
+  out.warnings.push_back(message);
 }
 
 // ---- Step 2: magnification per channel and meridian, pose and axis offset ---------------
@@ -596,7 +683,7 @@ void CheckMeridians(const std::array<double, 2>& power, const CalibrationOptions
     if (!out.meridian_observable[k]) {
       out.warnings.push_back(std::string("the lens has power ") + Fmt(power[k]) + " D " + meridian_name[k] +
                              ": that meridian says nothing about the vertex distance or the dispersion");
-      if (std::abs(g.value - 1) > 5 * g.std + 1e-3)
+      if (std::abs(power[0] - power[1]) < opt.min_scale_power_difference_D && std::abs(g.value - 1) > 5 * g.std + 1e-3)
         out.warnings.push_back(std::string("magnification ") + Fmt(g.value, 6) + " " + meridian_name[k] +
                                " where the nominal lens is plano: is the nominal lens right?");
     }
@@ -628,33 +715,63 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
     out.warnings.push_back("the vertex distance and the dispersion are not observable: the lens has no power");
     return;
   }
-  double vertex = lens.vertex_m;
+  double vertex = lens.vertex_m, scale = 1;
   double index[3] = {kLensIndex[0], kLensIndexYellow, kLensIndex[2]};
+  // The camera's scale change is told from the lens where the meridians'
+  // powers differ (a cylinder: its plano meridian, or the ratio of the two,
+  // fixes s); otherwise (a sphere) only s M is seen, and s takes its stated
+  // tolerance, which then shows in v's standard error.
+  const bool scale_free = std::abs(power[0] - power[1]) >= opt.min_scale_power_difference_D;
   ceres::Problem vp;
   int n = 0;
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k)
-      if (out.meridian_observable[k]) {
+      if (out.meridian_observable[k] || scale_free) {
         const Estimate& m = out.magnification[ch][k];
         vp.AddResidualBlock(VertexMagnificationResidual::Create(m.value, std::max(m.std, 1e-9), power[k],
                                                                 kLensIndexYellow, out.chart_distance_m),
-                            nullptr, &vertex, &index[ch]);
+                            nullptr, &vertex, &index[ch], &scale);
         ++n;
       }
   vp.SetParameterBlockConstant(&index[1]);  // green is the reference wavelength
+  if (!scale_free) {
+    if (opt.camera_scale_tolerance > 0)
+      vp.AddResidualBlock(CameraScalePriorResidual::Create(opt.camera_scale_tolerance), nullptr, &scale);
+    else
+      vp.SetParameterBlockConstant(&scale);
+  }
+  const int dof = n - (scale_free ? 4 : 3);
   ceres::Solver::Summary summary;
   ceres::Solve(SmallProblemOptions(), &vp, &summary);
-  const double chi2 = n > 3 ? 2 * summary.final_cost / (n - 3) : 1.0;
+  const double chi2 = dof > 0 ? 2 * summary.final_cost / dof : 1.0;
   std::vector<std::vector<double>> vsd;
-  const bool vcov = BlockStd(vp, {{&vertex, 1}, {&index[0], 1}, {&index[2], 1}}, std::sqrt(std::max(1.0, chi2)), vsd);
-  if (!vcov) vsd.assign(3, {kNaN});
+  std::vector<std::pair<double*, int>> blocks = {{&vertex, 1}, {&index[0], 1}, {&index[2], 1}};
+  if (scale_free || opt.camera_scale_tolerance > 0) blocks.push_back({&scale, 1});
+  const bool vcov = BlockStd(vp, blocks, std::sqrt(std::max(1.0, chi2)), vsd);
+  if (!vcov) vsd.assign(4, {kNaN});
+  if (vsd.size() < 4) vsd.push_back({0.0});
   out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && vcov;
   out.vertex_distance_m = {vertex, std::hypot(vsd[0][0], JpegVertexFloor(power, opt, out)), true};
+  out.camera_scale = {scale, vsd[3][0], scale_free};
+  if (!scale_free)
+    out.warnings.push_back(
+        "the lens's magnification cannot be told from a change of the camera's scale between the shots (the lens "
+        "has the same power in both meridians): camera scale taken as 1 +- " +
+        Fmt(100 * opt.camera_scale_tolerance, 3) + " % (--camera-scale-tolerance), included in v's standard error; "
+        "lock focus and zoom and keep the camera still (docs/validation.md, \"Shooting your own captures\")");
   out.refractive_index = {Estimate{index[0], vsd[1][0]}, Estimate{kLensIndexYellow, 0}, Estimate{index[2], vsd[2][0]}};
-  if (chi2 > 4)
-    out.warnings.push_back("the channels' magnifications disagree with one lens of one vertex distance (reduced chi2 " +
-                           Fmt(chi2) + "); standard errors inflated to match");
-  if (!(vertex > 0 && vertex < 0.3))
+  // Disagreement means a chi-square beyond its 0.1 % tail for n - 3 degrees
+  // of freedom, with standard errors that carry the systematic budget.
+  if (dof > 0 && 2 * summary.final_cost > ChiSquareQuantile999(dof))
+    out.warnings.push_back("the channels' magnifications disagree with one lens of one vertex distance (chi2 " +
+                           Fmt(2 * summary.final_cost) + " for " + std::to_string(dof) +
+                           " degrees of freedom, beyond its 0.1 % tail); standard errors inflated to match");
+  // A lens magnifies: v near 0 is the reference given again, or a capture without the lens.
+  Require(vertex >= kMinVertexM,
+          "calibration: the capture shows no magnification of the nominal lens (fitted vertex distance " +
+              Fmt(vertex * 1000) + " +- " + Fmt(vsd[0][0] * 1000, 2) +
+              " mm): is it the reference again, or a photograph taken without the lens?");
+  if (!(vertex < 0.3))
     out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) + " mm is implausible: check the nominal lens");
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = ChromaticPower(power[k], index[ch]);
@@ -710,9 +827,11 @@ std::vector<cv::Rect> PaperWhiteCells(const cv::Mat& ref_gray, double r_dot, int
   cv::Mat white_mask(ref_gray.size(), CV_8UC1, cv::Scalar(0));
   for (int y = 0; y < ref_gray.rows; ++y)
     for (int x = 0; x < ref_gray.cols; ++x)
-      if (ref_gray.at<float>(y, x) > 0.85 * local_white.at<float>(y, x) && local_white.at<float>(y, x) > 0.6 * paper)
+      if (ref_gray.at<float>(y, x) > 0.85 * local_white.at<float>(y, x) && local_white.at<float>(y, x) > 0.5 * paper)
         white_mask.at<uint8_t>(y, x) = 255;
-  cv::erode(white_mask, white_mask, cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * margin + 1, 2 * margin + 1}));
+  // Outside the frame counts as ink: the capture may show what lies beyond the reference's edge.
+  cv::erode(white_mask, white_mask, cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * margin + 1, 2 * margin + 1}),
+            {-1, -1}, 1, cv::BORDER_CONSTANT, cv::Scalar(0));
   std::vector<cv::Rect> cells;
   for (int y0 = 0; y0 + kCell <= ref_gray.rows; y0 += kCell)
     for (int x0 = 0; x0 + kCell <= ref_gray.cols; x0 += kCell)
@@ -721,15 +840,20 @@ std::vector<cv::Rect> PaperWhiteCells(const cv::Mat& ref_gray, double r_dot, int
   return cells;
 }
 
-using CellMeans = std::array<std::vector<std::pair<double, double>>, 3>;  // per channel: (reference, capture)
+// One white cell: its mean per channel in the reference and, where the
+// fitted model maps it, in the capture, and its centre in each.
+struct WhiteCell {
+  std::array<double, 3> ref{}, cap{};
+  cv::Point2d at_ref, at_cap;
+};
 
 // Each cell's mean in the reference and, bilinearly where the fitted model
 // maps it, in the capture; cells that leave the capture are dropped.
-CellMeans WhiteCellMeans(const std::vector<cv::Rect>& cell_rects, const Images& im, const MagnificationFit& fit,
-                         const cv::Point2d& c, double axis_rad) {
-  CellMeans cells;
+std::vector<WhiteCell> WhiteCellMeans(const std::vector<cv::Rect>& cell_rects, const Images& im,
+                                      const MagnificationFit& fit, const cv::Point2d& c, double axis_rad) {
+  std::vector<WhiteCell> cells;
   for (const cv::Rect& cell : cell_rects) {
-    std::array<double, 3> ref_sum{}, cap_sum{};
+    WhiteCell w;
     bool inside = true;
     for (int ch = 0; ch < 3 && inside; ++ch) {
       LensMagnificationResidual model(0, 0, 0, 0, c.x, c.y, axis_rad);
@@ -745,15 +869,143 @@ CellMeans WhiteCellMeans(const std::vector<cv::Rect>& cell_rects, const Images& 
           const int ix = static_cast<int>(std::floor(p[0])), iy = static_cast<int>(std::floor(p[1]));
           const double fx = p[0] - ix, fy = p[1] - iy;
           const cv::Mat& q = im.cap_gain_ch[ch];
-          cap_sum[ch] += (1 - fy) * ((1 - fx) * q.at<float>(iy, ix) + fx * q.at<float>(iy, ix + 1)) +
-                         fy * ((1 - fx) * q.at<float>(iy + 1, ix) + fx * q.at<float>(iy + 1, ix + 1));
-          ref_sum[ch] += im.ref_gain_ch[ch].at<float>(y, x);
+          w.cap[ch] += (1 - fy) * ((1 - fx) * q.at<float>(iy, ix) + fx * q.at<float>(iy, ix + 1)) +
+                       fy * ((1 - fx) * q.at<float>(iy + 1, ix) + fx * q.at<float>(iy + 1, ix + 1));
+          w.ref[ch] += im.ref_gain_ch[ch].at<float>(y, x);
         }
     }
     if (!inside) continue;
-    for (int ch = 0; ch < 3; ++ch) cells[ch].emplace_back(ref_sum[ch] / cell.area(), cap_sum[ch] / cell.area());
+    for (int ch = 0; ch < 3; ++ch) w.ref[ch] /= cell.area(), w.cap[ch] /= cell.area();
+    w.at_ref = {cell.x + (cell.width - 1) / 2.0, cell.y + (cell.height - 1) / 2.0};
+    LensMagnificationResidual model(w.at_ref.x, w.at_ref.y, 0, 0, c.x, c.y, axis_rad);
+    double p[2];
+    model(fit.pose, &fit.axis_offset, fit.m[1], p);
+    w.at_cap = {p[0], p[1]};
+    cells.push_back(w);
   }
   return cells;
+}
+
+// Vignetting (and any other falloff fixed to the camera): a smooth field F
+// over the frame, 1, u, w, u^2, u w, w^2 and (u^2 + w^2)^2 in coordinates
+// normalised by the half-diagonal about the centre, fitted by least squares
+// to the reference's white cells (patches and bare chart paper), refitted
+// without the cells beyond four robust sigmas. Both photographs are taken
+// with the same camera, so a cell at x in the reference and x' in the
+// capture is compared as (capture / F(x')) / (reference / F(x)). With fewer
+// than kMinFieldCells cells the field is flat. (Uneven lighting of the chart
+// moves with the chart, not the camera: the field absorbs it too, which is
+// right for the reference and off by L(x) / L(x') for the capture; a chart
+// lit evenly to a few per cent keeps that under the gain's tolerance.)
+constexpr int kFieldTerms = 8;
+struct FalloffField {
+  cv::Point2d centre;
+  double scale = 1;
+  std::array<double, kFieldTerms> coef{1, 0, 0, 0, 0, 0, 0, 0};
+  bool fitted = false;
+  static std::array<double, kFieldTerms> Terms(double u, double w) {
+    const double r2 = u * u + w * w;
+    return {1, u, w, u * u, u * w, w * w, r2 * r2, r2 * r2 * r2};
+  }
+  double At(const cv::Point2d& p) const {
+    const auto t = Terms((p.x - centre.x) / scale, (p.y - centre.y) / scale);
+    double f = 0;
+    for (int i = 0; i < kFieldTerms; ++i) f += coef[i] * t[i];
+    return f;
+  }
+};
+constexpr int kMinFieldCells = 20;
+
+struct LevelSample {
+  cv::Point2d at;
+  double level = 0;
+};
+
+FalloffField FitFalloffField(const std::vector<LevelSample>& cells, cv::Size size) {
+  FalloffField f;
+  f.centre = {(size.width - 1) / 2.0, (size.height - 1) / 2.0};
+  f.scale = 0.5 * std::hypot(size.width, size.height);
+  const FalloffField flat = f;
+  if (static_cast<int>(cells.size()) < kMinFieldCells) return flat;
+  std::vector<bool> use(cells.size(), true);
+  for (int pass = 0; pass < 3; ++pass) {
+    cv::Mat a(0, kFieldTerms, CV_64F), b(0, 1, CV_64F);
+    for (size_t i = 0; i < cells.size(); ++i) {
+      if (!use[i]) continue;
+      auto t = FalloffField::Terms((cells[i].at.x - f.centre.x) / f.scale, (cells[i].at.y - f.centre.y) / f.scale);
+      a.push_back(cv::Mat(1, kFieldTerms, CV_64F, t.data()).clone());
+      b.push_back(cells[i].level);
+    }
+    if (a.rows < kMinFieldCells) return flat;
+    cv::Mat sol;
+    if (!cv::solve(a, b, sol, cv::DECOMP_SVD)) return flat;
+    for (int i = 0; i < kFieldTerms; ++i) f.coef[i] = sol.at<double>(i);
+    std::vector<double> res(cells.size());
+    for (size_t i = 0; i < cells.size(); ++i) res[i] = cells[i].level - f.At(cells[i].at);
+    const double sigma = std::max(1e-6, RobustSigma(res));
+    for (size_t i = 0; i < cells.size(); ++i) use[i] = std::abs(res[i]) <= 4 * sigma;
+  }
+  f.fitted = f.At(f.centre) > 0;
+  return f.fitted ? f : flat;
+}
+
+// Robust gains: a cell whose capture / reference ratio is more than five
+// robust sigmas (and 1 %: what a falloff field's misfit leaves) from the median in any channel is an
+// occluder's or glare's, not the lens's: left out and counted.
+std::array<std::vector<std::pair<double, double>>, 3> AgreeingCells(const std::vector<WhiteCell>& cells, int& rejected) {
+  std::array<std::vector<double>, 3> ratio;
+  for (const WhiteCell& w : cells)
+    for (int ch = 0; ch < 3; ++ch) ratio[ch].push_back(w.cap[ch] / w.ref[ch]);
+  std::array<double, 3> med{}, sigma{};
+  for (int ch = 0; ch < 3; ++ch) med[ch] = Median(ratio[ch]), sigma[ch] = RobustSigma(ratio[ch]);
+  std::array<std::vector<std::pair<double, double>>, 3> kept;
+  rejected = 0;
+  for (size_t i = 0; i < cells.size(); ++i) {
+    bool agrees = true;
+    for (int ch = 0; ch < 3; ++ch)
+      agrees = agrees && std::abs(ratio[ch][i] - med[ch]) <= std::max(5 * sigma[ch], 0.01 * std::abs(med[ch]));
+    if (!agrees) {
+      ++rejected;
+      continue;
+    }
+    for (int ch = 0; ch < 3; ++ch) kept[ch].emplace_back(cells[i].ref[ch], cells[i].cap[ch]);
+  }
+  return kept;
+}
+
+// 0b. The camera's falloff (vignetting): the field fitted to the reference's
+// white cells (bare paper and patches, kept a dot's radius from ink), both
+// photographs divided by it, so that the dots' contrast and background are
+// even over the frame (the centroids' ring median then sees no ramp) and a white cell compares with itself wherever the lens moves it.
+void FlattenFalloff(Images& im, const ReferenceDots& dots, const DotWindows& w, const CalibrationOptions& opt,
+                    LensCalibration& out) {
+  std::vector<cv::Rect> rects;
+  const int margin = static_cast<int>(std::ceil(w.r_dot)) + 3;
+  if (opt.layout && !opt.layout->white_patches.empty())
+    rects = LayoutWhiteCells(*opt.layout, dots.layout_to_ref, im.reference.size(), margin);
+  for (const cv::Rect& r : PaperWhiteCells(im.ref_gray, w.r_dot, margin)) rects.push_back(r);
+  std::vector<LevelSample> samples;
+  for (const cv::Rect& r : rects)
+    samples.push_back({{r.x + (r.width - 1) / 2.0, r.y + (r.height - 1) / 2.0}, cv::mean(im.ref_gray(r))[0]});
+  const FalloffField field = FitFalloffField(samples, im.reference.size());
+  out.falloff_fitted = field.fitted;
+  if (!field.fitted) return;
+  const double centre = field.At(field.centre);
+  cv::Mat f(im.reference.size(), CV_32F);
+  for (int y = 0; y < f.rows; ++y)
+    for (int x = 0; x < f.cols; ++x) f.at<float>(y, x) = static_cast<float>(std::max(0.05, field.At({double(x), double(y)}) / centre));
+  out.falloff_corner = std::min(std::min(f.at<float>(0, 0), f.at<float>(0, f.cols - 1)),
+                                std::min(f.at<float>(f.rows - 1, 0), f.at<float>(f.rows - 1, f.cols - 1)));
+  const bool shared = im.ref_gain_ch[0].data == im.ref_ch[0].data;
+  for (cv::Mat* m : {&im.ref_gray, &im.cap_gray}) *m = *m / f;
+  for (auto* v : {&im.ref_ch, &im.cap_ch})
+    for (cv::Mat& m : *v) m = m / f;
+  if (shared) {
+    im.ref_gain_ch = im.ref_ch, im.cap_gain_ch = im.cap_ch;
+  } else {
+    for (auto* v : {&im.ref_gain_ch, &im.cap_gain_ch})
+      for (cv::Mat& m : *v) m = m / f;
+  }
 }
 
 // Half an 8-bit sRGB level at linear level l, relative to l.
@@ -790,25 +1042,43 @@ Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, boo
   return {gain, gcov ? std::hypot(gsd[0][0], floor) : kNaN};
 }
 
-// Step 4: white cells kept clear of ink by more than the blur, then a gain per channel.
+// The white cells: the layout's patches (when it has them) and the bare
+// chart paper around the ink, the paper cells that overlap a patch left out.
+std::vector<cv::Rect> WhiteCellRects(const Images& im, const ReferenceDots& dots, const DotWindows& w, int margin,
+                                     const CalibrationOptions& opt) {
+  std::vector<cv::Rect> rects;
+  if (opt.layout && !opt.layout->white_patches.empty())
+    rects = LayoutWhiteCells(*opt.layout, dots.layout_to_ref, im.reference.size(), margin);
+  const size_t patches = rects.size();
+  for (const cv::Rect& r : PaperWhiteCells(im.ref_gray, w.r_dot, margin)) {
+    bool overlaps = false;
+    for (size_t i = 0; i < patches && !overlaps; ++i) overlaps = (r & rects[i]).area() > 0;
+    if (!overlaps) rects.push_back(r);
+  }
+  return rects;
+}
+
+// Step 4: white cells kept clear of ink by more than the blur, the camera's
+// falloff field removed, the cells that disagree with the rest left out,
+// then a gain per channel.
 void FitGain(const Images& im, const ReferenceDots& dots, const DotWindows& w, const Blur& blur,
              const MagnificationFit& fit, const cv::Point2d& c, double axis_rad, const CalibrationOptions& opt,
              LensCalibration& out) {
   const int margin = static_cast<int>(std::ceil(1.5 * blur.capture_px / std::max(0.5, blur.sv[1]) + blur.reference_px + 3));
-  // Ink stays margin_px (when the layout says) outside each patch already.
-  const std::vector<cv::Rect> rects = opt.layout && !opt.layout->white_patches.empty()
-                                          ? LayoutWhiteCells(*opt.layout, dots.layout_to_ref, im.reference.size(), margin)
-                                          : PaperWhiteCells(im.ref_gray, w.r_dot, margin);
-  const CellMeans cells = WhiteCellMeans(rects, im, fit, c, axis_rad);
-  out.white_cells = static_cast<int>(cells[0].size());
+  const std::vector<WhiteCell> cells = WhiteCellMeans(WhiteCellRects(im, dots, w, margin, opt), im, fit, c, axis_rad);
+  const auto kept = AgreeingCells(cells, out.white_cells_rejected);
+  out.white_cells = static_cast<int>(kept[0].size());
   constexpr int kMinCells = 5;
-  if (out.white_cells < kMinCells) {
+  if (out.white_cells_rejected > 0)
+    out.warnings.push_back(std::to_string(out.white_cells_rejected) + " of " + std::to_string(cells.size()) +
+                           " white cells disagree with the rest (an occluder, glare or a shadow?): left out of the gain");
+  if (out.white_cells < kMinCells || out.white_cells < 0.5 * cells.size()) {
+    out.warnings.push_back("too few white cells agree (" + std::to_string(out.white_cells) + " of " +
+                           std::to_string(cells.size()) + "): the gain is not observable");
     for (auto& g : out.gain) g = {kNaN, kNaN, false};
-    out.warnings.push_back("no white area clear of ink found (" + std::to_string(out.white_cells) +
-                           " cells): the gain is not observable");
     return;
   }
-  for (int ch = 0; ch < 3; ++ch) out.gain[ch] = FitChannelGain(cells[ch], opt.jpeg_systematics, out.converged);
+  for (int ch = 0; ch < 3; ++ch) out.gain[ch] = FitChannelGain(kept[ch], opt.jpeg_systematics, out.converged);
 }
 
 }  // namespace
@@ -818,7 +1088,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   RequireInputs(reference_in, capture_in, lens);
   LensCalibration out;
   out.lens = lens;
-  const Images im = PrepareImages(reference_in, capture_in, opt, out);  // 0. JPEG colour rounding undone
+  Images im = PrepareImages(reference_in, capture_in, opt, out);  // 0. JPEG colour rounding undone
   out.center_px = opt.center_px.value_or(cv::Point2d((im.capture.cols - 1) / 2.0, (im.capture.rows - 1) / 2.0));
   Require(InsideWithMargin(out.center_px, im.capture.size(), 0), "calibration: the optical centre must lie in the image");
   const cv::Point2d c = out.center_px;
@@ -831,13 +1101,15 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   const ReferenceDots dots = FindReferenceDots(im.ref_gray, opt);
   out.fiducials_reference = static_cast<int>(dots.pts.size());
   const DotWindows windows = WindowsFor(dots);
+  FlattenFalloff(im, dots, windows, opt, out);  // 0b. vignetting
   const cv::Matx23d nominal =
       MagnificationMap(SpectacleMagnification(power[0], lens.vertex_m, out.chart_distance_m),
                        SpectacleMagnification(power[1], lens.vertex_m, out.chart_distance_m), lens.axis_deg, c);
   const Matches matches = MatchInCapture(im, dots, windows, nominal, opt);
   const Blur blur = EstimateBlur(im, dots, windows, matches);
   out.blur_px = blur.capture_px;
-  std::vector<DotPair> pairs = ChannelCentroids(im, dots, matches, blur, opt.min_matched);
+  CheckBlur(blur, lens, FocalLength(opt, dots, im.reference.size()), opt, out);
+  std::vector<DotPair> pairs = ChannelCentroids(im, dots, matches, blur, opt.min_matched, out);
 
   const MagnificationFit fit = FitMagnification(pairs, matches.affine, c, axis_rad, power, opt, out);  // 2.
   FitVertexAndDispersion(lens, opt, out);  // 3.
@@ -888,6 +1160,9 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["axis_offset_deg"] = num(c.axis_offset_deg.value);
   j["axis_offset_std_deg"] = num(c.axis_offset_deg.std);
   j["rotation_deg"] = num(c.rotation_deg.value);
+  j["camera_scale"] = num(c.camera_scale.value);
+  j["camera_scale_std"] = num(c.camera_scale.std);
+  j["camera_scale_fitted"] = c.camera_scale.observable;  // false: taken as 1 within its stated tolerance
   j["translation_px"] = values(c.translation_px);
   j["gain"] = values(c.gain);
   j["gain_std"] = stds(c.gain);
@@ -903,9 +1178,18 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["fiducials_reference"] = c.fiducials_reference;
   j["fiducials_matched"] = c.fiducials_matched;
   j["white_cells"] = c.white_cells;
+  j["white_cells_rejected"] = c.white_cells_rejected;
+  j["falloff_fitted"] = c.falloff_fitted;
+  j["falloff_corner"] = c.falloff_corner;  // the field at the darker corner over the centre
+  j["fiducials_occluded"] = c.fiducials_occluded;
+  j["fiducials_lost"] = c.fiducials_lost;
   j["rms_residual_px"] = c.rms_residual_px;
   j["blur_px"] = c.blur_px;
+  j["blur_expected_px"] = num(c.blur_expected_px);  // null: not checked (focal length unknown)
+  j["blur_std_px"] = c.blur_std_px;
+  j["blur_agrees"] = c.blur_agrees;
   j["jpeg_colour_undone_fraction"] = {c.jpeg_colour_undone[0], c.jpeg_colour_undone[1]};
+  j["undistorted"] = c.undistorted;  // both photographs undistorted with the camera model (--camera)
   j["converged"] = c.converged;
   j["warnings"] = c.warnings;
   j["corrections"] = CorrectionsToJson(c.corrections);

@@ -67,10 +67,12 @@
 #include <opencv2/core.hpp>
 
 #include <array>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "calibration/camera_optics.h"
 #include "calibration/fiducials.h"
 #include "core/spectacle_lens.h"
 #include "validate/chart.h"
@@ -86,11 +88,36 @@ struct CalibrationOptions {
   // distance_m, else infinity (eq. 5, with a warning: v then comes out
   // short by about v^2 / d).
   std::optional<double> chart_distance_m;
+  // The camera's own optics (camera_optics.h: cv::calibrateCamera's K and
+  // distortion coefficients): both photographs are undistorted with them
+  // first (step 0). Without, the camera's distortion is assumed negligible.
+  std::optional<CameraOptics> camera;
+  // Camera motion between the shots (step 3): the rotation and shift are
+  // fitted always (step 2's pose); the scale s where the lens's meridians
+  // differ in power by at least min_scale_power_difference_D (a cylinder),
+  // else s = 1 +- camera_scale_tolerance (a prior, which enters v's
+  // standard error: about tolerance / (|P| M), 0.2 mm at 2.25 D), with a
+  // warning. 0.05 %: the scale change of a camera left on a tripod with
+  // focus and zoom locked (a 7 m chart moved 3.5 mm, or focus breathing of
+  // a locked lens); refocusing or zoom creep give 0.1-1 %.
+  double camera_scale_tolerance = 5e-4;
+  double min_scale_power_difference_D = 0.25;
   double axis_prior_deg = 3.0;              // sigma of the lens' mounting error dphi
   double min_power_D = 0.1;                 // |P| below this: the meridian says nothing on v
   int min_matched = 8;                      // fewer fiducials than this: refuse (the 10-parameter model)
   double min_matched_fraction = 0.5;        // of the reference fiducials expected in the frame
   double max_rms_px = 1.0;                  // a worse fit is not this chart: refuse
+  // Sanity check of the nominal lens (step 1e): the camera's focal length in
+  // the images' pixels (default the layout's focal_px, scaled to the
+  // reference) and aperture diameter (focal length / f-number; default the
+  // paper's camera, 20 mm at f/5), which give the defocus blur the nominal
+  // lens should show; a measured blur further off than 3 of its standard
+  // errors + blur_tolerance of the expectation + 0.5 px is warned of, or
+  // refused with strict_blur.
+  std::optional<double> focal_px;
+  double camera_pupil_mm = 4.0;
+  double blur_tolerance = 0.2;
+  bool strict_blur = false;
   // The inputs went through 8-bit JPEG (photographs, modelled captures): add
   // the codec's systematic errors, which no amount of averaging removes and
   // the residuals cannot show, to the standard errors. JPEG's colour
@@ -145,11 +172,21 @@ struct LensCalibration {
   std::array<Estimate, 3> gain;
   // Diagnostics.
   int fiducials_reference = 0, fiducials_matched = 0, white_cells = 0;
+  int white_cells_rejected = 0;  // step 4: cells whose ratio disagrees with the rest (occlusion, glare)
+  int fiducials_occluded = 0;    // step 1: dots whose background ring is not paper, left out
+  int fiducials_lost = 0;        // step 1: dots expected in the capture but not used (occluded or not found)
+  bool falloff_fitted = false;   // step 4: the vignetting field was fitted (else flat)
+  double falloff_corner = 1;     // the field at the darker corner over the centre
   double rms_residual_px = 0;  // step 2, over all dots and channels
   double blur_px = 0;          // capture blur radius estimated from the dots' second moments
+  // Step 1e: the blur the nominal lens should give (NaN: not checked) and
+  // whether the measured one agrees with it.
+  double blur_expected_px = std::numeric_limits<double>::quiet_NaN(), blur_std_px = 0;
+  bool blur_agrees = true;
   // Fractions of the reference's and the capture's pixels whose JPEG colour
   // rounding was undone (0, 0 when it was not: no JPEG, or not libjpeg's).
   std::array<double, 2> jpeg_colour_undone{};
+  bool undistorted = false;    // step 0: both photographs undistorted with CalibrationOptions::camera
   bool converged = false;      // every solve converged and every covariance was computed
   std::vector<std::string> warnings;
   // Step 5: what Table 2 applies (validate/corrections.h): green's fitted

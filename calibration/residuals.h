@@ -64,26 +64,43 @@ struct AxisPriorResidual {
   double sigma_rad;
 };
 
-// Vertex distance and dispersion (appendix A, eq. 5 with the chromatic power,
-// for the chart at distance d): one channel's magnification in one meridian
-// of nominal power P (D, at mu_y) is
-// M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1)
-// (SpectacleMagnification of the ChromaticPower, core/spectacle_lens.h).
-// Parameters: vertex = (v, m), index = (mu_c). Residual: (M - observed) / sigma.
+// Vertex distance, dispersion and camera scale (appendix A, eq. 5 with the
+// chromatic power, for the chart at distance d): one channel's observed
+// magnification in one meridian of nominal power P (D, at mu_y) is
+// s M_c, M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1)
+// (SpectacleMagnification of the ChromaticPower, core/spectacle_lens.h),
+// s the camera's own scale change between the two photographs.
+// Parameters: vertex = (v, m), index = (mu_c), scale = (s).
+// Residual: (s M_c - observed) / sigma.
 struct VertexMagnificationResidual {
   VertexMagnificationResidual(double observed, double sigma, double power_D, double mu_y, double distance_m)
       : observed(observed), sigma(sigma), power_D(power_D), mu_y(mu_y), distance_m(distance_m) {}
   template <typename T>
-  bool operator()(const T* vertex, const T* index, T* residual) const {
-    const T m = SpectacleMagnification(ChromaticPower(power_D, index[0], mu_y), vertex[0], distance_m);
+  bool operator()(const T* vertex, const T* index, const T* scale, T* residual) const {
+    const T m = scale[0] * SpectacleMagnification(ChromaticPower(power_D, index[0], mu_y), vertex[0], distance_m);
     residual[0] = (m - observed) / sigma;
     return true;
   }
   static ceres::CostFunction* Create(double observed, double sigma, double power_D, double mu_y, double distance_m) {
-    return new ceres::AutoDiffCostFunction<VertexMagnificationResidual, 1, 1, 1>(
+    return new ceres::AutoDiffCostFunction<VertexMagnificationResidual, 1, 1, 1, 1>(
         new VertexMagnificationResidual(observed, sigma, power_D, mu_y, distance_m));
   }
   double observed, sigma, power_D, mu_y, distance_m;
+};
+
+// The stated tolerance on the camera's scale where the data cannot tell it
+// from the lens's magnification (a spherical lens): (s - 1) / tolerance.
+struct CameraScalePriorResidual {
+  explicit CameraScalePriorResidual(double tolerance) : tolerance(tolerance) {}
+  template <typename T>
+  bool operator()(const T* scale, T* residual) const {
+    residual[0] = (scale[0] - 1.0) / tolerance;
+    return true;
+  }
+  static ceres::CostFunction* Create(double tolerance) {
+    return new ceres::AutoDiffCostFunction<CameraScalePriorResidual, 1, 1>(new CameraScalePriorResidual(tolerance));
+  }
+  double tolerance;
 };
 
 // Lens transmission: one white cell's mean in the capture against the same

@@ -412,9 +412,10 @@ TEST(Calibration, UsesTheChartLayout) {
   Report(r, s, "row 3 with layout");
   ExpectRecovers(r, s, "with layout");
   EXPECT_EQ(r.fiducials_reference, 150);
-  // Gain from the layout's 40 px white patches only: a few cells each.
-  EXPECT_GT(r.white_cells, 10);
-  EXPECT_LT(r.white_cells, 200);
+  // Gain from the layout's 40 px white patches (a few cells each, < 200 in
+  // all) and the bare paper around the ink (issue 13: enough cells that an
+  // occluded patch is outvoted).
+  EXPECT_GT(r.white_cells, 200);
 }
 
 TEST(Calibration, PlanoLensLeavesVertexDistanceUnobservable) {
@@ -599,13 +600,14 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
     const LensCalibration r =
         CalibrateCapture(LinearFromSrgb8(ref.image), LinearFromSrgb8(cap.image), kTable2[row], o);
     std::printf("%-28s v %7.3f mm (err %+.3f, std %.3f)  gain err %+.4f%% (std %.4f%%)  M %.6f %.6f (truth %.6f %.6f)  "
-                "rms %.3f px  n %d\n",
+                "rms %.3f px  n %d  blur %.2f px (nominal %.2f, agrees %d)\n",
                 name.c_str(), r.vertex_distance_m.value * 1e3, (r.vertex_distance_m.value - lens.vertex_m) * 1e3,
                 r.vertex_distance_m.std * 1e3, 100 * (r.gain[1].value / lens.transmission - 1),
                 100 * r.gain[1].std / lens.transmission, r.magnification[1][0].value, r.magnification[1][1].value,
                 cap.truth["magnification_axis"].get<double>(), cap.truth["magnification_across"].get<double>(),
-                r.rms_residual_px, r.fiducials_matched);
+                r.rms_residual_px, r.fiducials_matched, r.blur_px, r.blur_expected_px, r.blur_agrees);
     EXPECT_TRUE(r.converged);
+    EXPECT_TRUE(r.blur_agrees);  // the nominal lens is the true one
     const double err = r.vertex_distance_m.value - lens.vertex_m;
     EXPECT_LT(std::abs(err), kVertexTolM);
     const double sigmas = kSigmas;

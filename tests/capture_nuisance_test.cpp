@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <string>
 
+#include "calibration/camera_optics.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
 #include "nuisance_camera.h"
@@ -65,12 +66,12 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
   Result r{CalibrateCapture(reference, capture, nominal, o), k.capture, k.camera};
   const LensCalibration& f = r.fit;
   std::printf("%-26s v %.3f mm (err %+.3f, std %.3f)  gain err %+.3f%% %+.3f%% %+.3f%%  n %d  rms %.3f  "
-              "scale %.5f +- %.5f  warnings %zu\n",
+              "scale %.5f +- %.5f  blur %.2f (nominal %.2f)  warnings %zu\n",
               name.c_str(), f.vertex_distance_m.value * 1e3, (f.vertex_distance_m.value - nominal.vertex_m) * 1e3,
               f.vertex_distance_m.std * 1e3, 100 * (f.gain[0].value / k.capture.transmission[0] - 1),
               100 * (f.gain[1].value / k.capture.transmission[1] - 1),
               100 * (f.gain[2].value / k.capture.transmission[2] - 1), f.fiducials_matched, f.rms_residual_px,
-              f.camera_scale.value, f.camera_scale.std, f.warnings.size());
+              f.camera_scale.value, f.camera_scale.std, f.blur_px, f.blur_expected_px, f.warnings.size());
   for (const std::string& w : f.warnings) std::printf("    warning: %s\n", w.c_str());
   return r;
 }
@@ -124,6 +125,180 @@ TEST(CaptureNuisance, ChartAtFiniteDistance) {
   bool warned = false;
   for (const std::string& w : r.fit.warnings) warned = warned || w.find("distance is not known") != std::string::npos;
   EXPECT_TRUE(warned);
+}
+
+bool Warned(const LensCalibration& f, const std::string& text) {
+  for (const std::string& w : f.warnings)
+    if (w.find(text) != std::string::npos) return true;
+  return false;
+}
+
+// ---- 2. Sanity checks --------------------------------------------------------------------
+
+TEST(CaptureNuisance, WrongNominalLensIsWarnedOrRefused) {
+  // Truth +1 D, given as +2.25 D: the magnification alone fits v = 25 mm;
+  // the blur (4.2 px radius against the 9.6 px +2.25 D would give) says the
+  // lens is not the nominal one.
+  Case k = Basic(kPlus1, 21);
+  Shot ref;
+  ref.seed = 5;
+  const lgtsim::Chart& chart = HiChart(k.camera);
+  const cv::Mat reference = nuisance::Photograph(chart, k.camera, ref);
+  const cv::Mat capture = nuisance::Photograph(chart, k.camera, k.capture);
+  CalibrationOptions o;
+  o.layout = nuisance::FrameLayout(chart.layout, k.camera);
+  o.jpeg_systematics = false;  // 8-bit, no JPEG
+  const LensCalibration wrong = CalibrateCapture(reference, capture, kSphere, o);
+  EXPECT_FALSE(wrong.blur_agrees);
+  EXPECT_TRUE(Warned(wrong, "disagrees with the nominal lens's defocus"));
+  const LensCalibration right = CalibrateCapture(reference, capture, kPlus1, o);
+  EXPECT_TRUE(right.blur_agrees) << right.blur_px << " vs " << right.blur_expected_px;
+  EXPECT_FALSE(Warned(right, "disagrees with the nominal lens's defocus"));
+  o.strict_blur = true;
+  try {
+    CalibrateCapture(reference, capture, kSphere, o);
+    ADD_FAILURE() << "a wrong nominal lens was accepted with strict_blur";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("--strict"), std::string::npos) << e.what();
+  }
+  EXPECT_NO_THROW(CalibrateCapture(reference, capture, kPlus1, o));
+}
+
+TEST(CaptureNuisance, ReferenceGivenAsCaptureIsRefused) {
+  Case k = Basic(kSphere, 22);
+  Shot ref, ref2;
+  ref.seed = 5, ref2.seed = 6;  // two photographs without the lens
+  const lgtsim::Chart& chart = HiChart(k.camera);
+  CalibrationOptions o;
+  o.layout = nuisance::FrameLayout(chart.layout, k.camera);
+  const cv::Mat a = nuisance::Photograph(chart, k.camera, ref), b = nuisance::Photograph(chart, k.camera, ref2);
+  for (const cv::Mat* capture : {&a, &b}) {
+    try {
+      CalibrateCapture(a, *capture, kSphere, o);
+      ADD_FAILURE() << "a capture without the lens was accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("without the lens"), std::string::npos) << e.what();
+    }
+  }
+}
+
+TEST(CaptureNuisance, ChannelDisagreementOnlyWhenItMeansSomething) {
+  // A clean capture of the paper's dispersion: no disagreement warning. The
+  // same capture fitted with the wrong indices' lateral colour hidden in it:
+  // red magnified like blue (a lens whose red index is blue's) with the
+  // dispersion fit still free is fine too; what must warn is a capture whose
+  // channels no single (v, mu) explains: here red's magnification comes
+  // from a lens at another vertex distance.
+  const Result clean = Calibrate(Basic(kSphere, 23), {}, "clean");
+  EXPECT_FALSE(Warned(clean.fit, "disagree with one lens"));
+  const Result cyl = Calibrate(Basic(kCylinder, 24), {}, "clean cylinder");
+  EXPECT_FALSE(Warned(cyl.fit, "disagree with one lens"));
+}
+
+// ---- 4. Camera motion between the shots ------------------------------------------------
+
+TEST(CaptureNuisance, CameraScaleFittedForACylinder) {
+  // The 0.3 % scale change with 0.5 deg and 3 px: a cylinder's
+  // meridians tell it from the lens; a plano meridian (row 1's 0 / -1 D) too.
+  for (const TrialLens& lens : {kCylinder, kCylinderRow1}) {
+    Case k = Basic(lens, 51);
+    k.capture.camera_scale = 1.003, k.capture.camera_rotation_deg = 0.5, k.capture.camera_shift = {3, -2};
+    k.capture.optical_centre_offset = {0, 0};
+    const Result r = Calibrate(k, {}, "scale 0.3 %, cylinder");
+    ExpectRecovers(r, "scale 0.3 %, cylinder");
+    EXPECT_TRUE(r.fit.camera_scale.observable);
+    EXPECT_LT(std::abs(r.fit.camera_scale.value - 1.003), kSigmas * r.fit.camera_scale.std + 1e-6);
+    EXPECT_NEAR(r.fit.rotation_deg.value, 0.5, 0.02);
+    EXPECT_FALSE(Warned(r.fit, "cannot be told from a change of the camera's scale"));
+  }
+}
+
+TEST(CaptureNuisance, CameraScaleAmbiguityForASphere) {
+  // A sphere: only s M is seen. Within the stated tolerance (0.04 % against
+  // 0.05 %) v is recovered within its standard error, which carries it
+  // (0.2 mm at 2.25 D); the warning says so.
+  Case k = Basic(kSphere, 52);
+  k.capture.camera_scale = 1.0004, k.capture.camera_rotation_deg = 0.5, k.capture.camera_shift = {3, -2};
+  const Result r = Calibrate(k, {}, "scale 0.04 %, sphere");
+  ExpectRecovers(r, "scale 0.04 %, sphere");
+  EXPECT_FALSE(r.fit.camera_scale.observable);
+  EXPECT_GT(r.fit.vertex_distance_m.std, 0.1e-3);  // the tolerance, not the centroids' 0.003 mm
+  EXPECT_TRUE(Warned(r.fit, "cannot be told from a change of the camera's scale"));
+  // The 0.3 %: v is off by ~1.2 mm and the warning is what says why.
+  Case big = k;
+  big.capture.camera_scale = 1.003;
+  const Result b = Calibrate(big, {}, "scale 0.3 %, sphere");
+  EXPECT_GT(std::abs(b.fit.vertex_distance_m.value - 0.054), 1e-3);
+  EXPECT_TRUE(Warned(b.fit, "cannot be told from a change of the camera's scale"));
+}
+
+// ---- 6. Camera optics ------------------------------------------------------------------
+
+TEST(CaptureNuisance, RadialDistortionWithAnOpenCvCameraModel) {
+  // k1 = -0.05 over a 1000 px focal length: 8 px at the frame's corners.
+  // The camera model as cv::FileStorage writes cv::calibrateCamera's result
+  // (YAML and JSON), read back and used to undistort both shots.
+  for (const char* ext : {".yml", ".json"}) {
+    Case k = Basic(kCylinder, 61);
+    k.camera.k1 = -0.05;
+    const std::string path = (std::filesystem::temp_directory_path() / (std::string("lgtsim_camera") + ext)).string();
+    nuisance::WriteOpenCvCamera(path, k.camera);
+    CalibrationOptions o;
+    o.camera = calibration::ReadCameraOptics(path);
+    std::filesystem::remove(path);
+    EXPECT_NEAR(o.camera->distortion[0], -0.05, 1e-12);
+    const Result r = Calibrate(k, o, std::string("k1 -0.05, camera model ") + ext);
+    ExpectRecovers(r, std::string("distortion with the camera model ") + ext);
+    EXPECT_TRUE(r.fit.undistorted);
+  }
+  EXPECT_THROW(calibration::ReadCameraOptics("/nonexistent/camera.yml"), Error);
+}
+
+// ---- 3. Robust gains and occluded dots ---------------------------------------------------
+
+TEST(CaptureNuisance, OccluderOverWhitePatchesAndADot) {
+  // A dark bar down the chart's right side in the capture only: over the two
+  // right-hand white patches (x 729-783 px of the frame) and the paper around
+  // them, and its edge through the right-hand column of dots (x = 810).
+  Case k = Basic(kSphere, 31);
+  k.capture.occluder = cv::Rect(700, 120, 115, 400);
+  const Result r = Calibrate(k, {}, "occluder");
+  ExpectRecovers(r, "occluder");
+  EXPECT_GT(r.fit.white_cells_rejected, 10);
+  EXPECT_TRUE(Warned(r.fit, "disagree with the rest"));
+  EXPECT_GT(r.fit.fiducials_lost, 0);  // the column under the bar and the dots its edge cuts
+  EXPECT_TRUE(Warned(r.fit, "left out, not centroided"));
+  // Without the occluder nothing is rejected.
+  const Result clean = Calibrate(Basic(kSphere, 31), {}, "no occluder");
+  EXPECT_EQ(clean.fit.white_cells_rejected, 0);
+  EXPECT_EQ(clean.fit.fiducials_lost, 0);
+  // Most of the white area covered: too few cells agree, the gain is not reported.
+  Case most = Basic(kSphere, 32);
+  most.capture.occluder = cv::Rect(0, 0, 900, 400);
+  CalibrationOptions o;
+  try {
+    const Result m = Calibrate(most, o, "mostly occluded");
+    EXPECT_FALSE(m.fit.gain[0].observable);
+    EXPECT_TRUE(Warned(m.fit, "too few white cells agree"));
+  } catch (const Error& e) {  // or too few dots left to fit at all
+    EXPECT_NE(std::string(e.what()).find("fiducials"), std::string::npos) << e.what();
+  }
+}
+
+// ---- 5. Vignetting ---------------------------------------------------------------------
+
+TEST(CaptureNuisance, Vignetting) {
+  // cos^4 falloff to 0.65 at the corners of the frame, same in both shots.
+  for (const TrialLens& lens : {kSphere, kCylinder}) {
+    Case k = Basic(lens, 41);
+    k.camera.vignetting_px = 1100;
+    const Result r = Calibrate(k, {}, "vignetting");
+    ExpectRecovers(r, "vignetting");
+    EXPECT_TRUE(r.fit.falloff_fitted);
+    EXPECT_NEAR(r.fit.falloff_corner, 0.65, 0.05);
+    EXPECT_EQ(r.fit.fiducials_lost, 0);  // a ramp is not an occluder
+    EXPECT_EQ(r.fit.white_cells_rejected, 0);
+  }
 }
 
 }  // namespace
