@@ -16,10 +16,17 @@
 // mounting error, has a prior of a few degrees so that an isotropic lens,
 // which cannot tell it, still has a covariance). Each colour channel has its
 // own (M_axis, M_perp): that is the lateral colour of a dispersive lens.
-// A change of the camera-to-chart distance between the photographs would be
-// an isotropic scale indistinguishable from M; it is assumed not to happen.
+// A change of the camera's scale between the photographs (refocusing, zoom
+// creep, the camera moved) multiplies every M by s: step 3 fits s where the
+// meridians' powers differ (a cylinder) and otherwise takes s = 1 within a
+// stated tolerance (CalibrationOptions::camera_scale_tolerance), which then
+// enters v's standard error.
 //
 // The steps (CalibrateCapture):
+//  0. the camera's distortion undone with an OpenCV camera model when given
+//     (camera_optics.h); 0b. the camera's falloff (vignetting): a smooth
+//     field fitted to the reference's white cells, divided out of both
+//     shots (FlattenFalloff);
 //  0. JPEG inputs (CalibrationOptions::jpeg_systematics): the decoder's
 //     rounded colour conversion is undone (calibration/jpeg_colour.h) for the
 //     fiducial steps, which would otherwise see red's colour fringes shrunk
@@ -57,11 +64,20 @@
 // inputs the codec's systematic colour errors are added in quadrature
 // (CalibrationOptions::jpeg_systematics).
 //
+// Sanity checks (warnings, in LensCalibration::warnings): the measured blur
+// against the nominal lens's defocus (step 1e; refused with strict_blur),
+// dots whose background ring is not paper (refused, counted), white cells
+// that disagree with the rest (left out; too few agreeing: no gain), the
+// channels' disagreement beyond the chi-square's 0.1 % tail, a sphere's
+// camera-scale ambiguity, an unknown chart distance.
+//
 // Refusals (lgtsim::Error, never a converged-looking answer): images of
 // different sizes or not CV_32FC3, no fiducials in the reference, fewer than
 // min_matched fiducials (or under min_matched_fraction of those expected in
-// the frame) found in the capture, or a fit whose rms residual exceeds
-// max_rms_px (a capture of another chart).
+// the frame) found in the capture, a fit whose rms residual exceeds
+// max_rms_px (a capture of another chart), a fitted v under 5 mm (no lens:
+// the reference given twice), or, with strict_blur, a blur the nominal lens
+// cannot give.
 #pragma once
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>

@@ -85,9 +85,15 @@ void ExpectRecovers(const Result& r, const std::string& what) {
   const double err = f.vertex_distance_m.value - lens.vertex_m;
   EXPECT_LT(std::abs(err), kVertexTolM);
   EXPECT_LT(std::abs(err), kSigmas * f.vertex_distance_m.std) << "std " << f.vertex_distance_m.std;
+  // Gains within 0.5 % on linear data (8-bit, no JPEG). Through JPEG the
+  // white cells are not linear data: the codec rounds a uniform area's
+  // chroma DC coefficient to its quantisation step, the same in every block
+  // (noise averaged over 16 x 16 px does not dither it), which moves blue by
+  // up to ~0.6 % at q85 (measured here); 1 % there, and 3 standard errors.
+  const double gain_tol = r.camera.jpeg_quality > 0 ? 0.01 : kGainTolRel;
   for (int ch = 0; ch < 3; ++ch) {
     const double g = r.truth.transmission[ch];
-    EXPECT_LT(std::abs(f.gain[ch].value - g), kGainTolRel * g) << "channel " << ch;
+    EXPECT_LT(std::abs(f.gain[ch].value - g), gain_tol * g) << "channel " << ch;
     EXPECT_LT(std::abs(f.gain[ch].value - g), kSigmas * f.gain[ch].std) << "channel " << ch;
     for (int k = 0; k < 2; ++k) {
       const double p = k == 0 ? lens.PowerAlongAxis() : lens.PowerAcrossAxis();
@@ -252,6 +258,36 @@ TEST(CaptureNuisance, RadialDistortionWithAnOpenCvCameraModel) {
     EXPECT_TRUE(r.fit.undistorted);
   }
   EXPECT_THROW(calibration::ReadCameraOptics("/nonexistent/camera.yml"), Error);
+}
+
+// ---- Bayer, noise, JPEG; and every nuisance at once --------------------------------------
+
+TEST(CaptureNuisance, BayerNoiseJpegAndEverythingTogether) {
+  // An RGGB mosaic with OpenCV's demosaic, ISO 400 noise (5000 e- full well),
+  // JPEG 85, a decentred lens (6, -4 px).
+  Case k = Basic(kCylinder, 71);
+  k.camera.bayer = true, k.camera.full_well_e = 5000, k.camera.jpeg_quality = 85;
+  k.capture.optical_centre_offset = {6, -4};
+  ExpectRecovers(Calibrate(k, {}, "bayer + ISO 400 + JPEG 85"), "bayer + noise + jpeg");
+  // All at once, at realistic settings: the cylinder fits the camera's 0.3 %
+  // scale change; a sphere's must stay within the stated 0.05 % (0.04 %).
+  for (const TrialLens& lens : {kCylinder, kSphere}) {
+    Case all = k;
+    all.capture.lens = lens;
+    all.capture.seed = 72;
+    all.camera.vignetting_px = 1100, all.camera.k1 = -0.05;
+    all.capture.camera_scale = lens.cylinder_D != 0 ? 1.003 : 1.0004;
+    all.capture.camera_rotation_deg = 0.5, all.capture.camera_shift = {3, -2};
+    all.capture.occluder = cv::Rect(700, 120, 115, 400);
+    const std::string path = (std::filesystem::temp_directory_path() / "lgtsim_camera_all.yml").string();
+    nuisance::WriteOpenCvCamera(path, all.camera);
+    CalibrationOptions o;
+    o.camera = calibration::ReadCameraOptics(path);
+    std::filesystem::remove(path);
+    const Result r = Calibrate(all, o, lens.cylinder_D != 0 ? "everything, cylinder" : "everything, sphere");
+    ExpectRecovers(r, "everything together");
+    EXPECT_TRUE(Warned(r.fit, "disagree with the rest"));  // the occluder said
+  }
 }
 
 // ---- 3. Robust gains and occluded dots ---------------------------------------------------
