@@ -189,16 +189,17 @@ TEST(CaptureNuisance, ReferenceGivenAsCaptureIsRefused) {
 }
 
 TEST(CaptureNuisance, ChannelDisagreementOnlyWhenItMeansSomething) {
-  // A clean capture of the paper's dispersion: no disagreement warning. The
-  // same capture fitted with the wrong indices' lateral colour hidden in it:
-  // red magnified like blue (a lens whose red index is blue's) with the
-  // dispersion fit still free is fine too; what must warn is a capture whose
-  // channels no single (v, mu) explains: here red's magnification comes
-  // from a lens at another vertex distance.
+  // Clean captures of the paper's dispersion: no disagreement warning.
   const Result clean = Calibrate(Basic(kSphere, 23), {}, "clean");
   EXPECT_FALSE(Warned(clean.fit, "disagree with one lens"));
   const Result cyl = Calibrate(Basic(kCylinder, 24), {}, "clean cylinder");
   EXPECT_FALSE(Warned(cyl.fit, "disagree with one lens"));
+  // Red magnified by another 0.2 % in both meridians: no red index explains
+  // a cylinder's two meridians at once (chi2 far beyond its 0.1 % tail).
+  Case odd = Basic(kCylinder, 25);
+  odd.capture.channel_scale = {1.002, 1, 1};
+  const Result r = Calibrate(odd, {}, "red off by 0.2 %");
+  EXPECT_TRUE(Warned(r.fit, "disagree with one lens"));
 }
 
 // ---- 4. Camera motion between the shots ------------------------------------------------

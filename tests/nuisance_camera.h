@@ -65,6 +65,7 @@ struct Shot {
   cv::Point2d optical_centre_offset{0, 0};  // lens decentring from the frame centre, px
   // The camera's motion since the reference: x -> c + s R (x - c) + t.
   double camera_scale = 1, camera_rotation_deg = 0;
+  std::array<double, 3> channel_scale{1, 1, 1};  // an extra scale per channel (a test of inconsistent channels)
   cv::Point2d camera_shift{0, 0};
   std::optional<cv::Rect> occluder;  // a dark bar on the chart, frame pixels
   uint64_t seed = 1;
@@ -159,7 +160,7 @@ inline cv::Mat Geometry(const cv::Mat& chart, const cv::Mat& undistorted, const 
       const cv::Vec2d xu = undistorted.at<cv::Vec2d>(y * render.width + x);
       const cv::Vec2d x1 = cv::Vec2d(o.x, o.y) + a_inv * (xu - cv::Vec2d(o.x, o.y));
       const cv::Vec2d xr = cv::Vec2d(c.x, c.y) + r_inv * (x1 - cv::Vec2d(c.x, c.y) - cv::Vec2d(s.camera_shift.x, s.camera_shift.y)) *
-                                                     (1 / s.camera_scale);
+                                                     (1 / (s.camera_scale * s.channel_scale[ch]));
       map_x.at<float>(y, x) = static_cast<float>(kHi * xr[0] + 0.5);
       map_y.at<float>(y, x) = static_cast<float>(kHi * xr[1] + 0.5);
     }
