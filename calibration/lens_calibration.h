@@ -16,10 +16,17 @@
 // mounting error, has a prior of a few degrees so that an isotropic lens,
 // which cannot tell it, still has a covariance). Each colour channel has its
 // own (M_axis, M_perp): that is the lateral colour of a dispersive lens.
-// A change of the camera-to-chart distance between the photographs would be
-// an isotropic scale indistinguishable from M; it is assumed not to happen.
+// A change of the camera's scale between the photographs (refocusing, zoom
+// creep, the camera moved) multiplies every M by s: step 3 fits s where the
+// meridians' powers differ (a cylinder) and otherwise takes s = 1 within a
+// stated tolerance (CalibrationOptions::camera_scale_tolerance), which then
+// enters v's standard error.
 //
 // The steps (CalibrateCapture):
+//  0. the camera's distortion undone with an OpenCV camera model when given
+//     (camera_optics.h); 0b. the camera's falloff (vignetting): a smooth
+//     field fitted to the reference's white cells, divided out of both
+//     shots (FlattenFalloff);
 //  0. JPEG inputs (CalibrationOptions::jpeg_systematics): the decoder's
 //     rounded colour conversion is undone (calibration/jpeg_colour.h) for the
 //     fiducial steps, which would otherwise see red's colour fringes shrunk
@@ -33,8 +40,9 @@
 //     dot and channel, Huber loss at three robust sigmas, a prior on dphi;
 //  3. vertex distance and dispersion: a second Ceres problem, one
 //     VertexMagnificationResidual per channel and observable meridian,
-//     M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)) (eq. 5 with the chromatic
-//     power of appendix A), unknowns v, mu_r and mu_b. Green is the reference
+//     M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1)
+//     (eq. 5 for a chart at distance d, core/spectacle_lens.h, with the
+//     chromatic power of appendix A), unknowns v, mu_r and mu_b. Green is the reference
 //     wavelength (mu_g = mu_y = 1.5085, the paper's values), which fixes the
 //     otherwise free scale between v and (mu - 1). A meridian with |P| below
 //     CalibrationOptions::min_power_D carries no information on v: it is left
@@ -56,20 +64,31 @@
 // inputs the codec's systematic colour errors are added in quadrature
 // (CalibrationOptions::jpeg_systematics).
 //
+// Sanity checks (warnings, in LensCalibration::warnings): the measured blur
+// against the nominal lens's defocus (step 1e; refused with strict_blur),
+// dots whose background ring is not paper (refused, counted), white cells
+// that disagree with the rest (left out; too few agreeing: no gain), the
+// channels' disagreement beyond the chi-square's 0.1 % tail, a sphere's
+// camera-scale ambiguity, an unknown chart distance.
+//
 // Refusals (lgtsim::Error, never a converged-looking answer): images of
 // different sizes or not CV_32FC3, no fiducials in the reference, fewer than
 // min_matched fiducials (or under min_matched_fraction of those expected in
-// the frame) found in the capture, or a fit whose rms residual exceeds
-// max_rms_px (a capture of another chart).
+// the frame) found in the capture, a fit whose rms residual exceeds
+// max_rms_px (a capture of another chart), a fitted v under 5 mm (no lens:
+// the reference given twice), or, with strict_blur, a blur the nominal lens
+// cannot give.
 #pragma once
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
 #include <array>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "calibration/camera_optics.h"
 #include "calibration/fiducials.h"
 #include "core/spectacle_lens.h"
 #include "validate/chart.h"
@@ -79,12 +98,42 @@ namespace lgtsim::calibration {
 
 struct CalibrationOptions {
   std::optional<cv::Point2d> center_px;     // optical centre; default the image centre
-  std::optional<ChartLayout> layout;  // validate/chart.h: what `lgtsim chart` writes        // fiducials and white patches of the chart
+  std::optional<ChartLayout> layout;        // validate/chart.h, what `lgtsim chart` writes: fiducials, white patches
+  // The chart's distance from the camera's pupil (m), in the magnification
+  // 1 / (1 - v P (1 - v / d)) (core/spectacle_lens.h); default the layout's
+  // distance_m, else infinity (eq. 5, with a warning: v then comes out
+  // short by about v^2 / d).
+  std::optional<double> chart_distance_m;
+  // The camera's own optics (camera_optics.h: cv::calibrateCamera's K and
+  // distortion coefficients): both photographs are undistorted with them
+  // first (step 0). Without, the camera's distortion is assumed negligible.
+  std::optional<CameraOptics> camera;
+  // Camera motion between the shots (step 3): the rotation and shift are
+  // fitted always (step 2's pose); the scale s where the lens's meridians
+  // differ in power by at least min_scale_power_difference_D (a cylinder),
+  // else s = 1 +- camera_scale_tolerance (a prior, which enters v's
+  // standard error: about tolerance / (|P| M), 0.2 mm at 2.25 D), with a
+  // warning. 0.05 %: the scale change of a camera left on a tripod with
+  // focus and zoom locked (a 7 m chart moved 3.5 mm, or focus breathing of
+  // a locked lens); refocusing or zoom creep give 0.1-1 %.
+  double camera_scale_tolerance = 5e-4;
+  double min_scale_power_difference_D = 0.25;
   double axis_prior_deg = 3.0;              // sigma of the lens' mounting error dphi
   double min_power_D = 0.1;                 // |P| below this: the meridian says nothing on v
   int min_matched = 8;                      // fewer fiducials than this: refuse (the 10-parameter model)
   double min_matched_fraction = 0.5;        // of the reference fiducials expected in the frame
   double max_rms_px = 1.0;                  // a worse fit is not this chart: refuse
+  // Sanity check of the nominal lens (step 1e): the camera's focal length in
+  // the images' pixels (default the layout's focal_px, scaled to the
+  // reference) and aperture diameter (focal length / f-number; default the
+  // paper's camera, 20 mm at f/5), which give the defocus blur the nominal
+  // lens should show; a measured blur further off than 3 of its standard
+  // errors + blur_tolerance of the expectation + 0.5 px is warned of, or
+  // refused with strict_blur.
+  std::optional<double> focal_px;
+  double camera_pupil_mm = 4.0;
+  double blur_tolerance = 0.2;
+  bool strict_blur = false;
   // The inputs went through 8-bit JPEG (photographs, modelled captures): add
   // the codec's systematic errors, which no amount of averaging removes and
   // the residuals cannot show, to the standard errors. JPEG's colour
@@ -123,12 +172,14 @@ struct Estimate {
 struct LensCalibration {
   TrialLens lens;
   cv::Point2d center_px;
+  double chart_distance_m = 0;  // used in the magnification (infinity: eq. 5)
   // Step 2: magnifications [channel][0 = axis, 1 = perp], RGB order.
   std::array<std::array<Estimate, 2>, 3> magnification;
   Estimate axis_offset_deg, rotation_deg;  // dphi, theta (counter-clockwise as displayed)
   std::array<Estimate, 2> translation_px;
   // Step 3.
   Estimate vertex_distance_m;
+  Estimate camera_scale{1, 0, false};  // the camera's scale change between the shots (observable: fitted)
   std::array<bool, 2> meridian_observable{};  // |P| >= min_power_D along axis, perp
   std::array<Estimate, 3> refractive_index;   // green fixed at kLensIndexYellow (std 0)
   bool dispersion_resolved = false;           // mu_b - mu_r > 3 standard errors: lateral colour seen
@@ -137,11 +188,21 @@ struct LensCalibration {
   std::array<Estimate, 3> gain;
   // Diagnostics.
   int fiducials_reference = 0, fiducials_matched = 0, white_cells = 0;
+  int white_cells_rejected = 0;  // step 4: cells whose ratio disagrees with the rest (occlusion, glare)
+  int fiducials_occluded = 0;    // step 1: dots whose background ring is not paper, left out
+  int fiducials_lost = 0;        // step 1: dots expected in the capture but not used (occluded or not found)
+  bool falloff_fitted = false;   // step 4: the vignetting field was fitted (else flat)
+  double falloff_corner = 1;     // the field at the darker corner over the centre
   double rms_residual_px = 0;  // step 2, over all dots and channels
   double blur_px = 0;          // capture blur radius estimated from the dots' second moments
+  // Step 1e: the blur the nominal lens should give (NaN: not checked) and
+  // whether the measured one agrees with it.
+  double blur_expected_px = std::numeric_limits<double>::quiet_NaN(), blur_std_px = 0;
+  bool blur_agrees = true;
   // Fractions of the reference's and the capture's pixels whose JPEG colour
   // rounding was undone (0, 0 when it was not: no JPEG, or not libjpeg's).
   std::array<double, 2> jpeg_colour_undone{};
+  bool undistorted = false;    // step 0: both photographs undistorted with CalibrationOptions::camera
   bool converged = false;      // every solve converged and every covariance was computed
   std::vector<std::string> warnings;
   // Step 5: what Table 2 applies (validate/corrections.h): green's fitted

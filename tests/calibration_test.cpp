@@ -21,6 +21,7 @@
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <limits>
 #include <numbers>
 #include <sstream>
 #include <algorithm>
@@ -99,6 +100,7 @@ Chart DrawChart(uint64_t seed, bool with_dots = true, cv::Size size = {1600, 110
 struct CaptureSpec {
   TrialLens lens;
   double vertex_m = 0.054;                                // Table 2's setup
+  double distance_m = std::numeric_limits<double>::infinity();  // the chart's, in M (spectacle_lens.h)
   std::array<double, 3> gain = {0.925, 0.918, 0.905};     // lens transmission per channel
   std::array<double, 3> mu = kLensIndex;    // the paper's indices
   cv::Point2d shift{0, 0};                                // chart moved between the photos, px
@@ -168,8 +170,8 @@ cv::Matx23d TrueMap(const CaptureSpec& s, int ch, cv::Size frame) {
   const cv::Matx22d rot(ct, st, -st, ct);
   const double phi = s.lens.axis_deg * kDeg, ux = std::cos(phi), uy = -std::sin(phi);
   const double k = (s.mu[ch] - 1) / (kLensIndexYellow - 1);
-  const double ma = SpectacleMagnification(s.lens.PowerAlongAxis() * k, s.vertex_m);
-  const double mp = SpectacleMagnification(s.lens.PowerAcrossAxis() * k, s.vertex_m);
+  const double ma = SpectacleMagnification(s.lens.PowerAlongAxis() * k, s.vertex_m, s.distance_m);
+  const double mp = SpectacleMagnification(s.lens.PowerAcrossAxis() * k, s.vertex_m, s.distance_m);
   const cv::Matx22d a(ma * ux * ux + mp * uy * uy, (ma - mp) * ux * uy, (ma - mp) * ux * uy, ma * uy * uy + mp * ux * ux);
   const cv::Matx22d l = a * rot;
   const cv::Vec2d o = cv::Vec2d(c.x, c.y) + a * cv::Vec2d(s.shift.x, s.shift.y) - l * cv::Vec2d(c.x, c.y);
@@ -286,7 +288,7 @@ void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::s
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) {
       const double truth =
-          SpectacleMagnification(phi_k[k] * (s.mu[ch] - 1) / (kLensIndexYellow - 1), s.vertex_m);
+          SpectacleMagnification(phi_k[k] * (s.mu[ch] - 1) / (kLensIndexYellow - 1), s.vertex_m, s.distance_m);
       EXPECT_LT(std::abs(r.magnification[ch][k].value - truth), kSigmas * r.magnification[ch][k].std + 1e-6)
           << "channel " << ch << " meridian " << k << " std " << r.magnification[ch][k].std;
     }
@@ -402,6 +404,7 @@ TEST(Calibration, UsesTheChartLayout) {
   CaptureSpec s;
   s.lens = kTable2[2];
   s.seed = 400;
+  s.distance_m = 7.0;  // the layout's distance_m: the calibration takes it into M
   const Modelled m = Model(TheChart(), s);
   CalibrationOptions o;
   o.layout = lgtsim::ChartLayoutFromJson(TheChart().layout);
@@ -409,9 +412,10 @@ TEST(Calibration, UsesTheChartLayout) {
   Report(r, s, "row 3 with layout");
   ExpectRecovers(r, s, "with layout");
   EXPECT_EQ(r.fiducials_reference, 150);
-  // Gain from the layout's 40 px white patches only: a few cells each.
-  EXPECT_GT(r.white_cells, 10);
-  EXPECT_LT(r.white_cells, 200);
+  // Gain from the layout's 40 px white patches (a few cells each, < 200 in
+  // all) and the bare paper around the ink (issue 13: enough cells that an
+  // occluded patch is outvoted).
+  EXPECT_GT(r.white_cells, 200);
 }
 
 TEST(Calibration, PlanoLensLeavesVertexDistanceUnobservable) {
@@ -596,13 +600,14 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
     const LensCalibration r =
         CalibrateCapture(LinearFromSrgb8(ref.image), LinearFromSrgb8(cap.image), kTable2[row], o);
     std::printf("%-28s v %7.3f mm (err %+.3f, std %.3f)  gain err %+.4f%% (std %.4f%%)  M %.6f %.6f (truth %.6f %.6f)  "
-                "rms %.3f px  n %d\n",
+                "rms %.3f px  n %d  blur %.2f px (nominal %.2f, agrees %d)\n",
                 name.c_str(), r.vertex_distance_m.value * 1e3, (r.vertex_distance_m.value - lens.vertex_m) * 1e3,
                 r.vertex_distance_m.std * 1e3, 100 * (r.gain[1].value / lens.transmission - 1),
                 100 * r.gain[1].std / lens.transmission, r.magnification[1][0].value, r.magnification[1][1].value,
                 cap.truth["magnification_axis"].get<double>(), cap.truth["magnification_across"].get<double>(),
-                r.rms_residual_px, r.fiducials_matched);
+                r.rms_residual_px, r.fiducials_matched, r.blur_px, r.blur_expected_px, r.blur_agrees);
     EXPECT_TRUE(r.converged);
+    EXPECT_TRUE(r.blur_agrees);  // the nominal lens is the true one
     const double err = r.vertex_distance_m.value - lens.vertex_m;
     EXPECT_LT(std::abs(err), kVertexTolM);
     const double sigmas = kSigmas;
