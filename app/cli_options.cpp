@@ -230,7 +230,7 @@ void AddGatherOptions(CLI::App* app, RenderArgs& a) {
                   "'trace --sampling grid'")
       ->check(CLI::IsMember({"footprint", "tree"}))->capture_default_str()->group("Model");
   app->add_option("--lattice", a.lattice,
-                  "footprint gather: pupil lattice radius in cells (1-64), or 'auto': cells at most 1.5 px apart "
+                  "footprint gather: pupil lattice radius in cells (1-64), or 'auto': cells at most 2 px apart "
                   "at the largest blur, 3 to 4")
       ->capture_default_str()->group("Model");
   app->add_option("--border", a.border,

@@ -43,7 +43,7 @@ std::vector<PupilCell> PupilCells(int radius_steps);
 // Lattice radius for the footprint gather: cells at most `spacing_px` apart at
 // the largest blur `max_blur_px`, between `min_radius` and `max_radius`
 // (the cap is what bounds the cost at large blur).
-int ChooseLattice(double max_blur_px, double spacing_px = 1.5, int min_radius = 3, int max_radius = 4);
+int ChooseLattice(double max_blur_px, double spacing_px = 2.0, int min_radius = 3, int max_radius = 4);
 
 // One beam's footprint on one plane: centre offset (columns right, rows down),
 // box size (pixels) and the pyramid level it is filtered at.
