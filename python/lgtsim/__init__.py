@@ -107,9 +107,10 @@ class Renderer:
     def __init__(self, scene_or_color, depth=None, *, focal_px=None, **render_options):
         self._r = _lgtsim._Renderer(_as_scene(scene_or_color, depth, focal_px), _flags(**render_options))
 
-    def render(self, eye: Eye, *, lca: bool = False) -> np.ndarray:
-        """The view through ``eye``: float32 (H, W, 3) linear RGB (the GIL is released meanwhile)."""
-        return self._r.render(eye.flags(), lca)
+    def render(self, eye: Eye, *, lca: bool = False, diffraction: bool = False) -> np.ndarray:
+        """The view through ``eye``: float32 (H, W, 3) linear RGB (the GIL is released meanwhile).
+        ``lca`` and ``diffraction`` are the CLI's --lca and --diffraction."""
+        return self._r.render(eye.flags(), lca, diffraction)
 
     @property
     def scene(self) -> Scene:
@@ -123,9 +124,11 @@ class Renderer:
         return s
 
 
-def render(scene_or_color, eye: Eye, depth=None, *, focal_px=None, lca: bool = False, **render_options):
+def render(scene_or_color, eye: Eye, depth=None, *, focal_px=None, lca: bool = False, diffraction: bool = False,
+           **render_options):
     """One frame: ``Renderer(...).render(eye)``."""
-    return Renderer(scene_or_color, depth, focal_px=focal_px, **render_options).render(eye, lca=lca)
+    return Renderer(scene_or_color, depth, focal_px=focal_px, **render_options).render(eye, lca=lca,
+                                                                                      diffraction=diffraction)
 
 
 def trace(scene: Scene, eye: Eye, *, spp: int = 256, sampling: str = "stratified", seed: int = 1,

@@ -23,6 +23,8 @@
 #include "core/pupil.h"
 #include "core/version.h"
 #include "core/worn_lens.h"
+#include "core/chromatic_eye.h"
+#include "lgt/diffraction.h"
 #include "lgt/point_spread.h"
 #include "validate/chart.h"
 #include "validate/metrics.h"
@@ -123,12 +125,12 @@ class PersistentRenderer {
   PersistentRenderer(RgbdScene scene, const Flags& render_flags)
       : scene_(std::move(scene)), args_(ParseRender(render_flags)) {}
 
-  FloatArray Render(const Flags& eye_flags, bool lca) {
+  FloatArray Render(const Flags& eye_flags, bool lca, bool diffraction) {
     cv::Mat image;
     {
       nb::gil_scoped_release release;
       std::lock_guard lock(mutex_);
-      image = RenderImage(Resolve(eye_flags), lca);
+      image = RenderImage(Resolve(eye_flags), lca, diffraction);
     }
     return ToArray(std::move(image));
   }
@@ -150,7 +152,7 @@ class PersistentRenderer {
   const RgbdScene& scene() const { return scene_; }
 
  private:
-  cv::Mat RenderImage(const ResolvedEye& r, bool lca) {
+  cv::Mat RenderImage(const ResolvedEye& r, bool lca, bool diffraction) {
     const RgbdScene worn = r.notes.worn_lens ? cli::SceneForEye(scene_, r.notes) : RgbdScene{};
     const RgbdScene& s = r.notes.worn_lens ? worn : scene_;
     settings_ = cli::MakeRenderSettings(args_, s, &r.eye);
@@ -161,6 +163,8 @@ class PersistentRenderer {
       renderer_->SetSettings(settings_);
       last_ = renderer_->Render(r.eye);
     }
+    if (diffraction)  // as app/render_job.cpp: each channel at its primary's wavelength
+      last_.image = WithDiffraction(last_.image, r.eye.pupil_mm, s.focal_px, ChannelWavelengthsNm());
     eye_stats_ = cli::EyeNotesStats(r.eye, r.notes);
     last_.tree = {};  // the result keeps the image and the counts, not the tree
     if (args_.border == "crop") return Interior(last_, settings_.window, s.color.size());
@@ -181,7 +185,7 @@ class PersistentRenderer {
 void BindRenderer(nb::module_& m) {
   nb::class_<PersistentRenderer>(m, "_Renderer")
       .def(nb::init<RgbdScene, const Flags&>(), "scene"_a, "render_flags"_a)
-      .def("render", &PersistentRenderer::Render, "eye_flags"_a, "lca"_a = false)
+      .def("render", &PersistentRenderer::Render, "eye_flags"_a, "lca"_a = false, "diffraction"_a = false)
       .def("stats", &PersistentRenderer::Stats)
       .def_prop_ro("scene", &PersistentRenderer::scene, nb::rv_policy::reference_internal);
 }

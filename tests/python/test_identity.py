@@ -14,12 +14,17 @@ MOTORCYCLE = ("--depth-scale", "0.4")
     (dict(sphere=0.5, pupil=4), ()),                                   # the default footprint gather
     (dict(rx="-0.50 -1.00 x 20", focus=0.9), ("--gather", "tree")),   # the paper's tree, clinical Rx
     (dict(sphere=3, pupil=6), ("--border", "mirror", "--planes", "auto")),
+    (dict(sphere=0.25, pupil=3, zernike="young"), ("--diffraction",)),   # a preset HOA eye, diffraction
+    (dict(sphere=1), ("--lca",)),
 ])
 def test_render_equals_cli(exe, scene_dir, scene, tmp_path, eye, extra):
     e = lgtsim.Eye(**eye)
     want = cli_image(exe, tmp_path, "render", "--scene", scene_dir, *MOTORCYCLE, *e.flags(), *extra)
-    options = {extra[i].lstrip("-"): extra[i + 1] for i in range(0, len(extra), 2)}
-    got = lgtsim.Renderer(scene, **options).render(e)
+    flags = {"--lca", "--diffraction"}
+    switches = {f.lstrip("-"): True for f in extra if f in flags}
+    rest = [f for f in extra if f not in flags]
+    options = {rest[i].lstrip("-"): rest[i + 1] for i in range(0, len(rest), 2)}
+    got = lgtsim.Renderer(scene, **options).render(e, **switches)
     assert got.dtype == np.float32 and got.shape == (scene.height, scene.width, 3)
     assert np.array_equal(got, want)
 
