@@ -133,6 +133,10 @@ ImageFileInfo ProbeImage(const std::string& path) {
             "cannot read '" + path + "': truncated: the header declares more data than the file holds");
     return info;
   }
+  // Before OpenImageIO: its JPEG reader may fail on a truncated file's header
+  // with libjpeg's text, which names no cause.
+  Require(!IsJpegPath(path) || JpegHasEnd(path, size),
+          "cannot read '" + path + "': truncated JPEG (no end-of-image marker)");
   auto in = OIIO::ImageInput::open(path);
   if (!in) {
     const std::string why = OIIO::geterror();
