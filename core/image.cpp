@@ -429,6 +429,7 @@ cv::Mat DecodeEightBit(const cv::Mat& encoded) {
 
 cv::Mat ReadEightBit(const std::string& path) {
   Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
+  ProbeImage(path);  // sizes and a truncated JPEG, before OpenImageIO opens it
   bool eight_bit = false;
   {
     auto in = OIIO::ImageInput::open(path);
