@@ -21,4 +21,12 @@ $L render --scene data/motorcycle --sphere 3 -o out/myope3.png --stats
 echo "== point spread functions (f = 995 px, pupil 4 mm)"
 $L psf --diopters 0.5 --sphere 3 --focal-px 995 -o out/psf_S3_at_0.5D.png
 $L psf --diopters 1 --sphere 1 --cylinder 3 --axis 20 --focal-px 995 -o out/psf_S1_C3_x20_at_1D.png
+echo "== the relaxed myope again, from Python (lgtsim.Renderer: the scene's planes built once)"
+python3 - <<'PY'
+import lgtsim
+scene = lgtsim.load_scene("data/motorcycle", depth_scale=0.4)
+r = lgtsim.Renderer(scene)
+lgtsim.write_image("out/myope_relaxed_python.png", r.render(lgtsim.Eye(sphere=0.5, pupil=4)))
+print(f"python: build {r.stats['build_ms']:.1f} ms, gather {r.stats['gather_ms']:.1f} ms -> out/myope_relaxed_python.png")
+PY
 echo "outputs in out/"
