@@ -164,7 +164,7 @@ class PersistentRenderer {
       last_ = renderer_->Render(r.eye);
     }
     if (diffraction)  // as app/render_job.cpp: each channel at its primary's wavelength
-      last_.image = WithDiffraction(last_.image, r.eye.pupil_mm, s.focal_px, ChannelWavelengthsNm());
+      last_.image = WithDiffraction(last_.image, r.eye.pupil_mm, s.focal_px, cli::ChannelWavelengthsNm());
     eye_stats_ = cli::EyeNotesStats(r.eye, r.notes);
     last_.tree = {};  // the result keeps the image and the counts, not the tree
     if (args_.border == "crop") return Interior(last_, settings_.window, s.color.size());
