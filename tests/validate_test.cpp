@@ -387,17 +387,20 @@ TEST(Capture, IsReproducibleFromItsSeed) {
                       c = CaptureChart(chart.image, 7, lens, cam, 10);
   EXPECT_EQ(a.jpeg, b.jpeg);
   EXPECT_NE(a.jpeg, c.jpeg);
-  EXPECT_NEAR(a.truth["magnification_axis"].get<double>(), 1 / (1 - 0.054), 1e-12);
-  EXPECT_NEAR(a.truth["magnification_across"].get<double>(), 1 / (1 - 0.054 * 0.5), 1e-12);
+  // Eq. 5 for a chart at 7 m: M = 1 / (1 - v F (1 - v / d)) (core/spectacle_lens.h).
+  const double near = 1 - 0.054 / 7;
+  EXPECT_NEAR(a.truth["magnification_axis"].get<double>(), 1 / (1 - 0.054 * near), 1e-12);
+  EXPECT_NEAR(a.truth["magnification_across"].get<double>(), 1 / (1 - 0.054 * 0.5 * near), 1e-12);
   // Chromatic power: S_c = S M (mu_c - 1) / (mu_y - 1).
   EXPECT_NEAR(a.truth["effective_power_axis_D"][0].get<double>(), 1 / (1 - 0.054) * 0.4998 / 0.5085, 1e-12);
   EXPECT_NEAR(a.truth["effective_power_axis_D"][2].get<double>(), 1 / (1 - 0.054) * 0.5152 / 0.5085, 1e-12);
   EXPECT_NEAR(a.truth["gain"].get<double>(), 0.92, 1e-12);
-  // Lateral colour: M_c = 1 / (1 - v P_c), P_c = P (mu_c - 1) / (mu_y - 1); green is the nominal M.
+  // Lateral colour: M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1); green is the nominal M.
   for (int c = 0; c < 3; ++c) {
     const double k = (kLensIndex[c] - 1) / (kLensIndexYellow - 1);
-    EXPECT_NEAR(a.truth["magnification_axis_per_channel"][c].get<double>(), 1 / (1 - 0.054 * k), 1e-12) << c;
-    EXPECT_NEAR(a.truth["magnification_across_per_channel"][c].get<double>(), 1 / (1 - 0.054 * 0.5 * k), 1e-12) << c;
+    EXPECT_NEAR(a.truth["magnification_axis_per_channel"][c].get<double>(), 1 / (1 - 0.054 * k * near), 1e-12) << c;
+    EXPECT_NEAR(a.truth["magnification_across_per_channel"][c].get<double>(), 1 / (1 - 0.054 * 0.5 * k * near), 1e-12)
+        << c;
   }
   EXPECT_EQ(a.truth["magnification_axis_per_channel"][1].get<double>(), a.truth["magnification_axis"].get<double>());
 }
@@ -450,7 +453,7 @@ TEST(Capture, FiducialsMoveAsEquationFive) {
   cam.jpeg_quality = 100;
   for (const TrialLens& lens : {TrialLens{2.25, 0, 0}, TrialLens{-0.25, -2.25, 69}}) {
     const CaptureResult r = CaptureChart(chart.image, 7, lens, cam, 1);
-    const LensOptics o = LensOpticsFor(lens, true);
+    const LensOptics o = LensOpticsFor(lens, true, 7);  // the chart at 7 m, as captured
     const cv::Mat lin = DecodeEightBit(r.image);
     double max_lateral = 0;  // largest red/blue displacement from green's place
     for (int c = 0; c < 3; ++c) {
