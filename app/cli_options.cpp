@@ -564,6 +564,13 @@ int ParseCount(const std::string& text, const char* flag) {
 }
 }  // namespace
 
+void CopyPlaneModel(const RenderSettings& render, TraceSettings& trace) {
+  trace.planes = render.planes;
+  trace.rays = render.rays;
+  trace.mix_encoded = render.mix_encoded;
+  trace.window = render.window;
+}
+
 RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, const Eye* eye) {
   RenderSettings s;
   const bool auto_planes = a.planes == "auto", auto_rays = a.rays == "auto";

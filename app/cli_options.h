@@ -129,6 +129,10 @@ std::string EyeNotesStats(const Eye& eye, const EyeNotes& notes);
 // the eye and prints its choice on stderr).
 RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, const Eye* eye = nullptr);
 
+// The trace's plane model from the render's (planes, rays, mixing, window), so
+// `trace` and Python's `trace` resolve --planes/--rays/--crop as `render` does.
+void CopyPlaneModel(const RenderSettings& render, TraceSettings& trace);
+
 // Limits TBB to `threads` (0 = all cores) for the life of the returned object.
 struct ThreadLimit {
   explicit ThreadLimit(int threads);

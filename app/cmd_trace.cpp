@@ -56,10 +56,7 @@ struct TraceCommand {
     const RgbdScene s = SceneForEye(LoadScene(scene), notes);
     const double load_ms = MsSince(load_start);
     const RenderSettings render = MakeRenderSettings(model, s, &e);  // --planes/--rays auto need the eye
-    settings.planes = render.planes;
-    settings.rays = render.rays;
-    settings.mix_encoded = render.mix_encoded;
-    settings.window = render.window;
+    CopyPlaneModel(render, settings);
     settings.spp = spp;
     settings.seed = seed;
     const cv::Size size = render.window.empty() ? s.color.size() : render.window.size();

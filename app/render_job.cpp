@@ -15,17 +15,6 @@ namespace lgtsim::cli {
 
 namespace {
 
-// The part of the rendered window whose pixels do not depend on the border
-// rule: at least border_band_px from every image edge.
-cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image) {
-  if (window.empty()) window = {0, 0, image.width, image.height};
-  const int b = r.border_band_px;
-  const cv::Rect inner = cv::Rect(b, b, image.width - 2 * b, image.height - 2 * b) & window;
-  Require(inner.area() > 0, "--border crop: every pixel depends on the border rule (the blur reaches " +
-                                std::to_string(b) + " px)");
-  return r.image(inner - window.tl()).clone();
-}
-
 // The scene options as one string: the cache's key.
 std::string SceneKey(const SceneArgs& a) {
   nlohmann::json j = {a.scene_dir, a.color_path, a.depth_path, a.invalid_depth, a.depth_kind, a.depth_units,
@@ -85,6 +74,15 @@ std::shared_ptr<const RgbdScene> SceneCache::Get(const SceneArgs& args, double* 
   std::lock_guard<std::mutex> lock(mutex_);
   ++loads_;
   return scenes_.emplace(key, scene).first->second;
+}
+
+cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image) {
+  if (window.empty()) window = {0, 0, image.width, image.height};
+  const int b = r.border_band_px;
+  const cv::Rect inner = cv::Rect(b, b, image.width - 2 * b, image.height - 2 * b) & window;
+  Require(inner.area() > 0, "--border crop: every pixel depends on the border rule (the blur reaches " +
+                                std::to_string(b) + " px)");
+  return r.image(inner - window.tl()).clone();
 }
 
 RenderOutcome RunRender(const RenderJob& job, SceneCache& cache) {

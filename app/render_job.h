@@ -66,6 +66,9 @@ struct RenderOutcome {
 };
 
 // Builds the eye, takes the scene from the cache, renders.
+// The part of the rendered window whose pixels do not depend on the border
+// rule (--border crop): at least border_band_px from every image edge.
+cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image);
 RenderOutcome RunRender(const RenderJob& job, SceneCache& cache);
 
 // Writes the image (and --save-planes), each output with its sidecar JSON:

@@ -14,6 +14,7 @@
 
 #include "app/batch.h"
 #include "app/cli_options.h"
+#include "app/render_job.h"
 #include "app/lca_render.h"
 #include "arrays.h"
 #include "bindings.h"
@@ -72,16 +73,6 @@ ResolvedEye Resolve(const Flags& eye_flags) {
   ResolvedEye r;
   r.eye = cli::MakeEye(ParseEye(eye_flags), &r.notes);
   return r;
-}
-
-// The interior crop of --border crop (as app/cmd_render.cpp).
-cv::Mat Interior(const RenderResult& r, cv::Rect window, cv::Size image) {
-  if (window.empty()) window = {0, 0, image.width, image.height};
-  const int b = r.border_band_px;
-  const cv::Rect inner = cv::Rect(b, b, image.width - 2 * b, image.height - 2 * b) & window;
-  Require(inner.area() > 0, "border crop: every pixel depends on the border rule (the blur reaches " +
-                                std::to_string(b) + " px)");
-  return r.image(inner - window.tl()).clone();
 }
 
 }  // namespace
@@ -167,7 +158,7 @@ class PersistentRenderer {
       last_.image = WithDiffraction(last_.image, r.eye.pupil_mm, s.focal_px, cli::ChannelWavelengthsNm());
     eye_stats_ = cli::EyeNotesStats(r.eye, r.notes);
     last_.tree = {};  // the result keeps the image and the counts, not the tree
-    if (args_.border == "crop") return Interior(last_, settings_.window, s.color.size());
+    if (args_.border == "crop") return cli::InteriorOf(last_, settings_.window, s.color.size());
     return last_.image;
   }
 
@@ -206,10 +197,7 @@ cv::Mat Trace(const RgbdScene& scene, const Flags& eye_flags, const Flags& rende
   const ResolvedEye r = Resolve(eye_flags);
   const RgbdScene s = cli::SceneForEye(scene, r.notes);
   const RenderSettings render = cli::MakeRenderSettings(ParseRender(render_flags), s, &r.eye);
-  settings.planes = render.planes;
-  settings.rays = render.rays;
-  settings.mix_encoded = render.mix_encoded;
-  settings.window = render.window;
+  cli::CopyPlaneModel(render, settings);
   settings.spp = spp;
   settings.seed = seed;
   PlaneStackTracer tracer(s, settings.planes);
