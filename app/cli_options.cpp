@@ -341,6 +341,10 @@ void AddGatherOptions(CLI::App* app, RenderArgs& a) {
                   "footprint gather: pupil lattice radius in cells (1-64), or 'auto': cells at most 2 px apart "
                   "at the largest blur, 3 to 4")
       ->capture_default_str()->group("Model");
+  app->add_option("--plane-merge", a.plane_merge,
+                  "footprint gather: a beam sees consecutive planes through which its footprint moves by at most "
+                  "this many pixels as one plane (0-8; 0 = every plane on its own)")
+      ->check(CLI::Range(0.0, 8.0))->capture_default_str()->group("Model");
   app->add_option("--border", a.border,
                   "what lies beyond the image: clamp (repeat the edge), mirror, or crop (write only the pixels "
                   "that do not depend on the border rule)")
@@ -602,6 +606,7 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
             "--lattice must be 1 to 64 cells or 'auto', got " + a.lattice);
   }
   s.border = a.border == "mirror" ? BorderRule::kMirror : BorderRule::kClamp;
+  s.plane_merge_px = a.plane_merge;
   return s;
 }
 

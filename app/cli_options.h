@@ -58,6 +58,7 @@ struct RenderArgs {
   std::string planes = "14", rays = "314";  // a count, or "auto"
   std::string mix = "linear", crop;
   std::string gather = "footprint", lattice = "auto", border = "clamp";  // AddGatherOptions
+  double plane_merge = kPlaneMergePx;                                    // AddGatherOptions
 };
 
 // Physical ranges of the command-line values: a value outside is refused while

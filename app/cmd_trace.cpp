@@ -24,6 +24,7 @@ struct TraceCommand {
   EyeArgs eye;
   RenderArgs model;
   std::string output, sampling = "stratified", method = "packet16", reconstruction = "nearest";
+  double plane_merge = 0;
   int spp = 256;
   bool spp_given = false;
   uint64_t seed = 1;
@@ -47,6 +48,8 @@ struct TraceCommand {
     settings.sampling = ParsePupilSampling(sampling);
     settings.method = ParseTraceMethod(method);
     settings.reconstruction = reconstruction == "linear" ? Reconstruction::kLinear : Reconstruction::kNearest;
+    Require(plane_merge == 0 || settings.reconstruction == Reconstruction::kLinear,
+            "--plane-merge applies to --reconstruction linear");
     Require(!(spp_given && settings.sampling == PupilSampling::kGrid),
             "--spp applies to --sampling stratified; --sampling grid shoots the tree's --rays");
     const ThreadLimit limit(threads);
@@ -78,6 +81,9 @@ struct TraceCommand {
     };
 
     PlaneStackTracer tracer(s, settings.planes);
+    if (plane_merge > 0)  // the groups' tolerances of the footprint gather for this eye and stack
+      settings.plane_merge_px = PlaneMergeTolerances(
+          FootprintRaysFor(e, tracer.planes(), s.focal_px, render.lattice_radius, plane_merge));
     TraceStats st;
     const cv::Mat image = tracer.Trace(e, settings, &st);
     nlohmann::json fields = CommandJson(sub, "trace", {"--output", "--from-sidecar"});
@@ -128,6 +134,11 @@ void AddTraceCommand(CLI::App& app) {
                   "interpolated between pixel centres, the model the default footprint gather converges to (a "
                   "plane walk, without Embree)")
       ->check(CLI::IsMember({"nearest", "linear"}))->capture_default_str();
+  sub->add_option("--plane-merge", cmd->plane_merge,
+                  "linear reconstruction: a ray sees consecutive planes through which its crossing moves by at "
+                  "most this many pixels as one plane, the model of 'render --plane-merge' (0-8; 0 = every plane "
+                  "on its own)")
+      ->check(CLI::Range(0.0, 8.0))->capture_default_str();
   sub->add_option("--method", cmd->method,
                   "Embree query: packet16 (rtcIntersect16), single (rtcIntersect1), filter (rtcIntersect1 over "
                   "full planes with a filter function: the plain baseline)")

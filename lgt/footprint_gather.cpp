@@ -80,9 +80,47 @@ int FootprintRays::reach_px() const {
   return static_cast<int>(std::ceil(m)) + 1;
 }
 
-FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes, double focal_px) {
+namespace {
+
+// Ray r's plane groups: runs of consecutive planes of one pyramid level L over
+// which every edge of its footprint box stays within merge_px 2^L (the span of
+// each edge's positions); the group's box has the middle of each edge's span.
+void GroupPlanes(FootprintRays& rays, int r, double merge_px) {
+  const int np = rays.plane_count;
+  const Footprint* f = &rays.footprint[size_t(r) * np];
+  auto edges = [](const Footprint& b) {
+    return std::array<double, 4>{b.ox - b.wx / 2.0, b.ox + b.wx / 2.0, b.oy - b.wy / 2.0, b.oy + b.wy / 2.0};
+  };
+  for (int k = 0; k < np;) {
+    std::array<double, 4> lo = edges(f[k]), hi = lo;
+    const double tolerance = std::ldexp(merge_px, f[k].level);
+    int last = k;
+    while (merge_px > 0 && last + 1 < np && f[last + 1].level == f[k].level) {
+      const std::array<double, 4> e = edges(f[last + 1]);
+      bool fits = true;
+      for (int i = 0; i < 4; ++i) fits = fits && std::max(hi[i], e[i]) - std::min(lo[i], e[i]) <= tolerance;
+      if (!fits) break;
+      for (int i = 0; i < 4; ++i) { lo[i] = std::min(lo[i], e[i]); hi[i] = std::max(hi[i], e[i]); }
+      ++last;
+    }
+    Footprint g = f[k];
+    if (last > k) {
+      double m[4];
+      for (int i = 0; i < 4; ++i) m[i] = (lo[i] + hi[i]) / 2;
+      g = {float((m[0] + m[1]) / 2), float((m[2] + m[3]) / 2), float(m[1] - m[0]), float(m[3] - m[2]), f[k].level};
+    }
+    rays.groups.push_back({k, last, g});
+    k = last + 1;
+  }
+}
+
+}  // namespace
+
+FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes, double focal_px, double merge_px) {
   ValidateEye(eye);
   Require(focal_px > 0, "focal length must be positive");
+  Require(std::isfinite(merge_px) && merge_px >= 0 && merge_px <= 8,
+          "the plane merge tolerance must be 0 to 8 px");
   const std::vector<PupilCell> cells = PupilCells(n);
   // TraceEyeRays takes axis-frame points; the lattice is square in the display
   // frame, so rotate each cell centre by -phi first.
@@ -94,6 +132,7 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
   FootprintRays out;
   out.radius_steps = n;
   out.plane_count = planes.count();
+  out.merge_px = merge_px;
   for (const PupilCell& cell : cells) {
     const std::vector<PupilRay> r = TraceEyeRays(
         eye, {to_axis(cell.x, cell.y), to_axis(cell.x + kStep, cell.y), to_axis(cell.x, cell.y + kStep)});
@@ -127,6 +166,11 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
     const int level = w < 2 ? 0 : static_cast<int>(std::floor(std::log2(w)));
     for (int r = 0; r < nr; ++r) out.footprint[size_t(r) * np + k].level = level;
   }
+  for (int r = 0; r < nr; ++r) {
+    out.group_begin.push_back(static_cast<int>(out.groups.size()));
+    GroupPlanes(out, r, merge_px);
+  }
+  out.group_begin.push_back(static_cast<int>(out.groups.size()));
   return out;
 }
 
@@ -148,18 +192,17 @@ cv::Mat HalveBox(const cv::Mat& in) {
   return out;
 }
 
-// Level 1 of plane k: the 2 x 2 means of [P == k], [P < k] and I [P == k].
+// Level 1 of plane k: the 2 x 2 means of [P <= k] and I [P <= k].
 cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
-  cv::Mat m(color.size(), CV_32FC(5));
+  cv::Mat m(color.size(), CV_32FC4);
   for (int y = 0; y < color.rows; ++y) {
     const uint8_t* p = index.ptr<uint8_t>(y);
     const float* c = color.ptr<float>(y);
     float* o = m.ptr<float>(y);
     for (int x = 0; x < color.cols; ++x) {
-      const float hit = p[x] == k ? 1.f : 0.f;
-      o[5 * x] = hit;
-      o[5 * x + 1] = p[x] < k ? 1.f : 0.f;
-      for (int i = 0; i < 3; ++i) o[5 * x + 2 + i] = hit * c[3 * x + i];
+      const float in = p[x] <= k ? 1.f : 0.f;
+      o[4 * x] = in;
+      for (int i = 0; i < 3; ++i) o[4 * x + 1 + i] = in * c[3 * x + i];
     }
   }
   return HalveBox(m);
@@ -167,7 +210,8 @@ cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
 
 }  // namespace
 
-PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int levels, int pad, BorderRule border)
+PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int levels, int pad, BorderRule border,
+                           const PyramidPlanes& wanted)
     : plane_count_(stack.count()), pad_(pad), border_(border), size_(color.size()) {
   const cv::Mat& plane_index = stack.index;
   const int plane_count = stack.count();
@@ -176,22 +220,44 @@ PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int le
   Require(levels >= 0 && levels <= 16, "pyramid levels must be 0 to 16");
   Require(plane_count >= 1 && plane_count <= 255, "the plane count must be 1 to 255");
   Require(pad >= 0 && pad <= 1 << 15, "the border pad must be 0 to 32768 px");
+  Require(wanted.empty() || int(wanted.size()) == levels, "the wanted pyramid planes must list every level");
   const int mode = border == BorderRule::kClamp ? cv::BORDER_REPLICATE : cv::BORDER_REFLECT;
   cv::Mat padded_color;
   cv::copyMakeBorder(color, padded_color, pad, pad, pad, pad, mode);
   cv::copyMakeBorder(plane_index, index_, pad, pad, pad, pad, mode);
   cv::split(padded_color, channels_);
+  planes_.assign(levels, std::vector<cv::Mat>(plane_count - 1));
   if (levels == 0) return;
-  std::vector<cv::Mat> base(plane_count);
-  tbb::parallel_for(0, plane_count, [&](int k) { base[k] = PlaneLevel1(padded_color, index_, k); });
-  planes_.push_back(std::move(base));
   color_.push_back(HalveBox(padded_color));
-  for (int L = 2; L <= levels; ++L) {
-    std::vector<cv::Mat> next(plane_count);
-    tbb::parallel_for(0, plane_count, [&](int k) { next[k] = HalveBox(planes_.back()[k]); });
-    planes_.push_back(std::move(next));
-    color_.push_back(HalveBox(color_.back()));
-  }
+  for (int L = 2; L <= levels; ++L) color_.push_back(HalveBox(color_.back()));
+  auto want = [&](int L, int k) { return wanted.empty() || (k < int(wanted[L - 1].size()) && wanted[L - 1][k]); };
+  // Plane by plane: level 1 from the pixels, each further level from the one
+  // below, kept where wanted.
+  tbb::parallel_for(0, plane_count - 1, [&](int k) {
+    int top = 0;
+    for (int L = 1; L <= levels; ++L)
+      if (want(L, k)) top = L;
+    cv::Mat level;
+    for (int L = 1; L <= top; ++L) {
+      level = L == 1 ? PlaneLevel1(padded_color, index_, k) : HalveBox(level);
+      if (want(L, k)) planes_[L - 1][k] = level;
+    }
+  });
+}
+
+bool PlanePyramid::Covers(const PyramidPlanes& wanted) const {
+  if (int(wanted.size()) > levels()) return false;
+  for (size_t L = 0; L < wanted.size(); ++L)
+    for (size_t k = 0; k < wanted[L].size(); ++k)
+      if (wanted[L][k] && !has(int(L) + 1, int(k))) return false;
+  return true;
+}
+
+PyramidPlanes PlanePyramid::built() const {
+  PyramidPlanes b(levels(), std::vector<bool>(std::max(0, plane_count_ - 1)));
+  for (int L = 1; L <= levels(); ++L)
+    for (int k = 0; k + 1 < plane_count_; ++k) b[L - 1][k] = has(L, k);
+  return b;
 }
 
 namespace {
@@ -251,7 +317,9 @@ struct PacketWeights {
 };
 
 struct Step {
+  int first, last;  // the planes of the beam's group
   int level;
+  float weight_sum;  // level 0: the taps' weights added in SeeBase's order (the A of a footprint wholly hit)
   std::vector<AxisWeights> x, y;  // level 0: one each; level L: 2^L phases
   PacketWeights packet;           // level L >= 1
 };
@@ -273,11 +341,17 @@ PacketWeights MakePacketWeights(const std::vector<AxisWeights>& x, int level) {
   return pw;
 }
 
-Step MakeStep(const Footprint& f) {
-  Step s{f.level, {}, {}, {}};
+Step MakeStep(const FootprintGroup& group) {
+  const Footprint& f = group.footprint;
+  Step s{group.first, group.last, f.level, 0.f, {}, {}, {}};
   if (f.level == 0) {
     s.x.push_back(TentWeights(f.ox, f.wx));
     s.y.push_back(TentWeights(f.oy, f.wy));
+    for (int j = 0; j < 4; ++j)
+      for (int i = 0; i < 4; ++i) {
+        const float w = s.x[0].w[i] * s.y[0].w[j];
+        if (w != 0 && s.y[0].w[j] != 0) s.weight_sum += w;
+      }
     return s;
   }
   const int n = 1 << f.level;
@@ -289,14 +363,15 @@ Step MakeStep(const Footprint& f) {
   return s;
 }
 
-// What a packet of adjacent pixels' footprints see on one plane.
+// What a packet of adjacent pixels' footprints see on one plane group.
 struct Seen {
   float a[kLanes], n[kLanes], c[3][kLanes], f[3][kLanes];
 };
 
 // Level 0, pixels x0 .. x0 + lanes - 1 of padded row y0 (the step's offsets
 // not yet applied): the weights are shared, so every access is contiguous.
-void SeeBase(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, int lanes, Seen& s) {
+// A tap hits when its plane is in the group, is nearer when before it.
+void SeeBase(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
   const AxisWeights& ax = st.x[0];
   const AxisWeights& ay = st.y[0];
   for (int j = 0; j < 4; ++j) {
@@ -311,7 +386,7 @@ void SeeBase(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, int
       if (w == 0) continue;
       for (int l = 0; l < lanes; ++l) {
         const int p = P[i + l];
-        const float hit = p == k ? w : 0.f, near = p < k ? w : 0.f;
+        const float hit = p >= st.first && p <= st.last ? w : 0.f, near = p < st.first ? w : 0.f;
         s.a[l] += hit;
         s.n[l] += near;
         s.c[0][l] += hit * R[i + l];
@@ -325,11 +400,60 @@ void SeeBase(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, int
   }
 }
 
+// SeeBase for a group that holds every plane within the packet's reach: every
+// tap hits, so A is the weights' sum, N is 0 and C is F, the same sums in the
+// same order as SeeBase's (bit for bit), without reading the plane map.
+void SeeBaseWhole(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
+  const AxisWeights& ax = st.x[0];
+  const AxisWeights& ay = st.y[0];
+  for (int j = 0; j < 4; ++j) {
+    if (ay.w[j] == 0) continue;
+    const int row = y0 + ay.j0 + j, col = x0 + ax.j0;
+    const float* RGB[3] = {pyr.channel(0).ptr<float>(row) + col, pyr.channel(1).ptr<float>(row) + col,
+                           pyr.channel(2).ptr<float>(row) + col};
+    for (int i = 0; i < 4; ++i) {
+      const float w = ax.w[i] * ay.w[j];
+      if (w == 0) continue;
+      for (int ch = 0; ch < 3; ++ch)
+        for (int l = 0; l < lanes; ++l) s.f[ch][l] += w * RGB[ch][i + l];
+    }
+  }
+  for (int l = 0; l < lanes; ++l) {
+    s.a[l] = st.weight_sum;
+    s.n[l] = 0;
+    for (int ch = 0; ch < 3; ++ch) s.c[ch][l] = s.f[ch][l];
+  }
+}
+
+// One texel row of level L as a group sees it: the cumulative means up to
+// the group's last plane (1 and the mean colour for the farthest plane) and
+// up to the plane before its first (0 for the nearest).
+struct GroupRow {
+  const float *last, *before, *color;  // CV_32FC4 rows (or null), CV_32FC3 row
+  // Texel i: A = Q_last - Q_before, N = Q_before, C = S_last - S_before, F.
+  void At(int i, float& a, float& n, float c[3], float f[3]) const {
+    const float* col = color + 3 * i;
+    const float q1 = last ? last[4 * i] : 1.f, q0 = before ? before[4 * i] : 0.f;
+    a = q1 - q0;
+    n = q0;
+    for (int ch = 0; ch < 3; ++ch) {
+      const float s1 = last ? last[4 * i + 1 + ch] : col[ch], s0 = before ? before[4 * i + 1 + ch] : 0.f;
+      c[ch] = s1 - s0;
+      f[ch] = col[ch];
+    }
+  }
+};
+GroupRow RowOf(const PlanePyramid& pyr, const Step& st, int ty, int tx) {
+  const int L = st.level;
+  const bool farthest = st.last == pyr.plane_count() - 1;
+  return {farthest ? nullptr : pyr.plane(L, st.last).ptr<float>(ty) + 4 * tx,
+          st.first == 0 ? nullptr : pyr.plane(L, st.first - 1).ptr<float>(ty) + 4 * tx,
+          pyr.color(L).ptr<float>(ty) + 3 * tx};
+}
+
 // Level L >= 1: each lane looks up its own phase's weights.
-void SeeLevel(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, int lanes, Seen& s) {
+void SeeLevel(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
   const int L = st.level, mask = (1 << L) - 1;
-  const cv::Mat& planes = pyr.plane(L, k);
-  const cv::Mat& colors = pyr.color(L);
   const AxisWeights& ay = st.y[y0 & mask];
   const int ty = (y0 >> L) + ay.j0;
   for (int l = 0; l < lanes; ++l) {
@@ -339,16 +463,17 @@ void SeeLevel(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, in
     float a = 0, n = 0, c[3] = {0, 0, 0}, f[3] = {0, 0, 0};
     for (int j = 0; j < 4; ++j) {
       if (ay.w[j] == 0) continue;
-      const float* q = planes.ptr<float>(ty + j) + 5 * tx;
-      const float* col = colors.ptr<float>(ty + j) + 3 * tx;
+      const GroupRow row = RowOf(pyr, st, ty + j, tx);
       for (int i = 0; i < 4; ++i) {
         const float w = ax.w[i] * ay.w[j];
         if (w == 0) continue;
-        a += w * q[5 * i];
-        n += w * q[5 * i + 1];
+        float ta, tn, tc[3], tf[3];
+        row.At(i, ta, tn, tc, tf);
+        a += w * ta;
+        n += w * tn;
         for (int ch = 0; ch < 3; ++ch) {
-          c[ch] += w * q[5 * i + 2 + ch];
-          f[ch] += w * col[3 * i + ch];
+          c[ch] += w * tc[ch];
+          f[ch] += w * tf[ch];
         }
       }
     }
@@ -358,11 +483,41 @@ void SeeLevel(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, in
   }
 }
 
-// True when no footprint of the packet meets plane k or a nearer one (every
-// tap of every lane is on a farther plane): the step then adds exact zeros
-// and leaves t as it is, so it is skipped, and its mean colour (the next
-// step's parent) is only computed if a later step needs it.
-bool Untouched(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, int lanes) {
+// SeeLevel for a group that holds every plane within the packet's reach:
+// each texel's cumulative means are then exactly 1 and 0 before and the mean
+// colour, so A is the weights' sum, N is 0 and C is F, bit for bit as
+// SeeLevel adds them, without reading the plane pyramid.
+void SeeLevelWhole(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
+  const int L = st.level, mask = (1 << L) - 1;
+  const AxisWeights& ay = st.y[y0 & mask];
+  const int ty = (y0 >> L) + ay.j0;
+  for (int l = 0; l < lanes; ++l) {
+    const int x = x0 + l;
+    const AxisWeights& ax = st.x[x & mask];
+    const int tx = (x >> L) + ax.j0;
+    float a = 0, f[3] = {0, 0, 0};
+    for (int j = 0; j < 4; ++j) {
+      if (ay.w[j] == 0) continue;
+      const float* col = pyr.color(L).ptr<float>(ty + j) + 3 * tx;
+      for (int i = 0; i < 4; ++i) {
+        const float w = ax.w[i] * ay.w[j];
+        if (w == 0) continue;
+        a += w;
+        for (int ch = 0; ch < 3; ++ch) f[ch] += w * col[3 * i + ch];
+      }
+    }
+    s.a[l] = a;
+    s.n[l] = 0;
+    for (int ch = 0; ch < 3; ++ch) s.c[ch][l] = s.f[ch][l] = f[ch];
+  }
+}
+
+// True when no footprint of the packet meets the group or a nearer plane
+// (every tap of every lane is on a farther plane): the step then adds exact
+// zeros and leaves t as it is, so it is skipped, and its mean colour (the next
+// step's parent) is only computed if a later step needs it. Claiming a touch
+// that is not there costs a step but changes nothing.
+bool Untouched(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes) {
   if (st.level == 0) {
     const AxisWeights& ax = st.x[0];
     const AxisWeights& ay = st.y[0];
@@ -374,18 +529,19 @@ bool Untouched(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, i
       const uint8_t* P = pyr.index().ptr<uint8_t>(y0 + ay.j0 + j) + x0 + ax.j0;
       uint8_t lo = 255;
       for (int x = i0; x < i1 + lanes; ++x) lo = std::min(lo, P[x]);
-      if (lo <= k) return false;
+      if (lo <= st.last) return false;
     }
     return true;
   }
+  if (st.last == pyr.plane_count() - 1) return false;
   const int L = st.level, p = x0 & ((1 << L) - 1);
   const AxisWeights& ay = st.y[y0 & ((1 << L) - 1)];
   const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + st.packet.first[p];
   for (int j = 0; j < 4; ++j) {
     if (ay.w[j] == 0) continue;
-    const float* q = pyr.plane(L, k).ptr<float>(ty + j) + 5 * tx;
+    const float* q = pyr.plane(L, st.last).ptr<float>(ty + j) + 4 * tx;
     for (int i = 0; i < st.packet.texels[p]; ++i)
-      if (q[5 * i] + q[5 * i + 1] > 0) return false;
+      if (q[4 * i] > 0) return false;
   }
   return true;
 }
@@ -393,19 +549,22 @@ bool Untouched(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, i
 struct GatherContext {
   const FootprintRays& rays;
   const PlanePyramid& pyramid;
-  const std::vector<Step>& steps;  // ray-major, like rays.footprint
-  const cv::Mat& first_plane;      // CV_8UC1, unpadded
+  const std::vector<Step>& steps;  // like rays.groups
+  const cv::Mat& first_plane;      // CV_8UC1, unpadded: the nearest plane within reach of each pixel
+  const cv::Mat& last_plane;       // CV_8UC1, unpadded: the farthest
 };
 
 // A packet of `lanes` adjacent output pixels (cx .. cx + lanes - 1, cy): every
-// beam, plane after plane, until all of the packet's beams are spent. Each lane
+// beam, group after group, until all of the packet's beams are spent. Each lane
 // adds the same terms in the same order whatever packet it is in, so crops
 // and thread counts do not change a pixel.
 void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out) {
   const PlanePyramid& pyr = g.pyramid;
-  const int pad = pyr.pad(), np = g.rays.plane_count, x0 = cx + pad, y0 = cy + pad;
+  const int pad = pyr.pad(), x0 = cx + pad, y0 = cy + pad;
   const uint8_t* first = g.first_plane.ptr<uint8_t>(cy) + cx;
   const int k0 = *std::min_element(first, first + lanes);
+  const uint8_t* farthest = g.last_plane.ptr<uint8_t>(cy) + cx;
+  const int k1 = *std::max_element(farthest, farthest + lanes);
   float acc[3][kLanes] = {};
   for (int r = 0; r < g.rays.ray_count(); ++r) {
     const float weight = g.rays.weight[r];
@@ -414,19 +573,21 @@ void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out)
       t[l] = 1;
       for (int ch = 0; ch < 3; ++ch) parent[ch][l] = pyr.channel(ch).ptr<float>(y0)[x0 + l];
     }
-    int pending = -1;  // a skipped plane whose mean colour is the parent, not yet computed
-    auto see = [&](int k, Seen& s) {
-      const Step& st = g.steps[size_t(r) * np + k];
-      if (st.level == 0) SeeBase(pyr, st, k, x0, y0, lanes, s);
-      else SeeLevel(pyr, st, k, x0, y0, lanes, s);
+    int pending = -1;  // a skipped group whose mean colour is the parent, not yet computed
+    auto see = [&](int gi, Seen& s) {
+      const Step& st = g.steps[gi];
+      const bool whole = st.first <= k0 && st.last >= k1;  // every tap hits
+      if (st.level == 0) (whole ? SeeBaseWhole : SeeBase)(pyr, st, x0, y0, lanes, s);
+      else (whole ? SeeLevelWhole : SeeLevel)(pyr, st, x0, y0, lanes, s);
     };
-    for (int k = k0; k < np; ++k) {
-      if (Untouched(pyr, g.steps[size_t(r) * np + k], k, x0, y0, lanes)) {
-        pending = k;
+    for (int gi = g.rays.group_begin[r]; gi < g.rays.group_begin[r + 1]; ++gi) {
+      if (g.steps[gi].last < k0) continue;  // nearer than every plane in reach
+      if (g.steps[gi].last < k1 && Untouched(pyr, g.steps[gi], x0, y0, lanes)) {
+        pending = gi;
         continue;
       }
       Seen s{};
-      see(k, s);
+      see(gi, s);
       if (pending >= 0 && *std::max_element(s.n, s.n + lanes) > 0) {
         Seen p{};
         see(pending, p);
@@ -461,10 +622,10 @@ struct SeenV {
   __m512 a, n, c[3], f[3];
 };
 
-LGTSIM_AVX512 void SeeBaseV(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, __mmask16 m, SeenV& s) {
+LGTSIM_AVX512 void SeeBaseV(const PlanePyramid& pyr, const Step& st, int x0, int y0, __mmask16 m, SeenV& s) {
   const AxisWeights& ax = st.x[0];
   const AxisWeights& ay = st.y[0];
-  const __m512i kv = _mm512_set1_epi32(k);
+  const __m512i first = _mm512_set1_epi32(st.first), last = _mm512_set1_epi32(st.last);
   for (int j = 0; j < 4; ++j) {
     if (ay.w[j] == 0) continue;
     const int row = y0 + ay.j0 + j, col = x0 + ax.j0;
@@ -476,7 +637,8 @@ LGTSIM_AVX512 void SeeBaseV(const PlanePyramid& pyr, const Step& st, int k, int 
       if (w == 0) continue;
       const __m512 wv = _mm512_set1_ps(w);
       const __m512i p = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(m, P + i));
-      const __mmask16 hit = _mm512_cmpeq_epi32_mask(p, kv), near = _mm512_cmplt_epi32_mask(p, kv);
+      const __mmask16 near = _mm512_cmplt_epi32_mask(p, first);
+      const __mmask16 hit = _mm512_mask_cmple_epi32_mask(static_cast<__mmask16>(~near), p, last);
       s.a = _mm512_mask_add_ps(s.a, hit, s.a, wv);
       s.n = _mm512_mask_add_ps(s.n, near, s.n, wv);
       for (int ch = 0; ch < 3; ++ch) {
@@ -488,39 +650,81 @@ LGTSIM_AVX512 void SeeBaseV(const PlanePyramid& pyr, const Step& st, int k, int 
   }
 }
 
+// SeeBaseWhole's AVX-512 twin.
+LGTSIM_AVX512 void SeeBaseWholeV(const PlanePyramid& pyr, const Step& st, int x0, int y0, __mmask16 m, SeenV& s) {
+  const AxisWeights& ax = st.x[0];
+  const AxisWeights& ay = st.y[0];
+  for (int j = 0; j < 4; ++j) {
+    if (ay.w[j] == 0) continue;
+    const int row = y0 + ay.j0 + j, col = x0 + ax.j0;
+    const float* RGB[3] = {pyr.channel(0).ptr<float>(row) + col, pyr.channel(1).ptr<float>(row) + col,
+                           pyr.channel(2).ptr<float>(row) + col};
+    for (int i = 0; i < 4; ++i) {
+      const float w = ax.w[i] * ay.w[j];
+      if (w == 0) continue;
+      const __m512 wv = _mm512_set1_ps(w);
+      for (int ch = 0; ch < 3; ++ch)
+        s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, RGB[ch] + i)));
+    }
+  }
+  s.a = _mm512_set1_ps(st.weight_sum);
+  for (int ch = 0; ch < 3; ++ch) s.c[ch] = s.f[ch];
+}
+
 // Level L >= 1: each texel the packet touches is read once and spread over
 // the lanes with their weights (PacketWeights); a lane's terms come in the
 // same order as in SeeLevel, and zero weights add exact zeros.
-LGTSIM_AVX512 void SeeLevelV(const PlanePyramid& pyr, const Step& st, int k, int x0, int y0, SeenV& s) {
+LGTSIM_AVX512 void SeeLevelV(const PlanePyramid& pyr, const Step& st, int x0, int y0, SeenV& s) {
   const int L = st.level, mask = (1 << L) - 1, p = x0 & mask;
-  const cv::Mat& planes = pyr.plane(L, k);
-  const cv::Mat& colors = pyr.color(L);
   const AxisWeights& ay = st.y[y0 & mask];
   const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + st.packet.first[p], texels = st.packet.texels[p];
   const float* wx = st.packet.lanes[p].data();
   for (int j = 0; j < 4; ++j) {
     if (ay.w[j] == 0) continue;
     const __m512 wy = _mm512_set1_ps(ay.w[j]);
-    const float* q = planes.ptr<float>(ty + j) + 5 * tx;
-    const float* col = colors.ptr<float>(ty + j) + 3 * tx;
+    const GroupRow row = RowOf(pyr, st, ty + j, tx);
     for (int i = 0; i < texels; ++i) {
       const __m512 w = _mm512_mul_ps(_mm512_loadu_ps(wx + i * kLanes), wy);
-      s.a = _mm512_add_ps(s.a, _mm512_mul_ps(w, _mm512_set1_ps(q[5 * i])));
-      s.n = _mm512_add_ps(s.n, _mm512_mul_ps(w, _mm512_set1_ps(q[5 * i + 1])));
+      float ta, tn, tc[3], tf[3];
+      row.At(i, ta, tn, tc, tf);
+      s.a = _mm512_add_ps(s.a, _mm512_mul_ps(w, _mm512_set1_ps(ta)));
+      s.n = _mm512_add_ps(s.n, _mm512_mul_ps(w, _mm512_set1_ps(tn)));
       for (int ch = 0; ch < 3; ++ch) {
-        s.c[ch] = _mm512_add_ps(s.c[ch], _mm512_mul_ps(w, _mm512_set1_ps(q[5 * i + 2 + ch])));
-        s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(w, _mm512_set1_ps(col[3 * i + ch])));
+        s.c[ch] = _mm512_add_ps(s.c[ch], _mm512_mul_ps(w, _mm512_set1_ps(tc[ch])));
+        s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(w, _mm512_set1_ps(tf[ch])));
       }
     }
   }
 }
 
+// SeeLevelWhole's AVX-512 twin.
+LGTSIM_AVX512 void SeeLevelWholeV(const PlanePyramid& pyr, const Step& st, int x0, int y0, SeenV& s) {
+  const int L = st.level, mask = (1 << L) - 1, p = x0 & mask;
+  const AxisWeights& ay = st.y[y0 & mask];
+  const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + st.packet.first[p], texels = st.packet.texels[p];
+  const float* wx = st.packet.lanes[p].data();
+  for (int j = 0; j < 4; ++j) {
+    if (ay.w[j] == 0) continue;
+    const __m512 wy = _mm512_set1_ps(ay.w[j]);
+    const float* col = pyr.color(L).ptr<float>(ty + j) + 3 * tx;
+    for (int i = 0; i < texels; ++i) {
+      const __m512 w = _mm512_mul_ps(_mm512_loadu_ps(wx + i * kLanes), wy);
+      s.a = _mm512_add_ps(s.a, w);
+      for (int ch = 0; ch < 3; ++ch)
+        s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(w, _mm512_set1_ps(col[3 * i + ch])));
+    }
+  }
+  for (int ch = 0; ch < 3; ++ch) s.c[ch] = s.f[ch];
+}
+
 LGTSIM_AVX512 void GatherPacketV(const GatherContext& g, int cx, int cy, int lanes, float* out) {
   const PlanePyramid& pyr = g.pyramid;
-  const int pad = pyr.pad(), np = g.rays.plane_count, x0 = cx + pad, y0 = cy + pad;
+  const int pad = pyr.pad(), x0 = cx + pad, y0 = cy + pad;
   const __mmask16 m = static_cast<__mmask16>((1u << lanes) - 1);
   const uint8_t* first = g.first_plane.ptr<uint8_t>(cy) + cx;
   const int k0 = *std::min_element(first, first + lanes);
+  const uint8_t* farthest = g.last_plane.ptr<uint8_t>(cy) + cx;
+  const int k1 = *std::max_element(farthest, farthest + lanes);
   const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.f), eps = _mm512_set1_ps(1e-7f);
   __m512 acc[3] = {zero, zero, zero}, center[3];
   for (int ch = 0; ch < 3; ++ch) center[ch] = _mm512_maskz_loadu_ps(m, pyr.channel(ch).ptr<float>(y0) + x0);
@@ -528,19 +732,21 @@ LGTSIM_AVX512 void GatherPacketV(const GatherContext& g, int cx, int cy, int lan
     const __m512 weight = _mm512_set1_ps(g.rays.weight[r]);
     __m512 t = one, parent[3] = {center[0], center[1], center[2]};
     int pending = -1;  // as in GatherPacket
-    auto see = [&](int k, SeenV& s) {
-      const Step& st = g.steps[size_t(r) * np + k];
+    auto see = [&](int gi, SeenV& s) {
+      const Step& st = g.steps[gi];
       s = SeenV{zero, zero, {zero, zero, zero}, {zero, zero, zero}};
-      if (st.level == 0) SeeBaseV(pyr, st, k, x0, y0, m, s);
-      else SeeLevelV(pyr, st, k, x0, y0, s);
+      const bool whole = st.first <= k0 && st.last >= k1;  // every tap hits
+      if (st.level == 0) (whole ? SeeBaseWholeV : SeeBaseV)(pyr, st, x0, y0, m, s);
+      else (whole ? SeeLevelWholeV : SeeLevelV)(pyr, st, x0, y0, s);
     };
-    for (int k = k0; k < np; ++k) {
-      if (Untouched(pyr, g.steps[size_t(r) * np + k], k, x0, y0, lanes)) {
-        pending = k;
+    for (int gi = g.rays.group_begin[r]; gi < g.rays.group_begin[r + 1]; ++gi) {
+      if (g.steps[gi].last < k0) continue;
+      if (g.steps[gi].last < k1 && Untouched(pyr, g.steps[gi], x0, y0, lanes)) {
+        pending = gi;
         continue;
       }
       SeenV s;
-      see(k, s);
+      see(gi, s);
       if (pending >= 0 && _mm512_mask_cmp_ps_mask(m, s.n, zero, _CMP_GT_OQ) != 0) {
         SeenV p;
         see(pending, p);
@@ -573,6 +779,18 @@ bool HasAvx512() {
 
 int FootprintPad(const FootprintRays& rays) { return rays.reach_px() + kLanes; }
 
+PyramidPlanes PyramidPlanesFor(const FootprintRays& rays) {
+  const int np = rays.plane_count;
+  PyramidPlanes wanted(rays.max_level(), std::vector<bool>(std::max(0, np - 1)));
+  for (const FootprintGroup& g : rays.groups) {
+    const int L = g.footprint.level;
+    if (L == 0) continue;
+    if (g.last < np - 1) wanted[L - 1][g.last] = true;
+    if (g.first > 0) wanted[L - 1][g.first - 1] = true;
+  }
+  return wanted;
+}
+
 bool FootprintKernelAvailable(FootprintKernel kernel) {
   return kernel != FootprintKernel::kAvx512 || HasAvx512();
 }
@@ -588,19 +806,24 @@ cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const 
   Require(pyramid.levels() >= rays.max_level(), "the plane pyramid has too few levels for these footprints");
   Require(pyramid.pad() >= FootprintPad(rays), "the plane pyramid's border pad is narrower than FootprintPad");
   Require(rays.plane_count == pyramid.plane_count(), "the pyramid and the footprints have different plane counts");
+  Require(pyramid.Covers(PyramidPlanesFor(rays)), "the plane pyramid lacks planes these footprints read");
   const cv::Rect full(0, 0, color.cols, color.rows);
   if (window.empty()) window = full;
   Require((window & full) == window, "the crop window lies outside the image");
   // Planes nearer than every plane within reach of a pixel are skipped: no
   // footprint can meet them, so they change neither the sum nor t.
   const int reach = rays.reach_px();
-  cv::Mat first_plane;
-  cv::erode(plane_index, first_plane, cv::getStructuringElement(cv::MORPH_RECT, {2 * reach + 1, 2 * reach + 1}),
-            {-1, -1}, 1, pyramid.border() == BorderRule::kClamp ? cv::BORDER_REPLICATE : cv::BORDER_REFLECT);
+  // Likewise a group holding every plane from the nearest to the farthest
+  // within reach is wholly hit.
+  cv::Mat first_plane, last_plane;
+  const cv::Mat reach_box = cv::getStructuringElement(cv::MORPH_RECT, {2 * reach + 1, 2 * reach + 1});
+  const int border = pyramid.border() == BorderRule::kClamp ? cv::BORDER_REPLICATE : cv::BORDER_REFLECT;
+  cv::erode(plane_index, first_plane, reach_box, {-1, -1}, 1, border);
+  cv::dilate(plane_index, last_plane, reach_box, {-1, -1}, 1, border);
   std::vector<Step> steps;
-  steps.reserve(rays.footprint.size());
-  for (const Footprint& f : rays.footprint) steps.push_back(MakeStep(f));
-  const GatherContext g{rays, pyramid, steps, first_plane};
+  steps.reserve(rays.groups.size());
+  for (const FootprintGroup& group : rays.groups) steps.push_back(MakeStep(group));
+  const GatherContext g{rays, pyramid, steps, first_plane, last_plane};
   cv::Mat out(window.size(), CV_32FC3);
   tbb::parallel_for(tbb::blocked_range<int>(0, window.height), [&](const tbb::blocked_range<int>& rows) {
     for (int y = rows.begin(); y < rows.end(); ++y) {

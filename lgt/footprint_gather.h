@@ -18,8 +18,12 @@
 // with C_k the footprint's mean of I [plane == k] and F_{k-1} the mean colour
 // of the beam's footprint on plane k-1 (I(c) at the root). When footprints
 // shrink to points this is the tree's rule on a continuous pupil: the limit
-// the stratified ray tracer converges to. The cost per pixel is rays x planes
-// visited, independent of the blur once the lattice is capped (ChooseLattice).
+// the stratified ray tracer converges to. Consecutive planes through which a
+// beam's footprint moves by less than a fraction of its texel (kPlaneMergePx)
+// form one group that the beam sees as one plane: hit if a tap's plane is in
+// the group, nearer if before it (`trace --plane-merge` traces that model).
+// The cost per pixel is rays x groups visited, independent of the blur once
+// the lattice is capped (ChooseLattice).
 #pragma once
 #include <opencv2/core.hpp>
 #include <vector>
@@ -57,11 +61,28 @@ struct Footprint {
   int level;
 };
 
+// Consecutive planes first .. last through which one beam's footprint moves
+// (and grows) by at most the merge tolerance: the beam sees them as one plane
+// at `footprint`, the middle of the planes' boxes (docs/model-choices.md,
+// "plane groups").
+struct FootprintGroup {
+  int first, last;
+  Footprint footprint;
+};
+
+// The default merge tolerance (pixels): the most any edge of a beam's
+// footprint moves across the planes of one group at pyramid level 0; at level
+// L it is 2^L times this (a fixed fraction of the texel).
+inline constexpr double kPlaneMergePx = 0.125;
+
 struct FootprintRays {
   int radius_steps = 0;
   int plane_count = 0;
+  double merge_px = 0;                 // 0: every plane its own group
   std::vector<float> weight;           // per ray
   std::vector<Footprint> footprint;    // ray-major: footprint[r * plane_count + k]
+  std::vector<FootprintGroup> groups;  // ray r's are groups[group_begin[r]] .. groups[group_begin[r + 1] - 1]
+  std::vector<int> group_begin;        // ray_count() + 1 entries
   int ray_count() const { return static_cast<int>(weight.size()); }
   int max_level() const;
   // How far from a pixel (pixels, either axis) a footprint reaches: the band
@@ -69,18 +90,25 @@ struct FootprintRays {
   int reach_px() const;
 };
 
-FootprintRays MakeFootprintRays(const Eye& eye, int radius_steps, const DepthPlanes& planes, double focal_px);
+// `merge_px`: the plane groups' tolerance (0: no merging, every plane is its
+// own group, the rule of lgtsim 0.x; the default kPlaneMergePx).
+FootprintRays MakeFootprintRays(const Eye& eye, int radius_steps, const DepthPlanes& planes, double focal_px,
+                                double merge_px = kPlaneMergePx);
 
 // The plane stack as the footprint gather reads it, padded by `pad` pixels
 // on every side by the border rule: the plane map and the colour channels
-// (level 0), and a box pyramid: for each level L >= 1 and plane k, the 2^L x
-// 2^L means of [plane == k], [plane < k] and I [plane == k], and the means of
-// I. Eye-independent: built once per scene, plane stack and border (a pad of
-// at least FootprintPad(rays)).
+// (level 0), and a box pyramid: for each level L >= 1 and plane k below the
+// farthest, the 2^L x 2^L means of [plane <= k] and I [plane <= k]
+// (cumulative, so a group of planes first .. last is two lookups), and the
+// means of I. Eye-independent: built once per scene, plane stack and border (a pad of
+// at least FootprintPad(rays)). Only the (level, plane) pairs in `wanted`
+// are built (wanted[L - 1][k]; empty: all), as a beam's group reads the
+// planes before its first and at its last plane only (PyramidPlanesFor).
+using PyramidPlanes = std::vector<std::vector<bool>>;
 class PlanePyramid {
  public:
   PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int levels, int pad,
-               BorderRule border = BorderRule::kClamp);
+               BorderRule border = BorderRule::kClamp, const PyramidPlanes& wanted = {});
   int levels() const { return static_cast<int>(color_.size()); }
   int plane_count() const { return plane_count_; }
   int pad() const { return pad_; }
@@ -88,8 +116,12 @@ class PlanePyramid {
   cv::Size size() const { return size_; }  // the unpadded image
   const cv::Mat& index() const { return index_; }             // CV_8UC1, padded
   const cv::Mat& channel(int c) const { return channels_[c]; }  // CV_32FC1 R, G, B, padded
-  // Level L >= 1: CV_32FC(5) (A, N, C r g b) of plane k; CV_32FC3 mean colour.
+  // Level L >= 1: CV_32FC4 (Q, S r g b) of [plane <= k], k < plane_count() - 1; CV_32FC3 mean colour.
   const cv::Mat& plane(int level, int k) const { return planes_[level - 1][k]; }
+  bool has(int level, int k) const { return !planes_[level - 1][k].empty(); }
+  // Whether every pair in `wanted` is built; the built pairs (for a rebuild).
+  bool Covers(const PyramidPlanes& wanted) const;
+  PyramidPlanes built() const;
   const cv::Mat& color(int level) const { return color_[level - 1]; }
 
  private:
@@ -108,6 +140,8 @@ class PlanePyramid {
 // FootprintPad(rays).
 // The border pad a pyramid needs for these rays: their reach, plus a packet.
 int FootprintPad(const FootprintRays& rays);
+// The (level, plane) pairs the rays' groups read, for rays.max_level() levels.
+PyramidPlanes PyramidPlanesFor(const FootprintRays& rays);
 
 // kAuto picks AVX-512 when the CPU has it (checked at run time), else the
 // portable kernel; both give bit-identical images.

@@ -17,6 +17,21 @@ double MaxBlurPx(const Eye& eye, const DepthPlanes& planes, double focal_px) {
   return m;
 }
 
+FootprintRays FootprintRaysFor(const Eye& eye, const DepthPlanes& planes, double focal_px, int lattice_radius,
+                               double plane_merge_px) {
+  const int n = lattice_radius > 0 ? lattice_radius
+                : eye.higher_order ? kHigherOrderLattice
+                                   : ChooseLattice(MaxBlurPx(eye, planes, focal_px));
+  return MakeFootprintRays(eye, n, planes, focal_px, plane_merge_px);
+}
+
+std::vector<double> PlaneMergeTolerances(const FootprintRays& rays) {
+  std::vector<double> t;
+  if (rays.merge_px <= 0 || rays.ray_count() == 0) return t;
+  for (int k = 0; k < rays.plane_count; ++k) t.push_back(std::ldexp(rays.merge_px, rays.footprint[k].level));
+  return t;
+}
+
 const char* Name(GatherModel model) { return model == GatherModel::kTree ? "tree" : "footprint"; }
 
 namespace {
@@ -51,7 +66,8 @@ void Renderer::SetSettings(const RenderSettings& s) {
     stack_ = MakePlaneStack(scene_, s.planes);
     pyramid_.reset();
   }
-  if (s.model != old.model || s.planes != old.planes || s.rays != old.rays || s.lattice_radius != old.lattice_radius)
+  if (s.model != old.model || s.planes != old.planes || s.rays != old.rays || s.lattice_radius != old.lattice_radius ||
+      s.plane_merge_px != old.plane_merge_px)
     rays_eye_.reset();
   if (s.mix_encoded != old.mix_encoded) {
     source_ = s.mix_encoded ? LinearToSrgb(scene_.color) : scene_.color;
@@ -69,10 +85,7 @@ bool Renderer::BuildRays(const Eye& eye) {
     tree_ = BuildTree(eye, MakePupilGrid(s.rays), stack_.planes, scene_.focal_px);
     packed_ = PackTree(tree_, scene_.width());
   } else {
-    const int n = s.lattice_radius > 0 ? s.lattice_radius
-                  : eye.higher_order     ? kHigherOrderLattice
-                                         : ChooseLattice(MaxBlurPx(eye, stack_.planes, scene_.focal_px));
-    footprints_ = MakeFootprintRays(eye, n, stack_.planes, scene_.focal_px);
+    footprints_ = FootprintRaysFor(eye, stack_.planes, scene_.focal_px, s.lattice_radius, s.plane_merge_px);
   }
   rays_eye_ = eye;
   ++ray_builds_;
@@ -81,11 +94,17 @@ bool Renderer::BuildRays(const Eye& eye) {
 
 bool Renderer::EnsurePyramid() {
   const int need = FootprintPad(footprints_), levels = footprints_.max_level();
-  if (pyramid_ && pyramid_->levels() >= levels && pyramid_->pad() >= AlignedPad(need, levels)) return false;
+  const PyramidPlanes wanted = PyramidPlanesFor(footprints_);
+  if (pyramid_ && pyramid_->levels() >= levels && pyramid_->pad() >= AlignedPad(need, levels) &&
+      pyramid_->Covers(wanted))
+    return false;
   const int grown_levels = pyramid_ ? std::max(levels, pyramid_->levels()) : levels;
   const int grown_need = pyramid_ ? std::max(need, pyramid_->pad()) : need;
+  // The first pyramid holds only the planes these rays' groups read; a
+  // Renderer that needs more serves many eyes, so a grown one holds them all.
+  const PyramidPlanes grown = pyramid_ ? PyramidPlanes{} : wanted;
   pyramid_.reset();  // free the old one before building the larger
-  pyramid_.emplace(source_, stack_, grown_levels, AlignedPad(grown_need, grown_levels), settings_.border);
+  pyramid_.emplace(source_, stack_, grown_levels, AlignedPad(grown_need, grown_levels), settings_.border, grown);
   ++pyramid_builds_;
   return true;
 }

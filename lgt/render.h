@@ -28,6 +28,7 @@ struct RenderSettings {
   int planes = 14;         // NP
   int rays = 314;          // tree: requested NR; the closest pupil grid is used (314 -> 317)
   int lattice_radius = 0;  // footprint: pupil lattice radius n; 0 = ChooseLattice for the scene's largest blur
+  double plane_merge_px = kPlaneMergePx;  // footprint: plane groups' tolerance (0 = every plane its own group)
   BorderRule border = BorderRule::kClamp;  // footprint gather (the tree clamps)
   bool mix_encoded = false;
   cv::Rect window;         // empty = whole image
@@ -53,7 +54,7 @@ RenderResult Render(const RgbdScene& scene, const Eye& eye, const RenderSettings
 // PlanePyramid (built on first use, rebuilt larger only when an eye needs
 // more levels or a wider pad, or when the border rule or the colour mixing
 // changes). The rays, or the tree and its packing, are rebuilt only when the
-// eye or a setting they depend on (model, planes, rays, lattice_radius)
+// eye or a setting they depend on (model, planes, rays, lattice_radius, plane_merge_px)
 // changed since the last Render; a window change needs nothing rebuilt. The pyramid's pad is a
 // multiple of its coarsest texel, with a texel to spare, so a grown pyramid
 // gives every pixel the same texels as a fresh one: Render(eye) equals
@@ -97,6 +98,13 @@ inline RenderSettings TreeSettings() {
 
 // The largest blur diameter (pixels) over the planes, either meridian: f_px A |D_k - P|.
 double MaxBlurPx(const Eye& eye, const DepthPlanes& planes, double focal_px);
+// The footprint gather's rays for an eye as Render builds them: the lattice
+// `lattice_radius`, or (0) the higher-order lattice or ChooseLattice.
+FootprintRays FootprintRaysFor(const Eye& eye, const DepthPlanes& planes, double focal_px, int lattice_radius,
+                               double plane_merge_px);
+// The tolerance of each plane's groups (plane_merge_px 2^L at its pyramid
+// level L), for TraceSettings::plane_merge_px; empty when merge_px is 0.
+std::vector<double> PlaneMergeTolerances(const FootprintRays& rays);
 const char* Name(GatherModel model);
 
 }  // namespace lgtsim

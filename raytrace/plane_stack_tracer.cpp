@@ -4,6 +4,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -370,7 +371,11 @@ struct LinearStack {
   const std::vector<double>& diopters;
   double f;
 
-  void Taps(double x, double y, int k, double& a, double& n, double c[3], double fc[3]) const {
+  const std::vector<double>& merge_px;  // per plane, or empty
+
+  // Bilinear taps at (x, y) for the planes first .. last: hit if a tap's plane
+  // is among them, nearer if before them.
+  void Taps(double x, double y, int first, int last, double& a, double& n, double c[3], double fc[3]) const {
     const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
     const double fx = x - x0, fy = y - y0;
     a = n = 0;
@@ -380,9 +385,9 @@ struct LinearStack {
         const double w = (i ? fx : 1 - fx) * (j ? fy : 1 - fy);
         if (w == 0) continue;
         const int q = std::clamp(y0 + j, 0, H - 1) * W + std::clamp(x0 + i, 0, W - 1);
-        const bool hit = P[q] == k;
+        const bool hit = P[q] >= first && P[q] <= last;
         if (hit) a += w;
-        if (P[q] < k) n += w;
+        if (P[q] < first) n += w;
         for (int ch = 0; ch < 3; ++ch) {
           fc[ch] += w * I[3 * q + ch];
           if (hit) c[ch] += w * I[3 * q + ch];
@@ -393,10 +398,25 @@ struct LinearStack {
   void Beam(const PupilRay& ray, int cx, int cy, double acc[3]) const {
     double t = 1, parent[3];
     for (int ch = 0; ch < 3; ++ch) parent[ch] = I[3 * (cy * W + cx) + ch];
-    for (int k = 0; k < np && t > 0; ++k) {
+    auto crossing = [&](int k) {
       const double D = diopters[k];
+      return std::array<double, 2>{cx + f * (ray.px * D + ray.sx), cy - f * (ray.py * D + ray.sy)};
+    };
+    for (int k = 0; k < np && t > 0;) {
+      // The run of planes k .. last whose crossings stay within merge_px on each axis.
+      std::array<double, 2> lo = crossing(k), hi = lo;
+      int last = k;
+      while (!merge_px.empty() && merge_px[k] > 0 && last + 1 < np && merge_px[last + 1] == merge_px[k]) {
+        const std::array<double, 2> p = crossing(last + 1);
+        if (std::max(hi[0], p[0]) - std::min(lo[0], p[0]) > merge_px[k] ||
+            std::max(hi[1], p[1]) - std::min(lo[1], p[1]) > merge_px[k])
+          break;
+        for (int i = 0; i < 2; ++i) { lo[i] = std::min(lo[i], p[i]); hi[i] = std::max(hi[i], p[i]); }
+        ++last;
+      }
       double a, n, c[3], fc[3];
-      Taps(cx + f * (ray.px * D + ray.sx), cy - f * (ray.py * D + ray.sy), k, a, n, c, fc);
+      Taps((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, k, last, a, n, c, fc);
+      k = last + 1;
       for (int ch = 0; ch < 3; ++ch) {
         acc[ch] += t * (c[ch] + n * parent[ch]);
         parent[ch] = fc[ch];
@@ -411,7 +431,12 @@ struct LinearStack {
 cv::Mat PlaneStackTracer::TraceLinear(const Eye& eye, const TraceSettings& s, cv::Rect window, TraceStats& st) {
   const Impl& m = *impl_;
   const cv::Mat source = s.mix_encoded ? LinearToSrgb(m.color) : m.color;
-  const LinearStack stack{source.ptr<float>(), m.index.ptr<uint8_t>(), m.W, m.H, m.np, m.diopters, m.f};
+  Require(s.plane_merge_px.empty() || int(s.plane_merge_px.size()) == m.np,
+          "the plane merge tolerances must be one per plane");
+  for (double t : s.plane_merge_px)
+    Require(std::isfinite(t) && t >= 0 && t <= 4096, "a plane merge tolerance must be 0 to 4096 px");
+  const LinearStack stack{source.ptr<float>(), m.index.ptr<uint8_t>(), m.W, m.H, m.np, m.diopters, m.f,
+                          s.plane_merge_px};
   const std::vector<PupilRay> grid =
       s.sampling == PupilSampling::kGrid ? TraceEyeRays(eye, MakePupilGrid(s.rays).points) : std::vector<PupilRay>{};
   st.rays_per_pixel = s.sampling == PupilSampling::kGrid ? static_cast<int>(grid.size()) : s.spp;

@@ -50,7 +50,13 @@ const char* Name(TraceMethod method);
 // (disocclusion: the previous crossing's interpolated colour) and passes on
 // with 1 - A - N. It walks the planes directly (no Embree: a fractional
 // coverage has no first hit). With stratified samples it converges to the
-// continuous-pupil image the footprint gather approximates.
+// continuous-pupil image the footprint gather approximates. With
+// `plane_merge_px` (one tolerance per plane) a linear ray sees each run of
+// consecutive planes of one tolerance through which its crossing moves by at
+// most that many pixels (either axis) as one plane at the middle of the run's
+// crossings: hit if the tap's plane is in the run, nearer if before it (the
+// footprint gather's plane groups, `render --plane-merge`; the tolerances
+// from lgt/render.h's PlaneMergeTolerances).
 enum class Reconstruction { kNearest, kLinear };
 
 struct TraceSettings {
@@ -63,6 +69,7 @@ struct TraceSettings {
   bool mix_encoded = false;  // mix sRGB-encoded values (the paper, literally); default linear
   TraceMethod method = TraceMethod::kPacket16;  // kNearest only
   Reconstruction reconstruction = Reconstruction::kNearest;
+  std::vector<double> plane_merge_px;  // kLinear only, per plane; empty = every plane on its own
   // Called after each finished output row with (rows done, rows in total),
   // from worker threads, one call at a time.
   std::function<void(int, int)> progress;
