@@ -192,20 +192,30 @@ cv::Mat HalveBox(const cv::Mat& in) {
   return out;
 }
 
-// Level 1 of plane k: the 2 x 2 means of [P <= k] and I [P <= k].
+// Level 1 of plane k: the 2 x 2 means of [P <= k] and I [P <= k], taken
+// straight from the pixels (the sums HalveBox would add, in its order, the
+// last row/column repeated when a side is odd), without a full-size copy.
 cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
-  cv::Mat m(color.size(), CV_32FC4);
-  for (int y = 0; y < color.rows; ++y) {
-    const uint8_t* p = index.ptr<uint8_t>(y);
-    const float* c = color.ptr<float>(y);
-    float* o = m.ptr<float>(y);
-    for (int x = 0; x < color.cols; ++x) {
-      const float in = p[x] <= k ? 1.f : 0.f;
-      o[4 * x] = in;
-      for (int i = 0; i < 3; ++i) o[4 * x + 1 + i] = in * c[3 * x + i];
+  const int W = (color.cols + 1) / 2, H = (color.rows + 1) / 2;
+  cv::Mat out(H, W, CV_32FC4);
+  tbb::parallel_for(0, H, [&](int y) {
+    const int ya = std::min(2 * y, color.rows - 1), yb = std::min(2 * y + 1, color.rows - 1);
+    const uint8_t* p0 = index.ptr<uint8_t>(ya);
+    const uint8_t* p1 = index.ptr<uint8_t>(yb);
+    const float* c0 = color.ptr<float>(ya);
+    const float* c1 = color.ptr<float>(yb);
+    float* o = out.ptr<float>(y);
+    for (int x = 0; x < W; ++x) {
+      const int xa = 2 * x, xb = std::min(2 * x + 1, color.cols - 1);
+      const float i00 = p0[xa] <= k ? 1.f : 0.f, i01 = p0[xb] <= k ? 1.f : 0.f;
+      const float i10 = p1[xa] <= k ? 1.f : 0.f, i11 = p1[xb] <= k ? 1.f : 0.f;
+      o[4 * x] = 0.25f * (i00 + i01 + i10 + i11);
+      for (int c = 0; c < 3; ++c)
+        o[4 * x + 1 + c] =
+            0.25f * (i00 * c0[3 * xa + c] + i01 * c0[3 * xb + c] + i10 * c1[3 * xa + c] + i11 * c1[3 * xb + c]);
     }
-  }
-  return HalveBox(m);
+  });
+  return out;
 }
 
 }  // namespace
