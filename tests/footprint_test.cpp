@@ -255,6 +255,40 @@ TEST(FootprintRender, ConvergesToTheStratifiedTrace) {
   EXPECT_GT(fp, tr);
 }
 
+TEST(FootprintRender, PlaneGroupsRemoveTheLargeBlurEdgeError) {
+  // Motorcycle at S = 24 D (blur up to 95 px; the 14 planes' parallax at the
+  // pupil's rim is under 0.5 px) on a window across depth edges, against a
+  // 256-spp linear trace of the plane stack without groups: the per-plane
+  // rule (--plane-merge 0) charges each plane's nearer coverage to the whole
+  // 12 px footprint (36 dB on the blur sweep's window at 100 px, 49 dB with
+  // the default groups). Measured here: groups 46.1 dB, per plane 41.2 dB;
+  // the trace with the groups' model (plane_merge_px from
+  // PlaneMergeTolerances) 57.7 dB from the one without, at the 256-spp
+  // traces' noise. Tolerances: groups >= 43 dB and >= 3 dB above the
+  // per-plane rule; the two traces >= 52 dB apart (the groups approximate
+  // the plane stack, not another scene).
+  const RgbdScene s = Motorcycle();
+  const Eye e = Myope(24.0);
+  const cv::Rect win(60, 250, 64, 48);
+  PlaneStackTracer tracer(s, 14);
+  TraceSettings ts;
+  ts.spp = 256;
+  ts.window = win;
+  ts.reconstruction = Reconstruction::kLinear;
+  const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ts));
+  ts.plane_merge_px = PlaneMergeTolerances(FootprintRaysFor(e, tracer.planes(), s.focal_px, 0, kPlaneMergePx));
+  ASSERT_EQ(ts.plane_merge_px.size(), 14u);
+  const cv::Mat merged = EncodeEightBit(tracer.Trace(e, ts));
+  RenderSettings rs;
+  rs.window = win;
+  const double grouped = Compare(reference, EncodeEightBit(Render(s, e, rs).image)).psnr;
+  rs.plane_merge_px = 0;
+  const double per_plane = Compare(reference, EncodeEightBit(Render(s, e, rs).image)).psnr;
+  EXPECT_GE(grouped, 43) << "per plane " << per_plane;
+  EXPECT_GE(grouped, per_plane + 3);
+  EXPECT_GE(Compare(reference, merged).psnr, 52);
+}
+
 TEST(LinearTrace, GridRaysOnAnInFocusPlaneAreTheImage) {
   // A linear-reconstruction trace of an eye in focus on a one-depth scene
   // reads every pixel at its centre: the image itself (1e-6).
