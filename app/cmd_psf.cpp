@@ -73,17 +73,22 @@ struct PsfCommand {
     cv::minMaxLoc(psf.reshape(1), nullptr, &peak);  // one peak over all channels keeps the colours
     const double expected_axis = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAlongAxis());
     const double expected_across = focal_px * e.pupil_mm * 1e-3 * std::abs(D - e.PowerAcrossAxis());
+    // Measured on the rendered image, so higher orders, diffraction and --lca count.
+    const MomentEllipse moments = MeasureMomentEllipse(psf);
     if (normalize == "peak" && peak > 0) psf /= peak;
     nlohmann::json fields = CommandJson(sub, "psf", {"--output", "--from-sidecar"});
     fields["eye"] = EyeJson(e, notes);
     fields["point"] = {{"diopters_seen", D}, {"blur_diameter_px", {expected_axis, expected_across}},
-                       {"size_px", psf.cols}};
+                       {"moment_diameter_px", {moments.major_px, moments.minor_px}},
+                       {"moment_major_axis_deg", moments.major_angle_deg}, {"size_px", psf.cols}};
     fields["inputs"] = InputsJson({{"--zernike", eye.zernike}});
     fields["timings_ms"] = {{"total", MsSince(start)}};
     WriteImageWithSidecar(output, psf, /*encode_srgb=*/false, Sidecar(fields), !no_sidecar);
     Info(
                  "lgtsim: point at %.4f D, %s gather: blur diameter %.2f px along the axis, %.2f px across, %dx%d -> %s\n",
                  D, tree ? ("tree, " + std::to_string(grid.count()) + " rays").c_str() : "footprint", expected_axis, expected_across, psf.cols, psf.rows, output.c_str());
+    Info("lgtsim: measured second-moment diameters (the uniform ellipse's; all aberrations included): "
+         "%.2f px at %.1f deg, %.2f px across\n", moments.major_px, moments.major_angle_deg, moments.minor_px);
     if (lca) {
       Info("%s", LcaMessage().c_str());
       const char* names[] = {"R", "G", "B"};

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
+#include <vector>
 
 #include "core/error.h"
 #include "lgt/light_gathering_tree.h"
@@ -61,6 +63,32 @@ cv::Mat RenderFootprintPointSpread(const Eye& eye, int n, double D, double focal
   const PointScene p = MakePointScene(eye, D, focal_px, size);
   const PlanePyramid pyramid(p.color, p.stack, rays.max_level(), FootprintPad(rays));
   return FirstChannel(GatherFootprints(rays, p.color, p.stack, pyramid));
+}
+
+MomentEllipse MeasureMomentEllipse(const cv::Mat& psf) {
+  std::vector<cv::Mat> channels;
+  cv::split(psf, channels);
+  cv::Mat p = cv::Mat::zeros(psf.size(), CV_32F);
+  for (const cv::Mat& c : channels) cv::add(p, c, p, cv::noArray(), CV_32F);
+  double sum = 0, mx = 0, my = 0;
+  for (int r = 0; r < p.rows; ++r)
+    for (int c = 0; c < p.cols; ++c) {
+      const double w = p.at<float>(r, c), x = c, y = -r;
+      sum += w; mx += w * x; my += w * y;
+    }
+  Require(sum > 0, "the moments of an empty point spread");
+  mx /= sum; my /= sum;
+  double sxx = 0, syy = 0, sxy = 0;
+  for (int r = 0; r < p.rows; ++r)
+    for (int c = 0; c < p.cols; ++c) {
+      const double w = p.at<float>(r, c) / sum, x = c - mx, y = -r - my;
+      sxx += w * x * x; syy += w * y * y; sxy += w * x * y;
+    }
+  const double tr = sxx + syy, det = sxx * syy - sxy * sxy;
+  const double l1 = tr / 2 + std::sqrt(std::max(0.0, tr * tr / 4 - det)), l2 = std::max(0.0, tr - l1);
+  double angle = 0.5 * std::atan2(2 * sxy, sxx - syy) * 180 / std::numbers::pi;
+  if (angle < 0) angle += 180;
+  return {4 * std::sqrt(l1), 4 * std::sqrt(l2), angle, sum};
 }
 
 }  // namespace lgtsim

@@ -25,4 +25,16 @@ cv::Mat RenderPointSpread(const Eye& eye, const PupilGrid& grid, double diopters
 cv::Mat RenderFootprintPointSpread(const Eye& eye, int lattice_radius, double diopters, double focal_px,
                                    int size = 0);
 
+// The uniform ellipse with a PSF's second moments: a uniform disc of diameter
+// d has variance d^2 / 16 along every axis, so each diameter is 4 sqrt of a
+// principal variance. Channels are summed; the angle of the major axis is in
+// display coordinates (x right, y up), counter-clockwise in [0, 180). Unlike
+// the sphero-cylinder's f_px * A * |dD|, it holds whatever the PSF carries:
+// higher orders, diffraction, chromatic spread.
+struct MomentEllipse {
+  double major_px = 0, minor_px = 0, major_angle_deg = 0;
+  double sum = 0;  // total weight
+};
+MomentEllipse MeasureMomentEllipse(const cv::Mat& psf);
+
 }  // namespace lgtsim

@@ -10,6 +10,9 @@
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <array>
+#include <cmath>
+#include <functional>
 #include <map>
 
 #include "app/batch.h"
@@ -415,6 +418,28 @@ TEST_F(Cli, PsfWritesImage) {
   const cv::Mat psf = ReadRaw(out.string());
   // Blur 10 px: the image holds it with a margin.
   EXPECT_GE(psf.cols, 11);
+}
+
+// The sidecar's measured moment diameters. For a sphero-cylinder through
+// the tree of 20,000 rays they are the formula's f_px A |dD| widened by the
+// pixel's box (variance 1/12 px^2 an axis, so d^2 + 16/12): within 1.5 %,
+// the sampling of 20,000 rays on a 6 px axis (measured 0.1-0.5 %). Higher
+// orders widen the measured spread beyond the formula, which knows only the
+// sphere and cylinder (keratoconus: 14.1 px against 12).
+TEST_F(Cli, PsfSidecarMeasuresTheSpread) {
+  auto diameters = [&](const std::string& eye) {
+    const fs::path out = dir / "m.exr";
+    EXPECT_EQ(testing::RunLgtsim("-q psf --diopters 0.5 --pupil 4 --focal-px 1000 --gather tree --rays 20000 " + eye +
+                                 " -o " + out.string()), 0);
+    const nlohmann::json point = nlohmann::json::parse(testing::ReadText(dir / "m.exr.json"))["point"];
+    std::array<double, 2> formula = point["blur_diameter_px"], measured = point["moment_diameter_px"];
+    std::sort(formula.begin(), formula.end(), std::greater<>());
+    return std::pair{formula, measured};
+  };
+  const auto [formula, measured] = diameters("--sphere 3.5 --cylinder -1.5 --axis 30");
+  for (int i : {0, 1}) EXPECT_NEAR(measured[i] / std::hypot(formula[i], std::sqrt(16.0 / 12)), 1, 0.015) << i;
+  const auto [f2, m2] = diameters("--sphere 3.5 --zernike keratoconus");
+  EXPECT_GT(m2[0], 1.1 * f2[0]);
 }
 
 TEST_F(Cli, BadInputIsRefusedCleanly) {
