@@ -73,11 +73,15 @@ set_tests_properties(find_package_test PROPERTIES TIMEOUT 600 LABELS install)
 
 # The bad-input campaign (tests/bad_input/campaign.sh): every subcommand, each
 # case refused with exit 2 and a message, no crash, hang or partial output.
-add_test(NAME bad_input_campaign
-         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bad_input/campaign.sh $<TARGET_FILE:lgtsim> ${LGTSIM_SCENE_DIR}
-                 ${CMAKE_CURRENT_BINARY_DIR}/bad_input_work)
-set_tests_properties(bad_input_campaign PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 1800
-                     LABELS "campaign;sanitize")
+# Two shards, each in its own folder, run side by side (half the wall time).
+foreach(_k 1 2)
+  add_test(NAME bad_input_campaign_${_k}of2
+           COMMAND ${CMAKE_COMMAND} -E env CAMPAIGN_SHARD=${_k}/2
+                   bash ${CMAKE_CURRENT_SOURCE_DIR}/bad_input/campaign.sh $<TARGET_FILE:lgtsim> ${LGTSIM_SCENE_DIR}
+                   ${CMAKE_CURRENT_BINARY_DIR}/bad_input_work_${_k})
+  set_tests_properties(bad_input_campaign_${_k}of2 PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 1800
+                       LABELS "campaign;sanitize")
+endforeach()
 
 # The house limit: no library function over 150 lines (a brace-matching scan
 # of core/ lgt/ raytrace/ validate/ calibration/ experiments/; under a second).

@@ -9,9 +9,11 @@
 #   - finish within the time limit (no hang),
 #   - leave every file in the input and output folders byte-identical, and
 #     no new file (no partial output, no temporary file left behind).
-# ctest runs it (bad_input_campaign) on the release build and, in CI, on the
+# ctest runs it (bad_input_campaign_1of2, _2of2) on the release build and, in CI, on the
 # ASan+UBSan build.
 #   campaign.sh LGTSIM_BINARY SCENE_DIR WORK_DIR [--list]
+# CAMPAIGN_SHARD=K/N runs only the cases whose number is K modulo N (1-based),
+# each shard in its own WORK_DIR, so ctest runs the shards side by side.
 set -uo pipefail
 L=$(realpath "$1"); SCENE=$(realpath "$2"); W=$3
 LIMIT=${CAMPAIGN_TIMEOUT:-60}   # seconds per case
@@ -91,11 +93,16 @@ snapshot() { (cd "$W" && find in out -print0 | sort -z | xargs -0 -I{} sh -c 'if
 BASE=$(snapshot)
 
 n=0; failed=0
+SHARD_K=${CAMPAIGN_SHARD%/*}; SHARD_N=${CAMPAIGN_SHARD#*/}
+[ -z "${CAMPAIGN_SHARD:-}" ] && { SHARD_K=1; SHARD_N=1; }
+# skip_: true when case n belongs to another shard.
+skip_() { [ $(( (n - 1) % SHARD_N + 1 )) -ne "$SHARD_K" ]; }
 # case NEEDLE ARGS...: lgtsim ARGS must be refused as described above.
 case_() {
   local needle=$1; shift
   n=$((n + 1))
   if [ -n "${LIST:-}" ]; then echo "$n: lgtsim $* => $needle"; return; fi
+  skip_ && return
   local rc why=""
   (cd "$O" && exec timeout -s KILL "$LIMIT" "$L" "$@") >"$W/log" 2>&1; rc=$?
   if [ $rc -eq 137 ]; then why="hang (killed after ${LIMIT}s)"
@@ -366,6 +373,7 @@ signal_case() {
   local sig=$1 when=$2; shift 2
   n=$((n + 1))
   if [ -n "${LIST:-}" ]; then echo "$n: lgtsim $* <- SIG$sig during the $when"; return; fi
+  skip_ && return
   local rc why="" watcher="" want=$((128 + $(kill -l "$sig")))
   if [ "$when" = write ]; then
     (cd "$O" && for _ in $(seq $((LIMIT * 50))); do
@@ -394,5 +402,5 @@ signal_case TERM render $BIG
 signal_case INT write $BIG
 signal_case TERM write $BIG
 
-echo "campaign: $n cases, $failed failed"
+echo "campaign: $n cases (shard $SHARD_K of $SHARD_N), $failed failed"
 [ $failed -eq 0 ]
