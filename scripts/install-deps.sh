@@ -29,6 +29,13 @@ if ! python3 -c "import prysm" >/dev/null 2>&1; then
   python3 -m pip install --quiet "prysm==0.21.1" ||
     python3 -m pip install --quiet --break-system-packages "prysm==0.21.1"
 fi
+# Mitsuba 3 (scalar_rgb): the independent thin-lens renderer that
+# tests/reference/test_mitsuba_defocus.py checks every method's defocus
+# against; that test fails without it.
+if ! python3 -c "import mitsuba" >/dev/null 2>&1; then
+  python3 -m pip install --quiet "mitsuba==3.9.1" ||
+    python3 -m pip install --quiet --break-system-packages "mitsuba==3.9.1"
+fi
 # The Python package's build (nanobind, scikit-build-core: pyproject.toml) and
 # its tests (pytest, numpy) and lgtsim.batch (dask.distributed), for the same python3.
 if ! python3 -c "import nanobind, scikit_build_core, pytest, numpy, distributed" >/dev/null 2>&1; then

@@ -96,4 +96,10 @@ if(LGTSIM_PYTHON)
            COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python)
   set_tests_properties(python_package PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 900 LABELS python
                        ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;LGTSIM_EXE=$<TARGET_FILE:lgtsim>;LGTSIM_SCENE_DIR=${LGTSIM_SCENE_DIR}")
+  # Defocus against an independent renderer, Mitsuba 3's thin-lens camera
+  # (tests/reference): each method's image against Mitsuba's (about 45 s).
+  add_test(NAME mitsuba_defocus
+           COMMAND ${Python_EXECUTABLE} -m pytest -q -s -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/reference)
+  set_tests_properties(mitsuba_defocus PROPERTIES TIMEOUT 600 LABELS "python;reference"
+                       ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python")
 endif()

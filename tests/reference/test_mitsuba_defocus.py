@@ -1,0 +1,123 @@
+"""Defocus against a renderer we did not write: Mitsuba 3's thin-lens camera.
+
+A plane at d = 1 m that emits a random texture (texels about 1.1 px, so the
+image has detail at every scale the blur touches) fills the view of a
+96 x 96 camera. lgtsim's scene is Mitsuba's own pinhole image of the plane
+(256 spp, box filter) with the depth d at every pixel; the eye focuses at F
+(sphere = 1 / F, the paper's sign), its pupil A is twice Mitsuba's aperture
+radius. A thin lens focused at F and an eye focused at F both spread a point
+of the plane over a disc of angular diameter A |1/d - 1/F| (optics-model.md;
+for the thin lens it is exact across a fronto-parallel plane), so each of
+lgtsim's methods must equal Mitsuba's thin-lens render up to Mitsuba's noise.
+
+The noise is measured, not assumed: two Mitsuba renders with independent
+seeds differ by MSE 2 s^2, so their mean carries s^2 / 2 = MSE / 4. What is
+left of MSE(lgtsim, mean) after that is lgtsim's error: its bias PSNR
+(10 log10(1 / bias MSE); the texture lies in 0..1) is what the tests bound,
+on the pixels that the border rule cannot reach (blur radius + 2 px in).
+"""
+
+import numpy as np
+import pytest
+
+import mitsuba as mi  # scripts/install-deps.sh installs it: without it the test fails
+import lgtsim
+
+SIZE, FOV_DEG, DISTANCE_M = 96, 20.0, 1.0
+FOCAL_PX = SIZE / 2 / np.tan(np.radians(FOV_DEG / 2))
+# (pupil mm, defocus D): blur diameters 0.54, 3, 10 and 30 px at f = 272 px.
+CASES = [(4.0, 0.5), (4.0, 2.755), (6.0, 6.12), (8.0, 13.78)]
+
+
+def _scene(sensor):
+    rng = np.random.default_rng(7)
+    texture = rng.random((128, 128, 3)).astype(np.float32) ** 2  # linear radiance in 0..1
+    half = DISTANCE_M * np.tan(np.radians(FOV_DEG / 2)) * 1.5    # room for a 30 px blur beyond the view
+    return mi.load_dict({
+        "type": "scene",
+        "integrator": {"type": "direct"},
+        "sensor": sensor,
+        "plane": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([half, half, 1]),
+                  "emitter": {"type": "area", "radiance": {"type": "bitmap", "bitmap": mi.Bitmap(texture),
+                                                           "filter_type": "nearest", "raw": True}}},
+    })
+
+
+def _mitsuba(spp, seed, focus_m=None, aperture_m=None):
+    sensor = {"type": "perspective" if focus_m is None else "thinlens", "fov": FOV_DEG, "fov_axis": "x",
+              "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, DISTANCE_M], target=[0, 0, 0], up=[0, 1, 0]),
+              "film": {"type": "hdrfilm", "width": SIZE, "height": SIZE, "rfilter": {"type": "box"},
+                       "pixel_format": "rgb"},
+              "sampler": {"type": "stratified", "sample_count": spp, "seed": seed}}
+    if focus_m is not None:
+        sensor.update(focus_distance=focus_m, aperture_radius=aperture_m)
+    return np.array(mi.render(_scene(sensor), spp=spp), dtype=np.float64)
+
+
+@pytest.fixture(scope="module")
+def sharp():
+    mi.set_variant("scalar_rgb")
+    return _mitsuba(256, 0)
+
+
+def _bias_psnr(image, m1, m2, margin):
+    inner = (slice(margin, SIZE - margin), slice(margin, SIZE - margin))
+    mean = (m1 + m2) / 2
+    noise = np.mean((m1[inner] - m2[inner]) ** 2) / 4
+    bias = max(np.mean((image[inner] - mean[inner]) ** 2) - noise, 1e-12)
+    return 10 * np.log10(1 / bias), 10 * np.log10(1 / noise)
+
+
+def _render_all(sharp, pupil_mm, defocus_D):
+    focus_m = 1 / (1 / DISTANCE_M + defocus_D)
+    m1, m2 = (_mitsuba(256, seed, focus_m, pupil_mm / 2e3) for seed in (1, 2))
+    depth = np.full((SIZE, SIZE), DISTANCE_M, np.float32)
+    scene = lgtsim.Scene(sharp.astype(np.float32), depth, float(FOCAL_PX))
+    eye = lgtsim.Eye(sphere=1 / focus_m, pupil=pupil_mm)
+    blur_px = FOCAL_PX * pupil_mm * 1e-3 * defocus_D
+    margin = int(np.ceil(blur_px / 2)) + 2
+    images = {"footprint": lgtsim.render(scene, eye), "tree": lgtsim.render(scene, eye, gather="tree"),
+              "trace": lgtsim.trace(scene, eye, spp=1024), "input": sharp}
+    psnr = {name: _bias_psnr(image, m1, m2, margin)[0] for name, image in images.items()}
+    noise = _bias_psnr(sharp, m1, m2, margin)[1]
+    print(f"\n[ mitsuba ] blur {blur_px:.2f} px: bias PSNR footprint {psnr['footprint']:.1f} dB, tree (317 rays) "
+          f"{psnr['tree']:.1f}, trace (1024 spp) {psnr['trace']:.1f}; the unblurred input {psnr['input']:.1f}; "
+          f"Mitsuba's noise {noise:.1f} dB")
+    return psnr
+
+
+@pytest.fixture(scope="module")
+def scores(sharp):
+    return {case: _render_all(sharp, *case) for case in CASES}
+
+
+# The default, the footprint gather: 40 dB is issue 11's quality bar. It is
+# not met below a few pixels of blur (measured 31.0 dB at 0.54 px, worse
+# than no blur at all, and 37.0 at 3 px): every beam reads its texels with
+# bilinear weights, a tent that adds 1/6 px^2 of variance to the blur. The
+# marks are strict: a fix turns them into failures, to be removed then.
+SHORT_OF_ISSUE_11 = pytest.mark.xfail(strict=True, reason="issue 11: the footprint gather over-blurs blurs under ~5 px")
+
+
+@pytest.mark.parametrize("case", [pytest.param(CASES[0], marks=SHORT_OF_ISSUE_11),
+                                  pytest.param(CASES[1], marks=SHORT_OF_ISSUE_11), CASES[2], CASES[3]],
+                         ids=["0.5px", "3px", "10px", "30px"])
+def test_default_equals_a_thin_lens(scores, case):
+    psnr = scores[case]
+    # The blur is seen: the thin lens's image is far from the unblurred input,
+    # and the default must be nearer to it (issue 11: "a blur of 0.5-1 px
+    # changes the image"), by 3 dB, well over the estimate's scatter (< 0.5 dB).
+    assert psnr["footprint"] > psnr["input"] + 3
+    assert psnr["footprint"] >= 40
+
+
+# The ray tracer samples the same disc continuously, with nearest pixels: from
+# 3 px it clears 40 dB (measured 41.9-51.7); under a pixel its rays all land in
+# their own pixel and it returns the input (the plane model's rounding). The
+# paper's tree of 317 rays: measured 40.6-42.7 dB from 3 px, bounded by its
+# lattice; 38 dB leaves room for Mitsuba's noise estimate.
+@pytest.mark.parametrize("case", CASES[1:], ids=["3px", "10px", "30px"])
+def test_trace_and_tree_equal_a_thin_lens(scores, case):
+    psnr = scores[case]
+    assert psnr["trace"] >= 40
+    assert psnr["tree"] >= 38
