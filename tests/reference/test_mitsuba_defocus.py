@@ -93,8 +93,7 @@ def scores(sharp):
 
 # The default, the footprint gather: 40 dB is issue 11's quality bar. It is
 # not met below a few pixels of blur (measured 31.0 dB at 0.54 px, worse
-# than no blur at all, and 37.0 at 3 px): every beam reads its texels with
-# bilinear weights, a tent that adds 1/6 px^2 of variance to the blur. The
+# than no blur at all, and 37.0 at 3 px; docs/validation.md). The
 # marks are strict: a fix turns them into failures, to be removed then.
 SHORT_OF_ISSUE_11 = pytest.mark.xfail(strict=True, reason="issue 11: the footprint gather over-blurs blurs under ~5 px")
 
