@@ -20,66 +20,37 @@ on the pixels that the border rule cannot reach (blur radius + 2 px in).
 import numpy as np
 import pytest
 
-import mitsuba as mi  # scripts/install-deps.sh installs it: without it the test fails
 import lgtsim
+import thin_lens  # tests/reference/thin_lens.py; scripts/install-deps.sh installs Mitsuba 3: without it this fails
 
-SIZE, FOV_DEG, DISTANCE_M = 96, 20.0, 1.0
-FOCAL_PX = SIZE / 2 / np.tan(np.radians(FOV_DEG / 2))
+CAMERA = thin_lens.Camera(96, 20.0)
+DISTANCE_M = 1.0
 # (pupil mm, defocus D): blur diameters 0.54, 3, 10 and 30 px at f = 272 px.
 CASES = [(4.0, 0.5), (4.0, 2.755), (6.0, 6.12), (8.0, 13.78)]
-
-
-def _scene(sensor):
-    rng = np.random.default_rng(7)
-    texture = rng.random((128, 128, 3)).astype(np.float32) ** 2  # linear radiance in 0..1
-    half = DISTANCE_M * np.tan(np.radians(FOV_DEG / 2)) * 1.5    # room for a 30 px blur beyond the view
-    return mi.load_dict({
-        "type": "scene",
-        "integrator": {"type": "direct"},
-        "sensor": sensor,
-        "plane": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([half, half, 1]),
-                  "emitter": {"type": "area", "radiance": {"type": "bitmap", "bitmap": mi.Bitmap(texture),
-                                                           "filter_type": "nearest", "raw": True}}},
-    })
-
-
-def _mitsuba(spp, seed, focus_m=None, aperture_m=None):
-    sensor = {"type": "perspective" if focus_m is None else "thinlens", "fov": FOV_DEG, "fov_axis": "x",
-              "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, DISTANCE_M], target=[0, 0, 0], up=[0, 1, 0]),
-              "film": {"type": "hdrfilm", "width": SIZE, "height": SIZE, "rfilter": {"type": "box"},
-                       "pixel_format": "rgb"},
-              "sampler": {"type": "stratified", "sample_count": spp, "seed": seed}}
-    if focus_m is not None:
-        sensor.update(focus_distance=focus_m, aperture_radius=aperture_m)
-    return np.array(mi.render(_scene(sensor), spp=spp), dtype=np.float64)
+# Room for a 30 px blur beyond the view.
+PLANE = {"plane": thin_lens.plane(DISTANCE_M, DISTANCE_M * np.tan(np.radians(CAMERA.fov_deg / 2)) * 1.5,
+                                  thin_lens.texture(7))}
 
 
 @pytest.fixture(scope="module")
 def sharp():
-    mi.set_variant("scalar_rgb")
-    return _mitsuba(256, 0)
-
-
-def _bias_psnr(image, m1, m2, margin):
-    inner = (slice(margin, SIZE - margin), slice(margin, SIZE - margin))
-    mean = (m1 + m2) / 2
-    noise = np.mean((m1[inner] - m2[inner]) ** 2) / 4
-    bias = max(np.mean((image[inner] - mean[inner]) ** 2) - noise, 1e-12)
-    return 10 * np.log10(1 / bias), 10 * np.log10(1 / noise)
+    return CAMERA.render(PLANE, 256, 0)
 
 
 def _render_all(sharp, pupil_mm, defocus_D):
     focus_m = 1 / (1 / DISTANCE_M + defocus_D)
-    m1, m2 = (_mitsuba(256, seed, focus_m, pupil_mm / 2e3) for seed in (1, 2))
-    depth = np.full((SIZE, SIZE), DISTANCE_M, np.float32)
-    scene = lgtsim.Scene(sharp.astype(np.float32), depth, float(FOCAL_PX))
+    m1, m2 = (CAMERA.render(PLANE, 256, seed, focus_m, pupil_mm) for seed in (1, 2))
+    size = CAMERA.size
+    scene = lgtsim.Scene(sharp.astype(np.float32), np.full((size, size), DISTANCE_M, np.float32), CAMERA.focal_px)
     eye = lgtsim.Eye(sphere=1 / focus_m, pupil=pupil_mm)
-    blur_px = FOCAL_PX * pupil_mm * 1e-3 * defocus_D
+    blur_px = CAMERA.focal_px * pupil_mm * 1e-3 * defocus_D
     margin = int(np.ceil(blur_px / 2)) + 2
+    inner = np.zeros((size, size), bool)
+    inner[margin:size - margin, margin:size - margin] = True
     images = {"footprint": lgtsim.render(scene, eye), "tree": lgtsim.render(scene, eye, gather="tree"),
               "trace": lgtsim.trace(scene, eye, spp=1024), "input": sharp}
-    psnr = {name: _bias_psnr(image, m1, m2, margin)[0] for name, image in images.items()}
-    noise = _bias_psnr(sharp, m1, m2, margin)[1]
+    psnr = {name: thin_lens.bias_psnr(image, m1, m2, inner)[0] for name, image in images.items()}
+    noise = thin_lens.bias_psnr(sharp, m1, m2, inner)[1]
     print(f"\n[ mitsuba ] blur {blur_px:.2f} px: bias PSNR footprint {psnr['footprint']:.1f} dB, tree (317 rays) "
           f"{psnr['tree']:.1f}, trace (1024 spp) {psnr['trace']:.1f}; the unblurred input {psnr['input']:.1f}; "
           f"Mitsuba's noise {noise:.1f} dB")
