@@ -80,6 +80,10 @@ int FootprintRays::reach_px() const {
   return static_cast<int>(std::ceil(m)) + 1;
 }
 
+namespace {
+void MatchLevelZeroSpread(FootprintRays& rays, int k);
+}  // namespace
+
 FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes, double focal_px) {
   ValidateEye(eye);
   Require(focal_px > 0, "focal length must be positive");
@@ -126,6 +130,7 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
     }
     const int level = w < 2 ? 0 : static_cast<int>(std::floor(std::log2(w)));
     for (int r = 0; r < nr; ++r) out.footprint[size_t(r) * np + k].level = level;
+    if (level == 0) MatchLevelZeroSpread(out, k);
   }
   return out;
 }
@@ -226,6 +231,55 @@ AxisWeights TentWeights(double x, double w) {
   for (int i = 0; i < 4; ++i) a.w[i] = float((TentCdf(hi - (a.j0 + i)) - TentCdf(lo - (a.j0 + i))) / w);
   return a;
 }
+// The second moment of a level-0 footprint's weights about its offset x:
+// the box's w^2 / 12 plus what the tent's interpolation adds, which for a
+// point at a fraction f between samples is f (1 - f) (up to 1/4 px^2).
+double TentSpread(double x, double w) {
+  const AxisWeights a = TentWeights(x, w);
+  double m2 = 0;
+  for (int i = 0; i < 4; ++i) m2 += a.w[i] * (a.j0 + i - x) * (a.j0 + i - x);
+  return m2;
+}
+
+// The interpolation's spread adds to the blur's, and the image's pixels are
+// already box means of the scene, so a small blur came out too wide:
+// against Mitsuba's thin lens a 0.54 px blur was further from the truth than
+// no blur at all (tests/reference). On a level-0 plane the beams' offsets
+// and widths are therefore scaled about their centroid, per axis, by the s
+// in [0, 1] at which the beams' total second moment, interpolation
+// included, equals the pupil's alone, sum w_r ((o_r - m)^2 + w_r^2 / 12).
+// The cells still tile the (smaller) disc and every weight stays >= 0, so
+// the disocclusion rule and the cost are unchanged; at large blurs s -> 1.
+void MatchAxisSpread(FootprintRays& rays, int k, bool y_axis) {
+  const int nr = rays.ray_count(), np = rays.plane_count;
+  auto o = [&](int r) -> float& { Footprint& f = rays.footprint[size_t(r) * np + k]; return y_axis ? f.oy : f.ox; };
+  auto w = [&](int r) -> float& { Footprint& f = rays.footprint[size_t(r) * np + k]; return y_axis ? f.wy : f.wx; };
+  double mean = 0, target = 0;
+  for (int r = 0; r < nr; ++r) mean += rays.weight[r] * o(r);
+  for (int r = 0; r < nr; ++r) target += rays.weight[r] * ((o(r) - mean) * (o(r) - mean) + w(r) * w(r) / 12.0);
+  auto spread = [&](double s) {
+    double m2 = 0;
+    for (int r = 0; r < nr; ++r) {
+      const double d = s * (o(r) - mean);
+      m2 += rays.weight[r] * (d * d + TentSpread(mean + d, s * w(r)));
+    }
+    return m2;
+  };
+  if (spread(1) <= target) return;
+  double lo = 0, hi = 1;  // spread(lo) <= target < spread(hi), when the centroid's own spread allows
+  if (spread(0) > target) hi = 0;
+  for (int it = 0; it < 40 && hi > 0; ++it) ((spread((lo + hi) / 2) <= target) ? lo : hi) = (lo + hi) / 2;
+  const double s = hi > 0 ? (lo + hi) / 2 : 0;
+  for (int r = 0; r < nr; ++r) {
+    o(r) = float(mean + s * (o(r) - mean));
+    w(r) = float(s * w(r));
+  }
+}
+void MatchLevelZeroSpread(FootprintRays& rays, int k) {
+  MatchAxisSpread(rays, k, false);
+  MatchAxisSpread(rays, k, true);
+}
+
 // w in [1, 2) texels here, so at most 3 texels.
 AxisWeights BoxWeights(double u, double w) {
   const double lo = u - w / 2, hi = u + w / 2;

@@ -73,26 +73,32 @@ Eye Myope(double S, double pupil_mm = 4) {
 
 TEST(FootprintPsf, UniformDiscAtAnyBlur) {
   // f = 1000 px, 4 mm pupil, relaxed 1 D myope; the point at 1 + b / 4 D.
-  // Tolerances: moment diameter within 2 % of the disc convolved with the
-  // interpolation tent, 4 sqrt(b^2/16 + 1/6) (the target; the tent
-  // term is what any pixel image of a point adds); coefficient of variation
-  // under 0.05 inside 0.7 R where that region holds at least ~30 pixels
-  // (b >= 10); total-variation distance to the exact disc under 0.08: the
-  // rim is smeared over about one pyramid texel (2^L ~ b / 12 px) and the
-  // pupil rim's cells are boxes (measured 0.008 at 2 px to 0.060 at 100 px).
+  // Tolerances: moment diameter within 2 % of the disc's, b = f_px A |dD|
+  // (the target: level-0 planes scale their beams so that the
+  // interpolation's own spread is not added, MatchAxisSpread; the rim's
+  // clipped cells keep it ~1.5 % wide); coefficient of variation under 0.05
+  // inside 0.7 R where that region holds at least ~30 pixels (b >= 10);
+  // total-variation distance under 0.08 to the disc splatted bilinearly
+  // from b >= 5 px: the rim is smeared over about one pyramid texel
+  // (2^L ~ b / 12 px) and the pupil rim's cells are boxes (measured 0.008 at
+  // 2 px to 0.060 at 100 px before the spread matching). Below 5 px that
+  // reference carries the tent's spread, which the matching removes on purpose
+  // (docs/model-choices.md), so it is no reference there.
   for (double b : {2.0, 3.0, 5.0, 10.0, 30.0, 100.0}) {
     const Eye e = Myope(1.0);
     const double D = 1.0 + b / (1000 * 4e-3);
     const cv::Mat psf = RenderFootprintPointSpread(e, 0, D, 1000);
     const testing::Moments m = MeasureSpread(psf);
     EXPECT_NEAR(m.sum, 1.0, 1e-4) << b;
-    const double expected = 4 * std::sqrt(b * b / 16 + 1.0 / 6);
+    const double expected = b;
     EXPECT_NEAR(m.mean_diameter / expected, 1.0, 0.02) << "blur " << b << " px: moment diameter " << m.mean_diameter;
     if (b >= 10) {
       EXPECT_LE(InnerVariation(psf, b / 2), 0.05) << b;
     }
-    const double tv = cv::norm(psf, IdealDisc(b, psf.rows), cv::NORM_L1) / 2;
-    EXPECT_LE(tv, 0.08) << "blur " << b << " px";
+    if (b >= 5) {
+      const double tv = cv::norm(psf, IdealDisc(b, psf.rows), cv::NORM_L1) / 2;
+      EXPECT_LE(tv, 0.08) << "blur " << b << " px";
+    }
   }
 }
 
