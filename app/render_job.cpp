@@ -108,6 +108,27 @@ RenderOutcome RunRender(const RenderJob& job, SceneCache& cache) {
   return o;
 }
 
+HeldSceneRenderer::HeldSceneRenderer(RgbdScene scene, RenderArgs args)
+    : scene_(std::move(scene)), args_(std::move(args)) {}
+
+cv::Mat HeldSceneRenderer::Render(const Eye& eye, const EyeNotes& notes, bool lca, bool diffraction) {
+  const RgbdScene worn = notes.worn_lens ? SceneForEye(scene_, notes) : RgbdScene{};
+  const RgbdScene& s = notes.worn_lens ? worn : scene_;
+  settings_ = MakeRenderSettings(args_, s, &eye);
+  if (lca || notes.worn_lens) {  // another scene per channel / per lens: one-off renders
+    last_ = lca ? RenderWithLca(s, eye, settings_) : lgtsim::Render(s, eye, settings_);
+  } else {  // the held plane stack and pyramid; the rays only when the eye changed
+    if (!renderer_) renderer_.emplace(scene_, settings_);
+    renderer_->SetSettings(settings_);
+    last_ = renderer_->Render(eye);
+  }
+  if (diffraction)  // as RunRender: each channel at its primary's wavelength
+    last_.image = WithDiffraction(last_.image, eye.pupil_mm, s.focal_px, ChannelWavelengthsNm());
+  last_.tree = {};  // the result keeps the image and the counts, not the tree
+  if (args_.border == "crop") return InteriorOf(last_, settings_.window, s.color.size());
+  return last_.image;
+}
+
 void WriteRenderOutputs(const RenderJob& job, const RenderOutcome& o, const nlohmann::json& command) {
   const RenderResult& r = o.result;
   nlohmann::json fields = command;

@@ -11,6 +11,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -70,6 +71,30 @@ struct RenderOutcome {
 // rule (--border crop): at least border_band_px from every image edge.
 cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image);
 RenderOutcome RunRender(const RenderJob& job, SceneCache& cache);
+
+// One scene rendered for many eyes, each exactly as RunRender renders it (the
+// same image bit for bit): through lgt/render.h's Renderer, which keeps the
+// plane stack and pyramid and rebuilds the rays only when the eye changes. An
+// eye wearing a lens (another scene per lens) or --lca (one per channel) gets
+// a one-off render. The Python package's Renderer and `lgtsim animate`
+// render through it. One Render at a time.
+class HeldSceneRenderer {
+ public:
+  HeldSceneRenderer(RgbdScene scene, RenderArgs args);
+  // The image as `render` writes it (the window, or its interior with --border crop).
+  cv::Mat Render(const Eye& eye, const EyeNotes& notes, bool lca, bool diffraction);
+  const RgbdScene& scene() const { return scene_; }
+  const RenderResult& last() const { return last_; }  // the last render, without the tree
+  const RenderSettings& settings() const { return settings_; }
+  int ray_builds() const { return renderer_ ? renderer_->ray_builds() : 0; }
+
+ private:
+  RgbdScene scene_;
+  RenderArgs args_;
+  std::optional<Renderer> renderer_;  // over scene_, made on the first render that can use it
+  RenderSettings settings_;
+  RenderResult last_;
+};
 
 // Writes the image (and --save-planes), each output with its sidecar JSON:
 // `command` is CommandJson of the parsed options; timings are added here.

@@ -52,6 +52,10 @@ target_compile_definitions(hoa_test PRIVATE LGTSIM_TESTS_DIR="${CMAKE_CURRENT_SO
 lgtsim_test(diffraction_test diffraction_test.cpp)
 target_link_libraries(diffraction_test PRIVATE lgtsim_validate)
 target_compile_definitions(diffraction_test PRIVATE LGTSIM_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+# lgtsim animate: its eye paths, and each frame of a PNG folder, an MP4
+# (decoded by cv::VideoCapture) and a GIF against `render` of its eye.
+lgtsim_test(animate_test animate_test.cpp)
+target_link_libraries(animate_test PRIVATE lgtsim_cli opencv_videoio opencv_imgproc)
 
 # Read by ctest after the discovered tests' include files (each sets NAME_TESTS).
 set(_labels_script "")

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import warnings
 from typing import Optional, Union
 
 import numpy as np
@@ -24,7 +26,7 @@ from ._lgtsim import Scene, __version__, read_image, read_raw, set_threads, writ
 from . import _lgtsim
 from .batch import batch, jobs as batch_jobs
 
-__all__ = ["Eye", "Scene", "Renderer", "load_scene", "render", "trace", "psf", "compare",
+__all__ = ["Eye", "Scene", "Renderer", "load_scene", "render", "trace", "psf", "compare", "calibrate",
            "read_image", "read_raw", "write_image", "set_threads", "batch", "batch_jobs", "__version__"]
 
 
@@ -148,3 +150,22 @@ def compare(a: np.ndarray, b: np.ndarray) -> dict:
     """SSIM and PSNR of two linear images after 8-bit sRGB encoding, as ``lgtsim compare --json``."""
     return json.loads(_lgtsim._compare(np.ascontiguousarray(a, dtype=np.float32),
                                        np.ascontiguousarray(b, dtype=np.float32)))
+
+
+def calibrate(reference: Union[str, os.PathLike], capture: Union[str, os.PathLike], *, lens: str,
+              **options) -> dict:
+    """Fits a trial lens from photographs of a chart without it (``reference``) and through it
+    (``capture``), as ``lgtsim calibrate``: ``lens`` is the nominal "S C AXIS", the other options are
+    the command's flags as keywords (layout, distance, camera, aperture_mm, focal_px,
+    camera_scale_tolerance, strict, center, vertex_guess, jpeg_systematics).
+
+    Returns the fit as the dict ``lgtsim calibrate --json`` writes, key for key and value for value:
+    vertex_distance_mm (and _std_mm), magnification, gain, refractive_index, corrections (what
+    Table 2 applies), converged, warnings, ... The warnings are also issued with ``warnings.warn``.
+    """
+    flags = _flags(reference=os.fspath(reference), capture=os.fspath(capture), lens=lens,
+                   **{k: (os.fspath(v) if isinstance(v, os.PathLike) else v) for k, v in options.items()})
+    result = json.loads(_lgtsim._calibrate(flags))
+    for w in result.get("warnings", []):
+        warnings.warn(f"lgtsim.calibrate: {w}", stacklevel=2)
+    return result

@@ -13,6 +13,7 @@
 #include <memory>
 
 #include "app/batch.h"
+#include "app/calibrate_job.h"
 #include "app/cli_options.h"
 #include "app/render_job.h"
 #include "app/lca_render.h"
@@ -108,65 +109,45 @@ void BindScene(nb::module_& m) {
 namespace {
 
 // lgtsim.Renderer: a scene and render options held across frames, rendered
-// for one eye at a time as `lgtsim render` renders it, through lgt/render.h's
-// Renderer, which builds the plane stack and pyramid once and the rays only
-// when the eye changes. Calls on one renderer are serialised.
+// for one eye at a time as `lgtsim render` renders it, through
+// app/render_job.h's HeldSceneRenderer (lgt/render.h's Renderer: the plane
+// stack and pyramid built once, the rays only when the eye changes). Calls on
+// one renderer are serialised.
 class PersistentRenderer {
  public:
-  PersistentRenderer(RgbdScene scene, const Flags& render_flags)
-      : scene_(std::move(scene)), args_(ParseRender(render_flags)) {}
+  PersistentRenderer(RgbdScene scene, const Flags& render_flags) : held_(std::move(scene), ParseRender(render_flags)) {}
 
   FloatArray Render(const Flags& eye_flags, bool lca, bool diffraction) {
     cv::Mat image;
     {
       nb::gil_scoped_release release;
       std::lock_guard lock(mutex_);
-      image = RenderImage(Resolve(eye_flags), lca, diffraction);
+      const ResolvedEye r = Resolve(eye_flags);
+      image = held_.Render(r.eye, r.notes, lca, diffraction);
+      eye_stats_ = cli::EyeNotesStats(r.eye, r.notes);
     }
     return ToArray(std::move(image));
   }
 
   nb::dict Stats() const {
     std::lock_guard lock(mutex_);
+    const RenderResult& last = held_.last();
     nb::dict d;
-    d["gather"] = Name(settings_.model);
-    d["rays"] = last_.ray_count;
-    d["planes"] = static_cast<int>(last_.plane_diopters.size());
-    d["plane_diopters"] = last_.plane_diopters;
-    d["border_band_px"] = last_.border_band_px;
-    d["build_ms"] = last_.build_ms;
-    d["gather_ms"] = last_.gather_ms;
-    d["ray_builds"] = renderer_ ? renderer_->ray_builds() : 0;
+    d["gather"] = Name(held_.settings().model);
+    d["rays"] = last.ray_count;
+    d["planes"] = static_cast<int>(last.plane_diopters.size());
+    d["plane_diopters"] = last.plane_diopters;
+    d["border_band_px"] = last.border_band_px;
+    d["build_ms"] = last.build_ms;
+    d["gather_ms"] = last.gather_ms;
+    d["ray_builds"] = held_.ray_builds();
     d["eye"] = eye_stats_;
     return d;
   }
-  const RgbdScene& scene() const { return scene_; }
+  const RgbdScene& scene() const { return held_.scene(); }
 
  private:
-  cv::Mat RenderImage(const ResolvedEye& r, bool lca, bool diffraction) {
-    const RgbdScene worn = r.notes.worn_lens ? cli::SceneForEye(scene_, r.notes) : RgbdScene{};
-    const RgbdScene& s = r.notes.worn_lens ? worn : scene_;
-    settings_ = cli::MakeRenderSettings(args_, s, &r.eye);
-    if (lca || r.notes.worn_lens) {  // another scene per channel / per lens: one-off renders
-      last_ = lca ? cli::RenderWithLca(s, r.eye, settings_) : lgtsim::Render(s, r.eye, settings_);
-    } else {  // the held plane stack and pyramid; the rays only when the eye changed
-      if (!renderer_) renderer_.emplace(scene_, settings_);
-      renderer_->SetSettings(settings_);
-      last_ = renderer_->Render(r.eye);
-    }
-    if (diffraction)  // as app/render_job.cpp: each channel at its primary's wavelength
-      last_.image = WithDiffraction(last_.image, r.eye.pupil_mm, s.focal_px, cli::ChannelWavelengthsNm());
-    eye_stats_ = cli::EyeNotesStats(r.eye, r.notes);
-    last_.tree = {};  // the result keeps the image and the counts, not the tree
-    if (args_.border == "crop") return cli::InteriorOf(last_, settings_.window, s.color.size());
-    return last_.image;
-  }
-
-  RgbdScene scene_;
-  std::optional<Renderer> renderer_;  // lgt/render.h, over scene_
-  cli::RenderArgs args_;
-  RenderSettings settings_;
-  RenderResult last_;
+  cli::HeldSceneRenderer held_;
   std::string eye_stats_;
   mutable std::mutex mutex_;
 };
@@ -315,6 +296,14 @@ void BindFunctions(nb::module_& m) {
       },
       "text"_a, "base_dir"_a);
   m.def("_run_batch_job", &RunJob, "name"_a, "args"_a);
+  m.def(
+      "_calibrate",
+      [](const Flags& flags) {  // as `lgtsim calibrate` (app/calibrate_job.h), its --json as text
+        const cli::CalibrateArgs args = ParseFlags<cli::CalibrateArgs>(flags, "calibrate", cli::AddCalibrateOptions);
+        nb::gil_scoped_release unlocked;
+        return calibration::ToJson(cli::RunCalibration(args)).dump();
+      },
+      "flags"_a);
   m.attr("__version__") = Version();
 }
 

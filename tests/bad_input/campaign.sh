@@ -80,6 +80,13 @@ for name, edit in [("scene_badcalib", lambda s: s.replace("doffs=31.086", "doffs
     open(f"{d}/{name}/disp0.pfm", "wb").write(open(f"{d}/{src}", "rb").read())
 os.makedirs(f"{d}/corr")
 open(f"{d}/corr/row1.json", "w").write("{ not json")
+# keyframes for animate
+import json
+for name, doc in [("kf_unknown", [{"spere": 1}]), ("kf_range", [{"sphere": 0}, {"frames": 2, "sphere": 1e20}]),
+                  ("kf_zero", [{"sphere": 0}, {"frames": 0, "sphere": 1}]),
+                  ("kf_huge", [{"sphere": 0}, {"frames": 1e9, "sphere": 1}]),
+                  ("kf_noearlier", [{"sphere": 0}, {"frames": 2, "cylinder": 1}]), ("kf_empty", {"keyframes": []})]:
+    open(f"{d}/{name}.json", "w").write(json.dumps(doc))
 EOF
 [ $? -eq 0 ] || { echo "campaign: could not make the inputs" >&2; exit 1; }
 # existing outputs that a failed command must leave alone
@@ -313,6 +320,35 @@ case_ "--center wants X,Y" calibrate $C --lens "1 0 0" --center abc --json r.jso
 case_ "names the input --capture" calibrate $C --lens "1 0 0" --json "$I/cap.jpg"
 case_ "truncated JPEG" calibrate --reference "$I/trunc.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
 case_ "--jpeg-systematics" calibrate $C --lens "1 0 0" --jpeg-systematics maybe --json r.json
+
+# ---- animate -------------------------------------------------------------------
+A="animate $S --depth-scale 0.4 --crop 300,200,64,48"
+case_ "give one path" $A -o v.mp4
+case_ "give one path" $A --pupil-change 2:6 --accommodation-sweep --amplitude 4 -o v.mp4
+case_ "--pupil-change wants FROM:TO" $A --pupil-change 3 -o v.mp4
+case_ "--pupil-change: 40 mm is outside" $A --pupil-change 2:40 -o v.mp4
+case_ "leave out --pupil" $A --pupil-change 2:6 --pupil 3 -o v.mp4
+case_ "--focus-pull wants X1,Y1:X2,Y2" $A --focus-pull 10,10 -o v.gif
+case_ "lies outside the 741x500 image" $A --focus-pull 10,10:100000,5 -o v.gif
+case_ "give --amplitude D or --age" $A --accommodation-sweep -o v.gif
+case_ "leave out --focus" $A --accommodation-sweep --age 30 --focus 1 -o v.gif
+case_ "outside 1..7200" $A --pupil-change 2:6 --frames 0 -o v.mp4
+case_ "outside 1..7200" $A --pupil-change 2:6 --frames 99999999999 -o v.mp4
+case_ "outside 1..100 fps" $A --pupil-change 2:6 --fps 0 -o v.mp4
+case_ "unknown output extension '.avi'" $A --pupil-change 2:6 -o v.avi
+case_ "unknown output extension" $A --pupil-change 2:6 -o existing.png
+case_ "is not an empty folder" $A --pupil-change 2:6 -o t2/
+case_ "does not exist" $A --pupil-change 2:6 -o nowhere/v.mp4
+case_ "as JSON" $A --keyframes "$I/corr/row1.json" -o v.mp4
+case_ "no such file" $A --keyframes "$I/none.json" -o v.mp4
+case_ "unknown key 'spere'" $A --keyframes "$I/kf_unknown.json" -o v.mp4
+case_ "keyframe 2: --sphere" $A --keyframes "$I/kf_range.json" -o v.mp4
+case_ "whole number of frames" $A --keyframes "$I/kf_zero.json" -o v.mp4
+case_ "whole number of frames" $A --keyframes "$I/kf_huge.json" -o v.gif
+case_ "no earlier value" $A --keyframes "$I/kf_noearlier.json" -o v.gif
+case_ "at least one" $A --keyframes "$I/kf_empty.json" -o frames/
+case_ "leave out --frames" $A --keyframes "$I/kf_range.json" --frames 3 -o v.mp4
+case_ "outside -30..30 D" $A --pupil-change 2:6 --sphere 1e20 -o v.mp4
 
 # ---- table2 --------------------------------------------------------------------
 case_ "--corrections '/nonexistent'" table2 --out t2 --corrections /nonexistent

@@ -1,11 +1,13 @@
 """The Python package against the CLI: the same inputs give the same floats,
 bit for bit (np.array_equal, no tolerance: both make the same library calls
 in the same order, and the EXR files the CLI writes hold float32 exactly)."""
+import json
+
 import numpy as np
 import pytest
 
 import lgtsim
-from conftest import cli_image
+from conftest import cli_image, run_cli
 
 MOTORCYCLE = ("--depth-scale", "0.4")
 
@@ -57,3 +59,40 @@ def test_psf_equals_cli(exe, tmp_path, gather):
     want = lgtsim.read_raw(str(out))
     got = lgtsim.psf(e, 0.5, 995, gather=gather)
     assert np.array_equal(got, want[..., 0] if want.ndim == 3 else want)
+
+
+@pytest.fixture(scope="module")
+def lens_capture(exe, tmp_path_factory):
+    """A chart photographed without and through a +1 D trial lens, as tests/bad_input/campaign.sh makes
+    them: `lgtsim chart` (chart.png, chart.json) and `lgtsim capture` (cap.jpg, cap_reference.jpg)."""
+    d = tmp_path_factory.mktemp("calibrate")
+    for args in (("chart", "-o", d / "chart.png", "--width", 480, "--height", 320),
+                 ("capture", "--chart", d / "chart.png", "--sphere", 1, "-o", d / "cap.jpg")):
+        status, _, err = run_cli(exe, *args)
+        assert status == 0, err
+    return d
+
+
+def test_calibrate_equals_cli(exe, lens_capture):
+    """lgtsim.calibrate gives the dict `lgtsim calibrate --json` writes: every key, every value equal
+    (both parse the same flags and call the same fit; JSON holds the doubles exactly)."""
+    d = lens_capture
+    files = dict(reference=d / "cap_reference.jpg", capture=d / "cap.jpg", layout=d / "chart.json")
+    status, _, err = run_cli(exe, "calibrate", "--reference", files["reference"], "--capture", files["capture"],
+                             "--layout", files["layout"], "--lens", "1 0 0", "--json", d / "fit.json")
+    assert status == 0, err
+    with open(d / "fit.json") as f:
+        want = json.load(f)
+    got = lgtsim.calibrate(files["reference"], files["capture"], lens="1 0 0", layout=files["layout"])
+    assert got == want
+    assert isinstance(got["vertex_distance_mm"], float) and got["fiducials_matched"] > 0  # a fit, not an empty dict
+
+
+def test_calibrate_refuses_as_the_cli(lens_capture):
+    d = lens_capture
+    with pytest.raises(ValueError, match="--lens 'abc'"):
+        lgtsim.calibrate(d / "cap_reference.jpg", d / "cap.jpg", lens="abc")
+    with pytest.raises(ValueError, match="--vertex-guess"):
+        lgtsim.calibrate(d / "cap_reference.jpg", d / "cap.jpg", lens="1 0 0", vertex_guess=0)
+    with pytest.raises(ValueError, match="no such file"):
+        lgtsim.calibrate(d / "none.jpg", d / "cap.jpg", lens="1 0 0")

@@ -1,0 +1,29 @@
+// One `lgtsim calibrate` as a value: its options (CalibrateArgs, bound by
+// AddCalibrateOptions) and the fit (RunCalibration: the same checks, reads
+// and calibration::CalibrateCapture call the command makes). The command
+// (app/cmd_calibrate.cpp) and the Python package's lgtsim.calibrate both
+// run through these, so a keyword there is the command's flag, checked and
+// fitted the same way, and gives the same JSON (calibration::ToJson).
+#pragma once
+#include <CLI/CLI.hpp>
+
+#include <string>
+
+#include "calibration/lens_calibration.h"
+
+namespace lgtsim::cli {
+
+struct CalibrateArgs {
+  std::string reference, capture, lens, layout, center, json, camera, jpeg_systematics = "auto";
+  double vertex_guess_mm = 54, distance_m = 0, pupil_mm = 4.0, focal_px = 0, scale_tolerance_pct = 0.05;
+  bool strict = false;
+};
+
+// Every calibrate flag but --json (the command's output) bound to `a`.
+void AddCalibrateOptions(CLI::App* app, CalibrateArgs& a);
+
+// Checks the options, reads both photographs and fits the lens; throws
+// lgtsim::Error naming the flag at fault.
+calibration::LensCalibration RunCalibration(const CalibrateArgs& a);
+
+}  // namespace lgtsim::cli
