@@ -83,16 +83,20 @@ def test_calibrate_equals_cli(exe, lens_capture):
     assert status == 0, err
     with open(d / "fit.json") as f:
         want = json.load(f)
-    got = lgtsim.calibrate(files["reference"], files["capture"], lens="1 0 0", layout=files["layout"])
+    # A spherical lens cannot tell its magnification from the camera's scale: the fit says so, as the CLI does.
+    with pytest.warns(UserWarning, match="camera's scale"):
+        got = lgtsim.calibrate(files["reference"], files["capture"], lens="1 0 0", layout=files["layout"])
     assert got == want
     assert isinstance(got["vertex_distance_mm"], float) and got["fiducials_matched"] > 0  # a fit, not an empty dict
 
 
 def test_calibrate_refuses_as_the_cli(lens_capture):
     d = lens_capture
-    with pytest.raises(ValueError, match="--lens 'abc'"):
+    with pytest.raises(ValueError, match="trial lens 'abc'"):
         lgtsim.calibrate(d / "cap_reference.jpg", d / "cap.jpg", lens="abc")
     with pytest.raises(ValueError, match="--vertex-guess"):
         lgtsim.calibrate(d / "cap_reference.jpg", d / "cap.jpg", lens="1 0 0", vertex_guess=0)
     with pytest.raises(ValueError, match="no such file"):
         lgtsim.calibrate(d / "none.jpg", d / "cap.jpg", lens="1 0 0")
+    with pytest.raises(ValueError, match="--bogus"):  # a keyword that is no calibrate flag
+        lgtsim.calibrate(d / "cap_reference.jpg", d / "cap.jpg", lens="1 0 0", bogus=3)
