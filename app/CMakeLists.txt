@@ -5,3 +5,15 @@ add_executable(lgtsim main.cpp cmd_render.cpp cmd_psf.cpp cmd_trace.cpp cmd_comp
 target_link_libraries(lgtsim PRIVATE lgtsim_cli lgtsim_raytrace lgtsim_validate)
 target_sources(lgtsim PRIVATE cmd_calibrate.cpp)
 target_link_libraries(lgtsim PRIVATE lgtsim_calibration lgtsim_experiments)
+
+# lgtsim view (app/viewer/): needs Boost.Beast (header-only); without Boost the
+# command is there and says so.
+find_package(Boost 1.74 CONFIG QUIET)
+if(Boost_FOUND)
+  add_subdirectory(viewer)
+  target_sources(lgtsim PRIVATE viewer/cmd_view.cpp)
+  target_link_libraries(lgtsim PRIVATE lgtsim_viewer)
+else()
+  message(STATUS "lgtsim: Boost 1.74 not found: `lgtsim view` is not built (apt-get install libboost-dev)")
+  target_sources(lgtsim PRIVATE viewer/cmd_view_missing.cpp)
+endif()

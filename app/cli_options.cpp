@@ -397,7 +397,7 @@ double ParsePupil(const std::string& text) {
 }
 
 void Warn(EyeNotes& notes, const std::string& text) {
-  std::fprintf(stderr, "lgtsim: warning: %s\n", text.c_str());
+  if (WarningsOnStderr()) std::fprintf(stderr, "lgtsim: warning: %s\n", text.c_str());
   notes.warnings.push_back(text);
 }
 

@@ -17,5 +17,6 @@ void AddCaptureCommand(CLI::App& app);
 void AddBenchCommand(CLI::App& app);
 void AddStudyCommand(CLI::App& app);
 void AddBatchCommand(CLI::App& app);
+void AddViewCommand(CLI::App& app);
 
 }  // namespace lgtsim::cli

@@ -76,6 +76,7 @@ int main(int argc, char** argv) {
   lgtsim::cli::AddBenchCommand(app);
   lgtsim::cli::AddStudyCommand(app);
   lgtsim::cli::AddBatchCommand(app);
+  lgtsim::cli::AddViewCommand(app);
   try {
     // --from-sidecar FILE stands for the command the sidecar recorded.
     const std::vector<std::string> expanded = lgtsim::cli::ExpandFromSidecar({argv, argv + argc});

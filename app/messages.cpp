@@ -7,11 +7,13 @@
 namespace lgtsim::cli {
 
 namespace {
-std::atomic<bool> quiet{false};
+std::atomic<bool> quiet{false}, warnings_on_stderr{true};
 }
 
 void SetQuiet(bool q) { quiet = q; }
 bool Quiet() { return quiet; }
+void SetWarningsOnStderr(bool on) { warnings_on_stderr = on; }
+bool WarningsOnStderr() { return warnings_on_stderr; }
 
 void Info(const char* format, ...) {
   if (quiet) return;

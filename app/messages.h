@@ -9,6 +9,11 @@ namespace lgtsim::cli {
 void SetQuiet(bool quiet);
 bool Quiet();
 
+// Warnings print on stderr unless a command hands them on itself (`lgtsim
+// view` sends them to the page with each state: EyeNotes::warnings).
+void SetWarningsOnStderr(bool on);
+bool WarningsOnStderr();
+
 // printf to stderr, unless --quiet.
 [[gnu::format(printf, 1, 2)]] void Info(const char* format, ...);
 

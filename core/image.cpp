@@ -3,6 +3,8 @@
 #include <OpenImageIO/imageio.h>
 
 #include <algorithm>
+#include <array>
+#include <cstdint>
 #include <bit>
 #include <cerrno>
 #include <cstring>
@@ -403,19 +405,61 @@ void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb,
   WriteImagePending(path, image, encode_srgb, jpeg_quality, metadata).Commit();
 }
 
+uchar EightBitCode(float linear) {
+  const float v = LinearToSrgb(linear);
+  // OpenImageIO's float -> uint8: clamp(v * 255 + 0.5) truncated, i.e. round half up.
+  const float c = std::isfinite(v) ? std::min(std::max(v, 0.0f), 1.0f) : 0.0f;
+  return static_cast<uchar>(c * 255.0f + 0.5f);
+}
+
+namespace {
+
+// EightBitCode as a table: the code is nondecreasing over the finite
+// non-negative floats (ordered as their bit patterns), so it is fixed by the
+// 255 values where it steps up, found by bisection over the bit patterns of
+// EightBitCode itself; a bucket of the pattern's top bits (1/128 relative
+// width: at most two steps) gives the code at its start. Exactly
+// EightBitCode (core_test `ImageIo.EncodeEightBitTableEqualsTheFormula`), some
+// 20x faster than a pow per value.
+struct EightBitTable {
+  static constexpr int kShift = 16;
+  static constexpr uint32_t kMaxFinite = 0x7f7fffffu;
+  std::array<uint32_t, 256> step;  // step[k]: the least bit pattern with code >= k (k = 1..255)
+  std::vector<uchar> bucket;       // code at the start of each bucket
+
+  EightBitTable() {
+    step[0] = 0;
+    for (int k = 1; k < 256; ++k) {
+      uint32_t lo = step[k - 1], hi = kMaxFinite;
+      while (lo < hi) {
+        const uint32_t mid = lo + (hi - lo) / 2;
+        if (EightBitCode(std::bit_cast<float>(mid)) >= k) hi = mid; else lo = mid + 1;
+      }
+      step[k] = lo;
+    }
+    bucket.resize((kMaxFinite >> kShift) + 1);
+    for (size_t b = 0; b < bucket.size(); ++b) bucket[b] = EightBitCode(std::bit_cast<float>(uint32_t(b << kShift)));
+  }
+  uchar Code(float v) const {
+    const uint32_t bits = std::bit_cast<uint32_t>(v);
+    if (bits > kMaxFinite) return bits >= 0x80000000u && bits < 0xff800000u ? 0 : EightBitCode(v);  // negative: 0; inf, NaN
+    int code = bucket[bits >> kShift];
+    while (code < 255 && bits >= step[code + 1]) ++code;
+    return static_cast<uchar>(code);
+  }
+};
+
+}  // namespace
+
 cv::Mat EncodeEightBit(const cv::Mat& linear) {
   Require(linear.type() == CV_32FC3 || linear.type() == CV_32FC1, "EncodeEightBit needs a float image");
-  const cv::Mat encoded = LinearToSrgb(linear);
-  cv::Mat out(encoded.size(), CV_MAKETYPE(CV_8U, encoded.channels()));
-  const int n = encoded.cols * encoded.channels();
-  for (int r = 0; r < encoded.rows; ++r) {
-    const float* p = encoded.ptr<float>(r);
+  static const EightBitTable table;
+  cv::Mat out(linear.size(), CV_MAKETYPE(CV_8U, linear.channels()));
+  const int n = linear.cols * linear.channels();
+  for (int r = 0; r < linear.rows; ++r) {
+    const float* p = linear.ptr<float>(r);
     uchar* q = out.ptr<uchar>(r);
-    // OpenImageIO's float -> uint8: clamp(v * 255 + 0.5) truncated, i.e. round half up.
-    for (int i = 0; i < n; ++i) {
-      const float v = std::isfinite(p[i]) ? std::min(std::max(p[i], 0.0f), 1.0f) : 0.0f;
-      q[i] = static_cast<uchar>(v * 255.0f + 0.5f);
-    }
+    for (int i = 0; i < n; ++i) q[i] = table.Code(p[i]);
   }
   return out;
 }

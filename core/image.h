@@ -92,6 +92,8 @@ void RequireWritableImagePath(const std::string& path);
 // stores a PNG (encode, clamp to [0, 1], round half up), so in-memory
 // metrics equal those of the written files.
 cv::Mat EncodeEightBit(const cv::Mat& linear);
+// One value's 8-bit code in EncodeEightBit (0 for NaN and infinities).
+unsigned char EightBitCode(float linear);
 // Reads an image file as the CV_8UC3 RGB values a metric sees: 8-bit files
 // as stored (grey replicated, alpha dropped); 16-bit and float files are
 // decoded to linear light and encoded with EncodeEightBit.

@@ -6,6 +6,7 @@ PACKAGES=(
   cmake g++ make pkg-config python3 python3-pip python3-dev
   libembree-dev libopencv-dev libopenimageio-dev openimageio-tools libceres-dev
   libcli11-dev libgtest-dev libtbb-dev libeigen3-dev libbenchmark-dev nlohmann-json3-dev
+  libboost-dev libjpeg-dev chromium
 )
 missing=()
 for p in "${PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
@@ -35,4 +36,11 @@ if ! python3 -c "import nanobind, scikit_build_core, pytest, numpy, distributed"
   PY_PACKAGES=("nanobind>=2.0" "scikit-build-core>=0.10" pytest numpy dask distributed)
   python3 -m pip install --quiet "${PY_PACKAGES[@]}" ||
     python3 -m pip install --quiet --break-system-packages "${PY_PACKAGES[@]}"
+fi
+# playwright: the viewer's browser test (tests/viewer/test_viewer.py) drives
+# Debian's chromium (above) with it; the test fails without it. Playwright's
+# own browsers are not downloaded.
+if ! python3 -c "import playwright.sync_api" >/dev/null 2>&1; then
+  python3 -m pip install --quiet "playwright==1.66.0" ||
+    python3 -m pip install --quiet --break-system-packages "playwright==1.66.0"
 fi

@@ -93,3 +93,18 @@ if(LGTSIM_PYTHON)
   set_tests_properties(python_package PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 900 LABELS python
                        ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;LGTSIM_EXE=$<TARGET_FILE:lgtsim>;LGTSIM_SCENE_DIR=${LGTSIM_SCENE_DIR}")
 endif()
+
+# lgtsim view (app/viewer/, built when Boost is found): the session without
+# the network (viewer_test: messages, frames, coalescing, 1,000 random
+# messages, memory over 10,000 frames), and the real browser test
+# (tests/viewer/test_viewer.py: Playwright driving Debian's headless Chromium
+# against `lgtsim view`; it writes the README's screenshot to
+# LGTSIM_VIEWER_SCREENSHOT).
+if(TARGET lgtsim_viewer)
+  lgtsim_test(viewer_test viewer_test.cpp)
+  target_link_libraries(viewer_test PRIVATE lgtsim_viewer)
+  add_test(NAME viewer_browser
+           COMMAND Python3::Interpreter -m pytest -q -s -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/viewer)
+  set_tests_properties(viewer_browser PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 300 LABELS browser
+                       ENVIRONMENT "LGTSIM_EXE=$<TARGET_FILE:lgtsim>;LGTSIM_SCENE_DIR=${LGTSIM_SCENE_DIR};LGTSIM_VIEWER_SCREENSHOT=${CMAKE_CURRENT_BINARY_DIR}/viewer.png")
+endif()

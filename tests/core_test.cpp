@@ -1,6 +1,10 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <bit>
+#include <cstdint>
+#include <limits>
+#include <random>
 #include <cmath>
 #include <cstring>
 #include <fstream>
@@ -334,6 +338,35 @@ TEST(Scene, ImplausibleDepthsAreRefused) {
   SceneOptions tiny;
   tiny.depth_scale = 1e-30;
   EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(2.0)), 100, tiny), Error);
+}
+
+// EncodeEightBit's table (core/image.cpp) against the per-value formula
+// EightBitCode, exactly: every float within 4096 bit patterns of each of the
+// 255 steps of the code (where a one-ulp difference of powf could matter),
+// 2^20 random values, and the special values. Away from the steps the code is
+// the same over whole ranges that powf's sub-ulp error cannot cross.
+TEST(ImageIo, EncodeEightBitTableEqualsTheFormula) {
+  std::vector<float> v;
+  uint32_t from = 0;
+  for (int k = 1; k < 256; ++k) {
+    uint32_t lo = from, hi = 0x7f7fffffu;
+    while (lo < hi) {
+      const uint32_t mid = lo + (hi - lo) / 2;
+      if (EightBitCode(std::bit_cast<float>(mid)) >= k) hi = mid; else lo = mid + 1;
+    }
+    from = lo;
+    for (uint32_t b = lo > 4096 ? lo - 4096 : 0; b < lo + 4096; ++b) v.push_back(std::bit_cast<float>(b));
+  }
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> u(-0.1f, 1.5f);
+  for (int i = 0; i < (1 << 20); ++i) v.push_back(u(rng));
+  const float inf = std::numeric_limits<float>::infinity(), nan = std::numeric_limits<float>::quiet_NaN();
+  for (float x : {0.0f, -0.0f, 1.0f, 1e-45f, -1e-45f, 1e30f, -1e30f, 3.4e38f, inf, -inf, nan, -nan}) v.push_back(x);
+  const cv::Mat linear(1, static_cast<int>(v.size()), CV_32FC1, v.data());
+  const cv::Mat codes = EncodeEightBit(linear);
+  int mismatches = 0;
+  for (size_t i = 0; i < v.size(); ++i) mismatches += codes.at<uchar>(0, static_cast<int>(i)) != EightBitCode(v[i]);
+  EXPECT_EQ(mismatches, 0) << "of " << v.size();
 }
 
 TEST(ImageIo, DeclaredSizesAreCheckedBeforeReading) {

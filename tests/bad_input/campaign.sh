@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The bad-input campaign: lgtsim through every subcommand (render, psf, trace,
-# bench, compare, chart, capture, table2, calibrate, study) with corrupt,
+# bench, compare, chart, capture, table2, calibrate, study, batch, view) with corrupt,
 # truncated and huge files, absurd and overflowing numbers, outputs that name
 # inputs, unwritable outputs, parameters that would run for hours, a full disk
 # (SIGXFSZ) and command-line mistakes. Every case must
@@ -355,6 +355,24 @@ if [ -z "${LIST:-}" ]; then
 else
   n=$((n + 3))
 fi
+
+# ---- view ----------------------------------------------------------------------
+# Refused before serving: the scene, the address, a port another process holds.
+case_ "none" view --scene "$I/none" --port 0
+case_ "outside 0..65535" view $S --port 70000
+case_ "outside 0..65535" view $S --port -1
+case_ "is not an IP address" view $S --host nowhere.example --port 0
+case_ "--gather" view $S --gather magic --port 0
+case_ "outside 1..100" view $S --quality 0 --port 0
+if [ -z "${LIST:-}" ]; then
+  exec 3< <(python3 -c "import socket, time
+s = socket.socket(); s.bind(('127.0.0.1', 0)); s.listen(); print(s.getsockname()[1], flush=True); time.sleep(600)")
+  HOLDER=$!; read -r HELD <&3
+else
+  HELD=1
+fi
+case_ "cannot listen on 127.0.0.1:$HELD" view $S --port "$HELD"
+[ -n "${HOLDER:-}" ] && kill "$HOLDER" 2>/dev/null
 
 # ---- a signal: SIGINT / SIGTERM end the process and leave no file -------------
 # signal_case SIG WHEN ARGS...: lgtsim ARGS (which writes big.exr) gets SIG,

@@ -1,0 +1,140 @@
+// What `lgtsim view` does with a scene, without the network: the viewer's
+// parameters and their messages (ViewParameters, ViewState), the frame of a
+// state (FrameMaker: the render, its JPEG, the PSF at the focus distance) and
+// the render thread that always renders the newest state (FrameLoop).
+//
+// Parameters are the CLI's flags. A message's keys name flags ("sphere" is
+// --sphere, "method" is --gather) and its values become their text; the whole
+// parameter set is parsed by the very options `lgtsim render` defines
+// (app/cli_options.h: AddEyeOptions, AddRenderOptions, AddGatherOptions) and
+// resolved by MakeEye / MakeRenderSettings, so every range, default and
+// message is the CLI's and a viewer frame is `lgtsim render` with those flags.
+// A message is applied all or nothing: any fault throws lgtsim::Error naming
+// it, and the state in force stays as it was.
+#pragma once
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include <condition_variable>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "app/cli_options.h"
+#include "lgt/render.h"
+
+namespace lgtsim::viewer {
+
+// The flags a message may set, by message key ("vertex-mm" -> "--vertex-mm",
+// "method" -> "--gather"), and the ranges the page's controls use (the CLI's
+// constants, app/cli_options.h).
+const std::map<std::string, std::string>& MessageKeys();
+nlohmann::json ControlRanges();
+
+// One accepted parameter set, resolved: immutable once made, shared between
+// the network thread and the render thread.
+struct ViewState {
+  uint64_t seq = 0;                          // 1, 2, ... in the order accepted
+  std::map<std::string, std::string> values;  // message key -> flag text
+  Eye eye;
+  cli::EyeNotes notes;
+  RenderSettings settings;
+  std::shared_ptr<const RgbdScene> scene;    // what the eye sees: through the worn lens when there is one
+  std::shared_ptr<const cv::Mat> distance_m; // CV_32FC1 object distance (m) behind each displayed pixel
+  std::optional<cv::Point> focus_pixel;      // the pixel clicked to focus, while "focus" is its depth
+};
+
+// The state's facts for the page: parameters, the eye as resolved, the focus
+// (distance, accommodation, residual defocus), warnings.
+nlohmann::json StateJson(const ViewState& s);
+
+class ViewParameters {
+ public:
+  // `scene` is the input as loaded; `initial` the starting values (keys of
+  // MessageKeys). Throws when they do not resolve.
+  ViewParameters(std::shared_ptr<const RgbdScene> scene, std::map<std::string, std::string> initial);
+
+  // A message from the page, JSON text: {"set": {KEY: number|string|null}}
+  // (null: back to the CLI's default) or {"focus_at": [COLUMN, ROW]}
+  // (accommodate to that displayed pixel's depth). Returns the new state and
+  // makes it current; throws lgtsim::Error naming the fault and changes nothing.
+  std::shared_ptr<const ViewState> Apply(const std::string& message);
+  std::shared_ptr<const ViewState> current() const { return current_; }
+
+ private:
+  std::shared_ptr<const ViewState> Resolve(std::map<std::string, std::string> values,
+                                           std::optional<cv::Point> focus_pixel) const;
+  std::shared_ptr<const RgbdScene> input_;
+  std::shared_ptr<const cv::Mat> input_distance_;
+  std::shared_ptr<const ViewState> current_;
+  uint64_t next_seq_ = 1;
+};
+
+// One frame: the JPEG of the render and its timings, and the PSF (PNG, peak
+// = white) at the focus distance when one is set.
+struct Frame {
+  uint64_t seq = 0;
+  std::string jpeg;
+  nlohmann::json info;  // {"type": "frame", "seq", "width", "height", "gather", "build_ms", "gather_ms", "encode_ms", "frame_ms"}
+  std::string psf_png;  // empty: unchanged since the last frame, or no focus distance
+  nlohmann::json psf_info;
+};
+
+// Renders states through one lgt/render.h Renderer (rebuilt when the scene
+// the eye sees changes, i.e. the worn lens; its rays when the eye changes).
+class FrameMaker {
+ public:
+  explicit FrameMaker(int jpeg_quality = 95);
+  Frame Make(const ViewState& s);
+
+ private:
+  int quality_;
+  std::shared_ptr<const RgbdScene> scene_;
+  std::optional<Renderer> renderer_;
+  std::optional<std::pair<Eye, double>> psf_key_;  // eye and diopters of the last PSF sent
+  std::string psf_model_;
+};
+
+// The 8-bit sRGB JPEG (4:4:4) of a linear CV_32FC3 RGB image (core/image.h's EncodeEightBit).
+std::string EncodeJpeg(const cv::Mat& linear_rgb, int quality);
+
+// The render thread. Submit() replaces the waiting state (states that arrive
+// faster than frames overwrite one another: the newest wins); the thread
+// renders it and hands the frame to `deliver` (called on the render thread).
+// At most `max_in_flight` frames are delivered and not yet acknowledged
+// (Delivered()), so a slow reader does not queue frames without bound. A
+// render that throws is handed to `fail` with its message. The destructor
+// stops the thread after the frame it is making.
+class FrameLoop {
+ public:
+  FrameLoop(std::function<void(Frame)> deliver, std::function<void(const std::string&)> fail,
+            int jpeg_quality = 95, int max_in_flight = 2);
+  ~FrameLoop();
+  FrameLoop(const FrameLoop&) = delete;
+  FrameLoop& operator=(const FrameLoop&) = delete;
+
+  void Submit(std::shared_ptr<const ViewState> state);
+  void Delivered();
+  int frames_made() const;
+
+ private:
+  void Run();
+  std::function<void(Frame)> deliver_;
+  std::function<void(const std::string&)> fail_;
+  FrameMaker maker_;
+  const int max_in_flight_;
+  mutable std::mutex mutex_;
+  std::condition_variable wake_;
+  std::shared_ptr<const ViewState> waiting_;
+  int in_flight_ = 0, made_ = 0;
+  bool stop_ = false;
+  std::thread thread_;
+};
+
+}  // namespace lgtsim::viewer

@@ -1,0 +1,284 @@
+// The viewer without the network (app/viewer/view_session.h): messages are
+// the CLI's flags and are applied all or nothing, a frame is `render`'s image,
+// the render loop coalesces, and memory stays flat over 10,000 frames. The
+// browser test (tests/viewer/test_viewer.py) drives the same code through
+// the server and a real page.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <fstream>
+#include <random>
+#include <thread>
+#include <unistd.h>
+
+#include "app/messages.h"
+#include "app/viewer/view_session.h"
+#include "core/error.h"
+#include "core/timer.h"
+#include "lgt/render.h"
+#include "test_util.h"
+
+namespace lgtsim {
+namespace {
+
+using viewer::FrameLoop;
+using viewer::FrameMaker;
+using viewer::ViewParameters;
+using viewer::ViewState;
+
+// A small synthetic scene: noise colour, depth from 0.4 to 4 m in bands.
+std::shared_ptr<const RgbdScene> SmallScene(int width = 96, int height = 64) {
+  cv::Mat colour(height, width, CV_32FC3), depth(height, width, CV_32FC1);
+  cv::RNG rng(7);
+  rng.fill(colour, cv::RNG::UNIFORM, 0.0, 1.0);
+  for (int r = 0; r < height; ++r)
+    for (int c = 0; c < width; ++c) depth.at<float>(r, c) = 0.4f + 3.6f * static_cast<float>((c / 8) % 6) / 5;
+  return std::make_shared<const RgbdScene>(MakeScene(colour, depth, 120));
+}
+
+long ResidentBytes() {
+  std::ifstream statm("/proc/self/statm");
+  long size = 0, resident = 0;
+  statm >> size >> resident;
+  return resident * sysconf(_SC_PAGESIZE);
+}
+
+class Viewer : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    cli::SetQuiet(true);
+    cli::SetWarningsOnStderr(false);  // as `lgtsim view`: the warnings travel in the state
+  }
+  std::shared_ptr<const RgbdScene> scene = SmallScene();
+};
+
+TEST_F(Viewer, ValuesAreTheCliFlags) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  const auto s = p.Apply(R"({"set": {"sphere": 1.5, "cylinder": -0.5, "axis": 30, "pupil": "5"}})");
+  EXPECT_EQ(s->seq, 1u);
+  EXPECT_EQ(s->eye.refraction, (Refraction{1.5, -0.5, 30}));
+  EXPECT_EQ(s->eye.pupil_mm, 5);
+  EXPECT_EQ(s->settings.model, GatherModel::kTree);
+  // The clinical form: the CLI's --rx, clinical sign and axis (180 - 20 = 160 on screen).
+  const auto rx = p.Apply(R"({"set": {"rx": "-1.00 -0.50 x 20", "sphere": null, "cylinder": null, "axis": null}})");
+  EXPECT_EQ(rx->eye.refraction, ParsePrescription("-1.00 -0.50 x 20"));
+  EXPECT_DOUBLE_EQ(rx->eye.refraction.axis_deg, 160);
+  EXPECT_EQ(rx->values.count("sphere"), 0u);
+  const auto worn = p.Apply(R"({"set": {"wearing": "-1.00 -0.50 x 20", "vertex-mm": 12}})");
+  ASSERT_TRUE(worn->notes.worn_lens.has_value());
+  EXPECT_NE(worn->scene, rx->scene);  // the scene through the lens
+  // A fully corrected eye at 12 mm is left with (almost) nothing: the effective power at the eye.
+  EXPECT_NEAR(worn->eye.refraction.sphere_D, 0, 0.02);
+}
+
+TEST_F(Viewer, RefusedMessagesChangeNothing) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  const auto before = p.Apply(R"({"set": {"sphere": 2, "age": 40}})");
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {"{", "not JSON"},
+      {"[1, 2]", "one object"},
+      {R"({"set": {"sphere": 1}, "focus_at": [1, 1]})", "one object"},
+      {R"({"hello": 1})", "unknown message 'hello'"},
+      {R"({"set": {"spehre": 1}})", "unknown key 'spehre'"},
+      {R"({"set": {"sphere": 99}})", "99 is outside -30..30 D"},
+      {R"({"set": {"sphere": "abc"}})", "'abc' is not a number"},
+      {R"({"set": {"sphere": true}})", "sphere: expected a number, a string or null"},
+      {R"({"set": {"sphere": [1]}})", "sphere: expected a number"},
+      {R"({"set": {"pupil": 0.1}})", "0.1 is outside 0.5..12 mm"},
+      {R"({"set": {"sphere": 3, "method": "magic"}})", "magic"},  // a good key beside a bad one: neither applies
+      {R"({"set": {"rx": "-1.00"}})", "give --rx or --sphere"},
+      {R"({"set": {"rx": "--sphere=3"}})", "--rx"},
+      {R"({"set": {"planes": "auto"}})", "counts"},
+      {R"({"set": {"wearing": "nonsense"}})", "nonsense"},
+      {R"({"focus_at": [96, 0]})", "outside the 96x64 image"},
+      {R"({"focus_at": [1.5, 2]})", "two whole numbers"},
+      {R"({"focus_at": "centre"})", "two whole numbers"},
+      {R"({"set": {"age": 40, "amplitude": 3}})", "--amplitude or --age"},
+      {R"({"set": {"sphere": 1e400}})", "not JSON"},  // the parser refuses a number beyond double
+  };
+  for (const auto& [message, needle] : bad) {
+    try {
+      p.Apply(message);
+      ADD_FAILURE() << "accepted " << message;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << message << " -> " << e.what();
+    }
+    EXPECT_EQ(p.current(), before) << message;  // the very state object: nothing half-applied
+  }
+  EXPECT_EQ(p.current()->values.at("sphere"), "2");
+  EXPECT_EQ(p.Apply(R"({"set": {"sphere": 1}})")->seq, before->seq + 1);  // refusals took no number
+}
+
+TEST_F(Viewer, FocusAtAPixelAccommodatesToItsDepthWithinTheAmplitude) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  const float depth = scene->depth_m.at<float>(10, 20);
+  const auto s = p.Apply(R"({"focus_at": [20, 10]})");
+  ASSERT_TRUE(s->notes.focus.has_value());
+  EXPECT_EQ(std::stod(s->values.at("focus")), depth);  // shortest round-trip text: the float exactly
+  EXPECT_DOUBLE_EQ(s->notes.focus->target_D, 1.0 / depth);
+  EXPECT_DOUBLE_EQ(s->eye.accommodation_D, 1.0 / depth);  // emmetrope, unlimited amplitude
+  EXPECT_EQ(s->focus_pixel, cv::Point(20, 10));
+  // Age 60: amplitude 0.5 D (Hofstetter) and a 0.4 m target (2.5 D): 2 D left over.
+  const auto old = p.Apply(R"({"set": {"age": 60}})");
+  const auto near = p.Apply(R"({"focus_at": [0, 0]})");
+  ASSERT_FLOAT_EQ(scene->depth_m.at<float>(0, 0), 0.4f);
+  EXPECT_NEAR(near->eye.accommodation_D, 0.5, 1e-12);
+  EXPECT_NEAR(near->notes.focus->target_defocus_D, 1 / 0.4 - 0.5, 1e-6);  // float depth: 1e-6 D
+  EXPECT_FALSE(near->notes.focus->reached());
+  EXPECT_TRUE(viewer::StateJson(*near)["focus"]["pixel"] == nlohmann::json({0, 0}));
+  (void)old;
+  // Setting an accommodation by hand forgets the clicked pixel.
+  EXPECT_FALSE(p.Apply(R"({"set": {"focus": null, "accommodation": 0.2}})")->focus_pixel.has_value());
+}
+
+TEST_F(Viewer, FrameIsRendersImageAsJpegAndThePsfFollowsTheFocus) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  FrameMaker maker(95);
+  for (const char* message : {R"({"set": {"sphere": 2}})", R"({"set": {"method": "footprint"}})",
+                              R"({"set": {"wearing": "-1.50", "method": "tree"}})"}) {
+    const auto s = p.Apply(message);
+    const viewer::Frame f = maker.Make(*s);
+    const RenderResult one_shot = Render(*s->scene, s->eye, s->settings);
+    // The same image through the same deterministic encoder: the same bytes.
+    EXPECT_EQ(f.jpeg, viewer::EncodeJpeg(one_shot.image, 95)) << message;
+    EXPECT_EQ(f.info["seq"], s->seq);
+    EXPECT_TRUE(f.psf_png.empty());  // no focus distance yet
+  }
+  const auto focused = p.Apply(R"({"focus_at": [50, 30]})");
+  const viewer::Frame f = maker.Make(*focused);
+  EXPECT_FALSE(f.psf_png.empty());
+  EXPECT_NEAR(f.psf_info["distance_m"].get<double>(), scene->depth_m.at<float>(30, 50), 1e-6);
+  EXPECT_TRUE(maker.Make(*focused).psf_png.empty() || focused->notes.worn_lens);  // unchanged: not resent
+}
+
+TEST_F(Viewer, LoopRendersTheNewestStateAndCoalesces) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  std::mutex m;
+  std::vector<uint64_t> seqs;
+  FrameLoop* self = nullptr;
+  FrameLoop loop(
+      [&](viewer::Frame f) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));  // a slow reader
+        std::lock_guard lock(m);
+        seqs.push_back(f.seq);
+        self->Delivered();
+      },
+      [](const std::string& e) { ADD_FAILURE() << e; }, 95, 1);
+  self = &loop;
+  uint64_t last = 0;
+  for (int i = 0; i < 50; ++i) {
+    const auto s = p.Apply(R"({"set": {"sphere": )" + std::to_string(0.1 * i) + "}}");
+    last = s->seq;
+    loop.Submit(s);
+  }
+  for (int i = 0; i < 2000; ++i) {
+    {
+      std::lock_guard lock(m);
+      if (!seqs.empty() && seqs.back() == last) break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  std::lock_guard lock(m);
+  ASSERT_FALSE(seqs.empty());
+  EXPECT_EQ(seqs.back(), last);  // the newest parameters were rendered
+  EXPECT_TRUE(std::is_sorted(seqs.begin(), seqs.end()));
+  // 50 submissions in well under a millisecond against 5 ms per frame: a
+  // handful of frames, not 50 (coalesced).
+  EXPECT_LT(seqs.size(), 25u);
+}
+
+// 1,000 random messages: random bytes, and JSON of valid and invalid keys
+// with numbers, strings, nulls, arrays and objects. Each is applied or
+// refused with lgtsim::Error; a refusal leaves the state in force; afterwards
+// a frame still equals the one-shot render.
+TEST_F(Viewer, ThousandRandomMessages) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  std::mt19937 rng(12345);
+  std::vector<std::string> keys;
+  for (const auto& [k, flag] : viewer::MessageKeys()) keys.push_back(k);
+  keys.insert(keys.end(), {"zernike", "crop", "", "set", "__proto__"});
+  auto value = [&]() -> nlohmann::json {
+    switch (rng() % 8) {
+      case 0: return std::uniform_real_distribution<double>(-40, 40)(rng);
+      case 1: return static_cast<long long>(rng()) - (1LL << 31);
+      case 2: return nullptr;
+      case 3: return "x" + std::to_string(rng() % 100);
+      case 4: return nlohmann::json::array({1, 2});
+      case 5: return nlohmann::json::object({{"a", 1}});
+      case 6: return std::uniform_real_distribution<double>(0.5, 8)(rng);
+      default: return std::to_string(std::uniform_real_distribution<double>(-3, 3)(rng));
+    }
+  };
+  int accepted = 0, refused = 0;
+  for (int i = 0; i < 1000; ++i) {
+    std::string message;
+    if (i % 4 == 0) {
+      message.resize(rng() % 64);
+      for (char& c : message) c = static_cast<char>(rng() % 256);
+    } else if (i % 4 == 1) {
+      message = nlohmann::json({{"focus_at", {static_cast<int>(rng() % 200) - 50, static_cast<int>(rng() % 100) - 20}}}).dump();
+    } else {
+      nlohmann::json set = nlohmann::json::object();
+      for (int k = 0, n = 1 + rng() % 3; k < n; ++k) set[keys[rng() % keys.size()]] = value();
+      message = nlohmann::json({{"set", set}}).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+    }
+    const auto before = p.current();
+    try {
+      const auto s = p.Apply(message);
+      EXPECT_EQ(s, p.current());
+      ++accepted;
+    } catch (const Error&) {
+      EXPECT_EQ(p.current(), before);
+      ++refused;
+    }
+  }
+  std::printf("1000 random messages: %d applied, %d refused\n", accepted, refused);
+  EXPECT_GT(accepted, 50);  // the campaign reaches states beyond the first
+  EXPECT_GT(refused, 500);
+  const auto s = p.Apply(R"({"set": {"rx": null, "sphere": 1, "cylinder": 0, "axis": 0, "method": "tree"}})");
+  FrameMaker maker;
+  EXPECT_EQ(maker.Make(*s).jpeg, viewer::EncodeJpeg(Render(*s->scene, s->eye, s->settings).image, 95));
+}
+
+// 10,000 frames, each of a new eye (its tree rebuilt), through the loop
+// and the frame maker: resident memory after frame 1,000 and after frame
+// 10,000 differ by under 2 MiB. A leak of one JPEG of this scene (some
+// 2 KiB) per frame would add 18 MiB; the tolerance catches any leak of
+// 240 bytes a frame or more, and leaves room for the allocator's caches.
+TEST_F(Viewer, MemoryStaysFlatOver10000Frames) {
+  ViewParameters p(scene, {{"method", "tree"}, {"rays", "37"}});
+  std::mutex m;
+  std::condition_variable cv;
+  uint64_t delivered = 0;
+  FrameLoop* self = nullptr;
+  FrameLoop loop(
+      [&](viewer::Frame f) {
+        {
+          std::lock_guard lock(m);
+          delivered = f.seq;
+        }
+        cv.notify_all();
+        self->Delivered();
+      },
+      [](const std::string& e) { ADD_FAILURE() << e; }, 95, 1);
+  self = &loop;
+  const auto start = std::chrono::steady_clock::now();
+  long rss_at_1000 = 0;
+  for (int i = 1; i <= 10000; ++i) {
+    const std::string message = i % 100 == 0 ? R"({"focus_at": [)" + std::to_string(i % 96) + ", 5]}"
+                                              : R"({"set": {"sphere": )" + std::to_string((i % 400) * 0.01) + "}}";
+    const auto s = p.Apply(message);
+    loop.Submit(s);
+    std::unique_lock lock(m);
+    cv.wait(lock, [&] { return delivered == s->seq; });  // one frame per state: 10,000 frames
+    if (i == 1000) rss_at_1000 = ResidentBytes();
+  }
+  const long growth = ResidentBytes() - rss_at_1000;
+  std::printf("10000 frames in %.1f s (%d made); RSS %.1f MiB at frame 1000, growth %.3f MiB after\n",
+              MsSince(start) / 1000, loop.frames_made(), rss_at_1000 / 1048576.0, growth / 1048576.0);
+  EXPECT_EQ(loop.frames_made(), 10000);
+  EXPECT_LT(growth, 2L << 20);
+}
+
+}  // namespace
+}  // namespace lgtsim
