@@ -1,6 +1,8 @@
 #include "core/image.h"
 
 #include <OpenImageIO/imageio.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 
 #include <algorithm>
 #include <array>
@@ -456,11 +458,13 @@ cv::Mat EncodeEightBit(const cv::Mat& linear) {
   static const EightBitTable table;
   cv::Mat out(linear.size(), CV_MAKETYPE(CV_8U, linear.channels()));
   const int n = linear.cols * linear.channels();
-  for (int r = 0; r < linear.rows; ++r) {
-    const float* p = linear.ptr<float>(r);
-    uchar* q = out.ptr<uchar>(r);
-    for (int i = 0; i < n; ++i) q[i] = table.Code(p[i]);
-  }
+  tbb::parallel_for(tbb::blocked_range<int>(0, linear.rows), [&](const tbb::blocked_range<int>& rows) {
+    for (int r = rows.begin(); r < rows.end(); ++r) {  // each value on its own: the same at any thread count
+      const float* p = linear.ptr<float>(r);
+      uchar* q = out.ptr<uchar>(r);
+      for (int i = 0; i < n; ++i) q[i] = table.Code(p[i]);
+    }
+  });
   return out;
 }
 

@@ -54,7 +54,7 @@ void AddViewCommand(CLI::App& app) {
   sub->add_option("--port", cmd->port, "TCP port; 0 picks a free one")
       ->check(WholeInRange(0, 65535))->capture_default_str();
   sub->add_option("--gather", cmd->gather,
-                  "the method the page starts with: tree (the paper's, some 20 ms a frame at 741x500: interactive) "
+                  "the method the page starts with: tree (the paper's, tens of ms a frame at 741x500: interactive) "
                   "or footprint (render's default, some 0.5 s a frame); the page switches")
       ->check(CLI::IsMember({"footprint", "tree"}))->capture_default_str();
   sub->add_option("--quality", cmd->quality, "JPEG quality of the frames (4:4:4 chroma)")

@@ -186,7 +186,11 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     if (ec) return;  // end of stream, timeout, a bad request: close
     http::request<http::string_body> request = parser_->release();
     if (websocket::is_upgrade(request)) {
-      if (request.target() != "/ws") return;
+      // Only the page this server served may connect: a WebSocket is not
+      // bound by the same-origin policy, so another site open in the
+      // browser could otherwise drive the viewer.
+      const std::string origin(request[http::field::origin]), host(request[http::field::host]);
+      if (request.target() != "/ws" || (!origin.empty() && origin != "http://" + host)) return;
       stream_.expires_never();
       auto socket = std::make_shared<Socket>(stream_.release_socket(), shared_);
       std::erase_if(sockets_, [](const std::weak_ptr<Socket>& w) { return w.expired(); });

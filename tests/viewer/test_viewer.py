@@ -15,6 +15,7 @@ import io
 import json
 import os
 import re
+import socket
 import subprocess
 import tempfile
 import threading
@@ -213,6 +214,24 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
     score = ssim(shown_image(page), cli_render(state["params"], tmp_path))
     print(f"\n{sent} malformed messages: {errors} errors back; then SSIM against render {score:.4f}")
     assert score >= SSIM_MIN
+
+
+def upgrade_status(url, origin):
+    """The status line a WebSocket upgrade to /ws gets with this Origin ('' when closed unanswered)."""
+    host = url.split("//")[1].rstrip("/")
+    address, port = host.rsplit(":", 1)
+    with socket.create_connection((address, int(port)), timeout=10) as s:
+        s.sendall((f"GET /ws HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                   f"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+                   f"Origin: {origin}\r\n\r\n").encode())
+        reply = s.recv(200).decode(errors="replace")
+    return reply.split("\r\n", 1)[0]
+
+
+def test_only_the_pages_own_origin_may_connect(server):
+    url = server[1]
+    assert "101" in upgrade_status(url, url.rstrip("/"))
+    assert upgrade_status(url, "http://elsewhere.example") == ""  # closed, no upgrade
 
 
 def bench(page, seconds):
