@@ -5,11 +5,11 @@
 // the server and a real page.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
 #include <chrono>
 #include <fstream>
 #include <random>
 #include <thread>
-#include <unistd.h>
 
 #include "app/messages.h"
 #include "app/viewer/view_session.h"
@@ -60,7 +60,8 @@ TEST_F(Viewer, ValuesAreTheCliFlags) {
   EXPECT_EQ(s->eye.pupil_mm, 5);
   EXPECT_EQ(s->settings.model, GatherModel::kTree);
   // The clinical form: the CLI's --rx, clinical sign and axis (180 - 20 = 160 on screen).
-  const auto rx = p.Apply(R"({"set": {"rx": "-1.00 -0.50 x 20", "sphere": null, "cylinder": null, "axis": null}})");
+  const auto rx =
+      p.Apply(R"({"set": {"rx": "-1.00 -0.50 x 20", "sphere": null, "cylinder": null, "axis": null}})");
   EXPECT_EQ(rx->eye.refraction, ParsePrescription("-1.00 -0.50 x 20"));
   EXPECT_DOUBLE_EQ(rx->eye.refraction.axis_deg, 160);
   EXPECT_EQ(rx->values.count("sphere"), 0u);
@@ -85,7 +86,8 @@ TEST_F(Viewer, RefusedMessagesChangeNothing) {
       {R"({"set": {"sphere": true}})", "sphere: expected a number, a string or null"},
       {R"({"set": {"sphere": [1]}})", "sphere: expected a number"},
       {R"({"set": {"pupil": 0.1}})", "0.1 is outside 0.5..12 mm"},
-      {R"({"set": {"sphere": 3, "method": "magic"}})", "magic"},  // a good key beside a bad one: neither applies
+      {R"({"set": {"sphere": 3, "method": "magic"}})",
+       "magic"},  // a good key beside a bad one: neither applies
       {R"({"set": {"rx": "-1.00"}})", "give --rx or --sphere"},
       {R"({"set": {"rx": "--sphere=3"}})", "--rx"},
       {R"({"set": {"planes": "auto"}})", "counts"},
@@ -216,7 +218,9 @@ TEST_F(Viewer, ThousandRandomMessages) {
       message.resize(rng() % 64);
       for (char& c : message) c = static_cast<char>(rng() % 256);
     } else if (i % 4 == 1) {
-      message = nlohmann::json({{"focus_at", {static_cast<int>(rng() % 200) - 50, static_cast<int>(rng() % 100) - 20}}}).dump();
+      message = nlohmann::json(
+                    {{"focus_at", {static_cast<int>(rng() % 200) - 50, static_cast<int>(rng() % 100) - 20}}})
+                    .dump();
     } else {
       nlohmann::json set = nlohmann::json::object();
       for (int k = 0, n = 1 + rng() % 3; k < n; ++k) set[keys[rng() % keys.size()]] = value();
@@ -265,8 +269,9 @@ TEST_F(Viewer, MemoryStaysFlatOver10000Frames) {
   const auto start = std::chrono::steady_clock::now();
   long rss_at_1000 = 0;
   for (int i = 1; i <= 10000; ++i) {
-    const std::string message = i % 100 == 0 ? R"({"focus_at": [)" + std::to_string(i % 96) + ", 5]}"
-                                              : R"({"set": {"sphere": )" + std::to_string((i % 400) * 0.01) + "}}";
+    const std::string message = i % 100 == 0
+                                    ? R"({"focus_at": [)" + std::to_string(i % 96) + ", 5]}"
+                                    : R"({"set": {"sphere": )" + std::to_string((i % 400) * 0.01) + "}}";
     const auto s = p.Apply(message);
     loop.Submit(s);
     std::unique_lock lock(m);

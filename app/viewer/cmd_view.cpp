@@ -28,7 +28,8 @@ struct ViewCommand {
     const auto loaded = std::make_shared<const RgbdScene>(LoadScene(scene));
     viewer::ViewServer server(loaded, o);
     // The URL alone on stdout (scripts and tests read it), the rest on stderr.
-    std::printf("http://%s:%d/\n", host.find(':') == std::string::npos ? host.c_str() : ("[" + host + "]").c_str(),
+    std::printf("http://%s:%d/\n",
+                host.find(':') == std::string::npos ? host.c_str() : ("[" + host + "]").c_str(),
                 server.port());
     std::fflush(stdout);
     Info("lgtsim: view: %dx%d scene, %s gather; open the URL above in a browser; Ctrl-C stops the server\n",
@@ -47,18 +48,24 @@ void AddViewCommand(CLI::App& app) {
   auto cmd = std::make_shared<ViewCommand>();
   CLI::App* sub = app.add_subcommand(
       "view",
-      "Serve an interactive viewer of the scene on a local web page: sliders for the eye and the worn correction, "
+      "Serve an interactive viewer of the scene on a local web page: sliders for the eye and the worn "
+      "correction, "
       "click to focus, split view, zoom, the PSF at the focus distance, live frame timing. Prints the URL.");
   AddSceneOptions(sub, cmd->scene);
-  sub->add_option("--host", cmd->host, "IP address to listen on (0.0.0.0: every interface)")->capture_default_str();
+  sub->add_option("--host", cmd->host, "IP address to listen on (0.0.0.0: every interface)")
+      ->capture_default_str();
   sub->add_option("--port", cmd->port, "TCP port; 0 picks a free one")
-      ->check(WholeInRange(0, 65535))->capture_default_str();
-  sub->add_option("--gather", cmd->gather,
-                  "the method the page starts with: tree (the paper's, tens of ms a frame at 741x500: interactive) "
-                  "or footprint (render's default, some 0.5 s a frame); the page switches")
-      ->check(CLI::IsMember({"footprint", "tree"}))->capture_default_str();
+      ->check(WholeInRange(0, 65535))
+      ->capture_default_str();
+  sub->add_option(
+         "--gather", cmd->gather,
+         "the method the page starts with: tree (the paper's, tens of ms a frame at 741x500: interactive) "
+         "or footprint (render's default, some 0.5 s a frame); the page switches")
+      ->check(CLI::IsMember({"footprint", "tree"}))
+      ->capture_default_str();
   sub->add_option("--quality", cmd->quality, "JPEG quality of the frames (4:4:4 chroma)")
-      ->check(WholeInRange(1, 100))->capture_default_str();
+      ->check(WholeInRange(1, 100))
+      ->capture_default_str();
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });
 }

@@ -11,7 +11,8 @@ void AddViewCommand(CLI::App& app) {
   CLI::App* sub = app.add_subcommand("view", "Serve an interactive viewer (not built: needs Boost.Beast)");
   sub->allow_extras();
   sub->callback([] {
-    throw Error("view: this lgtsim was built without Boost.Beast; install libboost-dev (1.74 or later) and rebuild");
+    throw Error(
+        "view: this lgtsim was built without Boost.Beast; install libboost-dev (1.74 or later) and rebuild");
   });
 }
 

@@ -112,7 +112,8 @@ class Socket : public std::enable_shared_from_this<Socket> {
   }
 
   static std::shared_ptr<const std::string> Text(const nlohmann::json& j) {
-    return std::make_shared<const std::string>(j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+    return std::make_shared<const std::string>(
+        j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
   }
 
   void SendError(const std::string& message) {
@@ -178,7 +179,8 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     parser_.emplace();
     parser_->body_limit(kMaxRequestBytes);
     stream_.expires_after(std::chrono::seconds(30));
-    http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&HttpSession::OnRead, shared_from_this()));
+    http::async_read(stream_, buffer_, *parser_,
+                     beast::bind_front_handler(&HttpSession::OnRead, shared_from_this()));
   }
 
  private:
@@ -258,18 +260,16 @@ ViewServer::ViewServer(std::shared_ptr<const RgbdScene> scene, const ServerOptio
   ViewParameters check(scene, o.initial);  // refuses bad initial parameters before binding
   (void)check;
   shared->input_jpeg = std::make_shared<const std::string>(EncodeJpeg(scene->color, o.jpeg_quality));
-  const nlohmann::json hello = {{"type", "hello"},
-                                {"width", scene->width()},
-                                {"height", scene->height()},
-                                {"focal_px", scene->focal_px},
-                                {"version", Version()},
-                                {"ranges", ControlRanges()}};
+  const nlohmann::json hello = {{"type", "hello"},           {"width", scene->width()},
+                                {"height", scene->height()}, {"focal_px", scene->focal_px},
+                                {"version", Version()},      {"ranges", ControlRanges()}};
   shared->hello = std::make_shared<const std::string>(hello.dump());
   impl_->shared = shared;
 
   error_code ec;
   const net::ip::address address = net::ip::make_address(o.host, ec);
-  Require(!ec, "--host '" + o.host + "' is not an IP address (for example 127.0.0.1, or 0.0.0.0 for every interface)");
+  Require(!ec, "--host '" + o.host +
+                   "' is not an IP address (for example 127.0.0.1, or 0.0.0.0 for every interface)");
   Require(o.port >= 0 && o.port <= 65535, "--port must be 0..65535, got " + std::to_string(o.port));
   const tcp::endpoint endpoint(address, static_cast<unsigned short>(o.port));
   const std::string where = o.host + ":" + std::to_string(o.port);
@@ -277,7 +277,8 @@ ViewServer::ViewServer(std::shared_ptr<const RgbdScene> scene, const ServerOptio
   Require(!ec, "cannot open a socket for " + where + ": " + ec.message());
   impl_->acceptor.set_option(net::socket_base::reuse_address(true), ec);
   impl_->acceptor.bind(endpoint, ec);
-  Require(!ec, "cannot listen on " + where + ": " + ec.message() + (o.port != 0 ? " (--port 0 picks a free port)" : ""));
+  Require(!ec, "cannot listen on " + where + ": " + ec.message() +
+                   (o.port != 0 ? " (--port 0 picks a free port)" : ""));
   impl_->acceptor.listen(net::socket_base::max_listen_connections, ec);
   Require(!ec, "cannot listen on " + where + ": " + ec.message());
 }

@@ -8,8 +8,8 @@
 #include <chrono>
 #include <cmath>
 #include <csetjmp>
-#include <cstdlib>
 #include <cstdio>
+#include <cstdlib>
 
 #include "core/error.h"
 #include "core/image.h"
@@ -38,8 +38,8 @@ std::string FlagText(const std::string& key, const nlohmann::json& v) {
   if (v.is_number_float()) return Text(v.get<double>());
   Require(v.is_string(), key + ": expected a number, a string or null, got " + std::string(v.type_name()));
   const std::string& s = v.get_ref<const std::string&>();
-  Require(s.size() <= kMaxValueChars, key + ": a value of " + std::to_string(s.size()) + " characters (at most " +
-                                          std::to_string(kMaxValueChars) + ")");
+  Require(s.size() <= kMaxValueChars, key + ": a value of " + std::to_string(s.size()) +
+                                          " characters (at most " + std::to_string(kMaxValueChars) + ")");
   return s;
 }
 
@@ -51,7 +51,8 @@ std::string KeyList() {
 
 // The values parsed by the render command's own options: CLI11 reads
 // "--flag=value" (so a value that looks like a flag stays a value).
-void ParseAsFlags(const std::map<std::string, std::string>& values, cli::EyeArgs& eye, cli::RenderArgs& model) {
+void ParseAsFlags(const std::map<std::string, std::string>& values, cli::EyeArgs& eye,
+                  cli::RenderArgs& model) {
   CLI::App app("lgtsim view");
   cli::AddEyeOptions(&app, eye);
   cli::AddRenderOptions(&app, model);
@@ -73,7 +74,8 @@ void ParseAsFlags(const std::map<std::string, std::string>& values, cli::EyeArgs
 std::shared_ptr<const cv::Mat> DistanceThroughLens(const RgbdScene& input, const TrialLens& lens) {
   auto out = std::make_shared<cv::Mat>();
   const cv::Matx23d map = WornLensMagnificationMap(lens, input.depth_m.size());
-  cv::warpAffine(input.depth_m, *out, cv::Mat(map), input.depth_m.size(), cv::INTER_NEAREST, cv::BORDER_REPLICATE);
+  cv::warpAffine(input.depth_m, *out, cv::Mat(map), input.depth_m.size(), cv::INTER_NEAREST,
+                 cv::BORDER_REPLICATE);
   return out;
 }
 
@@ -85,44 +87,72 @@ double ValueOr(const std::map<std::string, std::string>& v, const std::string& k
 }  // namespace
 
 const std::map<std::string, std::string>& MessageKeys() {
-  static const std::map<std::string, std::string> keys = {
-      {"sphere", "--sphere"},     {"cylinder", "--cylinder"}, {"axis", "--axis"},
-      {"rx", "--rx"},             {"pupil", "--pupil"},       {"luminance", "--luminance"},
-      {"adapting-field", "--adapting-field"},                 {"age", "--age"},
-      {"amplitude", "--amplitude"}, {"focus", "--focus"},     {"accommodation", "--accommodation"},
-      {"wearing", "--wearing"},   {"vertex-mm", "--vertex-mm"}, {"method", "--gather"},
-      {"planes", "--planes"},     {"rays", "--rays"},         {"lattice", "--lattice"}};
+  static const std::map<std::string, std::string> keys = {{"sphere", "--sphere"},
+                                                          {"cylinder", "--cylinder"},
+                                                          {"axis", "--axis"},
+                                                          {"rx", "--rx"},
+                                                          {"pupil", "--pupil"},
+                                                          {"luminance", "--luminance"},
+                                                          {"adapting-field", "--adapting-field"},
+                                                          {"age", "--age"},
+                                                          {"amplitude", "--amplitude"},
+                                                          {"focus", "--focus"},
+                                                          {"accommodation", "--accommodation"},
+                                                          {"wearing", "--wearing"},
+                                                          {"vertex-mm", "--vertex-mm"},
+                                                          {"method", "--gather"},
+                                                          {"planes", "--planes"},
+                                                          {"rays", "--rays"},
+                                                          {"lattice", "--lattice"}};
   return keys;
 }
 
 nlohmann::json ControlRanges() {
   using namespace cli;
   // The sliders' ends; what is accepted is decided by the CLI's checks.
-  return {{"sphere", {-kMaxPowerD, kMaxPowerD}}, {"cylinder", {-kMaxPowerD, kMaxPowerD}},
-          {"axis", {0, 180}}, {"pupil", {kMinPupilMm, kMaxPupilMm}}, {"age", {0, 120}},
-          {"amplitude", {0, kMaxAccommodationD}}, {"vertex-mm", {0, 30}}};
+  return {{"sphere", {-kMaxPowerD, kMaxPowerD}},
+          {"cylinder", {-kMaxPowerD, kMaxPowerD}},
+          {"axis", {0, 180}},
+          {"pupil", {kMinPupilMm, kMaxPupilMm}},
+          {"age", {0, 120}},
+          {"amplitude", {0, kMaxAccommodationD}},
+          {"vertex-mm", {0, 30}}};
 }
 
 nlohmann::json StateJson(const ViewState& s) {
   const Refraction& r = s.eye.refraction;
-  nlohmann::json j = {{"type", "state"}, {"seq", s.seq}, {"params", s.values}, {"gather", Name(s.settings.model)},
-                      {"warnings", s.notes.warnings}, {"focus", nullptr}};
-  j["eye"] = {{"sphere_D", r.sphere_D}, {"cylinder_D", r.cylinder_D}, {"axis_deg", r.axis_deg},
-              {"pupil_mm", s.eye.pupil_mm}, {"accommodation_D", s.eye.accommodation_D}};
+  nlohmann::json j = {{"type", "state"},
+                      {"seq", s.seq},
+                      {"params", s.values},
+                      {"gather", Name(s.settings.model)},
+                      {"warnings", s.notes.warnings},
+                      {"focus", nullptr}};
+  j["eye"] = {{"sphere_D", r.sphere_D},
+              {"cylinder_D", r.cylinder_D},
+              {"axis_deg", r.axis_deg},
+              {"pupil_mm", s.eye.pupil_mm},
+              {"accommodation_D", s.eye.accommodation_D}};
   if (s.notes.worn_lens)
-    j["eye_without_lens"] = {{"sphere_D", s.notes.eye_error.sphere_D}, {"cylinder_D", s.notes.eye_error.cylinder_D},
+    j["eye_without_lens"] = {{"sphere_D", s.notes.eye_error.sphere_D},
+                             {"cylinder_D", s.notes.eye_error.cylinder_D},
                              {"axis_deg", s.notes.eye_error.axis_deg}};
   if (const auto& p = s.notes.focus) {
-    j["focus"] = {{"distance_m", ValueOr(s.values, "focus", 0)}, {"target_D", p->target_D},
-                  {"accommodation_needed_D", p->needed_D}, {"accommodation_D", p->accommodation_D},
-                  {"amplitude_D", p->amplitude_D < 0 ? nlohmann::json(nullptr) : nlohmann::json(p->amplitude_D)},
-                  {"residual_defocus_D", p->target_defocus_D}, {"reached", p->reached()}, {"pixel", nullptr}};
+    j["focus"] = {
+        {"distance_m", ValueOr(s.values, "focus", 0)},
+        {"target_D", p->target_D},
+        {"accommodation_needed_D", p->needed_D},
+        {"accommodation_D", p->accommodation_D},
+        {"amplitude_D", p->amplitude_D < 0 ? nlohmann::json(nullptr) : nlohmann::json(p->amplitude_D)},
+        {"residual_defocus_D", p->target_defocus_D},
+        {"reached", p->reached()},
+        {"pixel", nullptr}};
     if (s.focus_pixel) j["focus"]["pixel"] = {s.focus_pixel->x, s.focus_pixel->y};
   }
   return j;
 }
 
-ViewParameters::ViewParameters(std::shared_ptr<const RgbdScene> scene, std::map<std::string, std::string> initial)
+ViewParameters::ViewParameters(std::shared_ptr<const RgbdScene> scene,
+                               std::map<std::string, std::string> initial)
     : input_(std::move(scene)), input_distance_(std::make_shared<const cv::Mat>(input_->depth_m)) {
   for (const auto& [key, text] : initial)
     Require(MessageKeys().count(key), "unknown viewer parameter '" + key + "' (keys: " + KeyList() + ")");
@@ -211,7 +241,8 @@ struct JpegError {
 // resolution (4:4:4: OpenCV's imencode offers only 4:2:0, whose colour loss
 // alone costs some 0.01 of SSIM on this scene). Returns false with `error`
 // filled if libjpeg fails; only plain data lives across its setjmp.
-bool CompressRgb(const cv::Mat& rgb, int quality, unsigned char** bytes, unsigned long* size, JpegError& error) {
+bool CompressRgb(const cv::Mat& rgb, int quality, unsigned char** bytes, unsigned long* size,
+                 JpegError& error) {
   jpeg_compress_struct c;
   c.err = jpeg_std_error(&error.manager);
   error.manager.error_exit = OnJpegError;
@@ -255,7 +286,8 @@ std::string EncodeJpeg(const cv::Mat& linear_rgb, int quality) {
 }
 
 FrameMaker::FrameMaker(int jpeg_quality) : quality_(jpeg_quality) {
-  Require(jpeg_quality >= 1 && jpeg_quality <= 100, "JPEG quality must be 1..100, got " + std::to_string(jpeg_quality));
+  Require(jpeg_quality >= 1 && jpeg_quality <= 100,
+          "JPEG quality must be 1..100, got " + std::to_string(jpeg_quality));
 }
 
 namespace {
@@ -275,8 +307,10 @@ std::string PsfPng(const ViewState& s, double object_D, nlohmann::json& info) {
   std::vector<uchar> bytes;
   Require(cv::imencode(".png", grey, bytes), "PNG encoding failed");
   const double r = f * s.eye.pupil_mm * 1e-3;
-  info = {{"type", "psf"},        {"distance_m", 1 / object_D},
-          {"diopters_seen", D},   {"size", side},
+  info = {{"type", "psf"},
+          {"distance_m", 1 / object_D},
+          {"diopters_seen", D},
+          {"size", side},
           {"gather", Name(s.settings.model)},
           {"blur_px", {r * std::abs(D - s.eye.PowerAlongAxis()), r * std::abs(D - s.eye.PowerAcrossAxis())}}};
   return {bytes.begin(), bytes.end()};
@@ -308,16 +342,25 @@ Frame FrameMaker::Make(const ViewState& s) {
       psf_model_ = model;
     }
   }
-  f.info = {{"type", "frame"},      {"seq", s.seq},         {"width", r.image.cols},
-            {"height", r.image.rows}, {"gather", Name(s.settings.model)}, {"build_ms", r.build_ms},
-            {"gather_ms", r.gather_ms}, {"encode_ms", encode_ms}, {"frame_ms", MsSince(start)},
+  f.info = {{"type", "frame"},
+            {"seq", s.seq},
+            {"width", r.image.cols},
+            {"height", r.image.rows},
+            {"gather", Name(s.settings.model)},
+            {"build_ms", r.build_ms},
+            {"gather_ms", r.gather_ms},
+            {"encode_ms", encode_ms},
+            {"frame_ms", MsSince(start)},
             {"bytes", f.jpeg.size()}};
   return f;
 }
 
 FrameLoop::FrameLoop(std::function<void(Frame)> deliver, std::function<void(const std::string&)> fail,
                      int jpeg_quality, int max_in_flight)
-    : deliver_(std::move(deliver)), fail_(std::move(fail)), maker_(jpeg_quality), max_in_flight_(max_in_flight) {
+    : deliver_(std::move(deliver)),
+      fail_(std::move(fail)),
+      maker_(jpeg_quality),
+      max_in_flight_(max_in_flight) {
   Require(max_in_flight >= 1, "at least one frame in flight");
   thread_ = std::thread([this] { Run(); });
 }

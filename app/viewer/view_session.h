@@ -40,14 +40,14 @@ nlohmann::json ControlRanges();
 // One accepted parameter set, resolved: immutable once made, shared between
 // the network thread and the render thread.
 struct ViewState {
-  uint64_t seq = 0;                          // 1, 2, ... in the order accepted
+  uint64_t seq = 0;                           // 1, 2, ... in the order accepted
   std::map<std::string, std::string> values;  // message key -> flag text
   Eye eye;
   cli::EyeNotes notes;
   RenderSettings settings;
-  std::shared_ptr<const RgbdScene> scene;    // what the eye sees: through the worn lens when there is one
-  std::shared_ptr<const cv::Mat> distance_m; // CV_32FC1 object distance (m) behind each displayed pixel
-  std::optional<cv::Point> focus_pixel;      // the pixel clicked to focus, while "focus" is its depth
+  std::shared_ptr<const RgbdScene> scene;     // what the eye sees: through the worn lens when there is one
+  std::shared_ptr<const cv::Mat> distance_m;  // CV_32FC1 object distance (m) behind each displayed pixel
+  std::optional<cv::Point> focus_pixel;       // the pixel clicked to focus, while "focus" is its depth
 };
 
 // The state's facts for the page: parameters, the eye as resolved, the focus
@@ -81,7 +81,8 @@ class ViewParameters {
 struct Frame {
   uint64_t seq = 0;
   std::string jpeg;
-  nlohmann::json info;  // {"type": "frame", "seq", "width", "height", "gather", "build_ms", "gather_ms", "encode_ms", "frame_ms"}
+  nlohmann::json info;  // {"type": "frame", "seq", "width", "height", "gather", "build_ms", "gather_ms",
+                        // "encode_ms", "frame_ms"}
   std::string psf_png;  // empty: unchanged since the last frame, or no focus distance
   nlohmann::json psf_info;
 };
