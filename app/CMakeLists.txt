@@ -9,3 +9,15 @@ target_link_libraries(lgtsim PRIVATE lgtsim_calibration lgtsim_experiments)
 # lgtsim animate: videos through OpenCV's video writer, GIFs through OpenImageIO.
 target_sources(lgtsim PRIVATE cmd_animate.cpp video_output.cpp)
 target_link_libraries(lgtsim PRIVATE opencv_videoio)
+
+# lgtsim view (app/viewer/): needs Boost.Beast (header-only); without Boost the
+# command is there and says so.
+find_package(Boost 1.74 CONFIG QUIET)
+if(Boost_FOUND)
+  add_subdirectory(viewer)
+  target_sources(lgtsim PRIVATE viewer/cmd_view.cpp)
+  target_link_libraries(lgtsim PRIVATE lgtsim_viewer)
+else()
+  message(STATUS "lgtsim: Boost 1.74 not found: `lgtsim view` is not built (apt-get install libboost-dev)")
+  target_sources(lgtsim PRIVATE viewer/cmd_view_missing.cpp)
+endif()

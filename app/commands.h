@@ -18,5 +18,6 @@ void AddBenchCommand(CLI::App& app);
 void AddStudyCommand(CLI::App& app);
 void AddBatchCommand(CLI::App& app);
 void AddAnimateCommand(CLI::App& app);
+void AddViewCommand(CLI::App& app);
 
 }  // namespace lgtsim::cli
