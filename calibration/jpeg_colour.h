@@ -14,8 +14,17 @@
 // it produced (the one nearest the exact inverse when several do) and
 // recomputes RGB without the rounding. Pixels with no such triple (clipped,
 // another decoder, not a JPEG) keep their values.
+//
+// ReadJpegExactColour avoids the question: it decodes the file's Y, Cb, Cr
+// directly (libjpeg's YCbCr output, JCS_YCbCr) and converts them to RGB in
+// floating point with the JFIF coefficients, so the result does not depend
+// on which RGB decoder (or which rounding) would otherwise have been used.
+// libjpeg is used by hand here, not through OpenImageIO (the project's image
+// reader elsewhere), because OpenImageIO's JPEG reader returns RGB only.
 #pragma once
 #include <opencv2/core.hpp>
+
+#include <string>
 
 namespace lgtsim::calibration {
 
@@ -27,5 +36,14 @@ struct JpegColourResult {
 // `linear`: CV_32FC3 linear RGB decoded from 8-bit sRGB (every value within
 // 0.02 of a code level, else the image is returned as it is with fraction 0).
 JpegColourResult UndoJpegColourRounding(const cv::Mat& linear);
+
+// The JPEG file `path` as CV_32FC3 linear RGB, from its decoded YCbCr
+// (libjpeg's default upsampling and IDCT), R = Y + 1.402 (Cr - 128),
+// G = Y - 0.344136 (Cb - 128) - 0.714136 (Cr - 128), B = Y + 1.772 (Cb - 128)
+// without rounding, clamped to [0, 255], then sRGB-decoded. A greyscale JPEG
+// is read as grey. Throws lgtsim::Error naming the file for a missing,
+// truncated or corrupt file, or a colour space other than YCbCr or grey
+// (CMYK, Adobe RGB-coded).
+cv::Mat ReadJpegExactColour(const std::string& path);
 
 }  // namespace lgtsim::calibration

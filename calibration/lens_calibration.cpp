@@ -16,6 +16,7 @@
 
 #include "calibration/residuals.h"
 #include "core/error.h"
+#include "core/image.h"
 #include "core/statistics.h"
 
 namespace lgtsim::calibration {
@@ -125,17 +126,42 @@ struct DotPair {
   std::array<cv::Point2d, 3> ref, cap;  // per channel
 };
 
-// Step 2's problem: pose, axis offset and per-channel magnifications.
+// Step 2's problem: pose, axis offset, per-channel magnifications and the
+// camera's radial distortion (kappa, fitted when `fit_kappa`).
 struct MagnificationFit {
   double pose[3] = {0, 0, 0};
   double axis_offset = 0;
   double m[3][2];
+  double kappa = 0;
+  bool fit_kappa = false;
+  RadialUndistortion undistort;
   bool converged = false;
   std::vector<double> residuals;  // rx, ry per pair and channel
 };
 
+// The inverse of RadialUndistortion (fixed point; kappa r^2 / R^2 is a few per cent).
+cv::Point2d Distort(const RadialUndistortion& u, double kappa, const cv::Point2d& q) {
+  cv::Point2d x = q;
+  for (int i = 0; i < 5; ++i) {
+    const double dx = x.x - u.px, dy = x.y - u.py, f = 1 + kappa * (dx * dx + dy * dy) / u.r2;
+    x = {u.px + (q.x - u.px) / f, u.py + (q.y - u.py) / f};
+  }
+  return x;
+}
+
+// Where the fitted model puts reference pixel (x, y) of channel `ch` in the
+// capture, both as photographed (distorted).
+cv::Point2d MapToCapture(const MagnificationFit& fit, const cv::Point2d& c, double axis_rad, int ch, double x,
+                         double y) {
+  const LensMagnificationResidual model(0, 0, 0, 0, c.x, c.y, axis_rad, fit.undistort);
+  double ux, uy, p[2];
+  fit.undistort(x, y, fit.kappa, ux, uy);
+  model.Map(fit.pose, &fit.axis_offset, fit.m[ch], ux, uy, p);
+  return Distort(fit.undistort, fit.kappa, {p[0], p[1]});
+}
+
 void SolveMagnification(const std::vector<DotPair>& pairs, const cv::Point2d& c, double axis_rad,
-                        double axis_prior_rad, double sigma_px, bool robust, MagnificationFit& fit,
+                        double axis_prior_rad, double kappa_prior, double sigma_px, bool robust, MagnificationFit& fit,
                         ceres::Problem* keep = nullptr) {
   ceres::Problem local;
   ceres::Problem& problem = keep ? *keep : local;
@@ -144,9 +170,13 @@ void SolveMagnification(const std::vector<DotPair>& pairs, const cv::Point2d& c,
       ceres::LossFunction* loss = robust ? static_cast<ceres::LossFunction*>(new ceres::HuberLoss(3 * sigma_px))
                                          : static_cast<ceres::LossFunction*>(new ceres::CauchyLoss(1.0));
       problem.AddResidualBlock(LensMagnificationResidual::Create(p.ref[ch].x, p.ref[ch].y, p.cap[ch].x, p.cap[ch].y,
-                                                                 c.x, c.y, axis_rad),
-                               loss, fit.pose, &fit.axis_offset, fit.m[ch]);
+                                                                 c.x, c.y, axis_rad, fit.undistort),
+                               loss, fit.pose, &fit.axis_offset, fit.m[ch], &fit.kappa);
     }
+  if (fit.fit_kappa)
+    problem.AddResidualBlock(DistortionPriorResidual::Create(kappa_prior / sigma_px), nullptr, &fit.kappa);
+  else
+    problem.SetParameterBlockConstant(&fit.kappa);
   // The prior in px units (dphi sigma_px / sigma_phi), so that scaling the
   // covariance by sigma_px^2 leaves it the stated prior.
   problem.AddResidualBlock(AxisPriorResidual::Create(axis_prior_rad / sigma_px), nullptr, &fit.axis_offset);
@@ -161,9 +191,10 @@ void SolveMagnification(const std::vector<DotPair>& pairs, const cv::Point2d& c,
   fit.residuals.clear();
   for (const DotPair& p : pairs)
     for (int ch = 0; ch < 3; ++ch) {
-      LensMagnificationResidual r(p.ref[ch].x, p.ref[ch].y, p.cap[ch].x, p.cap[ch].y, c.x, c.y, axis_rad);
+      LensMagnificationResidual r(p.ref[ch].x, p.ref[ch].y, p.cap[ch].x, p.cap[ch].y, c.x, c.y, axis_rad,
+                                  fit.undistort);
       double res[2];
-      r(fit.pose, &fit.axis_offset, fit.m[ch], res);
+      r(fit.pose, &fit.axis_offset, fit.m[ch], &fit.kappa, res);
       fit.residuals.push_back(res[0]);
       fit.residuals.push_back(res[1]);
     }
@@ -274,6 +305,7 @@ struct Images {
   cv::Mat ref_gray, cap_gray;  // their channel means
   std::vector<cv::Mat> ref_ch, cap_ch;            // their channels: the fiducial centroids
   std::vector<cv::Mat> ref_gain_ch, cap_gain_ch;  // the channels as decoded: the gain
+  cv::Mat ref_input, cap_input;                   // as given (8-bit levels, if any): the quantisation term
 };
 
 // JPEG inputs: the decoder's rounded colour conversion undone (jpeg_colour.h)
@@ -282,6 +314,7 @@ Images PrepareImages(const cv::Mat& reference_in, const cv::Mat& capture_in, con
                      LensCalibration& out) {
   Images im;
   im.reference = reference_in, im.capture = capture_in;
+  im.ref_input = reference_in, im.cap_input = capture_in;
   if (opt.jpeg_systematics && opt.undo_jpeg_colour) {
     const JpegColourResult r = UndoJpegColourRounding(reference_in), q = UndoJpegColourRounding(capture_in);
     out.jpeg_colour_undone = {r.undone_fraction, q.undone_fraction};
@@ -583,10 +616,10 @@ MagnificationFit StartFromAffine(const cv::Matx23d& affine, double axis_rad, con
 // residuals' robust sigma.
 double SolveMagnificationPasses(std::vector<DotPair>& pairs, const cv::Point2d& c, double axis_rad,
                                 const CalibrationOptions& opt, MagnificationFit& fit, ceres::Problem& problem) {
-  const double prior = opt.axis_prior_deg * kDeg;
-  SolveMagnification(pairs, c, axis_rad, prior, 0.1, false, fit);
+  const double prior = opt.axis_prior_deg * kDeg, kp = opt.distortion_prior;
+  SolveMagnification(pairs, c, axis_rad, prior, kp, 0.1, false, fit);
   double sigma = std::max(1e-3, RobustSigma(fit.residuals));
-  SolveMagnification(pairs, c, axis_rad, prior, sigma, true, fit);
+  SolveMagnification(pairs, c, axis_rad, prior, kp, sigma, true, fit);
   sigma = std::max(1e-3, RobustSigma(fit.residuals));
   std::vector<DotPair> kept;
   for (size_t i = 0; i < pairs.size(); ++i) {
@@ -595,7 +628,7 @@ double SolveMagnificationPasses(std::vector<DotPair>& pairs, const cv::Point2d& 
     if (ok) kept.push_back(pairs[i]);
   }
   if (static_cast<int>(kept.size()) >= opt.min_matched) pairs = std::move(kept);
-  SolveMagnification(pairs, c, axis_rad, prior, sigma, true, fit, &problem);
+  SolveMagnification(pairs, c, axis_rad, prior, kp, sigma, true, fit, &problem);
   return std::max(1e-3, RobustSigma(fit.residuals));
 }
 
@@ -634,13 +667,36 @@ std::array<std::array<double, 2>, 3> JpegMagnificationFloor(const MagnificationF
   return floor;
 }
 
+// With a camera model: its k1 known within camera_k1_tolerance. A dot at r
+// from the principal point, magnified to M r, moves by dk1 (M^2 - 1) r^3 / f^2
+// more than the reference's, so the fitted M moves by M dk1 |M^2 - 1| <r^2> / f^2
+// (<r^2> over the reference's dots).
+double CameraModelDistortionTerm(double m, const std::vector<DotPair>& pairs, const CameraOptics& cam, double tol) {
+  const double f = cam.camera_matrix(0, 0), px = cam.camera_matrix(0, 2), py = cam.camera_matrix(1, 2);
+  double r2 = 0;
+  for (const DotPair& p : pairs) r2 += std::pow(p.ref[1].x - px, 2) + std::pow(p.ref[1].y - py, 2);
+  r2 /= std::max<size_t>(1, pairs.size());
+  return m * tol * std::abs(m * m - 1) * r2 / (f * f);
+}
+
+// Step 2's distortion: fitted about the image centre where no camera model
+// undistorted the photographs.
+void SetUpDistortion(MagnificationFit& fit, cv::Size size, const CalibrationOptions& opt) {
+  fit.undistort = {(size.width - 1) / 2.0, (size.height - 1) / 2.0, 0.25 * (double(size.width) * size.width + double(size.height) * size.height)};
+  fit.fit_kappa = opt.fit_distortion && !opt.camera;
+  fit.kappa = 0;
+}
+
 // Step 2: the fit, refused when its rms residual shows another chart; its
-// values and standard errors (scaled by the residuals' sigma, the JPEG floor
-// added) into `out`.
+// values and standard errors into `out`: statistical (the residuals' sigma,
+// the distortion held), the distortion's share (fitted: the covariance with
+// it free less that with it held; a camera model: its k1 tolerance) and the
+// JPEG floors (each a part of Estimate::budget).
 MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d& affine, const cv::Point2d& c,
-                                  double axis_rad, const std::array<double, 2>& power, const CalibrationOptions& opt,
-                                  LensCalibration& out) {
+                                  double axis_rad, const std::array<double, 2>& power, cv::Size size,
+                                  double focal_px, const CalibrationOptions& opt, LensCalibration& out) {
   MagnificationFit fit = StartFromAffine(affine, axis_rad, c);
+  SetUpDistortion(fit, size, opt);
   ceres::Problem problem;
   const double sigma = SolveMagnificationPasses(pairs, c, axis_rad, opt, fit, problem);
   out.fiducials_matched = static_cast<int>(pairs.size());
@@ -651,23 +707,44 @@ MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d
           "calibration: the capture does not fit the reference (rms residual " + Fmt(out.rms_residual_px) +
               " px over " + std::to_string(pairs.size()) + " fiducials, limit " + Fmt(opt.max_rms_px) +
               " px): is it a capture of the same chart?");
-  std::vector<std::vector<double>> sd;
-  // Residuals are smaller than the errors by the degrees of freedom the fit used (10 parameters).
+  // Residuals are smaller than the errors by the degrees of freedom the fit used (10 parameters, 11 with kappa).
   const double n_res = static_cast<double>(fit.residuals.size());
-  const double sigma_errors = sigma * std::sqrt(n_res / std::max(1.0, n_res - 10));
-  const bool cov_ok = BlockStd(
-      problem, {{fit.pose, 3}, {&fit.axis_offset, 1}, {fit.m[0], 2}, {fit.m[1], 2}, {fit.m[2], 2}}, sigma_errors, sd);
+  const double sigma_errors = sigma * std::sqrt(n_res / std::max(1.0, n_res - 10 - fit.fit_kappa));
+  std::vector<std::pair<double*, int>> blocks = {
+      {fit.pose, 3}, {&fit.axis_offset, 1}, {fit.m[0], 2}, {fit.m[1], 2}, {fit.m[2], 2}};
+  std::vector<std::vector<double>> sd, held;
+  if (fit.fit_kappa) blocks.push_back({&fit.kappa, 1});
+  bool cov_ok = BlockStd(problem, blocks, sigma_errors, sd);
+  if (fit.fit_kappa && cov_ok) {
+    problem.SetParameterBlockConstant(&fit.kappa);
+    blocks.pop_back();
+    cov_ok = BlockStd(problem, blocks, sigma_errors, held);
+  } else {
+    held = sd;
+  }
   if (!cov_ok) {
     out.warnings.push_back("the magnification covariance could not be computed (rank deficient)");
-    sd.assign(5, std::vector<double>(3, kNaN));
+    sd.assign(6, std::vector<double>(3, kNaN)), held = sd;
   }
   out.converged = fit.converged && cov_ok;
-  out.translation_px = {Estimate{fit.pose[0], sd[0][0]}, Estimate{fit.pose[1], sd[0][1]}};
-  out.rotation_deg = {fit.pose[2] / kDeg, sd[0][2] / kDeg};
-  out.axis_offset_deg = {fit.axis_offset / kDeg, sd[1][0] / kDeg};
+  out.translation_px = {Estimate{fit.pose[0], held[0][0]}, Estimate{fit.pose[1], held[0][1]}};
+  out.rotation_deg = {fit.pose[2] / kDeg, held[0][2] / kDeg};
+  out.axis_offset_deg = {fit.axis_offset / kDeg, held[1][0] / kDeg};
+  out.distortion = {fit.kappa, fit.fit_kappa ? sd[5][0] : 0.0, fit.fit_kappa};
+  out.distortion_k1 = focal_px > 0 ? -fit.kappa * focal_px * focal_px / fit.undistort.r2 : kNaN;
   const auto floor = JpegMagnificationFloor(fit, power, pairs.size(), out.chart_distance_m, opt);
   for (int ch = 0; ch < 3; ++ch)
-    for (int k = 0; k < 2; ++k) out.magnification[ch][k] = {fit.m[ch][k], std::hypot(sd[2 + ch][k], floor[ch][k])};
+    for (int k = 0; k < 2; ++k) {
+      Estimate& e = out.magnification[ch][k];
+      e.value = fit.m[ch][k];
+      e.budget = {};
+      e.budget.statistical = held[2 + ch][k];
+      e.budget.distortion =
+          opt.camera ? CameraModelDistortionTerm(fit.m[ch][k], pairs, *opt.camera, opt.camera_k1_tolerance)
+                     : std::sqrt(std::max(0.0, sd[2 + ch][k] * sd[2 + ch][k] - held[2 + ch][k] * held[2 + ch][k]));
+      e.budget.jpeg = floor[ch][k];
+      e.std = e.budget.Total();
+    }
   return fit;
 }
 
@@ -690,17 +767,87 @@ void CheckMeridians(const std::array<double, 2>& power, const CalibrationOptions
   }
 }
 
-// The JPEG floor on the magnifications is common to every channel and
-// meridian (the luma-coded dots move alike), so it does not average down
-// over the six magnifications as the statistical part does: carried to v
-// whole, through the strongest meridian (dM/dv = P M^2).
-double JpegVertexFloor(const std::array<double, 2>& power, const CalibrationOptions& opt, const LensCalibration& out) {
-  if (!opt.jpeg_systematics) return 0;
-  double slope = 0;
-  for (int k = 0; k < 2; ++k)
-    if (out.meridian_observable[k])
-      slope = std::max(slope, std::abs(power[k]) * out.magnification[1][k].value * out.magnification[1][k].value);
-  return opt.jpeg_magnification_sigma / slope;
+// A common-mode error dM of every magnification (the JPEG luma floor, the
+// distortion's share) does not average down over the six magnifications as
+// the independent parts do: carried to v whole, through the strongest
+// observable meridian, dv = dM / |dM/dv|, dM/dv = M^2 P (1 - 2 v / d)
+// (the derivative of 1 / (1 - v P (1 - v / d))).
+double CommonModeToVertex(const std::array<double, 2>& power, const LensCalibration& out, double vertex,
+                          const std::array<double, 2>& dm) {
+  double dv = 0;
+  bool any = false;
+  for (int k = 0; k < 2; ++k) {
+    if (!out.meridian_observable[k]) continue;
+    const double m = out.magnification[1][k].value, d = out.chart_distance_m;
+    const double slope = std::abs(m * m * power[k] * (std::isfinite(d) ? 1 - 2 * vertex / d : 1.0));
+    const double here = dm[k] / slope;
+    dv = any ? std::min(dv, here) : here;
+    any = true;
+  }
+  return dv;
+}
+
+// Step 3's problem: one VertexMagnificationResidual per channel and meridian
+// used, each with the standard error `sigma(ch, k)`; the camera scale free
+// (scale_free) or under its stated prior. Returns the degrees of freedom.
+template <typename Sigma>
+int BuildVertexProblem(ceres::Problem& vp, const std::array<double, 2>& power, bool scale_free,
+                       const CalibrationOptions& opt, const LensCalibration& out, Sigma sigma, double* vertex,
+                       double* index, double* scale) {
+  int n = 0;
+  for (int ch = 0; ch < 3; ++ch)
+    for (int k = 0; k < 2; ++k)
+      if (out.meridian_observable[k] || scale_free) {
+        vp.AddResidualBlock(VertexMagnificationResidual::Create(out.magnification[ch][k].value,
+                                                                std::max(sigma(ch, k), 1e-9), power[k],
+                                                                kLensIndexYellow, out.chart_distance_m),
+                            nullptr, vertex, &index[ch], scale);
+        ++n;
+      }
+  vp.SetParameterBlockConstant(&index[1]);  // green is the reference wavelength
+  if (!scale_free) {
+    if (opt.camera_scale_tolerance > 0)
+      vp.AddResidualBlock(CameraScalePriorResidual::Create(opt.camera_scale_tolerance), nullptr, scale);
+    else
+      vp.SetParameterBlockConstant(scale);
+  }
+  return n - (scale_free ? 4 : 3);
+}
+
+// Step 3's standard errors of v, mu_r, mu_b (and s): from the problem as it
+// stands, then (a sphere's prior) with s held, then with the statistical
+// parts of the magnifications alone; inflated by sqrt(chi2) when above 1.
+// Fills the budgets' statistical, camera_scale and jpeg parts.
+bool VertexBudget(ceres::Problem& vp, const std::array<double, 2>& power, bool scale_free,
+                  const CalibrationOptions& opt, const LensCalibration& out, double inflate, double* vertex,
+                  double* index, double* scale, std::array<ErrorBudget, 3>& budget, double& scale_std) {
+  std::vector<std::pair<double*, int>> blocks = {{vertex, 1}, {&index[0], 1}, {&index[2], 1}};
+  const bool prior = !scale_free && opt.camera_scale_tolerance > 0;
+  std::vector<std::vector<double>> all, held, stat;
+  if (scale_free || prior) blocks.push_back({scale, 1});
+  if (!BlockStd(vp, blocks, inflate, all)) return false;
+  scale_std = blocks.size() > 3 ? all[3][0] : 0.0;
+  if (prior) {
+    vp.SetParameterBlockConstant(scale);
+    blocks.pop_back();
+    if (!BlockStd(vp, blocks, inflate, held)) return false;
+  } else {
+    held = all;
+  }
+  ceres::Problem sp;  // the same point, the magnifications' statistical parts only
+  double v = *vertex, mu[3] = {index[0], index[1], index[2]}, s = *scale;
+  BuildVertexProblem(sp, power, scale_free, opt, out,
+                     [&](int ch, int k) { return out.magnification[ch][k].budget.statistical; }, &v, mu, &s);
+  if (prior) sp.SetParameterBlockConstant(&s);
+  std::vector<std::pair<double*, int>> sblocks = {{&v, 1}, {&mu[0], 1}, {&mu[2], 1}};
+  if (scale_free) sblocks.push_back({&s, 1});
+  if (!BlockStd(sp, sblocks, inflate, stat)) return false;
+  for (int i = 0; i < 3; ++i) {
+    budget[i].statistical = stat[i][0];
+    budget[i].jpeg = std::sqrt(std::max(0.0, held[i][0] * held[i][0] - stat[i][0] * stat[i][0]));
+    budget[i].camera_scale = std::sqrt(std::max(0.0, all[i][0] * all[i][0] - held[i][0] * held[i][0]));
+  }
+  return true;
 }
 
 // Step 3: M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)) per channel and
@@ -720,46 +867,47 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
   // The camera's scale change is told from the lens where the meridians'
   // powers differ (a cylinder: its plano meridian, or the ratio of the two,
   // fixes s); otherwise (a sphere) only s M is seen, and s takes its stated
-  // tolerance, which then shows in v's standard error.
+  // tolerance, which then shows in v's standard error. The magnifications
+  // enter with their independent parts (statistical, JPEG); the common-mode
+  // ones are carried to v whole (CommonModeToVertex).
   const bool scale_free = std::abs(power[0] - power[1]) >= opt.min_scale_power_difference_D;
   ceres::Problem vp;
-  int n = 0;
-  for (int ch = 0; ch < 3; ++ch)
-    for (int k = 0; k < 2; ++k)
-      if (out.meridian_observable[k] || scale_free) {
-        const Estimate& m = out.magnification[ch][k];
-        vp.AddResidualBlock(VertexMagnificationResidual::Create(m.value, std::max(m.std, 1e-9), power[k],
-                                                                kLensIndexYellow, out.chart_distance_m),
-                            nullptr, &vertex, &index[ch], &scale);
-        ++n;
-      }
-  vp.SetParameterBlockConstant(&index[1]);  // green is the reference wavelength
-  if (!scale_free) {
-    if (opt.camera_scale_tolerance > 0)
-      vp.AddResidualBlock(CameraScalePriorResidual::Create(opt.camera_scale_tolerance), nullptr, &scale);
-    else
-      vp.SetParameterBlockConstant(&scale);
-  }
-  const int dof = n - (scale_free ? 4 : 3);
+  const int dof = BuildVertexProblem(
+      vp, power, scale_free, opt, out,
+      [&](int ch, int k) {
+        const ErrorBudget& b = out.magnification[ch][k].budget;
+        return std::hypot(b.statistical, b.jpeg);
+      },
+      &vertex, index, &scale);
   ceres::Solver::Summary summary;
   ceres::Solve(SmallProblemOptions(), &vp, &summary);
   const double chi2 = dof > 0 ? 2 * summary.final_cost / dof : 1.0;
-  std::vector<std::vector<double>> vsd;
-  std::vector<std::pair<double*, int>> blocks = {{&vertex, 1}, {&index[0], 1}, {&index[2], 1}};
-  if (scale_free || opt.camera_scale_tolerance > 0) blocks.push_back({&scale, 1});
-  const bool vcov = BlockStd(vp, blocks, std::sqrt(std::max(1.0, chi2)), vsd);
-  if (!vcov) vsd.assign(4, {kNaN});
-  if (vsd.size() < 4) vsd.push_back({0.0});
+  std::array<ErrorBudget, 3> budget{};  // v, mu_r, mu_b
+  double scale_std = 0;
+  const bool vcov =
+      VertexBudget(vp, power, scale_free, opt, out, std::sqrt(std::max(1.0, chi2)), &vertex, index, &scale, budget,
+                   scale_std);
+  if (!vcov)
+    for (auto& b : budget) b.statistical = kNaN;
   out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && vcov;
-  out.vertex_distance_m = {vertex, std::hypot(vsd[0][0], JpegVertexFloor(power, opt, out)), true};
-  out.camera_scale = {scale, vsd[3][0], scale_free};
+  // The common-mode parts: JPEG's luma floor, the distortion's share (green's, both meridians).
+  const std::array<double, 2> luma = {opt.jpeg_systematics ? opt.jpeg_magnification_sigma : 0.0,
+                                      opt.jpeg_systematics ? opt.jpeg_magnification_sigma : 0.0};
+  const std::array<double, 2> dist = {out.magnification[1][0].budget.distortion,
+                                      out.magnification[1][1].budget.distortion};
+  budget[0].jpeg = std::hypot(budget[0].jpeg, CommonModeToVertex(power, out, vertex, luma));
+  budget[0].distortion = CommonModeToVertex(power, out, vertex, dist);
+  out.vertex_distance_m = {vertex, budget[0].Total(), true, budget[0]};
+  out.camera_scale = {scale, scale_std, scale_free};
   if (!scale_free)
     out.warnings.push_back(
         "the lens's magnification cannot be told from a change of the camera's scale between the shots (the lens "
         "has the same power in both meridians): camera scale taken as 1 +- " +
         Fmt(100 * opt.camera_scale_tolerance, 3) + " % (--camera-scale-tolerance), included in v's standard error; "
         "lock focus and zoom and keep the camera still (docs/validation.md, \"Shooting your own captures\")");
-  out.refractive_index = {Estimate{index[0], vsd[1][0]}, Estimate{kLensIndexYellow, 0}, Estimate{index[2], vsd[2][0]}};
+  out.refractive_index = {Estimate{index[0], budget[1].Total(), true, budget[1]}, Estimate{kLensIndexYellow, 0},
+                          Estimate{index[2], budget[2].Total(), true, budget[2]}};
+  const double vsd0 = budget[0].Total(), idx_sd_r = budget[1].Total(), idx_sd_b = budget[2].Total();
   // Disagreement means a chi-square beyond its 0.1 % tail for n - 3 degrees
   // of freedom, with standard errors that carry the systematic budget.
   if (dof > 0 && 2 * summary.final_cost > ChiSquareQuantile999(dof))
@@ -769,7 +917,7 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
   // A lens magnifies: v near 0 is the reference given again, or a capture without the lens.
   Require(vertex >= kMinVertexM,
           "calibration: the capture shows no magnification of the nominal lens (fitted vertex distance " +
-              Fmt(vertex * 1000) + " +- " + Fmt(vsd[0][0] * 1000, 2) +
+              Fmt(vertex * 1000) + " +- " + Fmt(vsd0 * 1000, 2) +
               " mm): is it the reference again, or a photograph taken without the lens?");
   if (!(vertex < 0.3))
     out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) + " mm is implausible: check the nominal lens");
@@ -777,10 +925,10 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
     for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = ChromaticPower(power[k], index[ch]);
   // Lateral colour seen? Blue's index minus red's, against its standard error.
   const double spread = index[2] - index[0];
-  out.dispersion_resolved = spread > 3 * std::hypot(vsd[1][0], vsd[2][0]);
+  out.dispersion_resolved = spread > 3 * std::hypot(idx_sd_r, idx_sd_b);
   if (!out.dispersion_resolved)
     out.warnings.push_back("no lateral colour resolved (mu_b - mu_r = " + Fmt(spread, 3) + " +- " +
-                           Fmt(std::hypot(vsd[1][0], vsd[2][0]), 2) +
+                           Fmt(std::hypot(idx_sd_r, idx_sd_b), 2) +
                            "): the lens is too weak for it, or the capture has none; the indices say no dispersion");
 }
 
@@ -856,13 +1004,11 @@ std::vector<WhiteCell> WhiteCellMeans(const std::vector<cv::Rect>& cell_rects, c
     WhiteCell w;
     bool inside = true;
     for (int ch = 0; ch < 3 && inside; ++ch) {
-      LensMagnificationResidual model(0, 0, 0, 0, c.x, c.y, axis_rad);
       for (int y = cell.y; y < cell.y + cell.height && inside; ++y)
         for (int x = cell.x; x < cell.x + cell.width; ++x) {
-          model.ref_x = x, model.ref_y = y;
-          double p[2];
-          model(fit.pose, &fit.axis_offset, fit.m[ch], p);  // residual with cap = 0: the mapped point
-          if (!InsideWithMargin({p[0], p[1]}, im.capture.size(), 1)) {
+          const cv::Point2d at = MapToCapture(fit, c, axis_rad, ch, x, y);
+          const double p[2] = {at.x, at.y};
+          if (!InsideWithMargin(at, im.capture.size(), 1)) {
             inside = false;
             break;
           }
@@ -877,10 +1023,7 @@ std::vector<WhiteCell> WhiteCellMeans(const std::vector<cv::Rect>& cell_rects, c
     if (!inside) continue;
     for (int ch = 0; ch < 3; ++ch) w.ref[ch] /= cell.area(), w.cap[ch] /= cell.area();
     w.at_ref = {cell.x + (cell.width - 1) / 2.0, cell.y + (cell.height - 1) / 2.0};
-    LensMagnificationResidual model(w.at_ref.x, w.at_ref.y, 0, 0, c.x, c.y, axis_rad);
-    double p[2];
-    model(fit.pose, &fit.axis_offset, fit.m[1], p);
-    w.at_cap = {p[0], p[1]};
+    w.at_cap = MapToCapture(fit, c, axis_rad, 1, w.at_ref.x, w.at_ref.y);
     cells.push_back(w);
   }
   return cells;
@@ -921,7 +1064,8 @@ struct LevelSample {
   double level = 0;
 };
 
-FalloffField FitFalloffField(const std::vector<LevelSample>& cells, cv::Size size) {
+// `terms`: the first that many of FalloffField::Terms (fewer: the vignetting budget term).
+FalloffField FitFalloffField(const std::vector<LevelSample>& cells, cv::Size size, int terms = kFieldTerms) {
   FalloffField f;
   f.centre = {(size.width - 1) / 2.0, (size.height - 1) / 2.0};
   f.scale = 0.5 * std::hypot(size.width, size.height);
@@ -929,17 +1073,17 @@ FalloffField FitFalloffField(const std::vector<LevelSample>& cells, cv::Size siz
   if (static_cast<int>(cells.size()) < kMinFieldCells) return flat;
   std::vector<bool> use(cells.size(), true);
   for (int pass = 0; pass < 3; ++pass) {
-    cv::Mat a(0, kFieldTerms, CV_64F), b(0, 1, CV_64F);
+    cv::Mat a(0, terms, CV_64F), b(0, 1, CV_64F);
     for (size_t i = 0; i < cells.size(); ++i) {
       if (!use[i]) continue;
       auto t = FalloffField::Terms((cells[i].at.x - f.centre.x) / f.scale, (cells[i].at.y - f.centre.y) / f.scale);
-      a.push_back(cv::Mat(1, kFieldTerms, CV_64F, t.data()).clone());
+      a.push_back(cv::Mat(1, terms, CV_64F, t.data()).clone());
       b.push_back(cells[i].level);
     }
     if (a.rows < kMinFieldCells) return flat;
     cv::Mat sol;
     if (!cv::solve(a, b, sol, cv::DECOMP_SVD)) return flat;
-    for (int i = 0; i < kFieldTerms; ++i) f.coef[i] = sol.at<double>(i);
+    for (int i = 0; i < terms; ++i) f.coef[i] = sol.at<double>(i);
     std::vector<double> res(cells.size());
     for (size_t i = 0; i < cells.size(); ++i) res[i] = cells[i].level - f.At(cells[i].at);
     const double sigma = std::max(1e-6, RobustSigma(res));
@@ -978,7 +1122,7 @@ std::array<std::vector<std::pair<double, double>>, 3> AgreeingCells(const std::v
 // photographs divided by it, so that the dots' contrast and background are
 // even over the frame (the centroids' ring median then sees no ramp) and a white cell compares with itself wherever the lens moves it.
 void FlattenFalloff(Images& im, const ReferenceDots& dots, const DotWindows& w, const CalibrationOptions& opt,
-                    LensCalibration& out) {
+                    LensCalibration& out, int terms = kFieldTerms) {
   std::vector<cv::Rect> rects;
   const int margin = static_cast<int>(std::ceil(w.r_dot)) + 3;
   if (opt.layout && !opt.layout->white_patches.empty())
@@ -987,7 +1131,7 @@ void FlattenFalloff(Images& im, const ReferenceDots& dots, const DotWindows& w, 
   std::vector<LevelSample> samples;
   for (const cv::Rect& r : rects)
     samples.push_back({{r.x + (r.width - 1) / 2.0, r.y + (r.height - 1) / 2.0}, cv::mean(im.ref_gray(r))[0]});
-  const FalloffField field = FitFalloffField(samples, im.reference.size());
+  const FalloffField field = FitFalloffField(samples, im.reference.size(), terms);
   out.falloff_fitted = field.fitted;
   if (!field.fitted) return;
   const double centre = field.At(field.centre);
@@ -1015,10 +1159,54 @@ double HalfLevelRelative(double l) {
   return 0.5 / 255 / ds_dl / l0;
 }
 
+// ErrorBudget::quantisation of one image's white, relative, per channel: an
+// 8-bit level at the white level l times the rms error of a quantised mean
+// under Gaussian noise of sigma levels, exp(-2 pi^2 sigma^2) / sqrt(12) (the
+// uniform rounding error without noise; with noise, the damping of the
+// first harmonic of the rounding's sawtooth: Widrow & Kollar, "Quantization
+// Noise", 2008, ch. 4). sigma: the median over the white cells of the
+// standard deviation of horizontal neighbours' differences / sqrt(2). 0 where
+// the image is not 8-bit data (under 95 % of the cells' levels within 0.02
+// of a code).
+std::array<double, 3> QuantisationRelative(const cv::Mat& linear, const std::vector<cv::Rect>& rects) {
+  std::array<std::vector<double>, 3> sigma, level;
+  size_t on_code = 0, total = 0;
+  for (const cv::Rect& r0 : rects) {
+    const cv::Rect r = r0 & cv::Rect(0, 0, linear.cols, linear.rows);
+    if (r.width < 2 || r.height < 1) continue;
+    const cv::Mat code = LinearToSrgb(cv::Mat(linear(r))) * 255.0;
+    for (int ch = 0; ch < 3; ++ch) {
+      double s1 = 0, s2 = 0, sum = 0;
+      int n = 0;
+      for (int y = 0; y < code.rows; ++y)
+        for (int x = 0; x < code.cols; ++x) {
+          const float v = code.at<cv::Vec3f>(y, x)[ch];
+          sum += v, ++total, on_code += std::abs(v - std::round(v)) <= 0.02f;
+          if (x == 0) continue;
+          const double d = v - code.at<cv::Vec3f>(y, x - 1)[ch];
+          s1 += d, s2 += d * d, ++n;
+        }
+      sigma[ch].push_back(std::sqrt(std::max(0.0, s2 / n - (s1 / n) * (s1 / n)) / 2));
+      level[ch].push_back(SrgbToLinear(static_cast<float>(sum / r.area() / 255.0)));
+    }
+  }
+  std::array<double, 3> q{};
+  if (total == 0 || on_code < 0.95 * total) return q;
+  constexpr double kPi = std::numbers::pi;
+  for (int ch = 0; ch < 3; ++ch) {
+    const double sd = Median(sigma[ch]);
+    q[ch] = 2 * HalfLevelRelative(Median(level[ch])) * std::exp(-2 * kPi * kPi * sd * sd) / std::sqrt(12.0);
+  }
+  return q;
+}
+
 // One channel's gain: capture = gain x reference over the cells, Huber at
-// three robust sigmas from the median ratio; with JPEG, half a level at each
-// image's white level / sqrt(3) added to its standard error.
-Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, bool jpeg_systematics, bool& converged) {
+// three robust sigmas from the median ratio. Its budget: statistical (the
+// cells' robust scatter), quantisation (each image's white, `quant` =
+// {reference, capture} relative), JPEG (half a level at each image's white
+// level / sqrt(3), with jpeg_systematics).
+Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, bool jpeg_systematics,
+                        const std::array<double, 2>& quant, bool& converged) {
   std::vector<double> ratio;
   for (const auto& [r, q] : cells) ratio.push_back(q / r);
   double gain = Median(ratio);
@@ -1039,7 +1227,12 @@ Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, boo
     ref_white /= cells.size();
     floor = gain * std::hypot(HalfLevelRelative(ref_white), HalfLevelRelative(gain * ref_white)) / std::sqrt(3.0);
   }
-  return {gain, gcov ? std::hypot(gsd[0][0], floor) : kNaN};
+  Estimate e{gain, 0, true};
+  e.budget.statistical = gcov ? gsd[0][0] : kNaN;
+  e.budget.quantisation = gain * std::hypot(quant[0], quant[1]);
+  e.budget.jpeg = floor;
+  e.std = e.budget.Total();
+  return e;
 }
 
 // The white cells: the layout's patches (when it has them) and the bare
@@ -1065,7 +1258,8 @@ void FitGain(const Images& im, const ReferenceDots& dots, const DotWindows& w, c
              const MagnificationFit& fit, const cv::Point2d& c, double axis_rad, const CalibrationOptions& opt,
              LensCalibration& out) {
   const int margin = static_cast<int>(std::ceil(1.5 * blur.capture_px / std::max(0.5, blur.sv[1]) + blur.reference_px + 3));
-  const std::vector<WhiteCell> cells = WhiteCellMeans(WhiteCellRects(im, dots, w, margin, opt), im, fit, c, axis_rad);
+  const std::vector<cv::Rect> rects = WhiteCellRects(im, dots, w, margin, opt);
+  const std::vector<WhiteCell> cells = WhiteCellMeans(rects, im, fit, c, axis_rad);
   const auto kept = AgreeingCells(cells, out.white_cells_rejected);
   out.white_cells = static_cast<int>(kept[0].size());
   constexpr int kMinCells = 5;
@@ -1078,10 +1272,63 @@ void FitGain(const Images& im, const ReferenceDots& dots, const DotWindows& w, c
     for (auto& g : out.gain) g = {kNaN, kNaN, false};
     return;
   }
-  for (int ch = 0; ch < 3; ++ch) out.gain[ch] = FitChannelGain(kept[ch], opt.jpeg_systematics, out.converged);
+  std::vector<cv::Rect> cap_rects;
+  for (const WhiteCell& cell : cells)
+    cap_rects.emplace_back(static_cast<int>(std::lround(cell.at_cap.x)) - kCell / 2,
+                           static_cast<int>(std::lround(cell.at_cap.y)) - kCell / 2, kCell, kCell);
+  const std::array<double, 3> q_ref = QuantisationRelative(im.ref_input, rects),
+                              q_cap = QuantisationRelative(im.cap_input, cap_rects);
+  for (int ch = 0; ch < 3; ++ch)
+    out.gain[ch] = FitChannelGain(kept[ch], opt.jpeg_systematics, {q_ref[ch], q_cap[ch]}, out.converged);
+}
+
+// ErrorBudget::vignetting: steps 1d-4 again on the photographs flattened by
+// the falloff field short of its highest term (r^6); each estimate's change
+// is its vignetting term (the truncation of the field's series is bounded by
+// its last term). The v and gains' changes are taken directly, not through
+// the magnifications: they are common to every channel.
+void VignettingTerm(const Images& raw, const ReferenceDots& dots, const DotWindows& w, const Matches& m,
+                    const Blur& b, double focal_px, const CalibrationOptions& opt, LensCalibration& out) {
+  Images alt = raw;
+  LensCalibration a;
+  a.lens = out.lens, a.center_px = out.center_px, a.chart_distance_m = out.chart_distance_m;
+  FlattenFalloff(alt, dots, w, opt, a, kFieldTerms - 1);
+  if (!a.falloff_fitted) return;
+  const double axis_rad = out.lens.axis_deg * kDeg;
+  const std::array<double, 2> power = {out.lens.PowerAlongAxis(), out.lens.PowerAcrossAxis()};
+  try {
+    std::vector<DotPair> pairs = ChannelCentroids(alt, dots, m, b, opt.min_matched, a);
+    const MagnificationFit fit =
+        FitMagnification(pairs, m.affine, out.center_px, axis_rad, power, raw.reference.size(), focal_px, opt, a);
+    if (out.vertex_distance_m.observable) FitVertexAndDispersion(out.lens, opt, a);
+    if (out.gain[0].observable) FitGain(alt, dots, w, b, fit, out.center_px, axis_rad, opt, a);
+  } catch (const Error& e) {
+    out.warnings.push_back(std::string("the vignetting term of the standard errors could not be evaluated: ") +
+                           e.what());
+    return;
+  }
+  auto add = [](Estimate& e, const Estimate& alt_e) {
+    if (!e.observable || !alt_e.observable || !std::isfinite(alt_e.value)) return;
+    e.budget.vignetting = std::abs(alt_e.value - e.value);
+    e.std = e.budget.Total();
+  };
+  for (int ch = 0; ch < 3; ++ch)
+    for (int k = 0; k < 2; ++k) add(out.magnification[ch][k], a.magnification[ch][k]);
+  if (out.vertex_distance_m.observable) {
+    add(out.vertex_distance_m, a.vertex_distance_m);
+    add(out.refractive_index[0], a.refractive_index[0]);
+    add(out.refractive_index[2], a.refractive_index[2]);
+  }
+  if (out.gain[0].observable && a.gain[0].observable)
+    for (int ch = 0; ch < 3; ++ch) add(out.gain[ch], a.gain[ch]);
 }
 
 }  // namespace
+
+double ErrorBudget::Total() const {
+  return std::sqrt(statistical * statistical + camera_scale * camera_scale + distortion * distortion +
+                   vignetting * vignetting + quantisation * quantisation + jpeg * jpeg);
+}
 
 LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& capture_in, const TrialLens& lens,
                                  const CalibrationOptions& opt) {
@@ -1101,6 +1348,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   const ReferenceDots dots = FindReferenceDots(im.ref_gray, opt);
   out.fiducials_reference = static_cast<int>(dots.pts.size());
   const DotWindows windows = WindowsFor(dots);
+  const Images unflattened = im;  // shares the pixels: FlattenFalloff makes new ones
   FlattenFalloff(im, dots, windows, opt, out);  // 0b. vignetting
   const cv::Matx23d nominal =
       MagnificationMap(SpectacleMagnification(power[0], lens.vertex_m, out.chart_distance_m),
@@ -1111,9 +1359,12 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   CheckBlur(blur, lens, FocalLength(opt, dots, im.reference.size()), opt, out);
   std::vector<DotPair> pairs = ChannelCentroids(im, dots, matches, blur, opt.min_matched, out);
 
-  const MagnificationFit fit = FitMagnification(pairs, matches.affine, c, axis_rad, power, opt, out);  // 2.
+  const double focal_px = FocalLength(opt, dots, im.reference.size());
+  const MagnificationFit fit =
+      FitMagnification(pairs, matches.affine, c, axis_rad, power, im.reference.size(), focal_px, opt, out);  // 2.
   FitVertexAndDispersion(lens, opt, out);  // 3.
   FitGain(im, dots, windows, blur, fit, c, axis_rad, opt, out);  // 4.
+  if (out.falloff_fitted) VignettingTerm(unflattened, dots, windows, matches, blur, focal_px, opt, out);
   if (!out.converged) out.warnings.push_back("a solve did not converge or a covariance failed: treat the values with care");
   out.corrections = FittedCorrections(out);  // 5.
   return out;
@@ -1145,6 +1396,12 @@ nlohmann::json ToJson(const LensCalibration& c) {
     for (const Estimate& e : es) a.push_back(num(e.std * scale));
     return a;
   };
+  auto budget = [&](const Estimate& e, double scale = 1.0) {
+    const ErrorBudget& b = e.budget;
+    return json{{"statistical", num(b.statistical * scale)},   {"camera_scale", num(b.camera_scale * scale)},
+                {"distortion", num(b.distortion * scale)},     {"vignetting", num(b.vignetting * scale)},
+                {"quantisation", num(b.quantisation * scale)}, {"jpeg", num(b.jpeg * scale)}};
+  };
   json j;
   j["lens"] = {{"sphere_D", c.lens.sphere_D}, {"cylinder_D", c.lens.cylinder_D}, {"axis_deg", c.lens.axis_deg}};
   j["center_px"] = {c.center_px.x, c.center_px.y};
@@ -1164,6 +1421,20 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["camera_scale_std"] = num(c.camera_scale.std);
   j["camera_scale_fitted"] = c.camera_scale.observable;  // false: taken as 1 within its stated tolerance
   j["translation_px"] = values(c.translation_px);
+  j["distortion_fitted"] = c.distortion.observable;  // no camera model: kappa fitted about the image centre
+  j["distortion_kappa"] = num(c.distortion.value);
+  j["distortion_kappa_std"] = num(c.distortion.std);
+  j["distortion_k1"] = num(c.distortion_k1);  // OpenCV's k1 it amounts to (null: focal length unknown)
+  // Each standard error's parts (ErrorBudget; docs/model-choices.md): the std is their root sum of squares.
+  json mb = json::array();
+  for (const auto& ch : c.magnification) mb.push_back({budget(ch[0]), budget(ch[1])});
+  json gb = json::array(), ib = json::array();
+  for (const Estimate& e : c.gain) gb.push_back(budget(e));
+  for (const Estimate& e : c.refractive_index) ib.push_back(budget(e));
+  j["standard_error_budget"] = {{"vertex_distance_mm", budget(c.vertex_distance_m, 1000)},
+                                {"magnification_per_channel", mb},
+                                {"refractive_index", ib},
+                                {"gain", gb}};
   j["gain"] = values(c.gain);
   j["gain_std"] = stds(c.gain);
   j["gain_observable"] = c.gain[0].observable;

@@ -38,6 +38,8 @@
 //     and both are centroided per channel to sub-pixel accuracy (fiducials.h);
 //  2. magnification: a Ceres problem, one LensMagnificationResidual (px) per
 //     dot and channel, Huber loss at three robust sigmas, a prior on dphi;
+//     without a camera model, the camera's radial distortion kappa too
+//     (residuals.h's RadialUndistortion, about the image centre);
 //  3. vertex distance and dispersion: a second Ceres problem, one
 //     VertexMagnificationResidual per channel and observable meridian,
 //     M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1)
@@ -58,11 +60,16 @@
 // FindReferenceDots, MatchInCapture, EstimateBlur, ChannelCentroids,
 // FitMagnification, FitVertexAndDispersion, FitGain, FittedCorrections);
 // CalibrateCapture runs them in this order.
-// Standard errors come from ceres::Covariance, scaled by the robust (MAD)
-// estimate of the residuals' sigma; step 3 propagates step 2's standard errors
-// and is inflated by its own reduced chi-square when that exceeds 1. For JPEG
-// inputs the codec's systematic colour errors are added in quadrature
-// (CalibrationOptions::jpeg_systematics).
+// Standard errors: each reported one (magnifications, v, indices, gains) is
+// the root sum of squares of a budget (ErrorBudget, in Estimate::budget):
+// the statistical part from ceres::Covariance, scaled by the robust (MAD)
+// estimate of the residuals' sigma (step 3 propagates step 2's and is
+// inflated by its own reduced chi-square when that exceeds 1), and the
+// systematic terms: the camera-scale tolerance, the camera's distortion, the
+// vignetting field's truncation, 8-bit quantisation and JPEG's floors
+// (CalibrationOptions::jpeg_systematics). A term common to every channel
+// (the distortion's share, JPEG's luma floor, vignetting) is carried to v
+// whole, not averaged over the channels.
 //
 // Sanity checks (warnings, in LensCalibration::warnings): the measured blur
 // against the nominal lens's defocus (step 1e; refused with strict_blur),
@@ -106,8 +113,15 @@ struct CalibrationOptions {
   std::optional<double> chart_distance_m;
   // The camera's own optics (camera_optics.h: cv::calibrateCamera's K and
   // distortion coefficients): both photographs are undistorted with them
-  // first (step 0). Without, the camera's distortion is assumed negligible.
+  // first (step 0), and the model's k1 is taken as known within
+  // camera_k1_tolerance (a budget term). Without a model, step 2 fits a
+  // radial distortion kappa about the image centre (fit_distortion; a
+  // magnified dot at r moves by kappa (M^2 - 1) r^3 / R^2, which the dots'
+  // spread in r tells from M), with a weak prior distortion_prior.
   std::optional<CameraOptics> camera;
+  double camera_k1_tolerance = 0.002;
+  bool fit_distortion = true;
+  double distortion_prior = 0.2;
   // Camera motion between the shots (step 3): the rotation and shift are
   // fitted always (step 2's pose); the scale s where the lens's meridians
   // differ in power by at least min_scale_power_difference_D (a cylinder),
@@ -163,10 +177,28 @@ struct CalibrationOptions {
   double jpeg_chroma_lateral_fraction = 1.0;
 };
 
+// A reported standard error's parts, in the quantity's own units; the
+// standard error is their root sum of squares (docs/model-choices.md,
+// "The standard errors' budget", says how each is computed):
+//   statistical   the residuals' scatter through ceres::Covariance (the
+//                 fitted distortion held fixed);
+//   camera_scale  the stated camera-scale tolerance (a sphere's v);
+//   distortion    the fitted distortion's share (no camera model), or the
+//                 camera model's stated k1 tolerance (camera_k1_tolerance);
+//   vignetting    the change when the falloff field loses its highest term;
+//   quantisation  8-bit levels that the noise does not dither (gains);
+//   jpeg          the codec's systematic floors (jpeg_systematics).
+struct ErrorBudget {
+  double statistical = 0, camera_scale = 0, distortion = 0, vignetting = 0, quantisation = 0, jpeg = 0;
+  double Total() const;
+};
+
 // One fitted quantity with its standard error; NaN value when not observable.
+// Where `budget` is filled (magnifications, v, indices, gains), std is its Total().
 struct Estimate {
   double value = 0, std = 0;
   bool observable = true;
+  ErrorBudget budget{};
 };
 
 struct LensCalibration {
@@ -179,7 +211,12 @@ struct LensCalibration {
   std::array<Estimate, 2> translation_px;
   // Step 3.
   Estimate vertex_distance_m;
-  Estimate camera_scale{1, 0, false};  // the camera's scale change between the shots (observable: fitted)
+  Estimate camera_scale{1, 0, false};
+  // Step 2 without a camera model: kappa of residuals.h's RadialUndistortion
+  // (observable: fitted), and OpenCV's k1 it amounts to (NaN when the focal
+  // length is not known).
+  Estimate distortion{0, 0, false};
+  double distortion_k1 = 0;  // the camera's scale change between the shots (observable: fitted)
   std::array<bool, 2> meridian_observable{};  // |P| >= min_power_D along axis, perp
   std::array<Estimate, 3> refractive_index;   // green fixed at kLensIndexYellow (std 0)
   bool dispersion_resolved = false;           // mu_b - mu_r > 3 standard errors: lateral colour seen

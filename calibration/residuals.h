@@ -11,22 +11,55 @@
 
 namespace lgtsim::calibration {
 
+// The camera's radial distortion, undone to first order about its principal
+// point p: x_u = p + (x - p) (1 + kappa |x - p|^2 / R^2), R the frame's
+// half-diagonal (kappa is dimensionless; OpenCV's k1 = -kappa f^2 / R^2 to
+// first order, f the focal length in px). Applied to both photographs' dots
+// when no camera model is given (CalibrationOptions::fit_distortion).
+struct RadialUndistortion {
+  double px = 0, py = 0, r2 = 1;  // principal point, R^2 (px^2)
+  template <typename T>
+  void operator()(double x, double y, const T& kappa, T& ux, T& uy) const {
+    const double dx = x - px, dy = y - py;
+    const T f = 1.0 + kappa * ((dx * dx + dy * dy) / r2);
+    ux = px + dx * f;
+    uy = py + dy * f;
+  }
+};
+
 // Lens magnification: where a reference fiducial lands in the capture.
 // Parameters: pose = (tx, ty px; theta rad, counter-clockwise as displayed),
-// axis_offset = (dphi rad), magnification = (M_axis, M_perp) of one channel.
-// Residual: predicted minus observed capture position, px.
+// axis_offset = (dphi rad), magnification = (M_axis, M_perp) of one channel,
+// distortion = (kappa of RadialUndistortion; held at 0 where a camera model
+// undistorted the photographs). Residual: predicted minus observed capture
+// position, px, both undistorted.
 struct LensMagnificationResidual {
   LensMagnificationResidual(double ref_x, double ref_y, double cap_x, double cap_y, double cx, double cy,
-                            double axis_rad)
-      : ref_x(ref_x), ref_y(ref_y), cap_x(cap_x), cap_y(cap_y), cx(cx), cy(cy), axis_rad(axis_rad) {}
+                            double axis_rad, RadialUndistortion undistort = {})
+      : ref_x(ref_x), ref_y(ref_y), cap_x(cap_x), cap_y(cap_y), cx(cx), cy(cy), axis_rad(axis_rad),
+        undistort(undistort) {}
 
   template <typename T>
-  bool operator()(const T* pose, const T* axis_offset, const T* magnification, T* residual) const {
+  bool operator()(const T* pose, const T* axis_offset, const T* magnification, const T* distortion,
+                  T* residual) const {
+    T rx, ry, qx_obs, qy_obs;
+    undistort(ref_x, ref_y, distortion[0], rx, ry);
+    undistort(cap_x, cap_y, distortion[0], qx_obs, qy_obs);
+    T p[2];
+    Map(pose, axis_offset, magnification, rx, ry, p);
+    residual[0] = p[0] - qx_obs;
+    residual[1] = p[1] - qy_obs;
+    return true;
+  }
+
+  // The lens and pose applied to an (undistorted) reference point.
+  template <typename T, typename P>
+  void Map(const T* pose, const T* axis_offset, const T* magnification, const P& x, const P& y, T* out) const {
     using std::cos, std::sin;
     // Chart pose: turn by theta (y down, so counter-clockwise on screen is
     // (x, y) -> (c x + s y, -s x + c y)) and shift.
     const T c = cos(pose[2]), s = sin(pose[2]);
-    const double dx = ref_x - cx, dy = ref_y - cy;
+    const P dx = x - cx, dy = y - cy;
     const T qx = c * dx + s * dy + pose[0];
     const T qy = -s * dx + c * dy + pose[1];
     // Lens: M_axis along u = (cos phi, -sin phi), M_perp along w = (sin phi, cos phi).
@@ -34,20 +67,33 @@ struct LensMagnificationResidual {
     const T ux = cos(phi), uy = -sin(phi);
     const T along = qx * ux + qy * uy;
     const T across = -qx * uy + qy * ux;
-    const T px = cx + magnification[0] * along * ux - magnification[1] * across * uy;
-    const T py = cy + magnification[0] * along * uy + magnification[1] * across * ux;
-    residual[0] = px - cap_x;
-    residual[1] = py - cap_y;
-    return true;
+    out[0] = cx + magnification[0] * along * ux - magnification[1] * across * uy;
+    out[1] = cy + magnification[0] * along * uy + magnification[1] * across * ux;
   }
 
   static ceres::CostFunction* Create(double ref_x, double ref_y, double cap_x, double cap_y, double cx, double cy,
-                                     double axis_rad) {
-    return new ceres::AutoDiffCostFunction<LensMagnificationResidual, 2, 3, 1, 2>(
-        new LensMagnificationResidual(ref_x, ref_y, cap_x, cap_y, cx, cy, axis_rad));
+                                     double axis_rad, RadialUndistortion undistort = {}) {
+    return new ceres::AutoDiffCostFunction<LensMagnificationResidual, 2, 3, 1, 2, 1>(
+        new LensMagnificationResidual(ref_x, ref_y, cap_x, cap_y, cx, cy, axis_rad, undistort));
   }
 
   double ref_x, ref_y, cap_x, cap_y, cx, cy, axis_rad;
+  RadialUndistortion undistort;
+};
+
+// Prior on the camera's distortion where it is fitted: kappa / sigma (a weak
+// one, so that a lens too weak to show it keeps a covariance).
+struct DistortionPriorResidual {
+  explicit DistortionPriorResidual(double sigma) : sigma(sigma) {}
+  template <typename T>
+  bool operator()(const T* kappa, T* residual) const {
+    residual[0] = kappa[0] / sigma;
+    return true;
+  }
+  static ceres::CostFunction* Create(double sigma) {
+    return new ceres::AutoDiffCostFunction<DistortionPriorResidual, 1, 1>(new DistortionPriorResidual(sigma));
+  }
+  double sigma;
 };
 
 // Prior on the lens' mounting error: dphi / sigma.

@@ -65,6 +65,14 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
   TrialLens nominal = *k.capture.lens;
   Result r{CalibrateCapture(reference, capture, nominal, o), k.capture, k.camera};
   const LensCalibration& f = r.fit;
+  const calibration::ErrorBudget& vb = f.vertex_distance_m.budget;
+  std::printf("%-26s v budget (mm): stat %.3f scale %.3f dist %.3f vign %.3f jpeg %.3f; gain std %.3f%% %.3f%% "
+              "%.3f%% (quant %.3f%%, vign %.3f%%, jpeg %.3f%%); k1 %.4f +- kappa %.5f\n",
+              name.c_str(), vb.statistical * 1e3, vb.camera_scale * 1e3, vb.distortion * 1e3, vb.vignetting * 1e3,
+              vb.jpeg * 1e3, 100 * f.gain[0].std / f.gain[0].value, 100 * f.gain[1].std / f.gain[1].value,
+              100 * f.gain[2].std / f.gain[2].value, 100 * f.gain[2].budget.quantisation / f.gain[2].value,
+              100 * f.gain[2].budget.vignetting / f.gain[2].value, 100 * f.gain[2].budget.jpeg / f.gain[2].value,
+              f.distortion_k1, f.distortion.std);
   std::printf("%-26s v %.3f mm (err %+.3f, std %.3f)  gain err %+.3f%% %+.3f%% %+.3f%%  n %d  rms %.3f  "
               "scale %.5f +- %.5f  blur %.2f (nominal %.2f)  warnings %zu\n",
               name.c_str(), f.vertex_distance_m.value * 1e3, (f.vertex_distance_m.value - nominal.vertex_m) * 1e3,
@@ -76,9 +84,25 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
   return r;
 }
 
-void ExpectRecovers(const Result& r, const std::string& what) {
+// Every reported standard error is its budget's root sum of squares, each
+// term finite and >= 0 (1e-12 relative: the same arithmetic).
+void ExpectBudget(const calibration::Estimate& e, const std::string& what) {
+  const calibration::ErrorBudget& b = e.budget;
+  for (double t : {b.statistical, b.camera_scale, b.distortion, b.vignetting, b.quantisation, b.jpeg}) {
+    EXPECT_TRUE(std::isfinite(t)) << what;
+    EXPECT_GE(t, 0) << what;
+  }
+  EXPECT_NEAR(e.std, b.Total(), 1e-12 * b.Total()) << what;
+}
+
+void ExpectRecovers(const Result& r, const std::string& what, bool linear_data = true) {
   SCOPED_TRACE(what);
   const LensCalibration& f = r.fit;
+  ExpectBudget(f.vertex_distance_m, "v");
+  for (int ch = 0; ch < 3; ++ch) {
+    ExpectBudget(f.gain[ch], "gain");
+    for (int k = 0; k < 2; ++k) ExpectBudget(f.magnification[ch][k], "magnification");
+  }
   const TrialLens& lens = *r.truth.lens;
   EXPECT_TRUE(f.converged);
   ASSERT_TRUE(f.vertex_distance_m.observable);
@@ -93,7 +117,7 @@ void ExpectRecovers(const Result& r, const std::string& what) {
   const double gain_tol = r.camera.jpeg_quality > 0 ? 0.01 : kGainTolRel;
   for (int ch = 0; ch < 3; ++ch) {
     const double g = r.truth.transmission[ch];
-    EXPECT_LT(std::abs(f.gain[ch].value - g), gain_tol * g) << "channel " << ch;
+    if (linear_data) EXPECT_LT(std::abs(f.gain[ch].value - g), gain_tol * g) << "channel " << ch;
     EXPECT_LT(std::abs(f.gain[ch].value - g), kSigmas * f.gain[ch].std) << "channel " << ch;
     for (int k = 0; k < 2; ++k) {
       const double p = k == 0 ? lens.PowerAlongAxis() : lens.PowerAcrossAxis();
@@ -259,6 +283,45 @@ TEST(CaptureNuisance, RadialDistortionWithAnOpenCvCameraModel) {
     EXPECT_TRUE(r.fit.undistorted);
   }
   EXPECT_THROW(calibration::ReadCameraOptics("/nonexistent/camera.yml"), Error);
+}
+
+TEST(CaptureNuisance, RadialDistortionFittedWithoutACameraModel) {
+  // The same k1 = -0.05 and no camera model: step 2 fits kappa about the
+  // image centre; its share of v's standard error is the distortion term.
+  // k1 within 0.01 of the truth: a 0.01 error moves the corner dots by 1.6 px
+  // against the reference's, some 100 of the fit's standard errors of kappa
+  // (measured 0.0015-0.003 in k1).
+  for (const TrialLens& lens : {kSphere, kCylinder}) {
+    Case k = Basic(lens, 62);
+    k.camera.k1 = -0.05;
+    const Result r = Calibrate(k, {}, "k1 -0.05, fitted");
+    ExpectRecovers(r, "distortion fitted");
+    EXPECT_TRUE(r.fit.distortion.observable);
+    EXPECT_NEAR(r.fit.distortion_k1, -0.05, 0.01);
+    EXPECT_GT(r.fit.vertex_distance_m.budget.distortion, 0);
+  }
+}
+
+TEST(CaptureNuisance, NoiselessEightBitGainsCarryTheirQuantisation) {
+  // No noise: every white cell of a shot has the same 8-bit level, whose
+  // rounding (up to half a level, 0.7 % of this white, in each shot) no
+  // averaging removes, so these are not linear data at the 0.5 % level and
+  // only |error| <= 3 SE is asserted for the gains (measured: green +0.59 %
+  // against an SE of 0.41 %); the quantisation term carries it (and vanishes
+  // with ISO 100's noise of 0.6 levels: exp(-2 pi^2 0.36) = 8e-4).
+  Case k = Basic(kSphere, 63);
+  k.camera.noise = false;
+  const Result r = Calibrate(k, {}, "noiseless 8-bit");
+  ExpectRecovers(r, "noiseless", /*linear_data=*/false);
+  for (int ch = 0; ch < 3; ++ch) EXPECT_GT(r.fit.gain[ch].budget.quantisation, 0.001 * r.fit.gain[ch].value);
+  const Result noisy = Calibrate(Basic(kSphere, 63), {}, "ISO 100");
+  for (int ch = 0; ch < 3; ++ch) EXPECT_LT(noisy.fit.gain[ch].budget.quantisation, 1e-4 * noisy.fit.gain[ch].value);
+  // The JSON carries every budget.
+  const nlohmann::json j = calibration::ToJson(r.fit);
+  for (const char* term : {"statistical", "camera_scale", "distortion", "vignetting", "quantisation", "jpeg"}) {
+    EXPECT_TRUE(j["standard_error_budget"]["vertex_distance_mm"].contains(term)) << term;
+    EXPECT_TRUE(j["standard_error_budget"]["gain"][2].contains(term)) << term;
+  }
 }
 
 // ---- Bayer, noise, JPEG; and every nuisance at once --------------------------------------
