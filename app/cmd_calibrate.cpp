@@ -9,6 +9,7 @@
 #include "app/cli_options.h"
 #include "app/messages.h"
 #include "app/commands.h"
+#include "calibration/jpeg_colour.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
 #include "core/eye.h"
@@ -63,7 +64,16 @@ struct CalibrateCommand {
     }
     options.jpeg_systematics =
         jpeg_systematics == "on" || (jpeg_systematics == "auto" && (IsJpegPath(reference) || IsJpegPath(capture)));
-    const cv::Mat ref = ReadColor(reference), cap = ReadColor(capture);
+    // A JPEG's chroma as coded (calibration/jpeg_colour.h): its YCbCr decoded
+    // and turned into RGB without the RGB decoder's rounding, so nothing is
+    // left to undo; other files through OpenImageIO (ReadColor).
+    auto read = [](const std::string& path) {
+      if (!IsJpegPath(path)) return ReadColor(path);
+      ProbeImage(path);  // a missing or truncated file, an absurd size: the same message as elsewhere
+      return calibration::ReadJpegExactColour(path);
+    };
+    const cv::Mat ref = read(reference), cap = read(capture);
+    if (IsJpegPath(reference) && IsJpegPath(capture)) options.undo_jpeg_colour = false;
     const calibration::LensCalibration c = calibration::CalibrateCapture(ref, cap, l, options);
     WriteTextFile(json, calibration::ToJson(c).dump(2) + "\n");  // core/text_io.h: atomic
     for (const std::string& w : c.warnings) std::fprintf(stderr, "lgtsim: warning: %s\n", w.c_str());

@@ -60,6 +60,9 @@ void AddChartCommand(CLI::App& app) {
       ->check(WholeInRange(0, 1000))->capture_default_str();
   sub->add_option("--fiducials-per-side", o.fiducials_per_side, "dots on the left and on the right, between the rows")
       ->check(WholeInRange(0, 1000))->capture_default_str();
+  sub->add_flag("--step-wedge", o.step_wedge,
+                "add a grey step wedge (reflectances 0.05 to 0.8) below the letters, from which `calibrate` fits the "
+                "camera's tone curve (layout: grey_steps)");
   sub->add_option("--fiducial-radius", o.fiducial_radius_px,
                   "dot radius, px (0: 2.3 % of the short side; larger dots keep their colour fringes through JPEG "
                   "under strong defocus)")

@@ -30,7 +30,8 @@
 //  0. JPEG inputs (CalibrationOptions::jpeg_systematics): the decoder's
 //     rounded colour conversion is undone (calibration/jpeg_colour.h) for the
 //     fiducial steps, which would otherwise see red's colour fringes shrunk
-//     and blue's stretched;
+//     and blue's stretched (images from ReadJpegExactColour, the chroma
+//     decoded as YCbCr, need none: undo_jpeg_colour off);
 //  1. fiducials: dark dots are found in the reference (or taken from the
 //     chart layout and refined there), the capture is coarsely aligned to the
 //     reference (ECC affine on reduced images, started from the nominal
@@ -171,7 +172,9 @@ struct CalibrationOptions {
   bool jpeg_systematics = true;
   // With jpeg_systematics: first undo the JPEG decoder's rounded colour
   // conversion (calibration/jpeg_colour.h), which otherwise shrinks red's
-  // fringes and stretches blue's alike at every dot.
+  // fringes and stretches blue's alike at every dot. Off where the images
+  // come from ReadJpegExactColour (the chroma as coded, nothing to undo:
+  // `lgtsim calibrate` with JPEG files).
   bool undo_jpeg_colour = true;
   double jpeg_magnification_sigma = 5e-5;
   double jpeg_chroma_lateral_fraction = 1.0;

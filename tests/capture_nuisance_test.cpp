@@ -13,9 +13,11 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <string>
 
 #include "calibration/camera_optics.h"
+#include "calibration/jpeg_colour.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
 #include "nuisance_camera.h"
@@ -399,6 +401,95 @@ TEST(CaptureNuisance, Vignetting) {
     EXPECT_EQ(r.fit.fiducials_lost, 0);  // a ramp is not an occluder
     EXPECT_EQ(r.fit.white_cells_rejected, 0);
   }
+}
+
+// ---- 8. JPEG chroma as coded -----------------------------------------------------------
+
+// `linear` as 8-bit sRGB through OpenCV's JPEG encoder (quality 85) into `path`.
+void WriteJpeg(const std::string& path, const cv::Mat& linear) {
+  cv::Mat bgr8;
+  cv::cvtColor(EncodeEightBit(linear), bgr8, cv::COLOR_RGB2BGR);
+  ASSERT_TRUE(cv::imwrite(path, bgr8, {cv::IMWRITE_JPEG_QUALITY, 85}));
+}
+
+// An RGB decoder other than libjpeg's: the same YCbCr, the conversion
+// truncated instead of rounded (an integer decoder without libjpeg's ONE_HALF).
+cv::Mat TruncatingDecoder(const cv::Mat& exact_linear) {
+  cv::Mat code = LinearToSrgb(exact_linear) * 255.0, eight;
+  for (int y = 0; y < code.rows; ++y)
+    for (int x = 0; x < code.cols; ++x)
+      for (int c = 0; c < 3; ++c) code.at<cv::Vec3f>(y, x)[c] = std::floor(code.at<cv::Vec3f>(y, x)[c] + 1e-3f);
+  code.convertTo(eight, CV_8UC3);
+  return DecodeEightBit(eight);
+}
+
+TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
+  Case k = Basic(kCylinder, 81);
+  Shot ref;
+  ref.seed = 5;
+  const lgtsim::Chart& chart = HiChart(k.camera);
+  const auto dir = std::filesystem::temp_directory_path();
+  const std::string rp = (dir / "lgtsim_nuisance_ref.jpg").string(), cp = (dir / "lgtsim_nuisance_cap.jpg").string();
+  WriteJpeg(rp, nuisance::Photograph(chart, k.camera, ref));
+  WriteJpeg(cp, nuisance::Photograph(chart, k.camera, k.capture));
+  // The YCbCr path, and libjpeg's RGB (OpenCV's imread) with its rounding undone.
+  const cv::Mat ref_ycc = calibration::ReadJpegExactColour(rp), cap_ycc = calibration::ReadJpegExactColour(cp);
+  auto libjpeg_rgb = [](const std::string& path) {
+    cv::Mat rgb8;
+    cv::cvtColor(cv::imread(path, cv::IMREAD_COLOR), rgb8, cv::COLOR_BGR2RGB);
+    return DecodeEightBit(rgb8);
+  };
+  const cv::Mat ref_rgb = libjpeg_rgb(rp), cap_rgb = libjpeg_rgb(cp);
+  const calibration::JpegColourResult undone = calibration::UndoJpegColourRounding(ref_rgb);
+  EXPECT_GT(undone.undone_fraction, 0.95);  // measured 0.98: the rest is clipped ink (R, G or B at 0)
+  // Where libjpeg's rounding inverts, both give the same colour (to 1e-3 of
+  // a level: float arithmetic); the rest are clipped pixels.
+  const cv::Mat diff = cv::abs(LinearToSrgb(undone.linear) - LinearToSrgb(ref_ycc)) * 255.0;
+  int same = 0;
+  for (int y = 0; y < diff.rows; ++y)
+    for (int x = 0; x < diff.cols; ++x) same += cv::norm(diff.at<cv::Vec3f>(y, x), cv::NORM_INF) < 1e-3;
+  EXPECT_GT(same, 0.95 * diff.total());
+  CalibrationOptions o;
+  o.layout = nuisance::FrameLayout(chart.layout, k.camera);
+  o.undo_jpeg_colour = false;  // the chroma as coded: nothing to undo
+  const LensCalibration a = CalibrateCapture(ref_ycc, cap_ycc, *k.capture.lens, o);
+  o.undo_jpeg_colour = true;
+  const LensCalibration b = CalibrateCapture(ref_rgb, cap_rgb, *k.capture.lens, o);
+  const LensCalibration c = CalibrateCapture(TruncatingDecoder(ref_ycc), TruncatingDecoder(cap_ycc), *k.capture.lens, o);
+  std::printf("YCbCr path v %.4f mm, libjpeg RGB undone %.4f mm, truncating decoder %.4f mm (std %.4f); blue gain "
+              "%.5f %.5f %.5f\n", a.vertex_distance_m.value * 1e3, b.vertex_distance_m.value * 1e3,
+              c.vertex_distance_m.value * 1e3, a.vertex_distance_m.std * 1e3, a.gain[2].value, b.gain[2].value,
+              c.gain[2].value);
+  // The YCbCr path's v equals that of libjpeg's RGB undone to a tenth of a
+  // standard error (the dots' colour is the same but at clipped pixels). The
+  // gains differ by the RGB decoder's rounding of each shot's white, which
+  // the RGB path keeps (its gain uses the images as decoded): at most half a
+  // level of each, sqrt(6) x the JPEG term (half a level / sqrt(3) of each,
+  // in quadrature). The truncating decoder's rounding cannot be undone, and
+  // the RGB path says so.
+  EXPECT_LT(std::abs(a.vertex_distance_m.value - b.vertex_distance_m.value), 0.1 * a.vertex_distance_m.std);
+  for (int ch = 0; ch < 3; ++ch)
+    EXPECT_LE(std::abs(a.gain[ch].value - b.gain[ch].value), std::sqrt(6.0) * a.gain[ch].budget.jpeg);
+  EXPECT_FALSE(Warned(a, "do not decode like libjpeg's"));
+  EXPECT_TRUE(Warned(c, "do not decode like libjpeg's"));
+  ExpectRecovers({a, k.capture, k.camera}, "YCbCr path", /*linear_data=*/false);
+  // Bad files: truncated, not a JPEG, missing.
+  std::string bytes;
+  {
+    std::ifstream in(rp, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  for (const std::string& broken : {bytes.substr(0, bytes.size() / 2), std::string("not a jpeg at all")}) {
+    std::ofstream(rp, std::ios::binary | std::ios::trunc) << broken;
+    try {
+      calibration::ReadJpegExactColour(rp);
+      ADD_FAILURE() << "a broken JPEG was read";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("not a readable JPEG"), std::string::npos) << e.what();
+    }
+  }
+  std::filesystem::remove(rp), std::filesystem::remove(cp);
+  EXPECT_THROW(calibration::ReadJpegExactColour(rp), Error);
 }
 
 }  // namespace

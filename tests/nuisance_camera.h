@@ -23,7 +23,13 @@
 //     white at 80 % of the full well);
 //  5. optionally an RGGB Bayer mosaic, shot and read noise on it, 12 bits,
 //     OpenCV's demosaic; else noise per channel;
-//  6. 8-bit sRGB, optionally JPEG (cv::imencode), decoded back to linear.
+//  6. the camera's white balance (per-channel multipliers on the raw values,
+//     which may change between the shots), its tone curve (sRGB, or a pure
+//     power law code = l^(1 / tone_gamma)), 8 bits, optionally JPEG
+//     (cv::imencode); decoded back to "linear" as sRGB, as a user who
+//     does not know the camera's curve would.
+// The chart has a grey step wedge (ChartOptions::step_wedge) from which the
+// calibration fits the tone curve.
 #pragma once
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -56,6 +62,7 @@ struct Camera {
   bool noise = true;
   bool bayer = false;
   int jpeg_quality = 0;         // 0: 8-bit sRGB, no JPEG
+  double tone_gamma = 0;        // 0: sRGB; else code = l^(1 / tone_gamma)
 };
 
 struct Shot {
@@ -67,6 +74,7 @@ struct Shot {
   double camera_scale = 1, camera_rotation_deg = 0;
   std::array<double, 3> channel_scale{1, 1, 1};  // an extra scale per channel (a test of inconsistent channels)
   cv::Point2d camera_shift{0, 0};
+  std::array<double, 3> white_balance{1, 1, 1};  // the camera's channel multipliers for this shot
   std::optional<cv::Rect> occluder;  // a dark bar on the chart, frame pixels
   uint64_t seed = 1;
 };
@@ -83,6 +91,7 @@ inline lgtsim::Chart HighResolutionChart(const Camera& cam) {
   o.focal_px = kHi * cam.focal_px;
   o.fiducials_per_row = 11, o.fiducials_per_side = 6;
   o.supersample = 2;
+  o.step_wedge = true;
   return DrawChart(o);
 }
 
@@ -100,6 +109,10 @@ inline ChartLayout FrameLayout(const ChartLayout& hi, const Camera& cam) {
     p = {x0, y0, x1 - x0, y1 - y0};
   }
   for (auto& t : l.optotypes) t.x = (t.x - 0.5) / kHi, t.y = (t.y - 0.5) / kHi, t.size_px /= kHi;
+  for (auto& g : l.grey_steps) {
+    const int x0 = (g.x + kHi - 1) / kHi, y0 = (g.y + kHi - 1) / kHi;
+    g = {x0, y0, (g.x + g.w) / kHi - x0, (g.y + g.h) / kHi - y0, g.reflectance};
+  }
   return l;
 }
 
@@ -171,7 +184,8 @@ inline cv::Mat Geometry(const cv::Mat& chart, const cv::Mat& undistorted, const 
 }
 
 // Steps 5-6: noise (on a Bayer mosaic or per channel), 8-bit sRGB, JPEG; back to linear.
-inline cv::Mat Record(const std::vector<cv::Mat>& electrons, const Camera& cam, uint64_t seed) {
+inline cv::Mat Record(const std::vector<cv::Mat>& electrons, const Camera& cam, const Shot& shot) {
+  const uint64_t seed = shot.seed;
   cv::RNG rng(seed);
   const cv::Size size = cam.frame;
   auto noisy = [&](double e) {
@@ -195,8 +209,17 @@ inline cv::Mat Record(const std::vector<cv::Mat>& electrons, const Camera& cam, 
         for (int ch = 0; ch < 3; ++ch)
           linear.at<cv::Vec3f>(y, x)[ch] = static_cast<float>(noisy(electrons[ch].at<float>(y, x)));
   }
+  cv::Mat balanced = linear.mul(cv::Scalar(shot.white_balance[0], shot.white_balance[1], shot.white_balance[2])), rgb_code;
+  cv::min(cv::max(balanced, 0.0), 1.0, balanced);
+  if (cam.tone_gamma > 0) {
+    cv::Mat code;
+    cv::pow(balanced, 1 / cam.tone_gamma, code);
+    code.convertTo(rgb_code, CV_8UC3, 255.0);  // rounded
+  } else {
+    rgb_code = EncodeEightBit(balanced);
+  }
   cv::Mat bgr8;
-  cv::cvtColor(EncodeEightBit(linear), bgr8, cv::COLOR_RGB2BGR);
+  cv::cvtColor(rgb_code, bgr8, cv::COLOR_RGB2BGR);
   if (cam.jpeg_quality > 0) {
     std::vector<uint8_t> buf;
     cv::imencode(".jpg", bgr8, buf, {cv::IMWRITE_JPEG_QUALITY, cam.jpeg_quality});
@@ -240,7 +263,7 @@ inline cv::Mat Photograph(const lgtsim::Chart& hi_chart, const Camera& cam, cons
     const double t = s.lens ? s.transmission[ch] : 1.0;
     electrons[ch] = img.mul(vignetting) * (0.8 * cam.full_well_e * t);
   }
-  return Record(electrons, cam, s.seed);
+  return Record(electrons, cam, s);
 }
 
 // The camera as OpenCV's cv::FileStorage writes cv::calibrateCamera's result.

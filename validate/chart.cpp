@@ -103,7 +103,18 @@ Chart DrawChart(const ChartOptions& o) {
   // Letters: rows from the smallest logMAR up while they fit between the
   // patches' margins and the fiducial ring.
   const double area_half_w = 0.62 * hw - pw / 2.0 - L.margin_px;
-  const double area_h = 2 * (0.75 * hh - rf) - 2 * rf - 8;
+  double area_h = 2 * (0.75 * hh - rf) - 2 * rf - 8;
+  // The step wedge: a strip of steps at 47-62 % of the half-height below the
+  // centre, 50 % of the half-width either side; the letters kept above it.
+  if (o.step_wedge) {
+    area_h = std::min(area_h, 0.72 * hh);
+    const int n = static_cast<int>(std::size(kStepWedgeReflectance));
+    const double x0 = cx - 0.5 * hw, step_w = hw / n;
+    for (int i = 0; i < n; ++i)
+      L.grey_steps.push_back({static_cast<int>(std::lround(x0 + i * step_w)), static_cast<int>(std::lround(cy + 0.47 * hh)),
+                              static_cast<int>(std::lround(step_w)), static_cast<int>(std::lround(0.15 * hh)),
+                              kStepWedgeReflectance[i]});
+  }
   std::vector<double> rows;  // logMAR, smallest first
   double used = 0;
   for (int k = 0;; ++k) {
@@ -140,6 +151,8 @@ Chart DrawChart(const ChartOptions& o) {
   cv::Mat coverage;
   cv::resize(canvas, coverage, cv::Size(o.width, o.height), 0, 0, cv::INTER_AREA);
   cv::Mat grey = o.white - (o.white - o.ink) * coverage;
+  for (const GreyStep& g : L.grey_steps)  // whole pixels: no edge to area-average
+    grey(cv::Rect(g.x, g.y, g.w, g.h)).setTo(o.white * g.reflectance);
   Chart chart;
   cv::merge(std::vector<cv::Mat>{grey, grey, grey}, chart.image);
   chart.layout = L;
@@ -161,6 +174,11 @@ nlohmann::json ChartLayoutToJson(const ChartLayout& L) {
   j["white_patches"] = nlohmann::json::array();
   for (const WhitePatch& p : L.white_patches)
     j["white_patches"].push_back({{"x", p.x}, {"y", p.y}, {"w", p.w}, {"h", p.h}});
+  if (!L.grey_steps.empty()) {
+    j["grey_steps"] = nlohmann::json::array();
+    for (const GreyStep& g : L.grey_steps)
+      j["grey_steps"].push_back({{"x", g.x}, {"y", g.y}, {"w", g.w}, {"h", g.h}, {"reflectance", g.reflectance}});
+  }
   j["optotypes"] = nlohmann::json::array();
   for (const Optotype& e : L.optotypes)
     j["optotypes"].push_back({{"logmar", e.logmar}, {"x", e.x}, {"y", e.y}, {"size_px", e.size_px},
@@ -184,6 +202,13 @@ ChartLayout ChartLayoutFromJson(const nlohmann::json& j) {
     // needs only its fiducials); entries that are there must be complete.
     for (const auto& p : j.value("white_patches", nlohmann::json::array()))
       L.white_patches.push_back({p.at("x").get<int>(), p.at("y").get<int>(), p.at("w").get<int>(), p.at("h").get<int>()});
+    for (const auto& g : j.value("grey_steps", nlohmann::json::array())) {
+      L.grey_steps.push_back({g.at("x").get<int>(), g.at("y").get<int>(), g.at("w").get<int>(), g.at("h").get<int>(),
+                              g.at("reflectance").get<double>()});
+      Require(L.grey_steps.back().reflectance > 0 && L.grey_steps.back().reflectance <= 1 && L.grey_steps.back().w > 0 &&
+                  L.grey_steps.back().h > 0,
+              "chart layout: a grey step needs a reflectance in (0, 1] and a positive size");
+    }
     for (const auto& e : j.value("optotypes", nlohmann::json::array()))
       L.optotypes.push_back({e.at("logmar").get<double>(), e.at("x").get<double>(), e.at("y").get<double>(),
                              e.at("size_px").get<double>(), e.value("orientation_deg", 0)});

@@ -21,7 +21,11 @@
 //                                                  open side points at orientation_deg
 //                                                  (0 right, 90 up, counter-clockwise)
 // plus "pixel_pitch_m", "ink", "white" and "margin_px" (how far ink stays
-// from every white patch).
+// from every white patch), and, with ChartOptions::step_wedge,
+//    "grey_steps": [{"x", "y", "w", "h", "reflectance"}]  a grey step wedge
+//                                                  below the letters, linear
+//                                                  reflectance per step (a
+//                                                  printed one should be measured)
 #pragma once
 #include <opencv2/core.hpp>
 #include <nlohmann/json.hpp>
@@ -49,10 +53,18 @@ struct ChartOptions {
   // Dot fiducials: along the top and bottom, and between them on each side.
   int fiducials_per_row = 9, fiducials_per_side = 5;
   double fiducial_radius_px = 0;    // 0: 2.3 % of the short side (16 px at 1000 x 700)
+  // A grey step wedge (kStepWedgeReflectance) in a strip between the letters
+  // and the bottom row of dots, for the calibration's tone curve; the letters
+  // then keep within 36 % of the half-height.
+  bool step_wedge = false;
 };
+
+// The step wedge's linear reflectances (as a fraction of `white`), darkest first.
+inline constexpr double kStepWedgeReflectance[] = {0.05, 0.1, 0.15, 0.25, 0.35, 0.5, 0.65, 0.8};
 
 struct Fiducial { double x = 0, y = 0, radius_px = 0; };
 struct WhitePatch { int x = 0, y = 0, w = 0, h = 0; };
+struct GreyStep { int x = 0, y = 0, w = 0, h = 0; double reflectance = 0; };  // pixels [x, x+w) x [y, y+h)
 struct Optotype { double logmar = 0, x = 0, y = 0, size_px = 0; int orientation_deg = 0; };
 
 struct ChartLayout {
@@ -62,6 +74,7 @@ struct ChartLayout {
   int margin_px = 0;
   std::vector<Fiducial> fiducials;
   std::vector<WhitePatch> white_patches;
+  std::vector<GreyStep> grey_steps;
   std::vector<Optotype> optotypes;
 };
 
