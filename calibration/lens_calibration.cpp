@@ -300,12 +300,33 @@ void RequireInputs(const cv::Mat& reference, const cv::Mat& capture, const Trial
           "calibration: the trial lens needs finite powers and an axis in [0, 180] degrees");
 }
 
+// The camera's tone curve as fitted to the chart's step wedge (step 0c): the
+// map u from the images' values d (decoded as sRGB) to linear light,
+// log u = g1 log d + g2 (log d)^2 inside the wedge's range (widened by one
+// in log d), continued there with its end slopes; cov: (g1, g2)'s covariance.
+struct ToneCurve {
+  double g1 = 1, g2 = 0, lo = 0, hi = 0;
+  std::array<double, 3> cubic{1, 0, 0};  // the same fit with an L^3 term: the truncation's measure
+  cv::Matx22d cov = cv::Matx22d::zeros();
+  bool fitted = false;
+  double LogU(double l) const {
+    const double c = std::clamp(l, lo, hi);
+    return g1 * c + g2 * c * c + (g1 + 2 * g2 * c) * (l - c);
+  }
+  cv::Mat Apply(const cv::Mat& m) const {
+    cv::Mat out = m.clone().reshape(1);  // one float per element, whatever the channels
+    out.forEach<float>([&](float& v, const int*) { v = static_cast<float>(std::exp(LogU(std::log(std::max(v, 1e-6f))))); });
+    return out.reshape(m.channels());
+  }
+};
+
 struct Images {
   cv::Mat reference, capture;  // linear RGB, the JPEG colour rounding undone where it could be
   cv::Mat ref_gray, cap_gray;  // their channel means
   std::vector<cv::Mat> ref_ch, cap_ch;            // their channels: the fiducial centroids
   std::vector<cv::Mat> ref_gain_ch, cap_gain_ch;  // the channels as decoded: the gain
   cv::Mat ref_input, cap_input;                   // as given (8-bit levels, if any): the quantisation term
+  ToneCurve tone;                                 // step 0c
 };
 
 // JPEG inputs: the decoder's rounded colour conversion undone (jpeg_colour.h)
@@ -1029,6 +1050,113 @@ std::vector<WhiteCell> WhiteCellMeans(const std::vector<cv::Rect>& cell_rects, c
   return cells;
 }
 
+// A layout rectangle [x, x + w) x [y, y + h) in the reference's pixels, whole pixels inside it.
+cv::Rect LayoutRectInReference(const cv::Rect2d& r, const cv::Matx23d& layout_to_ref, cv::Size size) {
+  const cv::Point2d a = Apply(layout_to_ref, r.tl()), b = Apply(layout_to_ref, r.br());
+  const cv::Rect box(cv::Point(static_cast<int>(std::ceil(std::min(a.x, b.x))), static_cast<int>(std::ceil(std::min(a.y, b.y)))),
+                     cv::Point(static_cast<int>(std::floor(std::max(a.x, b.x))),
+                               static_cast<int>(std::floor(std::max(a.y, b.y)))));
+  return box & cv::Rect(0, 0, size.width, size.height);
+}
+
+// 0c. The camera's tone curve from the chart's grey step wedge (the layout's
+// grey_steps), in the reference, which sees it untouched: each step's mean
+// (its middle half) against the paper just above and below it (bands a
+// quarter of a step high, a quarter step clear of it) gives u(d_step) / u(d_paper) = the
+// step's reflectance, per channel (the white balance multiplies both); with
+// log u = g1 L + g2 L^2 (L = log d) each is one linear equation in (g1, g2),
+// solved by least squares (sRGB data give 1, 0). Both photographs are then
+// mapped by u, so the gain sees linear light. Refused (left as it is, with a
+// warning) when the curve is not increasing over the wedge's range.
+void FitToneCurve(Images& im, const ReferenceDots& dots, const CalibrationOptions& opt, LensCalibration& out) {
+  if (!opt.layout || opt.layout->grey_steps.size() < 3) return;
+  cv::Mat a(0, 2, CV_64F), b(0, 1, CV_64F);
+  double lo = 0, hi = -1e9;
+  for (const GreyStep& g : opt.layout->grey_steps) {
+    const cv::Rect step = LayoutRectInReference({g.x + g.w / 4.0, g.y + g.h / 4.0, g.w / 2.0, g.h / 2.0},
+                                                dots.layout_to_ref, im.reference.size());
+    const cv::Rect above = LayoutRectInReference({g.x + g.w / 4.0, g.y - 0.5 * g.h, g.w / 2.0, 0.25 * g.h},
+                                                 dots.layout_to_ref, im.reference.size());
+    const cv::Rect below = LayoutRectInReference({g.x + g.w / 4.0, g.y + 1.25 * g.h, g.w / 2.0, 0.25 * g.h},
+                                                 dots.layout_to_ref, im.reference.size());
+    if (step.area() < 4 || above.area() < 4 || below.area() < 4) continue;
+    const cv::Scalar ds = cv::mean(im.reference(step)), da = cv::mean(im.reference(above)),
+                     db = cv::mean(im.reference(below));
+    for (int ch = 0; ch < 3; ++ch) {
+      if (!(ds[ch] > 1e-4 && da[ch] > ds[ch] && db[ch] > ds[ch])) continue;
+      // The paper's level at the step: the bands either side, geometric mean
+      // (a falloff's gradient across the step cancels).
+      const double ls = std::log(ds[ch]), lp = 0.5 * (std::log(da[ch]) + std::log(db[ch]));
+      a.push_back(cv::Mat(cv::Matx12d(ls - lp, ls * ls - lp * lp)));
+      b.push_back(std::log(g.reflectance / opt.layout->white));
+      lo = std::min(lo, ls), hi = std::max(hi, lp);
+    }
+  }
+  if (a.rows < 6) {
+    out.warnings.push_back("the chart's step wedge could not be measured in the reference: the tone curve is taken as sRGB");
+    return;
+  }
+  cv::Mat g, a3(a.rows, 3, CV_64F), g3;
+  cv::solve(a, b, g, cv::DECOMP_SVD);
+  for (int i = 0; i < a.rows; ++i) {  // (L_s^3 - L_p^3) from the two columns: L^3 = L (L^2)
+    const double d1 = a.at<double>(i, 0), d2 = a.at<double>(i, 1);
+    // L_s - L_p = d1, L_s^2 - L_p^2 = d2 = d1 (L_s + L_p): L_s + L_p = d2 / d1.
+    const double sum = d2 / d1, ls = 0.5 * (sum + d1), lp = 0.5 * (sum - d1);
+    a3.at<double>(i, 0) = d1, a3.at<double>(i, 1) = d2, a3.at<double>(i, 2) = ls * ls * ls - lp * lp * lp;
+  }
+  cv::solve(a3, b, g3, cv::DECOMP_SVD);
+  ToneCurve t;
+  t.cubic = {g3.at<double>(0), g3.at<double>(1), g3.at<double>(2)};
+  t.g1 = g.at<double>(0), t.g2 = g.at<double>(1), t.lo = lo - 1, t.hi = hi + 1;
+  const cv::Mat res = a * g - b;
+  const double s2 = res.dot(res) / std::max(1, a.rows - 2);
+  cv::Mat cov = (a.t() * a).inv(cv::DECOMP_SVD) * s2;
+  t.cov = cv::Matx22d(cov.at<double>(0, 0), cov.at<double>(0, 1), cov.at<double>(1, 0), cov.at<double>(1, 1));
+  if (!(t.g1 + 2 * t.g2 * t.lo > 0 && t.g1 + 2 * t.g2 * t.hi > 0)) {
+    out.warnings.push_back("the tone curve fitted to the step wedge is not increasing: left as sRGB");
+    return;
+  }
+  t.fitted = true;
+  out.tone_curve = {t.g1, t.g2};
+  out.tone_curve_fitted = true;
+  out.tone_curve_rms = std::sqrt(s2);
+  im.tone = t;
+  const bool shared = im.ref_gain_ch[0].data == im.ref_ch[0].data;
+  im.reference = t.Apply(im.reference), im.capture = t.Apply(im.capture);
+  im.ref_gray = Gray(im.reference), im.cap_gray = Gray(im.capture);
+  cv::split(im.reference, im.ref_ch);
+  cv::split(im.capture, im.cap_ch);
+  if (shared) {
+    im.ref_gain_ch = im.ref_ch, im.cap_gain_ch = im.cap_ch;
+  } else {
+    for (auto* v : {&im.ref_gain_ch, &im.cap_gain_ch})
+      for (cv::Mat& m : *v) m = t.Apply(m);
+  }
+}
+
+// ErrorBudget::tone_curve of a gain: the curve's (g1, g2) covariance carried
+// to log(gain) = log u(d_cap) - log u(d_ref), Jacobian (L_c - L_r, L_c^2 - L_r^2)
+// at the white levels d (as decoded, before the curve), and in quadrature
+// the series' truncation: the change of log(gain) when the curve takes an
+// L^3 term as well.
+double ToneCurveTerm(const ToneCurve& t, double gain, double ref_white_linear) {
+  if (!t.fitted) return 0;
+  // The levels as decoded: u^-1 of the linear ones, by bisection in log d.
+  auto decoded_log = [&](double linear) {
+    double a = t.lo - 5, b = t.hi + 5;
+    for (int i = 0; i < 60; ++i) {
+      const double m = 0.5 * (a + b);
+      (t.LogU(m) < std::log(linear) ? a : b) = m;
+    }
+    return 0.5 * (a + b);
+  };
+  const double lr = decoded_log(ref_white_linear), lc = decoded_log(gain * ref_white_linear);
+  const cv::Vec2d j(lc - lr, lc * lc - lr * lr);
+  const double cubic = t.cubic[0] * j[0] + t.cubic[1] * j[1] + t.cubic[2] * (lc * lc * lc - lr * lr * lr);
+  const double truncation = std::abs(cubic - (t.g1 * j[0] + t.g2 * j[1]));
+  return gain * std::hypot(std::sqrt(std::max(0.0, j.dot(t.cov * j))), truncation);
+}
+
 // Vignetting (and any other falloff fixed to the camera): a smooth field F
 // over the frame, 1, u, w, u^2, u w, w^2 and (u^2 + w^2)^2 in coordinates
 // normalised by the half-diagonal about the centre, fitted by least squares
@@ -1206,7 +1334,7 @@ std::array<double, 3> QuantisationRelative(const cv::Mat& linear, const std::vec
 // {reference, capture} relative), JPEG (half a level at each image's white
 // level / sqrt(3), with jpeg_systematics).
 Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, bool jpeg_systematics,
-                        const std::array<double, 2>& quant, bool& converged) {
+                        const std::array<double, 2>& quant, const ToneCurve& tone, bool& converged) {
   std::vector<double> ratio;
   for (const auto& [r, q] : cells) ratio.push_back(q / r);
   double gain = Median(ratio);
@@ -1220,17 +1348,16 @@ Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, boo
   std::vector<std::vector<double>> gsd;
   const bool gcov = BlockStd(gp, {{&gain, 1}}, s, gsd);
   converged = converged && summary.termination_type == ceres::CONVERGENCE && gcov;
-  double floor = 0;
-  if (jpeg_systematics) {
-    double ref_white = 0;
-    for (const auto& cell : cells) ref_white += cell.first;
-    ref_white /= cells.size();
+  double floor = 0, ref_white = 0;
+  for (const auto& cell : cells) ref_white += cell.first;
+  ref_white /= cells.size();
+  if (jpeg_systematics)
     floor = gain * std::hypot(HalfLevelRelative(ref_white), HalfLevelRelative(gain * ref_white)) / std::sqrt(3.0);
-  }
   Estimate e{gain, 0, true};
   e.budget.statistical = gcov ? gsd[0][0] : kNaN;
   e.budget.quantisation = gain * std::hypot(quant[0], quant[1]);
   e.budget.jpeg = floor;
+  e.budget.tone_curve = ToneCurveTerm(tone, gain, ref_white);
   e.std = e.budget.Total();
   return e;
 }
@@ -1279,7 +1406,7 @@ void FitGain(const Images& im, const ReferenceDots& dots, const DotWindows& w, c
   const std::array<double, 3> q_ref = QuantisationRelative(im.ref_input, rects),
                               q_cap = QuantisationRelative(im.cap_input, cap_rects);
   for (int ch = 0; ch < 3; ++ch)
-    out.gain[ch] = FitChannelGain(kept[ch], opt.jpeg_systematics, {q_ref[ch], q_cap[ch]}, out.converged);
+    out.gain[ch] = FitChannelGain(kept[ch], opt.jpeg_systematics, {q_ref[ch], q_cap[ch]}, im.tone, out.converged);
 }
 
 // ErrorBudget::vignetting: steps 1d-4 again on the photographs flattened by
@@ -1327,7 +1454,7 @@ void VignettingTerm(const Images& raw, const ReferenceDots& dots, const DotWindo
 
 double ErrorBudget::Total() const {
   return std::sqrt(statistical * statistical + camera_scale * camera_scale + distortion * distortion +
-                   vignetting * vignetting + quantisation * quantisation + jpeg * jpeg);
+                   vignetting * vignetting + quantisation * quantisation + jpeg * jpeg + tone_curve * tone_curve);
 }
 
 LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& capture_in, const TrialLens& lens,
@@ -1348,6 +1475,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   const ReferenceDots dots = FindReferenceDots(im.ref_gray, opt);
   out.fiducials_reference = static_cast<int>(dots.pts.size());
   const DotWindows windows = WindowsFor(dots);
+  FitToneCurve(im, dots, opt, out);  // 0c. the camera's tone curve from the step wedge
   const Images unflattened = im;  // shares the pixels: FlattenFalloff makes new ones
   FlattenFalloff(im, dots, windows, opt, out);  // 0b. vignetting
   const cv::Matx23d nominal =
@@ -1400,7 +1528,8 @@ nlohmann::json ToJson(const LensCalibration& c) {
     const ErrorBudget& b = e.budget;
     return json{{"statistical", num(b.statistical * scale)},   {"camera_scale", num(b.camera_scale * scale)},
                 {"distortion", num(b.distortion * scale)},     {"vignetting", num(b.vignetting * scale)},
-                {"quantisation", num(b.quantisation * scale)}, {"jpeg", num(b.jpeg * scale)}};
+                {"quantisation", num(b.quantisation * scale)}, {"jpeg", num(b.jpeg * scale)},
+                {"tone_curve", num(b.tone_curve * scale)}};
   };
   json j;
   j["lens"] = {{"sphere_D", c.lens.sphere_D}, {"cylinder_D", c.lens.cylinder_D}, {"axis_deg", c.lens.axis_deg}};
@@ -1451,6 +1580,9 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["white_cells"] = c.white_cells;
   j["white_cells_rejected"] = c.white_cells_rejected;
   j["falloff_fitted"] = c.falloff_fitted;
+  j["tone_curve_fitted"] = c.tone_curve_fitted;  // from the chart's step wedge: log u = g1 log d + g2 (log d)^2
+  j["tone_curve"] = {c.tone_curve[0], c.tone_curve[1]};
+  j["tone_curve_rms"] = c.tone_curve_rms;
   j["falloff_corner"] = c.falloff_corner;  // the field at the darker corner over the centre
   j["fiducials_occluded"] = c.fiducials_occluded;
   j["fiducials_lost"] = c.fiducials_lost;

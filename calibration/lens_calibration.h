@@ -24,9 +24,11 @@
 //
 // The steps (CalibrateCapture):
 //  0. the camera's distortion undone with an OpenCV camera model when given
-//     (camera_optics.h); 0b. the camera's falloff (vignetting): a smooth
-//     field fitted to the reference's white cells, divided out of both
-//     shots (FlattenFalloff);
+//     (camera_optics.h); 0c. (after the reference's dots are found) the
+//     camera's tone curve fitted to the layout's grey step wedge and both
+//     shots mapped to linear light by it (FitToneCurve); 0b. the camera's
+//     falloff (vignetting): a smooth field fitted to the reference's white
+//     cells, divided out of both shots (FlattenFalloff);
 //  0. JPEG inputs (CalibrationOptions::jpeg_systematics): the decoder's
 //     rounded colour conversion is undone (calibration/jpeg_colour.h) for the
 //     fiducial steps, which would otherwise see red's colour fringes shrunk
@@ -190,9 +192,11 @@ struct CalibrationOptions {
 //                 camera model's stated k1 tolerance (camera_k1_tolerance);
 //   vignetting    the change when the falloff field loses its highest term;
 //   quantisation  8-bit levels that the noise does not dither (gains);
-//   jpeg          the codec's systematic floors (jpeg_systematics).
+//   jpeg          the codec's systematic floors (jpeg_systematics);
+//   tone_curve    the step wedge's tone curve's covariance (gains).
 struct ErrorBudget {
   double statistical = 0, camera_scale = 0, distortion = 0, vignetting = 0, quantisation = 0, jpeg = 0;
+  double tone_curve = 0;
   double Total() const;
 };
 
@@ -232,6 +236,12 @@ struct LensCalibration {
   int fiducials_occluded = 0;    // step 1: dots whose background ring is not paper, left out
   int fiducials_lost = 0;        // step 1: dots expected in the capture but not used (occluded or not found)
   bool falloff_fitted = false;   // step 4: the vignetting field was fitted (else flat)
+  // Step 0c: the camera's tone curve from the layout's step wedge (grey_steps):
+  // linear light u = exp(g1 log d + g2 (log d)^2) of the images' values d
+  // decoded as sRGB (sRGB data: 1, 0); rms of the steps' log residuals.
+  bool tone_curve_fitted = false;
+  std::array<double, 2> tone_curve{1, 0};
+  double tone_curve_rms = 0;
   double falloff_corner = 1;     // the field at the darker corner over the centre
   double rms_residual_px = 0;  // step 2, over all dots and channels
   double blur_px = 0;          // capture blur radius estimated from the dots' second moments

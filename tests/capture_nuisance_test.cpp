@@ -78,11 +78,15 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
   std::printf("%-26s v %.3f mm (err %+.3f, std %.3f)  gain err %+.3f%% %+.3f%% %+.3f%%  n %d  rms %.3f  "
               "scale %.5f +- %.5f  blur %.2f (nominal %.2f)  warnings %zu\n",
               name.c_str(), f.vertex_distance_m.value * 1e3, (f.vertex_distance_m.value - nominal.vertex_m) * 1e3,
-              f.vertex_distance_m.std * 1e3, 100 * (f.gain[0].value / k.capture.transmission[0] - 1),
-              100 * (f.gain[1].value / k.capture.transmission[1] - 1),
-              100 * (f.gain[2].value / k.capture.transmission[2] - 1), f.fiducials_matched, f.rms_residual_px,
+              f.vertex_distance_m.std * 1e3,
+              100 * (f.gain[0].value / (k.capture.transmission[0] * k.capture.white_balance[0]) - 1),
+              100 * (f.gain[1].value / (k.capture.transmission[1] * k.capture.white_balance[1]) - 1),
+              100 * (f.gain[2].value / (k.capture.transmission[2] * k.capture.white_balance[2]) - 1),
+              f.fiducials_matched, f.rms_residual_px,
               f.camera_scale.value, f.camera_scale.std, f.blur_px, f.blur_expected_px, f.warnings.size());
   for (const std::string& w : f.warnings) std::printf("    warning: %s\n", w.c_str());
+  if (f.tone_curve_fitted)
+    std::printf("    tone curve: log u = %.4f L + %.4f L^2 (rms %.4f)\n", f.tone_curve[0], f.tone_curve[1], f.tone_curve_rms);
   return r;
 }
 
@@ -90,7 +94,7 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
 // term finite and >= 0 (1e-12 relative: the same arithmetic).
 void ExpectBudget(const calibration::Estimate& e, const std::string& what) {
   const calibration::ErrorBudget& b = e.budget;
-  for (double t : {b.statistical, b.camera_scale, b.distortion, b.vignetting, b.quantisation, b.jpeg}) {
+  for (double t : {b.statistical, b.camera_scale, b.distortion, b.vignetting, b.quantisation, b.jpeg, b.tone_curve}) {
     EXPECT_TRUE(std::isfinite(t)) << what;
     EXPECT_GE(t, 0) << what;
   }
@@ -118,7 +122,9 @@ void ExpectRecovers(const Result& r, const std::string& what, bool linear_data =
   // up to ~0.6 % at q85 (measured here); 1 % there, and 3 standard errors.
   const double gain_tol = r.camera.jpeg_quality > 0 ? 0.01 : kGainTolRel;
   for (int ch = 0; ch < 3; ++ch) {
-    const double g = r.truth.transmission[ch];
+    // A white-balance change multiplies a channel as the lens's transmission
+    // does (both act on the raw values): the gain measured is their product.
+    const double g = r.truth.transmission[ch] * r.truth.white_balance[ch];
     if (linear_data) EXPECT_LT(std::abs(f.gain[ch].value - g), gain_tol * g) << "channel " << ch;
     EXPECT_LT(std::abs(f.gain[ch].value - g), kSigmas * f.gain[ch].std) << "channel " << ch;
     for (int k = 0; k < 2; ++k) {
@@ -326,6 +332,32 @@ TEST(CaptureNuisance, NoiselessEightBitGainsCarryTheirQuantisation) {
   }
 }
 
+// ---- Tone curve and white balance -------------------------------------------------------
+
+TEST(CaptureNuisance, ToneCurveFromTheStepWedgeAndAWhiteBalanceChange) {
+  // The camera's curve is a power law code = l^(1 / 2.8), not sRGB, and its
+  // white balance changes between the shots by (+3 %, 0, -4 %). The chart's
+  // step wedge gives the curve; the white balance cannot be told from the
+  // lens's transmission (both multiply the raw values), so the gain measured
+  // is their product, within 0.5 %.
+  for (const TrialLens& lens : {kSphere, kCylinder}) {
+    Case k = Basic(lens, 91);
+    k.camera.tone_gamma = 2.8;
+    k.capture.white_balance = {1.03, 1.0, 0.96};
+    const Result r = Calibrate(k, {}, "tone 2.8 + white balance");
+    ExpectRecovers(r, "tone curve and white balance");
+    EXPECT_TRUE(r.fit.tone_curve_fitted);
+    // Without the wedge in the layout the curve stays sRGB's and the gains
+    // are off by more than 1 % (measured 1.2-1.3 %): what the wedge is for.
+    CalibrationOptions o;
+    o.layout = nuisance::FrameLayout(HiChart(k.camera).layout, k.camera);
+    o.layout->grey_steps.clear();
+    const Result n = Calibrate(k, o, "tone 2.8, no wedge");
+    EXPECT_FALSE(n.fit.tone_curve_fitted);
+    EXPECT_GT(std::abs(n.fit.gain[1].value / (k.capture.transmission[1] * k.capture.white_balance[1]) - 1), 0.01);
+  }
+}
+
 // ---- Bayer, noise, JPEG; and every nuisance at once --------------------------------------
 
 TEST(CaptureNuisance, BayerNoiseJpegAndEverythingTogether) {
@@ -345,6 +377,7 @@ TEST(CaptureNuisance, BayerNoiseJpegAndEverythingTogether) {
     all.capture.camera_scale = lens.cylinder_D != 0 ? 1.003 : 1.0004;
     all.capture.camera_rotation_deg = 0.5, all.capture.camera_shift = {3, -2};
     all.capture.occluder = cv::Rect(700, 120, 115, 400);
+    all.camera.tone_gamma = 2.8, all.capture.white_balance = {1.03, 1.0, 0.96};
     const std::string path = (std::filesystem::temp_directory_path() / "lgtsim_camera_all.yml").string();
     nuisance::WriteOpenCvCamera(path, all.camera);
     CalibrationOptions o;
