@@ -75,7 +75,10 @@ struct CalibrateCommand {
     const cv::Mat ref = read(reference), cap = read(capture);
     if (IsJpegPath(reference) && IsJpegPath(capture)) options.undo_jpeg_colour = false;
     const calibration::LensCalibration c = calibration::CalibrateCapture(ref, cap, l, options);
-    WriteTextFile(json, calibration::ToJson(c).dump(2) + "\n");  // core/text_io.h: atomic
+    nlohmann::json out = calibration::ToJson(c);
+    // How each input's colour was decoded: "ycbcr" (ReadJpegExactColour) or "rgb".
+    out["colour_decoding"] = {IsJpegPath(reference) ? "ycbcr" : "rgb", IsJpegPath(capture) ? "ycbcr" : "rgb"};
+    WriteTextFile(json, out.dump(2) + "\n");  // core/text_io.h: atomic
     for (const std::string& w : c.warnings) std::fprintf(stderr, "lgtsim: warning: %s\n", w.c_str());
     const auto m = c.Magnification();
     Info(

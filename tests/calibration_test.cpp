@@ -790,9 +790,10 @@ TEST_F(CalibrateCli, WritesJson) {
 
 // lgtsim table2 calibrates by default; --no-calibrate keeps the nominal corrections.
 // The user's path end to end: `lgtsim chart`, `lgtsim capture` (JPEG files)
-// and `lgtsim calibrate` reading them through OpenImageIO, with the JPEG
-// treatment on by the .jpg extension: the decoder's colour rounding is undone
-// for (nearly) every pixel and issue 6's figures hold for the +2.25 D lens.
+// and `lgtsim calibrate` reading them, with the JPEG treatment on by the .jpg
+// extension: the files' chroma decoded as YCbCr (calibration/jpeg_colour.h's
+// ReadJpegExactColour), so no decoder rounding is left to undo, and issue
+// 6's figures hold for the +2.25 D lens.
 TEST_F(CalibrateCli, ChartCaptureCalibrateFromJpegFiles) {
   const std::string d = dir.string();
   ASSERT_EQ(testing::RunLgtsim("chart -o " + d + "/chart.png"), 0);
@@ -802,8 +803,8 @@ TEST_F(CalibrateCli, ChartCaptureCalibrateFromJpegFiles) {
             0);
   const nlohmann::json j = lgtsim::ReadJsonFile(d + "/cal.json");
   const nlohmann::json truth = lgtsim::ReadJsonFile(d + "/cap_truth.json");
-  EXPECT_GT(j["jpeg_colour_undone_fraction"][0].get<double>(), 0.9);  // clipped black dot cores stay
-  EXPECT_GT(j["jpeg_colour_undone_fraction"][1].get<double>(), 0.9);
+  EXPECT_EQ(j["colour_decoding"], nlohmann::json({"ycbcr", "ycbcr"}));
+  EXPECT_EQ(j["jpeg_colour_undone_fraction"], nlohmann::json({0.0, 0.0}));  // nothing to undo
   const double v = j["vertex_distance_mm"].get<double>(), v_std = j["vertex_distance_std_mm"].get<double>();
   EXPECT_LT(std::abs(v - 54), 1.0);
   EXPECT_LT(std::abs(v - 54), kSigmas * v_std);

@@ -125,7 +125,9 @@ void ExpectRecovers(const Result& r, const std::string& what, bool linear_data =
     // A white-balance change multiplies a channel as the lens's transmission
     // does (both act on the raw values): the gain measured is their product.
     const double g = r.truth.transmission[ch] * r.truth.white_balance[ch];
-    if (linear_data) EXPECT_LT(std::abs(f.gain[ch].value - g), gain_tol * g) << "channel " << ch;
+    if (linear_data) {
+      EXPECT_LT(std::abs(f.gain[ch].value - g), gain_tol * g) << "channel " << ch;
+    }
     EXPECT_LT(std::abs(f.gain[ch].value - g), kSigmas * f.gain[ch].std) << "channel " << ch;
     for (int k = 0; k < 2; ++k) {
       const double p = k == 0 ? lens.PowerAlongAxis() : lens.PowerAcrossAxis();

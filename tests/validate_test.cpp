@@ -366,6 +366,36 @@ TEST(Chart, LayoutJsonRoundTripsWithTheAgreedKeys) {
   EXPECT_THROW(ChartLayoutFromJson(nlohmann::json{{"width", 3}}), Error);
 }
 
+TEST(Chart, StepWedgeIsGreyAtItsReflectancesAndClearOfTheInk) {
+  ChartOptions o;
+  o.step_wedge = true;
+  const Chart chart = DrawChart(o);
+  ASSERT_EQ(chart.layout.grey_steps.size(), std::size(kStepWedgeReflectance));
+  const cv::Rect frame(0, 0, chart.image.cols, chart.image.rows);
+  for (const GreyStep& g : chart.layout.grey_steps) {
+    const cv::Rect r(g.x, g.y, g.w, g.h);
+    ASSERT_EQ(r & frame, r);
+    // Whole pixels at the step's reflectance (float: 1e-6).
+    double lo, hi;
+    cv::minMaxLoc(chart.image(r).reshape(1), &lo, &hi);
+    EXPECT_NEAR(lo, g.reflectance, 1e-6);
+    EXPECT_NEAR(hi, g.reflectance, 1e-6);
+    // No letter or dot reaches into the step or the paper bands the
+    // calibration reads a quarter step above and below it.
+    const cv::Rect bands(g.x, g.y - g.h / 2, g.w, 2 * g.h);
+    for (const Optotype& e : chart.layout.optotypes)
+      EXPECT_TRUE((bands & cv::Rect(int(e.x - e.size_px), int(e.y - e.size_px), int(2 * e.size_px), int(2 * e.size_px))).empty());
+    for (const Fiducial& f : chart.layout.fiducials)
+      EXPECT_TRUE((bands & cv::Rect(int(f.x - f.radius_px), int(f.y - f.radius_px), int(2 * f.radius_px) + 1,
+                                    int(2 * f.radius_px) + 1)).empty());
+  }
+  const ChartLayout back = ChartLayoutFromJson(ChartLayoutToJson(chart.layout));
+  ASSERT_EQ(back.grey_steps.size(), chart.layout.grey_steps.size());
+  EXPECT_EQ(back.grey_steps[3].x, chart.layout.grey_steps[3].x);
+  EXPECT_EQ(back.grey_steps[3].reflectance, chart.layout.grey_steps[3].reflectance);
+  EXPECT_TRUE(DrawChart({}).layout.grey_steps.empty());  // off by default: the charts in use stay as they were
+}
+
 // --- The modelled capture ---------------------------------------------------------
 
 CameraModel PaperCamera() {

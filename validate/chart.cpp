@@ -110,10 +110,11 @@ Chart DrawChart(const ChartOptions& o) {
     area_h = std::min(area_h, 0.72 * hh);
     const int n = static_cast<int>(std::size(kStepWedgeReflectance));
     const double x0 = cx - 0.5 * hw, step_w = hw / n;
-    for (int i = 0; i < n; ++i)
-      L.grey_steps.push_back({static_cast<int>(std::lround(x0 + i * step_w)), static_cast<int>(std::lround(cy + 0.47 * hh)),
-                              static_cast<int>(std::lround(step_w)), static_cast<int>(std::lround(0.15 * hh)),
-                              kStepWedgeReflectance[i]});
+    for (int i = 0; i < n; ++i) {  // abutting, whole pixels
+      const int xa = static_cast<int>(std::lround(x0 + i * step_w)), xb = static_cast<int>(std::lround(x0 + (i + 1) * step_w));
+      L.grey_steps.push_back({xa, static_cast<int>(std::lround(cy + 0.47 * hh)), xb - xa,
+                              static_cast<int>(std::lround(0.15 * hh)), kStepWedgeReflectance[i]});
+    }
   }
   std::vector<double> rows;  // logMAR, smallest first
   double used = 0;
