@@ -140,7 +140,8 @@ cv::Mat ReadJpegExactColour(const std::string& path) {
   Require(file != nullptr, "cannot open JPEG '" + path + "'");
   JpegErrorManager err;
   cv::Mat ycc;
-  Require(DecodeYcc(file.get(), err, ycc), "'" + path + "' is not a readable JPEG: " + err.message);
+  const bool decoded = DecodeYcc(file.get(), err, ycc);  // before the message reads err.message
+  Require(decoded, "'" + path + "' is not a readable JPEG: " + err.message);
   Require(ycc.rows > 0 && ycc.cols > 0, "'" + path + "' is an empty JPEG");
   cv::Mat code(ycc.size(), CV_32FC3);
   for (int y = 0; y < ycc.rows; ++y)

@@ -520,7 +520,8 @@ TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
       calibration::ReadJpegExactColour(rp);
       ADD_FAILURE() << "a broken JPEG was read";
     } catch (const Error& e) {
-      EXPECT_NE(std::string(e.what()).find("not a readable JPEG"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("not a readable JPEG: "), std::string::npos) << e.what();
+      EXPECT_GT(std::string(e.what()).size(), std::string(e.what()).find("JPEG: ") + 10) << "libjpeg's reason: " << e.what();
     }
   }
   std::filesystem::remove(rp), std::filesystem::remove(cp);

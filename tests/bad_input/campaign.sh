@@ -66,6 +66,8 @@ for name, data in [("trunc.pfm", disp[: len(disp) // 2]), ("trunc.jpg", None), (
         src = open(f"{d}/c.{name.split('.')[1]}", "rb").read()
         data = src[: len(src) * 2 // 3]
     open(f"{d}/{name}", "wb").write(data)
+src = open(f"{d}/cap.jpg", "rb").read()  # whole, but its scan data garbled (libjpeg: "Corrupt JPEG data")
+open(f"{d}/garbled.jpg", "wb").write(src[: len(src) // 2] + b"\x55" * (len(src) // 4) + src[3 * len(src) // 4 :])
 open(f"{d}/empty.png", "wb").close()
 open(f"{d}/text.png", "w").write("not an image\n")
 # scenes with a broken calibration or disparity
@@ -313,6 +315,7 @@ case_ "--center wants X,Y" calibrate $C --lens "1 0 0" --center abc --json r.jso
 case_ "names the input --capture" calibrate $C --lens "1 0 0" --json "$I/cap.jpg"
 case_ "truncated JPEG" calibrate --reference "$I/trunc.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
 case_ "--jpeg-systematics" calibrate $C --lens "1 0 0" --jpeg-systematics maybe --json r.json
+case_ "Corrupt JPEG data" calibrate --reference "$I/garbled.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
 
 # ---- table2 --------------------------------------------------------------------
 case_ "--corrections '/nonexistent'" table2 --out t2 --corrections /nonexistent
