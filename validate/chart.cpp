@@ -104,16 +104,18 @@ Chart DrawChart(const ChartOptions& o) {
   // patches' margins and the fiducial ring.
   const double area_half_w = 0.62 * hw - pw / 2.0 - L.margin_px;
   double area_h = 2 * (0.75 * hh - rf) - 2 * rf - 8;
-  // The step wedge: a strip of steps at 47-62 % of the half-height below the
-  // centre, 50 % of the half-width either side; the letters kept above it.
+  // The step wedge: a strip of steps at 43-55 % of the half-height below the
+  // centre, 50 % of the half-width either side; the letters kept within 33 %
+  // (clear of the paper bands the calibration reads above the steps), the
+  // bottom dots a blurred dot's window away below.
   if (o.step_wedge) {
-    area_h = std::min(area_h, 0.72 * hh);
+    area_h = std::min(area_h, 0.66 * hh);
     const int n = static_cast<int>(std::size(kStepWedgeReflectance));
     const double x0 = cx - 0.5 * hw, step_w = hw / n;
     for (int i = 0; i < n; ++i) {  // abutting, whole pixels
       const int xa = static_cast<int>(std::lround(x0 + i * step_w)), xb = static_cast<int>(std::lround(x0 + (i + 1) * step_w));
-      L.grey_steps.push_back({xa, static_cast<int>(std::lround(cy + 0.47 * hh)), xb - xa,
-                              static_cast<int>(std::lround(0.15 * hh)), kStepWedgeReflectance[i]});
+      L.grey_steps.push_back({xa, static_cast<int>(std::lround(cy + 0.43 * hh)), xb - xa,
+                              static_cast<int>(std::lround(0.12 * hh)), kStepWedgeReflectance[i]});
     }
   }
   std::vector<double> rows;  // logMAR, smallest first

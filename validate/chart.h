@@ -55,7 +55,7 @@ struct ChartOptions {
   double fiducial_radius_px = 0;    // 0: 2.3 % of the short side (16 px at 1000 x 700)
   // A grey step wedge (kStepWedgeReflectance) in a strip between the letters
   // and the bottom row of dots, for the calibration's tone curve; the letters
-  // then keep within 36 % of the half-height.
+  // then keep within 33 % of the half-height.
   bool step_wedge = false;
 };
 
