@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "app/cli_options.h"
+#include "calibration/jpeg_colour.h"
 #include "core/error.h"
 #include "core/eye.h"
 #include "core/image.h"
@@ -86,7 +87,24 @@ calibration::LensCalibration RunCalibration(const CalibrateArgs& a) {
   }
   options.jpeg_systematics =
       a.jpeg_systematics == "on" || (a.jpeg_systematics == "auto" && (IsJpegPath(a.reference) || IsJpegPath(a.capture)));
-  return calibration::CalibrateCapture(ReadColor(a.reference), ReadColor(a.capture), l, options);
+  // A JPEG's chroma as coded (calibration/jpeg_colour.h): its YCbCr decoded
+  // and turned into RGB without the RGB decoder's rounding, so nothing is
+  // left to undo; other files through OpenImageIO (ReadColor).
+  auto read = [](const std::string& path) {
+    if (!IsJpegPath(path)) return ReadColor(path);
+    ProbeImage(path);  // a missing or truncated file, an absurd size: the same message as elsewhere
+    return calibration::ReadJpegExactColour(path);
+  };
+  const cv::Mat ref = read(a.reference), cap = read(a.capture);
+  if (IsJpegPath(a.reference) && IsJpegPath(a.capture)) options.undo_jpeg_colour = false;
+  return calibration::CalibrateCapture(ref, cap, l, options);
+}
+
+nlohmann::json CalibrationJson(const CalibrateArgs& a, const calibration::LensCalibration& c) {
+  nlohmann::json out = calibration::ToJson(c);
+  // How each input's colour was decoded: "ycbcr" (ReadJpegExactColour) or "rgb".
+  out["colour_decoding"] = {IsJpegPath(a.reference) ? "ycbcr" : "rgb", IsJpegPath(a.capture) ? "ycbcr" : "rgb"};
+  return out;
 }
 
 }  // namespace lgtsim::cli

@@ -3,11 +3,13 @@
 // and calibration::CalibrateCapture call the command makes). The command
 // (app/cmd_calibrate.cpp) and the Python package's lgtsim.calibrate both
 // run through these, so a keyword there is the command's flag, checked and
-// fitted the same way, and gives the same JSON (calibration::ToJson).
+// fitted the same way, and gives the same JSON (CalibrationJson).
 #pragma once
 #include <CLI/CLI.hpp>
 
 #include <string>
+
+#include <nlohmann/json.hpp>
 
 #include "calibration/lens_calibration.h"
 
@@ -25,5 +27,9 @@ void AddCalibrateOptions(CLI::App* app, CalibrateArgs& a);
 // Checks the options, reads both photographs and fits the lens; throws
 // lgtsim::Error naming the flag at fault.
 calibration::LensCalibration RunCalibration(const CalibrateArgs& a);
+
+// The JSON `calibrate --json` writes: calibration::ToJson plus how each
+// input's colour was decoded (colour_decoding: "ycbcr" or "rgb").
+nlohmann::json CalibrationJson(const CalibrateArgs& a, const calibration::LensCalibration& c);
 
 }  // namespace lgtsim::cli

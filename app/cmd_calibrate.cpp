@@ -31,7 +31,7 @@ struct CalibrateCommand {
                                                 {"--layout", a.layout},
                                                 {"--camera", a.camera}});
     const calibration::LensCalibration c = RunCalibration(a);
-    WriteTextFile(a.json, calibration::ToJson(c).dump(2) + "\n");  // core/text_io.h: atomic
+    WriteTextFile(a.json, CalibrationJson(a, c).dump(2) + "\n");  // core/text_io.h: atomic
     for (const std::string& w : c.warnings) std::fprintf(stderr, "lgtsim: warning: %s\n", w.c_str());
     const auto m = c.Magnification();
     Info(

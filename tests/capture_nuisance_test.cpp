@@ -13,9 +13,11 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <string>
 
 #include "calibration/camera_optics.h"
+#include "calibration/jpeg_colour.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
 #include "nuisance_camera.h"
@@ -65,20 +67,48 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
   TrialLens nominal = *k.capture.lens;
   Result r{CalibrateCapture(reference, capture, nominal, o), k.capture, k.camera};
   const LensCalibration& f = r.fit;
+  const calibration::ErrorBudget& vb = f.vertex_distance_m.budget;
+  std::printf("%-26s v budget (mm): stat %.3f scale %.3f dist %.3f vign %.3f jpeg %.3f; gain std %.3f%% %.3f%% "
+              "%.3f%% (quant %.3f%%, vign %.3f%%, jpeg %.3f%%); k1 %.4f +- kappa %.5f\n",
+              name.c_str(), vb.statistical * 1e3, vb.camera_scale * 1e3, vb.distortion * 1e3, vb.vignetting * 1e3,
+              vb.jpeg * 1e3, 100 * f.gain[0].std / f.gain[0].value, 100 * f.gain[1].std / f.gain[1].value,
+              100 * f.gain[2].std / f.gain[2].value, 100 * f.gain[2].budget.quantisation / f.gain[2].value,
+              100 * f.gain[2].budget.vignetting / f.gain[2].value, 100 * f.gain[2].budget.jpeg / f.gain[2].value,
+              f.distortion_k1, f.distortion.std);
   std::printf("%-26s v %.3f mm (err %+.3f, std %.3f)  gain err %+.3f%% %+.3f%% %+.3f%%  n %d  rms %.3f  "
               "scale %.5f +- %.5f  blur %.2f (nominal %.2f)  warnings %zu\n",
               name.c_str(), f.vertex_distance_m.value * 1e3, (f.vertex_distance_m.value - nominal.vertex_m) * 1e3,
-              f.vertex_distance_m.std * 1e3, 100 * (f.gain[0].value / k.capture.transmission[0] - 1),
-              100 * (f.gain[1].value / k.capture.transmission[1] - 1),
-              100 * (f.gain[2].value / k.capture.transmission[2] - 1), f.fiducials_matched, f.rms_residual_px,
+              f.vertex_distance_m.std * 1e3,
+              100 * (f.gain[0].value / (k.capture.transmission[0] * k.capture.white_balance[0]) - 1),
+              100 * (f.gain[1].value / (k.capture.transmission[1] * k.capture.white_balance[1]) - 1),
+              100 * (f.gain[2].value / (k.capture.transmission[2] * k.capture.white_balance[2]) - 1),
+              f.fiducials_matched, f.rms_residual_px,
               f.camera_scale.value, f.camera_scale.std, f.blur_px, f.blur_expected_px, f.warnings.size());
   for (const std::string& w : f.warnings) std::printf("    warning: %s\n", w.c_str());
+  if (f.tone_curve_fitted)
+    std::printf("    tone curve: log u = %.4f L + %.4f L^2 (rms %.4f)\n", f.tone_curve[0], f.tone_curve[1], f.tone_curve_rms);
   return r;
 }
 
-void ExpectRecovers(const Result& r, const std::string& what) {
+// Every reported standard error is its budget's root sum of squares, each
+// term finite and >= 0 (1e-12 relative: the same arithmetic).
+void ExpectBudget(const calibration::Estimate& e, const std::string& what) {
+  const calibration::ErrorBudget& b = e.budget;
+  for (double t : {b.statistical, b.camera_scale, b.distortion, b.vignetting, b.quantisation, b.jpeg, b.tone_curve}) {
+    EXPECT_TRUE(std::isfinite(t)) << what;
+    EXPECT_GE(t, 0) << what;
+  }
+  EXPECT_NEAR(e.std, b.Total(), 1e-12 * b.Total()) << what;
+}
+
+void ExpectRecovers(const Result& r, const std::string& what, bool linear_data = true) {
   SCOPED_TRACE(what);
   const LensCalibration& f = r.fit;
+  ExpectBudget(f.vertex_distance_m, "v");
+  for (int ch = 0; ch < 3; ++ch) {
+    ExpectBudget(f.gain[ch], "gain");
+    for (int k = 0; k < 2; ++k) ExpectBudget(f.magnification[ch][k], "magnification");
+  }
   const TrialLens& lens = *r.truth.lens;
   EXPECT_TRUE(f.converged);
   ASSERT_TRUE(f.vertex_distance_m.observable);
@@ -92,8 +122,12 @@ void ExpectRecovers(const Result& r, const std::string& what) {
   // up to ~0.6 % at q85 (measured here); 1 % there, and 3 standard errors.
   const double gain_tol = r.camera.jpeg_quality > 0 ? 0.01 : kGainTolRel;
   for (int ch = 0; ch < 3; ++ch) {
-    const double g = r.truth.transmission[ch];
-    EXPECT_LT(std::abs(f.gain[ch].value - g), gain_tol * g) << "channel " << ch;
+    // A white-balance change multiplies a channel as the lens's transmission
+    // does (both act on the raw values): the gain measured is their product.
+    const double g = r.truth.transmission[ch] * r.truth.white_balance[ch];
+    if (linear_data) {
+      EXPECT_LT(std::abs(f.gain[ch].value - g), gain_tol * g) << "channel " << ch;
+    }
     EXPECT_LT(std::abs(f.gain[ch].value - g), kSigmas * f.gain[ch].std) << "channel " << ch;
     for (int k = 0; k < 2; ++k) {
       const double p = k == 0 ? lens.PowerAlongAxis() : lens.PowerAcrossAxis();
@@ -261,6 +295,71 @@ TEST(CaptureNuisance, RadialDistortionWithAnOpenCvCameraModel) {
   EXPECT_THROW(calibration::ReadCameraOptics("/nonexistent/camera.yml"), Error);
 }
 
+TEST(CaptureNuisance, RadialDistortionFittedWithoutACameraModel) {
+  // The same k1 = -0.05 and no camera model: step 2 fits kappa about the
+  // image centre; its share of v's standard error is the distortion term.
+  // k1 within 0.01 of the truth: a 0.01 error moves the corner dots by 1.6 px
+  // against the reference's, some 100 of the fit's standard errors of kappa
+  // (measured 0.0015-0.003 in k1).
+  for (const TrialLens& lens : {kSphere, kCylinder}) {
+    Case k = Basic(lens, 62);
+    k.camera.k1 = -0.05;
+    const Result r = Calibrate(k, {}, "k1 -0.05, fitted");
+    ExpectRecovers(r, "distortion fitted");
+    EXPECT_TRUE(r.fit.distortion.observable);
+    EXPECT_NEAR(r.fit.distortion_k1, -0.05, 0.01);
+    EXPECT_GT(r.fit.vertex_distance_m.budget.distortion, 0);
+  }
+}
+
+TEST(CaptureNuisance, NoiselessEightBitGainsCarryTheirQuantisation) {
+  // No noise: every white cell of a shot has the same 8-bit level, whose
+  // rounding (up to half a level, 0.7 % of this white, in each shot) no
+  // averaging removes, so these are not linear data at the 0.5 % level and
+  // only |error| <= 3 SE is asserted for the gains (measured: green +0.59 %
+  // against an SE of 0.41 %); the quantisation term carries it (and vanishes
+  // with ISO 100's noise of 0.6 levels: exp(-2 pi^2 0.36) = 8e-4).
+  Case k = Basic(kSphere, 63);
+  k.camera.noise = false;
+  const Result r = Calibrate(k, {}, "noiseless 8-bit");
+  ExpectRecovers(r, "noiseless", /*linear_data=*/false);
+  for (int ch = 0; ch < 3; ++ch) EXPECT_GT(r.fit.gain[ch].budget.quantisation, 0.001 * r.fit.gain[ch].value);
+  const Result noisy = Calibrate(Basic(kSphere, 63), {}, "ISO 100");
+  for (int ch = 0; ch < 3; ++ch) EXPECT_LT(noisy.fit.gain[ch].budget.quantisation, 1e-4 * noisy.fit.gain[ch].value);
+  // The JSON carries every budget.
+  const nlohmann::json j = calibration::ToJson(r.fit);
+  for (const char* term : {"statistical", "camera_scale", "distortion", "vignetting", "quantisation", "jpeg"}) {
+    EXPECT_TRUE(j["standard_error_budget"]["vertex_distance_mm"].contains(term)) << term;
+    EXPECT_TRUE(j["standard_error_budget"]["gain"][2].contains(term)) << term;
+  }
+}
+
+// ---- Tone curve and white balance -------------------------------------------------------
+
+TEST(CaptureNuisance, ToneCurveFromTheStepWedgeAndAWhiteBalanceChange) {
+  // The camera's curve is a power law code = l^(1 / 2.8), not sRGB, and its
+  // white balance changes between the shots by (+3 %, 0, -4 %). The chart's
+  // step wedge gives the curve; the white balance cannot be told from the
+  // lens's transmission (both multiply the raw values), so the gain measured
+  // is their product, within 0.5 %.
+  for (const TrialLens& lens : {kSphere, kCylinder}) {
+    Case k = Basic(lens, 91);
+    k.camera.tone_gamma = 2.8;
+    k.capture.white_balance = {1.03, 1.0, 0.96};
+    const Result r = Calibrate(k, {}, "tone 2.8 + white balance");
+    ExpectRecovers(r, "tone curve and white balance");
+    EXPECT_TRUE(r.fit.tone_curve_fitted);
+    // Without the wedge in the layout the curve stays sRGB's and the gains
+    // are off by more than 1 % (measured 1.2-1.3 %): what the wedge is for.
+    CalibrationOptions o;
+    o.layout = nuisance::FrameLayout(HiChart(k.camera).layout, k.camera);
+    o.layout->grey_steps.clear();
+    const Result n = Calibrate(k, o, "tone 2.8, no wedge");
+    EXPECT_FALSE(n.fit.tone_curve_fitted);
+    EXPECT_GT(std::abs(n.fit.gain[1].value / (k.capture.transmission[1] * k.capture.white_balance[1]) - 1), 0.01);
+  }
+}
+
 // ---- Bayer, noise, JPEG; and every nuisance at once --------------------------------------
 
 TEST(CaptureNuisance, BayerNoiseJpegAndEverythingTogether) {
@@ -280,6 +379,7 @@ TEST(CaptureNuisance, BayerNoiseJpegAndEverythingTogether) {
     all.capture.camera_scale = lens.cylinder_D != 0 ? 1.003 : 1.0004;
     all.capture.camera_rotation_deg = 0.5, all.capture.camera_shift = {3, -2};
     all.capture.occluder = cv::Rect(700, 120, 115, 400);
+    all.camera.tone_gamma = 2.8, all.capture.white_balance = {1.03, 1.0, 0.96};
     const std::string path = (std::filesystem::temp_directory_path() / "lgtsim_camera_all.yml").string();
     nuisance::WriteOpenCvCamera(path, all.camera);
     CalibrationOptions o;
@@ -336,6 +436,96 @@ TEST(CaptureNuisance, Vignetting) {
     EXPECT_EQ(r.fit.fiducials_lost, 0);  // a ramp is not an occluder
     EXPECT_EQ(r.fit.white_cells_rejected, 0);
   }
+}
+
+// ---- 8. JPEG chroma as coded -----------------------------------------------------------
+
+// `linear` as 8-bit sRGB through OpenCV's JPEG encoder (quality 85) into `path`.
+void WriteJpeg(const std::string& path, const cv::Mat& linear) {
+  cv::Mat bgr8;
+  cv::cvtColor(EncodeEightBit(linear), bgr8, cv::COLOR_RGB2BGR);
+  ASSERT_TRUE(cv::imwrite(path, bgr8, {cv::IMWRITE_JPEG_QUALITY, 85}));
+}
+
+// An RGB decoder other than libjpeg's: the same YCbCr, the conversion
+// truncated instead of rounded (an integer decoder without libjpeg's ONE_HALF).
+cv::Mat TruncatingDecoder(const cv::Mat& exact_linear) {
+  cv::Mat code = LinearToSrgb(exact_linear) * 255.0, eight;
+  for (int y = 0; y < code.rows; ++y)
+    for (int x = 0; x < code.cols; ++x)
+      for (int c = 0; c < 3; ++c) code.at<cv::Vec3f>(y, x)[c] = std::floor(code.at<cv::Vec3f>(y, x)[c] + 1e-3f);
+  code.convertTo(eight, CV_8UC3);
+  return DecodeEightBit(eight);
+}
+
+TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
+  Case k = Basic(kCylinder, 81);
+  Shot ref;
+  ref.seed = 5;
+  const lgtsim::Chart& chart = HiChart(k.camera);
+  const auto dir = std::filesystem::temp_directory_path();
+  const std::string rp = (dir / "lgtsim_nuisance_ref.jpg").string(), cp = (dir / "lgtsim_nuisance_cap.jpg").string();
+  WriteJpeg(rp, nuisance::Photograph(chart, k.camera, ref));
+  WriteJpeg(cp, nuisance::Photograph(chart, k.camera, k.capture));
+  // The YCbCr path, and libjpeg's RGB (OpenCV's imread) with its rounding undone.
+  const cv::Mat ref_ycc = calibration::ReadJpegExactColour(rp), cap_ycc = calibration::ReadJpegExactColour(cp);
+  auto libjpeg_rgb = [](const std::string& path) {
+    cv::Mat rgb8;
+    cv::cvtColor(cv::imread(path, cv::IMREAD_COLOR), rgb8, cv::COLOR_BGR2RGB);
+    return DecodeEightBit(rgb8);
+  };
+  const cv::Mat ref_rgb = libjpeg_rgb(rp), cap_rgb = libjpeg_rgb(cp);
+  const calibration::JpegColourResult undone = calibration::UndoJpegColourRounding(ref_rgb);
+  EXPECT_GT(undone.undone_fraction, 0.95);  // measured 0.98: the rest is clipped ink (R, G or B at 0)
+  // Where libjpeg's rounding inverts, both give the same colour (to 1e-3 of
+  // a level: float arithmetic); the rest are clipped pixels.
+  const cv::Mat diff = cv::abs(LinearToSrgb(undone.linear) - LinearToSrgb(ref_ycc)) * 255.0;
+  int same = 0;
+  for (int y = 0; y < diff.rows; ++y)
+    for (int x = 0; x < diff.cols; ++x) same += cv::norm(diff.at<cv::Vec3f>(y, x), cv::NORM_INF) < 1e-3;
+  EXPECT_GT(same, 0.95 * diff.total());
+  CalibrationOptions o;
+  o.layout = nuisance::FrameLayout(chart.layout, k.camera);
+  o.undo_jpeg_colour = false;  // the chroma as coded: nothing to undo
+  const LensCalibration a = CalibrateCapture(ref_ycc, cap_ycc, *k.capture.lens, o);
+  o.undo_jpeg_colour = true;
+  const LensCalibration b = CalibrateCapture(ref_rgb, cap_rgb, *k.capture.lens, o);
+  const LensCalibration c = CalibrateCapture(TruncatingDecoder(ref_ycc), TruncatingDecoder(cap_ycc), *k.capture.lens, o);
+  std::printf("YCbCr path v %.4f mm, libjpeg RGB undone %.4f mm, truncating decoder %.4f mm (std %.4f); blue gain "
+              "%.5f %.5f %.5f\n", a.vertex_distance_m.value * 1e3, b.vertex_distance_m.value * 1e3,
+              c.vertex_distance_m.value * 1e3, a.vertex_distance_m.std * 1e3, a.gain[2].value, b.gain[2].value,
+              c.gain[2].value);
+  // The YCbCr path's v equals that of libjpeg's RGB undone to a tenth of a
+  // standard error (the dots' colour is the same but at clipped pixels). The
+  // gains differ by the RGB decoder's rounding of each shot's white, which
+  // the RGB path keeps (its gain uses the images as decoded): at most half a
+  // level of each, sqrt(6) x the JPEG term (half a level / sqrt(3) of each,
+  // in quadrature). The truncating decoder's rounding cannot be undone, and
+  // the RGB path says so.
+  EXPECT_LT(std::abs(a.vertex_distance_m.value - b.vertex_distance_m.value), 0.1 * a.vertex_distance_m.std);
+  for (int ch = 0; ch < 3; ++ch)
+    EXPECT_LE(std::abs(a.gain[ch].value - b.gain[ch].value), std::sqrt(6.0) * a.gain[ch].budget.jpeg);
+  EXPECT_FALSE(Warned(a, "do not decode like libjpeg's"));
+  EXPECT_TRUE(Warned(c, "do not decode like libjpeg's"));
+  ExpectRecovers({a, k.capture, k.camera}, "YCbCr path", /*linear_data=*/false);
+  // Bad files: truncated, not a JPEG, missing.
+  std::string bytes;
+  {
+    std::ifstream in(rp, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  for (const std::string& broken : {bytes.substr(0, bytes.size() / 2), std::string("not a jpeg at all")}) {
+    std::ofstream(rp, std::ios::binary | std::ios::trunc) << broken;
+    try {
+      calibration::ReadJpegExactColour(rp);
+      ADD_FAILURE() << "a broken JPEG was read";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("not a readable JPEG: "), std::string::npos) << e.what();
+      EXPECT_GT(std::string(e.what()).size(), std::string(e.what()).find("JPEG: ") + 10) << "libjpeg's reason: " << e.what();
+    }
+  }
+  std::filesystem::remove(rp), std::filesystem::remove(cp);
+  EXPECT_THROW(calibration::ReadJpegExactColour(rp), Error);
 }
 
 }  // namespace

@@ -301,7 +301,7 @@ void BindFunctions(nb::module_& m) {
       [](const Flags& flags) {  // as `lgtsim calibrate` (app/calibrate_job.h), its --json as text
         const cli::CalibrateArgs args = ParseFlags<cli::CalibrateArgs>(flags, "calibrate", cli::AddCalibrateOptions);
         nb::gil_scoped_release unlocked;
-        return calibration::ToJson(cli::RunCalibration(args)).dump();
+        return cli::CalibrationJson(args, cli::RunCalibration(args)).dump();
       },
       "flags"_a);
   m.attr("__version__") = Version();
