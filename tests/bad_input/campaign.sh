@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The bad-input campaign: lgtsim through every subcommand (render, psf, trace,
-# bench, compare, chart, capture, table2, calibrate, study) with corrupt,
+# bench, compare, chart, capture, table2, calibrate, study, batch, view) with corrupt,
 # truncated and huge files, absurd and overflowing numbers, outputs that name
 # inputs, unwritable outputs, parameters that would run for hours, a full disk
 # (SIGXFSZ) and command-line mistakes. Every case must
@@ -9,9 +9,11 @@
 #   - finish within the time limit (no hang),
 #   - leave every file in the input and output folders byte-identical, and
 #     no new file (no partial output, no temporary file left behind).
-# ctest runs it (bad_input_campaign) on the release build and, in CI, on the
+# ctest runs it (bad_input_campaign_1of2, _2of2) on the release build and, in CI, on the
 # ASan+UBSan build.
 #   campaign.sh LGTSIM_BINARY SCENE_DIR WORK_DIR [--list]
+# CAMPAIGN_SHARD=K/N runs only the cases whose number is K modulo N (1-based),
+# each shard in its own WORK_DIR, so ctest runs the shards side by side.
 set -uo pipefail
 L=$(realpath "$1"); SCENE=$(realpath "$2"); W=$3
 LIMIT=${CAMPAIGN_TIMEOUT:-60}   # seconds per case
@@ -66,6 +68,8 @@ for name, data in [("trunc.pfm", disp[: len(disp) // 2]), ("trunc.jpg", None), (
         src = open(f"{d}/c.{name.split('.')[1]}", "rb").read()
         data = src[: len(src) * 2 // 3]
     open(f"{d}/{name}", "wb").write(data)
+src = open(f"{d}/cap.jpg", "rb").read()  # whole, but its scan data garbled (libjpeg: "Corrupt JPEG data")
+open(f"{d}/garbled.jpg", "wb").write(src[: len(src) // 2] + b"\x55" * (len(src) // 4) + src[3 * len(src) // 4 :])
 open(f"{d}/empty.png", "wb").close()
 open(f"{d}/text.png", "w").write("not an image\n")
 # scenes with a broken calibration or disparity
@@ -80,6 +84,13 @@ for name, edit in [("scene_badcalib", lambda s: s.replace("doffs=31.086", "doffs
     open(f"{d}/{name}/disp0.pfm", "wb").write(open(f"{d}/{src}", "rb").read())
 os.makedirs(f"{d}/corr")
 open(f"{d}/corr/row1.json", "w").write("{ not json")
+# keyframes for animate
+import json
+for name, doc in [("kf_unknown", [{"spere": 1}]), ("kf_range", [{"sphere": 0}, {"frames": 2, "sphere": 1e20}]),
+                  ("kf_zero", [{"sphere": 0}, {"frames": 0, "sphere": 1}]),
+                  ("kf_huge", [{"sphere": 0}, {"frames": 1e9, "sphere": 1}]),
+                  ("kf_noearlier", [{"sphere": 0}, {"frames": 2, "cylinder": 1}]), ("kf_empty", {"keyframes": []})]:
+    open(f"{d}/{name}.json", "w").write(json.dumps(doc))
 EOF
 [ $? -eq 0 ] || { echo "campaign: could not make the inputs" >&2; exit 1; }
 # existing outputs that a failed command must leave alone
@@ -91,11 +102,16 @@ snapshot() { (cd "$W" && find in out -print0 | sort -z | xargs -0 -I{} sh -c 'if
 BASE=$(snapshot)
 
 n=0; failed=0
+SHARD_K=${CAMPAIGN_SHARD%/*}; SHARD_N=${CAMPAIGN_SHARD#*/}
+[ -z "${CAMPAIGN_SHARD:-}" ] && { SHARD_K=1; SHARD_N=1; }
+# skip_: true when case n belongs to another shard.
+skip_() { [ $(( (n - 1) % SHARD_N + 1 )) -ne "$SHARD_K" ]; }
 # case NEEDLE ARGS...: lgtsim ARGS must be refused as described above.
 case_() {
   local needle=$1; shift
   n=$((n + 1))
   if [ -n "${LIST:-}" ]; then echo "$n: lgtsim $* => $needle"; return; fi
+  skip_ && return
   local rc why=""
   (cd "$O" && exec timeout -s KILL "$LIMIT" "$L" "$@") >"$W/log" 2>&1; rc=$?
   if [ $rc -eq 137 ]; then why="hang (killed after ${LIMIT}s)"
@@ -313,6 +329,36 @@ case_ "--center wants X,Y" calibrate $C --lens "1 0 0" --center abc --json r.jso
 case_ "names the input --capture" calibrate $C --lens "1 0 0" --json "$I/cap.jpg"
 case_ "truncated JPEG" calibrate --reference "$I/trunc.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
 case_ "--jpeg-systematics" calibrate $C --lens "1 0 0" --jpeg-systematics maybe --json r.json
+case_ "Corrupt JPEG data" calibrate --reference "$I/garbled.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
+
+# ---- animate -------------------------------------------------------------------
+A="animate $S --depth-scale 0.4 --crop 300,200,64,48"
+case_ "give one path" $A -o v.mp4
+case_ "give one path" $A --pupil-change 2:6 --accommodation-sweep --amplitude 4 -o v.mp4
+case_ "--pupil-change wants FROM:TO" $A --pupil-change 3 -o v.mp4
+case_ "--pupil-change: 40 mm is outside" $A --pupil-change 2:40 -o v.mp4
+case_ "leave out --pupil" $A --pupil-change 2:6 --pupil 3 -o v.mp4
+case_ "--focus-pull wants X1,Y1:X2,Y2" $A --focus-pull 10,10 -o v.gif
+case_ "lies outside the 741x500 image" $A --focus-pull 10,10:100000,5 -o v.gif
+case_ "give --amplitude D or --age" $A --accommodation-sweep -o v.gif
+case_ "leave out --focus" $A --accommodation-sweep --age 30 --focus 1 -o v.gif
+case_ "outside 1..7200" $A --pupil-change 2:6 --frames 0 -o v.mp4
+case_ "outside 1..7200" $A --pupil-change 2:6 --frames 99999999999 -o v.mp4
+case_ "outside 1..100 fps" $A --pupil-change 2:6 --fps 0 -o v.mp4
+case_ "unknown output extension '.avi'" $A --pupil-change 2:6 -o v.avi
+case_ "unknown output extension" $A --pupil-change 2:6 -o existing.png
+case_ "is not an empty folder" $A --pupil-change 2:6 -o t2/
+case_ "does not exist" $A --pupil-change 2:6 -o nowhere/v.mp4
+case_ "as JSON" $A --keyframes "$I/corr/row1.json" -o v.mp4
+case_ "no such file" $A --keyframes "$I/none.json" -o v.mp4
+case_ "unknown key 'spere'" $A --keyframes "$I/kf_unknown.json" -o v.mp4
+case_ "keyframe 2: --sphere" $A --keyframes "$I/kf_range.json" -o v.mp4
+case_ "whole number of frames" $A --keyframes "$I/kf_zero.json" -o v.mp4
+case_ "whole number of frames" $A --keyframes "$I/kf_huge.json" -o v.gif
+case_ "no earlier value" $A --keyframes "$I/kf_noearlier.json" -o v.gif
+case_ "at least one" $A --keyframes "$I/kf_empty.json" -o frames/
+case_ "leave out --frames" $A --keyframes "$I/kf_range.json" --frames 3 -o v.mp4
+case_ "outside -30..30 D" $A --pupil-change 2:6 --sphere 1e20 -o v.mp4
 
 # ---- table2 --------------------------------------------------------------------
 case_ "--corrections '/nonexistent'" table2 --out t2 --corrections /nonexistent
@@ -356,6 +402,24 @@ else
   n=$((n + 3))
 fi
 
+# ---- view ----------------------------------------------------------------------
+# Refused before serving: the scene, the address, a port another process holds.
+case_ "none" view --scene "$I/none" --port 0
+case_ "outside 0..65535" view $S --port 70000
+case_ "outside 0..65535" view $S --port -1
+case_ "is not an IP address" view $S --host nowhere.example --port 0
+case_ "--gather" view $S --gather magic --port 0
+case_ "outside 1..100" view $S --quality 0 --port 0
+if [ -z "${LIST:-}" ]; then
+  exec 3< <(python3 -c "import socket, time
+s = socket.socket(); s.bind(('127.0.0.1', 0)); s.listen(); print(s.getsockname()[1], flush=True); time.sleep(600)")
+  HOLDER=$!; read -r HELD <&3
+else
+  HELD=1
+fi
+case_ "cannot listen on 127.0.0.1:$HELD" view $S --port "$HELD"
+[ -n "${HOLDER:-}" ] && kill "$HOLDER" 2>/dev/null
+
 # ---- a signal: SIGINT / SIGTERM end the process and leave no file -------------
 # signal_case SIG WHEN ARGS...: lgtsim ARGS (which writes big.exr) gets SIG,
 # WHEN = "render": 1 s in, by `timeout -s SIG` (before any output exists);
@@ -366,6 +430,7 @@ signal_case() {
   local sig=$1 when=$2; shift 2
   n=$((n + 1))
   if [ -n "${LIST:-}" ]; then echo "$n: lgtsim $* <- SIG$sig during the $when"; return; fi
+  skip_ && return
   local rc why="" watcher="" want=$((128 + $(kill -l "$sig")))
   if [ "$when" = write ]; then
     (cd "$O" && for _ in $(seq $((LIMIT * 50))); do
@@ -394,5 +459,5 @@ signal_case TERM render $BIG
 signal_case INT write $BIG
 signal_case TERM write $BIG
 
-echo "campaign: $n cases, $failed failed"
+echo "campaign: $n cases (shard $SHARD_K of $SHARD_N), $failed failed"
 [ $failed -eq 0 ]
