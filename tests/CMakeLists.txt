@@ -13,7 +13,9 @@ set_tests_properties(fetch_motorcycle PROPERTIES FIXTURES_SETUP motorcycle TIMEO
 # below: gtest_discover_tests flattens PROPERTIES into one list, so a
 # two-label value there ("unit;sanitize") would turn `sanitize` into a
 # property name, and no escaping survives its build-time discovery.
-set(LGTSIM_SANITIZE_TESTS core_test lgt_test cli_test)
+# cli_test left the label when CI neared 30 minutes (2026-12-15): the
+# bad-input campaign already runs the CLI under the sanitizers.
+set(LGTSIM_SANITIZE_TESTS core_test lgt_test)
 function(lgtsim_test name)
   add_executable(${name} ${ARGN})
   target_link_libraries(${name} PRIVATE ${LGTSIM_TEST_LIBS} GTest::gtest_main)
