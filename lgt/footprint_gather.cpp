@@ -429,34 +429,55 @@ struct Seen {
   float a[kLanes], n[kLanes], c[3][kLanes], f[3][kLanes];
 };
 
-// Level 0, pixels x0 .. x0 + lanes - 1 of padded row y0 (the step's offsets
-// not yet applied): the weights are shared, so every access is contiguous.
-// A tap hits when its plane is in the group, is nearer when before it.
-void SeeBase(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
+// A level-0 step's nonzero taps for the packet at padded (x0, y0): each
+// tap's weight and the pyramid position of its first lane, in the order
+// every level-0 kernel sums them (rows, then columns; the weights are the
+// packet's, so every lane's access is contiguous). One home for the tap
+// walk of SeeBase, SeeBaseWhole and their AVX-512 twins.
+struct BaseTap {
+  float w;
+  int row, col;
+};
+struct BaseTaps {
+  int n = 0;
+  BaseTap tap[16];
+};
+BaseTaps TapsOf(const Step& st, int x0, int y0) {
   const AxisWeights& ax = st.x[0];
   const AxisWeights& ay = st.y[0];
+  BaseTaps t;
   for (int j = 0; j < 4; ++j) {
     if (ay.w[j] == 0) continue;
-    const int row = y0 + ay.j0 + j, col = x0 + ax.j0;
+    for (int i = 0; i < 4; ++i) {
+      const float w = ax.w[i] * ay.w[j];
+      if (w != 0) t.tap[t.n++] = {w, y0 + ay.j0 + j, x0 + ax.j0 + i};
+    }
+  }
+  return t;
+}
+
+// Level 0, pixels x0 .. x0 + lanes - 1 of padded row y0 (the step's offsets
+// not yet applied). A tap hits when its plane is in the group, is nearer
+// when before it.
+void SeeBase(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
+  const BaseTaps taps = TapsOf(st, x0, y0);
+  for (int t = 0; t < taps.n; ++t) {
+    const auto [w, row, col] = taps.tap[t];
     const uint8_t* P = pyr.index().ptr<uint8_t>(row) + col;
     const float* R = pyr.channel(0).ptr<float>(row) + col;
     const float* G = pyr.channel(1).ptr<float>(row) + col;
     const float* B = pyr.channel(2).ptr<float>(row) + col;
-    for (int i = 0; i < 4; ++i) {
-      const float w = ax.w[i] * ay.w[j];
-      if (w == 0) continue;
-      for (int l = 0; l < lanes; ++l) {
-        const int p = P[i + l];
-        const float hit = p >= st.first && p <= st.last ? w : 0.f, near = p < st.first ? w : 0.f;
-        s.a[l] += hit;
-        s.n[l] += near;
-        s.c[0][l] += hit * R[i + l];
-        s.c[1][l] += hit * G[i + l];
-        s.c[2][l] += hit * B[i + l];
-        s.f[0][l] += w * R[i + l];
-        s.f[1][l] += w * G[i + l];
-        s.f[2][l] += w * B[i + l];
-      }
+    for (int l = 0; l < lanes; ++l) {
+      const int p = P[l];
+      const float hit = p >= st.first && p <= st.last ? w : 0.f, near = p < st.first ? w : 0.f;
+      s.a[l] += hit;
+      s.n[l] += near;
+      s.c[0][l] += hit * R[l];
+      s.c[1][l] += hit * G[l];
+      s.c[2][l] += hit * B[l];
+      s.f[0][l] += w * R[l];
+      s.f[1][l] += w * G[l];
+      s.f[2][l] += w * B[l];
     }
   }
 }
@@ -465,18 +486,12 @@ void SeeBase(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes,
 // tap hits, so A is the weights' sum, N is 0 and C is F, the same sums in the
 // same order as SeeBase's (bit for bit), without reading the plane map.
 void SeeBaseWhole(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
-  const AxisWeights& ax = st.x[0];
-  const AxisWeights& ay = st.y[0];
-  for (int j = 0; j < 4; ++j) {
-    if (ay.w[j] == 0) continue;
-    const int row = y0 + ay.j0 + j, col = x0 + ax.j0;
-    const float* RGB[3] = {pyr.channel(0).ptr<float>(row) + col, pyr.channel(1).ptr<float>(row) + col,
-                           pyr.channel(2).ptr<float>(row) + col};
-    for (int i = 0; i < 4; ++i) {
-      const float w = ax.w[i] * ay.w[j];
-      if (w == 0) continue;
-      for (int ch = 0; ch < 3; ++ch)
-        for (int l = 0; l < lanes; ++l) s.f[ch][l] += w * RGB[ch][i + l];
+  const BaseTaps taps = TapsOf(st, x0, y0);
+  for (int t = 0; t < taps.n; ++t) {
+    const auto [w, row, col] = taps.tap[t];
+    for (int ch = 0; ch < 3; ++ch) {
+      const float* C = pyr.channel(ch).ptr<float>(row) + col;
+      for (int l = 0; l < lanes; ++l) s.f[ch][l] += w * C[l];
     }
   }
   for (int l = 0; l < lanes; ++l) {
@@ -684,49 +699,32 @@ struct SeenV {
 };
 
 LGTSIM_AVX512 void SeeBaseV(const PlanePyramid& pyr, const Step& st, int x0, int y0, __mmask16 m, SeenV& s) {
-  const AxisWeights& ax = st.x[0];
-  const AxisWeights& ay = st.y[0];
   const __m512i first = _mm512_set1_epi32(st.first), last = _mm512_set1_epi32(st.last);
-  for (int j = 0; j < 4; ++j) {
-    if (ay.w[j] == 0) continue;
-    const int row = y0 + ay.j0 + j, col = x0 + ax.j0;
-    const uint8_t* P = pyr.index().ptr<uint8_t>(row) + col;
-    const float* RGB[3] = {pyr.channel(0).ptr<float>(row) + col, pyr.channel(1).ptr<float>(row) + col,
-                           pyr.channel(2).ptr<float>(row) + col};
-    for (int i = 0; i < 4; ++i) {
-      const float w = ax.w[i] * ay.w[j];
-      if (w == 0) continue;
-      const __m512 wv = _mm512_set1_ps(w);
-      const __m512i p = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(m, P + i));
-      const __mmask16 near = _mm512_cmplt_epi32_mask(p, first);
-      const __mmask16 hit = _mm512_mask_cmple_epi32_mask(static_cast<__mmask16>(~near), p, last);
-      s.a = _mm512_mask_add_ps(s.a, hit, s.a, wv);
-      s.n = _mm512_mask_add_ps(s.n, near, s.n, wv);
-      for (int ch = 0; ch < 3; ++ch) {
-        const __m512 wc = _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, RGB[ch] + i));
-        s.c[ch] = _mm512_mask_add_ps(s.c[ch], hit, s.c[ch], wc);
-        s.f[ch] = _mm512_add_ps(s.f[ch], wc);
-      }
+  const BaseTaps taps = TapsOf(st, x0, y0);
+  for (int t = 0; t < taps.n; ++t) {
+    const auto [w, row, col] = taps.tap[t];
+    const __m512 wv = _mm512_set1_ps(w);
+    const __m512i p = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(m, pyr.index().ptr<uint8_t>(row) + col));
+    const __mmask16 near = _mm512_cmplt_epi32_mask(p, first);
+    const __mmask16 hit = _mm512_mask_cmple_epi32_mask(static_cast<__mmask16>(~near), p, last);
+    s.a = _mm512_mask_add_ps(s.a, hit, s.a, wv);
+    s.n = _mm512_mask_add_ps(s.n, near, s.n, wv);
+    for (int ch = 0; ch < 3; ++ch) {
+      const __m512 wc = _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, pyr.channel(ch).ptr<float>(row) + col));
+      s.c[ch] = _mm512_mask_add_ps(s.c[ch], hit, s.c[ch], wc);
+      s.f[ch] = _mm512_add_ps(s.f[ch], wc);
     }
   }
 }
 
 // SeeBaseWhole's AVX-512 twin.
 LGTSIM_AVX512 void SeeBaseWholeV(const PlanePyramid& pyr, const Step& st, int x0, int y0, __mmask16 m, SeenV& s) {
-  const AxisWeights& ax = st.x[0];
-  const AxisWeights& ay = st.y[0];
-  for (int j = 0; j < 4; ++j) {
-    if (ay.w[j] == 0) continue;
-    const int row = y0 + ay.j0 + j, col = x0 + ax.j0;
-    const float* RGB[3] = {pyr.channel(0).ptr<float>(row) + col, pyr.channel(1).ptr<float>(row) + col,
-                           pyr.channel(2).ptr<float>(row) + col};
-    for (int i = 0; i < 4; ++i) {
-      const float w = ax.w[i] * ay.w[j];
-      if (w == 0) continue;
-      const __m512 wv = _mm512_set1_ps(w);
-      for (int ch = 0; ch < 3; ++ch)
-        s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, RGB[ch] + i)));
-    }
+  const BaseTaps taps = TapsOf(st, x0, y0);
+  for (int t = 0; t < taps.n; ++t) {
+    const auto [w, row, col] = taps.tap[t];
+    const __m512 wv = _mm512_set1_ps(w);
+    for (int ch = 0; ch < 3; ++ch)
+      s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, pyr.channel(ch).ptr<float>(row) + col)));
   }
   s.a = _mm512_set1_ps(st.weight_sum);
   for (int ch = 0; ch < 3; ++ch) s.c[ch] = s.f[ch];
