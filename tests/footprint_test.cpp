@@ -6,6 +6,8 @@
 
 #include <cmath>
 #include <random>
+#include <utility>
+#include <vector>
 
 #include "core/error.h"
 #include "core/scene.h"
@@ -234,6 +236,19 @@ TEST(FootprintRender, BorderRuleChangesOnlyTheBand) {
   EXPECT_EQ(testing::MaxAbsDiff(a.image(inner), b.image(inner)), 0);
 }
 
+// The stratified trace of `win` through `e`, 8-bit, read with `reconstruction`
+// (kLinear: the model the footprint gather approximates), each plane's run
+// merged within `plane_merge_px` (empty: every plane on its own).
+cv::Mat TraceWindow(PlaneStackTracer& tracer, const Eye& e, const cv::Rect& win, int spp,
+                    Reconstruction reconstruction, std::vector<double> plane_merge_px = {}) {
+  TraceSettings ts;
+  ts.spp = spp;
+  ts.window = win;
+  ts.reconstruction = reconstruction;
+  ts.plane_merge_px = std::move(plane_merge_px);
+  return EncodeEightBit(tracer.Trace(e, ts));
+}
+
 TEST(FootprintRender, ConvergesToTheStratifiedTrace) {
   // Motorcycle at S = 6 D (blur up to 23 px) on a window across the
   // motorcycle's depth edges, against a 1024-spp stratified trace of the same
@@ -245,12 +260,8 @@ TEST(FootprintRender, ConvergesToTheStratifiedTrace) {
   const Eye e = Myope(6.0);
   const cv::Rect win(60, 250, 96, 64);
   PlaneStackTracer tracer(s, 14);
-  TraceSettings ts;
-  ts.spp = 1024;
-  ts.window = win;
-  const cv::Mat nearest = EncodeEightBit(tracer.Trace(e, ts));
-  ts.reconstruction = Reconstruction::kLinear;
-  const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ts));
+  const cv::Mat nearest = TraceWindow(tracer, e, win, 1024, Reconstruction::kNearest);
+  const cv::Mat reference = TraceWindow(tracer, e, win, 1024, Reconstruction::kLinear);
   RenderSettings rs;
   rs.window = win;
   RenderSettings tree = TreeSettings();
@@ -277,14 +288,11 @@ TEST(FootprintRender, PlaneGroupsRemoveTheLargeBlurEdgeError) {
   const Eye e = Myope(24.0);
   const cv::Rect win(60, 250, 64, 48);
   PlaneStackTracer tracer(s, 14);
-  TraceSettings ts;
-  ts.spp = 256;
-  ts.window = win;
-  ts.reconstruction = Reconstruction::kLinear;
-  const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ts));
-  ts.plane_merge_px = PlaneMergeTolerances(FootprintRaysFor(e, tracer.planes(), s.focal_px, 0, kPlaneMergePx));
-  ASSERT_EQ(ts.plane_merge_px.size(), 14u);
-  const cv::Mat merged = EncodeEightBit(tracer.Trace(e, ts));
+  const cv::Mat reference = TraceWindow(tracer, e, win, 256, Reconstruction::kLinear);
+  const std::vector<double> tolerances =
+      PlaneMergeTolerances(FootprintRaysFor(e, tracer.planes(), s.focal_px, 0, kPlaneMergePx));
+  ASSERT_EQ(tolerances.size(), 14u);
+  const cv::Mat merged = TraceWindow(tracer, e, win, 256, Reconstruction::kLinear, tolerances);
   RenderSettings rs;
   rs.window = win;
   const double grouped = Compare(reference, EncodeEightBit(Render(s, e, rs).image)).psnr;
