@@ -194,12 +194,7 @@ void AddAnimateCommand(CLI::App& app) {
       "and model options as render): an accommodation sweep, a focus pull between two pixels, a pupil change, or "
       "keyframes from JSON (docs/animate.md). Writes .mp4 (H.264, else MPEG-4), .gif, or a folder of PNG frames "
       "(a name ending in '/'), each with OUT.json beside it listing every frame's eye flags.");
-  AddSceneOptions(sub, cmd->scene);
-  AddEyeOptions(sub, cmd->eye);
-  AddRenderOptions(sub, cmd->model);
-  AddGatherOptions(sub, cmd->model);
-  AddLcaOption(sub, cmd->lca);
-  AddDiffractionOption(sub, cmd->diffraction);
+  AddRenderedViewOptions(sub, cmd->scene, cmd->eye, cmd->model, cmd->lca, cmd->diffraction);
   sub->add_flag("--accommodation-sweep", cmd->sweep,
                 "accommodation from 0 D (relaxed: focused far) to the amplitude (--amplitude or --age): focused nearest")
       ->group("Path");

@@ -27,13 +27,18 @@ std::string SceneKey(const SceneArgs& a) {
 
 }  // namespace
 
+void AddRenderedViewOptions(CLI::App* sub, SceneArgs& scene, EyeArgs& eye, RenderArgs& model, bool& lca,
+                            bool& diffraction) {
+  AddSceneOptions(sub, scene);
+  AddEyeOptions(sub, eye);
+  AddRenderOptions(sub, model);
+  AddGatherOptions(sub, model);
+  AddLcaOption(sub, lca);
+  AddDiffractionOption(sub, diffraction);
+}
+
 void AddRenderJobOptions(CLI::App* sub, RenderJob& job) {
-  AddSceneOptions(sub, job.scene);
-  AddEyeOptions(sub, job.eye);
-  AddRenderOptions(sub, job.model);
-  AddGatherOptions(sub, job.model);
-  AddLcaOption(sub, job.lca);
-  AddDiffractionOption(sub, job.diffraction);
+  AddRenderedViewOptions(sub, job.scene, job.eye, job.model, job.lca, job.diffraction);
   sub->add_option("-o,--output", job.output,
                   "output image (.png, .jpg: 8-bit sRGB; .exr, .tif, .pfm: linear float; .npy: float32 (H, W, 3) "
                   "linear RGB for numpy.load)")

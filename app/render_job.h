@@ -28,7 +28,12 @@ struct RenderJob {
   bool lca = false, diffraction = false, no_sidecar = false;
 };
 
-// Every render flag (scene, eye, model, gather, --lca, -o, --save-planes,
+// What a rendered view is made of, the flags render and animate share: the
+// scene, eye, model and gather options, --lca and --diffraction.
+void AddRenderedViewOptions(CLI::App* app, SceneArgs& scene, EyeArgs& eye, RenderArgs& model, bool& lca,
+                            bool& diffraction);
+
+// Every render flag (AddRenderedViewOptions', -o, --save-planes,
 // --from-sidecar, --no-sidecar) bound to `job`.
 void AddRenderJobOptions(CLI::App* app, RenderJob& job);
 
