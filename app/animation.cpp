@@ -33,7 +33,8 @@ std::vector<EyeFlags> Path(const EyeFlags& base, const std::string& flag, int fr
           "--frames must be 1.." + std::to_string(kMaxFrames) + ", got " + std::to_string(frames));
   std::vector<EyeFlags> out;
   out.reserve(frames);
-  for (int k = 0; k < frames; ++k) out.push_back(WithFlag(base, flag, ShortestText(value_at(PathFraction(k, frames)))));
+  for (int k = 0; k < frames; ++k)
+    out.push_back(WithFlag(base, flag, ShortestText(value_at(PathFraction(k, frames)))));
   return out;
 }
 
@@ -48,7 +49,8 @@ struct EyeFlagNames {
   std::string List() const {
     std::string s;
     for (const CLI::Option* o : app.get_options())
-      if (o->get_name().rfind("--", 0) == 0 && o->get_name() != "--help") s += (s.empty() ? "" : ", ") + o->get_name().substr(2);
+      if (o->get_name().rfind("--", 0) == 0 && o->get_name() != "--help")
+        s += (s.empty() ? "" : ", ") + o->get_name().substr(2);
     return s;
   }
 };
@@ -56,7 +58,8 @@ struct EyeFlagNames {
 // One keyframe's eye values as flag -> JSON value (a number or text).
 std::vector<std::pair<std::string, nlohmann::json>> KeyframeValues(const nlohmann::json& key, bool first,
                                                                    const std::string& where) {
-  Require(key.is_object(), where + ": a keyframe is a JSON object of eye flags and values, got " + key.dump());
+  Require(key.is_object(),
+          where + ": a keyframe is a JSON object of eye flags and values, got " + key.dump());
   static const EyeFlagNames names;
   std::vector<std::pair<std::string, nlohmann::json>> values;
   for (const auto& [name, value] : key.items()) {
@@ -67,8 +70,8 @@ std::vector<std::pair<std::string, nlohmann::json>> KeyframeValues(const nlohman
     std::string flag = "--" + name;
     for (char& c : flag)
       if (c == '_') c = '-';
-    Require(names.Has(flag), where + ": unknown key '" + name + "' (keys are the eye flags without their dashes: " +
-                                 names.List() + ")");
+    Require(names.Has(flag), where + ": unknown key '" + name +
+                                 "' (keys are the eye flags without their dashes: " + names.List() + ")");
     Require(value.is_number() || value.is_string(),
             where + ": '" + name + "' must be a number or text, got " + value.dump());
     if (value.is_number())
@@ -83,27 +86,32 @@ int SegmentFrames(const nlohmann::json& key, double fps, const std::string& wher
   const bool has_frames = key.contains("frames"), has_seconds = key.contains("seconds");
   Require(has_frames != has_seconds, where + ": give \"frames\" (a count) or \"seconds\", one of them");
   const nlohmann::json& v = has_frames ? key["frames"] : key["seconds"];
-  Require(v.is_number() && std::isfinite(v.get<double>()), where + ": '" + (has_frames ? "frames" : "seconds") +
-                                                               "' must be a number, got " + v.dump());
+  Require(v.is_number() && std::isfinite(v.get<double>()),
+          where + ": '" + (has_frames ? "frames" : "seconds") + "' must be a number, got " + v.dump());
   const double x = v.get<double>();
   const double n = has_frames ? x : std::round(x * fps);
   Require(n >= 1 && n <= kMaxFrames && (!has_frames || x == std::floor(x)),
-          where + ": " + (has_frames ? "\"frames\": " + v.dump() : "\"seconds\": " + v.dump() + " at " +
-                                                                      ShortestText(fps) + " fps") +
+          where + ": " +
+              (has_frames ? "\"frames\": " + v.dump()
+                          : "\"seconds\": " + v.dump() + " at " + ShortestText(fps) + " fps") +
               " must make a whole number of frames in 1.." + std::to_string(kMaxFrames));
   return static_cast<int>(n);
 }
 
-std::string Text(const nlohmann::json& v) { return v.is_number() ? ShortestText(v.get<double>()) : v.get<std::string>(); }
+std::string Text(const nlohmann::json& v) {
+  return v.is_number() ? ShortestText(v.get<double>()) : v.get<std::string>();
+}
 
-// Appends the frames of one segment (m = 1..n) from `state` to the keyframe's `values`; returns the end state.
-EyeFlags AppendSegment(const EyeFlags& state, const std::vector<std::pair<std::string, nlohmann::json>>& values, int n,
+// Appends the frames of one segment (m = 1..n) from `state` to the keyframe's `values`; returns the end
+// state.
+EyeFlags AppendSegment(const EyeFlags& state,
+                       const std::vector<std::pair<std::string, nlohmann::json>>& values, int n,
                        const std::string& where, std::vector<EyeFlags>& out) {
   for (const auto& [flag, v] : values) {
     const std::string* start = ValueOf(state, flag);
-    Require(!v.is_number() || start,
-            where + ": '" + flag.substr(2) + "' has no earlier value to move from: give it in the first keyframe "
-                                             "(or on the command line)");
+    Require(!v.is_number() || start, where + ": '" + flag.substr(2) +
+                                         "' has no earlier value to move from: give it in the first keyframe "
+                                         "(or on the command line)");
   }
   for (int m = 1; m <= n; ++m) {
     const double t = static_cast<double>(m) / n;
@@ -205,12 +213,14 @@ std::vector<EyeFlags> KeyframePath(const EyeFlags& base, const nlohmann::json& d
 std::pair<double, double> ParseNumberPair(const std::string& text, const std::string& flag) {
   const size_t colon = text.find(':');
   const std::optional<double> a = colon == std::string::npos ? std::nullopt : NumberIn(text.substr(0, colon));
-  const std::optional<double> b = colon == std::string::npos ? std::nullopt : NumberIn(text.substr(colon + 1));
+  const std::optional<double> b =
+      colon == std::string::npos ? std::nullopt : NumberIn(text.substr(colon + 1));
   Require(a && b, flag + " wants FROM:TO (two numbers), got '" + text + "'");
   return {*a, *b};
 }
 
-std::pair<cv::Point, cv::Point> ParsePixelPair(const std::string& text, cv::Size size, const std::string& flag) {
+std::pair<cv::Point, cv::Point> ParsePixelPair(const std::string& text, cv::Size size,
+                                               const std::string& flag) {
   std::string t = text;
   for (char& c : t)
     if (c == ',' || c == ':') c = ' ';
@@ -224,7 +234,8 @@ std::pair<cv::Point, cv::Point> ParsePixelPair(const std::string& text, cv::Size
     Require(v[i] >= 0 && v[i] < size.width && v[i + 1] >= 0 && v[i + 1] < size.height,
             flag + ": pixel " + std::to_string(v[i]) + "," + std::to_string(v[i + 1]) + " lies outside the " +
                 std::to_string(size.width) + "x" + std::to_string(size.height) + " image");
-  return {cv::Point(static_cast<int>(v[0]), static_cast<int>(v[1])), cv::Point(static_cast<int>(v[2]), static_cast<int>(v[3]))};
+  return {cv::Point(static_cast<int>(v[0]), static_cast<int>(v[1])),
+          cv::Point(static_cast<int>(v[2]), static_cast<int>(v[3]))};
 }
 
 }  // namespace lgtsim::cli

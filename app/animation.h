@@ -61,6 +61,7 @@ std::vector<EyeFlags> KeyframePath(const EyeFlags& base, const nlohmann::json& d
 // "A:B" as two finite numbers; `flag` names the option in messages.
 std::pair<double, double> ParseNumberPair(const std::string& text, const std::string& flag);
 // "X1,Y1:X2,Y2" as two pixels inside an image of `size`.
-std::pair<cv::Point, cv::Point> ParsePixelPair(const std::string& text, cv::Size size, const std::string& flag);
+std::pair<cv::Point, cv::Point> ParsePixelPair(const std::string& text, cv::Size size,
+                                               const std::string& flag);
 
 }  // namespace lgtsim::cli

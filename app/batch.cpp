@@ -27,19 +27,22 @@ std::string ValueText(const nlohmann::json& v, const std::string& where) {
   if (v.is_string()) return v.get<std::string>();
   if (v.is_number_integer()) return std::to_string(v.get<long long>());
   if (v.is_number()) return v.dump();  // shortest text that reads back to the same double
-  throw Error(where + ": a value must be a string, a number, true/false or an array of those, got " + v.dump());
+  throw Error(where + ": a value must be a string, a number, true/false or an array of those, got " +
+              v.dump());
 }
 
 // Options (an object) merged into `merged`: a later source's value replaces an earlier one's.
 void AppendOptions(const nlohmann::json& options, const std::string& where, nlohmann::json& merged) {
   Require(options.is_object(), where + " must be an object of render options, got " + options.dump());
   for (const auto& [key, value] : options.items()) {
-    Require(key != "output" && key != "o", where + ": the output is given by the manifest's \"output\" or a job's");
+    Require(key != "output" && key != "o",
+            where + ": the output is given by the manifest's \"output\" or a job's");
     merged[key] = value;
   }
 }
 
-std::vector<std::string> ArgsOf(const nlohmann::json& merged, const fs::path& base, const std::string& where) {
+std::vector<std::string> ArgsOf(const nlohmann::json& merged, const fs::path& base,
+                                const std::string& where) {
   std::vector<std::string> args;
   for (const auto& [key, value] : merged.items()) {
     const std::string flag = "--" + key, at = where + ", option \"" + key + "\"";
@@ -71,7 +74,8 @@ const nlohmann::json& Named(const nlohmann::json& manifest, const char* table, c
 
 std::string Expand(std::string pattern, const std::string& scene, const std::string& eye) {
   for (const auto& [token, value] : {std::pair<std::string, std::string>{"{scene}", scene}, {"{eye}", eye}})
-    for (size_t at; (at = pattern.find(token)) != std::string::npos;) pattern.replace(at, token.size(), value);
+    for (size_t at; (at = pattern.find(token)) != std::string::npos;)
+      pattern.replace(at, token.size(), value);
   return pattern;
 }
 
@@ -80,11 +84,13 @@ std::string Expand(std::string pattern, const std::string& scene, const std::str
 std::vector<BatchJob> ParseManifest(const nlohmann::json& m, const std::string& base_dir) {
   Require(m.is_object(), "a batch manifest is a JSON object (scenes, eyes, output, jobs)");
   for (const auto& [key, value] : m.items())
-    Require(key == "output_dir" || key == "defaults" || key == "scenes" || key == "eyes" || key == "output" ||
-                key == "jobs",
-            "manifest: unknown key \"" + key + "\" (known: output_dir, defaults, scenes, eyes, output, jobs)");
+    Require(
+        key == "output_dir" || key == "defaults" || key == "scenes" || key == "eyes" || key == "output" ||
+            key == "jobs",
+        "manifest: unknown key \"" + key + "\" (known: output_dir, defaults, scenes, eyes, output, jobs)");
   const fs::path base = base_dir.empty() ? fs::path(".") : fs::path(base_dir);
-  const fs::path out_dir = m.contains("output_dir") ? fs::path(Resolve(base, m["output_dir"].get<std::string>())) : base;
+  const fs::path out_dir =
+      m.contains("output_dir") ? fs::path(Resolve(base, m["output_dir"].get<std::string>())) : base;
   const nlohmann::json defaults = m.value("defaults", nlohmann::json::object());
   // (name, scene, eye, own options, output)
   struct Spec {
@@ -106,7 +112,8 @@ std::vector<BatchJob> ParseManifest(const nlohmann::json& m, const std::string& 
       const std::string scene = j.value("scene", "scene"), eye = j.value("eye", "eye");
       s.name = j.value("name", scene + "_" + eye);
       Require(j.contains("output") || m.contains("output"), where + " has no \"output\" (nor the manifest)");
-      s.output = Expand(j.contains("output") ? j["output"].get<std::string>() : m["output"].get<std::string>(), scene, eye);
+      s.output = Expand(
+          j.contains("output") ? j["output"].get<std::string>() : m["output"].get<std::string>(), scene, eye);
       specs.push_back(s);
     }
   } else {

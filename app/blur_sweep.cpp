@@ -9,20 +9,22 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.h"
+#include "core/statistics.h"
+#include "core/text_io.h"
 #include "lgt/layered_convolution.h"
 #include "lgt/model_budget.h"
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
 #include "validate/metrics.h"
-#include "core/statistics.h"
-#include "core/text_io.h"
 
 namespace lgtsim::cli {
 
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double Ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+double Ms(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
 
 template <class F>
 double MedianMs(int runs, F&& f) {
@@ -44,7 +46,10 @@ cv::Rect EdgeWindow(const cv::Mat& band, int side) {
   for (int y = 0; y + side <= band.rows; y += side / 4)
     for (int x = 0; x + side <= band.cols; x += side / 4) {
       const int n = cv::countNonZero(band(cv::Rect(x, y, side, side)));
-      if (n > most) { most = n; best = {x, y, side, side}; }
+      if (n > most) {
+        most = n;
+        best = {x, y, side, side};
+      }
     }
   return best;
 }
@@ -86,7 +91,10 @@ Score ScoreWindow(const cv::Mat& reference, const cv::Mat& image, const cv::Mat&
 }
 
 nlohmann::json ToJson(const Score& s, double ms) {
-  return {{"ms", ms}, {"ssim", s.ssim}, {"psnr", JsonNumber(s.psnr)}, {"band_ssim", s.band_ssim},
+  return {{"ms", ms},
+          {"ssim", s.ssim},
+          {"psnr", JsonNumber(s.psnr)},
+          {"band_ssim", s.band_ssim},
           {"band_psnr", JsonNumber(s.band_psnr)}};
 }
 
@@ -102,7 +110,9 @@ struct Point {
 
 nlohmann::json Gathers(const Point& p, const PlaneStack& stack, double* default_ssim, double* default_ms) {
   nlohmann::json out;
-  auto score = [&](const cv::Mat& img) { return ScoreWindow(p.reference, EncodeEightBit(img(p.window)), p.band); };
+  auto score = [&](const cv::Mat& img) {
+    return ScoreWindow(p.reference, EncodeEightBit(img(p.window)), p.band);
+  };
   RenderSettings fp;
   fp.planes = p.o.planes;
   RenderResult r;
@@ -135,7 +145,8 @@ nlohmann::json Gathers(const Point& p, const PlaneStack& stack, double* default_
   // Layered convolution, with the same ray count's kernels (its PSFs).
   const PupilGrid grid = MakePupilGrid(std::min(c.rays, 20000));
   cv::Mat layered;
-  const double lc_ms = MedianMs(1, [&] { layered = RenderLayered(p.scene.color, stack, p.eye, grid, p.scene.focal_px); });
+  const double lc_ms =
+      MedianMs(1, [&] { layered = RenderLayered(p.scene.color, stack, p.eye, grid, p.scene.focal_px); });
   out["layered"] = ToJson(score(layered), lc_ms);
   return out;
 }
@@ -170,7 +181,8 @@ nlohmann::json Tracer(const Point& p, PlaneStackTracer& tracer, double default_s
   return out;
 }
 
-nlohmann::json SweepPoint(const RgbdScene& s, PlaneStackTracer& tracer, double blur, const BlurSweepOptions& o) {
+nlohmann::json SweepPoint(const RgbdScene& s, PlaneStackTracer& tracer, double blur,
+                          const BlurSweepOptions& o) {
   const DepthPlanes& planes = tracer.planes();
   const double d_far = planes.diopters(planes.count() - 1), fA = s.focal_px * o.pupil_mm * 1e-3;
   Eye e;
@@ -184,8 +196,8 @@ nlohmann::json SweepPoint(const RgbdScene& s, PlaneStackTracer& tracer, double b
   ref.spp = o.reference_spp;
   ref.seed = o.seed + 1000;
   ref.window = win;
-  Info("blur sweep: %dx%d, %.0f px (S = %.3f D): %d-spp reference on %d,%d,%d,%d...\n", s.width(),
-               s.height(), blur, e.refraction.sphere_D, o.reference_spp, win.x, win.y, win.width, win.height);
+  Info("blur sweep: %dx%d, %.0f px (S = %.3f D): %d-spp reference on %d,%d,%d,%d...\n", s.width(), s.height(),
+       blur, e.refraction.sphere_D, o.reference_spp, win.x, win.y, win.width, win.height);
   const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ref));
   ref.reconstruction = Reconstruction::kLinear;
   const cv::Mat linear = EncodeEightBit(tracer.Trace(e, ref));
@@ -211,35 +223,43 @@ nlohmann::json BlurSweep(const RgbdScene& base, const BlurSweepOptions& o) {
     for (double b : o.blurs_px) points.push_back(SweepPoint(s, tracer, b, o));
     sizes.push_back({{"width", s.width()}, {"height", s.height()}, {"upscale", f}, {"points", points}});
   }
-  return {{"pupil_mm", o.pupil_mm}, {"planes", o.planes}, {"reference_spp", o.reference_spp},
-          {"edge_band_px", o.edge_band_px}, {"sizes", sizes}};
+  return {{"pupil_mm", o.pupil_mm},
+          {"planes", o.planes},
+          {"reference_spp", o.reference_spp},
+          {"edge_band_px", o.edge_band_px},
+          {"sizes", sizes}};
 }
 
 void PrintBlurSweep(const nlohmann::json& sweep) {
   auto num = [](const nlohmann::json& v) { return v.is_string() ? INFINITY : v.get<double>(); };
   for (const auto& size : sweep["sizes"]) {
-    std::printf("\n%dx%d, %d planes; SSIM / PSNR (dB) against %d-spp stratified traces on windows; band = within "
-                "%d px of depth edges\n",
-                size["width"].get<int>(), size["height"].get<int>(), sweep["planes"].get<int>(),
-                sweep["reference_spp"].get<int>(), sweep["edge_band_px"].get<int>());
-    std::printf("%8s %-22s %10s %8s %8s %9s %9s\n", "blur px", "method", "ms/frame", "SSIM", "PSNR", "band SSIM",
-                "band PSNR");
+    std::printf(
+        "\n%dx%d, %d planes; SSIM / PSNR (dB) against %d-spp stratified traces on windows; band = within "
+        "%d px of depth edges\n",
+        size["width"].get<int>(), size["height"].get<int>(), sweep["planes"].get<int>(),
+        sweep["reference_spp"].get<int>(), sweep["edge_band_px"].get<int>());
+    std::printf("%8s %-22s %10s %8s %8s %9s %9s\n", "blur px", "method", "ms/frame", "SSIM", "PSNR",
+                "band SSIM", "band PSNR");
     for (const auto& p : size["points"]) {
       auto row = [&](const char* name, const nlohmann::json& m) {
         std::printf("%8.0f %-22s %10.1f %8.4f %8.2f %9.4f %9.2f\n", p["blur_px"].get<double>(), name,
-                    m["ms"].get<double>(), m["ssim"].get<double>(), num(m["psnr"]), m["band_ssim"].get<double>(),
-                    num(m["band_psnr"]));
+                    m["ms"].get<double>(), m["ssim"].get<double>(), num(m["psnr"]),
+                    m["band_ssim"].get<double>(), num(m["band_psnr"]));
       };
       row("footprint (default)", p["footprint"]);
       row("tree, 317 rays", p["tree_317"]);
       row(("tree, auto " + std::to_string(p["tree_auto"]["rays"].get<int>())).c_str(), p["tree_auto"]);
       row("layered convolution", p["layered"]);
       const auto& rt = p["raytrace"];
-      row(("trace equal time " + std::to_string(rt["equal_time"]["spp"].get<int>())).c_str(), rt["equal_time"]);
-      row(("trace equal SSIM " + std::to_string(rt["equal_quality"]["spp"].get<int>())).c_str(), rt["equal_quality"]);
-      std::printf("%8s default = %.3f of the 1-spp trace (%.1f ms); equal SSIM costs the trace %.1fx the default's time\n",
-                  "", p["footprint"]["ms"].get<double>() / rt["one_spp_ms"].get<double>(),
-                  rt["one_spp_ms"].get<double>(), rt["equal_quality"]["time_over_default"].get<double>());
+      row(("trace equal time " + std::to_string(rt["equal_time"]["spp"].get<int>())).c_str(),
+          rt["equal_time"]);
+      row(("trace equal SSIM " + std::to_string(rt["equal_quality"]["spp"].get<int>())).c_str(),
+          rt["equal_quality"]);
+      std::printf(
+          "%8s default = %.3f of the 1-spp trace (%.1f ms); equal SSIM costs the trace %.1fx the default's "
+          "time\n",
+          "", p["footprint"]["ms"].get<double>() / rt["one_spp_ms"].get<double>(),
+          rt["one_spp_ms"].get<double>(), rt["equal_quality"]["time_over_default"].get<double>());
     }
   }
 }

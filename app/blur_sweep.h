@@ -24,9 +24,9 @@ struct BlurSweepOptions {
   int planes = 14;
   int reference_spp = 4096;
   int max_equal_quality_spp = 4096;
-  int window = 128;       // side of the scored window (pixels, at every size)
-  int edge_band_px = 3;   // depth-edge band: within this distance of a jump of >= 2 planes
-  int runs = 3;           // timed runs (median)
+  int window = 128;      // side of the scored window (pixels, at every size)
+  int edge_band_px = 3;  // depth-edge band: within this distance of a jump of >= 2 planes
+  int runs = 3;          // timed runs (median)
   uint64_t seed = 1;
 };
 

@@ -84,7 +84,8 @@ void RequireDistinctFiles(const std::vector<std::pair<std::string, std::string>>
   auto same = [](const std::string& a, const std::string& b) {
     std::error_code ea, eb;
     if (fs::exists(a, ea) && fs::exists(b, eb)) return fs::equivalent(a, b, ea);
-    const fs::path ca = fs::weakly_canonical(fs::absolute(a), ea), cb = fs::weakly_canonical(fs::absolute(b), eb);
+    const fs::path ca = fs::weakly_canonical(fs::absolute(a), ea),
+                   cb = fs::weakly_canonical(fs::absolute(b), eb);
     return !ea && !eb ? ca == cb : fs::absolute(a).lexically_normal() == fs::absolute(b).lexically_normal();
   };
   for (size_t i = 0; i < outputs.size(); ++i) {
@@ -108,7 +109,8 @@ void RequireFeasible(const std::string& what, double work, double units_per_s, d
   std::ostringstream m;
   m.precision(3);
   m << what << " would take about " << (seconds >= 7200 ? seconds / 3600 : seconds / 60)
-    << (seconds >= 7200 ? " hours" : " minutes") << " at the measured " << units_per_s << " per second on 2 cores"
+    << (seconds >= 7200 ? " hours" : " minutes") << " at the measured " << units_per_s
+    << " per second on 2 cores"
     << " (limit: " << max_s / 60 << " minutes); " << advice;
   throw Error(m.str());
 }
@@ -144,57 +146,80 @@ TraceMethod ParseTraceMethod(const std::string& text) {
 void AddSceneOptions(CLI::App* app, SceneArgs& a) {
   app->add_option("--scene", a.scene_dir, "Middlebury 2014 scene folder (im0.png, disp0.pfm, calib.txt)")
       ->group("Scene");
-  app->add_option("--color", a.color_path, "colour image (PNG/JPEG as sRGB, EXR/TIFF as linear)")->group("Scene");
-  app->add_option("--depth", a.depth_path,
-                  "depth source (EXR, PFM, TIFF, PNG), same size as --color; what its values are: --depth-kind")
+  app->add_option("--color", a.color_path, "colour image (PNG/JPEG as sRGB, EXR/TIFF as linear)")
       ->group("Scene");
-  app->add_option("--depth-kind", a.depth_kind,
-                  "metric (distance, --depth-units), disparity (px: Z = baseline * f / (d + doffs), --calib or "
-                  "--baseline/--doffs), inverse (relative inverse depth as MiDaS/Depth Anything give it: 1/Z[m] = A * "
-                  "v + B, --depth-scale-shift A,B or two --depth-anchor), diopters (Z = 1/v)")
-      ->check(CLI::IsMember({"metric", "disparity", "inverse", "diopters"}))->capture_default_str()->group("Scene");
-  app->add_option("--depth-units", a.depth_units,
-                  "units of a metric --depth [default: m for float files; integer files (8/16-bit PNG, TIFF) are "
-                  "refused unless units or a kind are given]")
-      ->check(CLI::IsMember({"m", "mm"}))->group("Scene");
+  app->add_option(
+         "--depth", a.depth_path,
+         "depth source (EXR, PFM, TIFF, PNG), same size as --color; what its values are: --depth-kind")
+      ->group("Scene");
+  app->add_option(
+         "--depth-kind", a.depth_kind,
+         "metric (distance, --depth-units), disparity (px: Z = baseline * f / (d + doffs), --calib or "
+         "--baseline/--doffs), inverse (relative inverse depth as MiDaS/Depth Anything give it: 1/Z[m] = A * "
+         "v + B, --depth-scale-shift A,B or two --depth-anchor), diopters (Z = 1/v)")
+      ->check(CLI::IsMember({"metric", "disparity", "inverse", "diopters"}))
+      ->capture_default_str()
+      ->group("Scene");
+  app->add_option(
+         "--depth-units", a.depth_units,
+         "units of a metric --depth [default: m for float files; integer files (8/16-bit PNG, TIFF) are "
+         "refused unless units or a kind are given]")
+      ->check(CLI::IsMember({"m", "mm"}))
+      ->group("Scene");
   app->add_option("--calib", a.calib_path,
                   "disparity: a Middlebury calib.txt giving baseline, doffs and the focal length (cam0)")
       ->group("Scene");
   app->add_option("--baseline", a.baseline_mm, "disparity: stereo baseline in mm")
-      ->check(InRange(1e-3, 1e6, "mm"))->group("Scene");
+      ->check(InRange(1e-3, 1e6, "mm"))
+      ->group("Scene");
   app->add_option("--doffs", a.doffs_px, "disparity: x-difference of the principal points in px [default: 0]")
-      ->check(InRange(-1e6, 1e6, "px"))->group("Scene");
+      ->check(InRange(-1e6, 1e6, "px"))
+      ->group("Scene");
   app->add_option("--depth-scale-shift", a.depth_scale_shift,
                   "inverse: A,B with 1/Z[m] = A * value + B (MiDaS's scale and shift, fitted elsewhere)")
       ->group("Scene");
-  app->add_option("--depth-anchor", a.depth_anchors,
-                  "inverse: X,Y,METRES, a pixel (column, row) at a known distance; give it twice, and A, B are "
-                  "fitted through the two")
+  app->add_option(
+         "--depth-anchor", a.depth_anchors,
+         "inverse: X,Y,METRES, a pixel (column, row) at a known distance; give it twice, and A, B are "
+         "fitted through the two")
       ->group("Scene");
   app->add_option("--distance", a.flat_distance_m, "a flat image at this distance in metres (no --depth)")
-      ->check(InRange(kMinDepthM, 1e9, "m"))->group("Scene");
+      ->check(InRange(kMinDepthM, 1e9, "m"))
+      ->group("Scene");
   app->add_option("--focal-px", a.focal_px, "focal length in pixels for --color")
-      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))->group("Scene");
+      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))
+      ->group("Scene");
   app->add_option("--hfov", a.hfov_deg, "horizontal field of view in degrees (instead of --focal-px)")
-      ->check(InRange(0.1, 179, "degrees"))->group("Scene");
-  app->add_option("--view-distance", a.view_distance_m,
-                  "the image seen on a display from this distance in metres, with --pixel-pitch: f_px = distance / "
-                  "pitch (instead of --focal-px)")
-      ->check(InRange(0.01, 1e3, "m"))->group("Scene");
+      ->check(InRange(0.1, 179, "degrees"))
+      ->group("Scene");
+  app->add_option(
+         "--view-distance", a.view_distance_m,
+         "the image seen on a display from this distance in metres, with --pixel-pitch: f_px = distance / "
+         "pitch (instead of --focal-px)")
+      ->check(InRange(0.01, 1e3, "m"))
+      ->group("Scene");
   app->add_option("--pixel-pitch", a.pixel_pitch_mm, "the display's pixel pitch in mm, with --view-distance")
-      ->check(InRange(1e-4, 100, "mm"))->group("Scene");
+      ->check(InRange(1e-4, 100, "mm"))
+      ->group("Scene");
   app->add_option("--ppd", a.pixels_per_degree,
                   "pixels per degree at the image centre: f_px = ppd * 180 / pi (instead of --focal-px)")
-      ->check(InRange(0.01, 1e4, "px/degree"))->group("Scene");
+      ->check(InRange(0.01, 1e4, "px/degree"))
+      ->group("Scene");
   app->add_option("--depth-scale", a.depth_scale, "multiply every depth by this factor")
-      ->check(InRange(kMinDepthScale, kMaxDepthScale, ""))->capture_default_str()->group("Scene");
+      ->check(InRange(kMinDepthScale, kMaxDepthScale, ""))
+      ->capture_default_str()
+      ->group("Scene");
   app->add_option("--upscale", a.upscale,
                   "resample the scene by this integer factor (colour bilinear, depth nearest, f_px scaled); "
                   "2 makes Motorcycle 1482x1000, the paper's frame size")
-      ->check(WholeInRange(1, 16))->capture_default_str()->group("Scene");
+      ->check(WholeInRange(1, 16))
+      ->capture_default_str()
+      ->group("Scene");
   app->add_option("--invalid-depth", a.invalid_depth,
                   "unknown depth (NaN, inf, <= 0): fill from the background side, or refuse")
-      ->check(CLI::IsMember({"fill", "error"}))->capture_default_str()->group("Scene");
+      ->check(CLI::IsMember({"fill", "error"}))
+      ->capture_default_str()
+      ->group("Scene");
 }
 
 namespace {
@@ -206,7 +231,8 @@ std::vector<double> ParseNumbers(const std::string& text, size_t count, const st
   std::string item;
   while (std::getline(in, item, ',')) {
     double x = 0;
-    Require(CLI::detail::lexical_cast(item, x) && std::isfinite(x), flag + " '" + text + "': expected " + form);
+    Require(CLI::detail::lexical_cast(item, x) && std::isfinite(x),
+            flag + " '" + text + "': expected " + form);
     v.push_back(x);
   }
   Require(v.size() == count, flag + " '" + text + "': expected " + form);
@@ -219,13 +245,15 @@ RgbdFiles MakeRgbdFiles(const SceneArgs& a) {
   f.color_path = a.color_path;
   f.depth_path = a.depth_path;
   f.flat_distance_m = a.flat_distance_m;
-  Require(a.depth_path.empty() != !a.flat_distance_m, "give --depth FILE or --distance M (a flat image), one of them");
+  Require(a.depth_path.empty() != !a.flat_distance_m,
+          "give --depth FILE or --distance M (a flat image), one of them");
   DepthEncoding& e = f.depth;
   e.kind = ParseDepthKind(a.depth_kind);
   const bool metric = e.kind == DepthKind::kMetric, disparity = e.kind == DepthKind::kDisparity,
              inverse = e.kind == DepthKind::kInverse;
   Require(a.depth_units.empty() || metric, "--depth-units applies to --depth-kind metric only");
-  if (!a.depth_units.empty()) e.units = a.depth_units == "mm" ? DepthUnits::kMillimetres : DepthUnits::kMetres;
+  if (!a.depth_units.empty())
+    e.units = a.depth_units == "mm" ? DepthUnits::kMillimetres : DepthUnits::kMetres;
   Require(disparity || (a.calib_path.empty() && !a.baseline_mm && !a.doffs_px),
           "--calib, --baseline and --doffs apply to --depth-kind disparity only");
   Require(inverse || (a.depth_scale_shift.empty() && a.depth_anchors.empty()),
@@ -249,8 +277,9 @@ RgbdFiles MakeRgbdFiles(const SceneArgs& a) {
     }
   }
   if (inverse) {
-    Require(a.depth_scale_shift.empty() != a.depth_anchors.empty(),
-            "--depth-kind inverse needs --depth-scale-shift A,B or two --depth-anchor X,Y,METRES, one of them");
+    Require(
+        a.depth_scale_shift.empty() != a.depth_anchors.empty(),
+        "--depth-kind inverse needs --depth-scale-shift A,B or two --depth-anchor X,Y,METRES, one of them");
     if (!a.depth_scale_shift.empty()) {
       const std::vector<double> ab = ParseNumbers(a.depth_scale_shift, 2, "--depth-scale-shift", "A,B");
       e.scale = ab[0];
@@ -272,88 +301,126 @@ RgbdFiles MakeRgbdFiles(const SceneArgs& a) {
 
 void AddEyeOptions(CLI::App* app, EyeArgs& a) {
   app->add_option("--sphere", a.sphere, "refractive error S in diopters, paper sign (+ myopia) [default: 0]")
-      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))->group("Eye");
+      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))
+      ->group("Eye");
   app->add_option("--cylinder", a.cylinder, "cylinder C in diopters, extra power along axis+90 [default: 0]")
-      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))->group("Eye");
+      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))
+      ->group("Eye");
   app->add_option("--axis", a.axis,
                   "cylinder axis phi in degrees, 0..180, counter-clockwise on screen as the wearer sees it "
                   "[default: 0]")
-      ->check(InRange(0, 180, "degrees"))->group("Eye");
+      ->check(InRange(0, 180, "degrees"))
+      ->group("Eye");
   app->add_option("--rx", a.rx,
                   "spectacle prescription \"SPH CYL x AXIS\" (clinical sign, plus or minus cylinder, axis by "
                   "ISO 8429 as written on a prescription: seen facing the wearer, so the wearer's view has "
                   "phi = 180 - AXIS); instead of --sphere/--cylinder/--axis")
       ->group("Eye");
-  app->add_option("--zernike", a.zernike,
-                  "OSA/ANSI Zernike coefficients, a file ('pupil_mm D', then 'j c_um' lines) or a preset (young: "
-                  "the mean young eye's spherical aberration; keratoconus: vertical coma), rescaled to --pupil "
-                  "(Schwiegerling 2002): the second order gives the refraction (instead of --rx/--sphere), the "
-                  "higher orders bend each pupil ray by the wavefront's gradient")
+  app->add_option(
+         "--zernike", a.zernike,
+         "OSA/ANSI Zernike coefficients, a file ('pupil_mm D', then 'j c_um' lines) or a preset (young: "
+         "the mean young eye's spherical aberration; keratoconus: vertical coma), rescaled to --pupil "
+         "(Schwiegerling 2002): the second order gives the refraction (instead of --rx/--sphere), the "
+         "higher orders bend each pupil ray by the wavefront's gradient")
       ->group("Eye");
-  app->add_option("--pupil", a.pupil,
-                  "pupil diameter in mm, or 'auto': Watson & Yellott's (2012) unified formula from --luminance, "
-                  "--adapting-field and --age")
-      ->check(NumberOrAuto(kMinPupilMm, kMaxPupilMm, "mm"))->capture_default_str()->group("Eye");
+  app->add_option(
+         "--pupil", a.pupil,
+         "pupil diameter in mm, or 'auto': Watson & Yellott's (2012) unified formula from --luminance, "
+         "--adapting-field and --age")
+      ->check(NumberOrAuto(kMinPupilMm, kMaxPupilMm, "mm"))
+      ->capture_default_str()
+      ->group("Eye");
   app->add_option("--luminance", a.luminance_cd_m2, "adapting luminance in cd/m^2, for --pupil auto")
-      ->check(InRange(1e-6, 1e9, "cd/m^2"))->group("Eye");
+      ->check(InRange(1e-6, 1e9, "cd/m^2"))
+      ->group("Eye");
   app->add_option("--adapting-field", a.adapting_field_deg,
                   "diameter in degrees of the adapting field seen by both eyes, for --pupil auto")
-      ->check(InRange(0.1, 180, "degrees"))->capture_default_str()->group("Eye");
+      ->check(InRange(0.1, 180, "degrees"))
+      ->capture_default_str()
+      ->group("Eye");
   app->add_option("--focus", a.focus_m,
                   "focus (accommodate) at this distance in metres: a = clamp(1/d - (S + C/2), 0, amplitude) "
                   "[default: relaxed eye, a = 0]")
-      ->check(InRange(kMinFocusM, 1e9, "m"))->group("Eye");
+      ->check(InRange(kMinFocusM, 1e9, "m"))
+      ->group("Eye");
   app->add_option("--accommodation", a.accommodation_D, "accommodation in diopters, instead of --focus")
-      ->check(InRange(0, kMaxAccommodationD, "D"))->group("Eye");
+      ->check(InRange(0, kMaxAccommodationD, "D"))
+      ->group("Eye");
   app->add_option("--amplitude", a.amplitude_D, "amplitude of accommodation in diopters [default: unlimited]")
-      ->check(InRange(0, kMaxAccommodationD, "D"))->group("Eye");
+      ->check(InRange(0, kMaxAccommodationD, "D"))
+      ->group("Eye");
   app->add_option("--age", a.age, "age in years: amplitude = 18.5 - 0.3 * age (Hofstetter)")
-      ->check(InRange(0, 120, "years"))->group("Eye");
-  app->add_option("--wearing", a.wearing,
-                  "a worn correction \"SPH CYL x AXIS\" as prescribed (clinical axis): the eye sees through it, "
-                  "with its effective power F/(1 - vF) and spectacle magnification 1/(1 - vF) per meridian")
+      ->check(InRange(0, 120, "years"))
+      ->group("Eye");
+  app->add_option(
+         "--wearing", a.wearing,
+         "a worn correction \"SPH CYL x AXIS\" as prescribed (clinical axis): the eye sees through it, "
+         "with its effective power F/(1 - vF) and spectacle magnification 1/(1 - vF) per meridian")
       ->group("Eye");
   app->add_option("--vertex-mm", a.vertex_mm, "vertex distance of --wearing in mm (0: a contact lens)")
-      ->check(InRange(0, 100, "mm"))->capture_default_str()->group("Eye");
+      ->check(InRange(0, 100, "mm"))
+      ->capture_default_str()
+      ->group("Eye");
 }
 
 void AddRenderOptions(CLI::App* app, RenderArgs& a) {
-  app->add_option("--planes", a.planes,
-                  "depth planes, evenly spaced in diopters, or 'auto': the fewest that keep the blur-size error "
-                  "under 0.25 px")
-      ->check(CountOrAuto(1, 255))->capture_default_str()->group("Model");
+  app->add_option(
+         "--planes", a.planes,
+         "depth planes, evenly spaced in diopters, or 'auto': the fewest that keep the blur-size error "
+         "under 0.25 px")
+      ->check(CountOrAuto(1, 255))
+      ->capture_default_str()
+      ->group("Model");
   app->add_option("--rays", a.rays,
                   "pupil-grid rays requested; the closest square-grid count is used (314 -> 317); or 'auto': "
                   "the fewest whose cells lie at most 0.2 px apart at the scene's largest blur")
-      ->check(CountOrAuto(1, kMaxPupilRays))->capture_default_str()->group("Model");
-  app->add_option("--mix", a.mix, "mix colours in linear light, or in sRGB-encoded values (the paper, literally)")
-      ->check(CLI::IsMember({"linear", "encoded"}))->capture_default_str()->group("Model");
-  app->add_option("--crop", a.crop, "render only the window X,Y,W,H (pixels) of the full view")->group("Model");
+      ->check(CountOrAuto(1, kMaxPupilRays))
+      ->capture_default_str()
+      ->group("Model");
+  app->add_option("--mix", a.mix,
+                  "mix colours in linear light, or in sRGB-encoded values (the paper, literally)")
+      ->check(CLI::IsMember({"linear", "encoded"}))
+      ->capture_default_str()
+      ->group("Model");
+  app->add_option("--crop", a.crop, "render only the window X,Y,W,H (pixels) of the full view")
+      ->group("Model");
 }
 
 void AddGatherOptions(CLI::App* app, RenderArgs& a) {
-  app->add_option("--gather", a.gather,
-                  "footprint: pupil cells as beams over box-filtered planes, clean at any blur for a bounded cost "
-                  "(the default); tree: the paper's light-gathering tree of --rays point rays, equal to "
-                  "'trace --sampling grid'")
-      ->check(CLI::IsMember({"footprint", "tree"}))->capture_default_str()->group("Model");
-  app->add_option("--lattice", a.lattice,
-                  "footprint gather: pupil lattice radius in cells (1-64), or 'auto': cells at most 2 px apart "
-                  "at the largest blur, 3 to 4")
-      ->capture_default_str()->group("Model");
-  app->add_option("--plane-merge", a.plane_merge,
-                  "footprint gather: a beam sees consecutive planes through which its footprint moves by at most "
-                  "this many pixels as one plane (0-8; 0 = every plane on its own)")
-      ->check(CLI::Range(0.0, 8.0))->capture_default_str()->group("Model");
-  app->add_option("--border", a.border,
-                  "what lies beyond the image: clamp (repeat the edge), mirror, or crop (write only the pixels "
-                  "that do not depend on the border rule)")
-      ->check(CLI::IsMember({"clamp", "mirror", "crop"}))->capture_default_str()->group("Model");
+  app->add_option(
+         "--gather", a.gather,
+         "footprint: pupil cells as beams over box-filtered planes, clean at any blur for a bounded cost "
+         "(the default); tree: the paper's light-gathering tree of --rays point rays, equal to "
+         "'trace --sampling grid'")
+      ->check(CLI::IsMember({"footprint", "tree"}))
+      ->capture_default_str()
+      ->group("Model");
+  app->add_option(
+         "--lattice", a.lattice,
+         "footprint gather: pupil lattice radius in cells (1-64), or 'auto': cells at most 2 px apart "
+         "at the largest blur, 3 to 4")
+      ->capture_default_str()
+      ->group("Model");
+  app->add_option(
+         "--plane-merge", a.plane_merge,
+         "footprint gather: a beam sees consecutive planes through which its footprint moves by at most "
+         "this many pixels as one plane (0-8; 0 = every plane on its own)")
+      ->check(CLI::Range(0.0, 8.0))
+      ->capture_default_str()
+      ->group("Model");
+  app->add_option(
+         "--border", a.border,
+         "what lies beyond the image: clamp (repeat the edge), mirror, or crop (write only the pixels "
+         "that do not depend on the border rule)")
+      ->check(CLI::IsMember({"clamp", "mirror", "crop"}))
+      ->capture_default_str()
+      ->group("Model");
 }
 
 void AddThreadsOption(CLI::App* app, int& threads) {
   app->add_option("--threads", threads, "worker threads (0 = all cores); the output does not depend on it")
-      ->check(WholeInRange(0, 1024))->capture_default_str();
+      ->check(WholeInRange(0, 1024))
+      ->capture_default_str();
 }
 
 RgbdScene LoadScene(const SceneArgs& a) {
@@ -375,17 +442,19 @@ RgbdScene LoadScene(const SceneArgs& a) {
             "give --scene DIR, or --color with --depth (or --distance for a flat image)");
     const RgbdFiles f = MakeRgbdFiles(a);
     const FocalSpec& g = f.focal;
-    Require(g.focal_px.has_value() + g.hfov_deg.has_value() + (g.view_distance_m || g.pixel_pitch_mm) +
-                    g.pixels_per_degree.has_value() == 1,
-            "give exactly one of --focal-px, --hfov, --view-distance with --pixel-pitch, and --ppd for a --color "
-            "scene");
+    Require(
+        g.focal_px.has_value() + g.hfov_deg.has_value() + (g.view_distance_m || g.pixel_pitch_mm) +
+                g.pixels_per_degree.has_value() ==
+            1,
+        "give exactly one of --focal-px, --hfov, --view-distance with --pixel-pitch, and --ppd for a --color "
+        "scene");
     Require(!g.view_distance_m == !g.pixel_pitch_mm, "--view-distance and --pixel-pitch go together");
     s = LoadRgbd(f, o);
   }
   if (a.upscale != 1) s = Upscale(s, a.upscale);
   if (s.filled_pixels > 0)
-    Info("lgtsim: filled %d pixels of unknown depth (%.1f %%) from the background side\n",
-                 s.filled_pixels, 100.0 * s.filled_pixels / (s.width() * s.height()));
+    Info("lgtsim: filled %d pixels of unknown depth (%.1f %%) from the background side\n", s.filled_pixels,
+         100.0 * s.filled_pixels / (s.width() * s.height()));
   return s;
 }
 
@@ -420,10 +489,11 @@ void SetPupil(const EyeArgs& a, Eye& e, EyeNotes& notes) {
     e.pupil_mm = WatsonYellottPupil(light);
     notes.auto_pupil_mm = e.pupil_mm;
     Info("lgtsim: --pupil auto: %.2f mm at %g cd/m^2 over a %g deg field, age %s (Watson & Yellott 2012)\n",
-                 e.pupil_mm, light.luminance_cd_m2, light.field_diameter_deg,
-                 a.age ? Format("%g", *a.age).c_str() : "28.58 (the formula's reference)");
+         e.pupil_mm, light.luminance_cd_m2, light.field_diameter_deg,
+         a.age ? Format("%g", *a.age).c_str() : "28.58 (the formula's reference)");
     if (a.age && (*a.age < 20 || *a.age > 83))
-      Warn(notes, Format("Watson & Yellott's age term was fitted on 20 to 83 years; age %g is extrapolated", *a.age));
+      Warn(notes, Format("Watson & Yellott's age term was fitted on 20 to 83 years; age %g is extrapolated",
+                         *a.age));
   } else {
     Require(!a.luminance_cd_m2, "--luminance is used only with --pupil auto");
     e.pupil_mm = ParsePupil(a.pupil);
@@ -442,18 +512,21 @@ void ApplyZernike(const EyeArgs& a, Eye& e) {
   Require(e.pupil_mm <= measured.pupil_mm || hoa_rms == 0,
           "--zernike: the pupil (" + Format("%.2f", e.pupil_mm) + " mm) is larger than the " +
               Format("%.2f", measured.pupil_mm) + " mm the higher orders were measured over");
-  const ZernikeWavefront w = e.pupil_mm <= measured.pupil_mm ? RescaleZernike(measured, e.pupil_mm) : measured;
+  const ZernikeWavefront w =
+      e.pupil_mm <= measured.pupil_mm ? RescaleZernike(measured, e.pupil_mm) : measured;
   const SphereCylinder rx = PrescriptionFromZernike(w), stated = PrescriptionFromZernike(measured);
   const bool second_order = stated.sphere_D != 0 || stated.cylinder_D != 0;
   const bool eye_given = !a.rx.empty() || a.sphere || a.cylinder || a.axis;
-  Require(!(second_order && eye_given), "--zernike '" + a.zernike + "' has second-order terms: give them there or "
-                                        "with --rx/--sphere/--cylinder/--axis, not both");
+  Require(!(second_order && eye_given), "--zernike '" + a.zernike +
+                                            "' has second-order terms: give them there or "
+                                            "with --rx/--sphere/--cylinder/--axis, not both");
   Info("lgtsim: --zernike%s: over %.2f mm the second order is %+.3f %+.3f x %.1f (clinical)",
-               preset ? (" " + a.zernike).c_str() : "", w.pupil_mm, rx.sphere_D, rx.cylinder_D, rx.axis_deg);
+       preset ? (" " + a.zernike).c_str() : "", w.pupil_mm, rx.sphere_D, rx.cylinder_D, rx.axis_deg);
   if (hoa_rms > 0) Info(", higher orders RMS %.4f um (in the rays)", HigherOrderRms(w));
   Info("%s", eye_given ? ", added to the given refraction\n" : "\n");
   const Refraction from_zernike = FromPrescription(rx.sphere_D, rx.cylinder_D, rx.axis_deg);
-  e.refraction = eye_given ? FromPowerMatrix(ToPowerMatrix(e.refraction) + ToPowerMatrix(from_zernike)) : from_zernike;
+  e.refraction =
+      eye_given ? FromPowerMatrix(ToPowerMatrix(e.refraction) + ToPowerMatrix(from_zernike)) : from_zernike;
   e.higher_order = EyeHigherOrders(measured, e.pupil_mm);
 }
 }  // namespace
@@ -482,11 +555,12 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
     e.refraction = ResidualRefraction(notes.eye_error, lens);
     const TrialLens full = FullCorrection(notes.eye_error, lens.vertex_m);
     Info(
-                 "lgtsim: wearing %s at %g mm: residual error %+.3f D, cylinder %+.3f D x %.1f deg on screen (paper "
-                 "sign); spectacle magnification %.4f along %.1f deg on screen, %.4f across; the full correction there is %s\n",
-                 PrescriptionText(lens).c_str(), a.vertex_mm, e.refraction.sphere_D, e.refraction.cylinder_D,
-                 e.refraction.axis_deg, SpectacleMagnification(lens.PowerAlongAxis(), lens.vertex_m), lens.axis_deg,
-                 SpectacleMagnification(lens.PowerAcrossAxis(), lens.vertex_m), PrescriptionText(full).c_str());
+        "lgtsim: wearing %s at %g mm: residual error %+.3f D, cylinder %+.3f D x %.1f deg on screen (paper "
+        "sign); spectacle magnification %.4f along %.1f deg on screen, %.4f across; the full correction "
+        "there is %s\n",
+        PrescriptionText(lens).c_str(), a.vertex_mm, e.refraction.sphere_D, e.refraction.cylinder_D,
+        e.refraction.axis_deg, SpectacleMagnification(lens.PowerAlongAxis(), lens.vertex_m), lens.axis_deg,
+        SpectacleMagnification(lens.PowerAcrossAxis(), lens.vertex_m), PrescriptionText(full).c_str());
   } else {
     Require(a.vertex_mm == 12, "--vertex-mm is used only with --wearing");
   }
@@ -505,7 +579,8 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
   }
   if (a.focus_m) {
     Require(std::isfinite(*a.focus_m) && *a.focus_m > 0, "--focus must be a positive number of metres");
-    const double target_D = notes.worn_lens ? RenderDiopters(1 / *a.focus_m, *notes.worn_lens) : 1 / *a.focus_m;
+    const double target_D =
+        notes.worn_lens ? RenderDiopters(1 / *a.focus_m, *notes.worn_lens) : 1 / *a.focus_m;
     const AccommodationPlan p = PlanAccommodationAt(e.refraction, target_D, amplitude);
     e.accommodation_D = p.accommodation_D;
     notes.focus = p;
@@ -513,16 +588,17 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
       Info("lgtsim: accommodation %.3f D to focus at %.3f m\n", e.accommodation_D, *a.focus_m);
     } else if (p.needed_D < 0) {
       // The target is beyond the relaxed eye's focus (least confusion at S + C/2).
-      Warn(notes, Format("cannot focus at %.3f m: the relaxed eye focuses at %.3f D (%.3f m) and cannot relax "
-                         "further; %.3f D of defocus remains at the target (accommodation 0 D)",
-                         *a.focus_m, e.refraction.sphere_D + e.refraction.cylinder_D / 2,
-                         1 / (e.refraction.sphere_D + e.refraction.cylinder_D / 2), -p.target_defocus_D));
+      Warn(notes,
+           Format("cannot focus at %.3f m: the relaxed eye focuses at %.3f D (%.3f m) and cannot relax "
+                  "further; %.3f D of defocus remains at the target (accommodation 0 D)",
+                  *a.focus_m, e.refraction.sphere_D + e.refraction.cylinder_D / 2,
+                  1 / (e.refraction.sphere_D + e.refraction.cylinder_D / 2), -p.target_defocus_D));
     } else {
       Warn(notes, Format("cannot focus at %.3f m: it needs %.3f D of accommodation, beyond the ", *a.focus_m,
                          p.needed_D) +
                       amplitude_source +
-                      Format("; %.3f D of defocus remains at the target (accommodation %.3f D)", p.target_defocus_D,
-                             p.accommodation_D));
+                      Format("; %.3f D of defocus remains at the target (accommodation %.3f D)",
+                             p.target_defocus_D, p.accommodation_D));
     }
   } else if (a.accommodation_D) {
     notes.requested_accommodation_D = *a.accommodation_D;
@@ -547,8 +623,9 @@ RgbdScene SceneForEye(const RgbdScene& scene, const EyeNotes& notes) {
 std::string EyeNotesStats(const Eye& e, const EyeNotes& n) {
   std::string s = Format("pupil_mm %.4f\naccommodation_D %.6f\n", e.pupil_mm, e.accommodation_D);
   if (n.focus)
-    s += Format("focus_target_D %.6f\naccommodation_needed_D %.6f\ntarget_defocus_D %.6f\ntarget_reached %.0f\n",
-                n.focus->target_D, n.focus->needed_D, n.focus->target_defocus_D, n.focus->reached() ? 1.0 : 0.0);
+    s += Format(
+        "focus_target_D %.6f\naccommodation_needed_D %.6f\ntarget_defocus_D %.6f\ntarget_reached %.0f\n",
+        n.focus->target_D, n.focus->needed_D, n.focus->target_defocus_D, n.focus->reached() ? 1.0 : 0.0);
   if (n.requested_accommodation_D)
     s += Format("accommodation_requested_D %.6f\naccommodation_clamped %.0f\n", *n.requested_accommodation_D,
                 n.accommodation_clamped ? 1.0 : 0.0);
@@ -584,12 +661,12 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
     if (auto_planes) {
       s.planes = c.planes;
       Info("lgtsim: --planes auto: %d planes (%d occupied); the scene's range moves the blur by %.2f px\n",
-                   c.planes, c.occupied_planes, c.range_blur_px);
+           c.planes, c.occupied_planes, c.range_blur_px);
     }
     if (auto_rays) {
       s.rays = c.rays;
       Info("lgtsim: --rays auto: %d rays (grid radius %d) for a largest blur of %.2f px\n", c.rays,
-                   c.grid_radius, c.max_blur_px);
+           c.grid_radius, c.max_blur_px);
     }
   }
   if (!auto_planes) s.planes = ParseCount(a.planes, "--planes");

@@ -37,21 +37,21 @@ struct EyeArgs {
   std::optional<double> luminance_cd_m2;
   double adapting_field_deg = 60;
   std::optional<double> focus_m, amplitude_D, age, accommodation_D;
-  std::string zernike;      // OSA/ANSI Zernike file or preset name
-  std::string wearing;      // a worn correction "SPH CYL x AXIS"
-  double vertex_mm = 12;    // its vertex distance (0: contact lens)
+  std::string zernike;    // OSA/ANSI Zernike file or preset name
+  std::string wearing;    // a worn correction "SPH CYL x AXIS"
+  double vertex_mm = 12;  // its vertex distance (0: contact lens)
 };
 
 // What MakeEye decided about the eye and told the user on stderr, for the
 // commands' stats and JSON.
 struct EyeNotes {
-  std::optional<AccommodationPlan> focus;            // --focus given
-  std::optional<double> requested_accommodation_D;   // --accommodation given (before any clamp)
+  std::optional<AccommodationPlan> focus;           // --focus given
+  std::optional<double> requested_accommodation_D;  // --accommodation given (before any clamp)
   bool accommodation_clamped = false;
-  std::optional<double> auto_pupil_mm;               // --pupil auto
-  std::optional<TrialLens> worn_lens;                // --wearing
-  Refraction eye_error;                              // the eye without the worn lens
-  std::vector<std::string> warnings;                 // as printed, without the "lgtsim: warning: " prefix
+  std::optional<double> auto_pupil_mm;  // --pupil auto
+  std::optional<TrialLens> worn_lens;   // --wearing
+  Refraction eye_error;                 // the eye without the worn lens
+  std::vector<std::string> warnings;    // as printed, without the "lgtsim: warning: " prefix
 };
 
 struct RenderArgs {
@@ -66,10 +66,10 @@ struct RenderArgs {
 inline constexpr double kMaxPowerD = 30;          // |sphere|, |cylinder|, trial lens powers
 inline constexpr double kMaxAccommodationD = 20;  // accommodation and its amplitude
 inline constexpr double kMinPupilMm = 0.5, kMaxPupilMm = 12;
-inline constexpr double kMinFocusM = 0.05;        // 20 D
+inline constexpr double kMinFocusM = 0.05;  // 20 D
 inline constexpr double kMinFocalPx = 1, kMaxFocalPx = 1e6;
 inline constexpr long long kMaxSeed = (1LL << 53) - 1;  // seeds: exact in JSON's doubles
-inline constexpr int kMaxImageSide = 16384;       // images the commands draw (charts, PSFs)
+inline constexpr int kMaxImageSide = 16384;             // images the commands draw (charts, PSFs)
 // Work refused up front (RequireFeasible): more than an hour at the rate
 // measured on the 2-core machine for Embree's stratified trace (15.5 Mrays/s,
 // raytrace/plane_stack_tracer.h). The tree's gather needs no such limit: its

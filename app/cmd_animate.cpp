@@ -68,9 +68,12 @@ struct AnimateCommand {
       out.push_back({"--output", path});
       if (!no_sidecar) out.push_back({"the sidecar of --output", SidecarOf(path)});
     }
-    RequireDistinctFiles(out, {{"--scene", scene.scene_dir}, {"--color", scene.color_path},
-                               {"--depth", scene.depth_path}, {"--calib", scene.calib_path},
-                               {"--zernike", eye.zernike}, {"--keyframes", keyframes}});
+    RequireDistinctFiles(out, {{"--scene", scene.scene_dir},
+                               {"--color", scene.color_path},
+                               {"--depth", scene.depth_path},
+                               {"--calib", scene.calib_path},
+                               {"--zernike", eye.zernike},
+                               {"--keyframes", keyframes}});
   }
 
   // The frames' eye flags for the chosen path.
@@ -78,25 +81,32 @@ struct AnimateCommand {
     const EyeFlags base = BaseFlags(sub);
     const bool focus_given = eye.focus_m || eye.accommodation_D;
     if (sweep) {
-      Require(!focus_given, "--accommodation-sweep sets the accommodation of every frame: leave out --focus and "
-                            "--accommodation");
-      Require(eye.amplitude_D || eye.age, "--accommodation-sweep runs from 0 D to the eye's amplitude: give "
-                                          "--amplitude D or --age YEARS");
-      return AccommodationSweep(base, eye.amplitude_D ? *eye.amplitude_D : HofstetterAmplitude(*eye.age), frames);
+      Require(!focus_given,
+              "--accommodation-sweep sets the accommodation of every frame: leave out --focus and "
+              "--accommodation");
+      Require(eye.amplitude_D || eye.age,
+              "--accommodation-sweep runs from 0 D to the eye's amplitude: give "
+              "--amplitude D or --age YEARS");
+      return AccommodationSweep(base, eye.amplitude_D ? *eye.amplitude_D : HofstetterAmplitude(*eye.age),
+                                frames);
     }
     if (!focus_pull.empty()) {
-      Require(!focus_given, "--focus-pull sets the focus of every frame: leave out --focus and --accommodation");
+      Require(!focus_given,
+              "--focus-pull sets the focus of every frame: leave out --focus and --accommodation");
       const auto [a, b] = ParsePixelPair(focus_pull, s.color.size(), "--focus-pull");
       const double da = s.depth_m.at<float>(a), db = s.depth_m.at<float>(b);
-      Info("lgtsim: focus pull from %.3f m (pixel %d,%d) to %.3f m (pixel %d,%d)\n", da, a.x, a.y, db, b.x, b.y);
+      Info("lgtsim: focus pull from %.3f m (pixel %d,%d) to %.3f m (pixel %d,%d)\n", da, a.x, a.y, db, b.x,
+           b.y);
       return FocusPull(base, da, db, frames);
     }
     if (!pupil_change.empty()) {
-      Require(sub.get_option("--pupil")->count() == 0, "--pupil-change sets the pupil of every frame: leave out --pupil");
+      Require(sub.get_option("--pupil")->count() == 0,
+              "--pupil-change sets the pupil of every frame: leave out --pupil");
       const auto [from, to] = ParseNumberPair(pupil_change, "--pupil-change");
       for (double mm : {from, to})
-        Require(mm >= kMinPupilMm && mm <= kMaxPupilMm, "--pupil-change: " + ShortestText(mm) + " mm is outside " +
-                                                            ShortestText(kMinPupilMm) + ".." + ShortestText(kMaxPupilMm) + " mm");
+        Require(mm >= kMinPupilMm && mm <= kMaxPupilMm, "--pupil-change: " + ShortestText(mm) +
+                                                            " mm is outside " + ShortestText(kMinPupilMm) +
+                                                            ".." + ShortestText(kMaxPupilMm) + " mm");
       return PupilChange(base, from, to, frames);
     }
     Require(sub.get_option("--frames")->count() == 0,
@@ -117,8 +127,9 @@ struct AnimateCommand {
 
   void Run(const CLI::App& sub) const {
     const int paths = sweep + !focus_pull.empty() + !pupil_change.empty() + !keyframes.empty();
-    Require(paths == 1, "give one path: --accommodation-sweep, --focus-pull X1,Y1:X2,Y2, --pupil-change FROM:TO or "
-                        "--keyframes FILE");
+    Require(paths == 1,
+            "give one path: --accommodation-sweep, --focus-pull X1,Y1:X2,Y2, --pupil-change FROM:TO or "
+            "--keyframes FILE");
     CheckOutputs();
     const ThreadLimit limit(threads);
     const auto load_start = std::chrono::steady_clock::now();
@@ -146,8 +157,8 @@ struct AnimateCommand {
         for (const std::string& path : outputs) writers.push_back(OpenFrameWriter(path, size, fps));
       }
       Require(image.size() == size, "frame " + std::to_string(k) + " is " + std::to_string(image.cols) + "x" +
-                                        std::to_string(image.rows) + ", frame 0 " + std::to_string(size.width) + "x" +
-                                        std::to_string(size.height) +
+                                        std::to_string(image.rows) + ", frame 0 " +
+                                        std::to_string(size.width) + "x" + std::to_string(size.height) +
                                         ": --border crop keeps each eye's own interior; use clamp or mirror");
       const auto encode_start = std::chrono::steady_clock::now();
       for (auto& w : writers) w->Add(image);
@@ -162,22 +173,32 @@ struct AnimateCommand {
     nlohmann::json fields = CommandJson(sub, "animate", {"--output"});
     fields["frames"] = frames_json;
     fields["fps"] = fps;
-    fields["scene"] = {{"width", held.scene().width()}, {"height", held.scene().height()},
+    fields["scene"] = {{"width", held.scene().width()},
+                       {"height", held.scene().height()},
                        {"focal_px", held.scene().focal_px}};
-    fields["inputs"] = InputsJson({{"--scene", scene.scene_dir}, {"--color", scene.color_path},
-                                   {"--depth", scene.depth_path}, {"--calib", scene.calib_path},
-                                   {"--zernike", eye.zernike}, {"--keyframes", keyframes}});
-    fields["timings_ms"] = {{"scene_load", load_ms}, {"frames", total_ms}, {"build", build_ms},
-                            {"gather", gather_ms}, {"encode", encode_ms}};
+    fields["inputs"] = InputsJson({{"--scene", scene.scene_dir},
+                                   {"--color", scene.color_path},
+                                   {"--depth", scene.depth_path},
+                                   {"--calib", scene.calib_path},
+                                   {"--zernike", eye.zernike},
+                                   {"--keyframes", keyframes}});
+    fields["timings_ms"] = {{"scene_load", load_ms},
+                            {"frames", total_ms},
+                            {"build", build_ms},
+                            {"gather", gather_ms},
+                            {"encode", encode_ms}};
     std::vector<PendingFile> sidecars;
     for (size_t i = 0; i < outputs.size(); ++i) {
       fields["format"] = writers[i]->Format();
-      if (!no_sidecar) sidecars.push_back(WriteTextPending(SidecarOf(outputs[i]), Sidecar(fields).dump(2) + "\n"));
+      if (!no_sidecar)
+        sidecars.push_back(WriteTextPending(SidecarOf(outputs[i]), Sidecar(fields).dump(2) + "\n"));
     }
     for (auto& w : writers) w->Commit();
     for (PendingFile& p : sidecars) p.Commit();  // last: a sidecar means its video is complete
-    Info("lgtsim: %d frames %dx%d at %g fps: build %.1f ms, gather %.1f ms, encode %.1f ms in all (%.1f ms a frame) -> ",
-         n, size.width, size.height, fps, build_ms, gather_ms, encode_ms, total_ms / n);
+    Info(
+        "lgtsim: %d frames %dx%d at %g fps: build %.1f ms, gather %.1f ms, encode %.1f ms in all (%.1f ms a "
+        "frame) -> ",
+        n, size.width, size.height, fps, build_ms, gather_ms, encode_ms, total_ms / n);
     for (size_t i = 0; i < outputs.size(); ++i)
       Info("%s%s (%s)", i ? ", " : "", outputs[i].c_str(), writers[i]->Format().c_str());
     Info("\n");
@@ -190,32 +211,45 @@ void AddAnimateCommand(CLI::App& app) {
   auto cmd = std::make_shared<AnimateCommand>();
   CLI::App* sub = app.add_subcommand(
       "animate",
-      "Write a video of a path through eye parameters, each frame the `render` of its own eye (the same scene, eye "
-      "and model options as render): an accommodation sweep, a focus pull between two pixels, a pupil change, or "
-      "keyframes from JSON (docs/animate.md). Writes .mp4 (H.264, else MPEG-4), .gif, or a folder of PNG frames "
+      "Write a video of a path through eye parameters, each frame the `render` of its own eye (the same "
+      "scene, eye "
+      "and model options as render): an accommodation sweep, a focus pull between two pixels, a pupil "
+      "change, or "
+      "keyframes from JSON (docs/animate.md). Writes .mp4 (H.264, else MPEG-4), .gif, or a folder of PNG "
+      "frames "
       "(a name ending in '/'), each with OUT.json beside it listing every frame's eye flags.");
   AddRenderedViewOptions(sub, cmd->scene, cmd->eye, cmd->model, cmd->lca, cmd->diffraction);
   sub->add_flag("--accommodation-sweep", cmd->sweep,
-                "accommodation from 0 D (relaxed: focused far) to the amplitude (--amplitude or --age): focused nearest")
+                "accommodation from 0 D (relaxed: focused far) to the amplitude (--amplitude or --age): "
+                "focused nearest")
       ->group("Path");
-  sub->add_option("--focus-pull", cmd->focus_pull,
-                  "X1,Y1:X2,Y2: focus from the depth at the first pixel to the depth at the second (even steps in "
-                  "diopters), each frame accommodating as --focus does, within the amplitude")
+  sub->add_option(
+         "--focus-pull", cmd->focus_pull,
+         "X1,Y1:X2,Y2: focus from the depth at the first pixel to the depth at the second (even steps in "
+         "diopters), each frame accommodating as --focus does, within the amplitude")
       ->group("Path");
   sub->add_option("--pupil-change", cmd->pupil_change, "FROM:TO: the pupil diameter in mm, in even steps")
       ->group("Path");
-  sub->add_option("--keyframes", cmd->keyframes,
-                  "a JSON file of keyframes: eye flags by name, each later keyframe with \"frames\" or \"seconds\" "
-                  "from the one before, numbers interpolated linearly (docs/animate.md)")
+  sub->add_option(
+         "--keyframes", cmd->keyframes,
+         "a JSON file of keyframes: eye flags by name, each later keyframe with \"frames\" or \"seconds\" "
+         "from the one before, numbers interpolated linearly (docs/animate.md)")
       ->group("Path");
   sub->add_option("--frames", cmd->frames, "frames of the sweep, pull or pupil change")
-      ->check(WholeInRange(1, kMaxFrames))->capture_default_str()->group("Path");
-  sub->add_option("--fps", cmd->fps, "frames per second of the video (a GIF stores whole centiseconds per frame)")
-      ->check(InRange(1, 100, "fps"))->capture_default_str()->group("Output");
-  sub->add_option("-o,--output", cmd->outputs,
-                  "output: .mp4, .gif, or a folder of PNG frames (ending in '/'; it must not hold files); several "
-                  "outputs take the same frames")
-      ->required()->group("Output");
+      ->check(WholeInRange(1, kMaxFrames))
+      ->capture_default_str()
+      ->group("Path");
+  sub->add_option("--fps", cmd->fps,
+                  "frames per second of the video (a GIF stores whole centiseconds per frame)")
+      ->check(InRange(1, 100, "fps"))
+      ->capture_default_str()
+      ->group("Output");
+  sub->add_option(
+         "-o,--output", cmd->outputs,
+         "output: .mp4, .gif, or a folder of PNG frames (ending in '/'; it must not hold files); several "
+         "outputs take the same frames")
+      ->required()
+      ->group("Output");
   sub->add_flag("--no-sidecar", cmd->no_sidecar, "write no OUT.json beside each output")->group("Output");
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd, sub] { cmd->Run(*sub); });

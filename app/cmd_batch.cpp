@@ -16,8 +16,9 @@ namespace {
 
 // A shell-quoted word.
 std::string Quoted(const std::string& s) {
-  if (!s.empty() && s.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_./,=+:") ==
-                        std::string::npos)
+  if (!s.empty() &&
+      s.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_./,=+:") ==
+          std::string::npos)
     return s;
   std::string q = "'";
   for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
@@ -53,18 +54,20 @@ struct BatchCommand {
         continue;
       }
       (r.status == BatchJobResult::Status::kDone ? done : skipped) += 1;
-      Info("lgtsim: batch [%zu/%zu] %s: %s in %.0f ms -> %s\n", i + 1, jobs.size(), r.name.c_str(), Name(r.status),
-           r.ms, r.output.c_str());
+      Info("lgtsim: batch [%zu/%zu] %s: %s in %.0f ms -> %s\n", i + 1, jobs.size(), r.name.c_str(),
+           Name(r.status), r.ms, r.output.c_str());
     }
     const double s = MsSince(start) / 1000;
-    Info("lgtsim: batch: %d done, %d skipped (already written), %zu failed, in %.2f s (%.2f jobs/s rendered); "
-         "%d scenes loaded\n",
-         done, skipped, failed.size(), s, s > 0 ? done / s : 0.0, cache.loads());
+    Info(
+        "lgtsim: batch: %d done, %d skipped (already written), %zu failed, in %.2f s (%.2f jobs/s rendered); "
+        "%d scenes loaded\n",
+        done, skipped, failed.size(), s, s > 0 ? done / s : 0.0, cache.loads());
     if (!failed.empty()) {
       std::string names;
       for (const std::string& n : failed) names += (names.empty() ? "" : ", ") + n;
       throw Error("batch: " + std::to_string(failed.size()) + " of " + std::to_string(jobs.size()) +
-                  " jobs failed (" + names + "); the others are written, and a rerun redoes only the unfinished");
+                  " jobs failed (" + names +
+                  "); the others are written, and a rerun redoes only the unfinished");
     }
   }
 };
@@ -75,7 +78,8 @@ void AddBatchCommand(CLI::App& app) {
   auto cmd = std::make_shared<BatchCommand>();
   CLI::App* sub = app.add_subcommand(
       "batch",
-      "Render every job of a manifest (scenes x eyes, JSON; the README's `batch` entry and app/batch.h describe "
+      "Render every job of a manifest (scenes x eyes, JSON; the README's `batch` entry and app/batch.h "
+      "describe "
       "it) in one process: each scene is loaded once; a job whose output and sidecar exist is skipped "
       "(resumable); a failed job is reported and the others run; exit status 2 when any failed.");
   sub->add_option("manifest", cmd->manifest, "the manifest (JSON)")->required();

@@ -6,6 +6,7 @@
 // the same figures.
 #include <sys/resource.h>
 
+#include <tbb/info.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -14,35 +15,34 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <sstream>
-#include <tbb/info.h>
 
 #include "app/blur_sweep.h"
-#include "app/messages.h"
 #include "app/cli_options.h"
 #include "app/commands.h"
+#include "app/messages.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "core/statistics.h"
+#include "core/text_io.h"
 #include "lgt/layered_convolution.h"
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
 #include "validate/metrics.h"
-#include "core/text_io.h"
 
 namespace lgtsim::cli {
 
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double Ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
-
+double Ms(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
 
 double PeakRssMb() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
   return u.ru_maxrss / 1024.0;  // Linux: kilobytes
 }
-
 
 struct BenchCommand {
   SceneArgs scene;
@@ -84,9 +84,8 @@ struct BenchCommand {
       const int w = std::min(160, base.width()) * factor, h = std::min(120, base.height()) * factor;
       win = {(s.width() - w) / 2, (s.height() - h) / 2, w, h};
     }
-    Info("bench: %dx%d (x%d), %d planes, %d rays requested, scored window %d,%d,%d,%d\n",
-                 s.width(), s.height(), factor, settings.planes, settings.rays, win.x, win.y, win.width,
-                 win.height);
+    Info("bench: %dx%d (x%d), %d planes, %d rays requested, scored window %d,%d,%d,%d\n", s.width(),
+         s.height(), factor, settings.planes, settings.rays, win.x, win.y, win.width, win.height);
     // Tree: build (median of many), gather (median of `runs` warm runs).
     const PlaneStack stack = MakePlaneStack(s, settings.planes);
     const DepthPlanes& planes = stack.planes;
@@ -112,7 +111,7 @@ struct BenchCommand {
     if (settings.mix_encoded) tree_image = SrgbToLinear(tree_image);
     const double gather_ms = Median(gather);
     Info("bench: tree %d nodes, build %.3f ms, gather %.2f ms\n", tree.node_count(), Median(build),
-                 gather_ms);
+         gather_ms);
 
     // The converged reference on the scored window.
     PlaneStackTracer tracer(s, stack);
@@ -142,18 +141,32 @@ struct BenchCommand {
     ref.reconstruction = Reconstruction::kLinear;
     const cv::Mat linear_reference = EncodeEightBit(tracer.Trace(e, ref));
     const ImageComparison fp_score = Compare(linear_reference, EncodeEightBit(fp.image(win)));
-    Info("bench: footprint gather %d cells, build %.2f ms, gather %.2f ms\n", fp.ray_count,
-                 Median(fp_build), Median(fp_gather));
-    nlohmann::json out = {
-        {"width", s.width()}, {"height", s.height()}, {"upscale", factor},
-        {"lgt", {{"build_ms", Median(build)}, {"gather_ms", gather_ms}, {"gather_runs_ms", gather},
-                 {"rays", tree.ray_count}, {"planes", tree.plane_count}, {"nodes", tree.node_count()},
-                 {"ssim", tree_score.ssim}, {"psnr", JsonNumber(tree_score.psnr)}}},
-        {"footprint", {{"build_ms", Median(fp_build)}, {"gather_ms", Median(fp_gather)}, {"cells", fp.ray_count},
-                       {"lattice_radius", fp.footprints.radius_steps}, {"ssim", fp_score.ssim},
-                       {"psnr", JsonNumber(fp_score.psnr)}, {"reference", "stratified, linear reconstruction"}}},
-        {"reference", {{"spp", reference_spp}, {"sampling", "stratified"},
-                       {"window", {win.x, win.y, win.width, win.height}}}}};
+    Info("bench: footprint gather %d cells, build %.2f ms, gather %.2f ms\n", fp.ray_count, Median(fp_build),
+         Median(fp_gather));
+    nlohmann::json out = {{"width", s.width()},
+                          {"height", s.height()},
+                          {"upscale", factor},
+                          {"lgt",
+                           {{"build_ms", Median(build)},
+                            {"gather_ms", gather_ms},
+                            {"gather_runs_ms", gather},
+                            {"rays", tree.ray_count},
+                            {"planes", tree.plane_count},
+                            {"nodes", tree.node_count()},
+                            {"ssim", tree_score.ssim},
+                            {"psnr", JsonNumber(tree_score.psnr)}}},
+                          {"footprint",
+                           {{"build_ms", Median(fp_build)},
+                            {"gather_ms", Median(fp_gather)},
+                            {"cells", fp.ray_count},
+                            {"lattice_radius", fp.footprints.radius_steps},
+                            {"ssim", fp_score.ssim},
+                            {"psnr", JsonNumber(fp_score.psnr)},
+                            {"reference", "stratified, linear reconstruction"}}},
+                          {"reference",
+                           {{"spp", reference_spp},
+                            {"sampling", "stratified"},
+                            {"window", {win.x, win.y, win.width, win.height}}}}};
 
     // The ray tracer at 1, 2, 4, ... spp on the full frame.
     nlohmann::json rt = nlohmann::json::array();
@@ -169,10 +182,13 @@ struct BenchCommand {
       const cv::Mat img = tracer.Trace(e, t, &stats);
       const ImageComparison c = score(img);
       if (spp == 1) ms_per_spp = stats.trace_ms;
-      rt.push_back({{"spp", spp}, {"ms", stats.trace_ms}, {"rays_per_s", stats.rays_per_s}, {"ssim", c.ssim},
+      rt.push_back({{"spp", spp},
+                    {"ms", stats.trace_ms},
+                    {"rays_per_s", stats.rays_per_s},
+                    {"ssim", c.ssim},
                     {"psnr", JsonNumber(c.psnr)}});
       Info("bench: ray tracer %3d spp: %9.1f ms, %.1f Mrays/s, SSIM %.4f\n", spp, stats.trace_ms,
-                   stats.rays_per_s * 1e-6, c.ssim);
+           stats.rays_per_s * 1e-6, c.ssim);
     }
     out["raytrace"] = rt;
     // Layered convolution.
@@ -194,45 +210,61 @@ struct BenchCommand {
   void Print(const nlohmann::json& r) const {
     auto psnr = [](const nlohmann::json& v) {
       std::ostringstream s;
-      if (v.is_string()) s << "inf"; else s << std::fixed << std::setprecision(2) << v.get<double>();
+      if (v.is_string())
+        s << "inf";
+      else
+        s << std::fixed << std::setprecision(2) << v.get<double>();
       return s.str();
     };
-    std::printf("\n%dx%d, %d planes, %d tree rays, %d threads; accuracy vs %d-spp stratified reference on window [%d,%d,%d,%d]\n",
-                r["width"].get<int>(), r["height"].get<int>(), r["lgt"]["planes"].get<int>(),
-                r["lgt"]["rays"].get<int>(), r["threads"].get<int>(), r["reference"]["spp"].get<int>(),
-                r["reference"]["window"][0].get<int>(), r["reference"]["window"][1].get<int>(),
-                r["reference"]["window"][2].get<int>(), r["reference"]["window"][3].get<int>());
+    std::printf(
+        "\n%dx%d, %d planes, %d tree rays, %d threads; accuracy vs %d-spp stratified reference on window "
+        "[%d,%d,%d,%d]\n",
+        r["width"].get<int>(), r["height"].get<int>(), r["lgt"]["planes"].get<int>(),
+        r["lgt"]["rays"].get<int>(), r["threads"].get<int>(), r["reference"]["spp"].get<int>(),
+        r["reference"]["window"][0].get<int>(), r["reference"]["window"][1].get<int>(),
+        r["reference"]["window"][2].get<int>(), r["reference"]["window"][3].get<int>());
     std::printf("%-28s %12s %8s %9s\n", "method", "ms/frame", "SSIM", "PSNR dB");
     std::printf("%-28s %12.3f %8s %9s\n", "tree build", r["lgt"]["build_ms"].get<double>(), "", "");
     std::printf("%-28s %12.2f %8.4f %9s\n",
                 ("tree gather (" + std::to_string(r["lgt"]["rays"].get<int>()) + " spp)").c_str(),
-                r["lgt"]["gather_ms"].get<double>(), r["lgt"]["ssim"].get<double>(), psnr(r["lgt"]["psnr"]).c_str());
+                r["lgt"]["gather_ms"].get<double>(), r["lgt"]["ssim"].get<double>(),
+                psnr(r["lgt"]["psnr"]).c_str());
     for (const auto& t : r["raytrace"])
-      std::printf("%-28s %12.2f %8.4f %9s\n", ("ray tracer " + std::to_string(t["spp"].get<int>()) + " spp").c_str(),
+      std::printf("%-28s %12.2f %8.4f %9s\n",
+                  ("ray tracer " + std::to_string(t["spp"].get<int>()) + " spp").c_str(),
                   t["ms"].get<double>(), t["ssim"].get<double>(), psnr(t["psnr"]).c_str());
-    std::printf("%-28s %12.2f %8.4f %9s\n",
-                ("footprint gather (" + std::to_string(r["footprint"]["cells"].get<int>()) + " cells)").c_str(),
-                r["footprint"]["build_ms"].get<double>() + r["footprint"]["gather_ms"].get<double>(),
-                r["footprint"]["ssim"].get<double>(), psnr(r["footprint"]["psnr"]).c_str());
+    std::printf(
+        "%-28s %12.2f %8.4f %9s\n",
+        ("footprint gather (" + std::to_string(r["footprint"]["cells"].get<int>()) + " cells)").c_str(),
+        r["footprint"]["build_ms"].get<double>() + r["footprint"]["gather_ms"].get<double>(),
+        r["footprint"]["ssim"].get<double>(), psnr(r["footprint"]["psnr"]).c_str());
     std::printf("%-28s %12.2f %8.4f %9s\n", "layered convolution", r["layered"]["ms"].get<double>(),
                 r["layered"]["ssim"].get<double>(), psnr(r["layered"]["psnr"]).c_str());
-    std::printf("equal time: the ray tracer traces %.2f spp in the tree's gather time; tree/ray-tracer samples = %.1fx (paper: 314/2 = 157x)\n",
-                r["equal_time_spp"].get<double>(), r["tree_over_raytrace_ratio"].get<double>());
-    std::printf("footprint gather (build + gather) = %.3f of the 1-spp trace's time (scored against the linear-reconstruction trace)\n",
-                r["footprint_over_one_spp"].get<double>());
+    std::printf(
+        "equal time: the ray tracer traces %.2f spp in the tree's gather time; tree/ray-tracer samples = "
+        "%.1fx (paper: 314/2 = 157x)\n",
+        r["equal_time_spp"].get<double>(), r["tree_over_raytrace_ratio"].get<double>());
+    std::printf(
+        "footprint gather (build + gather) = %.3f of the 1-spp trace's time (scored against the "
+        "linear-reconstruction trace)\n",
+        r["footprint_over_one_spp"].get<double>());
     std::printf("peak RSS %.0f MB\n", r["peak_rss_mb"].get<double>());
   }
 
   void Run() const {
     if (!json_path.empty()) RequireWritableTextPath(json_path);
-    RequireDistinctFiles({{"--json", json_path}}, {{"--color", scene.color_path}, {"--depth", scene.depth_path},
-                                                   {"--scene calib.txt", scene.scene_dir.empty() ? "" : scene.scene_dir + "/calib.txt"}});
+    RequireDistinctFiles(
+        {{"--json", json_path}},
+        {{"--color", scene.color_path},
+         {"--depth", scene.depth_path},
+         {"--scene calib.txt", scene.scene_dir.empty() ? "" : scene.scene_dir + "/calib.txt"}});
     Require(runs >= 1, "--runs must be >= 1");
     Require(max_spp >= 1 && reference_spp >= 1, "--max-spp and --reference-spp must be >= 1");
     for (int f : sizes) Require(f >= 1 && f <= 4, "--sizes takes upscale factors 1..4");
     const ThreadLimit limit(threads);
     if (blur_sweep) {
-      for (double b : blurs) Require(std::isfinite(b) && b > 0 && b <= 400, "--blurs takes diameters in (0, 400] px");
+      for (double b : blurs)
+        Require(std::isfinite(b) && b > 0 && b <= 400, "--blurs takes diameters in (0, 400] px");
       return RunBlurSweep(LoadScene(scene));
     }
     EyeNotes notes;
@@ -240,14 +272,17 @@ struct BenchCommand {
     const RgbdScene s = SceneForEye(LoadScene(scene), notes);
     double rays = 0;  // the ray tracer at 1, 2, 4, ... max_spp samples on each full frame
     for (int f : sizes) rays += 2.0 * max_spp * s.width() * f * s.height() * f;
-    RequireFeasible("bench's ray tracer up to --max-spp " + std::to_string(max_spp), rays, kTraceRaysPerSecond,
-                    kMaxRunSeconds, "lower --max-spp or --sizes");
+    RequireFeasible("bench's ray tracer up to --max-spp " + std::to_string(max_spp), rays,
+                    kTraceRaysPerSecond, kMaxRunSeconds, "lower --max-spp or --sizes");
     nlohmann::json all = nlohmann::json::array();
     for (int f : sizes) {
       nlohmann::json r = RunSize(s, f, e);
       r["threads"] = threads > 0 ? threads : tbb::info::default_concurrency();
-      r["eye"] = {{"sphere", e.refraction.sphere_D}, {"cylinder", e.refraction.cylinder_D},
-                  {"axis", e.refraction.axis_deg}, {"pupil_mm", e.pupil_mm}, {"accommodation", e.accommodation_D}};
+      r["eye"] = {{"sphere", e.refraction.sphere_D},
+                  {"cylinder", e.refraction.cylinder_D},
+                  {"axis", e.refraction.axis_deg},
+                  {"pupil_mm", e.pupil_mm},
+                  {"accommodation", e.accommodation_D}};
       if (notes.focus) {
         r["eye"]["target_defocus_D"] = notes.focus->target_defocus_D;
         r["eye"]["target_reached"] = notes.focus->reached();
@@ -268,29 +303,39 @@ void AddBenchCommand(CLI::App& app) {
   auto cmd = std::make_shared<BenchCommand>();
   CLI::App* sub = app.add_subcommand(
       "bench",
-      "Speed against accuracy, measured in one run: tree build and gather, the Embree ray tracer at 1..N spp and "
+      "Speed against accuracy, measured in one run: tree build and gather, the Embree ray tracer at 1..N spp "
+      "and "
       "layered convolution, timed on the full frame and scored against a converged stratified reference.");
   AddSceneOptions(sub, cmd->scene);
   AddEyeOptions(sub, cmd->eye);
   AddRenderOptions(sub, cmd->model);
-  sub->add_option("--sizes", cmd->sizes, "upscale factors to bench (2: Motorcycle 1482x1000 stands in for the paper's 1440x990)")
-      ->delimiter(',')->check(WholeInRange(1, 4))->capture_default_str();
+  sub->add_option("--sizes", cmd->sizes,
+                  "upscale factors to bench (2: Motorcycle 1482x1000 stands in for the paper's 1440x990)")
+      ->delimiter(',')
+      ->check(WholeInRange(1, 4))
+      ->capture_default_str();
   sub->add_option("--runs", cmd->runs, "warm gather runs (the median is reported)")
-      ->check(WholeInRange(1, 1000))->capture_default_str();
+      ->check(WholeInRange(1, 1000))
+      ->capture_default_str();
   sub->add_option("--max-spp", cmd->max_spp, "ray tracer: 1, 2, 4, ... up to this many samples per pixel")
-      ->check(WholeInRange(1, kMaxPupilRays))->capture_default_str();
+      ->check(WholeInRange(1, kMaxPupilRays))
+      ->capture_default_str();
   cmd->reference_spp_option =
       sub->add_option("--reference-spp", cmd->reference_spp,
                       "stratified samples per pixel of the reference [--blur-sweep: 4096]")
-          ->check(WholeInRange(1, kMaxPupilRays))->capture_default_str();
-  sub->add_flag("--blur-sweep", cmd->blur_sweep,
-                "time and score every method over the largest blur (--blurs) at each of --sizes, against "
-                "converged traces on windows across depth edges (the eye's pupil; the sphere is set per point)");
+          ->check(WholeInRange(1, kMaxPupilRays))
+          ->capture_default_str();
+  sub->add_flag(
+      "--blur-sweep", cmd->blur_sweep,
+      "time and score every method over the largest blur (--blurs) at each of --sizes, against "
+      "converged traces on windows across depth edges (the eye's pupil; the sphere is set per point)");
   sub->add_option("--blurs", cmd->blurs, "--blur-sweep: largest blur diameters, pixels at each size")
-      ->delimiter(',')->capture_default_str();
+      ->delimiter(',')
+      ->capture_default_str();
   sub->add_option("--accuracy-crop", cmd->crop, "scored window X,Y,W,H at size 1 [default: centred 160x120]");
   sub->add_option("--seed", cmd->seed, "seed of the stratified samples")
-      ->check(WholeInRange(0, kMaxSeed))->capture_default_str();
+      ->check(WholeInRange(0, kMaxSeed))
+      ->capture_default_str();
   sub->add_option("--json", cmd->json_path, "also write the figures as JSON");
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });

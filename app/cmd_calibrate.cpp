@@ -8,8 +8,8 @@
 
 #include "app/calibrate_job.h"
 #include "app/cli_options.h"
-#include "app/messages.h"
 #include "app/commands.h"
+#include "app/messages.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
 #include "core/eye.h"
@@ -35,11 +35,11 @@ struct CalibrateCommand {
     for (const std::string& w : c.warnings) std::fprintf(stderr, "lgtsim: warning: %s\n", w.c_str());
     const auto m = c.Magnification();
     Info(
-                 "lgtsim: %d fiducials, rms %.3f px: magnification %.5f / %.5f, vertex distance %.2f +- %.2f mm, "
-                 "gain %.4f %.4f %.4f%s -> %s\n",
-                 c.fiducials_matched, c.rms_residual_px, m[0], m[1], c.vertex_distance_m.value * 1000,
-                 c.vertex_distance_m.std * 1000, c.gain[0].value, c.gain[1].value, c.gain[2].value,
-                 c.converged ? "" : " (NOT converged)", a.json.c_str());
+        "lgtsim: %d fiducials, rms %.3f px: magnification %.5f / %.5f, vertex distance %.2f +- %.2f mm, "
+        "gain %.4f %.4f %.4f%s -> %s\n",
+        c.fiducials_matched, c.rms_residual_px, m[0], m[1], c.vertex_distance_m.value * 1000,
+        c.vertex_distance_m.std * 1000, c.gain[0].value, c.gain[1].value, c.gain[2].value,
+        c.converged ? "" : " (NOT converged)", a.json.c_str());
   }
 };
 
@@ -51,7 +51,8 @@ void AddCalibrateCommand(CLI::App& app) {
       "calibrate",
       "Fit a trial lens from photographs of an eye chart with dot fiducials taken without it (reference) and "
       "through it (capture): its magnification along and across its axis about the optical centre, hence its "
-      "vertex distance for the nominal power (M = 1 / (1 - v P)), its transmission per channel from the white "
+      "vertex distance for the nominal power (M = 1 / (1 - v P)), its transmission per channel from the "
+      "white "
       "areas, and its dispersion (refractive index per channel, green fixed at mu_y = 1.5085). Writes JSON.");
   AddCalibrateOptions(sub, cmd->args);
   sub->add_option("--json", cmd->args.json, "output JSON file")->required();

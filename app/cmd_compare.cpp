@@ -10,8 +10,8 @@
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
-#include "validate/metrics.h"
 #include "core/text_io.h"
+#include "validate/metrics.h"
 
 namespace lgtsim::cli {
 
@@ -35,8 +35,9 @@ struct CompareCommand {
     options.want_map = !ssim_map.empty();
     const ImageComparison r = Compare(a, b, options);
     std::printf("ssim %.6f (R %.6f, G %.6f, B %.6f)\npsnr %s dB (R %s, G %s, B %s)\n", r.ssim,
-                r.ssim_per_channel[0], r.ssim_per_channel[1], r.ssim_per_channel[2], FormatDecibels(r.psnr, 4).c_str(),
-                FormatDecibels(r.psnr_per_channel[0], 4).c_str(), FormatDecibels(r.psnr_per_channel[1], 4).c_str(),
+                r.ssim_per_channel[0], r.ssim_per_channel[1], r.ssim_per_channel[2],
+                FormatDecibels(r.psnr, 4).c_str(), FormatDecibels(r.psnr_per_channel[0], 4).c_str(),
+                FormatDecibels(r.psnr_per_channel[1], 4).c_str(),
                 FormatDecibels(r.psnr_per_channel[2], 4).c_str());
     if (!ssim_map.empty()) {
       cv::Mat map32;
@@ -57,20 +58,25 @@ struct CompareCommand {
 
 void AddCompareCommand(CLI::App& app) {
   auto cmd = std::make_shared<CompareCommand>();
-  CLI::App* sub = app.add_subcommand(
-      "compare",
-      "SSIM (Wang et al. 2004: Gaussian 11x11, sigma 1.5, K1 0.01, K2 0.03, L 255, 5-pixel border left out, colour "
-      "= mean of channel means) and PSNR (pooled MSE) of two 8-bit sRGB images, as scikit-image computes them. "
-      "16-bit and float files are encoded to 8-bit sRGB first. Identical images give PSNR inf, written in JSON "
-      "as the string \"inf\".");
+  CLI::App* sub = app.add_subcommand("compare",
+                                     "SSIM (Wang et al. 2004: Gaussian 11x11, sigma 1.5, K1 0.01, K2 0.03, L "
+                                     "255, 5-pixel border left out, colour "
+                                     "= mean of channel means) and PSNR (pooled MSE) of two 8-bit sRGB "
+                                     "images, as scikit-image computes them. "
+                                     "16-bit and float files are encoded to 8-bit sRGB first. Identical "
+                                     "images give PSNR inf, written in JSON "
+                                     "as the string \"inf\".");
   sub->add_option("A", cmd->a_path, "reference image (PNG, JPEG, ...)")->required();
   sub->add_option("B", cmd->b_path, "test image, same size")->required();
-  sub->add_option("--roi", cmd->roi, "compare only the region X,Y,W,H (pixels); both images are cropped first");
-  sub->add_option("--ssim-map", cmd->ssim_map,
-                  "write the per-channel local SSIM map (the ROI's size; 8-bit files store it clamped to [0, 1], "
-                  "EXR/TIFF/PFM as is)");
-  sub->add_option("--json", cmd->json_path,
-                  "write {\"ssim\", \"psnr\", \"mse\", \"ssim_per_channel\": [r, g, b], \"psnr_per_channel\", ...}");
+  sub->add_option("--roi", cmd->roi,
+                  "compare only the region X,Y,W,H (pixels); both images are cropped first");
+  sub->add_option(
+      "--ssim-map", cmd->ssim_map,
+      "write the per-channel local SSIM map (the ROI's size; 8-bit files store it clamped to [0, 1], "
+      "EXR/TIFF/PFM as is)");
+  sub->add_option(
+      "--json", cmd->json_path,
+      "write {\"ssim\", \"psnr\", \"mse\", \"ssim_per_channel\": [r, g, b], \"psnr_per_channel\", ...}");
   sub->callback([cmd] { cmd->Run(); });
 }
 

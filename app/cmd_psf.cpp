@@ -6,10 +6,10 @@
 #include <optional>
 
 #include "app/cli_options.h"
-#include "app/messages.h"
-#include "app/provenance.h"
 #include "app/commands.h"
 #include "app/lca_render.h"
+#include "app/messages.h"
+#include "app/provenance.h"
 #include "core/chromatic_eye.h"
 #include "core/error.h"
 #include "core/image.h"
@@ -32,10 +32,12 @@ struct PsfCommand {
 
   void Run(const CLI::App& sub) const {
     const auto start = std::chrono::steady_clock::now();
-    Require(from_sidecar.empty(), "--from-sidecar follows the command's name: lgtsim psf --from-sidecar FILE -o OUT");
+    Require(from_sidecar.empty(),
+            "--from-sidecar follows the command's name: lgtsim psf --from-sidecar FILE -o OUT");
     RequireWritableImagePath(output);
-    RequireDistinctFiles({{"--output", output}, {"the sidecar of --output", no_sidecar ? "" : SidecarPath(output)}},
-                         {{"--zernike", eye.zernike}});
+    RequireDistinctFiles(
+        {{"--output", output}, {"the sidecar of --output", no_sidecar ? "" : SidecarPath(output)}},
+        {{"--zernike", eye.zernike}});
     Require(diopters.has_value() != distance_m.has_value(), "give exactly one of --diopters and --distance");
     if (distance_m) Require(std::isfinite(*distance_m) && *distance_m > 0, "--distance must be > 0 m");
     const double object_D = diopters ? *diopters : 1.0 / *distance_m;
@@ -50,7 +52,8 @@ struct PsfCommand {
     const PupilGrid grid = tree ? MakePupilGrid(rays) : PupilGrid{};
     cv::Mat psf;
     if (tree) {
-      psf = lca ? PointSpreadWithLca(e, grid, D, focal_px, size) : RenderPointSpread(e, grid, D, focal_px, size);
+      psf = lca ? PointSpreadWithLca(e, grid, D, focal_px, size)
+                : RenderPointSpread(e, grid, D, focal_px, size);
     } else if (!lca) {
       psf = RenderFootprintPointSpread(e, lattice, D, focal_px, size);
     } else {  // one footprint PSF per channel eye, on one common size
@@ -58,16 +61,17 @@ struct PsfCommand {
       for (int c = 0; c < 3 && size == 0; ++c)
         side = std::max(side, RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, focal_px).rows);
       std::vector<cv::Mat> channels(3);
-      for (int c = 0; c < 3; ++c) channels[c] = RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, focal_px, side);
+      for (int c = 0; c < 3; ++c)
+        channels[c] = RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, focal_px, side);
       cv::merge(channels, psf);
     }
     if (diffraction) {  // one channel: the refraction's 555 nm; with --lca each primary's own
       const double ref_nm = kLcaReferenceWavelengthUm * 1e3;
-      psf = PointSpreadWithDiffraction(psf, e.pupil_mm, focal_px,
-                                       lca ? ChannelWavelengthsNm() : std::array{ref_nm, ref_nm, ref_nm}, size);
+      psf = PointSpreadWithDiffraction(
+          psf, e.pupil_mm, focal_px, lca ? ChannelWavelengthsNm() : std::array{ref_nm, ref_nm, ref_nm}, size);
       Info("lgtsim: --diffraction: Airy first zero %.3f px at %g nm\n",
-                   AiryFirstZeroPx(e.pupil_mm, lca ? ChannelWavelengthsNm()[1] : ref_nm, focal_px),
-                   lca ? ChannelWavelengthsNm()[1] : ref_nm);
+           AiryFirstZeroPx(e.pupil_mm, lca ? ChannelWavelengthsNm()[1] : ref_nm, focal_px),
+           lca ? ChannelWavelengthsNm()[1] : ref_nm);
     }
     double peak;
     cv::minMaxLoc(psf.reshape(1), nullptr, &peak);  // one peak over all channels keeps the colours
@@ -78,25 +82,31 @@ struct PsfCommand {
     if (normalize == "peak" && peak > 0) psf /= peak;
     nlohmann::json fields = CommandJson(sub, "psf", {"--output", "--from-sidecar"});
     fields["eye"] = EyeJson(e, notes);
-    fields["point"] = {{"diopters_seen", D}, {"blur_diameter_px", {expected_axis, expected_across}},
+    fields["point"] = {{"diopters_seen", D},
+                       {"blur_diameter_px", {expected_axis, expected_across}},
                        {"moment_diameter_px", {moments.major_px, moments.minor_px}},
-                       {"moment_major_axis_deg", moments.major_angle_deg}, {"size_px", psf.cols}};
+                       {"moment_major_axis_deg", moments.major_angle_deg},
+                       {"size_px", psf.cols}};
     fields["inputs"] = InputsJson({{"--zernike", eye.zernike}});
     fields["timings_ms"] = {{"total", MsSince(start)}};
     WriteImageWithSidecar(output, psf, /*encode_srgb=*/false, Sidecar(fields), !no_sidecar);
     Info(
-                 "lgtsim: point at %.4f D, %s gather: blur diameter %.2f px along the axis, %.2f px across, %dx%d -> %s\n",
-                 D, tree ? ("tree, " + std::to_string(grid.count()) + " rays").c_str() : "footprint", expected_axis, expected_across, psf.cols, psf.rows, output.c_str());
-    Info("lgtsim: measured second-moment diameters (the uniform ellipse's; all aberrations included): "
-         "%.2f px at %.1f deg, %.2f px across\n", moments.major_px, moments.major_angle_deg, moments.minor_px);
+        "lgtsim: point at %.4f D, %s gather: blur diameter %.2f px along the axis, %.2f px across, %dx%d -> "
+        "%s\n",
+        D, tree ? ("tree, " + std::to_string(grid.count()) + " rays").c_str() : "footprint", expected_axis,
+        expected_across, psf.cols, psf.rows, output.c_str());
+    Info(
+        "lgtsim: measured second-moment diameters (the uniform ellipse's; all aberrations included): "
+        "%.2f px at %.1f deg, %.2f px across\n",
+        moments.major_px, moments.major_angle_deg, moments.minor_px);
     if (lca) {
       Info("%s", LcaMessage().c_str());
       const char* names[] = {"R", "G", "B"};
       for (int c = 0; c < 3; ++c) {
         const Eye ec = ChannelEye(e, c);
         Info("lgtsim: --lca %s: blur diameter %.2f px along the axis, %.2f px across\n", names[c],
-                     focal_px * ec.pupil_mm * 1e-3 * std::abs(D - ec.PowerAlongAxis()),
-                     focal_px * ec.pupil_mm * 1e-3 * std::abs(D - ec.PowerAcrossAxis()));
+             focal_px * ec.pupil_mm * 1e-3 * std::abs(D - ec.PowerAlongAxis()),
+             focal_px * ec.pupil_mm * 1e-3 * std::abs(D - ec.PowerAcrossAxis()));
       }
     }
   }
@@ -106,23 +116,31 @@ struct PsfCommand {
 
 void AddPsfCommand(CLI::App& app) {
   auto cmd = std::make_shared<PsfCommand>();
-  CLI::App* sub = app.add_subcommand("psf", "Render the image of a single point (the point spread function of the footprint gather or the tree).");
+  CLI::App* sub = app.add_subcommand(
+      "psf",
+      "Render the image of a single point (the point spread function of the footprint gather or the tree).");
   AddEyeOptions(sub, cmd->eye);
-  sub->add_option("--diopters", cmd->diopters, "the point's dioptric distance (1/m)")->check(InRange(1e-3, 100, "D"));
+  sub->add_option("--diopters", cmd->diopters, "the point's dioptric distance (1/m)")
+      ->check(InRange(1e-3, 100, "D"));
   sub->add_option("--distance", cmd->distance_m, "the point's distance in metres (instead of --diopters)")
       ->check(InRange(0.01, 1e9, "m"));
   sub->add_option("--focal-px", cmd->focal_px, "focal length in pixels")
-      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))->capture_default_str();
+      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))
+      ->capture_default_str();
   sub->add_option("--gather", cmd->gather, "footprint (the default) or tree (the paper's, with --rays)")
-      ->check(CLI::IsMember({"footprint", "tree"}))->capture_default_str();
+      ->check(CLI::IsMember({"footprint", "tree"}))
+      ->capture_default_str();
   sub->add_option("--lattice", cmd->lattice, "footprint: pupil lattice radius in cells, 0 = auto")
-      ->check(WholeInRange(0, 64))->capture_default_str();
+      ->check(WholeInRange(0, 64))
+      ->capture_default_str();
   sub->add_option("--rays", cmd->rays, "tree: pupil-grid rays requested (314 -> 317)")
-      ->check(WholeInRange(1, kMaxPupilRays))->capture_default_str();
+      ->check(WholeInRange(1, kMaxPupilRays))
+      ->capture_default_str();
   sub->add_option("--size", cmd->size, "image side in pixels, odd [default: fits the blur]")
       ->check(WholeInRange(0, 8191));
   sub->add_option("--normalize", cmd->normalize, "peak: brightest pixel 1 (for viewing); sum: energy 1")
-      ->check(CLI::IsMember({"peak", "sum"}))->capture_default_str();
+      ->check(CLI::IsMember({"peak", "sum"}))
+      ->capture_default_str();
   AddLcaOption(sub, cmd->lca);
   AddDiffractionOption(sub, cmd->diffraction);
   sub->add_option("-o,--output", cmd->output, "output image (.png, .exr, .tif, .pfm, .npy)")->required();

@@ -10,19 +10,19 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
-#include <sstream>
 #include <memory>
+#include <sstream>
 
 #include "app/cli_options.h"
-#include "app/messages.h"
 #include "app/commands.h"
+#include "app/messages.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "core/text_io.h"
 #include "lgt/layered_convolution.h"
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
 #include "validate/metrics.h"
-#include "core/text_io.h"
 
 namespace lgtsim::cli {
 
@@ -48,7 +48,8 @@ Score ScoreMasked(const cv::Mat& ref8, const cv::Mat& test8, const cv::Mat& mask
       const cv::Vec3b a = ref8.at<cv::Vec3b>(y, x), b = test8.at<cv::Vec3b>(y, x);
       for (int ch = 0; ch < 3; ++ch) se += (double(a[ch]) - b[ch]) * (double(a[ch]) - b[ch]);
       n += 3;
-      if (y >= kSsimBorder && y < ref8.rows - kSsimBorder && x >= kSsimBorder && x < ref8.cols - kSsimBorder) {
+      if (y >= kSsimBorder && y < ref8.rows - kSsimBorder && x >= kSsimBorder &&
+          x < ref8.cols - kSsimBorder) {
         const cv::Vec3d m = c.ssim_map.at<cv::Vec3d>(y, x);
         ssim += (m[0] + m[1] + m[2]) / 3;
         ++ns;
@@ -77,10 +78,11 @@ struct StudyCommand {
     const ThreadLimit limit(threads);
     const RgbdScene base = LoadScene(scene);
     const Eye e0 = MakeEye(eye);
-    const cv::Rect win = window_text.empty()
-                             ? cv::Rect(std::max(0, base.width() / 2 - 160), std::max(0, base.height() / 2 - 120),
-                                        std::min(320, base.width()), std::min(240, base.height()))
-                             : ParseCrop(window_text, base.color.size(), "--window");
+    const cv::Rect win =
+        window_text.empty()
+            ? cv::Rect(std::max(0, base.width() / 2 - 160), std::max(0, base.height() / 2 - 120),
+                       std::min(320, base.width()), std::min(240, base.height()))
+            : ParseCrop(window_text, base.color.size(), "--window");
     fs::create_directories(out_dir);  // after the checks: a refused command creates nothing
     const cv::Mat all(win.size(), CV_8U, cv::Scalar(255));
     auto tree = [&](const RgbdScene& s, const Eye& e, int planes, int rays) {
@@ -97,8 +99,8 @@ struct StudyCommand {
     std::ostringstream sweeps;
     sweeps << "sweep,value,planes,rays,reference,psnr,ssim,rmse\n";
     auto row = [&](const char* sweep, double value, int planes, int rays, const char* ref, const Score& s) {
-      sweeps << sweep << "," << Num(value) << "," << planes << "," << rays << "," << ref << "," << Num(s.psnr) << ","
-             << Num(s.ssim) << "," << Num(s.rmse) << "\n";
+      sweeps << sweep << "," << Num(value) << "," << planes << "," << rays << "," << ref << "," << Num(s.psnr)
+             << "," << Num(s.ssim) << "," << Num(s.rmse) << "\n";
     };
     {
       Info("study: planes 1..64 against 255\n");
@@ -111,7 +113,8 @@ struct StudyCommand {
       const cv::Mat ref = tree(base, e0, 14, dense);
       for (int n : {1, 2, 3, 4, 6, 8, 10, 12, 16, 20, 28}) {
         const int rays = LatticePointsInDisc(n);
-        row("rays", rays, 14, rays, "14 planes and the dense grid", ScoreMasked(ref, tree(base, e0, 14, rays), all));
+        row("rays", rays, 14, rays, "14 planes and the dense grid",
+            ScoreMasked(ref, tree(base, e0, 14, rays), all));
       }
     }
     for (double pupil : {2.0, 3.0, 4.0, 5.0, 6.0, 8.0}) {
@@ -157,8 +160,8 @@ struct StudyCommand {
         if (std::abs(index.at<uchar>(y, x) - index.at<uchar>(y, x - 1)) > 1 ||
             std::abs(index.at<uchar>(y, x) - index.at<uchar>(y - 1, x)) > 1)
           edges.at<uchar>(y, x) = 255;
-    const double blur = base.focal_px * e0.pupil_mm * 1e-3 *
-                        std::abs(1.0 / cv::mean(base.depth_m)[0] - e0.PowerAlongAxis());
+    const double blur =
+        base.focal_px * e0.pupil_mm * 1e-3 * std::abs(1.0 / cv::mean(base.depth_m)[0] - e0.PowerAlongAxis());
     const int band_px = std::max(2, static_cast<int>(std::ceil(blur / 2)));
     cv::Mat band;
     cv::dilate(edges, band, cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * band_px + 1, 2 * band_px + 1}));
@@ -170,7 +173,8 @@ struct StudyCommand {
     if (!scene.scene_dir.empty()) {
       const cv::Mat disp = ReadRaw((fs::path(scene.scene_dir) / "disp0.pfm").string());
       for (int y = 0; y < disp.rows; ++y)
-        for (int x = 0; x < disp.cols; ++x) filled.at<uchar>(y, x) = std::isfinite(disp.at<float>(y, x)) ? 0 : 255;
+        for (int x = 0; x < disp.cols; ++x)
+          filled.at<uchar>(y, x) = std::isfinite(disp.at<float>(y, x)) ? 0 : 255;
     }
     filled = filled(win).clone();
     cv::Mat not_filled;
@@ -178,13 +182,16 @@ struct StudyCommand {
     std::ostringstream regions;
     regions << "method,region,pixels,psnr,ssim,rmse\n";
     auto region_rows = [&](const std::string& method, const cv::Mat& img) {
-      for (auto [name, mask] : {std::pair<const char*, const cv::Mat*>{"edge_band", &band}, {"away_from_edges", &off_band},
-                                {"filled_depth", &filled}, {"valid_depth", &not_filled}, {"all", &all}}) {
+      for (auto [name, mask] : {std::pair<const char*, const cv::Mat*>{"edge_band", &band},
+                                {"away_from_edges", &off_band},
+                                {"filled_depth", &filled},
+                                {"valid_depth", &not_filled},
+                                {"all", &all}}) {
         const int n = cv::countNonZero(*mask);
         if (n == 0) continue;
         const Score s = ScoreMasked(ref, img, *mask);
-        regions << method << "," << name << "," << n << "," << Num(s.psnr) << "," << Num(s.ssim) << "," << Num(s.rmse)
-                << "\n";
+        regions << method << "," << name << "," << n << "," << Num(s.psnr) << "," << Num(s.ssim) << ","
+                << Num(s.rmse) << "\n";
       }
     };
     const cv::Mat tree_img = tree(base, e0, 14, 317);
@@ -195,7 +202,8 @@ struct StudyCommand {
       WriteImage((fs::path(out_dir) / "edge_band.png").string(), band_f, /*encode_srgb=*/false);
     }
     {
-      const cv::Mat layered = RenderLayered(base.color, tracer.stack(), e0, MakePupilGrid(317), base.focal_px);
+      const cv::Mat layered =
+          RenderLayered(base.color, tracer.stack(), e0, MakePupilGrid(317), base.focal_px);
       region_rows("layered", EncodeEightBit(layered(win)));
     }
     // 3. The ray tracer's noise against samples per pixel.
@@ -208,16 +216,17 @@ struct StudyCommand {
       TraceStats stats;
       const cv::Mat img = EncodeEightBit(tracer.Trace(e0, ts, &stats));
       const Score s = ScoreMasked(ref, img, all);
-      noise << spp << "," << Num(s.psnr) << "," << Num(s.ssim) << "," << Num(s.rmse) << "," << Num(stats.trace_ms)
-            << "\n";
+      noise << spp << "," << Num(s.psnr) << "," << Num(s.ssim) << "," << Num(s.rmse) << ","
+            << Num(stats.trace_ms) << "\n";
       if (spp == 1 || spp == 4 || spp == 16) region_rows("raytrace_" + std::to_string(spp) + "spp", img);
       Info("study: ray tracer %d spp: RMSE %.2f\n", spp, s.rmse);
     }
     std::ostringstream meta;
     meta << "window " << win.x << "," << win.y << "," << win.width << "," << win.height << "\nreference_spp "
          << reference_spp << "\ndense_rays " << dense << "\nedge_band_px " << band_px << "\nsphere "
-         << e0.refraction.sphere_D << "\ncylinder " << e0.refraction.cylinder_D << "\naxis " << e0.refraction.axis_deg
-         << "\npupil_mm " << e0.pupil_mm << "\nfilled_pixels " << base.filled_pixels << "\n";
+         << e0.refraction.sphere_D << "\ncylinder " << e0.refraction.cylinder_D << "\naxis "
+         << e0.refraction.axis_deg << "\npupil_mm " << e0.pupil_mm << "\nfilled_pixels " << base.filled_pixels
+         << "\n";
     // Each file is written whole (core/text_io.h), so a failed run leaves none half-done.
     WriteTextFile((fs::path(out_dir) / "regions.csv").string(), regions.str());
     WriteTextFile((fs::path(out_dir) / "raytrace_noise.csv").string(), noise.str());
@@ -231,16 +240,20 @@ struct StudyCommand {
 void AddStudyCommand(CLI::App& app) {
   auto cmd = std::make_shared<StudyCommand>();
   CLI::App* sub = app.add_subcommand(
-      "study", "Where each method fails: error sweeps over planes, rays, pupil, defocus and depth scale; error at "
-               "depth edges and filled depth; ray-tracer noise. Writes CSV files for the report.");
+      "study",
+      "Where each method fails: error sweeps over planes, rays, pupil, defocus and depth scale; error at "
+      "depth edges and filled depth; ray-tracer noise. Writes CSV files for the report.");
   AddSceneOptions(sub, cmd->scene);
   AddEyeOptions(sub, cmd->eye);
   sub->add_option("--out", cmd->out_dir, "output folder for the CSV files")->required();
   sub->add_option("--window", cmd->window_text, "scored window X,Y,W,H [default: centred 320x240]");
   sub->add_option("--reference-spp", cmd->reference_spp, "stratified samples of the ray-traced reference")
-      ->check(WholeInRange(1, kMaxPupilRays))->capture_default_str();
-  sub->add_option("--dense-radius", cmd->dense_radius, "pupil-grid radius (lattice steps) of the dense reference")
-      ->check(WholeInRange(1, 578))->capture_default_str();
+      ->check(WholeInRange(1, kMaxPupilRays))
+      ->capture_default_str();
+  sub->add_option("--dense-radius", cmd->dense_radius,
+                  "pupil-grid radius (lattice steps) of the dense reference")
+      ->check(WholeInRange(1, 578))
+      ->capture_default_str();
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });
 }

@@ -1,12 +1,12 @@
 // lgtsim table2: the paper's Table 2 against modelled lens captures (or the
 // user's photographs), with sweeps that show where the agreement breaks.
-#include <cstdio>
 #include <algorithm>
+#include <cstdio>
 #include <filesystem>
 #include <memory>
 
-#include "app/cli_options.h"
 #include "app/capture_options.h"
+#include "app/cli_options.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
@@ -74,8 +74,9 @@ struct Table2Command {
     }
     // The calibration fits each row's corrections (rows with --corrections files keep those).
     o.calibrate = calibrate;
-    Require(o.photos.empty() || o.photo_layout.has_value(),
-            "photographs need a chart layout in their pixels (--layout) for the white patches and focal length");
+    Require(
+        o.photos.empty() || o.photo_layout.has_value(),
+        "photographs need a chart layout in their pixels (--layout) for the white patches and focal length");
     // Everything is computed before anything is written.
     std::vector<Table2Row> table;
     try {
@@ -100,11 +101,16 @@ struct Table2Command {
         }
         WriteImage((dir / (p + "sim_ca.png")).string(), DecodeEightBit(r.simulation.ca));
         WriteImage((dir / (p + "sim_nca.png")).string(), DecodeEightBit(r.simulation.nca));
-        nlohmann::json j = {{"row", r.paper.row}, {"source", r.source}, {"rays", r.simulation.rays},
-                            {"corrections", CorrectionsToJson(r.corrections)}, {"ca", ComparisonJson(r.ca)},
-                            {"nca", ComparisonJson(r.nca)}, {"corrections_kind", r.corrections_kind},
+        nlohmann::json j = {{"row", r.paper.row},
+                            {"source", r.source},
+                            {"rays", r.simulation.rays},
+                            {"corrections", CorrectionsToJson(r.corrections)},
+                            {"ca", ComparisonJson(r.ca)},
+                            {"nca", ComparisonJson(r.nca)},
+                            {"corrections_kind", r.corrections_kind},
                             {"nominal_corrections", CorrectionsToJson(r.nominal)},
-                            {"ca_nominal", ComparisonJson(r.ca_nominal)}, {"nca_nominal", ComparisonJson(r.nca_nominal)}};
+                            {"ca_nominal", ComparisonJson(r.ca_nominal)},
+                            {"nca_nominal", ComparisonJson(r.nca_nominal)}};
         if (r.fit) j["calibration"] = calibration::ToJson(*r.fit);
         WriteTextFile((dir / (p + "result.json")).string(), j.dump(2) + "\n");
       }
@@ -120,42 +126,52 @@ struct Table2Command {
 
 void AddTable2Command(CLI::App& app) {
   auto cmd = std::make_shared<Table2Command>();
-  CLI::App* sub = app.add_subcommand(
-      "table2",
-      "The paper's Table 2: five trial lenses; per lens a capture (modelled by wave optics, not photographed, "
-      "unless photographs are given), the tree's simulation of the corrected reference with and without chromatic "
-      "aberration, SSIM and PSNR. Writes DIR/table2.csv, DIR/table2.md, per-row images and JSON, and with --sweeps "
-      "DIR/sweeps.csv.");
+  CLI::App* sub = app.add_subcommand("table2",
+                                     "The paper's Table 2: five trial lenses; per lens a capture (modelled "
+                                     "by wave optics, not photographed, "
+                                     "unless photographs are given), the tree's simulation of the corrected "
+                                     "reference with and without chromatic "
+                                     "aberration, SSIM and PSNR. Writes DIR/table2.csv, DIR/table2.md, "
+                                     "per-row images and JSON, and with --sweeps "
+                                     "DIR/sweeps.csv.");
   Table2Options& o = cmd->o;
   sub->add_option("--out", cmd->out_dir, "output folder")->required();
   sub->add_option("--row", cmd->rows, "run only these rows (1..5; repeatable)")->check(CLI::Range(1, 5));
-  sub->add_flag("--sweeps", cmd->sweeps, "also write sweeps.csv: ISO 100..6400, wrong vertex distance, wrong axis");
-  sub->add_option("--photos", cmd->photos_dir,
-                  "folder of photographs: rowN/reference.{jpg,png} (no lens) and rowN/capture.{jpg,png} (with the "
-                  "row's lens), plus layout.json (white patches, focal_px, distance_m in the photographs' pixels)");
+  sub->add_flag("--sweeps", cmd->sweeps,
+                "also write sweeps.csv: ISO 100..6400, wrong vertex distance, wrong axis");
+  sub->add_option(
+      "--photos", cmd->photos_dir,
+      "folder of photographs: rowN/reference.{jpg,png} (no lens) and rowN/capture.{jpg,png} (with the "
+      "row's lens), plus layout.json (white patches, focal_px, distance_m in the photographs' pixels)");
   sub->add_option("--reference", cmd->reference, "one row's photograph without the lens (with --row N)");
   sub->add_option("--capture", cmd->capture, "that row's photograph through the lens");
   sub->add_option("--layout", cmd->layout_path, "chart layout JSON in the photographs' pixels");
-  sub->add_flag("--calibrate,!--no-calibrate", cmd->calibrate,
-                "fit each row's corrections (magnification, axis, pose, gain, dispersion) from its reference and "
-                "capture with the calibration (lgtsim calibrate's fit) and simulate with them, reporting the "
-                "nominal appendix-A corrections' figures beside them (default: on; --no-calibrate: nominal only)");
+  sub->add_flag(
+      "--calibrate,!--no-calibrate", cmd->calibrate,
+      "fit each row's corrections (magnification, axis, pose, gain, dispersion) from its reference and "
+      "capture with the calibration (lgtsim calibrate's fit) and simulate with them, reporting the "
+      "nominal appendix-A corrections' figures beside them (default: on; --no-calibrate: nominal only)");
   sub->add_option("--corrections", cmd->corrections_dir,
                   "folder of rowN.json corrections (geometry, gain, powers: the keys of rowN_result.json's "
                   "\"corrections\", or lgtsim calibrate's JSON) replacing the nominal appendix-A ones");
   sub->add_option("--width", o.chart.width, "modelled chart width, px")
-      ->check(WholeInRange(16, kMaxImageSide))->capture_default_str();
+      ->check(WholeInRange(16, kMaxImageSide))
+      ->capture_default_str();
   sub->add_option("--height", o.chart.height, "modelled chart height, px")
-      ->check(WholeInRange(16, kMaxImageSide))->capture_default_str();
+      ->check(WholeInRange(16, kMaxImageSide))
+      ->capture_default_str();
   sub->add_option("--focal-px", o.chart.focal_px, "focal length in pixels (the paper's camera)")
-      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))->capture_default_str();
+      ->check(InRange(kMinFocalPx, kMaxFocalPx, "px"))
+      ->capture_default_str();
   sub->add_option("--distance", o.chart.distance_m, "chart distance, m")
-      ->check(InRange(0.1, 100, "m"))->capture_default_str();
+      ->check(InRange(0.1, 100, "m"))
+      ->capture_default_str();
   AddTrialLensOptions(sub, o.vertex_m, o.transmission);
   AddCameraOptions(sub, o.camera);
   sub->add_option("--seed", o.seed, "noise seed")->check(WholeInRange(0, kMaxSeed))->capture_default_str();
   sub->add_option("--rays", o.rays, "pupil-grid rays (0: >= 314 and ~1/6 px apart at the chart)")
-      ->check(WholeInRange(0, kMaxPupilRays))->capture_default_str();
+      ->check(WholeInRange(0, kMaxPupilRays))
+      ->capture_default_str();
   sub->add_flag("!--no-images", cmd->save_images, "write only the tables");
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });

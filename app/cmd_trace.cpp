@@ -7,9 +7,9 @@
 #include <memory>
 
 #include "app/cli_options.h"
+#include "app/commands.h"
 #include "app/messages.h"
 #include "app/provenance.h"
-#include "app/commands.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "core/timer.h"
@@ -33,17 +33,21 @@ struct TraceCommand {
   std::string from_sidecar;
 
   std::vector<std::pair<std::string, std::string>> Inputs() const {
-    return {{"--scene", scene.scene_dir}, {"--color", scene.color_path}, {"--depth", scene.depth_path},
-            {"--calib", scene.calib_path}, {"--zernike", eye.zernike}};
+    return {{"--scene", scene.scene_dir},
+            {"--color", scene.color_path},
+            {"--depth", scene.depth_path},
+            {"--calib", scene.calib_path},
+            {"--zernike", eye.zernike}};
   }
 
   void Run(const CLI::App& sub) const {
     // Check everything cheap before the long work, so bad input fails at once.
-    Require(from_sidecar.empty(), "--from-sidecar follows the command's name: lgtsim trace --from-sidecar FILE -o OUT");
+    Require(from_sidecar.empty(),
+            "--from-sidecar follows the command's name: lgtsim trace --from-sidecar FILE -o OUT");
     Require(spp >= 1, "--spp must be >= 1 (samples per pixel), got " + std::to_string(spp));
     RequireWritableImagePath(output);
-    RequireDistinctFiles({{"--output", output}, {"the sidecar of --output", no_sidecar ? "" : SidecarPath(output)}},
-                         Inputs());
+    RequireDistinctFiles(
+        {{"--output", output}, {"the sidecar of --output", no_sidecar ? "" : SidecarPath(output)}}, Inputs());
     TraceSettings settings;
     settings.sampling = ParsePupilSampling(sampling);
     settings.method = ParseTraceMethod(method);
@@ -65,8 +69,8 @@ struct TraceCommand {
     const cv::Size size = render.window.empty() ? s.color.size() : render.window.size();
     const bool grid = settings.sampling == PupilSampling::kGrid;
     const int per_pixel = grid ? settings.rays : spp;
-    RequireFeasible("tracing " + std::to_string(size.width) + "x" + std::to_string(size.height) + " pixels at " +
-                        std::to_string(per_pixel) + " rays per pixel",
+    RequireFeasible("tracing " + std::to_string(size.width) + "x" + std::to_string(size.height) +
+                        " pixels at " + std::to_string(per_pixel) + " rays per pixel",
                     double(size.area()) * per_pixel, kTraceRaysPerSecond, kMaxRunSeconds,
                     grid ? "lower --rays, or trace a --crop" : "lower --spp, or trace a --crop");
     // Progress on stderr, at most every 2 s, once a run has taken that long.
@@ -88,23 +92,27 @@ struct TraceCommand {
     const cv::Mat image = tracer.Trace(e, settings, &st);
     nlohmann::json fields = CommandJson(sub, "trace", {"--output", "--from-sidecar"});
     fields["eye"] = EyeJson(e, notes);
-    fields["scene"] = {{"width", s.width()}, {"height", s.height()}, {"focal_px", s.focal_px},
+    fields["scene"] = {{"width", s.width()},
+                       {"height", s.height()},
+                       {"focal_px", s.focal_px},
                        {"filled_depth_pixels", s.filled_pixels}};
     fields["inputs"] = InputsJson(Inputs());
-    fields["timings_ms"] = {{"scene_load", load_ms}, {"bvh_build", tracer.build_ms()}, {"trace", st.trace_ms}};
+    fields["timings_ms"] = {
+        {"scene_load", load_ms}, {"bvh_build", tracer.build_ms()}, {"trace", st.trace_ms}};
     WriteImageWithSidecar(output, image, true, Sidecar(fields), !no_sidecar);
     Info(
-                 "lgtsim: %dx%d, %d planes, %s sampling, %d rays/pixel, %s: %lld rays in %.1f ms, "
-                 "%.2f Mrays/s (BVH %.1f ms, %lld rectangles) -> %s\n",
-                 image.cols, image.rows, tracer.planes().count(), Name(settings.sampling), st.rays_per_pixel,
-                 Name(settings.method), static_cast<long long>(st.rays), st.trace_ms, st.rays_per_s * 1e-6,
-                 tracer.build_ms(), static_cast<long long>(tracer.rectangle_count()), output.c_str());
+        "lgtsim: %dx%d, %d planes, %s sampling, %d rays/pixel, %s: %lld rays in %.1f ms, "
+        "%.2f Mrays/s (BVH %.1f ms, %lld rectangles) -> %s\n",
+        image.cols, image.rows, tracer.planes().count(), Name(settings.sampling), st.rays_per_pixel,
+        Name(settings.method), static_cast<long long>(st.rays), st.trace_ms, st.rays_per_s * 1e-6,
+        tracer.build_ms(), static_cast<long long>(tracer.rectangle_count()), output.c_str());
     if (stats) {
-      std::printf("rays %lld\nrays_per_pixel %d\nplanes %d\nrectangles %lld\nbuild_ms %.3f\ntrace_ms %.3f\n"
-                  "rays_per_s %.0f\nguard_checks %lld\ncorrections %lld\n",
-                  static_cast<long long>(st.rays), st.rays_per_pixel, tracer.planes().count(),
-                  static_cast<long long>(tracer.rectangle_count()), tracer.build_ms() + st.build_ms, st.trace_ms,
-                  st.rays_per_s, static_cast<long long>(st.guard_checks), static_cast<long long>(st.corrections));
+      std::printf(
+          "rays %lld\nrays_per_pixel %d\nplanes %d\nrectangles %lld\nbuild_ms %.3f\ntrace_ms %.3f\n"
+          "rays_per_s %.0f\nguard_checks %lld\ncorrections %lld\n",
+          static_cast<long long>(st.rays), st.rays_per_pixel, tracer.planes().count(),
+          static_cast<long long>(tracer.rectangle_count()), tracer.build_ms() + st.build_ms, st.trace_ms,
+          st.rays_per_s, static_cast<long long>(st.guard_checks), static_cast<long long>(st.corrections));
     }
   }
 };
@@ -121,29 +129,47 @@ void AddTraceCommand(CLI::App& app) {
   AddSceneOptions(sub, cmd->scene);
   AddEyeOptions(sub, cmd->eye);
   AddRenderOptions(sub, cmd->model);
-  sub->add_option("--sampling", cmd->sampling, "pupil samples: the tree's grid (--rays) or stratified (--spp)")
-      ->check(CLI::IsMember({"grid", "stratified"}))->capture_default_str()->group("Model");
+  sub->add_option("--sampling", cmd->sampling,
+                  "pupil samples: the tree's grid (--rays) or stratified (--spp)")
+      ->check(CLI::IsMember({"grid", "stratified"}))
+      ->capture_default_str()
+      ->group("Model");
   sub->add_option_function<int>(
-         "--spp", [cmd](int n) { cmd->spp = n; cmd->spp_given = true; },
+         "--spp",
+         [cmd](int n) {
+           cmd->spp = n;
+           cmd->spp_given = true;
+         },
          "stratified samples per pixel (>= 1) [default: 256]")
-      ->check(WholeInRange(1, kMaxPupilRays))->group("Model");
+      ->check(WholeInRange(1, kMaxPupilRays))
+      ->group("Model");
   sub->add_option("--seed", cmd->seed, "seed of the stratified samples")
-      ->check(WholeInRange(0, kMaxSeed))->capture_default_str()->group("Model");
-  sub->add_option("--reconstruction", cmd->reconstruction,
-                  "nearest: each ray reads its cell (the tree's model, with Embree); linear: the images "
-                  "interpolated between pixel centres, the model the default footprint gather converges to (a "
-                  "plane walk, without Embree)")
-      ->check(CLI::IsMember({"nearest", "linear"}))->capture_default_str();
-  sub->add_option("--plane-merge", cmd->plane_merge,
-                  "linear reconstruction: a ray sees consecutive planes through which its crossing moves by at "
-                  "most this many pixels as one plane, the model of 'render --plane-merge' (0-8; 0 = every plane "
-                  "on its own)")
-      ->check(CLI::Range(0.0, 8.0))->capture_default_str();
-  sub->add_option("--method", cmd->method,
-                  "Embree query: packet16 (rtcIntersect16), single (rtcIntersect1), filter (rtcIntersect1 over "
-                  "full planes with a filter function: the plain baseline)")
-      ->check(CLI::IsMember({"packet16", "single", "filter"}))->capture_default_str()->group("Model");
-  sub->add_option("-o,--output", cmd->output, "output image (.png, .jpg, .exr, .tif, .pfm, .npy)")->required();
+      ->check(WholeInRange(0, kMaxSeed))
+      ->capture_default_str()
+      ->group("Model");
+  sub->add_option(
+         "--reconstruction", cmd->reconstruction,
+         "nearest: each ray reads its cell (the tree's model, with Embree); linear: the images "
+         "interpolated between pixel centres, the model the default footprint gather converges to (a "
+         "plane walk, without Embree)")
+      ->check(CLI::IsMember({"nearest", "linear"}))
+      ->capture_default_str();
+  sub->add_option(
+         "--plane-merge", cmd->plane_merge,
+         "linear reconstruction: a ray sees consecutive planes through which its crossing moves by at "
+         "most this many pixels as one plane, the model of 'render --plane-merge' (0-8; 0 = every plane "
+         "on its own)")
+      ->check(CLI::Range(0.0, 8.0))
+      ->capture_default_str();
+  sub->add_option(
+         "--method", cmd->method,
+         "Embree query: packet16 (rtcIntersect16), single (rtcIntersect1), filter (rtcIntersect1 over "
+         "full planes with a filter function: the plain baseline)")
+      ->check(CLI::IsMember({"packet16", "single", "filter"}))
+      ->capture_default_str()
+      ->group("Model");
+  sub->add_option("-o,--output", cmd->output, "output image (.png, .jpg, .exr, .tif, .pfm, .npy)")
+      ->required();
   AddSidecarOptions(sub, cmd->from_sidecar, cmd->no_sidecar);
   sub->add_flag("--stats", cmd->stats, "print rays, times, rays/s and guard-band checks on stdout");
   AddThreadsOption(sub, cmd->threads);

@@ -10,30 +10,34 @@
 namespace lgtsim::cli {
 
 void AddLcaOption(CLI::App* app, bool& lca) {
-  app->add_flag("--lca", lca,
-                "the eye's longitudinal chromatic aberration (Thibos et al. 1992): each channel rendered with its "
-                "own defocus at 611/549/464 nm against the refraction at 555 nm [default: off]")
+  app->add_flag(
+         "--lca", lca,
+         "the eye's longitudinal chromatic aberration (Thibos et al. 1992): each channel rendered with its "
+         "own defocus at 611/549/464 nm against the refraction at 555 nm [default: off]")
       ->group("Eye");
 }
 
 void AddDiffractionOption(CLI::App* app, bool& diffraction) {
   app->add_flag("--diffraction", diffraction,
-                "diffraction by the pupil: the image convolved with the Airy pattern (first zero 1.22 lambda / A) at "
+                "diffraction by the pupil: the image convolved with the Airy pattern (first zero 1.22 lambda "
+                "/ A) at "
                 "each channel's wavelength (611/549/464 nm; psf: 555 nm unless --lca) [default: off]")
       ->group("Eye");
 }
 
 std::array<double, 3> ChannelWavelengthsNm() {
-  return {kSrgbEffectiveWavelengthUm[0] * 1e3, kSrgbEffectiveWavelengthUm[1] * 1e3, kSrgbEffectiveWavelengthUm[2] * 1e3};
+  return {kSrgbEffectiveWavelengthUm[0] * 1e3, kSrgbEffectiveWavelengthUm[1] * 1e3,
+          kSrgbEffectiveWavelengthUm[2] * 1e3};
 }
 
 std::string LcaMessage() {
   const auto d = ChannelChromaticDefocus();
   char buf[300];
-  std::snprintf(buf, sizeof buf,
-                "lgtsim: --lca: the eye's chromatic defocus R %+.3f D, G %+.3f D, B %+.3f D (Thibos et al. 1992 at "
-                "611/549/464 nm, refraction at 555 nm)\n",
-                d[0], d[1], d[2]);
+  std::snprintf(
+      buf, sizeof buf,
+      "lgtsim: --lca: the eye's chromatic defocus R %+.3f D, G %+.3f D, B %+.3f D (Thibos et al. 1992 at "
+      "611/549/464 nm, refraction at 555 nm)\n",
+      d[0], d[1], d[2]);
   return buf;
 }
 

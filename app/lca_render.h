@@ -34,6 +34,7 @@ RenderResult RenderWithLca(const RgbdScene& scene, const Eye& eye, const RenderS
 
 // The point spread per channel (RenderPointSpread with ChannelEye), merged
 // into a CV_32FC3 image of one size (the largest channel's).
-cv::Mat PointSpreadWithLca(const Eye& eye, const PupilGrid& grid, double diopters, double focal_px, int size = 0);
+cv::Mat PointSpreadWithLca(const Eye& eye, const PupilGrid& grid, double diopters, double focal_px,
+                           int size = 0);
 
 }  // namespace lgtsim::cli

@@ -33,7 +33,8 @@ std::string UsageMessage(CLI::App& app, const CLI::ParseError& e) {
     if (!left.empty() && !left.front().empty() && left.front()[0] != '-')
       return "unknown command '" + left.front() + "' (commands: " + names + ")";
     if (!left.empty()) return "unknown option '" + left.front() + "'; give a command first (" + names + ")";
-    if (dynamic_cast<const CLI::RequiredError*>(&e)) return "a command is required: " + names + " (lgtsim --help)";
+    if (dynamic_cast<const CLI::RequiredError*>(&e))
+      return "a command is required: " + names + " (lgtsim --help)";
   }
   for (CLI::App* sub : chosen) {
     // What the command did not take falls through to the top level (--quiet).
@@ -63,8 +64,9 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string("lgtsim ") + lgtsim::Version(), "print the version and exit");
   // --quiet before or after the command's name: the commands fall through to it.
   app.fallthrough();
-  app.add_flag_callback("--quiet,-q", [] { lgtsim::cli::SetQuiet(true); },
-                        "no progress or information lines on stderr (warnings and errors still print)");
+  app.add_flag_callback(
+      "--quiet,-q", [] { lgtsim::cli::SetQuiet(true); },
+      "no progress or information lines on stderr (warnings and errors still print)");
   lgtsim::cli::AddRenderCommand(app);
   lgtsim::cli::AddPsfCommand(app);
   lgtsim::cli::AddCalibrateCommand(app);

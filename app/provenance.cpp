@@ -37,7 +37,8 @@ bool IsFlag(const CLI::Option* o) { return o->get_expected_max() == 0; }
 
 std::string SidecarPath(const std::string& output) { return output + ".json"; }
 
-nlohmann::json CommandJson(const CLI::App& app, const std::string& name, const std::set<std::string>& not_replayed) {
+nlohmann::json CommandJson(const CLI::App& app, const std::string& name,
+                           const std::set<std::string>& not_replayed) {
   nlohmann::json command = nlohmann::json::array({name}), parameters = nlohmann::json::object();
   for (const CLI::Option* o : app.get_options()) {
     const std::string flag = o->get_name();
@@ -45,14 +46,19 @@ nlohmann::json CommandJson(const CLI::App& app, const std::string& name, const s
     const std::string key = flag.substr(2);
     if (o->count() == 0) {
       const std::string d = o->get_default_str();
-      parameters[key] = IsFlag(o) ? nlohmann::json(false) : d.empty() ? nlohmann::json(nullptr) : nlohmann::json(d);
+      parameters[key] = IsFlag(o)   ? nlohmann::json(false)
+                        : d.empty() ? nlohmann::json(nullptr)
+                                    : nlohmann::json(d);
       continue;
     }
     std::vector<std::string> values = o->results();
     if (kPathOptions.count(flag))
       for (std::string& v : values)
-        if (!(flag == "--zernike" && ZernikePreset(v))) v = fs::absolute(v).lexically_normal().string();  // a preset is a name
-    parameters[key] = IsFlag(o) ? nlohmann::json(true) : values.size() == 1 ? nlohmann::json(values[0]) : nlohmann::json(values);
+        if (!(flag == "--zernike" && ZernikePreset(v)))
+          v = fs::absolute(v).lexically_normal().string();  // a preset is a name
+    parameters[key] = IsFlag(o)            ? nlohmann::json(true)
+                      : values.size() == 1 ? nlohmann::json(values[0])
+                                           : nlohmann::json(values);
     if (not_replayed.count(flag)) continue;
     if (IsFlag(o)) {
       command.push_back(flag);
@@ -97,11 +103,13 @@ nlohmann::json EyeJson(const Eye& e, const EyeNotes& n) {
                              {"cylinder_D", n.eye_error.cylinder_D},
                              {"axis_deg", n.eye_error.axis_deg}};
   }
-  if (n.focus) j["focus"] = {{"target_D", n.focus->target_D}, {"target_defocus_D", n.focus->target_defocus_D}};
+  if (n.focus)
+    j["focus"] = {{"target_D", n.focus->target_D}, {"target_defocus_D", n.focus->target_defocus_D}};
   if (e.higher_order) {
     nlohmann::json c = nlohmann::json::object();
     for (const auto& [index, um] : e.higher_order->zernike().coefficients_um) c[std::to_string(index)] = um;
-    j["higher_order"] = {{"pupil_mm", e.higher_order->pupil_mm()}, {"frame", "wearer's view (OSA x mirrored)"},
+    j["higher_order"] = {{"pupil_mm", e.higher_order->pupil_mm()},
+                         {"frame", "wearer's view (OSA x mirrored)"},
                          {"coefficients_um", c}};
   }
   return j;
@@ -137,7 +145,8 @@ void RequireInputsUnchanged(const nlohmann::json& sidecar, const std::string& fi
     Require(fs::is_regular_file(path), "--from-sidecar '" + file + "': its input '" + path + "' is gone");
     Require(Sha256File(path) == in.value("sha256", ""),
             "--from-sidecar '" + file + "': its input '" + path +
-                "' changed since the sidecar was written (SHA-256 differs): the replay would not be the same render");
+                "' changed since the sidecar was written (SHA-256 differs): the replay would not be the same "
+                "render");
   }
 }
 }  // namespace
@@ -161,12 +170,13 @@ std::vector<std::string> ExpandFromSidecar(const std::vector<std::string>& argv)
   Require(j.contains("command") && j["command"].is_array() && !j["command"].empty(),
           "--from-sidecar '" + file + "': not an lgtsim sidecar (no \"command\")");
   const std::vector<std::string> stored = j["command"].get<std::vector<std::string>>();
-  Require(stored[0] == argv[sub], "--from-sidecar '" + file + "' records a '" + stored[0] +
-                                      "' command, not '" + argv[sub] + "'");
+  Require(stored[0] == argv[sub],
+          "--from-sidecar '" + file + "' records a '" + stored[0] + "' command, not '" + argv[sub] + "'");
   RequireInputsUnchanged(j, file);
   // The flags given here replace the sidecar's: drop those from the stored command.
   std::vector<std::string> given(argv.begin() + sub + 1, argv.end());
-  given.erase(given.begin() + (at - sub - 1), given.begin() + (at - sub - 1) + (argv[at] == "--from-sidecar" ? 2 : 1));
+  given.erase(given.begin() + (at - sub - 1),
+              given.begin() + (at - sub - 1) + (argv[at] == "--from-sidecar" ? 2 : 1));
   std::set<std::string> overridden;
   for (const std::string& g : given)
     if (g.rfind("--", 0) == 0) overridden.insert(g.substr(0, g.find('=')));
@@ -183,9 +193,11 @@ std::vector<std::string> ExpandFromSidecar(const std::vector<std::string>& argv)
 void AddSidecarOptions(CLI::App* app, std::string& from_sidecar, bool& no_sidecar) {
   // main() expands --from-sidecar before parsing (ExpandFromSidecar); the
   // option is here for --help, and a value left in it means it was misplaced.
-  app->add_option("--from-sidecar", from_sidecar, "replay the command recorded in a sidecar JSON (OUT.json of an earlier run; its "
-                                    "inputs must be unchanged); options given here replace the recorded ones")
-      ->type_name("FILE")->group("Output");
+  app->add_option("--from-sidecar", from_sidecar,
+                  "replay the command recorded in a sidecar JSON (OUT.json of an earlier run; its "
+                  "inputs must be unchanged); options given here replace the recorded ones")
+      ->type_name("FILE")
+      ->group("Output");
   app->add_flag("--no-sidecar", no_sidecar,
                 "do not write OUT.json beside the output (parameters, eye, version, timings, input SHA-256)")
       ->group("Output");

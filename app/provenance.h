@@ -31,7 +31,8 @@ std::string SidecarPath(const std::string& output);
 // {"command": [NAME, flags and values as given, paths made absolute], "parameters":
 // {every option: its value, or its default}} of a parsed (sub)command;
 // options in `not_replayed` (the outputs) are left out of "command".
-nlohmann::json CommandJson(const CLI::App& app, const std::string& name, const std::set<std::string>& not_replayed);
+nlohmann::json CommandJson(const CLI::App& app, const std::string& name,
+                           const std::set<std::string>& not_replayed);
 
 // [{"flag", "path" (absolute), "bytes", "sha256"}] of the given (flag, path) inputs that are files;
 // a Middlebury folder (--scene) by the three files its loader reads.

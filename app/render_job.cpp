@@ -3,13 +3,13 @@
 #include <chrono>
 
 #include "app/lca_render.h"
-#include "lgt/diffraction.h"
 #include "app/messages.h"
 #include "app/provenance.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "core/planes.h"
 #include "core/timer.h"
+#include "lgt/diffraction.h"
 
 namespace lgtsim::cli {
 
@@ -17,8 +17,9 @@ namespace {
 
 // The scene options as one string: the cache's key.
 std::string SceneKey(const SceneArgs& a) {
-  nlohmann::json j = {a.scene_dir, a.color_path, a.depth_path, a.invalid_depth, a.depth_kind, a.depth_units,
-                      a.calib_path, a.depth_scale_shift, a.depth_anchors, a.depth_scale, a.upscale};
+  nlohmann::json j = {a.scene_dir,     a.color_path,  a.depth_path, a.invalid_depth,
+                      a.depth_kind,    a.depth_units, a.calib_path, a.depth_scale_shift,
+                      a.depth_anchors, a.depth_scale, a.upscale};
   for (const std::optional<double>& v : {a.baseline_mm, a.doffs_px, a.flat_distance_m, a.focal_px, a.hfov_deg,
                                          a.view_distance_m, a.pixel_pitch_mm, a.pixels_per_degree})
     j.push_back(v ? nlohmann::json(*v) : nlohmann::json(nullptr));
@@ -39,22 +40,28 @@ void AddRenderedViewOptions(CLI::App* sub, SceneArgs& scene, EyeArgs& eye, Rende
 
 void AddRenderJobOptions(CLI::App* sub, RenderJob& job) {
   AddRenderedViewOptions(sub, job.scene, job.eye, job.model, job.lca, job.diffraction);
-  sub->add_option("-o,--output", job.output,
-                  "output image (.png, .jpg: 8-bit sRGB; .exr, .tif, .pfm: linear float; .npy: float32 (H, W, 3) "
-                  "linear RGB for numpy.load)")
-      ->required()->group("Output");
+  sub->add_option(
+         "-o,--output", job.output,
+         "output image (.png, .jpg: 8-bit sRGB; .exr, .tif, .pfm: linear float; .npy: float32 (H, W, 3) "
+         "linear RGB for numpy.load)")
+      ->required()
+      ->group("Output");
   sub->add_option("--save-planes", job.save_planes, "also write the plane-index map in Table 1's colours")
       ->group("Output");
   AddSidecarOptions(sub, job.from_sidecar, job.no_sidecar);
 }
 
 std::vector<std::pair<std::string, std::string>> RenderInputs(const RenderJob& j) {
-  return {{"--scene", j.scene.scene_dir}, {"--color", j.scene.color_path}, {"--depth", j.scene.depth_path},
-          {"--calib", j.scene.calib_path}, {"--zernike", j.eye.zernike}};
+  return {{"--scene", j.scene.scene_dir},
+          {"--color", j.scene.color_path},
+          {"--depth", j.scene.depth_path},
+          {"--calib", j.scene.calib_path},
+          {"--zernike", j.eye.zernike}};
 }
 
 void CheckRenderOutputs(const RenderJob& job) {
-  Require(job.from_sidecar.empty(), "--from-sidecar follows the command's name: lgtsim render --from-sidecar FILE -o OUT");
+  Require(job.from_sidecar.empty(),
+          "--from-sidecar follows the command's name: lgtsim render --from-sidecar FILE -o OUT");
   RequireWritableImagePath(job.output);
   if (!job.save_planes.empty()) RequireWritableImagePath(job.save_planes);
   std::vector<std::pair<std::string, std::string>> outputs = {{"--output", job.output},
@@ -102,10 +109,13 @@ RenderOutcome RunRender(const RenderJob& job, SceneCache& cache) {
   if (job.diffraction) {  // each channel at its primary's wavelength (core/chromatic_eye.h)
     const std::array<double, 3> nm = ChannelWavelengthsNm();
     o.result.image = WithDiffraction(o.result.image, o.eye.pupil_mm, s.focal_px, nm);
-    Info("lgtsim: --diffraction: Airy first zero %.3f/%.3f/%.3f px (R/G/B)\n", AiryFirstZeroPx(o.eye.pupil_mm, nm[0], s.focal_px),
-         AiryFirstZeroPx(o.eye.pupil_mm, nm[1], s.focal_px), AiryFirstZeroPx(o.eye.pupil_mm, nm[2], s.focal_px));
+    Info("lgtsim: --diffraction: Airy first zero %.3f/%.3f/%.3f px (R/G/B)\n",
+         AiryFirstZeroPx(o.eye.pupil_mm, nm[0], s.focal_px),
+         AiryFirstZeroPx(o.eye.pupil_mm, nm[1], s.focal_px),
+         AiryFirstZeroPx(o.eye.pupil_mm, nm[2], s.focal_px));
   }
-  o.image = job.model.border == "crop" ? InteriorOf(o.result, o.settings.window, s.color.size()) : o.result.image;
+  o.image =
+      job.model.border == "crop" ? InteriorOf(o.result, o.settings.window, s.color.size()) : o.result.image;
   o.render_ms = MsSince(start);
   o.scene_size = s.color.size();
   o.focal_px = s.focal_px;
@@ -138,19 +148,24 @@ void WriteRenderOutputs(const RenderJob& job, const RenderOutcome& o, const nloh
   const RenderResult& r = o.result;
   nlohmann::json fields = command;
   fields["eye"] = EyeJson(o.eye, o.notes);
-  fields["scene"] = {{"width", o.scene_size.width}, {"height", o.scene_size.height}, {"focal_px", o.focal_px},
+  fields["scene"] = {{"width", o.scene_size.width},
+                     {"height", o.scene_size.height},
+                     {"focal_px", o.focal_px},
                      {"filled_depth_pixels", o.filled_pixels}};
-  fields["model"] = {{"gather", Name(o.settings.model)}, {"rays", r.ray_count},
-                     {"planes", r.plane_diopters.size()}, {"plane_diopters", r.plane_diopters},
+  fields["model"] = {{"gather", Name(o.settings.model)},
+                     {"rays", r.ray_count},
+                     {"planes", r.plane_diopters.size()},
+                     {"plane_diopters", r.plane_diopters},
                      {"border_band_px", r.border_band_px}};
   fields["inputs"] = InputsJson(RenderInputs(job));
-  fields["timings_ms"] = {{"scene_load", o.load_ms}, {"render", o.render_ms}, {"build", r.build_ms},
-                          {"gather", r.gather_ms}};
+  fields["timings_ms"] = {
+      {"scene_load", o.load_ms}, {"render", o.render_ms}, {"build", r.build_ms}, {"gather", r.gather_ms}};
   const nlohmann::json sidecar = Sidecar(fields);
   if (!job.save_planes.empty()) {
     const cv::Mat colored = ColorizePlaneIndex(r.plane_index, static_cast<int>(r.plane_diopters.size()));
-    WriteImageWithSidecar(job.save_planes, o.settings.window.empty() ? colored : colored(o.settings.window).clone(),
-                          true, sidecar, /*write_sidecar=*/false);
+    WriteImageWithSidecar(job.save_planes,
+                          o.settings.window.empty() ? colored : colored(o.settings.window).clone(), true,
+                          sidecar, /*write_sidecar=*/false);
   }
   WriteImageWithSidecar(job.output, o.image, true, sidecar, !job.no_sidecar);
 }

@@ -1,9 +1,9 @@
 #include "app/video_output.h"
 
 #include <OpenImageIO/imageio.h>
+#include <unistd.h>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
-#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -25,7 +25,9 @@ std::string LowerExtension(const std::string& path) {
   return e;
 }
 
-bool NamesFolder(const std::string& path) { return !path.empty() && (path.back() == '/' || fs::path(path).extension().empty()); }
+bool NamesFolder(const std::string& path) {
+  return !path.empty() && (path.back() == '/' || fs::path(path).extension().empty());
+}
 
 // The target without a trailing '/', for renames and sidecars.
 std::string Trimmed(std::string path) {
@@ -36,7 +38,8 @@ std::string Trimmed(std::string path) {
 void CheckFrame(const cv::Mat& linear, cv::Size size, const std::string& target) {
   Require(linear.type() == CV_32FC3 && linear.size() == size,
           "animate: frame of " + std::to_string(linear.cols) + "x" + std::to_string(linear.rows) + " for '" +
-              target + "', whose frames are " + std::to_string(size.width) + "x" + std::to_string(size.height));
+              target + "', whose frames are " + std::to_string(size.width) + "x" +
+              std::to_string(size.height));
 }
 
 class Mp4Writer final : public FrameWriter {
@@ -45,15 +48,18 @@ class Mp4Writer final : public FrameWriter {
       : target_(target), tmp_(TemporaryPathFor(target).string()), size_(size), pending_(tmp_, target) {
     const std::string& tmp = tmp_;
     for (const char* code : {"avc1", "mp4v"}) {
-      if (writer_.open(tmp, cv::CAP_FFMPEG, cv::VideoWriter::fourcc(code[0], code[1], code[2], code[3]), fps, size) &&
+      if (writer_.open(tmp, cv::CAP_FFMPEG, cv::VideoWriter::fourcc(code[0], code[1], code[2], code[3]), fps,
+                       size) &&
           writer_.isOpened()) {
         format_ = std::string(code[0] == 'a' ? "H.264" : "MPEG-4 part 2") + " (" + code + ")";
         return;
       }
       std::remove(tmp.c_str());  // a failed open may leave an empty file
     }
-    throw Error("cannot write '" + target + "': OpenCV's video writer (FFmpeg backend) opens neither H.264 (avc1) nor "
-                "MPEG-4 (mp4v) for " + std::to_string(size.width) + "x" + std::to_string(size.height) +
+    throw Error("cannot write '" + target +
+                "': OpenCV's video writer (FFmpeg backend) opens neither H.264 (avc1) nor "
+                "MPEG-4 (mp4v) for " +
+                std::to_string(size.width) + "x" + std::to_string(size.height) +
                 " frames; write a .gif or a folder of PNG frames instead");
   }
   void Add(const cv::Mat& linear) override {
@@ -71,16 +77,20 @@ class Mp4Writer final : public FrameWriter {
  private:
   std::string target_, tmp_, format_;
   cv::Size size_;
-  PendingFile pending_;       // removes the temporary unless committed
-  cv::VideoWriter writer_;    // closed before pending_ goes
+  PendingFile pending_;     // removes the temporary unless committed
+  cv::VideoWriter writer_;  // closed before pending_ goes
 };
 
 class GifWriter final : public FrameWriter {
  public:
   GifWriter(const std::string& target, cv::Size size, double fps)
-      : target_(target), tmp_(TemporaryPathFor(target).string()), pending_(tmp_, target),
-        spec_(size.width, size.height, 3, OIIO::TypeDesc::UINT8), out_(OIIO::ImageOutput::create(tmp_)) {
-    Require(out_ != nullptr, "cannot write '" + target + "': this OpenImageIO has no GIF writer (" + OIIO::geterror() + ")");
+      : target_(target),
+        tmp_(TemporaryPathFor(target).string()),
+        pending_(tmp_, target),
+        spec_(size.width, size.height, 3, OIIO::TypeDesc::UINT8),
+        out_(OIIO::ImageOutput::create(tmp_)) {
+    Require(out_ != nullptr,
+            "cannot write '" + target + "': this OpenImageIO has no GIF writer (" + OIIO::geterror() + ")");
     Require(out_->supports("appendsubimage") != 0,
             "cannot write '" + target + "': this OpenImageIO's GIF writer cannot append frames");
     const int rate[2] = {static_cast<int>(std::lround(fps * 1000)), 1000};
@@ -93,8 +103,9 @@ class GifWriter final : public FrameWriter {
   void Add(const cv::Mat& linear) override {
     CheckFrame(linear, cv::Size(spec_.width, spec_.height), target_);
     const cv::Mat rgb = EncodeEightBit(linear);
-    const bool ok = out_->open(tmp_, spec_, opened_ ? OIIO::ImageOutput::AppendSubimage : OIIO::ImageOutput::Create) &&
-                    out_->write_image(OIIO::TypeDesc::UINT8, rgb.data);
+    const bool ok =
+        out_->open(tmp_, spec_, opened_ ? OIIO::ImageOutput::AppendSubimage : OIIO::ImageOutput::Create) &&
+        out_->write_image(OIIO::TypeDesc::UINT8, rgb.data);
     opened_ = true;
     Require(ok, "cannot write '" + target_ + "': " + out_->geterror());
   }
@@ -163,13 +174,16 @@ void RequireWritableVideoPath(const std::string& path) {
   const VideoKind kind = VideoKindOf(path);
   const std::string target = Trimmed(path);
   const fs::path dir = fs::path(target).parent_path();
-  Require(dir.empty() || fs::is_directory(dir), "cannot write '" + path + "': folder '" + dir.string() + "' does not exist");
+  Require(dir.empty() || fs::is_directory(dir),
+          "cannot write '" + path + "': folder '" + dir.string() + "' does not exist");
   Require(::access(dir.empty() ? "." : dir.c_str(), W_OK) == 0,
-          "cannot write '" + path + "': folder '" + (dir.empty() ? std::string(".") : dir.string()) + "' is not writable");
+          "cannot write '" + path + "': folder '" + (dir.empty() ? std::string(".") : dir.string()) +
+              "' is not writable");
   std::error_code ec;
   if (kind == VideoKind::kPngFolder) {
     Require(!fs::exists(target, ec) || (fs::is_directory(target, ec) && fs::is_empty(target, ec)),
-            "cannot write '" + path + "': it exists and is not an empty folder (animate does not overwrite frames)");
+            "cannot write '" + path +
+                "': it exists and is not an empty folder (animate does not overwrite frames)");
   } else {
     Require(!fs::is_directory(target, ec), "cannot write '" + path + "': it is a folder");
   }

@@ -29,13 +29,12 @@ struct Fixture {
 };
 
 Fixture::Fixture(int upscale) {
-    const char* dir = std::getenv("LGTSIM_SCENE");
-    scene = Upscale(LoadMiddlebury(dir ? dir : LGTSIM_SCENE_DIR),
-                    upscale);
-    eye.refraction = {3, 0, 0};
-    eye.pupil_mm = 4;
-    stack = MakePlaneStack(scene, 14);
-    tree = BuildTree(eye, MakePupilGrid(317), stack.planes, scene.focal_px);
+  const char* dir = std::getenv("LGTSIM_SCENE");
+  scene = Upscale(LoadMiddlebury(dir ? dir : LGTSIM_SCENE_DIR), upscale);
+  eye.refraction = {3, 0, 0};
+  eye.pupil_mm = 4;
+  stack = MakePlaneStack(scene, 14);
+  tree = BuildTree(eye, MakePupilGrid(317), stack.planes, scene.focal_px);
 }
 
 const Fixture& Get() {
@@ -55,7 +54,7 @@ void BM_Gather(benchmark::State& state) {
   const Fixture& f = Get();
   for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.stack));
   state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
-                                                 benchmark::Counter::kIsIterationInvariantRate);
+                                                  benchmark::Counter::kIsIterationInvariantRate);
 }
 BENCHMARK(BM_Gather)->Unit(benchmark::kMillisecond)->UseRealTime();
 
@@ -65,15 +64,16 @@ void BM_Gather2x(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.stack));
   state.counters["nodes"] = f.tree.node_count();
   state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
-                                                 benchmark::Counter::kIsIterationInvariantRate);
+                                                  benchmark::Counter::kIsIterationInvariantRate);
 }
 BENCHMARK(BM_Gather2x)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_GatherScalar(benchmark::State& state) {
   const Fixture& f = Get();
-  for (auto _ : state) benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.stack, {}, TreeKernel::kScalar));
+  for (auto _ : state)
+    benchmark::DoNotOptimize(Gather(f.tree, f.scene.color, f.stack, {}, TreeKernel::kScalar));
   state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
-                                                 benchmark::Counter::kIsIterationInvariantRate);
+                                                  benchmark::Counter::kIsIterationInvariantRate);
 }
 BENCHMARK(BM_GatherScalar)->Unit(benchmark::kMillisecond)->UseRealTime();
 
@@ -81,7 +81,7 @@ void BM_GatherRecursive(benchmark::State& state) {
   const Fixture& f = Get();
   for (auto _ : state) benchmark::DoNotOptimize(GatherRecursive(f.tree, f.scene.color, f.stack));
   state.counters["Mpixel/s"] = benchmark::Counter(f.scene.width() * f.scene.height() * 1e-6,
-                                                 benchmark::Counter::kIsIterationInvariantRate);
+                                                  benchmark::Counter::kIsIterationInvariantRate);
 }
 BENCHMARK(BM_GatherRecursive)->Unit(benchmark::kMillisecond)->UseRealTime();
 

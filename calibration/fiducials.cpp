@@ -37,11 +37,15 @@ struct BackgroundPlane {
 };
 
 BackgroundPlane FitRingBackground(const cv::Mat& img, double cx, double cy, double ring_in, double ring_out) {
-  struct Px { double dx, dy, v; };
+  struct Px {
+    double dx, dy, v;
+  };
   std::vector<Px> ring;
   std::vector<float> values;
-  for (int y = static_cast<int>(std::floor(cy - ring_out)); y <= static_cast<int>(std::ceil(cy + ring_out)); ++y)
-    for (int x = static_cast<int>(std::floor(cx - ring_out)); x <= static_cast<int>(std::ceil(cx + ring_out)); ++x) {
+  for (int y = static_cast<int>(std::floor(cy - ring_out)); y <= static_cast<int>(std::ceil(cy + ring_out));
+       ++y)
+    for (int x = static_cast<int>(std::floor(cx - ring_out)); x <= static_cast<int>(std::ceil(cx + ring_out));
+         ++x) {
       const double d = std::hypot(x - cx, y - cy);
       if (d >= ring_in && d <= ring_out) {
         ring.push_back({x - cx, y - cy, img.at<float>(y, x)});
@@ -105,7 +109,8 @@ std::vector<Fiducial> DetectFiducials(const cv::Mat& gray, const FiducialDetecti
   for (int y = 0; y < gray.rows; ++y)
     for (int x = 0; x < gray.cols; ++x) {
       const float w = white.at<float>(y, x);
-      if (w > 0.25 * paper && (w - gray.at<float>(y, x)) > o.contrast_threshold * w) mask.at<uint8_t>(y, x) = 255;
+      if (w > 0.25 * paper && (w - gray.at<float>(y, x)) > o.contrast_threshold * w)
+        mask.at<uint8_t>(y, x) = 255;
     }
   // 3. Connected components that look like discs.
   cv::Mat labels, stats, centroids;
@@ -143,7 +148,8 @@ std::vector<Fiducial> DetectFiducials(const cv::Mat& gray, const FiducialDetecti
     std::vector<float> radii;
     for (const Fiducial& f : found) radii.push_back(static_cast<float>(f.radius_px));
     const double med = Percentile(radii, 0.5);
-    std::erase_if(found, [&](const Fiducial& f) { return f.radius_px < 0.7 * med || f.radius_px > 1.4 * med; });
+    std::erase_if(found,
+                  [&](const Fiducial& f) { return f.radius_px < 0.7 * med || f.radius_px > 1.4 * med; });
   }
   return found;
 }
@@ -155,8 +161,8 @@ Centroid RefineCentroid(const cv::Mat& img, double x0, double y0, double R, doub
   // 1. Coarse: the nearest dark blob within `search` of the prediction.
   if (search > 0) {
     const int rr = static_cast<int>(std::ceil(search + R));
-    const cv::Rect roi = cv::Rect(static_cast<int>(std::floor(x0)) - rr, static_cast<int>(std::floor(y0)) - rr,
-                                  2 * rr + 2, 2 * rr + 2) &
+    const cv::Rect roi = cv::Rect(static_cast<int>(std::floor(x0)) - rr,
+                                  static_cast<int>(std::floor(y0)) - rr, 2 * rr + 2, 2 * rr + 2) &
                          cv::Rect(0, 0, img.cols, img.rows);
     if (roi.width < 3 || roi.height < 3) return out;
     const cv::Mat w = img(roi);
@@ -183,8 +189,10 @@ Centroid RefineCentroid(const cv::Mat& img, double x0, double y0, double R, doub
   BackgroundPlane bg;
   double mass = 0, mx = 0, my = 0;
   for (int it = 0; it < 30; ++it) {
-    const int x_lo = static_cast<int>(std::floor(cx - ring_out)), x_hi = static_cast<int>(std::ceil(cx + ring_out));
-    const int y_lo = static_cast<int>(std::floor(cy - ring_out)), y_hi = static_cast<int>(std::ceil(cy + ring_out));
+    const int x_lo = static_cast<int>(std::floor(cx - ring_out)),
+              x_hi = static_cast<int>(std::ceil(cx + ring_out));
+    const int y_lo = static_cast<int>(std::floor(cy - ring_out)),
+              y_hi = static_cast<int>(std::ceil(cy + ring_out));
     if (x_lo < 0 || y_lo < 0 || x_hi >= img.cols || y_hi >= img.rows) return out;
     bg = FitRingBackground(img, cx, cy, ring_in, ring_out);
     mass = mx = my = 0;
@@ -203,7 +211,8 @@ Centroid RefineCentroid(const cv::Mat& img, double x0, double y0, double R, doub
   }
   out.background = bg.level;
   out.ring_outliers = bg.outlier_fraction;
-  if (bg.outlier_fraction > kMaxRingOutliers) {  // an occluder (or ink) crosses the ring: its centroid would move
+  if (bg.outlier_fraction >
+      kMaxRingOutliers) {  // an occluder (or ink) crosses the ring: its centroid would move
     out.occluded = true;
     return out;
   }
@@ -240,7 +249,8 @@ cv::Matx23d FitAffine(const std::vector<cv::Point2d>& src, const std::vector<cv:
   cv::Mat px, py;
   cv::solve(a, bx, px, cv::DECOMP_SVD);
   cv::solve(a, by, py, cv::DECOMP_SVD);
-  return {px.at<double>(0), px.at<double>(1), px.at<double>(2), py.at<double>(0), py.at<double>(1), py.at<double>(2)};
+  return {px.at<double>(0), px.at<double>(1), px.at<double>(2),
+          py.at<double>(0), py.at<double>(1), py.at<double>(2)};
 }
 
 }  // namespace lgtsim::calibration

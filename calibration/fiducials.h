@@ -28,8 +28,8 @@
 namespace lgtsim::calibration {
 
 struct Fiducial {
-  double x = 0, y = 0;    // centre, px
-  double radius_px = 0;   // equivalent radius of the thresholded dot
+  double x = 0, y = 0;   // centre, px
+  double radius_px = 0;  // equivalent radius of the thresholded dot
 };
 
 struct FiducialDetectionOptions {
@@ -43,12 +43,12 @@ std::vector<Fiducial> DetectFiducials(const cv::Mat& gray, const FiducialDetecti
 
 struct Centroid {
   bool ok = false;
-  double x = 0, y = 0;      // px
-  double mass = 0;          // summed darkness (linear units x px^2)
-  double variance_px2 = 0;  // trace of the darkness' second moments about the centre
-  double background = 0;    // the background plane's level at the centre
-  double ring_outliers = 0; // fraction of the ring off the background plane
-  bool occluded = false;    // the ring is not paper (an occluder's edge): not centroided
+  double x = 0, y = 0;       // px
+  double mass = 0;           // summed darkness (linear units x px^2)
+  double variance_px2 = 0;   // trace of the darkness' second moments about the centre
+  double background = 0;     // the background plane's level at the centre
+  double ring_outliers = 0;  // fraction of the ring off the background plane
+  bool occluded = false;     // the ring is not paper (an occluder's edge): not centroided
 };
 
 // Sub-pixel centre of the dot near (x0, y0) in a single-channel CV_32F

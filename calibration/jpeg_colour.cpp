@@ -4,8 +4,8 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
-#include <csetjmp>
 #include <cmath>
+#include <csetjmp>
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
@@ -30,20 +30,23 @@ int DecodedG(int y, int cb, int cr) { return y + ((kCbG * cb + kCrG * cr + kHalf
 
 // The exact inverse (code values) of the integer triple that decodes to (r, g, b), if any.
 bool Undo(int r, int g, int b, cv::Vec3f& out) {
-  if (r <= 0 || g <= 0 || b <= 0 || r >= 255 || g >= 255 || b >= 255) return false;  // clipped: not invertible
+  if (r <= 0 || g <= 0 || b <= 0 || r >= 255 || g >= 255 || b >= 255)
+    return false;  // clipped: not invertible
   const int y0 = static_cast<int>(std::lround(0.299 * r + 0.587 * g + 0.114 * b));
   int best = 3;
   for (int dy = -2; dy <= 2; ++dy) {
     if (std::abs(dy) >= best) continue;
     const int y = y0 + dy;
     if (y < 0 || y > 255) continue;
-    const int cr0 = static_cast<int>(std::floor((r - y) / 1.402)), cb0 = static_cast<int>(std::floor((b - y) / 1.772));
+    const int cr0 = static_cast<int>(std::floor((r - y) / 1.402)),
+              cb0 = static_cast<int>(std::floor((b - y) / 1.772));
     for (int cr = cr0 - 1; cr <= cr0 + 2; ++cr) {
       if (DecodedR(y, cr) != r) continue;
       for (int cb = cb0 - 1; cb <= cb0 + 2; ++cb) {
         if (DecodedB(y, cb) != b || DecodedG(y, cb, cr) != g) continue;
         best = std::abs(dy);
-        out = cv::Vec3f(static_cast<float>(y + kJfifCrR * cr), static_cast<float>(y - kJfifCbG * cb - kJfifCrG * cr),
+        out = cv::Vec3f(static_cast<float>(y + kJfifCrR * cr),
+                        static_cast<float>(y - kJfifCbG * cb - kJfifCrG * cr),
                         static_cast<float>(y + kJfifCbB * cb));
       }
     }
@@ -116,14 +119,16 @@ bool DecodeYcc(std::FILE* file, JpegErrorManager& err, cv::Mat& ycc) {
   jpeg_read_header(&cinfo, TRUE);
   const bool grey = cinfo.jpeg_color_space == JCS_GRAYSCALE;
   if (!grey && cinfo.jpeg_color_space != JCS_YCbCr) {
-    std::snprintf(err.message, sizeof err.message, "its colour space is not YCbCr or grey (libjpeg's J_COLOR_SPACE %d)",
+    std::snprintf(err.message, sizeof err.message,
+                  "its colour space is not YCbCr or grey (libjpeg's J_COLOR_SPACE %d)",
                   static_cast<int>(cinfo.jpeg_color_space));
     jpeg_destroy_decompress(&cinfo);
     return false;
   }
   cinfo.out_color_space = grey ? JCS_GRAYSCALE : JCS_YCbCr;  // no conversion to RGB
   jpeg_start_decompress(&cinfo);
-  ycc.create(static_cast<int>(cinfo.output_height), static_cast<int>(cinfo.output_width), grey ? CV_8UC1 : CV_8UC3);
+  ycc.create(static_cast<int>(cinfo.output_height), static_cast<int>(cinfo.output_width),
+             grey ? CV_8UC1 : CV_8UC3);
   while (cinfo.output_scanline < cinfo.output_height) {
     JSAMPROW row = ycc.ptr<JSAMPLE>(static_cast<int>(cinfo.output_scanline));
     jpeg_read_scanlines(&cinfo, &row, 1);

@@ -80,8 +80,8 @@ cv::Matx23d EccAlign(const cv::Mat& ref_gray, const cv::Mat& cap_gray, const cv:
                   w_small(1, 1), w_small(1, 2));
   try {
     cv::findTransformECC(r, c, warp, cv::MOTION_AFFINE,
-                         cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 200, 1e-6), cv::noArray(),
-                         5);
+                         cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 200, 1e-6),
+                         cv::noArray(), 5);
   } catch (const cv::Exception&) {
     return init;
   }
@@ -161,17 +161,19 @@ cv::Point2d MapToCapture(const MagnificationFit& fit, const cv::Point2d& c, doub
 }
 
 void SolveMagnification(const std::vector<DotPair>& pairs, const cv::Point2d& c, double axis_rad,
-                        double axis_prior_rad, double kappa_prior, double sigma_px, bool robust, MagnificationFit& fit,
-                        ceres::Problem* keep = nullptr) {
+                        double axis_prior_rad, double kappa_prior, double sigma_px, bool robust,
+                        MagnificationFit& fit, ceres::Problem* keep = nullptr) {
   ceres::Problem local;
   ceres::Problem& problem = keep ? *keep : local;
   for (const DotPair& p : pairs)
     for (int ch = 0; ch < 3; ++ch) {
-      ceres::LossFunction* loss = robust ? static_cast<ceres::LossFunction*>(new ceres::HuberLoss(3 * sigma_px))
-                                         : static_cast<ceres::LossFunction*>(new ceres::CauchyLoss(1.0));
-      problem.AddResidualBlock(LensMagnificationResidual::Create(p.ref[ch].x, p.ref[ch].y, p.cap[ch].x, p.cap[ch].y,
-                                                                 c.x, c.y, axis_rad, fit.undistort),
-                               loss, fit.pose, &fit.axis_offset, fit.m[ch], &fit.kappa);
+      ceres::LossFunction* loss = robust
+                                      ? static_cast<ceres::LossFunction*>(new ceres::HuberLoss(3 * sigma_px))
+                                      : static_cast<ceres::LossFunction*>(new ceres::CauchyLoss(1.0));
+      problem.AddResidualBlock(
+          LensMagnificationResidual::Create(p.ref[ch].x, p.ref[ch].y, p.cap[ch].x, p.cap[ch].y, c.x, c.y,
+                                            axis_rad, fit.undistort),
+          loss, fit.pose, &fit.axis_offset, fit.m[ch], &fit.kappa);
     }
   if (fit.fit_kappa)
     problem.AddResidualBlock(DistortionPriorResidual::Create(kappa_prior / sigma_px), nullptr, &fit.kappa);
@@ -272,31 +274,36 @@ Corrections FittedCorrections(const LensCalibration& c) {
 // The chart's distance for the magnification: the option, else the layout's,
 // else infinity (eq. 5) with a warning of the bias that leaves in v.
 double ChartDistance(const CalibrationOptions& opt, const TrialLens& lens, LensCalibration& out) {
-  const std::optional<double> d =
-      opt.chart_distance_m ? opt.chart_distance_m
-                           : (opt.layout && opt.layout->distance_m > 0 ? std::optional<double>(opt.layout->distance_m)
-                                                                       : std::nullopt);
+  const std::optional<double> d = opt.chart_distance_m ? opt.chart_distance_m
+                                                       : (opt.layout && opt.layout->distance_m > 0
+                                                              ? std::optional<double>(opt.layout->distance_m)
+                                                              : std::nullopt);
   if (!d) {
-    out.warnings.push_back("the chart's distance is not known (no layout, no --distance): the distant-object "
-                           "magnification 1 / (1 - v P) is used, and v comes out short by about v^2 / d (0.4 mm at "
-                           "7 m for 54 mm)");
+    out.warnings.push_back(
+        "the chart's distance is not known (no layout, no --distance): the distant-object "
+        "magnification 1 / (1 - v P) is used, and v comes out short by about v^2 / d (0.4 mm at "
+        "7 m for 54 mm)");
     return std::numeric_limits<double>::infinity();
   }
   Require(std::isfinite(*d) && *d > std::max(lens.vertex_m, 0.1),
-          "calibration: the chart's distance must be finite and beyond the lens (> 0.1 m), got " + Fmt(*d) + " m");
+          "calibration: the chart's distance must be finite and beyond the lens (> 0.1 m), got " + Fmt(*d) +
+              " m");
   return *d;
 }
 
 // ---- Step 0: the inputs, and the images every step works on ----------------------------
 
 void RequireInputs(const cv::Mat& reference, const cv::Mat& capture, const TrialLens& lens) {
-  Require(!reference.empty() && reference.type() == CV_32FC3, "calibration: the reference must be a linear RGB float image");
-  Require(!capture.empty() && capture.type() == CV_32FC3, "calibration: the capture must be a linear RGB float image");
+  Require(!reference.empty() && reference.type() == CV_32FC3,
+          "calibration: the reference must be a linear RGB float image");
+  Require(!capture.empty() && capture.type() == CV_32FC3,
+          "calibration: the capture must be a linear RGB float image");
   Require(reference.size() == capture.size(),
-          "calibration: the reference is " + std::to_string(reference.cols) + "x" + std::to_string(reference.rows) +
-              " but the capture is " + std::to_string(capture.cols) + "x" + std::to_string(capture.rows) +
-              "; both must come from the same camera");
-  Require(std::isfinite(lens.sphere_D) && std::isfinite(lens.cylinder_D) && lens.axis_deg >= 0 && lens.axis_deg <= 180,
+          "calibration: the reference is " + std::to_string(reference.cols) + "x" +
+              std::to_string(reference.rows) + " but the capture is " + std::to_string(capture.cols) + "x" +
+              std::to_string(capture.rows) + "; both must come from the same camera");
+  Require(std::isfinite(lens.sphere_D) && std::isfinite(lens.cylinder_D) && lens.axis_deg >= 0 &&
+              lens.axis_deg <= 180,
           "calibration: the trial lens needs finite powers and an axis in [0, 180] degrees");
 }
 
@@ -315,15 +322,16 @@ struct ToneCurve {
   }
   cv::Mat Apply(const cv::Mat& m) const {
     cv::Mat out = m.clone().reshape(1);  // one float per element, whatever the channels
-    out.forEach<float>([&](float& v, const int*) { v = static_cast<float>(std::exp(LogU(std::log(std::max(v, 1e-6f))))); });
+    out.forEach<float>(
+        [&](float& v, const int*) { v = static_cast<float>(std::exp(LogU(std::log(std::max(v, 1e-6f))))); });
     return out.reshape(m.channels());
   }
 };
 
 struct Images {
-  cv::Mat reference, capture;  // linear RGB, the JPEG colour rounding undone where it could be
-  cv::Mat ref_gray, cap_gray;  // their channel means
-  std::vector<cv::Mat> ref_ch, cap_ch;            // their channels: the fiducial centroids
+  cv::Mat reference, capture;           // linear RGB, the JPEG colour rounding undone where it could be
+  cv::Mat ref_gray, cap_gray;           // their channel means
+  std::vector<cv::Mat> ref_ch, cap_ch;  // their channels: the fiducial centroids
   std::vector<cv::Mat> ref_gain_ch, cap_gain_ch;  // the channels as decoded: the gain
   cv::Mat ref_input, cap_input;                   // as given (8-bit levels, if any): the quantisation term
   ToneCurve tone;                                 // step 0c
@@ -342,10 +350,11 @@ Images PrepareImages(const cv::Mat& reference_in, const cv::Mat& capture_in, con
     if (r.undone_fraction >= kMinUndoneFraction && q.undone_fraction >= kMinUndoneFraction) {
       im.reference = r.linear, im.capture = q.linear;
     } else {
-      out.warnings.push_back("the images do not decode like libjpeg's JPEGs (colour rounding invertible for " +
-                             Fmt(100 * r.undone_fraction, 3) + " % / " + Fmt(100 * q.undone_fraction, 3) +
-                             " % of the pixels): their colour rounding was left as it is, and the dispersion may be "
-                             "biased by it");
+      out.warnings.push_back(
+          "the images do not decode like libjpeg's JPEGs (colour rounding invertible for " +
+          Fmt(100 * r.undone_fraction, 3) + " % / " + Fmt(100 * q.undone_fraction, 3) +
+          " % of the pixels): their colour rounding was left as it is, and the dispersion may be "
+          "biased by it");
       out.jpeg_colour_undone = {0, 0};
     }
   }
@@ -373,8 +382,8 @@ Images PrepareImages(const cv::Mat& reference_in, const cv::Mat& capture_in, con
 // ---- Step 1: fiducials in the reference, matched in the capture, centroided per channel --
 
 struct ReferenceDots {
-  std::vector<cv::Point2d> pts;  // centres in the reference, px
-  std::vector<double> radii;     // px
+  std::vector<cv::Point2d> pts;                               // centres in the reference, px
+  std::vector<double> radii;                                  // px
   cv::Matx23d layout_to_ref = cv::Matx23d(1, 0, 0, 0, 1, 0);  // layout pixel -> reference pixel
 };
 
@@ -493,35 +502,37 @@ struct Matches {
 // 1b-1c. Coarse alignment (ECC from the nominal lens, or the nominal lens
 // itself, whichever finds more dots), matching, and a second look with the
 // matches' affine map.
-Matches MatchInCapture(const Images& im, const ReferenceDots& d, const DotWindows& w, const cv::Matx23d& nominal,
-                       const CalibrationOptions& opt) {
+Matches MatchInCapture(const Images& im, const ReferenceDots& d, const DotWindows& w,
+                       const cv::Matx23d& nominal, const CalibrationOptions& opt) {
   Matches m;
   // The identity too: a capture without the lens (refused later, by its v) still matches.
-  for (const cv::Matx23d& a : {EccAlign(im.ref_gray, im.cap_gray, nominal), nominal, cv::Matx23d(1, 0, 0, 0, 1, 0)}) {
+  for (const cv::Matx23d& a :
+       {EccAlign(im.ref_gray, im.cap_gray, nominal), nominal, cv::Matx23d(1, 0, 0, 0, 1, 0)}) {
     int e = 0;
     std::vector<Found> f = FindInCapture(im.cap_gray, d.pts, a, w.wide_window, w.search, &e);
     if (f.size() > m.found.size()) m.found = std::move(f), m.expected = e;
   }
   m.affine = nominal;
   Require(static_cast<int>(m.found.size()) >= opt.min_matched,
-          "calibration: only " + std::to_string(m.found.size()) + " of the reference's " + std::to_string(d.pts.size()) +
-              " fiducials were found in the capture (" + std::to_string(opt.min_matched) +
-              " needed): no fiducials there, or not the same chart");
+          "calibration: only " + std::to_string(m.found.size()) + " of the reference's " +
+              std::to_string(d.pts.size()) + " fiducials were found in the capture (" +
+              std::to_string(opt.min_matched) + " needed): no fiducials there, or not the same chart");
   RefineMatches(im.ref_gray, d.pts, w.wide_window, m.found, m.affine);
   m.found = FindInCapture(im.cap_gray, d.pts, m.affine, w.wide_window, std::min(w.search, 6.0), &m.expected,
                           &m.occluded);
   RefineMatches(im.ref_gray, d.pts, w.wide_window, m.found, m.affine);
-  Require(static_cast<int>(m.found.size()) >= opt.min_matched && m.found.size() >= opt.min_matched_fraction * m.expected,
+  Require(static_cast<int>(m.found.size()) >= opt.min_matched &&
+              m.found.size() >= opt.min_matched_fraction * m.expected,
           "calibration: only " + std::to_string(m.found.size()) + " of the " + std::to_string(m.expected) +
               " fiducials expected in the capture were found there: is it a capture of the same chart?");
   return m;
 }
 
 struct Blur {
-  std::array<double, 2> sv{};                // singular values of the matches' affine map
-  double capture_px = 0, reference_px = 0;   // blur radii
-  double capture_std_px = 0;                 // the capture's blur radius's standard error
-  double ref_window = 0, cap_window = 0;     // the centroid windows that hold a blurred dot
+  std::array<double, 2> sv{};               // singular values of the matches' affine map
+  double capture_px = 0, reference_px = 0;  // blur radii
+  double capture_std_px = 0;                // the capture's blur radius's standard error
+  double ref_window = 0, cap_window = 0;    // the centroid windows that hold a blurred dot
 };
 
 // Blur of the capture from the dots' second moments: trace(cap) =
@@ -547,8 +558,8 @@ Blur EstimateBlur(const Images& im, const ReferenceDots& d, const DotWindows& w,
 }
 
 // 1d. Per-channel sub-pixel centroids of the matched dots (those centroided in every channel).
-std::vector<DotPair> ChannelCentroids(const Images& im, const ReferenceDots& d, const Matches& m, const Blur& b,
-                                      int min_matched, LensCalibration& out) {
+std::vector<DotPair> ChannelCentroids(const Images& im, const ReferenceDots& d, const Matches& m,
+                                      const Blur& b, int min_matched, LensCalibration& out) {
   std::vector<DotPair> pairs;
   int occluded = m.occluded;
   for (const Found& f : m.found) {
@@ -567,13 +578,14 @@ std::vector<DotPair> ChannelCentroids(const Images& im, const ReferenceDots& d, 
   out.fiducials_occluded = occluded;
   out.fiducials_lost = std::max(0, m.expected - static_cast<int>(pairs.size()));
   if (out.fiducials_lost > 0)
-    out.warnings.push_back(std::to_string(out.fiducials_lost) + " of the " + std::to_string(m.expected) +
-                           " fiducials expected in the capture were left out, not centroided (" +
-                           std::to_string(occluded) +
-                           " with something other than paper across their background ring: an occluder's edge, "
-                           "glare; the rest not found where the chart's other dots put them)");
+    out.warnings.push_back(
+        std::to_string(out.fiducials_lost) + " of the " + std::to_string(m.expected) +
+        " fiducials expected in the capture were left out, not centroided (" + std::to_string(occluded) +
+        " with something other than paper across their background ring: an occluder's edge, "
+        "glare; the rest not found where the chart's other dots put them)");
   Require(static_cast<int>(pairs.size()) >= min_matched,
-          "calibration: only " + std::to_string(pairs.size()) + " fiducials could be centroided in every channel");
+          "calibration: only " + std::to_string(pairs.size()) +
+              " fiducials could be centroided in every channel");
   return pairs;
 }
 
@@ -589,8 +601,9 @@ std::vector<DotPair> ChannelCentroids(const Images& im, const ReferenceDots& d, 
 void CheckBlur(const Blur& b, const TrialLens& lens, double focal_px, const CalibrationOptions& opt,
                LensCalibration& out) {
   if (!(focal_px > 0) || !(opt.camera_pupil_mm > 0)) {
-    out.warnings.push_back("the blur was not checked against the nominal lens: the focal length in pixels is not "
-                           "known (no layout, no --focal-px)");
+    out.warnings.push_back(
+        "the blur was not checked against the nominal lens: the focal length in pixels is not "
+        "known (no layout, no --focal-px)");
     return;
   }
   const double px_per_d = 0.5 * focal_px * opt.camera_pupil_mm * 1e-3;
@@ -605,11 +618,12 @@ void CheckBlur(const Blur& b, const TrialLens& lens, double focal_px, const Cali
                          (opt.jpeg_systematics ? 2.0 : 0.0);
   out.blur_agrees = std::abs(b.capture_px - out.blur_expected_px) <= allowed;
   if (out.blur_agrees) return;
-  const std::string message =
-      "the capture's blur (radius " + Fmt(b.capture_px, 3) + " +- " + Fmt(b.capture_std_px, 2) +
-      " px) disagrees with the nominal lens's defocus (" + Fmt(out.blur_expected_px, 3) + " px for " +
-      Fmt(lens.sphere_D) + " " + Fmt(lens.cylinder_D) + " D at an aperture of " + Fmt(opt.camera_pupil_mm) +
-      " mm, allowed +- " + Fmt(allowed, 2) + " px): is the nominal lens right, and the capture taken through it?";
+  const std::string message = "the capture's blur (radius " + Fmt(b.capture_px, 3) + " +- " +
+                              Fmt(b.capture_std_px, 2) + " px) disagrees with the nominal lens's defocus (" +
+                              Fmt(out.blur_expected_px, 3) + " px for " + Fmt(lens.sphere_D) + " " +
+                              Fmt(lens.cylinder_D) + " D at an aperture of " + Fmt(opt.camera_pupil_mm) +
+                              " mm, allowed +- " + Fmt(allowed, 2) +
+                              " px): is the nominal lens right, and the capture taken through it?";
   Require(!opt.strict_blur, "calibration: " + message + " (refused: --strict)");
   out.warnings.push_back(message);
 }
@@ -624,8 +638,9 @@ MagnificationFit StartFromAffine(const cv::Matx23d& affine, double axis_rad, con
   const cv::Matx22d a(affine(0, 0), affine(0, 1), affine(1, 0), affine(1, 1));
   const double m_a = u.dot(a * u), m_p = w.dot(a * w);
   for (auto& m : fit.m) m[0] = m_a, m[1] = m_p;
-  const cv::Matx22d lens_a = cv::Matx22d(m_a * u[0] * u[0] + m_p * w[0] * w[0], m_a * u[0] * u[1] + m_p * w[0] * w[1],
-                                         m_a * u[0] * u[1] + m_p * w[0] * w[1], m_a * u[1] * u[1] + m_p * w[1] * w[1]);
+  const cv::Matx22d lens_a =
+      cv::Matx22d(m_a * u[0] * u[0] + m_p * w[0] * w[0], m_a * u[0] * u[1] + m_p * w[0] * w[1],
+                  m_a * u[0] * u[1] + m_p * w[0] * w[1], m_a * u[1] * u[1] + m_p * w[1] * w[1]);
   const cv::Vec2d at_c = cv::Vec2d(Apply(affine, c).x - c.x, Apply(affine, c).y - c.y);
   const cv::Vec2d t = lens_a.inv() * at_c;
   fit.pose[0] = t[0], fit.pose[1] = t[1];
@@ -636,7 +651,8 @@ MagnificationFit StartFromAffine(const cv::Matx23d& affine, double axis_rad, con
 // beyond five, that last one into `problem` (for the covariance). Returns the
 // residuals' robust sigma.
 double SolveMagnificationPasses(std::vector<DotPair>& pairs, const cv::Point2d& c, double axis_rad,
-                                const CalibrationOptions& opt, MagnificationFit& fit, ceres::Problem& problem) {
+                                const CalibrationOptions& opt, MagnificationFit& fit,
+                                ceres::Problem& problem) {
   const double prior = opt.axis_prior_deg * kDeg, kp = opt.distortion_prior;
   SolveMagnification(pairs, c, axis_rad, prior, kp, 0.1, false, fit);
   double sigma = std::max(1e-3, RobustSigma(fit.residuals));
@@ -667,7 +683,8 @@ double SolveMagnificationPasses(std::vector<DotPair>& pairs, const cv::Point2d& 
 // few hundredths of a pixel, much alike over the ring.
 std::array<std::array<double, 2>, 3> JpegMagnificationFloor(const MagnificationFit& fit,
                                                             const std::array<double, 2>& power, size_t dots,
-                                                            double distance_m, const CalibrationOptions& opt) {
+                                                            double distance_m,
+                                                            const CalibrationOptions& opt) {
   std::array<std::array<double, 2>, 3> floor{};
   if (!opt.jpeg_systematics) return floor;
   floor[1] = {opt.jpeg_magnification_sigma, opt.jpeg_magnification_sigma};
@@ -679,7 +696,8 @@ std::array<std::array<double, 2>, 3> JpegMagnificationFloor(const MagnificationF
       if (std::abs(power[k]) >= opt.min_power_D && std::isfinite(m_g) && m_g > 0) {
         const double v = VertexFromMagnification(m_g, power[k], distance_m);  // green at mu_y, solved for v
         const double p_c = ChromaticPower(power[k], kLensIndex[ch]);
-        if (std::isfinite(v)) lateral = std::max(lateral, std::abs(SpectacleMagnification(p_c, v, distance_m) - m_g));
+        if (std::isfinite(v))
+          lateral = std::max(lateral, std::abs(SpectacleMagnification(p_c, v, distance_m) - m_g));
       }
     }
     const double fraction = opt.jpeg_chroma_lateral_fraction / std::sqrt(static_cast<double>(dots));
@@ -692,7 +710,8 @@ std::array<std::array<double, 2>, 3> JpegMagnificationFloor(const MagnificationF
 // from the principal point, magnified to M r, moves by dk1 (M^2 - 1) r^3 / f^2
 // more than the reference's, so the fitted M moves by M dk1 |M^2 - 1| <r^2> / f^2
 // (<r^2> over the reference's dots).
-double CameraModelDistortionTerm(double m, const std::vector<DotPair>& pairs, const CameraOptics& cam, double tol) {
+double CameraModelDistortionTerm(double m, const std::vector<DotPair>& pairs, const CameraOptics& cam,
+                                 double tol) {
   const double f = cam.camera_matrix(0, 0), px = cam.camera_matrix(0, 2), py = cam.camera_matrix(1, 2);
   double r2 = 0;
   for (const DotPair& p : pairs) r2 += std::pow(p.ref[1].x - px, 2) + std::pow(p.ref[1].y - py, 2);
@@ -703,7 +722,8 @@ double CameraModelDistortionTerm(double m, const std::vector<DotPair>& pairs, co
 // Step 2's distortion: fitted about the image centre where no camera model
 // undistorted the photographs.
 void SetUpDistortion(MagnificationFit& fit, cv::Size size, const CalibrationOptions& opt) {
-  fit.undistort = {(size.width - 1) / 2.0, (size.height - 1) / 2.0, 0.25 * (double(size.width) * size.width + double(size.height) * size.height)};
+  fit.undistort = {(size.width - 1) / 2.0, (size.height - 1) / 2.0,
+                   0.25 * (double(size.width) * size.width + double(size.height) * size.height)};
   fit.fit_kappa = opt.fit_distortion && !opt.camera;
   fit.kappa = 0;
 }
@@ -713,9 +733,10 @@ void SetUpDistortion(MagnificationFit& fit, cv::Size size, const CalibrationOpti
 // the distortion held), the distortion's share (fitted: the covariance with
 // it free less that with it held; a camera model: its k1 tolerance) and the
 // JPEG floors (each a part of Estimate::budget).
-MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d& affine, const cv::Point2d& c,
-                                  double axis_rad, const std::array<double, 2>& power, cv::Size size,
-                                  double focal_px, const CalibrationOptions& opt, LensCalibration& out) {
+MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d& affine,
+                                  const cv::Point2d& c, double axis_rad, const std::array<double, 2>& power,
+                                  cv::Size size, double focal_px, const CalibrationOptions& opt,
+                                  LensCalibration& out) {
   MagnificationFit fit = StartFromAffine(affine, axis_rad, c);
   SetUpDistortion(fit, size, opt);
   ceres::Problem problem;
@@ -728,7 +749,8 @@ MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d
           "calibration: the capture does not fit the reference (rms residual " + Fmt(out.rms_residual_px) +
               " px over " + std::to_string(pairs.size()) + " fiducials, limit " + Fmt(opt.max_rms_px) +
               " px): is it a capture of the same chart?");
-  // Residuals are smaller than the errors by the degrees of freedom the fit used (10 parameters, 11 with kappa).
+  // Residuals are smaller than the errors by the degrees of freedom the fit used (10 parameters, 11 with
+  // kappa).
   const double n_res = static_cast<double>(fit.residuals.size());
   const double sigma_errors = sigma * std::sqrt(n_res / std::max(1.0, n_res - 10 - fit.fit_kappa));
   std::vector<std::pair<double*, int>> blocks = {
@@ -761,8 +783,9 @@ MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d
       e.budget = {};
       e.budget.statistical = held[2 + ch][k];
       e.budget.distortion =
-          opt.camera ? CameraModelDistortionTerm(fit.m[ch][k], pairs, *opt.camera, opt.camera_k1_tolerance)
-                     : std::sqrt(std::max(0.0, sd[2 + ch][k] * sd[2 + ch][k] - held[2 + ch][k] * held[2 + ch][k]));
+          opt.camera
+              ? CameraModelDistortionTerm(fit.m[ch][k], pairs, *opt.camera, opt.camera_k1_tolerance)
+              : std::sqrt(std::max(0.0, sd[2 + ch][k] * sd[2 + ch][k] - held[2 + ch][k] * held[2 + ch][k]));
       e.budget.jpeg = floor[ch][k];
       e.std = e.budget.Total();
     }
@@ -781,7 +804,8 @@ void CheckMeridians(const std::array<double, 2>& power, const CalibrationOptions
     if (!out.meridian_observable[k]) {
       out.warnings.push_back(std::string("the lens has power ") + Fmt(power[k]) + " D " + meridian_name[k] +
                              ": that meridian says nothing about the vertex distance or the dispersion");
-      if (std::abs(power[0] - power[1]) < opt.min_scale_power_difference_D && std::abs(g.value - 1) > 5 * g.std + 1e-3)
+      if (std::abs(power[0] - power[1]) < opt.min_scale_power_difference_D &&
+          std::abs(g.value - 1) > 5 * g.std + 1e-3)
         out.warnings.push_back(std::string("magnification ") + Fmt(g.value, 6) + " " + meridian_name[k] +
                                " where the nominal lens is plano: is the nominal lens right?");
     }
@@ -819,10 +843,10 @@ int BuildVertexProblem(ceres::Problem& vp, const std::array<double, 2>& power, b
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k)
       if (out.meridian_observable[k] || scale_free) {
-        vp.AddResidualBlock(VertexMagnificationResidual::Create(out.magnification[ch][k].value,
-                                                                std::max(sigma(ch, k), 1e-9), power[k],
-                                                                kLensIndexYellow, out.chart_distance_m),
-                            nullptr, vertex, &index[ch], scale);
+        vp.AddResidualBlock(
+            VertexMagnificationResidual::Create(out.magnification[ch][k].value, std::max(sigma(ch, k), 1e-9),
+                                                power[k], kLensIndexYellow, out.chart_distance_m),
+            nullptr, vertex, &index[ch], scale);
         ++n;
       }
   vp.SetParameterBlockConstant(&index[1]);  // green is the reference wavelength
@@ -857,8 +881,9 @@ bool VertexBudget(ceres::Problem& vp, const std::array<double, 2>& power, bool s
   }
   ceres::Problem sp;  // the same point, the magnifications' statistical parts only
   double v = *vertex, mu[3] = {index[0], index[1], index[2]}, s = *scale;
-  BuildVertexProblem(sp, power, scale_free, opt, out,
-                     [&](int ch, int k) { return out.magnification[ch][k].budget.statistical; }, &v, mu, &s);
+  BuildVertexProblem(
+      sp, power, scale_free, opt, out,
+      [&](int ch, int k) { return out.magnification[ch][k].budget.statistical; }, &v, mu, &s);
   if (prior) sp.SetParameterBlockConstant(&s);
   std::vector<std::pair<double*, int>> sblocks = {{&v, 1}, {&mu[0], 1}, {&mu[2], 1}};
   if (scale_free) sblocks.push_back({&s, 1});
@@ -880,7 +905,8 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
     out.vertex_distance_m = {kNaN, kNaN, false};
     for (auto& e : out.refractive_index) e = {kNaN, kNaN, false};
     for (auto& p : out.channel_power_D) p = {kNaN, kNaN};
-    out.warnings.push_back("the vertex distance and the dispersion are not observable: the lens has no power");
+    out.warnings.push_back(
+        "the vertex distance and the dispersion are not observable: the lens has no power");
     return;
   }
   double vertex = lens.vertex_m, scale = 1;
@@ -905,9 +931,8 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
   const double chi2 = dof > 0 ? 2 * summary.final_cost / dof : 1.0;
   std::array<ErrorBudget, 3> budget{};  // v, mu_r, mu_b
   double scale_std = 0;
-  const bool vcov =
-      VertexBudget(vp, power, scale_free, opt, out, std::sqrt(std::max(1.0, chi2)), &vertex, index, &scale, budget,
-                   scale_std);
+  const bool vcov = VertexBudget(vp, power, scale_free, opt, out, std::sqrt(std::max(1.0, chi2)), &vertex,
+                                 index, &scale, budget, scale_std);
   if (!vcov)
     for (auto& b : budget) b.statistical = kNaN;
   out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && vcov;
@@ -922,35 +947,41 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
   out.camera_scale = {scale, scale_std, scale_free};
   if (!scale_free)
     out.warnings.push_back(
-        "the lens's magnification cannot be told from a change of the camera's scale between the shots (the lens "
+        "the lens's magnification cannot be told from a change of the camera's scale between the shots (the "
+        "lens "
         "has the same power in both meridians): camera scale taken as 1 +- " +
-        Fmt(100 * opt.camera_scale_tolerance, 3) + " % (--camera-scale-tolerance), included in v's standard error; "
+        Fmt(100 * opt.camera_scale_tolerance, 3) +
+        " % (--camera-scale-tolerance), included in v's standard error; "
         "lock focus and zoom and keep the camera still (docs/validation.md, \"Shooting your own captures\")");
-  out.refractive_index = {Estimate{index[0], budget[1].Total(), true, budget[1]}, Estimate{kLensIndexYellow, 0},
+  out.refractive_index = {Estimate{index[0], budget[1].Total(), true, budget[1]},
+                          Estimate{kLensIndexYellow, 0},
                           Estimate{index[2], budget[2].Total(), true, budget[2]}};
   const double vsd0 = budget[0].Total(), idx_sd_r = budget[1].Total(), idx_sd_b = budget[2].Total();
   // Disagreement means a chi-square beyond its 0.1 % tail for n - 3 degrees
   // of freedom, with standard errors that carry the systematic budget.
   if (dof > 0 && 2 * summary.final_cost > ChiSquareQuantile999(dof))
-    out.warnings.push_back("the channels' magnifications disagree with one lens of one vertex distance (chi2 " +
-                           Fmt(2 * summary.final_cost) + " for " + std::to_string(dof) +
-                           " degrees of freedom, beyond its 0.1 % tail); standard errors inflated to match");
+    out.warnings.push_back(
+        "the channels' magnifications disagree with one lens of one vertex distance (chi2 " +
+        Fmt(2 * summary.final_cost) + " for " + std::to_string(dof) +
+        " degrees of freedom, beyond its 0.1 % tail); standard errors inflated to match");
   // A lens magnifies: v near 0 is the reference given again, or a capture without the lens.
   Require(vertex >= kMinVertexM,
           "calibration: the capture shows no magnification of the nominal lens (fitted vertex distance " +
               Fmt(vertex * 1000) + " +- " + Fmt(vsd0 * 1000, 2) +
               " mm): is it the reference again, or a photograph taken without the lens?");
   if (!(vertex < 0.3))
-    out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) + " mm is implausible: check the nominal lens");
+    out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) +
+                           " mm is implausible: check the nominal lens");
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = ChromaticPower(power[k], index[ch]);
   // Lateral colour seen? Blue's index minus red's, against its standard error.
   const double spread = index[2] - index[0];
   out.dispersion_resolved = spread > 3 * std::hypot(idx_sd_r, idx_sd_b);
   if (!out.dispersion_resolved)
-    out.warnings.push_back("no lateral colour resolved (mu_b - mu_r = " + Fmt(spread, 3) + " +- " +
-                           Fmt(std::hypot(idx_sd_r, idx_sd_b), 2) +
-                           "): the lens is too weak for it, or the capture has none; the indices say no dispersion");
+    out.warnings.push_back(
+        "no lateral colour resolved (mu_b - mu_r = " + Fmt(spread, 3) + " +- " +
+        Fmt(std::hypot(idx_sd_r, idx_sd_b), 2) +
+        "): the lens is too weak for it, or the capture has none; the indices say no dispersion");
 }
 
 // ---- Step 4: gain per channel from white cells clear of ink -----------------------------
@@ -959,8 +990,8 @@ constexpr int kCell = 16;  // px: cells of up to 16 x 16 reference pixels
 
 // The layout's white patches in the reference, shrunk by what ink margin
 // the layout does not already keep, split evenly into cells of at most kCell px.
-std::vector<cv::Rect> LayoutWhiteCells(const ChartLayout& layout, const cv::Matx23d& layout_to_ref, cv::Size size,
-                                       int margin) {
+std::vector<cv::Rect> LayoutWhiteCells(const ChartLayout& layout, const cv::Matx23d& layout_to_ref,
+                                       cv::Size size, int margin) {
   std::vector<cv::Rect> cells;
   const int shrink = std::max(0, margin - static_cast<int>(std::floor(layout.margin_px)));
   for (const WhitePatch& p : layout.white_patches) {
@@ -996,11 +1027,13 @@ std::vector<cv::Rect> PaperWhiteCells(const cv::Mat& ref_gray, double r_dot, int
   cv::Mat white_mask(ref_gray.size(), CV_8UC1, cv::Scalar(0));
   for (int y = 0; y < ref_gray.rows; ++y)
     for (int x = 0; x < ref_gray.cols; ++x)
-      if (ref_gray.at<float>(y, x) > 0.85 * local_white.at<float>(y, x) && local_white.at<float>(y, x) > 0.5 * paper)
+      if (ref_gray.at<float>(y, x) > 0.85 * local_white.at<float>(y, x) &&
+          local_white.at<float>(y, x) > 0.5 * paper)
         white_mask.at<uint8_t>(y, x) = 255;
   // Outside the frame counts as ink: the capture may show what lies beyond the reference's edge.
-  cv::erode(white_mask, white_mask, cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * margin + 1, 2 * margin + 1}),
-            {-1, -1}, 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::erode(white_mask, white_mask,
+            cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * margin + 1, 2 * margin + 1}), {-1, -1}, 1,
+            cv::BORDER_CONSTANT, cv::Scalar(0));
   std::vector<cv::Rect> cells;
   for (int y0 = 0; y0 + kCell <= ref_gray.rows; y0 += kCell)
     for (int x0 = 0; x0 + kCell <= ref_gray.cols; x0 += kCell)
@@ -1053,7 +1086,8 @@ std::vector<WhiteCell> WhiteCellMeans(const std::vector<cv::Rect>& cell_rects, c
 // A layout rectangle [x, x + w) x [y, y + h) in the reference's pixels, whole pixels inside it.
 cv::Rect LayoutRectInReference(const cv::Rect2d& r, const cv::Matx23d& layout_to_ref, cv::Size size) {
   const cv::Point2d a = Apply(layout_to_ref, r.tl()), b = Apply(layout_to_ref, r.br());
-  const cv::Rect box(cv::Point(static_cast<int>(std::ceil(std::min(a.x, b.x))), static_cast<int>(std::ceil(std::min(a.y, b.y)))),
+  const cv::Rect box(cv::Point(static_cast<int>(std::ceil(std::min(a.x, b.x))),
+                               static_cast<int>(std::ceil(std::min(a.y, b.y)))),
                      cv::Point(static_cast<int>(std::floor(std::max(a.x, b.x))),
                                static_cast<int>(std::floor(std::max(a.y, b.y)))));
   return box & cv::Rect(0, 0, size.width, size.height);
@@ -1068,7 +1102,8 @@ cv::Rect LayoutRectInReference(const cv::Rect2d& r, const cv::Matx23d& layout_to
 // solved by least squares (sRGB data give 1, 0). Both photographs are then
 // mapped by u, so the gain sees linear light. Refused (left as it is, with a
 // warning) when the curve is not increasing over the wedge's range.
-void FitToneCurve(Images& im, const ReferenceDots& dots, const CalibrationOptions& opt, LensCalibration& out) {
+void FitToneCurve(Images& im, const ReferenceDots& dots, const CalibrationOptions& opt,
+                  LensCalibration& out) {
   if (!opt.layout || opt.layout->grey_steps.size() < 3) return;
   cv::Mat a(0, 2, CV_64F), b(0, 1, CV_64F);
   double lo = 0, hi = -1e9;
@@ -1093,7 +1128,8 @@ void FitToneCurve(Images& im, const ReferenceDots& dots, const CalibrationOption
     }
   }
   if (a.rows < 6) {
-    out.warnings.push_back("the chart's step wedge could not be measured in the reference: the tone curve is taken as sRGB");
+    out.warnings.push_back(
+        "the chart's step wedge could not be measured in the reference: the tone curve is taken as sRGB");
     return;
   }
   cv::Mat g, a3(a.rows, 3, CV_64F), g3;
@@ -1204,7 +1240,8 @@ FalloffField FitFalloffField(const std::vector<LevelSample>& cells, cv::Size siz
     cv::Mat a(0, terms, CV_64F), b(0, 1, CV_64F);
     for (size_t i = 0; i < cells.size(); ++i) {
       if (!use[i]) continue;
-      auto t = FalloffField::Terms((cells[i].at.x - f.centre.x) / f.scale, (cells[i].at.y - f.centre.y) / f.scale);
+      auto t =
+          FalloffField::Terms((cells[i].at.x - f.centre.x) / f.scale, (cells[i].at.y - f.centre.y) / f.scale);
       a.push_back(cv::Mat(1, terms, CV_64F, t.data()).clone());
       b.push_back(cells[i].level);
     }
@@ -1224,7 +1261,8 @@ FalloffField FitFalloffField(const std::vector<LevelSample>& cells, cv::Size siz
 // Robust gains: a cell whose capture / reference ratio is more than five
 // robust sigmas (and 1 %: what a falloff field's misfit leaves) from the median in any channel is an
 // occluder's or glare's, not the lens's: left out and counted.
-std::array<std::vector<std::pair<double, double>>, 3> AgreeingCells(const std::vector<WhiteCell>& cells, int& rejected) {
+std::array<std::vector<std::pair<double, double>>, 3> AgreeingCells(const std::vector<WhiteCell>& cells,
+                                                                    int& rejected) {
   std::array<std::vector<double>, 3> ratio;
   for (const WhiteCell& w : cells)
     for (int ch = 0; ch < 3; ++ch) ratio[ch].push_back(w.cap[ch] / w.ref[ch]);
@@ -1235,7 +1273,8 @@ std::array<std::vector<std::pair<double, double>>, 3> AgreeingCells(const std::v
   for (size_t i = 0; i < cells.size(); ++i) {
     bool agrees = true;
     for (int ch = 0; ch < 3; ++ch)
-      agrees = agrees && std::abs(ratio[ch][i] - med[ch]) <= std::max(5 * sigma[ch], 0.01 * std::abs(med[ch]));
+      agrees =
+          agrees && std::abs(ratio[ch][i] - med[ch]) <= std::max(5 * sigma[ch], 0.01 * std::abs(med[ch]));
     if (!agrees) {
       ++rejected;
       continue;
@@ -1248,7 +1287,8 @@ std::array<std::vector<std::pair<double, double>>, 3> AgreeingCells(const std::v
 // 0b. The camera's falloff (vignetting): the field fitted to the reference's
 // white cells (bare paper and patches, kept a dot's radius from ink), both
 // photographs divided by it, so that the dots' contrast and background are
-// even over the frame (the centroids' ring median then sees no ramp) and a white cell compares with itself wherever the lens moves it.
+// even over the frame (the centroids' ring median then sees no ramp) and a white cell compares with itself
+// wherever the lens moves it.
 void FlattenFalloff(Images& im, const ReferenceDots& dots, const DotWindows& w, const CalibrationOptions& opt,
                     LensCalibration& out, int terms = kFieldTerms) {
   std::vector<cv::Rect> rects;
@@ -1265,7 +1305,8 @@ void FlattenFalloff(Images& im, const ReferenceDots& dots, const DotWindows& w, 
   const double centre = field.At(field.centre);
   cv::Mat f(im.reference.size(), CV_32F);
   for (int y = 0; y < f.rows; ++y)
-    for (int x = 0; x < f.cols; ++x) f.at<float>(y, x) = static_cast<float>(std::max(0.05, field.At({double(x), double(y)}) / centre));
+    for (int x = 0; x < f.cols; ++x)
+      f.at<float>(y, x) = static_cast<float>(std::max(0.05, field.At({double(x), double(y)}) / centre));
   out.falloff_corner = std::min(std::min(f.at<float>(0, 0), f.at<float>(0, f.cols - 1)),
                                 std::min(f.at<float>(f.rows - 1, 0), f.at<float>(f.rows - 1, f.cols - 1)));
   const bool shared = im.ref_gain_ch[0].data == im.ref_ch[0].data;
@@ -1342,7 +1383,8 @@ Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, boo
   for (const auto& [r, q] : cells) res.push_back(q - gain * r);
   const double s = std::max(1e-6, RobustSigma(res));
   ceres::Problem gp;
-  for (const auto& [r, q] : cells) gp.AddResidualBlock(ChannelGainResidual::Create(r, q), new ceres::HuberLoss(3 * s), &gain);
+  for (const auto& [r, q] : cells)
+    gp.AddResidualBlock(ChannelGainResidual::Create(r, q), new ceres::HuberLoss(3 * s), &gain);
   ceres::Solver::Summary summary;
   ceres::Solve(SmallProblemOptions(), &gp, &summary);
   std::vector<std::vector<double>> gsd;
@@ -1352,7 +1394,8 @@ Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, boo
   for (const auto& cell : cells) ref_white += cell.first;
   ref_white /= cells.size();
   if (jpeg_systematics)
-    floor = gain * std::hypot(HalfLevelRelative(ref_white), HalfLevelRelative(gain * ref_white)) / std::sqrt(3.0);
+    floor =
+        gain * std::hypot(HalfLevelRelative(ref_white), HalfLevelRelative(gain * ref_white)) / std::sqrt(3.0);
   Estimate e{gain, 0, true};
   e.budget.statistical = gcov ? gsd[0][0] : kNaN;
   e.budget.quantisation = gain * std::hypot(quant[0], quant[1]);
@@ -1364,8 +1407,8 @@ Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, boo
 
 // The white cells: the layout's patches (when it has them) and the bare
 // chart paper around the ink, the paper cells that overlap a patch left out.
-std::vector<cv::Rect> WhiteCellRects(const Images& im, const ReferenceDots& dots, const DotWindows& w, int margin,
-                                     const CalibrationOptions& opt) {
+std::vector<cv::Rect> WhiteCellRects(const Images& im, const ReferenceDots& dots, const DotWindows& w,
+                                     int margin, const CalibrationOptions& opt) {
   std::vector<cv::Rect> rects;
   if (opt.layout && !opt.layout->white_patches.empty())
     rects = LayoutWhiteCells(*opt.layout, dots.layout_to_ref, im.reference.size(), margin);
@@ -1382,17 +1425,19 @@ std::vector<cv::Rect> WhiteCellRects(const Images& im, const ReferenceDots& dots
 // falloff field removed, the cells that disagree with the rest left out,
 // then a gain per channel.
 void FitGain(const Images& im, const ReferenceDots& dots, const DotWindows& w, const Blur& blur,
-             const MagnificationFit& fit, const cv::Point2d& c, double axis_rad, const CalibrationOptions& opt,
-             LensCalibration& out) {
-  const int margin = static_cast<int>(std::ceil(1.5 * blur.capture_px / std::max(0.5, blur.sv[1]) + blur.reference_px + 3));
+             const MagnificationFit& fit, const cv::Point2d& c, double axis_rad,
+             const CalibrationOptions& opt, LensCalibration& out) {
+  const int margin =
+      static_cast<int>(std::ceil(1.5 * blur.capture_px / std::max(0.5, blur.sv[1]) + blur.reference_px + 3));
   const std::vector<cv::Rect> rects = WhiteCellRects(im, dots, w, margin, opt);
   const std::vector<WhiteCell> cells = WhiteCellMeans(rects, im, fit, c, axis_rad);
   const auto kept = AgreeingCells(cells, out.white_cells_rejected);
   out.white_cells = static_cast<int>(kept[0].size());
   constexpr int kMinCells = 5;
   if (out.white_cells_rejected > 0)
-    out.warnings.push_back(std::to_string(out.white_cells_rejected) + " of " + std::to_string(cells.size()) +
-                           " white cells disagree with the rest (an occluder, glare or a shadow?): left out of the gain");
+    out.warnings.push_back(
+        std::to_string(out.white_cells_rejected) + " of " + std::to_string(cells.size()) +
+        " white cells disagree with the rest (an occluder, glare or a shadow?): left out of the gain");
   if (out.white_cells < kMinCells || out.white_cells < 0.5 * cells.size()) {
     out.warnings.push_back("too few white cells agree (" + std::to_string(out.white_cells) + " of " +
                            std::to_string(cells.size()) + "): the gain is not observable");
@@ -1406,7 +1451,8 @@ void FitGain(const Images& im, const ReferenceDots& dots, const DotWindows& w, c
   const std::array<double, 3> q_ref = QuantisationRelative(im.ref_input, rects),
                               q_cap = QuantisationRelative(im.cap_input, cap_rects);
   for (int ch = 0; ch < 3; ++ch)
-    out.gain[ch] = FitChannelGain(kept[ch], opt.jpeg_systematics, {q_ref[ch], q_cap[ch]}, im.tone, out.converged);
+    out.gain[ch] =
+        FitChannelGain(kept[ch], opt.jpeg_systematics, {q_ref[ch], q_cap[ch]}, im.tone, out.converged);
 }
 
 // ErrorBudget::vignetting: steps 1d-4 again on the photographs flattened by
@@ -1425,13 +1471,13 @@ void VignettingTerm(const Images& raw, const ReferenceDots& dots, const DotWindo
   const std::array<double, 2> power = {out.lens.PowerAlongAxis(), out.lens.PowerAcrossAxis()};
   try {
     std::vector<DotPair> pairs = ChannelCentroids(alt, dots, m, b, opt.min_matched, a);
-    const MagnificationFit fit =
-        FitMagnification(pairs, m.affine, out.center_px, axis_rad, power, raw.reference.size(), focal_px, opt, a);
+    const MagnificationFit fit = FitMagnification(pairs, m.affine, out.center_px, axis_rad, power,
+                                                  raw.reference.size(), focal_px, opt, a);
     if (out.vertex_distance_m.observable) FitVertexAndDispersion(out.lens, opt, a);
     if (out.gain[0].observable) FitGain(alt, dots, w, b, fit, out.center_px, axis_rad, opt, a);
   } catch (const Error& e) {
-    out.warnings.push_back(std::string("the vignetting term of the standard errors could not be evaluated: ") +
-                           e.what());
+    out.warnings.push_back(
+        std::string("the vignetting term of the standard errors could not be evaluated: ") + e.what());
     return;
   }
   auto add = [](Estimate& e, const Estimate& alt_e) {
@@ -1454,17 +1500,20 @@ void VignettingTerm(const Images& raw, const ReferenceDots& dots, const DotWindo
 
 double ErrorBudget::Total() const {
   return std::sqrt(statistical * statistical + camera_scale * camera_scale + distortion * distortion +
-                   vignetting * vignetting + quantisation * quantisation + jpeg * jpeg + tone_curve * tone_curve);
+                   vignetting * vignetting + quantisation * quantisation + jpeg * jpeg +
+                   tone_curve * tone_curve);
 }
 
-LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& capture_in, const TrialLens& lens,
-                                 const CalibrationOptions& opt) {
+LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& capture_in,
+                                 const TrialLens& lens, const CalibrationOptions& opt) {
   RequireInputs(reference_in, capture_in, lens);
   LensCalibration out;
   out.lens = lens;
   Images im = PrepareImages(reference_in, capture_in, opt, out);  // 0. JPEG colour rounding undone
-  out.center_px = opt.center_px.value_or(cv::Point2d((im.capture.cols - 1) / 2.0, (im.capture.rows - 1) / 2.0));
-  Require(InsideWithMargin(out.center_px, im.capture.size(), 0), "calibration: the optical centre must lie in the image");
+  out.center_px =
+      opt.center_px.value_or(cv::Point2d((im.capture.cols - 1) / 2.0, (im.capture.rows - 1) / 2.0));
+  Require(InsideWithMargin(out.center_px, im.capture.size(), 0),
+          "calibration: the optical centre must lie in the image");
   const cv::Point2d c = out.center_px;
   const double axis_rad = lens.axis_deg * kDeg;
   const std::array<double, 2> power = {lens.PowerAlongAxis(), lens.PowerAcrossAxis()};
@@ -1475,12 +1524,12 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   const ReferenceDots dots = FindReferenceDots(im.ref_gray, opt);
   out.fiducials_reference = static_cast<int>(dots.pts.size());
   const DotWindows windows = WindowsFor(dots);
-  FitToneCurve(im, dots, opt, out);  // 0c. the camera's tone curve from the step wedge
-  const Images unflattened = im;  // shares the pixels: FlattenFalloff makes new ones
+  FitToneCurve(im, dots, opt, out);             // 0c. the camera's tone curve from the step wedge
+  const Images unflattened = im;                // shares the pixels: FlattenFalloff makes new ones
   FlattenFalloff(im, dots, windows, opt, out);  // 0b. vignetting
-  const cv::Matx23d nominal =
-      MagnificationMap(SpectacleMagnification(power[0], lens.vertex_m, out.chart_distance_m),
-                       SpectacleMagnification(power[1], lens.vertex_m, out.chart_distance_m), lens.axis_deg, c);
+  const cv::Matx23d nominal = MagnificationMap(
+      SpectacleMagnification(power[0], lens.vertex_m, out.chart_distance_m),
+      SpectacleMagnification(power[1], lens.vertex_m, out.chart_distance_m), lens.axis_deg, c);
   const Matches matches = MatchInCapture(im, dots, windows, nominal, opt);
   const Blur blur = EstimateBlur(im, dots, windows, matches);
   out.blur_px = blur.capture_px;
@@ -1488,25 +1537,28 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   std::vector<DotPair> pairs = ChannelCentroids(im, dots, matches, blur, opt.min_matched, out);
 
   const double focal_px = FocalLength(opt, dots, im.reference.size());
-  const MagnificationFit fit =
-      FitMagnification(pairs, matches.affine, c, axis_rad, power, im.reference.size(), focal_px, opt, out);  // 2.
-  FitVertexAndDispersion(lens, opt, out);  // 3.
-  FitGain(im, dots, windows, blur, fit, c, axis_rad, opt, out);  // 4.
+  const MagnificationFit fit = FitMagnification(pairs, matches.affine, c, axis_rad, power,
+                                                im.reference.size(), focal_px, opt, out);  // 2.
+  FitVertexAndDispersion(lens, opt, out);                                                  // 3.
+  FitGain(im, dots, windows, blur, fit, c, axis_rad, opt, out);                            // 4.
   if (out.falloff_fitted) VignettingTerm(unflattened, dots, windows, matches, blur, focal_px, opt, out);
-  if (!out.converged) out.warnings.push_back("a solve did not converge or a covariance failed: treat the values with care");
+  if (!out.converged)
+    out.warnings.push_back("a solve did not converge or a covariance failed: treat the values with care");
   out.corrections = FittedCorrections(out);  // 5.
   return out;
 }
 
 cv::Matx23d LensCalibration::Geometry(int channel) const {
-  const cv::Matx23d lens_map = MagnificationMap(magnification[channel][0].value, magnification[channel][1].value,
-                                                lens.axis_deg + axis_offset_deg.value, center_px);
+  const cv::Matx23d lens_map =
+      MagnificationMap(magnification[channel][0].value, magnification[channel][1].value,
+                       lens.axis_deg + axis_offset_deg.value, center_px);
   // x_cap = c + A (R (x - c) + t) = lens_map(c + R (x - c) + t).
   const double th = rotation_deg.value * kDeg, ct = std::cos(th), st = std::sin(th);
-  const cv::Matx33d pose(ct, st, center_px.x - ct * center_px.x - st * center_px.y + translation_px[0].value, -st, ct,
-                         center_px.y + st * center_px.x - ct * center_px.y + translation_px[1].value, 0, 0, 1);
-  const cv::Matx33d l(lens_map(0, 0), lens_map(0, 1), lens_map(0, 2), lens_map(1, 0), lens_map(1, 1), lens_map(1, 2), 0, 0,
-                      1);
+  const cv::Matx33d pose(ct, st, center_px.x - ct * center_px.x - st * center_px.y + translation_px[0].value,
+                         -st, ct, center_px.y + st * center_px.x - ct * center_px.y + translation_px[1].value,
+                         0, 0, 1);
+  const cv::Matx33d l(lens_map(0, 0), lens_map(0, 1), lens_map(0, 2), lens_map(1, 0), lens_map(1, 1),
+                      lens_map(1, 2), 0, 0, 1);
   const cv::Matx33d g = l * pose;
   return {g(0, 0), g(0, 1), g(0, 2), g(1, 0), g(1, 1), g(1, 2)};
 }
@@ -1532,7 +1584,8 @@ nlohmann::json ToJson(const LensCalibration& c) {
                 {"tone_curve", num(b.tone_curve * scale)}};
   };
   json j;
-  j["lens"] = {{"sphere_D", c.lens.sphere_D}, {"cylinder_D", c.lens.cylinder_D}, {"axis_deg", c.lens.axis_deg}};
+  j["lens"] = {
+      {"sphere_D", c.lens.sphere_D}, {"cylinder_D", c.lens.cylinder_D}, {"axis_deg", c.lens.axis_deg}};
   j["center_px"] = {c.center_px.x, c.center_px.y};
   j["chart_distance_m"] = num(c.chart_distance_m);  // null: infinity (eq. 5)
   j["vertex_distance_mm"] = num(c.vertex_distance_m.value * 1000);
@@ -1541,8 +1594,10 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["meridian_observable"] = {c.meridian_observable[0], c.meridian_observable[1]};
   j["magnification"] = values(c.magnification[1]);
   j["magnification_std"] = stds(c.magnification[1]);
-  j["magnification_per_channel"] = {values(c.magnification[0]), values(c.magnification[1]), values(c.magnification[2])};
-  j["magnification_per_channel_std"] = {stds(c.magnification[0]), stds(c.magnification[1]), stds(c.magnification[2])};
+  j["magnification_per_channel"] = {values(c.magnification[0]), values(c.magnification[1]),
+                                    values(c.magnification[2])};
+  j["magnification_per_channel_std"] = {stds(c.magnification[0]), stds(c.magnification[1]),
+                                        stds(c.magnification[2])};
   j["axis_offset_deg"] = num(c.axis_offset_deg.value);
   j["axis_offset_std_deg"] = num(c.axis_offset_deg.std);
   j["rotation_deg"] = num(c.rotation_deg.value);
@@ -1580,7 +1635,8 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["white_cells"] = c.white_cells;
   j["white_cells_rejected"] = c.white_cells_rejected;
   j["falloff_fitted"] = c.falloff_fitted;
-  j["tone_curve_fitted"] = c.tone_curve_fitted;  // from the chart's step wedge: log u = g1 log d + g2 (log d)^2
+  // from the chart's step wedge: log u = g1 log d + g2 (log d)^2
+  j["tone_curve_fitted"] = c.tone_curve_fitted;
   j["tone_curve"] = {c.tone_curve[0], c.tone_curve[1]};
   j["tone_curve_rms"] = c.tone_curve_rms;
   j["falloff_corner"] = c.falloff_corner;  // the field at the darker corner over the centre

@@ -107,8 +107,9 @@
 namespace lgtsim::calibration {
 
 struct CalibrationOptions {
-  std::optional<cv::Point2d> center_px;     // optical centre; default the image centre
-  std::optional<ChartLayout> layout;        // validate/chart.h, what `lgtsim chart` writes: fiducials, white patches
+  std::optional<cv::Point2d> center_px;  // optical centre; default the image centre
+  std::optional<ChartLayout>
+      layout;  // validate/chart.h, what `lgtsim chart` writes: fiducials, white patches
   // The chart's distance from the camera's pupil (m), in the magnification
   // 1 / (1 - v P (1 - v / d)) (core/spectacle_lens.h); default the layout's
   // distance_m, else infinity (eq. 5, with a warning: v then comes out
@@ -135,11 +136,11 @@ struct CalibrationOptions {
   // a locked lens); refocusing or zoom creep give 0.1-1 %.
   double camera_scale_tolerance = 5e-4;
   double min_scale_power_difference_D = 0.25;
-  double axis_prior_deg = 3.0;              // sigma of the lens' mounting error dphi
-  double min_power_D = 0.1;                 // |P| below this: the meridian says nothing on v
-  int min_matched = 8;                      // fewer fiducials than this: refuse (the 10-parameter model)
-  double min_matched_fraction = 0.5;        // of the reference fiducials expected in the frame
-  double max_rms_px = 1.0;                  // a worse fit is not this chart: refuse
+  double axis_prior_deg = 3.0;        // sigma of the lens' mounting error dphi
+  double min_power_D = 0.1;           // |P| below this: the meridian says nothing on v
+  int min_matched = 8;                // fewer fiducials than this: refuse (the 10-parameter model)
+  double min_matched_fraction = 0.5;  // of the reference fiducials expected in the frame
+  double max_rms_px = 1.0;            // a worse fit is not this chart: refuse
   // Sanity check of the nominal lens (step 1e): the camera's focal length in
   // the images' pixels (default the layout's focal_px, scaled to the
   // reference) and aperture diameter (focal length / f-number; default the
@@ -242,7 +243,7 @@ struct LensCalibration {
   bool tone_curve_fitted = false;
   std::array<double, 2> tone_curve{1, 0};
   double tone_curve_rms = 0;
-  double falloff_corner = 1;     // the field at the darker corner over the centre
+  double falloff_corner = 1;   // the field at the darker corner over the centre
   double rms_residual_px = 0;  // step 2, over all dots and channels
   double blur_px = 0;          // capture blur radius estimated from the dots' second moments
   // Step 1e: the blur the nominal lens should give (NaN: not checked) and
@@ -252,8 +253,8 @@ struct LensCalibration {
   // Fractions of the reference's and the capture's pixels whose JPEG colour
   // rounding was undone (0, 0 when it was not: no JPEG, or not libjpeg's).
   std::array<double, 2> jpeg_colour_undone{};
-  bool undistorted = false;    // step 0: both photographs undistorted with CalibrationOptions::camera
-  bool converged = false;      // every solve converged and every covariance was computed
+  bool undistorted = false;  // step 0: both photographs undistorted with CalibrationOptions::camera
+  bool converged = false;    // every solve converged and every covariance was computed
   std::vector<std::string> warnings;
   // Step 5: what Table 2 applies (validate/corrections.h): green's fitted
   // geometry, the gain (1 where not observable), the axis with its fitted
@@ -263,7 +264,9 @@ struct LensCalibration {
   Corrections corrections;
 
   // Green channel's magnification: the one that goes with the nominal power.
-  std::array<double, 2> Magnification() const { return {magnification[1][0].value, magnification[1][1].value}; }
+  std::array<double, 2> Magnification() const {
+    return {magnification[1][0].value, magnification[1][1].value};
+  }
   // The fitted map reference pixel -> capture pixel of one channel (2x3).
   cv::Matx23d Geometry(int channel = 1) const;
 };

@@ -36,7 +36,13 @@ struct RadialUndistortion {
 struct LensMagnificationResidual {
   LensMagnificationResidual(double ref_x, double ref_y, double cap_x, double cap_y, double cx, double cy,
                             double axis_rad, RadialUndistortion undistort = {})
-      : ref_x(ref_x), ref_y(ref_y), cap_x(cap_x), cap_y(cap_y), cx(cx), cy(cy), axis_rad(axis_rad),
+      : ref_x(ref_x),
+        ref_y(ref_y),
+        cap_x(cap_x),
+        cap_y(cap_y),
+        cx(cx),
+        cy(cy),
+        axis_rad(axis_rad),
         undistort(undistort) {}
 
   template <typename T>
@@ -54,7 +60,8 @@ struct LensMagnificationResidual {
 
   // The lens and pose applied to an (undistorted) reference point.
   template <typename T, typename P>
-  void Map(const T* pose, const T* axis_offset, const T* magnification, const P& x, const P& y, T* out) const {
+  void Map(const T* pose, const T* axis_offset, const T* magnification, const P& x, const P& y,
+           T* out) const {
     using std::cos, std::sin;
     // Chart pose: turn by theta (y down, so counter-clockwise on screen is
     // (x, y) -> (c x + s y, -s x + c y)) and shift.
@@ -71,8 +78,8 @@ struct LensMagnificationResidual {
     out[1] = cy + magnification[0] * along * uy + magnification[1] * across * ux;
   }
 
-  static ceres::CostFunction* Create(double ref_x, double ref_y, double cap_x, double cap_y, double cx, double cy,
-                                     double axis_rad, RadialUndistortion undistort = {}) {
+  static ceres::CostFunction* Create(double ref_x, double ref_y, double cap_x, double cap_y, double cx,
+                                     double cy, double axis_rad, RadialUndistortion undistort = {}) {
     return new ceres::AutoDiffCostFunction<LensMagnificationResidual, 2, 3, 1, 2, 1>(
         new LensMagnificationResidual(ref_x, ref_y, cap_x, cap_y, cx, cy, axis_rad, undistort));
   }
@@ -123,11 +130,13 @@ struct VertexMagnificationResidual {
       : observed(observed), sigma(sigma), power_D(power_D), mu_y(mu_y), distance_m(distance_m) {}
   template <typename T>
   bool operator()(const T* vertex, const T* index, const T* scale, T* residual) const {
-    const T m = scale[0] * SpectacleMagnification(ChromaticPower(power_D, index[0], mu_y), vertex[0], distance_m);
+    const T m =
+        scale[0] * SpectacleMagnification(ChromaticPower(power_D, index[0], mu_y), vertex[0], distance_m);
     residual[0] = (m - observed) / sigma;
     return true;
   }
-  static ceres::CostFunction* Create(double observed, double sigma, double power_D, double mu_y, double distance_m) {
+  static ceres::CostFunction* Create(double observed, double sigma, double power_D, double mu_y,
+                                     double distance_m) {
     return new ceres::AutoDiffCostFunction<VertexMagnificationResidual, 1, 1, 1, 1>(
         new VertexMagnificationResidual(observed, sigma, power_D, mu_y, distance_m));
   }
@@ -144,7 +153,8 @@ struct CameraScalePriorResidual {
     return true;
   }
   static ceres::CostFunction* Create(double tolerance) {
-    return new ceres::AutoDiffCostFunction<CameraScalePriorResidual, 1, 1>(new CameraScalePriorResidual(tolerance));
+    return new ceres::AutoDiffCostFunction<CameraScalePriorResidual, 1, 1>(
+        new CameraScalePriorResidual(tolerance));
   }
   double tolerance;
 };
@@ -160,7 +170,8 @@ struct ChannelGainResidual {
     return true;
   }
   static ceres::CostFunction* Create(double reference, double capture) {
-    return new ceres::AutoDiffCostFunction<ChannelGainResidual, 1, 1>(new ChannelGainResidual(reference, capture));
+    return new ceres::AutoDiffCostFunction<ChannelGainResidual, 1, 1>(
+        new ChannelGainResidual(reference, capture));
   }
   double reference, capture;
 };

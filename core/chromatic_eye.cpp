@@ -7,7 +7,8 @@
 namespace lgtsim {
 
 double ChromaticDifferenceOfRefraction(double um) {
-  Require(std::isfinite(um) && um >= 0.38 && um <= 0.78, "wavelength must be in the visible, 0.38 to 0.78 um");
+  Require(std::isfinite(um) && um >= 0.38 && um <= 0.78,
+          "wavelength must be in the visible, 0.38 to 0.78 um");
   return kThibosP - kThibosQ / (um - kThibosC);
 }
 

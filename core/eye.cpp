@@ -2,8 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numbers>
 #include <limits>
+#include <numbers>
 
 #include "core/error.h"
 #include "core/spectacle_lens.h"
@@ -22,7 +22,8 @@ Refraction FromPrescription(double sph, double cyl, double clinical_axis) {
 }
 
 Refraction ParsePrescription(const std::string& rx) {
-  const SphereCylinderAxis p = ParseSphereCylinderAxis(rx, "prescription", "SPH CYL x AXIS");  // core/spectacle_lens.h
+  // core/spectacle_lens.h
+  const SphereCylinderAxis p = ParseSphereCylinderAxis(rx, "prescription", "SPH CYL x AXIS");
   return FromPrescription(p.sphere_D, p.cylinder_D, p.axis_deg);
 }
 
@@ -102,11 +103,11 @@ std::vector<PupilRay> TraceEyeRays(const Eye& eye, const std::vector<std::pair<d
   rays.reserve(pts.size());
   const HigherOrderWavefront* hoa = eye.higher_order.get();
   for (auto [u, v] : pts) {
-    const double xs = u * radius_m, ys = v * radius_m;        // axis frame
-    const double xd = -xs * p_axis, yd = -ys * p_across;      // eq. 3
-    PupilRay ray{c * xs - s * ys, s * xs + c * ys,            // eq. 1
-                 c * xd - s * yd, s * xd + c * yd};           // eq. 2
-    if (hoa) {                                                // rays are normal to the wavefront
+    const double xs = u * radius_m, ys = v * radius_m;    // axis frame
+    const double xd = -xs * p_axis, yd = -ys * p_across;  // eq. 3
+    PupilRay ray{c * xs - s * ys, s * xs + c * ys,        // eq. 1
+                 c * xd - s * yd, s * xd + c * yd};       // eq. 2
+    if (hoa) {                                            // rays are normal to the wavefront
       const auto g = hoa->Gradient(ray.px, ray.py);
       ray.sx -= g[0];
       ray.sy -= g[1];

@@ -29,8 +29,8 @@ namespace lgtsim {
 // Zernike coefficients (core/zernike.h): OSA/ANSI single index j, micrometres,
 // over a pupil of `pupil_mm` diameter.
 struct ZernikeWavefront {
-  double pupil_mm = 0;                   // diameter the coefficients are stated over
-  std::map<int, double> coefficients_um; // by OSA index j
+  double pupil_mm = 0;                    // diameter the coefficients are stated over
+  std::map<int, double> coefficients_um;  // by OSA index j
 };
 class HigherOrderWavefront;  // core/zernike.h
 
@@ -123,7 +123,8 @@ struct PupilRay {
 // scaled to the pupil radius, eqs. 1-3: x'_d = -x'_s (S + a), y'_d = -y'_s (S + C + a),
 // both rotated by phi into the display frame; with higher orders the slope
 // also gets -grad W at the ray's pupil point (core/zernike.h).
-std::vector<PupilRay> TraceEyeRays(const Eye& eye, const std::vector<std::pair<double, double>>& unit_disc_points);
+std::vector<PupilRay> TraceEyeRays(const Eye& eye,
+                                   const std::vector<std::pair<double, double>>& unit_disc_points);
 
 struct CellOffset {
   int dx, dy;  // image columns right, rows down

@@ -4,21 +4,21 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include <unistd.h>
 #include <algorithm>
 #include <array>
-#include <cstdint>
 #include <bit>
-#include <cerrno>
-#include <cstring>
 #include <cctype>
+#include <cerrno>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <memory>
-#include <vector>
 #include <sstream>
-#include <unistd.h>
+#include <vector>
 
 #include "core/error.h"
 #include "core/text_io.h"
@@ -34,9 +34,12 @@ std::string Extension(const std::string& path) {
 
 std::string Bytes(long long n) {
   std::ostringstream s;
-  if (n >= (1LL << 30)) s << double(n) / (1LL << 30) << " GiB";
-  else if (n >= (1LL << 20)) s << double(n) / (1LL << 20) << " MiB";
-  else s << n << " bytes";
+  if (n >= (1LL << 30))
+    s << double(n) / (1LL << 30) << " GiB";
+  else if (n >= (1LL << 20))
+    s << double(n) / (1LL << 20) << " MiB";
+  else
+    s << n << " bytes";
   return s.str();
 }
 
@@ -66,7 +69,8 @@ bool JpegHasEnd(const std::string& path, long long size) {
   std::string buf(static_cast<size_t>(tail), '\0');
   in.read(buf.data(), tail);
   for (long long i = tail - 2; i >= 0; --i)
-    if (static_cast<unsigned char>(buf[i]) == 0xFF && static_cast<unsigned char>(buf[i + 1]) == 0xD9) return true;
+    if (static_cast<unsigned char>(buf[i]) == 0xFF && static_cast<unsigned char>(buf[i + 1]) == 0xD9)
+      return true;
   return false;
 }
 
@@ -82,7 +86,8 @@ NpyHeader ReadNpyHeader(const std::string& path, long long file_size) {
   char magic[10] = {};
   in.read(magic, 10);
   const std::string bad = "cannot read '" + path + "': ";
-  Require(in.gcount() == 10 && std::string(magic, 6) == "\x93NUMPY", bad + "not a .npy file (no \\x93NUMPY magic)");
+  Require(in.gcount() == 10 && std::string(magic, 6) == "\x93NUMPY",
+          bad + "not a .npy file (no \\x93NUMPY magic)");
   const int major = static_cast<unsigned char>(magic[6]);
   long long header_len = static_cast<unsigned char>(magic[8]) | (static_cast<unsigned char>(magic[9]) << 8);
   long long offset = 10;
@@ -93,14 +98,18 @@ NpyHeader ReadNpyHeader(const std::string& path, long long file_size) {
                   (static_cast<long long>(static_cast<unsigned char>(more[1])) << 24);
     offset = 12;
   }
-  Require(header_len > 0 && header_len < (1 << 20) && offset + header_len <= file_size, bad + "truncated .npy header");
+  Require(header_len > 0 && header_len < (1 << 20) && offset + header_len <= file_size,
+          bad + "truncated .npy header");
   std::string h(static_cast<size_t>(header_len), '\0');
   in.read(h.data(), header_len);
   NpyHeader n;
   n.data_offset = offset + header_len;
-  if (h.find("'<f4'") != std::string::npos) n.element_bytes = 4;
-  else if (h.find("'<f8'") != std::string::npos) n.element_bytes = 8;
-  Require(n.element_bytes > 0, bad + "a .npy image must hold little-endian float32 or float64 ('<f4', '<f8')");
+  if (h.find("'<f4'") != std::string::npos)
+    n.element_bytes = 4;
+  else if (h.find("'<f8'") != std::string::npos)
+    n.element_bytes = 8;
+  Require(n.element_bytes > 0,
+          bad + "a .npy image must hold little-endian float32 or float64 ('<f4', '<f8')");
   Require(h.find("'fortran_order': False") != std::string::npos, bad + "a .npy image must be in C order");
   const auto open = h.find('(', h.find("'shape'")), close = h.find(')', open);
   Require(open != std::string::npos && close != std::string::npos, bad + "no shape in the .npy header");
@@ -109,7 +118,10 @@ NpyHeader ReadNpyHeader(const std::string& path, long long file_size) {
   while (std::getline(dims, item, ',')) {
     if (item.find_first_not_of(' ') == std::string::npos) continue;
     long long d = -1;
-    try { d = std::stoll(item); } catch (const std::exception&) {}
+    try {
+      d = std::stoll(item);
+    } catch (const std::exception&) {
+    }
     Require(d > 0 && d <= (1LL << 31), bad + "bad .npy shape dimension '" + item + "'");
     n.shape.push_back(d);
   }
@@ -132,7 +144,8 @@ ImageFileInfo ProbeImage(const std::string& path) {
     const long long pixels = n.shape[0] * n.shape[1];
     Require(pixels <= kMaxImagePixels && pixels * info.channels * 4 <= kMaxImageBytes,
             "cannot read '" + path + "': its header declares " + std::to_string(info.width) + "x" +
-                std::to_string(info.height) + ", over the limit of " + std::to_string(kMaxImagePixels) + " pixels");
+                std::to_string(info.height) + ", over the limit of " + std::to_string(kMaxImagePixels) +
+                " pixels");
     Require(size - n.data_offset >= pixels * info.channels * n.element_bytes,
             "cannot read '" + path + "': truncated: the header declares more data than the file holds");
     return info;
@@ -144,7 +157,8 @@ ImageFileInfo ProbeImage(const std::string& path) {
   auto in = OIIO::ImageInput::open(path);
   if (!in) {
     const std::string why = OIIO::geterror();
-    throw Error("cannot read '" + path + "': " + (why.empty() ? "not an image file this program reads" : why));
+    throw Error("cannot read '" + path +
+                "': " + (why.empty() ? "not an image file this program reads" : why));
   }
   const OIIO::ImageSpec& spec = in->spec();
   ImageFileInfo info;
@@ -175,15 +189,12 @@ ImageFileInfo ProbeImage(const std::string& path) {
             "cannot read '" + path + "': its header declares " + declared + ", more than a " + Bytes(size) +
                 " PNG can hold (deflate compresses at most 1032:1): the file is corrupt or truncated");
   } else if (format == "jpeg") {
-    Require(JpegHasEnd(path, size),
-            "cannot read '" + path + "': truncated JPEG (no end-of-image marker)");
+    Require(JpegHasEnd(path, size), "cannot read '" + path + "': truncated JPEG (no end-of-image marker)");
   }
   return info;
 }
 
-float SrgbToLinear(float v) {
-  return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f);
-}
+float SrgbToLinear(float v) { return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f); }
 
 float LinearToSrgb(float v) {
   return v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f;
@@ -233,12 +244,12 @@ cv::Mat ReadRaw(const std::string& path, bool integer_values) {
     throw Error("cannot read '" + path + "': " + OIIO::geterror());
   }
   const OIIO::ImageSpec& spec = in->spec();
-  Require(spec.width > 0 && spec.height > 0 && spec.nchannels > 0,
-          "cannot read '" + path + "': empty image");
+  Require(spec.width > 0 && spec.height > 0 && spec.nchannels > 0, "cannot read '" + path + "': empty image");
   cv::Mat out(spec.height, spec.width, CV_MAKETYPE(CV_32F, spec.nchannels));
   if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, out.ptr<float>())) {
     const std::string why = in->geterror();
-    throw Error("cannot read '" + path + "': " + (why.empty() ? "the pixel data is truncated or corrupt" : why));
+    throw Error("cannot read '" + path +
+                "': " + (why.empty() ? "the pixel data is truncated or corrupt" : why));
   }
   if (integer_values && !spec.format.is_floating_point()) {
     const double full_scale = spec.format.basetype == OIIO::TypeDesc::UINT8 ? 255.0 : 65535.0;
@@ -289,8 +300,8 @@ bool IsWritableImagePath(const std::string& path) {
 }
 
 void RequireWritableImagePath(const std::string& path) {
-  Require(IsWritableImagePath(path), "cannot write '" + path +
-                                         "': unknown output extension (use .png, .jpg, .exr, .tif, .pfm or .npy)");
+  Require(IsWritableImagePath(path),
+          "cannot write '" + path + "': unknown output extension (use .png, .jpg, .exr, .tif, .pfm or .npy)");
   const std::string e = Extension(path);
   if (e != ".pfm" && e != ".npy") {  // the others go through OpenImageIO: is its writer here?
     auto out = OIIO::ImageOutput::create(path);
@@ -335,17 +346,17 @@ void WritePfmTo(const std::string& file, const cv::Mat& image, const std::string
   const cv::Mat data = ContinuousFloat(image, target);
   cv::Mat flipped;
   cv::flip(data, flipped, 0);  // PFM stores the bottom row first
-  const std::string header = std::string(data.channels() == 3 ? "PF" : "Pf") + "\n" + std::to_string(data.cols) +
-                             " " + std::to_string(data.rows) + "\n-1.0\n";
-  WriteBinary(file, header, reinterpret_cast<const char*>(flipped.ptr<float>()), data.total() * data.elemSize(),
-              target);
+  const std::string header = std::string(data.channels() == 3 ? "PF" : "Pf") + "\n" +
+                             std::to_string(data.cols) + " " + std::to_string(data.rows) + "\n-1.0\n";
+  WriteBinary(file, header, reinterpret_cast<const char*>(flipped.ptr<float>()),
+              data.total() * data.elemSize(), target);
 }
 
 void WriteNpyTo(const std::string& file, const cv::Mat& image, const std::string& target) {
   static_assert(std::endian::native == std::endian::little, ".npy is written as '<f4'");
   const cv::Mat data = ContinuousFloat(image, target);
-  std::string dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(data.rows) + ", " +
-                     std::to_string(data.cols) + (data.channels() == 3 ? ", 3), }" : "), }");
+  std::string dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(data.rows) +
+                     ", " + std::to_string(data.cols) + (data.channels() == 3 ? ", 3), }" : "), }");
   const size_t unpadded = 10 + dict.size() + 1;  // magic, version, length; the newline
   dict += std::string((64 - unpadded % 64) % 64, ' ') + "\n";
   std::string header = "\x93NUMPY";
@@ -354,22 +365,24 @@ void WriteNpyTo(const std::string& file, const cv::Mat& image, const std::string
   header += static_cast<char>(dict.size() & 0xff);
   header += static_cast<char>(dict.size() >> 8);
   header += dict;
-  WriteBinary(file, header, reinterpret_cast<const char*>(data.ptr<float>()), data.total() * data.elemSize(), target);
+  WriteBinary(file, header, reinterpret_cast<const char*>(data.ptr<float>()), data.total() * data.elemSize(),
+              target);
 }
 }  // namespace
 
 void WritePfmFile(const std::string& file, const cv::Mat& image) { WritePfmTo(file, image, file); }
 void WriteNpyFile(const std::string& file, const cv::Mat& image) { WriteNpyTo(file, image, file); }
 
-PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, bool encode_srgb, int jpeg_quality,
-                              const ImageMetadata& metadata) {
+PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, bool encode_srgb,
+                              int jpeg_quality, const ImageMetadata& metadata) {
   RequireWritableImagePath(path);
   Require(!image.empty(), "cannot write '" + path + "': empty image");
   Require(image.depth() == CV_32F, "cannot write '" + path + "': image is not float");
   const std::string tmp = TemporaryPathFor(path).string();
   const RegisteredTemporary registered(tmp);  // unlinked if a signal ends the process mid-write
   const std::string ext = Extension(path);
-  if (ext == ".pfm" || ext == ".npy") {  // written here: Debian's OpenImageIO cannot write PFM; none writes .npy
+  if (ext == ".pfm" ||
+      ext == ".npy") {  // written here: Debian's OpenImageIO cannot write PFM; none writes .npy
     ext == ".pfm" ? WritePfmTo(tmp, image, path) : WriteNpyTo(tmp, image, path);  // removes tmp on failure
     return PendingFile(tmp, path);
   }
@@ -390,8 +403,8 @@ PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, boo
   // Write beside the target; the caller's Commit renames: no partial file on failure.
   auto out = OIIO::ImageOutput::create(tmp);
   if (!out) throw Error("cannot write '" + path + "': " + OIIO::geterror());
-  bool ok = out->open(tmp, spec) &&
-            out->write_image(OIIO::TypeDesc::FLOAT, data.ptr<float>()) && out->close();
+  bool ok =
+      out->open(tmp, spec) && out->write_image(OIIO::TypeDesc::FLOAT, data.ptr<float>()) && out->close();
   if (!ok) {
     const std::string why = out->geterror();
     out.reset();
@@ -435,16 +448,21 @@ struct EightBitTable {
       uint32_t lo = step[k - 1], hi = kMaxFinite;
       while (lo < hi) {
         const uint32_t mid = lo + (hi - lo) / 2;
-        if (EightBitCode(std::bit_cast<float>(mid)) >= k) hi = mid; else lo = mid + 1;
+        if (EightBitCode(std::bit_cast<float>(mid)) >= k)
+          hi = mid;
+        else
+          lo = mid + 1;
       }
       step[k] = lo;
     }
     bucket.resize((kMaxFinite >> kShift) + 1);
-    for (size_t b = 0; b < bucket.size(); ++b) bucket[b] = EightBitCode(std::bit_cast<float>(uint32_t(b << kShift)));
+    for (size_t b = 0; b < bucket.size(); ++b)
+      bucket[b] = EightBitCode(std::bit_cast<float>(uint32_t(b << kShift)));
   }
   uchar Code(float v) const {
     const uint32_t bits = std::bit_cast<uint32_t>(v);
-    if (bits > kMaxFinite) return bits >= 0x80000000u && bits < 0xff800000u ? 0 : EightBitCode(v);  // negative: 0; inf, NaN
+    if (bits > kMaxFinite)
+      return bits >= 0x80000000u && bits < 0xff800000u ? 0 : EightBitCode(v);  // negative: 0; inf, NaN
     int code = bucket[bits >> kShift];
     while (code < 255 && bits >= step[code + 1]) ++code;
     return static_cast<uchar>(code);

@@ -63,8 +63,8 @@ using ImageMetadata = std::vector<std::pair<std::string, std::string>>;
 // for maps and for images already encoded), clamped to [0, 1], rounded; float
 // formats store the values. JPEG uses `jpeg_quality`. PFM and .npy are
 // written by lgtsim itself (WritePfm, WriteNpy), the rest by OpenImageIO.
-void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb = true,
-                int jpeg_quality = 95, const ImageMetadata& metadata = {});
+void WriteImage(const std::string& path, const cv::Mat& image, bool encode_srgb = true, int jpeg_quality = 95,
+                const ImageMetadata& metadata = {});
 // The same, left in its temporary until the returned file is committed.
 PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, bool encode_srgb = true,
                               int jpeg_quality = 95, const ImageMetadata& metadata = {});

@@ -67,8 +67,8 @@ void RequireStackOfSize(const PlaneStack& stack, cv::Size size, const std::strin
 cv::Mat ColorizePlaneIndex(const cv::Mat& index_map, int plane_count) {
   // 14 colours, plane 0 (nearest) to 13 (farthest), as sRGB bytes.
   static const unsigned char kPalette[14][3] = {
-      {230, 25, 75},  {245, 130, 48}, {255, 225, 25}, {210, 245, 60}, {60, 180, 75},
-      {70, 240, 240}, {0, 130, 200},  {0, 0, 128},    {145, 30, 180}, {240, 50, 230},
+      {230, 25, 75},   {245, 130, 48}, {255, 225, 25},  {210, 245, 60}, {60, 180, 75},
+      {70, 240, 240},  {0, 130, 200},  {0, 0, 128},     {145, 30, 180}, {240, 50, 230},
       {250, 190, 212}, {170, 110, 40}, {128, 128, 128}, {255, 255, 255}};
   cv::Mat out(index_map.size(), CV_32FC3);
   for (int y = 0; y < index_map.rows; ++y)

@@ -9,7 +9,8 @@
 namespace lgtsim {
 
 int LatticePointsInDisc(int n) {
-  Require(n >= 0 && n <= (1 << 15), "the pupil grid radius must be in 0..32768 steps, got " + std::to_string(n));
+  Require(n >= 0 && n <= (1 << 15),
+          "the pupil grid radius must be in 0..32768 steps, got " + std::to_string(n));
   // Row j holds the i with i^2 <= n^2 - j^2: 2 floor(sqrt(n^2 - j^2)) + 1 points.
   const int64_t n2 = int64_t(n) * n;
   int64_t count = 0;
@@ -24,8 +25,9 @@ int LatticePointsInDisc(int n) {
 }
 
 PupilGrid MakePupilGrid(int requested) {
-  Require(requested >= 1 && requested <= kMaxPupilRays,
-          "the pupil grid takes 1 to " + std::to_string(kMaxPupilRays) + " rays, got " + std::to_string(requested));
+  Require(requested >= 1 && requested <= kMaxPupilRays, "the pupil grid takes 1 to " +
+                                                            std::to_string(kMaxPupilRays) + " rays, got " +
+                                                            std::to_string(requested));
   int best = 0, best_count = 1;
   for (int n = 1;; ++n) {
     const int c = LatticePointsInDisc(n);
@@ -66,8 +68,9 @@ uint64_t Hash64(uint64_t x) {
 double UniformFromHash(uint64_t h) { return (h >> 11) * (1.0 / 9007199254740992.0); }
 
 std::vector<DiscPoint> StratifiedPupil(int spp, uint64_t seed, uint64_t pixel) {
-  Require(spp >= 1 && spp <= kMaxPupilRays, "samples per pixel must be in 1.." + std::to_string(kMaxPupilRays) +
-                                                 ", got " + std::to_string(spp));
+  Require(
+      spp >= 1 && spp <= kMaxPupilRays,
+      "samples per pixel must be in 1.." + std::to_string(kMaxPupilRays) + ", got " + std::to_string(spp));
   // 64-bit strata arithmetic: k * k and start + i * stride stay exact.
   const int64_t k = static_cast<int64_t>(std::ceil(std::sqrt(double(spp))));
   const uint64_t base = Hash64(seed ^ Hash64(pixel + 0x51ed27ull));
@@ -77,7 +80,14 @@ std::vector<DiscPoint> StratifiedPupil(int spp, uint64_t seed, uint64_t pixel) {
   const int64_t start = static_cast<int64_t>(Hash64(base) % uint64_t(strata));
   const int64_t stride = [&] {  // a stride coprime with strata visits every stratum once
     int64_t s = 1 + static_cast<int64_t>(Hash64(base + 1) % uint64_t(strata));
-    auto gcd = [](int64_t a, int64_t b) { while (b) { int64_t t = a % b; a = b; b = t; } return a; };
+    auto gcd = [](int64_t a, int64_t b) {
+      while (b) {
+        int64_t t = a % b;
+        a = b;
+        b = t;
+      }
+      return a;
+    };
     while (gcd(s, strata) != 1) ++s;
     return s;
   }();

@@ -22,8 +22,8 @@ namespace lgtsim {
 using DiscPoint = std::pair<double, double>;
 
 struct PupilGrid {
-  int radius_steps = 0;            // n
-  std::vector<DiscPoint> points;   // row by row, y' from -n to n, x' from -n to n
+  int radius_steps = 0;           // n
+  std::vector<DiscPoint> points;  // row by row, y' from -n to n, x' from -n to n
   int count() const { return static_cast<int>(points.size()); }
 };
 

@@ -33,7 +33,8 @@ double WatsonYellottPupil(const PupilLight& l) {
 std::string PupilRangeWarning(double mm) {
   if (mm >= kPupilWarnLowMm && mm <= kPupilWarnHighMm) return {};
   char buf[200];
-  std::snprintf(buf, sizeof buf, "pupil %.2f mm is outside the usual range of a human pupil (%.0f to %.0f mm)", mm,
+  std::snprintf(buf, sizeof buf,
+                "pupil %.2f mm is outside the usual range of a human pupil (%.0f to %.0f mm)", mm,
                 kPupilWarnLowMm, kPupilWarnHighMm);
   return buf;
 }

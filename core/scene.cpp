@@ -153,9 +153,10 @@ int PrepareDepth(cv::Mat& depth, const SceneOptions& options, const std::string&
                                      " D), nearer than " + Num(kMinDepthM) + " m (" + Num(1 / kMinDepthM) +
                                      " D): are the depth units or the depth scale wrong?");
   if (bad == 0) return 0;
-  Require(options.invalid == InvalidDepth::kFill,
-          what + " has " + std::to_string(bad) +
-              " pixels of unknown depth (NaN, inf or <= 0), and the options refuse them rather than fill them");
+  Require(
+      options.invalid == InvalidDepth::kFill,
+      what + " has " + std::to_string(bad) +
+          " pixels of unknown depth (NaN, inf or <= 0), and the options refuse them rather than fill them");
   return FillInvalidDepth(depth);
 }
 
@@ -163,9 +164,8 @@ RgbdScene MakeScene(cv::Mat color, cv::Mat depth, double focal_px, const SceneOp
   Require(color.type() == CV_32FC3, "colour must be a 3-channel float image");
   Require(depth.type() == CV_32FC1, "depth must be a 1-channel float image");
   Require(color.size() == depth.size(),
-          "colour (" + std::to_string(color.cols) + "x" + std::to_string(color.rows) +
-              ") and depth (" + std::to_string(depth.cols) + "x" + std::to_string(depth.rows) +
-              ") differ in size");
+          "colour (" + std::to_string(color.cols) + "x" + std::to_string(color.rows) + ") and depth (" +
+              std::to_string(depth.cols) + "x" + std::to_string(depth.rows) + ") differ in size");
   Require(std::isfinite(focal_px) && focal_px > 0, "focal length must be positive, got " + Num(focal_px));
   RgbdScene s;
   s.color = color;
@@ -224,7 +224,8 @@ DepthKind ParseDepthKind(const std::string& text) {
   throw Error("unknown depth kind '" + text + "': expected metric, disparity, inverse or diopters");
 }
 
-std::pair<double, double> InverseDepthThroughAnchors(const cv::Mat& values, const std::vector<DepthAnchor>& anchors,
+std::pair<double, double> InverseDepthThroughAnchors(const cv::Mat& values,
+                                                     const std::vector<DepthAnchor>& anchors,
                                                      const std::string& what) {
   Require(anchors.size() == 2, what + ": an inverse depth map is fitted through exactly two anchors, got " +
                                    std::to_string(anchors.size()));
@@ -251,7 +252,8 @@ cv::Mat DepthFromValues(const cv::Mat& values, const DepthEncoding& e, const std
   constexpr float kUnknown = std::numeric_limits<float>::infinity();
   double scale = 0, shift = 0;
   if (e.kind == DepthKind::kInverse) {
-    Require(e.scale.has_value() == e.shift.has_value(), what + ": give the inverse map's scale and shift together");
+    Require(e.scale.has_value() == e.shift.has_value(),
+            what + ": give the inverse map's scale and shift together");
     Require(e.scale.has_value() != !e.anchors.empty(),
             what + ": an inverse depth map needs either a scale and shift or two anchors of known distance");
     if (e.scale) {
@@ -263,7 +265,8 @@ cv::Mat DepthFromValues(const cv::Mat& values, const DepthEncoding& e, const std
       std::tie(scale, shift) = InverseDepthThroughAnchors(values, e.anchors, what);
     }
   } else {
-    Require(!e.scale && !e.shift && e.anchors.empty(), what + ": a scale, shift or anchors apply to an inverse map only");
+    Require(!e.scale && !e.shift && e.anchors.empty(),
+            what + ": a scale, shift or anchors apply to an inverse map only");
   }
   Require(!e.units || e.kind == DepthKind::kMetric, what + ": depth units apply to a metric depth map only");
   if (e.kind == DepthKind::kDisparity)
@@ -296,14 +299,16 @@ cv::Mat DepthFromValues(const cv::Mat& values, const DepthEncoding& e, const std
 double ResolveFocalPx(const FocalSpec& f, int width) {
   const bool view = f.view_distance_m.has_value() || f.pixel_pitch_mm.has_value();
   const int ways = f.focal_px.has_value() + f.hfov_deg.has_value() + view + f.pixels_per_degree.has_value();
-  Require(ways == 1,
-          "give exactly one focal length: in pixels, a horizontal field of view, a viewing distance with a pixel "
-          "pitch, or pixels per degree");
+  Require(
+      ways == 1,
+      "give exactly one focal length: in pixels, a horizontal field of view, a viewing distance with a pixel "
+      "pitch, or pixels per degree");
   double focal = 0;
   if (f.focal_px) focal = *f.focal_px;
   if (f.hfov_deg) focal = FocalFromHfov(width, *f.hfov_deg);
   if (view) {
-    Require(f.view_distance_m && f.pixel_pitch_mm, "a viewing distance needs a pixel pitch, and a pitch a distance");
+    Require(f.view_distance_m && f.pixel_pitch_mm,
+            "a viewing distance needs a pixel pitch, and a pitch a distance");
     Require(std::isfinite(*f.view_distance_m) && *f.view_distance_m > 0 && std::isfinite(*f.pixel_pitch_mm) &&
                 *f.pixel_pitch_mm > 0,
             "the viewing distance and the pixel pitch must be > 0");
@@ -330,12 +335,12 @@ RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) {
   // An integer file holds numbers in no known unit: an 8-bit PNG is as likely a
   // picture of depth as depth, a 16-bit one millimetres or disparity x 256.
   Require(info.is_float || f.depth.stated(),
-          "depth map '" + f.depth_path + "' has " + std::to_string(info.bits) +
-              "-bit samples" + " (integers without units): state what they are with the depth units (m, mm) or "
+          "depth map '" + f.depth_path + "' has " + std::to_string(info.bits) + "-bit samples" +
+              " (integers without units): state what they are with the depth units (m, mm) or "
               "the depth kind (disparity, inverse, diopters)");
-  Require(info.is_float || info.channels <= 2,
-          "depth map '" + f.depth_path + "' is an integer image with " + std::to_string(info.channels) +
-              " channels: a depth map has one");
+  Require(info.is_float || info.channels <= 2, "depth map '" + f.depth_path + "' is an integer image with " +
+                                                   std::to_string(info.channels) +
+                                                   " channels: a depth map has one");
   // Integer files give the integers stored.
   cv::Mat raw = ReadRaw(f.depth_path, /*integer_values=*/true);
   cv::Mat values;

@@ -24,9 +24,9 @@
 namespace lgtsim {
 
 struct RgbdScene {
-  cv::Mat color;        // CV_32FC3, linear RGB
-  cv::Mat depth_m;      // CV_32FC1, metres, all finite and > 0 after loading
-  double focal_px = 0;  // pinhole focal length in pixels
+  cv::Mat color;          // CV_32FC3, linear RGB
+  cv::Mat depth_m;        // CV_32FC1, metres, all finite and > 0 after loading
+  double focal_px = 0;    // pinhole focal length in pixels
   int filled_pixels = 0;  // unknown-depth pixels that were filled
   int width() const { return color.cols; }
   int height() const { return color.rows; }
@@ -90,7 +90,8 @@ struct DepthEncoding {
 
 // The inverse map's scale and shift through two anchors of different values:
 // 1/Z1 = A v1 + B, 1/Z2 = A v2 + B.
-std::pair<double, double> InverseDepthThroughAnchors(const cv::Mat& values, const std::vector<DepthAnchor>& anchors,
+std::pair<double, double> InverseDepthThroughAnchors(const cv::Mat& values,
+                                                     const std::vector<DepthAnchor>& anchors,
                                                      const std::string& what);
 
 // Metres from stored values (CV_32FC1). A value the encoding cannot turn into
@@ -131,8 +132,7 @@ int PrepareDepth(cv::Mat& depth_m, const SceneOptions& options, const std::strin
 int FillInvalidDepth(cv::Mat& depth_m);
 
 // Builds a scene from memory (tests, synthetic charts); checks sizes and depth.
-RgbdScene MakeScene(cv::Mat color_linear, cv::Mat depth_m, double focal_px,
-                    const SceneOptions& options = {});
+RgbdScene MakeScene(cv::Mat color_linear, cv::Mat depth_m, double focal_px, const SceneOptions& options = {});
 
 // The scene resampled by an integer factor (the paper's 1440x990 stand-in is
 // Motorcycle x2): colour bilinear (in linear light), depth nearest (no depth

@@ -15,19 +15,21 @@ void ValidateTrialLens(const TrialLens& l) {
   Require(std::isfinite(l.sphere_D) && std::isfinite(l.cylinder_D), "lens powers must be finite");
   Require(std::isfinite(l.axis_deg) && l.axis_deg >= 0 && l.axis_deg <= 180,
           "lens axis must be in 0..180 degrees, got " + std::to_string(l.axis_deg));
-  Require(std::isfinite(l.vertex_m) && l.vertex_m >= 0 && l.vertex_m < 1, "vertex distance must be in [0, 1) m");
+  Require(std::isfinite(l.vertex_m) && l.vertex_m >= 0 && l.vertex_m < 1,
+          "vertex distance must be in [0, 1) m");
   Require(std::isfinite(l.transmission) && l.transmission > 0 && l.transmission <= 1,
           "lens transmission must be in (0, 1]");
   Require(1 - l.vertex_m * l.PowerAlongAxis() > 0 && 1 - l.vertex_m * l.PowerAcrossAxis() > 0,
           "the lens's focus lies at the camera (1 - v P <= 0): magnification undefined");
 }
 
-SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::string& what, const std::string& form) {
+SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::string& what,
+                                           const std::string& form) {
   std::string t = text;
   for (char& c : t)
     if (c == 'x' || c == 'X' || c == '@' || c == ',') c = ' ';
-  const std::string message =
-      "cannot parse " + what + " '" + text + "': expected \"" + form + "\" in diopters and degrees (or a sphere alone)";
+  const std::string message = "cannot parse " + what + " '" + text + "': expected \"" + form +
+                              "\" in diopters and degrees (or a sphere alone)";
   std::istringstream in(t);
   std::vector<double> v;
   std::string tok;
@@ -96,7 +98,8 @@ cv::Matx23d MagnificationMap(double mag_axis, double mag_across, double axis_deg
 }
 
 cv::Matx23d MagnificationMap(double mag_axis, double mag_across, double axis_deg, cv::Size size) {
-  return MagnificationMap(mag_axis, mag_across, axis_deg, cv::Point2d((size.width - 1) / 2.0, (size.height - 1) / 2.0));
+  return MagnificationMap(mag_axis, mag_across, axis_deg,
+                          cv::Point2d((size.width - 1) / 2.0, (size.height - 1) / 2.0));
 }
 
 }  // namespace lgtsim

@@ -114,15 +114,16 @@ TrialLens ParseTrialLens(const std::string& text);
 struct SphereCylinderAxis {
   double sphere_D = 0, cylinder_D = 0, axis_deg = 0;
 };
-SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::string& what, const std::string& form);
+SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::string& what,
+                                           const std::string& form);
 
 // What a lens does to the image behind it (appendix A), nominal (mu_y) and
 // per colour channel (R, G, B). `chromatic` false: every channel nominal.
 struct LensOptics {
-  double mag_axis = 1, mag_across = 1;             // M along phi and phi + 90 (mu_y)
+  double mag_axis = 1, mag_across = 1;                               // M along phi and phi + 90 (mu_y)
   std::array<double, 3> mag_axis_c{1, 1, 1}, mag_across_c{1, 1, 1};  // M_c = 1 / (1 - v F_c): lateral colour
-  std::array<double, 3> power_axis_D{}, power_across_D{};  // effective chromatic powers F_c M
-  double nominal_axis_D = 0, nominal_across_D = 0;         // effective powers F M (mu_y)
+  std::array<double, 3> power_axis_D{}, power_across_D{};            // effective chromatic powers F_c M
+  double nominal_axis_D = 0, nominal_across_D = 0;                   // effective powers F M (mu_y)
 };
 // Validates `lens` (ValidateTrialLens) first. `object_distance_m`: the
 // chart's distance from the pupil, in the magnifications (infinity: eq. 5);

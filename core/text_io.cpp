@@ -1,5 +1,6 @@
 #include "core/text_io.h"
 
+#include <unistd.h>
 #include <atomic>
 #include <cmath>
 #include <csignal>
@@ -9,7 +10,6 @@
 #include <fstream>
 #include <limits>
 #include <sstream>
-#include <unistd.h>
 
 #include "core/error.h"
 
@@ -89,7 +89,10 @@ std::filesystem::path TemporaryPathFor(const std::string& target) {
 
 PendingFile::PendingFile(std::filesystem::path tmp, std::string target)
     : tmp_(std::move(tmp)), target_(std::move(target)), registered_(tmp_) {}
-PendingFile::PendingFile(PendingFile&& o) noexcept : tmp_(std::move(o.tmp_)), target_(std::move(o.target_)), done_(o.done_),
+PendingFile::PendingFile(PendingFile&& o) noexcept
+    : tmp_(std::move(o.tmp_)),
+      target_(std::move(o.target_)),
+      done_(o.done_),
       registered_(std::move(o.registered_)) {
   o.done_ = true;
 }
@@ -118,7 +121,9 @@ PendingFile WriteTextPending(const std::string& path, const std::string& text) {
   return PendingFile(tmp, path);
 }
 
-void WriteTextFile(const std::string& path, const std::string& text) { WriteTextPending(path, text).Commit(); }
+void WriteTextFile(const std::string& path, const std::string& text) {
+  WriteTextPending(path, text).Commit();
+}
 
 std::string ReadTextFile(const std::string& path) {
   Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");

@@ -81,7 +81,8 @@ RgbdScene SceneThroughLens(const RgbdScene& s, const TrialLens& lens) {
   RgbdScene out = s;
   const cv::Matx23d map = WornLensMagnificationMap(lens, s.color.size());
   cv::warpAffine(s.color, out.color, cv::Mat(map), s.color.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-  cv::warpAffine(s.depth_m, out.depth_m, cv::Mat(map), s.depth_m.size(), cv::INTER_NEAREST, cv::BORDER_REPLICATE);
+  cv::warpAffine(s.depth_m, out.depth_m, cv::Mat(map), s.depth_m.size(), cv::INTER_NEAREST,
+                 cv::BORDER_REPLICATE);
   if (lens.vertex_m > 0)
     for (int r = 0; r < out.depth_m.rows; ++r) {
       float* z = out.depth_m.ptr<float>(r);

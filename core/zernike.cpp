@@ -30,7 +30,8 @@ std::vector<double> RadialMonomials(int n, int m) {
 }  // namespace
 
 int OsaIndex(int n, int m) {
-  Require(n >= 0 && std::abs(m) <= n && (n - std::abs(m)) % 2 == 0, "no Zernike term of order n, frequency m");
+  Require(n >= 0 && std::abs(m) <= n && (n - std::abs(m)) % 2 == 0,
+          "no Zernike term of order n, frequency m");
   return (n * (n + 2) + m) / 2;
 }
 
@@ -59,7 +60,8 @@ ZernikeWavefront ReadZernikeFile(const std::string& path) {
     Require(static_cast<bool>(s >> value) && !(s >> rest) && std::isfinite(value),
             "Zernike file " + where + ": expected \"pupil_mm D\" or \"j c_um\"");
     if (key == "pupil_mm") {
-      Require(!have_pupil && value > 0 && value <= 12, "Zernike file " + where + ": one pupil_mm in (0, 12] mm");
+      Require(!have_pupil && value > 0 && value <= 12,
+              "Zernike file " + where + ": one pupil_mm in (0, 12] mm");
       w.pupil_mm = value;
       have_pupil = true;
       continue;
@@ -169,7 +171,7 @@ void AddTermMonomials(int n, int m, double c, std::vector<double>& out) {
   for (int k = M; k <= n; k += 2) {
     if (radial[k] == 0) continue;
     const int t = (k - M) / 2;
-    for (int l = (m >= 0 ? 0 : 1); l <= M; l += 2) {  // Re: even powers of i v, Im: odd
+    for (int l = (m >= 0 ? 0 : 1); l <= M; l += 2) {      // Re: even powers of i v, Im: odd
       const double i_power = ((l / 2) % 2) ? -1.0 : 1.0;  // i^l = +-1 (Re) or +-i (Im)
       const double angular = Binomial(M, l) * i_power;
       for (int s = 0; s <= t; ++s) {
@@ -182,7 +184,8 @@ void AddTermMonomials(int n, int m, double c, std::vector<double>& out) {
 }  // namespace
 
 HigherOrderWavefront::HigherOrderWavefront(const ZernikeWavefront& w) {
-  Require(std::isfinite(w.pupil_mm) && w.pupil_mm > 0, "higher-order aberrations need the pupil they are stated over");
+  Require(std::isfinite(w.pupil_mm) && w.pupil_mm > 0,
+          "higher-order aberrations need the pupil they are stated over");
   w_.pupil_mm = w.pupil_mm;
   radius_m_ = w.pupil_mm * 1e-3 / 2;
   monomials_m_.assign(kSide * kSide, 0.0);
@@ -241,9 +244,12 @@ std::shared_ptr<const HigherOrderWavefront> EyeHigherOrders(const ZernikeWavefro
 std::optional<ZernikeWavefront> ZernikePreset(const std::string& name) {
   ZernikeWavefront w;
   w.pupil_mm = 6;
-  if (name == "young") w.coefficients_um[OsaIndex(4, 0)] = 0.13;
-  else if (name == "keratoconus") w.coefficients_um[OsaIndex(3, -1)] = -2.0;
-  else return std::nullopt;
+  if (name == "young")
+    w.coefficients_um[OsaIndex(4, 0)] = 0.13;
+  else if (name == "keratoconus")
+    w.coefficients_um[OsaIndex(3, -1)] = -2.0;
+  else
+    return std::nullopt;
   return w;
 }
 

@@ -45,7 +45,6 @@ namespace lgtsim {
 int OsaIndex(int n, int m);
 std::pair<int, int> OsaOrders(int j);
 
-
 // Reads "pupil_mm D" then lines "j c_um" ('#' starts a comment); throws with
 // the file and line on anything else, a repeated j, or j > 65 (order 10).
 ZernikeWavefront ReadZernikeFile(const std::string& path);
@@ -107,6 +106,7 @@ std::optional<ZernikeWavefront> ZernikePreset(const std::string& name);
 // The higher orders of a wavefront given in the OSA frame over the stated
 // pupil, as the Eye takes them: rescaled to `pupil_mm`, mirrored into the
 // wearer's view; null when no term of order >= 3 is non-zero.
-std::shared_ptr<const HigherOrderWavefront> EyeHigherOrders(const ZernikeWavefront& osa_frame, double pupil_mm);
+std::shared_ptr<const HigherOrderWavefront> EyeHigherOrders(const ZernikeWavefront& osa_frame,
+                                                            double pupil_mm);
 
 }  // namespace lgtsim

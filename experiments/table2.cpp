@@ -22,10 +22,8 @@ namespace lgtsim {
 
 const std::vector<PaperRow>& PaperTable2() {
   static const std::vector<PaperRow> rows = {
-      {1, 0, -1, 86, 0.959, 34.426, 0.959, 34.401},
-      {2, 0, -0.5, 82, 0.942, 32.434, 0.942, 32.411},
-      {3, -0.25, -2.25, 69, 0.952, 36.382, 0.950, 36.312},
-      {4, 1, 0, 0, 0.986, 42.220, 0.987, 42.370},
+      {1, 0, -1, 86, 0.959, 34.426, 0.959, 34.401},        {2, 0, -0.5, 82, 0.942, 32.434, 0.942, 32.411},
+      {3, -0.25, -2.25, 69, 0.952, 36.382, 0.950, 36.312}, {4, 1, 0, 0, 0.986, 42.220, 0.987, 42.370},
       {5, 2.25, 0, 0, 0.991, 43.204, 0.991, 43.078},
   };
   return rows;
@@ -54,7 +52,8 @@ Simulation SimulateCapture(const cv::Mat& reference8, const Corrections& corr, c
   const cv::Mat reference = DecodeEightBit(reference8);
   auto corrected_scene = [&](const cv::Matx23d& geometry) {
     cv::Mat warped;
-    cv::warpAffine(reference, warped, cv::Mat(geometry), reference.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    cv::warpAffine(reference, warped, cv::Mat(geometry), reference.size(), cv::INTER_LINEAR,
+                   cv::BORDER_REPLICATE);
     warped = warped.mul(cv::Scalar(corr.gain[0], corr.gain[1], corr.gain[2]));
     return MakeScene(warped, cv::Mat(warped.size(), CV_32FC1, cv::Scalar(s.distance_m)), s.focal_px);
   };
@@ -69,11 +68,13 @@ Simulation SimulateCapture(const cv::Mat& reference8, const Corrections& corr, c
   double max_power = std::max(std::abs(corr.nominal_axis_D), std::abs(corr.nominal_across_D));
   for (int c = 0; c < 3; ++c)
     max_power = std::max({max_power, std::abs(corr.power_axis_D[c]), std::abs(corr.power_across_D[c])});
-  const double blur_px = s.focal_px * s.pupil_mm * 1e-3 * (max_power + std::abs(1 / s.focus_m - 1 / s.distance_m));
+  const double blur_px =
+      s.focal_px * s.pupil_mm * 1e-3 * (max_power + std::abs(1 / s.focus_m - 1 / s.distance_m));
   RenderSettings rs;
   rs.model = GatherModel::kTree;  // Table 2 reproduces the paper: its tree
   rs.planes = 1;
-  rs.rays = s.rays > 0 ? s.rays : std::max(314, LatticePointsInDisc(static_cast<int>(std::ceil(3.1 * blur_px))));
+  rs.rays =
+      s.rays > 0 ? s.rays : std::max(314, LatticePointsInDisc(static_cast<int>(std::ceil(3.1 * blur_px))));
   // 3. Without chromatic aberration: one tree at the nominal powers.
   Simulation out;
   const RenderResult nca = Render(
@@ -113,8 +114,9 @@ double WrapAxis(double a) {
 // The calibration on one row's images: the chart's layout, the nominal lens
 // (its vertex distance starts the alignment), JPEG systematics for JPEG
 // inputs. A fit that did not converge is refused.
-calibration::LensCalibration FitRow(int row, const TrialLens& lens, const ChartLayout& layout, const cv::Mat& reference8,
-                                    const cv::Mat& capture8, bool jpeg, calibration::CalibrationOptions options) {
+calibration::LensCalibration FitRow(int row, const TrialLens& lens, const ChartLayout& layout,
+                                    const cv::Mat& reference8, const cv::Mat& capture8, bool jpeg,
+                                    calibration::CalibrationOptions options) {
   options.layout = layout;
   options.jpeg_systematics = jpeg;
   try {
@@ -136,11 +138,12 @@ std::vector<int> RowsToRun(const Table2Options& o) {
   for (int r : rows) FindRow(r);
   for (const auto& [r, p] : o.photos) {
     FindRow(r);
-    Require(std::find(rows.begin(), rows.end(), r) != rows.end(), "photographs given for row " + std::to_string(r) +
-                                                                       ", which is not among the rows run");
+    Require(std::find(rows.begin(), rows.end(), r) != rows.end(),
+            "photographs given for row " + std::to_string(r) + ", which is not among the rows run");
   }
   Require(o.photos.empty() || o.photo_layout.has_value(),
-          "photographs need a chart layout in their pixels (photo_layout) for the white patches and focal length");
+          "photographs need a chart layout in their pixels (photo_layout) for the white patches and focal "
+          "length");
   return rows;
 }
 
@@ -152,12 +155,12 @@ std::map<int, std::pair<cv::Mat, cv::Mat>> ReadPhotographs(const Table2Options& 
     const cv::Mat ref = ReadEightBit(p.reference), cap = ReadEightBit(p.capture);
     Require(ref.size() == cap.size(), "row " + std::to_string(r) + ": capture '" + p.capture + "' is " +
                                           std::to_string(cap.cols) + "x" + std::to_string(cap.rows) +
-                                          " but reference '" + p.reference + "' is " + std::to_string(ref.cols) +
-                                          "x" + std::to_string(ref.rows));
+                                          " but reference '" + p.reference + "' is " +
+                                          std::to_string(ref.cols) + "x" + std::to_string(ref.rows));
     Require(ref.cols == o.photo_layout->width && ref.rows == o.photo_layout->height,
             "row " + std::to_string(r) + ": the photographs are " + std::to_string(ref.cols) + "x" +
-                std::to_string(ref.rows) + " but the layout is " + std::to_string(o.photo_layout->width) + "x" +
-                std::to_string(o.photo_layout->height));
+                std::to_string(ref.rows) + " but the layout is " + std::to_string(o.photo_layout->width) +
+                "x" + std::to_string(o.photo_layout->height));
     photos[r] = {ref, cap};
   }
   return photos;
@@ -233,7 +236,8 @@ std::vector<Table2Row> RunTable2(const Table2Options& o) {
   // Validate everything before the long work.
   const std::vector<int> rows = RowsToRun(o);
   std::map<int, std::pair<cv::Mat, cv::Mat>> photos = ReadPhotographs(o);
-  Require(std::isfinite(o.axis_error_deg) && std::isfinite(o.assumed_vertex_m), "sweep assumptions must be finite");
+  Require(std::isfinite(o.axis_error_deg) && std::isfinite(o.assumed_vertex_m),
+          "sweep assumptions must be finite");
   const ModelledSetup model = SetUpModel(o, photos.size() < rows.size());
 
   std::vector<Table2Row> out;
@@ -242,8 +246,8 @@ std::vector<Table2Row> RunTable2(const Table2Options& o) {
     t.paper = FindRow(row);
     // The paper's axes are marked on the trial frame (ISO 8429, seen facing the camera); the camera
     // looks through the lens from behind, so its view has the mirrored angle (core/eye.h).
-    const TrialLens lens{t.paper.sphere_D, t.paper.cylinder_D, DisplayAxisFromClinical(t.paper.axis_deg), o.vertex_m,
-                         o.transmission};
+    const TrialLens lens{t.paper.sphere_D, t.paper.cylinder_D, DisplayAxisFromClinical(t.paper.axis_deg),
+                         o.vertex_m, o.transmission};
     SimulationSettings ss;
     ss.pupil_mm = model.camera.pupil_mm;
     ss.focus_m = model.camera.focus_m;
@@ -290,13 +294,14 @@ std::string Table2Csv(const std::vector<Table2Row>& rows) {
   char buf[512];
   for (const Table2Row& r : rows) {
     constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();  // "nan": not fitted
-    const double v = r.fit ? r.fit->vertex_distance_m.value : kNaN, v_std = r.fit ? r.fit->vertex_distance_m.std : kNaN;
+    const double v = r.fit ? r.fit->vertex_distance_m.value : kNaN,
+                 v_std = r.fit ? r.fit->vertex_distance_m.std : kNaN;
     const double mu_r = r.fit ? r.fit->refractive_index[0].value : kNaN;
     const double mu_b = r.fit ? r.fit->refractive_index[2].value : kNaN;
-    std::snprintf(buf, sizeof buf, "%d,%g,%g,%g,%.4f,%s,%.4f,%s,%.4f,%s,%.4f,%s,%s,%s,%s,%s,%s,%s,%s,%s\n", r.paper.row,
-                  r.paper.sphere_D, r.paper.cylinder_D, r.paper.axis_deg, r.ca.ssim, FormatDecibels(r.ca.psnr, 3).c_str(),
-                  r.nca.ssim, FormatDecibels(r.nca.psnr, 3).c_str(), r.ca_nominal.ssim,
-                  FormatDecibels(r.ca_nominal.psnr, 3).c_str(), r.nca_nominal.ssim,
+    std::snprintf(buf, sizeof buf, "%d,%g,%g,%g,%.4f,%s,%.4f,%s,%.4f,%s,%.4f,%s,%s,%s,%s,%s,%s,%s,%s,%s\n",
+                  r.paper.row, r.paper.sphere_D, r.paper.cylinder_D, r.paper.axis_deg, r.ca.ssim,
+                  FormatDecibels(r.ca.psnr, 3).c_str(), r.nca.ssim, FormatDecibels(r.nca.psnr, 3).c_str(),
+                  r.ca_nominal.ssim, FormatDecibels(r.ca_nominal.psnr, 3).c_str(), r.nca_nominal.ssim,
                   FormatDecibels(r.nca_nominal.psnr, 3).c_str(), r.corrections_kind.c_str(),
                   Num(v * 1000, "%.3f").c_str(), Num(v_std * 1000, "%.3f").c_str(),
                   Num(r.corrections.gain[0], "%.5f").c_str(), Num(r.corrections.gain[1], "%.5f").c_str(),
@@ -310,42 +315,52 @@ std::string Table2Csv(const std::vector<Table2Row>& rows) {
 std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Options& o) {
   std::ostringstream s;
   char buf[4096];  // the settings paragraph is ~1.2 kB
-  const bool modelled = std::any_of(rows.begin(), rows.end(), [](const Table2Row& r) { return r.source == "model"; });
+  const bool modelled =
+      std::any_of(rows.begin(), rows.end(), [](const Table2Row& r) { return r.source == "model"; });
   s << "# Table 2: the tree's simulations against lens captures\n\n";
   if (modelled)
     s << "**The captures in rows marked `model` are modelled by wave optics (validate/capture.h), not "
          "photographed.** The paper's photographs are not public; this table measures the tree against an "
-         "independent physical model of the same experiment, and the paper's figures stand beside it only as a "
+         "independent physical model of the same experiment, and the paper's figures stand beside it only as "
+         "a "
          "yardstick.\n\n";
-  s << "| row | S | C | axis | source | CA SSIM (paper) | CA PSNR dB (paper) | NCA SSIM (paper) | NCA PSNR dB (paper) "
+  s << "| row | S | C | axis | source | CA SSIM (paper) | CA PSNR dB (paper) | NCA SSIM (paper) | NCA PSNR "
+       "dB (paper) "
        "| rays |\n|---|---|---|---|---|---|---|---|---|---|\n";
   for (const Table2Row& r : rows) {
-    std::snprintf(buf, sizeof buf, "| %d | %+.2f | %+.2f | %g | %s | %.4f (%.3f) | %s (%.3f) | %.4f (%.3f) | %s (%.3f) | %d |\n",
-                  r.paper.row, r.paper.sphere_D, r.paper.cylinder_D, r.paper.axis_deg, r.source.c_str(), r.ca.ssim,
-                  r.paper.ssim_ca, FormatDecibels(r.ca.psnr, 3).c_str(), r.paper.psnr_ca, r.nca.ssim, r.paper.ssim_nca,
-                  FormatDecibels(r.nca.psnr, 3).c_str(), r.paper.psnr_nca, r.simulation.rays);
+    std::snprintf(
+        buf, sizeof buf,
+        "| %d | %+.2f | %+.2f | %g | %s | %.4f (%.3f) | %s (%.3f) | %.4f (%.3f) | %s (%.3f) | %d |\n",
+        r.paper.row, r.paper.sphere_D, r.paper.cylinder_D, r.paper.axis_deg, r.source.c_str(), r.ca.ssim,
+        r.paper.ssim_ca, FormatDecibels(r.ca.psnr, 3).c_str(), r.paper.psnr_ca, r.nca.ssim, r.paper.ssim_nca,
+        FormatDecibels(r.nca.psnr, 3).c_str(), r.paper.psnr_nca, r.simulation.rays);
     s << buf;
   }
-  const bool any_other = std::any_of(rows.begin(), rows.end(), [](const Table2Row& r) { return r.corrections_kind != "nominal"; });
+  const bool any_other = std::any_of(rows.begin(), rows.end(),
+                                     [](const Table2Row& r) { return r.corrections_kind != "nominal"; });
   if (any_other) {
-    s << "\nThe figures above use each row's fitted corrections (or those read from a file); with the nominal "
+    s << "\nThe figures above use each row's fitted corrections (or those read from a file); with the "
+         "nominal "
          "(appendix A) corrections instead:\n\n"
-         "| row | corrections | CA SSIM fitted / nominal | CA PSNR dB fitted / nominal | NCA SSIM fitted / nominal "
+         "| row | corrections | CA SSIM fitted / nominal | CA PSNR dB fitted / nominal | NCA SSIM fitted / "
+         "nominal "
          "| NCA PSNR dB fitted / nominal |\n|---|---|---|---|---|---|\n";
     for (const Table2Row& r : rows) {
-      std::snprintf(buf, sizeof buf, "| %d | %s | %.4f / %.4f | %s / %s | %.4f / %.4f | %s / %s |\n", r.paper.row,
-                    r.corrections_kind.c_str(), r.ca.ssim, r.ca_nominal.ssim, FormatDecibels(r.ca.psnr, 3).c_str(),
-                    FormatDecibels(r.ca_nominal.psnr, 3).c_str(), r.nca.ssim, r.nca_nominal.ssim,
-                    FormatDecibels(r.nca.psnr, 3).c_str(), FormatDecibels(r.nca_nominal.psnr, 3).c_str());
+      std::snprintf(buf, sizeof buf, "| %d | %s | %.4f / %.4f | %s / %s | %.4f / %.4f | %s / %s |\n",
+                    r.paper.row, r.corrections_kind.c_str(), r.ca.ssim, r.ca_nominal.ssim,
+                    FormatDecibels(r.ca.psnr, 3).c_str(), FormatDecibels(r.ca_nominal.psnr, 3).c_str(),
+                    r.nca.ssim, r.nca_nominal.ssim, FormatDecibels(r.nca.psnr, 3).c_str(),
+                    FormatDecibels(r.nca_nominal.psnr, 3).c_str());
       s << buf;
     }
   }
-  const bool any_fit = std::any_of(rows.begin(), rows.end(), [](const Table2Row& r) { return r.fit.has_value(); });
+  const bool any_fit =
+      std::any_of(rows.begin(), rows.end(), [](const Table2Row& r) { return r.fit.has_value(); });
   if (any_fit) {
     s << "\nFitted by the calibration (`calibration::CalibrateCapture` on the row's reference and capture, "
          "+- one standard error; nominal: v = "
-      << Num(o.vertex_m * 1000, "%.0f") << " mm, transmission " << Num(o.transmission, "%.2f")
-      << ", mu_r " << Num(kLensIndex[0], "%.4f") << ", mu_b " << Num(kLensIndex[2], "%.4f")
+      << Num(o.vertex_m * 1000, "%.0f") << " mm, transmission " << Num(o.transmission, "%.2f") << ", mu_r "
+      << Num(kLensIndex[0], "%.4f") << ", mu_b " << Num(kLensIndex[2], "%.4f")
       << "; green is the reference, mu_g = mu_y):\n\n"
          "| row | v mm | gain R | gain G | gain B | mu_r | mu_b | lateral colour resolved | rms px |\n"
          "|---|---|---|---|---|---|---|---|---|\n";
@@ -353,49 +368,58 @@ std::string Table2Markdown(const std::vector<Table2Row>& rows, const Table2Optio
       if (!r.fit) continue;
       const calibration::LensCalibration& f = *r.fit;
       auto pm = [](double v, double sd, const char* fmt) { return Num(v, fmt) + " +- " + Num(sd, fmt); };
-      auto index = [&](int ch) { return pm(f.refractive_index[ch].value, f.refractive_index[ch].std, "%.4f"); };
+      auto index = [&](int ch) {
+        return pm(f.refractive_index[ch].value, f.refractive_index[ch].std, "%.4f");
+      };
       s << "| " << r.paper.row << " | "
         << pm(f.vertex_distance_m.value * 1000, f.vertex_distance_m.std * 1000, "%.2f") << " | "
-        << pm(r.corrections.gain[0], f.gain[0].std, "%.4f") << " | " << pm(r.corrections.gain[1], f.gain[1].std, "%.4f")
-        << " | " << pm(r.corrections.gain[2], f.gain[2].std, "%.4f") << " | " << index(0) << " | " << index(2) << " | "
+        << pm(r.corrections.gain[0], f.gain[0].std, "%.4f") << " | "
+        << pm(r.corrections.gain[1], f.gain[1].std, "%.4f") << " | "
+        << pm(r.corrections.gain[2], f.gain[2].std, "%.4f") << " | " << index(0) << " | " << index(2) << " | "
         << (f.dispersion_resolved ? "yes" : "no") << " | " << Num(f.rms_residual_px, "%.3f") << " |\n";
     }
   }
   for (const Table2Row& r : rows)
     if (r.corrections.source != Corrections{}.source)
       s << "\nRow " << r.paper.row << " corrections: " << r.corrections.source << ".";
-  s << "\n\nCA: the simulation renders each channel with its own effective power S_c = S M (mu_c - 1) / (mu_y - 1) "
-       "from the reference warped by that channel's magnification M_c (lateral colour: nominal M_c = 1 / (1 - v P_c), "
-       "or the fitted per-channel maps where the calibration resolved the dispersion); NCA: all channels at S M, "
-       "warped by green's magnification, as the paper does. Metrics: SSIM (Gaussian 11x11, sigma 1.5, 5-pixel border left out) and PSNR "
+  s << "\n\nCA: the simulation renders each channel with its own effective power S_c = S M (mu_c - 1) / "
+       "(mu_y - 1) "
+       "from the reference warped by that channel's magnification M_c (lateral colour: nominal M_c = 1 / (1 "
+       "- v P_c), "
+       "or the fitted per-channel maps where the calibration resolved the dispersion); NCA: all channels at "
+       "S M, "
+       "warped by green's magnification, as the paper does. Metrics: SSIM (Gaussian 11x11, sigma 1.5, "
+       "5-pixel border left out) and PSNR "
        "(pooled MSE) on the 8-bit sRGB images, the capture as reference, as scikit-image computes them.\n\n";
   if (modelled) {
     const CameraModel& c = o.camera;
     const double focal = c.focal_px > 0 ? c.focal_px : o.chart.focal_px;
-    std::snprintf(buf, sizeof buf,
-                  "## Settings\n\n"
-                  "- chart: %dx%d px at %.2f m, focal length %.1f px (the paper's camera: 20 mm over a 4.30 um "
-                  "pixel), tumbling E rows, fiducials, white patches (`lgtsim chart`)\n"
-                  "- camera: pupil %.1f mm (f/5), focused at %.2f m, wavelengths 700/510/440 nm, wave-optics PSF "
-                  "per channel integrated over each pixel\n"
-                  "- trial lens: vertex distance %.0f mm, transmission %.2f, magnification 1/(1 - v P) per meridian, "
-                  "chromatic power and lateral colour (a magnification per channel) with mu = 1.4998/1.5085/1.5152 %s\n"
-                  "- sensor (ISO 100, APS-C): full well %.0f e-, read noise %.1f e-, the chart's white at %.0f %% of "
-                  "full scale without the lens; shot noise Gaussian with variance = electrons; sRGB, 8-bit, JPEG "
-                  "quality %d%s\n"
-                  "- compensation: fitted per row where listed above (magnification per meridian, axis, pose, gain per "
-                  "channel and refractive indices, from the chart's fiducials and white patches); nominal: "
-                  "magnification and effective powers from the known lens (appendix A), brightness from the white "
-                  "patches' ratio per channel\n"
-                  "- simulation: the tree with one plane at the chart's distance, the camera as the eye "
-                  "(S = 1/focus + effective power per meridian), pupil-grid rays as listed\n\n",
-                  o.chart.width, o.chart.height, o.chart.distance_m, focal, c.pupil_mm, c.focus_m, o.vertex_m * 1000,
-                  o.transmission, c.chromatic ? "(on)" : "(off in the capture)", c.full_well_e, c.read_noise_e,
-                  c.white_level * 100, c.jpeg_quality, c.noise ? "" : " (noise off)");
+    std::snprintf(
+        buf, sizeof buf,
+        "## Settings\n\n"
+        "- chart: %dx%d px at %.2f m, focal length %.1f px (the paper's camera: 20 mm over a 4.30 um "
+        "pixel), tumbling E rows, fiducials, white patches (`lgtsim chart`)\n"
+        "- camera: pupil %.1f mm (f/5), focused at %.2f m, wavelengths 700/510/440 nm, wave-optics PSF "
+        "per channel integrated over each pixel\n"
+        "- trial lens: vertex distance %.0f mm, transmission %.2f, magnification 1/(1 - v P) per meridian, "
+        "chromatic power and lateral colour (a magnification per channel) with mu = 1.4998/1.5085/1.5152 %s\n"
+        "- sensor (ISO 100, APS-C): full well %.0f e-, read noise %.1f e-, the chart's white at %.0f %% of "
+        "full scale without the lens; shot noise Gaussian with variance = electrons; sRGB, 8-bit, JPEG "
+        "quality %d%s\n"
+        "- compensation: fitted per row where listed above (magnification per meridian, axis, pose, gain per "
+        "channel and refractive indices, from the chart's fiducials and white patches); nominal: "
+        "magnification and effective powers from the known lens (appendix A), brightness from the white "
+        "patches' ratio per channel\n"
+        "- simulation: the tree with one plane at the chart's distance, the camera as the eye "
+        "(S = 1/focus + effective power per meridian), pupil-grid rays as listed\n\n",
+        o.chart.width, o.chart.height, o.chart.distance_m, focal, c.pupil_mm, c.focus_m, o.vertex_m * 1000,
+        o.transmission, c.chromatic ? "(on)" : "(off in the capture)", c.full_well_e, c.read_noise_e,
+        c.white_level * 100, c.jpeg_quality, c.noise ? "" : " (noise off)");
     s << buf;
   }
   if (o.assumed_vertex_m >= 0 || o.axis_error_deg != 0) {
-    std::snprintf(buf, sizeof buf, "The simulation assumed a vertex distance of %.0f mm and an axis error of %+.1f deg.\n\n",
+    std::snprintf(buf, sizeof buf,
+                  "The simulation assumed a vertex distance of %.0f mm and an axis error of %+.1f deg.\n\n",
                   (o.assumed_vertex_m >= 0 ? o.assumed_vertex_m : o.vertex_m) * 1000, o.axis_error_deg);
     s << buf;
   }
@@ -410,8 +434,9 @@ std::string Table2Sweeps(const Table2Options& options) {
   char buf[256];
   auto emit = [&](const std::string& sweep, double value, const std::vector<Table2Row>& rows) {
     for (const Table2Row& r : rows) {
-      std::snprintf(buf, sizeof buf, "%s,%d,%g,%.4f,%s,%.4f,%s\n", sweep.c_str(), r.paper.row, value, r.ca.ssim,
-                    FormatDecibels(r.ca.psnr, 3).c_str(), r.nca.ssim, FormatDecibels(r.nca.psnr, 3).c_str());
+      std::snprintf(buf, sizeof buf, "%s,%d,%g,%.4f,%s,%.4f,%s\n", sweep.c_str(), r.paper.row, value,
+                    r.ca.ssim, FormatDecibels(r.ca.psnr, 3).c_str(), r.nca.ssim,
+                    FormatDecibels(r.nca.psnr, 3).c_str());
       s << buf;
     }
   };

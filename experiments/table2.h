@@ -21,8 +21,8 @@
 // modelled by wave optics (validate/capture.h), not photographed; user
 // photographs can replace them per row (Table2Options::photos).
 #pragma once
-#include <opencv2/core.hpp>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 
 #include <array>
 #include <map>
@@ -58,7 +58,8 @@ struct Simulation {
   double render_ms = 0;
 };
 // The tree (one plane at distance_m) on the corrected reference.
-Simulation SimulateCapture(const cv::Mat& reference8, const Corrections& corrections, const SimulationSettings& settings);
+Simulation SimulateCapture(const cv::Mat& reference8, const Corrections& corrections,
+                           const SimulationSettings& settings);
 
 // One row's input: modelled (empty paths) or a user's photographs.
 struct RowPhotos {
@@ -66,15 +67,15 @@ struct RowPhotos {
 };
 
 struct Table2Options {
-  ChartOptions chart;               // the modelled chart
-  CameraModel camera;               // focal_px 0 = the chart's
+  ChartOptions chart;  // the modelled chart
+  CameraModel camera;  // focal_px 0 = the chart's
   double vertex_m = 0.054, transmission = 0.92;
   uint64_t seed = 1;
   int rays = 0;
-  std::vector<int> rows;            // empty = all five
-  std::map<int, RowPhotos> photos;  // rows measured on photographs
-  std::optional<ChartLayout> photo_layout;   // white patches in the photographs' pixels
-  std::map<int, Corrections> corrections;    // fitted corrections replacing the nominal ones (from files)
+  std::vector<int> rows;                    // empty = all five
+  std::map<int, RowPhotos> photos;          // rows measured on photographs
+  std::optional<ChartLayout> photo_layout;  // white patches in the photographs' pixels
+  std::map<int, Corrections> corrections;   // fitted corrections replacing the nominal ones (from files)
   // Fit each other row's corrections with the calibration (false: the
   // nominal ones). `calibration` supplies its options but the layout and the
   // JPEG systematics, which each row sets (the chart's layout; on for
@@ -89,15 +90,16 @@ struct Table2Options {
 struct Table2Row {
   PaperRow paper;
   ImageComparison ca, nca;
-  std::string source;  // "model" or "photographs"
+  std::string source;       // "model" or "photographs"
   Corrections corrections;  // what ca / nca used: fitted (or from a file) when there are such, else nominal
   Simulation simulation;
-  std::string corrections_kind = "nominal";  // "nominal", "fitted" (the calibration) or "file" (Table2Options::corrections)
+  // "nominal", "fitted" (the calibration) or "file" (Table2Options::corrections)
+  std::string corrections_kind = "nominal";
   std::optional<calibration::LensCalibration> fit;  // the calibration's fit ("fitted" rows)
   // The nominal (appendix A) corrections and their figures; equal to the above on "nominal" rows.
   Corrections nominal;
   ImageComparison ca_nominal, nca_nominal;
-  cv::Mat reference, capture;  // CV_8UC3
+  cv::Mat reference, capture;                       // CV_8UC3
   std::vector<uchar> reference_jpeg, capture_jpeg;  // modelled rows
   nlohmann::json truth;
 };

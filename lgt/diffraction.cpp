@@ -30,8 +30,8 @@ cv::Mat AiryPattern(double pupil_mm, double wavelength_nm, double focal_px) {
           "diffraction needs a pupil, a wavelength and a focal length > 0");
   const double zero_px = AiryFirstZeroPx(pupil_mm, wavelength_nm, focal_px);
   const int R = std::max(2, static_cast<int>(std::ceil(16 * zero_px)));
-  Require(R <= 1024, "diffraction: the Airy pattern would reach " + std::to_string(R) +
-                         " px (first zero " + std::to_string(zero_px) + " px); lower the focal length");
+  Require(R <= 1024, "diffraction: the Airy pattern would reach " + std::to_string(R) + " px (first zero " +
+                         std::to_string(zero_px) + " px); lower the focal length");
   // Samples per pixel side: 9, or enough that the central lobe gets ~18 across.
   int sub = std::max(9, static_cast<int>(std::ceil(18 / (2 * zero_px))));
   if (sub % 2 == 0) ++sub;
@@ -70,8 +70,8 @@ cv::Mat WithDiffraction(const cv::Mat& image, double pupil_mm, double focal_px,
   std::vector<cv::Mat> ch;
   cv::split(image, ch);
   for (size_t c = 0; c < ch.size(); ++c)
-    cv::filter2D(ch[c], ch[c], CV_32F, AiryPattern(pupil_mm, wavelengths_nm[c], focal_px), cv::Point(-1, -1), 0,
-                 border);
+    cv::filter2D(ch[c], ch[c], CV_32F, AiryPattern(pupil_mm, wavelengths_nm[c], focal_px), cv::Point(-1, -1),
+                 0, border);
   // Large kernels go through the DFT, whose rounding leaves ~1e-9 of either
   // sign where the image is black; light is not negative.
   for (cv::Mat& c : ch) cv::max(c, 0.0, c);
@@ -83,12 +83,14 @@ cv::Mat WithDiffraction(const cv::Mat& image, double pupil_mm, double focal_px,
 cv::Mat PointSpreadWithDiffraction(const cv::Mat& psf, double pupil_mm, double focal_px,
                                    const std::array<double, 3>& wavelengths_nm, int side) {
   int reach = 0;
-  for (int c = 0; c < psf.channels(); ++c) reach = std::max(reach, AiryPattern(pupil_mm, wavelengths_nm[c], focal_px).rows / 2);
+  for (int c = 0; c < psf.channels(); ++c)
+    reach = std::max(reach, AiryPattern(pupil_mm, wavelengths_nm[c], focal_px).rows / 2);
   cv::Mat padded;
   cv::copyMakeBorder(psf, padded, reach, reach, reach, reach, cv::BORDER_CONSTANT, cv::Scalar::all(0));
   cv::Mat out = WithDiffraction(padded, pupil_mm, focal_px, wavelengths_nm, cv::BORDER_CONSTANT);
   if (side <= 0) return out;
-  Require(side % 2 == 1 && side <= out.rows, "diffraction: the PSF side must be odd and fit the padded image");
+  Require(side % 2 == 1 && side <= out.rows,
+          "diffraction: the PSF side must be odd and fit the padded image");
   const int o = (out.rows - side) / 2;
   return out(cv::Rect(o, o, side, side)).clone();
 }

@@ -5,10 +5,10 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <immintrin.h>
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <immintrin.h>
 
 #include "core/error.h"
 
@@ -31,7 +31,10 @@ CellPart InsideDisc(double x0, double y0, double h) {
       const double x = x0 + (i + 0.5) * h / kSub, y = y0 + (j + 0.5) * h / kSub;
       if (x * x + y * y > 1.0) continue;
       ++inside;
-      i0 = std::min(i0, i); i1 = std::max(i1, i); j0 = std::min(j0, j); j1 = std::max(j1, j);
+      i0 = std::min(i0, i);
+      i1 = std::max(i1, i);
+      j0 = std::min(j0, j);
+      j1 = std::max(j1, j);
     }
   if (inside == 0) return {0, 0, 0, 0, 0};
   const double step = h / kSub;
@@ -60,7 +63,8 @@ std::vector<PupilCell> PupilCells(int n) {
 
 int ChooseLattice(double max_blur_px, double spacing_px, int min_radius, int max_radius) {
   Require(std::isfinite(max_blur_px) && max_blur_px >= 0, "the largest blur must be finite and >= 0");
-  Require(spacing_px > 0 && min_radius >= 1 && max_radius >= min_radius, "bad lattice spacing or radius range");
+  Require(spacing_px > 0 && min_radius >= 1 && max_radius >= min_radius,
+          "bad lattice spacing or radius range");
   const double n = std::ceil(max_blur_px / (2 * spacing_px));
   return static_cast<int>(std::clamp(n, double(min_radius), double(max_radius)));
 }
@@ -100,14 +104,18 @@ void GroupPlanes(FootprintRays& rays, int r, double merge_px) {
       bool fits = true;
       for (int i = 0; i < 4; ++i) fits = fits && std::max(hi[i], e[i]) - std::min(lo[i], e[i]) <= tolerance;
       if (!fits) break;
-      for (int i = 0; i < 4; ++i) { lo[i] = std::min(lo[i], e[i]); hi[i] = std::max(hi[i], e[i]); }
+      for (int i = 0; i < 4; ++i) {
+        lo[i] = std::min(lo[i], e[i]);
+        hi[i] = std::max(hi[i], e[i]);
+      }
       ++last;
     }
     Footprint g = f[k];
     if (last > k) {
       double m[4];
       for (int i = 0; i < 4; ++i) m[i] = (lo[i] + hi[i]) / 2;
-      g = {float((m[0] + m[1]) / 2), float((m[2] + m[3]) / 2), float(m[1] - m[0]), float(m[3] - m[2]), f[k].level};
+      g = {float((m[0] + m[1]) / 2), float((m[2] + m[3]) / 2), float(m[1] - m[0]), float(m[3] - m[2]),
+           f[k].level};
     }
     rays.groups.push_back({k, last, g});
     k = last + 1;
@@ -117,7 +125,8 @@ void GroupPlanes(FootprintRays& rays, int r, double merge_px) {
 void MatchLevelZeroSpread(FootprintRays& rays, int k);
 }  // namespace
 
-FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes, double focal_px, double merge_px) {
+FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes, double focal_px,
+                                double merge_px) {
   ValidateEye(eye);
   Require(focal_px > 0, "focal length must be positive");
   Require(std::isfinite(merge_px) && merge_px >= 0 && merge_px <= 8,
@@ -146,8 +155,10 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
       const auto o = offset(r[0]), ox = offset(r[1]), oy = offset(r[2]);
       // The cell's image is the parallelogram spanned by J (width, 0) and J (0, height);
       // the box spans its larger edge projection on each axis (exact when J is diagonal).
-      const double wx = std::max(std::abs(ox[0] - o[0]) * cell.width, std::abs(oy[0] - o[0]) * cell.height) / kStep;
-      const double wy = std::max(std::abs(ox[1] - o[1]) * cell.width, std::abs(oy[1] - o[1]) * cell.height) / kStep;
+      const double wx =
+          std::max(std::abs(ox[0] - o[0]) * cell.width, std::abs(oy[0] - o[0]) * cell.height) / kStep;
+      const double wy =
+          std::max(std::abs(ox[1] - o[1]) * cell.width, std::abs(oy[1] - o[1]) * cell.height) / kStep;
       Require(std::abs(o[0]) + wx < 30000 && std::abs(o[1]) + wy < 30000,
               "blur too large: a footprint reaches beyond 30000 px");
       out.footprint.push_back({float(o[0]), float(o[1]), float(wx), float(wy), 0});
@@ -188,7 +199,8 @@ cv::Mat HalveBox(const cv::Mat& in) {
     float* o = out.ptr<float>(y);
     for (int x = 0; x < W; ++x) {
       const int x0 = 2 * x * ch, x1 = std::min(2 * x + 1, in.cols - 1) * ch;
-      for (int c = 0; c < ch; ++c) o[x * ch + c] = 0.25f * (r0[x0 + c] + r0[x1 + c] + r1[x0 + c] + r1[x1 + c]);
+      for (int c = 0; c < ch; ++c)
+        o[x * ch + c] = 0.25f * (r0[x0 + c] + r0[x1 + c] + r1[x0 + c] + r1[x1 + c]);
     }
   });
   return out;
@@ -213,8 +225,8 @@ cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
       const float i10 = p1[xa] <= k ? 1.f : 0.f, i11 = p1[xb] <= k ? 1.f : 0.f;
       o[4 * x] = 0.25f * (i00 + i01 + i10 + i11);
       for (int c = 0; c < 3; ++c)
-        o[4 * x + 1 + c] =
-            0.25f * (i00 * c0[3 * xa + c] + i01 * c0[3 * xb + c] + i10 * c1[3 * xa + c] + i11 * c1[3 * xb + c]);
+        o[4 * x + 1 + c] = 0.25f * (i00 * c0[3 * xa + c] + i01 * c0[3 * xb + c] + i10 * c1[3 * xa + c] +
+                                    i11 * c1[3 * xb + c]);
     }
   });
   return out;
@@ -222,8 +234,8 @@ cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
 
 }  // namespace
 
-PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int levels, int pad, BorderRule border,
-                           const PyramidPlanes& wanted)
+PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int levels, int pad,
+                           BorderRule border, const PyramidPlanes& wanted)
     : plane_count_(stack.count()), pad_(pad), border_(border), size_(color.size()) {
   const cv::Mat& plane_index = stack.index;
   const int plane_count = stack.count();
@@ -242,7 +254,9 @@ PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int le
   if (levels == 0) return;
   color_.push_back(HalveBox(padded_color));
   for (int L = 2; L <= levels; ++L) color_.push_back(HalveBox(color_.back()));
-  auto want = [&](int L, int k) { return wanted.empty() || (k < int(wanted[L - 1].size()) && wanted[L - 1][k]); };
+  auto want = [&](int L, int k) {
+    return wanted.empty() || (k < int(wanted[L - 1].size()) && wanted[L - 1][k]);
+  };
   // Plane by plane: level 1 from the pixels, each further level from the one
   // below, kept where wanted.
   tbb::parallel_for(0, plane_count - 1, [&](int k) {
@@ -325,11 +339,18 @@ double TentSpread(double x, double w) {
 // the disocclusion rule and the cost are unchanged; at large blurs s -> 1.
 void MatchAxisSpread(FootprintRays& rays, int k, bool y_axis) {
   const int nr = rays.ray_count(), np = rays.plane_count;
-  auto o = [&](int r) -> float& { Footprint& f = rays.footprint[size_t(r) * np + k]; return y_axis ? f.oy : f.ox; };
-  auto w = [&](int r) -> float& { Footprint& f = rays.footprint[size_t(r) * np + k]; return y_axis ? f.wy : f.wx; };
+  auto o = [&](int r) -> float& {
+    Footprint& f = rays.footprint[size_t(r) * np + k];
+    return y_axis ? f.oy : f.ox;
+  };
+  auto w = [&](int r) -> float& {
+    Footprint& f = rays.footprint[size_t(r) * np + k];
+    return y_axis ? f.wy : f.wx;
+  };
   double mean = 0, target = 0;
   for (int r = 0; r < nr; ++r) mean += rays.weight[r] * o(r);
-  for (int r = 0; r < nr; ++r) target += rays.weight[r] * ((o(r) - mean) * (o(r) - mean) + w(r) * w(r) / 12.0);
+  for (int r = 0; r < nr; ++r)
+    target += rays.weight[r] * ((o(r) - mean) * (o(r) - mean) + w(r) * w(r) / 12.0);
   auto spread = [&](double s) {
     double m2 = 0;
     for (int r = 0; r < nr; ++r) {
@@ -391,7 +412,10 @@ PacketWeights MakePacketWeights(const std::vector<AxisWeights>& x, int level) {
   for (int p = 0; p < n; ++p) {
     int lo = 1 << 30, hi = -(1 << 30);
     auto rel = [&](int l) { return ((p + l) >> level) + x[(p + l) & (n - 1)].j0; };
-    for (int l = 0; l < kLanes; ++l) { lo = std::min(lo, rel(l)); hi = std::max(hi, rel(l) + 3); }
+    for (int l = 0; l < kLanes; ++l) {
+      lo = std::min(lo, rel(l));
+      hi = std::max(hi, rel(l) + 3);
+    }
     std::vector<float> w(size_t(hi - lo + 1) * kLanes, 0.f);
     for (int l = 0; l < kLanes; ++l)
       for (int i = 0; i < 4; ++i) w[size_t(rel(l) - lo + i) * kLanes + l] = x[(p + l) & (n - 1)].w[i];
@@ -555,7 +579,10 @@ void SeeLevel(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes
     }
     s.a[l] = a;
     s.n[l] = n;
-    for (int ch = 0; ch < 3; ++ch) { s.c[ch][l] = c[ch]; s.f[ch][l] = f[ch]; }
+    for (int ch = 0; ch < 3; ++ch) {
+      s.c[ch][l] = c[ch];
+      s.f[ch][l] = f[ch];
+    }
   }
 }
 
@@ -599,7 +626,10 @@ bool Untouched(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lane
     const AxisWeights& ay = st.y[0];
     int i0 = 4, i1 = -1;
     for (int i = 0; i < 4; ++i)
-      if (ax.w[i] != 0) { i0 = std::min(i0, i); i1 = i; }
+      if (ax.w[i] != 0) {
+        i0 = std::min(i0, i);
+        i1 = i;
+      }
     for (int j = 0; j < 4; ++j) {
       if (ay.w[j] == 0) continue;
       const uint8_t* P = pyr.index().ptr<uint8_t>(y0 + ay.j0 + j) + x0 + ax.j0;
@@ -653,8 +683,10 @@ void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out)
     auto see = [&](int gi, Seen& s) {
       const Step& st = g.steps[gi];
       const bool whole = st.first <= k0 && st.last >= k1;  // every tap hits
-      if (st.level == 0) (whole ? SeeBaseWhole : SeeBase)(pyr, st, x0, y0, lanes, s);
-      else (whole ? SeeLevelWhole : SeeLevel)(pyr, st, x0, y0, lanes, s);
+      if (st.level == 0)
+        (whole ? SeeBaseWhole : SeeBase)(pyr, st, x0, y0, lanes, s);
+      else
+        (whole ? SeeLevelWhole : SeeLevel)(pyr, st, x0, y0, lanes, s);
     };
     for (int gi = g.rays.group_begin[r]; gi < g.rays.group_begin[r + 1]; ++gi) {
       if (g.steps[gi].last < k0) continue;  // nearer than every plane in reach
@@ -689,7 +721,6 @@ void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out)
     for (int ch = 0; ch < 3; ++ch) out[3 * l + ch] = acc[ch][l];
 }
 
-
 // The same packet with AVX-512 (F, BW, VL): one lane per pixel in one
 // register, the same operations in the same order (no FMA contraction), so
 // the result is bit-identical to GatherPacket's.
@@ -718,13 +749,15 @@ LGTSIM_AVX512 void SeeBaseV(const PlanePyramid& pyr, const Step& st, int x0, int
 }
 
 // SeeBaseWhole's AVX-512 twin.
-LGTSIM_AVX512 void SeeBaseWholeV(const PlanePyramid& pyr, const Step& st, int x0, int y0, __mmask16 m, SeenV& s) {
+LGTSIM_AVX512 void SeeBaseWholeV(const PlanePyramid& pyr, const Step& st, int x0, int y0, __mmask16 m,
+                                 SeenV& s) {
   const BaseTaps taps = TapsOf(st, x0, y0);
   for (int t = 0; t < taps.n; ++t) {
     const auto [w, row, col] = taps.tap[t];
     const __m512 wv = _mm512_set1_ps(w);
     for (int ch = 0; ch < 3; ++ch)
-      s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, pyr.channel(ch).ptr<float>(row) + col)));
+      s.f[ch] = _mm512_add_ps(
+          s.f[ch], _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, pyr.channel(ch).ptr<float>(row) + col)));
   }
   s.a = _mm512_set1_ps(st.weight_sum);
   for (int ch = 0; ch < 3; ++ch) s.c[ch] = s.f[ch];
@@ -795,8 +828,10 @@ LGTSIM_AVX512 void GatherPacketV(const GatherContext& g, int cx, int cy, int lan
       const Step& st = g.steps[gi];
       s = SeenV{zero, zero, {zero, zero, zero}, {zero, zero, zero}};
       const bool whole = st.first <= k0 && st.last >= k1;  // every tap hits
-      if (st.level == 0) (whole ? SeeBaseWholeV : SeeBaseV)(pyr, st, x0, y0, m, s);
-      else (whole ? SeeLevelWholeV : SeeLevelV)(pyr, st, x0, y0, s);
+      if (st.level == 0)
+        (whole ? SeeBaseWholeV : SeeBaseV)(pyr, st, x0, y0, m, s);
+      else
+        (whole ? SeeLevelWholeV : SeeLevelV)(pyr, st, x0, y0, s);
     };
     for (int gi = g.rays.group_begin[r]; gi < g.rays.group_begin[r + 1]; ++gi) {
       if (g.steps[gi].last < k0) continue;
@@ -814,7 +849,8 @@ LGTSIM_AVX512 void GatherPacketV(const GatherContext& g, int cx, int cy, int lan
       pending = -1;
       const __m512 wt = _mm512_mul_ps(weight, t);
       for (int ch = 0; ch < 3; ++ch) {
-        acc[ch] = _mm512_add_ps(acc[ch], _mm512_mul_ps(wt, _mm512_add_ps(s.c[ch], _mm512_mul_ps(s.n, parent[ch]))));
+        acc[ch] =
+            _mm512_add_ps(acc[ch], _mm512_mul_ps(wt, _mm512_add_ps(s.c[ch], _mm512_mul_ps(s.n, parent[ch]))));
         parent[ch] = s.f[ch];
       }
       const __m512 next = _mm512_mul_ps(t, _mm512_max_ps(zero, _mm512_sub_ps(_mm512_sub_ps(one, s.a), s.n)));
@@ -857,14 +893,18 @@ bool FootprintKernelAvailable(FootprintKernel kernel) {
 cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const PlaneStack& stack,
                          const PlanePyramid& pyramid, cv::Rect window, FootprintKernel kernel) {
   const cv::Mat& plane_index = stack.index;
-  if (kernel == FootprintKernel::kAuto) kernel = HasAvx512() ? FootprintKernel::kAvx512 : FootprintKernel::kPortable;
+  if (kernel == FootprintKernel::kAuto)
+    kernel = HasAvx512() ? FootprintKernel::kAvx512 : FootprintKernel::kPortable;
   Require(FootprintKernelAvailable(kernel), "this CPU lacks AVX-512 (F, BW, VL, DQ)");
-  Require(color.type() == CV_32FC3 && plane_index.type() == CV_8UC1, "gather needs float RGB and a plane map");
+  Require(color.type() == CV_32FC3 && plane_index.type() == CV_8UC1,
+          "gather needs float RGB and a plane map");
   Require(color.size() == plane_index.size() && color.size() == pyramid.size(),
           "colour, plane map and pyramid differ in size");
   Require(pyramid.levels() >= rays.max_level(), "the plane pyramid has too few levels for these footprints");
-  Require(pyramid.pad() >= FootprintPad(rays), "the plane pyramid's border pad is narrower than FootprintPad");
-  Require(rays.plane_count == pyramid.plane_count(), "the pyramid and the footprints have different plane counts");
+  Require(pyramid.pad() >= FootprintPad(rays),
+          "the plane pyramid's border pad is narrower than FootprintPad");
+  Require(rays.plane_count == pyramid.plane_count(),
+          "the pyramid and the footprints have different plane counts");
   Require(pyramid.Covers(PyramidPlanesFor(rays)), "the plane pyramid lacks planes these footprints read");
   const cv::Rect full(0, 0, color.cols, color.rows);
   if (window.empty()) window = full;
@@ -889,8 +929,10 @@ cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const 
       float* o = out.ptr<float>(y);
       for (int x = 0; x < window.width; x += kLanes) {
         const int lanes = std::min(kLanes, window.width - x);
-        if (kernel == FootprintKernel::kAvx512) GatherPacketV(g, window.x + x, window.y + y, lanes, o + 3 * x);
-        else GatherPacket(g, window.x + x, window.y + y, lanes, o + 3 * x);
+        if (kernel == FootprintKernel::kAvx512)
+          GatherPacketV(g, window.x + x, window.y + y, lanes, o + 3 * x);
+        else
+          GatherPacket(g, window.x + x, window.y + y, lanes, o + 3 * x);
       }
     }
   });

@@ -113,8 +113,8 @@ class PlanePyramid {
   int plane_count() const { return plane_count_; }
   int pad() const { return pad_; }
   BorderRule border() const { return border_; }
-  cv::Size size() const { return size_; }  // the unpadded image
-  const cv::Mat& index() const { return index_; }             // CV_8UC1, padded
+  cv::Size size() const { return size_; }                       // the unpadded image
+  const cv::Mat& index() const { return index_; }               // CV_8UC1, padded
   const cv::Mat& channel(int c) const { return channels_[c]; }  // CV_32FC1 R, G, B, padded
   // Level L >= 1: CV_32FC4 (Q, S r g b) of [plane <= k], k < plane_count() - 1; CV_32FC3 mean colour.
   const cv::Mat& plane(int level, int k) const { return planes_[level - 1][k]; }

@@ -26,8 +26,8 @@
 // literal recursive form, kept as the reference for tests and benchmarks.
 // Build, pack and gather are tree_build.cpp, packed_tree.cpp, tree_gather.cpp.
 #pragma once
-#include <opencv2/core.hpp>
 #include <cstdint>
+#include <opencv2/core.hpp>
 #include <vector>
 
 #include "core/eye.h"
@@ -40,12 +40,12 @@ struct LightGatheringTree {
   int ray_count = 0;    // NR actually used
   int plane_count = 0;  // NP
   // Per node, preorder, node 0 the root.
-  std::vector<int16_t> dx, dy;           // cell offset (columns right, rows down)
-  std::vector<int32_t> parent;           // -1 for the root
-  std::vector<int32_t> rays;             // rays through the node
-  std::vector<float> weight;             // rays / NR
-  std::vector<uint8_t> level;            // 0 root, l >= 1 plane l - 1
-  std::vector<int32_t> subtree_end;      // one past the node's last descendant
+  std::vector<int16_t> dx, dy;       // cell offset (columns right, rows down)
+  std::vector<int32_t> parent;       // -1 for the root
+  std::vector<int32_t> rays;         // rays through the node
+  std::vector<float> weight;         // rays / NR
+  std::vector<uint8_t> level;        // 0 root, l >= 1 plane l - 1
+  std::vector<int32_t> subtree_end;  // one past the node's last descendant
 
   int node_count() const { return static_cast<int>(dx.size()); }
   std::vector<int> NodesPerLevel() const;

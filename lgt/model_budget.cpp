@@ -29,14 +29,16 @@ ModelChoice ChooseModel(const cv::Mat& depth_m, const Eye& eye, double focal_px,
     std::vector<int> hist(planes.count(), 0);
     for (int y = 0; y < index.rows; ++y)
       for (int x = 0; x < index.cols; ++x) hist[index.at<uchar>(y, x)]++;
-    c.occupied_planes = static_cast<int>(std::count_if(hist.begin(), hist.end(), [](int n) { return n > 0; }));
+    c.occupied_planes =
+        static_cast<int>(std::count_if(hist.begin(), hist.end(), [](int n) { return n > 0; }));
   }
   // Rays: the largest blur is at an end of the range, in one of the meridians.
-  for (double D : {d_near, d_far}) c.max_blur_px = std::max(c.max_blur_px, 2 * MaxRayOffsetPx(eye, D, focal_px));
-  c.grid_radius = c.max_blur_px < b.ray_spacing_px
-                      ? 0
-                      : std::max(b.min_grid_radius,
-                                 static_cast<int>(std::ceil(c.max_blur_px / (2 * b.ray_spacing_px))));
+  for (double D : {d_near, d_far})
+    c.max_blur_px = std::max(c.max_blur_px, 2 * MaxRayOffsetPx(eye, D, focal_px));
+  c.grid_radius =
+      c.max_blur_px < b.ray_spacing_px
+          ? 0
+          : std::max(b.min_grid_radius, static_cast<int>(std::ceil(c.max_blur_px / (2 * b.ray_spacing_px))));
   c.rays = LatticePointsInDisc(c.grid_radius);
   return c;
 }

@@ -35,9 +35,9 @@
 namespace lgtsim {
 
 struct ModelBudget {
-  double blur_error_px = 0.25;   // allowed blur-diameter error from depth discretisation
-  double ray_spacing_px = 0.2;   // allowed spacing of neighbouring rays' cells at the largest blur
-  int min_grid_radius = 16;      // at least this many lattice steps once the blur exceeds one spacing
+  double blur_error_px = 0.25;  // allowed blur-diameter error from depth discretisation
+  double ray_spacing_px = 0.2;  // allowed spacing of neighbouring rays' cells at the largest blur
+  int min_grid_radius = 16;     // at least this many lattice steps once the blur exceeds one spacing
 };
 
 struct ModelChoice {
@@ -50,6 +50,7 @@ struct ModelChoice {
 };
 
 // The fewest planes and rays that keep the image within the budget.
-ModelChoice ChooseModel(const cv::Mat& depth_m, const Eye& eye, double focal_px, const ModelBudget& budget = {});
+ModelChoice ChooseModel(const cv::Mat& depth_m, const Eye& eye, double focal_px,
+                        const ModelBudget& budget = {});
 
 }  // namespace lgtsim

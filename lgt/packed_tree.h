@@ -24,7 +24,7 @@ namespace lgtsim {
 struct GatherNode {
   int32_t off, parent_off;  // linear pixel offsets of the run's cell and of its parent's
   float weight;
-  int32_t end;              // one past the run's last descendant (preorder)
+  int32_t end;  // one past the run's last descendant (preorder)
   int16_t dx, dy, pdx, pdy;
   int16_t first_plane, last_plane;  // k1, k2
   int16_t depth;                    // runs above it on its path (0 for the root's children)

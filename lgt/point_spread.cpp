@@ -31,7 +31,8 @@ PointScene MakePointScene(const Eye& eye, double D, double focal_px, int& size) 
   Require(size >= 1 && size % 2 == 1 && size <= 8191,
           "the PSF image side must be odd and at most 8191 px, got " + std::to_string(size) +
               (size > 8191 ? " (the blur is too large)" : ""));
-  PointScene p{cv::Mat::zeros(size, size, CV_32FC3), {DepthPlanes(D, D, 1), cv::Mat::zeros(size, size, CV_8UC1)}};
+  PointScene p{cv::Mat::zeros(size, size, CV_32FC3),
+               {DepthPlanes(D, D, 1), cv::Mat::zeros(size, size, CV_8UC1)}};
   p.color.at<cv::Vec3f>(size / 2, size / 2) = cv::Vec3f(1, 1, 1);
   return p;
 }
@@ -57,7 +58,8 @@ cv::Mat RenderFootprintPointSpread(const Eye& eye, int n, double D, double focal
     Require(need <= 8191, "the PSF image side must be odd and at most 8191 px, got " + std::to_string(need) +
                               " (the blur is too large)");
   }
-  if (n == 0) n = eye.higher_order ? kHigherOrderLattice : ChooseLattice(2 * MaxRayOffsetPx(eye, D, focal_px));
+  if (n == 0)
+    n = eye.higher_order ? kHigherOrderLattice : ChooseLattice(2 * MaxRayOffsetPx(eye, D, focal_px));
   const FootprintRays rays = MakeFootprintRays(eye, n, plane, focal_px);
   if (size == 0) size = std::max(PointSpreadSize(eye, D, focal_px), 2 * rays.reach_px() + 1);
   const PointScene p = MakePointScene(eye, D, focal_px, size);
@@ -74,15 +76,20 @@ MomentEllipse MeasureMomentEllipse(const cv::Mat& psf) {
   for (int r = 0; r < p.rows; ++r)
     for (int c = 0; c < p.cols; ++c) {
       const double w = p.at<float>(r, c), x = c, y = -r;
-      sum += w; mx += w * x; my += w * y;
+      sum += w;
+      mx += w * x;
+      my += w * y;
     }
   Require(sum > 0, "the moments of an empty point spread");
-  mx /= sum; my /= sum;
+  mx /= sum;
+  my /= sum;
   double sxx = 0, syy = 0, sxy = 0;
   for (int r = 0; r < p.rows; ++r)
     for (int c = 0; c < p.cols; ++c) {
       const double w = p.at<float>(r, c) / sum, x = c - mx, y = -r - my;
-      sxx += w * x * x; syy += w * y * y; sxy += w * x * y;
+      sxx += w * x * x;
+      syy += w * y * y;
+      sxy += w * x * y;
     }
   const double tr = sxx + syy, det = sxx * syy - sxy * sxy;
   const double l1 = tr / 2 + std::sqrt(std::max(0.0, tr * tr / 4 - det)), l2 = std::max(0.0, tr - l1);

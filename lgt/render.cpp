@@ -55,7 +55,9 @@ int AlignedPad(int need, int levels) {
 }  // namespace
 
 Renderer::Renderer(RgbdScene scene, RenderSettings settings)
-    : scene_(std::move(scene)), settings_(Validated(settings)), stack_(MakePlaneStack(scene_, settings.planes)) {
+    : scene_(std::move(scene)),
+      settings_(Validated(settings)),
+      stack_(MakePlaneStack(scene_, settings.planes)) {
   source_ = settings_.mix_encoded ? LinearToSrgb(scene_.color) : scene_.color;
 }
 
@@ -66,8 +68,8 @@ void Renderer::SetSettings(const RenderSettings& s) {
     stack_ = MakePlaneStack(scene_, s.planes);
     pyramid_.reset();
   }
-  if (s.model != old.model || s.planes != old.planes || s.rays != old.rays || s.lattice_radius != old.lattice_radius ||
-      s.plane_merge_px != old.plane_merge_px)
+  if (s.model != old.model || s.planes != old.planes || s.rays != old.rays ||
+      s.lattice_radius != old.lattice_radius || s.plane_merge_px != old.plane_merge_px)
     rays_eye_.reset();
   if (s.mix_encoded != old.mix_encoded) {
     source_ = s.mix_encoded ? LinearToSrgb(scene_.color) : scene_.color;
@@ -104,7 +106,8 @@ bool Renderer::EnsurePyramid() {
   // Renderer that needs more serves many eyes, so a grown one holds them all.
   const PyramidPlanes grown = pyramid_ ? PyramidPlanes{} : wanted;
   pyramid_.reset();  // free the old one before building the larger
-  pyramid_.emplace(source_, stack_, grown_levels, AlignedPad(grown_need, grown_levels), settings_.border, grown);
+  pyramid_.emplace(source_, stack_, grown_levels, AlignedPad(grown_need, grown_levels), settings_.border,
+                   grown);
   ++pyramid_builds_;
   return true;
 }

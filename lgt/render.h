@@ -25,22 +25,24 @@ enum class GatherModel { kFootprint, kTree };
 
 struct RenderSettings {
   GatherModel model = GatherModel::kFootprint;
-  int planes = 14;         // NP
-  int rays = 314;          // tree: requested NR; the closest pupil grid is used (314 -> 317)
-  int lattice_radius = 0;  // footprint: pupil lattice radius n; 0 = ChooseLattice for the scene's largest blur
-  double plane_merge_px = kPlaneMergePx;  // footprint: plane groups' tolerance (0 = every plane its own group)
+  int planes = 14;  // NP
+  int rays = 314;   // tree: requested NR; the closest pupil grid is used (314 -> 317)
+  // footprint: pupil lattice radius n; 0 = ChooseLattice for the scene's largest blur
+  int lattice_radius = 0;
+  // footprint: plane groups' tolerance (0 = every plane its own group)
+  double plane_merge_px = kPlaneMergePx;
   BorderRule border = BorderRule::kClamp;  // footprint gather (the tree clamps)
   bool mix_encoded = false;
-  cv::Rect window;         // empty = whole image
+  cv::Rect window;  // empty = whole image
 };
 
 struct RenderResult {
-  cv::Mat image;           // CV_32FC3 linear, the window's size
-  cv::Mat plane_index;     // CV_8UC1, full image
-  LightGatheringTree tree;      // kTree
-  FootprintRays footprints;     // kFootprint
-  int ray_count = 0;            // rays (tree) or pupil cells (footprint) used
-  int border_band_px = 0;       // pixels within this distance of the border depend on the border rule
+  cv::Mat image;             // CV_32FC3 linear, the window's size
+  cv::Mat plane_index;       // CV_8UC1, full image
+  LightGatheringTree tree;   // kTree
+  FootprintRays footprints;  // kFootprint
+  int ray_count = 0;         // rays (tree) or pupil cells (footprint) used
+  int border_band_px = 0;    // pixels within this distance of the border depend on the border rule
   std::vector<double> plane_diopters;
   double build_ms = 0, gather_ms = 0;
 };
@@ -80,7 +82,7 @@ class Renderer {
   RgbdScene scene_;
   RenderSettings settings_;
   PlaneStack stack_;
-  cv::Mat source_;  // the colour the gathers read: linear, or encoded when mix_encoded
+  cv::Mat source_;               // the colour the gathers read: linear, or encoded when mix_encoded
   std::optional<Eye> rays_eye_;  // the eye tree_ / footprints_ were built for; empty: none valid
   LightGatheringTree tree_;
   PackedTree packed_;  // tree_, packed once for the scene's width

@@ -52,7 +52,8 @@ LightGatheringTree BuildTree(const std::vector<PupilRay>& rays, const DepthPlane
     nodes[0].rays++;
     for (int k = 0; k < np; ++k) {
       const CellOffset c = CellAt(ray, planes.diopters(k), focal_px);
-      Require(std::abs(c.dx) < 32768 && std::abs(c.dy) < 32768, "blur too large: a ray leaves the cell range");
+      Require(std::abs(c.dx) < 32768 && std::abs(c.dy) < 32768,
+              "blur too large: a ray leaves the cell range");
       auto [it, inserted] = child_of.try_emplace(key(p, c.dx, c.dy), int(nodes.size()));
       if (inserted) {
         nodes.push_back({c.dx, c.dy, p, k + 1});
@@ -67,9 +68,16 @@ LightGatheringTree BuildTree(const std::vector<PupilRay>& rays, const DepthPlane
   t.ray_count = static_cast<int>(rays.size());
   t.plane_count = np;
   const size_t n = nodes.size();
-  t.dx.reserve(n); t.dy.reserve(n); t.parent.reserve(n); t.rays.reserve(n);
-  t.weight.reserve(n); t.level.reserve(n); t.subtree_end.assign(n, 0);
-  struct Item { int build_id, flat_parent; };
+  t.dx.reserve(n);
+  t.dy.reserve(n);
+  t.parent.reserve(n);
+  t.rays.reserve(n);
+  t.weight.reserve(n);
+  t.level.reserve(n);
+  t.subtree_end.assign(n, 0);
+  struct Item {
+    int build_id, flat_parent;
+  };
   std::vector<Item> stack{{0, -1}};
   while (!stack.empty()) {
     const Item it = stack.back();

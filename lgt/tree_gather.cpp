@@ -40,14 +40,19 @@ inline void GatherPixelClamped(const std::vector<GatherNode>& nodes, const float
     const GatherNode& nd = nodes[i];
     const int q = at(nd.dx, nd.dy);
     const int pq = P[q];
-    if (pq > nd.last_plane) { ++i; continue; }                          // the ray goes on
+    if (pq > nd.last_plane) {
+      ++i;
+      continue;
+    }                                                                     // the ray goes on
     const int src = 3 * (pq >= nd.first_plane ? q : at(nd.pdx, nd.pdy));  // hit : disocclusion
     r += nd.weight * I[src];
     g += nd.weight * I[src + 1];
     b += nd.weight * I[src + 2];
     i = nd.end;
   }
-  out[0] = r; out[1] = g; out[2] = b;
+  out[0] = r;
+  out[1] = g;
+  out[2] = b;
 }
 
 // A packet of 16 (AVX-512) or 8 (AVX2) horizontally adjacent pixels walks the
@@ -72,8 +77,8 @@ constexpr int kMaxRunDepth = 255;
 #define LGTSIM_TREE_AVX2 __attribute__((target("avx2")))
 
 LGTSIM_TREE_AVX512 void GatherPacket16(const GatherNode* nodes, const int32_t* roots, int root_count,
-                                       const float* R, const float* G, const float* B, const uint8_t* P, int c,
-                                       float* out) {
+                                       const float* R, const float* G, const float* B, const uint8_t* P,
+                                       int c, float* out) {
   // go[d]: lanes whose rays reach the children of the current run at depth
   // d - 1. In preorder a run's parent is the last run visited one level up,
   // so go[depth] is the run's lane mask: no stack is needed.
@@ -87,10 +92,12 @@ LGTSIM_TREE_AVX512 void GatherPacket16(const GatherNode* nodes, const int32_t* r
       const __mmask16 mask = go[nd.depth];
       // The 16 plane bytes compared as bytes (AVX-512 BW/VL).
       const __m128i pq = _mm_loadu_si128(reinterpret_cast<const __m128i*>(P + c + nd.off));
-      const __mmask16 stop = _mm_mask_cmple_epu8_mask(mask, pq, _mm_set1_epi8(static_cast<char>(nd.last_plane)));
+      const __mmask16 stop =
+          _mm_mask_cmple_epu8_mask(mask, pq, _mm_set1_epi8(static_cast<char>(nd.last_plane)));
       if (stop) {
         // hit where P >= k1, else disocclusion
-        const __mmask16 hit = _mm_mask_cmpge_epu8_mask(stop, pq, _mm_set1_epi8(static_cast<char>(nd.first_plane)));
+        const __mmask16 hit =
+            _mm_mask_cmpge_epu8_mask(stop, pq, _mm_set1_epi8(static_cast<char>(nd.first_plane)));
         const int h = c + nd.off, p = c + nd.parent_off;
         const __m512 w = _mm512_set1_ps(nd.weight);
         __m512 rr = _mm512_loadu_ps(R + h), gg = _mm512_loadu_ps(G + h), bb = _mm512_loadu_ps(B + h);
@@ -122,8 +129,9 @@ LGTSIM_TREE_AVX2 inline __m256 Term8(const float* ch, int h, int p, __m256 hit, 
   return _mm256_and_ps(_mm256_mul_ps(w, v), keep);
 }
 
-LGTSIM_TREE_AVX2 void GatherPacket8(const GatherNode* nodes, const int32_t* roots, int root_count, const float* R,
-                                    const float* G, const float* B, const uint8_t* P, int c, float* out) {
+LGTSIM_TREE_AVX2 void GatherPacket8(const GatherNode* nodes, const int32_t* roots, int root_count,
+                                    const float* R, const float* G, const float* B, const uint8_t* P, int c,
+                                    float* out) {
   __m256i go[kMaxRunDepth + 2];
   __m256 r = _mm256_setzero_ps(), g = _mm256_setzero_ps(), b = _mm256_setzero_ps();
   for (int ri = 0; ri < root_count; ++ri) {
@@ -132,13 +140,14 @@ LGTSIM_TREE_AVX2 void GatherPacket8(const GatherNode* nodes, const int32_t* root
     for (int i = first; i < last;) {
       const GatherNode& nd = nodes[i];
       const __m256i mask = go[nd.depth];
-      const __m256i pq = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(P + c + nd.off)));
+      const __m256i pq =
+          _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(P + c + nd.off)));
       const __m256i beyond = _mm256_cmpgt_epi32(pq, _mm256_set1_epi32(nd.last_plane));
       const __m256i stop = _mm256_andnot_si256(beyond, mask);
       if (!_mm256_testz_si256(stop, stop)) {
         // hit where P >= k1 (not k1 > P), else disocclusion
-        const __m256 hit = _mm256_castsi256_ps(
-            _mm256_xor_si256(_mm256_cmpgt_epi32(_mm256_set1_epi32(nd.first_plane), pq), _mm256_set1_epi32(-1)));
+        const __m256 hit = _mm256_castsi256_ps(_mm256_xor_si256(
+            _mm256_cmpgt_epi32(_mm256_set1_epi32(nd.first_plane), pq), _mm256_set1_epi32(-1)));
         const __m256 keep = _mm256_castsi256_ps(stop);
         const int h = c + nd.off, p = c + nd.parent_off;
         const __m256 w = _mm256_set1_ps(nd.weight);
@@ -241,11 +250,12 @@ cv::Mat Gather(const PackedTree& packed, const cv::Mat& color_in, const PlaneSta
   // (New matrices: the stack's map is shared and must not be written.)
   std::vector<cv::Mat> rgb;
   cv::Mat min_plane;
-  RowGather rows{packed, color.ptr<float>(), nullptr, nullptr, nullptr, planes.ptr<uint8_t>(), nullptr, W, H, choice};
+  RowGather rows{packed, color.ptr<float>(), nullptr, nullptr, nullptr, planes.ptr<uint8_t>(), nullptr, W, H,
+                 choice};
   if (choice.lanes > 0) {
     cv::split(color, rgb);
-    cv::erode(planes, min_plane, cv::getStructuringElement(cv::MORPH_RECT, {2 * mx + 1, 2 * my + 1}), {-1, -1}, 1,
-              cv::BORDER_REPLICATE);
+    cv::erode(planes, min_plane, cv::getStructuringElement(cv::MORPH_RECT, {2 * mx + 1, 2 * my + 1}),
+              {-1, -1}, 1, cv::BORDER_REPLICATE);
     rows.R = rgb[0].ptr<float>();
     rows.G = rgb[1].ptr<float>();
     rows.B = rgb[2].ptr<float>();
@@ -273,7 +283,8 @@ struct RecursiveGather {
   int cx = 0, cy = 0;
 
   cv::Vec3f Color(int dx, int dy) const {
-    return color.at<cv::Vec3f>(std::clamp(cy + dy, 0, color.rows - 1), std::clamp(cx + dx, 0, color.cols - 1));
+    return color.at<cv::Vec3f>(std::clamp(cy + dy, 0, color.rows - 1),
+                               std::clamp(cx + dx, 0, color.cols - 1));
   }
   int Plane(int dx, int dy) const {
     return planes.at<uchar>(std::clamp(cy + dy, 0, planes.rows - 1), std::clamp(cx + dx, 0, planes.cols - 1));

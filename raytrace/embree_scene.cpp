@@ -119,7 +119,8 @@ EmbreeScene::~EmbreeScene() {
   if (scene_) rtcReleaseScene(scene_);
 }
 
-EmbreeScene::EmbreeScene(EmbreeScene&& o) noexcept : device_(o.device_), scene_(std::exchange(o.scene_, nullptr)) {}
+EmbreeScene::EmbreeScene(EmbreeScene&& o) noexcept
+    : device_(o.device_), scene_(std::exchange(o.scene_, nullptr)) {}
 
 EmbreeScene& EmbreeScene::operator=(EmbreeScene&& o) noexcept {
   if (this != &o) {

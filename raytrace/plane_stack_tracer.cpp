@@ -48,7 +48,10 @@ std::vector<CellRect> OccupancyRects(const cv::Mat& plane_index, int k) {
     const uchar* p = plane_index.ptr<uchar>(y);
     runs.clear();
     for (int x = 0; x < plane_index.cols;) {
-      if (p[x] > k) { ++x; continue; }
+      if (p[x] > k) {
+        ++x;
+        continue;
+      }
       const int x0 = x;
       while (x < plane_index.cols && p[x] <= k) ++x;
       runs.emplace_back(x0, x - 1);
@@ -86,7 +89,7 @@ std::pair<double, double> InverseConcentric(double x, double y) {
   if (std::abs(x) >= std::abs(y)) {  // |b| <= |a|: theta = pi/4 b/a
     a = x > 0 ? r : -r;
     b = a * std::atan(y / x) * (4 / std::numbers::pi);
-  } else {                           // theta = pi/2 - pi/4 a/b
+  } else {  // theta = pi/2 - pi/4 a/b
     b = y > 0 ? r : -r;
     a = b * std::atan(x / y) * (4 / std::numbers::pi);
   }
@@ -104,7 +107,8 @@ std::vector<DiscPoint> InStratumOrder(const std::vector<DiscPoint>& points, int 
   std::vector<int> stratum(points.size()), start(size_t(k) * k + 1, 0);
   for (size_t i = 0; i < points.size(); ++i) {
     const auto [u, v] = InverseConcentric(points[i].first, points[i].second);
-    const int sx = std::clamp(static_cast<int>(u * k), 0, k - 1), sy = std::clamp(static_cast<int>(v * k), 0, k - 1);
+    const int sx = std::clamp(static_cast<int>(u * k), 0, k - 1),
+              sy = std::clamp(static_cast<int>(v * k), 0, k - 1);
     stratum[i] = sy * k + sx;
     ++start[stratum[i] + 1];
   }
@@ -131,9 +135,9 @@ struct FilterContext {
 
 struct PlaneStackTracer::Impl {
   std::unique_ptr<EmbreeDevice> device = std::make_unique<EmbreeDevice>();
-  cv::Mat color;        // CV_32FC3 linear, continuous
-  PlaneStack stack;     // shared with the tree's renderer; never reassigned
-  const cv::Mat& index = stack.index;       // CV_8UC1 plane per pixel, continuous
+  cv::Mat color;                       // CV_32FC3 linear, continuous
+  PlaneStack stack;                    // shared with the tree's renderer; never reassigned
+  const cv::Mat& index = stack.index;  // CV_8UC1 plane per pixel, continuous
   const DepthPlanes& planes = stack.planes;
   std::vector<double> diopters;
   int W = 0, H = 0, np = 0;
@@ -257,7 +261,10 @@ struct PlaneStackTracer::Impl {
   template <class Ambiguous, class Cell>
   int Resolve(int e, int cx, int cy, Ambiguous ambiguous, Cell cell, Counters& n) const {
     const uint8_t* P = index.ptr<uint8_t>();
-    auto at = [&](int k) { const CellOffset c = cell(k); return Clamped(cx + c.dx, cy + c.dy); };
+    auto at = [&](int k) {
+      const CellOffset c = cell(k);
+      return Clamped(cx + c.dx, cy + c.dy);
+    };
     int t = -1;
     if (e < 0 || e >= np) {
       // Embree found nothing: cannot happen (the last plane is one rectangle
@@ -270,7 +277,11 @@ struct PlaneStackTracer::Impl {
       for (int k = 0; k < e; ++k)
         if (ambiguous(k)) {
           ++n.guard_checks;
-          if (P[at(k)] <= k) { t = k; ++n.corrections; break; }
+          if (P[at(k)] <= k) {
+            t = k;
+            ++n.corrections;
+            break;
+          }
         }
       // 2. An ambiguous hit plane that CellAt says is free: the ray walks on.
       if (t < 0) {
@@ -296,8 +307,8 @@ struct PlaneStackTracer::Impl {
   // Rays from unit-disc points, with their tabulated crossings (grid) or per-ray crossings (stratified).
   struct GridTable {
     std::vector<PupilRay> rays;
-    std::vector<CellOffset> cells;  // [ray * np + k]
-    std::vector<uint8_t> ambiguous; // [ray * np + k]
+    std::vector<CellOffset> cells;   // [ray * np + k]
+    std::vector<uint8_t> ambiguous;  // [ray * np + k]
   };
 
   GridTable TabulateGrid(const std::vector<PupilRay>& rays) const {
@@ -348,8 +359,12 @@ int PlaneStackTracer::EmbreeFirstPlane(const PupilRay& ray, int cx, int cy) {
   RTCRayHit rh{};
   float org[3], dir[3];
   impl_->SetRay(ray, cx, cy, org, dir);
-  rh.ray.org_x = org[0]; rh.ray.org_y = org[1]; rh.ray.org_z = org[2];
-  rh.ray.dir_x = dir[0]; rh.ray.dir_y = dir[1]; rh.ray.dir_z = dir[2];
+  rh.ray.org_x = org[0];
+  rh.ray.org_y = org[1];
+  rh.ray.org_z = org[2];
+  rh.ray.dir_x = dir[0];
+  rh.ray.dir_y = dir[1];
+  rh.ray.dir_z = dir[2];
   rh.ray.tnear = 0.0f;
   rh.ray.tfar = std::numeric_limits<float>::infinity();
   rh.ray.mask = 0xffffffffu;
@@ -411,7 +426,10 @@ struct LinearStack {
         if (std::max(hi[0], p[0]) - std::min(lo[0], p[0]) > merge_px[k] ||
             std::max(hi[1], p[1]) - std::min(lo[1], p[1]) > merge_px[k])
           break;
-        for (int i = 0; i < 2; ++i) { lo[i] = std::min(lo[i], p[i]); hi[i] = std::max(hi[i], p[i]); }
+        for (int i = 0; i < 2; ++i) {
+          lo[i] = std::min(lo[i], p[i]);
+          hi[i] = std::max(hi[i], p[i]);
+        }
         ++last;
       }
       double a, n, c[3], fc[3];
@@ -428,7 +446,8 @@ struct LinearStack {
 
 }  // namespace
 
-cv::Mat PlaneStackTracer::TraceLinear(const Eye& eye, const TraceSettings& s, cv::Rect window, TraceStats& st) {
+cv::Mat PlaneStackTracer::TraceLinear(const Eye& eye, const TraceSettings& s, cv::Rect window,
+                                      TraceStats& st) {
   const Impl& m = *impl_;
   const cv::Mat source = s.mix_encoded ? LinearToSrgb(m.color) : m.color;
   Require(s.plane_merge_px.empty() || int(s.plane_merge_px.size()) == m.np,
@@ -437,8 +456,9 @@ cv::Mat PlaneStackTracer::TraceLinear(const Eye& eye, const TraceSettings& s, cv
     Require(std::isfinite(t) && t >= 0 && t <= 4096, "a plane merge tolerance must be 0 to 4096 px");
   const LinearStack stack{source.ptr<float>(), m.index.ptr<uint8_t>(), m.W, m.H, m.np, m.diopters, m.f,
                           s.plane_merge_px};
-  const std::vector<PupilRay> grid =
-      s.sampling == PupilSampling::kGrid ? TraceEyeRays(eye, MakePupilGrid(s.rays).points) : std::vector<PupilRay>{};
+  const std::vector<PupilRay> grid = s.sampling == PupilSampling::kGrid
+                                         ? TraceEyeRays(eye, MakePupilGrid(s.rays).points)
+                                         : std::vector<PupilRay>{};
   st.rays_per_pixel = s.sampling == PupilSampling::kGrid ? static_cast<int>(grid.size()) : s.spp;
   cv::Mat out(window.size(), CV_32FC3);
   std::atomic<int> rows_done{0};
@@ -454,7 +474,8 @@ cv::Mat PlaneStackTracer::TraceLinear(const Eye& eye, const TraceSettings& s, cv
       const std::vector<PupilRay>& rays = grid.empty() ? own : grid;
       double acc[3] = {0, 0, 0};
       for (const PupilRay& ray : rays) stack.Beam(ray, cx, cy, acc);
-      for (int ch = 0; ch < 3; ++ch) out.at<cv::Vec3f>(oy, ox)[ch] = static_cast<float>(acc[ch] / rays.size());
+      for (int ch = 0; ch < 3; ++ch)
+        out.at<cv::Vec3f>(oy, ox)[ch] = static_cast<float>(acc[ch] / rays.size());
     }
     const int done = ++rows_done;
     if (s.progress) {
@@ -486,7 +507,8 @@ struct RowTracer {
   // Rays of one output pixel: the shared grid, or its own stratified samples.
   const std::vector<PupilRay>& PixelRays(int cx, int cy, std::vector<PupilRay>& buffer) const {
     if (s.sampling == PupilSampling::kGrid) return grid.rays;
-    buffer = TraceEyeRays(eye, InStratumOrder(StratifiedPupil(s.spp, s.seed, uint64_t(cy) * m.W + cx), s.spp));
+    buffer =
+        TraceEyeRays(eye, InStratumOrder(StratifiedPupil(s.spp, s.seed, uint64_t(cy) * m.W + cx), s.spp));
     return buffer;
   }
   // The cell ray i of pixel (cx, cy) takes its colour from, given Embree's hit plane e.
@@ -494,10 +516,12 @@ struct RowTracer {
     if (s.sampling == PupilSampling::kGrid) {
       const CellOffset* cells = &grid.cells[size_t(i) * m.np];
       const uint8_t* amb = &grid.ambiguous[size_t(i) * m.np];
-      return m.Resolve(e, cx, cy, [&](int k) { return amb[k] != 0; }, [&](int k) { return cells[k]; }, n);
+      return m.Resolve(
+          e, cx, cy, [&](int k) { return amb[k] != 0; }, [&](int k) { return cells[k]; }, n);
     }
-    return m.Resolve(e, cx, cy, [&](int k) { return m.AmbiguousAt(ray, k); },
-                     [&](int k) { return CellAt(ray, m.diopters[k], m.f); }, n);
+    return m.Resolve(
+        e, cx, cy, [&](int k) { return m.AmbiguousAt(ray, k); },
+        [&](int k) { return CellAt(ray, m.diopters[k], m.f); }, n);
   }
 
   void Row(int oy, Counters& n) const {
@@ -529,8 +553,12 @@ struct RowTracer {
         const int cx = window.x + bx + std::min(l, lanes - 1);
         float org[3], dir[3];
         m.SetRay((*lane_rays[std::min(l, lanes - 1)])[i], cx, cy, org, dir);
-        rh.ray.org_x[l] = org[0]; rh.ray.org_y[l] = org[1]; rh.ray.org_z[l] = org[2];
-        rh.ray.dir_x[l] = dir[0]; rh.ray.dir_y[l] = dir[1]; rh.ray.dir_z[l] = dir[2];
+        rh.ray.org_x[l] = org[0];
+        rh.ray.org_y[l] = org[1];
+        rh.ray.org_z[l] = org[2];
+        rh.ray.dir_x[l] = dir[0];
+        rh.ray.dir_y[l] = dir[1];
+        rh.ray.dir_z[l] = dir[2];
         rh.ray.tnear[l] = 0.0f;
         rh.ray.tfar[l] = std::numeric_limits<float>::infinity();
         rh.ray.time[l] = 0.0f;
@@ -542,7 +570,8 @@ struct RowTracer {
       }
       rtcIntersect16(valid, m.occupancy->get(), &ctx, &rh);
       for (int l = 0; l < lanes; ++l) {
-        const int src = 3 * Source(m.PlaneFromHit(rh.hit.geomID[l]), window.x + bx + l, cy, (*lane_rays[l])[i], i, n);
+        const int src =
+            3 * Source(m.PlaneFromHit(rh.hit.geomID[l]), window.x + bx + l, cy, (*lane_rays[l])[i], i, n);
         for (int ch = 0; ch < 3; ++ch) acc[l][ch] += I[src + ch];
       }
     }
@@ -566,8 +595,12 @@ struct RowTracer {
       RTCRayHit rh;
       float org[3], dir[3];
       m.SetRay(rays[i], cx, cy, org, dir);
-      rh.ray.org_x = org[0]; rh.ray.org_y = org[1]; rh.ray.org_z = org[2];
-      rh.ray.dir_x = dir[0]; rh.ray.dir_y = dir[1]; rh.ray.dir_z = dir[2];
+      rh.ray.org_x = org[0];
+      rh.ray.org_y = org[1];
+      rh.ray.org_z = org[2];
+      rh.ray.dir_x = dir[0];
+      rh.ray.dir_y = dir[1];
+      rh.ray.dir_z = dir[2];
       rh.ray.tnear = 0.0f;
       rh.ray.tfar = std::numeric_limits<float>::infinity();
       rh.ray.time = 0.0f;
@@ -580,8 +613,9 @@ struct RowTracer {
       if (s.method == TraceMethod::kFilterFunction) {
         rtcIntersect1(m.full_planes->get(), &fc.base, &rh);
         // The filter decided occupancy with CellAt: the plane is exact, no guard band.
-        src = m.Resolve(m.PlaneFromHit(rh.hit.geomID), cx, cy, [](int) { return false; },
-                        [&](int k) { return CellAt(rays[i], m.diopters[k], m.f); }, n);
+        src = m.Resolve(
+            m.PlaneFromHit(rh.hit.geomID), cx, cy, [](int) { return false; },
+            [&](int k) { return CellAt(rays[i], m.diopters[k], m.f); }, n);
       } else {
         rtcIntersect1(m.occupancy->get(), &fc.base, &rh);
         src = Source(m.PlaneFromHit(rh.hit.geomID), cx, cy, rays[i], i, n);
@@ -598,8 +632,9 @@ struct RowTracer {
 cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceStats* stats) {
   Impl& m = *impl_;
   ValidateEye(eye);
-  Require(s.planes == m.np || (s.planes >= 1 && m.planes.count() == 1),
-          "the tracer was built for " + std::to_string(m.np) + " planes, asked for " + std::to_string(s.planes));
+  Require(
+      s.planes == m.np || (s.planes >= 1 && m.planes.count() == 1),
+      "the tracer was built for " + std::to_string(m.np) + " planes, asked for " + std::to_string(s.planes));
   const cv::Rect full(0, 0, m.W, m.H);
   const cv::Rect window = s.window.empty() ? full : s.window;
   Require((window & full) == window, "the crop window lies outside the image");
@@ -633,7 +668,8 @@ cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceSta
   // 3. Trace the rows in parallel; each pixel sums its rays in a fixed order.
   const cv::Mat source = s.mix_encoded ? LinearToSrgb(m.color) : m.color;
   cv::Mat out(window.size(), CV_32FC3);
-  const RowTracer rows{m, eye, s, window, grid, source.ptr<float>(), 1.0 / st.rays_per_pixel, st.rays_per_pixel, out};
+  const RowTracer rows{
+      m, eye, s, window, grid, source.ptr<float>(), 1.0 / st.rays_per_pixel, st.rays_per_pixel, out};
   std::atomic<int64_t> checks{0}, corrections{0};
   std::atomic<int> rows_done{0};
   std::mutex progress_mutex;

@@ -60,12 +60,12 @@ const char* Name(TraceMethod method);
 enum class Reconstruction { kNearest, kLinear };
 
 struct TraceSettings {
-  int planes = 14;        // NP (must match the tracer's plane stack)
-  int rays = 314;         // grid: requested NR, the closest pupil grid is used (314 -> 317)
-  int spp = 256;          // stratified: samples per pixel, >= 1
+  int planes = 14;  // NP (must match the tracer's plane stack)
+  int rays = 314;   // grid: requested NR, the closest pupil grid is used (314 -> 317)
+  int spp = 256;    // stratified: samples per pixel, >= 1
   PupilSampling sampling = PupilSampling::kStratified;
-  uint64_t seed = 1;      // stratified
-  cv::Rect window;        // output window in full-image pixels; empty = whole image
+  uint64_t seed = 1;         // stratified
+  cv::Rect window;           // output window in full-image pixels; empty = whole image
   bool mix_encoded = false;  // mix sRGB-encoded values (the paper, literally); default linear
   TraceMethod method = TraceMethod::kPacket16;  // kNearest only
   Reconstruction reconstruction = Reconstruction::kNearest;
@@ -76,9 +76,9 @@ struct TraceSettings {
 };
 
 struct TraceStats {
-  int64_t rays = 0;          // rays traced
-  int rays_per_pixel = 0;    // NR actually used (grid) or spp
-  double trace_ms = 0;       // tracing only (Embree queries, rule, sums)
+  int64_t rays = 0;        // rays traced
+  int rays_per_pixel = 0;  // NR actually used (grid) or spp
+  double trace_ms = 0;     // tracing only (Embree queries, rule, sums)
   double rays_per_s = 0;
   double build_ms = 0;       // BVH builds done inside this call (margin growth), else 0
   int64_t guard_checks = 0;  // ambiguous crossings re-decided with CellAt
@@ -104,10 +104,10 @@ class PlaneStackTracer {
   PlaneStackTracer& operator=(PlaneStackTracer&&) noexcept;
 
   const DepthPlanes& planes() const;
-  const cv::Mat& plane_index() const;   // CV_8UC1, full image
-  const PlaneStack& stack() const;      // planes() and plane_index() together
-  int64_t rectangle_count() const;      // occupancy rectangles over all planes
-  double build_ms() const;              // the last BVH build (occupancy geometry)
+  const cv::Mat& plane_index() const;  // CV_8UC1, full image
+  const PlaneStack& stack() const;     // planes() and plane_index() together
+  int64_t rectangle_count() const;     // occupancy rectangles over all planes
+  double build_ms() const;             // the last BVH build (occupancy geometry)
 
   // The simulated view of the window (CV_32FC3, linear). Throws on a bad eye
   // or settings. Runs its rows in parallel itself; one Trace at a time per

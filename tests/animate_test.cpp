@@ -65,9 +65,9 @@ TEST(AnimationPath, KeyframesInterpolateNumbersAndSwitchText) {
   EXPECT_EQ(Value(frames[1], "--pupil"), "3");
   EXPECT_EQ(Value(frames[1], "--sphere"), "0.5");
   EXPECT_EQ(Value(frames[2], "--pupil"), "4");
-  EXPECT_EQ(Value(frames[3], "--pupil"), "4");  // held
+  EXPECT_EQ(Value(frames[3], "--pupil"), "4");            // held
   EXPECT_EQ(Value(frames[3], "--adapting-field"), "50");  // from the command line's 60 to 30 in 3 frames
-  EXPECT_EQ(Value(frames[4], "--wearing"), "(absent)");  // text changes at its keyframe
+  EXPECT_EQ(Value(frames[4], "--wearing"), "(absent)");   // text changes at its keyframe
   EXPECT_EQ(Value(frames[5], "--wearing"), "-1 0 x 0");
   EXPECT_EQ(Value(frames[5], "--adapting-field"), "30");
   // Each frame parses as render's eye flags would.
@@ -159,8 +159,11 @@ TEST(Animate, EveryFrameIsTheRenderOfItsEye) {
                 R"({"keyframes": [{"sphere": 0, "pupil": 3}, {"frames": 3, "sphere": 3, "pupil": 7}]})");
   const std::string log = (dir / "log.txt").string();
   ASSERT_EQ(testing::RunLgtsim("animate " + common + "--keyframes " + (dir / "path.json").string() + " -o " +
-                               (dir / "frames/").string() + " -o " + (dir / "v.mp4").string() + " -o " +
-                               (dir / "v.gif").string(), log), 0) << testing::ReadText(log);
+                                   (dir / "frames/").string() + " -o " + (dir / "v.mp4").string() + " -o " +
+                                   (dir / "v.gif").string(),
+                               log),
+            0)
+      << testing::ReadText(log);
   const json sidecar = ReadJsonFile((dir / "v.mp4.json").string());
   ASSERT_EQ(sidecar["frames"].size(), 4u);
   EXPECT_EQ(sidecar["frames"][2]["eye_flags"], json({"--pupil", "5.666666666666666", "--sphere", "2"}));
@@ -170,7 +173,8 @@ TEST(Animate, EveryFrameIsTheRenderOfItsEye) {
     // A PNG frame is the render's PNG, pixel for pixel (the same encoding).
     EXPECT_EQ(testing::MaxAbsDiff(PngFrame(dir / "frames", k), renders[k]), 0) << k;
   }
-  const std::vector<cv::Mat> mp4 = DecodeMp4((dir / "v.mp4").string()), gif = DecodeGif((dir / "v.gif").string());
+  const std::vector<cv::Mat> mp4 = DecodeMp4((dir / "v.mp4").string()),
+                             gif = DecodeGif((dir / "v.gif").string());
   ASSERT_EQ(mp4.size(), 4u);
   ASSERT_EQ(gif.size(), 4u);
   for (int k = 0; k < 4; ++k) {
@@ -192,7 +196,8 @@ TEST(Animate, EveryFrameIsTheRenderOfItsEye) {
       EXPECT_LT(gif_err, MeanAbs(gif[k], renders[j])) << "gif frame " << k << " is closer to render " << j;
     }
     std::printf("frame %d: mean error mp4 %.3f, gif %.3f levels; to the next frame's render %.3f, %.3f\n", k,
-                mp4_err, gif_err, MeanAbs(mp4[k], renders[(k + 1) % 4]), MeanAbs(gif[k], renders[(k + 1) % 4]));
+                mp4_err, gif_err, MeanAbs(mp4[k], renders[(k + 1) % 4]),
+                MeanAbs(gif[k], renders[(k + 1) % 4]));
   }
   fs::remove_all(dir);
 }
@@ -204,11 +209,17 @@ TEST(Animate, FocusPullAccommodatesToEachPixelsDepth) {
   const fs::path dir = testing::TempDir("animate_pull");
   const std::string common = "--scene " + testing::MotorcycleDir() + kWindow;
   const std::string log = (dir / "log.txt").string();
-  ASSERT_EQ(testing::RunLgtsim("animate " + common + "--sphere -1 --pupil 6 --age 20 --focus-pull 370,300:30,30 "
-                               "--frames 3 -o " + (dir / "frames/").string(), log), 0) << testing::ReadText(log);
+  ASSERT_EQ(testing::RunLgtsim("animate " + common +
+                                   "--sphere -1 --pupil 6 --age 20 --focus-pull 370,300:30,30 "
+                                   "--frames 3 -o " +
+                                   (dir / "frames/").string(),
+                               log),
+            0)
+      << testing::ReadText(log);
   const json sidecar = ReadJsonFile((dir / "frames.json").string());
   ASSERT_EQ(sidecar["frames"].size(), 3u);
-  for (int k : {0, 2}) EXPECT_EQ(testing::MaxAbsDiff(PngFrame(dir / "frames", k), RenderOfFrame(sidecar, k, common, dir)), 0);
+  for (int k : {0, 2})
+    EXPECT_EQ(testing::MaxAbsDiff(PngFrame(dir / "frames", k), RenderOfFrame(sidecar, k, common, dir)), 0);
   // a = 1/d - S within the amplitude (12.5 D at 20): 1/d from about 1.04 D to 0.52 D (depth-scale 0.4).
   const double a0 = sidecar["frames"][0]["accommodation_D"], a2 = sidecar["frames"][2]["accommodation_D"];
   EXPECT_NEAR(a0, 1 + 1 / std::stod(sidecar["frames"][0]["eye_flags"].back().get<std::string>()), 1e-9);

@@ -17,24 +17,24 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
-#include <nlohmann/json.hpp>
 #include <limits>
+#include <nlohmann/json.hpp>
 #include <numbers>
 #include <sstream>
-#include <algorithm>
 
 #include "calibration/jpeg_colour.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
 #include "core/image.h"
+#include "core/text_io.h"
+#include "experiments/table2.h"
 #include "test_util.h"
 #include "validate/capture.h"
 #include "validate/chart.h"
-#include "core/text_io.h"
-#include "experiments/table2.h"
 
 namespace lgtsim {
 namespace {
@@ -60,7 +60,8 @@ Chart DrawChart(uint64_t seed, bool with_dots = true, cv::Size size = {1600, 110
   cv::Mat img(size, CV_8UC1, cv::Scalar(255));
   const cv::Scalar ink(10);  // reflectance 0.04 (stored linearly, not sRGB)
   cv::RNG rng(seed);
-  nlohmann::json layout = {{"width", size.width}, {"height", size.height}, {"distance_m", 7.0}, {"focal_px", 1400.0}};
+  nlohmann::json layout = {
+      {"width", size.width}, {"height", size.height}, {"distance_m", 7.0}, {"focal_px", 1400.0}};
   layout["fiducials"] = nlohmann::json::array();
   layout["white_patches"] = nlohmann::json::array();
   layout["optotypes"] = nlohmann::json::array();
@@ -70,7 +71,8 @@ Chart DrawChart(uint64_t seed, bool with_dots = true, cv::Size size = {1600, 110
       if (with_dots) {
         cv::circle(img, cv::Point(cvRound(fx * kSub), cvRound(fy * kSub)), kRadius * kSub, ink, cv::FILLED,
                    cv::LINE_AA, kShift);
-        layout["fiducials"].push_back({{"x", std::round(fx * kSub) / kSub}, {"y", std::round(fy * kSub) / kSub},
+        layout["fiducials"].push_back({{"x", std::round(fx * kSub) / kSub},
+                                       {"y", std::round(fy * kSub) / kSub},
                                        {"radius_px", kRadius}});
       }
     }
@@ -99,15 +101,15 @@ Chart DrawChart(uint64_t seed, bool with_dots = true, cv::Size size = {1600, 110
 
 struct CaptureSpec {
   TrialLens lens;
-  double vertex_m = 0.054;                                // Table 2's setup
+  double vertex_m = 0.054;                                      // Table 2's setup
   double distance_m = std::numeric_limits<double>::infinity();  // the chart's, in M (spectacle_lens.h)
-  std::array<double, 3> gain = {0.925, 0.918, 0.905};     // lens transmission per channel
-  std::array<double, 3> mu = kLensIndex;    // the paper's indices
-  cv::Point2d shift{0, 0};                                // chart moved between the photos, px
-  double rotation_deg = 0;                                // and turned
-  double chart_scale = 1;                                 // < 1: the chart fills part of the frame
-  cv::Point2d chart_offset{0, 0};                         // its top-left corner in the frame
-  int jpeg_quality = 90;                                  // 0: no JPEG
+  std::array<double, 3> gain = {0.925, 0.918, 0.905};           // lens transmission per channel
+  std::array<double, 3> mu = kLensIndex;                        // the paper's indices
+  cv::Point2d shift{0, 0};                                      // chart moved between the photos, px
+  double rotation_deg = 0;                                      // and turned
+  double chart_scale = 1;                                       // < 1: the chart fills part of the frame
+  cv::Point2d chart_offset{0, 0};                               // its top-left corner in the frame
+  int jpeg_quality = 90;                                        // 0: no JPEG
   uint64_t seed = 7;
 };
 
@@ -147,8 +149,10 @@ cv::Mat Record(const cv::Mat& linear_rgb, int jpeg_quality, cv::RNG& rng) {
       const cv::Vec3f v = linear_rgb.at<cv::Vec3f>(y, x), n = noise.at<cv::Vec3f>(y, x);
       for (int c = 0; c < 3; ++c) {
         const double e = 0.8 * std::max(0.f, v[c]) * kFullWell;
-        const double s = std::clamp((e + std::sqrt(e + kReadNoise * kReadNoise) * n[c]) / kFullWell, 0.0, 1.0);
-        bgr8.at<cv::Vec3b>(y, x)[2 - c] = cv::saturate_cast<uint8_t>(std::lround(255 * LinearToSrgb(float(s))));
+        const double s =
+            std::clamp((e + std::sqrt(e + kReadNoise * kReadNoise) * n[c]) / kFullWell, 0.0, 1.0);
+        bgr8.at<cv::Vec3b>(y, x)[2 - c] =
+            cv::saturate_cast<uint8_t>(std::lround(255 * LinearToSrgb(float(s))));
       }
     }
   if (jpeg_quality > 0) {
@@ -172,7 +176,8 @@ cv::Matx23d TrueMap(const CaptureSpec& s, int ch, cv::Size frame) {
   const double k = (s.mu[ch] - 1) / (kLensIndexYellow - 1);
   const double ma = SpectacleMagnification(s.lens.PowerAlongAxis() * k, s.vertex_m, s.distance_m);
   const double mp = SpectacleMagnification(s.lens.PowerAcrossAxis() * k, s.vertex_m, s.distance_m);
-  const cv::Matx22d a(ma * ux * ux + mp * uy * uy, (ma - mp) * ux * uy, (ma - mp) * ux * uy, ma * uy * uy + mp * ux * ux);
+  const cv::Matx22d a(ma * ux * ux + mp * uy * uy, (ma - mp) * ux * uy, (ma - mp) * ux * uy,
+                      ma * uy * uy + mp * ux * ux);
   const cv::Matx22d l = a * rot;
   const cv::Vec2d o = cv::Vec2d(c.x, c.y) + a * cv::Vec2d(s.shift.x, s.shift.y) - l * cv::Vec2d(c.x, c.y);
   return {l(0, 0), l(0, 1), o[0], l(1, 0), l(1, 1), o[1]};
@@ -188,7 +193,8 @@ Modelled Model(const Chart& chart, const CaptureSpec& s) {
     frame = cv::Mat(chart.reflectance.size(), CV_32FC1, cv::Scalar(0.35));
     cv::Mat small;
     cv::resize(chart.reflectance, small, {}, s.chart_scale, s.chart_scale, cv::INTER_AREA);
-    small.copyTo(frame(cv::Rect(cv::Point(cvRound(s.chart_offset.x), cvRound(s.chart_offset.y)), small.size())));
+    small.copyTo(
+        frame(cv::Rect(cv::Point(cvRound(s.chart_offset.x), cvRound(s.chart_offset.y)), small.size())));
   }
   const cv::Point2d c((frame.cols - 1) / 2.0, (frame.rows - 1) / 2.0);
   cv::RNG rng(s.seed);
@@ -232,11 +238,11 @@ const Chart& TheChart() {
 // ---- Checks --------------------------------------------------------------------------
 
 // The acceptance figures of issue 6.
-constexpr double kVertexTolM = 1e-3;     // v within 1 mm where observable
-constexpr double kGainTolRel = 0.005;    // gain within 0.5 %
-constexpr double kIndexTol = 0.001;      // per-channel refractive index within 0.001 ...
-constexpr double kPowerTolD = 0.01;      // ... or the per-channel power within 0.01 D
-constexpr double kSigmas = 3.0;          // truth within about 3 standard errors
+constexpr double kVertexTolM = 1e-3;   // v within 1 mm where observable
+constexpr double kGainTolRel = 0.005;  // gain within 0.5 %
+constexpr double kIndexTol = 0.001;    // per-channel refractive index within 0.001 ...
+constexpr double kPowerTolD = 0.01;    // ... or the per-channel power within 0.01 D
+constexpr double kSigmas = 3.0;        // truth within about 3 standard errors
 
 // `index_tol`: the index form of issue 6's dispersion criterion; the power
 // form (within 0.01 D) is asserted in every case.
@@ -279,16 +285,19 @@ void ExpectRecovers(const LensCalibration& r, const CaptureSpec& s, const std::s
   // JPEG's chroma systematics (3 x 5e-5 x 970 px = 0.15 px) when present.
   for (int ch = 0; ch < 3; ++ch) {
     const double tol = (ch == 1 || s.jpeg_quality == 0) ? 0.1 : 0.25;
-    for (const cv::Point2d p : {cv::Point2d(0, 0), cv::Point2d(1599, 0), cv::Point2d(0, 1099), cv::Point2d(1599, 1099)})
-      EXPECT_LT(cv::norm(calibration::Apply(r.Geometry(ch), p) - calibration::Apply(TrueMap(s, ch, {1600, 1100}), p)), tol)
+    for (const cv::Point2d p :
+         {cv::Point2d(0, 0), cv::Point2d(1599, 0), cv::Point2d(0, 1099), cv::Point2d(1599, 1099)})
+      EXPECT_LT(cv::norm(calibration::Apply(r.Geometry(ch), p) -
+                         calibration::Apply(TrueMap(s, ch, {1600, 1100}), p)),
+                tol)
           << "channel " << ch << " at " << p;
   }
   // Magnification of every channel and meridian against its truth.
   const double phi_k[2] = {power[0], power[1]};
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) {
-      const double truth =
-          SpectacleMagnification(phi_k[k] * (s.mu[ch] - 1) / (kLensIndexYellow - 1), s.vertex_m, s.distance_m);
+      const double truth = SpectacleMagnification(phi_k[k] * (s.mu[ch] - 1) / (kLensIndexYellow - 1),
+                                                  s.vertex_m, s.distance_m);
       EXPECT_LT(std::abs(r.magnification[ch][k].value - truth), kSigmas * r.magnification[ch][k].std + 1e-6)
           << "channel " << ch << " meridian " << k << " std " << r.magnification[ch][k].std;
     }
@@ -300,20 +309,23 @@ void Report(const LensCalibration& r, const CaptureSpec& s, const std::string& w
     for (int k = 0; k < 2; ++k) {
       const double p = k == 0 ? s.lens.PowerAlongAxis() : s.lens.PowerAcrossAxis();
       if (r.vertex_distance_m.observable)
-        perr = std::max(perr, std::abs(r.channel_power_D[ch][k] - p * (s.mu[ch] - 1) / (kLensIndexYellow - 1)));
+        perr =
+            std::max(perr, std::abs(r.channel_power_D[ch][k] - p * (s.mu[ch] - 1) / (kLensIndexYellow - 1)));
     }
   std::printf("%-28s max channel power err %.4f D\n", what.c_str(), perr);
-  std::printf("%-28s v %7.3f mm (err %+.3f, std %.3f)  gain err %+.4f%% %+.4f%% %+.4f%%  "
-              "mu_r err %+.5f (std %.5f)  mu_b err %+.5f (std %.5f)  rms %.3f px  n %d  blur %.1f px\n",
-              what.c_str(), r.vertex_distance_m.value * 1e3, (r.vertex_distance_m.value - s.vertex_m) * 1e3,
-              r.vertex_distance_m.std * 1e3, 100 * (r.gain[0].value / s.gain[0] - 1),
-              100 * (r.gain[1].value / s.gain[1] - 1), 100 * (r.gain[2].value / s.gain[2] - 1),
-              r.refractive_index[0].value - s.mu[0], r.refractive_index[0].std, r.refractive_index[2].value - s.mu[2],
-              r.refractive_index[2].std, r.rms_residual_px, r.fiducials_matched, r.blur_px);
+  std::printf(
+      "%-28s v %7.3f mm (err %+.3f, std %.3f)  gain err %+.4f%% %+.4f%% %+.4f%%  "
+      "mu_r err %+.5f (std %.5f)  mu_b err %+.5f (std %.5f)  rms %.3f px  n %d  blur %.1f px\n",
+      what.c_str(), r.vertex_distance_m.value * 1e3, (r.vertex_distance_m.value - s.vertex_m) * 1e3,
+      r.vertex_distance_m.std * 1e3, 100 * (r.gain[0].value / s.gain[0] - 1),
+      100 * (r.gain[1].value / s.gain[1] - 1), 100 * (r.gain[2].value / s.gain[2] - 1),
+      r.refractive_index[0].value - s.mu[0], r.refractive_index[0].std, r.refractive_index[2].value - s.mu[2],
+      r.refractive_index[2].std, r.rms_residual_px, r.fiducials_matched, r.blur_px);
 }
 
-const std::array<TrialLens, 5> kTable2 = {TrialLens{0, -1, 86}, TrialLens{0, -0.5, 82}, TrialLens{-0.25, -2.25, 69},
-                                          TrialLens{1, 0, 0}, TrialLens{2.25, 0, 0}};
+const std::array<TrialLens, 5> kTable2 = {TrialLens{0, -1, 86}, TrialLens{0, -0.5, 82},
+                                          TrialLens{-0.25, -2.25, 69}, TrialLens{1, 0, 0},
+                                          TrialLens{2.25, 0, 0}};
 
 TEST(Calibration, RecoversEachTable2Lens) {
   for (size_t row = 0; row < kTable2.size(); ++row) {
@@ -362,7 +374,8 @@ TEST(Calibration, RobustToShiftRotationAndJpeg) {
     double rotation_deg;
     int jpeg;
   };
-  for (const Case& k : {Case{2, {20, -20}, 2.0, 90}, Case{4, {-20, 15}, -2.0, 75}, Case{0, {14, 20}, 1.5, 90}}) {
+  for (const Case& k :
+       {Case{2, {20, -20}, 2.0, 90}, Case{4, {-20, 15}, -2.0, 75}, Case{0, {14, 20}, 1.5, 90}}) {
     CaptureSpec s;
     s.lens = kTable2[k.row];
     s.shift = k.shift;
@@ -382,8 +395,8 @@ TEST(Calibration, ChartFillingPartOfTheFrame) {
   for (int row : {3, 2}) {
     CaptureSpec s;
     s.lens = kTable2[row];
-    s.chart_scale = 0.65;              // 1040 x 715 px of a 1600 x 1100 frame
-    s.chart_offset = {380, 170};       // off-centre: the optical centre is not the chart's
+    s.chart_scale = 0.65;         // 1040 x 715 px of a 1600 x 1100 frame
+    s.chart_offset = {380, 170};  // off-centre: the optical centre is not the chart's
     s.shift = {-10, 8};
     s.rotation_deg = 1.0;
     s.seed = 300 + row;
@@ -504,7 +517,7 @@ TEST(Calibration, UndoesTheJpegDecodersColourRounding) {
   cv::RNG rng(17);
   for (int y = 0; y < srgb.rows; ++y)
     for (int x = 0; x < srgb.cols; ++x) {
-      const float g = 60 + 0.5f * x + 0.2f * y;                      // code levels
+      const float g = 60 + 0.5f * x + 0.2f * y;                             // code levels
       const float cast = 1.6f * std::sin(0.05f * x) * std::cos(0.04f * y);  // |cast| < 1.6 levels
       srgb.at<cv::Vec3f>(y, x) = cv::Vec3f(g + cast, g, g - cast);
     }
@@ -532,17 +545,16 @@ TEST(Calibration, UndoesTheJpegDecodersColourRounding) {
       for (int x = 0; x < srgb.cols; ++x) {
         const cv::Vec3f o = srgb.at<cv::Vec3f>(y, x);
         const double truth = o[c] - o[1];
-        const double got = img.type() == CV_8UC3
-                               ? img.at<cv::Vec3b>(y, x)[c] - img.at<cv::Vec3b>(y, x)[1]
-                               : img.at<cv::Vec3f>(y, x)[c] - img.at<cv::Vec3f>(y, x)[1];
+        const double got = img.type() == CV_8UC3 ? img.at<cv::Vec3b>(y, x)[c] - img.at<cv::Vec3b>(y, x)[1]
+                                                 : img.at<cv::Vec3f>(y, x)[c] - img.at<cv::Vec3f>(y, x)[1];
         st += got * truth, tt += truth * truth;
       }
     return st / tt;
   };
   const double red_decoded = cast_gain(decoded8, 0), blue_decoded = cast_gain(decoded8, 2);
   const double red_undone = cast_gain(undone_code, 0), blue_undone = cast_gain(undone_code, 2);
-  std::printf("fringe cast gain: red %.3f decoded, %.3f undone; blue %.3f decoded, %.3f undone\n", red_decoded,
-              red_undone, blue_decoded, blue_undone);
+  std::printf("fringe cast gain: red %.3f decoded, %.3f undone; blue %.3f decoded, %.3f undone\n",
+              red_decoded, red_undone, blue_decoded, blue_undone);
   EXPECT_LT(std::abs(red_undone - 1), 0.5 * std::abs(red_decoded - 1));
   EXPECT_LT(std::abs(blue_undone - 1), 0.5 * std::abs(blue_decoded - 1));
   // Not 8-bit data: returned as it is.
@@ -583,106 +595,119 @@ TEST(Calibration, OnValidateWaveOpticsCaptures) {
   constexpr double kModelMagnificationFloor = 5e-5;
   const lgtsim::Chart chart = lgtsim::DrawChart(lgtsim::ChartOptions{});
   for (int quality : {90, 0}) {
-  const bool jpeg = quality > 0;
-  lgtsim::CameraModel camera;
-  camera.focal_px = chart.layout.focal_px;
-  camera.jpeg_quality = quality;
-  const auto ref = lgtsim::CaptureChart(chart.image, chart.layout.distance_m, std::nullopt, camera, 11);
-  CalibrationOptions o;
-  o.layout = chart.layout;
-  o.jpeg_systematics = jpeg;
-  for (size_t row = 0; row < kTable2.size(); ++row) {
-    const std::string name = "validate row " + std::to_string(row + 1) + (jpeg ? " jpeg90" : " no-jpeg");
-    SCOPED_TRACE(name);
-    lgtsim::TrialLens lens;
-    lens.sphere_D = kTable2[row].sphere_D, lens.cylinder_D = kTable2[row].cylinder_D, lens.axis_deg = kTable2[row].axis_deg;
-    const auto cap = lgtsim::CaptureChart(chart.image, chart.layout.distance_m, lens, camera, 20 + row);
-    const LensCalibration r =
-        CalibrateCapture(LinearFromSrgb8(ref.image), LinearFromSrgb8(cap.image), kTable2[row], o);
-    std::printf("%-28s v %7.3f mm (err %+.3f, std %.3f)  gain err %+.4f%% (std %.4f%%)  M %.6f %.6f (truth %.6f %.6f)  "
-                "rms %.3f px  n %d  blur %.2f px (nominal %.2f, agrees %d)\n",
-                name.c_str(), r.vertex_distance_m.value * 1e3, (r.vertex_distance_m.value - lens.vertex_m) * 1e3,
-                r.vertex_distance_m.std * 1e3, 100 * (r.gain[1].value / lens.transmission - 1),
-                100 * r.gain[1].std / lens.transmission, r.magnification[1][0].value, r.magnification[1][1].value,
-                cap.truth["magnification_axis"].get<double>(), cap.truth["magnification_across"].get<double>(),
-                r.rms_residual_px, r.fiducials_matched, r.blur_px, r.blur_expected_px, r.blur_agrees);
-    EXPECT_TRUE(r.converged);
-    EXPECT_TRUE(r.blur_agrees);  // the nominal lens is the true one
-    const double err = r.vertex_distance_m.value - lens.vertex_m;
-    EXPECT_LT(std::abs(err), kVertexTolM);
-    const double sigmas = kSigmas;
-    const double m_floor = jpeg ? 0.0 : kModelMagnificationFloor;
-    // v from green's M (eq. 5): dv = dM / (P M^2), the floor carried along.
-    const double v_floor = m_floor / std::max(std::abs(kTable2[row].PowerAlongAxis()), std::abs(kTable2[row].PowerAcrossAxis()));
-    EXPECT_LT(std::abs(err), sigmas * r.vertex_distance_m.std + v_floor) << "std " << r.vertex_distance_m.std;
-    const double truth_m[2] = {cap.truth["magnification_axis"].get<double>(),
-                               cap.truth["magnification_across"].get<double>()};
-    for (int k = 0; k < 2; ++k)
-      EXPECT_LT(std::abs(r.magnification[1][k].value - truth_m[k]), sigmas * r.magnification[1][k].std + m_floor + 1e-6);
-    for (int ch = 0; ch < 3; ++ch) {
-      const double gerr = r.gain[ch].value - lens.transmission;
-      EXPECT_LT(std::abs(gerr), kGainTolRel * lens.transmission) << "channel " << ch;
-      EXPECT_LT(std::abs(gerr), kSigmas * r.gain[ch].std) << "channel " << ch;
-    }
-    // Dispersion from the capture model's lateral colour (capture.h, step 1:
-    // each channel magnified by M_c = 1 / (1 - v P_c)): every channel's
-    // magnification within 3 standard errors of its truth, the per-channel
-    // power within 0.01 D, and where the lens has >= 1 D in a meridian the
-    // refractive index within 0.001 with
-    // the truth inside 3 standard errors
-    // (below 1 D, row 2's 0.5 D, an index error of 0.001 is a 0.001 D power
-    // error and a 4e-5 magnification change, under JPEG's chroma shifts:
-    // only the power criterion applies, as in the generator's tests above).
-    const double strongest = std::max(std::abs(kTable2[row].PowerAlongAxis()), std::abs(kTable2[row].PowerAcrossAxis()));
-    for (int ch = 0; ch < 3; ++ch)
-      for (int k = 0; k < 2; ++k) {
-        const char* key = k == 0 ? "magnification_axis_per_channel" : "magnification_across_per_channel";
-        const double truth = cap.truth[key][ch].get<double>();
-        EXPECT_LT(std::abs(r.magnification[ch][k].value - truth), sigmas * r.magnification[ch][k].std + m_floor + 1e-6)
-            << "channel " << ch << " meridian " << k << ": " << r.magnification[ch][k].value << " truth " << truth
-            << " std " << r.magnification[ch][k].std;
+    const bool jpeg = quality > 0;
+    lgtsim::CameraModel camera;
+    camera.focal_px = chart.layout.focal_px;
+    camera.jpeg_quality = quality;
+    const auto ref = lgtsim::CaptureChart(chart.image, chart.layout.distance_m, std::nullopt, camera, 11);
+    CalibrationOptions o;
+    o.layout = chart.layout;
+    o.jpeg_systematics = jpeg;
+    for (size_t row = 0; row < kTable2.size(); ++row) {
+      const std::string name = "validate row " + std::to_string(row + 1) + (jpeg ? " jpeg90" : " no-jpeg");
+      SCOPED_TRACE(name);
+      lgtsim::TrialLens lens;
+      lens.sphere_D = kTable2[row].sphere_D, lens.cylinder_D = kTable2[row].cylinder_D,
+      lens.axis_deg = kTable2[row].axis_deg;
+      const auto cap = lgtsim::CaptureChart(chart.image, chart.layout.distance_m, lens, camera, 20 + row);
+      const LensCalibration r =
+          CalibrateCapture(LinearFromSrgb8(ref.image), LinearFromSrgb8(cap.image), kTable2[row], o);
+      std::printf(
+          "%-28s v %7.3f mm (err %+.3f, std %.3f)  gain err %+.4f%% (std %.4f%%)  M %.6f %.6f (truth %.6f "
+          "%.6f)  "
+          "rms %.3f px  n %d  blur %.2f px (nominal %.2f, agrees %d)\n",
+          name.c_str(), r.vertex_distance_m.value * 1e3, (r.vertex_distance_m.value - lens.vertex_m) * 1e3,
+          r.vertex_distance_m.std * 1e3, 100 * (r.gain[1].value / lens.transmission - 1),
+          100 * r.gain[1].std / lens.transmission, r.magnification[1][0].value, r.magnification[1][1].value,
+          cap.truth["magnification_axis"].get<double>(), cap.truth["magnification_across"].get<double>(),
+          r.rms_residual_px, r.fiducials_matched, r.blur_px, r.blur_expected_px, r.blur_agrees);
+      EXPECT_TRUE(r.converged);
+      EXPECT_TRUE(r.blur_agrees);  // the nominal lens is the true one
+      const double err = r.vertex_distance_m.value - lens.vertex_m;
+      EXPECT_LT(std::abs(err), kVertexTolM);
+      const double sigmas = kSigmas;
+      const double m_floor = jpeg ? 0.0 : kModelMagnificationFloor;
+      // v from green's M (eq. 5): dv = dM / (P M^2), the floor carried along.
+      const double v_floor = m_floor / std::max(std::abs(kTable2[row].PowerAlongAxis()),
+                                                std::abs(kTable2[row].PowerAcrossAxis()));
+      EXPECT_LT(std::abs(err), sigmas * r.vertex_distance_m.std + v_floor)
+          << "std " << r.vertex_distance_m.std;
+      const double truth_m[2] = {cap.truth["magnification_axis"].get<double>(),
+                                 cap.truth["magnification_across"].get<double>()};
+      for (int k = 0; k < 2; ++k)
+        EXPECT_LT(std::abs(r.magnification[1][k].value - truth_m[k]),
+                  sigmas * r.magnification[1][k].std + m_floor + 1e-6);
+      for (int ch = 0; ch < 3; ++ch) {
+        const double gerr = r.gain[ch].value - lens.transmission;
+        EXPECT_LT(std::abs(gerr), kGainTolRel * lens.transmission) << "channel " << ch;
+        EXPECT_LT(std::abs(gerr), kSigmas * r.gain[ch].std) << "channel " << ch;
       }
-    std::printf("%-28s mu_r %.5f (err %+.5f, std %.5f)  mu_b %.5f (err %+.5f, std %.5f)  resolved %d\n", name.c_str(),
-                r.refractive_index[0].value, r.refractive_index[0].value - kLensIndex[0], r.refractive_index[0].std,
-                r.refractive_index[2].value, r.refractive_index[2].value - kLensIndex[2], r.refractive_index[2].std,
-                r.dispersion_resolved);
-    for (int ch : {0, 2}) {
-      const double ierr = r.refractive_index[ch].value - kLensIndex[ch];
+      // Dispersion from the capture model's lateral colour (capture.h, step 1:
+      // each channel magnified by M_c = 1 / (1 - v P_c)): every channel's
+      // magnification within 3 standard errors of its truth, the per-channel
+      // power within 0.01 D, and where the lens has >= 1 D in a meridian the
+      // refractive index within 0.001 with
+      // the truth inside 3 standard errors
+      // (below 1 D, row 2's 0.5 D, an index error of 0.001 is a 0.001 D power
+      // error and a 4e-5 magnification change, under JPEG's chroma shifts:
+      // only the power criterion applies, as in the generator's tests above).
+      const double strongest =
+          std::max(std::abs(kTable2[row].PowerAlongAxis()), std::abs(kTable2[row].PowerAcrossAxis()));
+      for (int ch = 0; ch < 3; ++ch)
+        for (int k = 0; k < 2; ++k) {
+          const char* key = k == 0 ? "magnification_axis_per_channel" : "magnification_across_per_channel";
+          const double truth = cap.truth[key][ch].get<double>();
+          EXPECT_LT(std::abs(r.magnification[ch][k].value - truth),
+                    sigmas * r.magnification[ch][k].std + m_floor + 1e-6)
+              << "channel " << ch << " meridian " << k << ": " << r.magnification[ch][k].value << " truth "
+              << truth << " std " << r.magnification[ch][k].std;
+        }
+      std::printf("%-28s mu_r %.5f (err %+.5f, std %.5f)  mu_b %.5f (err %+.5f, std %.5f)  resolved %d\n",
+                  name.c_str(), r.refractive_index[0].value, r.refractive_index[0].value - kLensIndex[0],
+                  r.refractive_index[0].std, r.refractive_index[2].value,
+                  r.refractive_index[2].value - kLensIndex[2], r.refractive_index[2].std,
+                  r.dispersion_resolved);
+      for (int ch : {0, 2}) {
+        const double ierr = r.refractive_index[ch].value - kLensIndex[ch];
+        if (strongest >= 1.0) {
+          EXPECT_LT(std::abs(ierr), kIndexTol) << "channel " << ch;
+          // The model floor above, as an index: dmu = dM (mu_y - 1) / (v |P| M^2).
+          const double i_floor = m_floor * (kLensIndexYellow - 1) / (lens.vertex_m * strongest);
+          EXPECT_LT(std::abs(ierr), kSigmas * r.refractive_index[ch].std + i_floor) << "channel " << ch;
+        }
+        for (int k = 0; k < 2; ++k) {
+          const double p = k == 0 ? kTable2[row].PowerAlongAxis() : kTable2[row].PowerAcrossAxis();
+          const double perr = r.channel_power_D[ch][k] - p * (kLensIndex[ch] - 1) / (kLensIndexYellow - 1);
+          std::printf("%-28s channel %d meridian %d power err %+.4f D\n", name.c_str(), ch, k, perr);
+          EXPECT_LT(std::abs(perr), kPowerTolD) << "channel " << ch << " meridian " << k;
+        }
+      }
       if (strongest >= 1.0) {
-        EXPECT_LT(std::abs(ierr), kIndexTol) << "channel " << ch;
-        // The model floor above, as an index: dmu = dM (mu_y - 1) / (v |P| M^2).
-        const double i_floor = m_floor * (kLensIndexYellow - 1) / (lens.vertex_m * strongest);
-        EXPECT_LT(std::abs(ierr), kSigmas * r.refractive_index[ch].std + i_floor) << "channel " << ch;
+        EXPECT_TRUE(r.dispersion_resolved);
       }
-      for (int k = 0; k < 2; ++k) {
-        const double p = k == 0 ? kTable2[row].PowerAlongAxis() : kTable2[row].PowerAcrossAxis();
-        const double perr = r.channel_power_D[ch][k] - p * (kLensIndex[ch] - 1) / (kLensIndexYellow - 1);
-        std::printf("%-28s channel %d meridian %d power err %+.4f D\n", name.c_str(), ch, k, perr);
-        EXPECT_LT(std::abs(perr), kPowerTolD) << "channel " << ch << " meridian " << k;
+      // The corrections the calibration returns for table2: the fitted geometry
+      // lands within a quarter pixel of the true map at the frame's corners
+      // (3 standard errors of the magnification, up to ~2e-4 under the heaviest
+      // blur through JPEG, are 0.12 px at the corners' 610 px, plus the
+      // translation's), and the effective powers within 0.01 D of the truth.
+      const lgtsim::Corrections& corr = r.corrections;
+      const cv::Matx23d truth_map =
+          lgtsim::MagnificationMap(truth_m[0], truth_m[1], lens.axis_deg, chart.image.size());
+      for (const cv::Point2d corner :
+           {cv::Point2d(0, 0), cv::Point2d(999, 0), cv::Point2d(0, 699), cv::Point2d(999, 699)})
+        EXPECT_LT(cv::norm(calibration::Apply(corr.geometry, corner) - calibration::Apply(truth_map, corner)),
+                  0.25);
+      EXPECT_NEAR(corr.nominal_axis_D, cap.truth["nominal_effective_power_axis_D"].get<double>(), kPowerTolD);
+      EXPECT_NEAR(corr.nominal_across_D, cap.truth["nominal_effective_power_across_D"].get<double>(),
+                  kPowerTolD);
+      for (int ch = 0; ch < 3; ++ch) {
+        // Per-channel powers: the fitted indices'.
+        EXPECT_NEAR(corr.power_axis_D[ch], cap.truth["effective_power_axis_D"][ch].get<double>(), kPowerTolD);
+        EXPECT_NEAR(corr.power_across_D[ch], cap.truth["effective_power_across_D"][ch].get<double>(),
+                    kPowerTolD);
+        EXPECT_NEAR(corr.gain[ch], lens.transmission, kGainTolRel * lens.transmission);
       }
     }
-    if (strongest >= 1.0) {
-      EXPECT_TRUE(r.dispersion_resolved);
-    }
-    // The corrections the calibration returns for table2: the fitted geometry
-    // lands within a quarter pixel of the true map at the frame's corners
-    // (3 standard errors of the magnification, up to ~2e-4 under the heaviest
-    // blur through JPEG, are 0.12 px at the corners' 610 px, plus the
-    // translation's), and the effective powers within 0.01 D of the truth.
-    const lgtsim::Corrections& corr = r.corrections;
-    const cv::Matx23d truth_map =
-        lgtsim::MagnificationMap(truth_m[0], truth_m[1], lens.axis_deg, chart.image.size());
-    for (const cv::Point2d corner : {cv::Point2d(0, 0), cv::Point2d(999, 0), cv::Point2d(0, 699), cv::Point2d(999, 699)})
-      EXPECT_LT(cv::norm(calibration::Apply(corr.geometry, corner) - calibration::Apply(truth_map, corner)), 0.25);
-    EXPECT_NEAR(corr.nominal_axis_D, cap.truth["nominal_effective_power_axis_D"].get<double>(), kPowerTolD);
-    EXPECT_NEAR(corr.nominal_across_D, cap.truth["nominal_effective_power_across_D"].get<double>(), kPowerTolD);
-    for (int ch = 0; ch < 3; ++ch) {
-      // Per-channel powers: the fitted indices'.
-      EXPECT_NEAR(corr.power_axis_D[ch], cap.truth["effective_power_axis_D"][ch].get<double>(), kPowerTolD);
-      EXPECT_NEAR(corr.power_across_D[ch], cap.truth["effective_power_across_D"][ch].get<double>(), kPowerTolD);
-      EXPECT_NEAR(corr.gain[ch], lens.transmission, kGainTolRel * lens.transmission);
-    }
-  }
   }
 }
 
@@ -710,11 +735,13 @@ TEST(Calibration, Table2UsesFittedCorrections) {
   const lgtsim::Table2Row& r = rows[0];
   ASSERT_EQ(r.corrections_kind, "fitted");
   ASSERT_TRUE(r.fit.has_value());
-  std::printf("table2 row 5 fitted: v %.3f +- %.3f mm, gain %.4f %.4f %.4f, mu_r %.5f mu_b %.5f; CA %.5f / %.3f dB "
-              "(nominal %.5f / %.3f dB), NCA %.5f / %.3f dB (nominal %.5f / %.3f dB)\n",
-              r.fit->vertex_distance_m.value * 1e3, r.fit->vertex_distance_m.std * 1e3, r.corrections.gain[0], r.corrections.gain[1],
-              r.corrections.gain[2], r.fit->refractive_index[0].value, r.fit->refractive_index[2].value, r.ca.ssim, r.ca.psnr,
-              r.ca_nominal.ssim, r.ca_nominal.psnr, r.nca.ssim, r.nca.psnr, r.nca_nominal.ssim, r.nca_nominal.psnr);
+  std::printf(
+      "table2 row 5 fitted: v %.3f +- %.3f mm, gain %.4f %.4f %.4f, mu_r %.5f mu_b %.5f; CA %.5f / %.3f dB "
+      "(nominal %.5f / %.3f dB), NCA %.5f / %.3f dB (nominal %.5f / %.3f dB)\n",
+      r.fit->vertex_distance_m.value * 1e3, r.fit->vertex_distance_m.std * 1e3, r.corrections.gain[0],
+      r.corrections.gain[1], r.corrections.gain[2], r.fit->refractive_index[0].value,
+      r.fit->refractive_index[2].value, r.ca.ssim, r.ca.psnr, r.ca_nominal.ssim, r.ca_nominal.psnr,
+      r.nca.ssim, r.nca.psnr, r.nca_nominal.ssim, r.nca_nominal.psnr);
   EXPECT_NE(r.corrections.source.find("calibration"), std::string::npos) << r.corrections.source;
   // Issue 6's figures on this modelled capture: v within 1 mm of the true
   // 54 mm and inside 3 standard errors, gain within 0.5 % of the 0.92 transmission.
@@ -733,12 +760,15 @@ TEST(Calibration, Table2UsesFittedCorrections) {
   EXPECT_GE(r.ca.psnr, r.paper.psnr_ca);
   EXPECT_GE(r.nca.ssim, r.paper.ssim_nca);
   EXPECT_GE(r.nca.psnr, r.paper.psnr_nca);
-  // table2.csv: the required columns from the fitted corrections, then the nominal ones' and the fitted values.
+  // table2.csv: the required columns from the fitted corrections, then the nominal ones' and the fitted
+  // values.
   const std::string csv = lgtsim::Table2Csv(rows);
   const std::vector<std::string> head = CsvFields(csv.substr(0, csv.find('\n')));
-  const std::vector<std::string> line = CsvFields(csv.substr(csv.find('\n') + 1, csv.find('\n', csv.find('\n') + 1) - csv.find('\n') - 1));
+  const std::vector<std::string> line =
+      CsvFields(csv.substr(csv.find('\n') + 1, csv.find('\n', csv.find('\n') + 1) - csv.find('\n') - 1));
   ASSERT_EQ(head.size(), line.size());
-  const std::vector<std::string> required = {"row", "S", "C", "axis", "ssim_ca", "psnr_ca", "ssim_nca", "psnr_nca"};
+  const std::vector<std::string> required = {"row",     "S",       "C",        "axis",
+                                             "ssim_ca", "psnr_ca", "ssim_nca", "psnr_nca"};
   EXPECT_EQ(std::vector<std::string>(head.begin(), head.begin() + 8), required);
   auto col = [&](const std::string& name) {
     const auto it = std::find(head.begin(), head.end(), name);
@@ -774,7 +804,8 @@ TEST_F(CalibrateCli, WritesJson) {
   const fs::path out = dir / "cal.json";
   ASSERT_EQ(testing::RunLgtsim("calibrate --reference " + (dir / "ref.tif").string() + " --capture " +
                                (dir / "cap.tif").string() + " --lens \"2.25 0 0\" --layout " +
-                               (dir / "chart.json").string() + " --center 799.5,549.5 --jpeg-systematics on --json " + out.string()),
+                               (dir / "chart.json").string() +
+                               " --center 799.5,549.5 --jpeg-systematics on --json " + out.string()),
             0);
   std::ifstream in(out);
   const nlohmann::json j = nlohmann::json::parse(in);
@@ -799,7 +830,8 @@ TEST_F(CalibrateCli, ChartCaptureCalibrateFromJpegFiles) {
   ASSERT_EQ(testing::RunLgtsim("chart -o " + d + "/chart.png"), 0);
   ASSERT_EQ(testing::RunLgtsim("capture --chart " + d + "/chart.png --sphere 2.25 -o " + d + "/cap.jpg"), 0);
   ASSERT_EQ(testing::RunLgtsim("calibrate --reference " + d + "/cap_reference.jpg --capture " + d +
-                               "/cap.jpg --lens \"2.25 0 0\" --layout " + d + "/chart.json --json " + d + "/cal.json"),
+                               "/cap.jpg --lens \"2.25 0 0\" --layout " + d + "/chart.json --json " + d +
+                               "/cal.json"),
             0);
   const nlohmann::json j = lgtsim::ReadJsonFile(d + "/cal.json");
   const nlohmann::json truth = lgtsim::ReadJsonFile(d + "/cap_truth.json");
@@ -809,29 +841,36 @@ TEST_F(CalibrateCli, ChartCaptureCalibrateFromJpegFiles) {
   EXPECT_LT(std::abs(v - 54), 1.0);
   EXPECT_LT(std::abs(v - 54), kSigmas * v_std);
   for (int ch : {0, 2}) {
-    const double mu = j["refractive_index"][ch].get<double>(), std = j["refractive_index_std"][ch].get<double>();
+    const double mu = j["refractive_index"][ch].get<double>(),
+                 std = j["refractive_index_std"][ch].get<double>();
     EXPECT_LT(std::abs(mu - kLensIndex[ch]), kIndexTol) << ch;
     EXPECT_LT(std::abs(mu - kLensIndex[ch]), kSigmas * std) << ch;
   }
   for (int ch = 0; ch < 3; ++ch)
-    EXPECT_NEAR(j["gain"][ch].get<double>(), truth["lens"]["transmission"].get<double>(), kGainTolRel * 0.92) << ch;
+    EXPECT_NEAR(j["gain"][ch].get<double>(), truth["lens"]["transmission"].get<double>(), kGainTolRel * 0.92)
+        << ch;
 }
 
 TEST_F(CalibrateCli, Table2CalibratesByDefault) {
   for (const bool calibrate : {true, false}) {
     const fs::path out = dir / (calibrate ? "t2" : "t2n");
-    ASSERT_EQ(testing::RunLgtsim("table2 --row 4 --no-images --out " + out.string() + (calibrate ? "" : " --no-calibrate")), 0);
+    ASSERT_EQ(testing::RunLgtsim("table2 --row 4 --no-images --out " + out.string() +
+                                 (calibrate ? "" : " --no-calibrate")),
+              0);
     std::ifstream in(out / "table2.csv");
     std::string head, line;
     std::getline(in, head);
     std::getline(in, line);
     const std::vector<std::string> h = CsvFields(head), v = CsvFields(line);
     ASSERT_EQ(h.size(), v.size());
-    const size_t k = std::find(h.begin(), h.end(), "corrections") - h.begin(), m = std::find(h.begin(), h.end(), "v_fit_mm") - h.begin();
+    const size_t k = std::find(h.begin(), h.end(), "corrections") - h.begin(),
+                 m = std::find(h.begin(), h.end(), "v_fit_mm") - h.begin();
     ASSERT_LT(std::max(k, m), h.size());
     EXPECT_EQ(v[k], calibrate ? "fitted" : "nominal");
-    if (calibrate) EXPECT_NEAR(std::stod(v[m]), 54.0, 1.0);  // row 4, +1 D: v observable
-    else EXPECT_EQ(v[m], "nan");
+    if (calibrate)
+      EXPECT_NEAR(std::stod(v[m]), 54.0, 1.0);  // row 4, +1 D: v observable
+    else
+      EXPECT_EQ(v[m], "nan");
   }
 }
 
@@ -843,14 +882,16 @@ TEST_F(CalibrateCli, BadInputFailsWithoutJson) {
   WriteImage((dir / "ref.tif").string(), m.reference);
   WriteImage((dir / "blank.tif").string(), blank.capture);
   const fs::path out = dir / "bad.json", log = dir / "log.txt";
-  const std::string common = "calibrate --reference " + (dir / "ref.tif").string() + " --json " + out.string();
+  const std::string common =
+      "calibrate --reference " + (dir / "ref.tif").string() + " --json " + out.string();
   EXPECT_NE(testing::RunLgtsim(common + " --capture " + (dir / "blank.tif").string() + " --lens \"2.25 0 0\"",
                                log.string()),
             0);
   EXPECT_FALSE(fs::exists(out));
-  EXPECT_NE(testing::RunLgtsim(common + " --capture " + (dir / "missing.png").string() + " --lens \"2.25 0 0\"",
-                               log.string()),
-            0);
+  EXPECT_NE(
+      testing::RunLgtsim(common + " --capture " + (dir / "missing.png").string() + " --lens \"2.25 0 0\"",
+                         log.string()),
+      0);
   EXPECT_FALSE(fs::exists(out));
   EXPECT_NE(testing::RunLgtsim(common + " --capture " + (dir / "ref.tif").string() + " --lens \"2.25 0 250\"",
                                log.string()),

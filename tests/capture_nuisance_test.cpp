@@ -51,7 +51,8 @@ struct Result {
 
 const lgtsim::Chart& HiChart(const Camera& cam) {
   static const lgtsim::Chart chart = nuisance::HighResolutionChart(Camera{});
-  Require(cam.frame == Camera{}.frame && cam.focal_px == Camera{}.focal_px && cam.distance_m == Camera{}.distance_m,
+  Require(cam.frame == Camera{}.frame && cam.focal_px == Camera{}.focal_px &&
+              cam.distance_m == Camera{}.distance_m,
           "the test's chart is drawn for the default frame");
   return chart;
 }
@@ -68,25 +69,28 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
   Result r{CalibrateCapture(reference, capture, nominal, o), k.capture, k.camera};
   const LensCalibration& f = r.fit;
   const calibration::ErrorBudget& vb = f.vertex_distance_m.budget;
-  std::printf("%-26s v budget (mm): stat %.3f scale %.3f dist %.3f vign %.3f jpeg %.3f; gain std %.3f%% %.3f%% "
-              "%.3f%% (quant %.3f%%, vign %.3f%%, jpeg %.3f%%); k1 %.4f +- kappa %.5f\n",
-              name.c_str(), vb.statistical * 1e3, vb.camera_scale * 1e3, vb.distortion * 1e3, vb.vignetting * 1e3,
-              vb.jpeg * 1e3, 100 * f.gain[0].std / f.gain[0].value, 100 * f.gain[1].std / f.gain[1].value,
-              100 * f.gain[2].std / f.gain[2].value, 100 * f.gain[2].budget.quantisation / f.gain[2].value,
-              100 * f.gain[2].budget.vignetting / f.gain[2].value, 100 * f.gain[2].budget.jpeg / f.gain[2].value,
-              f.distortion_k1, f.distortion.std);
-  std::printf("%-26s v %.3f mm (err %+.3f, std %.3f)  gain err %+.3f%% %+.3f%% %+.3f%%  n %d  rms %.3f  "
-              "scale %.5f +- %.5f  blur %.2f (nominal %.2f)  warnings %zu\n",
-              name.c_str(), f.vertex_distance_m.value * 1e3, (f.vertex_distance_m.value - nominal.vertex_m) * 1e3,
-              f.vertex_distance_m.std * 1e3,
-              100 * (f.gain[0].value / (k.capture.transmission[0] * k.capture.white_balance[0]) - 1),
-              100 * (f.gain[1].value / (k.capture.transmission[1] * k.capture.white_balance[1]) - 1),
-              100 * (f.gain[2].value / (k.capture.transmission[2] * k.capture.white_balance[2]) - 1),
-              f.fiducials_matched, f.rms_residual_px,
-              f.camera_scale.value, f.camera_scale.std, f.blur_px, f.blur_expected_px, f.warnings.size());
+  std::printf(
+      "%-26s v budget (mm): stat %.3f scale %.3f dist %.3f vign %.3f jpeg %.3f; gain std %.3f%% %.3f%% "
+      "%.3f%% (quant %.3f%%, vign %.3f%%, jpeg %.3f%%); k1 %.4f +- kappa %.5f\n",
+      name.c_str(), vb.statistical * 1e3, vb.camera_scale * 1e3, vb.distortion * 1e3, vb.vignetting * 1e3,
+      vb.jpeg * 1e3, 100 * f.gain[0].std / f.gain[0].value, 100 * f.gain[1].std / f.gain[1].value,
+      100 * f.gain[2].std / f.gain[2].value, 100 * f.gain[2].budget.quantisation / f.gain[2].value,
+      100 * f.gain[2].budget.vignetting / f.gain[2].value, 100 * f.gain[2].budget.jpeg / f.gain[2].value,
+      f.distortion_k1, f.distortion.std);
+  std::printf(
+      "%-26s v %.3f mm (err %+.3f, std %.3f)  gain err %+.3f%% %+.3f%% %+.3f%%  n %d  rms %.3f  "
+      "scale %.5f +- %.5f  blur %.2f (nominal %.2f)  warnings %zu\n",
+      name.c_str(), f.vertex_distance_m.value * 1e3, (f.vertex_distance_m.value - nominal.vertex_m) * 1e3,
+      f.vertex_distance_m.std * 1e3,
+      100 * (f.gain[0].value / (k.capture.transmission[0] * k.capture.white_balance[0]) - 1),
+      100 * (f.gain[1].value / (k.capture.transmission[1] * k.capture.white_balance[1]) - 1),
+      100 * (f.gain[2].value / (k.capture.transmission[2] * k.capture.white_balance[2]) - 1),
+      f.fiducials_matched, f.rms_residual_px, f.camera_scale.value, f.camera_scale.std, f.blur_px,
+      f.blur_expected_px, f.warnings.size());
   for (const std::string& w : f.warnings) std::printf("    warning: %s\n", w.c_str());
   if (f.tone_curve_fitted)
-    std::printf("    tone curve: log u = %.4f L + %.4f L^2 (rms %.4f)\n", f.tone_curve[0], f.tone_curve[1], f.tone_curve_rms);
+    std::printf("    tone curve: log u = %.4f L + %.4f L^2 (rms %.4f)\n", f.tone_curve[0], f.tone_curve[1],
+                f.tone_curve_rms);
   return r;
 }
 
@@ -94,7 +98,8 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
 // term finite and >= 0 (1e-12 relative: the same arithmetic).
 void ExpectBudget(const calibration::Estimate& e, const std::string& what) {
   const calibration::ErrorBudget& b = e.budget;
-  for (double t : {b.statistical, b.camera_scale, b.distortion, b.vignetting, b.quantisation, b.jpeg, b.tone_curve}) {
+  for (double t :
+       {b.statistical, b.camera_scale, b.distortion, b.vignetting, b.quantisation, b.jpeg, b.tone_curve}) {
     EXPECT_TRUE(std::isfinite(t)) << what;
     EXPECT_GE(t, 0) << what;
   }
@@ -163,7 +168,8 @@ TEST(CaptureNuisance, ChartAtFiniteDistance) {
   const Result r = Calibrate(k, o, "3 m, distance unknown");
   EXPECT_NEAR(r.fit.vertex_distance_m.value, 0.054 - 0.054 * 0.054 / 3, 0.3e-3);  // v^2 / d = 0.97 mm short
   bool warned = false;
-  for (const std::string& w : r.fit.warnings) warned = warned || w.find("distance is not known") != std::string::npos;
+  for (const std::string& w : r.fit.warnings)
+    warned = warned || w.find("distance is not known") != std::string::npos;
   EXPECT_TRUE(warned);
 }
 
@@ -211,7 +217,8 @@ TEST(CaptureNuisance, ReferenceGivenAsCaptureIsRefused) {
   const lgtsim::Chart& chart = HiChart(k.camera);
   CalibrationOptions o;
   o.layout = nuisance::FrameLayout(chart.layout, k.camera);
-  const cv::Mat a = nuisance::Photograph(chart, k.camera, ref), b = nuisance::Photograph(chart, k.camera, ref2);
+  const cv::Mat a = nuisance::Photograph(chart, k.camera, ref),
+                b = nuisance::Photograph(chart, k.camera, ref2);
   for (const cv::Mat* capture : {&a, &b}) {
     try {
       CalibrateCapture(a, *capture, kSphere, o);
@@ -282,7 +289,8 @@ TEST(CaptureNuisance, RadialDistortionWithAnOpenCvCameraModel) {
   for (const char* ext : {".yml", ".json"}) {
     Case k = Basic(kCylinder, 61);
     k.camera.k1 = -0.05;
-    const std::string path = (std::filesystem::temp_directory_path() / (std::string("lgtsim_camera") + ext)).string();
+    const std::string path =
+        (std::filesystem::temp_directory_path() / (std::string("lgtsim_camera") + ext)).string();
     nuisance::WriteOpenCvCamera(path, k.camera);
     CalibrationOptions o;
     o.camera = calibration::ReadCameraOptics(path);
@@ -325,10 +333,12 @@ TEST(CaptureNuisance, NoiselessEightBitGainsCarryTheirQuantisation) {
   ExpectRecovers(r, "noiseless", /*linear_data=*/false);
   for (int ch = 0; ch < 3; ++ch) EXPECT_GT(r.fit.gain[ch].budget.quantisation, 0.001 * r.fit.gain[ch].value);
   const Result noisy = Calibrate(Basic(kSphere, 63), {}, "ISO 100");
-  for (int ch = 0; ch < 3; ++ch) EXPECT_LT(noisy.fit.gain[ch].budget.quantisation, 1e-4 * noisy.fit.gain[ch].value);
+  for (int ch = 0; ch < 3; ++ch)
+    EXPECT_LT(noisy.fit.gain[ch].budget.quantisation, 1e-4 * noisy.fit.gain[ch].value);
   // The JSON carries every budget.
   const nlohmann::json j = calibration::ToJson(r.fit);
-  for (const char* term : {"statistical", "camera_scale", "distortion", "vignetting", "quantisation", "jpeg"}) {
+  for (const char* term :
+       {"statistical", "camera_scale", "distortion", "vignetting", "quantisation", "jpeg"}) {
     EXPECT_TRUE(j["standard_error_budget"]["vertex_distance_mm"].contains(term)) << term;
     EXPECT_TRUE(j["standard_error_budget"]["gain"][2].contains(term)) << term;
   }
@@ -356,7 +366,8 @@ TEST(CaptureNuisance, ToneCurveFromTheStepWedgeAndAWhiteBalanceChange) {
     o.layout->grey_steps.clear();
     const Result n = Calibrate(k, o, "tone 2.8, no wedge");
     EXPECT_FALSE(n.fit.tone_curve_fitted);
-    EXPECT_GT(std::abs(n.fit.gain[1].value / (k.capture.transmission[1] * k.capture.white_balance[1]) - 1), 0.01);
+    EXPECT_GT(std::abs(n.fit.gain[1].value / (k.capture.transmission[1] * k.capture.white_balance[1]) - 1),
+              0.01);
   }
 }
 
@@ -453,7 +464,8 @@ cv::Mat TruncatingDecoder(const cv::Mat& exact_linear) {
   cv::Mat code = LinearToSrgb(exact_linear) * 255.0, eight;
   for (int y = 0; y < code.rows; ++y)
     for (int x = 0; x < code.cols; ++x)
-      for (int c = 0; c < 3; ++c) code.at<cv::Vec3f>(y, x)[c] = std::floor(code.at<cv::Vec3f>(y, x)[c] + 1e-3f);
+      for (int c = 0; c < 3; ++c)
+        code.at<cv::Vec3f>(y, x)[c] = std::floor(code.at<cv::Vec3f>(y, x)[c] + 1e-3f);
   code.convertTo(eight, CV_8UC3);
   return DecodeEightBit(eight);
 }
@@ -464,11 +476,13 @@ TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
   ref.seed = 5;
   const lgtsim::Chart& chart = HiChart(k.camera);
   const auto dir = std::filesystem::temp_directory_path();
-  const std::string rp = (dir / "lgtsim_nuisance_ref.jpg").string(), cp = (dir / "lgtsim_nuisance_cap.jpg").string();
+  const std::string rp = (dir / "lgtsim_nuisance_ref.jpg").string(),
+                    cp = (dir / "lgtsim_nuisance_cap.jpg").string();
   WriteJpeg(rp, nuisance::Photograph(chart, k.camera, ref));
   WriteJpeg(cp, nuisance::Photograph(chart, k.camera, k.capture));
   // The YCbCr path, and libjpeg's RGB (OpenCV's imread) with its rounding undone.
-  const cv::Mat ref_ycc = calibration::ReadJpegExactColour(rp), cap_ycc = calibration::ReadJpegExactColour(cp);
+  const cv::Mat ref_ycc = calibration::ReadJpegExactColour(rp),
+                cap_ycc = calibration::ReadJpegExactColour(cp);
   auto libjpeg_rgb = [](const std::string& path) {
     cv::Mat rgb8;
     cv::cvtColor(cv::imread(path, cv::IMREAD_COLOR), rgb8, cv::COLOR_BGR2RGB);
@@ -490,11 +504,13 @@ TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
   const LensCalibration a = CalibrateCapture(ref_ycc, cap_ycc, *k.capture.lens, o);
   o.undo_jpeg_colour = true;
   const LensCalibration b = CalibrateCapture(ref_rgb, cap_rgb, *k.capture.lens, o);
-  const LensCalibration c = CalibrateCapture(TruncatingDecoder(ref_ycc), TruncatingDecoder(cap_ycc), *k.capture.lens, o);
-  std::printf("YCbCr path v %.4f mm, libjpeg RGB undone %.4f mm, truncating decoder %.4f mm (std %.4f); blue gain "
-              "%.5f %.5f %.5f\n", a.vertex_distance_m.value * 1e3, b.vertex_distance_m.value * 1e3,
-              c.vertex_distance_m.value * 1e3, a.vertex_distance_m.std * 1e3, a.gain[2].value, b.gain[2].value,
-              c.gain[2].value);
+  const LensCalibration c =
+      CalibrateCapture(TruncatingDecoder(ref_ycc), TruncatingDecoder(cap_ycc), *k.capture.lens, o);
+  std::printf(
+      "YCbCr path v %.4f mm, libjpeg RGB undone %.4f mm, truncating decoder %.4f mm (std %.4f); blue gain "
+      "%.5f %.5f %.5f\n",
+      a.vertex_distance_m.value * 1e3, b.vertex_distance_m.value * 1e3, c.vertex_distance_m.value * 1e3,
+      a.vertex_distance_m.std * 1e3, a.gain[2].value, b.gain[2].value, c.gain[2].value);
   // The YCbCr path's v equals that of libjpeg's RGB undone to a tenth of a
   // standard error (the dots' colour is the same but at clipped pixels). The
   // gains differ by the RGB decoder's rounding of each shot's white, which
@@ -521,7 +537,8 @@ TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
       ADD_FAILURE() << "a broken JPEG was read";
     } catch (const Error& e) {
       EXPECT_NE(std::string(e.what()).find("not a readable JPEG: "), std::string::npos) << e.what();
-      EXPECT_GT(std::string(e.what()).size(), std::string(e.what()).find("JPEG: ") + 10) << "libjpeg's reason: " << e.what();
+      EXPECT_GT(std::string(e.what()).size(), std::string(e.what()).find("JPEG: ") + 10)
+          << "libjpeg's reason: " << e.what();
     }
   }
   std::filesystem::remove(rp), std::filesystem::remove(cp);

@@ -6,8 +6,8 @@
 #include <sstream>
 
 #include <OpenImageIO/imageio.h>
-#include <nlohmann/json.hpp>
 #include <sys/stat.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <array>
@@ -69,7 +69,8 @@ TEST(CliOptions, AnOutputNamingAnInputIsRefused) {
   std::ofstream(dir / "c.png") << "x";
   const std::string c = (dir / "c.png").string(), alias = (dir / "." / "c.png").string();
   EXPECT_THROW(cli::RequireDistinctFiles({{"-o", alias}}, {{"--color", c}}), Error);
-  EXPECT_THROW(cli::RequireDistinctFiles({{"-o", (dir / "x.png").string()}, {"--save-planes", (dir / "x.png").string()}}, {}),
+  EXPECT_THROW(cli::RequireDistinctFiles(
+                   {{"-o", (dir / "x.png").string()}, {"--save-planes", (dir / "x.png").string()}}, {}),
                Error);
   EXPECT_NO_THROW(cli::RequireDistinctFiles({{"-o", (dir / "x.png").string()}}, {{"--color", c}}));
 }
@@ -80,7 +81,8 @@ TEST_F(Cli, VersionQuietAndUsageErrors) {
   EXPECT_EQ(testing::ReadText(log), std::string("lgtsim ") + Version() + "\n");
   // --quiet silences the information lines (before or after the command); a
   // warning (a 1 mm pupil) still prints.
-  const std::string small = "render " + scene + " --crop 300,200,32,24 --planes auto -o " + (dir / "q.png").string();
+  const std::string small =
+      "render " + scene + " --crop 300,200,32,24 --planes auto -o " + (dir / "q.png").string();
   ASSERT_EQ(testing::RunLgtsim(small, log.string()), 0);
   EXPECT_NE(testing::ReadText(log).find("lgtsim: --planes auto:"), std::string::npos);
   ASSERT_EQ(testing::RunLgtsim("--quiet " + small, log.string()), 0);
@@ -93,7 +95,8 @@ TEST_F(Cli, VersionQuietAndUsageErrors) {
       {"render " + scene + " -o x.png --sphere", "lgtsim: render: --sphere"},
       {"render " + scene + " -o x.png --sphere abc", "lgtsim: render: --sphere: 'abc' is not a number"},
       {"render " + scene + " -o x.png --bogus", "lgtsim: render: unknown option or extra argument '--bogus'"},
-      {"--quiet psf --diopters 1 -o x.png --bogus", "lgtsim: psf: unknown option or extra argument '--bogus'"},
+      {"--quiet psf --diopters 1 -o x.png --bogus",
+       "lgtsim: psf: unknown option or extra argument '--bogus'"},
       {"render " + scene, "lgtsim: render: --output"}};
   for (const auto& [args, needle] : usage) {
     EXPECT_EQ(testing::RunLgtsim(args, log.string()), 2) << args;
@@ -108,16 +111,17 @@ TEST_F(Cli, RenderWritesPngAndExrAndPlaneMap) {
             0);
   EXPECT_EQ(ReadColor(png.string()).size(), cv::Size(741, 500));
   EXPECT_EQ(ReadColor(planes.string()).size(), cv::Size(741, 500));
-  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --depth-scale 0.4 --rx \"-0.50 -1.00 x 20\" --focus 0.9 -o " +
-                               exr.string()),
+  ASSERT_EQ(testing::RunLgtsim("render " + scene +
+                               " --depth-scale 0.4 --rx \"-0.50 -1.00 x 20\" --focus 0.9 -o " + exr.string()),
             0);
   EXPECT_EQ(ReadColor(exr.string()).size(), cv::Size(741, 500));
 }
 
 TEST_F(Cli, StatsReportNodesAndTimes) {
   const fs::path log = dir / "stats.txt";
-  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --gather tree --sphere 3 --stats -o " + (dir / "s.exr").string(),
-                               log.string()),
+  ASSERT_EQ(testing::RunLgtsim(
+                "render " + scene + " --gather tree --sphere 3 --stats -o " + (dir / "s.exr").string(),
+                log.string()),
             0);
   const std::string out = testing::ReadText(log);
   EXPECT_NE(out.find("rays 317"), std::string::npos) << out;
@@ -148,8 +152,9 @@ cv::Mat MotorcycleMetricDepth(const MiddleburyCalib& c) {
   for (int y = 0; y < disp.rows; ++y)
     for (int x = 0; x < disp.cols; ++x) {
       const double d = disp.at<float>(y, x);
-      z.at<float>(y, x) = std::isfinite(d) ? static_cast<float>(c.baseline_mm * c.focal_px / (d + c.doffs) / 1000.0)
-                                           : std::nanf("");
+      z.at<float>(y, x) = std::isfinite(d)
+                              ? static_cast<float>(c.baseline_mm * c.focal_px / (d + c.doffs) / 1000.0)
+                              : std::nanf("");
     }
   return z;
 }
@@ -164,7 +169,8 @@ TEST_F(Cli, DepthSourcesGiveTheSameImage) {
   const cv::Mat z = MotorcycleMetricDepth(c);
   cv::Mat inverse(z.size(), CV_32FC1);
   for (int i = 0; i < static_cast<int>(z.total()); ++i)
-    inverse.at<float>(i) = std::isfinite(z.at<float>(i)) ? static_cast<float>(3.0 / z.at<float>(i) + 0.2) : std::nanf("");
+    inverse.at<float>(i) =
+        std::isfinite(z.at<float>(i)) ? static_cast<float>(3.0 / z.at<float>(i) + 0.2) : std::nanf("");
   WriteImage((dir / "z.exr").string(), z);
   WriteImage((dir / "inv.exr").string(), inverse);
   auto anchor = [&](int x, int y) {
@@ -180,21 +186,25 @@ TEST_F(Cli, DepthSourcesGiveTheSameImage) {
   const std::vector<std::pair<std::string, std::string>> runs = {
       {"scene.exr", scene},
       {"metric.exr", color + " --depth " + (dir / "z.exr").string() + focal},
-      {"disparity.exr", color + " --depth " + m + "/disp0.pfm --depth-kind disparity --calib " + m + "/calib.txt"},
-      {"inverse.exr", color + " --depth " + (dir / "inv.exr").string() + " --depth-kind inverse" + anchor(100, 250) +
-                          anchor(600, 400) + focal}};
+      {"disparity.exr",
+       color + " --depth " + m + "/disp0.pfm --depth-kind disparity --calib " + m + "/calib.txt"},
+      {"inverse.exr", color + " --depth " + (dir / "inv.exr").string() + " --depth-kind inverse" +
+                          anchor(100, 250) + anchor(600, 400) + focal}};
   for (const auto& [out, args] : runs)
-    ASSERT_EQ(testing::RunLgtsim("-q render " + args + eye + (dir / out).string(), (dir / "log.txt").string()), 0)
+    ASSERT_EQ(
+        testing::RunLgtsim("-q render " + args + eye + (dir / out).string(), (dir / "log.txt").string()), 0)
         << args << testing::ReadText(dir / "log.txt");
   const cv::Mat reference = ReadRaw((dir / "scene.exr").string());
-  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "disparity.exr").string()), reference), 0);  // the same formula
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "disparity.exr").string()), reference),
+            0);  // the same formula
   EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "metric.exr").string()), reference), 1e-5);
   EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "inverse.exr").string()), reference), 1e-5);
   // The same inverse map with the scale and shift stated: 1/Z = (v - 0.2) / 3.
-  ASSERT_EQ(testing::RunLgtsim("-q render" + color + " --depth " + (dir / "inv.exr").string() +
-                               " --depth-kind inverse --depth-scale-shift 0.3333333333333333,-0.06666666666666667" +
-                               focal + eye + (dir / "ab.exr").string()),
-            0);
+  ASSERT_EQ(
+      testing::RunLgtsim("-q render" + color + " --depth " + (dir / "inv.exr").string() +
+                         " --depth-kind inverse --depth-scale-shift 0.3333333333333333,-0.06666666666666667" +
+                         focal + eye + (dir / "ab.exr").string()),
+      0);
   EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "ab.exr").string()), reference), 1e-5);
 }
 
@@ -216,7 +226,8 @@ TEST_F(Cli, FlatImagesFocalWaysAndIntegerDepth) {
     ASSERT_EQ(testing::RunLgtsim(c + args + " -o " + (dir / out).string(), (dir / "log.txt").string()), 0)
         << args << testing::ReadText(dir / "log.txt");
   const cv::Mat a = ReadRaw((dir / "a.exr").string());
-  EXPECT_GT(cv::norm(a, color, cv::NORM_INF), 0.1);  // 3 D of defocus (hyperope 1 D, 2 D away) at 1000 px, 4 mm: 12 px
+  EXPECT_GT(cv::norm(a, color, cv::NORM_INF),
+            0.1);  // 3 D of defocus (hyperope 1 D, 2 D away) at 1000 px, 4 mm: 12 px
   for (const char* other : {"b.exr", "c.exr", "d.exr"})  // 1e-5: f and Z equal to a few roundings
     EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / other).string()), a), 1e-5) << other;
   // Integer depth files: refused without units or a kind, read with them.
@@ -229,14 +240,18 @@ TEST_F(Cli, FlatImagesFocalWaysAndIntegerDepth) {
                                (dir / "p.exr").string()),
             0);  // 128 stored: 1/Z = 2 D
   EXPECT_LE(testing::MaxAbsDiff(ReadRaw((dir / "p.exr").string()), a), 1e-5);
-  ExpectRefused(c + "--distance 0.5 --depth " + (dir / "flat.exr").string() + " --focal-px 500 -o " + out.string(),
-                "one of them", out);
+  ExpectRefused(
+      c + "--distance 0.5 --depth " + (dir / "flat.exr").string() + " --focal-px 500 -o " + out.string(),
+      "one of them", out);
   ExpectRefused(c + "--distance 0.5 --focal-px 500 --ppd 10 -o " + out.string(), "exactly one of", out);
-  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-kind inverse --focal-px 500 -o " + out.string(),
+  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-kind inverse --focal-px 500 -o " +
+                    out.string(),
                 "--depth-scale-shift", out);
-  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-kind disparity --focal-px 500 -o " + out.string(),
+  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-kind disparity --focal-px 500 -o " +
+                    out.string(),
                 "--calib", out);
-  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-anchor 1,1,2 --focal-px 500 -o " + out.string(),
+  ExpectRefused(c + "--depth " + (dir / "flat.exr").string() + " --depth-anchor 1,1,2 --focal-px 500 -o " +
+                    out.string(),
                 "apply to --depth-kind inverse only", out);
 }
 
@@ -269,14 +284,15 @@ TEST_F(Cli, OutputsPeopleCanReadAndTheirSidecars) {
   }
   // The sidecar replays the render: the same image, bit for bit (from another folder).
   const fs::path again = dir / "again.png";
-  ASSERT_EQ(testing::RunLgtsim("-q render --from-sidecar " + (dir / "r.png.json").string() + " -o " + again.string(),
-                               (dir / "log.txt").string()),
+  ASSERT_EQ(testing::RunLgtsim(
+                "-q render --from-sidecar " + (dir / "r.png.json").string() + " -o " + again.string(),
+                (dir / "log.txt").string()),
             0)
       << testing::ReadText(dir / "log.txt");
   EXPECT_EQ(testing::MaxAbsDiff(ReadRaw(again.string()), ReadRaw((dir / "r.png").string())), 0);
   // Options given beside it replace the recorded ones.
-  ASSERT_EQ(testing::RunLgtsim("-q render --from-sidecar " + (dir / "r.exr.json").string() + " --sphere 0 -o " +
-                               (dir / "s0.exr").string()),
+  ASSERT_EQ(testing::RunLgtsim("-q render --from-sidecar " + (dir / "r.exr.json").string() +
+                               " --sphere 0 -o " + (dir / "s0.exr").string()),
             0);
   EXPECT_GT(testing::MaxAbsDiff(ReadRaw((dir / "s0.exr").string()), exr), 0.01);
   // psf and trace write sidecars too.
@@ -289,7 +305,8 @@ TEST_F(Cli, OutputsPeopleCanReadAndTheirSidecars) {
 TEST_F(Cli, SidecarRefusesChangedInputsAndOutputsAreCheckedFirst) {
   cv::Mat color(24, 32, CV_32FC3, cv::Scalar(0.2, 0.5, 0.8));
   WriteImage((dir / "c.exr").string(), color);
-  const std::string args = "-q render --color " + (dir / "c.exr").string() + " --distance 1 --hfov 40 --sphere 1 -o ";
+  const std::string args =
+      "-q render --color " + (dir / "c.exr").string() + " --distance 1 --hfov 40 --sphere 1 -o ";
   ASSERT_EQ(testing::RunLgtsim(args + (dir / "a.png").string()), 0);
   color.at<cv::Vec3f>(3, 3) = {1, 1, 1};
   WriteImage((dir / "c.exr").string(), color);
@@ -299,7 +316,8 @@ TEST_F(Cli, SidecarRefusesChangedInputsAndOutputsAreCheckedFirst) {
   ExpectRefused("psf --from-sidecar " + (dir / "a.png.json").string() + " -o " + out.string(),
                 "records a 'render' command, not 'psf'", out);
   // Unknown or unwritable outputs fail before any work, naming the path.
-  ExpectRefused(args + (dir / "x.bmpx").string(), "cannot write '" + (dir / "x.bmpx").string() + "'", dir / "x.bmpx");
+  ExpectRefused(args + (dir / "x.bmpx").string(), "cannot write '" + (dir / "x.bmpx").string() + "'",
+                dir / "x.bmpx");
   ExpectRefused(args + (dir / "c.exr" / "x.png").string(), "does not exist", dir / "c.exr" / "x.png");
 }
 
@@ -317,7 +335,8 @@ TEST_F(Cli, BatchRunsInOneProcessAndResumes) {
   // 20 jobs in one process: the scene is loaded once.
   WriteTextFile((dir / "m.json").string(), SmallManifest(20).dump(2));
   const fs::path log = dir / "batch.txt";
-  ASSERT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 0) << testing::ReadText(log);
+  ASSERT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 0)
+      << testing::ReadText(log);
   EXPECT_NE(testing::ReadText(log).find("20 done, 0 skipped (already written), 0 failed"), std::string::npos)
       << testing::ReadText(log);
   EXPECT_NE(testing::ReadText(log).find("1 scenes loaded"), std::string::npos);
@@ -325,14 +344,16 @@ TEST_F(Cli, BatchRunsInOneProcessAndResumes) {
   ASSERT_EQ(testing::RunLgtsim("-q render " + scene + " --crop 300,200,32,24 --pupil 4 --sphere 0.7 -o " +
                                (dir / "one.exr").string()),
             0);
-  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "out/moto_s7.exr").string()), ReadRaw((dir / "one.exr").string())), 0);
+  EXPECT_EQ(
+      testing::MaxAbsDiff(ReadRaw((dir / "out/moto_s7.exr").string()), ReadRaw((dir / "one.exr").string())),
+      0);
   // An interrupted run: 5 outputs never written, one written without its sidecar
   // (killed between the two renames). The rerun redoes those 6 and leaves the
   // other 14 untouched (same inode and modification time).
   std::map<std::string, std::pair<ino_t, fs::file_time_type>> before;
   for (int k = 0; k < 20; ++k) {
     const fs::path p = dir / "out" / ("moto_s" + std::to_string(k) + ".exr");
-    struct stat st{};
+    struct stat st {};
     ASSERT_EQ(::stat(p.c_str(), &st), 0);
     before[p.string()] = {st.st_ino, fs::last_write_time(p)};
   }
@@ -342,7 +363,7 @@ TEST_F(Cli, BatchRunsInOneProcessAndResumes) {
   EXPECT_NE(testing::ReadText(log).find("6 done, 14 skipped (already written), 0 failed"), std::string::npos)
       << testing::ReadText(log);
   for (const auto& [path, id] : before) {
-    struct stat st{};
+    struct stat st {};
     ASSERT_EQ(::stat(path.c_str(), &st), 0) << path;
     const bool redone = path.find("_s2.") != std::string::npos || path.find("_s5.") != std::string::npos ||
                         path.find("_s11.") != std::string::npos || path.find("_s12.") != std::string::npos ||
@@ -372,22 +393,25 @@ TEST_F(Cli, BatchReportsABadJobAndKeepsTheOthers) {
 }
 
 TEST(Batch, ManifestParsing) {
-  const nlohmann::json m = {{"scenes", {{"a", {{"color", "c.png"}, {"distance", 2}, {"hfov", 60}}}}},
-                            {"eyes", {{"e", {{"rx", "-1 -1 x 20"}, {"lca", true}, {"depth-anchor", {"1,1,1", "2,2,2"}}}}}},
-                            {"defaults", {{"pupil", 5}}}};
+  const nlohmann::json m = {
+      {"scenes", {{"a", {{"color", "c.png"}, {"distance", 2}, {"hfov", 60}}}}},
+      {"eyes", {{"e", {{"rx", "-1 -1 x 20"}, {"lca", true}, {"depth-anchor", {"1,1,1", "2,2,2"}}}}}},
+      {"defaults", {{"pupil", 5}}}};
   const std::vector<cli::BatchJob> jobs = cli::ParseManifest(m, "/data");
   ASSERT_EQ(jobs.size(), 1u);
   EXPECT_EQ(jobs[0].name, "a_e");
-  const std::vector<std::string> want = {"--color", "/data/c.png", "--depth-anchor", "1,1,1", "--depth-anchor",
-                                         "2,2,2", "--distance", "2", "--hfov", "60", "--lca", "--pupil", "5",
-                                         "--rx", "-1 -1 x 20", "--output", "/data/a_e.png"};
+  const std::vector<std::string> want = {
+      "--color",    "/data/c.png", "--depth-anchor", "1,1,1",    "--depth-anchor", "2,2,2",
+      "--distance", "2",           "--hfov",         "60",       "--lca",          "--pupil",
+      "5",          "--rx",        "-1 -1 x 20",     "--output", "/data/a_e.png"};
   EXPECT_EQ(jobs[0].args, want);
   const nlohmann::json none = nlohmann::json::object();
   nlohmann::json unknown_scene = {{"scenes", {{"a", none}}}};
   unknown_scene["jobs"] = nlohmann::json::array({{{"scene", "nope"}, {"output", "x.png"}}});
   EXPECT_THROW(cli::ParseManifest(unknown_scene, "."), Error);
   EXPECT_THROW(cli::ParseManifest({{"scene", none}}, "."), Error);  // unknown key
-  const nlohmann::json one_output = {{"scenes", {{"a", none}, {"b", none}}}, {"eyes", {{"e", none}}}, {"output", "x.png"}};
+  const nlohmann::json one_output = {
+      {"scenes", {{"a", none}, {"b", none}}}, {"eyes", {{"e", none}}}, {"output", "x.png"}};
   EXPECT_THROW(cli::ParseManifest(one_output, "."), Error);  // two jobs, one output
   nlohmann::json fine = one_output;
   fine["output"] = "{scene}{eye}.png";
@@ -396,17 +420,22 @@ TEST(Batch, ManifestParsing) {
 
 TEST_F(Cli, AutoPlanesAndRaysArePrintedAndUsed) {
   const fs::path log = dir / "auto.txt", out = dir / "auto.exr";
-  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --gather tree --sphere 3 --planes auto --rays auto --stats -o " + out.string(),
-                               log.string()),
-            0);
+  ASSERT_EQ(
+      testing::RunLgtsim("render " + scene +
+                             " --gather tree --sphere 3 --planes auto --rays auto --stats -o " + out.string(),
+                         log.string()),
+      0);
   const std::string text = testing::ReadText(log);
-  EXPECT_NE(text.find("--planes auto: 4 planes"), std::string::npos) << text;  // depth scale 1: see ModelBudget
+  EXPECT_NE(text.find("--planes auto: 4 planes"), std::string::npos)
+      << text;  // depth scale 1: see ModelBudget
   EXPECT_NE(text.find("planes 4\n"), std::string::npos) << text;
-  ExpectRefused("render " + scene + " --planes many -o " + (dir / "x.png").string(), "--planes: 'many' is not a whole number",
-                dir / "x.png");
+  ExpectRefused("render " + scene + " --planes many -o " + (dir / "x.png").string(),
+                "--planes: 'many' is not a whole number", dir / "x.png");
   // The ray tracer takes the same choice.
-  ASSERT_EQ(testing::RunLgtsim("trace " + scene + " --sphere 3 --planes auto --sampling grid --rays auto --crop "
-                               "300,200,32,16 -o " + (dir / "t.exr").string(),
+  ASSERT_EQ(testing::RunLgtsim("trace " + scene +
+                                   " --sphere 3 --planes auto --sampling grid --rays auto --crop "
+                                   "300,200,32,16 -o " +
+                                   (dir / "t.exr").string(),
                                log.string()),
             0)
       << testing::ReadText(log);
@@ -414,7 +443,8 @@ TEST_F(Cli, AutoPlanesAndRaysArePrintedAndUsed) {
 
 TEST_F(Cli, PsfWritesImage) {
   const fs::path out = dir / "psf.png";
-  ASSERT_EQ(testing::RunLgtsim("psf --diopters 0.5 --sphere 3 --pupil 4 --focal-px 1000 -o " + out.string()), 0);
+  ASSERT_EQ(testing::RunLgtsim("psf --diopters 0.5 --sphere 3 --pupil 4 --focal-px 1000 -o " + out.string()),
+            0);
   const cv::Mat psf = ReadRaw(out.string());
   // Blur 10 px: the image holds it with a margin.
   EXPECT_GE(psf.cols, 11);
@@ -429,8 +459,10 @@ TEST_F(Cli, PsfWritesImage) {
 TEST_F(Cli, PsfSidecarMeasuresTheSpread) {
   auto diameters = [&](const std::string& eye) {
     const fs::path out = dir / "m.exr";
-    EXPECT_EQ(testing::RunLgtsim("-q psf --diopters 0.5 --pupil 4 --focal-px 1000 --gather tree --rays 20000 " + eye +
-                                 " -o " + out.string()), 0);
+    EXPECT_EQ(
+        testing::RunLgtsim("-q psf --diopters 0.5 --pupil 4 --focal-px 1000 --gather tree --rays 20000 " +
+                           eye + " -o " + out.string()),
+        0);
     const nlohmann::json point = nlohmann::json::parse(testing::ReadText(dir / "m.exr.json"))["point"];
     std::array<double, 2> formula = point["blur_diameter_px"], measured = point["moment_diameter_px"];
     std::sort(formula.begin(), formula.end(), std::greater<>());

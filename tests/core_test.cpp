@@ -2,13 +2,13 @@
 
 #include <algorithm>
 #include <bit>
-#include <cstdint>
-#include <limits>
-#include <random>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <fstream>
 #include <iterator>
+#include <limits>
+#include <random>
 
 #include "core/error.h"
 #include "core/eye.h"
@@ -36,7 +36,10 @@ TEST(PupilGrid, RadiusTenGives317Rays) {
 TEST(PupilGrid, IsCentredAndSymmetric) {
   const PupilGrid g = MakePupilGrid(317);
   double sx = 0, sy = 0;
-  for (auto [x, y] : g.points) { sx += x; sy += y; }
+  for (auto [x, y] : g.points) {
+    sx += x;
+    sy += y;
+  }
   EXPECT_NEAR(sx, 0, 1e-12);
   EXPECT_NEAR(sy, 0, 1e-12);
 }
@@ -86,10 +89,14 @@ TEST(StratifiedPupil, LargeCountsUseEveryStratumOnce) {
     double phi = std::atan2(y, x);
     if (phi < -M_PI / 4) phi += 2 * M_PI;
     double a, b;
-    if (phi < M_PI / 4) a = r, b = phi * 4 / M_PI * r;
-    else if (phi < 3 * M_PI / 4) b = r, a = -(phi - M_PI / 2) * 4 / M_PI * r;
-    else if (phi < 5 * M_PI / 4) a = -r, b = (phi - M_PI) * 4 / M_PI * -r;
-    else b = -r, a = (phi - 3 * M_PI / 2) * 4 / M_PI * r;
+    if (phi < M_PI / 4)
+      a = r, b = phi * 4 / M_PI * r;
+    else if (phi < 3 * M_PI / 4)
+      b = r, a = -(phi - M_PI / 2) * 4 / M_PI * r;
+    else if (phi < 5 * M_PI / 4)
+      a = -r, b = (phi - M_PI) * 4 / M_PI * -r;
+    else
+      b = -r, a = (phi - 3 * M_PI / 2) * 4 / M_PI * r;
     const int cx = std::clamp(static_cast<int>((a + 1) / 2 * k), 0, k - 1);
     const int cy = std::clamp(static_cast<int>((b + 1) / 2 * k), 0, k - 1);
     ++hits[cy * k + cx];
@@ -221,7 +228,8 @@ TEST(Middlebury, DepthRowsMatchColourRows) {
   auto grad_y = [](const cv::Mat& m) {
     cv::Mat g(m.rows - 1, m.cols, CV_32F);
     for (int y = 0; y + 1 < m.rows; ++y)
-      for (int x = 0; x < m.cols; ++x) g.at<float>(y, x) = std::abs(m.at<float>(y + 1, x) - m.at<float>(y, x));
+      for (int x = 0; x < m.cols; ++x)
+        g.at<float>(y, x) = std::abs(m.at<float>(y + 1, x) - m.at<float>(y, x));
     return g;
   };
   cv::Mat depth_flipped;
@@ -246,7 +254,8 @@ TEST(Middlebury, MissingFolderOrFileIsAnError) {
 
 TEST(Middlebury, BadNumberInCalibrationIsNamed) {
   const auto dir = testing::TempDir("calib");
-  std::ofstream(dir / "calib.txt") << "cam0=[994.978 0 311.193; 0 994.978 254.877; 0 0 1]\ndoffs=abc\nbaseline=193\n";
+  std::ofstream(dir / "calib.txt")
+      << "cam0=[994.978 0 311.193; 0 994.978 254.877; 0 0 1]\ndoffs=abc\nbaseline=193\n";
   try {
     ReadMiddleburyCalib((dir / "calib.txt").string());
     FAIL() << "accepted doffs=abc";
@@ -259,7 +268,8 @@ TEST(DepthSources, EachKindGivesMetres) {
   // 1/Z in diopters, disparity for baseline 100 mm, f 500 px, doffs 10 px,
   // and inverse values v with 1/Z = 0.25 v + 0.1, of the same depths 0.5..4 m.
   const std::vector<double> z = {0.5, 1.0, 2.0, 4.0};
-  cv::Mat metric(1, 4, CV_32FC1), diopters(1, 4, CV_32FC1), disparity(1, 4, CV_32FC1), inverse(1, 4, CV_32FC1);
+  cv::Mat metric(1, 4, CV_32FC1), diopters(1, 4, CV_32FC1), disparity(1, 4, CV_32FC1),
+      inverse(1, 4, CV_32FC1);
   for (int i = 0; i < 4; ++i) {
     metric.at<float>(i) = static_cast<float>(z[i] * 1000);
     diopters.at<float>(i) = static_cast<float>(1 / z[i]);
@@ -333,7 +343,8 @@ TEST(DepthSources, FocalLengthFromEachWay) {
 
 TEST(Scene, ImplausibleDepthsAreRefused) {
   const cv::Mat color(4, 4, CV_32FC3, cv::Scalar(0.5, 0.5, 0.5));
-  EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(0.002)), 100), Error);  // metres read as mm
+  EXPECT_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(0.002)), 100),
+               Error);  // metres read as mm
   EXPECT_NO_THROW(MakeScene(color, cv::Mat(4, 4, CV_32FC1, cv::Scalar(0.3)), 100));
   SceneOptions tiny;
   tiny.depth_scale = 1e-30;
@@ -352,7 +363,10 @@ TEST(ImageIo, EncodeEightBitTableEqualsTheFormula) {
     uint32_t lo = from, hi = 0x7f7fffffu;
     while (lo < hi) {
       const uint32_t mid = lo + (hi - lo) / 2;
-      if (EightBitCode(std::bit_cast<float>(mid)) >= k) hi = mid; else lo = mid + 1;
+      if (EightBitCode(std::bit_cast<float>(mid)) >= k)
+        hi = mid;
+      else
+        lo = mid + 1;
     }
     from = lo;
     for (uint32_t b = lo > 4096 ? lo - 4096 : 0; b < lo + 4096; ++b) v.push_back(std::bit_cast<float>(b));
@@ -361,11 +375,13 @@ TEST(ImageIo, EncodeEightBitTableEqualsTheFormula) {
   std::uniform_real_distribution<float> u(-0.1f, 1.5f);
   for (int i = 0; i < (1 << 20); ++i) v.push_back(u(rng));
   const float inf = std::numeric_limits<float>::infinity(), nan = std::numeric_limits<float>::quiet_NaN();
-  for (float x : {0.0f, -0.0f, 1.0f, 1e-45f, -1e-45f, 1e30f, -1e30f, 3.4e38f, inf, -inf, nan, -nan}) v.push_back(x);
+  for (float x : {0.0f, -0.0f, 1.0f, 1e-45f, -1e-45f, 1e30f, -1e30f, 3.4e38f, inf, -inf, nan, -nan})
+    v.push_back(x);
   const cv::Mat linear(1, static_cast<int>(v.size()), CV_32FC1, v.data());
   const cv::Mat codes = EncodeEightBit(linear);
   int mismatches = 0;
-  for (size_t i = 0; i < v.size(); ++i) mismatches += codes.at<uchar>(0, static_cast<int>(i)) != EightBitCode(v[i]);
+  for (size_t i = 0; i < v.size(); ++i)
+    mismatches += codes.at<uchar>(0, static_cast<int>(i)) != EightBitCode(v[i]);
   EXPECT_EQ(mismatches, 0) << "of " << v.size();
 }
 
@@ -396,10 +412,12 @@ TEST(Sha256, PublishedTestVectors) {
   EXPECT_EQ(Sha256Hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
   EXPECT_EQ(Sha256Hex("abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq"),
             "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1");
-  EXPECT_EQ(Sha256Hex(std::string(1000000, 'a')), "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0");
+  EXPECT_EQ(Sha256Hex(std::string(1000000, 'a')),
+            "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0");
   Sha256 pieces;  // fed in uneven pieces across block boundaries
   const std::string msg = std::string(200, 'x') + "abc";
-  for (size_t i = 0; i < msg.size(); i += 7) pieces.Update(msg.data() + i, std::min<size_t>(7, msg.size() - i));
+  for (size_t i = 0; i < msg.size(); i += 7)
+    pieces.Update(msg.data() + i, std::min<size_t>(7, msg.size() - i));
   EXPECT_EQ(pieces.HexDigest(), Sha256Hex(msg));
 }
 
@@ -429,7 +447,8 @@ TEST(ImageIo, PfmAndNpyWrittenByLgtsimReadBack) {
     EXPECT_EQ(n.substr(0, 8), std::string("\x93NUMPY\x01\x00", 8));
     const size_t header = static_cast<unsigned char>(n[8]) | (static_cast<unsigned char>(n[9]) << 8);
     EXPECT_EQ((10 + header) % 64, 0u);
-    EXPECT_NE(n.find(m.channels() == 3 ? "'shape': (5, 7, 3)" : "'shape': (5, 7)"), std::string::npos) << n.substr(0, 80);
+    EXPECT_NE(n.find(m.channels() == 3 ? "'shape': (5, 7, 3)" : "'shape': (5, 7)"), std::string::npos)
+        << n.substr(0, 80);
     EXPECT_EQ(n.size(), 10 + header + m.total() * m.channels() * 4);
   }
   // A .npy that is not one is refused by name.
@@ -448,7 +467,8 @@ TEST(ImageIo, WriteRefusesUnknownExtensionAndLeavesNothing) {
   // 8-bit sRGB round trip: half a code value, 0.5/255 in encoded units ~ 0.002 linear here.
   EXPECT_NEAR(testing::MaxAbsDiff(ReadColor((dir / "out.png").string()), img), 0, 0.002);
   int leftovers = 0;
-  for (auto& e : std::filesystem::directory_iterator(dir)) leftovers += e.path().filename().string()[0] == '.';
+  for (auto& e : std::filesystem::directory_iterator(dir))
+    leftovers += e.path().filename().string()[0] == '.';
   EXPECT_EQ(leftovers, 0);
 }
 

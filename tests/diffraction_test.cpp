@@ -63,7 +63,8 @@ void ExpectMomentsMatch(double f, double tree_from_waves, double footprint_from_
   const double zero = AiryFirstZeroPx(kPupilMm, kLambdaNm, f);
   for (double w : waves) {
     cases.push_back({"waves " + std::to_string(w), kPupilMm, DefocusForWaves(w), kPupilMm, {}});
-    sizes.push_back(2 * static_cast<int>(std::ceil(f * kPupilMm * 1e-3 * DefocusForWaves(w) / 2 + 5 * zero + 4)) + 1);
+    sizes.push_back(
+        2 * static_cast<int>(std::ceil(f * kPupilMm * 1e-3 * DefocusForWaves(w) / 2 + 5 * zero + 4)) + 1);
   }
   const std::vector<cv::Mat> ref = testing::PrysmPsfs(cases, sizes, f, kLambdaNm, 7);
   const PupilGrid grid = MakePupilGrid(8000);
@@ -78,14 +79,18 @@ void ExpectMomentsMatch(double f, double tree_from_waves, double footprint_from_
     const cv::Mat footprint = RenderFootprintPointSpread(eye, 0, 1.0, f, sizes[i]);
     const std::array<double, 3> mono = {kLambdaNm, kLambdaNm, kLambdaNm};
     const double t = WindowedDiameter(PointSpreadWithDiffraction(tree, kPupilMm, f, mono, sizes[i]), window);
-    const double p = WindowedDiameter(PointSpreadWithDiffraction(footprint, kPupilMm, f, mono, sizes[i]), window);
+    const double p =
+        WindowedDiameter(PointSpreadWithDiffraction(footprint, kPupilMm, f, mono, sizes[i]), window);
     const double plain = WindowedDiameter(tree, window);
     worst_plain = std::max(worst_plain, std::abs(plain / wave - 1));
-    std::printf("[ diffraction f=%g ] %5.2f waves (%.3f D): window %.1f px, prysm %.3f px, tree+Airy %.3f (%+.1f %%), "
-                "footprint+Airy %.3f (%+.1f %%), tree alone %.3f (%+.1f %%)\n",
-                f, waves[i], cases[i].defocus_D, window, wave, t, 100 * (t / wave - 1), p, 100 * (p / wave - 1), plain,
-                100 * (plain / wave - 1));
-    if (waves[i] == 0 || waves[i] >= tree_from_waves) EXPECT_NEAR(t / wave, 1, 0.05) << waves[i] << " waves, tree";
+    std::printf(
+        "[ diffraction f=%g ] %5.2f waves (%.3f D): window %.1f px, prysm %.3f px, tree+Airy %.3f (%+.1f "
+        "%%), "
+        "footprint+Airy %.3f (%+.1f %%), tree alone %.3f (%+.1f %%)\n",
+        f, waves[i], cases[i].defocus_D, window, wave, t, 100 * (t / wave - 1), p, 100 * (p / wave - 1),
+        plain, 100 * (plain / wave - 1));
+    if (waves[i] == 0 || waves[i] >= tree_from_waves)
+      EXPECT_NEAR(t / wave, 1, 0.05) << waves[i] << " waves, tree";
     if (waves[i] == 0 || waves[i] >= footprint_from_waves)
       EXPECT_NEAR(p / wave, 1, 0.05) << waves[i] << " waves, footprint";
   }
@@ -106,8 +111,8 @@ TEST(Diffraction, InFocusFirstAiryZeroAt122LambdaOverD) {
   Eye eye;
   eye.refraction = {1.0, 0, 0};
   eye.pupil_mm = kPupilMm;
-  const cv::Mat psf = PointSpreadWithDiffraction(RenderPointSpread(eye, MakePupilGrid(314), 1.0, f),
-                                                 kPupilMm, f, {kLambdaNm, kLambdaNm, kLambdaNm});
+  const cv::Mat psf = PointSpreadWithDiffraction(RenderPointSpread(eye, MakePupilGrid(314), 1.0, f), kPupilMm,
+                                                 f, {kLambdaNm, kLambdaNm, kLambdaNm});
   WavePsfSpec ws;
   ws.pupil_mm = kPupilMm;
   ws.wavelength_nm = kLambdaNm;
@@ -123,7 +128,8 @@ TEST(Diffraction, InFocusFirstAiryZeroAt122LambdaOverD) {
     return k + 0.5 * (a - d) / (a - 2 * b + d);
   };
   const double ours = first_zero(psf), theirs = first_zero(wave);
-  std::printf("[ airy zero ] expected %.3f px, --diffraction %.3f px, wave model %.3f px\n", expected, ours, theirs);
+  std::printf("[ airy zero ] expected %.3f px, --diffraction %.3f px, wave model %.3f px\n", expected, ours,
+              theirs);
   EXPECT_NEAR(ours, expected, 0.02 * expected);
   EXPECT_NEAR(theirs, expected, 0.02 * expected);
 }
@@ -134,20 +140,29 @@ TEST(Diffraction, InFocusFirstAiryZeroAt122LambdaOverD) {
 TEST(Diffraction, PsfAndRenderOptions) {
   const auto dir = testing::TempDir("diffraction_cli");
   const auto log = dir / "log.txt";
-  ASSERT_EQ(testing::RunLgtsim("psf --diopters 1 --sphere 1 --focal-px 3000 --diffraction --normalize sum -o " +
-                                   (dir / "p.exr").string(), log.string()), 0) << testing::ReadText(log);
+  ASSERT_EQ(
+      testing::RunLgtsim("psf --diopters 1 --sphere 1 --focal-px 3000 --diffraction --normalize sum -o " +
+                             (dir / "p.exr").string(),
+                         log.string()),
+      0)
+      << testing::ReadText(log);
   const std::string m = testing::ReadText(log);
   EXPECT_NE(m.find("lgtsim: --diffraction: Airy first zero 0.508 px at 555 nm"), std::string::npos) << m;
   EXPECT_NE(m.find("27x27"), std::string::npos) << m;  // 9 px geometric + 2 x 9 px of rings (16 zero radii)
   ASSERT_EQ(testing::RunLgtsim("psf --diopters 1 --sphere 1 --focal-px 3000 --diffraction --lca -o " +
-                                   (dir / "c.png").string(), log.string()), 0) << testing::ReadText(log);
+                                   (dir / "c.png").string(),
+                               log.string()),
+            0)
+      << testing::ReadText(log);
   cv::Mat color(40, 40, CV_32FC3, cv::Scalar::all(0)), depth(40, 40, CV_32FC1, cv::Scalar(1.0));
   color(cv::Rect(20, 0, 20, 40)).setTo(cv::Scalar::all(1));
   WriteImage((dir / "c.exr").string(), color, false);
   WriteImage((dir / "d.exr").string(), depth, false);
   const std::string scene = " --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
                             " --focal-px 20000 --sphere 1";
-  ASSERT_EQ(testing::RunLgtsim("render" + scene + " --diffraction -o " + (dir / "with.exr").string(), log.string()), 0)
+  ASSERT_EQ(
+      testing::RunLgtsim("render" + scene + " --diffraction -o " + (dir / "with.exr").string(), log.string()),
+      0)
       << testing::ReadText(log);
   EXPECT_NE(testing::ReadText(log).find("Airy first zero 3.727/3.349/2.830 px (R/G/B)"), std::string::npos)
       << testing::ReadText(log);

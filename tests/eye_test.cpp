@@ -21,8 +21,8 @@
 #include "core/zernike.h"
 #include "lgt/point_spread.h"
 #include "lgt/render.h"
-#include "validate/metrics.h"
 #include "test_util.h"
+#include "validate/metrics.h"
 
 namespace lgtsim {
 namespace {
@@ -108,10 +108,12 @@ TEST(ClinicalAxis, RenderedPointAndPsfCommandAgree) {
   WriteImage((dir / "d.exr").string(), depth, false);
   // "0.00 -2.00 x 30": myopic in the 120 meridian seen from outside -> 60 for the wearer.
   // "-2.00 +2.00 x 60" (plus cylinder; = "0.00 -2.00 x 150"): myopic at 60 outside -> 120.
-  for (const auto& [rx, wearer_deg] : {std::pair{std::string("0.00 -2.00 x 30"), 60.0}, std::pair{std::string("-2.00 +2.00 x 60"), 120.0}}) {
+  for (const auto& [rx, wearer_deg] :
+       {std::pair{std::string("0.00 -2.00 x 30"), 60.0}, std::pair{std::string("-2.00 +2.00 x 60"), 120.0}}) {
     const fs::path out = dir / "r.exr", psf = dir / "p.exr";
-    ASSERT_EQ(testing::RunLgtsim("render --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
-                                 " --focal-px 1000 --pupil 4 --rx \"" + rx + "\" -o " + out.string()),
+    ASSERT_EQ(testing::RunLgtsim("render --color " + (dir / "c.exr").string() + " --depth " +
+                                 (dir / "d.exr").string() + " --focal-px 1000 --pupil 4 --rx \"" + rx +
+                                 "\" -o " + out.string()),
               0);
     EXPECT_LT(AxisDistanceDeg(BlurOrientationDeg(Gray(ReadColor(out.string()))), wearer_deg), 3.0) << rx;
     ASSERT_EQ(testing::RunLgtsim("psf --distance 1000 --pupil 4 --rx \"" + rx + "\" -o " + psf.string()), 0);
@@ -124,10 +126,12 @@ TEST(ClinicalAxis, RenderedPointAndPsfCommandAgree) {
 // JSON records the lens as the camera sees it).
 TEST(ClinicalAxis, TrialLensAxisIsMirroredForTheCamera) {
   const fs::path dir = testing::TempDir("eye_trial");
-  ASSERT_EQ(testing::RunLgtsim("chart --width 300 --height 220 --focal-px 1500 -o " + (dir / "chart.png").string()), 0);
+  ASSERT_EQ(
+      testing::RunLgtsim("chart --width 300 --height 220 --focal-px 1500 -o " + (dir / "chart.png").string()),
+      0);
   const fs::path log = dir / "log.txt";
-  ASSERT_EQ(testing::RunLgtsim("capture --chart " + (dir / "chart.png").string() + " --cylinder -1 --axis 45 -o " +
-                                   (dir / "cap.jpg").string(),
+  ASSERT_EQ(testing::RunLgtsim("capture --chart " + (dir / "chart.png").string() +
+                                   " --cylinder -1 --axis 45 -o " + (dir / "cap.jpg").string(),
                                log.string()),
             0);
   const std::string truth = testing::ReadText(dir / "cap_truth.json");
@@ -198,21 +202,28 @@ class EyeMessages : public ::testing::Test {
     EXPECT_EQ(testing::RunLgtsim(args, log.string()), expected_status) << args;
     return testing::ReadText(log);
   }
-  std::string Psf(const std::string& eye) { return Run("psf --diopters 0.5 " + eye + " -o " + (dir / "p.png").string()); }
-  static bool Has(const std::string& text, const std::string& needle) { return text.find(needle) != std::string::npos; }
+  std::string Psf(const std::string& eye) {
+    return Run("psf --diopters 0.5 " + eye + " -o " + (dir / "p.png").string());
+  }
+  static bool Has(const std::string& text, const std::string& needle) {
+    return text.find(needle) != std::string::npos;
+  }
 };
 
 TEST_F(EyeMessages, TargetNearerThanTheAmplitudeAllows) {
   const std::string m = Psf("--age 60 --focus 0.4");
-  EXPECT_TRUE(Has(m, "lgtsim: warning: cannot focus at 0.400 m: it needs 2.500 D of accommodation, beyond the "
-                     "amplitude 0.500 D at age 60 (Hofstetter); 2.000 D of defocus remains at the target"))
+  EXPECT_TRUE(Has(m,
+                  "lgtsim: warning: cannot focus at 0.400 m: it needs 2.500 D of accommodation, beyond the "
+                  "amplitude 0.500 D at age 60 (Hofstetter); 2.000 D of defocus remains at the target"))
       << m;
   EXPECT_FALSE(Has(m, "to focus at")) << m;  // not the old "accommodation 0.500 D to focus at 0.400 m"
 }
 
 TEST_F(EyeMessages, TargetBeyondTheFarPoint) {
   const std::string m = Psf("--sphere 2 --focus 3");
-  EXPECT_TRUE(Has(m, "lgtsim: warning: cannot focus at 3.000 m: the relaxed eye focuses at 2.000 D (0.500 m)")) << m;
+  EXPECT_TRUE(
+      Has(m, "lgtsim: warning: cannot focus at 3.000 m: the relaxed eye focuses at 2.000 D (0.500 m)"))
+      << m;
   EXPECT_TRUE(Has(m, "1.667 D of defocus remains at the target")) << m;
 }
 
@@ -224,8 +235,9 @@ TEST_F(EyeMessages, ReachableTargetStatesTheAccommodation) {
 
 TEST_F(EyeMessages, ClampedAccommodationIsSaid) {
   const std::string m = Psf("--accommodation 3 --age 60");
-  EXPECT_TRUE(Has(m, "lgtsim: warning: --accommodation 3.000 D is beyond the amplitude 0.500 D at age 60 "
-                     "(Hofstetter); using 0.500 D"))
+  EXPECT_TRUE(Has(m,
+                  "lgtsim: warning: --accommodation 3.000 D is beyond the amplitude 0.500 D at age 60 "
+                  "(Hofstetter); using 0.500 D"))
       << m;
   const std::string a = Psf("--accommodation 3 --amplitude 2");
   EXPECT_TRUE(Has(a, "--accommodation 3.000 D is beyond the --amplitude 2.000 D; using 2.000 D")) << a;
@@ -237,8 +249,8 @@ TEST_F(EyeMessages, RenderStatsCarryTheTargetDefocus) {
   cv::Mat color(20, 30, CV_32FC3, cv::Scalar(0.5, 0.5, 0.5)), depth(20, 30, CV_32FC1, cv::Scalar(0.4));
   WriteImage((dir / "c.exr").string(), color, false);
   WriteImage((dir / "d.exr").string(), depth, false);
-  const std::string common = "render --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
-                             " --hfov 60 --stats -o " + (dir / "o.exr").string();
+  const std::string common = "render --color " + (dir / "c.exr").string() + " --depth " +
+                             (dir / "d.exr").string() + " --hfov 60 --stats -o " + (dir / "o.exr").string();
   const std::string s = Run(common + " --age 60 --focus 0.4");
   EXPECT_TRUE(Has(s, "accommodation_D 0.500000\n")) << s;
   EXPECT_TRUE(Has(s, "target_defocus_D 2.000000\n")) << s;
@@ -279,8 +291,9 @@ TEST_F(EyeMessages, AutoPupilIsPrintedAndUsed) {
 }
 
 TEST_F(EyeMessages, PupilOutsideTwoToEightMillimetresIsWarned) {
-  EXPECT_TRUE(Has(Psf("--pupil 1.5"), "lgtsim: warning: pupil 1.50 mm is outside the usual range of a human pupil "
-                                      "(2 to 8 mm)"));
+  EXPECT_TRUE(Has(Psf("--pupil 1.5"),
+                  "lgtsim: warning: pupil 1.50 mm is outside the usual range of a human pupil "
+                  "(2 to 8 mm)"));
   EXPECT_TRUE(Has(Psf("--pupil 9"), "lgtsim: warning: pupil 9.00 mm is outside"));
   EXPECT_FALSE(Has(Psf("--pupil 8"), "warning"));
   const std::string dark = Psf("--pupil auto --luminance 0.001 --age 10");
@@ -369,7 +382,8 @@ TEST(WornLens, FullCorrectionSeesFarObjectsSharp) {
   const Refraction astigmat = ParsePrescription("-3.00 -1.50 x 30");
   RenderSettings rs;
   rs.window = cv::Rect(200, 120, 320, 240);
-  for (const TrialLens& lens : {FullCorrection(astigmat, 0.012), WornLensFromPrescription("-3.00 -1.50 x 30", 0)}) {
+  for (const TrialLens& lens :
+       {FullCorrection(astigmat, 0.012), WornLensFromPrescription("-3.00 -1.50 x 30", 0)}) {
     const RgbdScene seen = SceneThroughLens(far, lens);
     Eye wearer, emmetrope, bare;
     wearer.refraction = ResidualRefraction(astigmat, lens);
@@ -387,12 +401,16 @@ TEST(WornLens, FullCorrectionSeesFarObjectsSharp) {
 // emmetrope's render, scored by `lgtsim compare`.
 TEST(WornLens, ContactLensThroughTheCli) {
   const fs::path dir = testing::TempDir("eye_wear");
-  const std::string scene = "--scene " + testing::MotorcycleDir() + " --depth-scale 1000 --crop 200,120,320,240 ";
+  const std::string scene =
+      "--scene " + testing::MotorcycleDir() + " --depth-scale 1000 --crop 200,120,320,240 ";
   ASSERT_EQ(testing::RunLgtsim("render " + scene + "-o " + (dir / "e.png").string()), 0);
-  ASSERT_EQ(testing::RunLgtsim("render " + scene + "--rx \"-3.00 -1.50 x 30\" --wearing \"-3.00 -1.50 x 30\" "
-                               "--vertex-mm 0 -o " + (dir / "w.png").string()),
+  ASSERT_EQ(testing::RunLgtsim("render " + scene +
+                               "--rx \"-3.00 -1.50 x 30\" --wearing \"-3.00 -1.50 x 30\" "
+                               "--vertex-mm 0 -o " +
+                               (dir / "w.png").string()),
             0);
-  const ImageComparison c = Compare(ReadEightBit((dir / "e.png").string()), ReadEightBit((dir / "w.png").string()));
+  const ImageComparison c =
+      Compare(ReadEightBit((dir / "e.png").string()), ReadEightBit((dir / "w.png").string()));
   EXPECT_GE(c.ssim, 0.999);
 }
 
@@ -400,7 +418,8 @@ TEST(WornLens, ContactLensThroughTheCli) {
 // focuses 0.4 m (0.077 D of accommodation through the lens) and sees it sharp;
 // without them 2 D remain.
 TEST_F(EyeMessages, ReadingGlassesBringTheTargetIntoReach) {
-  const std::string m = Run("psf --distance 0.4 --age 60 --focus 0.4 --wearing \"+2.50\" -o " + (dir / "p.png").string());
+  const std::string m =
+      Run("psf --distance 0.4 --age 60 --focus 0.4 --wearing \"+2.50\" -o " + (dir / "p.png").string());
   EXPECT_TRUE(Has(m, "lgtsim: wearing +2.50 +0.00 x 0 at 12 mm")) << m;
   EXPECT_TRUE(Has(m, "lgtsim: accommodation 0.077 D to focus at 0.400 m")) << m;
   EXPECT_TRUE(Has(m, "blur diameter 0.00 px along the axis, 0.00 px across")) << m;
@@ -424,8 +443,9 @@ TEST(WornLens, MinusEightSpectaclesMinify) {
   char wearing[64];
   std::snprintf(wearing, sizeof wearing, "%.9f", lens.sphere_D);
   const fs::path out = dir / "o.exr";
-  ASSERT_EQ(testing::RunLgtsim("render --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
-                               " --focal-px 1000 --sphere 8 --wearing " + wearing + " -o " + out.string()),
+  ASSERT_EQ(testing::RunLgtsim("render --color " + (dir / "c.exr").string() + " --depth " +
+                               (dir / "d.exr").string() + " --focal-px 1000 --sphere 8 --wearing " + wearing +
+                               " -o " + out.string()),
             0);
   const cv::Mat g = Gray(ReadColor(out.string()));
   auto centroid_x = [&](int x0, int x1) {
@@ -490,22 +510,23 @@ TEST(Lca, BlackWhiteEdgeGetsColourFringes) {
   color(cv::Rect(40, 0, 41, 21)).setTo(cv::Scalar(1, 1, 1));
   WriteImage((dir / "c.exr").string(), color, false);
   WriteImage((dir / "d.exr").string(), depth, false);
-  const std::string common = "render --color " + (dir / "c.exr").string() + " --depth " + (dir / "d.exr").string() +
-                             " --focal-px 1000 --pupil 4 --focus 2 ";
+  const std::string common = "render --color " + (dir / "c.exr").string() + " --depth " +
+                             (dir / "d.exr").string() + " --focal-px 1000 --pupil 4 --focus 2 ";
   ASSERT_EQ(testing::RunLgtsim(common + "--lca -o " + (dir / "lca.exr").string()), 0);
   ASSERT_EQ(testing::RunLgtsim(common + "-o " + (dir / "plain.exr").string()), 0);
   const cv::Mat lca = ReadColor((dir / "lca.exr").string()), plain = ReadColor((dir / "plain.exr").string());
   auto at = [](const cv::Mat& m, int col) { return m.at<cv::Vec3f>(10, col); };
   const cv::Vec3f dark = at(lca, 39), bright = at(lca, 40);
-  std::fprintf(stderr, "dark side RGB %.3f %.3f %.3f, bright side %.3f %.3f %.3f\n", dark[0], dark[1], dark[2],
-               bright[0], bright[1], bright[2]);
+  std::fprintf(stderr, "dark side RGB %.3f %.3f %.3f, bright side %.3f %.3f %.3f\n", dark[0], dark[1],
+               dark[2], bright[0], bright[1], bright[2]);
   EXPECT_GT(dark[2] - dark[0], 0.1);      // blue fringe on the dark side
   EXPECT_GT(bright[0] - bright[2], 0.1);  // blue missing on the bright side
   for (int col : {5, 75}) {               // far from the edge: neutral
     EXPECT_NEAR(at(lca, col)[0], at(lca, col)[2], 1e-6) << col;
   }
   double max_plain_fringe = 0;
-  for (int col = 0; col < 81; ++col) max_plain_fringe = std::max<double>(max_plain_fringe, std::abs(at(plain, col)[0] - at(plain, col)[2]));
+  for (int col = 0; col < 81; ++col)
+    max_plain_fringe = std::max<double>(max_plain_fringe, std::abs(at(plain, col)[0] - at(plain, col)[2]));
   EXPECT_EQ(max_plain_fringe, 0.0);
 }
 
@@ -557,8 +578,10 @@ TEST(Zernike, RescalingMatchesTheClosedForm) {
   EXPECT_NEAR(s.coefficients_um.at(3), eps * eps * -0.05, 1e-12);
   // Coma (3,-1) at j = 7 feeds tilt (1,-1) at j = 1: c'(1,-1) = 2 sqrt(2) (eps^3 - eps) c(3,-1) ... checked
   // through the wavefront: W(rho = 1 on the small pupil) equals W(rho = eps on the large one) along y.
-  auto coma = [](double rho) { return std::sqrt(8.0) * (3 * rho * rho * rho - 2 * rho); };  // Z(3,-1) at theta = 90
-  auto tilt = [](double rho) { return 2 * rho; };                                              // Z(1,-1) at theta = 90
+  auto coma = [](double rho) {
+    return std::sqrt(8.0) * (3 * rho * rho * rho - 2 * rho);
+  };                                               // Z(3,-1) at theta = 90
+  auto tilt = [](double rho) { return 2 * rho; };  // Z(1,-1) at theta = 90
   const double big = 0.2 * coma(eps);
   const double small = s.coefficients_um.at(7) * coma(1) + s.coefficients_um.at(1) * tilt(1);
   EXPECT_NEAR(small, big, 1e-12);
@@ -587,19 +610,23 @@ TEST_F(EyeMessages, ZernikeFileGivesTheSecondOrderAndStatesTheHigherOrders) {
     o << "# an aberrometer export\npupil_mm 6\n4 1.0\n12 0.1\n";
   }
   const std::string m = Psf("--zernike " + f.string() + " --pupil 6");
-  EXPECT_TRUE(Has(m, "lgtsim: --zernike: over 6.00 mm the second order is -0.770 +0.000 x 0.0 (clinical), "
-                     "higher orders RMS 0.1000 um (in the rays)")) << m;
+  EXPECT_TRUE(Has(m,
+                  "lgtsim: --zernike: over 6.00 mm the second order is -0.770 +0.000 x 0.0 (clinical), "
+                  "higher orders RMS 0.1000 um (in the rays)"))
+      << m;
   const std::string small = Psf("--zernike " + f.string() + " --pupil 4");
   // c'(2,0) = (4/9) (1 - sqrt(15) (5/9) 0.1) = 0.348835 um over 4 mm: M = -4 sqrt(3) 0.348835 / 4 = -0.604.
   EXPECT_TRUE(Has(small, "over 4.00 mm the second order is -0.604")) << small;
-  testing::ExpectRefused("psf --diopters 0.5 --zernike " + f.string() + " --pupil 7 -o " + (dir / "x.png").string(),
-                         "larger than the 6.00 mm", {dir / "x.png"}, dir / "log.txt");
+  testing::ExpectRefused(
+      "psf --diopters 0.5 --zernike " + f.string() + " --pupil 7 -o " + (dir / "x.png").string(),
+      "larger than the 6.00 mm", {dir / "x.png"}, dir / "log.txt");
   {
     std::ofstream o(dir / "bad.zer");
     o << "pupil_mm 6\n4 1.0\n4 2.0\n";
   }
-  testing::ExpectRefused("psf --diopters 0.5 --zernike " + (dir / "bad.zer").string() + " -o " + (dir / "x.png").string(),
-                         "index 4 given twice", {dir / "x.png"}, dir / "log.txt");
+  testing::ExpectRefused(
+      "psf --diopters 0.5 --zernike " + (dir / "bad.zer").string() + " -o " + (dir / "x.png").string(),
+      "index 4 given twice", {dir / "x.png"}, dir / "log.txt");
 }
 
 }  // namespace

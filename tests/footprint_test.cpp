@@ -14,10 +14,10 @@
 #include "lgt/footprint_gather.h"
 #include "lgt/point_spread.h"
 #include "lgt/render.h"
-#include "raytrace/plane_stack_tracer.h"
-#include "validate/metrics.h"
 #include "psf_moments.h"
+#include "raytrace/plane_stack_tracer.h"
 #include "test_util.h"
+#include "validate/metrics.h"
 
 namespace lgtsim {
 namespace {
@@ -60,7 +60,9 @@ double InnerVariation(const cv::Mat& psf, double radius) {
     for (int k = 0; k < psf.cols; ++k)
       if (std::hypot(k - c, r - c) <= 0.7 * radius) {
         const double v = psf.at<float>(r, k);
-        m += v; m2 += v * v; ++n;
+        m += v;
+        m2 += v * v;
+        ++n;
       }
   m /= n;
   return std::sqrt(std::max(0.0, m2 / n - m * m)) / m;
@@ -93,7 +95,8 @@ TEST(FootprintPsf, UniformDiscAtAnyBlur) {
     const testing::Moments m = MeasureSpread(psf);
     EXPECT_NEAR(m.sum, 1.0, 1e-4) << b;
     const double expected = b;
-    EXPECT_NEAR(m.mean_diameter / expected, 1.0, 0.02) << "blur " << b << " px: moment diameter " << m.mean_diameter;
+    EXPECT_NEAR(m.mean_diameter / expected, 1.0, 0.02)
+        << "blur " << b << " px: moment diameter " << m.mean_diameter;
     if (b >= 10) {
       EXPECT_LE(InnerVariation(psf, b / 2), 0.05) << b;
     }
@@ -173,7 +176,8 @@ TEST(FootprintRender, SubPixelBlurChangesTheImageAndFocusKeepsIt) {
     EXPECT_GT(testing::MaxAbsDiff(blurred, s.color), 0.01) << blur;
   }
   // The paper's tree rounds a 0.8 px blur away.
-  EXPECT_EQ(testing::MaxAbsDiff(Render(s, Myope(1.0 + 0.8 / (250 * 4e-3)), TreeSettings()).image, s.color), 0);
+  EXPECT_EQ(testing::MaxAbsDiff(Render(s, Myope(1.0 + 0.8 / (250 * 4e-3)), TreeSettings()).image, s.color),
+            0);
 }
 
 RgbdScene Motorcycle() { return LoadMiddlebury(testing::MotorcycleDir()); }

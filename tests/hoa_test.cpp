@@ -61,7 +61,8 @@ TEST(HigherOrders, PolynomialIsTheZernikeExpansion) {
     double direct = 0;
     for (const auto& [j, cj] : c)
       if (OsaOrders(j).first >= 3) direct += cj * 1e-6 * ZernikeValue(j, rho, theta);
-    EXPECT_NEAR(w.WavefrontM(R * rho * std::cos(theta), R * rho * std::sin(theta)), direct, 1e-15) << rho << " " << theta;
+    EXPECT_NEAR(w.WavefrontM(R * rho * std::cos(theta), R * rho * std::sin(theta)), direct, 1e-15)
+        << rho << " " << theta;
   }
 }
 
@@ -178,8 +179,8 @@ TEST(HigherOrders, WaveModelMatchesPrysm) {
     WavePointSpread(WaveSpecFor(cases[i], kFocalPx, kLambdaNm, sizes[i])).convertTo(wave, CV_32F);
     const double tv = TotalVariation(wave, ref[i]);
     const SpreadMoments a = MeasureMoments(wave), b = MeasureMoments(ref[i]);
-    std::printf("[ wave vs prysm ] %-22s TV %.4f, centroid (%.3f, %.3f) vs (%.3f, %.3f) px\n", cases[i].name.c_str(),
-                tv, a.mean_x, a.mean_y, b.mean_x, b.mean_y);
+    std::printf("[ wave vs prysm ] %-22s TV %.4f, centroid (%.3f, %.3f) vs (%.3f, %.3f) px\n",
+                cases[i].name.c_str(), tv, a.mean_x, a.mean_y, b.mean_x, b.mean_y);
     EXPECT_LT(tv, 0.005) << cases[i].name;
     EXPECT_NEAR(a.mean_x, b.mean_x, 0.05) << cases[i].name;
     EXPECT_NEAR(a.mean_y, b.mean_y, 0.05) << cases[i].name;
@@ -207,12 +208,15 @@ TEST(HigherOrders, GeometricMomentsMatchPrysmAtLargeAberration) {
                              : RenderFootprintPointSpread(eye, 0, 1.0, kFocalPx, sizes[i]);
       const testing::Moments m = testing::MeasureSpread(g);
       const SpreadMoments mc = MeasureMoments(g);
-      std::printf("[ geometric vs prysm ] %-22s %-9s major %.2f vs %.2f px, minor %.2f vs %.2f, centroid "
-                  "(%.2f, %.2f) vs (%.2f, %.2f)\n",
-                  cases[i].name.c_str(), tree ? "tree" : "footprint", m.major_diameter, w.major_diameter,
-                  m.minor_diameter, w.minor_diameter, mc.mean_x, mc.mean_y, wc.mean_x, wc.mean_y);
-      EXPECT_NEAR(m.major_diameter / w.major_diameter, 1, 0.05) << cases[i].name << (tree ? " tree" : " footprint");
-      EXPECT_NEAR(m.minor_diameter / w.minor_diameter, 1, 0.05) << cases[i].name << (tree ? " tree" : " footprint");
+      std::printf(
+          "[ geometric vs prysm ] %-22s %-9s major %.2f vs %.2f px, minor %.2f vs %.2f, centroid "
+          "(%.2f, %.2f) vs (%.2f, %.2f)\n",
+          cases[i].name.c_str(), tree ? "tree" : "footprint", m.major_diameter, w.major_diameter,
+          m.minor_diameter, w.minor_diameter, mc.mean_x, mc.mean_y, wc.mean_x, wc.mean_y);
+      EXPECT_NEAR(m.major_diameter / w.major_diameter, 1, 0.05)
+          << cases[i].name << (tree ? " tree" : " footprint");
+      EXPECT_NEAR(m.minor_diameter / w.minor_diameter, 1, 0.05)
+          << cases[i].name << (tree ? " tree" : " footprint");
       EXPECT_NEAR(mc.mean_x, wc.mean_x, 0.05 * w.mean_diameter) << cases[i].name;
       EXPECT_NEAR(mc.mean_y, wc.mean_y, 0.05 * w.mean_diameter) << cases[i].name;
     }
@@ -270,8 +274,9 @@ TEST(HigherOrders, SphericalAberrationMovesTheBestSpotFocusByThirdOrderTheory) {
   const double a = size[k - 1], b = size[k], c = size[k + 1];
   const double best = D[k] + 0.02 * 0.5 * (a - c) / (a - 2 * b + c);
   const double expected = 1.0 + 4 * std::sqrt(5.0) * c40 / (r_mm * r_mm);
-  std::printf("[ SA focus ] least RMS spot at D = %.4f, third-order theory %.4f; Zernike-balanced focus 1.0000\n",
-              best, expected);
+  std::printf(
+      "[ SA focus ] least RMS spot at D = %.4f, third-order theory %.4f; Zernike-balanced focus 1.0000\n",
+      best, expected);
   EXPECT_NEAR(best, expected, 0.02);
 }
 
@@ -306,7 +311,8 @@ TEST(HigherOrders, GridTraceEqualsTheTree) {
   EXPECT_LT(testing::MaxAbsDiff(traced, tree), 1e-5);
   Eye plain = eye;
   plain.higher_order.reset();
-  EXPECT_GT(testing::MaxAbsDiff(Render(scene, plain, rs).image, tree), 0.05);  // the coma does change the image
+  EXPECT_GT(testing::MaxAbsDiff(Render(scene, plain, rs).image, tree),
+            0.05);  // the coma does change the image
 }
 
 // ---------------------------------------------------------------- the CLI
@@ -314,18 +320,25 @@ TEST(HigherOrders, GridTraceEqualsTheTree) {
 TEST(HigherOrders, PresetsThroughTheCli) {
   const fs::path dir = testing::TempDir("hoa_cli");
   const fs::path log = dir / "log.txt", out = dir / "k.png";
-  ASSERT_EQ(testing::RunLgtsim("psf --zernike keratoconus --pupil 6 --diopters 1 --sphere 1 -o " + out.string(),
-                               log.string()), 0) << testing::ReadText(log);
+  ASSERT_EQ(
+      testing::RunLgtsim("psf --zernike keratoconus --pupil 6 --diopters 1 --sphere 1 -o " + out.string(),
+                         log.string()),
+      0)
+      << testing::ReadText(log);
   const std::string m = testing::ReadText(log);
-  EXPECT_NE(m.find("lgtsim: --zernike keratoconus: over 6.00 mm the second order is -0.000 +0.000 x 0.0 (clinical), "
-                   "higher orders RMS 2.0000 um (in the rays)"), std::string::npos) << m;
+  EXPECT_NE(
+      m.find(
+          "lgtsim: --zernike keratoconus: over 6.00 mm the second order is -0.000 +0.000 x 0.0 (clinical), "
+          "higher orders RMS 2.0000 um (in the rays)"),
+      std::string::npos)
+      << m;
   // A preset has no second order, so it combines with --rx; a file with one does not.
   EXPECT_EQ(testing::RunLgtsim("psf --zernike young --pupil 4 --rx '-1.00' --diopters 1 -o " + out.string(),
-                               log.string()), 0) << testing::ReadText(log);
+                               log.string()),
+            0)
+      << testing::ReadText(log);
   EXPECT_NE(testing::ReadText(log).find("--zernike young: over 4.00 mm"), std::string::npos);
-  {
-    std::ofstream(dir / "eye.zer") << "pupil_mm 6\n4 1.0\n7 0.2\n";
-  }
+  { std::ofstream(dir / "eye.zer") << "pupil_mm 6\n4 1.0\n7 0.2\n"; }
   testing::ExpectRefused("psf --zernike " + (dir / "eye.zer").string() + " --rx '-1.00' --diopters 1 -o " +
                              (dir / "x.png").string(),
                          "has second-order terms", {dir / "x.png"}, log);

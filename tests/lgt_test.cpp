@@ -8,8 +8,8 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "core/scene.h"
-#include "lgt/light_gathering_tree.h"
 #include "lgt/layered_convolution.h"
+#include "lgt/light_gathering_tree.h"
 #include "lgt/packed_tree.h"
 #include "lgt/point_spread.h"
 #include "lgt/render.h"
@@ -32,8 +32,10 @@ TEST(PointSpread, DiscDiameterMatchesDefocusFormula) {
   // cells are whole pixels, so the footprint's edge is uncertain by half a
   // pixel on each side).
   const double f = 1000;
-  struct Case { double S, pupil_mm, a, D; } cases[] = {
-      {3, 4, 0, 0.5}, {1, 4, 0, 3}, {0.5, 6, 0.6, 0.2}, {-0.3, 3, 0, 2}, {2, 2, 1.5, 0.25}, {0, 5, 0, 4}};
+  struct Case {
+    double S, pupil_mm, a, D;
+  } cases[] = {{3, 4, 0, 0.5},  {1, 4, 0, 3},      {0.5, 6, 0.6, 0.2},
+               {-0.3, 3, 0, 2}, {2, 2, 1.5, 0.25}, {0, 5, 0, 4}};
   for (const Case& c : cases) {
     Eye e;
     e.refraction = {c.S, 0, 0};

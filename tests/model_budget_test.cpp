@@ -47,13 +47,15 @@ TEST(ModelBudget, MotorcycleMeetsBudgetWithFewerPlanes) {
   const cv::Rect window(300, 150, 160, 120);  // the engine and the wheel against the background
   for (double scale : {1.0, 0.4}) {
     const RgbdScene s = Motorcycle(scale);
-    for (Refraction r : {Refraction{3, 0, 0}, Refraction{0.5, 0, 0}, Refraction{1, 3, 20}, Refraction{-0.3, 0, 0}}) {
+    for (Refraction r :
+         {Refraction{3, 0, 0}, Refraction{0.5, 0, 0}, Refraction{1, 3, 20}, Refraction{-0.3, 0, 0}}) {
       Eye e;
       e.refraction = r;
       const Outcome o = Check(s, e, window);
-      SCOPED_TRACE(::testing::Message() << "depth scale " << scale << " S " << r.sphere_D << " C " << r.cylinder_D
-                                        << ": " << o.choice.planes << " planes, " << o.choice.rays << " rays, PSNR "
-                                        << o.score.psnr << " SSIM " << o.score.ssim);
+      SCOPED_TRACE(::testing::Message()
+                   << "depth scale " << scale << " S " << r.sphere_D << " C " << r.cylinder_D << ": "
+                   << o.choice.planes << " planes, " << o.choice.rays << " rays, PSNR " << o.score.psnr
+                   << " SSIM " << o.score.ssim);
       EXPECT_GE(o.score.psnr, 40.0);
       EXPECT_GE(o.score.ssim, 0.99);
       EXPECT_LT(o.choice.planes, 14);
@@ -91,18 +93,20 @@ TEST(ModelBudget, SyntheticOccluderMeetsBudget) {
   cv::Mat color(160, 200, CV_32FC3), depth(160, 200, CV_32FC1, cv::Scalar(2.0));
   for (int y = 0; y < 160; ++y)
     for (int x = 0; x < 200; ++x)
-      color.at<cv::Vec3f>(y, x) = ((x / 6 + y / 6) % 2) ? cv::Vec3f(0.9f, 0.8f, 0.2f) : cv::Vec3f(0.1f, 0.2f, 0.6f);
+      color.at<cv::Vec3f>(y, x) =
+          ((x / 6 + y / 6) % 2) ? cv::Vec3f(0.9f, 0.8f, 0.2f) : cv::Vec3f(0.1f, 0.2f, 0.6f);
   cv::circle(depth, {100, 80}, 35, cv::Scalar(0.5), cv::FILLED);
   cv::circle(color, {100, 80}, 35, cv::Scalar(0.8, 0.1, 0.1), cv::FILLED);
   const RgbdScene s = MakeScene(color, depth, 800);
-  for (Refraction r : {Refraction{1.2, 0, 0}, Refraction{2, 0, 0}, Refraction{3.5, 0, 0}, Refraction{1, 2, 30}}) {
+  for (Refraction r :
+       {Refraction{1.2, 0, 0}, Refraction{2, 0, 0}, Refraction{3.5, 0, 0}, Refraction{1, 2, 30}}) {
     Eye e;
     e.refraction = r;
     e.pupil_mm = 3;
     const Outcome o = Check(s, e, {40, 20, 120, 120});
-    SCOPED_TRACE(::testing::Message() << "S " << r.sphere_D << " C " << r.cylinder_D << ": " << o.choice.planes
-                                      << " planes, " << o.choice.rays << " rays, PSNR " << o.score.psnr << " SSIM "
-                                      << o.score.ssim);
+    SCOPED_TRACE(::testing::Message()
+                 << "S " << r.sphere_D << " C " << r.cylinder_D << ": " << o.choice.planes << " planes, "
+                 << o.choice.rays << " rays, PSNR " << o.score.psnr << " SSIM " << o.score.ssim);
     EXPECT_GE(o.score.psnr, 40.0);
     EXPECT_GE(o.score.ssim, 0.99);
   }

@@ -51,18 +51,18 @@ inline constexpr int kHi = 2;  // chart and render resolution over the frame's
 
 struct Camera {
   cv::Size frame{900, 630};
-  double focal_px = 1000;       // a wide-ish lens: the chart fills the frame
-  double pupil_mm = 4.0;        // aperture diameter
-  double distance_m = 3.0;      // chart distance
-  double k1 = 0, k2 = 0;        // OpenCV radial distortion about the frame centre
-  double vignetting_px = 0;     // f_v of the cos^4 falloff; 0: none
-  double blur_sigma_px = 0.6;   // the camera's own optics
-  double full_well_e = 20000;   // ISO 100 (5000: ISO 400)
+  double focal_px = 1000;      // a wide-ish lens: the chart fills the frame
+  double pupil_mm = 4.0;       // aperture diameter
+  double distance_m = 3.0;     // chart distance
+  double k1 = 0, k2 = 0;       // OpenCV radial distortion about the frame centre
+  double vignetting_px = 0;    // f_v of the cos^4 falloff; 0: none
+  double blur_sigma_px = 0.6;  // the camera's own optics
+  double full_well_e = 20000;  // ISO 100 (5000: ISO 400)
   double read_noise_e = 3;
   bool noise = true;
   bool bayer = false;
-  int jpeg_quality = 0;         // 0: 8-bit sRGB, no JPEG
-  double tone_gamma = 0;        // 0: sRGB; else code = l^(1 / tone_gamma)
+  int jpeg_quality = 0;   // 0: 8-bit sRGB, no JPEG
+  double tone_gamma = 0;  // 0: sRGB; else code = l^(1 / tone_gamma)
 };
 
 struct Shot {
@@ -72,10 +72,11 @@ struct Shot {
   cv::Point2d optical_centre_offset{0, 0};  // lens decentring from the frame centre, px
   // The camera's motion since the reference: x -> c + s R (x - c) + t.
   double camera_scale = 1, camera_rotation_deg = 0;
-  std::array<double, 3> channel_scale{1, 1, 1};  // an extra scale per channel (a test of inconsistent channels)
+  std::array<double, 3> channel_scale{1, 1,
+                                      1};  // an extra scale per channel (a test of inconsistent channels)
   cv::Point2d camera_shift{0, 0};
   std::array<double, 3> white_balance{1, 1, 1};  // the camera's channel multipliers for this shot
-  std::optional<cv::Rect> occluder;  // a dark bar on the chart, frame pixels
+  std::optional<cv::Rect> occluder;              // a dark bar on the chart, frame pixels
   uint64_t seed = 1;
 };
 
@@ -152,7 +153,8 @@ inline cv::Mat UndistortedRenderPoints(const Camera& cam) {
 }
 
 // One channel's chart image at the frame, through lens and camera motion (steps 1-2).
-inline cv::Mat Geometry(const cv::Mat& chart, const cv::Mat& undistorted, const Camera& cam, const Shot& s, int ch) {
+inline cv::Mat Geometry(const cv::Mat& chart, const cv::Mat& undistorted, const Camera& cam, const Shot& s,
+                        int ch) {
   const cv::Size render(kHi * cam.frame.width, kHi * cam.frame.height);
   const cv::Point2d c = FrameCentre(cam), o = c + s.optical_centre_offset;
   cv::Matx22d a_inv = cv::Matx22d::eye();
@@ -165,15 +167,18 @@ inline cv::Mat Geometry(const cv::Mat& chart, const cv::Mat& undistorted, const 
     a_inv = (u * u.t()) * (1 / ma) + (w * w.t()) * (1 / mp);
   }
   const double th = s.camera_rotation_deg * std::numbers::pi / 180;
-  // Inverse similarity: x_ref = c + R^-1 (x1 - c - t) / s, R = [cos sin; -sin cos] (counter-clockwise on screen).
+  // Inverse similarity: x_ref = c + R^-1 (x1 - c - t) / s, R = [cos sin; -sin cos] (counter-clockwise on
+  // screen).
   const cv::Matx22d r_inv(std::cos(th), -std::sin(th), std::sin(th), std::cos(th));
   cv::Mat map_x(render, CV_32F), map_y(render, CV_32F);
   for (int y = 0; y < render.height; ++y)
     for (int x = 0; x < render.width; ++x) {
       const cv::Vec2d xu = undistorted.at<cv::Vec2d>(y * render.width + x);
       const cv::Vec2d x1 = cv::Vec2d(o.x, o.y) + a_inv * (xu - cv::Vec2d(o.x, o.y));
-      const cv::Vec2d xr = cv::Vec2d(c.x, c.y) + r_inv * (x1 - cv::Vec2d(c.x, c.y) - cv::Vec2d(s.camera_shift.x, s.camera_shift.y)) *
-                                                     (1 / (s.camera_scale * s.channel_scale[ch]));
+      const cv::Vec2d xr = cv::Vec2d(c.x, c.y) +
+                           r_inv *
+                               (x1 - cv::Vec2d(c.x, c.y) - cv::Vec2d(s.camera_shift.x, s.camera_shift.y)) *
+                               (1 / (s.camera_scale * s.channel_scale[ch]));
       map_x.at<float>(y, x) = static_cast<float>(kHi * xr[0] + 0.5);
       map_y.at<float>(y, x) = static_cast<float>(kHi * xr[1] + 0.5);
     }
@@ -198,7 +203,8 @@ inline cv::Mat Record(const std::vector<cv::Mat>& electrons, const Camera& cam, 
     for (int y = 0; y < size.height; ++y)
       for (int x = 0; x < size.width; ++x) {
         const int ch = (y % 2 == 0) ? (x % 2 == 0 ? 0 : 1) : (x % 2 == 0 ? 1 : 2);  // RGGB
-        mosaic.at<uint16_t>(y, x) = static_cast<uint16_t>(std::lround(4095 * noisy(electrons[ch].at<float>(y, x))));
+        mosaic.at<uint16_t>(y, x) =
+            static_cast<uint16_t>(std::lround(4095 * noisy(electrons[ch].at<float>(y, x))));
       }
     cv::Mat rgb16;
     cv::cvtColor(mosaic, rgb16, cv::COLOR_BayerBG2RGB);  // OpenCV names RGGB by its second row: "BG"
@@ -209,7 +215,9 @@ inline cv::Mat Record(const std::vector<cv::Mat>& electrons, const Camera& cam, 
         for (int ch = 0; ch < 3; ++ch)
           linear.at<cv::Vec3f>(y, x)[ch] = static_cast<float>(noisy(electrons[ch].at<float>(y, x)));
   }
-  cv::Mat balanced = linear.mul(cv::Scalar(shot.white_balance[0], shot.white_balance[1], shot.white_balance[2])), rgb_code;
+  cv::Mat balanced =
+              linear.mul(cv::Scalar(shot.white_balance[0], shot.white_balance[1], shot.white_balance[2])),
+          rgb_code;
   cv::min(cv::max(balanced, 0.0), 1.0, balanced);
   if (cam.tone_gamma > 0) {
     cv::Mat code;
@@ -235,7 +243,8 @@ inline cv::Mat Photograph(const lgtsim::Chart& hi_chart, const Camera& cam, cons
   cv::Mat chart;
   cv::extractChannel(hi_chart.image, chart, 1);
   if (s.occluder) {
-    const cv::Rect r(s.occluder->x * kHi, s.occluder->y * kHi, s.occluder->width * kHi, s.occluder->height * kHi);
+    const cv::Rect r(s.occluder->x * kHi, s.occluder->y * kHi, s.occluder->width * kHi,
+                     s.occluder->height * kHi);
     chart = chart.clone();
     chart(r & cv::Rect(0, 0, chart.cols, chart.rows)).setTo(0.08);
   }
@@ -245,7 +254,8 @@ inline cv::Mat Photograph(const lgtsim::Chart& hi_chart, const Camera& cam, cons
   if (cam.vignetting_px > 0)
     for (int y = 0; y < cam.frame.height; ++y)
       for (int x = 0; x < cam.frame.width; ++x) {
-        const double q = 1 + (std::pow(x - c.x, 2) + std::pow(y - c.y, 2)) / (cam.vignetting_px * cam.vignetting_px);
+        const double q =
+            1 + (std::pow(x - c.x, 2) + std::pow(y - c.y, 2)) / (cam.vignetting_px * cam.vignetting_px);
         vignetting.at<float>(y, x) = static_cast<float>(1 / (q * q));
       }
   std::vector<cv::Mat> electrons(3);
@@ -256,8 +266,8 @@ inline cv::Mat Photograph(const lgtsim::Chart& hi_chart, const Camera& cam, cons
       const double fa = EffectivePower(s.lens->PowerAlongAxis(), s.lens->vertex_m) * k;
       const double fp = EffectivePower(s.lens->PowerAcrossAxis(), s.lens->vertex_m) * k;
       const double px_per_d = cam.focal_px * cam.pupil_mm * 1e-3;
-      cv::filter2D(img, img, -1, Pillbox(px_per_d * std::abs(fa), px_per_d * std::abs(fp), s.lens->axis_deg), {-1, -1},
-                   0, cv::BORDER_REPLICATE);
+      cv::filter2D(img, img, -1, Pillbox(px_per_d * std::abs(fa), px_per_d * std::abs(fp), s.lens->axis_deg),
+                   {-1, -1}, 0, cv::BORDER_REPLICATE);
     }
     cv::GaussianBlur(img, img, {0, 0}, cam.blur_sigma_px);
     const double t = s.lens ? s.transmission[ch] : 1.0;

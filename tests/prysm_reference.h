@@ -30,8 +30,8 @@ struct PsfCase {
 
 // prysm's PSFs for the cases, each `size` px, through one Python process;
 // `sub` x `sub` samples per pixel (15 for sharp caustics, 7 for defocus).
-inline std::vector<cv::Mat> PrysmPsfs(const std::vector<PsfCase>& cases, const std::vector<int>& sizes, double focal_px,
-                                      double wavelength_nm, int sub = 15) {
+inline std::vector<cv::Mat> PrysmPsfs(const std::vector<PsfCase>& cases, const std::vector<int>& sizes,
+                                      double focal_px, double wavelength_nm, int sub = 15) {
   const std::filesystem::path dir = TempDir("prysm");
   std::string cmd = Python() + " " + LGTSIM_TESTS_DIR + "/python/prysm_psf.py";
   for (size_t i = 0; i < cases.size(); ++i) {
@@ -39,7 +39,8 @@ inline std::vector<cv::Mat> PrysmPsfs(const std::vector<PsfCase>& cases, const s
     spec.precision(17);
     spec << "{\"output\": \"" << (dir / (std::to_string(i) + ".f64")).string() << "\", \"size\": " << sizes[i]
          << ", \"pupil_mm\": " << cases[i].pupil_mm << ", \"wavelength_nm\": " << wavelength_nm
-         << ", \"focal_px\": " << focal_px << ", \"sub\": " << sub << ", \"defocus_D\": " << cases[i].defocus_D
+         << ", \"focal_px\": " << focal_px << ", \"sub\": " << sub
+         << ", \"defocus_D\": " << cases[i].defocus_D
          << ", \"zernike_pupil_mm\": " << cases[i].zernike_pupil_mm << ", \"zernike_um\": {";
     bool first = true;
     for (const auto& [j, c] : cases[i].display_um) {

@@ -10,8 +10,8 @@
 #include <cmath>
 #include <fstream>
 #include <random>
-#include <tuple>
 #include <sstream>
+#include <tuple>
 
 #include "core/error.h"
 #include "core/image.h"
@@ -80,10 +80,11 @@ void ExpectGridEqualsRender(const RgbdScene& scene, const Eye& eye, int planes, 
   ASSERT_EQ(traced.size(), tree.size());
   const double err = testing::MaxAbsDiff(traced, tree);
   EXPECT_LT(err, kEquivalence) << what;
-  std::printf("[ equivalence ] %-40s max |trace - render| = %.3g over %dx%d px, %.1f Mrays/s, "
-              "%lld guard checks, %lld corrections\n",
-              what.c_str(), err, tree.cols, tree.rows, st.rays_per_s * 1e-6,
-              static_cast<long long>(st.guard_checks), static_cast<long long>(st.corrections));
+  std::printf(
+      "[ equivalence ] %-40s max |trace - render| = %.3g over %dx%d px, %.1f Mrays/s, "
+      "%lld guard checks, %lld corrections\n",
+      what.c_str(), err, tree.cols, tree.rows, st.rays_per_s * 1e-6, static_cast<long long>(st.guard_checks),
+      static_cast<long long>(st.corrections));
 }
 
 // ---- Equivalence with the tree ----------------------------------------------
@@ -96,7 +97,8 @@ TEST_P(GridEqualsTreeOnMotorcycle, AtEveryPixel) {
   const auto [depth_scale, eye_index] = GetParam();
   const NamedEye e = AcceptanceEyes()[eye_index];
   RgbdScene scene = Motorcycle(depth_scale);
-  ExpectGridEqualsRender(scene, e.eye, 14, std::string(e.name) + " x" + std::to_string(depth_scale).substr(0, 3));
+  ExpectGridEqualsRender(scene, e.eye, 14,
+                         std::string(e.name) + " x" + std::to_string(depth_scale).substr(0, 3));
   // The same depth with white-noise colours on a window across the bike's
   // edges: there one ray with another cell than the tree's moves its pixel by
   // about 0.3 / 317 = 1e-3, a hundred times the tolerance, so equal images
@@ -106,7 +108,8 @@ TEST_P(GridEqualsTreeOnMotorcycle, AtEveryPixel) {
   RenderSettings rs = TreeSettings();
   rs.window = crop;
   PlaneStackTracer tracer(scene, 14);
-  EXPECT_LT(testing::MaxAbsDiff(TraceGrid(tracer, e.eye, 14, crop), Render(scene, e.eye, rs).image), kEquivalence)
+  EXPECT_LT(testing::MaxAbsDiff(TraceGrid(tracer, e.eye, 14, crop), Render(scene, e.eye, rs).image),
+            kEquivalence)
       << e.name << " noise colours";
 }
 
@@ -123,12 +126,12 @@ RgbdScene OccluderScene(int width, int height, uint32_t seed) {
   cv::Mat color(height, width, CV_32FC3), depth(height, width, CV_32FC1, cv::Scalar(2.0));  // 0.5 D
   for (int y = 0; y < height; ++y)
     for (int x = 0; x < width; ++x) color.at<cv::Vec3f>(y, x) = {u(rng), u(rng), u(rng)};
-  depth(cv::Rect(width / 5, height / 4, width / 4, height / 3)).setTo(1.0 / 3.0);   // 3 D occluder
-  depth(cv::Rect(width / 2, height / 2, width / 3, height / 3)).setTo(0.5);         // 2 D
-  for (int y = 0; y < height; ++y)                                                   // a 1 D slanted bar
+  depth(cv::Rect(width / 5, height / 4, width / 4, height / 3)).setTo(1.0 / 3.0);  // 3 D occluder
+  depth(cv::Rect(width / 2, height / 2, width / 3, height / 3)).setTo(0.5);        // 2 D
+  for (int y = 0; y < height; ++y)                                                 // a 1 D slanted bar
     for (int x = 0; x < width; ++x)
       if (std::abs(x - width / 3 - 0.4 * y) < 3) depth.at<float>(y, x) = 1.0f;
-  depth(cv::Rect(width - 12, 0, 12, height)).setTo(1.0 / 3.0);                       // occluder on the border
+  depth(cv::Rect(width - 12, 0, 12, height)).setTo(1.0 / 3.0);  // occluder on the border
   return MakeScene(color, depth, 1000.0);
 }
 
@@ -161,9 +164,10 @@ TEST(PlaneStackTracer, BlurBeyondTheBorderMarginRebuildsAndStillEqualsTree) {
   const cv::Mat traced = TraceGrid(tracer, eye, 6, {}, TraceMethod::kPacket16, &st);
   EXPECT_GT(st.build_ms, 0.0);  // the rebuild happened
   EXPECT_LT(testing::MaxAbsDiff(traced, tree), kEquivalence);
-  EXPECT_LT(testing::MaxAbsDiff(TraceGrid(tracer, eye, 6, cv::Rect(0, 0, 40, 30), TraceMethod::kFilterFunction),
-                                tree(cv::Rect(0, 0, 40, 30))),
-            kEquivalence);
+  EXPECT_LT(
+      testing::MaxAbsDiff(TraceGrid(tracer, eye, 6, cv::Rect(0, 0, 40, 30), TraceMethod::kFilterFunction),
+                          tree(cv::Rect(0, 0, 40, 30))),
+      kEquivalence);
 }
 
 TEST(PlaneStackTracer, EveryMethodAndCropEqualsTree) {
@@ -225,8 +229,10 @@ TEST(PlaneStackTracer, EmbreeAgreesWithCellAtOutsideGuardBand) {
       worst = std::max(worst, std::min(dx, dy));
     }
   }
-  std::printf("[ precision   ] %d of %d random rays disagree (Embree float vs CellAt), all within %.2g px of a "
-              "cell edge; guard band %.3g px\n", mismatches, n, worst, PlaneStackTracer::kGuardPx);
+  std::printf(
+      "[ precision   ] %d of %d random rays disagree (Embree float vs CellAt), all within %.2g px of a "
+      "cell edge; guard band %.3g px\n",
+      mismatches, n, worst, PlaneStackTracer::kGuardPx);
   // A factor 4 of safety between Embree's measured float error and the band.
   EXPECT_LT(worst, PlaneStackTracer::kGuardPx / 4);
 }
@@ -265,8 +271,9 @@ TEST(PlaneStackTracer, StratifiedErrorHalvesWhenSamplesQuadruple) {
   const cv::Mat reference = TraceStratified(tracer, eye, 4096, 1000, crop);
   std::vector<double> rmse;
   for (int spp : {16, 64, 256}) rmse.push_back(Rmse(TraceStratified(tracer, eye, spp, 7, crop), reference));
-  std::printf("[ convergence ] RMSE vs 4096 spp (linear): 16 spp %.5f, 64 spp %.5f, 256 spp %.5f; ratios %.2f %.2f\n",
-              rmse[0], rmse[1], rmse[2], rmse[0] / rmse[1], rmse[1] / rmse[2]);
+  std::printf(
+      "[ convergence ] RMSE vs 4096 spp (linear): 16 spp %.5f, 64 spp %.5f, 256 spp %.5f; ratios %.2f %.2f\n",
+      rmse[0], rmse[1], rmse[2], rmse[0] / rmse[1], rmse[1] / rmse[2]);
   for (int i = 0; i + 1 < 3; ++i) {
     EXPECT_GT(rmse[i] / rmse[i + 1], 1.6) << i;
     EXPECT_LT(rmse[i] / rmse[i + 1], 3.5) << i;
@@ -378,24 +385,28 @@ class TraceCli : public ::testing::Test {
 
 TEST_F(TraceCli, WritesPngAndExrAndReportsRaysPerSecond) {
   const fs::path png = dir / "strat.png", exr = dir / "grid.exr", log = dir / "run.txt";
-  ASSERT_EQ(testing::RunLgtsim("trace " + scene + " --sphere 3 --spp 4 --seed 5 --crop 100,100,80,60 -o " +
-                                   png.string(),
-                               log.string()),
+  ASSERT_EQ(testing::RunLgtsim(
+                "trace " + scene + " --sphere 3 --spp 4 --seed 5 --crop 100,100,80,60 -o " + png.string(),
+                log.string()),
             0)
       << testing::ReadText(log);
   EXPECT_EQ(ReadColor(png.string()).size(), cv::Size(80, 60));
   EXPECT_NE(testing::ReadText(log).find("Mrays/s"), std::string::npos) << testing::ReadText(log);
-  ASSERT_EQ(testing::RunLgtsim("trace " + scene + " --rx \"-0.50 -1.00 x 20\" --focus 0.9 --sampling grid "
-                                   "--crop 300,200,64,48 --stats --threads 1 -o " + exr.string(),
+  ASSERT_EQ(testing::RunLgtsim("trace " + scene +
+                                   " --rx \"-0.50 -1.00 x 20\" --focus 0.9 --sampling grid "
+                                   "--crop 300,200,64,48 --stats --threads 1 -o " +
+                                   exr.string(),
                                log.string()),
             0)
       << testing::ReadText(log);
   EXPECT_NE(testing::ReadText(log).find("rays_per_s"), std::string::npos) << testing::ReadText(log);
   // The EXR holds linear floats: equal to render's window to the equivalence tolerance.
   const fs::path tree = dir / "tree.exr";
-  ASSERT_EQ(testing::RunLgtsim("render " + scene + " --gather tree --rx \"-0.50 -1.00 x 20\" --focus 0.9 --crop 300,200,64,48 -o " +
-                               tree.string()),
-            0);
+  ASSERT_EQ(
+      testing::RunLgtsim("render " + scene +
+                         " --gather tree --rx \"-0.50 -1.00 x 20\" --focus 0.9 --crop 300,200,64,48 -o " +
+                         tree.string()),
+      0);
   EXPECT_LT(testing::MaxAbsDiff(ReadRaw(exr.string()), ReadRaw(tree.string())), kEquivalence);
 }
 

@@ -61,7 +61,7 @@ TEST(SpectacleLens, MagnificationOfAChartAtFiniteDistance) {
   EXPECT_EQ(o.mag_axis, SpectacleMagnification(2.25, 0.054, 3.0));
   EXPECT_EQ(o.mag_axis_c[2], SpectacleMagnification(ChromaticPower(2.25, kLensIndex[2]), 0.054, 3.0));
   EXPECT_EQ(o.nominal_axis_D, EffectivePower(2.25, 0.054));  // the defocus keeps eq. 5's M
-  EXPECT_THROW(LensOpticsFor(lens, true, 0.05), Error);  // chart inside the lens
+  EXPECT_THROW(LensOpticsFor(lens, true, 0.05), Error);      // chart inside the lens
 }
 
 TEST(SpectacleLens, OpticsPerChannelAndMagnificationMap) {
@@ -70,7 +70,7 @@ TEST(SpectacleLens, OpticsPerChannelAndMagnificationMap) {
   const LensOptics o = LensOpticsFor(lens, true);
   EXPECT_EQ(o.mag_axis, SpectacleMagnification(-0.25, 0.054));
   EXPECT_EQ(o.mag_across, SpectacleMagnification(-2.5, 0.054));
-  EXPECT_EQ(o.mag_axis_c[1], o.mag_axis);  // green is the nominal channel
+  EXPECT_EQ(o.mag_axis_c[1], o.mag_axis);           // green is the nominal channel
   EXPECT_LT(o.mag_across_c[2], o.mag_across_c[0]);  // minus lens: blue minified more than red
   // The map magnifies along the axis direction (cos, -sin in image rows) by
   // M_axis and across by M_across, about the centre, which stays put.

@@ -8,8 +8,8 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
-#include <vector>
 #include <string>
+#include <vector>
 
 namespace lgtsim::testing {
 
@@ -17,9 +17,7 @@ namespace lgtsim::testing {
 // fetched data/motorcycle).
 inline std::string MotorcycleDir() { return LGTSIM_SCENE_DIR; }
 
-inline double MaxAbsDiff(const cv::Mat& a, const cv::Mat& b) {
-  return cv::norm(a, b, cv::NORM_INF);
-}
+inline double MaxAbsDiff(const cv::Mat& a, const cv::Mat& b) { return cv::norm(a, b, cv::NORM_INF); }
 
 // Runs `lgtsim ARGS` through the shell; returns the exit status.
 inline int RunLgtsim(const std::string& args, const std::string& log = "/dev/null") {
@@ -29,7 +27,8 @@ inline int RunLgtsim(const std::string& args, const std::string& log = "/dev/nul
 }
 
 inline std::filesystem::path TempDir(const std::string& name) {
-  auto p = std::filesystem::temp_directory_path() / ("lgtsim_test_" + name + "_" + std::to_string(::getpid()));
+  auto p =
+      std::filesystem::temp_directory_path() / ("lgtsim_test_" + name + "_" + std::to_string(::getpid()));
   std::filesystem::create_directories(p);
   return p;
 }
@@ -44,7 +43,8 @@ inline std::string ReadText(const std::filesystem::path& p) {
 // Runs `lgtsim ARGS` expecting a refusal: a non-zero exit, `needle` in the
 // message, and none of `outputs` left behind. The message goes to `log`.
 inline void ExpectRefused(const std::string& args, const std::string& needle,
-                          const std::vector<std::filesystem::path>& outputs, const std::filesystem::path& log) {
+                          const std::vector<std::filesystem::path>& outputs,
+                          const std::filesystem::path& log) {
   EXPECT_NE(RunLgtsim(args, log.string()), 0) << args;
   const std::string msg = ReadText(log);
   EXPECT_NE(msg.find(needle), std::string::npos) << "message was: " << msg;

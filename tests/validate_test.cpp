@@ -17,16 +17,16 @@
 
 #include "core/error.h"
 #include "core/eye.h"
-#include "core/pupil.h"
 #include "core/image.h"
-#include "test_util.h"
+#include "core/pupil.h"
+#include "core/text_io.h"
+#include "experiments/table2.h"
 #include "lgt/point_spread.h"
+#include "test_util.h"
 #include "validate/capture.h"
 #include "validate/chart.h"
 #include "validate/metrics.h"
 #include "validate/wave_psf.h"
-#include "core/text_io.h"
-#include "experiments/table2.h"
 
 namespace lgtsim {
 namespace {
@@ -44,7 +44,10 @@ std::string Python() {
 std::string Capture(const std::string& cmd, int& rc) {
   std::string out;
   FILE* p = ::popen(cmd.c_str(), "r");
-  if (!p) { rc = -1; return out; }
+  if (!p) {
+    rc = -1;
+    return out;
+  }
   char buf[4096];
   size_t n;
   while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
@@ -63,7 +66,8 @@ struct SkimagePair {
 std::vector<nlohmann::json> SkimageMetrics(const std::vector<SkimagePair>& pairs) {
   std::string cmd = Python() + " " + LGTSIM_TESTS_DIR + "/skimage_metrics.py";
   for (size_t i = 0; i < pairs.size(); ++i)
-    cmd += (i ? " -- " : " ") + pairs[i].a.string() + " " + pairs[i].b.string() + (pairs[i].roi.empty() ? "" : " " + pairs[i].roi);
+    cmd += (i ? " -- " : " ") + pairs[i].a.string() + " " + pairs[i].b.string() +
+           (pairs[i].roi.empty() ? "" : " " + pairs[i].roi);
   int rc = 0;
   const std::string out = Capture(cmd + " 2>&1", rc);
   EXPECT_EQ(rc, 0) << "scikit-image reference failed (run scripts/install-deps.sh):\n" << out;
@@ -108,8 +112,10 @@ void ExpectAgreeWithSkimage(const std::vector<MetricsCase>& cases) {
     WritePng(pa, c.a);
     WritePng(pb, c.b);
     const cv::Rect& r = c.roi;
-    pairs.push_back({pa, pb, r.empty() ? "" : std::to_string(r.x) + "," + std::to_string(r.y) + "," +
-                                                 std::to_string(r.width) + "," + std::to_string(r.height)});
+    pairs.push_back({pa, pb,
+                     r.empty() ? ""
+                               : std::to_string(r.x) + "," + std::to_string(r.y) + "," +
+                                     std::to_string(r.width) + "," + std::to_string(r.height)});
   }
   const std::vector<nlohmann::json> refs = SkimageMetrics(pairs);
   ASSERT_EQ(refs.size(), cases.size());
@@ -118,10 +124,12 @@ void ExpectAgreeWithSkimage(const std::vector<MetricsCase>& cases) {
     const nlohmann::json& ref = refs[i];
     CompareOptions o;
     o.roi = cases[i].roi;
-    const ImageComparison r = Compare(ReadEightBit(pairs[i].a.string()), ReadEightBit(pairs[i].b.string()), o);
+    const ImageComparison r =
+        Compare(ReadEightBit(pairs[i].a.string()), ReadEightBit(pairs[i].b.string()), o);
     EXPECT_NEAR(r.ssim, ref["ssim"].get<double>(), kSsimAgreement) << name;
     for (int c = 0; c < 3; ++c)
-      EXPECT_NEAR(r.ssim_per_channel[c], ref["ssim_per_channel"][c].get<double>(), kSsimAgreement) << name << " " << c;
+      EXPECT_NEAR(r.ssim_per_channel[c], ref["ssim_per_channel"][c].get<double>(), kSsimAgreement)
+          << name << " " << c;
     const double ref_psnr = JsonToDouble(ref["psnr"]);
     if (std::isinf(ref_psnr))
       EXPECT_TRUE(std::isinf(r.psnr)) << name;
@@ -129,8 +137,10 @@ void ExpectAgreeWithSkimage(const std::vector<MetricsCase>& cases) {
       EXPECT_NEAR(r.psnr, ref_psnr, kPsnrAgreement) << name;
     for (int c = 0; c < 3; ++c) {
       const double rc = JsonToDouble(ref["psnr_per_channel"][c]);
-      if (std::isinf(rc)) EXPECT_TRUE(std::isinf(r.psnr_per_channel[c]));
-      else EXPECT_NEAR(r.psnr_per_channel[c], rc, kPsnrAgreement) << name << " " << c;
+      if (std::isinf(rc))
+        EXPECT_TRUE(std::isinf(r.psnr_per_channel[c]));
+      else
+        EXPECT_NEAR(r.psnr_per_channel[c], rc, kPsnrAgreement) << name << " " << c;
     }
     std::printf("%-10s ssim %.6f (skimage %.6f, diff %.1e)  psnr %s dB (skimage %s)\n", name.c_str(), r.ssim,
                 ref["ssim"].get<double>(), std::abs(r.ssim - ref["ssim"].get<double>()),
@@ -212,7 +222,6 @@ TEST(CompareCommand, JsonAgreesWithScikitImage) {
   EXPECT_EQ(ReadJsonFile(json.string())["psnr"], "inf");
 }
 
-
 // --- The wave-optics PSF against the tree and against Airy ---------------------
 
 // At large defocus the wave PSF tends to geometric optics, whose rays are the
@@ -224,8 +233,8 @@ TEST(CompareCommand, JsonAgreesWithScikitImage) {
 // so 3 % apart at most; cell rounding and pixel integration add ~1/12 px^2.
 TEST(WavePsf, SecondMomentsMatchTheTreeAtLargeDefocus) {
   const double D = 1 / 7.0, f_px = kPaperCameraFocalPx;
-  for (const auto& [delta_axis, delta_across, axis] : {std::tuple{3.0, 1.5, 30.0}, std::tuple{-2.5, -2.5, 0.0},
-                                                         std::tuple{0.4, 2.6, 118.0}}) {
+  for (const auto& [delta_axis, delta_across, axis] :
+       {std::tuple{3.0, 1.5, 30.0}, std::tuple{-2.5, -2.5, 0.0}, std::tuple{0.4, 2.6, 118.0}}) {
     Eye eye;
     eye.pupil_mm = 4;
     eye.refraction = {D + delta_axis, delta_across - delta_axis, axis};
@@ -240,8 +249,9 @@ TEST(WavePsf, SecondMomentsMatchTheTreeAtLargeDefocus) {
     const cv::Mat wave = WavePointSpread(spec);
     const SpreadMoments t = MeasureMoments(tree), w = MeasureMoments(wave);
     const double scale = std::sqrt(t.xx * t.yy);
-    std::printf("delta %.2f/%.2f D axis %.0f: tree xx %.2f yy %.2f xy %.2f | wave xx %.2f yy %.2f xy %.2f px^2\n",
-                delta_axis, delta_across, axis, t.xx, t.yy, t.xy, w.xx, w.yy, w.xy);
+    std::printf(
+        "delta %.2f/%.2f D axis %.0f: tree xx %.2f yy %.2f xy %.2f | wave xx %.2f yy %.2f xy %.2f px^2\n",
+        delta_axis, delta_across, axis, t.xx, t.yy, t.xy, w.xx, w.yy, w.xy);
     EXPECT_NEAR(w.xx / t.xx, 1.0, 0.05);
     EXPECT_NEAR(w.yy / t.yy, 1.0, 0.05);
     EXPECT_NEAR((w.xy - t.xy) / scale, 0.0, 0.05);  // crossed moment, relative to the blur's size
@@ -264,7 +274,8 @@ TEST(WavePsf, InFocusIsTheAiryPattern) {
   spec.integrate_pixel = false;
   const cv::Mat psf = WavePointSpread(spec);
   const int c = psf.cols / 2;
-  const double v_per_px = std::numbers::pi * spec.pupil_mm * 1e-3 / (spec.wavelength_nm * 1e-9) / spec.focal_px;
+  const double v_per_px =
+      std::numbers::pi * spec.pupil_mm * 1e-3 / (spec.wavelength_nm * 1e-9) / spec.focal_px;
   cv::Mat airy(psf.size(), CV_64F);
   for (int r = 0; r < psf.rows; ++r)
     for (int x = 0; x < psf.cols; ++x) {
@@ -282,7 +293,8 @@ TEST(WavePsf, InFocusIsTheAiryPattern) {
   int best = c + 1;
   for (int x = c + 1; x < c + static_cast<int>(1.5 * expected); ++x)
     if (psf.at<double>(c, x) < psf.at<double>(c, best)) best = x;
-  const double y0 = psf.at<double>(c, best - 1), y1 = psf.at<double>(c, best), y2 = psf.at<double>(c, best + 1);
+  const double y0 = psf.at<double>(c, best - 1), y1 = psf.at<double>(c, best),
+               y2 = psf.at<double>(c, best + 1);
   const double zero = best - c + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2);
   std::printf("Airy first zero: %.3f px (1.22 lambda/A = %.3f px)\n", zero, expected);
   EXPECT_NEAR(zero / expected, 1.0, 0.01);
@@ -292,7 +304,8 @@ TEST(WavePsf, InFocusIsTheAiryPattern) {
 
 TEST(Chart, OptotypesAreSizedInLogMarForTheCamera) {
   // logMAR 0: 5 arcmin; at the paper's camera (4649 px) that is 6.76 px.
-  EXPECT_NEAR(OptotypeSizePx(0.0, kPaperCameraFocalPx), kPaperCameraFocalPx * 5 * std::numbers::pi / 10800, 1e-12);
+  EXPECT_NEAR(OptotypeSizePx(0.0, kPaperCameraFocalPx), kPaperCameraFocalPx * 5 * std::numbers::pi / 10800,
+              1e-12);
   EXPECT_NEAR(OptotypeSizePx(1.0, 1000) / OptotypeSizePx(0.0, 1000), 10.0, 1e-12);
   const Chart chart = DrawChart({});
   const ChartLayout& L = chart.layout;
@@ -302,16 +315,21 @@ TEST(Chart, OptotypesAreSizedInLogMarForTheCamera) {
   for (const Optotype& e : L.optotypes) {
     EXPECT_NEAR(e.size_px, OptotypeSizePx(e.logmar, L.focal_px), 1e-9);
     // Every E's centre lies on its middle arm: ink (area-weighted edges aside).
-    EXPECT_LT(chart.image.at<cv::Vec3f>(static_cast<int>(std::lround(e.y)), static_cast<int>(std::lround(e.x)))[0], 0.5);
+    EXPECT_LT(
+        chart.image.at<cv::Vec3f>(static_cast<int>(std::lround(e.y)), static_cast<int>(std::lround(e.x)))[0],
+        0.5);
   }
   EXPECT_GE(L.fiducials.size(), 8u);
   for (const Fiducial& f : L.fiducials)
-    EXPECT_LT(chart.image.at<cv::Vec3f>(static_cast<int>(std::lround(f.y)), static_cast<int>(std::floor(f.x)))[0], 0.05);
+    EXPECT_LT(
+        chart.image.at<cv::Vec3f>(static_cast<int>(std::lround(f.y)), static_cast<int>(std::floor(f.x)))[0],
+        0.05);
   // White patches: no ink within the margin around them.
   ASSERT_FALSE(L.white_patches.empty());
   for (const WhitePatch& p : L.white_patches) {
-    const cv::Rect grown = cv::Rect(p.x - L.margin_px, p.y - L.margin_px, p.w + 2 * L.margin_px, p.h + 2 * L.margin_px) &
-                           cv::Rect(0, 0, L.width, L.height);
+    const cv::Rect grown =
+        cv::Rect(p.x - L.margin_px, p.y - L.margin_px, p.w + 2 * L.margin_px, p.h + 2 * L.margin_px) &
+        cv::Rect(0, 0, L.width, L.height);
     double lo;
     cv::minMaxLoc(chart.image(grown).reshape(1), &lo);
     EXPECT_EQ(lo, 1.0);
@@ -335,7 +353,8 @@ TEST(Chart, FiducialRingKeepsDotsApartAndInViewOfTheLenses) {
       EXPECT_GT(std::hypot(f.x - L.fiducials[j].x, f.y - L.fiducials[j].y), 4 * f.radius_px) << i << " " << j;
     const double reach = 1.138 * f.radius_px + 21;  // magnified dot plus the blur's radius at 2.25 D
     const double mx = cx + 1.138 * (f.x - cx), my = cy + 1.138 * (f.y - cy);
-    EXPECT_TRUE(mx - reach > 0 && my - reach > 0 && mx + reach < L.width - 1 && my + reach < L.height - 1) << i;
+    EXPECT_TRUE(mx - reach > 0 && my - reach > 0 && mx + reach < L.width - 1 && my + reach < L.height - 1)
+        << i;
   }
   ChartOptions o;
   o.fiducials_per_row = 5, o.fiducials_per_side = 1, o.fiducial_radius_px = 8;
@@ -353,7 +372,8 @@ TEST(Chart, LayoutJsonRoundTripsWithTheAgreedKeys) {
   const fs::path p = testing::TempDir("chart") / "chart.json";
   WriteChartLayout(p.string(), chart.layout);
   const nlohmann::json j = ReadJsonFile(p.string());
-  for (const char* key : {"width", "height", "distance_m", "focal_px", "fiducials", "white_patches", "optotypes"})
+  for (const char* key :
+       {"width", "height", "distance_m", "focal_px", "fiducials", "white_patches", "optotypes"})
     EXPECT_TRUE(j.contains(key)) << key;
   EXPECT_TRUE(j["fiducials"][0].contains("radius_px"));
   EXPECT_TRUE(j["white_patches"][0].contains("w"));
@@ -384,16 +404,20 @@ TEST(Chart, StepWedgeIsGreyAtItsReflectancesAndClearOfTheInk) {
     // calibration reads a quarter step above and below it.
     const cv::Rect bands(g.x, g.y - g.h / 2, g.w, 2 * g.h);
     for (const Optotype& e : chart.layout.optotypes)
-      EXPECT_TRUE((bands & cv::Rect(int(e.x - e.size_px), int(e.y - e.size_px), int(2 * e.size_px), int(2 * e.size_px))).empty());
+      EXPECT_TRUE((bands & cv::Rect(int(e.x - e.size_px), int(e.y - e.size_px), int(2 * e.size_px),
+                                    int(2 * e.size_px)))
+                      .empty());
     for (const Fiducial& f : chart.layout.fiducials)
       EXPECT_TRUE((bands & cv::Rect(int(f.x - f.radius_px), int(f.y - f.radius_px), int(2 * f.radius_px) + 1,
-                                    int(2 * f.radius_px) + 1)).empty());
+                                    int(2 * f.radius_px) + 1))
+                      .empty());
   }
   const ChartLayout back = ChartLayoutFromJson(ChartLayoutToJson(chart.layout));
   ASSERT_EQ(back.grey_steps.size(), chart.layout.grey_steps.size());
   EXPECT_EQ(back.grey_steps[3].x, chart.layout.grey_steps[3].x);
   EXPECT_EQ(back.grey_steps[3].reflectance, chart.layout.grey_steps[3].reflectance);
-  EXPECT_TRUE(DrawChart({}).layout.grey_steps.empty());  // off by default: the charts in use stay as they were
+  EXPECT_TRUE(
+      DrawChart({}).layout.grey_steps.empty());  // off by default: the charts in use stay as they were
 }
 
 // --- The modelled capture ---------------------------------------------------------
@@ -413,7 +437,8 @@ TEST(Capture, IsReproducibleFromItsSeed) {
   CameraModel cam = PaperCamera();
   cam.focal_px = 1500;
   const TrialLens lens{1, -0.5, 30};
-  const CaptureResult a = CaptureChart(chart.image, 7, lens, cam, 9), b = CaptureChart(chart.image, 7, lens, cam, 9),
+  const CaptureResult a = CaptureChart(chart.image, 7, lens, cam, 9),
+                      b = CaptureChart(chart.image, 7, lens, cam, 9),
                       c = CaptureChart(chart.image, 7, lens, cam, 10);
   EXPECT_EQ(a.jpeg, b.jpeg);
   EXPECT_NE(a.jpeg, c.jpeg);
@@ -425,14 +450,18 @@ TEST(Capture, IsReproducibleFromItsSeed) {
   EXPECT_NEAR(a.truth["effective_power_axis_D"][0].get<double>(), 1 / (1 - 0.054) * 0.4998 / 0.5085, 1e-12);
   EXPECT_NEAR(a.truth["effective_power_axis_D"][2].get<double>(), 1 / (1 - 0.054) * 0.5152 / 0.5085, 1e-12);
   EXPECT_NEAR(a.truth["gain"].get<double>(), 0.92, 1e-12);
-  // Lateral colour: M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1); green is the nominal M.
+  // Lateral colour: M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1); green is the nominal
+  // M.
   for (int c = 0; c < 3; ++c) {
     const double k = (kLensIndex[c] - 1) / (kLensIndexYellow - 1);
-    EXPECT_NEAR(a.truth["magnification_axis_per_channel"][c].get<double>(), 1 / (1 - 0.054 * k * near), 1e-12) << c;
-    EXPECT_NEAR(a.truth["magnification_across_per_channel"][c].get<double>(), 1 / (1 - 0.054 * 0.5 * k * near), 1e-12)
+    EXPECT_NEAR(a.truth["magnification_axis_per_channel"][c].get<double>(), 1 / (1 - 0.054 * k * near), 1e-12)
+        << c;
+    EXPECT_NEAR(a.truth["magnification_across_per_channel"][c].get<double>(),
+                1 / (1 - 0.054 * 0.5 * k * near), 1e-12)
         << c;
   }
-  EXPECT_EQ(a.truth["magnification_axis_per_channel"][1].get<double>(), a.truth["magnification_axis"].get<double>());
+  EXPECT_EQ(a.truth["magnification_axis_per_channel"][1].get<double>(),
+            a.truth["magnification_axis"].get<double>());
 }
 
 // Flat white through the sensor model at JPEG quality 100: the noise must be
@@ -458,8 +487,8 @@ TEST(Capture, NoiseIsTheSensorsShotAndReadNoise) {
   const double slope = 1.055 / 2.4 * std::pow(v, 1 / 2.4 - 1) * 255;  // d(sRGB)/d(linear), DN
   const double sensor = std::sqrt(e + cam.read_noise_e * cam.read_noise_e) / cam.full_well_e * slope;
   const double expected = std::sqrt(0.447 * (sensor * sensor + 1.0 / 12) + 2.0 / 12);
-  std::printf("white %.2f DN, sensor noise %.3f DN per channel, luma noise %.3f DN (model %.3f)\n", mean[0], sensor,
-              sd[0], expected);
+  std::printf("white %.2f DN, sensor noise %.3f DN per channel, luma noise %.3f DN (model %.3f)\n", mean[0],
+              sensor, sd[0], expected);
   EXPECT_NEAR(mean[0], LinearToSrgb(static_cast<float>(v)) * 255, 0.5);
   EXPECT_NEAR(sd[0] / expected, 1.0, 0.10);
 }
@@ -487,20 +516,25 @@ TEST(Capture, FiducialsMoveAsEquationFive) {
     const cv::Mat lin = DecodeEightBit(r.image);
     double max_lateral = 0;  // largest red/blue displacement from green's place
     for (int c = 0; c < 3; ++c) {
-      const cv::Matx23d g = MagnificationMap(o.mag_axis_c[c], o.mag_across_c[c], lens.axis_deg, chart.image.size());
+      const cv::Matx23d g =
+          MagnificationMap(o.mag_axis_c[c], o.mag_across_c[c], lens.axis_deg, chart.image.size());
       const cv::Matx23d green = MagnificationMap(o.mag_axis, o.mag_across, lens.axis_deg, chart.image.size());
       int checked = 0;
       for (const Fiducial& f : chart.layout.fiducials) {
-        const double px = g(0, 0) * f.x + g(0, 1) * f.y + g(0, 2), py = g(1, 0) * f.x + g(1, 1) * f.y + g(1, 2);
+        const double px = g(0, 0) * f.x + g(0, 1) * f.y + g(0, 2),
+                     py = g(1, 0) * f.x + g(1, 1) * f.y + g(1, 2);
         const int reach = 45;
         if (px < reach || py < reach || px > lin.cols - reach - 1 || py > lin.rows - reach - 1) continue;
-        max_lateral = std::max(max_lateral, std::hypot(px - (green(0, 0) * f.x + green(0, 1) * f.y + green(0, 2)),
-                                                       py - (green(1, 0) * f.x + green(1, 1) * f.y + green(1, 2))));
+        max_lateral =
+            std::max(max_lateral, std::hypot(px - (green(0, 0) * f.x + green(0, 1) * f.y + green(0, 2)),
+                                             py - (green(1, 0) * f.x + green(1, 1) * f.y + green(1, 2))));
         double sw = 0, sx = 0, sy = 0;
         for (int y = static_cast<int>(py) - reach; y <= static_cast<int>(py) + reach; ++y)
           for (int x = static_cast<int>(px) - reach; x <= static_cast<int>(px) + reach; ++x) {
             const double w = std::max(0.0, 0.736 - lin.at<cv::Vec3f>(y, x)[c]);  // ink below the lit white
-            sw += w; sx += w * x; sy += w * y;
+            sw += w;
+            sx += w * x;
+            sy += w * y;
           }
         EXPECT_NEAR(sx / sw, px, kTolPx) << "channel " << c << " at " << f.x << "," << f.y;
         EXPECT_NEAR(sy / sw, py, kTolPx) << "channel " << c << " at " << f.x << "," << f.y;
@@ -526,9 +560,9 @@ TEST(Table2, EveryRowMeetsThePaperAtDefaultSettings) {
   const std::vector<Table2Row> rows = RunTable2({});
   ASSERT_EQ(rows.size(), 5u);
   for (const Table2Row& r : rows) {
-    std::printf("row %d: CA %.5f %.3f dB (paper %.3f %.3f)  NCA %.5f %.3f dB (paper %.3f %.3f)  rays %d\n", r.paper.row,
-                r.ca.ssim, r.ca.psnr, r.paper.ssim_ca, r.paper.psnr_ca, r.nca.ssim, r.nca.psnr, r.paper.ssim_nca,
-                r.paper.psnr_nca, r.simulation.rays);
+    std::printf("row %d: CA %.5f %.3f dB (paper %.3f %.3f)  NCA %.5f %.3f dB (paper %.3f %.3f)  rays %d\n",
+                r.paper.row, r.ca.ssim, r.ca.psnr, r.paper.ssim_ca, r.paper.psnr_ca, r.nca.ssim, r.nca.psnr,
+                r.paper.ssim_nca, r.paper.psnr_nca, r.simulation.rays);
     EXPECT_EQ(r.source, "model");
     EXPECT_GE(r.ca.ssim, r.paper.ssim_ca) << r.paper.row;
     EXPECT_GE(r.ca.psnr, r.paper.psnr_ca) << r.paper.row;
@@ -558,7 +592,9 @@ TEST(Table2, PhotographsTakeTheCapturesPlace) {
   o.rows = {4};
   const std::vector<Table2Row> modelled = RunTable2(o);
   const fs::path dir = testing::TempDir("photos");
-  auto write = [](const fs::path& p, const std::vector<uchar>& b) { std::ofstream(p, std::ios::binary).write(reinterpret_cast<const char*>(b.data()), b.size()); };
+  auto write = [](const fs::path& p, const std::vector<uchar>& b) {
+    std::ofstream(p, std::ios::binary).write(reinterpret_cast<const char*>(b.data()), b.size());
+  };
   write(dir / "ref.jpg", modelled[0].reference_jpeg);
   write(dir / "cap.jpg", modelled[0].capture_jpeg);
   o.photos[4] = {(dir / "ref.jpg").string(), (dir / "cap.jpg").string()};
@@ -632,7 +668,8 @@ TEST(Table2, CorrectionsRoundTripThroughJson) {
 class ValidateCli : public ::testing::Test {
  protected:
   fs::path dir = testing::TempDir("validate_cli");
-  void ExpectRefused(const std::string& args, const std::string& needle, const std::vector<fs::path>& outputs) {
+  void ExpectRefused(const std::string& args, const std::string& needle,
+                     const std::vector<fs::path>& outputs) {
     const fs::path log = dir / "log.txt";
     EXPECT_NE(testing::RunLgtsim(args, log.string()), 0) << args;
     const std::string msg = ReadTextFile(log.string());
@@ -647,24 +684,31 @@ TEST_F(ValidateCli, RefusesMismatchedUnreadableAndOutOfRangeInput) {
   WritePng(dir / "half.png", a(cv::Rect(0, 0, 300, 200)).clone());
   std::ofstream(dir / "junk.png") << "not an image";
   const fs::path json = dir / "out.json", map = dir / "map.png";
-  ExpectRefused("compare " + (dir / "a.png").string() + " " + (dir / "half.png").string() + " --json " + json.string() +
-                    " --ssim-map " + map.string(),
+  ExpectRefused("compare " + (dir / "a.png").string() + " " + (dir / "half.png").string() + " --json " +
+                    json.string() + " --ssim-map " + map.string(),
                 "differ in size", {json, map});
-  ExpectRefused("compare " + (dir / "a.png").string() + " " + (dir / "junk.png").string() + " --json " + json.string(),
-                "cannot read", {json});
-  ExpectRefused("compare " + (dir / "a.png").string() + " " + (dir / "missing.png").string(), "no such file", {});
-  ExpectRefused("compare " + (dir / "a.png").string() + " " + (dir / "a.png").string() + " --roi 700,0,100,100 --json " +
-                    json.string(),
+  ExpectRefused(
+      "compare " + (dir / "a.png").string() + " " + (dir / "junk.png").string() + " --json " + json.string(),
+      "cannot read", {json});
+  ExpectRefused("compare " + (dir / "a.png").string() + " " + (dir / "missing.png").string(), "no such file",
+                {});
+  ExpectRefused("compare " + (dir / "a.png").string() + " " + (dir / "a.png").string() +
+                    " --roi 700,0,100,100 --json " + json.string(),
                 "outside", {json});
   // capture: an axis outside 0..180.
-  ASSERT_EQ(testing::RunLgtsim("chart --width 300 --height 220 --focal-px 1500 -o " + (dir / "chart.png").string()), 0);
+  ASSERT_EQ(
+      testing::RunLgtsim("chart --width 300 --height 220 --focal-px 1500 -o " + (dir / "chart.png").string()),
+      0);
   ASSERT_TRUE(fs::exists(dir / "chart.json"));
   const fs::path cap = dir / "cap.jpg";
-  ExpectRefused("capture --chart " + (dir / "chart.png").string() + " --cylinder -1 --axis 200 -o " + cap.string(),
-                "0..180", {cap, dir / "cap_reference.jpg", dir / "cap_truth.json"});
-  ExpectRefused("capture --chart " + (dir / "junk.png").string() + " --focal-px 1000 -o " + cap.string(), "cannot read",
-                {cap, dir / "cap_reference.jpg", dir / "cap_truth.json"});
-  ASSERT_EQ(testing::RunLgtsim("capture --chart " + (dir / "chart.png").string() + " --sphere 1 -o " + cap.string()), 0);
+  ExpectRefused(
+      "capture --chart " + (dir / "chart.png").string() + " --cylinder -1 --axis 200 -o " + cap.string(),
+      "0..180", {cap, dir / "cap_reference.jpg", dir / "cap_truth.json"});
+  ExpectRefused("capture --chart " + (dir / "junk.png").string() + " --focal-px 1000 -o " + cap.string(),
+                "cannot read", {cap, dir / "cap_reference.jpg", dir / "cap_truth.json"});
+  ASSERT_EQ(testing::RunLgtsim("capture --chart " + (dir / "chart.png").string() + " --sphere 1 -o " +
+                               cap.string()),
+            0);
   EXPECT_TRUE(fs::exists(dir / "cap_reference.jpg") && fs::exists(dir / "cap_truth.json"));
   // table2 with photographs of different sizes, and an unreadable one: no output folder appears.
   const fs::path photos = dir / "photos", out = dir / "t2";
@@ -672,11 +716,14 @@ TEST_F(ValidateCli, RefusesMismatchedUnreadableAndOutOfRangeInput) {
   fs::copy_file(dir / "cap_reference.jpg", photos / "row4" / "reference.jpg");
   WritePng(photos / "row4" / "capture.png", a(cv::Rect(0, 0, 310, 220)).clone());  // the reference is 300x220
   fs::copy_file(dir / "chart.json", photos / "layout.json");
-  ExpectRefused("table2 --out " + out.string() + " --row 4 --photos " + photos.string(), "but reference", {out});
+  ExpectRefused("table2 --out " + out.string() + " --row 4 --photos " + photos.string(), "but reference",
+                {out});
   fs::remove(photos / "row4" / "capture.png");
   fs::copy_file(dir / "junk.png", photos / "row4" / "capture.png");
-  ExpectRefused("table2 --out " + out.string() + " --row 4 --photos " + photos.string(), "cannot read", {out});
-  ExpectRefused("chart -o " + (dir / "other.bmp").string(), "extension", {dir / "other.bmp", dir / "other.json"});
+  ExpectRefused("table2 --out " + out.string() + " --row 4 --photos " + photos.string(), "cannot read",
+                {out});
+  ExpectRefused("chart -o " + (dir / "other.bmp").string(), "extension",
+                {dir / "other.bmp", dir / "other.json"});
 }
 
 }  // namespace

@@ -46,7 +46,8 @@ ChannelDefocus DefocusFor(double distance_m, const std::optional<TrialLens>& len
 
 }  // namespace
 
-std::array<cv::Mat, 3> CapturePsfs(double distance_m, const std::optional<TrialLens>& lens, const CameraModel& cam) {
+std::array<cv::Mat, 3> CapturePsfs(double distance_m, const std::optional<TrialLens>& lens,
+                                   const CameraModel& cam) {
   const ChannelDefocus d = DefocusFor(distance_m, lens, cam);
   std::array<cv::Mat, 3> psfs;
   for (int c = 0; c < 3; ++c) {
@@ -72,7 +73,8 @@ void ValidateCapture(const cv::Mat& chart, double distance_m, const std::optiona
   Require(cam.pupil_mm > 0 && cam.focus_m > 0, "capture: pupil and focus distance must be > 0");
   Require(cam.full_well_e > 0 && cam.read_noise_e >= 0 && cam.white_level > 0 && cam.white_level <= 1,
           "capture: full well > 0, read noise >= 0, white level in (0, 1]");
-  Require(cam.jpeg_quality >= 0 && cam.jpeg_quality <= 100, "capture: JPEG quality must be 1..100 (0: no JPEG)");
+  Require(cam.jpeg_quality >= 0 && cam.jpeg_quality <= 100,
+          "capture: JPEG quality must be 1..100 (0: no JPEG)");
   if (lens) ValidateTrialLens(*lens);
 }
 
@@ -134,7 +136,8 @@ void Encode(const std::vector<cv::Mat>& ch, int jpeg_quality, CaptureResult& r) 
   cv::merge(ch, linear);
   cv::cvtColor(EncodeEightBit(linear), bgr, cv::COLOR_RGB2BGR);
   if (jpeg_quality > 0)
-    Require(cv::imencode(".jpg", bgr, r.jpeg, {cv::IMWRITE_JPEG_QUALITY, jpeg_quality}), "capture: JPEG encoding failed");
+    Require(cv::imencode(".jpg", bgr, r.jpeg, {cv::IMWRITE_JPEG_QUALITY, jpeg_quality}),
+            "capture: JPEG encoding failed");
   else  // no JPEG (to isolate the codec's effects): the 8-bit image, losslessly as PNG
     Require(cv::imencode(".png", bgr, r.jpeg), "capture: PNG encoding failed");
   const cv::Mat decoded = cv::imdecode(r.jpeg, cv::IMREAD_COLOR);
@@ -151,10 +154,16 @@ nlohmann::json CaptureTruth(const cv::Mat& chart, double distance_m, const std::
   t["height"] = chart.rows;
   t["distance_m"] = distance_m;
   t["seed"] = seed;
-  t["camera"] = {{"focal_px", cam.focal_px}, {"pupil_mm", cam.pupil_mm}, {"focus_m", cam.focus_m},
-                 {"wavelength_nm", cam.wavelength_nm}, {"full_well_e", cam.full_well_e},
-                 {"read_noise_e", cam.read_noise_e}, {"white_level", cam.white_level},
-                 {"jpeg_quality", cam.jpeg_quality}, {"noise", cam.noise}, {"chromatic", cam.chromatic},
+  t["camera"] = {{"focal_px", cam.focal_px},
+                 {"pupil_mm", cam.pupil_mm},
+                 {"focus_m", cam.focus_m},
+                 {"wavelength_nm", cam.wavelength_nm},
+                 {"full_well_e", cam.full_well_e},
+                 {"read_noise_e", cam.read_noise_e},
+                 {"white_level", cam.white_level},
+                 {"jpeg_quality", cam.jpeg_quality},
+                 {"noise", cam.noise},
+                 {"chromatic", cam.chromatic},
                  {"lateral_colour", cam.chromatic && cam.lateral_colour}};
   const ChannelDefocus d = DefocusFor(distance_m, lens, cam);
   t["defocus_axis_D"] = d.axis;
@@ -168,8 +177,11 @@ nlohmann::json CaptureTruth(const cv::Mat& chart, double distance_m, const std::
     t["lens"] = nullptr;
     return t;
   }
-  t["lens"] = {{"sphere_D", lens->sphere_D}, {"cylinder_D", lens->cylinder_D}, {"axis_deg", lens->axis_deg},
-               {"vertex_m", lens->vertex_m}, {"transmission", lens->transmission}};
+  t["lens"] = {{"sphere_D", lens->sphere_D},
+               {"cylinder_D", lens->cylinder_D},
+               {"axis_deg", lens->axis_deg},
+               {"vertex_m", lens->vertex_m},
+               {"transmission", lens->transmission}};
   t["magnification_axis"] = optics.mag_axis;
   t["magnification_across"] = optics.mag_across;
   t["magnification_axis_per_channel"] = m.axis;  // the M_c each channel was resampled with (R, G, B)

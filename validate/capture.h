@@ -29,8 +29,8 @@
 // The reference is the same camera without the lens (M = 1, no lens power,
 // transmission 1) and an independent noise seed.
 #pragma once
-#include <opencv2/core.hpp>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 
 #include <array>
 #include <cstdint>
@@ -43,23 +43,23 @@ namespace lgtsim {
 
 // The paper's camera at ISO 100 (APS-C): see capture.h's steps.
 struct CameraModel {
-  double focal_px = 0;        // 0: take the chart's
-  double pupil_mm = 4.0;      // f = 20 mm at f/5
+  double focal_px = 0;    // 0: take the chart's
+  double pupil_mm = 4.0;  // f = 20 mm at f/5
   double focus_m = 7.0;
   std::array<double, 3> wavelength_nm = {700, 510, 440};
   double full_well_e = 20000;
   double read_noise_e = 3;
-  double white_level = 0.8;   // the chart's white, fraction of full scale without the lens
-  int jpeg_quality = 90;      // 0: no JPEG (CaptureResult::jpeg then holds a PNG), to isolate the codec
-  bool chromatic = true;      // the lens's chromatic power
-  bool lateral_colour = true; // per-channel magnification M_c (only with `chromatic`)
+  double white_level = 0.8;    // the chart's white, fraction of full scale without the lens
+  int jpeg_quality = 90;       // 0: no JPEG (CaptureResult::jpeg then holds a PNG), to isolate the codec
+  bool chromatic = true;       // the lens's chromatic power
+  bool lateral_colour = true;  // per-channel magnification M_c (only with `chromatic`)
   bool noise = true;
 };
 
 struct CaptureResult {
-  cv::Mat image;             // CV_8UC3 sRGB RGB, as decoded from the JPEG
-  std::vector<uchar> jpeg;   // the JPEG file's bytes
-  nlohmann::json truth;      // lens, v, magnifications, powers, gain, noise settings, seed
+  cv::Mat image;            // CV_8UC3 sRGB RGB, as decoded from the JPEG
+  std::vector<uchar> jpeg;  // the JPEG file's bytes
+  nlohmann::json truth;     // lens, v, magnifications, powers, gain, noise settings, seed
 };
 
 // `chart` CV_32FC3 linear; `lens` empty = the reference (no lens).
@@ -67,6 +67,7 @@ CaptureResult CaptureChart(const cv::Mat& chart, double distance_m, const std::o
                            const CameraModel& camera, uint64_t seed);
 
 // The wave PSFs used for one channel set (for inspection and tests).
-std::array<cv::Mat, 3> CapturePsfs(double distance_m, const std::optional<TrialLens>& lens, const CameraModel& camera);
+std::array<cv::Mat, 3> CapturePsfs(double distance_m, const std::optional<TrialLens>& lens,
+                                   const CameraModel& camera);
 
 }  // namespace lgtsim

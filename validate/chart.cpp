@@ -58,11 +58,14 @@ Chart DrawChart(const ChartOptions& o) {
   Require(std::isfinite(o.distance_m) && o.distance_m > 0, "chart distance must be > 0 m");
   Require(std::isfinite(o.focal_px) && o.focal_px > 0, "chart focal length must be > 0 px");
   Require(o.letters_per_row >= 1, "a chart row needs at least one letter");
-  Require(o.logmar_step > 0 && o.logmar_max >= o.logmar_min, "logMAR range must be increasing with a step > 0");
+  Require(o.logmar_step > 0 && o.logmar_max >= o.logmar_min,
+          "logMAR range must be increasing with a step > 0");
   Require(o.supersample >= 1 && o.supersample <= 16, "supersampling must be 1..16");
-  Require(o.fiducials_per_row >= 2 && o.fiducials_per_side >= 0 && o.fiducial_radius_px >= 0,
-          "a chart needs at least 2 fiducials per row, none or more per side, and a radius >= 0 (0: automatic)");
-  Require(o.ink >= 0 && o.ink < o.white && o.white <= 1, "chart reflectances must satisfy 0 <= ink < white <= 1");
+  Require(
+      o.fiducials_per_row >= 2 && o.fiducials_per_side >= 0 && o.fiducial_radius_px >= 0,
+      "a chart needs at least 2 fiducials per row, none or more per side, and a radius >= 0 (0: automatic)");
+  Require(o.ink >= 0 && o.ink < o.white && o.white <= 1,
+          "chart reflectances must satisfy 0 <= ink < white <= 1");
   ChartLayout L;
   L.width = o.width;
   L.height = o.height;
@@ -84,14 +87,19 @@ Chart DrawChart(const ChartOptions& o) {
   // blurred by a pillbox wider than itself keeps only (r_dot / r_blur)^2 of
   // its contrast, and its colour fringes then fall below the codec's chroma
   // quantisation step.
-  const double rf = o.fiducial_radius_px > 0 ? o.fiducial_radius_px : std::max(3.0, std::round(0.023 * short_side));
-  const double row_spacing = 1.6 * hw / (o.fiducials_per_row - 1), side_spacing = 1.5 * hh / (o.fiducials_per_side + 1);
+  const double rf =
+      o.fiducial_radius_px > 0 ? o.fiducial_radius_px : std::max(3.0, std::round(0.023 * short_side));
+  const double row_spacing = 1.6 * hw / (o.fiducials_per_row - 1),
+               side_spacing = 1.5 * hh / (o.fiducials_per_side + 1);
   Require(4 * rf < std::min(row_spacing, side_spacing),
-          "fiducials of radius " + std::to_string(rf) + " px would crowd each other: fewer or smaller ones, or a larger chart");
+          "fiducials of radius " + std::to_string(rf) +
+              " px would crowd each other: fewer or smaller ones, or a larger chart");
   for (int i = 0; i < o.fiducials_per_row; ++i)
-    for (double fy : {-0.75, 0.75}) L.fiducials.push_back({cx - 0.8 * hw + i * row_spacing, cy + fy * hh, rf});
+    for (double fy : {-0.75, 0.75})
+      L.fiducials.push_back({cx - 0.8 * hw + i * row_spacing, cy + fy * hh, rf});
   for (int j = 1; j <= o.fiducials_per_side; ++j)
-    for (double fx : {-0.8, 0.8}) L.fiducials.push_back({cx + fx * hw, cy - 0.75 * hh + j * side_spacing, rf});
+    for (double fx : {-0.8, 0.8})
+      L.fiducials.push_back({cx + fx * hw, cy - 0.75 * hh + j * side_spacing, rf});
 
   // White patches: four, left and right of the letters.
   const int pw = static_cast<int>(std::lround(0.12 * hw)), ph = pw;
@@ -113,7 +121,8 @@ Chart DrawChart(const ChartOptions& o) {
     const int n = static_cast<int>(std::size(kStepWedgeReflectance));
     const double x0 = cx - 0.5 * hw, step_w = hw / n;
     for (int i = 0; i < n; ++i) {  // abutting, whole pixels
-      const int xa = static_cast<int>(std::lround(x0 + i * step_w)), xb = static_cast<int>(std::lround(x0 + (i + 1) * step_w));
+      const int xa = static_cast<int>(std::lround(x0 + i * step_w)),
+                xb = static_cast<int>(std::lround(x0 + (i + 1) * step_w));
       L.grey_steps.push_back({xa, static_cast<int>(std::lround(cy + 0.43 * hh)), xb - xa,
                               static_cast<int>(std::lround(0.12 * hh)), kStepWedgeReflectance[i]});
     }
@@ -130,7 +139,8 @@ Chart DrawChart(const ChartOptions& o) {
     rows.push_back(v);
   }
   Require(!rows.empty(), "the chart has no room for a row of logMAR " + std::to_string(o.logmar_min) +
-                             " letters at " + std::to_string(o.focal_px) + " px focal length; make it larger");
+                             " letters at " + std::to_string(o.focal_px) +
+                             " px focal length; make it larger");
   double y = cy - used / 2;
   int index = 0;
   for (int i = static_cast<int>(rows.size()) - 1; i >= 0; --i) {
@@ -173,18 +183,23 @@ nlohmann::json ChartLayoutToJson(const ChartLayout& L) {
   j["ink"] = L.ink;
   j["margin_px"] = L.margin_px;
   j["fiducials"] = nlohmann::json::array();
-  for (const Fiducial& f : L.fiducials) j["fiducials"].push_back({{"x", f.x}, {"y", f.y}, {"radius_px", f.radius_px}});
+  for (const Fiducial& f : L.fiducials)
+    j["fiducials"].push_back({{"x", f.x}, {"y", f.y}, {"radius_px", f.radius_px}});
   j["white_patches"] = nlohmann::json::array();
   for (const WhitePatch& p : L.white_patches)
     j["white_patches"].push_back({{"x", p.x}, {"y", p.y}, {"w", p.w}, {"h", p.h}});
   if (!L.grey_steps.empty()) {
     j["grey_steps"] = nlohmann::json::array();
     for (const GreyStep& g : L.grey_steps)
-      j["grey_steps"].push_back({{"x", g.x}, {"y", g.y}, {"w", g.w}, {"h", g.h}, {"reflectance", g.reflectance}});
+      j["grey_steps"].push_back(
+          {{"x", g.x}, {"y", g.y}, {"w", g.w}, {"h", g.h}, {"reflectance", g.reflectance}});
   }
   j["optotypes"] = nlohmann::json::array();
   for (const Optotype& e : L.optotypes)
-    j["optotypes"].push_back({{"logmar", e.logmar}, {"x", e.x}, {"y", e.y}, {"size_px", e.size_px},
+    j["optotypes"].push_back({{"logmar", e.logmar},
+                              {"x", e.x},
+                              {"y", e.y},
+                              {"size_px", e.size_px},
                               {"orientation_deg", e.orientation_deg}});
   return j;
 }
@@ -200,16 +215,18 @@ ChartLayout ChartLayoutFromJson(const nlohmann::json& j) {
     L.ink = j.value("ink", 0.0);
     L.margin_px = j.value("margin_px", 0);
     for (const auto& f : j.at("fiducials"))
-      L.fiducials.push_back({f.at("x").get<double>(), f.at("y").get<double>(), f.at("radius_px").get<double>()});
+      L.fiducials.push_back(
+          {f.at("x").get<double>(), f.at("y").get<double>(), f.at("radius_px").get<double>()});
     // White patches and optotypes may be absent (a photographed chart's layout
     // needs only its fiducials); entries that are there must be complete.
     for (const auto& p : j.value("white_patches", nlohmann::json::array()))
-      L.white_patches.push_back({p.at("x").get<int>(), p.at("y").get<int>(), p.at("w").get<int>(), p.at("h").get<int>()});
+      L.white_patches.push_back(
+          {p.at("x").get<int>(), p.at("y").get<int>(), p.at("w").get<int>(), p.at("h").get<int>()});
     for (const auto& g : j.value("grey_steps", nlohmann::json::array())) {
-      L.grey_steps.push_back({g.at("x").get<int>(), g.at("y").get<int>(), g.at("w").get<int>(), g.at("h").get<int>(),
-                              g.at("reflectance").get<double>()});
-      Require(L.grey_steps.back().reflectance > 0 && L.grey_steps.back().reflectance <= 1 && L.grey_steps.back().w > 0 &&
-                  L.grey_steps.back().h > 0,
+      L.grey_steps.push_back({g.at("x").get<int>(), g.at("y").get<int>(), g.at("w").get<int>(),
+                              g.at("h").get<int>(), g.at("reflectance").get<double>()});
+      Require(L.grey_steps.back().reflectance > 0 && L.grey_steps.back().reflectance <= 1 &&
+                  L.grey_steps.back().w > 0 && L.grey_steps.back().h > 0,
               "chart layout: a grey step needs a reflectance in (0, 1] and a positive size");
     }
     for (const auto& e : j.value("optotypes", nlohmann::json::array()))

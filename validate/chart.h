@@ -27,8 +27,8 @@
 //                                                  reflectance per step (a
 //                                                  printed one should be measured)
 #pragma once
-#include <opencv2/core.hpp>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 
 #include <cstdint>
 #include <string>
@@ -40,19 +40,19 @@ namespace lgtsim {
 inline constexpr double kPaperCameraFocalPx = 20.0 / (22.3 / 5184.0);
 
 struct ChartOptions {
-  int width = 1000, height = 700;   // pixels
-  double distance_m = 7.0;          // viewing distance
+  int width = 1000, height = 700;  // pixels
+  double distance_m = 7.0;         // viewing distance
   double focal_px = kPaperCameraFocalPx;
-  double logmar_max = 1.0;          // largest row wanted; rows that do not fit are left out
-  double logmar_min = 0.0;          // smallest row
+  double logmar_max = 1.0;  // largest row wanted; rows that do not fit are left out
+  double logmar_min = 0.0;  // smallest row
   double logmar_step = 0.1;
   int letters_per_row = 5;
-  double white = 1.0, ink = 0.0;    // linear reflectance of paper and print
-  uint64_t seed = 1;                // E orientations
-  int supersample = 4;              // drawing resolution per pixel and axis
+  double white = 1.0, ink = 0.0;  // linear reflectance of paper and print
+  uint64_t seed = 1;              // E orientations
+  int supersample = 4;            // drawing resolution per pixel and axis
   // Dot fiducials: along the top and bottom, and between them on each side.
   int fiducials_per_row = 9, fiducials_per_side = 5;
-  double fiducial_radius_px = 0;    // 0: 2.3 % of the short side (16 px at 1000 x 700)
+  double fiducial_radius_px = 0;  // 0: 2.3 % of the short side (16 px at 1000 x 700)
   // A grey step wedge (kStepWedgeReflectance) in a strip between the letters
   // and the bottom row of dots, for the calibration's tone curve; the letters
   // then keep within 33 % of the half-height.
@@ -62,10 +62,20 @@ struct ChartOptions {
 // The step wedge's linear reflectances (as a fraction of `white`), darkest first.
 inline constexpr double kStepWedgeReflectance[] = {0.05, 0.1, 0.15, 0.25, 0.35, 0.5, 0.65, 0.8};
 
-struct Fiducial { double x = 0, y = 0, radius_px = 0; };
-struct WhitePatch { int x = 0, y = 0, w = 0, h = 0; };
-struct GreyStep { int x = 0, y = 0, w = 0, h = 0; double reflectance = 0; };  // pixels [x, x+w) x [y, y+h)
-struct Optotype { double logmar = 0, x = 0, y = 0, size_px = 0; int orientation_deg = 0; };
+struct Fiducial {
+  double x = 0, y = 0, radius_px = 0;
+};
+struct WhitePatch {
+  int x = 0, y = 0, w = 0, h = 0;
+};
+struct GreyStep {
+  int x = 0, y = 0, w = 0, h = 0;
+  double reflectance = 0;
+};  // pixels [x, x+w) x [y, y+h)
+struct Optotype {
+  double logmar = 0, x = 0, y = 0, size_px = 0;
+  int orientation_deg = 0;
+};
 
 struct ChartLayout {
   int width = 0, height = 0;

@@ -17,7 +17,8 @@ nlohmann::json AffineJson(const cv::Matx23d& g) {
 }
 
 cv::Matx23d AffineFromJson(const nlohmann::json& g, const std::string& what) {
-  Require(g.is_array() && g.size() == 2 && g[0].size() == 3 && g[1].size() == 3, "corrections: " + what + " must be a 2x3 matrix");
+  Require(g.is_array() && g.size() == 2 && g[0].size() == 3 && g[1].size() == 3,
+          "corrections: " + what + " must be a 2x3 matrix");
   cv::Matx23d a;
   for (int r = 0; r < 2; ++r)
     for (int k = 0; k < 3; ++k) a(r, k) = g[r][k].get<double>();
@@ -28,13 +29,13 @@ cv::Matx23d AffineFromJson(const nlohmann::json& g, const std::string& what) {
 
 nlohmann::json CorrectionsToJson(const Corrections& c) {
   nlohmann::json j = {{"source", c.source},
-          {"geometry", AffineJson(c.geometry)},
-          {"gain", c.gain},
-          {"axis_deg", c.axis_deg},
-          {"power_axis_D", c.power_axis_D},
-          {"power_across_D", c.power_across_D},
-          {"nominal_axis_D", c.nominal_axis_D},
-          {"nominal_across_D", c.nominal_across_D}};
+                      {"geometry", AffineJson(c.geometry)},
+                      {"gain", c.gain},
+                      {"axis_deg", c.axis_deg},
+                      {"power_axis_D", c.power_axis_D},
+                      {"power_across_D", c.power_across_D},
+                      {"nominal_axis_D", c.nominal_axis_D},
+                      {"nominal_across_D", c.nominal_across_D}};
   if (c.lateral_colour)
     j["channel_geometry"] = {AffineJson(c.channel_geometry[0]), AffineJson(c.channel_geometry[1]),
                              AffineJson(c.channel_geometry[2])};
@@ -51,7 +52,8 @@ Corrections CorrectionsFromJson(const nlohmann::json& whole) {
     c.channel_geometry = {c.geometry, c.geometry, c.geometry};
     if (j.contains("channel_geometry")) {
       const auto& cg = j.at("channel_geometry");
-      Require(cg.is_array() && cg.size() == 3, "corrections: channel_geometry must hold three 2x3 matrices (R, G, B)");
+      Require(cg.is_array() && cg.size() == 3,
+              "corrections: channel_geometry must hold three 2x3 matrices (R, G, B)");
       c.lateral_colour = true;
       for (int ch = 0; ch < 3; ++ch) c.channel_geometry[ch] = AffineFromJson(cg[ch], "channel_geometry");
     }
@@ -67,8 +69,8 @@ Corrections CorrectionsFromJson(const nlohmann::json& whole) {
   }
 }
 
-std::array<double, 3> WhitePatchGain(const ChartLayout& layout, const cv::Matx23d& g, const cv::Mat& reference8,
-                                     const cv::Mat& capture8) {
+std::array<double, 3> WhitePatchGain(const ChartLayout& layout, const cv::Matx23d& g,
+                                     const cv::Mat& reference8, const cv::Mat& capture8) {
   Require(reference8.size() == capture8.size(), "white patches: reference and capture differ in size");
   const cv::Mat ref = DecodeEightBit(reference8), cap = DecodeEightBit(capture8);
   const cv::Rect image(0, 0, ref.cols, ref.rows);
@@ -104,8 +106,8 @@ Corrections NominalCorrections(const TrialLens& lens, const ChartLayout& layout,
   c.geometry = MagnificationMap(chromatic.mag_axis, chromatic.mag_across, lens.axis_deg, reference8.size());
   c.lateral_colour = true;
   for (int ch = 0; ch < 3; ++ch)
-    c.channel_geometry[ch] =
-        MagnificationMap(chromatic.mag_axis_c[ch], chromatic.mag_across_c[ch], lens.axis_deg, reference8.size());
+    c.channel_geometry[ch] = MagnificationMap(chromatic.mag_axis_c[ch], chromatic.mag_across_c[ch],
+                                              lens.axis_deg, reference8.size());
   c.axis_deg = lens.axis_deg;
   c.power_axis_D = chromatic.power_axis_D;
   c.power_across_D = chromatic.power_across_D;

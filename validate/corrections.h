@@ -53,8 +53,8 @@ Corrections CorrectionsFromJson(const nlohmann::json& j);
 // Per-channel brightness ratio capture / reference over the central half of
 // every white patch that stays inside the capture after `geometry` (appendix
 // A); the images CV_8UC3 sRGB.
-std::array<double, 3> WhitePatchGain(const ChartLayout& layout, const cv::Matx23d& geometry, const cv::Mat& reference8,
-                                     const cv::Mat& capture8);
+std::array<double, 3> WhitePatchGain(const ChartLayout& layout, const cv::Matx23d& geometry,
+                                     const cv::Mat& reference8, const cv::Mat& capture8);
 
 // The appendix's corrections for `lens` (its vertex distance and axis as
 // given, so a sweep can pass wrong ones): magnifications about the image

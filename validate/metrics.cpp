@@ -65,8 +65,9 @@ ImageComparison Compare(const cv::Mat& a_full, const cv::Mat& b_full, const Comp
               std::to_string(roi.width) + "," + std::to_string(roi.height) + " lies outside the " +
               std::to_string(a_full.cols) + "x" + std::to_string(a_full.rows) + " image");
   // scikit-image refuses images smaller than the window; the border crop needs more than 2 * 5.
-  Require(roi.width >= kSsimWindow && roi.height >= kSsimWindow,
-          "SSIM needs at least " + std::to_string(kSsimWindow) + "x" + std::to_string(kSsimWindow) + " pixels");
+  Require(
+      roi.width >= kSsimWindow && roi.height >= kSsimWindow,
+      "SSIM needs at least " + std::to_string(kSsimWindow) + "x" + std::to_string(kSsimWindow) + " pixels");
 
   std::vector<cv::Mat> a_ch, b_ch;
   cv::split(a_full(roi), a_ch);

@@ -46,8 +46,8 @@ struct CompareOptions {
 };
 
 // The fixed SSIM parameters (Wang et al. 2004 as the model page fixes them).
-inline constexpr int kSsimWindow = 11;       // taps, = 2 * int(3.5 * 1.5 + 0.5) + 1
-inline constexpr double kSsimSigma = 1.5;    // Gaussian window sigma, pixels
+inline constexpr int kSsimWindow = 11;     // taps, = 2 * int(3.5 * 1.5 + 0.5) + 1
+inline constexpr double kSsimSigma = 1.5;  // Gaussian window sigma, pixels
 inline constexpr double kSsimK1 = 0.01, kSsimK2 = 0.03, kSsimRange = 255.0;
 inline constexpr int kSsimBorder = (kSsimWindow - 1) / 2;  // 5 pixels left out
 

@@ -10,11 +10,14 @@
 namespace lgtsim {
 
 namespace {
-double AiryRadiusPx(const WavePsfSpec& s) { return 1.22 * s.wavelength_nm * 1e-9 / (s.pupil_mm * 1e-3) * s.focal_px; }
+double AiryRadiusPx(const WavePsfSpec& s) {
+  return 1.22 * s.wavelength_nm * 1e-9 / (s.pupil_mm * 1e-3) * s.focal_px;
+}
 }  // namespace
 
 int WavePsfSize(const WavePsfSpec& s) {
-  const double blur = s.focal_px * s.pupil_mm * 1e-3 * std::max(std::abs(s.defocus_axis_D), std::abs(s.defocus_across_D));
+  const double blur =
+      s.focal_px * s.pupil_mm * 1e-3 * std::max(std::abs(s.defocus_axis_D), std::abs(s.defocus_across_D));
   const double hoa = s.higher_order ? s.focal_px * s.higher_order->MaxSlope() : 0.0;
   const int half = static_cast<int>(std::ceil(blur / 2 + hoa + std::max(4.0, 4 * AiryRadiusPx(s)))) + 1;
   return 2 * half + 1;
@@ -62,8 +65,10 @@ cv::Mat WavePointSpread(const WavePsfSpec& s) {
                                      std::abs(y) - dx / 2 > 0 ? std::abs(y) - dx / 2 : 0);
       const double r_out = std::hypot(std::abs(x) + dx / 2, std::abs(y) + dx / 2);
       double cover;
-      if (r_out * r_out <= r2max) cover = 1;
-      else if (r_in * r_in > r2max) continue;
+      if (r_out * r_out <= r2max)
+        cover = 1;
+      else if (r_in * r_in > r2max)
+        continue;
       else {
         int inside = 0;
         for (int a = 0; a < kSub; ++a)
@@ -108,7 +113,9 @@ SpreadMoments MeasureMoments(const cv::Mat& psf) {
   for (int r = 0; r < p.rows; ++r)
     for (int c = 0; c < p.cols; ++c) {
       const double w = p.at<double>(r, c);
-      sum += w; mx += w * c; my += w * r;
+      sum += w;
+      mx += w * c;
+      my += w * r;
     }
   Require(sum > 0, "moments of an empty PSF");
   SpreadMoments m;
@@ -117,7 +124,9 @@ SpreadMoments MeasureMoments(const cv::Mat& psf) {
   for (int r = 0; r < p.rows; ++r)
     for (int c = 0; c < p.cols; ++c) {
       const double w = p.at<double>(r, c) / sum, x = c - m.mean_x, y = r - m.mean_y;
-      m.xx += w * x * x; m.yy += w * y * y; m.xy += w * x * y;
+      m.xx += w * x * x;
+      m.yy += w * y * y;
+      m.xy += w * x * y;
     }
   return m;
 }

@@ -39,10 +39,10 @@ struct WavePsfSpec {
   double defocus_axis_D = 0;    // vergence error along the axis meridian phi
   double defocus_across_D = 0;  // along phi + 90
   double axis_deg = 0;
-  double focal_px = 1000;       // one pixel = 1 / focal_px rad
-  int size = 0;                 // odd side in pixels; 0 = WavePsfSize
+  double focal_px = 1000;  // one pixel = 1 / focal_px rad
+  int size = 0;            // odd side in pixels; 0 = WavePsfSize
   bool integrate_pixel = true;
-  int oversample = 0;           // fine samples per pixel, odd; 0 = the least without aliasing
+  int oversample = 0;  // fine samples per pixel, odd; 0 = the least without aliasing
   std::shared_ptr<const HigherOrderWavefront> higher_order;  // stated over >= pupil_mm; null: none
 };
 

@@ -7,8 +7,8 @@
 namespace lgtsim::python {
 
 cv::Mat ColorView(const ColorArray& a, const char* what) {
-  Require(a.shape(2) == 3, std::string(what) + ": expected shape (H, W, 3), got last axis " +
-                               std::to_string(a.shape(2)));
+  Require(a.shape(2) == 3,
+          std::string(what) + ": expected shape (H, W, 3), got last axis " + std::to_string(a.shape(2)));
   Require(a.shape(0) > 0 && a.shape(1) > 0, std::string(what) + ": empty image");
   return cv::Mat(static_cast<int>(a.shape(0)), static_cast<int>(a.shape(1)), CV_32FC3,
                  const_cast<float*>(a.data()));

@@ -3,29 +3,29 @@
 // by the CLI's option definitions (app/cli_options.h), so a value means and is
 // checked exactly as on the command line, and a flag added there is at once
 // available from Python.
-#include <CLI/CLI.hpp>
 #include <nanobind/stl/optional.h>
-#include <nanobind/stl/string.h>
 #include <nanobind/stl/pair.h>
+#include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 #include <tbb/global_control.h>
+#include <CLI/CLI.hpp>
 
 #include <memory>
 
 #include "app/batch.h"
 #include "app/calibrate_job.h"
 #include "app/cli_options.h"
-#include "app/render_job.h"
 #include "app/lca_render.h"
+#include "app/render_job.h"
 #include "arrays.h"
 #include "bindings.h"
 #include "calibration/lens_calibration.h"
+#include "core/chromatic_eye.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "core/pupil.h"
 #include "core/version.h"
 #include "core/worn_lens.h"
-#include "core/chromatic_eye.h"
 #include "lgt/diffraction.h"
 #include "lgt/point_spread.h"
 #include "validate/chart.h"
@@ -56,7 +56,9 @@ Args ParseFlags(const Flags& flags, const char* what, Add add) {
 }
 
 cli::EyeArgs ParseEye(const Flags& f) { return ParseFlags<cli::EyeArgs>(f, "eye", cli::AddEyeOptions); }
-cli::SceneArgs ParseScene(const Flags& f) { return ParseFlags<cli::SceneArgs>(f, "scene", cli::AddSceneOptions); }
+cli::SceneArgs ParseScene(const Flags& f) {
+  return ParseFlags<cli::SceneArgs>(f, "scene", cli::AddSceneOptions);
+}
 cli::RenderArgs ParseRender(const Flags& f) {
   return ParseFlags<cli::RenderArgs>(f, "render", [](CLI::App* app, cli::RenderArgs& a) {
     cli::AddRenderOptions(app, a);
@@ -95,8 +97,10 @@ void BindScene(nb::module_& m) {
             new (s) RgbdScene(MakeScene(c.clone(), d.clone(), focal_px));
           },
           "color"_a, "depth"_a, "focal_px"_a)
-      .def_prop_ro("color", [](const RgbdScene& s) { return ToArray(s.color.clone()); }, nb::rv_policy::move)
-      .def_prop_ro("depth", [](const RgbdScene& s) { return ToArray(s.depth_m.clone()); }, nb::rv_policy::move)
+      .def_prop_ro(
+          "color", [](const RgbdScene& s) { return ToArray(s.color.clone()); }, nb::rv_policy::move)
+      .def_prop_ro(
+          "depth", [](const RgbdScene& s) { return ToArray(s.depth_m.clone()); }, nb::rv_policy::move)
       .def_ro("focal_px", &RgbdScene::focal_px)
       .def_ro("filled_pixels", &RgbdScene::filled_pixels)
       .def_prop_ro("width", &RgbdScene::width)
@@ -115,7 +119,8 @@ namespace {
 // one renderer are serialised.
 class PersistentRenderer {
  public:
-  PersistentRenderer(RgbdScene scene, const Flags& render_flags) : held_(std::move(scene), ParseRender(render_flags)) {}
+  PersistentRenderer(RgbdScene scene, const Flags& render_flags)
+      : held_(std::move(scene), ParseRender(render_flags)) {}
 
   FloatArray Render(const Flags& eye_flags, bool lca, bool diffraction) {
     cv::Mat image;
@@ -187,11 +192,12 @@ cv::Mat Trace(const RgbdScene& scene, const Flags& eye_flags, const Flags& rende
 
 // As `lgtsim psf` (app/cmd_psf.cpp) without --lca: the image of a point at
 // `diopters` (seen through the worn lens when there is one).
-cv::Mat PointSpread(const Flags& eye_flags, double diopters, double focal_px, int size, const std::string& gather,
-                    int rays, int lattice) {
+cv::Mat PointSpread(const Flags& eye_flags, double diopters, double focal_px, int size,
+                    const std::string& gather, int rays, int lattice) {
   Require(std::isfinite(diopters) && diopters > 0, "diopters must be > 0");
   Require(std::isfinite(focal_px) && focal_px > 0, "focal_px must be > 0");
-  Require(gather == "tree" || gather == "footprint", "gather must be 'footprint' or 'tree', got '" + gather + "'");
+  Require(gather == "tree" || gather == "footprint",
+          "gather must be 'footprint' or 'tree', got '" + gather + "'");
   Require(lattice >= 0 && lattice <= 64, "lattice must be 0 (auto) to 64 cells");
   const ResolvedEye r = Resolve(eye_flags);
   const double D = r.notes.worn_lens ? RenderDiopters(diopters, *r.notes.worn_lens) : diopters;
@@ -247,7 +253,8 @@ void BindFunctions(nb::module_& m) {
         }
         return ToArray(std::move(image));
       },
-      "scene"_a, "eye_flags"_a, "render_flags"_a, "spp"_a, "sampling"_a, "seed"_a, "method"_a, "reconstruction"_a);
+      "scene"_a, "eye_flags"_a, "render_flags"_a, "spp"_a, "sampling"_a, "seed"_a, "method"_a,
+      "reconstruction"_a);
   m.def(
       "_psf",
       [](const Flags& eye, double diopters, double focal_px, int size, const std::string& gather, int rays,
@@ -262,7 +269,8 @@ void BindFunctions(nb::module_& m) {
       "Reads a 1- or 3-channel image as float32, values unchanged (integers scaled to [0, 1]).");
   m.def(
       "write_image",
-      [](const std::string& path, nb::ndarray<const float, nb::c_contig, nb::device::cpu> a, bool encode_srgb) {
+      [](const std::string& path, nb::ndarray<const float, nb::c_contig, nb::device::cpu> a,
+         bool encode_srgb) {
         Require(a.ndim() == 2 || (a.ndim() == 3 && (a.shape(2) == 3 || a.shape(2) == 1)),
                 "write_image: expected (H, W) or (H, W, 3) float32");
         const int type = a.ndim() == 2 || a.shape(2) == 1 ? CV_32FC1 : CV_32FC3;
@@ -272,13 +280,16 @@ void BindFunctions(nb::module_& m) {
         WriteImage(path, view, encode_srgb);
       },
       "path"_a, "image"_a, "encode_srgb"_a = true,
-      "Writes linear float32 (H, W[, 3]) atomically; 8-bit formats are sRGB-encoded (unless encode_srgb=False).");
+      "Writes linear float32 (H, W[, 3]) atomically; 8-bit formats are sRGB-encoded (unless "
+      "encode_srgb=False).");
   m.def(
       "set_threads",
       [](int n) {
         Require(n >= 0 && n <= 1024, "threads must be 0 (all cores) to 1024, got " + std::to_string(n));
         thread_limit.reset();
-        if (n > 0) thread_limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, n);
+        if (n > 0)
+          thread_limit =
+              std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, n);
       },
       "n"_a, "Limits lgtsim's worker threads to n (0: all cores). Results do not depend on it.");
   m.def(
@@ -299,7 +310,8 @@ void BindFunctions(nb::module_& m) {
   m.def(
       "_calibrate",
       [](const Flags& flags) {  // as `lgtsim calibrate` (app/calibrate_job.h), its --json as text
-        const cli::CalibrateArgs args = ParseFlags<cli::CalibrateArgs>(flags, "calibrate", cli::AddCalibrateOptions);
+        const cli::CalibrateArgs args =
+            ParseFlags<cli::CalibrateArgs>(flags, "calibrate", cli::AddCalibrateOptions);
         nb::gil_scoped_release unlocked;
         return cli::CalibrationJson(args, cli::RunCalibration(args)).dump();
       },

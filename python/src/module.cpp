@@ -20,7 +20,8 @@
 namespace nb = nanobind;
 
 NB_MODULE(_lgtsim, m) {
-  m.doc() = "lgtsim: simulated myopic, hyperopic and astigmatic vision of RGB-D scenes (light-gathering trees)";
+  m.doc() =
+      "lgtsim: simulated myopic, hyperopic and astigmatic vision of RGB-D scenes (light-gathering trees)";
   nb::register_exception_translator([](const std::exception_ptr& p, void*) {
     try {
       std::rethrow_exception(p);
