@@ -646,10 +646,7 @@ int ParseCount(const std::string& text, const char* flag) {
 }  // namespace
 
 void CopyPlaneModel(const RenderSettings& render, TraceSettings& trace) {
-  trace.planes = render.planes;
-  trace.rays = render.rays;
-  trace.mix_encoded = render.mix_encoded;
-  trace.window = render.window;
+  static_cast<PlaneModelSettings&>(trace) = render;
 }
 
 RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, const Eye* eye) {

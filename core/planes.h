@@ -49,6 +49,18 @@ struct PlaneStack {
 // and > 0), or of a scene's.
 PlaneStack MakePlaneStack(const cv::Mat& depth_m, int plane_count);
 PlaneStack MakePlaneStack(const RgbdScene& scene, int plane_count);
+// What a rendering method and the ray tracer must agree on for their images
+// to be compared pixel for pixel: the plane count NP, the pupil grid's ray
+// count NR (the tree, `trace --sampling grid`), the colour mixing and the
+// output window. RenderSettings and TraceSettings extend it, and copying
+// this base copies all of it (app's CopyPlaneModel).
+struct PlaneModelSettings {
+  int planes = 14;           // NP
+  int rays = 314;            // requested NR; the closest pupil grid is used (314 -> 317)
+  bool mix_encoded = false;  // mix sRGB-encoded values (the paper, literally); default linear
+  cv::Rect window;           // output window in full-image pixels; empty = whole image
+};
+
 // Throws unless `stack` is a CV_8UC1 map of `size` (`what`: who reads it).
 void RequireStackOfSize(const PlaneStack& stack, cv::Size size, const std::string& what);
 

@@ -23,17 +23,13 @@ namespace lgtsim {
 
 enum class GatherModel { kFootprint, kTree };
 
-struct RenderSettings {
+struct RenderSettings : PlaneModelSettings {
   GatherModel model = GatherModel::kFootprint;
-  int planes = 14;  // NP
-  int rays = 314;   // tree: requested NR; the closest pupil grid is used (314 -> 317)
   // footprint: pupil lattice radius n; 0 = ChooseLattice for the scene's largest blur
   int lattice_radius = 0;
   // footprint: plane groups' tolerance (0 = every plane its own group)
   double plane_merge_px = kPlaneMergePx;
   BorderRule border = BorderRule::kClamp;  // footprint gather (the tree clamps)
-  bool mix_encoded = false;
-  cv::Rect window;  // empty = whole image
 };
 
 struct RenderResult {

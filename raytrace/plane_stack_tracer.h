@@ -59,14 +59,11 @@ const char* Name(TraceMethod method);
 // from lgt/render.h's PlaneMergeTolerances).
 enum class Reconstruction { kNearest, kLinear };
 
-struct TraceSettings {
-  int planes = 14;  // NP (must match the tracer's plane stack)
-  int rays = 314;   // grid: requested NR, the closest pupil grid is used (314 -> 317)
-  int spp = 256;    // stratified: samples per pixel, >= 1
+// planes must match the tracer's plane stack; rays is the grid's NR.
+struct TraceSettings : PlaneModelSettings {
+  int spp = 256;  // stratified: samples per pixel, >= 1
   PupilSampling sampling = PupilSampling::kStratified;
-  uint64_t seed = 1;         // stratified
-  cv::Rect window;           // output window in full-image pixels; empty = whole image
-  bool mix_encoded = false;  // mix sRGB-encoded values (the paper, literally); default linear
+  uint64_t seed = 1;                            // stratified
   TraceMethod method = TraceMethod::kPacket16;  // kNearest only
   Reconstruction reconstruction = Reconstruction::kNearest;
   std::vector<double> plane_merge_px;  // kLinear only, per plane; empty = every plane on its own

@@ -6,7 +6,7 @@ PACKAGES=(
   cmake g++ make pkg-config python3 python3-pip python3-dev
   libembree-dev libopencv-dev libopenimageio-dev openimageio-tools libceres-dev
   libcli11-dev libgtest-dev libtbb-dev libeigen3-dev libbenchmark-dev nlohmann-json3-dev
-  libboost-dev libjpeg-dev chromium
+  libboost-dev libjpeg-dev chromium clang-format
 )
 missing=()
 for p in "${PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done

@@ -94,6 +94,10 @@ endforeach()
 add_test(NAME function_length
          COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/scripts/check_function_length.py ${PROJECT_SOURCE_DIR})
 set_tests_properties(function_length PROPERTIES TIMEOUT 60 LABELS lint)
+# The tree stays as .clang-format has it (scripts/format.sh rewrites it):
+# lists the files that differ and fails if any do.
+add_test(NAME clang_format COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/format.sh --check)
+set_tests_properties(clang_format PROPERTIES TIMEOUT 120 LABELS lint)
 
 # The Python package (pytest, tests/python): against the CLI bit for bit, its
 # refusals, threads and the GIL. It imports the package from the build tree.
