@@ -197,10 +197,28 @@ TEST(FootprintRender, UniformColourStaysUniform) {
   }
 }
 
-TEST(FootprintRender, KernelsCropsAndThreadsAgreeBitForBit) {
-  // The AVX-512 and portable kernels, a crop against the full frame, and 1
-  // against 2 threads give identical pixels (S = 3: level-0 footprints; S =
-  // 24: pyramid levels up to 4).
+TEST(FootprintRender, Avx512KernelEqualsPortable) {
+  // The AVX-512 kernel gives the portable kernel's pixels bit for bit (S = 3:
+  // level-0 footprints; S = 24: pyramid levels up to 4). It can only run on
+  // a CPU with AVX-512 (checked at run time); elsewhere the dispatcher never
+  // picks it, and the test says it was skipped.
+  if (!FootprintKernelAvailable(FootprintKernel::kAvx512)) GTEST_SKIP() << "this CPU has no AVX-512";
+  const RgbdScene s = Motorcycle();
+  const PlaneStack stack = MakePlaneStack(s, 14);
+  for (double S : {3.0, 24.0}) {
+    const FootprintRays rays = MakeFootprintRays(Myope(S), S > 10 ? 5 : 4, stack.planes, s.focal_px);
+    const PlanePyramid pyr(s.color, stack, rays.max_level(), FootprintPad(rays));
+    const cv::Rect crop(5, 200, 77, 40);
+    const cv::Mat portable = GatherFootprints(rays, s.color, stack, pyr, crop, FootprintKernel::kPortable);
+    const cv::Mat avx = GatherFootprints(rays, s.color, stack, pyr, crop, FootprintKernel::kAvx512);
+    EXPECT_EQ(testing::MaxAbsDiff(portable, avx), 0) << S;
+  }
+}
+
+TEST(FootprintRender, CropsAndThreadsAgreeBitForBit) {
+  // A crop against the full frame, and 1 against 2 threads, give identical
+  // pixels with the portable kernel and the dispatcher's pick (S = 3:
+  // level-0 footprints; S = 24: pyramid levels up to 4).
   const RgbdScene s = Motorcycle();
   const PlaneStack stack = MakePlaneStack(s, 14);
   for (double S : {3.0, 24.0}) {
@@ -208,12 +226,6 @@ TEST(FootprintRender, KernelsCropsAndThreadsAgreeBitForBit) {
     const PlanePyramid pyr(s.color, stack, rays.max_level(), FootprintPad(rays));
     const cv::Rect crop(5, 200, 77, 40), sub(21, 7, 33, 20);
     const cv::Mat portable = GatherFootprints(rays, s.color, stack, pyr, crop, FootprintKernel::kPortable);
-    if (FootprintKernelAvailable(FootprintKernel::kAvx512)) {
-      const cv::Mat avx = GatherFootprints(rays, s.color, stack, pyr, crop, FootprintKernel::kAvx512);
-      EXPECT_EQ(testing::MaxAbsDiff(portable, avx), 0) << S;
-    } else {
-      ADD_FAILURE() << "no AVX-512 here: only the portable kernel was checked";
-    }
     const cv::Mat inner = GatherFootprints(rays, s.color, stack, pyr, sub + crop.tl());
     EXPECT_EQ(testing::MaxAbsDiff(portable(sub), inner), 0) << S;
     cv::Mat one;
