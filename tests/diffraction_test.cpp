@@ -5,13 +5,16 @@
 // reach the psf and render commands.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstdio>
+#include <vector>
 
 #include "core/eye.h"
 #include "core/image.h"
 #include "core/pupil.h"
 #include "core/scene.h"
+#include "core/zernike.h"
 #include "lgt/diffraction.h"
 #include "lgt/point_spread.h"
 #include "prysm_reference.h"
@@ -99,6 +102,57 @@ void ExpectMomentsMatch(double f, double tree_from_waves, double footprint_from_
 
 TEST(Diffraction, MomentDiameterMatchesWaveOpticsFrom0To10Waves) { ExpectMomentsMatch(12000, 0, 0); }
 TEST(Diffraction, MomentDiameterAtAnOrdinaryFocalLength) { ExpectMomentsMatch(3000, 1, 2); }
+
+// The young-eye preset (c(4,0) = +0.13 um over 6 mm, 0.23 waves RMS at 555
+// nm) in focus: the geometric PSF with the Airy pattern is larger than
+// prysm's in the report's window (blur reach + 5 first-zero radii), and the
+// cause is the window, not the rule. For a pupil function A exp(i k W) the
+// PSF's second moment is (lambda / 2 pi)^2 int |grad A|^2 / int A^2 (the
+// Airy pattern's, diverging for a hard-edged pupil) plus the variance of
+// grad W over the pupil (the geometric PSF's), exactly and at any size of
+// aberration (Parseval on the derivative of the pupil function); convolving
+// the geometric PSF with the Airy pattern has the same sum. What the
+// convolution misplaces at small aberration is where that variance lies:
+// the wave PSF keeps a sharper core and carries the rest far out, in the
+// rings. So the excess in variance (px^2) must shrink as the window grows,
+// and the diameters agree within 5 % once the window takes in 15 first-zero
+// radii beyond the reach (the Airy kernel is cut at 16). Bounds: at 5
+// radii at most 12 % (measured +10.6 % with a 3000^2-ray histogram and an
+// untruncated kernel in numpy), at 15 radii 5 % (the issue's). With 0.5 D
+// of defocus the blur dominates and the report's window is within 5 %.
+// f = 10000 px (first zero 1.13 px), the tree with 20000 rays.
+TEST(Diffraction, YoungEyeInFocusExcessLiesInTheWindowNotTheVariance) {
+  constexpr double f = 10000, pupil = 6;
+  const double zero = AiryFirstZeroPx(pupil, kLambdaNm, f);
+  const std::array<double, 3> mono = {kLambdaNm, kLambdaNm, kLambdaNm};
+  const ZernikeWavefront young = *ZernikePreset("young");
+  for (const double defocus : {0.0, 0.5}) {
+    Eye eye;
+    eye.refraction = {1.0 + defocus, 0, 0};  // the point at 1 D
+    eye.pupil_mm = pupil;
+    eye.higher_order = EyeHigherOrders(young, pupil);
+    const double reach = MaxRayOffsetPx(eye, 1.0, f);
+    const int size = 2 * static_cast<int>(std::ceil(reach + 15 * zero + 4)) + 1;
+    const std::vector<cv::Mat> ref = testing::PrysmPsfs(
+        {{"young", pupil, defocus, pupil, ToWearersView(young).coefficients_um}}, {size}, f, kLambdaNm, 7);
+    const cv::Mat ours = PointSpreadWithDiffraction(
+        RenderPointSpread(eye, MakePupilGrid(20000), 1.0, f, size), pupil, f, mono, size);
+    double last_excess = 1e30;
+    for (const double radii : {5.0, 10.0, 15.0}) {
+      const double window = reach + radii * zero;
+      const double a = WindowedDiameter(ours, window), b = WindowedDiameter(ref[0], window);
+      const double excess_px2 = (a * a - b * b) / 8;  // xx + yy = d^2 / 8
+      std::printf(
+          "[ young + Airy ] %.1f D, window reach %.1f + %2.0f zero radii: prysm %.3f px, tree+Airy %.3f "
+          "(%+.1f %%), variance excess %+.3f px^2\n",
+          defocus, reach, radii, b, a, 100 * (a / b - 1), excess_px2);
+      if (radii == 5) EXPECT_LT(a / b, defocus == 0 ? 1.12 : 1.05) << defocus;
+      if (radii == 15) EXPECT_NEAR(a / b, 1, 0.05) << defocus;
+      EXPECT_LT(excess_px2, last_excess) << defocus << " D, " << radii << " radii";
+      last_excess = excess_px2;
+    }
+  }
+}
 
 // The in-focus PSF with diffraction is the Airy pattern: its first dark ring,
 // found as the minimum of the profile along the row through the centre (a

@@ -280,6 +280,145 @@ TEST(HigherOrders, SphericalAberrationMovesTheBestSpotFocusByThirdOrderTheory) {
   EXPECT_NEAR(best, expected, 0.02);
 }
 
+// Best focus of Zernike spherical aberration in wave optics (prysm), the
+// through-focus figures of third-order theory (Mahajan, "Optical Imaging and
+// Aberrations" I, sec. 8; Born & Wolf 9.4). With W = W040 rho^4 + W020 rho^2,
+// Z(4,0) = sqrt(5) (6 rho^4 - 6 rho^2 + 1) carries W040 = 6 sqrt(5) c40 and
+// W020 = -W040, and extra defocus delta = P - D (D) adds delta r^2 / 2 to
+// W020, i.e. c(2,0) = delta r^2 / (4 sqrt(3)). The foci, as c(2,0) added to
+// the Zernike expansion's own (c(2,0) = 0: the minimum-RMS wavefront):
+//   paraxial (W020 = 0): c20 = +sqrt(15) c40;  marginal (W020 = -2 W040):
+//   -sqrt(15) c40;  least RMS spot (W020 = -4/3 W040): -(sqrt(15) / 3) c40;
+//   peak intensity (W020 = -W040): 0, midway between paraxial and marginal.
+// (1) The wave PSF's second moment is the geometric one plus the pupil
+// edge's diffraction term, which does not depend on W (see diffraction_test),
+// so it is least at the least-RMS-spot focus, delta = -4 sqrt(5) c40 / r^2 =
+// -0.559 D for c40 = 0.25 um over 4 mm. The edge term diverges, so it is
+// measured in a window, and how much of the rings a window keeps does depend
+// on the focus: the vertex of the least-squares parabola through prysm's
+// windowed variance (9 foci 0.06 D apart, f = 10000 px) moves towards the
+// theory as the window grows (measured -0.484, -0.532, -0.542 D at 40, 80,
+// 118 px): it must approach monotonically and be within 0.03 D at 118 px.
+// (2) The intensity at the centre, |int_0^1 exp(i k (W040 t^2 + W020 t))
+// dt|^2 with t = rho^2, is symmetric under W020 -> -2 W040 - W020 (t -> 1 -
+// t), so it is even in delta about the Zernike focus and, for c40 = 0.1 um
+// (0.18 waves RMS), peaks there: prysm's centre pixel at f = 60000 px (first
+// zero 10 px, so a pixel is nearly a point; 301 px holding all but ~0.4 % of
+// the energy) has its parabola's vertex within 0.005 D of 0 (measured
+// 0.0026), where the paraxial (+0.671 D) and least-RMS-spot (-0.224 D) foci
+// lie far outside, and is even to 1.5 % of the peak (measured 0.7 % at
+// +-0.12 D: the image is normalised to the energy it holds, and the two
+// sides' PSFs lose different tails beyond it).
+// The vertex of the least-squares parabola y = a + b x + c x^2 (OpenCV's SVD solve).
+double ParabolaVertex(const std::vector<double>& x, const std::vector<double>& y) {
+  cv::Mat A(static_cast<int>(x.size()), 3, CV_64F), Y(static_cast<int>(x.size()), 1, CV_64F), c;
+  for (size_t i = 0; i < x.size(); ++i) {
+    A.at<double>(int(i), 0) = 1;
+    A.at<double>(int(i), 1) = x[i];
+    A.at<double>(int(i), 2) = x[i] * x[i];
+    Y.at<double>(int(i), 0) = y[i];
+  }
+  cv::solve(A, Y, c, cv::DECOMP_SVD);
+  return -c.at<double>(1) / (2 * c.at<double>(2));
+}
+
+constexpr double kSaPupilRadiusMm = 2;
+
+TEST(HigherOrders, SphericalAberrationLeastMomentFocusMatchesPrysm) {
+  const double r_mm = kSaPupilRadiusMm;
+  {
+    const double c40 = 0.25, f = 10000;
+    const double spot = -4 * std::sqrt(5.0) * c40 / (r_mm * r_mm);
+    std::vector<testing::PsfCase> cases;
+    std::vector<double> delta;
+    for (int i = -4; i <= 4; ++i) {
+      delta.push_back(spot + 0.06 * i);
+      cases.push_back({"SA", 2 * r_mm, delta.back(), 2 * r_mm, {{OsaIndex(4, 0), c40}}});
+    }
+    const std::vector<cv::Mat> ref =
+        testing::PrysmPsfs(cases, std::vector<int>(cases.size(), 241), f, kLambdaNm, 3);
+    double last_error = 1e30;
+    for (const double window : {40.0, 80.0, 118.0}) {
+      std::vector<double> variance;
+      for (const cv::Mat& p : ref) {
+        const int c = p.rows / 2;
+        double sum = 0, m2 = 0;
+        for (int y = 0; y < p.rows; ++y)
+          for (int x = 0; x < p.cols; ++x) {
+            const double d2 = double(x - c) * (x - c) + double(y - c) * (y - c);
+            if (d2 > window * window) continue;
+            sum += p.at<float>(y, x);
+            m2 += p.at<float>(y, x) * d2;
+          }
+        variance.push_back(m2 / sum);
+      }
+      const double best = ParabolaVertex(delta, variance);
+      std::printf(
+          "[ SA focus, prysm ] window %3.0f px: least second moment at P - D = %+.4f D, least RMS spot "
+          "theory %+.4f D\n",
+          window, best, spot);
+      EXPECT_LT(std::abs(best - spot), last_error) << window;
+      last_error = std::abs(best - spot);
+    }
+    EXPECT_LT(last_error, 0.03);
+  }
+}
+
+TEST(HigherOrders, SphericalAberrationPeakFocusMatchesPrysm) {
+  const double r_mm = kSaPupilRadiusMm;
+  {
+    const double c40 = 0.1, f = 60000;
+    std::vector<testing::PsfCase> cases;
+    std::vector<double> delta, peak;
+    for (int i = -3; i <= 3; ++i) {
+      delta.push_back(0.04 * i);
+      cases.push_back({"SA", 2 * r_mm, delta.back(), 2 * r_mm, {{OsaIndex(4, 0), c40}}});
+    }
+    const std::vector<cv::Mat> ref =
+        testing::PrysmPsfs(cases, std::vector<int>(cases.size(), 301), f, kLambdaNm, 1);
+    for (const cv::Mat& p : ref) peak.push_back(p.at<float>(150, 150));
+    const double best = ParabolaVertex(delta, peak);
+    std::printf(
+        "[ SA focus, prysm ] peak intensity at P - D = %+.5f D (Zernike focus 0; paraxial %+.3f, least RMS "
+        "spot %+.3f)\n",
+        best, 12 * std::sqrt(5.0) * c40 / (r_mm * r_mm), -4 * std::sqrt(5.0) * c40 / (r_mm * r_mm));
+    EXPECT_NEAR(best, 0, 0.005);
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_NEAR(peak[i], peak[6 - i], 0.015 * peak[3]) << delta[i];
+      EXPECT_LT(peak[i], peak[3]);
+    }
+  }
+}
+
+// The presets are the published numbers they cite (docs/model-choices.md,
+// "Presets"): "young" is Salmon & van de Pol 2006's mean absolute Z(4,0),
+// 0.13 um over 6.0 mm at 550 nm (J. Cataract Refract. Surg. 32:2064, the
+// abstract: 2560 eyes of 1433 subjects, 10 laboratories; the other two
+// largest modes there, Z(3,1) 0.14 and Z(3,3) 0.11 um, are mean absolute
+// values of terms whose signed means are near zero, Thibos et al. 2002, so
+// a mean eye leaves them out), and nothing else; its higher-order RMS is
+// below their population's mean 0.33 um. "keratoconus" is vertical coma of
+// 2.0 um over 6.0 mm, the middle of the coma-like RMS of grade I of Alio &
+// Shabayek 2006 (1.5-2.5 um over 6 mm, J. Refract. Surg. 22:539). Stated
+// over 6 mm as the sources are, so no conversion is needed; the simulated
+// pupil's are by RescaleZernike (tested against Schwiegerling's closed form
+// in eye_test), e.g. the young eye over 4 mm: c(4,0) = (2/3)^4 0.13 um.
+TEST(HigherOrders, PresetsAreTheCitedValues) {
+  const ZernikeWavefront young = *ZernikePreset("young"), kc = *ZernikePreset("keratoconus");
+  EXPECT_EQ(young.pupil_mm, 6.0);
+  EXPECT_EQ(young.coefficients_um, (std::map<int, double>{{OsaIndex(4, 0), 0.13}}));
+  EXPECT_LT(HigherOrderRms(young), 0.33);
+  EXPECT_EQ(kc.pupil_mm, 6.0);
+  ASSERT_EQ(kc.coefficients_um.size(), 1u);
+  const double coma = kc.coefficients_um.at(OsaIndex(3, -1));
+  EXPECT_EQ(coma, -2.0);  // minus: an inferior cone (its flare points down, PresetsThroughTheCli)
+  EXPECT_GE(std::abs(coma), 1.5);
+  EXPECT_LE(std::abs(coma), 2.5);
+  const ZernikeWavefront small = RescaleZernike(young, 4);
+  EXPECT_NEAR(small.coefficients_um.at(OsaIndex(4, 0)), std::pow(4.0 / 6.0, 4) * 0.13, 1e-12);
+  EXPECT_EQ(ZernikePreset("patient"), std::nullopt);
+}
+
 // ---------------------------------------------------------------- one wavefront everywhere
 
 // `trace --sampling grid` equals `render --gather tree` with higher orders:
