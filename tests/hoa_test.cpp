@@ -280,6 +280,21 @@ TEST(HigherOrders, SphericalAberrationMovesTheBestSpotFocusByThirdOrderTheory) {
   EXPECT_NEAR(best, expected, 0.02);
 }
 
+// The vertex of the least-squares parabola y = a + b x + c x^2 (OpenCV's SVD solve).
+double ParabolaVertex(const std::vector<double>& x, const std::vector<double>& y) {
+  cv::Mat A(static_cast<int>(x.size()), 3, CV_64F), Y(static_cast<int>(x.size()), 1, CV_64F), c;
+  for (size_t i = 0; i < x.size(); ++i) {
+    A.at<double>(int(i), 0) = 1;
+    A.at<double>(int(i), 1) = x[i];
+    A.at<double>(int(i), 2) = x[i] * x[i];
+    Y.at<double>(int(i), 0) = y[i];
+  }
+  cv::solve(A, Y, c, cv::DECOMP_SVD);
+  return -c.at<double>(1) / (2 * c.at<double>(2));
+}
+
+constexpr double kSaPupilRadiusMm = 2;
+
 // Best focus of Zernike spherical aberration in wave optics (prysm), the
 // through-focus figures of third-order theory (Mahajan, "Optical Imaging and
 // Aberrations" I, sec. 8; Born & Wolf 9.4). With W = W040 rho^4 + W020 rho^2,
@@ -302,28 +317,14 @@ TEST(HigherOrders, SphericalAberrationMovesTheBestSpotFocusByThirdOrderTheory) {
 // (2) The intensity at the centre, |int_0^1 exp(i k (W040 t^2 + W020 t))
 // dt|^2 with t = rho^2, is symmetric under W020 -> -2 W040 - W020 (t -> 1 -
 // t), so it is even in delta about the Zernike focus and, for c40 = 0.1 um
-// (0.18 waves RMS), peaks there: prysm's centre pixel at f = 60000 px (first
-// zero 10 px, so a pixel is nearly a point; 301 px holding all but ~0.4 % of
-// the energy) has its parabola's vertex within 0.005 D of 0 (measured
-// 0.0026), where the paraxial (+0.671 D) and least-RMS-spot (-0.224 D) foci
-// lie far outside, and is even to 1.5 % of the peak (measured 0.7 % at
-// +-0.12 D: the image is normalised to the energy it holds, and the two
-// sides' PSFs lose different tails beyond it).
-// The vertex of the least-squares parabola y = a + b x + c x^2 (OpenCV's SVD solve).
-double ParabolaVertex(const std::vector<double>& x, const std::vector<double>& y) {
-  cv::Mat A(static_cast<int>(x.size()), 3, CV_64F), Y(static_cast<int>(x.size()), 1, CV_64F), c;
-  for (size_t i = 0; i < x.size(); ++i) {
-    A.at<double>(int(i), 0) = 1;
-    A.at<double>(int(i), 1) = x[i];
-    A.at<double>(int(i), 2) = x[i] * x[i];
-    Y.at<double>(int(i), 0) = y[i];
-  }
-  cv::solve(A, Y, c, cv::DECOMP_SVD);
-  return -c.at<double>(1) / (2 * c.at<double>(2));
-}
-
-constexpr double kSaPupilRadiusMm = 2;
-
+// (0.18 waves RMS), peaks there: prysm's sample at the centre (f = 60000 px,
+// first zero 10 px; one sample per pixel, 301 px holding all but ~0.4 % of
+// the energy) through focus in 0.04 D steps has its parabola's vertex within
+// 0.005 D of 0 (measured +0.001), where the paraxial (+0.671 D) and
+// least-RMS-spot (-0.224 D) foci lie far outside, and is even to 1 % of the
+// peak (measured 0.26 %: the image is normalised to the energy it holds, and
+// the two sides' PSFs lose different tails beyond it).
+// Two tests, one per criterion.
 TEST(HigherOrders, SphericalAberrationLeastMomentFocusMatchesPrysm) {
   const double r_mm = kSaPupilRadiusMm;
   {
@@ -383,10 +384,14 @@ TEST(HigherOrders, SphericalAberrationPeakFocusMatchesPrysm) {
         "spot %+.3f)\n",
         best, 12 * std::sqrt(5.0) * c40 / (r_mm * r_mm), -4 * std::sqrt(5.0) * c40 / (r_mm * r_mm));
     EXPECT_NEAR(best, 0, 0.005);
+    double odd = 0;
     for (int i = 0; i < 3; ++i) {
-      EXPECT_NEAR(peak[i], peak[6 - i], 0.015 * peak[3]) << delta[i];
+      odd = std::max(odd, std::abs(peak[i] - peak[6 - i]) / peak[3]);
+      EXPECT_NEAR(peak[i], peak[6 - i], 0.01 * peak[3]) << delta[i];
       EXPECT_LT(peak[i], peak[3]);
     }
+    std::printf("[ SA focus, prysm ] centre intensity even about the Zernike focus to %.4f of the peak\n",
+                odd);
   }
 }
 
