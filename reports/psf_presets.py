@@ -179,9 +179,8 @@ def main():
           "lies: prysm's PSF keeps a sharp diffraction core and carries the same variance far out in its rings, "
           "so any finite window finds it narrower, less so the wider the window "
           "(`Diffraction.YoungEyeInFocusExcessLiesInTheWindowNotTheVariance`: the excess variance shrinks with "
-          "the window, within 5 % at 15 zero radii; numpy with an untruncated kernel: +10.6, +6.8, +3.8, +1.9 % "
-          "at 5, 10, 20, 40 radii). Its shape (a core of the right width and a faint halo) is beyond a "
-          "geometric image convolved with one kernel; with 0.5 D of defocus the blur dominates and the sizes "
+          "the window: the tree + Airy +10.5, +6.1, +2.6 % at 5, 10, 15 zero radii). Its shape (a core of the "
+          "right width and a faint halo) is beyond a geometric image convolved with one kernel; with 0.5 D of defocus the blur dominates and the sizes "
           "agree within 4 %.\n",
           "**Keratoconus.** Its coma (3.6 waves RMS) points its flare down in the wearer's view (an inferior "
           "cone: a steeper lower cornea) in lgtsim and in prysm alike, and diffraction changes its size by 0.1 %. "

@@ -117,8 +117,8 @@ TEST(Diffraction, MomentDiameterAtAnOrdinaryFocalLength) { ExpectMomentsMatch(30
 // rings. So the excess in variance (px^2) must shrink as the window grows,
 // and the diameters agree within 5 % once the window takes in 15 first-zero
 // radii beyond the reach (the Airy kernel is cut at 16). Bounds: at 5
-// radii at most 12 % (measured +10.6 % with a 3000^2-ray histogram and an
-// untruncated kernel in numpy), at 15 radii 5 % (the issue's). With 0.5 D
+// radii at most 12 % (measured +10.5 %; +6.1 % at 10, +2.6 % at 15), at 15
+// radii 5 % (the issue's); at 0.5 D, +4.2 % at 5 radii. With 0.5 D
 // of defocus the blur dominates and the report's window is within 5 %.
 // f = 10000 px (first zero 1.13 px), the tree with 20000 rays.
 TEST(Diffraction, YoungEyeInFocusExcessLiesInTheWindowNotTheVariance) {
