@@ -56,9 +56,11 @@ double DefocusForWaves(double waves) {
 // 5 % (the issue's) at f = 12000 px (first zero 2.03 px, 0.25 waves = 3.3 px
 // of blur). Without diffraction the tree is more than 10 % off somewhere in
 // 0-2 waves, so the test can tell. At f = 3000 px (first zero 0.51 px) a
-// blur under 2 px is mostly the pixel cells' rounding (the tree's) or box
-// filter (the footprint's), not optics: there the bound holds at 0 and from
-// 1 wave (tree) or 2 waves (footprint) on, and the figures are printed.
+// blur under 2 px is mostly the pixel cells' rounding for the tree (-13.5 %
+// at 0.25 waves, +7.1 % at 0.5), not optics: there the tree's bound holds at
+// 0 and from 1 wave on; the footprint gather (the default), whose level-0
+// beams match the interpolation's spread, holds it at every step (measured
+// -4.5 to +3.9 %; it held only from 2 waves before that matching).
 void ExpectMomentsMatch(double f, double tree_from_waves, double footprint_from_waves) {
   const std::vector<double> waves = {0, 0.25, 0.5, 1, 2, 3, 5, 10};
   std::vector<testing::PsfCase> cases;
@@ -101,7 +103,7 @@ void ExpectMomentsMatch(double f, double tree_from_waves, double footprint_from_
 }
 
 TEST(Diffraction, MomentDiameterMatchesWaveOpticsFrom0To10Waves) { ExpectMomentsMatch(12000, 0, 0); }
-TEST(Diffraction, MomentDiameterAtAnOrdinaryFocalLength) { ExpectMomentsMatch(3000, 1, 2); }
+TEST(Diffraction, MomentDiameterAtAnOrdinaryFocalLength) { ExpectMomentsMatch(3000, 1, 0); }
 
 // The young-eye preset (c(4,0) = +0.13 um over 6 mm, 0.23 waves RMS at 555
 // nm) in focus: the geometric PSF with the Airy pattern is larger than
