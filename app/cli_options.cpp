@@ -417,6 +417,29 @@ void AddGatherOptions(CLI::App* app, RenderArgs& a) {
       ->group("Model");
 }
 
+void AddTraceModelOptions(CLI::App* app, TraceModelArgs& a) {
+  app->add_option(
+         "--reconstruction", a.reconstruction,
+         "nearest: each ray reads its cell (the tree's model, with Embree); linear: the images "
+         "interpolated between pixel centres, the model the default footprint gather converges to (a "
+         "plane walk, without Embree)")
+      ->check(CLI::IsMember({"nearest", "linear"}))
+      ->capture_default_str();
+  app->add_option(
+         "--plane-merge", a.plane_merge,
+         "linear reconstruction: a ray sees consecutive planes through which its crossing moves by at "
+         "most this many pixels as one plane, the model of 'render --plane-merge' (0-8; 0 = every plane "
+         "on its own)")
+      ->check(CLI::Range(0.0, 8.0))
+      ->capture_default_str();
+  app->add_flag(
+      "--match-spread", a.match_spread,
+      "linear reconstruction: on the planes where the footprint gather filters at full resolution, read "
+      "each crossing moved towards the plane's centroid by the gather's spread match, so the "
+      "interpolation's spread is not added to the blur's (the default render's model; with "
+      "--plane-merge 0.125 the default render's model exactly)");
+}
+
 void AddThreadsOption(CLI::App* app, int& threads) {
   app->add_option("--threads", threads, "worker threads (0 = all cores); the output does not depend on it")
       ->check(WholeInRange(0, 1024))
@@ -647,6 +670,26 @@ int ParseCount(const std::string& text, const char* flag) {
 
 void CopyPlaneModel(const RenderSettings& render, TraceSettings& trace) {
   static_cast<PlaneModelSettings&>(trace) = render;
+}
+
+Reconstruction ParseTraceModel(const TraceModelArgs& a) {
+  Require(a.reconstruction == "nearest" || a.reconstruction == "linear",
+          "unknown --reconstruction '" + a.reconstruction + "': expected nearest or linear");
+  Require(std::isfinite(a.plane_merge) && a.plane_merge >= 0 && a.plane_merge <= 8,
+          "--plane-merge must be 0 to 8 px, got " + std::to_string(a.plane_merge));
+  const bool linear = a.reconstruction == "linear";
+  Require(a.plane_merge == 0 || linear, "--plane-merge applies to --reconstruction linear");
+  Require(!a.match_spread || linear, "--match-spread applies to --reconstruction linear");
+  return linear ? Reconstruction::kLinear : Reconstruction::kNearest;
+}
+
+void SetTraceModel(const TraceModelArgs& a, const Eye& eye, const DepthPlanes& planes, double focal_px,
+                   TraceSettings& settings) {
+  settings.reconstruction = ParseTraceModel(a);
+  if (a.plane_merge == 0 && !a.match_spread) return;
+  const FootprintRays rays = FootprintRaysFor(eye, planes, focal_px, 0, a.plane_merge);
+  settings.plane_merge_px = PlaneMergeTolerances(rays);
+  if (a.match_spread) settings.crossing_scale = rays.crossing_scale;
 }
 
 RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, const Eye* eye) {

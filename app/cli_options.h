@@ -61,6 +61,16 @@ struct RenderArgs {
   double plane_merge = kPlaneMergePx;                                    // AddGatherOptions
 };
 
+// What `trace` reads at each crossing (AddTraceModelOptions): the optics
+// model's cell or the linearly interpolated images, and for the latter the
+// default footprint gather's plane groups and spread match, so that trace
+// and render can be given one model.
+struct TraceModelArgs {
+  std::string reconstruction = "nearest";  // or "linear"
+  double plane_merge = 0;                  // --plane-merge PX (0: every plane on its own)
+  bool match_spread = false;               // --match-spread
+};
+
 // Physical ranges of the command-line values: a value outside is refused while
 // the command line is parsed, before any work, with the range in the message.
 inline constexpr double kMaxPowerD = 30;          // |sphere|, |cylinder|, trial lens powers
@@ -113,6 +123,8 @@ void AddRenderOptions(CLI::App* app, RenderArgs& a);
 // --gather footprint|tree, --lattice N|auto, --border clamp|mirror|crop.
 void AddGatherOptions(CLI::App* app, RenderArgs& a);
 void AddThreadsOption(CLI::App* app, int& threads);
+// trace's --reconstruction nearest|linear, --plane-merge PX, --match-spread.
+void AddTraceModelOptions(CLI::App* app, TraceModelArgs& a);
 
 // Loads the scene and reports filled depth on stderr.
 RgbdScene LoadScene(const SceneArgs& a);
@@ -133,6 +145,15 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
 // The trace's plane model from the render's (planes, rays, mixing, window), so
 // `trace` and Python's `trace` resolve --planes/--rays/--crop as `render` does.
 void CopyPlaneModel(const RenderSettings& render, TraceSettings& trace);
+// The reconstruction; throws when --plane-merge or --match-spread is given
+// without --reconstruction linear (cheap: call it before loading the scene).
+Reconstruction ParseTraceModel(const TraceModelArgs& a);
+// The trace's model: the reconstruction and, for --plane-merge and
+// --match-spread, the footprint gather's per-plane merge tolerances and
+// crossing scales for this eye and plane stack, from the rays `render` builds
+// (lgt/render.h's FootprintRaysFor, the lattice --lattice auto chooses).
+void SetTraceModel(const TraceModelArgs& a, const Eye& eye, const DepthPlanes& planes, double focal_px,
+                   TraceSettings& settings);
 
 // Limits TBB to `threads` (0 = all cores) for the life of the returned object.
 struct ThreadLimit {

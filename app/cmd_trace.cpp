@@ -1,7 +1,8 @@
 // lgtsim trace: the simulated view by distributed ray tracing over the same
 // plane-discretized scene (raytrace/plane_stack_tracer.h): `grid` sampling
-// shoots the tree's own rays (and must equal `render`), `stratified` gives
-// converged references.
+// shoots the tree's own rays (and must equal `render --gather tree`),
+// `stratified` gives converged references (`--reconstruction linear
+// --plane-merge 0.125 --match-spread`: of the default render's model).
 #include <chrono>
 #include <cstdio>
 #include <memory>
@@ -23,8 +24,8 @@ struct TraceCommand {
   SceneArgs scene;
   EyeArgs eye;
   RenderArgs model;
-  std::string output, sampling = "stratified", method = "packet16", reconstruction = "nearest";
-  double plane_merge = 0;
+  TraceModelArgs trace_model;
+  std::string output, sampling = "stratified", method = "packet16";
   int spp = 256;
   bool spp_given = false;
   uint64_t seed = 1;
@@ -51,9 +52,7 @@ struct TraceCommand {
     TraceSettings settings;
     settings.sampling = ParsePupilSampling(sampling);
     settings.method = ParseTraceMethod(method);
-    settings.reconstruction = reconstruction == "linear" ? Reconstruction::kLinear : Reconstruction::kNearest;
-    Require(plane_merge == 0 || settings.reconstruction == Reconstruction::kLinear,
-            "--plane-merge applies to --reconstruction linear");
+    settings.reconstruction = ParseTraceModel(trace_model);
     Require(!(spp_given && settings.sampling == PupilSampling::kGrid),
             "--spp applies to --sampling stratified; --sampling grid shoots the tree's --rays");
     const ThreadLimit limit(threads);
@@ -85,9 +84,8 @@ struct TraceCommand {
     };
 
     PlaneStackTracer tracer(s, settings.planes);
-    if (plane_merge > 0)  // the groups' tolerances of the footprint gather for this eye and stack
-      settings.plane_merge_px = PlaneMergeTolerances(
-          FootprintRaysFor(e, tracer.planes(), s.focal_px, render.lattice_radius, plane_merge));
+    SetTraceModel(trace_model, e, tracer.planes(), s.focal_px,
+                  settings);  // the footprint gather's groups, spread
     TraceStats st;
     const cv::Mat image = tracer.Trace(e, settings, &st);
     nlohmann::json fields = CommandJson(sub, "trace", {"--output", "--from-sidecar"});
@@ -124,8 +122,10 @@ void AddTraceCommand(CLI::App& app) {
   CLI::App* sub = app.add_subcommand(
       "trace",
       "Simulate the view through an eye by distributed ray tracing (Embree) over the same depth planes as "
-      "render. --sampling grid shoots the tree's rays (the same image as render); stratified converges to "
-      "the continuous pupil. Writes PNG (8-bit sRGB), JPEG, or EXR/TIFF/PFM (linear float) by extension.");
+      "render. --sampling grid shoots the tree's rays (the same image as render --gather tree); stratified "
+      "converges to the continuous pupil; --reconstruction linear --plane-merge 0.125 --match-spread "
+      "converges to the default render's model. Writes PNG (8-bit sRGB), JPEG, or EXR/TIFF/PFM (linear "
+      "float) by extension.");
   AddSceneOptions(sub, cmd->scene);
   AddEyeOptions(sub, cmd->eye);
   AddRenderOptions(sub, cmd->model);
@@ -147,20 +147,7 @@ void AddTraceCommand(CLI::App& app) {
       ->check(WholeInRange(0, kMaxSeed))
       ->capture_default_str()
       ->group("Model");
-  sub->add_option(
-         "--reconstruction", cmd->reconstruction,
-         "nearest: each ray reads its cell (the tree's model, with Embree); linear: the images "
-         "interpolated between pixel centres, the model the default footprint gather converges to (a "
-         "plane walk, without Embree)")
-      ->check(CLI::IsMember({"nearest", "linear"}))
-      ->capture_default_str();
-  sub->add_option(
-         "--plane-merge", cmd->plane_merge,
-         "linear reconstruction: a ray sees consecutive planes through which its crossing moves by at "
-         "most this many pixels as one plane, the model of 'render --plane-merge' (0-8; 0 = every plane "
-         "on its own)")
-      ->check(CLI::Range(0.0, 8.0))
-      ->capture_default_str();
+  AddTraceModelOptions(sub, cmd->trace_model);
   sub->add_option(
          "--method", cmd->method,
          "Embree query: packet16 (rtcIntersect16), single (rtcIntersect1), filter (rtcIntersect1 over "

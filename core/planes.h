@@ -61,6 +61,20 @@ struct PlaneModelSettings {
   cv::Rect window;           // output window in full-image pixels; empty = whole image
 };
 
+// Where a beam reads one plane, relative to where its ray crosses it: the
+// crossing's offset o from its pixel (pixels, columns right, rows down) is
+// read at centre + scale (o - centre), per axis. The footprint gather's
+// spread match sets it on each level-0 plane (FootprintRays::crossing_scale,
+// lgt/footprint_gather.cpp; docs/model-choices.md, "The interpolation's
+// spread"), and the ray tracer's linear reconstruction takes it as given
+// (TraceSettings::crossing_scale), so both read the same model. The default
+// is the identity.
+struct CrossingScale {
+  double centre_x = 0, centre_y = 0, scale_x = 1, scale_y = 1;
+  double X(double ox) const { return centre_x + scale_x * (ox - centre_x); }
+  double Y(double oy) const { return centre_y + scale_y * (oy - centre_y); }
+};
+
 // Throws unless `stack` is a CV_8UC1 map of `size` (`what`: who reads it).
 void RequireStackOfSize(const PlaneStack& stack, cv::Size size, const std::string& what);
 

@@ -9,6 +9,8 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <tuple>
+#include <utility>
 
 #include "core/error.h"
 
@@ -169,6 +171,7 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
   // point to the texel's centre, so the cells of one plane must share a level
   // or their footprints would no longer tile.
   const int nr = out.ray_count(), np = out.plane_count;
+  out.crossing_scale.assign(np, CrossingScale{});
   for (int k = 0; k < np; ++k) {
     double w = 0;
     for (int r = 0; r < nr; ++r) {
@@ -337,7 +340,8 @@ double TentSpread(double x, double w) {
 // included, equals the pupil's alone, sum w_r ((o_r - m)^2 + w_r^2 / 12).
 // The cells still tile the (smaller) disc and every weight stays >= 0, so
 // the disocclusion rule and the cost are unchanged; at large blurs s -> 1.
-void MatchAxisSpread(FootprintRays& rays, int k, bool y_axis) {
+// Returns the centroid and s applied.
+std::pair<double, double> MatchAxisSpread(FootprintRays& rays, int k, bool y_axis) {
   const int nr = rays.ray_count(), np = rays.plane_count;
   auto o = [&](int r) -> float& {
     Footprint& f = rays.footprint[size_t(r) * np + k];
@@ -359,7 +363,7 @@ void MatchAxisSpread(FootprintRays& rays, int k, bool y_axis) {
     }
     return m2;
   };
-  if (spread(1) <= target) return;
+  if (spread(1) <= target) return {mean, 1.0};
   double lo = 0, hi = 1;  // spread(lo) <= target < spread(hi), when the centroid's own spread allows
   if (spread(0) > target) hi = 0;
   for (int it = 0; it < 40 && hi > 0; ++it) ((spread((lo + hi) / 2) <= target) ? lo : hi) = (lo + hi) / 2;
@@ -368,10 +372,12 @@ void MatchAxisSpread(FootprintRays& rays, int k, bool y_axis) {
     o(r) = float(mean + s * (o(r) - mean));
     w(r) = float(s * w(r));
   }
+  return {mean, s};
 }
 void MatchLevelZeroSpread(FootprintRays& rays, int k) {
-  MatchAxisSpread(rays, k, false);
-  MatchAxisSpread(rays, k, true);
+  CrossingScale& c = rays.crossing_scale[k];
+  std::tie(c.centre_x, c.scale_x) = MatchAxisSpread(rays, k, false);
+  std::tie(c.centre_y, c.scale_y) = MatchAxisSpread(rays, k, true);
 }
 
 // w in [1, 2) texels here, so at most 3 texels.

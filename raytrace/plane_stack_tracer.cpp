@@ -386,7 +386,8 @@ struct LinearStack {
   const std::vector<double>& diopters;
   double f;
 
-  const std::vector<double>& merge_px;  // per plane, or empty
+  const std::vector<double>& merge_px;      // per plane, or empty
+  const std::vector<CrossingScale>& scale;  // per plane, or empty
 
   // Bilinear taps at (x, y) for the planes first .. last: hit if a tap's plane
   // is among them, nearer if before them.
@@ -414,8 +415,9 @@ struct LinearStack {
     double t = 1, parent[3];
     for (int ch = 0; ch < 3; ++ch) parent[ch] = I[3 * (cy * W + cx) + ch];
     auto crossing = [&](int k) {
-      const double D = diopters[k];
-      return std::array<double, 2>{cx + f * (ray.px * D + ray.sx), cy - f * (ray.py * D + ray.sy)};
+      const double D = diopters[k], ox = f * (ray.px * D + ray.sx), oy = -f * (ray.py * D + ray.sy);
+      if (scale.empty()) return std::array<double, 2>{cx + ox, cy + oy};
+      return std::array<double, 2>{cx + scale[k].X(ox), cy + scale[k].Y(oy)};
     };
     for (int k = 0; k < np && t > 0;) {
       // The run of planes k .. last whose crossings stay within merge_px on each axis.
@@ -454,8 +456,15 @@ cv::Mat PlaneStackTracer::TraceLinear(const Eye& eye, const TraceSettings& s, cv
           "the plane merge tolerances must be one per plane");
   for (double t : s.plane_merge_px)
     Require(std::isfinite(t) && t >= 0 && t <= 4096, "a plane merge tolerance must be 0 to 4096 px");
+  Require(s.crossing_scale.empty() || int(s.crossing_scale.size()) == m.np,
+          "the crossing scales must be one per plane");
+  for (const CrossingScale& c : s.crossing_scale)
+    Require(std::isfinite(c.centre_x) && std::isfinite(c.centre_y) && std::abs(c.centre_x) < 30000 &&
+                std::abs(c.centre_y) < 30000 && c.scale_x >= 0 && c.scale_x <= 1 && c.scale_y >= 0 &&
+                c.scale_y <= 1,
+            "a crossing scale must be 0 to 1 about a finite centre");
   const LinearStack stack{source.ptr<float>(), m.index.ptr<uint8_t>(), m.W, m.H, m.np, m.diopters, m.f,
-                          s.plane_merge_px};
+                          s.plane_merge_px,    s.crossing_scale};
   const std::vector<PupilRay> grid = s.sampling == PupilSampling::kGrid
                                          ? TraceEyeRays(eye, MakePupilGrid(s.rays).points)
                                          : std::vector<PupilRay>{};
@@ -650,6 +659,9 @@ cv::Mat PlaneStackTracer::Trace(const Eye& eye, const TraceSettings& s, TraceSta
     Require(s.spp >= 1, "the samples per pixel must be >= 1, got " + std::to_string(s.spp));
     st.rays_per_pixel = s.spp;
   }
+  Require(
+      s.reconstruction == Reconstruction::kLinear || (s.plane_merge_px.empty() && s.crossing_scale.empty()),
+      "plane merge tolerances and crossing scales apply to the linear reconstruction");
   if (s.reconstruction == Reconstruction::kLinear) {
     cv::Mat image = TraceLinear(eye, s, window, st);
     if (stats) *stats = st;

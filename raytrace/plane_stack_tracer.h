@@ -56,7 +56,12 @@ const char* Name(TraceMethod method);
 // most that many pixels (either axis) as one plane at the middle of the run's
 // crossings: hit if the tap's plane is in the run, nearer if before it (the
 // footprint gather's plane groups, `render --plane-merge`; the tolerances
-// from lgt/render.h's PlaneMergeTolerances).
+// from lgt/render.h's PlaneMergeTolerances). With `crossing_scale` (one per
+// plane, core/planes.h) a linear ray reads plane k at its crossing's offset
+// scaled about the plane's centre, before the runs are formed: the footprint
+// gather's spread match on level-0 planes (its FootprintRays::crossing_scale,
+// `trace --match-spread`), so the default render and this trace compare
+// exactly.
 enum class Reconstruction { kNearest, kLinear };
 
 // planes must match the tracer's plane stack; rays is the grid's NR.
@@ -66,7 +71,8 @@ struct TraceSettings : PlaneModelSettings {
   uint64_t seed = 1;                            // stratified
   TraceMethod method = TraceMethod::kPacket16;  // kNearest only
   Reconstruction reconstruction = Reconstruction::kNearest;
-  std::vector<double> plane_merge_px;  // kLinear only, per plane; empty = every plane on its own
+  std::vector<double> plane_merge_px;         // kLinear only, per plane; empty = every plane on its own
+  std::vector<CrossingScale> crossing_scale;  // kLinear only, per plane; empty = read at the crossing
   // Called after each finished output row with (rows done, rows in total),
   // from worker threads, one call at a time.
   std::function<void(int, int)> progress;

@@ -411,5 +411,88 @@ TEST(PlaneStack, OneValueForTreeTracerAndFootprints) {
   EXPECT_EQ(renderer.stack().count(), 14);
 }
 
+// The linear trace of `win` (float, linear light) of the footprint gather's
+// model for lattice radius `lattice` (0: as Render chooses): its plane
+// groups and, when `match_spread`, its level-0 spread match, as `trace
+// --reconstruction linear --plane-merge 0.125 [--match-spread]` traces it.
+cv::Mat TraceGatherModel(PlaneStackTracer& tracer, const RgbdScene& s, const Eye& e, const cv::Rect& win,
+                         int spp, bool match_spread, int lattice = 0) {
+  const FootprintRays rays = FootprintRaysFor(e, tracer.planes(), s.focal_px, lattice, kPlaneMergePx);
+  TraceSettings ts;
+  ts.spp = spp;
+  ts.window = win;
+  ts.reconstruction = Reconstruction::kLinear;
+  ts.plane_merge_px = PlaneMergeTolerances(rays);
+  if (match_spread) ts.crossing_scale = rays.crossing_scale;
+  return tracer.Trace(e, ts);
+}
+
+double RmsDiff(const cv::Mat& a, const cv::Mat& b) {
+  return cv::norm(a, b, cv::NORM_L2) / std::sqrt(double(a.total()) * a.channels());
+}
+
+TEST(FootprintRender, EqualsTheConvergedTraceOfItsOwnModel) {
+  // The default render against the stratified linear trace of its own model
+  // (plane groups and, with crossing_scale, the level-0 spread match), RMS
+  // in linear light of a [0, 1] noise texture (std 0.29).
+  // 1. One plane at 1 m, S = 3 D, f = 500 px: a 4 px blur, every plane at
+  //    level 0. With lattice 16 the trace with the
+  //    spread match converges to the render: RMS 1.8e-3, 4.6e-4, 1.3e-4 at
+  //    256, 1024, 4096 spp (the stratified estimate's own error, 4x down per
+  //    4x spp; the rim cells' staircase is below it); without it the trace
+  //    stays 1.1e-2 away. Tolerances: with <= 3e-4 at 4096 spp (2x the
+  //    measured noise), without >= 10x that. At the default lattice (n = 3
+  //    here) the trace with the match converges to 1.8e-3 (1.9e-3 at 1024
+  //    spp, 1.8e-3 at 4096: the rim cells' bounding boxes against the true
+  //    disc, a lattice approximation both models share only in the limit),
+  //    still 6x closer than without: with <= 2.5e-3, without >= 3x with.
+  const RgbdScene plane = NoiseScene(64, 48, 1.0, 500, 11);
+  PlaneStackTracer flat(plane, 14);
+  const Eye e = Myope(3.0);
+  const cv::Rect win(8, 8, 48, 32);
+  for (int lattice : {16, 0}) {
+    RenderSettings rs;
+    rs.window = win;
+    rs.lattice_radius = lattice;
+    const cv::Mat render = Render(plane, e, rs).image;
+    const double with = RmsDiff(TraceGatherModel(flat, plane, e, win, 4096, true, lattice), render);
+    const double without = RmsDiff(TraceGatherModel(flat, plane, e, win, 4096, false, lattice), render);
+    std::printf("lattice %d: RMS with the spread match %.3g, without %.3g\n", lattice, with, without);
+    EXPECT_LE(with, lattice ? 3e-4 : 2.5e-3) << lattice;
+    EXPECT_GE(without, lattice ? 10 * 3e-4 : 3 * with) << lattice;
+  }
+  // 2. Depth edges (three depths, 14 planes) at S = 2 D, everything the
+  //    default (lattice 3, groups), 256 spp: 8-bit PSNR with the match 47.8
+  //    dB (the groups of the gather bound boxes by their edges, the trace's
+  //    rays by their crossings, and the independence approximation at the
+  //    edges, docs/model-choices.md), without 30.9 dB. Tolerances: with >= 44
+  //    dB, and >= 10 dB above without.
+  const RgbdScene banded = BandedNoiseScene();
+  PlaneStackTracer tracer(banded, 14);
+  const cv::Rect band_win(10, 10, 130, 80);
+  RenderSettings rs;
+  rs.window = band_win;
+  const cv::Mat render = EncodeEightBit(Render(banded, Myope(2.0), rs).image);
+  const double with =
+      Compare(EncodeEightBit(TraceGatherModel(tracer, banded, Myope(2.0), band_win, 256, true)), render).psnr;
+  const double without =
+      Compare(EncodeEightBit(TraceGatherModel(tracer, banded, Myope(2.0), band_win, 256, false)), render)
+          .psnr;
+  std::printf("depth edges: PSNR with the spread match %.2f dB, without %.2f dB\n", with, without);
+  EXPECT_GE(with, 44);
+  EXPECT_GE(with, without + 10);
+  // 3. The match acts on level-0 planes only: at S = 20 D (36 px of blur,
+  //    every plane on the pyramid) every scale is the identity, so the
+  //    option changes nothing there.
+  const FootprintRays large =
+      FootprintRaysFor(Myope(20.0), tracer.planes(), banded.focal_px, 0, kPlaneMergePx);
+  ASSERT_EQ(large.crossing_scale.size(), 14u);
+  for (int k = 0; k < 14; ++k) {
+    EXPECT_GE(large.footprint[k].level, 1) << k;
+    EXPECT_EQ(large.crossing_scale[k].scale_x, 1) << k;
+    EXPECT_EQ(large.crossing_scale[k].scale_y, 1) << k;
+  }
+}
+
 }  // namespace
 }  // namespace lgtsim

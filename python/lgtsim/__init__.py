@@ -103,7 +103,7 @@ class Renderer:
     """A scene held across frames: ``render(eye)`` renders it as ``lgtsim render`` would.
 
     Render options (the CLI's): planes, rays, gather ("footprint" or "tree"),
-    lattice, border ("clamp", "mirror", "crop"), mix, crop.
+    lattice, plane_merge, border ("clamp", "mirror", "crop"), mix, crop.
     """
 
     def __init__(self, scene_or_color, depth=None, *, focal_px=None, **render_options):
@@ -134,10 +134,15 @@ def render(scene_or_color, eye: Eye, depth=None, *, focal_px=None, lca: bool = F
 
 
 def trace(scene: Scene, eye: Eye, *, spp: int = 256, sampling: str = "stratified", seed: int = 1,
-          method: str = "packet16", reconstruction: str = "nearest", **render_options) -> np.ndarray:
-    """The Embree ray tracer over the scene's plane stack, as ``lgtsim trace``."""
-    return _lgtsim._trace(scene, eye.flags(), _flags(**render_options), spp, sampling, seed, method,
-                          reconstruction)
+          method: str = "packet16", reconstruction: str = "nearest", plane_merge: Optional[float] = None,
+          match_spread: bool = False, **render_options) -> np.ndarray:
+    """The Embree ray tracer over the scene's plane stack, as ``lgtsim trace``.
+
+    ``reconstruction``, ``plane_merge`` and ``match_spread`` are trace's --reconstruction, --plane-merge
+    and --match-spread: ``reconstruction="linear", plane_merge=0.125, match_spread=True`` traces the
+    default render's model. Render options: planes, rays, mix, crop (not the gather's)."""
+    model = _flags(reconstruction=reconstruction, plane_merge=plane_merge, match_spread=match_spread)
+    return _lgtsim._trace(scene, eye.flags(), _flags(**render_options), model, spp, sampling, seed, method)
 
 
 def psf(eye: Eye, diopters: float, focal_px: float, *, size: int = 0, gather: str = "footprint",

@@ -65,6 +65,14 @@ cli::RenderArgs ParseRender(const Flags& f) {
     cli::AddGatherOptions(app, a);
   });
 }
+// `lgtsim trace`'s options: the render's plane model without the gather's
+// (trace refuses --gather, --lattice, --border), and its own model options.
+cli::RenderArgs ParseTracePlaneModel(const Flags& f) {
+  return ParseFlags<cli::RenderArgs>(f, "trace", cli::AddRenderOptions);
+}
+cli::TraceModelArgs ParseTraceModel(const Flags& f) {
+  return ParseFlags<cli::TraceModelArgs>(f, "trace", cli::AddTraceModelOptions);
+}
 
 // The eye, resolved as `lgtsim render` resolves it (MakeEye: accommodation,
 // pupil, worn lens), with its notes.
@@ -169,24 +177,25 @@ void BindRenderer(nb::module_& m) {
 
 namespace {
 
-// As `lgtsim trace` (app/cmd_trace.cpp): the tracer over the scene's plane stack.
-cv::Mat Trace(const RgbdScene& scene, const Flags& eye_flags, const Flags& render_flags, int spp,
-              const std::string& sampling, uint64_t seed, const std::string& method,
-              const std::string& reconstruction) {
+// As `lgtsim trace` (app/cmd_trace.cpp): the tracer over the scene's plane
+// stack; `model_flags` are its --reconstruction, --plane-merge, --match-spread.
+cv::Mat Trace(const RgbdScene& scene, const Flags& eye_flags, const Flags& render_flags,
+              const Flags& model_flags, int spp, const std::string& sampling, uint64_t seed,
+              const std::string& method) {
   Require(spp >= 1, "spp must be >= 1 (samples per pixel), got " + std::to_string(spp));
   TraceSettings settings;
   settings.sampling = cli::ParsePupilSampling(sampling);
   settings.method = cli::ParseTraceMethod(method);
-  Require(reconstruction == "nearest" || reconstruction == "linear",
-          "reconstruction must be 'nearest' or 'linear', got '" + reconstruction + "'");
-  settings.reconstruction = reconstruction == "linear" ? Reconstruction::kLinear : Reconstruction::kNearest;
+  const cli::TraceModelArgs model = ParseTraceModel(model_flags);
+  settings.reconstruction = cli::ParseTraceModel(model);
   const ResolvedEye r = Resolve(eye_flags);
   const RgbdScene s = cli::SceneForEye(scene, r.notes);
-  const RenderSettings render = cli::MakeRenderSettings(ParseRender(render_flags), s, &r.eye);
+  const RenderSettings render = cli::MakeRenderSettings(ParseTracePlaneModel(render_flags), s, &r.eye);
   cli::CopyPlaneModel(render, settings);
   settings.spp = spp;
   settings.seed = seed;
   PlaneStackTracer tracer(s, settings.planes);
+  cli::SetTraceModel(model, r.eye, tracer.planes(), s.focal_px, settings);
   return tracer.Trace(r.eye, settings);
 }
 
@@ -244,17 +253,17 @@ void BindFunctions(nb::module_& m) {
   const auto release = nb::call_guard<nb::gil_scoped_release>();
   m.def(
       "_trace",
-      [](const RgbdScene& s, const Flags& eye, const Flags& render, int spp, const std::string& sampling,
-         uint64_t seed, const std::string& method, const std::string& reconstruction) {
+      [](const RgbdScene& s, const Flags& eye, const Flags& render, const Flags& model, int spp,
+         const std::string& sampling, uint64_t seed, const std::string& method) {
         cv::Mat image;
         {
           nb::gil_scoped_release unlocked;
-          image = Trace(s, eye, render, spp, sampling, seed, method, reconstruction);
+          image = Trace(s, eye, render, model, spp, sampling, seed, method);
         }
         return ToArray(std::move(image));
       },
-      "scene"_a, "eye_flags"_a, "render_flags"_a, "spp"_a, "sampling"_a, "seed"_a, "method"_a,
-      "reconstruction"_a);
+      "scene"_a, "eye_flags"_a, "render_flags"_a, "model_flags"_a, "spp"_a, "sampling"_a, "seed"_a,
+      "method"_a);
   m.def(
       "_psf",
       [](const Flags& eye, double diopters, double focal_px, int size, const std::string& gather, int rays,

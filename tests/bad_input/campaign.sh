@@ -270,6 +270,12 @@ case_ "outside 0..9007199254740991" trace $S --seed -1 -o t.png
 case_ "--spp applies to --sampling stratified" trace $S --sampling grid --spp 4 -o t.png
 case_ "--method" trace $S --method stream -o t.png
 case_ "--sampling" trace $S --sampling random -o t.png
+case_ "--reconstruction" trace $S --reconstruction cubic -o t.png
+case_ "--plane-merge applies to --reconstruction linear" trace $S --plane-merge 0.125 -o t.png
+case_ "--plane-merge" trace $S --reconstruction linear --plane-merge 9 -o t.png
+case_ "--plane-merge" trace $S --reconstruction linear --plane-merge nan -o t.png
+case_ "--match-spread applies to --reconstruction linear" trace $S --match-spread -o t.png
+case_ "--match-spread" trace $S --reconstruction linear --match-spread=maybe -o t.png
 case_ "outside 1..1048576" trace $S --sampling grid --rays 2147483647 -o t.png
 case_ "would take about" trace $S --sampling grid --rays 1000000 -o t.png
 case_ "outside -30..30 D" trace $S --sphere 1e20 -o t.png

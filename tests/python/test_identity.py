@@ -18,6 +18,7 @@ MOTORCYCLE = ("--depth-scale", "0.4")
     (dict(sphere=3, pupil=6), ("--border", "mirror", "--planes", "auto")),
     (dict(sphere=0.25, pupil=3, zernike="young"), ("--diffraction",)),   # a preset HOA eye, diffraction
     (dict(sphere=1), ("--lca",)),
+    (dict(sphere=3), ("--plane-merge", "0")),                         # the plane_merge keyword
 ])
 def test_render_equals_cli(exe, scene_dir, scene, tmp_path, eye, extra):
     e = lgtsim.Eye(**eye)
@@ -25,7 +26,7 @@ def test_render_equals_cli(exe, scene_dir, scene, tmp_path, eye, extra):
     flags = {"--lca", "--diffraction"}
     switches = {f.lstrip("-"): True for f in extra if f in flags}
     rest = [f for f in extra if f not in flags]
-    options = {rest[i].lstrip("-"): rest[i + 1] for i in range(0, len(rest), 2)}
+    options = {rest[i].lstrip("-").replace("-", "_"): rest[i + 1] for i in range(0, len(rest), 2)}
     got = lgtsim.Renderer(scene, **options).render(e, **switches)
     assert got.dtype == np.float32 and got.shape == (scene.height, scene.width, 3)
     assert np.array_equal(got, want)
@@ -46,6 +47,37 @@ def test_trace_grid_equals_cli(exe, scene_dir, scene, tmp_path):
                      "--crop", crop)
     got = lgtsim.trace(scene, e, sampling="grid", crop=crop)
     assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("model", [dict(plane_merge=0.125), dict(match_spread=True),
+                                   dict(plane_merge=0.125, match_spread=True)])  # the last: render's model
+def test_trace_footprint_model_equals_cli(exe, scene_dir, scene, tmp_path, model):
+    """trace's --plane-merge and --match-spread as keywords: the CLI's image, and not the plain linear trace's
+    (so the keyword reached the tracer)."""
+    e = lgtsim.Eye(sphere=1.0)
+    crop = "300,200,48,32"
+    flags = [f for k, v in model.items() for f in (["--" + k.replace("_", "-")] + ([] if v is True else [str(v)]))]
+    want = cli_image(exe, tmp_path, "trace", "--scene", scene_dir, *MOTORCYCLE, *e.flags(), "--spp", "16",
+                     "--reconstruction", "linear", *flags, "--crop", crop)
+    got = lgtsim.trace(scene, e, spp=16, reconstruction="linear", crop=crop, **model)
+    assert np.array_equal(got, want)
+    plain = lgtsim.trace(scene, e, spp=16, reconstruction="linear", crop=crop)
+    assert np.abs(got - plain).max() > 1e-4
+
+
+def test_trace_refuses_as_the_cli(scene):
+    e = lgtsim.Eye(sphere=1.0)
+    crop = "300,200,8,8"
+    with pytest.raises(ValueError, match="--match-spread applies to --reconstruction linear"):
+        lgtsim.trace(scene, e, match_spread=True, crop=crop)
+    with pytest.raises(ValueError, match="--plane-merge applies to --reconstruction linear"):
+        lgtsim.trace(scene, e, plane_merge=0.125, crop=crop)
+    with pytest.raises(ValueError, match="--plane-merge"):
+        lgtsim.trace(scene, e, reconstruction="linear", plane_merge=9, crop=crop)
+    with pytest.raises(ValueError, match="--reconstruction"):
+        lgtsim.trace(scene, e, reconstruction="cubic", crop=crop)
+    with pytest.raises(ValueError, match="--lattice"):  # a gather option, which `lgtsim trace` refuses too
+        lgtsim.trace(scene, e, lattice=3, crop=crop)
 
 
 @pytest.mark.parametrize("gather", ["footprint", "tree"])
