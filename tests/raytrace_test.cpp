@@ -349,6 +349,16 @@ TEST(PlaneStackTracer, RefusesBadSettings) {
   s.window = {};
   EXPECT_THROW(tracer.Trace(MakeEyeFor(3, 0, 0, 0, -1), s), Error);
   EXPECT_THROW(PlaneStackTracer(scene, 0), Error);
+  // The footprint gather's crossing scales: one per plane, 0 to 1, and only
+  // for the linear reconstruction.
+  s.crossing_scale.assign(6, CrossingScale{});
+  EXPECT_THROW(tracer.Trace(MakeEyeFor(3, 0, 0), s), Error);  // nearest
+  s.reconstruction = Reconstruction::kLinear;
+  EXPECT_NO_THROW(tracer.Trace(MakeEyeFor(3, 0, 0), s));
+  s.crossing_scale[2].scale_y = 1.5;
+  EXPECT_THROW(tracer.Trace(MakeEyeFor(3, 0, 0), s), Error);
+  s.crossing_scale.assign(5, CrossingScale{});
+  EXPECT_THROW(tracer.Trace(MakeEyeFor(3, 0, 0), s), Error);
 }
 
 TEST(EmbreeScene, EmbreeErrorsBecomeLgtsimErrors) {
