@@ -99,22 +99,25 @@ calibration::LensCalibration RunCalibration(const CalibrateArgs& a) {
   options.jpeg_systematics =
       a.jpeg_systematics == "on" ||
       (a.jpeg_systematics == "auto" && (IsJpegPath(a.reference) || IsJpegPath(a.capture)));
-  // A JPEG's chroma as coded (calibration/jpeg_colour.h): its YCbCr decoded
-  // and turned into RGB without the RGB decoder's rounding, so nothing is
-  // left to undo; other files through OpenImageIO (ReadColor).
-  auto read = [](const std::string& path) {
+  // A JPEG's chroma as coded (calibration/jpeg_colour.h): decoded from its
+  // coefficients in floating point, so no decoder rounding is left to undo,
+  // with its quantisation tables (the gains' JPEG term); other files through
+  // OpenImageIO (ReadColor).
+  auto read = [&options](const std::string& path, int which) {
     if (!IsJpegPath(path)) return ReadColor(path);
     ProbeImage(path);  // a missing or truncated file, an absurd size: the same message as elsewhere
-    return calibration::ReadJpegExactColour(path);
+    calibration::JpegDecoded d = calibration::ReadJpegExactColour(path);
+    options.jpeg_quantisation[which] = d.quantisation;
+    return d.linear;
   };
-  const cv::Mat ref = read(a.reference), cap = read(a.capture);
+  const cv::Mat ref = read(a.reference, 0), cap = read(a.capture, 1);
   if (IsJpegPath(a.reference) && IsJpegPath(a.capture)) options.undo_jpeg_colour = false;
   return calibration::CalibrateCapture(ref, cap, l, options);
 }
 
 nlohmann::json CalibrationJson(const CalibrateArgs& a, const calibration::LensCalibration& c) {
   nlohmann::json out = calibration::ToJson(c);
-  // How each input's colour was decoded: "ycbcr" (ReadJpegExactColour) or "rgb".
+  // How each input's colour was decoded: "ycbcr" (ReadJpegExactColour: its coefficients) or "rgb".
   out["colour_decoding"] = {IsJpegPath(a.reference) ? "ycbcr" : "rgb",
                             IsJpegPath(a.capture) ? "ycbcr" : "rgb"};
   return out;

@@ -8,10 +8,13 @@
 #include <csetjmp>
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
+#include <iterator>
 #include <memory>
 #include <vector>
 
 #include <jpeglib.h>
+#include <opencv2/imgproc.hpp>
 
 #include "core/error.h"
 #include "core/image.h"
@@ -104,8 +107,17 @@ void JpegWarning(j_common_ptr cinfo, int level) {
   if (level < 0) JpegErrorExit(cinfo);
 }
 
-// Decodes into `ycc` (CV_8UC3 Y, Cb, Cr, or CV_8UC1 grey); false with `err.message` on failure.
-bool DecodeYcc(std::FILE* file, JpegErrorManager& err, cv::Mat& ycc) {
+// The component planes (CV_32F, levels, before colour conversion) of a JPEG
+// in memory, from its coefficients dequantised with its own tables and
+// inverse-transformed in floating point, each plane at its own (possibly
+// subsampled) size; false with `err.message` on failure.
+struct Plane {
+  cv::Mat samples;
+  int h_factor = 1, v_factor = 1;  // its subsampling: the image's size over the plane's
+};
+
+bool DecodePlanes(const std::vector<uint8_t>& bytes, JpegErrorManager& err, std::vector<Plane>& planes,
+                  JpegQuantisation& q, cv::Size& size) {
   jpeg_decompress_struct cinfo;
   cinfo.err = jpeg_std_error(&err.pub);
   err.pub.error_exit = JpegErrorExit;
@@ -115,54 +127,114 @@ bool DecodeYcc(std::FILE* file, JpegErrorManager& err, cv::Mat& ycc) {
     return false;
   }
   jpeg_create_decompress(&cinfo);
-  jpeg_stdio_src(&cinfo, file);
+  jpeg_mem_src(&cinfo, const_cast<unsigned char*>(bytes.data()), static_cast<unsigned long>(bytes.size()));
   jpeg_read_header(&cinfo, TRUE);
-  const bool grey = cinfo.jpeg_color_space == JCS_GRAYSCALE;
-  if (!grey && cinfo.jpeg_color_space != JCS_YCbCr) {
+  q.grey = cinfo.jpeg_color_space == JCS_GRAYSCALE;
+  if ((!q.grey && cinfo.jpeg_color_space != JCS_YCbCr) || (!q.grey && cinfo.num_components != 3)) {
     std::snprintf(err.message, sizeof err.message,
                   "its colour space is not YCbCr or grey (libjpeg's J_COLOR_SPACE %d)",
                   static_cast<int>(cinfo.jpeg_color_space));
     jpeg_destroy_decompress(&cinfo);
     return false;
   }
-  cinfo.out_color_space = grey ? JCS_GRAYSCALE : JCS_YCbCr;  // no conversion to RGB
-  jpeg_start_decompress(&cinfo);
-  ycc.create(static_cast<int>(cinfo.output_height), static_cast<int>(cinfo.output_width),
-             grey ? CV_8UC1 : CV_8UC3);
-  while (cinfo.output_scanline < cinfo.output_height) {
-    JSAMPROW row = ycc.ptr<JSAMPLE>(static_cast<int>(cinfo.output_scanline));
-    jpeg_read_scanlines(&cinfo, &row, 1);
+  jvirt_barray_ptr* coefficients = jpeg_read_coefficients(&cinfo);
+  size = cv::Size(static_cast<int>(cinfo.image_width), static_cast<int>(cinfo.image_height));
+  for (int ci = 0; ci < cinfo.num_components; ++ci) {
+    const jpeg_component_info& comp = cinfo.comp_info[ci];
+    if (comp.quant_table == nullptr) {
+      std::snprintf(err.message, sizeof err.message, "component %d has no quantisation table", ci);
+      jpeg_destroy_decompress(&cinfo);
+      return false;
+    }
+    const UINT16* qt = comp.quant_table->quantval;  // natural order, as the coefficients
+    const int bw = static_cast<int>(comp.width_in_blocks), bh = static_cast<int>(comp.height_in_blocks);
+    cv::Mat plane(8 * bh, 8 * bw, CV_32F), block(8, 8, CV_32F), samples;
+    for (int by = 0; by < bh; ++by) {
+      JBLOCKARRAY row = (*cinfo.mem->access_virt_barray)(
+          reinterpret_cast<j_common_ptr>(&cinfo), coefficients[ci], static_cast<JDIMENSION>(by), 1, FALSE);
+      for (int bx = 0; bx < bw; ++bx) {
+        for (int k = 0; k < 64; ++k)
+          block.at<float>(k / 8, k % 8) = static_cast<float>(row[0][bx][k] * qt[k]);
+        cv::idct(block, samples);  // JPEG's DCT is the orthonormal one: DC = 8 x the block mean
+        samples.copyTo(plane(cv::Rect(8 * bx, 8 * by, 8, 8)));
+      }
+    }
+    plane = plane(cv::Rect(0, 0, static_cast<int>(comp.downsampled_width),
+                           static_cast<int>(comp.downsampled_height)))
+                .clone() +
+            128.0;
+    cv::min(cv::max(plane, 0.0), 255.0, plane);  // the decoder's range limit
+    planes.push_back(
+        {plane, cinfo.max_h_samp_factor / comp.h_samp_factor, cinfo.max_v_samp_factor / comp.v_samp_factor});
+    if (ci == 0) {
+      q.luma_dc = qt[0];
+    } else {
+      q.chroma_dc = std::max(q.chroma_dc, static_cast<int>(qt[0]));
+      q.chroma_subsampling_h = std::max(q.chroma_subsampling_h, planes.back().h_factor);
+      q.chroma_subsampling_v = std::max(q.chroma_subsampling_v, planes.back().v_factor);
+    }
   }
   jpeg_finish_decompress(&cinfo);
   jpeg_destroy_decompress(&cinfo);
   return true;
 }
 
+// One axis of libjpeg's upsampling: by 2 its "fancy" one (each output sample
+// 3/4 of the nearer input and 1/4 of the next, the edges replicated), which
+// is OpenCV's linear resize with pixel centres at half-integers; other
+// factors replicate, as libjpeg's int_upsample does.
+cv::Mat UpsampleAxis(const cv::Mat& plane, int factor, bool horizontal) {
+  if (factor == 1) return plane;
+  const cv::Size to =
+      horizontal ? cv::Size(plane.cols * factor, plane.rows) : cv::Size(plane.cols, plane.rows * factor);
+  cv::Mat out;
+  cv::resize(plane, out, to, 0, 0, factor == 2 ? cv::INTER_LINEAR : cv::INTER_NEAREST);
+  return out;
+}
+
 }  // namespace
 
-cv::Mat ReadJpegExactColour(const std::string& path) {
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(path.c_str(), "rb"), &std::fclose);
-  Require(file != nullptr, "cannot open JPEG '" + path + "'");
+std::array<double, 3> FlatAreaLevelError(const JpegQuantisation& q) {
+  const double y = q.luma_dc / (8 * std::sqrt(12.0)), c = q.chroma_dc / (8 * std::sqrt(12.0));
+  return {std::hypot(y, kJfifCrR * c), std::hypot(y, std::hypot(kJfifCbG, kJfifCrG) * c),
+          std::hypot(y, kJfifCbB * c)};
+}
+
+JpegDecoded DecodeJpegExactColour(const std::vector<uint8_t>& bytes, const std::string& name) {
   JpegErrorManager err;
-  cv::Mat ycc;
-  const bool decoded = DecodeYcc(file.get(), err, ycc);  // before the message reads err.message
-  Require(decoded, "'" + path + "' is not a readable JPEG: " + err.message);
-  Require(ycc.rows > 0 && ycc.cols > 0, "'" + path + "' is an empty JPEG");
-  cv::Mat code(ycc.size(), CV_32FC3);
-  for (int y = 0; y < ycc.rows; ++y)
-    for (int x = 0; x < ycc.cols; ++x) {
-      if (ycc.channels() == 1) {
-        const float g = ycc.at<uint8_t>(y, x);
-        code.at<cv::Vec3f>(y, x) = {g, g, g};
+  std::vector<Plane> planes;
+  JpegDecoded out;
+  cv::Size size;
+  const bool decoded =
+      DecodePlanes(bytes, err, planes, out.quantisation, size);  // before reading err.message
+  Require(decoded, name + " is not a readable JPEG: " + err.message);
+  Require(size.width > 0 && size.height > 0, name + " is an empty JPEG");
+  std::vector<cv::Mat> full;
+  for (const Plane& p : planes)
+    full.push_back(UpsampleAxis(UpsampleAxis(p.samples, p.h_factor, true), p.v_factor,
+                                false)(cv::Rect(0, 0, size.width, size.height)));
+  cv::Mat code(size, CV_32FC3);
+  for (int y = 0; y < size.height; ++y)
+    for (int x = 0; x < size.width; ++x) {
+      const float l = full[0].at<float>(y, x);
+      if (full.size() == 1) {
+        code.at<cv::Vec3f>(y, x) = {l, l, l};
         continue;
       }
-      const cv::Vec3b p = ycc.at<cv::Vec3b>(y, x);
-      const double l = p[0], cb = p[1] - 128.0, cr = p[2] - 128.0;
+      const double cb = full[1].at<float>(y, x) - 128.0, cr = full[2].at<float>(y, x) - 128.0;
       auto clamp = [](double v) { return static_cast<float>(std::clamp(v, 0.0, 255.0)); };
       code.at<cv::Vec3f>(y, x) = {clamp(l + kJfifCrR * cr), clamp(l - kJfifCbG * cb - kJfifCrG * cr),
                                   clamp(l + kJfifCbB * cb)};
     }
-  return SrgbToLinear(code / 255.0);
+  out.linear = SrgbToLinear(code / 255.0);
+  return out;
+}
+
+JpegDecoded ReadJpegExactColour(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  Require(in.good(), "cannot open JPEG '" + path + "'");
+  const std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  return DecodeJpegExactColour(bytes, "'" + path + "'");
 }
 
 }  // namespace lgtsim::calibration

@@ -132,18 +132,19 @@ struct MagnificationFit {
   double pose[3] = {0, 0, 0};
   double axis_offset = 0;
   double m[3][2];
-  double kappa = 0;
+  double kappa[2] = {0, 0};  // RadialUndistortion's kappa1, kappa2
   bool fit_kappa = false;
   RadialUndistortion undistort;
   bool converged = false;
   std::vector<double> residuals;  // rx, ry per pair and channel
 };
 
-// The inverse of RadialUndistortion (fixed point; kappa r^2 / R^2 is a few per cent).
-cv::Point2d Distort(const RadialUndistortion& u, double kappa, const cv::Point2d& q) {
+// The inverse of RadialUndistortion (fixed point; kappa1 rho^2 is a few per cent).
+cv::Point2d Distort(const RadialUndistortion& u, const double* kappa, const cv::Point2d& q) {
   cv::Point2d x = q;
-  for (int i = 0; i < 5; ++i) {
-    const double dx = x.x - u.px, dy = x.y - u.py, f = 1 + kappa * (dx * dx + dy * dy) / u.r2;
+  for (int i = 0; i < 6; ++i) {
+    const double dx = x.x - u.px, dy = x.y - u.py, rho2 = (dx * dx + dy * dy) / u.r2;
+    const double f = 1 + kappa[0] * rho2 + kappa[1] * rho2 * rho2;
     x = {u.px + (q.x - u.px) / f, u.py + (q.y - u.py) / f};
   }
   return x;
@@ -173,12 +174,12 @@ void SolveMagnification(const std::vector<DotPair>& pairs, const cv::Point2d& c,
       problem.AddResidualBlock(
           LensMagnificationResidual::Create(p.ref[ch].x, p.ref[ch].y, p.cap[ch].x, p.cap[ch].y, c.x, c.y,
                                             axis_rad, fit.undistort),
-          loss, fit.pose, &fit.axis_offset, fit.m[ch], &fit.kappa);
+          loss, fit.pose, &fit.axis_offset, fit.m[ch], fit.kappa);
     }
   if (fit.fit_kappa)
-    problem.AddResidualBlock(DistortionPriorResidual::Create(kappa_prior / sigma_px), nullptr, &fit.kappa);
+    problem.AddResidualBlock(DistortionPriorResidual::Create(kappa_prior / sigma_px), nullptr, fit.kappa);
   else
-    problem.SetParameterBlockConstant(&fit.kappa);
+    problem.SetParameterBlockConstant(fit.kappa);
   // The prior in px units (dphi sigma_px / sigma_phi), so that scaling the
   // covariance by sigma_px^2 leaves it the stated prior.
   problem.AddResidualBlock(AxisPriorResidual::Create(axis_prior_rad / sigma_px), nullptr, &fit.axis_offset);
@@ -196,7 +197,7 @@ void SolveMagnification(const std::vector<DotPair>& pairs, const cv::Point2d& c,
       LensMagnificationResidual r(p.ref[ch].x, p.ref[ch].y, p.cap[ch].x, p.cap[ch].y, c.x, c.y, axis_rad,
                                   fit.undistort);
       double res[2];
-      r(fit.pose, &fit.axis_offset, fit.m[ch], &fit.kappa, res);
+      r(fit.pose, &fit.axis_offset, fit.m[ch], fit.kappa, res);
       fit.residuals.push_back(res[0]);
       fit.residuals.push_back(res[1]);
     }
@@ -320,6 +321,8 @@ struct ToneCurve {
     const double c = std::clamp(l, lo, hi);
     return g1 * c + g2 * c * c + (g1 + 2 * g2 * c) * (l - c);
   }
+  // d log u / d log d at l = log d: the curve's gain on a relative error of d.
+  double Slope(double l) const { return fitted ? g1 + 2 * g2 * std::clamp(l, lo, hi) : 1.0; }
   cv::Mat Apply(const cv::Mat& m) const {
     cv::Mat out = m.clone().reshape(1);  // one float per element, whatever the channels
     out.forEach<float>(
@@ -725,7 +728,7 @@ void SetUpDistortion(MagnificationFit& fit, cv::Size size, const CalibrationOpti
   fit.undistort = {(size.width - 1) / 2.0, (size.height - 1) / 2.0,
                    0.25 * (double(size.width) * size.width + double(size.height) * size.height)};
   fit.fit_kappa = opt.fit_distortion && !opt.camera;
-  fit.kappa = 0;
+  fit.kappa[0] = fit.kappa[1] = 0;
 }
 
 // Step 2: the fit, refused when its rms residual shows another chart; its
@@ -752,14 +755,14 @@ MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d
   // Residuals are smaller than the errors by the degrees of freedom the fit used (10 parameters, 11 with
   // kappa).
   const double n_res = static_cast<double>(fit.residuals.size());
-  const double sigma_errors = sigma * std::sqrt(n_res / std::max(1.0, n_res - 10 - fit.fit_kappa));
+  const double sigma_errors = sigma * std::sqrt(n_res / std::max(1.0, n_res - 10 - 2.0 * fit.fit_kappa));
   std::vector<std::pair<double*, int>> blocks = {
       {fit.pose, 3}, {&fit.axis_offset, 1}, {fit.m[0], 2}, {fit.m[1], 2}, {fit.m[2], 2}};
   std::vector<std::vector<double>> sd, held;
-  if (fit.fit_kappa) blocks.push_back({&fit.kappa, 1});
+  if (fit.fit_kappa) blocks.push_back({fit.kappa, 2});
   bool cov_ok = BlockStd(problem, blocks, sigma_errors, sd);
   if (fit.fit_kappa && cov_ok) {
-    problem.SetParameterBlockConstant(&fit.kappa);
+    problem.SetParameterBlockConstant(fit.kappa);
     blocks.pop_back();
     cov_ok = BlockStd(problem, blocks, sigma_errors, held);
   } else {
@@ -773,8 +776,12 @@ MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d
   out.translation_px = {Estimate{fit.pose[0], held[0][0]}, Estimate{fit.pose[1], held[0][1]}};
   out.rotation_deg = {fit.pose[2] / kDeg, held[0][2] / kDeg};
   out.axis_offset_deg = {fit.axis_offset / kDeg, held[1][0] / kDeg};
-  out.distortion = {fit.kappa, fit.fit_kappa ? sd[5][0] : 0.0, fit.fit_kappa};
-  out.distortion_k1 = focal_px > 0 ? -fit.kappa * focal_px * focal_px / fit.undistort.r2 : kNaN;
+  out.distortion = {fit.kappa[0], fit.fit_kappa ? sd[5][0] : 0.0, fit.fit_kappa};
+  out.distortion_kappa2 = {fit.kappa[1], fit.fit_kappa ? sd[5][1] : 0.0, fit.fit_kappa};
+  const double f2 = focal_px * focal_px / fit.undistort.r2;  // (f / R)^2
+  out.distortion_k1 = focal_px > 0 ? -fit.kappa[0] * f2 : kNaN;
+  out.distortion_k2 =
+      focal_px > 0 ? 3 * out.distortion_k1 * out.distortion_k1 - fit.kappa[1] * f2 * f2 : kNaN;
   const auto floor = JpegMagnificationFloor(fit, power, pairs.size(), out.chart_distance_m, opt);
   for (int ch = 0; ch < 3; ++ch)
     for (int k = 0; k < 2; ++k) {
@@ -1369,13 +1376,39 @@ std::array<double, 3> QuantisationRelative(const cv::Mat& linear, const std::vec
   return q;
 }
 
+// ErrorBudget::jpeg of one image's white, relative, per channel, from its
+// file's quantisation tables: FlatAreaLevelError (the DC steps' uniform
+// error of a flat area's Y, Cb and Cr, in 8-bit levels of R, G, B) at the
+// white cells' median level d as decoded, relative in linear light through
+// the sRGB slope there and the tone curve's d log u / d log d.
+std::array<double, 3> JpegWhiteRelative(const cv::Mat& linear, const std::vector<cv::Rect>& rects,
+                                        const JpegQuantisation& quantisation, const ToneCurve& tone) {
+  const std::array<double, 3> level_error = FlatAreaLevelError(quantisation);
+  std::array<std::vector<double>, 3> level;
+  for (const cv::Rect& r0 : rects) {
+    const cv::Rect r = r0 & cv::Rect(0, 0, linear.cols, linear.rows);
+    if (r.area() == 0) continue;
+    const cv::Scalar m = cv::mean(linear(r));
+    for (int ch = 0; ch < 3; ++ch) level[ch].push_back(m[ch]);
+  }
+  std::array<double, 3> rel{};
+  for (int ch = 0; ch < 3 && !level[ch].empty(); ++ch) {
+    const double d = std::max(Median(level[ch]), 1e-4);
+    rel[ch] = level_error[ch] * 2 * HalfLevelRelative(d) * tone.Slope(std::log(d));
+  }
+  return rel;
+}
+
 // One channel's gain: capture = gain x reference over the cells, Huber at
 // three robust sigmas from the median ratio. Its budget: statistical (the
 // cells' robust scatter), quantisation (each image's white, `quant` =
-// {reference, capture} relative), JPEG (half a level at each image's white
-// level / sqrt(3), with jpeg_systematics).
+// {reference, capture} relative), JPEG (with jpeg_systematics: `jpeg_rel`,
+// each image's from its quantisation tables, relative, where known; else
+// half a level at each image's white level / sqrt(3)).
 Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, bool jpeg_systematics,
-                        const std::array<double, 2>& quant, const ToneCurve& tone, bool& converged) {
+                        const std::array<double, 2>& quant,
+                        const std::array<std::optional<double>, 2>& jpeg_rel, const ToneCurve& tone,
+                        bool& converged) {
   std::vector<double> ratio;
   for (const auto& [r, q] : cells) ratio.push_back(q / r);
   double gain = Median(ratio);
@@ -1393,9 +1426,11 @@ Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, boo
   double floor = 0, ref_white = 0;
   for (const auto& cell : cells) ref_white += cell.first;
   ref_white /= cells.size();
-  if (jpeg_systematics)
-    floor =
-        gain * std::hypot(HalfLevelRelative(ref_white), HalfLevelRelative(gain * ref_white)) / std::sqrt(3.0);
+  if (jpeg_systematics) {
+    const double fixed_ref = HalfLevelRelative(ref_white) / std::sqrt(3.0),
+                 fixed_cap = HalfLevelRelative(gain * ref_white) / std::sqrt(3.0);
+    floor = gain * std::hypot(jpeg_rel[0].value_or(fixed_ref), jpeg_rel[1].value_or(fixed_cap));
+  }
   Estimate e{gain, 0, true};
   e.budget.statistical = gcov ? gsd[0][0] : kNaN;
   e.budget.quantisation = gain * std::hypot(quant[0], quant[1]);
@@ -1450,9 +1485,40 @@ void FitGain(const Images& im, const ReferenceDots& dots, const DotWindows& w, c
                            static_cast<int>(std::lround(cell.at_cap.y)) - kCell / 2, kCell, kCell);
   const std::array<double, 3> q_ref = QuantisationRelative(im.ref_input, rects),
                               q_cap = QuantisationRelative(im.cap_input, cap_rects);
-  for (int ch = 0; ch < 3; ++ch)
+  std::array<std::optional<std::array<double, 3>>, 2> jpeg_rel;
+  for (int i = 0; i < 2; ++i)
+    if (opt.jpeg_quantisation[i])
+      jpeg_rel[i] = JpegWhiteRelative(i == 0 ? im.ref_input : im.cap_input, i == 0 ? rects : cap_rects,
+                                      *opt.jpeg_quantisation[i], im.tone);
+  for (int ch = 0; ch < 3; ++ch) {
+    std::array<std::optional<double>, 2> rel;
+    for (int i = 0; i < 2; ++i)
+      if (jpeg_rel[i]) rel[i] = (*jpeg_rel[i])[ch];
     out.gain[ch] =
-        FitChannelGain(kept[ch], opt.jpeg_systematics, {q_ref[ch], q_cap[ch]}, im.tone, out.converged);
+        FitChannelGain(kept[ch], opt.jpeg_systematics, {q_ref[ch], q_cap[ch]}, rel, im.tone, out.converged);
+  }
+}
+
+// A white-balance change between the shots multiplies each channel as the
+// lens's transmission does, so the gain carries it; what gives it away is
+// colour: a clear lens is grey within max_lens_colour_change, a white
+// balance (auto, or another preset) moves red / green or blue / green by
+// several per cent. Beyond that and 3 standard errors: warned of, reported.
+void CheckGainColour(const CalibrationOptions& opt, LensCalibration& out) {
+  if (!out.gain[1].observable) return;
+  const Estimate& g = out.gain[1];
+  for (int ch : {0, 2}) {
+    const Estimate& c = out.gain[ch];
+    const double ratio = c.value / g.value, sd = ratio * std::hypot(c.std / c.value, g.std / g.value);
+    if (std::abs(ratio - 1) <= opt.max_lens_colour_change + 3 * sd) continue;
+    out.white_balance_change_suspected = true;
+    out.warnings.push_back(std::string(ch == 0 ? "red" : "blue") + " / green of the gains is " + Fmt(ratio) +
+                           " (+- " + Fmt(sd, 2) + "), more coloured than a clear lens (within " +
+                           Fmt(100 * opt.max_lens_colour_change, 2) +
+                           " %): a white-balance change between the shots (or a tinted lens)? The gains "
+                           "include it; lock the white balance");
+    return;
+  }
 }
 
 // ErrorBudget::vignetting: steps 1d-4 again on the photographs flattened by
@@ -1518,6 +1584,9 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   const double axis_rad = lens.axis_deg * kDeg;
   const std::array<double, 2> power = {lens.PowerAlongAxis(), lens.PowerAcrossAxis()};
   out.chart_distance_m = ChartDistance(opt, lens, out);
+  for (int i = 0; i < 2; ++i)
+    if (opt.jpeg_quantisation[i])
+      out.jpeg_dc_steps[i] = {opt.jpeg_quantisation[i]->luma_dc, opt.jpeg_quantisation[i]->chroma_dc};
 
   // 1. Fiducials: in the reference, matched in the capture from the nominal
   //    lens's map, then centroided per channel.
@@ -1542,6 +1611,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   FitVertexAndDispersion(lens, opt, out);                                                  // 3.
   FitGain(im, dots, windows, blur, fit, c, axis_rad, opt, out);                            // 4.
   if (out.falloff_fitted) VignettingTerm(unflattened, dots, windows, matches, blur, focal_px, opt, out);
+  CheckGainColour(opt, out);
   if (!out.converged)
     out.warnings.push_back("a solve did not converge or a covariance failed: treat the values with care");
   out.corrections = FittedCorrections(out);  // 5.
@@ -1608,6 +1678,9 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["distortion_fitted"] = c.distortion.observable;  // no camera model: kappa fitted about the image centre
   j["distortion_kappa"] = num(c.distortion.value);
   j["distortion_kappa_std"] = num(c.distortion.std);
+  j["distortion_kappa2"] = num(c.distortion_kappa2.value);
+  j["distortion_kappa2_std"] = num(c.distortion_kappa2.std);
+  j["distortion_k2"] = num(c.distortion_k2);
   j["distortion_k1"] = num(c.distortion_k1);  // OpenCV's k1 it amounts to (null: focal length unknown)
   // Each standard error's parts (ErrorBudget; docs/model-choices.md): the std is their root sum of squares.
   json mb = json::array();
@@ -1634,6 +1707,7 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["fiducials_matched"] = c.fiducials_matched;
   j["white_cells"] = c.white_cells;
   j["white_cells_rejected"] = c.white_cells_rejected;
+  j["white_balance_change_suspected"] = c.white_balance_change_suspected;
   j["falloff_fitted"] = c.falloff_fitted;
   // from the chart's step wedge: log u = g1 log d + g2 (log d)^2
   j["tone_curve_fitted"] = c.tone_curve_fitted;
@@ -1648,6 +1722,8 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["blur_std_px"] = c.blur_std_px;
   j["blur_agrees"] = c.blur_agrees;
   j["jpeg_colour_undone_fraction"] = {c.jpeg_colour_undone[0], c.jpeg_colour_undone[1]};
+  j["jpeg_dc_steps"] = {{c.jpeg_dc_steps[0][0], c.jpeg_dc_steps[0][1]},
+                        {c.jpeg_dc_steps[1][0], c.jpeg_dc_steps[1][1]}};
   j["undistorted"] = c.undistorted;  // both photographs undistorted with the camera model (--camera)
   j["converged"] = c.converged;
   j["warnings"] = c.warnings;

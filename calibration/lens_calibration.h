@@ -79,7 +79,8 @@
 // dots whose background ring is not paper (refused, counted), white cells
 // that disagree with the rest (left out; too few agreeing: no gain), the
 // channels' disagreement beyond the chi-square's 0.1 % tail, a sphere's
-// camera-scale ambiguity, an unknown chart distance.
+// camera-scale ambiguity, an unknown chart distance, gains too coloured for
+// a clear lens (a white-balance change between the shots).
 //
 // Refusals (lgtsim::Error, never a converged-looking answer): images of
 // different sizes or not CV_32FC3, no fiducials in the reference, fewer than
@@ -100,6 +101,7 @@
 
 #include "calibration/camera_optics.h"
 #include "calibration/fiducials.h"
+#include "calibration/jpeg_colour.h"
 #include "core/spectacle_lens.h"
 #include "validate/chart.h"
 #include "validate/corrections.h"
@@ -119,9 +121,10 @@ struct CalibrationOptions {
   // distortion coefficients): both photographs are undistorted with them
   // first (step 0), and the model's k1 is taken as known within
   // camera_k1_tolerance (a budget term). Without a model, step 2 fits a
-  // radial distortion kappa about the image centre (fit_distortion; a
-  // magnified dot at r moves by kappa (M^2 - 1) r^3 / R^2, which the dots'
-  // spread in r tells from M), with a weak prior distortion_prior.
+  // radial distortion kappa1 rho^2 + kappa2 rho^4 about the image centre
+  // (fit_distortion; a magnified dot at r moves by kappa1 (M^2 - 1) r^3 / R^2
+  // + kappa2 (M^4 - 1) r^5 / R^4, which the dots' spread in r tells from M,
+  // the covariance saying how well), with a weak prior distortion_prior on each.
   std::optional<CameraOptics> camera;
   double camera_k1_tolerance = 0.002;
   bool fit_distortion = true;
@@ -179,7 +182,20 @@ struct CalibrationOptions {
   // come from ReadJpegExactColour (the chroma as coded, nothing to undo:
   // `lgtsim calibrate` with JPEG files).
   bool undo_jpeg_colour = true;
+  // The inputs' JPEG quantisation (jpeg_colour.h: ReadJpegExactColour gives
+  // the file's own tables), reference and capture. With it the gains' JPEG
+  // term is the flat-area error the tables leave at each shot's white
+  // (FlatAreaLevelError, through the sRGB slope and the tone curve there);
+  // unknown (images decoded elsewhere, RGB-rounded): half a level of each
+  // shot's white / sqrt(3).
+  std::array<std::optional<JpegQuantisation>, 2> jpeg_quantisation;
   double jpeg_magnification_sigma = 5e-5;
+  // A clear trial lens's transmission is grey within this (its Fresnel
+  // losses at n_r = 1.4998 and n_b = 1.5152 differ by 0.3 %; the paper's
+  // transmissions 0.925 / 0.918 / 0.905 by 2.2 % red to blue): gains whose
+  // red / green or blue / green differ from 1 by more (and 3 standard
+  // errors) are warned of as a white-balance change between the shots.
+  double max_lens_colour_change = 0.025;
   double jpeg_chroma_lateral_fraction = 1.0;
 };
 
@@ -193,7 +209,8 @@ struct CalibrationOptions {
 //                 camera model's stated k1 tolerance (camera_k1_tolerance);
 //   vignetting    the change when the falloff field loses its highest term;
 //   quantisation  8-bit levels that the noise does not dither (gains);
-//   jpeg          the codec's systematic floors (jpeg_systematics);
+//   jpeg          the codec's systematic floors (jpeg_systematics; the
+//                 gains' from the files' quantisation tables when known);
 //   tone_curve    the step wedge's tone curve's covariance (gains).
 struct ErrorBudget {
   double statistical = 0, camera_scale = 0, distortion = 0, vignetting = 0, quantisation = 0, jpeg = 0;
@@ -220,11 +237,11 @@ struct LensCalibration {
   // Step 3.
   Estimate vertex_distance_m;
   Estimate camera_scale{1, 0, false};
-  // Step 2 without a camera model: kappa of residuals.h's RadialUndistortion
-  // (observable: fitted), and OpenCV's k1 it amounts to (NaN when the focal
-  // length is not known).
-  Estimate distortion{0, 0, false};
-  double distortion_k1 = 0;  // the camera's scale change between the shots (observable: fitted)
+  // Step 2 without a camera model: kappa1 and kappa2 of residuals.h's
+  // RadialUndistortion (observable: fitted), and OpenCV's k1 and k2 they
+  // amount to (NaN when the focal length is not known).
+  Estimate distortion{0, 0, false}, distortion_kappa2{0, 0, false};
+  double distortion_k1 = 0, distortion_k2 = 0;
   std::array<bool, 2> meridian_observable{};  // |P| >= min_power_D along axis, perp
   std::array<Estimate, 3> refractive_index;   // green fixed at kLensIndexYellow (std 0)
   bool dispersion_resolved = false;           // mu_b - mu_r > 3 standard errors: lateral colour seen
@@ -237,6 +254,11 @@ struct LensCalibration {
   int fiducials_occluded = 0;    // step 1: dots whose background ring is not paper, left out
   int fiducials_lost = 0;        // step 1: dots expected in the capture but not used (occluded or not found)
   bool falloff_fitted = false;   // step 4: the vignetting field was fitted (else flat)
+  // Step 4: the gains' colour, red / green and blue / green, off a clear
+  // lens's by more than CalibrationOptions::max_lens_colour_change and 3
+  // standard errors: a white-balance change between the shots (or a tinted
+  // lens; the data cannot tell which), warned of.
+  bool white_balance_change_suspected = false;
   // Step 0c: the camera's tone curve from the layout's step wedge (grey_steps):
   // linear light u = exp(g1 log d + g2 (log d)^2) of the images' values d
   // decoded as sRGB (sRGB data: 1, 0); rms of the steps' log residuals.
@@ -253,6 +275,9 @@ struct LensCalibration {
   // Fractions of the reference's and the capture's pixels whose JPEG colour
   // rounding was undone (0, 0 when it was not: no JPEG, or not libjpeg's).
   std::array<double, 2> jpeg_colour_undone{};
+  // The JPEG DC steps (luma, chroma) of the reference's and the capture's
+  // tables, from CalibrationOptions::jpeg_quantisation (0: not known).
+  std::array<std::array<int, 2>, 2> jpeg_dc_steps{};
   bool undistorted = false;  // step 0: both photographs undistorted with CalibrationOptions::camera
   bool converged = false;    // every solve converged and every covariance was computed
   std::vector<std::string> warnings;

@@ -11,17 +11,19 @@
 
 namespace lgtsim::calibration {
 
-// The camera's radial distortion, undone to first order about its principal
-// point p: x_u = p + (x - p) (1 + kappa |x - p|^2 / R^2), R the frame's
-// half-diagonal (kappa is dimensionless; OpenCV's k1 = -kappa f^2 / R^2 to
-// first order, f the focal length in px). Applied to both photographs' dots
-// when no camera model is given (CalibrationOptions::fit_distortion).
+// The camera's radial distortion, undone about its principal point p to
+// the fourth power of the radius: x_u = p + (x - p) (1 + kappa1 rho^2 +
+// kappa2 rho^4), rho = |x - p| / R, R the frame's half-diagonal (kappa
+// dimensionless; OpenCV's k1 = -kappa1 f^2 / R^2 and k2 = 3 k1^2 - kappa2
+// f^4 / R^4 to that order, f the focal length in px). Applied to both
+// photographs' dots when no camera model is given
+// (CalibrationOptions::fit_distortion).
 struct RadialUndistortion {
   double px = 0, py = 0, r2 = 1;  // principal point, R^2 (px^2)
   template <typename T>
-  void operator()(double x, double y, const T& kappa, T& ux, T& uy) const {
-    const double dx = x - px, dy = y - py;
-    const T f = 1.0 + kappa * ((dx * dx + dy * dy) / r2);
+  void operator()(double x, double y, const T* kappa, T& ux, T& uy) const {
+    const double dx = x - px, dy = y - py, rho2 = (dx * dx + dy * dy) / r2;
+    const T f = 1.0 + kappa[0] * rho2 + kappa[1] * (rho2 * rho2);
     ux = px + dx * f;
     uy = py + dy * f;
   }
@@ -30,7 +32,7 @@ struct RadialUndistortion {
 // Lens magnification: where a reference fiducial lands in the capture.
 // Parameters: pose = (tx, ty px; theta rad, counter-clockwise as displayed),
 // axis_offset = (dphi rad), magnification = (M_axis, M_perp) of one channel,
-// distortion = (kappa of RadialUndistortion; held at 0 where a camera model
+// distortion = (kappa1, kappa2 of RadialUndistortion; held at 0 where a camera model
 // undistorted the photographs). Residual: predicted minus observed capture
 // position, px, both undistorted.
 struct LensMagnificationResidual {
@@ -49,8 +51,8 @@ struct LensMagnificationResidual {
   bool operator()(const T* pose, const T* axis_offset, const T* magnification, const T* distortion,
                   T* residual) const {
     T rx, ry, qx_obs, qy_obs;
-    undistort(ref_x, ref_y, distortion[0], rx, ry);
-    undistort(cap_x, cap_y, distortion[0], qx_obs, qy_obs);
+    undistort(ref_x, ref_y, distortion, rx, ry);
+    undistort(cap_x, cap_y, distortion, qx_obs, qy_obs);
     T p[2];
     Map(pose, axis_offset, magnification, rx, ry, p);
     residual[0] = p[0] - qx_obs;
@@ -80,7 +82,7 @@ struct LensMagnificationResidual {
 
   static ceres::CostFunction* Create(double ref_x, double ref_y, double cap_x, double cap_y, double cx,
                                      double cy, double axis_rad, RadialUndistortion undistort = {}) {
-    return new ceres::AutoDiffCostFunction<LensMagnificationResidual, 2, 3, 1, 2, 1>(
+    return new ceres::AutoDiffCostFunction<LensMagnificationResidual, 2, 3, 1, 2, 2>(
         new LensMagnificationResidual(ref_x, ref_y, cap_x, cap_y, cx, cy, axis_rad, undistort));
   }
 
@@ -88,17 +90,18 @@ struct LensMagnificationResidual {
   RadialUndistortion undistort;
 };
 
-// Prior on the camera's distortion where it is fitted: kappa / sigma (a weak
-// one, so that a lens too weak to show it keeps a covariance).
+// Prior on the camera's distortion where it is fitted: (kappa1, kappa2) /
+// sigma (a weak one, so that a lens too weak to show it keeps a covariance).
 struct DistortionPriorResidual {
   explicit DistortionPriorResidual(double sigma) : sigma(sigma) {}
   template <typename T>
   bool operator()(const T* kappa, T* residual) const {
     residual[0] = kappa[0] / sigma;
+    residual[1] = kappa[1] / sigma;
     return true;
   }
   static ceres::CostFunction* Create(double sigma) {
-    return new ceres::AutoDiffCostFunction<DistortionPriorResidual, 1, 1>(new DistortionPriorResidual(sigma));
+    return new ceres::AutoDiffCostFunction<DistortionPriorResidual, 2, 2>(new DistortionPriorResidual(sigma));
   }
   double sigma;
 };

@@ -57,17 +57,36 @@ const lgtsim::Chart& HiChart(const Camera& cam) {
   return chart;
 }
 
+// A JPEG camera's files are read as `lgtsim calibrate` reads .jpg files
+// (calibration/jpeg_colour.h: the coefficients decoded in floating point,
+// with the files' quantisation tables); else the 8-bit frames as decoded.
+cv::Mat Shoot(const lgtsim::Chart& chart, const Camera& cam, const Shot& shot, CalibrationOptions& o,
+              int which) {
+  if (cam.jpeg_quality == 0) return nuisance::Photograph(chart, cam, shot);
+  calibration::JpegDecoded d =
+      calibration::DecodeJpegExactColour(nuisance::PhotographJpeg(chart, cam, shot), "the nuisance JPEG");
+  o.jpeg_quantisation[which] = d.quantisation;
+  o.undo_jpeg_colour = false;  // nothing rounded to undo
+  return d.linear;
+}
+
+void PrintFit(const LensCalibration& f, const Case& k, const std::string& name);
+
 Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& name = "") {
   Shot ref;
   ref.seed = k.reference_seed;
   const lgtsim::Chart& chart = HiChart(k.camera);
-  const cv::Mat reference = nuisance::Photograph(chart, k.camera, ref);
-  const cv::Mat capture = nuisance::Photograph(chart, k.camera, k.capture);
+  const cv::Mat reference = Shoot(chart, k.camera, ref, o, 0);
+  const cv::Mat capture = Shoot(chart, k.camera, k.capture, o, 1);
   if (!o.layout) o.layout = nuisance::FrameLayout(chart.layout, k.camera);
   o.jpeg_systematics = k.camera.jpeg_quality > 0;
-  TrialLens nominal = *k.capture.lens;
-  Result r{CalibrateCapture(reference, capture, nominal, o), k.capture, k.camera};
-  const LensCalibration& f = r.fit;
+  Result r{CalibrateCapture(reference, capture, *k.capture.lens, o), k.capture, k.camera};
+  PrintFit(r.fit, k, name);
+  return r;
+}
+
+void PrintFit(const LensCalibration& f, const Case& k, const std::string& name) {
+  const TrialLens& nominal = *k.capture.lens;
   const calibration::ErrorBudget& vb = f.vertex_distance_m.budget;
   std::printf(
       "%-26s v budget (mm): stat %.3f scale %.3f dist %.3f vign %.3f jpeg %.3f; gain std %.3f%% %.3f%% "
@@ -77,6 +96,9 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
       100 * f.gain[2].std / f.gain[2].value, 100 * f.gain[2].budget.quantisation / f.gain[2].value,
       100 * f.gain[2].budget.vignetting / f.gain[2].value, 100 * f.gain[2].budget.jpeg / f.gain[2].value,
       f.distortion_k1, f.distortion.std);
+  if (f.distortion.observable)
+    std::printf("%-26s k2 %.4f (kappa2 %.5f +- %.5f)\n", name.c_str(), f.distortion_k2,
+                f.distortion_kappa2.value, f.distortion_kappa2.std);
   std::printf(
       "%-26s v %.3f mm (err %+.3f, std %.3f)  gain err %+.3f%% %+.3f%% %+.3f%%  n %d  rms %.3f  "
       "scale %.5f +- %.5f  blur %.2f (nominal %.2f)  warnings %zu\n",
@@ -91,7 +113,6 @@ Result Calibrate(const Case& k, CalibrationOptions o = {}, const std::string& na
   if (f.tone_curve_fitted)
     std::printf("    tone curve: log u = %.4f L + %.4f L^2 (rms %.4f)\n", f.tone_curve[0], f.tone_curve[1],
                 f.tone_curve_rms);
-  return r;
 }
 
 // Every reported standard error is its budget's root sum of squares, each
@@ -120,12 +141,15 @@ void ExpectRecovers(const Result& r, const std::string& what, bool linear_data =
   const double err = f.vertex_distance_m.value - lens.vertex_m;
   EXPECT_LT(std::abs(err), kVertexTolM);
   EXPECT_LT(std::abs(err), kSigmas * f.vertex_distance_m.std) << "std " << f.vertex_distance_m.std;
-  // Gains within 0.5 % on linear data (8-bit, no JPEG). Through JPEG the
-  // white cells are not linear data: the codec rounds a uniform area's
-  // chroma DC coefficient to its quantisation step, the same in every block
-  // (noise averaged over 16 x 16 px does not dither it), which moves blue by
-  // up to ~0.6 % at q85 (measured here); 1 % there, and 3 standard errors.
-  const double gain_tol = r.camera.jpeg_quality > 0 ? 0.01 : kGainTolRel;
+  // Gains within 0.5 % (the target) on linear data, and through
+  // JPEG at quality >= 85 decoded from the coefficients in floating point
+  // (jpeg_colour.h): what is left there is the DC quantisation of each
+  // shot's flat white (Y and chroma means within q / 8 levels, the same in
+  // every block), which its JPEG term bounds (rms 0.52 % for blue at q85,
+  // worst bin position 0.9 %); measured here up to 0.46 % (blue, q85,
+  // ISO 100) and 0.14 % (Bayer, ISO 400), where libjpeg's 8-bit YCbCr and
+  // rounded RGB left up to 0.62 %. Lower qualities: 3 standard errors only.
+  const double gain_tol = kGainTolRel;
   for (int ch = 0; ch < 3; ++ch) {
     // A white-balance change multiplies a channel as the lens's transmission
     // does (both act on the raw values): the gain measured is their product.
@@ -233,6 +257,7 @@ TEST(CaptureNuisance, ChannelDisagreementOnlyWhenItMeansSomething) {
   // Clean captures of the paper's dispersion: no disagreement warning.
   const Result clean = Calibrate(Basic(kSphere, 23), {}, "clean");
   EXPECT_FALSE(Warned(clean.fit, "disagree with one lens"));
+  EXPECT_FALSE(clean.fit.white_balance_change_suspected);  // the paper's transmissions: blue / green 0.986
   const Result cyl = Calibrate(Basic(kCylinder, 24), {}, "clean cylinder");
   EXPECT_FALSE(Warned(cyl.fit, "disagree with one lens"));
   // Red magnified by another 0.2 % in both meridians: no red index explains
@@ -283,12 +308,13 @@ TEST(CaptureNuisance, CameraScaleAmbiguityForASphere) {
 // ---- 6. Camera optics ------------------------------------------------------------------
 
 TEST(CaptureNuisance, RadialDistortionWithAnOpenCvCameraModel) {
-  // k1 = -0.05 over a 1000 px focal length: 8 px at the frame's corners.
-  // The camera model as cv::FileStorage writes cv::calibrateCamera's result
-  // (YAML and JSON), read back and used to undistort both shots.
+  // k1 = -0.05 and k2 = +0.05 over a 1000 px focal length: 8 and 2.5 px at
+  // the frame's corners. The camera model as cv::FileStorage writes
+  // cv::calibrateCamera's result (YAML and JSON), read back and used to
+  // undistort both shots.
   for (const char* ext : {".yml", ".json"}) {
     Case k = Basic(kCylinder, 61);
-    k.camera.k1 = -0.05;
+    k.camera.k1 = -0.05, k.camera.k2 = 0.05;
     const std::string path =
         (std::filesystem::temp_directory_path() / (std::string("lgtsim_camera") + ext)).string();
     nuisance::WriteOpenCvCamera(path, k.camera);
@@ -296,7 +322,8 @@ TEST(CaptureNuisance, RadialDistortionWithAnOpenCvCameraModel) {
     o.camera = calibration::ReadCameraOptics(path);
     std::filesystem::remove(path);
     EXPECT_NEAR(o.camera->distortion[0], -0.05, 1e-12);
-    const Result r = Calibrate(k, o, std::string("k1 -0.05, camera model ") + ext);
+    EXPECT_NEAR(o.camera->distortion[1], 0.05, 1e-12);
+    const Result r = Calibrate(k, o, std::string("k1, k2, camera model ") + ext);
     ExpectRecovers(r, std::string("distortion with the camera model ") + ext);
     EXPECT_TRUE(r.fit.undistorted);
   }
@@ -317,6 +344,25 @@ TEST(CaptureNuisance, RadialDistortionFittedWithoutACameraModel) {
     EXPECT_TRUE(r.fit.distortion.observable);
     EXPECT_NEAR(r.fit.distortion_k1, -0.05, 0.01);
     EXPECT_GT(r.fit.vertex_distance_m.budget.distortion, 0);
+  }
+}
+
+TEST(CaptureNuisance, RadialDistortionWithK2FittedWithoutACameraModel) {
+  // A realistic wide-angle camera: k1 = -0.05 and k2 = +0.05 over a 1000 px
+  // focal length (k2 alone moves the corners by 2.5 px, k1 by 8 px). With
+  // k1 alone fitted the cylinder's v was 0.025 mm off at 3.6 of its
+  // standard errors (0.007 mm); with kappa2 fitted too, 0.001 mm. k2 within
+  // 0.015: kappa2 converts to OpenCV's k2 to the fourth power of r only
+  // (measured 0.055 and 0.057, kappa2's standard error 0.002 in k2).
+  for (const TrialLens& lens : {kSphere, kCylinder}) {
+    Case k = Basic(lens, 64);
+    k.camera.k1 = -0.05, k.camera.k2 = 0.05;
+    const Result r = Calibrate(k, {}, "k1 -0.05 k2 +0.05, fitted");
+    ExpectRecovers(r, "k1 and k2 fitted");
+    EXPECT_TRUE(r.fit.distortion.observable);
+    EXPECT_NEAR(r.fit.distortion_k1, -0.05, 0.01);
+    EXPECT_NEAR(r.fit.distortion_k2, 0.05, 0.015);
+    EXPECT_GT(r.fit.distortion_kappa2.std, 0);
   }
 }
 
@@ -359,6 +405,10 @@ TEST(CaptureNuisance, ToneCurveFromTheStepWedgeAndAWhiteBalanceChange) {
     const Result r = Calibrate(k, {}, "tone 2.8 + white balance");
     ExpectRecovers(r, "tone curve and white balance");
     EXPECT_TRUE(r.fit.tone_curve_fitted);
+    // The change is detected by its colour (blue / green 0.946 against a
+    // clear lens's 1 +- 2.5 %) and reported.
+    EXPECT_TRUE(r.fit.white_balance_change_suspected);
+    EXPECT_TRUE(Warned(r.fit, "white-balance change between the shots"));
     // Without the wedge in the layout the curve stays sRGB's and the gains
     // are off by more than 1 % (measured 1.2-1.3 %): what the wedge is for.
     CalibrationOptions o;
@@ -449,6 +499,59 @@ TEST(CaptureNuisance, Vignetting) {
   }
 }
 
+// ---- 8. JPEG: the gains' term from the files' own quantisation tables ---------------------
+
+TEST(CaptureNuisance, JpegGainTermFromTheFilesQuantisationTables) {
+  // The same exposures (and noise) coded at quality 95, 85 and 60 (libjpeg's
+  // tables: DC steps 2, 5 and 13 / 14): the gains' JPEG term, from each
+  // file's tables, grows as the quality falls, and covers the error (3 SE).
+  // Two seeds; a cylinder with the paper's transmissions.
+  const Camera cam;
+  const lgtsim::Chart& chart = HiChart(cam);
+  const std::array<int, 3> qualities = {95, 85, 60};
+  double worst_q85 = 0;
+  for (const uint64_t seed : {101, 102}) {
+    Case k = Basic(kCylinder, seed);
+    Shot ref;
+    ref.seed = seed + 50;
+    const std::vector<cv::Mat> e_ref = nuisance::Exposure(chart, cam, ref),
+                               e_cap = nuisance::Exposure(chart, cam, k.capture);
+    const cv::Mat ref8 = nuisance::EightBitFrame(e_ref, cam, ref),
+                  cap8 = nuisance::EightBitFrame(e_cap, cam, k.capture);
+    std::array<double, 3> previous{};
+    for (const int q : qualities) {
+      CalibrationOptions o;
+      o.layout = nuisance::FrameLayout(chart.layout, cam);
+      o.jpeg_systematics = true, o.undo_jpeg_colour = false;
+      const calibration::JpegDecoded r = calibration::DecodeJpegExactColour(nuisance::JpegFile(ref8, q),
+                                                                            "ref"),
+                                     c = calibration::DecodeJpegExactColour(nuisance::JpegFile(cap8, q),
+                                                                            "cap");
+      o.jpeg_quantisation = {r.quantisation, c.quantisation};
+      Case kq = k;
+      kq.camera.jpeg_quality = q;
+      const Result res{CalibrateCapture(r.linear, c.linear, *k.capture.lens, o), k.capture, kq.camera};
+      PrintFit(res.fit, kq, "JPEG q" + std::to_string(q) + " seed " + std::to_string(seed));
+      std::printf("    DC steps luma %d chroma %d; gain JPEG term %.3f%% %.3f%% %.3f%%\n",
+                  r.quantisation.luma_dc, r.quantisation.chroma_dc,
+                  100 * res.fit.gain[0].budget.jpeg / res.fit.gain[0].value,
+                  100 * res.fit.gain[1].budget.jpeg / res.fit.gain[1].value,
+                  100 * res.fit.gain[2].budget.jpeg / res.fit.gain[2].value);
+      ExpectRecovers(res, "JPEG q" + std::to_string(q), /*linear_data=*/q >= 85);
+      for (int ch = 0; ch < 3; ++ch) {
+        const double term = res.fit.gain[ch].budget.jpeg;
+        EXPECT_GT(term, previous[ch]) << "quality " << q << " channel " << ch;
+        previous[ch] = term;
+        const double g = k.capture.transmission[ch];
+        if (q == 85) worst_q85 = std::max(worst_q85, std::abs(res.fit.gain[ch].value / g - 1));
+      }
+      EXPECT_EQ(res.fit.jpeg_dc_steps[1][0], c.quantisation.luma_dc);
+    }
+  }
+  std::printf("JPEG q85 (coefficients decoded in floating point): worst gain error %.3f%%\n",
+              100 * worst_q85);
+}
+
 // ---- 8. JPEG chroma as coded -----------------------------------------------------------
 
 // `linear` as 8-bit sRGB through OpenCV's JPEG encoder (quality 85) into `path`.
@@ -481,8 +584,9 @@ TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
   WriteJpeg(rp, nuisance::Photograph(chart, k.camera, ref));
   WriteJpeg(cp, nuisance::Photograph(chart, k.camera, k.capture));
   // The YCbCr path, and libjpeg's RGB (OpenCV's imread) with its rounding undone.
-  const cv::Mat ref_ycc = calibration::ReadJpegExactColour(rp),
-                cap_ycc = calibration::ReadJpegExactColour(cp);
+  const calibration::JpegDecoded ref_file = calibration::ReadJpegExactColour(rp),
+                                 cap_file = calibration::ReadJpegExactColour(cp);
+  const cv::Mat &ref_ycc = ref_file.linear, &cap_ycc = cap_file.linear;
   auto libjpeg_rgb = [](const std::string& path) {
     cv::Mat rgb8;
     cv::cvtColor(cv::imread(path, cv::IMREAD_COLOR), rgb8, cv::COLOR_BGR2RGB);
@@ -491,18 +595,32 @@ TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
   const cv::Mat ref_rgb = libjpeg_rgb(rp), cap_rgb = libjpeg_rgb(cp);
   const calibration::JpegColourResult undone = calibration::UndoJpegColourRounding(ref_rgb);
   EXPECT_GT(undone.undone_fraction, 0.95);  // measured 0.98: the rest is clipped ink (R, G or B at 0)
-  // Where libjpeg's rounding inverts, both give the same colour (to 1e-3 of
-  // a level: float arithmetic); the rest are clipped pixels.
+  // Where libjpeg's rounding inverts, both give the same colour but for
+  // libjpeg's 8-bit Y, Cb, Cr (its integer IDCT's output, rounded: up to
+  // half a level each, 1.772 x that in blue through Cb), which the
+  // coefficients decoded in floating point do not have: within 1.5 levels,
+  // and within 0.6 levels on average (rounding alone: 0.47 for blue); the
+  // rest are clipped pixels.
   const cv::Mat diff = cv::abs(LinearToSrgb(undone.linear) - LinearToSrgb(ref_ycc)) * 255.0;
-  int same = 0;
+  int close = 0;
   for (int y = 0; y < diff.rows; ++y)
-    for (int x = 0; x < diff.cols; ++x) same += cv::norm(diff.at<cv::Vec3f>(y, x), cv::NORM_INF) < 1e-3;
-  EXPECT_GT(same, 0.95 * diff.total());
+    for (int x = 0; x < diff.cols; ++x) close += cv::norm(diff.at<cv::Vec3f>(y, x), cv::NORM_INF) <= 1.5;
+  const cv::Scalar mean_diff = cv::mean(diff);
+  std::printf(
+      "float coefficients vs libjpeg's 8-bit YCbCr: %.4f within 1.5 levels, mean |diff| %.3f %.3f %.3f\n",
+      close / double(diff.total()), mean_diff[0], mean_diff[1], mean_diff[2]);
+  EXPECT_GT(close, 0.95 * diff.total());
+  for (int c = 0; c < 3; ++c) EXPECT_LT(mean_diff[c], 0.6) << c;
+  EXPECT_EQ(ref_file.quantisation.luma_dc, 5);  // libjpeg's quality 85: 16 x 0.3, rounded
+  EXPECT_EQ(ref_file.quantisation.chroma_dc, 5);
+  EXPECT_EQ(ref_file.quantisation.chroma_subsampling_h, 2);  // OpenCV's default 4:2:0
+  EXPECT_EQ(ref_file.quantisation.chroma_subsampling_v, 2);
   CalibrationOptions o;
   o.layout = nuisance::FrameLayout(chart.layout, k.camera);
   o.undo_jpeg_colour = false;  // the chroma as coded: nothing to undo
+  o.jpeg_quantisation = {ref_file.quantisation, cap_file.quantisation};
   const LensCalibration a = CalibrateCapture(ref_ycc, cap_ycc, *k.capture.lens, o);
-  o.undo_jpeg_colour = true;
+  o.undo_jpeg_colour = true, o.jpeg_quantisation = {};  // RGB decoders: their tables unknown
   const LensCalibration b = CalibrateCapture(ref_rgb, cap_rgb, *k.capture.lens, o);
   const LensCalibration c =
       CalibrateCapture(TruncatingDecoder(ref_ycc), TruncatingDecoder(cap_ycc), *k.capture.lens, o);
@@ -511,19 +629,18 @@ TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
       "%.5f %.5f %.5f\n",
       a.vertex_distance_m.value * 1e3, b.vertex_distance_m.value * 1e3, c.vertex_distance_m.value * 1e3,
       a.vertex_distance_m.std * 1e3, a.gain[2].value, b.gain[2].value, c.gain[2].value);
-  // The YCbCr path's v equals that of libjpeg's RGB undone to a tenth of a
-  // standard error (the dots' colour is the same but at clipped pixels). The
-  // gains differ by the RGB decoder's rounding of each shot's white, which
-  // the RGB path keeps (its gain uses the images as decoded): at most half a
-  // level of each, sqrt(6) x the JPEG term (half a level / sqrt(3) of each,
-  // in quadrature). The truncating decoder's rounding cannot be undone, and
-  // the RGB path says so.
-  EXPECT_LT(std::abs(a.vertex_distance_m.value - b.vertex_distance_m.value), 0.1 * a.vertex_distance_m.std);
+  // The coefficient path's v equals that of libjpeg's RGB undone to half a
+  // standard error (measured 0.21): the dots' colour differs by libjpeg's
+  // 8-bit rounding of Y, Cb and Cr only. The gains differ by the RGB
+  // decoder's roundings of each shot's white, which the RGB path keeps (its
+  // gain uses the images as decoded): within sqrt(6) x the JPEG term. The
+  // truncating decoder's rounding cannot be undone, and the RGB path says so.
+  EXPECT_LT(std::abs(a.vertex_distance_m.value - b.vertex_distance_m.value), 0.5 * a.vertex_distance_m.std);
   for (int ch = 0; ch < 3; ++ch)
     EXPECT_LE(std::abs(a.gain[ch].value - b.gain[ch].value), std::sqrt(6.0) * a.gain[ch].budget.jpeg);
   EXPECT_FALSE(Warned(a, "do not decode like libjpeg's"));
   EXPECT_TRUE(Warned(c, "do not decode like libjpeg's"));
-  ExpectRecovers({a, k.capture, k.camera}, "YCbCr path", /*linear_data=*/false);
+  ExpectRecovers({a, k.capture, k.camera}, "coefficient path");
   // Bad files: truncated, not a JPEG, missing.
   std::string bytes;
   {

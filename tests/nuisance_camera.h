@@ -26,8 +26,10 @@
 //  6. the camera's white balance (per-channel multipliers on the raw values,
 //     which may change between the shots), its tone curve (sRGB, or a pure
 //     power law code = l^(1 / tone_gamma)), 8 bits, optionally JPEG
-//     (cv::imencode); decoded back to "linear" as sRGB, as a user who
-//     does not know the camera's curve would.
+//     (cv::imencode; PhotographJpeg returns the file, which the tests decode
+//     with the calibration's reader as `lgtsim calibrate` does); decoded
+//     back to "linear" as sRGB, as a user who does not know the camera's
+//     curve would.
 // The chart has a grey step wedge (ChartOptions::step_wedge) from which the
 // calibration fits the tone curve.
 #pragma once
@@ -188,8 +190,9 @@ inline cv::Mat Geometry(const cv::Mat& chart, const cv::Mat& undistorted, const 
   return frame;
 }
 
-// Steps 5-6: noise (on a Bayer mosaic or per channel), 8-bit sRGB, JPEG; back to linear.
-inline cv::Mat Record(const std::vector<cv::Mat>& electrons, const Camera& cam, const Shot& shot) {
+// Steps 5-6 up to the 8-bit frame (BGR, as OpenCV's encoders take it): noise
+// (on a Bayer mosaic or per channel), white balance, tone curve, 8 bits.
+inline cv::Mat EightBitFrame(const std::vector<cv::Mat>& electrons, const Camera& cam, const Shot& shot) {
   const uint64_t seed = shot.seed;
   cv::RNG rng(seed);
   const cv::Size size = cam.frame;
@@ -228,18 +231,28 @@ inline cv::Mat Record(const std::vector<cv::Mat>& electrons, const Camera& cam, 
   }
   cv::Mat bgr8;
   cv::cvtColor(rgb_code, bgr8, cv::COLOR_RGB2BGR);
-  if (cam.jpeg_quality > 0) {
-    std::vector<uint8_t> buf;
-    cv::imencode(".jpg", bgr8, buf, {cv::IMWRITE_JPEG_QUALITY, cam.jpeg_quality});
-    bgr8 = cv::imdecode(buf, cv::IMREAD_COLOR);
-  }
+  return bgr8;
+}
+
+// The camera's JPEG file (OpenCV's encoder, libjpeg's 4:2:0 at jpeg_quality).
+inline std::vector<uint8_t> JpegFile(const cv::Mat& bgr8, int quality) {
+  std::vector<uint8_t> buf;
+  cv::imencode(".jpg", bgr8, buf, {cv::IMWRITE_JPEG_QUALITY, quality});
+  return buf;
+}
+
+// Steps 5-6 and back to "linear" as sRGB: 8 bits, JPEG (decoded by OpenCV's
+// libjpeg to rounded RGB) when jpeg_quality > 0.
+inline cv::Mat Record(const std::vector<cv::Mat>& electrons, const Camera& cam, const Shot& shot) {
+  cv::Mat bgr8 = EightBitFrame(electrons, cam, shot);
+  if (cam.jpeg_quality > 0) bgr8 = cv::imdecode(JpegFile(bgr8, cam.jpeg_quality), cv::IMREAD_COLOR);
   cv::Mat rgb8;
   cv::cvtColor(bgr8, rgb8, cv::COLOR_BGR2RGB);
   return DecodeEightBit(rgb8);
 }
 
-// One photograph, CV_32FC3 linear RGB (through 8 bits).
-inline cv::Mat Photograph(const lgtsim::Chart& hi_chart, const Camera& cam, const Shot& s) {
+// Steps 1-4: the electrons of each channel (R, G, B) of one photograph.
+inline std::vector<cv::Mat> Exposure(const lgtsim::Chart& hi_chart, const Camera& cam, const Shot& s) {
   cv::Mat chart;
   cv::extractChannel(hi_chart.image, chart, 1);
   if (s.occluder) {
@@ -273,7 +286,17 @@ inline cv::Mat Photograph(const lgtsim::Chart& hi_chart, const Camera& cam, cons
     const double t = s.lens ? s.transmission[ch] : 1.0;
     electrons[ch] = img.mul(vignetting) * (0.8 * cam.full_well_e * t);
   }
-  return Record(electrons, cam, s);
+  return electrons;
+}
+
+// One photograph, CV_32FC3 linear RGB (through 8 bits).
+inline cv::Mat Photograph(const lgtsim::Chart& hi_chart, const Camera& cam, const Shot& s) {
+  return Record(Exposure(hi_chart, cam, s), cam, s);
+}
+
+// One photograph as the camera's JPEG file (jpeg_quality > 0).
+inline std::vector<uint8_t> PhotographJpeg(const lgtsim::Chart& hi_chart, const Camera& cam, const Shot& s) {
+  return JpegFile(EightBitFrame(Exposure(hi_chart, cam, s), cam, s), cam.jpeg_quality);
 }
 
 // The camera as OpenCV's cv::FileStorage writes cv::calibrateCamera's result.
