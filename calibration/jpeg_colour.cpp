@@ -107,15 +107,15 @@ void JpegWarning(j_common_ptr cinfo, int level) {
   if (level < 0) JpegErrorExit(cinfo);
 }
 
-// The component planes (CV_32F, levels, before colour conversion) of a JPEG
-// in memory, from its coefficients dequantised with its own tables and
-// inverse-transformed in floating point, each plane at its own (possibly
-// subsampled) size; false with `err.message` on failure.
 struct Plane {
   cv::Mat samples;
   int h_factor = 1, v_factor = 1;  // its subsampling: the image's size over the plane's
 };
 
+// The component planes (CV_32F, levels, before colour conversion) of a JPEG
+// in memory, from its coefficients dequantised with its own tables and
+// inverse-transformed in floating point, each plane at its own (possibly
+// subsampled) size; false with `err.message` on failure.
 bool DecodePlanes(const std::vector<uint8_t>& bytes, JpegErrorManager& err, std::vector<Plane>& planes,
                   JpegQuantisation& q, cv::Size& size) {
   jpeg_decompress_struct cinfo;
