@@ -41,7 +41,7 @@
 //     and both are centroided per channel to sub-pixel accuracy (fiducials.h);
 //  2. magnification: a Ceres problem, one LensMagnificationResidual (px) per
 //     dot and channel, Huber loss at three robust sigmas, a prior on dphi;
-//     without a camera model, the camera's radial distortion kappa too
+//     without a camera model, the camera's radial distortion kappa1, kappa2 too
 //     (residuals.h's RadialUndistortion, about the image centre);
 //  3. vertex distance and dispersion: a second Ceres problem, one
 //     VertexMagnificationResidual per channel and observable meridian,
