@@ -837,6 +837,10 @@ TEST_F(CalibrateCli, ChartCaptureCalibrateFromJpegFiles) {
   const nlohmann::json truth = lgtsim::ReadJsonFile(d + "/cap_truth.json");
   EXPECT_EQ(j["colour_decoding"], nlohmann::json({"ycbcr", "ycbcr"}));
   EXPECT_EQ(j["jpeg_colour_undone_fraction"], nlohmann::json({0.0, 0.0}));  // nothing to undo
+  // The files' quantisation tables were read (the gains' JPEG term comes from them).
+  for (int i = 0; i < 2; ++i)
+    for (int k = 0; k < 2; ++k) EXPECT_GT(j["jpeg_dc_steps"][i][k].get<int>(), 0) << i << " " << k;
+  EXPECT_GT(j["standard_error_budget"]["gain"][2]["jpeg"].get<double>(), 0);
   const double v = j["vertex_distance_mm"].get<double>(), v_std = j["vertex_distance_std_mm"].get<double>();
   EXPECT_LT(std::abs(v - 54), 1.0);
   EXPECT_LT(std::abs(v - 54), kSigmas * v_std);
