@@ -138,6 +138,20 @@ struct BenchCommand {
       fp_gather.push_back(fp.gather_ms);
       fp_build.push_back(fp.build_ms);
     }
+    // A new eye on a kept scene (a viewer's frame): the Renderer keeps the
+    // eye-independent pyramid, so only the rays and the gather are paid.
+    // The eyes alternate by 1e-3 D, which leaves the pyramid's planes as they are.
+    std::vector<double> fp_new_eye;
+    {
+      Renderer renderer(s, fp_settings);
+      renderer.Render(e);
+      for (int i = 0; i < runs; ++i) {
+        Eye other = e;
+        other.refraction.sphere_D += i % 2 == 0 ? 1e-3 : 0;
+        const RenderResult r = renderer.Render(other);
+        fp_new_eye.push_back(r.build_ms + r.gather_ms);
+      }
+    }
     ref.reconstruction = Reconstruction::kLinear;
     const cv::Mat linear_reference = EncodeEightBit(tracer.Trace(e, ref));
     const ImageComparison fp_score = Compare(linear_reference, EncodeEightBit(fp.image(win)));
@@ -158,6 +172,7 @@ struct BenchCommand {
                           {"footprint",
                            {{"build_ms", Median(fp_build)},
                             {"gather_ms", Median(fp_gather)},
+                            {"new_eye_ms", Median(fp_new_eye)},
                             {"cells", fp.ray_count},
                             {"lattice_radius", fp.footprints.radius_steps},
                             {"ssim", fp_score.ssim},
@@ -203,6 +218,7 @@ struct BenchCommand {
     out["equal_time_spp"] = equal;
     out["tree_over_raytrace_ratio"] = tree.ray_count / equal;
     out["footprint_over_one_spp"] = (Median(fp_build) + Median(fp_gather)) / ms_per_spp;
+    out["footprint_new_eye_over_one_spp"] = Median(fp_new_eye) / ms_per_spp;
     out["peak_rss_mb"] = PeakRssMb();
     return out;
   }
@@ -246,8 +262,10 @@ struct BenchCommand {
         r["equal_time_spp"].get<double>(), r["tree_over_raytrace_ratio"].get<double>());
     std::printf(
         "footprint gather (build + gather) = %.3f of the 1-spp trace's time (scored against the "
-        "linear-reconstruction trace)\n",
-        r["footprint_over_one_spp"].get<double>());
+        "linear-reconstruction trace); a new eye with the scene's pyramid kept (a viewer's frame): %.1f ms = "
+        "%.3f of it (1-spp trace %.1f ms)\n",
+        r["footprint_over_one_spp"].get<double>(), r["footprint"]["new_eye_ms"].get<double>(),
+        r["footprint_new_eye_over_one_spp"].get<double>(), r["raytrace"][0]["ms"].get<double>());
     std::printf("peak RSS %.0f MB\n", r["peak_rss_mb"].get<double>());
   }
 

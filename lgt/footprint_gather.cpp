@@ -5,10 +5,10 @@
 
 #include <opencv2/imgproc.hpp>
 
-#include <immintrin.h>
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstring>
 
 #include "core/error.h"
 
@@ -189,29 +189,55 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
 
 namespace {
 
-// 2 x 2 box means, the last row/column repeated when a side is odd.
-cv::Mat HalveBox(const cv::Mat& in) {
-  const int W = (in.cols + 1) / 2, H = (in.rows + 1) / 2, ch = in.channels();
-  cv::Mat out(H, W, in.type());
+// Pyramid levels are planar: `channels` rows of `width` floats side by side
+// in each row of a CV_32FC1 Mat, with kRowSlack floats to spare at the end,
+// so that a kernel can load a whole vector from any texel of a row.
+constexpr int kRowSlack = 16;
+cv::Mat PlanarLevel(int rows, int width, int channels) {
+  return cv::Mat(rows, channels * width + kRowSlack, CV_32FC1, cv::Scalar(0));
+}
+
+// 2 x 2 box means of a planar level `width` texels wide, the last
+// row/column repeated when a side is odd.
+cv::Mat HalveBox(const cv::Mat& in, int width, int channels) {
+  const int W = (width + 1) / 2, H = (in.rows + 1) / 2;
+  cv::Mat out = PlanarLevel(H, W, channels);
   tbb::parallel_for(0, H, [&](int y) {
     const float* r0 = in.ptr<float>(std::min(2 * y, in.rows - 1));
     const float* r1 = in.ptr<float>(std::min(2 * y + 1, in.rows - 1));
     float* o = out.ptr<float>(y);
+    for (int c = 0; c < channels; ++c)
+      for (int x = 0; x < W; ++x) {
+        const int x0 = c * width + 2 * x, x1 = c * width + std::min(2 * x + 1, width - 1);
+        o[c * W + x] = 0.25f * (r0[x0] + r0[x1] + r1[x0] + r1[x1]);
+      }
+  });
+  return out;
+}
+
+// Level 1 of the colour (CV_32FC3, interleaved) as a planar level.
+cv::Mat ColorLevel1(const cv::Mat& color) {
+  const int W = (color.cols + 1) / 2, H = (color.rows + 1) / 2;
+  cv::Mat out = PlanarLevel(H, W, 3);
+  tbb::parallel_for(0, H, [&](int y) {
+    const float* r0 = color.ptr<float>(std::min(2 * y, color.rows - 1));
+    const float* r1 = color.ptr<float>(std::min(2 * y + 1, color.rows - 1));
+    float* o = out.ptr<float>(y);
     for (int x = 0; x < W; ++x) {
-      const int x0 = 2 * x * ch, x1 = std::min(2 * x + 1, in.cols - 1) * ch;
-      for (int c = 0; c < ch; ++c)
-        o[x * ch + c] = 0.25f * (r0[x0 + c] + r0[x1 + c] + r1[x0 + c] + r1[x1 + c]);
+      const int x0 = 3 * 2 * x, x1 = 3 * std::min(2 * x + 1, color.cols - 1);
+      for (int c = 0; c < 3; ++c) o[c * W + x] = 0.25f * (r0[x0 + c] + r0[x1 + c] + r1[x0 + c] + r1[x1 + c]);
     }
   });
   return out;
 }
 
-// Level 1 of plane k: the 2 x 2 means of [P <= k] and I [P <= k], taken
-// straight from the pixels (the sums HalveBox would add, in its order, the
-// last row/column repeated when a side is odd), without a full-size copy.
+// Level 1 of plane k: the 2 x 2 means of [P <= k] and I [P <= k] (planar:
+// Q, then S r g b), taken straight from the pixels (the sums HalveBox would
+// add, in its order, the last row/column repeated when a side is odd),
+// without a full-size copy.
 cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
   const int W = (color.cols + 1) / 2, H = (color.rows + 1) / 2;
-  cv::Mat out(H, W, CV_32FC4);
+  cv::Mat out = PlanarLevel(H, W, 4);
   tbb::parallel_for(0, H, [&](int y) {
     const int ya = std::min(2 * y, color.rows - 1), yb = std::min(2 * y + 1, color.rows - 1);
     const uint8_t* p0 = index.ptr<uint8_t>(ya);
@@ -223,10 +249,10 @@ cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
       const int xa = 2 * x, xb = std::min(2 * x + 1, color.cols - 1);
       const float i00 = p0[xa] <= k ? 1.f : 0.f, i01 = p0[xb] <= k ? 1.f : 0.f;
       const float i10 = p1[xa] <= k ? 1.f : 0.f, i11 = p1[xb] <= k ? 1.f : 0.f;
-      o[4 * x] = 0.25f * (i00 + i01 + i10 + i11);
+      o[x] = 0.25f * (i00 + i01 + i10 + i11);
       for (int c = 0; c < 3; ++c)
-        o[4 * x + 1 + c] = 0.25f * (i00 * c0[3 * xa + c] + i01 * c0[3 * xb + c] + i10 * c1[3 * xa + c] +
-                                    i11 * c1[3 * xb + c]);
+        o[(1 + c) * W + x] = 0.25f * (i00 * c0[3 * xa + c] + i01 * c0[3 * xb + c] + i10 * c1[3 * xa + c] +
+                                      i11 * c1[3 * xb + c]);
     }
   });
   return out;
@@ -252,8 +278,10 @@ PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int le
   cv::split(padded_color, channels_);
   planes_.assign(levels, std::vector<cv::Mat>(plane_count - 1));
   if (levels == 0) return;
-  color_.push_back(HalveBox(padded_color));
-  for (int L = 2; L <= levels; ++L) color_.push_back(HalveBox(color_.back()));
+  widths_.push_back((padded_color.cols + 1) / 2);
+  for (int L = 2; L <= levels; ++L) widths_.push_back((widths_.back() + 1) / 2);
+  color_.push_back(ColorLevel1(padded_color));
+  for (int L = 2; L <= levels; ++L) color_.push_back(HalveBox(color_.back(), widths_[L - 2], 3));
   auto want = [&](int L, int k) {
     return wanted.empty() || (k < int(wanted[L - 1].size()) && wanted[L - 1][k]);
   };
@@ -265,7 +293,7 @@ PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int le
       if (want(L, k)) top = L;
     cv::Mat level;
     for (int L = 1; L <= top; ++L) {
-      level = L == 1 ? PlaneLevel1(padded_color, index_, k) : HalveBox(level);
+      level = L == 1 ? PlaneLevel1(padded_color, index_, k) : HalveBox(level, widths_[L - 2], 4);
       if (want(L, k)) planes_[L - 1][k] = level;
     }
   });
@@ -398,13 +426,62 @@ struct PacketWeights {
   std::vector<std::vector<float>> lanes;
 };
 
+// A level-0 step's nonzero taps: each tap's weight and its offset in the
+// padded level-0 images (row-major, `stride` floats a row) from the pixel,
+// in the order every level-0 sum takes them (rows, then columns).
+struct BaseTap {
+  float w;
+  int offset;
+};
+struct BaseTaps {
+  int n = 0;
+  BaseTap tap[16];
+};
+BaseTaps TapsOf(const AxisWeights& ax, const AxisWeights& ay, int stride) {
+  BaseTaps t;
+  for (int j = 0; j < 4; ++j) {
+    if (ay.w[j] == 0) continue;
+    for (int i = 0; i < 4; ++i) {
+      const float w = ax.w[i] * ay.w[j];
+      if (w != 0) t.tap[t.n++] = {w, (ay.j0 + j) * stride + ax.j0 + i};
+    }
+  }
+  return t;
+}
+
+// Level L >= 1, one slice of a packet's lanes (all 16, or 8 from lane 0 or
+// 8): lane l's texel for weight slot i is base + index[l] + i (from the
+// packet's first texel, x0 >> L) and its weight w[i][l].
+struct SliceWeights {
+  int base, slots;
+  int32_t index[kLanes];
+  float w[4][kLanes];
+};
+
 struct Step {
   int first, last;  // the planes of the beam's group
   int level;
-  float weight_sum;  // level 0: the taps' weights added in SeeBase's order (the A of a footprint wholly hit)
   std::vector<AxisWeights> x, y;  // level 0: one each; level L: 2^L phases
   PacketWeights packet;           // level L >= 1
+  std::vector<std::array<SliceWeights, 3>>
+      slices;     // level L >= 1, per packet phase: 16 lanes, 8 from 0, 8 from 8
+  BaseTaps taps;  // level 0
 };
+
+SliceWeights MakeSliceWeights(const std::vector<AxisWeights>& x, int level, int p, int h, int lanes) {
+  const int mask = (1 << level) - 1;
+  auto rel = [&](int l) { return ((p + h + l) >> level) + x[(p + h + l) & mask].j0; };
+  SliceWeights sw{1 << 30, 0, {}, {}};
+  for (int l = 0; l < lanes; ++l) sw.base = std::min(sw.base, rel(l));
+  for (int l = 0; l < lanes; ++l) {
+    sw.index[l] = rel(l) - sw.base;
+    for (int i = 0; i < 4; ++i) {
+      sw.w[i][l] = x[(p + h + l) & mask].w[i];
+      if (sw.w[i][l] != 0) sw.slots = std::max(sw.slots, i + 1);
+    }
+  }
+  return sw;
+}
 
 PacketWeights MakePacketWeights(const std::vector<AxisWeights>& x, int level) {
   const int n = 1 << level;
@@ -426,17 +503,13 @@ PacketWeights MakePacketWeights(const std::vector<AxisWeights>& x, int level) {
   return pw;
 }
 
-Step MakeStep(const FootprintGroup& group) {
+Step MakeStep(const FootprintGroup& group, int stride) {
   const Footprint& f = group.footprint;
-  Step s{group.first, group.last, f.level, 0.f, {}, {}, {}};
+  Step s{group.first, group.last, f.level, {}, {}, {}, {}, {}};
   if (f.level == 0) {
     s.x.push_back(TentWeights(f.ox, f.wx));
     s.y.push_back(TentWeights(f.oy, f.wy));
-    for (int j = 0; j < 4; ++j)
-      for (int i = 0; i < 4; ++i) {
-        const float w = s.x[0].w[i] * s.y[0].w[j];
-        if (w != 0 && s.y[0].w[j] != 0) s.weight_sum += w;
-      }
+    s.taps = TapsOf(s.x[0], s.y[0], stride);
     return s;
   }
   const int n = 1 << f.level;
@@ -445,174 +518,153 @@ Step MakeStep(const FootprintGroup& group) {
     s.y.push_back(BoxWeights((phase + f.oy + 0.5) / n, f.wy / n));
   }
   s.packet = MakePacketWeights(s.x, f.level);
+  for (int p = 0; p < n; ++p)
+    s.slices.push_back({MakeSliceWeights(s.x, f.level, p, 0, kLanes),
+                        MakeSliceWeights(s.x, f.level, p, 0, kLanes / 2),
+                        MakeSliceWeights(s.x, f.level, p, kLanes / 2, kLanes / 2)});
   return s;
 }
 
-// What a packet of adjacent pixels' footprints see on one plane group.
-struct Seen {
-  float a[kLanes], n[kLanes], c[3][kLanes], f[3][kLanes];
+// The packet kernel is written once, with GCC's vector extensions (one lane
+// per pixel), and compiled twice: for the build's target and, where the CPU
+// has it, for AVX-512. Every lane gets the same IEEE operations in the same
+// order (no FMA contraction) whatever the vector width, so the two give
+// bit-identical images. Hand-written because the gather's sums are specific
+// to this model (no library kernel computes them).
+#define LGTSIM_INLINE inline __attribute__((always_inline))
+// W lanes of a packet: W = 16 with AVX-512, else 8 (one AVX2 register; a
+// packet is then two slices, so that each slice's accumulators stay in
+// registers).
+template <int W>
+struct Lanes;
+template <>
+struct Lanes<8> {
+  typedef float F __attribute__((vector_size(32)));
+  typedef int32_t I __attribute__((vector_size(32)));
+  typedef uint8_t B __attribute__((vector_size(8)));
+};
+template <>
+struct Lanes<16> {
+  typedef float F __attribute__((vector_size(64)));
+  typedef int32_t I __attribute__((vector_size(64)));
+  typedef uint8_t B __attribute__((vector_size(16)));
+};
+template <int W>
+struct Slice {
+  using F = typename Lanes<W>::F;
+  using I = typename Lanes<W>::I;
+  using B = typename Lanes<W>::B;
+  static LGTSIM_INLINE F Load(const float* p) {
+    F v;
+    std::memcpy(&v, p, sizeof v);
+    return v;
+  }
+  static LGTSIM_INLINE I LoadPlanes(const uint8_t* p) {
+    B b;
+    std::memcpy(&b, p, sizeof b);
+    return __builtin_convertvector(b, I);
+  }
+  static LGTSIM_INLINE F Select(I mask, F v) { return (F)(mask & (I)v); }  // v where mask, else +0
+  static LGTSIM_INLINE bool Any(I mask) {
+    for (int l = 0; l < W; ++l)
+      if (mask[l]) return true;
+    return false;
+  }
+  // What the slice's footprints see on one plane group.
+  struct Seen {
+    F a, n, c[3], f[3];
+  };
 };
 
-// A level-0 step's nonzero taps for the packet at padded (x0, y0): each
-// tap's weight and the pyramid position of its first lane, in the order
-// every level-0 kernel sums them (rows, then columns; the weights are the
-// packet's, so every lane's access is contiguous). One home for the tap
-// walk of SeeBase, SeeBaseWhole and their AVX-512 twins.
-struct BaseTap {
-  float w;
-  int row, col;
+struct WholeBeams;
+struct GatherContext {
+  const FootprintRays& rays;
+  const PlanePyramid& pyramid;
+  const std::vector<Step>& steps;        // like rays.groups
+  const std::vector<WholeBeams>& whole;  // [k0 * plane_count + k1], built for the pairs in the window
+  const cv::Mat& first_plane;            // CV_8UC1, unpadded: the nearest plane within reach of each pixel
+  const cv::Mat& last_plane;             // CV_8UC1, unpadded: the farthest
+  const uint8_t* index;                  // the padded level-0 plane map and colour channels, continuous
+  const float* channel[3];
 };
-struct BaseTaps {
-  int n = 0;
-  BaseTap tap[16];
-};
-BaseTaps TapsOf(const Step& st, int x0, int y0) {
-  const AxisWeights& ax = st.x[0];
-  const AxisWeights& ay = st.y[0];
-  BaseTaps t;
+
+// Level 0, the slice of W lanes from `pixel` (the offset of its first lane
+// in the padded level-0 images). A tap hits when its plane is in the group,
+// is nearer when before it.
+template <int W>
+LGTSIM_INLINE void SeeBase(const GatherContext& g, const Step& st, int pixel, typename Slice<W>::Seen& s) {
+  using V = Slice<W>;
+  const typename V::I first = typename V::I{} + st.first, last = typename V::I{} + st.last;
+  for (int t = 0; t < st.taps.n; ++t) {
+    const BaseTap tap = st.taps.tap[t];
+    const int at = pixel + tap.offset;
+    const typename V::I p = V::LoadPlanes(g.index + at);
+    const typename V::F wv = typename V::F{} + tap.w;
+    const typename V::F hit = V::Select((p >= first) & (p <= last), wv), near = V::Select(p < first, wv);
+    s.a += hit;
+    s.n += near;
+    for (int ch = 0; ch < 3; ++ch) {
+      const typename V::F v = V::Load(g.channel[ch] + at);
+      s.c[ch] += hit * v;
+      s.f[ch] += wv * v;
+    }
+  }
+}
+
+// Level L >= 1: for each of the slice's lanes and each weight slot, the
+// texel is fetched by one vector load and a permutation (the level is
+// planar), from the cumulative means up to the group's last plane (1 and the
+// mean colour for the farthest plane) and up to the plane before its first
+// (0 for the nearest). `whole`: the group holds every plane within the
+// packet's reach, so those means are exactly 1 and 0 and the plane pyramid
+// need not be read. A = Q_last - Q_before, N = Q_before, C = S_last -
+// S_before, F the mean colour.
+template <int W>
+LGTSIM_INLINE void SeeLevel(const PlanePyramid& pyr, const Step& st, bool whole, int x0, int y0, int h,
+                            typename Slice<W>::Seen& s) {
+  using V = Slice<W>;
+  using F = typename V::F;
+  static_assert(W == kLanes || W == kLanes / 2);
+  const int L = st.level, mask = (1 << L) - 1, width = pyr.width(L);
+  const SliceWeights& sw = st.slices[x0 & mask][W == kLanes ? 0 : 1 + h / W];
+  const AxisWeights& ay = st.y[y0 & mask];
+  const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + sw.base;
+  const bool farthest = whole || st.last == pyr.plane_count() - 1, nearest = whole || st.first == 0;
+  typename V::I index;
+  std::memcpy(&index, sw.index, sizeof index);
+  F q1 = {}, q0 = {}, s1[3] = {}, s0[3] = {};
   for (int j = 0; j < 4; ++j) {
     if (ay.w[j] == 0) continue;
-    for (int i = 0; i < 4; ++i) {
-      const float w = ax.w[i] * ay.w[j];
-      if (w != 0) t.tap[t.n++] = {w, y0 + ay.j0 + j, x0 + ax.j0 + i};
-    }
-  }
-  return t;
-}
-
-// Level 0, pixels x0 .. x0 + lanes - 1 of padded row y0 (the step's offsets
-// not yet applied). A tap hits when its plane is in the group, is nearer
-// when before it.
-void SeeBase(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
-  const BaseTaps taps = TapsOf(st, x0, y0);
-  for (int t = 0; t < taps.n; ++t) {
-    const auto [w, row, col] = taps.tap[t];
-    const uint8_t* P = pyr.index().ptr<uint8_t>(row) + col;
-    const float* R = pyr.channel(0).ptr<float>(row) + col;
-    const float* G = pyr.channel(1).ptr<float>(row) + col;
-    const float* B = pyr.channel(2).ptr<float>(row) + col;
-    for (int l = 0; l < lanes; ++l) {
-      const int p = P[l];
-      const float hit = p >= st.first && p <= st.last ? w : 0.f, near = p < st.first ? w : 0.f;
-      s.a[l] += hit;
-      s.n[l] += near;
-      s.c[0][l] += hit * R[l];
-      s.c[1][l] += hit * G[l];
-      s.c[2][l] += hit * B[l];
-      s.f[0][l] += w * R[l];
-      s.f[1][l] += w * G[l];
-      s.f[2][l] += w * B[l];
-    }
-  }
-}
-
-// SeeBase for a group that holds every plane within the packet's reach: every
-// tap hits, so A is the weights' sum, N is 0 and C is F, the same sums in the
-// same order as SeeBase's (bit for bit), without reading the plane map.
-void SeeBaseWhole(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
-  const BaseTaps taps = TapsOf(st, x0, y0);
-  for (int t = 0; t < taps.n; ++t) {
-    const auto [w, row, col] = taps.tap[t];
-    for (int ch = 0; ch < 3; ++ch) {
-      const float* C = pyr.channel(ch).ptr<float>(row) + col;
-      for (int l = 0; l < lanes; ++l) s.f[ch][l] += w * C[l];
-    }
-  }
-  for (int l = 0; l < lanes; ++l) {
-    s.a[l] = st.weight_sum;
-    s.n[l] = 0;
-    for (int ch = 0; ch < 3; ++ch) s.c[ch][l] = s.f[ch][l];
-  }
-}
-
-// One texel row of level L as a group sees it: the cumulative means up to
-// the group's last plane (1 and the mean colour for the farthest plane) and
-// up to the plane before its first (0 for the nearest).
-struct GroupRow {
-  const float *last, *before, *color;  // CV_32FC4 rows (or null), CV_32FC3 row
-  // Texel i: A = Q_last - Q_before, N = Q_before, C = S_last - S_before, F.
-  void At(int i, float& a, float& n, float c[3], float f[3]) const {
-    const float* col = color + 3 * i;
-    const float q1 = last ? last[4 * i] : 1.f, q0 = before ? before[4 * i] : 0.f;
-    a = q1 - q0;
-    n = q0;
-    for (int ch = 0; ch < 3; ++ch) {
-      const float s1 = last ? last[4 * i + 1 + ch] : col[ch], s0 = before ? before[4 * i + 1 + ch] : 0.f;
-      c[ch] = s1 - s0;
-      f[ch] = col[ch];
-    }
-  }
-};
-GroupRow RowOf(const PlanePyramid& pyr, const Step& st, int ty, int tx) {
-  const int L = st.level;
-  const bool farthest = st.last == pyr.plane_count() - 1;
-  return {farthest ? nullptr : pyr.plane(L, st.last).ptr<float>(ty) + 4 * tx,
-          st.first == 0 ? nullptr : pyr.plane(L, st.first - 1).ptr<float>(ty) + 4 * tx,
-          pyr.color(L).ptr<float>(ty) + 3 * tx};
-}
-
-// Level L >= 1: each lane looks up its own phase's weights.
-void SeeLevel(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
-  const int L = st.level, mask = (1 << L) - 1;
-  const AxisWeights& ay = st.y[y0 & mask];
-  const int ty = (y0 >> L) + ay.j0;
-  for (int l = 0; l < lanes; ++l) {
-    const int x = x0 + l;
-    const AxisWeights& ax = st.x[x & mask];
-    const int tx = (x >> L) + ax.j0;
-    float a = 0, n = 0, c[3] = {0, 0, 0}, f[3] = {0, 0, 0};
-    for (int j = 0; j < 4; ++j) {
-      if (ay.w[j] == 0) continue;
-      const GroupRow row = RowOf(pyr, st, ty + j, tx);
-      for (int i = 0; i < 4; ++i) {
-        const float w = ax.w[i] * ay.w[j];
-        if (w == 0) continue;
-        float ta, tn, tc[3], tf[3];
-        row.At(i, ta, tn, tc, tf);
-        a += w * ta;
-        n += w * tn;
-        for (int ch = 0; ch < 3; ++ch) {
-          c[ch] += w * tc[ch];
-          f[ch] += w * tf[ch];
-        }
+    const float wy = ay.w[j];
+    const float* color = pyr.color(L).ptr<float>(ty + j) + tx;
+    const float* last = farthest ? nullptr : pyr.plane(L, st.last).ptr<float>(ty + j) + tx;
+    const float* before = nearest ? nullptr : pyr.plane(L, st.first - 1).ptr<float>(ty + j) + tx;
+    for (int i = 0; i < sw.slots; ++i) {
+      const F w = V::Load(sw.w[i]) * wy;
+      auto texel = [&](const float* row, int channel) __attribute__((always_inline)) {
+        return __builtin_shuffle(V::Load(row + channel * width + i), index);
+      };
+      F col[3];
+      for (int ch = 0; ch < 3; ++ch) {
+        col[ch] = texel(color, ch);
+        s.f[ch] += w * col[ch];
+      }
+      if (last) {
+        q1 += w * texel(last, 0);
+        for (int ch = 0; ch < 3; ++ch) s1[ch] += w * texel(last, 1 + ch);
+      } else {
+        q1 += w;
+        for (int ch = 0; ch < 3; ++ch) s1[ch] += w * col[ch];
+      }
+      if (before) {
+        q0 += w * texel(before, 0);
+        for (int ch = 0; ch < 3; ++ch) s0[ch] += w * texel(before, 1 + ch);
       }
     }
-    s.a[l] = a;
-    s.n[l] = n;
-    for (int ch = 0; ch < 3; ++ch) {
-      s.c[ch][l] = c[ch];
-      s.f[ch][l] = f[ch];
-    }
   }
-}
-
-// SeeLevel for a group that holds every plane within the packet's reach:
-// each texel's cumulative means are then exactly 1 and 0 before and the mean
-// colour, so A is the weights' sum, N is 0 and C is F, bit for bit as
-// SeeLevel adds them, without reading the plane pyramid.
-void SeeLevelWhole(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes, Seen& s) {
-  const int L = st.level, mask = (1 << L) - 1;
-  const AxisWeights& ay = st.y[y0 & mask];
-  const int ty = (y0 >> L) + ay.j0;
-  for (int l = 0; l < lanes; ++l) {
-    const int x = x0 + l;
-    const AxisWeights& ax = st.x[x & mask];
-    const int tx = (x >> L) + ax.j0;
-    float a = 0, f[3] = {0, 0, 0};
-    for (int j = 0; j < 4; ++j) {
-      if (ay.w[j] == 0) continue;
-      const float* col = pyr.color(L).ptr<float>(ty + j) + 3 * tx;
-      for (int i = 0; i < 4; ++i) {
-        const float w = ax.w[i] * ay.w[j];
-        if (w == 0) continue;
-        a += w;
-        for (int ch = 0; ch < 3; ++ch) f[ch] += w * col[3 * i + ch];
-      }
-    }
-    s.a[l] = a;
-    s.n[l] = 0;
-    for (int ch = 0; ch < 3; ++ch) s.c[ch][l] = s.f[ch][l] = f[ch];
-  }
+  s.a = q1 - q0;
+  s.n = q0;
+  for (int ch = 0; ch < 3; ++ch) s.c[ch] = s1[ch] - s0[ch];
 }
 
 // True when no footprint of the packet meets the group or a nearer plane
@@ -620,7 +672,7 @@ void SeeLevelWhole(const PlanePyramid& pyr, const Step& st, int x0, int y0, int 
 // zeros and leaves t as it is, so it is skipped, and its mean colour (the next
 // step's parent) is only computed if a later step needs it. Claiming a touch
 // that is not there costs a step but changes nothing.
-bool Untouched(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lanes) {
+bool Untouched(const PlanePyramid& pyr, const Step& st, int x0, int y0) {
   if (st.level == 0) {
     const AxisWeights& ax = st.x[0];
     const AxisWeights& ay = st.y[0];
@@ -634,7 +686,7 @@ bool Untouched(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lane
       if (ay.w[j] == 0) continue;
       const uint8_t* P = pyr.index().ptr<uint8_t>(y0 + ay.j0 + j) + x0 + ax.j0;
       uint8_t lo = 255;
-      for (int x = i0; x < i1 + lanes; ++x) lo = std::min(lo, P[x]);
+      for (int x = i0; x < i1 + kLanes; ++x) lo = std::min(lo, P[x]);
       if (lo <= st.last) return false;
     }
     return true;
@@ -645,224 +697,223 @@ bool Untouched(const PlanePyramid& pyr, const Step& st, int x0, int y0, int lane
   const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + st.packet.first[p];
   for (int j = 0; j < 4; ++j) {
     if (ay.w[j] == 0) continue;
-    const float* q = pyr.plane(L, st.last).ptr<float>(ty + j) + 4 * tx;
+    const float* q = pyr.plane(L, st.last).ptr<float>(ty + j) + tx;  // Q, the first channel
     for (int i = 0; i < st.packet.texels[p]; ++i)
-      if (q[4 * i] > 0) return false;
+      if (q[i] > 0) return false;
   }
   return true;
 }
 
-struct GatherContext {
-  const FootprintRays& rays;
-  const PlanePyramid& pyramid;
-  const std::vector<Step>& steps;  // like rays.groups
-  const cv::Mat& first_plane;      // CV_8UC1, unpadded: the nearest plane within reach of each pixel
-  const cv::Mat& last_plane;       // CV_8UC1, unpadded: the farthest
+// The beams that a packet whose reach holds planes k0 .. k1 sees wholly hit
+// (the group of each such beam that holds k0 also holds k1), summed into one
+// kernel: each contributes w F and is spent, so their sum is the colour image
+// filtered by the sum of their weights, read once per tap instead of once per
+// beam. At level 0 the taps are the same for every lane; at level 1 they
+// depend on the lanes' phases, so there is one kernel per row phase and
+// packet phase, with per-lane weights (finer levels, with 4^L phases, keep
+// one step per beam). `rest`: the other beams, in ray order.
+struct WholeTap {
+  int dy, dx;       // level 0: pixels; level 1: texels, from the packet's (y0 >> 1, x0 >> 1)
+  float w[kLanes];  // per lane
+};
+struct WholeBeams {
+  int level = -1;                         // -1: no beam summed
+  std::vector<int> rest;                  // the beams not summed
+  std::vector<std::vector<WholeTap>> by;  // level 0: one; level 1: [y phase * 2 + packet phase]
 };
 
-// A packet of `lanes` adjacent output pixels (cx .. cx + lanes - 1, cy): every
-// beam, group after group, until all of the packet's beams are spent. Each lane
-// adds the same terms in the same order whatever packet it is in, so crops
-// and thread counts do not change a pixel.
-void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out) {
-  const PlanePyramid& pyr = g.pyramid;
-  const int pad = pyr.pad(), x0 = cx + pad, y0 = cy + pad;
-  const uint8_t* first = g.first_plane.ptr<uint8_t>(cy) + cx;
-  const int k0 = *std::min_element(first, first + lanes);
-  const uint8_t* farthest = g.last_plane.ptr<uint8_t>(cy) + cx;
-  const int k1 = *std::max_element(farthest, farthest + lanes);
-  float acc[3][kLanes] = {};
-  for (int r = 0; r < g.rays.ray_count(); ++r) {
-    const float weight = g.rays.weight[r];
-    float t[kLanes], parent[3][kLanes];
-    for (int l = 0; l < lanes; ++l) {
-      t[l] = 1;
-      for (int ch = 0; ch < 3; ++ch) parent[ch][l] = pyr.channel(ch).ptr<float>(y0)[x0 + l];
-    }
-    int pending = -1;  // a skipped group whose mean colour is the parent, not yet computed
-    auto see = [&](int gi, Seen& s) {
-      const Step& st = g.steps[gi];
-      const bool whole = st.first <= k0 && st.last >= k1;  // every tap hits
-      if (st.level == 0)
-        (whole ? SeeBaseWhole : SeeBase)(pyr, st, x0, y0, lanes, s);
-      else
-        (whole ? SeeLevelWhole : SeeLevel)(pyr, st, x0, y0, lanes, s);
-    };
-    for (int gi = g.rays.group_begin[r]; gi < g.rays.group_begin[r + 1]; ++gi) {
-      if (g.steps[gi].last < k0) continue;  // nearer than every plane in reach
-      if (g.steps[gi].last < k1 && Untouched(pyr, g.steps[gi], x0, y0, lanes)) {
-        pending = gi;
-        continue;
-      }
-      Seen s{};
-      see(gi, s);
-      if (pending >= 0 && *std::max_element(s.n, s.n + lanes) > 0) {
-        Seen p{};
-        see(pending, p);
-        for (int l = 0; l < lanes; ++l)
-          for (int ch = 0; ch < 3; ++ch) parent[ch][l] = p.f[ch][l];
-      }
-      pending = -1;
-      bool going = false;
-      for (int l = 0; l < lanes; ++l) {
-        const float wt = weight * t[l];
-        for (int ch = 0; ch < 3; ++ch) {
-          acc[ch][l] += wt * (s.c[ch][l] + s.n[l] * parent[ch][l]);
-          parent[ch][l] = s.f[ch][l];
-        }
-        const float next = t[l] * std::max(0.f, 1.f - s.a[l] - s.n[l]);
-        t[l] = next > 1e-7f ? next : 0.f;  // a spent beam adds exact zeros from here on
-        going |= t[l] > 0;
-      }
-      if (!going) break;
-    }
-  }
-  for (int l = 0; l < lanes; ++l)
-    for (int ch = 0; ch < 3; ++ch) out[3 * l + ch] = acc[ch][l];
+constexpr int kMaxSummedLevel = 1;
+
+// Ray r's group holding plane k (a ray's groups cover every plane).
+int GroupHolding(const FootprintRays& rays, int r, int k) {
+  int gi = rays.group_begin[r];
+  while (rays.groups[gi].last < k) ++gi;
+  return gi;
 }
 
-// The same packet with AVX-512 (F, BW, VL): one lane per pixel in one
-// register, the same operations in the same order (no FMA contraction), so
-// the result is bit-identical to GatherPacket's.
-#define LGTSIM_AVX512 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq")))
-struct SeenV {
-  __m512 a, n, c[3], f[3];
-};
-
-LGTSIM_AVX512 void SeeBaseV(const PlanePyramid& pyr, const Step& st, int x0, int y0, __mmask16 m, SeenV& s) {
-  const __m512i first = _mm512_set1_epi32(st.first), last = _mm512_set1_epi32(st.last);
-  const BaseTaps taps = TapsOf(st, x0, y0);
-  for (int t = 0; t < taps.n; ++t) {
-    const auto [w, row, col] = taps.tap[t];
-    const __m512 wv = _mm512_set1_ps(w);
-    const __m512i p = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(m, pyr.index().ptr<uint8_t>(row) + col));
-    const __mmask16 near = _mm512_cmplt_epi32_mask(p, first);
-    const __mmask16 hit = _mm512_mask_cmple_epi32_mask(static_cast<__mmask16>(~near), p, last);
-    s.a = _mm512_mask_add_ps(s.a, hit, s.a, wv);
-    s.n = _mm512_mask_add_ps(s.n, near, s.n, wv);
-    for (int ch = 0; ch < 3; ++ch) {
-      const __m512 wc = _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, pyr.channel(ch).ptr<float>(row) + col));
-      s.c[ch] = _mm512_mask_add_ps(s.c[ch], hit, s.c[ch], wc);
-      s.f[ch] = _mm512_add_ps(s.f[ch], wc);
-    }
+// The summed kernel of `beams` (weight, step) for row phase py and packet
+// phase p: accumulated in double on a dense box, then its nonzero taps in
+// row-major order.
+std::vector<WholeTap> SumTaps(const std::vector<std::pair<float, const Step*>>& beams, int py, int p) {
+  int y0 = 1 << 30, y1 = -(1 << 30), x0 = 1 << 30, x1 = -(1 << 30);
+  for (const auto& [w, st] : beams) {
+    const int a = st->level == 0 ? st->x[0].j0 : st->packet.first[p];
+    y0 = std::min(y0, st->y[py].j0);
+    y1 = std::max(y1, st->y[py].j0 + 3);
+    x0 = std::min(x0, a);
+    x1 = std::max(x1, st->level == 0 ? a + 3 : a + st->packet.texels[p] - 1);
   }
-}
-
-// SeeBaseWhole's AVX-512 twin.
-LGTSIM_AVX512 void SeeBaseWholeV(const PlanePyramid& pyr, const Step& st, int x0, int y0, __mmask16 m,
-                                 SeenV& s) {
-  const BaseTaps taps = TapsOf(st, x0, y0);
-  for (int t = 0; t < taps.n; ++t) {
-    const auto [w, row, col] = taps.tap[t];
-    const __m512 wv = _mm512_set1_ps(w);
-    for (int ch = 0; ch < 3; ++ch)
-      s.f[ch] = _mm512_add_ps(
-          s.f[ch], _mm512_mul_ps(wv, _mm512_maskz_loadu_ps(m, pyr.channel(ch).ptr<float>(row) + col)));
-  }
-  s.a = _mm512_set1_ps(st.weight_sum);
-  for (int ch = 0; ch < 3; ++ch) s.c[ch] = s.f[ch];
-}
-
-// Level L >= 1: each texel the packet touches is read once and spread over
-// the lanes with their weights (PacketWeights); a lane's terms come in the
-// same order as in SeeLevel, and zero weights add exact zeros.
-LGTSIM_AVX512 void SeeLevelV(const PlanePyramid& pyr, const Step& st, int x0, int y0, SeenV& s) {
-  const int L = st.level, mask = (1 << L) - 1, p = x0 & mask;
-  const AxisWeights& ay = st.y[y0 & mask];
-  const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + st.packet.first[p], texels = st.packet.texels[p];
-  const float* wx = st.packet.lanes[p].data();
-  for (int j = 0; j < 4; ++j) {
-    if (ay.w[j] == 0) continue;
-    const __m512 wy = _mm512_set1_ps(ay.w[j]);
-    const GroupRow row = RowOf(pyr, st, ty + j, tx);
-    for (int i = 0; i < texels; ++i) {
-      const __m512 w = _mm512_mul_ps(_mm512_loadu_ps(wx + i * kLanes), wy);
-      float ta, tn, tc[3], tf[3];
-      row.At(i, ta, tn, tc, tf);
-      s.a = _mm512_add_ps(s.a, _mm512_mul_ps(w, _mm512_set1_ps(ta)));
-      s.n = _mm512_add_ps(s.n, _mm512_mul_ps(w, _mm512_set1_ps(tn)));
-      for (int ch = 0; ch < 3; ++ch) {
-        s.c[ch] = _mm512_add_ps(s.c[ch], _mm512_mul_ps(w, _mm512_set1_ps(tc[ch])));
-        s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(w, _mm512_set1_ps(tf[ch])));
+  const int cols = x1 - x0 + 1, rows = y1 - y0 + 1;
+  std::vector<double> k(size_t(cols) * rows * kLanes, 0.0);
+  for (const auto& [w, st] : beams) {
+    const AxisWeights& ay = st->y[py];
+    for (int j = 0; j < 4; ++j) {
+      double* row = &k[size_t(ay.j0 + j - y0) * cols * kLanes];
+      const double wy = double(w) * ay.w[j];
+      if (st->level == 0) {
+        for (int i = 0; i < 4; ++i)
+          for (int l = 0; l < kLanes; ++l)
+            row[size_t(st->x[0].j0 + i - x0) * kLanes + l] += wy * st->x[0].w[i];
+      } else {
+        const std::vector<float>& lw = st->packet.lanes[p];
+        for (int i = 0; i < st->packet.texels[p]; ++i)
+          for (int l = 0; l < kLanes; ++l)
+            row[size_t(st->packet.first[p] + i - x0) * kLanes + l] += wy * lw[i * kLanes + l];
       }
     }
   }
+  std::vector<WholeTap> taps;
+  for (int j = 0; j < rows; ++j)
+    for (int i = 0; i < cols; ++i) {
+      const double* v = &k[(size_t(j) * cols + i) * kLanes];
+      if (std::all_of(v, v + kLanes, [](double d) { return d == 0; })) continue;
+      WholeTap t{y0 + j, x0 + i, {}};
+      for (int l = 0; l < kLanes; ++l) t.w[l] = float(v[l]);
+      taps.push_back(t);
+    }
+  return taps;
 }
 
-// SeeLevelWhole's AVX-512 twin.
-LGTSIM_AVX512 void SeeLevelWholeV(const PlanePyramid& pyr, const Step& st, int x0, int y0, SeenV& s) {
-  const int L = st.level, mask = (1 << L) - 1, p = x0 & mask;
-  const AxisWeights& ay = st.y[y0 & mask];
-  const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + st.packet.first[p], texels = st.packet.texels[p];
-  const float* wx = st.packet.lanes[p].data();
-  for (int j = 0; j < 4; ++j) {
-    if (ay.w[j] == 0) continue;
-    const __m512 wy = _mm512_set1_ps(ay.w[j]);
-    const float* col = pyr.color(L).ptr<float>(ty + j) + 3 * tx;
-    for (int i = 0; i < texels; ++i) {
-      const __m512 w = _mm512_mul_ps(_mm512_loadu_ps(wx + i * kLanes), wy);
-      s.a = _mm512_add_ps(s.a, w);
+WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& steps, int k0, int k1) {
+  WholeBeams wb;
+  const int level = rays.footprint[k0].level;
+  std::vector<std::pair<float, const Step*>> beams;
+  for (int r = 0; r < rays.ray_count(); ++r) {
+    const int gi = GroupHolding(rays, r, k0);
+    if (level <= kMaxSummedLevel && steps[gi].last >= k1)
+      beams.push_back({rays.weight[r], &steps[gi]});
+    else
+      wb.rest.push_back(r);
+  }
+  if (beams.empty()) return wb;
+  wb.level = level;
+  const int phases = 1 << level;
+  for (int py = 0; py < phases; ++py)
+    for (int p = 0; p < phases; ++p) wb.by.push_back(SumTaps(beams, py, p));
+  return wb;
+}
+
+// The summed whole beams' colour for the slice h of the packet at padded (x0, y0).
+template <int W>
+LGTSIM_INLINE void SeeWhole(const PlanePyramid& pyr, const WholeBeams& wb, int x0, int y0, int h,
+                            typename Slice<W>::F acc[3]) {
+  using V = Slice<W>;
+  if (wb.level == 0) {
+    for (const WholeTap& t : wb.by[0]) {
+      const typename V::F w = V::Load(t.w + h);
       for (int ch = 0; ch < 3; ++ch)
-        s.f[ch] = _mm512_add_ps(s.f[ch], _mm512_mul_ps(w, _mm512_set1_ps(col[3 * i + ch])));
+        acc[ch] += w * V::Load(pyr.channel(ch).ptr<float>(y0 + t.dy) + x0 + h + t.dx);
+    }
+  } else if (wb.level == 1) {
+    const int ty = y0 >> 1, tx = x0 >> 1, width = pyr.width(1);
+    for (const WholeTap& t : wb.by[(y0 & 1) * 2 + (x0 & 1)]) {
+      const typename V::F w = V::Load(t.w + h);
+      const float* col = pyr.color(1).ptr<float>(ty + t.dy) + tx + t.dx;
+      for (int ch = 0; ch < 3; ++ch) acc[ch] += w * col[ch * width];
     }
   }
-  for (int ch = 0; ch < 3; ++ch) s.c[ch] = s.f[ch];
 }
 
-LGTSIM_AVX512 void GatherPacketV(const GatherContext& g, int cx, int cy, int lanes, float* out) {
+// The slice h .. h + W - 1 of a packet of kLanes adjacent pixels from
+// (cx, cy), whose planes within reach are k0 .. k1: the summed whole beams,
+// then every other beam, group after group, until all of the slice's beams
+// are spent. Lanes outside the image are computed and dropped. Packets
+// start at multiples of kLanes whatever the window, so a pixel's sums are
+// the same in any crop and with any thread count and vector width.
+// Untouched for the packet, once per group whatever the slices.
+struct UntouchedMemo {
+  std::vector<int8_t> known;  // per group: -1 not yet asked, else the answer
+  template <class Ask>
+  bool Of(int gi, Ask ask) {
+    if (known[gi] < 0) known[gi] = ask() ? 1 : 0;
+    return known[gi] == 1;
+  }
+};
+
+template <int W>
+LGTSIM_INLINE void GatherSlice(const GatherContext& g, int cx, int cy, int h, int k0, int k1,
+                               UntouchedMemo& untouched, float* out) {
+  using V = Slice<W>;
+  using F = typename V::F;
   const PlanePyramid& pyr = g.pyramid;
-  const int pad = pyr.pad(), x0 = cx + pad, y0 = cy + pad;
-  const __mmask16 m = static_cast<__mmask16>((1u << lanes) - 1);
-  const uint8_t* first = g.first_plane.ptr<uint8_t>(cy) + cx;
-  const int k0 = *std::min_element(first, first + lanes);
-  const uint8_t* farthest = g.last_plane.ptr<uint8_t>(cy) + cx;
-  const int k1 = *std::max_element(farthest, farthest + lanes);
-  const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.f), eps = _mm512_set1_ps(1e-7f);
-  __m512 acc[3] = {zero, zero, zero}, center[3];
-  for (int ch = 0; ch < 3; ++ch) center[ch] = _mm512_maskz_loadu_ps(m, pyr.channel(ch).ptr<float>(y0) + x0);
-  for (int r = 0; r < g.rays.ray_count(); ++r) {
-    const __m512 weight = _mm512_set1_ps(g.rays.weight[r]);
-    __m512 t = one, parent[3] = {center[0], center[1], center[2]};
-    int pending = -1;  // as in GatherPacket
-    auto see = [&](int gi, SeenV& s) {
+  const int pad = pyr.pad(), x0 = cx + pad, y0 = cy + pad, pixel = y0 * pyr.index().cols + x0 + h;
+  const WholeBeams& wb = g.whole[k0 * pyr.plane_count() + k1];
+  F acc[3] = {}, center[3];
+  SeeWhole<W>(pyr, wb, x0, y0, h, acc);
+  for (int ch = 0; ch < 3; ++ch) center[ch] = V::Load(pyr.channel(ch).ptr<float>(y0) + x0 + h);
+  const F zero = {}, one = zero + 1.f, eps = zero + 1e-7f;
+  for (const int r : wb.rest) {
+    const float weight = g.rays.weight[r];
+    F t = one, parent[3] = {center[0], center[1], center[2]};
+    int pending = -1;  // a skipped group whose mean colour is the parent, not yet computed
+    auto see = [&](int gi, bool whole, typename V::Seen& s) __attribute__((always_inline)) {
       const Step& st = g.steps[gi];
-      s = SeenV{zero, zero, {zero, zero, zero}, {zero, zero, zero}};
-      const bool whole = st.first <= k0 && st.last >= k1;  // every tap hits
+      s = typename V::Seen{};
       if (st.level == 0)
-        (whole ? SeeBaseWholeV : SeeBaseV)(pyr, st, x0, y0, m, s);
+        SeeBase<W>(g, st, pixel, s);
       else
-        (whole ? SeeLevelWholeV : SeeLevelV)(pyr, st, x0, y0, s);
+        SeeLevel<W>(pyr, st, whole, x0, y0, h, s);
     };
     for (int gi = g.rays.group_begin[r]; gi < g.rays.group_begin[r + 1]; ++gi) {
-      if (g.steps[gi].last < k0) continue;
-      if (g.steps[gi].last < k1 && Untouched(pyr, g.steps[gi], x0, y0, lanes)) {
+      const Step& st = g.steps[gi];
+      if (st.last < k0) continue;                          // nearer than every plane in reach
+      const bool whole = st.first <= k0 && st.last >= k1;  // every tap hits (a level kept per beam)
+      if (!whole && st.last < k1 && untouched.Of(gi, [&] { return Untouched(pyr, st, x0, y0); })) {
         pending = gi;
         continue;
       }
-      SeenV s;
-      see(gi, s);
-      if (pending >= 0 && _mm512_mask_cmp_ps_mask(m, s.n, zero, _CMP_GT_OQ) != 0) {
-        SeenV p;
-        see(pending, p);
-        for (int ch = 0; ch < 3; ++ch) parent[ch] = p.f[ch];
+      typename V::Seen s;
+      see(gi, whole, s);
+      if (pending >= 0 && V::Any(s.n > zero)) {
+        typename V::Seen q;
+        see(pending, false, q);
+        for (int ch = 0; ch < 3; ++ch) parent[ch] = q.f[ch];
       }
       pending = -1;
-      const __m512 wt = _mm512_mul_ps(weight, t);
+      const F wt = weight * t;
       for (int ch = 0; ch < 3; ++ch) {
-        acc[ch] =
-            _mm512_add_ps(acc[ch], _mm512_mul_ps(wt, _mm512_add_ps(s.c[ch], _mm512_mul_ps(s.n, parent[ch]))));
+        acc[ch] += wt * (s.c[ch] + s.n * parent[ch]);
         parent[ch] = s.f[ch];
       }
-      const __m512 next = _mm512_mul_ps(t, _mm512_max_ps(zero, _mm512_sub_ps(_mm512_sub_ps(one, s.a), s.n)));
-      const __mmask16 live = _mm512_mask_cmp_ps_mask(m, next, eps, _CMP_GT_OQ);
-      t = _mm512_maskz_mov_ps(live, next);
-      if (live == 0) break;
+      if (whole) break;                                                         // a wholly hit beam is spent
+      const F left = one - s.a - s.n, next = t * V::Select(left > zero, left);  // t max(0, 1 - A - N)
+      t = V::Select(next > eps, next);  // a spent beam adds exact zeros from here on
+      if (!V::Any(t > zero)) break;
     }
   }
-  alignas(64) float a[3][kLanes];
-  for (int ch = 0; ch < 3; ++ch) _mm512_store_ps(a[ch], acc[ch]);
-  for (int l = 0; l < lanes; ++l)
-    for (int ch = 0; ch < 3; ++ch) out[3 * l + ch] = a[ch][l];
+  for (int l = 0; l < W; ++l)
+    for (int ch = 0; ch < 3; ++ch) out[3 * (h + l) + ch] = acc[ch][l];
+}
+
+// The packet's planes within reach: the nearest and farthest over its
+// `lanes` pixels inside the image.
+std::pair<int, int> PacketPlanes(const GatherContext& g, int cx, int cy, int lanes) {
+  const uint8_t* first = g.first_plane.ptr<uint8_t>(cy) + cx;
+  const uint8_t* last = g.last_plane.ptr<uint8_t>(cy) + cx;
+  return {*std::min_element(first, first + lanes), *std::max_element(last, last + lanes)};
+}
+
+// All kLanes lanes of a packet into out (3 kLanes floats).
+void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out) {
+  const auto [k0, k1] = PacketPlanes(g, cx, cy, lanes);
+  thread_local UntouchedMemo untouched;
+  untouched.known.assign(g.steps.size(), -1);
+  for (int h = 0; h < kLanes; h += kLanes / 2) GatherSlice<kLanes / 2>(g, cx, cy, h, k0, k1, untouched, out);
+}
+// The AVX-512 kernel's 16-lane slices for the build's target.
+void GatherPacket16(const GatherContext& g, int cx, int cy, int lanes, float* out) {
+  const auto [k0, k1] = PacketPlanes(g, cx, cy, lanes);
+  thread_local UntouchedMemo untouched;
+  untouched.known.assign(g.steps.size(), -1);
+  GatherSlice<kLanes>(g, cx, cy, 0, k0, k1, untouched, out);
+}
+__attribute__((target("avx512f,avx512bw,avx512vl,avx512dq"))) void GatherPacketAvx512(const GatherContext& g,
+                                                                                      int cx, int cy,
+                                                                                      int lanes, float* out) {
+  const auto [k0, k1] = PacketPlanes(g, cx, cy, lanes);
+  thread_local UntouchedMemo untouched;
+  untouched.known.assign(g.steps.size(), -1);
+  GatherSlice<kLanes>(g, cx, cy, 0, k0, k1, untouched, out);
 }
 
 bool HasAvx512() {
@@ -921,18 +972,52 @@ cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const 
   cv::dilate(plane_index, last_plane, reach_box, {-1, -1}, 1, border);
   std::vector<Step> steps;
   steps.reserve(rays.groups.size());
-  for (const FootprintGroup& group : rays.groups) steps.push_back(MakeStep(group));
-  const GatherContext g{rays, pyramid, steps, first_plane, last_plane};
+  for (const FootprintGroup& group : rays.groups) steps.push_back(MakeStep(group, pyramid.index().cols));
+  // The packets: kLanes pixels from each multiple of kLanes that the window meets.
+  const int np = rays.plane_count, px0 = window.x / kLanes * kLanes, px1 = window.x + window.width;
+  auto packet_planes = [&](int x, int y) {
+    const int lanes = std::min(kLanes, color.cols - x);
+    const uint8_t* f = first_plane.ptr<uint8_t>(y) + x;
+    const uint8_t* l = last_plane.ptr<uint8_t>(y) + x;
+    return std::make_pair(int(*std::min_element(f, f + lanes)), int(*std::max_element(l, l + lanes)));
+  };
+  std::vector<char> used(size_t(np) * np, 0);
+  for (int y = window.y; y < window.y + window.height; ++y)
+    for (int x = px0; x < px1; x += kLanes) {
+      const auto [k0, k1] = packet_planes(x, y);
+      used[k0 * np + k1] = 1;
+    }
+  std::vector<WholeBeams> whole(size_t(np) * np);
+  tbb::parallel_for(0, np * np, [&](int i) {
+    if (used[i]) whole[i] = MakeWholeBeams(rays, steps, i / np, i % np);
+  });
+  for (int ch = 0; ch < 3; ++ch)
+    Require(pyramid.channel(ch).isContinuous() && pyramid.index().isContinuous(),
+            "the pyramid's level 0 is not continuous");
+  const GatherContext g{
+      rays,
+      pyramid,
+      steps,
+      whole,
+      first_plane,
+      last_plane,
+      pyramid.index().ptr<uint8_t>(),
+      {pyramid.channel(0).ptr<float>(), pyramid.channel(1).ptr<float>(), pyramid.channel(2).ptr<float>()}};
   cv::Mat out(window.size(), CV_32FC3);
   tbb::parallel_for(tbb::blocked_range<int>(0, window.height), [&](const tbb::blocked_range<int>& rows) {
+    float packet[3 * kLanes];
     for (int y = rows.begin(); y < rows.end(); ++y) {
       float* o = out.ptr<float>(y);
-      for (int x = 0; x < window.width; x += kLanes) {
-        const int lanes = std::min(kLanes, window.width - x);
+      for (int x = px0; x < px1; x += kLanes) {
+        const int lanes = std::min(kLanes, color.cols - x);
         if (kernel == FootprintKernel::kAvx512)
-          GatherPacketV(g, window.x + x, window.y + y, lanes, o + 3 * x);
+          GatherPacketAvx512(g, x, window.y + y, lanes, packet);
+        else if (kernel == FootprintKernel::kPortable16)
+          GatherPacket16(g, x, window.y + y, lanes, packet);
         else
-          GatherPacket(g, window.x + x, window.y + y, lanes, o + 3 * x);
+          GatherPacket(g, x, window.y + y, lanes, packet);
+        const int l0 = std::max(x, window.x), l1 = std::min(x + lanes, px1);
+        std::copy(packet + 3 * (l0 - x), packet + 3 * (l1 - x), o + 3 * (l0 - window.x));
       }
     }
   });

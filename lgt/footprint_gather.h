@@ -23,7 +23,10 @@
 // form one group that the beam sees as one plane: hit if a tap's plane is in
 // the group, nearer if before it (`trace --plane-merge` traces that model).
 // The cost per pixel is rays x groups visited, independent of the blur once
-// the lattice is capped (ChooseLattice).
+// the lattice is capped (ChooseLattice). The beams a packet of 16 pixels sees
+// wholly hit (their group holds every plane within the packet's reach) are
+// summed into one kernel per packet type, so they cost one read of the
+// colour per tap of the kernel, not per beam.
 #pragma once
 #include <opencv2/core.hpp>
 #include <vector>
@@ -116,7 +119,10 @@ class PlanePyramid {
   cv::Size size() const { return size_; }                       // the unpadded image
   const cv::Mat& index() const { return index_; }               // CV_8UC1, padded
   const cv::Mat& channel(int c) const { return channels_[c]; }  // CV_32FC1 R, G, B, padded
-  // Level L >= 1: CV_32FC4 (Q, S r g b) of [plane <= k], k < plane_count() - 1; CV_32FC3 mean colour.
+  // Level L >= 1, planar (CV_32FC1 rows of width(L) texels per channel, side
+  // by side, with floats to spare at the end): Q, S r, S g, S b of
+  // [plane <= k], k < plane_count() - 1; r, g, b of the mean colour.
+  int width(int level) const { return widths_[level - 1]; }
   const cv::Mat& plane(int level, int k) const { return planes_[level - 1][k]; }
   bool has(int level, int k) const { return !planes_[level - 1][k].empty(); }
   // Whether every pair in `wanted` is built; the built pairs (for a rebuild).
@@ -132,6 +138,7 @@ class PlanePyramid {
   std::vector<cv::Mat> channels_;
   std::vector<std::vector<cv::Mat>> planes_;
   std::vector<cv::Mat> color_;
+  std::vector<int> widths_;
 };
 
 // The footprint gather over `window` (empty = whole image) of the scene the
@@ -144,8 +151,12 @@ int FootprintPad(const FootprintRays& rays);
 PyramidPlanes PyramidPlanesFor(const FootprintRays& rays);
 
 // kAuto picks AVX-512 when the CPU has it (checked at run time), else the
-// portable kernel; both give bit-identical images.
-enum class FootprintKernel { kAuto, kPortable, kAvx512 };
+// portable kernel. Both are one source (vector extensions) with packets of 16
+// pixels: the portable kernel in two slices of 8 lanes, AVX-512 in one of 16;
+// kPortable16 is the 16-lane slice compiled for the build's target, so that a
+// CPU without AVX-512 can check that the slicing changes nothing. All give
+// bit-identical images.
+enum class FootprintKernel { kAuto, kPortable, kAvx512, kPortable16 };
 bool FootprintKernelAvailable(FootprintKernel kernel);
 cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const PlaneStack& stack,
                          const PlanePyramid& pyramid, cv::Rect window = {},
