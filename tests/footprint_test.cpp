@@ -2,7 +2,9 @@
 // sub-pixel blur, exact identities (in focus, uniform images, kernels, crops,
 // threads, border band), and convergence to the stratified ray tracer.
 #include <gtest/gtest.h>
+
 #include <tbb/global_control.h>
+#include <cstdio>
 
 #include <cmath>
 #include <random>
@@ -216,9 +218,10 @@ TEST(FootprintRender, Avx512KernelEqualsPortable) {
 }
 
 TEST(FootprintRender, CropsAndThreadsAgreeBitForBit) {
-  // A crop against the full frame, and 1 against 2 threads, give identical
-  // pixels with the portable kernel and the dispatcher's pick (S = 3:
-  // level-0 footprints; S = 24: pyramid levels up to 4).
+  // The portable kernel (8-lane slices) and its 16-lane slices (the AVX-512
+  // build's width, checkable on any CPU), a crop against the full frame, and
+  // 1 against 2 threads give identical pixels (S = 3: level-0 footprints;
+  // S = 24: pyramid levels up to 4).
   const RgbdScene s = Motorcycle();
   const PlaneStack stack = MakePlaneStack(s, 14);
   for (double S : {3.0, 24.0}) {
@@ -226,6 +229,8 @@ TEST(FootprintRender, CropsAndThreadsAgreeBitForBit) {
     const PlanePyramid pyr(s.color, stack, rays.max_level(), FootprintPad(rays));
     const cv::Rect crop(5, 200, 77, 40), sub(21, 7, 33, 20);
     const cv::Mat portable = GatherFootprints(rays, s.color, stack, pyr, crop, FootprintKernel::kPortable);
+    const cv::Mat wide = GatherFootprints(rays, s.color, stack, pyr, crop, FootprintKernel::kPortable16);
+    EXPECT_EQ(testing::MaxAbsDiff(portable, wide), 0) << S;
     const cv::Mat inner = GatherFootprints(rays, s.color, stack, pyr, sub + crop.tl());
     EXPECT_EQ(testing::MaxAbsDiff(portable(sub), inner), 0) << S;
     cv::Mat one;
