@@ -3,3 +3,11 @@
 add_executable(lgt_bench lgt_bench.cpp)
 target_link_libraries(lgt_bench PRIVATE lgtsim_lgt benchmark::benchmark)
 target_compile_definitions(lgt_bench PRIVATE LGTSIM_SCENE_DIR="${LGTSIM_SCENE_DIR}")
+
+# The viewer's frame loop, serial against pipelined, run by hand:
+#   build/bench/viewer_bench [SCENE_DIR] [SECONDS_PER_RUN] [UPSCALE] [ROUNDS]
+if(TARGET lgtsim_viewer)
+  add_executable(viewer_bench viewer_bench.cpp)
+  target_link_libraries(viewer_bench PRIVATE lgtsim_viewer)
+  target_compile_definitions(viewer_bench PRIVATE LGTSIM_SCENE_DIR="${LGTSIM_SCENE_DIR}")
+endif()

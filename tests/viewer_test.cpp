@@ -8,6 +8,7 @@
 #include <unistd.h>
 #include <chrono>
 #include <fstream>
+#include <future>
 #include <random>
 #include <thread>
 
@@ -187,6 +188,80 @@ TEST_F(Viewer, LoopRendersTheNewestStateAndCoalesces) {
   // 50 submissions in well under a millisecond against 5 ms per frame: a
   // handful of frames, not 50 (coalesced).
   EXPECT_LT(seqs.size(), 25u);
+}
+
+// The pipelined loop (the encode of one frame beside the render of the
+// next) delivers, state by state, the frames the serial maker makes: the
+// same JPEG bytes, the PSF where the focus changed.
+TEST_F(Viewer, PipelinedFramesAreTheSerialFrames) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  std::mutex m;
+  std::condition_variable cv;
+  std::vector<viewer::Frame> frames;
+  FrameLoop* self = nullptr;
+  FrameLoop loop(
+      [&](viewer::Frame f) {
+        {
+          std::lock_guard lock(m);
+          frames.push_back(std::move(f));
+        }
+        cv.notify_all();
+        self->Delivered();
+      },
+      [](const std::string& e) { ADD_FAILURE() << e; });
+  self = &loop;
+  FrameMaker maker;
+  const std::vector<std::string> messages = {R"({"set": {"sphere": 1}})", R"({"focus_at": [50, 30]})",
+                                             R"({"set": {"pupil": 6}})",
+                                             R"({"set": {"method": "footprint"}})"};
+  for (size_t i = 0; i < messages.size(); ++i) {
+    const auto s = p.Apply(messages[i]);
+    loop.Submit(s);
+    const viewer::Frame serial = maker.Make(*s);
+    std::unique_lock lock(m);
+    ASSERT_TRUE(cv.wait_for(lock, std::chrono::seconds(60), [&] { return frames.size() == i + 1; }));
+    EXPECT_EQ(frames[i].seq, s->seq);
+    EXPECT_EQ(frames[i].jpeg, serial.jpeg) << messages[i];
+    EXPECT_EQ(frames[i].psf_png, serial.psf_png) << messages[i];
+  }
+}
+
+// Retiring a loop returns while its frame is still being made: the server's
+// network thread, which retires the loop of a socket closed mid-frame, never
+// waits for a render. The frame here is held in `deliver` until released.
+TEST_F(Viewer, RetiringALoopDoesNotWaitForItsFrame) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  std::mutex m;
+  std::condition_variable cv;
+  bool entered = false, release = false, left = false;
+  auto loop = std::make_unique<FrameLoop>(
+      [&](viewer::Frame) {
+        std::unique_lock lock(m);
+        entered = true;
+        cv.notify_all();
+        cv.wait(lock, [&] { return release; });
+        left = true;
+      },
+      [](const std::string& e) { ADD_FAILURE() << e; });
+  loop->Submit(p.current());
+  {
+    std::unique_lock lock(m);
+    ASSERT_TRUE(cv.wait_for(lock, std::chrono::seconds(60), [&] { return entered; }));
+  }
+  viewer::FrameLoopReaper reaper;
+  auto retired = std::async(std::launch::async, [&] { reaper.Retire(std::move(loop)); });
+  // 10 s: Retire only locks a queue; a Retire that joined the loop would wait here until released.
+  EXPECT_EQ(retired.wait_for(std::chrono::seconds(10)), std::future_status::ready);
+  {
+    std::lock_guard lock(m);
+    EXPECT_FALSE(left);  // the frame is still in progress
+    release = true;
+  }
+  cv.notify_all();
+  retired.wait();
+  reaper.Drain();  // the loop is gone once its frame ended
+  std::lock_guard lock(m);
+  EXPECT_TRUE(left);
 }
 
 // 1,000 random messages: random bytes, and JSON of valid and invalid keys

@@ -43,6 +43,7 @@ struct Shared {
   std::map<std::string, std::string> initial;
   int quality = 95;
   std::shared_ptr<const std::string> hello, input_jpeg;
+  FrameLoopReaper* reaper = nullptr;  // ends a closed connection's loop off the network thread
 };
 
 // One WebSocket connection: its parameters, its render thread, its writes.
@@ -50,6 +51,7 @@ class Socket : public std::enable_shared_from_this<Socket> {
  public:
   Socket(tcp::socket socket, std::shared_ptr<const Shared> shared)
       : ws_(std::move(socket)), shared_(std::move(shared)) {}
+  ~Socket() { StopFrames(); }
 
   void Start(http::request<http::string_body> request) {
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
@@ -57,8 +59,10 @@ class Socket : public std::enable_shared_from_this<Socket> {
     ws_.async_accept(request, beast::bind_front_handler(&Socket::OnAccept, shared_from_this()));
   }
 
-  // Ends the render thread (before the io_context goes).
-  void StopFrames() { loop_.reset(); }
+  // Hands the render loop to the reaper: no frame is begun or sent after
+  // this, and the caller (the network thread) does not wait for the one in
+  // progress.
+  void StopFrames() { shared_->reaper->Retire(std::move(loop_)); }
 
  private:
   struct Out {
@@ -94,7 +98,10 @@ class Socket : public std::enable_shared_from_this<Socket> {
   void Read() { ws_.async_read(buffer_, beast::bind_front_handler(&Socket::OnRead, shared_from_this())); }
 
   void OnRead(error_code ec, size_t) {
-    if (ec) return;  // closed or broken: the connection ends when its handlers let go
+    if (ec) {  // closed or broken: no more frames; the connection ends when its handlers let go
+      StopFrames();
+      return;
+    }
     const std::string text = beast::buffers_to_string(buffer_.data());
     buffer_.consume(buffer_.size());
     if (!ws_.got_text()) {
@@ -236,6 +243,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
 }  // namespace
 
 struct ViewServer::Impl {
+  FrameLoopReaper reaper;  // first in, last out: it outlives every connection
   net::io_context ioc{1};
   tcp::acceptor acceptor{ioc};
   net::signal_set signals{ioc, SIGINT, SIGTERM};
@@ -257,6 +265,7 @@ ViewServer::ViewServer(std::shared_ptr<const RgbdScene> scene, const ServerOptio
   shared->scene = scene;
   shared->initial = o.initial;
   shared->quality = o.jpeg_quality;
+  shared->reaper = &impl_->reaper;
   ViewParameters check(scene, o.initial);  // refuses bad initial parameters before binding
   (void)check;
   shared->input_jpeg = std::make_shared<const std::string>(EncodeJpeg(scene->color, o.jpeg_quality));
@@ -287,6 +296,7 @@ ViewServer::~ViewServer() {
   // The render threads end while the io_context they post to still exists.
   for (const std::weak_ptr<Socket>& w : impl_->sockets)
     if (const auto s = w.lock()) s->StopFrames();
+  impl_->reaper.Drain();
 }
 
 int ViewServer::port() const { return impl_->acceptor.local_endpoint().port(); }

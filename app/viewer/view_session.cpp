@@ -271,9 +271,9 @@ bool CompressRgb(const cv::Mat& rgb, int quality, unsigned char** bytes, unsigne
 
 }  // namespace
 
-std::string EncodeJpeg(const cv::Mat& linear_rgb, int quality) {
-  Require(quality >= 1 && quality <= 100, "JPEG quality must be 1..100, got " + std::to_string(quality));
-  const cv::Mat rgb = EncodeEightBit(linear_rgb);
+namespace {
+// The JPEG of an 8-bit RGB image.
+std::string CompressJpeg(const cv::Mat& rgb, int quality) {
   Require(rgb.type() == CV_8UC3, "a JPEG frame needs a colour image");
   unsigned char* bytes = nullptr;
   unsigned long size = 0;
@@ -285,9 +285,14 @@ std::string EncodeJpeg(const cv::Mat& linear_rgb, int quality) {
   return out;
 }
 
-FrameMaker::FrameMaker(int jpeg_quality) : quality_(jpeg_quality) {
-  Require(jpeg_quality >= 1 && jpeg_quality <= 100,
-          "JPEG quality must be 1..100, got " + std::to_string(jpeg_quality));
+void RequireQuality(int quality) {
+  Require(quality >= 1 && quality <= 100, "JPEG quality must be 1..100, got " + std::to_string(quality));
+}
+}  // namespace
+
+std::string EncodeJpeg(const cv::Mat& linear_rgb, int quality) {
+  RequireQuality(quality);
+  return CompressJpeg(EncodeEightBit(linear_rgb), quality);
 }
 
 namespace {
@@ -317,20 +322,35 @@ std::string PsfPng(const ViewState& s, double object_D, nlohmann::json& info) {
 }
 }  // namespace
 
-Frame FrameMaker::Make(const ViewState& s) {
-  const auto start = std::chrono::steady_clock::now();
-  if (!renderer_ || scene_ != s.scene) {
-    renderer_.emplace(*s.scene, s.settings);
-    scene_ = s.scene;
+RenderedFrame FrameRenderer::Render(std::shared_ptr<const ViewState> s) {
+  RenderedFrame out;
+  out.start = std::chrono::steady_clock::now();
+  if (!renderer_ || scene_ != s->scene) {
+    renderer_.emplace(*s->scene, s->settings);
+    scene_ = s->scene;
   } else {
-    renderer_->SetSettings(s.settings);
+    renderer_->SetSettings(s->settings);
   }
-  const RenderResult r = renderer_->Render(s.eye);
-  const auto encode_start = std::chrono::steady_clock::now();
+  RenderResult r = renderer_->Render(s->eye);
+  out.image = std::move(r.image);
+  out.build_ms = r.build_ms;
+  out.gather_ms = r.gather_ms;
+  out.state = std::move(s);
+  return out;
+}
+
+FrameEncoder::FrameEncoder(int jpeg_quality) : quality_(jpeg_quality) { RequireQuality(jpeg_quality); }
+
+Frame FrameEncoder::Encode(const RenderedFrame& r) {
+  const ViewState& s = *r.state;
+  const auto convert_start = std::chrono::steady_clock::now();
+  const cv::Mat rgb = EncodeEightBit(r.image);
+  const double convert_ms = MsSince(convert_start);
+  const auto jpeg_start = std::chrono::steady_clock::now();
   Frame f;
   f.seq = s.seq;
-  f.jpeg = EncodeJpeg(r.image, quality_);
-  const double encode_ms = MsSince(encode_start);
+  f.jpeg = CompressJpeg(rgb, quality_);
+  const double jpeg_ms = MsSince(jpeg_start);
   if (const auto it = s.values.find("focus"); it != s.values.end()) {
     const double object_D = 1 / std::stod(it->second);
     const std::string model = Name(s.settings.model) + std::to_string(s.settings.rays) + "/" +
@@ -349,29 +369,41 @@ Frame FrameMaker::Make(const ViewState& s) {
             {"gather", Name(s.settings.model)},
             {"build_ms", r.build_ms},
             {"gather_ms", r.gather_ms},
-            {"encode_ms", encode_ms},
-            {"frame_ms", MsSince(start)},
+            {"convert_ms", convert_ms},
+            {"jpeg_ms", jpeg_ms},
+            {"encode_ms", convert_ms + jpeg_ms},
+            {"frame_ms", MsSince(r.start)},
             {"bytes", f.jpeg.size()}};
   return f;
 }
 
+Frame FrameMaker::Make(const ViewState& s) {
+  return encoder_.Encode(renderer_.Render(std::make_shared<const ViewState>(s)));
+}
+
 FrameLoop::FrameLoop(std::function<void(Frame)> deliver, std::function<void(const std::string&)> fail,
-                     int jpeg_quality, int max_in_flight)
+                     int jpeg_quality, int max_in_flight, bool pipelined)
     : deliver_(std::move(deliver)),
       fail_(std::move(fail)),
-      maker_(jpeg_quality),
+      encoder_(jpeg_quality),
       max_in_flight_(max_in_flight) {
   Require(max_in_flight >= 1, "at least one frame in flight");
-  thread_ = std::thread([this] { Run(); });
+  if (pipelined) encode_thread_ = std::thread([this] { EncodeStage(); });
+  render_thread_ = std::thread([this] { RenderStage(); });
 }
 
 FrameLoop::~FrameLoop() {
+  RequestStop();
+  render_thread_.join();
+  if (encode_thread_.joinable()) encode_thread_.join();
+}
+
+void FrameLoop::RequestStop() {
   {
     std::lock_guard lock(mutex_);
     stop_ = true;
   }
   wake_.notify_all();
-  thread_.join();
 }
 
 void FrameLoop::Submit(std::shared_ptr<const ViewState> state) {
@@ -395,7 +427,44 @@ int FrameLoop::frames_made() const {
   return made_;
 }
 
-void FrameLoop::Run() {
+void FrameLoop::Failed(const std::string& message) {
+  {
+    std::lock_guard lock(mutex_);
+    --in_flight_;
+    if (stop_) return;
+  }
+  wake_.notify_all();
+  fail_(message);
+}
+
+// Encodes and delivers (on the calling thread) unless stopped meanwhile.
+void FrameLoop::Finish(const RenderedFrame& r) {
+  try {
+    Frame frame = encoder_.Encode(r);
+    {
+      std::lock_guard lock(mutex_);
+      ++made_;
+      if (stop_) return;
+    }
+    deliver_(std::move(frame));
+  } catch (const std::exception& e) {
+    Failed(e.what());
+  }
+}
+
+bool FrameLoop::HandOver(RenderedFrame r) {
+  {
+    std::unique_lock lock(mutex_);
+    wake_.wait(lock, [this] { return stop_ || !rendered_; });  // the encoder has taken the one before
+    if (stop_) return false;
+    rendered_.emplace(std::move(r));
+  }
+  wake_.notify_all();
+  return true;
+}
+
+void FrameLoop::RenderStage() {
+  const bool pipelined = encode_thread_.joinable();
   for (;;) {
     std::shared_ptr<const ViewState> state;
     {
@@ -406,20 +475,76 @@ void FrameLoop::Run() {
       waiting_.reset();
       ++in_flight_;
     }
+    std::optional<RenderedFrame> r;
     try {
-      Frame frame = maker_.Make(*state);
-      {
-        std::lock_guard lock(mutex_);
-        ++made_;
-      }
-      deliver_(std::move(frame));
+      r.emplace(renderer_.Render(std::move(state)));
     } catch (const std::exception& e) {
-      {
-        std::lock_guard lock(mutex_);
-        --in_flight_;
-      }
-      fail_(e.what());
+      Failed(e.what());
+      continue;
     }
+    if (!pipelined)
+      Finish(*r);
+    else if (!HandOver(std::move(*r)))
+      return;
+  }
+}
+
+void FrameLoop::EncodeStage() {
+  for (;;) {
+    std::optional<RenderedFrame> r;
+    {
+      std::unique_lock lock(mutex_);
+      wake_.wait(lock, [this] { return stop_ || rendered_.has_value(); });
+      if (stop_) return;
+      r.swap(rendered_);
+    }
+    wake_.notify_all();  // the render stage may hand over the next
+    Finish(*r);
+  }
+}
+
+FrameLoopReaper::FrameLoopReaper() : thread_([this] { Run(); }) {}
+
+FrameLoopReaper::~FrameLoopReaper() {
+  {
+    std::lock_guard lock(mutex_);
+    stop_ = true;
+  }
+  wake_.notify_all();
+  thread_.join();
+}
+
+void FrameLoopReaper::Retire(std::unique_ptr<FrameLoop> loop) {
+  if (!loop) return;
+  loop->RequestStop();
+  {
+    std::lock_guard lock(mutex_);
+    queue_.push_back(std::move(loop));
+  }
+  wake_.notify_all();
+}
+
+void FrameLoopReaper::Drain() {
+  std::unique_lock lock(mutex_);
+  drained_.wait(lock, [this] { return queue_.empty() && !busy_; });
+}
+
+void FrameLoopReaper::Run() {
+  for (;;) {
+    std::vector<std::unique_ptr<FrameLoop>> batch;
+    {
+      std::unique_lock lock(mutex_);
+      wake_.wait(lock, [this] { return stop_ || !queue_.empty(); });
+      if (queue_.empty()) return;  // stopping, and nothing left to end
+      batch.swap(queue_);
+      busy_ = true;
+    }
+    batch.clear();  // each destructor waits for its frame in progress
+    {
+      std::lock_guard lock(mutex_);
+      busy_ = false;
+    }
+    drained_.notify_all();
   }
 }
 

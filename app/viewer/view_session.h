@@ -1,7 +1,8 @@
 // What `lgtsim view` does with a scene, without the network: the viewer's
 // parameters and their messages (ViewParameters, ViewState), the frame of a
-// state (FrameMaker: the render, its JPEG, the PSF at the focus distance) and
-// the render thread that always renders the newest state (FrameLoop).
+// state (FrameRenderer, then FrameEncoder: its JPEG and the PSF at the focus
+// distance) and the loop that always renders the newest state, encoding one
+// frame while it renders the next (FrameLoop).
 //
 // Parameters are the CLI's flags. A message's keys name flags ("sphere" is
 // --sphere, "method" is --gather) and its values become their text; the whole
@@ -15,6 +16,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <functional>
@@ -82,59 +84,122 @@ struct Frame {
   uint64_t seq = 0;
   std::string jpeg;
   nlohmann::json info;  // {"type": "frame", "seq", "width", "height", "gather", "build_ms", "gather_ms",
-                        // "encode_ms", "frame_ms"}
+                        // "convert_ms", "jpeg_ms", "encode_ms", "frame_ms", "bytes"}
   std::string psf_png;  // empty: unchanged since the last frame, or no focus distance
   nlohmann::json psf_info;
 };
 
-// Renders states through one lgt/render.h Renderer (rebuilt when the scene
-// the eye sees changes, i.e. the worn lens; its rays when the eye changes).
-class FrameMaker {
+// A state rendered and not yet encoded: the hand-over between the two stages.
+struct RenderedFrame {
+  std::shared_ptr<const ViewState> state;
+  cv::Mat image;  // CV_32FC3 linear, owned (the next render writes a new one)
+  double build_ms = 0, gather_ms = 0;
+  std::chrono::steady_clock::time_point start;  // when its render began
+};
+
+// The render stage: one lgt/render.h Renderer (rebuilt when the scene the eye
+// sees changes, i.e. the worn lens; its rays when the eye changes).
+class FrameRenderer {
  public:
-  explicit FrameMaker(int jpeg_quality = 95);
-  Frame Make(const ViewState& s);
+  RenderedFrame Render(std::shared_ptr<const ViewState> s);
+
+ private:
+  std::shared_ptr<const RgbdScene> scene_;
+  std::optional<Renderer> renderer_;
+};
+
+// The encode stage: the JPEG of a rendered frame, and the PSF at the focus
+// distance when it changed since the last frame this encoder made.
+class FrameEncoder {
+ public:
+  explicit FrameEncoder(int jpeg_quality = 95);
+  Frame Encode(const RenderedFrame& r);
 
  private:
   int quality_;
-  std::shared_ptr<const RgbdScene> scene_;
-  std::optional<Renderer> renderer_;
   std::optional<std::pair<Eye, double>> psf_key_;  // eye and diopters of the last PSF sent
   std::string psf_model_;
+};
+
+// Both stages in one call, on one thread.
+class FrameMaker {
+ public:
+  explicit FrameMaker(int jpeg_quality = 95) : encoder_(jpeg_quality) {}
+  Frame Make(const ViewState& s);
+
+ private:
+  FrameRenderer renderer_;
+  FrameEncoder encoder_;
 };
 
 // The 8-bit sRGB JPEG (4:4:4) of a linear CV_32FC3 RGB image (core/image.h's EncodeEightBit).
 std::string EncodeJpeg(const cv::Mat& linear_rgb, int quality);
 
-// The render thread. Submit() replaces the waiting state (states that arrive
-// faster than frames overwrite one another: the newest wins); the thread
-// renders it and hands the frame to `deliver` (called on the render thread).
-// At most `max_in_flight` frames are delivered and not yet acknowledged
-// (Delivered()), so a slow reader does not queue frames without bound. A
-// render that throws is handed to `fail` with its message. The destructor
-// stops the thread after the frame it is making.
+// The render loop. Submit() replaces the waiting state (states that arrive
+// faster than frames overwrite one another: the newest wins). Pipelined (the
+// default), a render thread renders the newest state and hands the image to
+// an encode thread, which encodes it while the next state renders, and hands
+// the frame to `deliver` (called on the encode thread); not pipelined, one
+// thread does both in turn. At most `max_in_flight` frames are begun and not
+// yet acknowledged (Delivered()), so a slow reader does not queue frames
+// without bound. A stage that throws hands its message to `fail`.
+// RequestStop() returns at once: no frame is begun or delivered after it. The
+// destructor waits for the frame in progress (FrameLoopReaper destroys loops
+// off the caller's thread).
 class FrameLoop {
  public:
   FrameLoop(std::function<void(Frame)> deliver, std::function<void(const std::string&)> fail,
-            int jpeg_quality = 95, int max_in_flight = 2);
+            int jpeg_quality = 95, int max_in_flight = 3, bool pipelined = true);
   ~FrameLoop();
   FrameLoop(const FrameLoop&) = delete;
   FrameLoop& operator=(const FrameLoop&) = delete;
 
   void Submit(std::shared_ptr<const ViewState> state);
   void Delivered();
+  void RequestStop();
   int frames_made() const;
 
  private:
-  void Run();
+  void RenderStage();
+  void EncodeStage();
+  bool HandOver(RenderedFrame r);  // to the encode stage; false when stopped
+  void Finish(const RenderedFrame& r);
+  void Failed(const std::string& message);
   std::function<void(Frame)> deliver_;
   std::function<void(const std::string&)> fail_;
-  FrameMaker maker_;
+  FrameRenderer renderer_;
+  FrameEncoder encoder_;
   const int max_in_flight_;
   mutable std::mutex mutex_;
   std::condition_variable wake_;
   std::shared_ptr<const ViewState> waiting_;
+  std::optional<RenderedFrame> rendered_;  // waiting for the encode stage
   int in_flight_ = 0, made_ = 0;
   bool stop_ = false;
+  std::thread render_thread_, encode_thread_;
+};
+
+// Destroys retired FrameLoops on a thread of its own, so that whoever retires
+// one (the server's network thread, when a socket closes mid-frame) never
+// waits for a render. The destructor (or Drain) waits for every retired loop.
+class FrameLoopReaper {
+ public:
+  FrameLoopReaper();
+  ~FrameLoopReaper();
+  FrameLoopReaper(const FrameLoopReaper&) = delete;
+  FrameLoopReaper& operator=(const FrameLoopReaper&) = delete;
+
+  // Stops `loop` (RequestStop) and hands it over; returns at once.
+  void Retire(std::unique_ptr<FrameLoop> loop);
+  // Returns once every loop retired so far is destroyed.
+  void Drain();
+
+ private:
+  void Run();
+  std::mutex mutex_;
+  std::condition_variable wake_, drained_;
+  std::vector<std::unique_ptr<FrameLoop>> queue_;
+  bool busy_ = false, stop_ = false;
   std::thread thread_;
 };
 

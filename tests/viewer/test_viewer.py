@@ -208,6 +208,26 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
       big.onclose = () => { if (++open === 5) done(); };
     })""")
     assert server[0].poll() is None
+    # The network thread never waits for a render: while four sockets close
+    # in the middle of footprint frames (an 8 mm pupil: 0.1 to 0.5 s each),
+    # this page's messages are answered at once (the state comes back before
+    # any frame). Printed, not asserted (the machine is shared); viewer_test's
+    # RetiringALoopDoesNotWaitForItsFrame checks it without a clock.
+    round_trip = page.evaluate("""() => new Promise((done) => {
+      const V = window.lgtsimViewer;
+      let closed = 0;
+      for (let i = 0; i < 4; ++i) {
+        const s = new WebSocket(`ws://${location.host}/ws`);
+        s.onopen = () => { s.send(JSON.stringify({set: {method: 'footprint', sphere: 2 + i, pupil: 8}}));
+                           setTimeout(() => s.close(), 150); };
+        s.onclose = () => { if (++closed === 4) {
+          const t0 = performance.now(), seq0 = V.state.seq;
+          V.send({set: {axis: 10}});
+          const poll = () => (V.state.seq > seq0 ? done(performance.now() - t0) : setTimeout(poll, 1));
+          poll(); } };
+      }
+    })""")
+    print(f"\nstate round trip right after 4 sockets closed mid-frame: {round_trip:.1f} ms")
     page.evaluate("window.lgtsimViewer.send({set: {sphere: 1, axis: 0, pupil: 4, age: null, method: 'tree'}})")
     page.wait_for_function("window.lgtsimViewer.state.params.sphere === '1'")
     state = settle(page)
@@ -254,7 +274,8 @@ def test_frame_rate_of_fresh_parameters(browser, page, tmp_path):
           f"741x500 {small['fps']:.1f} fps, 1482x1000 {big['fps']:.1f} fps; load {' '.join(load)}")
     for size, r in (("741x500", small), ("1482x1000", big)):
         print(f"  {size}: median frame {r['median_server_ms']:.1f} ms on the server = build {r['median_build_ms']:.2f}"
-              f" + gather {r['median_gather_ms']:.1f} + encode {r['median_encode_ms']:.1f} ms")
+              f" + gather {r['median_gather_ms']:.1f} + encode {r['median_encode_ms']:.1f} ms (sRGB"
+              f" {r['median_convert_ms']:.1f} + JPEG {r['median_jpeg_ms']:.1f}), the encode beside the next gather")
     if SCREENSHOT:
         with open(os.path.join(os.path.dirname(SCREENSHOT), "viewer_fps.json"), "w") as f:
             json.dump(figures, f, indent=1)
