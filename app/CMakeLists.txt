@@ -6,9 +6,14 @@ target_link_libraries(lgtsim PRIVATE lgtsim_cli lgtsim_raytrace lgtsim_validate)
 target_sources(lgtsim PRIVATE cmd_calibrate.cpp)
 target_link_libraries(lgtsim PRIVATE lgtsim_calibration lgtsim_experiments)
 
-# lgtsim animate: videos through OpenCV's video writer, GIFs through OpenImageIO.
+# lgtsim animate: MP4 through FFmpeg's libavformat, libavcodec and libswscale
+# (Debian's libavformat-dev, libavcodec-dev, libswscale-dev, libavutil-dev:
+# already installed as dependencies of libopencv-dev, whose video writer wraps
+# the same FFmpeg but cannot set the encoder's quality), GIFs through OpenImageIO.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBAV REQUIRED IMPORTED_TARGET libavformat libavcodec libswscale libavutil)
 target_sources(lgtsim PRIVATE cmd_animate.cpp video_output.cpp)
-target_link_libraries(lgtsim PRIVATE opencv_videoio)
+target_link_libraries(lgtsim PRIVATE PkgConfig::LIBAV)
 
 # lgtsim view (app/viewer/): needs Boost.Beast (header-only); without Boost the
 # command is there and says so.

@@ -5,6 +5,7 @@
 // or PNG frames (app/video_output.h).
 #include <chrono>
 #include <cstdio>
+#include <future>
 #include <memory>
 
 #include "app/animation.h"
@@ -37,6 +38,12 @@ struct QuietScope {
   ~QuietScope() { SetQuiet(was); }
 };
 
+// Waits for the writes in flight; rethrows the first one's error.
+void FinishWriting(std::vector<std::future<void>>& writing) {
+  for (std::future<void>& w : writing) w.get();
+  writing.clear();
+}
+
 struct FrameEye {
   EyeFlags flags;
   Eye eye;
@@ -49,7 +56,7 @@ struct AnimateCommand {
   RenderArgs model;
   bool lca = false, diffraction = false, sweep = false, no_sidecar = false;
   std::string focus_pull, pupil_change, keyframes;
-  int frames = 48, threads = 0;
+  int frames = 48, threads = 0, quality = kDefaultVideoQuality;
   double fps = 24;
   std::vector<std::string> outputs;
 
@@ -141,6 +148,8 @@ struct AnimateCommand {
     std::vector<std::unique_ptr<FrameWriter>> writers;
     nlohmann::json frames_json = nlohmann::json::array();
     double build_ms = 0, gather_ms = 0, encode_ms = 0;
+    std::vector<double> output_ms;           // encode time of each output
+    std::vector<std::future<void>> writing;  // after `writers`: its futures wait before the writers go
     const auto start = std::chrono::steady_clock::now();
     cv::Size size;
     for (int k = 0; k < n; ++k) {
@@ -154,22 +163,31 @@ struct AnimateCommand {
       gather_ms += held.last().gather_ms;
       if (k == 0) {
         size = image.size();
-        for (const std::string& path : outputs) writers.push_back(OpenFrameWriter(path, size, fps));
+        for (const std::string& path : outputs) writers.push_back(OpenFrameWriter(path, size, fps, quality));
+        output_ms.assign(writers.size(), 0);
       }
       Require(image.size() == size, "frame " + std::to_string(k) + " is " + std::to_string(image.cols) + "x" +
                                         std::to_string(image.rows) + ", frame 0 " +
                                         std::to_string(size.width) + "x" + std::to_string(size.height) +
                                         ": --border crop keeps each eye's own interior; use clamp or mirror");
-      const auto encode_start = std::chrono::steady_clock::now();
-      for (auto& w : writers) w->Add(image);
-      encode_ms += MsSince(encode_start);
+      // Frame k is encoded, each output on its own thread, while frame k+1
+      // renders (a GIF frame alone takes longer than a gather).
+      FinishWriting(writing);  // frame k-1's writes are done (or throw here)
+      for (size_t i = 0; i < writers.size(); ++i)
+        writing.push_back(std::async(std::launch::async, [&writers, &output_ms, i, image] {
+          const auto encode_start = std::chrono::steady_clock::now();
+          writers[i]->Add(image);
+          output_ms[i] += MsSince(encode_start);
+        }));
       frames_json.push_back({{"eye_flags", FlagList(f.flags)},
                              {"accommodation_D", f.eye.accommodation_D},
                              {"pupil_mm", f.eye.pupil_mm}});
       if (!Quiet()) std::fprintf(stderr, "\ranimate: frame %d/%d", k + 1, n);
     }
+    FinishWriting(writing);
     if (!Quiet()) std::fprintf(stderr, "\n");
     const double total_ms = MsSince(start);
+    for (double ms : output_ms) encode_ms += ms;
     nlohmann::json fields = CommandJson(sub, "animate", {"--output"});
     fields["frames"] = frames_json;
     fields["fps"] = fps;
@@ -190,6 +208,7 @@ struct AnimateCommand {
     std::vector<PendingFile> sidecars;
     for (size_t i = 0; i < outputs.size(); ++i) {
       fields["format"] = writers[i]->Format();
+      fields["timings_ms"]["encode_this_output"] = output_ms[i];
       if (!no_sidecar)
         sidecars.push_back(WriteTextPending(SidecarOf(outputs[i]), Sidecar(fields).dump(2) + "\n"));
     }
@@ -200,7 +219,8 @@ struct AnimateCommand {
         "frame) -> ",
         n, size.width, size.height, fps, build_ms, gather_ms, encode_ms, total_ms / n);
     for (size_t i = 0; i < outputs.size(); ++i)
-      Info("%s%s (%s)", i ? ", " : "", outputs[i].c_str(), writers[i]->Format().c_str());
+      Info("%s%s (%s, %.1f ms a frame)", i ? ", " : "", outputs[i].c_str(), writers[i]->Format().c_str(),
+           output_ms[i] / n);
     Info("\n");
   }
 };
@@ -242,6 +262,12 @@ void AddAnimateCommand(CLI::App& app) {
   sub->add_option("--fps", cmd->fps,
                   "frames per second of the video (a GIF stores whole centiseconds per frame)")
       ->check(InRange(1, 100, "fps"))
+      ->capture_default_str()
+      ->group("Output");
+  sub->add_option("--quality", cmd->quality,
+                  "MP4 quality, 1..100 (higher: closer to the frames, larger files): x264's CRF = 51 (100 - "
+                  "Q) / 100, so 55 is x264's default CRF 23 and 100 its CRF 0; GIF and PNG frames have none")
+      ->check(WholeInRange(1, 100))
       ->capture_default_str()
       ->group("Output");
   sub->add_option(

@@ -1,9 +1,14 @@
 #include "app/video_output.h"
 
 #include <OpenImageIO/imageio.h>
+extern "C" {
+#include <libavcodec/avcodec.h>
+#include <libavformat/avformat.h>
+#include <libavutil/opt.h>
+#include <libswscale/swscale.h>
+}
 #include <unistd.h>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
 #include <cmath>
 #include <cstdio>
@@ -11,6 +16,7 @@
 
 #include "core/error.h"
 #include "core/image.h"
+#include "core/temporary_folder.h"
 #include "core/text_io.h"
 
 namespace lgtsim::cli {
@@ -42,43 +48,147 @@ void CheckFrame(const cv::Mat& linear, cv::Size size, const std::string& target)
               std::to_string(size.height));
 }
 
+// H.264 through FFmpeg's libavcodec and libavformat directly (Debian's FFmpeg
+// 5.1, the one OpenCV's writer wraps): OpenCV 4.6's VideoWriter fixes x264's
+// CRF at 23 (OPENCV_FFMPEG_WRITER_OPTIONS reaches the muxer, not the
+// encoder: files at "crf;10" and "crf;35" were byte-identical), so a quality
+// could not be chosen through it. x264 at CRF 51 (100 - Q) / 100, 4:2:0,
+// limited-range BT.601 YUV tagged as such with sRGB transfer; without
+// libx264, MPEG-4 part 2 at qscale 1 + 30 (100 - Q) / 100. Odd widths and
+// heights lose their last column or row, as OpenCV's writer did (4:2:0 needs
+// even sizes).
 class Mp4Writer final : public FrameWriter {
  public:
-  Mp4Writer(const std::string& target, cv::Size size, double fps)
-      : target_(target), tmp_(TemporaryPathFor(target).string()), size_(size), pending_(tmp_, target) {
-    const std::string& tmp = tmp_;
-    for (const char* code : {"avc1", "mp4v"}) {
-      if (writer_.open(tmp, cv::CAP_FFMPEG, cv::VideoWriter::fourcc(code[0], code[1], code[2], code[3]), fps,
-                       size) &&
-          writer_.isOpened()) {
-        format_ = std::string(code[0] == 'a' ? "H.264" : "MPEG-4 part 2") + " (" + code + ")";
-        return;
-      }
-      std::remove(tmp.c_str());  // a failed open may leave an empty file
+  Mp4Writer(const std::string& target, cv::Size size, double fps, int quality)
+      : target_(target),
+        tmp_(TemporaryPathFor(target).string()),
+        size_(size),
+        coded_(size.width & ~1, size.height & ~1),
+        pending_(tmp_, target) {
+    Require(coded_.width >= 2 && coded_.height >= 2,
+            "cannot write '" + target + "': an MP4 needs frames of at least 2x2 pixels");
+    try {
+      Open(fps, quality);
+    } catch (...) {
+      Close();
+      throw;
     }
-    throw Error("cannot write '" + target +
-                "': OpenCV's video writer (FFmpeg backend) opens neither H.264 (avc1) nor "
-                "MPEG-4 (mp4v) for " +
-                std::to_string(size.width) + "x" + std::to_string(size.height) +
-                " frames; write a .gif or a folder of PNG frames instead");
   }
+  ~Mp4Writer() override { Close(); }
   void Add(const cv::Mat& linear) override {
     CheckFrame(linear, size_, target_);
-    cv::Mat bgr;
-    cv::cvtColor(EncodeEightBit(linear), bgr, cv::COLOR_RGB2BGR);
-    writer_.write(bgr);
+    const cv::Mat rgb = EncodeEightBit(linear)(cv::Rect(cv::Point(0, 0), coded_));
+    Check(av_frame_make_writable(frame_), "frame buffer");
+    const uint8_t* src[1] = {rgb.data};
+    const int stride[1] = {static_cast<int>(rgb.step[0])};
+    sws_scale(sws_, src, stride, 0, coded_.height, frame_->data, frame_->linesize);
+    frame_->pts = next_pts_++;
+    Send(frame_);
   }
   void Commit() override {
-    writer_.release();
+    Send(nullptr);  // flush the encoder's delayed frames
+    Check(av_write_trailer(fmt_), "trailer");
+    Check(avio_closep(&fmt_->pb), "close");
     pending_.Commit();
   }
   std::string Format() const override { return format_; }
 
  private:
+  void Check(int err, const char* what) const {
+    if (err >= 0) return;
+    char text[AV_ERROR_MAX_STRING_SIZE] = {};
+    av_strerror(err, text, sizeof text);
+    throw Error("cannot write '" + target_ + "': FFmpeg " + what + ": " + text);
+  }
+
+  void Open(double fps, int quality) {
+    av_log_set_level(AV_LOG_ERROR);  // not x264's settings on every run
+    Check(avformat_alloc_output_context2(&fmt_, nullptr, "mp4", tmp_.c_str()), "mp4 muxer");
+    const AVCodec* codec = avcodec_find_encoder_by_name("libx264");
+    const bool h264 = codec != nullptr;
+    if (!h264) codec = avcodec_find_encoder(AV_CODEC_ID_MPEG4);
+    Require(codec != nullptr, "cannot write '" + target_ +
+                                  "': this FFmpeg has neither libx264 nor an MPEG-4 encoder; write a .gif "
+                                  "or a folder of PNG frames instead");
+    stream_ = avformat_new_stream(fmt_, nullptr);
+    codec_ = avcodec_alloc_context3(codec);
+    Require(stream_ && codec_, "cannot write '" + target_ + "': out of memory");
+    codec_->width = coded_.width;
+    codec_->height = coded_.height;
+    codec_->time_base = av_d2q(1 / fps, 100000);
+    codec_->framerate = av_d2q(fps, 100000);
+    codec_->pix_fmt = AV_PIX_FMT_YUV420P;
+    codec_->color_range = AVCOL_RANGE_MPEG;
+    codec_->colorspace = AVCOL_SPC_SMPTE170M;
+    codec_->color_primaries = AVCOL_PRI_BT709;  // sRGB's primaries
+    codec_->color_trc = AVCOL_TRC_IEC61966_2_1;
+    if (fmt_->oformat->flags & AVFMT_GLOBALHEADER) codec_->flags |= AV_CODEC_FLAG_GLOBAL_HEADER;
+    const int crf = static_cast<int>(std::lround(51.0 * (100 - quality) / 100));
+    if (h264) {
+      Check(av_opt_set_int(codec_->priv_data, "crf", crf, 0), "crf");
+      format_ = "H.264 (libx264, CRF " + std::to_string(crf) + ")";
+    } else {
+      const int q = 1 + static_cast<int>(std::lround(30.0 * (100 - quality) / 100));
+      codec_->flags |= AV_CODEC_FLAG_QSCALE;
+      codec_->global_quality = FF_QP2LAMBDA * q;
+      format_ = "MPEG-4 part 2 (qscale " + std::to_string(q) + ")";
+    }
+    Check(avcodec_open2(codec_, codec, nullptr), "encoder");
+    Check(avcodec_parameters_from_context(stream_->codecpar, codec_), "stream");
+    stream_->time_base = codec_->time_base;
+    stream_->avg_frame_rate = codec_->framerate;
+    Check(avio_open(&fmt_->pb, tmp_.c_str(), AVIO_FLAG_WRITE), "open");
+    Check(avformat_write_header(fmt_, nullptr), "header");
+    frame_ = av_frame_alloc();
+    packet_ = av_packet_alloc();
+    Require(frame_ && packet_, "cannot write '" + target_ + "': out of memory");
+    frame_->format = codec_->pix_fmt;
+    frame_->width = coded_.width;
+    frame_->height = coded_.height;
+    Check(av_frame_get_buffer(frame_, 0), "frame buffer");
+    sws_ = sws_getContext(coded_.width, coded_.height, AV_PIX_FMT_RGB24, coded_.width, coded_.height,
+                          AV_PIX_FMT_YUV420P, SWS_BICUBIC, nullptr, nullptr, nullptr);
+    Require(sws_ != nullptr, "cannot write '" + target_ + "': no RGB to YUV conversion");
+    // Full-range RGB in, limited-range BT.601 YUV out (what the tags say).
+    sws_setColorspaceDetails(sws_, sws_getCoefficients(SWS_CS_ITU601), 1, sws_getCoefficients(SWS_CS_ITU601),
+                             0, 0, 1 << 16, 1 << 16);
+  }
+
+  // Encodes `frame` (nullptr: the end) and writes the packets that come out.
+  void Send(const AVFrame* frame) {
+    Check(avcodec_send_frame(codec_, frame), "encode");
+    for (;;) {
+      const int err = avcodec_receive_packet(codec_, packet_);
+      if (err == AVERROR(EAGAIN) || err == AVERROR_EOF) return;
+      Check(err, "encode");
+      packet_->duration = 1;  // one frame, in the codec's time base: the last frame counts in the length
+      av_packet_rescale_ts(packet_, codec_->time_base, stream_->time_base);
+      packet_->stream_index = stream_->index;
+      Check(av_interleaved_write_frame(fmt_, packet_), "write");
+    }
+  }
+
+  void Close() {
+    sws_freeContext(sws_);
+    sws_ = nullptr;
+    av_packet_free(&packet_);
+    av_frame_free(&frame_);
+    avcodec_free_context(&codec_);
+    if (fmt_ && fmt_->pb) avio_closep(&fmt_->pb);
+    avformat_free_context(fmt_);
+    fmt_ = nullptr;
+  }
+
   std::string target_, tmp_, format_;
-  cv::Size size_;
-  PendingFile pending_;     // removes the temporary unless committed
-  cv::VideoWriter writer_;  // closed before pending_ goes
+  cv::Size size_, coded_;
+  PendingFile pending_;  // removes the temporary unless committed; closed before it goes (Close)
+  AVFormatContext* fmt_ = nullptr;
+  AVCodecContext* codec_ = nullptr;
+  AVStream* stream_ = nullptr;
+  AVFrame* frame_ = nullptr;
+  AVPacket* packet_ = nullptr;
+  SwsContext* sws_ = nullptr;
+  int64_t next_pts_ = 0;
 };
 
 class GifWriter final : public FrameWriter {
@@ -125,11 +235,12 @@ class GifWriter final : public FrameWriter {
   bool opened_ = false;
 };
 
-// PNG frames in a hidden temporary folder, renamed onto the target at the end.
+// PNG frames in a hidden temporary folder, renamed onto the target at the
+// end; registered, so a caught signal removes the folder and its frames.
 class PngFolderWriter final : public FrameWriter {
  public:
   PngFolderWriter(const std::string& target, cv::Size size)
-      : target_(Trimmed(target)), tmp_(TemporaryPathFor(Trimmed(target))), size_(size) {
+      : target_(Trimmed(target)), tmp_(TemporaryPathFor(Trimmed(target))), registered_(tmp_), size_(size) {
     fs::create_directory(tmp_);
   }
   ~PngFolderWriter() override {
@@ -153,6 +264,7 @@ class PngFolderWriter final : public FrameWriter {
  private:
   std::string target_;
   fs::path tmp_;
+  RegisteredTemporaryFolder registered_;  // before the folder exists: a signal at any point removes it
   cv::Size size_;
   int count_ = 0;
   bool done_ = false;
@@ -189,9 +301,11 @@ void RequireWritableVideoPath(const std::string& path) {
   }
 }
 
-std::unique_ptr<FrameWriter> OpenFrameWriter(const std::string& path, cv::Size size, double fps) {
+std::unique_ptr<FrameWriter> OpenFrameWriter(const std::string& path, cv::Size size, double fps,
+                                             int quality) {
+  Require(quality >= 1 && quality <= 100, "--quality must be 1..100, got " + std::to_string(quality));
   switch (VideoKindOf(path)) {
-    case VideoKind::kMp4: return std::make_unique<Mp4Writer>(path, size, fps);
+    case VideoKind::kMp4: return std::make_unique<Mp4Writer>(path, size, fps, quality);
     case VideoKind::kGif: return std::make_unique<GifWriter>(path, size, fps);
     case VideoKind::kPngFolder: return std::make_unique<PngFolderWriter>(path, size);
   }

@@ -1,6 +1,6 @@
 // The files `lgtsim animate` writes its frames to, chosen by the output's
-// name: .mp4 through OpenCV's cv::VideoWriter (its FFmpeg backend; H.264
-// 'avc1', else MPEG-4 part 2 'mp4v'), .gif through OpenImageIO (one subimage
+// name: .mp4 through FFmpeg's libavcodec (H.264 by libx264 at a chosen
+// quality, else MPEG-4 part 2; 4:2:0), .gif through OpenImageIO (one subimage
 // per frame, "FramesPerSecond" and "oiio:Movie" set; GIF delays are whole
 // centiseconds), or a folder of PNG frames (a name ending in '/' or with no
 // extension: frame_00000.png ..., 8-bit sRGB exactly as `render -o x.png`
@@ -34,7 +34,13 @@ class FrameWriter {
   virtual std::string Format() const = 0;
 };
 
+// x264's default CRF 23 as a --quality: CRF = 51 (100 - quality) / 100, rounded.
+inline constexpr int kDefaultVideoQuality = 55;
+
 // Opens the writer for `path` (its temporary); frames of `size` at `fps`.
-std::unique_ptr<FrameWriter> OpenFrameWriter(const std::string& path, cv::Size size, double fps);
+// `quality` (1..100, higher is closer to the frames, larger) sets the MP4
+// encoder's quality; GIF and PNG have none to set.
+std::unique_ptr<FrameWriter> OpenFrameWriter(const std::string& path, cv::Size size, double fps,
+                                             int quality = kDefaultVideoQuality);
 
 }  // namespace lgtsim::cli

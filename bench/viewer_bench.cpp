@@ -106,13 +106,14 @@ int main(int argc, char** argv) {
     for (const bool pipelined : {false, true}) {
       const RunFigures r = RunLoop(scene, pipelined, seconds);
       fps[pipelined] += r.fps / rounds;
-      std::printf("  %-9s %5.1f fresh fps (%d fresh, %d stale); median ms: frame %.1f = build %.2f + gather %.1f + "
-                  "sRGB %.1f + JPEG %.1f (+ waits); load %s\n",
-                  pipelined ? "pipelined" : "serial", r.fps, r.fresh, r.stale, r.frame, r.build, r.gather,
-                  r.convert, r.jpeg, LoadAverage().c_str());
+      std::printf(
+          "  %-9s %5.1f fresh fps (%d fresh, %d stale); median ms: frame %.1f = build %.2f + gather %.1f + "
+          "sRGB %.1f + JPEG %.1f (+ waits); load %s\n",
+          pipelined ? "pipelined" : "serial", r.fps, r.fresh, r.stale, r.frame, r.build, r.gather, r.convert,
+          r.jpeg, LoadAverage().c_str());
     }
   }
-  std::printf("mean over %d rounds: serial %.1f fps, pipelined %.1f fps, ratio %.2f\n", rounds, fps[0], fps[1],
-              fps[0] > 0 ? fps[1] / fps[0] : 0);
+  std::printf("mean over %d rounds: serial %.1f fps, pipelined %.1f fps, ratio %.2f\n", rounds, fps[0],
+              fps[1], fps[0] > 0 ? fps[1] / fps[0] : 0);
   return 0;
 }

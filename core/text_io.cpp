@@ -1,5 +1,7 @@
 #include "core/text_io.h"
 
+#include <fcntl.h>
+#include <sys/syscall.h>
 #include <unistd.h>
 #include <atomic>
 #include <cmath>
@@ -12,6 +14,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/temporary_folder.h"
 
 namespace lgtsim {
 
@@ -33,39 +36,78 @@ void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path
 
 namespace {
 
-// Slot states: 0 free, 1 being filled or emptied, 2 holds a path to unlink.
+// Slot states: 0 free, 1 being filled or emptied, 2 holds a file to unlink,
+// 3 a folder to empty and remove.
 constexpr int kTemporarySlots = 64;
 constexpr size_t kTemporaryPathMax = 4096;
+constexpr int kFileSlot = 2, kFolderSlot = 3;
 std::atomic<int> g_slot_state[kTemporarySlots];
 char g_slot_path[kTemporarySlots][kTemporaryPathMax];
 
+// The files of a flat folder, then the folder, with async-signal-safe calls
+// only (std::filesystem and readdir may allocate or lock).
+void RemoveFlatFolder(const char* path) {
+  const int fd = ::open(path, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd >= 0) {
+    alignas(8) char buf[4096];
+    for (long n; (n = ::syscall(SYS_getdents64, fd, buf, sizeof buf)) > 0;) {
+      for (long at = 0; at < n;) {
+        // struct linux_dirent64: d_ino (8), d_off (8), d_reclen (2), d_type (1), d_name
+        unsigned short reclen;
+        std::memcpy(&reclen, buf + at + 16, sizeof reclen);
+        const char* name = buf + at + 19;
+        if (std::strcmp(name, ".") != 0 && std::strcmp(name, "..") != 0) ::unlinkat(fd, name, 0);
+        at += reclen;
+      }
+    }
+    ::close(fd);
+  }
+  ::rmdir(path);
+}
+
 extern "C" void UnlinkTemporariesAndReraise(int sig) {
   for (int i = 0; i < kTemporarySlots; ++i)
-    if (g_slot_state[i].load(std::memory_order_acquire) == 2) ::unlink(g_slot_path[i]);
+    if (g_slot_state[i].load(std::memory_order_acquire) == kFileSlot) ::unlink(g_slot_path[i]);
+  for (int i = 0; i < kTemporarySlots; ++i)
+    if (g_slot_state[i].load(std::memory_order_acquire) == kFolderSlot) RemoveFlatFolder(g_slot_path[i]);
   std::signal(sig, SIG_DFL);
   std::raise(sig);
 }
 
-}  // namespace
-
-RegisteredTemporary::RegisteredTemporary(const std::filesystem::path& tmp) : slot_(-1) {
+// The slot now holding `tmp` (kFileSlot or kFolderSlot), or -1 when all are taken.
+int RegisterTemporary(const std::filesystem::path& tmp, int kind) {
   const std::string path = std::filesystem::absolute(tmp).string();
-  if (path.size() >= kTemporaryPathMax) return;
+  if (path.size() >= kTemporaryPathMax) return -1;
   for (int i = 0; i < kTemporarySlots; ++i) {
     int free = 0;
     if (!g_slot_state[i].compare_exchange_strong(free, 1, std::memory_order_acquire)) continue;
     std::memcpy(g_slot_path[i], path.c_str(), path.size() + 1);
-    g_slot_state[i].store(2, std::memory_order_release);
-    slot_ = i;
-    return;
+    g_slot_state[i].store(kind, std::memory_order_release);
+    return i;
   }
+  return -1;
 }
+
+}  // namespace
+
+RegisteredTemporary::RegisteredTemporary(const std::filesystem::path& tmp)
+    : slot_(RegisterTemporary(tmp, kFileSlot)) {}
 
 RegisteredTemporary::RegisteredTemporary(RegisteredTemporary&& other) noexcept : slot_(other.slot_) {
   other.slot_ = -1;
 }
 
 RegisteredTemporary::~RegisteredTemporary() {
+  if (slot_ >= 0) g_slot_state[slot_].store(0, std::memory_order_release);
+}
+
+RegisteredTemporaryFolder::RegisteredTemporaryFolder(const std::filesystem::path& folder)
+    : slot_(RegisterTemporary(folder, kFolderSlot)) {}
+RegisteredTemporaryFolder::RegisteredTemporaryFolder(RegisteredTemporaryFolder&& other) noexcept
+    : slot_(other.slot_) {
+  other.slot_ = -1;
+}
+RegisteredTemporaryFolder::~RegisteredTemporaryFolder() {
   if (slot_ >= 0) g_slot_state[slot_].store(0, std::memory_order_release);
 }
 

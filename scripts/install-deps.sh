@@ -7,6 +7,7 @@ PACKAGES=(
   libembree-dev libopencv-dev libopenimageio-dev openimageio-tools libceres-dev
   libcli11-dev libgtest-dev libtbb-dev libeigen3-dev libbenchmark-dev nlohmann-json3-dev
   libboost-dev libjpeg-dev chromium clang-format
+  libavformat-dev libavcodec-dev libswscale-dev libavutil-dev  # animate's MP4 (already there with libopencv-dev)
 )
 missing=()
 for p in "${PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done

@@ -8,9 +8,16 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <thread>
 
 #include "app/animation.h"
 #include "core/error.h"
@@ -180,7 +187,7 @@ TEST(Animate, EveryFrameIsTheRenderOfItsEye) {
   for (int k = 0; k < 4; ++k) {
     ASSERT_EQ(mp4[k].size(), renders[k].size());
     ASSERT_EQ(gif[k].size(), renders[k].size());
-    // Codec loss. MP4: H.264 at the quality OpenCV's writer fixes (CRF 23),
+    // Codec loss. MP4: H.264 at the default --quality 55 (x264 CRF 23),
     // 4:2:0 chroma and limited-range YUV; measured 3.3-6.6 levels mean
     // absolute error (of 255) over these frames, about 2 of them a darkening
     // bias. GIF: a 256-colour palette per frame; measured 3.3. The bounds (8.5
@@ -199,6 +206,30 @@ TEST(Animate, EveryFrameIsTheRenderOfItsEye) {
                 mp4_err, gif_err, MeanAbs(mp4[k], renders[(k + 1) % 4]),
                 MeanAbs(gif[k], renders[(k + 1) % 4]));
   }
+  // --quality: the same frames at 20 (CRF 41), the default 55 (CRF 23) and 95
+  // (CRF 3). Each step is closer to the renders over the four frames: the
+  // mean error must fall by at least a quarter from one to the next. Measured
+  // 12.1, 4.5 and 2.2 levels (2.2 KB, 6.6 KB, 32 KB); what stays at the top is
+  // 4:2:0 chroma and limited-range YUV. A quarter leaves room for other x264
+  // builds while asking for a clear ordering.
+  double err[3] = {0, 0, 0};
+  const int qualities[3] = {20, 55, 95};
+  for (int q = 0; q < 3; ++q) {
+    const fs::path mp4q = dir / ("q" + std::to_string(qualities[q]) + ".mp4");
+    ASSERT_EQ(testing::RunLgtsim("animate " + common + "--keyframes " + (dir / "path.json").string() +
+                                     " --no-sidecar --quality " + std::to_string(qualities[q]) + " -o " +
+                                     mp4q.string(),
+                                 log),
+              0)
+        << testing::ReadText(log);
+    const std::vector<cv::Mat> decoded = DecodeMp4(mp4q.string());
+    ASSERT_EQ(decoded.size(), 4u);
+    for (int k = 0; k < 4; ++k) err[q] += MeanAbs(decoded[k], renders[k]) / 4;
+    std::printf("--quality %d: mean error %.3f levels, %ju bytes\n", qualities[q], err[q],
+                static_cast<uintmax_t>(fs::file_size(mp4q)));
+  }
+  EXPECT_LT(err[1], 0.75 * err[0]);
+  EXPECT_LT(err[2], 0.75 * err[1]);
   fs::remove_all(dir);
 }
 
@@ -225,6 +256,85 @@ TEST(Animate, FocusPullAccommodatesToEachPixelsDepth) {
   EXPECT_NEAR(a0, 1 + 1 / std::stod(sidecar["frames"][0]["eye_flags"].back().get<std::string>()), 1e-9);
   EXPECT_GT(a0 - a2, 0.3);
   fs::remove_all(dir);
+}
+
+// The names in `dir`, hidden ones included.
+std::vector<std::string> Names(const fs::path& dir) {
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir)) names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+// A hidden temporary folder holding at least `frames` finished PNG frames.
+bool HasPartialFolder(const fs::path& dir, int frames) {
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind(".frames.tmp", 0) != 0 || !e.is_directory()) continue;
+    int n = 0;
+    for (const auto& f : fs::directory_iterator(e.path()))
+      n += f.path().filename().string().rfind("frame_", 0) == 0;
+    if (n >= frames) return true;
+  }
+  return false;
+}
+
+// SIGTERM (and SIGINT) mid-write: the process ends by the signal, the hidden
+// temporaries of the PNG folder (with the frames already in it), the MP4, the
+// GIF and their sidecars are gone, and the existing MP4 and GIF it was
+// replacing are untouched.
+TEST(Animate, SignalMidWriteLeavesNothingPartial) {
+  for (const int sig : {SIGTERM, SIGINT}) {
+    const fs::path dir = testing::TempDir("animate_signal" + std::to_string(sig));
+    WriteTextFile((dir / "v.mp4").string(), "the old video");
+    WriteTextFile((dir / "v.gif").string(), "the old gif");
+    const std::vector<std::string> before = Names(dir);
+    const std::string frames = (dir / "frames/").string(), mp4 = (dir / "v.mp4").string(),
+                      gif = (dir / "v.gif").string(), scene = testing::MotorcycleDir();
+    std::vector<std::string> args = {LGTSIM_BINARY,
+                                     "-q",
+                                     "animate",
+                                     "--scene",
+                                     scene,
+                                     "--depth-scale",
+                                     "0.4",
+                                     "--crop",
+                                     "300,180,160,120",
+                                     "--pupil-change",
+                                     "2:8",
+                                     "--frames",
+                                     "7200",
+                                     "-o",
+                                     frames,
+                                     "-o",
+                                     mp4,
+                                     "-o",
+                                     gif};
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    const pid_t pid = fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+    // Some frames in: every output's temporary exists (frames go to all three in turn).
+    const auto start = std::chrono::steady_clock::now();
+    while (!HasPartialFolder(dir, 3) && std::chrono::steady_clock::now() - start < std::chrono::seconds(120))
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    const bool mid_write = HasPartialFolder(dir, 3);
+    ASSERT_EQ(kill(pid, sig), 0);
+    int status = 0;
+    ASSERT_EQ(waitpid(pid, &status, 0), pid);
+    EXPECT_TRUE(mid_write) << "no partial PNG folder seen within 120 s";
+    ASSERT_TRUE(WIFSIGNALED(status)) << "status " << status;  // ended by the signal, as the shell expects
+    EXPECT_EQ(WTERMSIG(status), sig);
+    EXPECT_EQ(Names(dir), before) << "signal " << sig;  // nothing partial, hidden or not
+    EXPECT_EQ(testing::ReadText(mp4), "the old video");
+    EXPECT_EQ(testing::ReadText(gif), "the old gif");
+    fs::remove_all(dir);
+  }
 }
 
 }  // namespace
