@@ -15,7 +15,7 @@ namespace {
 
 struct ViewCommand {
   SceneArgs scene;
-  std::string host = "127.0.0.1", gather = "tree";
+  std::string host = "127.0.0.1", gather = "tree", pipeline = "on";
   int port = 8765, quality = 95, threads = 0;
 
   void Run() const {
@@ -24,6 +24,7 @@ struct ViewCommand {
     o.host = host;
     o.port = port;
     o.jpeg_quality = quality;
+    o.pipelined = pipeline == "on";
     o.initial = {{"method", gather}};
     const auto loaded = std::make_shared<const RgbdScene>(LoadScene(scene));
     viewer::ViewServer server(loaded, o);
@@ -65,6 +66,11 @@ void AddViewCommand(CLI::App& app) {
       ->capture_default_str();
   sub->add_option("--quality", cmd->quality, "JPEG quality of the frames (4:4:4 chroma)")
       ->check(WholeInRange(1, 100))
+      ->capture_default_str();
+  sub->add_option("--pipeline", cmd->pipeline,
+                  "on: encode each frame while the next one renders; off: render and encode in turn (to "
+                  "measure what the pipeline gains)")
+      ->check(CLI::IsMember({"on", "off"}))
       ->capture_default_str();
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });

@@ -42,6 +42,7 @@ struct Shared {
   std::shared_ptr<const RgbdScene> scene;
   std::map<std::string, std::string> initial;
   int quality = 95;
+  bool pipelined = true;
   std::shared_ptr<const std::string> hello, input_jpeg;
   FrameLoopReaper* reaper = nullptr;  // ends a closed connection's loop off the network thread
 };
@@ -86,7 +87,7 @@ class Socket : public std::enable_shared_from_this<Socket> {
             if (const auto s = weak.lock()) s->SendError("render failed: " + message);
           });
         },
-        shared_->quality);
+        shared_->quality, shared_->pipelined ? 3 : 2, shared_->pipelined);
     Queue({shared_->hello});
     Queue({Text({{"type", "input"}})});
     Queue({shared_->input_jpeg, true});
@@ -265,6 +266,7 @@ ViewServer::ViewServer(std::shared_ptr<const RgbdScene> scene, const ServerOptio
   shared->scene = scene;
   shared->initial = o.initial;
   shared->quality = o.jpeg_quality;
+  shared->pipelined = o.pipelined;
   shared->reaper = &impl_->reaper;
   ViewParameters check(scene, o.initial);  // refuses bad initial parameters before binding
   (void)check;

@@ -24,6 +24,7 @@ struct ServerOptions {
   std::string host = "127.0.0.1";  // an IP address
   int port = 0;                    // 0: any free port
   int jpeg_quality = 95;
+  bool pipelined = true;  // encode a frame while the next renders (false: in turn, for comparison)
   std::map<std::string, std::string> initial;  // starting parameters (view_session.h's keys)
 };
 

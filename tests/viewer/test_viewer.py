@@ -261,26 +261,34 @@ def bench(page, seconds):
     return page.evaluate(f"window.lgtsimBench({seconds})")
 
 
+def bench_server(browser, *extra):
+    p, url, log = start_server(*extra)
+    pg = open_page(browser, url)
+    r = bench(pg, 4)
+    pg.close()
+    stop_server(p, log)
+    return r
+
+
 def test_frame_rate_of_fresh_parameters(browser, page, tmp_path):
     load = open("/proc/loadavg").read().split()[:3]
     small = bench(page, 4)
-    p, url, log = start_server("--upscale", "2")
-    big_page = open_page(browser, url)
-    big = bench(big_page, 4)
-    big_page.close()
-    stop_server(p, log)
-    figures = {"load_average": load, "741x500": small, "1482x1000": big}
+    serial = bench_server(browser, "--pipeline", "off")  # the same 741x500, render and encode in turn
+    big = bench_server(browser, "--upscale", "2")
+    figures = {"load_average": load, "741x500": small, "741x500 --pipeline off": serial, "1482x1000": big}
     print("\nfresh-parameter frames per second in the browser (tree gather, JPEG q95 4:4:4): "
-          f"741x500 {small['fps']:.1f} fps, 1482x1000 {big['fps']:.1f} fps; load {' '.join(load)}")
-    for size, r in (("741x500", small), ("1482x1000", big)):
+          f"741x500 {small['fps']:.1f} fps ({serial['fps']:.1f} with --pipeline off: "
+          f"{small['fps'] / max(serial['fps'], 1e-9):.2f}x), 1482x1000 {big['fps']:.1f} fps; load {' '.join(load)}")
+    for size, r in (("741x500", small), ("741x500 --pipeline off", serial), ("1482x1000", big)):
         print(f"  {size}: median frame {r['median_server_ms']:.1f} ms on the server = build {r['median_build_ms']:.2f}"
               f" + gather {r['median_gather_ms']:.1f} + encode {r['median_encode_ms']:.1f} ms (sRGB"
-              f" {r['median_convert_ms']:.1f} + JPEG {r['median_jpeg_ms']:.1f}), the encode beside the next gather")
+              f" {r['median_convert_ms']:.1f} + JPEG {r['median_jpeg_ms']:.1f})")
     if SCREENSHOT:
         with open(os.path.join(os.path.dirname(SCREENSHOT), "viewer_fps.json"), "w") as f:
             json.dump(figures, f, indent=1)
-    assert small["stale"] == 0 and big["stale"] == 0  # each frame shown is of newer parameters
-    assert small["fresh"] > 0 and big["fresh"] > 0
+    for r in (small, serial, big):
+        assert r["stale"] == 0  # each frame shown is of newer parameters
+        assert r["fresh"] > 0
 
 
 def test_screenshot(page):
