@@ -343,6 +343,8 @@ case_ "lies outside the 741x500 image" $A --focus-pull 10,10:100000,5 -o v.gif
 case_ "give --amplitude D or --age" $A --accommodation-sweep -o v.gif
 case_ "leave out --focus" $A --accommodation-sweep --age 30 --focus 1 -o v.gif
 case_ "outside 1..7200" $A --pupil-change 2:6 --frames 0 -o v.mp4
+case_ "--quality: 0 is outside 1..100" $A --pupil-change 2:6 --quality 0 -o v.mp4
+case_ "--quality: 101 is outside 1..100" $A --pupil-change 2:6 --quality 101 -o v.mp4
 case_ "outside 1..7200" $A --pupil-change 2:6 --frames 99999999999 -o v.mp4
 case_ "outside 1..100 fps" $A --pupil-change 2:6 --fps 0 -o v.mp4
 case_ "unknown output extension '.avi'" $A --pupil-change 2:6 -o v.avi
@@ -410,6 +412,7 @@ case_ "outside 0..65535" view $S --port -1
 case_ "is not an IP address" view $S --host nowhere.example --port 0
 case_ "--gather" view $S --gather magic --port 0
 case_ "outside 1..100" view $S --quality 0 --port 0
+case_ "--pipeline" view $S --pipeline sometimes --port 0
 if [ -z "${LIST:-}" ]; then
   exec 3< <(python3 -c "import socket, time
 s = socket.socket(); s.bind(('127.0.0.1', 0)); s.listen(); print(s.getsockname()[1], flush=True); time.sleep(600)")

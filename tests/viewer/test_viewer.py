@@ -8,8 +8,9 @@ of the same parameters (SSIM >= 0.99 after the JPEG encoding), clicks a pixel
 and compares the focus distance shown with that pixel's depth (computed here
 from disp0.pfm and calib.txt), sends 1,000 malformed messages and closes
 sockets mid-frame and checks the server still serves a correct frame,
-measures the fresh-parameter frame rate at 741x500 and 1482x1000 (printed,
-not asserted), and saves the screenshot the README shows.
+measures the fresh-parameter frame rate at 741x500 (pipelined and with
+--pipeline off) and 1482x1000 (printed, not asserted), saves the screenshot
+the README shows, and plays an `lgtsim animate` MP4 in Chromium's own <video>.
 """
 import io
 import json
@@ -309,3 +310,23 @@ def test_screenshot(page):
     if SCREENSHOT:
         page.screenshot(path=SCREENSHOT)
         print(f"\nscreenshot -> {SCREENSHOT}")
+
+
+def test_animate_mp4_plays_in_chromium(browser, tmp_path):
+    """`lgtsim animate`'s MP4 (libx264 through libavcodec) opens in the browser's
+    own <video>: its size, and a duration of frames / fps (the last frame counts)."""
+    out = tmp_path / "pupil.mp4"
+    r = subprocess.run([EXE, "-q", "animate", "--scene", SCENE, "--depth-scale", "0.4", "--crop", "300,180,160,120",
+                        "--pupil-change", "2:6", "--frames", "6", "--fps", "24", "--no-sidecar", "-o", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    pg = browser.new_page()
+    pg.goto(out.as_uri())  # Chromium's media document: one <video>
+    pg.wait_for_function("(document.querySelector('video') || {}).readyState >= 2", timeout=30000)
+    v = pg.evaluate("(() => { const v = document.querySelector('video');"
+                    " return {w: v.videoWidth, h: v.videoHeight, d: v.duration, error: v.error && v.error.code}; })()")
+    pg.close()
+    print(f"\nanimate's MP4 in Chromium: {v}")
+    assert v["error"] is None
+    assert (v["w"], v["h"]) == (160, 120)
+    assert abs(v["d"] - 6 / 24) < 1e-3  # the MP4's time base is 1/24 s
