@@ -255,11 +255,11 @@ def test_only_the_pages_own_origin_may_connect(server):
     assert upgrade_status(url, "http://elsewhere.example") == ""  # closed, no upgrade
 
 
-def bench(page, seconds):
+def bench(page, seconds, coalesce=True):
     # No focus distance: no PSF beside each frame; the frame alone is timed.
     page.evaluate("window.lgtsimViewer.send({set: {method: 'tree', sphere: 0.5, cylinder: 0, pupil: 4, focus: null}})")
     settle(page)
-    return page.evaluate(f"window.lgtsimBench({seconds})")
+    return page.evaluate(f"window.lgtsimBench({seconds}, 10, {'true' if coalesce else 'false'})")
 
 
 def bench_server(browser, *extra):
@@ -274,20 +274,24 @@ def bench_server(browser, *extra):
 def test_frame_rate_of_fresh_parameters(browser, page, tmp_path):
     load = open("/proc/loadavg").read().split()[:3]
     small = bench(page, 4)
+    every_state = bench(page, 4, coalesce=False)  # the page redraws its panels on every state message
     serial = bench_server(browser, "--pipeline", "off")  # the same 741x500, render and encode in turn
     big = bench_server(browser, "--upscale", "2")
-    figures = {"load_average": load, "741x500": small, "741x500 --pipeline off": serial, "1482x1000": big}
+    figures = {"load_average": load, "741x500": small, "741x500 panels on every state": every_state,
+               "741x500 --pipeline off": serial, "1482x1000": big}
     print("\nfresh-parameter frames per second in the browser (tree gather, JPEG q95 4:4:4): "
           f"741x500 {small['fps']:.1f} fps ({serial['fps']:.1f} with --pipeline off: "
-          f"{small['fps'] / max(serial['fps'], 1e-9):.2f}x), 1482x1000 {big['fps']:.1f} fps; load {' '.join(load)}")
-    for size, r in (("741x500", small), ("741x500 --pipeline off", serial), ("1482x1000", big)):
+          f"{small['fps'] / max(serial['fps'], 1e-9):.2f}x; {every_state['fps']:.1f} with the panels redrawn on every"
+          f" state), 1482x1000 {big['fps']:.1f} fps; load {' '.join(load)}")
+    for size, r in (("741x500", small), ("741x500 panels on every state", every_state),
+                    ("741x500 --pipeline off", serial), ("1482x1000", big)):
         print(f"  {size}: median frame {r['median_server_ms']:.1f} ms on the server = build {r['median_build_ms']:.2f}"
               f" + gather {r['median_gather_ms']:.1f} + encode {r['median_encode_ms']:.1f} ms (sRGB"
               f" {r['median_convert_ms']:.1f} + JPEG {r['median_jpeg_ms']:.1f})")
     if SCREENSHOT:
         with open(os.path.join(os.path.dirname(SCREENSHOT), "viewer_fps.json"), "w") as f:
             json.dump(figures, f, indent=1)
-    for r in (small, serial, big):
+    for r in (small, every_state, serial, big):
         assert r["stale"] == 0  # each frame shown is of newer parameters
         assert r["fresh"] > 0
 
