@@ -210,17 +210,18 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
     })""")
     assert server[0].poll() is None
     # The network thread never waits for a render: while four sockets close
-    # in the middle of footprint frames (an 8 mm pupil: 0.1 to 0.5 s each),
-    # this page's messages are answered at once (the state comes back before
-    # any frame). Printed, not asserted (the machine is shared); viewer_test's
+    # in the middle of slow frames (the tree with 20,000 rays: seconds each on
+    # this machine), this page's messages are answered at once (the state
+    # comes back before any frame; the old join on the network thread held it
+    # until those frames ended). Printed, not asserted (the machine is shared); viewer_test's
     # RetiringALoopDoesNotWaitForItsFrame checks it without a clock.
     round_trip = page.evaluate("""() => new Promise((done) => {
       const V = window.lgtsimViewer;
       let closed = 0;
       for (let i = 0; i < 4; ++i) {
         const s = new WebSocket(`ws://${location.host}/ws`);
-        s.onopen = () => { s.send(JSON.stringify({set: {method: 'footprint', sphere: 2 + i, pupil: 8}}));
-                           setTimeout(() => s.close(), 150); };
+        s.onopen = () => { s.send(JSON.stringify({set: {method: 'tree', rays: 20000, sphere: 2 + i, pupil: 8}}));
+                           setTimeout(() => s.close(), 300); };
         s.onclose = () => { if (++closed === 4) {
           const t0 = performance.now(), seq0 = V.state.seq;
           V.send({set: {axis: 10}});
