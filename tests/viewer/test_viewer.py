@@ -8,8 +8,9 @@ of the same parameters (SSIM >= 0.99 after the JPEG encoding), clicks a pixel
 and compares the focus distance shown with that pixel's depth (computed here
 from disp0.pfm and calib.txt), sends 1,000 malformed messages and closes
 sockets mid-frame and checks the server still serves a correct frame,
-measures the fresh-parameter frame rate at 741x500 and 1482x1000 (printed,
-not asserted), and saves the screenshot the README shows.
+measures the fresh-parameter frame rate at 741x500 (pipelined and with
+--pipeline off) and 1482x1000 (printed, not asserted), saves the screenshot
+the README shows, and plays an `lgtsim animate` MP4 in Chromium's own <video>.
 """
 import io
 import json
@@ -208,6 +209,27 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
       big.onclose = () => { if (++open === 5) done(); };
     })""")
     assert server[0].poll() is None
+    # The network thread never waits for a render: while four sockets close
+    # in the middle of slow frames (the tree with 20,000 rays: seconds each on
+    # this machine), this page's messages are answered at once (the state
+    # comes back before any frame; the old join on the network thread held it
+    # until those frames ended). Printed, not asserted (the machine is shared); viewer_test's
+    # RetiringALoopDoesNotWaitForItsFrame checks it without a clock.
+    round_trip = page.evaluate("""() => new Promise((done) => {
+      const V = window.lgtsimViewer;
+      let closed = 0;
+      for (let i = 0; i < 4; ++i) {
+        const s = new WebSocket(`ws://${location.host}/ws`);
+        s.onopen = () => { s.send(JSON.stringify({set: {method: 'tree', rays: 20000, sphere: 2 + i, pupil: 8}}));
+                           setTimeout(() => s.close(), 300); };
+        s.onclose = () => { if (++closed === 4) {
+          const t0 = performance.now(), seq0 = V.state.seq;
+          V.send({set: {axis: 10}});
+          const poll = () => (V.state.seq > seq0 ? done(performance.now() - t0) : setTimeout(poll, 1));
+          poll(); } };
+      }
+    })""")
+    print(f"\nstate round trip right after 4 sockets closed mid-frame: {round_trip:.1f} ms")
     page.evaluate("window.lgtsimViewer.send({set: {sphere: 1, axis: 0, pupil: 4, age: null, method: 'tree'}})")
     page.wait_for_function("window.lgtsimViewer.state.params.sphere === '1'")
     state = settle(page)
@@ -234,32 +256,45 @@ def test_only_the_pages_own_origin_may_connect(server):
     assert upgrade_status(url, "http://elsewhere.example") == ""  # closed, no upgrade
 
 
-def bench(page, seconds):
+def bench(page, seconds, coalesce=True):
     # No focus distance: no PSF beside each frame; the frame alone is timed.
     page.evaluate("window.lgtsimViewer.send({set: {method: 'tree', sphere: 0.5, cylinder: 0, pupil: 4, focus: null}})")
     settle(page)
-    return page.evaluate(f"window.lgtsimBench({seconds})")
+    return page.evaluate(f"window.lgtsimBench({seconds}, 10, {'true' if coalesce else 'false'})")
+
+
+def bench_server(browser, *extra):
+    p, url, log = start_server(*extra)
+    pg = open_page(browser, url)
+    r = bench(pg, 4)
+    pg.close()
+    stop_server(p, log)
+    return r
 
 
 def test_frame_rate_of_fresh_parameters(browser, page, tmp_path):
     load = open("/proc/loadavg").read().split()[:3]
     small = bench(page, 4)
-    p, url, log = start_server("--upscale", "2")
-    big_page = open_page(browser, url)
-    big = bench(big_page, 4)
-    big_page.close()
-    stop_server(p, log)
-    figures = {"load_average": load, "741x500": small, "1482x1000": big}
+    every_state = bench(page, 4, coalesce=False)  # the page redraws its panels on every state message
+    serial = bench_server(browser, "--pipeline", "off")  # the same 741x500, render and encode in turn
+    big = bench_server(browser, "--upscale", "2")
+    figures = {"load_average": load, "741x500": small, "741x500 panels on every state": every_state,
+               "741x500 --pipeline off": serial, "1482x1000": big}
     print("\nfresh-parameter frames per second in the browser (tree gather, JPEG q95 4:4:4): "
-          f"741x500 {small['fps']:.1f} fps, 1482x1000 {big['fps']:.1f} fps; load {' '.join(load)}")
-    for size, r in (("741x500", small), ("1482x1000", big)):
+          f"741x500 {small['fps']:.1f} fps ({serial['fps']:.1f} with --pipeline off: "
+          f"{small['fps'] / max(serial['fps'], 1e-9):.2f}x; {every_state['fps']:.1f} with the panels redrawn on every"
+          f" state), 1482x1000 {big['fps']:.1f} fps; load {' '.join(load)}")
+    for size, r in (("741x500", small), ("741x500 panels on every state", every_state),
+                    ("741x500 --pipeline off", serial), ("1482x1000", big)):
         print(f"  {size}: median frame {r['median_server_ms']:.1f} ms on the server = build {r['median_build_ms']:.2f}"
-              f" + gather {r['median_gather_ms']:.1f} + encode {r['median_encode_ms']:.1f} ms")
+              f" + gather {r['median_gather_ms']:.1f} + encode {r['median_encode_ms']:.1f} ms (sRGB"
+              f" {r['median_convert_ms']:.1f} + JPEG {r['median_jpeg_ms']:.1f})")
     if SCREENSHOT:
         with open(os.path.join(os.path.dirname(SCREENSHOT), "viewer_fps.json"), "w") as f:
             json.dump(figures, f, indent=1)
-    assert small["stale"] == 0 and big["stale"] == 0  # each frame shown is of newer parameters
-    assert small["fresh"] > 0 and big["fresh"] > 0
+    for r in (small, every_state, serial, big):
+        assert r["stale"] == 0  # each frame shown is of newer parameters
+        assert r["fresh"] > 0
 
 
 def test_screenshot(page):
@@ -280,3 +315,23 @@ def test_screenshot(page):
     if SCREENSHOT:
         page.screenshot(path=SCREENSHOT)
         print(f"\nscreenshot -> {SCREENSHOT}")
+
+
+def test_animate_mp4_plays_in_chromium(browser, tmp_path):
+    """`lgtsim animate`'s MP4 (libx264 through libavcodec) opens in the browser's
+    own <video>: its size, and a duration of frames / fps (the last frame counts)."""
+    out = tmp_path / "pupil.mp4"
+    r = subprocess.run([EXE, "-q", "animate", "--scene", SCENE, "--depth-scale", "0.4", "--crop", "300,180,160,120",
+                        "--pupil-change", "2:6", "--frames", "6", "--fps", "24", "--no-sidecar", "-o", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    pg = browser.new_page()
+    pg.goto(out.as_uri())  # Chromium's media document: one <video>
+    pg.wait_for_function("(document.querySelector('video') || {}).readyState >= 2", timeout=30000)
+    v = pg.evaluate("(() => { const v = document.querySelector('video');"
+                    " return {w: v.videoWidth, h: v.videoHeight, d: v.duration, error: v.error && v.error.code}; })()")
+    pg.close()
+    print(f"\nanimate's MP4 in Chromium: {v}")
+    assert v["error"] is None
+    assert (v["w"], v["h"]) == (160, 120)
+    assert abs(v["d"] - 6 / 24) < 1e-3  # the MP4's time base is 1/24 s
