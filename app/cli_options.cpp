@@ -1,8 +1,6 @@
 #include "app/cli_options.h"
 #include "app/messages.h"
 
-#include <tbb/global_control.h>
-
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -12,6 +10,7 @@
 #include "core/error.h"
 #include "core/pupil.h"
 #include "core/pupil_model.h"
+#include "core/threads.h"
 #include "core/worn_lens.h"
 #include "core/zernike.h"
 #include "lgt/model_budget.h"
@@ -728,13 +727,18 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
 }
 
 struct ThreadLimit::Impl {
-  std::optional<tbb::global_control> control;
+  bool limited = false;
 };
 ThreadLimit::ThreadLimit(int threads) {
   Require(threads >= 0, "--threads must be >= 0, got " + std::to_string(threads));  // before any allocation
+  Require(threads <= kMaxThreads,
+          "--threads must be at most " + std::to_string(kMaxThreads) + ", got " + std::to_string(threads));
   impl = std::make_unique<Impl>();
-  if (threads > 0) impl->control.emplace(tbb::global_control::max_allowed_parallelism, threads);
+  if (threads > 0) SetThreadCount(threads);
+  impl->limited = threads > 0;
 }
-ThreadLimit::~ThreadLimit() = default;
+ThreadLimit::~ThreadLimit() {
+  if (impl && impl->limited) SetThreadCount(0);
+}
 
 }  // namespace lgtsim::cli

@@ -1,4 +1,8 @@
+#include <OpenImageIO/imageio.h>
 #include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <opencv2/core.hpp>
 
 #include <algorithm>
 #include <bit>
@@ -17,6 +21,7 @@
 #include "core/pupil.h"
 #include "core/scene.h"
 #include "core/sha256.h"
+#include "core/threads.h"
 #include "test_util.h"
 
 namespace lgtsim {
@@ -470,6 +475,33 @@ TEST(ImageIo, WriteRefusesUnknownExtensionAndLeavesNothing) {
   for (auto& e : std::filesystem::directory_iterator(dir))
     leftovers += e.path().filename().string()[0] == '.';
   EXPECT_EQ(leftovers, 0);
+}
+
+TEST(Threads, OneCountForEveryPool) {
+  // One setting limits TBB, OpenCV and OpenImageIO alike (a worker of one
+  // thread must not encode its files on every core), and 0 gives each
+  // library its default back.
+  SetThreadCount(0);
+  int oiio_default = -1;
+  OIIO::getattribute("threads", oiio_default);
+  const int cv_default = cv::getNumThreads();
+  SetThreadCount(1);
+  EXPECT_EQ(tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism), 1u);
+  EXPECT_EQ(cv::getNumThreads(), 1);
+  int oiio = -1;
+  OIIO::getattribute("threads", oiio);
+  EXPECT_EQ(oiio, 1);
+  SetThreadCount(2);
+  EXPECT_EQ(tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism), 2u);
+  EXPECT_EQ(cv::getNumThreads(), 2);
+  OIIO::getattribute("threads", oiio);
+  EXPECT_EQ(oiio, 2);
+  SetThreadCount(0);
+  OIIO::getattribute("threads", oiio);
+  EXPECT_EQ(oiio, oiio_default);
+  EXPECT_EQ(cv::getNumThreads(), cv_default);
+  EXPECT_THROW(SetThreadCount(-1), Error);
+  EXPECT_THROW(SetThreadCount(kMaxThreads + 1), Error);
 }
 
 }  // namespace

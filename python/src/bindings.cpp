@@ -7,7 +7,6 @@
 #include <nanobind/stl/pair.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
-#include <tbb/global_control.h>
 #include <CLI/CLI.hpp>
 
 #include <memory>
@@ -24,6 +23,7 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "core/pupil.h"
+#include "core/threads.h"
 #include "core/version.h"
 #include "core/worn_lens.h"
 #include "lgt/diffraction.h"
@@ -221,8 +221,6 @@ std::string CompareImages(const ColorArray& a, const ColorArray& b) {
   return ComparisonJson(Compare(ea, eb)).dump();
 }
 
-std::unique_ptr<tbb::global_control> thread_limit;
-
 // `lgtsim batch`'s jobs, one process's scene cache shared by its calls.
 std::vector<std::pair<std::string, Flags>> Jobs(const std::vector<cli::BatchJob>& jobs) {
   std::vector<std::pair<std::string, Flags>> out;
@@ -294,13 +292,13 @@ void BindFunctions(nb::module_& m) {
   m.def(
       "set_threads",
       [](int n) {
-        Require(n >= 0 && n <= 1024, "threads must be 0 (all cores) to 1024, got " + std::to_string(n));
-        thread_limit.reset();
-        if (n > 0)
-          thread_limit =
-              std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, n);
+        Require(n >= 0 && n <= kMaxThreads,
+                "threads must be 0 (all cores) to 1024, got " + std::to_string(n));
+        SetThreadCount(n);
       },
-      "n"_a, "Limits lgtsim's worker threads to n (0: all cores). Results do not depend on it.");
+      "n"_a,
+      "Limits lgtsim's worker threads to n (0: all cores): TBB's, OpenCV's and OpenImageIO's pools. Results "
+      "do not depend on it.");
   m.def(
       "_read_manifest", [](const std::string& path) { return Jobs(cli::ReadManifest(path)); }, "path"_a);
   m.def(
