@@ -131,6 +131,24 @@ struct FilterContext {
   int cx, cy;
 };
 
+// One Embree ray from `org` along `dir` over [0, inf), every mask bit, time,
+// id and flags 0, and no hit yet: the single-ray queries' common start.
+RTCRayHit UnhitRay(const float org[3], const float dir[3]) {
+  RTCRayHit rh{};
+  rh.ray.org_x = org[0];
+  rh.ray.org_y = org[1];
+  rh.ray.org_z = org[2];
+  rh.ray.dir_x = dir[0];
+  rh.ray.dir_y = dir[1];
+  rh.ray.dir_z = dir[2];
+  rh.ray.tnear = 0.0f;
+  rh.ray.tfar = std::numeric_limits<float>::infinity();
+  rh.ray.mask = 0xffffffffu;
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  return rh;
+}
+
 }  // namespace
 
 struct PlaneStackTracer::Impl {
@@ -356,20 +374,9 @@ double PlaneStackTracer::build_ms() const { return impl_->build_ms; }
 int PlaneStackTracer::EmbreeFirstPlane(const PupilRay& ray, int cx, int cy) {
   RTCIntersectContext ctx;
   rtcInitIntersectContext(&ctx);
-  RTCRayHit rh{};
   float org[3], dir[3];
   impl_->SetRay(ray, cx, cy, org, dir);
-  rh.ray.org_x = org[0];
-  rh.ray.org_y = org[1];
-  rh.ray.org_z = org[2];
-  rh.ray.dir_x = dir[0];
-  rh.ray.dir_y = dir[1];
-  rh.ray.dir_z = dir[2];
-  rh.ray.tnear = 0.0f;
-  rh.ray.tfar = std::numeric_limits<float>::infinity();
-  rh.ray.mask = 0xffffffffu;
-  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  RTCRayHit rh = UnhitRay(org, dir);
   rtcIntersect1(impl_->occupancy->get(), &ctx, &rh);
   impl_->device->ThrowIfError("tracing a ray");
   return impl_->PlaneFromHit(rh.hit.geomID);
@@ -601,23 +608,9 @@ struct RowTracer {
       fc.ray = &rays[i];
       fc.cx = cx;
       fc.cy = cy;
-      RTCRayHit rh;
       float org[3], dir[3];
       m.SetRay(rays[i], cx, cy, org, dir);
-      rh.ray.org_x = org[0];
-      rh.ray.org_y = org[1];
-      rh.ray.org_z = org[2];
-      rh.ray.dir_x = dir[0];
-      rh.ray.dir_y = dir[1];
-      rh.ray.dir_z = dir[2];
-      rh.ray.tnear = 0.0f;
-      rh.ray.tfar = std::numeric_limits<float>::infinity();
-      rh.ray.time = 0.0f;
-      rh.ray.mask = 0xffffffffu;
-      rh.ray.id = 0;
-      rh.ray.flags = 0;
-      rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-      rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+      RTCRayHit rh = UnhitRay(org, dir);
       int src;
       if (s.method == TraceMethod::kFilterFunction) {
         rtcIntersect1(m.full_planes->get(), &fc.base, &rh);

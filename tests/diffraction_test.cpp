@@ -18,6 +18,7 @@
 #include "lgt/diffraction.h"
 #include "lgt/point_spread.h"
 #include "prysm_reference.h"
+#include "psf_moments.h"
 #include "test_util.h"
 #include "validate/wave_psf.h"
 
@@ -26,22 +27,7 @@ namespace {
 
 constexpr double kLambdaNm = 555, kPupilMm = 4;
 
-// Second-moment diameter 4 sqrt((xx + yy) / 2) about the centre pixel,
-// counting only the pixels within `window` px of it (the Airy pattern's
-// second moment diverges, so both PSFs are measured in the same window).
-double WindowedDiameter(const cv::Mat& psf, double window) {
-  const int c = psf.rows / 2;
-  double sum = 0, m2 = 0;
-  for (int r = 0; r < psf.rows; ++r)
-    for (int q = 0; q < psf.cols; ++q) {
-      const double d2 = double(r - c) * (r - c) + double(q - c) * (q - c);
-      if (d2 > window * window) continue;
-      const double w = psf.at<float>(r, q);
-      sum += w;
-      m2 += w * d2;
-    }
-  return 4 * std::sqrt(m2 / sum / 2);
-}
+using testing::WindowedDiameter;
 
 // Defocus of `waves` (peak W020 = waves lambda at the pupil's edge): delta = 2 waves lambda / r^2.
 double DefocusForWaves(double waves) {

@@ -341,18 +341,7 @@ TEST(HigherOrders, SphericalAberrationLeastMomentFocusMatchesPrysm) {
     double last_error = 1e30;
     for (const double window : {40.0, 80.0, 118.0}) {
       std::vector<double> variance;
-      for (const cv::Mat& p : ref) {
-        const int c = p.rows / 2;
-        double sum = 0, m2 = 0;
-        for (int y = 0; y < p.rows; ++y)
-          for (int x = 0; x < p.cols; ++x) {
-            const double d2 = double(x - c) * (x - c) + double(y - c) * (y - c);
-            if (d2 > window * window) continue;
-            sum += p.at<float>(y, x);
-            m2 += p.at<float>(y, x) * d2;
-          }
-        variance.push_back(m2 / sum);
-      }
+      for (const cv::Mat& p : ref) variance.push_back(testing::WindowedRadialVariance(p, window));
       const double best = ParabolaVertex(delta, variance);
       std::printf(
           "[ SA focus, prysm ] window %3.0f px: least second moment at P - D = %+.4f D, least RMS spot "
