@@ -278,6 +278,7 @@ PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int le
   cv::Mat padded_color;
   cv::copyMakeBorder(color, padded_color, pad, pad, pad, pad, mode);
   cv::copyMakeBorder(plane_index, index_, pad, pad, pad, pad, mode);
+  index_.convertTo(plane_map_, CV_32FC1);
   cv::split(padded_color, channels_);
   planes_.assign(levels, std::vector<cv::Mat>(plane_count - 1));
   if (levels == 0) return;
@@ -547,28 +548,20 @@ template <>
 struct Lanes<8> {
   typedef float F __attribute__((vector_size(32)));
   typedef int32_t I __attribute__((vector_size(32)));
-  typedef uint8_t B __attribute__((vector_size(8)));
 };
 template <>
 struct Lanes<16> {
   typedef float F __attribute__((vector_size(64)));
   typedef int32_t I __attribute__((vector_size(64)));
-  typedef uint8_t B __attribute__((vector_size(16)));
 };
 template <int W>
 struct Slice {
   using F = typename Lanes<W>::F;
   using I = typename Lanes<W>::I;
-  using B = typename Lanes<W>::B;
   static LGTSIM_INLINE F Load(const float* p) {
     F v;
     std::memcpy(&v, p, sizeof v);
     return v;
-  }
-  static LGTSIM_INLINE I LoadPlanes(const uint8_t* p) {
-    B b;
-    std::memcpy(&b, p, sizeof b);
-    return __builtin_convertvector(b, I);
   }
   static LGTSIM_INLINE F Select(I mask, F v) { return (F)(mask & (I)v); }  // v where mask, else +0
   static LGTSIM_INLINE bool Any(I mask) {
@@ -590,7 +583,7 @@ struct GatherContext {
   const std::vector<WholeBeams>& whole;  // [k0 * plane_count + k1], built for the pairs in the window
   const cv::Mat& first_plane;            // CV_8UC1, unpadded: the nearest plane within reach of each pixel
   const cv::Mat& last_plane;             // CV_8UC1, unpadded: the farthest
-  const uint8_t* index;                  // the padded level-0 plane map and colour channels, continuous
+  const float* plane;  // the padded level-0 plane map (as floats) and colour channels, continuous
   const float* channel[3];
 };
 
@@ -600,11 +593,11 @@ struct GatherContext {
 template <int W>
 LGTSIM_INLINE void SeeBase(const GatherContext& g, const Step& st, int pixel, typename Slice<W>::Seen& s) {
   using V = Slice<W>;
-  const typename V::I first = typename V::I{} + st.first, last = typename V::I{} + st.last;
+  const typename V::F first = typename V::F{} + float(st.first), last = typename V::F{} + float(st.last);
   for (int t = 0; t < st.taps.n; ++t) {
     const BaseTap tap = st.taps.tap[t];
     const int at = pixel + tap.offset;
-    const typename V::I p = V::LoadPlanes(g.index + at);
+    const typename V::F p = V::Load(g.plane + at);
     const typename V::F wv = typename V::F{} + tap.w;
     const typename V::F hit = V::Select((p >= first) & (p <= last), wv), near = V::Select(p < first, wv);
     s.a += hit;
@@ -998,7 +991,7 @@ cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const 
     if (used[i]) whole[i] = MakeWholeBeams(rays, steps, i / np, i % np);
   });
   for (int ch = 0; ch < 3; ++ch)
-    Require(pyramid.channel(ch).isContinuous() && pyramid.index().isContinuous(),
+    Require(pyramid.channel(ch).isContinuous() && pyramid.plane_map().isContinuous(),
             "the pyramid's level 0 is not continuous");
   const GatherContext g{
       rays,
@@ -1007,7 +1000,7 @@ cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const 
       whole,
       first_plane,
       last_plane,
-      pyramid.index().ptr<uint8_t>(),
+      pyramid.plane_map().ptr<float>(),
       {pyramid.channel(0).ptr<float>(), pyramid.channel(1).ptr<float>(), pyramid.channel(2).ptr<float>()}};
   cv::Mat out(window.size(), CV_32FC3);
   tbb::parallel_for(tbb::blocked_range<int>(0, window.height), [&](const tbb::blocked_range<int>& rows) {

@@ -103,7 +103,8 @@ FootprintRays MakeFootprintRays(const Eye& eye, int radius_steps, const DepthPla
                                 double merge_px = kPlaneMergePx);
 
 // The plane stack as the footprint gather reads it, padded by `pad` pixels
-// on every side by the border rule: the plane map and the colour channels
+// on every side by the border rule: the plane map (bytes, and floats for the
+// kernel's vector loads) and the colour channels
 // (level 0), and a box pyramid: for each level L >= 1 and plane k below the
 // farthest, the 2^L x 2^L means of [plane <= k] and I [plane <= k]
 // (cumulative, so a group of planes first .. last is two lookups), and the
@@ -120,8 +121,9 @@ class PlanePyramid {
   int plane_count() const { return plane_count_; }
   int pad() const { return pad_; }
   BorderRule border() const { return border_; }
-  cv::Size size() const { return size_; }                       // the unpadded image
-  const cv::Mat& index() const { return index_; }               // CV_8UC1, padded
+  cv::Size size() const { return size_; }                  // the unpadded image
+  const cv::Mat& index() const { return index_; }          // CV_8UC1, padded
+  const cv::Mat& plane_map() const { return plane_map_; }  // the same as CV_32FC1 (one vector load per tap)
   const cv::Mat& channel(int c) const { return channels_[c]; }  // CV_32FC1 R, G, B, padded
   // Level L >= 1, planar (CV_32FC1 rows of width(L) texels per channel, side
   // by side, with floats to spare at the end): Q, S r, S g, S b of
@@ -138,7 +140,7 @@ class PlanePyramid {
   int plane_count_, pad_;
   BorderRule border_;
   cv::Size size_;
-  cv::Mat index_;
+  cv::Mat index_, plane_map_;
   std::vector<cv::Mat> channels_;
   std::vector<std::vector<cv::Mat>> planes_;
   std::vector<cv::Mat> color_;
