@@ -437,6 +437,11 @@ void AddTraceModelOptions(CLI::App* app, TraceModelArgs& a) {
       "each crossing moved towards the plane's centroid by the gather's spread match, so the "
       "interpolation's spread is not added to the blur's (the default render's model; with "
       "--plane-merge 0.125 the default render's model exactly)");
+  app->add_option("--lattice", a.lattice,
+                  "with --plane-merge or --match-spread: the pupil lattice radius (1-64) of the footprint "
+                  "gather whose groups and spread match are traced, as 'render --lattice' (auto: render's "
+                  "choice)")
+      ->capture_default_str();
 }
 
 void AddThreadsOption(CLI::App* app, int& threads) {
@@ -665,6 +670,14 @@ int ParseCount(const std::string& text, const char* flag) {
   }
   throw Error(std::string(flag) + " must be a whole number or 'auto', got '" + text + "'");
 }
+
+// --lattice N|auto (0 for auto), for render and trace alike.
+int ParseLattice(const std::string& text) {
+  if (text == "auto") return 0;
+  const int n = ParseCount(text, "--lattice");
+  Require(n >= 1 && n <= 64, "--lattice must be 1 to 64 cells or 'auto', got " + text);
+  return n;
+}
 }  // namespace
 
 void CopyPlaneModel(const RenderSettings& render, TraceSettings& trace) {
@@ -679,6 +692,9 @@ Reconstruction ParseTraceModel(const TraceModelArgs& a) {
   const bool linear = a.reconstruction == "linear";
   Require(a.plane_merge == 0 || linear, "--plane-merge applies to --reconstruction linear");
   Require(!a.match_spread || linear, "--match-spread applies to --reconstruction linear");
+  Require(a.lattice == "auto" || a.plane_merge > 0 || a.match_spread,
+          "--lattice applies to the footprint gather's model: give --plane-merge or --match-spread");
+  ParseLattice(a.lattice);
   return linear ? Reconstruction::kLinear : Reconstruction::kNearest;
 }
 
@@ -686,7 +702,7 @@ void SetTraceModel(const TraceModelArgs& a, const Eye& eye, const DepthPlanes& p
                    TraceSettings& settings) {
   settings.reconstruction = ParseTraceModel(a);
   if (a.plane_merge == 0 && !a.match_spread) return;
-  const FootprintRays rays = FootprintRaysFor(eye, planes, focal_px, 0, a.plane_merge);
+  const FootprintRays rays = FootprintRaysFor(eye, planes, focal_px, ParseLattice(a.lattice), a.plane_merge);
   settings.plane_merge_px = PlaneMergeTolerances(rays);
   if (a.match_spread) settings.crossing_scale = rays.crossing_scale;
 }
@@ -716,11 +732,7 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
   s.mix_encoded = a.mix == "encoded";
   if (!a.crop.empty()) s.window = ParseCrop(a.crop, scene.color.size());
   s.model = a.gather == "tree" ? GatherModel::kTree : GatherModel::kFootprint;
-  if (a.lattice != "auto") {
-    s.lattice_radius = ParseCount(a.lattice, "--lattice");
-    Require(s.lattice_radius >= 1 && s.lattice_radius <= 64,
-            "--lattice must be 1 to 64 cells or 'auto', got " + a.lattice);
-  }
+  s.lattice_radius = ParseLattice(a.lattice);
   s.border = a.border == "mirror" ? BorderRule::kMirror : BorderRule::kClamp;
   s.plane_merge_px = a.plane_merge;
   return s;

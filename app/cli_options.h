@@ -69,6 +69,7 @@ struct TraceModelArgs {
   std::string reconstruction = "nearest";  // or "linear"
   double plane_merge = 0;                  // --plane-merge PX (0: every plane on its own)
   bool match_spread = false;               // --match-spread
+  std::string lattice = "auto";            // --lattice N|auto: the gather whose groups and match those take
 };
 
 // Physical ranges of the command-line values: a value outside is refused while

@@ -124,7 +124,8 @@ void AddTraceCommand(CLI::App& app) {
       "Simulate the view through an eye by distributed ray tracing (Embree) over the same depth planes as "
       "render. --sampling grid shoots the tree's rays (the same image as render --gather tree); stratified "
       "converges to the continuous pupil; --reconstruction linear --plane-merge 0.125 --match-spread "
-      "converges to the default render's model. Writes PNG (8-bit sRGB), JPEG, or EXR/TIFF/PFM (linear "
+      "converges to the default render's model (with --lattice N, render --lattice N's). Writes PNG (8-bit "
+      "sRGB), JPEG, or EXR/TIFF/PFM (linear "
       "float) by extension.");
   AddSceneOptions(sub, cmd->scene);
   AddEyeOptions(sub, cmd->eye);

@@ -135,13 +135,15 @@ def render(scene_or_color, eye: Eye, depth=None, *, focal_px=None, lca: bool = F
 
 def trace(scene: Scene, eye: Eye, *, spp: int = 256, sampling: str = "stratified", seed: int = 1,
           method: str = "packet16", reconstruction: str = "nearest", plane_merge: Optional[float] = None,
-          match_spread: bool = False, **render_options) -> np.ndarray:
+          match_spread: bool = False, lattice: Union[int, str, None] = None, **render_options) -> np.ndarray:
     """The Embree ray tracer over the scene's plane stack, as ``lgtsim trace``.
 
-    ``reconstruction``, ``plane_merge`` and ``match_spread`` are trace's --reconstruction, --plane-merge
-    and --match-spread: ``reconstruction="linear", plane_merge=0.125, match_spread=True`` traces the
-    default render's model. Render options: planes, rays, mix, crop (not the gather's)."""
-    model = _flags(reconstruction=reconstruction, plane_merge=plane_merge, match_spread=match_spread)
+    ``reconstruction``, ``plane_merge``, ``match_spread`` and ``lattice`` are trace's --reconstruction,
+    --plane-merge, --match-spread and --lattice: ``reconstruction="linear", plane_merge=0.125,
+    match_spread=True`` traces the default render's model (``lattice=N`` that of ``render --lattice N``).
+    Render options: planes, rays, mix, crop (not the gather's)."""
+    model = _flags(reconstruction=reconstruction, plane_merge=plane_merge, match_spread=match_spread,
+                   lattice=lattice)
     return _lgtsim._trace(scene, eye.flags(), _flags(**render_options), model, spp, sampling, seed, method)
 
 

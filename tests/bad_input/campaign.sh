@@ -276,6 +276,9 @@ case_ "--plane-merge" trace $S --reconstruction linear --plane-merge 9 -o t.png
 case_ "--plane-merge" trace $S --reconstruction linear --plane-merge nan -o t.png
 case_ "--match-spread applies to --reconstruction linear" trace $S --match-spread -o t.png
 case_ "--match-spread" trace $S --reconstruction linear --match-spread=maybe -o t.png
+case_ "--lattice applies to the footprint gather's model" trace $S --lattice 3 -o t.png
+case_ "--lattice must be 1 to 64 cells" trace $S --reconstruction linear --match-spread --lattice 0 -o t.png
+case_ "--lattice must be a whole number" trace $S --reconstruction linear --match-spread --lattice 3.5 -o t.png
 case_ "outside 1..1048576" trace $S --sampling grid --rays 2147483647 -o t.png
 case_ "would take about" trace $S --sampling grid --rays 1000000 -o t.png
 case_ "outside -30..30 D" trace $S --sphere 1e20 -o t.png

@@ -50,7 +50,8 @@ def test_trace_grid_equals_cli(exe, scene_dir, scene, tmp_path):
 
 
 @pytest.mark.parametrize("model", [dict(plane_merge=0.125), dict(match_spread=True),
-                                   dict(plane_merge=0.125, match_spread=True)])  # the last: render's model
+                                   dict(plane_merge=0.125, match_spread=True),  # render's model
+                                   dict(plane_merge=0.125, match_spread=True, lattice=16)])  # render --lattice 16's
 def test_trace_footprint_model_equals_cli(exe, scene_dir, scene, tmp_path, model):
     """trace's --plane-merge and --match-spread as keywords: the CLI's image, and not the plain linear trace's
     (so the keyword reached the tracer)."""
@@ -63,6 +64,10 @@ def test_trace_footprint_model_equals_cli(exe, scene_dir, scene, tmp_path, model
     assert np.array_equal(got, want)
     plain = lgtsim.trace(scene, e, spp=16, reconstruction="linear", crop=crop)
     assert np.abs(got - plain).max() > 1e-4
+    if "lattice" in model:  # the lattice reached the tracer: another lattice's groups and match
+        auto = lgtsim.trace(scene, e, spp=16, reconstruction="linear", crop=crop,
+                            **{k: v for k, v in model.items() if k != "lattice"})
+        assert np.abs(got - auto).max() > 1e-4
 
 
 def test_trace_refuses_as_the_cli(scene):
@@ -76,8 +81,10 @@ def test_trace_refuses_as_the_cli(scene):
         lgtsim.trace(scene, e, reconstruction="linear", plane_merge=9, crop=crop)
     with pytest.raises(ValueError, match="--reconstruction"):
         lgtsim.trace(scene, e, reconstruction="cubic", crop=crop)
-    with pytest.raises(ValueError, match="--lattice"):  # a gather option, which `lgtsim trace` refuses too
+    with pytest.raises(ValueError, match="--lattice applies"):  # only to the gather's model, as the CLI says
         lgtsim.trace(scene, e, lattice=3, crop=crop)
+    with pytest.raises(ValueError, match="--lattice must be 1 to 64"):
+        lgtsim.trace(scene, e, reconstruction="linear", match_spread=True, lattice=65, crop=crop)
 
 
 @pytest.mark.parametrize("gather", ["footprint", "tree"])
