@@ -104,7 +104,8 @@ struct Point {
   const cv::Rect window;
   const cv::Mat& band;       // window-sized
   const cv::Mat& reference;  // window-sized 8-bit: converged nearest-cell trace (the tree's model)
-  const cv::Mat& linear;     // the same with linear reconstruction (the footprint gather's model)
+  const cv::Mat& linear;     // the same with linear reconstruction
+  const cv::Mat& matched;    // and the default's spread match: the footprint gather's model (trace --match-spread)
   const BlurSweepOptions& o;
 };
 
@@ -117,8 +118,10 @@ nlohmann::json Gathers(const Point& p, const PlaneStack& stack, double* default_
   fp.planes = p.o.planes;
   RenderResult r;
   const double fp_ms = MedianMs(p.o.runs, [&] { r = Render(p.scene, p.eye, fp); });
-  const Score fs = ScoreWindow(p.linear, EncodeEightBit(r.image(p.window)), p.band);
+  const cv::Mat image = EncodeEightBit(r.image(p.window));
+  const Score fs = ScoreWindow(p.matched, image, p.band);
   out["footprint"] = ToJson(fs, fp_ms);
+  out["footprint"]["against_linear"] = ToJson(ScoreWindow(p.linear, image, p.band), fp_ms);
   out["footprint"]["against_nearest"] = ToJson(score(r.image), fp_ms);
   out["footprint"]["gather_ms"] = r.gather_ms;
   out["footprint"]["rays"] = r.ray_count;
@@ -201,7 +204,11 @@ nlohmann::json SweepPoint(const RgbdScene& s, PlaneStackTracer& tracer, double b
   const cv::Mat reference = EncodeEightBit(tracer.Trace(e, ref));
   ref.reconstruction = Reconstruction::kLinear;
   const cv::Mat linear = EncodeEightBit(tracer.Trace(e, ref));
-  const Point p{s, e, win, band, reference, linear, o};
+  // The default's model without its approximations (plane groups, boxes):
+  // the linear trace with the spread match of the rays Render builds.
+  ref.crossing_scale = FootprintRaysFor(e, planes, s.focal_px, 0, kPlaneMergePx).crossing_scale;
+  const cv::Mat matched = EncodeEightBit(tracer.Trace(e, ref));
+  const Point p{s, e, win, band, reference, linear, matched, o};
   double default_ssim = 0, default_ms = 0;
   nlohmann::json out = Gathers(p, tracer.stack(), &default_ssim, &default_ms);
   out["raytrace"] = Tracer(p, tracer, default_ssim, default_ms);

@@ -128,7 +128,7 @@ struct BenchCommand {
 
     const ImageComparison tree_score = score(tree_image);
     // The default footprint gather, scored against the trace of its model
-    // (linear reconstruction) on the same window.
+    // on the same window.
     RenderSettings fp_settings = settings;
     fp_settings.model = GatherModel::kFootprint;
     RenderResult fp = Render(s, e, fp_settings);  // warm-up
@@ -152,9 +152,12 @@ struct BenchCommand {
         fp_new_eye.push_back(r.build_ms + r.gather_ms);
       }
     }
+    // The footprint gather's model without its approximations: linear
+    // reconstruction with the default's spread match (trace --match-spread).
     ref.reconstruction = Reconstruction::kLinear;
-    const cv::Mat linear_reference = EncodeEightBit(tracer.Trace(e, ref));
-    const ImageComparison fp_score = Compare(linear_reference, EncodeEightBit(fp.image(win)));
+    ref.crossing_scale = fp.footprints.crossing_scale;
+    const cv::Mat matched_reference = EncodeEightBit(tracer.Trace(e, ref));
+    const ImageComparison fp_score = Compare(matched_reference, EncodeEightBit(fp.image(win)));
     Info("bench: footprint gather %d cells, build %.2f ms, gather %.2f ms\n", fp.ray_count, Median(fp_build),
          Median(fp_gather));
     nlohmann::json out = {{"width", s.width()},
@@ -177,7 +180,7 @@ struct BenchCommand {
                             {"lattice_radius", fp.footprints.radius_steps},
                             {"ssim", fp_score.ssim},
                             {"psnr", JsonNumber(fp_score.psnr)},
-                            {"reference", "stratified, linear reconstruction"}}},
+                            {"reference", "stratified, linear reconstruction, spread match"}}},
                           {"reference",
                            {{"spp", reference_spp},
                             {"sampling", "stratified"},
@@ -262,7 +265,7 @@ struct BenchCommand {
         r["equal_time_spp"].get<double>(), r["tree_over_raytrace_ratio"].get<double>());
     std::printf(
         "footprint gather (build + gather) = %.3f of the 1-spp trace's time (scored against the "
-        "linear-reconstruction trace); a new eye with the scene's pyramid kept (a viewer's frame): %.1f ms = "
+        "linear-reconstruction trace with its spread match); a new eye with the scene's pyramid kept (a viewer's frame): %.1f ms = "
         "%.3f of it (1-spp trace %.1f ms)\n",
         r["footprint_over_one_spp"].get<double>(), r["footprint"]["new_eye_ms"].get<double>(),
         r["footprint_new_eye_over_one_spp"].get<double>(), r["raytrace"][0]["ms"].get<double>());

@@ -123,7 +123,7 @@ def main():
         ax.plot([r["layered"]["ms"]], [r["layered"]["ssim"]], "gs", ms=9, label="layered convolution")
         fpt = r["footprint"]
         ax.plot([fpt["build_ms"] + fpt["gather_ms"]], [fpt["ssim"]], "mD", ms=9,
-                label=f'footprint gather, the default ({fpt["cells"]} cells; vs linear-reconstruction trace)')
+                label=f'footprint gather, the default ({fpt["cells"]} cells; vs its model's trace)')
         ax.set_xscale("log")
         ax.set_xlabel("ms per frame (2 threads)")
         ax.set_ylabel(f'SSIM vs {r["reference"]["spp"]}-spp stratified reference')
@@ -147,7 +147,8 @@ def main():
                   f'{r["raytrace"][0]["ms"]:.1f} | {r["equal_time_spp"]:.2f} | {r["tree_over_raytrace_ratio"]:.0f}x | '
                   f'{r["layered"]["ms"]:.0f} | {r["layered"]["ssim"]:.4f} | {r["peak_rss_mb"]:.0f} |')
     md.append("\nThe tree is scored against the nearest-cell trace (its model), the footprint gather against the "
-              "trace with linear reconstruction (`trace --reconstruction linear`, its model); "
+              "trace with linear reconstruction and its spread match (`trace --reconstruction linear --match-spread`, "
+              "its model without the plane groups and boxes it approximates it by); "
               "docs/model-choices.md says how the two models differ.")
     small = bench[0]
     rt_match = next((t for t in small["raytrace"] if t["ssim"] >= small["lgt"]["ssim"]), None)
@@ -235,22 +236,26 @@ def main():
     md.append("A relaxed myope whose far plane blurs by 1 to 100 px (the sphere set per point), 4 mm pupil, 14 "
               f"planes; each method scored on a {pts[0]['window'][2]}x{pts[0]['window'][3]} window chosen for the "
               f"most depth-edge pixels, against {sweep['reference_spp']}-spp stratified traces: the footprint gather "
-              "against the linear-reconstruction trace (its model), the others against the nearest-cell trace "
+              "against the linear-reconstruction trace with its spread match (`--match-spread`, its model without "
+              "the groups and boxes), the others against the nearest-cell trace "
               f"(theirs); 'band' is the pixels within {sweep['edge_band_px']} px of a depth jump of two planes or "
               "more. Times are full frames (the tree with --rays auto is timed on the window and scaled by area); "
               "the equal-SSIM ray tracer is the stratified trace with the fewest spp (doubling) that reaches the "
               "default's SSIM on the window.\n")
     md.append(f"![blur sweep]({f_sweep})\n")
-    md.append("| size | blur px | footprint ms | footprint SSIM / PSNR (band) | tree 317 ms | tree 317 SSIM / PSNR | "
+    md.append("| size | blur px | footprint ms | footprint SSIM / PSNR (band) | footprint PSNR vs plain linear / "
+              "nearest-cell trace | tree 317 ms | tree 317 SSIM / PSNR | "
               "tree auto rays | tree auto SSIM / PSNR | layered SSIM / PSNR | trace equal-time spp, SSIM | "
               "trace equal-SSIM spp, time / default's | default / 1-spp trace |")
-    md.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    md.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     pf = lambda v: v if isinstance(v, str) else f"{v:.1f}"
     for size in sweep["sizes"]:
         for p in size["points"]:
             fp, t3, ta, lc, rt = p["footprint"], p["tree_317"], p["tree_auto"], p["layered"], p["raytrace"]
             md.append(f'| {size["width"]}x{size["height"]} | {p["blur_px"]:.0f} | {fp["ms"]:.0f} | '
                       f'{fp["ssim"]:.4f} / {pf(fp["psnr"])} ({fp["band_ssim"]:.4f} / {pf(fp["band_psnr"])}) | '
+                      f'{pf(fp.get("against_linear", {}).get("psnr", "-"))} / '
+                      f'{pf(fp.get("against_nearest", {}).get("psnr", "-"))} | '
                       f'{t3["ms"]:.0f} | {t3["ssim"]:.4f} / {pf(t3["psnr"])} | {ta["rays"]} | '
                       f'{ta["ssim"]:.4f} / {pf(ta["psnr"])} | {lc["ssim"]:.4f} / {pf(lc["psnr"])} | '
                       f'{rt["equal_time"]["spp"]}, {rt["equal_time"]["ssim"]:.4f} | '
