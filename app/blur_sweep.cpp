@@ -105,7 +105,8 @@ struct Point {
   const cv::Mat& band;       // window-sized
   const cv::Mat& reference;  // window-sized 8-bit: converged nearest-cell trace (the tree's model)
   const cv::Mat& linear;     // the same with linear reconstruction
-  const cv::Mat& matched;    // and the default's spread match: the footprint gather's model (trace --match-spread)
+  const cv::Mat&
+      matched;  // and the default's spread match: the footprint gather's model (trace --match-spread)
   const BlurSweepOptions& o;
 };
 

@@ -265,7 +265,8 @@ struct BenchCommand {
         r["equal_time_spp"].get<double>(), r["tree_over_raytrace_ratio"].get<double>());
     std::printf(
         "footprint gather (build + gather) = %.3f of the 1-spp trace's time (scored against the "
-        "linear-reconstruction trace with its spread match); a new eye with the scene's pyramid kept (a viewer's frame): %.1f ms = "
+        "linear-reconstruction trace with its spread match); a new eye with the scene's pyramid kept (a "
+        "viewer's frame): %.1f ms = "
         "%.3f of it (1-spp trace %.1f ms)\n",
         r["footprint_over_one_spp"].get<double>(), r["footprint"]["new_eye_ms"].get<double>(),
         r["footprint_new_eye_over_one_spp"].get<double>(), r["raytrace"][0]["ms"].get<double>());

@@ -614,12 +614,14 @@ LGTSIM_INLINE void SeeBase(const GatherContext& g, const Step& st, int pixel, ty
 // texel is fetched by one vector load and a permutation (the level is
 // planar), from the cumulative means up to the group's last plane (1 and the
 // mean colour for the farthest plane) and up to the plane before its first
-// (0 for the nearest). `whole`: the group holds every plane within the
-// packet's reach, so those means are exactly 1 and 0 and the plane pyramid
-// need not be read. A = Q_last - Q_before, N = Q_before, C = S_last -
-// S_before, F the mean colour.
+// (0 for the nearest). The packet's texels lie within its reach, planes
+// k0 .. k1: when the group's last plane is at or beyond k1, the means up to
+// it are exactly 1 and the mean colour (the same sums of the same pixels),
+// and when its first is at or before k0, those before it are exactly 0, so
+// that part of the pyramid need not be read. A = Q_last - Q_before, N =
+// Q_before, C = S_last - S_before, F the mean colour.
 template <int W>
-LGTSIM_INLINE void SeeLevel(const PlanePyramid& pyr, const Step& st, bool whole, int x0, int y0, int h,
+LGTSIM_INLINE void SeeLevel(const PlanePyramid& pyr, const Step& st, int k0, int k1, int x0, int y0, int h,
                             typename Slice<W>::Seen& s) {
   using V = Slice<W>;
   using F = typename V::F;
@@ -628,7 +630,7 @@ LGTSIM_INLINE void SeeLevel(const PlanePyramid& pyr, const Step& st, bool whole,
   const SliceWeights& sw = st.slices[x0 & mask][W == kLanes ? 0 : 1 + h / W];
   const AxisWeights& ay = st.y[y0 & mask];
   const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + sw.base;
-  const bool farthest = whole || st.last == pyr.plane_count() - 1, nearest = whole || st.first == 0;
+  const bool farthest = st.last >= k1, nearest = st.first <= k0;
   typename V::I index;
   std::memcpy(&index, sw.index, sizeof index);
   F q1 = {}, q0 = {}, s1[3] = {}, s0[3] = {};
@@ -845,13 +847,13 @@ LGTSIM_INLINE void GatherSlice(const GatherContext& g, int cx, int cy, int h, in
     const float weight = g.rays.weight[r];
     F t = one, parent[3] = {center[0], center[1], center[2]};
     int pending = -1;  // a skipped group whose mean colour is the parent, not yet computed
-    auto see = [&](int gi, bool whole, typename V::Seen& s) __attribute__((always_inline)) {
+    auto see = [&](int gi, typename V::Seen& s) __attribute__((always_inline)) {
       const Step& st = g.steps[gi];
       s = typename V::Seen{};
       if (st.level == 0)
         SeeBase<W>(g, st, pixel, s);
       else
-        SeeLevel<W>(pyr, st, whole, x0, y0, h, s);
+        SeeLevel<W>(pyr, st, k0, k1, x0, y0, h, s);
     };
     for (int gi = g.rays.group_begin[r]; gi < g.rays.group_begin[r + 1]; ++gi) {
       const Step& st = g.steps[gi];
@@ -862,10 +864,10 @@ LGTSIM_INLINE void GatherSlice(const GatherContext& g, int cx, int cy, int h, in
         continue;
       }
       typename V::Seen s;
-      see(gi, whole, s);
+      see(gi, s);
       if (pending >= 0 && V::Any(s.n > zero)) {
         typename V::Seen q;
-        see(pending, false, q);
+        see(pending, q);
         for (int ch = 0; ch < 3; ++ch) parent[ch] = q.f[ch];
       }
       pending = -1;
