@@ -123,7 +123,7 @@ def main():
         ax.plot([r["layered"]["ms"]], [r["layered"]["ssim"]], "gs", ms=9, label="layered convolution")
         fpt = r["footprint"]
         ax.plot([fpt["build_ms"] + fpt["gather_ms"]], [fpt["ssim"]], "mD", ms=9,
-                label=f'footprint gather, the default ({fpt["cells"]} cells; vs its model's trace)')
+                label=f'footprint gather, the default ({fpt["cells"]} cells; vs the trace of its model)')
         ax.set_xscale("log")
         ax.set_xlabel("ms per frame (2 threads)")
         ax.set_ylabel(f'SSIM vs {r["reference"]["spp"]}-spp stratified reference')
