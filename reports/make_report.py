@@ -100,7 +100,9 @@ def main():
     md.append(f"Generated {datetime.datetime.utcnow():%Y-%m-%d %H:%M} UTC by `bash reports/run.sh` "
               f"on {MACHINE}. Every figure below is measured by the command printed under it. Timings are "
               f"wall-clock on this machine with TBB's default threads; the load average when the run began was "
-              f"{os.getloadavg()[0]:.2f} (other work on the machine slows them).\n")
+              f"{os.getloadavg()[0]:.2f} (other work on the machine slows them)."
+              + (" With `--reuse`: the measurements in reports/data are an earlier run's, redrawn here."
+                 if a.reuse else "") + "\n")
 
     # ---- Speed against accuracy (lgtsim bench), both sizes.
     bench_json = os.path.join(DATA, "bench.json")
@@ -150,6 +152,14 @@ def main():
               "trace with linear reconstruction and its spread match (`trace --reconstruction linear --match-spread`, "
               "its model without the plane groups and boxes it approximates it by); "
               "docs/model-choices.md says how the two models differ.")
+    big = bench[-1]
+    bf = big["footprint"]
+    frame = bf["build_ms"] + bf["gather_ms"]
+    md.append(f'\nAt {big["width"]}x{big["height"]}, S = 3 D, the default\'s frame takes {frame:.0f} ms '
+              f'(build {bf["build_ms"]:.0f} + gather {bf["gather_ms"]:.0f}; a new eye on a kept scene, the '
+              f'viewer\'s frame, {bf["new_eye_ms"]:.0f} ms): {frame / 40:.1f}x issue 11\'s 40 ms goal and '
+              f'{frame / (1000 / 60):.1f}x a 60 Hz frame (16.7 ms), at {big["footprint_over_one_spp"]:.2f} of the '
+              'ray tracer\'s 1-spp frame (goal 0.25).')
     small = bench[0]
     rt_match = next((t for t in small["raytrace"] if t["ssim"] >= small["lgt"]["ssim"]), None)
     md.append("")
