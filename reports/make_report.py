@@ -83,7 +83,7 @@ def main():
     ap.add_argument("--quick", action="store_true", help="smaller sample counts (a smoke run, not the report)")
     ap.add_argument("--reuse", action="store_true", help="reuse bench/table2/study data already in reports/data")
     ap.add_argument("--reuse-sweep", action="store_true", help="reuse reports/data/blur_sweep.json (the blur sweep "
-                    "takes about an hour on 2 busy cores)")
+                    "takes about 6 minutes on 2 quiet cores, an hour on busy ones)")
     a = ap.parse_args()
     L = a.lgtsim
     scene = a.scene
