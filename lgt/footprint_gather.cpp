@@ -589,25 +589,48 @@ struct GatherContext {
 
 // Level 0, the slice of W lanes from `pixel` (the offset of its first lane
 // in the padded level-0 images). A tap hits when its plane is in the group,
-// is nearer when before it.
-template <int W>
-LGTSIM_INLINE void SeeBase(const GatherContext& g, const Step& st, int pixel, typename Slice<W>::Seen& s) {
+// is nearer when before it. `before`: planes nearer than the group's first
+// lie within the packet's reach (else no tap is nearer); `beyond`: planes
+// farther than its last do (else every tap at or after its first hits), so
+// the plane map is read and compared only where the answer is not known.
+template <int W, bool before, bool beyond>
+LGTSIM_INLINE void SeeBaseTaps(const GatherContext& g, const Step& st, int pixel,
+                               typename Slice<W>::Seen& s) {
   using V = Slice<W>;
-  const typename V::F first = typename V::F{} + float(st.first), last = typename V::F{} + float(st.last);
+  using F = typename V::F;
+  const F first = F{} + float(st.first), last = F{} + float(st.last);
   for (int t = 0; t < st.taps.n; ++t) {
     const BaseTap tap = st.taps.tap[t];
     const int at = pixel + tap.offset;
-    const typename V::F p = V::Load(g.plane + at);
-    const typename V::F wv = typename V::F{} + tap.w;
-    const typename V::F hit = V::Select((p >= first) & (p <= last), wv), near = V::Select(p < first, wv);
+    const F wv = F{} + tap.w;
+    F hit = wv;
+    if constexpr (before || beyond) {
+      const F p = V::Load(g.plane + at);
+      if constexpr (before && beyond) hit = V::Select((p >= first) & (p <= last), wv);
+      if constexpr (before && !beyond) hit = V::Select(p >= first, wv);
+      if constexpr (!before && beyond) hit = V::Select(p <= last, wv);
+      if constexpr (before) s.n += V::Select(p < first, wv);
+    }
     s.a += hit;
-    s.n += near;
     for (int ch = 0; ch < 3; ++ch) {
-      const typename V::F v = V::Load(g.channel[ch] + at);
+      const F v = V::Load(g.channel[ch] + at);
       s.c[ch] += hit * v;
       s.f[ch] += wv * v;
     }
   }
+}
+template <int W>
+LGTSIM_INLINE void SeeBase(const GatherContext& g, const Step& st, int k0, int k1, int pixel,
+                           typename Slice<W>::Seen& s) {
+  const bool before = st.first > k0, beyond = st.last < k1;
+  if (before && beyond)
+    SeeBaseTaps<W, true, true>(g, st, pixel, s);
+  else if (before)
+    SeeBaseTaps<W, true, false>(g, st, pixel, s);
+  else if (beyond)
+    SeeBaseTaps<W, false, true>(g, st, pixel, s);
+  else
+    SeeBaseTaps<W, false, false>(g, st, pixel, s);
 }
 
 // Level L >= 1: for each of the slice's lanes and each weight slot, the
@@ -851,7 +874,7 @@ LGTSIM_INLINE void GatherSlice(const GatherContext& g, int cx, int cy, int h, in
       const Step& st = g.steps[gi];
       s = typename V::Seen{};
       if (st.level == 0)
-        SeeBase<W>(g, st, pixel, s);
+        SeeBase<W>(g, st, k0, k1, pixel, s);
       else
         SeeLevel<W>(pyr, st, k0, k1, x0, y0, h, s);
     };
