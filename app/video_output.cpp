@@ -16,7 +16,6 @@ extern "C" {
 
 #include "core/error.h"
 #include "core/image.h"
-#include "core/temporary_folder.h"
 #include "core/text_io.h"
 
 namespace lgtsim::cli {
@@ -240,7 +239,10 @@ class GifWriter final : public FrameWriter {
 class PngFolderWriter final : public FrameWriter {
  public:
   PngFolderWriter(const std::string& target, cv::Size size)
-      : target_(Trimmed(target)), tmp_(TemporaryPathFor(Trimmed(target))), registered_(tmp_), size_(size) {
+      : target_(Trimmed(target)),
+        tmp_(TemporaryPathFor(Trimmed(target))),
+        registered_(tmp_, TemporaryKind::kFolder),
+        size_(size) {
     fs::create_directory(tmp_);
   }
   ~PngFolderWriter() override {
@@ -264,7 +266,7 @@ class PngFolderWriter final : public FrameWriter {
  private:
   std::string target_;
   fs::path tmp_;
-  RegisteredTemporaryFolder registered_;  // before the folder exists: a signal at any point removes it
+  RegisteredTemporary registered_;  // before the folder exists: a signal at any point removes it
   cv::Size size_;
   int count_ = 0;
   bool done_ = false;

@@ -14,7 +14,6 @@
 #include <sstream>
 
 #include "core/error.h"
-#include "core/temporary_folder.h"
 
 namespace lgtsim {
 
@@ -90,24 +89,14 @@ int RegisterTemporary(const std::filesystem::path& tmp, int kind) {
 
 }  // namespace
 
-RegisteredTemporary::RegisteredTemporary(const std::filesystem::path& tmp)
-    : slot_(RegisterTemporary(tmp, kFileSlot)) {}
+RegisteredTemporary::RegisteredTemporary(const std::filesystem::path& tmp, TemporaryKind kind)
+    : slot_(RegisterTemporary(tmp, kind == TemporaryKind::kFolder ? kFolderSlot : kFileSlot)) {}
 
 RegisteredTemporary::RegisteredTemporary(RegisteredTemporary&& other) noexcept : slot_(other.slot_) {
   other.slot_ = -1;
 }
 
 RegisteredTemporary::~RegisteredTemporary() {
-  if (slot_ >= 0) g_slot_state[slot_].store(0, std::memory_order_release);
-}
-
-RegisteredTemporaryFolder::RegisteredTemporaryFolder(const std::filesystem::path& folder)
-    : slot_(RegisterTemporary(folder, kFolderSlot)) {}
-RegisteredTemporaryFolder::RegisteredTemporaryFolder(RegisteredTemporaryFolder&& other) noexcept
-    : slot_(other.slot_) {
-  other.slot_ = -1;
-}
-RegisteredTemporaryFolder::~RegisteredTemporaryFolder() {
   if (slot_ >= 0) g_slot_state[slot_].store(0, std::memory_order_release);
 }
 

@@ -19,13 +19,17 @@ void RequireWritableTextPath(const std::string& path);
 void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path);
 
 // A temporary output registered for as long as it may exist on disk, so that
-// the handler RemoveTemporariesOnSignal installs can unlink it when SIGINT,
+// the handler RemoveTemporariesOnSignal installs can remove it when SIGINT,
 // SIGTERM or SIGHUP ends the process mid-write (up to 64 at once; more are
 // written unregistered). Registration copies the path into a fixed slot; the
-// handler only calls unlink(), which is async-signal-safe.
+// handler makes only async-signal-safe system calls: unlink() for a file; for
+// a folder of files only (one written file by file and renamed into place at
+// the end, as lgtsim animate's PNG frames), open, getdents64, unlinkat and
+// rmdir, which neither allocate nor lock. The path need not exist yet.
+enum class TemporaryKind { kFile, kFolder };
 class RegisteredTemporary {
  public:
-  explicit RegisteredTemporary(const std::filesystem::path& tmp);
+  explicit RegisteredTemporary(const std::filesystem::path& tmp, TemporaryKind kind = TemporaryKind::kFile);
   RegisteredTemporary(RegisteredTemporary&& other) noexcept;
   ~RegisteredTemporary();
   RegisteredTemporary(const RegisteredTemporary&) = delete;
