@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <unistd.h>
+#include <atomic>
 #include <chrono>
 #include <fstream>
 #include <future>
@@ -28,13 +29,13 @@ using viewer::ViewParameters;
 using viewer::ViewState;
 
 // A small synthetic scene: noise colour, depth from 0.4 to 4 m in bands.
-std::shared_ptr<const RgbdScene> SmallScene(int width = 96, int height = 64) {
+std::shared_ptr<const RgbdScene> SmallScene(int width = 96, int height = 64, double focal_px = 120) {
   cv::Mat colour(height, width, CV_32FC3), depth(height, width, CV_32FC1);
   cv::RNG rng(7);
   rng.fill(colour, cv::RNG::UNIFORM, 0.0, 1.0);
   for (int r = 0; r < height; ++r)
     for (int c = 0; c < width; ++c) depth.at<float>(r, c) = 0.4f + 3.6f * static_cast<float>((c / 8) % 6) / 5;
-  return std::make_shared<const RgbdScene>(MakeScene(colour, depth, 120));
+  return std::make_shared<const RgbdScene>(MakeScene(colour, depth, focal_px));
 }
 
 long ResidentBytes() {
@@ -262,6 +263,38 @@ TEST_F(Viewer, RetiringALoopDoesNotWaitForItsFrame) {
   reaper.Drain();  // the loop is gone once its frame ended
   std::lock_guard lock(m);
   EXPECT_TRUE(left);
+}
+
+// A cancelled renderer skips its render: the frame comes back marked, and a
+// loop stopped in the middle of a slow frame (a closed socket's) ends it
+// early rather than finishing it for no one. How early is printed, not
+// asserted (the machine is shared); the browser test's first frame-rate part
+// runs right after four such sockets close.
+TEST_F(Viewer, StoppingALoopCancelsTheRenderInProgress) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  viewer::FrameRenderer whole, cancelled;
+  EXPECT_FALSE(whole.Render(p.current()).cancelled);
+  cancelled.Cancel();
+  EXPECT_TRUE(cancelled.Render(p.current()).cancelled);
+
+  ViewParameters slow(SmallScene(741, 500, 400),
+                      {{"method", "tree"}, {"rays", "20000"}, {"pupil", "8"}, {"sphere", "5"}});
+  std::atomic<int> delivered = 0;
+  auto loop = std::make_unique<FrameLoop>([&](viewer::Frame) { ++delivered; },
+                                          [](const std::string& e) { ADD_FAILURE() << e; });
+  loop->Submit(slow.current());
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the frame is begun
+  const auto t0 = std::chrono::steady_clock::now();
+  viewer::FrameLoopReaper reaper;
+  reaper.Retire(std::move(loop));
+  reaper.Drain();
+  const double drained_ms = MsSince(t0);
+  const auto t1 = std::chrono::steady_clock::now();
+  viewer::FrameRenderer().Render(slow.current());
+  std::printf(
+      "a 741x500 frame of 20,000 rays: %.0f ms whole; stopped 300 ms in, its loop ended %.0f ms later\n",
+      MsSince(t1), drained_ms);
+  EXPECT_EQ(delivered, 0);
 }
 
 // 1,000 random messages: random bytes, and JSON of valid and invalid keys

@@ -331,10 +331,15 @@ RenderedFrame FrameRenderer::Render(std::shared_ptr<const ViewState> s) {
   } else {
     renderer_->SetSettings(s->settings);
   }
-  RenderResult r = renderer_->Render(s->eye);
-  out.image = std::move(r.image);
-  out.build_ms = r.build_ms;
-  out.gather_ms = r.gather_ms;
+  std::optional<RenderResult> r;
+  tbb::task_group group(context_);  // the gather's parallel loops run bound to context_
+  group.run_and_wait([&] { r.emplace(renderer_->Render(s->eye)); });
+  out.cancelled = context_.is_group_execution_cancelled() || !r;
+  if (r) {
+    out.image = std::move(r->image);
+    out.build_ms = r->build_ms;
+    out.gather_ms = r->gather_ms;
+  }
   out.state = std::move(s);
   return out;
 }
@@ -403,6 +408,7 @@ void FrameLoop::RequestStop() {
     std::lock_guard lock(mutex_);
     stop_ = true;
   }
+  renderer_.Cancel();
   wake_.notify_all();
 }
 
@@ -482,6 +488,7 @@ void FrameLoop::RenderStage() {
       Failed(e.what());
       continue;
     }
+    if (r->cancelled) return;  // stopping
     if (!pipelined)
       Finish(*r);
     else if (!HandOver(std::move(*r)))

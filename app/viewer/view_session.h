@@ -13,6 +13,7 @@
 // A message is applied all or nothing: any fault throws lgtsim::Error naming
 // it, and the state in force stays as it was.
 #pragma once
+#include <tbb/task_group.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
@@ -95,6 +96,7 @@ struct RenderedFrame {
   cv::Mat image;  // CV_32FC3 linear, owned (the next render writes a new one)
   double build_ms = 0, gather_ms = 0;
   std::chrono::steady_clock::time_point start;  // when its render began
+  bool cancelled = false;                       // FrameRenderer::Cancel ended it early: `image` is not whole
 };
 
 // The render stage: one lgt/render.h Renderer (rebuilt when the scene the eye
@@ -102,8 +104,14 @@ struct RenderedFrame {
 class FrameRenderer {
  public:
   RenderedFrame Render(std::shared_ptr<const ViewState> s);
+  // Ends the render in progress, and every later one, early: their parallel
+  // loops (TBB tasks bound to this renderer's context) skip the rows not yet
+  // begun, and the frame comes back cancelled. For a loop that is stopping:
+  // there is no undoing it. Any thread may call it.
+  void Cancel() { context_.cancel_group_execution(); }
 
  private:
+  tbb::task_group_context context_;
   std::shared_ptr<const RgbdScene> scene_;
   std::optional<Renderer> renderer_;
 };
@@ -143,9 +151,11 @@ std::string EncodeJpeg(const cv::Mat& linear_rgb, int quality);
 // thread does both in turn. At most `max_in_flight` frames are begun and not
 // yet acknowledged (Delivered()), so a slow reader does not queue frames
 // without bound. A stage that throws hands its message to `fail`.
-// RequestStop() returns at once: no frame is begun or delivered after it. The
-// destructor waits for the frame in progress (FrameLoopReaper destroys loops
-// off the caller's thread).
+// RequestStop() returns at once: no frame is begun or delivered after it, and
+// the render in progress is cancelled (its remaining rows are skipped, so a
+// closed socket's slow frame stops taking CPU from the others). The
+// destructor waits for what is left of that frame (FrameLoopReaper destroys
+// loops off the caller's thread).
 class FrameLoop {
  public:
   FrameLoop(std::function<void(Frame)> deliver, std::function<void(const std::string&)> fail,

@@ -155,7 +155,7 @@ def test_click_focuses_at_that_pixels_depth(page):
     x, y = 520, 330
     assert np.isfinite(depth[y, x])
     box = page.locator("#frame").bounding_box()
-    w = page.evaluate("document.getElementById('frame').naturalWidth")
+    w = page.evaluate("document.getElementById('frame').width")
     scale = box["width"] / w
     page.click("#frame", position={"x": (x + 0.5) * scale, "y": (y + 0.5) * scale})
     page.wait_for_function(f"(window.lgtsimViewer.state.focus || {{}}).pixel + '' === '{x},{y}'")
@@ -303,7 +303,7 @@ def test_screenshot(page):
     page.wait_for_function("window.lgtsimViewer.state.params.sphere === '1.5'")
     settle(page)
     box = page.locator("#frame").bounding_box()
-    w = page.evaluate("document.getElementById('frame').naturalWidth")
+    w = page.evaluate("document.getElementById('frame').width")
     x, y = 360, 300  # on the engine
     page.click("#frame", position={"x": (x + 0.5) * box["width"] / w, "y": (y + 0.5) * box["width"] / w})
     page.wait_for_function(f"(window.lgtsimViewer.state.focus || {{}}).pixel + '' === '{x},{y}'")
