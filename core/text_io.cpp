@@ -4,6 +4,7 @@
 #include <sys/syscall.h>
 #include <unistd.h>
 #include <atomic>
+#include <cerrno>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
@@ -43,9 +44,9 @@ constexpr int kFileSlot = 2, kFolderSlot = 3;
 std::atomic<int> g_slot_state[kTemporarySlots];
 char g_slot_path[kTemporarySlots][kTemporaryPathMax];
 
-// The files of a flat folder, then the folder, with async-signal-safe calls
-// only (std::filesystem and readdir may allocate or lock).
-void RemoveFlatFolder(const char* path) {
+// The files of a flat folder, with async-signal-safe calls only
+// (std::filesystem and readdir may allocate or lock).
+void UnlinkFolderFiles(const char* path) {
   const int fd = ::open(path, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (fd >= 0) {
     alignas(8) char buf[4096];
@@ -61,7 +62,19 @@ void RemoveFlatFolder(const char* path) {
     }
     ::close(fd);
   }
-  ::rmdir(path);
+}
+
+// Its files, then the folder. The signal may be taken by one thread while
+// another is writing a file into the folder (animate's next frame), so the
+// folder is emptied again until rmdir succeeds: once it is gone, no file can
+// be made in it.
+void RemoveFlatFolder(const char* path) {
+  const int saved = errno;
+  for (int attempt = 0; attempt < 10000; ++attempt) {
+    UnlinkFolderFiles(path);
+    if (::rmdir(path) == 0 || (errno != ENOTEMPTY && errno != EEXIST)) break;
+  }
+  errno = saved;
 }
 
 extern "C" void UnlinkTemporariesAndReraise(int sig) {

@@ -267,6 +267,41 @@ std::vector<std::string> Names(const fs::path& dir) {
 }
 
 // A hidden temporary folder holding at least `frames` finished PNG frames.
+// The signal taken by one thread while another keeps writing files into a
+// registered folder (as animate's next frame is written while the signal
+// arrives): the handler empties the folder until it is gone. Before, one
+// pass then rmdir left the folder behind whenever a file came in between
+// (seen once, under load, in a fresh clone's Animate.SignalMidWrite...).
+TEST(Animate, SignalRemovesAFolderAnotherThreadIsStillFilling) {
+  const fs::path dir = fs::temp_directory_path() / ("lgtsim_signal_folder_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const fs::path folder = dir / ".frames.tmp";
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    RemoveTemporariesOnSignal();
+    fs::create_directory(folder);
+    RegisteredTemporary registered(folder, TemporaryKind::kFolder);
+    std::thread writer([&] {
+      for (long i = 0;; ++i) {  // a file every 100 us; none once the folder is gone
+        std::FILE* f = std::fopen((folder / ("frame_" + std::to_string(i))).c_str(), "w");
+        if (f) std::fclose(f);
+        std::this_thread::sleep_for(std::chrono::microseconds(100));
+      }
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    raise(SIGTERM);  // taken by this thread; the writer goes on meanwhile
+    _exit(3);        // not reached
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "status " << status;
+  EXPECT_EQ(WTERMSIG(status), SIGTERM);
+  EXPECT_FALSE(fs::exists(folder));
+  fs::remove_all(dir);
+}
+
 bool HasPartialFolder(const fs::path& dir, int frames) {
   for (const auto& e : fs::directory_iterator(dir)) {
     const std::string name = e.path().filename().string();
