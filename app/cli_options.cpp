@@ -436,7 +436,7 @@ void AddTraceModelOptions(CLI::App* app, TraceModelArgs& a) {
       "linear reconstruction: on the planes where the footprint gather filters at full resolution, read "
       "each crossing moved towards the plane's centroid by the gather's spread match, so the "
       "interpolation's spread is not added to the blur's (the default render's model; with "
-      "--plane-merge 0.125 the default render's model exactly)");
+      "--plane-merge 0.5 the default render's model exactly)");
   app->add_option("--lattice", a.lattice,
                   "with --plane-merge or --match-spread: the pupil lattice radius (1-64) of the footprint "
                   "gather whose groups and spread match are traced, as 'render --lattice' (auto: render's "

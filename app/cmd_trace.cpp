@@ -2,7 +2,7 @@
 // plane-discretized scene (raytrace/plane_stack_tracer.h): `grid` sampling
 // shoots the tree's own rays (and must equal `render --gather tree`),
 // `stratified` gives converged references (`--reconstruction linear
-// --plane-merge 0.125 --match-spread`: of the default render's model).
+// --plane-merge 0.5 --match-spread`: of the default render's model).
 #include <chrono>
 #include <cstdio>
 #include <memory>
@@ -123,7 +123,7 @@ void AddTraceCommand(CLI::App& app) {
       "trace",
       "Simulate the view through an eye by distributed ray tracing (Embree) over the same depth planes as "
       "render. --sampling grid shoots the tree's rays (the same image as render --gather tree); stratified "
-      "converges to the continuous pupil; --reconstruction linear --plane-merge 0.125 --match-spread "
+      "converges to the continuous pupil; --reconstruction linear --plane-merge 0.5 --match-spread "
       "converges to the default render's model (with --lattice N, render --lattice N's). Writes PNG (8-bit "
       "sRGB), JPEG, or EXR/TIFF/PFM (linear "
       "float) by extension.");

@@ -88,20 +88,22 @@ int FootprintRays::reach_px() const {
 
 namespace {
 
-// Ray r's plane groups: runs of consecutive planes of one pyramid level L over
-// which every edge of its footprint box stays within merge_px 2^L (the span of
-// each edge's positions); the group's box has the middle of each edge's span.
-void GroupPlanes(FootprintRays& rays, int r, double merge_px) {
+// Ray r's plane groups: runs of consecutive planes of one merge tolerance
+// (rays.merge_tolerance) over which every edge of its footprint box stays
+// within it (the span of each edge's positions); the group's box has the
+// middle of each edge's span.
+void GroupPlanes(FootprintRays& rays, int r) {
   const int np = rays.plane_count;
   const Footprint* f = &rays.footprint[size_t(r) * np];
+  const std::vector<double>& tol = rays.merge_tolerance;
   auto edges = [](const Footprint& b) {
     return std::array<double, 4>{b.ox - b.wx / 2.0, b.ox + b.wx / 2.0, b.oy - b.wy / 2.0, b.oy + b.wy / 2.0};
   };
   for (int k = 0; k < np;) {
     std::array<double, 4> lo = edges(f[k]), hi = lo;
-    const double tolerance = std::ldexp(merge_px, f[k].level);
+    const double tolerance = tol.empty() ? 0 : tol[k];
     int last = k;
-    while (merge_px > 0 && last + 1 < np && f[last + 1].level == f[k].level) {
+    while (tolerance > 0 && last + 1 < np && tol[last + 1] == tolerance) {
       const std::array<double, 4> e = edges(f[last + 1]);
       bool fits = true;
       for (int i = 0; i < 4; ++i) fits = fits && std::max(hi[i], e[i]) - std::min(lo[i], e[i]) <= tolerance;
@@ -181,10 +183,15 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
     const int level = w < 2 ? 0 : static_cast<int>(std::floor(std::log2(w)));
     for (int r = 0; r < nr; ++r) out.footprint[size_t(r) * np + k].level = level;
     if (level == 0) MatchLevelZeroSpread(out, k);
+    // merge_px times the power of two at or below the widest footprint
+    // (2^L on level L >= 1, finer on level 0): a fixed fraction of the
+    // beams' size, so that a plane in focus is never merged.
+    if (merge_px > 0)
+      out.merge_tolerance.push_back(std::ldexp(merge_px, w > 0x1p-16 ? int(std::floor(std::log2(w))) : -16));
   }
   for (int r = 0; r < nr; ++r) {
     out.group_begin.push_back(static_cast<int>(out.groups.size()));
-    GroupPlanes(out, r, merge_px);
+    GroupPlanes(out, r);
   }
   out.group_begin.push_back(static_cast<int>(out.groups.size()));
   return out;
@@ -732,21 +739,25 @@ bool Untouched(const PlanePyramid& pyr, const Step& st, int x0, int y0) {
 // (the group of each such beam that holds k0 also holds k1), summed into one
 // kernel: each contributes w F and is spent, so their sum is the colour image
 // filtered by the sum of their weights, read once per tap instead of once per
-// beam. At level 0 the taps are the same for every lane; at level 1 they
-// depend on the lanes' phases, so there is one kernel per row phase and
-// packet phase, with per-lane weights (finer levels, with 4^L phases, keep
-// one step per beam). `rest`: the other beams, in ray order.
+// beam. At level 0 the taps are the same for every lane; at level L they
+// depend on the lanes' phases, so there is one kernel per row phase, with
+// per-lane weights (levels above kMaxSummedLevel keep one step per beam).
+// `rest`: the other beams, in ray order.
 struct WholeTap {
-  int dy, dx;       // level 0: pixels; level 1: texels, from the packet's (y0 >> 1, x0 >> 1)
+  int dy, dx;       // level 0: pixels; level L: texels, from the packet's (y0 >> L, x0 >> L)
+  int offset;       // dy rows and dx columns of the level's images, in floats
   float w[kLanes];  // per lane
 };
 struct WholeBeams {
   int level = -1;                         // -1: no beam summed
   std::vector<int> rest;                  // the beams not summed
-  std::vector<std::vector<WholeTap>> by;  // level 0: one; level 1: [y phase * 2 + packet phase]
+  std::vector<std::vector<WholeTap>> by;  // level L >= 1: per row phase (y0 & (2^L - 1))
+  std::vector<BaseTap> base;              // level 0: one weight for every lane
 };
 
-constexpr int kMaxSummedLevel = 1;
+// Packets start at multiples of kLanes = 2^4 pixels, so up to level 4 every
+// packet has the pad's phase and a kernel is needed per row phase only.
+constexpr int kMaxSummedLevel = 4;
 
 // Ray r's group holding plane k (a ray's groups cover every plane).
 int GroupHolding(const FootprintRays& rays, int r, int k) {
@@ -758,7 +769,8 @@ int GroupHolding(const FootprintRays& rays, int r, int k) {
 // The summed kernel of `beams` (weight, step) for row phase py and packet
 // phase p: accumulated in double on a dense box, then its nonzero taps in
 // row-major order.
-std::vector<WholeTap> SumTaps(const std::vector<std::pair<float, const Step*>>& beams, int py, int p) {
+std::vector<WholeTap> SumTaps(const std::vector<std::pair<float, const Step*>>& beams, int py, int p,
+                              int stride) {
   int y0 = 1 << 30, y1 = -(1 << 30), x0 = 1 << 30, x1 = -(1 << 30);
   for (const auto& [w, st] : beams) {
     const int a = st->level == 0 ? st->x[0].j0 : st->packet.first[p];
@@ -791,14 +803,17 @@ std::vector<WholeTap> SumTaps(const std::vector<std::pair<float, const Step*>>& 
     for (int i = 0; i < cols; ++i) {
       const double* v = &k[(size_t(j) * cols + i) * kLanes];
       if (std::all_of(v, v + kLanes, [](double d) { return d == 0; })) continue;
-      WholeTap t{y0 + j, x0 + i, {}};
+      WholeTap t{y0 + j, x0 + i, (y0 + j) * stride + x0 + i, {}};
       for (int l = 0; l < kLanes; ++l) t.w[l] = float(v[l]);
       taps.push_back(t);
     }
   return taps;
 }
 
-WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& steps, int k0, int k1) {
+// `stride[L]`: floats a row of the padded level-0 images (L = 0) and of
+// level L's colour; `pad`: the pyramid's, which fixes the packets' phase.
+WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& steps, int k0, int k1,
+                          const std::vector<int>& stride, int pad) {
   WholeBeams wb;
   const int level = rays.footprint[k0].level;
   std::vector<std::pair<float, const Step*>> beams;
@@ -811,31 +826,64 @@ WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& st
   }
   if (beams.empty()) return wb;
   wb.level = level;
+  if (level == 0) {
+    for (const WholeTap& t : SumTaps(beams, 0, 0, stride[0])) wb.base.push_back({t.w[0], t.offset});
+    return wb;
+  }
   const int phases = 1 << level;
-  for (int py = 0; py < phases; ++py)
-    for (int p = 0; p < phases; ++p) wb.by.push_back(SumTaps(beams, py, p));
+  for (int py = 0; py < phases; ++py) wb.by.push_back(SumTaps(beams, py, pad & (phases - 1), stride[level]));
   return wb;
 }
 
 // The summed whole beams' colour for the slice h of the packet at padded (x0, y0).
+// The sums are taken in local accumulators, two per channel for the even
+// and odd taps (GCC kept `acc` on the stack, each tap then waiting on a
+// store; one accumulator a channel waits on the previous tap's add), and
+// added to acc.
 template <int W>
-LGTSIM_INLINE void SeeWhole(const PlanePyramid& pyr, const WholeBeams& wb, int x0, int y0, int h,
+LGTSIM_INLINE void SeeWhole(const GatherContext& g, const WholeBeams& wb, int x0, int y0, int h,
                             typename Slice<W>::F acc[3]) {
   using V = Slice<W>;
+  using F = typename V::F;
+  const PlanePyramid& pyr = g.pyramid;
+  F r0 = {}, g0 = {}, b0 = {}, r1 = {}, g1 = {}, b1 = {};
   if (wb.level == 0) {
-    for (const WholeTap& t : wb.by[0]) {
-      const typename V::F w = V::Load(t.w + h);
-      for (int ch = 0; ch < 3; ++ch)
-        acc[ch] += w * V::Load(pyr.channel(ch).ptr<float>(y0 + t.dy) + x0 + h + t.dx);
+    const int at = y0 * pyr.index().cols + x0 + h, n = int(wb.base.size());
+    const float *c0 = g.channel[0] + at, *c1 = g.channel[1] + at, *c2 = g.channel[2] + at;
+    auto tap = [&](const BaseTap& t, F& r, F& gr, F& b) __attribute__((always_inline)) {
+      const F w = F{} + t.w;
+      r += w * V::Load(c0 + t.offset);
+      gr += w * V::Load(c1 + t.offset);
+      b += w * V::Load(c2 + t.offset);
+    };
+    int i = 0;
+    for (; i + 1 < n; i += 2) {
+      tap(wb.base[i], r0, g0, b0);
+      tap(wb.base[i + 1], r1, g1, b1);
     }
-  } else if (wb.level == 1) {
-    const int ty = y0 >> 1, tx = x0 >> 1, width = pyr.width(1);
-    for (const WholeTap& t : wb.by[(y0 & 1) * 2 + (x0 & 1)]) {
-      const typename V::F w = V::Load(t.w + h);
-      const float* col = pyr.color(1).ptr<float>(ty + t.dy) + tx + t.dx;
-      for (int ch = 0; ch < 3; ++ch) acc[ch] += w * col[ch * width];
+    if (i < n) tap(wb.base[i], r0, g0, b0);
+  } else if (wb.level > 0) {
+    const int L = wb.level, width = pyr.width(L);
+    const float* c0 = pyr.color(L).ptr<float>(y0 >> L) + (x0 >> L);
+    const float *c1 = c0 + width, *c2 = c0 + 2 * width;
+    const std::vector<WholeTap>& taps = wb.by[y0 & ((1 << L) - 1)];
+    const int n = int(taps.size());
+    auto tap = [&](const WholeTap& t, F& r, F& gr, F& b) __attribute__((always_inline)) {
+      const F w = V::Load(t.w + h);
+      r += w * c0[t.offset];
+      gr += w * c1[t.offset];
+      b += w * c2[t.offset];
+    };
+    int i = 0;
+    for (; i + 1 < n; i += 2) {
+      tap(taps[i], r0, g0, b0);
+      tap(taps[i + 1], r1, g1, b1);
     }
+    if (i < n) tap(taps[i], r0, g0, b0);
   }
+  acc[0] += r0 + r1;
+  acc[1] += g0 + g1;
+  acc[2] += b0 + b1;
 }
 
 // The slice h .. h + W - 1 of a packet of kLanes adjacent pixels from
@@ -863,7 +911,7 @@ LGTSIM_INLINE void GatherSlice(const GatherContext& g, int cx, int cy, int h, in
   const int pad = pyr.pad(), x0 = cx + pad, y0 = cy + pad, pixel = y0 * pyr.index().cols + x0 + h;
   const WholeBeams& wb = g.whole[k0 * pyr.plane_count() + k1];
   F acc[3] = {}, center[3];
-  SeeWhole<W>(pyr, wb, x0, y0, h, acc);
+  SeeWhole<W>(g, wb, x0, y0, h, acc);
   for (int ch = 0; ch < 3; ++ch) center[ch] = V::Load(pyr.channel(ch).ptr<float>(y0) + x0 + h);
   const F zero = {}, one = zero + 1.f, eps = zero + 1e-7f;
   for (const int r : wb.rest) {
@@ -1012,8 +1060,10 @@ cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const 
       used[k0 * np + k1] = 1;
     }
   std::vector<WholeBeams> whole(size_t(np) * np);
+  std::vector<int> strides{pyramid.index().cols};
+  for (int L = 1; L <= pyramid.levels(); ++L) strides.push_back(int(pyramid.color(L).step1()));
   tbb::parallel_for(0, np * np, [&](int i) {
-    if (used[i]) whole[i] = MakeWholeBeams(rays, steps, i / np, i % np);
+    if (used[i]) whole[i] = MakeWholeBeams(rays, steps, i / np, i % np, strides, pyramid.pad());
   });
   for (int ch = 0; ch < 3; ++ch)
     Require(pyramid.channel(ch).isContinuous() && pyramid.plane_map().isContinuous(),

@@ -76,12 +76,15 @@ struct FootprintGroup {
 // The default merge tolerance (pixels): the most any edge of a beam's
 // footprint moves across the planes of one group at pyramid level 0; at level
 // L it is 2^L times this (a fixed fraction of the texel).
-inline constexpr double kPlaneMergePx = 0.125;
+inline constexpr double kPlaneMergePx = 0.5;
 
 struct FootprintRays {
   int radius_steps = 0;
   int plane_count = 0;
-  double merge_px = 0;                 // 0: every plane its own group
+  double merge_px = 0;  // 0: every plane its own group
+  // Per plane (empty when merge_px is 0): merge_px 2^floor(log2 w), w the
+  // plane's widest footprint; a group's planes share one tolerance.
+  std::vector<double> merge_tolerance;
   std::vector<float> weight;           // per ray
   std::vector<Footprint> footprint;    // ray-major: footprint[r * plane_count + k]
   std::vector<FootprintGroup> groups;  // ray r's are groups[group_begin[r]] .. groups[group_begin[r + 1] - 1]

@@ -26,10 +26,8 @@ FootprintRays FootprintRaysFor(const Eye& eye, const DepthPlanes& planes, double
 }
 
 std::vector<double> PlaneMergeTolerances(const FootprintRays& rays) {
-  std::vector<double> t;
-  if (rays.merge_px <= 0 || rays.ray_count() == 0) return t;
-  for (int k = 0; k < rays.plane_count; ++k) t.push_back(std::ldexp(rays.merge_px, rays.footprint[k].level));
-  return t;
+  if (rays.ray_count() == 0) return {};
+  return rays.merge_tolerance;
 }
 
 const char* Name(GatherModel model) { return model == GatherModel::kTree ? "tree" : "footprint"; }

@@ -100,8 +100,8 @@ double MaxBlurPx(const Eye& eye, const DepthPlanes& planes, double focal_px);
 // `lattice_radius`, or (0) the higher-order lattice or ChooseLattice.
 FootprintRays FootprintRaysFor(const Eye& eye, const DepthPlanes& planes, double focal_px, int lattice_radius,
                                double plane_merge_px);
-// The tolerance of each plane's groups (plane_merge_px 2^L at its pyramid
-// level L), for TraceSettings::plane_merge_px; empty when merge_px is 0.
+// The tolerance of each plane's groups (FootprintRays::merge_tolerance), for
+// TraceSettings::plane_merge_px; empty when merge_px is 0.
 std::vector<double> PlaneMergeTolerances(const FootprintRays& rays);
 const char* Name(GatherModel model);
 

@@ -431,7 +431,7 @@ TEST(PlaneStack, OneValueForTreeTracerAndFootprints) {
 // The linear trace of `win` (float, linear light) of the footprint gather's
 // model for lattice radius `lattice` (0: as Render chooses): its plane
 // groups and, when `match_spread`, its level-0 spread match, as `trace
-// --reconstruction linear --plane-merge 0.125 [--match-spread]` traces it.
+// --reconstruction linear --plane-merge 0.5 [--match-spread]` traces it.
 cv::Mat TraceGatherModel(PlaneStackTracer& tracer, const RgbdScene& s, const Eye& e, const cv::Rect& win,
                          int spp, bool match_spread, int lattice = 0) {
   const FootprintRays rays = FootprintRaysFor(e, tracer.planes(), s.focal_px, lattice, kPlaneMergePx);
@@ -512,4 +512,36 @@ TEST(FootprintRender, EqualsTheConvergedTraceOfItsOwnModel) {
 }
 
 }  // namespace
+TEST(FootprintRender, PlaneGroupsKeepAPlaneInFocusSharp) {
+  // The plane groups' tolerance is a fraction of each plane's widest
+  // footprint (merge_px 2^floor(log2 w)), not of a pixel: a plane in focus
+  // (w near 0) is never merged with its neighbours, where a tolerance of
+  // merge_px at level 0 moved its sharp texture by up to half of it. The
+  // default render against the linear trace of the model without groups (its
+  // spread match only), 1024 spp, three depths of a [0, 1] noise texture (the
+  // harshest texture: every pixel an edge). Measured (8-bit PSNR): S = 2 D
+  // (the near band in focus) 52.1 dB, and 26.5 dB with the level-0 tolerance
+  // of 0.5 px it replaced (0.125 px: 36.1); S = 5 D (2.5 to 4.5 D of defocus)
+  // 46.1 dB; without groups 56.1 / 52.7 (the trace's noise and the lattice).
+  // Tolerances: 48 and 43 dB, 3-4 dB under the measurements.
+  const RgbdScene banded = BandedNoiseScene();
+  PlaneStackTracer tracer(banded, 14);
+  const cv::Rect win(10, 10, 130, 80);
+  for (const auto& [S, floor_db] : {std::pair{2.0, 48.0}, std::pair{5.0, 43.0}}) {
+    const Eye e = Myope(S);
+    TraceSettings ts;
+    ts.spp = 1024;
+    ts.window = win;
+    ts.reconstruction = Reconstruction::kLinear;
+    ts.crossing_scale =
+        FootprintRaysFor(e, tracer.planes(), banded.focal_px, 0, kPlaneMergePx).crossing_scale;
+    RenderSettings rs;
+    rs.window = win;
+    const double psnr =
+        Compare(EncodeEightBit(tracer.Trace(e, ts)), EncodeEightBit(Render(banded, e, rs).image)).psnr;
+    std::printf("S = %.0f D: PSNR against the model without groups %.2f dB\n", S, psnr);
+    EXPECT_GE(psnr, floor_db) << S;
+  }
+}
+
 }  // namespace lgtsim

@@ -139,7 +139,7 @@ def trace(scene: Scene, eye: Eye, *, spp: int = 256, sampling: str = "stratified
     """The Embree ray tracer over the scene's plane stack, as ``lgtsim trace``.
 
     ``reconstruction``, ``plane_merge``, ``match_spread`` and ``lattice`` are trace's --reconstruction,
-    --plane-merge, --match-spread and --lattice: ``reconstruction="linear", plane_merge=0.125,
+    --plane-merge, --match-spread and --lattice: ``reconstruction="linear", plane_merge=0.5,
     match_spread=True`` traces the default render's model (``lattice=N`` that of ``render --lattice N``).
     Render options: planes, rays, mix, crop (not the gather's)."""
     model = _flags(reconstruction=reconstruction, plane_merge=plane_merge, match_spread=match_spread,

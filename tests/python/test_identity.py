@@ -49,9 +49,9 @@ def test_trace_grid_equals_cli(exe, scene_dir, scene, tmp_path):
     assert np.array_equal(got, want)
 
 
-@pytest.mark.parametrize("model", [dict(plane_merge=0.125), dict(match_spread=True),
-                                   dict(plane_merge=0.125, match_spread=True),  # render's model
-                                   dict(plane_merge=0.125, match_spread=True, lattice=16)])  # render --lattice 16's
+@pytest.mark.parametrize("model", [dict(plane_merge=2), dict(match_spread=True),  # 2: 0.5 alone moves this crop < 1e-4
+                                   dict(plane_merge=0.5, match_spread=True),  # render's model
+                                   dict(plane_merge=0.5, match_spread=True, lattice=16)])  # render --lattice 16's
 def test_trace_footprint_model_equals_cli(exe, scene_dir, scene, tmp_path, model):
     """trace's --plane-merge and --match-spread as keywords: the CLI's image, and not the plain linear trace's
     (so the keyword reached the tracer)."""
@@ -76,7 +76,7 @@ def test_trace_refuses_as_the_cli(scene):
     with pytest.raises(ValueError, match="--match-spread applies to --reconstruction linear"):
         lgtsim.trace(scene, e, match_spread=True, crop=crop)
     with pytest.raises(ValueError, match="--plane-merge applies to --reconstruction linear"):
-        lgtsim.trace(scene, e, plane_merge=0.125, crop=crop)
+        lgtsim.trace(scene, e, plane_merge=0.5, crop=crop)
     with pytest.raises(ValueError, match="--plane-merge"):
         lgtsim.trace(scene, e, reconstruction="linear", plane_merge=9, crop=crop)
     with pytest.raises(ValueError, match="--reconstruction"):
