@@ -751,8 +751,12 @@ struct WholeTap {
 struct WholeBeams {
   int level = -1;                         // -1: no beam summed
   std::vector<int> rest;                  // the beams not summed
-  std::vector<std::vector<WholeTap>> by;  // level L >= 1: per row phase (y0 & (2^L - 1))
+  std::vector<std::vector<WholeTap>> by;  // level L >= 2: per row phase (y0 & (2^L - 1))
   std::vector<BaseTap> base;              // level 0: one weight for every lane
+  // Level 1: per row phase and lane phase q (pixel x & 1), the kernel of the
+  // packet's 8 lanes of phase q, whose texels are consecutive (so one weight
+  // a tap and one vector load; offsets from the first such lane's texel).
+  std::vector<BaseTap> phase[2][2];
 };
 
 // Packets start at multiples of kLanes = 2^4 pixels, so up to level 4 every
@@ -812,6 +816,35 @@ std::vector<WholeTap> SumTaps(const std::vector<std::pair<float, const Step*>>& 
 
 // `stride[L]`: floats a row of the padded level-0 images (L = 0) and of
 // level L's colour; `pad`: the pyramid's, which fixes the packets' phase.
+// Level 1: the summed kernel of row phase py for the lanes of phase q, in
+// double on a dense box, then its nonzero taps in row-major order: lane l's
+// weights are those of SumTaps, summed in the same order.
+std::vector<BaseTap> PhaseTaps(const std::vector<std::pair<float, const Step*>>& beams, int py, int q,
+                               int stride) {
+  int y0 = 1 << 30, y1 = -(1 << 30), x0 = 1 << 30, x1 = -(1 << 30);
+  for (const auto& [w, st] : beams) {
+    y0 = std::min(y0, st->y[py].j0);
+    y1 = std::max(y1, st->y[py].j0 + 3);
+    x0 = std::min(x0, st->x[q].j0);
+    x1 = std::max(x1, st->x[q].j0 + 3);
+  }
+  const int cols = x1 - x0 + 1, rows = y1 - y0 + 1;
+  std::vector<double> k(size_t(cols) * rows, 0.0);
+  for (const auto& [w, st] : beams) {
+    const AxisWeights &ay = st->y[py], &ax = st->x[q];
+    for (int j = 0; j < 4; ++j) {
+      const double wy = double(w) * ay.w[j];
+      for (int i = 0; i < 4; ++i) k[size_t(ay.j0 + j - y0) * cols + ax.j0 + i - x0] += wy * ax.w[i];
+    }
+  }
+  std::vector<BaseTap> taps;
+  for (int j = 0; j < rows; ++j)
+    for (int i = 0; i < cols; ++i)
+      if (const double v = k[size_t(j) * cols + i]; v != 0)
+        taps.push_back({float(v), (y0 + j) * stride + x0 + i});
+  return taps;
+}
+
 WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& steps, int k0, int k1,
                           const std::vector<int>& stride, int pad) {
   WholeBeams wb;
@@ -828,6 +861,11 @@ WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& st
   wb.level = level;
   if (level == 0) {
     for (const WholeTap& t : SumTaps(beams, 0, 0, stride[0])) wb.base.push_back({t.w[0], t.offset});
+    return wb;
+  }
+  if (level == 1) {
+    for (int py = 0; py < 2; ++py)
+      for (int q = 0; q < 2; ++q) wb.phase[py][q] = PhaseTaps(beams, py, q, stride[1]);
     return wb;
   }
   const int phases = 1 << level;
@@ -862,7 +900,7 @@ LGTSIM_INLINE void SeeWhole(const GatherContext& g, const WholeBeams& wb, int x0
       tap(wb.base[i + 1], r1, g1, b1);
     }
     if (i < n) tap(wb.base[i], r0, g0, b0);
-  } else if (wb.level > 0) {
+  } else if (wb.level > 1) {  // level 1: SeeWholeLevel1, per packet
     const int L = wb.level, width = pyr.width(L);
     const float* c0 = pyr.color(L).ptr<float>(y0 >> L) + (x0 >> L);
     const float *c1 = c0 + width, *c2 = c0 + 2 * width;
@@ -886,6 +924,45 @@ LGTSIM_INLINE void SeeWhole(const GatherContext& g, const WholeBeams& wb, int x0
   acc[2] += b0 + b1;
 }
 
+// Level 1, per packet: for each lane phase q the packet's 8 lanes of that
+// phase (l_q, l_q + 2, ...) read consecutive texels, so their kernel has one
+// weight per tap and a tap is one 8-lane load per channel; the sums go to
+// their lanes in `sum` (channel-major, kLanes per channel). Every lane sums
+// the same products in the same order whatever the kernel's width.
+LGTSIM_INLINE void SeeWholeLevel1(const GatherContext& g, const WholeBeams& wb, int x0, int y0,
+                                  float sum[3 * kLanes]) {
+  using V = Slice<kLanes / 2>;
+  using F = V::F;
+  const PlanePyramid& pyr = g.pyramid;
+  const int width = pyr.width(1);
+  for (int q = 0; q < 2; ++q) {
+    const int lq = (q - x0) & 1;  // the first lane of phase q
+    const float* c0 = pyr.color(1).ptr<float>(y0 >> 1) + ((x0 + lq) >> 1);
+    const float *c1 = c0 + width, *c2 = c0 + 2 * width;
+    const std::vector<BaseTap>& taps = wb.phase[y0 & 1][q];
+    const int n = int(taps.size());
+    F r0 = {}, g0 = {}, b0 = {}, r1 = {}, g1 = {}, b1 = {};
+    auto tap = [&](const BaseTap& t, F& r, F& gr, F& b) __attribute__((always_inline)) {
+      const F w = F{} + t.w;
+      r += w * V::Load(c0 + t.offset);
+      gr += w * V::Load(c1 + t.offset);
+      b += w * V::Load(c2 + t.offset);
+    };
+    int i = 0;
+    for (; i + 1 < n; i += 2) {
+      tap(taps[i], r0, g0, b0);
+      tap(taps[i + 1], r1, g1, b1);
+    }
+    if (i < n) tap(taps[i], r0, g0, b0);
+    const F r = r0 + r1, gr = g0 + g1, b = b0 + b1;
+    for (int l = 0; l < kLanes / 2; ++l) {
+      sum[lq + 2 * l] = r[l];
+      sum[kLanes + lq + 2 * l] = gr[l];
+      sum[2 * kLanes + lq + 2 * l] = b[l];
+    }
+  }
+}
+
 // The slice h .. h + W - 1 of a packet of kLanes adjacent pixels from
 // (cx, cy), whose planes within reach are k0 .. k1: the summed whole beams,
 // then every other beam, group after group, until all of the slice's beams
@@ -902,16 +979,21 @@ struct UntouchedMemo {
   }
 };
 
+// `whole1`: the packet's level-1 summed beams (SeeWholeLevel1), when its
+// kernel is on level 1.
 template <int W>
 LGTSIM_INLINE void GatherSlice(const GatherContext& g, int cx, int cy, int h, int k0, int k1,
-                               UntouchedMemo& untouched, float* out) {
+                               UntouchedMemo& untouched, const float* whole1, float* out) {
   using V = Slice<W>;
   using F = typename V::F;
   const PlanePyramid& pyr = g.pyramid;
   const int pad = pyr.pad(), x0 = cx + pad, y0 = cy + pad, pixel = y0 * pyr.index().cols + x0 + h;
   const WholeBeams& wb = g.whole[k0 * pyr.plane_count() + k1];
   F acc[3] = {}, center[3];
-  SeeWhole<W>(g, wb, x0, y0, h, acc);
+  if (wb.level == 1)
+    for (int ch = 0; ch < 3; ++ch) acc[ch] = V::Load(whole1 + ch * kLanes + h);
+  else
+    SeeWhole<W>(g, wb, x0, y0, h, acc);
   for (int ch = 0; ch < 3; ++ch) center[ch] = V::Load(pyr.channel(ch).ptr<float>(y0) + x0 + h);
   const F zero = {}, one = zero + 1.f, eps = zero + 1e-7f;
   for (const int r : wb.rest) {
@@ -965,27 +1047,29 @@ std::pair<int, int> PacketPlanes(const GatherContext& g, int cx, int cy, int lan
   return {*std::min_element(first, first + lanes), *std::max_element(last, last + lanes)};
 }
 
-// All kLanes lanes of a packet into out (3 kLanes floats).
-void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out) {
+// All kLanes lanes of a packet into out (3 kLanes floats), in slices of W.
+template <int W>
+LGTSIM_INLINE void GatherPacketOf(const GatherContext& g, int cx, int cy, int lanes, float* out) {
   const auto [k0, k1] = PacketPlanes(g, cx, cy, lanes);
   thread_local UntouchedMemo untouched;
   untouched.known.assign(g.steps.size(), -1);
-  for (int h = 0; h < kLanes; h += kLanes / 2) GatherSlice<kLanes / 2>(g, cx, cy, h, k0, k1, untouched, out);
+  const PlanePyramid& pyr = g.pyramid;
+  const WholeBeams& wb = g.whole[k0 * pyr.plane_count() + k1];
+  float whole1[3 * kLanes];
+  if (wb.level == 1) SeeWholeLevel1(g, wb, cx + pyr.pad(), cy + pyr.pad(), whole1);
+  for (int h = 0; h < kLanes; h += W) GatherSlice<W>(g, cx, cy, h, k0, k1, untouched, whole1, out);
+}
+void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out) {
+  GatherPacketOf<kLanes / 2>(g, cx, cy, lanes, out);
 }
 // The AVX-512 kernel's 16-lane slices for the build's target.
 void GatherPacket16(const GatherContext& g, int cx, int cy, int lanes, float* out) {
-  const auto [k0, k1] = PacketPlanes(g, cx, cy, lanes);
-  thread_local UntouchedMemo untouched;
-  untouched.known.assign(g.steps.size(), -1);
-  GatherSlice<kLanes>(g, cx, cy, 0, k0, k1, untouched, out);
+  GatherPacketOf<kLanes>(g, cx, cy, lanes, out);
 }
 __attribute__((target("avx512f,avx512bw,avx512vl,avx512dq"))) void GatherPacketAvx512(const GatherContext& g,
                                                                                       int cx, int cy,
                                                                                       int lanes, float* out) {
-  const auto [k0, k1] = PacketPlanes(g, cx, cy, lanes);
-  thread_local UntouchedMemo untouched;
-  untouched.known.assign(g.steps.size(), -1);
-  GatherSlice<kLanes>(g, cx, cy, 0, k0, k1, untouched, out);
+  GatherPacketOf<kLanes>(g, cx, cy, lanes, out);
 }
 
 bool HasAvx512() {
