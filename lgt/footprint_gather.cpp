@@ -740,8 +740,9 @@ bool Untouched(const PlanePyramid& pyr, const Step& st, int x0, int y0) {
 // kernel: each contributes w F and is spent, so their sum is the colour image
 // filtered by the sum of their weights, read once per tap instead of once per
 // beam. At level 0 the taps are the same for every lane; at level L they
-// depend on the lanes' phases, so there is one kernel per row phase, with
-// per-lane weights (levels above kMaxSummedLevel keep one step per beam).
+// depend on the lanes' phases: on level 1 there is one kernel per row phase
+// and lane phase (SeeWholeLevel1), on levels 2 to kMaxSummedLevel one per row
+// phase with per-lane weights (levels above it keep one step per beam).
 // `rest`: the other beams, in ray order.
 struct WholeTap {
   int dy, dx;       // level 0: pixels; level L: texels, from the packet's (y0 >> L, x0 >> L)
