@@ -184,10 +184,11 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
     for (int r = 0; r < nr; ++r) out.footprint[size_t(r) * np + k].level = level;
     if (level == 0) MatchLevelZeroSpread(out, k);
     // merge_px times the power of two at or below the widest footprint
-    // (2^L on level L >= 1, finer on level 0): a fixed fraction of the
-    // beams' size, so that a plane in focus is never merged.
+    // (2^L on level L >= 1, finer on level 0), at least merge_px / 8: a
+    // fixed fraction of the beams' size, so that a plane in focus is moved
+    // by at most merge_px / 16 (docs/model-choices.md, 2026-12-22).
     if (merge_px > 0)
-      out.merge_tolerance.push_back(std::ldexp(merge_px, w > 0x1p-16 ? int(std::floor(std::log2(w))) : -16));
+      out.merge_tolerance.push_back(std::ldexp(merge_px, w > 0.125 ? int(std::floor(std::log2(w))) : -3));
   }
   for (int r = 0; r < nr; ++r) {
     out.group_begin.push_back(static_cast<int>(out.groups.size()));

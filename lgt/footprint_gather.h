@@ -83,7 +83,8 @@ struct FootprintRays {
   int plane_count = 0;
   double merge_px = 0;  // 0: every plane its own group
   // Per plane (empty when merge_px is 0): merge_px 2^floor(log2 w), w the
-  // plane's widest footprint; a group's planes share one tolerance.
+  // plane's widest footprint, and at least merge_px / 8; a group's planes
+  // share one tolerance.
   std::vector<double> merge_tolerance;
   std::vector<float> weight;           // per ray
   std::vector<Footprint> footprint;    // ray-major: footprint[r * plane_count + k]

@@ -479,10 +479,11 @@ TEST(FootprintRender, EqualsTheConvergedTraceOfItsOwnModel) {
     EXPECT_GE(without, lattice ? 10 * 3e-4 : 3 * with) << lattice;
   }
   // 2. Depth edges (three depths, 14 planes) at S = 2 D, everything the
-  //    default (lattice 3, groups), 256 spp: 8-bit PSNR with the match 47.8
-  //    dB (the groups of the gather bound boxes by their edges, the trace's
+  //    default (lattice 3, groups), 256 spp: 8-bit PSNR with the match 52.4
+  //    dB (47.8 with the old fixed level-0 tolerance; the groups of the
+  //    gather bound boxes by their edges, the trace's
   //    rays by their crossings, and the independence approximation at the
-  //    edges, docs/model-choices.md), without 30.9 dB. Tolerances: with >= 44
+  //    edges, docs/model-choices.md), without 30.3 dB. Tolerances: with >= 44
   //    dB, and >= 10 dB above without.
   const RgbdScene banded = BandedNoiseScene();
   PlaneStackTracer tracer(banded, 14);
@@ -514,20 +515,22 @@ TEST(FootprintRender, EqualsTheConvergedTraceOfItsOwnModel) {
 }  // namespace
 TEST(FootprintRender, PlaneGroupsKeepAPlaneInFocusSharp) {
   // The plane groups' tolerance is a fraction of each plane's widest
-  // footprint (merge_px 2^floor(log2 w)), not of a pixel: a plane in focus
-  // (w near 0) is never merged with its neighbours, where a tolerance of
-  // merge_px at level 0 moved its sharp texture by up to half of it. The
-  // default render against the linear trace of the model without groups (its
-  // spread match only), 1024 spp, three depths of a [0, 1] noise texture (the
-  // harshest texture: every pixel an edge). Measured (8-bit PSNR): S = 2 D
-  // (the near band in focus) 52.1 dB, and 26.5 dB with the level-0 tolerance
-  // of 0.5 px it replaced (0.125 px: 36.1); S = 5 D (2.5 to 4.5 D of defocus)
-  // 46.1 dB; without groups 56.1 / 52.7 (the trace's noise and the lattice).
-  // Tolerances: 48 and 43 dB, 3-4 dB under the measurements.
+  // footprint (merge_px 2^floor(log2 w), at least merge_px / 8), not a
+  // fixed share of a pixel on level 0, which moved a plane in focus by up
+  // to half of it. The default render against the linear trace of the model
+  // without groups (its spread match only), 1024 spp, three depths of a
+  // [0, 1] noise texture (the harshest texture: every pixel an edge).
+  // Measured (8-bit PSNR): S = 2 D (the near band in focus) 40.8 dB; with
+  // the fixed level-0 tolerances it replaced, 36.1 dB (0.125 px, the old
+  // default) and 26.5 dB (0.5 px); with no floor 52.1 dB, at 3-5x the
+  // gather's time at 1 px of blur. S = 5 D (2.5 to 4.5 D of defocus) 46.1
+  // dB. Without groups 56.1 / 52.7 (the trace's noise and the lattice).
+  // Tolerances: 38 and 43 dB, about 3 dB under the measurements (38 fails
+  // the old default).
   const RgbdScene banded = BandedNoiseScene();
   PlaneStackTracer tracer(banded, 14);
   const cv::Rect win(10, 10, 130, 80);
-  for (const auto& [S, floor_db] : {std::pair{2.0, 48.0}, std::pair{5.0, 43.0}}) {
+  for (const auto& [S, floor_db] : {std::pair{2.0, 38.0}, std::pair{5.0, 43.0}}) {
     const Eye e = Myope(S);
     TraceSettings ts;
     ts.spp = 1024;
