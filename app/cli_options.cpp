@@ -403,7 +403,8 @@ void AddGatherOptions(CLI::App* app, RenderArgs& a) {
   app->add_option(
          "--plane-merge", a.plane_merge,
          "footprint gather: a beam sees consecutive planes through which its footprint moves by at most "
-         "this many pixels as one plane (0-8; 0 = every plane on its own)")
+         "this times 2^floor(log2 w) pixels (w: the plane's widest footprint; at least this / 8) as one plane "
+         "(0-8; 0 = every plane on its own)")
       ->check(CLI::Range(0.0, 8.0))
       ->capture_default_str()
       ->group("Model");
@@ -427,8 +428,8 @@ void AddTraceModelOptions(CLI::App* app, TraceModelArgs& a) {
   app->add_option(
          "--plane-merge", a.plane_merge,
          "linear reconstruction: a ray sees consecutive planes through which its crossing moves by at "
-         "most this many pixels as one plane, the model of 'render --plane-merge' (0-8; 0 = every plane "
-         "on its own)")
+         "most the tolerance 'render --plane-merge' gives each plane as one plane, that render's model "
+         "(0-8; 0 = every plane on its own)")
       ->check(CLI::Range(0.0, 8.0))
       ->capture_default_str();
   app->add_flag(
