@@ -403,7 +403,8 @@ void AddGatherOptions(CLI::App* app, RenderArgs& a) {
   app->add_option(
          "--plane-merge", a.plane_merge,
          "footprint gather: a beam sees consecutive planes through which its footprint moves by at most "
-         "this times 2^floor(log2 w) pixels (w: the plane's widest footprint; at least this / 8) as one plane "
+         "this times 2^floor(log2 w) pixels (w: the plane's widest footprint; at least this / 8) as one "
+         "plane "
          "(0-8; 0 = every plane on its own)")
       ->check(CLI::Range(0.0, 8.0))
       ->capture_default_str()

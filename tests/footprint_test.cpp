@@ -221,10 +221,11 @@ TEST(FootprintRender, CropsAndThreadsAgreeBitForBit) {
   // The portable kernel (8-lane slices) and its 16-lane slices (the AVX-512
   // build's width, checkable on any CPU), a crop against the full frame, and
   // 1 against 2 threads give identical pixels (S = 3: level-0 footprints;
-  // S = 24: pyramid levels up to 4).
+  // S = 6: level 1, whose summed kernels go per lane phase; S = 24: pyramid
+  // levels up to 4).
   const RgbdScene s = Motorcycle();
   const PlaneStack stack = MakePlaneStack(s, 14);
-  for (double S : {3.0, 24.0}) {
+  for (double S : {3.0, 6.0, 24.0}) {
     const FootprintRays rays = MakeFootprintRays(Myope(S), S > 10 ? 5 : 4, stack.planes, s.focal_px);
     const PlanePyramid pyr(s.color, stack, rays.max_level(), FootprintPad(rays));
     const cv::Rect crop(5, 200, 77, 40), sub(21, 7, 33, 20);
