@@ -875,55 +875,73 @@ WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& st
   return wb;
 }
 
-// The summed whole beams' colour for the slice h of the packet at padded (x0, y0).
-// The sums are taken in local accumulators, two per channel for the even
-// and odd taps (GCC kept `acc` on the stack, each tap then waiting on a
-// store; one accumulator a channel waits on the previous tap's add), and
-// added to acc.
+// A summed kernel's colour: tap(t, r, g, b) adds tap t's products to the
+// three channels' sums. The sums are taken in local accumulators, two per
+// channel for the even and odd taps (GCC kept the caller's array on the
+// stack, each tap then waiting on a store; one accumulator a channel waits
+// on the previous tap's add), and their totals returned in r, g, b.
+template <class F, class T, class Tap>
+LGTSIM_INLINE void SumKernel(const std::vector<T>& taps, Tap tap, F& r, F& g, F& b) {
+  F r0 = {}, g0 = {}, b0 = {}, r1 = {}, g1 = {}, b1 = {};
+  const int n = int(taps.size());
+  int i = 0;
+  for (; i + 1 < n; i += 2) {
+    tap(taps[i], r0, g0, b0);
+    tap(taps[i + 1], r1, g1, b1);
+  }
+  if (i < n) tap(taps[i], r0, g0, b0);
+  r = r0 + r1;
+  g = g0 + g1;
+  b = b0 + b1;
+}
+
+// The kernel with one weight per tap (levels 0 and 1) over the lanes' vector
+// loads from each channel's c[ch] + offset.
+template <int W>
+LGTSIM_INLINE void SumBaseKernel(const std::vector<BaseTap>& taps, const float* c0, const float* c1,
+                                 const float* c2, typename Slice<W>::F rgb[3]) {
+  using V = Slice<W>;
+  using F = typename V::F;
+  auto tap = [&](const BaseTap& t, F& r, F& gr, F& b) __attribute__((always_inline)) {
+    const F w = F{} + t.w;
+    r += w * V::Load(c0 + t.offset);
+    gr += w * V::Load(c1 + t.offset);
+    b += w * V::Load(c2 + t.offset);
+  };
+  SumKernel(taps, tap, rgb[0], rgb[1], rgb[2]);
+}
+
+// The summed whole beams' colour for the slice h of the packet at padded
+// (x0, y0), added to acc; level 1: SeeWholeLevel1, per packet.
 template <int W>
 LGTSIM_INLINE void SeeWhole(const GatherContext& g, const WholeBeams& wb, int x0, int y0, int h,
                             typename Slice<W>::F acc[3]) {
   using V = Slice<W>;
   using F = typename V::F;
   const PlanePyramid& pyr = g.pyramid;
-  F r0 = {}, g0 = {}, b0 = {}, r1 = {}, g1 = {}, b1 = {};
+  F r = {}, gr = {}, b = {};
   if (wb.level == 0) {
-    const int at = y0 * pyr.index().cols + x0 + h, n = int(wb.base.size());
-    const float *c0 = g.channel[0] + at, *c1 = g.channel[1] + at, *c2 = g.channel[2] + at;
-    auto tap = [&](const BaseTap& t, F& r, F& gr, F& b) __attribute__((always_inline)) {
-      const F w = F{} + t.w;
-      r += w * V::Load(c0 + t.offset);
-      gr += w * V::Load(c1 + t.offset);
-      b += w * V::Load(c2 + t.offset);
-    };
-    int i = 0;
-    for (; i + 1 < n; i += 2) {
-      tap(wb.base[i], r0, g0, b0);
-      tap(wb.base[i + 1], r1, g1, b1);
-    }
-    if (i < n) tap(wb.base[i], r0, g0, b0);
-  } else if (wb.level > 1) {  // level 1: SeeWholeLevel1, per packet
+    const int at = y0 * pyr.index().cols + x0 + h;
+    F rgb[3];
+    SumBaseKernel<W>(wb.base, g.channel[0] + at, g.channel[1] + at, g.channel[2] + at, rgb);
+    r = rgb[0];
+    gr = rgb[1];
+    b = rgb[2];
+  } else if (wb.level > 1) {
     const int L = wb.level, width = pyr.width(L);
     const float* c0 = pyr.color(L).ptr<float>(y0 >> L) + (x0 >> L);
     const float *c1 = c0 + width, *c2 = c0 + 2 * width;
-    const std::vector<WholeTap>& taps = wb.by[y0 & ((1 << L) - 1)];
-    const int n = int(taps.size());
-    auto tap = [&](const WholeTap& t, F& r, F& gr, F& b) __attribute__((always_inline)) {
+    auto tap = [&](const WholeTap& t, F& tr, F& tg, F& tb) __attribute__((always_inline)) {
       const F w = V::Load(t.w + h);
-      r += w * c0[t.offset];
-      gr += w * c1[t.offset];
-      b += w * c2[t.offset];
+      tr += w * c0[t.offset];
+      tg += w * c1[t.offset];
+      tb += w * c2[t.offset];
     };
-    int i = 0;
-    for (; i + 1 < n; i += 2) {
-      tap(taps[i], r0, g0, b0);
-      tap(taps[i + 1], r1, g1, b1);
-    }
-    if (i < n) tap(taps[i], r0, g0, b0);
+    SumKernel(wb.by[y0 & ((1 << L) - 1)], tap, r, gr, b);
   }
-  acc[0] += r0 + r1;
-  acc[1] += g0 + g1;
-  acc[2] += b0 + b1;
+  acc[0] += r;
+  acc[1] += gr;
+  acc[2] += b;
 }
 
 // Level 1, per packet: for each lane phase q the packet's 8 lanes of that
@@ -933,35 +951,16 @@ LGTSIM_INLINE void SeeWhole(const GatherContext& g, const WholeBeams& wb, int x0
 // the same products in the same order whatever the kernel's width.
 LGTSIM_INLINE void SeeWholeLevel1(const GatherContext& g, const WholeBeams& wb, int x0, int y0,
                                   float sum[3 * kLanes]) {
-  using V = Slice<kLanes / 2>;
-  using F = V::F;
+  using F = Slice<kLanes / 2>::F;
   const PlanePyramid& pyr = g.pyramid;
   const int width = pyr.width(1);
   for (int q = 0; q < 2; ++q) {
     const int lq = (q - x0) & 1;  // the first lane of phase q
     const float* c0 = pyr.color(1).ptr<float>(y0 >> 1) + ((x0 + lq) >> 1);
-    const float *c1 = c0 + width, *c2 = c0 + 2 * width;
-    const std::vector<BaseTap>& taps = wb.phase[y0 & 1][q];
-    const int n = int(taps.size());
-    F r0 = {}, g0 = {}, b0 = {}, r1 = {}, g1 = {}, b1 = {};
-    auto tap = [&](const BaseTap& t, F& r, F& gr, F& b) __attribute__((always_inline)) {
-      const F w = F{} + t.w;
-      r += w * V::Load(c0 + t.offset);
-      gr += w * V::Load(c1 + t.offset);
-      b += w * V::Load(c2 + t.offset);
-    };
-    int i = 0;
-    for (; i + 1 < n; i += 2) {
-      tap(taps[i], r0, g0, b0);
-      tap(taps[i + 1], r1, g1, b1);
-    }
-    if (i < n) tap(taps[i], r0, g0, b0);
-    const F r = r0 + r1, gr = g0 + g1, b = b0 + b1;
-    for (int l = 0; l < kLanes / 2; ++l) {
-      sum[lq + 2 * l] = r[l];
-      sum[kLanes + lq + 2 * l] = gr[l];
-      sum[2 * kLanes + lq + 2 * l] = b[l];
-    }
+    F rgb[3];
+    SumBaseKernel<kLanes / 2>(wb.phase[y0 & 1][q], c0, c0 + width, c0 + 2 * width, rgb);
+    for (int ch = 0; ch < 3; ++ch)
+      for (int l = 0; l < kLanes / 2; ++l) sum[ch * kLanes + lq + 2 * l] = rgb[ch][l];
   }
 }
 
