@@ -1,9 +1,18 @@
 // The viewer without the network (app/viewer/view_session.h): messages are
 // the CLI's flags and are applied all or nothing, a frame is `render`'s image,
-// the render loop coalesces, and memory stays flat over 10,000 frames. The
-// browser test (tests/viewer/test_viewer.py) drives the same code through
-// the server and a real page.
+// the render loop coalesces, and memory stays flat over 10,000 frames. Then
+// the server over the loopback (view_server.h): only the token, the bound
+// Host and the page's Origin are let in, --max-clients is a cap, and memory
+// stays flat over 200 connections. The browser test
+// (tests/viewer/test_viewer.py) drives the same code through a real page.
 #include <gtest/gtest.h>
+
+#include <boost/asio/connect.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/read.hpp>
+#include <boost/asio/write.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/websocket.hpp>
 
 #include <unistd.h>
 #include <atomic>
@@ -14,6 +23,7 @@
 #include <thread>
 
 #include "app/messages.h"
+#include "app/viewer/view_server.h"
 #include "app/viewer/view_session.h"
 #include "core/error.h"
 #include "core/timer.h"
@@ -391,6 +401,150 @@ TEST_F(Viewer, MemoryStaysFlatOver10000Frames) {
               MsSince(start) / 1000, loop.frames_made(), rss_at_1000 / 1048576.0, growth / 1048576.0);
   EXPECT_EQ(loop.frames_made(), 10000);
   EXPECT_LT(growth, 2L << 20);
+}
+
+namespace net = boost::asio;
+namespace beast = boost::beast;
+namespace websocket = beast::websocket;
+using tcp = net::ip::tcp;
+
+// A server on a free loopback port, run on its own thread.
+struct RunningServer {
+  explicit RunningServer(std::shared_ptr<const RgbdScene> scene, int max_clients = 8) {
+    viewer::ServerOptions o;
+    o.port = 0;
+    o.max_clients = max_clients;
+    o.initial = {{"method", "tree"}, {"rays", "37"}};
+    server = std::make_unique<viewer::ViewServer>(scene, o);
+    thread = std::thread([this] { server->Run(); });
+  }
+  ~RunningServer() {
+    server->Stop();
+    thread.join();
+  }
+  std::string host() const { return "127.0.0.1:" + std::to_string(server->port()); }
+  std::unique_ptr<viewer::ViewServer> server;
+  std::thread thread;
+};
+
+// One raw HTTP request; returns the reply's status code (0: closed unanswered).
+int StatusOf(int port, const std::string& target, const std::string& host, const std::string& origin,
+             bool upgrade) {
+  net::io_context ioc;
+  tcp::socket socket(ioc);
+  socket.connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), static_cast<unsigned short>(port)));
+  std::string request = "GET " + target + " HTTP/1.1\r\nHost: " + host + "\r\n";
+  if (!origin.empty()) request += "Origin: " + origin + "\r\n";
+  if (upgrade)
+    request +=
+        "Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+        "Sec-WebSocket-Version: 13\r\n";
+  request += "\r\n";
+  net::write(socket, net::buffer(request));
+  std::string reply(12, '\0');
+  beast::error_code ec;
+  const size_t n = net::read(socket, net::buffer(reply), ec);
+  if (n < 12 || reply.compare(0, 5, "HTTP/") != 0) return 0;
+  return std::stoi(reply.substr(9, 3));
+}
+
+// A WebSocket client of the page's URL; `status` is the upgrade's answer.
+struct Client {
+  Client(int port, const std::string& token) : ws(ioc) {
+    net::connect(ws.next_layer(), std::vector{tcp::endpoint(net::ip::make_address("127.0.0.1"),
+                                                            static_cast<unsigned short>(port))});
+    const std::string host = "127.0.0.1:" + std::to_string(port);
+    ws.set_option(websocket::stream_base::decorator(
+        [host](websocket::request_type& r) { r.set(beast::http::field::origin, "http://" + host); }));
+    websocket::response_type response;
+    beast::error_code ec;
+    ws.handshake(response, host, "/ws?token=" + token, ec);
+    status = response.result_int();
+  }
+  std::string ReadText() {  // the next text message
+    for (;;) {
+      beast::flat_buffer b;
+      ws.read(b);
+      if (ws.got_text()) return beast::buffers_to_string(b.data());
+    }
+  }
+  net::io_context ioc;
+  websocket::stream<tcp::socket> ws;
+  unsigned status = 0;
+};
+
+TEST_F(Viewer, OnlyTheTokenTheBoundHostAndThePagesOriginAreLetIn) {
+  RunningServer s(scene);
+  const int port = s.server->port();
+  const std::string host = s.host(), page = "http://" + host, token = s.server->token();
+  ASSERT_EQ(token.size(), 32u);
+  EXPECT_EQ(s.server->url(), page + "/?token=" + token);
+  const std::string ws = "/ws?token=" + token;
+  EXPECT_EQ(StatusOf(port, ws, host, page, true), 101);
+  EXPECT_EQ(StatusOf(port, ws, host, "", true), 101);  // a client that is not a browser
+  EXPECT_EQ(StatusOf(port, "/?token=" + token, host, "", false), 200);
+  EXPECT_EQ(StatusOf(port, ws, "localhost:" + std::to_string(port),
+                     "http://localhost:" + std::to_string(port), true),
+            101);
+  // DNS rebinding: a page of evil.example, its name resolved to 127.0.0.1.
+  const std::string evil = "evil.example:" + std::to_string(port);
+  EXPECT_EQ(StatusOf(port, ws, evil, "http://" + evil, true), 403);
+  EXPECT_EQ(StatusOf(port, "/?token=" + token, evil, "", false), 403);
+  EXPECT_EQ(StatusOf(port, ws, host, "http://elsewhere.example", true), 403);  // another site's page
+  EXPECT_EQ(StatusOf(port, ws, "127.0.0.1:1", page, true), 403);               // another port
+  EXPECT_EQ(StatusOf(port, "/ws", host, page, true), 403);                     // no token
+  EXPECT_EQ(StatusOf(port, "/", host, "", false), 403);
+  EXPECT_EQ(StatusOf(port, "/ws?token=", host, page, true), 403);
+  std::string wrong = token;
+  wrong[31] = wrong[31] == '0' ? '1' : '0';
+  EXPECT_EQ(StatusOf(port, "/ws?token=" + wrong, host, page, true), 403);
+  EXPECT_EQ(StatusOf(port, "/ws?token=" + token + "0", host, page, true), 403);
+  EXPECT_EQ(StatusOf(port, "/ws?x=1&token=" + token, host, page, true), 101);
+  // Two servers, two tokens.
+  RunningServer other(scene);
+  EXPECT_NE(other.server->token(), token);
+}
+
+TEST_F(Viewer, MoreClientsThanTheCapAreRefused) {
+  RunningServer s(scene, 2);
+  const int port = s.server->port();
+  const std::string token = s.server->token();
+  auto a = std::make_unique<Client>(port, token);
+  Client b(port, token);
+  ASSERT_EQ(a->status, 101u);
+  ASSERT_EQ(b.status, 101u);
+  EXPECT_NE(a->ReadText().find("hello"), std::string::npos);
+  const std::string host = s.host(), ws = "/ws?token=" + token;
+  EXPECT_EQ(StatusOf(port, ws, host, "http://" + host, true), 503);
+  a->ws.close(websocket::close_code::normal);
+  a.reset();
+  // The closed client's place is free once the server has let it go.
+  int status = 0;
+  for (int i = 0; i < 200 && status != 101; ++i) {
+    status = StatusOf(port, ws, host, "http://" + host, true);
+    if (status != 101) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(status, 101);
+}
+
+// 200 pages opened (hello, input, state, first frame read) and closed:
+// resident memory after the 200th within 10 % of after the 20th (a leak of
+// a connection's frame loop, a thread and its stack, would add 8 MiB or more).
+TEST_F(Viewer, MemoryStaysFlatOver200Connections) {
+  RunningServer s(scene);
+  long rss_at_20 = 0;
+  for (int i = 1; i <= 200; ++i) {
+    Client c(s.server->port(), s.server->token());
+    ASSERT_EQ(c.status, 101u);
+    while (c.ReadText().find(R"("type":"frame")") == std::string::npos) {
+    }
+    c.ws.close(websocket::close_code::normal);
+    if (i == 20) rss_at_20 = ResidentBytes();
+  }
+  const long rss = ResidentBytes();
+  std::printf("RSS %.1f MiB after 20 connections, %.1f MiB after 200\n", rss_at_20 / 1048576.0,
+              rss / 1048576.0);
+  EXPECT_LT(std::abs(rss - rss_at_20), rss_at_20 / 10);
 }
 
 }  // namespace

@@ -16,7 +16,7 @@ namespace {
 struct ViewCommand {
   SceneArgs scene;
   std::string host = "127.0.0.1", gather = "tree", pipeline = "on";
-  int port = 8765, quality = 95, threads = 0;
+  int port = 8765, quality = 95, threads = 0, max_clients = 8;
 
   void Run() const {
     const ThreadLimit limit(threads);
@@ -25,13 +25,12 @@ struct ViewCommand {
     o.port = port;
     o.jpeg_quality = quality;
     o.pipelined = pipeline == "on";
+    o.max_clients = max_clients;
     o.initial = {{"method", gather}};
     const auto loaded = std::make_shared<const RgbdScene>(LoadScene(scene));
     viewer::ViewServer server(loaded, o);
     // The URL alone on stdout (scripts and tests read it), the rest on stderr.
-    std::printf("http://%s:%d/\n",
-                host.find(':') == std::string::npos ? host.c_str() : ("[" + host + "]").c_str(),
-                server.port());
+    std::printf("%s\n", server.url().c_str());
     std::fflush(stdout);
     Info("lgtsim: view: %dx%d scene, %s gather; open the URL above in a browser; Ctrl-C stops the server\n",
          loaded->width(), loaded->height(), gather.c_str());
@@ -71,6 +70,10 @@ void AddViewCommand(CLI::App& app) {
                   "on: encode each frame while the next one renders; off: render and encode in turn (to "
                   "measure what the pipeline gains)")
       ->check(CLI::IsMember({"on", "off"}))
+      ->capture_default_str();
+  sub->add_option("--max-clients", cmd->max_clients,
+                  "open pages (WebSockets) at most; one more is refused (HTTP 503) until one closes")
+      ->check(WholeInRange(1, 256))
       ->capture_default_str();
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });

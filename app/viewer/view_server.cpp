@@ -6,10 +6,14 @@
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
 
+#include <atomic>
 #include <chrono>
 #include <csignal>
+#include <cstdio>
 #include <deque>
 #include <optional>
+#include <random>
+#include <string_view>
 #include <vector>
 
 #include "app/viewer/view_page.h"  // generated: kPageHtml
@@ -45,14 +49,101 @@ struct Shared {
   bool pipelined = true;
   std::shared_ptr<const std::string> hello, input_jpeg;
   FrameLoopReaper* reaper = nullptr;  // ends a closed connection's loop off the network thread
+  net::ip::address bound;             // what Host must name (view_server.h)
+  int port = 0;
+  std::string token;
+  int max_clients = 8;
+  mutable std::atomic<int> clients{0};  // open WebSockets
 };
+
+// 128 bits from std::random_device (the kernel's getrandom) as 32 hex digits.
+std::string RandomToken() {
+  std::random_device random;
+  std::string token;
+  for (int i = 0; i < 4; ++i) {
+    char word[9];
+    std::snprintf(word, sizeof word, "%08x", static_cast<unsigned>(random()));
+    token += word;
+  }
+  return token;
+}
+
+// The value of `key` in the target's query (?a=1&key=v), if present.
+std::optional<std::string_view> QueryValue(std::string_view target, std::string_view key) {
+  const size_t q = target.find('?');
+  if (q == std::string_view::npos) return std::nullopt;
+  std::string_view query = target.substr(q + 1);
+  while (!query.empty()) {
+    const size_t amp = query.find('&');
+    const std::string_view pair = query.substr(0, amp);
+    if (pair.size() > key.size() && pair.substr(0, key.size()) == key && pair[key.size()] == '=')
+      return pair.substr(key.size() + 1);
+    if (amp == std::string_view::npos) break;
+    query.remove_prefix(amp + 1);
+  }
+  return std::nullopt;
+}
+
+std::string_view TargetOf(const http::request<http::string_body>& request) {
+  return {request.target().data(), request.target().size()};
+}
+
+std::string_view PathOf(std::string_view target) { return target.substr(0, target.find('?')); }
+
+// Compares in time independent of where the strings differ.
+bool SameToken(std::string_view a, std::string_view b) {
+  if (a.size() != b.size()) return false;
+  unsigned char diff = 0;
+  for (size_t i = 0; i < a.size(); ++i) diff |= static_cast<unsigned char>(a[i] ^ b[i]);
+  return diff == 0;
+}
+
+// Host names the address the server is bound to (an IP literal, or localhost
+// when bound to the loopback) and its port: a page on another domain that
+// resolves to 127.0.0.1 (DNS rebinding) sends its own domain.
+bool HostIsBound(std::string_view host, const Shared& s) {
+  std::string_view name = host, port;
+  if (!host.empty() && host.front() == '[') {
+    const size_t close = host.find(']');
+    if (close == std::string_view::npos) return false;
+    name = host.substr(1, close - 1);
+    const std::string_view rest = host.substr(close + 1);
+    if (!rest.empty() && rest.front() != ':') return false;
+    if (!rest.empty()) port = rest.substr(1);
+  } else if (const size_t colon = host.rfind(':'); colon != std::string_view::npos) {
+    name = host.substr(0, colon);
+    port = host.substr(colon + 1);
+  }
+  if ((port.empty() ? std::string_view("80") : port) != std::to_string(s.port)) return false;
+  if (name == "localhost") return s.bound.is_loopback() || s.bound.is_unspecified();
+  error_code ec;
+  const net::ip::address address = net::ip::make_address(std::string(name), ec);
+  return !ec && (s.bound.is_unspecified() || address == s.bound);
+}
+
+// Why the request is refused, "" when it is not (view_server.h).
+std::string Refusal(const http::request<http::string_body>& request, const Shared& s) {
+  const std::string host(request[http::field::host]), origin(request[http::field::origin]);
+  if (!HostIsBound(host, s)) return "Host '" + host + "' is not the address this server listens on";
+  if (!origin.empty() && origin != "http://" + host)
+    return "Origin '" + origin + "' is not this server's page (http://" + host + ")";
+  const std::optional<std::string_view> token = QueryValue(TargetOf(request), "token");
+  if (!token) return "no token: open the URL that lgtsim view printed (it ends in /?token=...)";
+  if (!SameToken(*token, s.token)) return "wrong token: open the URL that lgtsim view printed";
+  return "";
+}
 
 // One WebSocket connection: its parameters, its render thread, its writes.
 class Socket : public std::enable_shared_from_this<Socket> {
  public:
   Socket(tcp::socket socket, std::shared_ptr<const Shared> shared)
-      : ws_(std::move(socket)), shared_(std::move(shared)) {}
-  ~Socket() { StopFrames(); }
+      : ws_(std::move(socket)), shared_(std::move(shared)) {
+    ++shared_->clients;
+  }
+  ~Socket() {
+    StopFrames();
+    --shared_->clients;
+  }
 
   void Start(http::request<http::string_body> request) {
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
@@ -195,12 +286,19 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   void OnRead(error_code ec, size_t) {
     if (ec) return;  // end of stream, timeout, a bad request: close
     http::request<http::string_body> request = parser_->release();
+    // A WebSocket is not bound by the same-origin policy and the page is on
+    // the loopback: without these checks any site open in the browser could
+    // watch and drive the viewer.
+    if (const std::string why = Refusal(request, *shared_); !why.empty())
+      return Respond(request, http::status::forbidden, "lgtsim view: refused: " + why + "\n");
     if (websocket::is_upgrade(request)) {
-      // Only the page this server served may connect: a WebSocket is not
-      // bound by the same-origin policy, so another site open in the
-      // browser could otherwise drive the viewer.
-      const std::string origin(request[http::field::origin]), host(request[http::field::host]);
-      if (request.target() != "/ws" || (!origin.empty() && origin != "http://" + host)) return;
+      if (PathOf(TargetOf(request)) != "/ws")
+        return Respond(request, http::status::not_found, "lgtsim view: the WebSocket is /ws\n");
+      if (shared_->clients >= shared_->max_clients)
+        return Respond(request, http::status::service_unavailable,
+                       "lgtsim view: refused: " + std::to_string(shared_->max_clients) +
+                           " clients are connected, the most --max-clients allows; close one or restart "
+                           "with a larger --max-clients\n");
       stream_.expires_never();
       auto socket = std::make_shared<Socket>(stream_.release_socket(), shared_);
       std::erase_if(sockets_, [](const std::weak_ptr<Socket>& w) { return w.expired(); });
@@ -208,29 +306,30 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       socket->Start(std::move(request));
       return;
     }
-    Respond(request);
+    const bool get = request.method() == http::verb::get || request.method() == http::verb::head;
+    const std::string_view path = PathOf(TargetOf(request));
+    if (!get) return Respond(request, http::status::method_not_allowed, "lgtsim view: GET only\n");
+    if (path != "/" && path != "/index.html")
+      return Respond(request, http::status::not_found, "lgtsim view: no such page (the viewer is at /)\n");
+    Respond(request, http::status::ok, PageHtml());
   }
 
-  void Respond(const http::request<http::string_body>& request) {
+  // The page (200) or a plain-text refusal; a refused request closes the connection.
+  void Respond(const http::request<http::string_body>& request, http::status status, std::string body) {
     auto response = std::make_shared<http::response<http::string_body>>();
+    const bool ok = status == http::status::ok;
+    response->result(status);
     response->version(request.version());
-    response->keep_alive(request.keep_alive());
+    response->keep_alive(ok && request.keep_alive());
     response->set(http::field::server, "lgtsim/" + std::string(Version()));
-    const bool get = request.method() == http::verb::get || request.method() == http::verb::head;
-    const bool page = request.target() == "/" || request.target() == "/index.html";
-    if (get && page) {
-      response->result(http::status::ok);
-      response->set(http::field::content_type, "text/html; charset=utf-8");
-      response->set(http::field::cache_control, "no-store");
-      if (request.method() == http::verb::get) response->body() = PageHtml();
-    } else {
-      response->result(get ? http::status::not_found : http::status::method_not_allowed);
-      response->set(http::field::content_type, "text/plain");
-      response->body() = get ? "lgtsim view: no such page (the viewer is at /)\n" : "lgtsim view: GET only\n";
-    }
+    response->set(http::field::content_type, ok ? "text/html; charset=utf-8" : "text/plain");
+    response->set(http::field::cache_control, "no-store");
+    if (request.method() != http::verb::head) response->body() = std::move(body);
     response->prepare_payload();
     http::async_write(stream_, *response, [self = shared_from_this(), response](error_code ec, size_t) {
-      if (!ec && response->keep_alive()) self->Read();
+      if (!ec && response->keep_alive()) return self->Read();
+      error_code ignored;
+      self->stream_.socket().shutdown(tcp::socket::shutdown_send, ignored);
     });
   }
 
@@ -268,6 +367,9 @@ ViewServer::ViewServer(std::shared_ptr<const RgbdScene> scene, const ServerOptio
   shared->quality = o.jpeg_quality;
   shared->pipelined = o.pipelined;
   shared->reaper = &impl_->reaper;
+  shared->token = o.token.empty() ? RandomToken() : o.token;
+  Require(o.max_clients >= 1, "--max-clients must be at least 1, got " + std::to_string(o.max_clients));
+  shared->max_clients = o.max_clients;
   ViewParameters check(scene, o.initial);  // refuses bad initial parameters before binding
   (void)check;
   shared->input_jpeg = std::make_shared<const std::string>(EncodeJpeg(scene->color, o.jpeg_quality));
@@ -275,7 +377,6 @@ ViewServer::ViewServer(std::shared_ptr<const RgbdScene> scene, const ServerOptio
                                 {"height", scene->height()}, {"focal_px", scene->focal_px},
                                 {"version", Version()},      {"ranges", ControlRanges()}};
   shared->hello = std::make_shared<const std::string>(hello.dump());
-  impl_->shared = shared;
 
   error_code ec;
   const net::ip::address address = net::ip::make_address(o.host, ec);
@@ -292,6 +393,9 @@ ViewServer::ViewServer(std::shared_ptr<const RgbdScene> scene, const ServerOptio
                    (o.port != 0 ? " (--port 0 picks a free port)" : ""));
   impl_->acceptor.listen(net::socket_base::max_listen_connections, ec);
   Require(!ec, "cannot listen on " + where + ": " + ec.message());
+  shared->bound = address;
+  shared->port = impl_->acceptor.local_endpoint().port();
+  impl_->shared = shared;
 }
 
 ViewServer::~ViewServer() {
@@ -301,7 +405,15 @@ ViewServer::~ViewServer() {
   impl_->reaper.Drain();
 }
 
-int ViewServer::port() const { return impl_->acceptor.local_endpoint().port(); }
+int ViewServer::port() const { return impl_->shared->port; }
+
+const std::string& ViewServer::token() const { return impl_->shared->token; }
+
+std::string ViewServer::url() const {
+  const std::string host = impl_->shared->bound.to_string();
+  return "http://" + (impl_->shared->bound.is_v6() ? "[" + host + "]" : host) + ":" + std::to_string(port()) +
+         "/?token=" + token();
+}
 
 void ViewServer::Run() {
   impl_->signals.async_wait([this](error_code ec, int) {

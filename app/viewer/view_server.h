@@ -11,6 +11,13 @@
 // accepted message, {"type": "error", "message"} for a refused one (nothing
 // changed), {"type": "frame"} (timings) + the frame (JPEG), {"type": "psf"} +
 // the PSF at the focus distance (PNG).
+//
+// Only the page this server served may drive it: every request must carry
+// the per-run random token (the printed URL's ?token=, which the page passes
+// on to /ws), name the bound address in Host (a DNS-rebinding page names its
+// own domain) and, when it has one, an Origin equal to that address; anything
+// else is answered 403 before any upgrade. Beyond --max-clients open
+// WebSockets the upgrade is answered 503.
 #pragma once
 #include <map>
 #include <memory>
@@ -26,6 +33,8 @@ struct ServerOptions {
   int jpeg_quality = 95;
   bool pipelined = true;  // encode a frame while the next renders (false: in turn, for comparison)
   std::map<std::string, std::string> initial;  // starting parameters (view_session.h's keys)
+  std::string token;                           // the access token; empty: a fresh random one (128 bits)
+  int max_clients = 8;                         // open WebSockets at most; one more is refused (503)
 };
 
 class ViewServer {
@@ -35,6 +44,9 @@ class ViewServer {
   ViewServer(std::shared_ptr<const RgbdScene> scene, const ServerOptions& options);
   ~ViewServer();
   int port() const;
+  const std::string& token() const;
+  // The page's address with the token: http://HOST:PORT/?token=TOKEN.
+  std::string url() const;
   // Serves until Stop() (from any thread) or SIGINT / SIGTERM.
   void Run();
   void Stop();

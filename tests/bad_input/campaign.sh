@@ -422,6 +422,7 @@ case_ "is not an IP address" view $S --host nowhere.example --port 0
 case_ "--gather" view $S --gather magic --port 0
 case_ "outside 1..100" view $S --quality 0 --port 0
 case_ "--pipeline" view $S --pipeline sometimes --port 0
+case_ "--max-clients" view $S --max-clients 0 --port 0
 if [ -z "${LIST:-}" ]; then
   exec 3< <(python3 -c "import socket, time
 s = socket.socket(); s.bind(('127.0.0.1', 0)); s.listen(); print(s.getsockname()[1], flush=True); time.sleep(600)")

@@ -200,11 +200,11 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
     page.evaluate("""() => new Promise((done) => {
       let open = 0;
       for (let i = 0; i < 4; ++i) {
-        const s = new WebSocket(`ws://${location.host}/ws`);
+        const s = new WebSocket(window.lgtsimViewer.wsUrl);
         s.onopen = () => { s.send(JSON.stringify({set: {method: 'footprint', sphere: i}})); setTimeout(() => s.close(), 80); };
         s.onclose = () => { if (++open === 5) done(); };
       }
-      const big = new WebSocket(`ws://${location.host}/ws`);
+      const big = new WebSocket(window.lgtsimViewer.wsUrl);
       big.onopen = () => big.send('x'.repeat(100000));
       big.onclose = () => { if (++open === 5) done(); };
     })""")
@@ -219,7 +219,7 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
       const V = window.lgtsimViewer;
       let closed = 0;
       for (let i = 0; i < 4; ++i) {
-        const s = new WebSocket(`ws://${location.host}/ws`);
+        const s = new WebSocket(window.lgtsimViewer.wsUrl);
         s.onopen = () => { s.send(JSON.stringify({set: {method: 'tree', rays: 20000, sphere: 2 + i, pupil: 8}}));
                            setTimeout(() => s.close(), 300); };
         s.onclose = () => { if (++closed === 4) {
@@ -238,22 +238,56 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
     assert score >= SSIM_MIN
 
 
-def upgrade_status(url, origin):
-    """The status line a WebSocket upgrade to /ws gets with this Origin ('' when closed unanswered)."""
-    host = url.split("//")[1].rstrip("/")
-    address, port = host.rsplit(":", 1)
+def upgrade_status(url, origin, host=None, target=None):
+    """The status code a WebSocket upgrade gets (0 when closed unanswered): by default to the URL's /ws with
+    its token, Host its address."""
+    address_port = url.split("//")[1].split("/")[0]
+    address, port = address_port.rsplit(":", 1)
+    token = url.split("token=")[1]
+    host = host or address_port
+    target = target if target is not None else f"/ws?token={token}"
     with socket.create_connection((address, int(port)), timeout=10) as s:
-        s.sendall((f"GET /ws HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+        s.sendall((f"GET {target} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
                    f"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
-                   f"Origin: {origin}\r\n\r\n").encode())
+                   + (f"Origin: {origin}\r\n" if origin else "") + "\r\n").encode())
         reply = s.recv(200).decode(errors="replace")
-    return reply.split("\r\n", 1)[0]
+    m = re.match(r"HTTP/1\.1 (\d+)", reply)
+    return int(m.group(1)) if m else 0
 
 
-def test_only_the_pages_own_origin_may_connect(server):
+def test_only_the_pages_own_origin_with_the_token_may_connect(server, browser):
     url = server[1]
-    assert "101" in upgrade_status(url, url.rstrip("/"))
-    assert upgrade_status(url, "http://elsewhere.example") == ""  # closed, no upgrade
+    assert re.fullmatch(r"http://127\.0\.0\.1:\d+/\?token=[0-9a-f]{32}", url), url
+    page_origin = url.split("/?")[0]
+    port = page_origin.rsplit(":", 1)[1]
+    assert upgrade_status(url, page_origin) == 101
+    assert upgrade_status(url, "http://elsewhere.example") == 403
+    # DNS rebinding: evil.example resolved to 127.0.0.1, its page's own origin.
+    assert upgrade_status(url, f"http://evil.example:{port}", host=f"evil.example:{port}") == 403
+    assert upgrade_status(url, page_origin, target="/ws") == 403  # no token
+    assert upgrade_status(url, page_origin, target="/ws?token=" + "0" * 32) == 403
+    # The page without its token is refused too, and a page opened without
+    # the token cannot connect.
+    pg = browser.new_page()
+    response = pg.goto(page_origin + "/")
+    assert response.status == 403 and "token" in pg.inner_text("body")
+    pg.close()
+
+
+def test_more_clients_than_max_clients_are_refused(browser):
+    p, url, log = start_server("--max-clients", "2")
+    try:
+        pages = [open_page(browser, url) for _ in range(2)]
+        assert upgrade_status(url, url.split("/?")[0]) == 503
+        pages[0].close()
+        deadline, status = time.time() + 10, 503
+        while status == 503 and time.time() < deadline:  # the closed page's place, once the server let it go
+            time.sleep(0.05)
+            status = upgrade_status(url, url.split("/?")[0])
+        assert status == 101
+        pages[1].close()
+    finally:
+        stop_server(p, log)
 
 
 def bench(page, seconds, coalesce=True):
