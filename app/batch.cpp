@@ -16,7 +16,7 @@ namespace fs = std::filesystem;
 namespace {
 
 // Render options whose values are paths, resolved against the manifest's folder.
-const std::set<std::string> kPathKeys = {"scene", "color", "depth", "calib", "zernike"};
+const std::set<std::string> kPathKeys = {"scene", "color", "depth", "calib", "zernike", "save-planes"};
 
 std::string Resolve(const fs::path& base, const std::string& path) {
   return fs::path(path).is_absolute() ? path : (base / path).lexically_normal().string();

@@ -87,10 +87,20 @@ void RequireDistinctFiles(const std::vector<std::pair<std::string, std::string>>
                    cb = fs::weakly_canonical(fs::absolute(b), eb);
     return !ea && !eb ? ca == cb : fs::absolute(a).lexically_normal() == fs::absolute(b).lexically_normal();
   };
+  // A scene folder stands for the files LoadMiddlebury reads from it.
+  std::vector<std::pair<std::string, std::string>> files;
+  for (const auto& [flag, path] : inputs) {
+    if (flag != "--scene" || path.empty()) {
+      files.push_back({flag, path});
+      continue;
+    }
+    for (const char* name : {"im0.png", "disp0.pfm", "calib.txt"})
+      files.push_back({"--scene's " + std::string(name), (fs::path(path) / name).string()});
+  }
   for (size_t i = 0; i < outputs.size(); ++i) {
     const auto& [flag, path] = outputs[i];
     if (path.empty()) continue;
-    for (const auto& [in_flag, in_path] : inputs)
+    for (const auto& [in_flag, in_path] : files)
       Require(in_path.empty() || !same(path, in_path),
               flag + " '" + path + "' names the input " + in_flag + " '" + in_path +
                   "': writing it would destroy the input; choose another output name");

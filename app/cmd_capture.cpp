@@ -72,9 +72,11 @@ struct CaptureCommand {
     t["reference"] = ref.truth;
     t["reference_file"] = ref_path;
     t["chart"] = chart_path;
-    WriteTextFile(ref_path, std::string(ref.jpeg.begin(), ref.jpeg.end()));
-    WriteTextFile(output, std::string(cap.jpeg.begin(), cap.jpeg.end()));
-    WriteTextFile(truth_path, t.dump(2) + "\n");
+    // All three written before any is put in place: a failed write leaves none.
+    PendingFile files[] = {WriteTextPending(ref_path, std::string(ref.jpeg.begin(), ref.jpeg.end())),
+                           WriteTextPending(output, std::string(cap.jpeg.begin(), cap.jpeg.end())),
+                           WriteTextPending(truth_path, t.dump(2) + "\n")};
+    for (PendingFile& f : files) f.Commit();
     Info(
         "lgtsim: modelled capture (wave optics, not a photograph) through S %+.2f C %+.2f x %g "
         "(%g on screen) at %.0f mm: M %.4f / %.4f -> %s, %s, %s\n",

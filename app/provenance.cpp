@@ -123,17 +123,24 @@ nlohmann::json Sidecar(nlohmann::json fields) {
 
 void WriteImageWithSidecar(const std::string& path, const cv::Mat& image, bool encode_srgb,
                            const nlohmann::json& sidecar, bool write_sidecar) {
+  for (PendingFile& p : WriteImageWithSidecarPending(path, image, encode_srgb, sidecar, write_sidecar))
+    p.Commit();
+}
+
+std::vector<PendingFile> WriteImageWithSidecarPending(const std::string& path, const cv::Mat& image,
+                                                      bool encode_srgb, const nlohmann::json& sidecar,
+                                                      bool write_sidecar) {
   nlohmann::json full = sidecar;
   full["output"] = fs::path(path).filename().string();
   ImageMetadata metadata = {{"Software", std::string("lgtsim ") + Version()}};
   // The JSON in EXR, TIFF and PNG headers; not in JPEG's EXIF, where a few KB
   // of text pushes the image data out of the truncation check's reach.
   if (!IsJpegPath(path)) metadata.push_back({"ImageDescription", full.dump()});
-  PendingFile img = WriteImagePending(path, image, encode_srgb, 95, metadata);
-  if (!write_sidecar) return img.Commit();
-  PendingFile side = WriteTextPending(SidecarPath(path), full.dump(2) + "\n");
-  img.Commit();
-  side.Commit();  // last: a sidecar says its output is complete
+  std::vector<PendingFile> files;
+  files.push_back(WriteImagePending(path, image, encode_srgb, 95, metadata));
+  // Last: a sidecar says its output is complete.
+  if (write_sidecar) files.push_back(WriteTextPending(SidecarPath(path), full.dump(2) + "\n"));
+  return files;
 }
 
 namespace {

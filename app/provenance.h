@@ -12,7 +12,9 @@
 #pragma once
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
+
 #include <opencv2/core.hpp>
+#include "core/text_io.h"
 
 #include <set>
 #include <string>
@@ -20,6 +22,7 @@
 #include <vector>
 
 #include "core/eye.h"
+#include "core/text_io.h"
 
 namespace lgtsim::cli {
 
@@ -48,6 +51,11 @@ nlohmann::json Sidecar(nlohmann::json fields);
 // sidecar to SidecarPath(path) (unless `write_sidecar` is false), both atomically.
 void WriteImageWithSidecar(const std::string& path, const cv::Mat& image, bool encode_srgb,
                            const nlohmann::json& sidecar, bool write_sidecar = true);
+// The same, written but not yet in place: commit the files in their order
+// (the sidecar last) once every output of the command is written.
+std::vector<PendingFile> WriteImageWithSidecarPending(const std::string& path, const cv::Mat& image,
+                                                      bool encode_srgb, const nlohmann::json& sidecar,
+                                                      bool write_sidecar = true);
 
 // The command line with `--from-sidecar FILE` replaced by the sidecar's
 // command (its flags placed after the subcommand's name, before the ones

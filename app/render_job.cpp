@@ -161,13 +161,18 @@ void WriteRenderOutputs(const RenderJob& job, const RenderOutcome& o, const nloh
   fields["timings_ms"] = {
       {"scene_load", o.load_ms}, {"render", o.render_ms}, {"build", r.build_ms}, {"gather", r.gather_ms}};
   const nlohmann::json sidecar = Sidecar(fields);
+  // Every file written before any is put in place: a failed write leaves none.
+  std::vector<PendingFile> files;
   if (!job.save_planes.empty()) {
     const cv::Mat colored = ColorizePlaneIndex(r.plane_index, static_cast<int>(r.plane_diopters.size()));
-    WriteImageWithSidecar(job.save_planes,
-                          o.settings.window.empty() ? colored : colored(o.settings.window).clone(), true,
-                          sidecar, /*write_sidecar=*/false);
+    files = WriteImageWithSidecarPending(
+        job.save_planes, o.settings.window.empty() ? colored : colored(o.settings.window).clone(), true,
+        sidecar,
+        /*write_sidecar=*/false);
   }
-  WriteImageWithSidecar(job.output, o.image, true, sidecar, !job.no_sidecar);
+  for (PendingFile& p : WriteImageWithSidecarPending(job.output, o.image, true, sidecar, !job.no_sidecar))
+    files.push_back(std::move(p));
+  for (PendingFile& p : files) p.Commit();
 }
 
 }  // namespace lgtsim::cli

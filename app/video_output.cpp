@@ -1,5 +1,6 @@
 #include "app/video_output.h"
 
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 extern "C" {
 #include <libavcodec/avcodec.h>
@@ -7,12 +8,16 @@ extern "C" {
 #include <libavutil/opt.h>
 #include <libswscale/swscale.h>
 }
+#include <fcntl.h>
 #include <unistd.h>
 #include <opencv2/imgproc.hpp>
 
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
+#include <vector>
 
 #include "core/error.h"
 #include "core/image.h"
@@ -87,7 +92,9 @@ class Mp4Writer final : public FrameWriter {
   void Commit() override {
     Send(nullptr);  // flush the encoder's delayed frames
     Check(av_write_trailer(fmt_), "trailer");
+    Check(fmt_->pb->error, "write");
     Check(avio_closep(&fmt_->pb), "close");
+    SyncFile();
     pending_.Commit();
   }
   std::string Format() const override { return format_; }
@@ -98,6 +105,15 @@ class Mp4Writer final : public FrameWriter {
     char text[AV_ERROR_MAX_STRING_SIZE] = {};
     av_strerror(err, text, sizeof text);
     throw Error("cannot write '" + target_ + "': FFmpeg " + what + ": " + text);
+  }
+
+  // The temporary's data on disk before the rename (a late ENOSPC or EIO shows here).
+  void SyncFile() const {
+    const int fd = ::open(tmp_.c_str(), O_RDONLY | O_CLOEXEC);
+    const bool ok = fd >= 0 && ::fsync(fd) == 0;
+    const int err = errno;
+    if (fd >= 0) ::close(fd);
+    if (!ok) throw Error("cannot write '" + target_ + "': " + std::strerror(err));
   }
 
   void Open(double fps, int quality) {
@@ -190,6 +206,8 @@ class Mp4Writer final : public FrameWriter {
   int64_t next_pts_ = 0;
 };
 
+// GIF frames encoded in memory (OpenImageIO's IOProxy) and written whole at
+// the end by WriteFileDurably: giflib's own file writes go unchecked.
 class GifWriter final : public FrameWriter {
  public:
   GifWriter(const std::string& target, cv::Size size, double fps)
@@ -197,14 +215,17 @@ class GifWriter final : public FrameWriter {
         tmp_(TemporaryPathFor(target).string()),
         pending_(tmp_, target),
         spec_(size.width, size.height, 3, OIIO::TypeDesc::UINT8),
-        out_(OIIO::ImageOutput::create(tmp_)) {
+        memory_(encoded_),
+        out_(OIIO::ImageOutput::create(target)) {
     Require(out_ != nullptr,
             "cannot write '" + target + "': this OpenImageIO has no GIF writer (" + OIIO::geterror() + ")");
-    Require(out_->supports("appendsubimage") != 0,
-            "cannot write '" + target + "': this OpenImageIO's GIF writer cannot append frames");
+    Require(out_->supports("appendsubimage") != 0 && out_->supports("ioproxy") != 0,
+            "cannot write '" + target + "': this OpenImageIO's GIF writer cannot append frames in memory");
     const int rate[2] = {static_cast<int>(std::lround(fps * 1000)), 1000};
     spec_.attribute("FramesPerSecond", OIIO::TypeRational, rate);
     spec_.attribute("oiio:Movie", 1);
+    void* proxy = &memory_;
+    spec_.attribute("oiio:ioproxy", OIIO::TypeDesc::PTR, &proxy);
   }
   ~GifWriter() override {
     if (out_ && opened_) out_->close();
@@ -213,7 +234,7 @@ class GifWriter final : public FrameWriter {
     CheckFrame(linear, cv::Size(spec_.width, spec_.height), target_);
     const cv::Mat rgb = EncodeEightBit(linear);
     const bool ok =
-        out_->open(tmp_, spec_, opened_ ? OIIO::ImageOutput::AppendSubimage : OIIO::ImageOutput::Create) &&
+        out_->open(target_, spec_, opened_ ? OIIO::ImageOutput::AppendSubimage : OIIO::ImageOutput::Create) &&
         out_->write_image(OIIO::TypeDesc::UINT8, rgb.data);
     opened_ = true;
     Require(ok, "cannot write '" + target_ + "': " + out_->geterror());
@@ -222,6 +243,8 @@ class GifWriter final : public FrameWriter {
     const bool ok = out_->close();
     opened_ = false;
     Require(ok, "cannot write '" + target_ + "': " + out_->geterror());
+    WriteFileDurably(
+        tmp_, {std::string_view(reinterpret_cast<const char*>(encoded_.data()), encoded_.size())}, target_);
     pending_.Commit();
   }
   std::string Format() const override { return "GIF"; }
@@ -230,6 +253,8 @@ class GifWriter final : public FrameWriter {
   std::string target_, tmp_;
   PendingFile pending_;
   OIIO::ImageSpec spec_;
+  std::vector<unsigned char> encoded_;
+  OIIO::Filesystem::IOVecOutput memory_;
   std::unique_ptr<OIIO::ImageOutput> out_;
   bool opened_ = false;
 };
@@ -253,7 +278,14 @@ class PngFolderWriter final : public FrameWriter {
     CheckFrame(linear, size_, target_);
     char name[32];
     std::snprintf(name, sizeof name, "frame_%05d.png", count_++);
-    WriteImage((tmp_ / name).string(), linear, true);
+    try {
+      WriteImage((tmp_ / name).string(), linear, true);
+    } catch (const Error& e) {  // named by the folder asked for, not the hidden temporary
+      const std::string what = e.what();
+      const size_t why = what.find("': ");
+      throw Error("cannot write '" + target_ + "' (" + name +
+                  "): " + (why == std::string::npos ? what : what.substr(why + 3)));
+    }
   }
   void Commit() override {
     std::error_code ec;

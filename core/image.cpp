@@ -1,5 +1,6 @@
 #include "core/image.h"
 
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -322,15 +323,7 @@ namespace {
 // Writes `bytes` of `data` after `header` to `file`; throws naming `target`.
 void WriteBinary(const std::string& file, const std::string& header, const char* data, size_t bytes,
                  const std::string& target) {
-  std::ofstream out(file, std::ios::binary);
-  out.write(header.data(), static_cast<std::streamsize>(header.size()));
-  out.write(data, static_cast<std::streamsize>(bytes));
-  out.close();
-  if (!out) {
-    const std::string why = std::strerror(errno);
-    std::remove(file.c_str());
-    throw Error("cannot write '" + target + "': " + why);
-  }
+  WriteFileDurably(file, {header, std::string_view(data, bytes)}, target);  // removes file on failure
 }
 
 cv::Mat ContinuousFloat(const cv::Mat& image, const std::string& path) {
@@ -400,18 +393,24 @@ PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, boo
   if (!eight_bit && ext == ".exr") spec.attribute("compression", "zip");
   for (const auto& [name, value] : metadata) spec.attribute(name, value);
 
-  // Write beside the target; the caller's Commit renames: no partial file on failure.
-  auto out = OIIO::ImageOutput::create(tmp);
+  // Encoded in memory (OpenImageIO's IOProxy), then written beside the target
+  // by WriteFileDurably: no codec writes the disk itself, so a full disk is
+  // one checked error, never a truncated file a codec did not notice (PNG) or
+  // libjpeg's exit() from its stdio destination (JPEG). The caller's Commit renames.
+  auto out = OIIO::ImageOutput::create(path);
   if (!out) throw Error("cannot write '" + path + "': " + OIIO::geterror());
-  bool ok =
-      out->open(tmp, spec) && out->write_image(OIIO::TypeDesc::FLOAT, data.ptr<float>()) && out->close();
-  if (!ok) {
-    const std::string why = out->geterror();
-    out.reset();
-    std::remove(tmp.c_str());
-    throw Error("cannot write '" + path + "': " + why);
-  }
+  Require(out->supports("ioproxy") != 0, "cannot write '" + path + "': this OpenImageIO's " +
+                                             out->format_name() + " writer cannot encode in memory");
+  std::vector<unsigned char> encoded;
+  OIIO::Filesystem::IOVecOutput memory(encoded);
+  void* proxy = &memory;
+  spec.attribute("oiio:ioproxy", OIIO::TypeDesc::PTR, &proxy);
+  const bool ok =
+      out->open(path, spec) && out->write_image(OIIO::TypeDesc::FLOAT, data.ptr<float>()) && out->close();
+  if (!ok) throw Error("cannot write '" + path + "': " + out->geterror());
   out.reset();
+  WriteFileDurably(tmp, {std::string_view(reinterpret_cast<const char*>(encoded.data()), encoded.size())},
+                   path);
   return PendingFile(tmp, path);
 }
 

@@ -4,6 +4,7 @@
 #include <sys/syscall.h>
 #include <unistd.h>
 #include <atomic>
+#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <csignal>
@@ -12,6 +13,8 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <mutex>
+#include <set>
 #include <sstream>
 
 #include "core/error.h"
@@ -32,6 +35,34 @@ void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path
     std::remove(tmp.c_str());
     throw Error("cannot write '" + path + "': " + ec.message());
   }
+  // The rename itself on disk: best effort (some file systems refuse a folder's fsync).
+  const std::filesystem::path dir = std::filesystem::path(path).parent_path();
+  const int fd = ::open(dir.empty() ? "." : dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd >= 0) {
+    ::fsync(fd);
+    ::close(fd);
+  }
+}
+
+void WriteFileDurably(const std::filesystem::path& file, std::initializer_list<std::string_view> parts,
+                      const std::string& target) {
+  auto fail = [&](int fd, int err) {
+    if (fd >= 0) ::close(fd);
+    ::unlink(file.c_str());
+    throw Error("cannot write '" + target + "': " + std::strerror(err));
+  };
+  const int fd = ::open(file.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
+  if (fd < 0) fail(-1, errno);
+  for (std::string_view part : parts) {
+    while (!part.empty()) {  // write() may write less than asked: go on until all or an error
+      const ssize_t n = ::write(fd, part.data(), part.size());
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) fail(fd, n < 0 ? errno : ENOSPC);
+      part.remove_prefix(static_cast<size_t>(n));
+    }
+  }
+  if (::fsync(fd) != 0) fail(fd, errno);
+  if (::close(fd) != 0) fail(-1, errno);
 }
 
 namespace {
@@ -124,9 +155,53 @@ void RemoveTemporariesOnSignal() {
   }
 }
 
+namespace {
+// The process id in a temporary's name (.STEM.tmpPID_N.EXT), or 0 when `name`
+// is not one.
+long TemporaryPid(const std::string& name) {
+  if (name.size() < 2 || name[0] != '.') return 0;
+  const size_t at = name.find(".tmp", 1);
+  if (at == std::string::npos) return 0;
+  size_t i = at + 4, digits = 0;
+  long pid = 0;
+  for (; i < name.size() && std::isdigit(static_cast<unsigned char>(name[i])) && digits < 10; ++i, ++digits)
+    pid = pid * 10 + (name[i] - '0');
+  if (digits == 0 || i >= name.size() || name[i] != '_') return 0;
+  size_t n = ++i;
+  while (i < name.size() && std::isdigit(static_cast<unsigned char>(name[i]))) ++i;
+  if (i == n || (i < name.size() && name[i] != '.')) return 0;
+  return pid;
+}
+
+// Removes, once per folder a process writes to, the temporaries of processes
+// that no longer run (a live one, ours or another's, keeps its own).
+void RemoveStaleTemporaries(const std::filesystem::path& dir) {
+  static std::mutex mutex;
+  static std::set<std::string> swept;
+  std::error_code ec;
+  const std::string key = std::filesystem::absolute(dir.empty() ? "." : dir, ec).string();
+  {
+    std::lock_guard lock(mutex);
+    if (ec || !swept.insert(key).second) return;
+  }
+  for (std::filesystem::directory_iterator it(key, ec), end; !ec && it != end; it.increment(ec)) {
+    const long pid = TemporaryPid(it->path().filename().string());
+    if (pid <= 0 || pid == ::getpid()) continue;
+    if (::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH)
+      continue;  // still running (EPERM: another user's)
+    std::error_code ignored;
+    if (it->is_regular_file(ignored))
+      std::filesystem::remove(it->path(), ignored);
+    else if (it->is_directory(ignored))  // animate's PNG frames folder
+      std::filesystem::remove_all(it->path(), ignored);
+  }
+}
+}  // namespace
+
 std::filesystem::path TemporaryPathFor(const std::string& target) {
   static std::atomic<unsigned> counter{0};  // threads of one process (batch) write side by side
   const std::filesystem::path t(target);
+  RemoveStaleTemporaries(t.parent_path());
   return t.parent_path() / ("." + t.stem().string() + ".tmp" + std::to_string(::getpid()) + "_" +
                             std::to_string(counter++) + t.extension().string());
 }
@@ -153,15 +228,7 @@ PendingFile WriteTextPending(const std::string& path, const std::string& text) {
   RequireWritableTextPath(path);
   const std::filesystem::path tmp = TemporaryPathFor(path);
   const RegisteredTemporary registered(tmp);  // until the PendingFile below holds it
-  {
-    std::ofstream out(tmp, std::ios::binary);
-    out << text;
-    out.close();
-    if (!out) {
-      std::remove(tmp.c_str());
-      throw Error("cannot write '" + path + "'");
-    }
-  }
+  WriteFileDurably(tmp, {text}, path);        // removes tmp on failure
   return PendingFile(tmp, path);
 }
 

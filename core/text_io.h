@@ -8,15 +8,25 @@
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
+#include <initializer_list>
 #include <string>
+#include <string_view>
 
 namespace lgtsim {
 
 // Throws unless the folder of `path` exists (the file itself may not).
 void RequireWritableTextPath(const std::string& path);
 // Renames a fully written temporary file `tmp` onto `path` (atomic on one
-// file system); on failure removes `tmp` and throws naming `path`.
+// file system) and syncs the folder; on failure removes `tmp` and throws
+// naming `path`.
 void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path);
+// Writes `parts` one after another to `file` (created or truncated), every
+// write checked for a short count, then fsync'ed and closed; on any failure
+// (a full disk, EFBIG beyond `ulimit -f`, EIO at fsync) removes `file` and
+// throws Error naming `target` and the system's reason. Every byte lgtsim
+// writes goes through here (images are encoded in memory first).
+void WriteFileDurably(const std::filesystem::path& file, std::initializer_list<std::string_view> parts,
+                      const std::string& target);
 
 // A temporary output registered for as long as it may exist on disk, so that
 // the handler RemoveTemporariesOnSignal installs can remove it when SIGINT,
@@ -68,7 +78,9 @@ class PendingFile {
   RegisteredTemporary registered_;  // a signal before Commit removes tmp_ too
 };
 // The temporary name WriteTextFile and WriteImage write `target` to: hidden,
-// in the same folder (so the rename is atomic), unique to this process.
+// in the same folder (so the rename is atomic), unique to this process:
+// .STEM.tmpPID_N.EXT. The first call for a folder removes the temporaries
+// there that a process no longer running left behind (SIGKILL, power loss).
 std::filesystem::path TemporaryPathFor(const std::string& target);
 // `text` written to TemporaryPathFor(path), to commit later.
 PendingFile WriteTextPending(const std::string& path, const std::string& text);

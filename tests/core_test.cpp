@@ -13,6 +13,10 @@
 #include <iterator>
 #include <limits>
 #include <random>
+#include <set>
+
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include "core/error.h"
 #include "core/eye.h"
@@ -475,6 +479,32 @@ TEST(ImageIo, WriteRefusesUnknownExtensionAndLeavesNothing) {
   for (auto& e : std::filesystem::directory_iterator(dir))
     leftovers += e.path().filename().string()[0] == '.';
   EXPECT_EQ(leftovers, 0);
+}
+
+// A SIGKILL mid-write leaves a hidden temporary; the next write to that
+// folder removes the ones whose process has ended (a child that exited),
+// and keeps a running process's (the test's parent) and other hidden files.
+TEST(ImageIo, StaleTemporariesOfEndedProcessesAreRemoved) {
+  const auto dir = testing::TempDir("stale");
+  const pid_t child = ::fork();
+  if (child == 0) ::_exit(0);
+  ASSERT_GT(child, 0);
+  ::waitpid(child, nullptr, 0);
+  auto touch = [&](const std::string& name) { std::ofstream(dir / name) << "partial"; };
+  const std::string dead = std::to_string(child), alive = std::to_string(::getppid());
+  touch(".x.tmp" + dead + "_0.png");
+  touch(".x.tmp" + dead + "_12.exr.json");
+  std::filesystem::create_directory(dir / (".frames.tmp" + dead + "_3"));
+  touch(".frames.tmp" + dead + "_3/frame_00000.png");
+  touch(".x.tmp" + alive + "_0.png");
+  touch(".hidden.png");
+  touch(".x.tmpabc_0.png");
+  cv::Mat img(3, 3, CV_32FC3, cv::Scalar::all(0.25));
+  WriteImage((dir / "y.png").string(), img);
+  std::set<std::string> left;
+  for (auto& e : std::filesystem::directory_iterator(dir)) left.insert(e.path().filename().string());
+  EXPECT_EQ(left,
+            (std::set<std::string>{".x.tmp" + alive + "_0.png", ".hidden.png", ".x.tmpabc_0.png", "y.png"}));
 }
 
 TEST(Threads, OneCountForEveryPool) {

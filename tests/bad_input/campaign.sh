@@ -14,6 +14,8 @@
 #   campaign.sh LGTSIM_BINARY SCENE_DIR WORK_DIR [--list]
 # CAMPAIGN_SHARD=K/N runs only the cases whose number is K modulo N (1-based),
 # each shard in its own WORK_DIR, so ctest runs the shards side by side.
+# CAMPAIGN_ONLY=REGEX runs only the case_ cases whose expected text or
+# arguments match (while editing a few).
 set -uo pipefail
 L=$(realpath "$1"); SCENE=$(realpath "$2"); W=$3
 LIMIT=${CAMPAIGN_TIMEOUT:-60}   # seconds per case
@@ -25,6 +27,7 @@ export LSAN_OPTIONS=${LSAN_OPTIONS:-suppressions=$(realpath "$(dirname "$0")/../
 
 # ---- inputs -------------------------------------------------------------
 mkdir -p "$I/scene"; cp "$SCENE"/{im0.png,disp0.pfm,calib.txt} "$I/scene/"
+ln -s "$I/scene/im0.png" "$I/link_im0.png"; ln "$I/scene/disp0.pfm" "$I/hard_disp0.pfm"
 S="--scene $I/scene"
 setup() { "$L" "$@" >/dev/null 2>&1 || { echo "campaign: setup failed: lgtsim $*" >&2; exit 1; }; }
 setup render $S --depth-scale 0.4 --crop 300,200,64,48 -o "$I/c.png"
@@ -112,6 +115,7 @@ case_() {
   n=$((n + 1))
   if [ -n "${LIST:-}" ]; then echo "$n: lgtsim $* => $needle"; return; fi
   skip_ && return
+  [ -n "${CAMPAIGN_ONLY:-}" ] && ! [[ "$needle $*" =~ $CAMPAIGN_ONLY ]] && return
   local rc why=""
   (cd "$O" && exec timeout -s KILL "$LIMIT" "$L" "$@") >"$W/log" 2>&1; rc=$?
   if [ $rc -eq 137 ]; then why="hang (killed after ${LIMIT}s)"
@@ -192,6 +196,13 @@ case_ "names the input --color" render $CD -o "$I/c.png"
 case_ "names the input --depth" render $CD -o "$I/depth_m.pfm"
 case_ "names the input --color" render $CD -o "../in/./c.png"
 case_ "name the same file" render $S -o x.png --save-planes ./x.png
+# the scene folder's own files, by name, through a symbolic and a hard link
+case_ "names the input --scene's im0.png" render $S --rays 21 -o "$I/scene/im0.png"
+case_ "names the input --scene's disp0.pfm" render $S --rays 21 -o "$I/scene/disp0.pfm"
+case_ "names the input --scene's im0.png" render $S --rays 21 -o x.png --save-planes "$I/scene/im0.png"
+case_ "names the input --scene's im0.png" render $S --rays 21 -o "$I/link_im0.png"
+case_ "names the input --scene's disp0.pfm" render $S --rays 21 --no-sidecar -o "$I/hard_disp0.pfm"
+case_ "names the input --scene's im0.png" trace $S --crop 300,200,64,48 -o "$I/scene/im0.png"
 case_ "outside -30..30 D" render $S --sphere 1e20 -o existing.png
 
 case_ "cannot write '/nonexistent/x.npy'" render $S -o /nonexistent/x.npy
@@ -409,8 +420,24 @@ if [ -z "${LIST:-}" ]; then
   ulimit_case "cannot write" render $S --depth-scale 0.4 --rays 21 -o big.exr
   ulimit_case "cannot write" render $S --depth-scale 0.4 --rays 21 -o existing.exr
   ulimit_case "cannot write" compare "$I/c.png" "$I/c.jpg" --ssim-map big.exr --json r.json
+  # Every format and writer: no codec writes the disk itself (a truncated PNG
+  # once exited 0; libjpeg's exit(1) once left its temporary).
+  for ext in png jpg tif exr pfm npy; do
+    ulimit_case "File too large" render $S --depth-scale 0.4 --rays 21 --no-sidecar -o "big.$ext"
+  done
+  ulimit_case "File too large" render $S --depth-scale 0.4 --rays 21 -o side.png
+  # the small plane map is written, the output is not: neither stays
+  ulimit_case "File too large" render $S --depth-scale 0.4 --rays 21 --crop 300,200,64,48 --no-sidecar \
+    --save-planes planes.png -o big.exr
+  ulimit_case "File too large" render $S --depth-scale 0.4 --rays 21 --save-planes planes.png -o big.jpg
+  ulimit_case "File too large" trace $S --depth-scale 0.4 --crop 300,200,64,48 --spp 1 --no-sidecar -o t.exr
+  ulimit_case "File too large" psf --diopters 10 --pupil 6 --no-sidecar -o p.exr
+  for out in a.gif a.mp4 frames/; do
+    ulimit_case "File too large" animate $S --depth-scale 0.4 --frames 2 --pupil-change 2:6 --no-sidecar -o $out
+  done
+  ulimit_case "File too large" capture --chart "$I/chart.png" --sphere 1 -o cap2.jpg
 else
-  n=$((n + 3))
+  n=$((n + 20))
 fi
 
 # ---- view ----------------------------------------------------------------------

@@ -127,3 +127,33 @@ def test_version_is_the_cli_s(exe):
     from conftest import run_cli
     status, out, _ = run_cli(exe, "--version")
     assert status == 0 and out.strip() == f"lgtsim {lgtsim.__version__}"
+
+
+def test_write_image_on_a_full_disk_raises_and_leaves_nothing(tmp_path):
+    """A child interpreter under `ulimit -f` 8 KiB (SIGXFSZ ignored, so write()
+    returns EFBIG as on a full disk) writes each format: each raises, and the
+    folder holds no partial file and no temporary afterwards."""
+    import subprocess
+    import sys
+    child = r"""
+import resource, signal, sys
+import numpy as np
+import lgtsim
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (8192, 8192))
+img = np.random.default_rng(1).random((200, 300, 3), dtype=np.float32)
+for ext in ("png", "jpg", "tif", "exr", "pfm", "npy"):
+    try:
+        lgtsim.write_image(f"{sys.argv[1]}/x.{ext}", img)
+        print(f"{ext}: no error")
+    except Exception as e:
+        print(f"{ext}: {type(e).__name__}: {e}")
+"""
+    r = subprocess.run([sys.executable, "-c", child, str(tmp_path)], capture_output=True, text=True, timeout=120)
+    print(r.stdout)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.split("\n")
+    for ext in ("png", "jpg", "tif", "exr", "pfm", "npy"):
+        line = next(l for l in lines if l.startswith(ext + ":"))
+        assert "cannot write" in line and "File too large" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
