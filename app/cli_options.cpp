@@ -365,6 +365,13 @@ void AddEyeOptions(CLI::App* app, EyeArgs& a) {
          "--wearing", a.wearing,
          "a worn correction \"SPH CYL x AXIS\" as prescribed (clinical axis): the eye sees through it, "
          "with its effective power F/(1 - vF) and spectacle magnification 1/(1 - vF) per meridian")
+      ->check(CLI::Validator(
+          [](std::string& text) -> std::string {
+            return text.find_first_not_of(" \t") == std::string::npos
+                       ? "an empty prescription: give \"SPH CYL x AXIS\" (or leave --wearing out)"
+                       : "";
+          },
+          "SPH CYL x AXIS"))
       ->group("Eye");
   app->add_option("--vertex-mm", a.vertex_mm, "vertex distance of --wearing in mm (0: a contact lens)")
       ->check(InRange(0, 100, "mm"))
@@ -590,8 +597,17 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
     Require(std::isfinite(a.vertex_mm) && a.vertex_mm >= 0 && a.vertex_mm <= 30,
             "--vertex-mm must be in [0, 30] mm, got " + std::to_string(a.vertex_mm));
     const TrialLens lens = WornLensFromPrescription(a.wearing, a.vertex_mm * 1e-3);
+    for (const double F : {lens.PowerAlongAxis(), lens.PowerAcrossAxis()})
+      Require(std::abs(F) <= kMaxPowerD, "--wearing '" + a.wearing + "': a meridian of " + Num(F) +
+                                             " D; lens powers lie within -" + Num(kMaxPowerD) + ".." +
+                                             Num(kMaxPowerD) + " D, as --sphere's");
     notes.worn_lens = lens;
     e.refraction = ResidualRefraction(notes.eye_error, lens);
+    const double residual[] = {e.refraction.sphere_D, e.refraction.sphere_D + e.refraction.cylinder_D};
+    for (const double r : residual)
+      Require(std::abs(r) <= kMaxPowerD, "--wearing '" + a.wearing + "' leaves a residual error of " +
+                                             Num(r) + " D along a meridian, beyond the -" + Num(kMaxPowerD) +
+                                             ".." + Num(kMaxPowerD) + " D the renderer takes");
     const TrialLens full = FullCorrection(notes.eye_error, lens.vertex_m);
     Info(
         "lgtsim: wearing %s at %g mm: residual error %+.3f D, cylinder %+.3f D x %.1f deg on screen (paper "

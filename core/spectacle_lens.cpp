@@ -3,6 +3,7 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <regex>
 #include <sstream>
 #include <stdexcept>
 #include <vector>
@@ -25,15 +26,19 @@ void ValidateTrialLens(const TrialLens& l) {
 
 SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::string& what,
                                            const std::string& form) {
-  std::string t = text;
-  for (char& c : t)
-    if (c == 'x' || c == 'X' || c == '@' || c == ',') c = ' ';
   const std::string message = "cannot parse " + what + " '" + text + "': expected \"" + form +
                               "\" in diopters and degrees (or a sphere alone)";
-  std::istringstream in(t);
+  // A sphere alone, or three numbers: sphere and cylinder apart by blanks or
+  // one comma, the axis after blanks or one of x, @ or a comma ("1,,0,,0" is
+  // no prescription).
+  static const std::regex kForm(
+      R"(\s*([^\s,xX@]+)(?:(?:\s*,\s*|\s+)([^\s,xX@]+)(?:\s*[xX@,]\s*|\s+)([^\s,xX@]+))?\s*)");
+  std::smatch m;
+  Require(std::regex_match(text, m, kForm), message);
   std::vector<double> v;
-  std::string tok;
-  while (in >> tok) {
+  for (size_t i = 1; i < m.size(); ++i) {
+    if (!m[i].matched) continue;
+    const std::string tok = m[i].str();
     size_t used = 0;
     try {
       v.push_back(std::stod(tok, &used));
@@ -42,7 +47,6 @@ SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::s
     }
     Require(used == tok.size() && std::isfinite(v.back()), message);
   }
-  Require(v.size() == 1 || v.size() == 3, message);
   if (v.size() == 1) return {v[0], 0.0, 0.0};
   return {v[0], v[1], v[2]};
 }

@@ -1,6 +1,7 @@
 #include "core/text_io.h"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <sys/syscall.h>
 #include <unistd.h>
 #include <atomic>
@@ -236,13 +237,39 @@ void WriteTextFile(const std::string& path, const std::string& text) {
   WriteTextPending(path, text).Commit();
 }
 
-std::string ReadTextFile(const std::string& path) {
-  Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
-  std::ifstream in(path, std::ios::binary);
-  Require(static_cast<bool>(in), "cannot read '" + path + "'");
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
+std::string ReadTextFile(const std::string& path, size_t max_bytes) {
+  // O_NONBLOCK: opening a FIFO returns at once instead of waiting for a writer;
+  // fstat then refuses it, on the very file opened.
+  const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0) {
+    const int err = errno;
+    throw Error("cannot read '" + path + "': " + (err == ENOENT ? "no such file" : std::strerror(err)));
+  }
+  struct stat st {};
+  const bool regular = ::fstat(fd, &st) == 0 && S_ISREG(st.st_mode);
+  const bool fits = regular && static_cast<unsigned long long>(st.st_size) <= max_bytes;
+  std::string text;
+  int err = 0;
+  if (fits) {
+    text.resize(static_cast<size_t>(st.st_size));
+    size_t got = 0;
+    while (got < text.size()) {
+      const ssize_t n = ::read(fd, text.data() + got, text.size() - got);
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) {
+        err = n < 0 ? errno : 0;
+        break;
+      }
+      got += static_cast<size_t>(n);
+    }
+    text.resize(got);  // a file that shrank meanwhile: what it holds now
+  }
+  ::close(fd);
+  Require(regular, "cannot read '" + path + "': not a regular file (a pipe, a device or a folder)");
+  Require(fits, "cannot read '" + path + "': " + std::to_string(st.st_size) + " bytes, over the limit of " +
+                    std::to_string(max_bytes) + " for this input");
+  if (err != 0) throw Error("cannot read '" + path + "': " + std::strerror(err));
+  return text;
 }
 
 nlohmann::json ReadJsonFile(const std::string& path) {

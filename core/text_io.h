@@ -84,8 +84,10 @@ class PendingFile {
 std::filesystem::path TemporaryPathFor(const std::string& target);
 // `text` written to TemporaryPathFor(path), to commit later.
 PendingFile WriteTextPending(const std::string& path, const std::string& text);
-// Reads a whole text file; throws Error when it cannot.
-std::string ReadTextFile(const std::string& path);
+// Reads a whole text file; throws Error when it cannot, when `path` is not a
+// regular file (a FIFO would block forever, /dev/zero never end: both are
+// refused before any read) or when it holds more than `max_bytes`.
+std::string ReadTextFile(const std::string& path, size_t max_bytes = size_t{256} << 20);
 // Parses a JSON file; throws Error naming the file on a syntax error.
 nlohmann::json ReadJsonFile(const std::string& path);
 

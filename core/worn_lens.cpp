@@ -9,6 +9,14 @@
 
 namespace lgtsim {
 
+namespace {
+std::string Shortest(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.4g", v);
+  return buf;
+}
+}  // namespace
+
 TrialLens WornLensFromPrescription(const std::string& rx, double vertex_m) {
   const SphereCylinderAxis p = ParseSphereCylinderAxis(rx, "worn lens", "SPH CYL x AXIS");
   TrialLens lens;
@@ -18,6 +26,17 @@ TrialLens WornLensFromPrescription(const std::string& rx, double vertex_m) {
   lens.vertex_m = vertex_m;
   lens.transmission = 1.0;
   ValidateTrialLens(lens);
+  // Worn lenses magnify by 1/(1 - vF) per meridian: some 0.8..1.3 for the
+  // strongest spectacles (+-20 D at 12 mm). Beyond 0.5..2 the lens's focus
+  // nears the eye and nothing worn is meant (+83 D at 12 mm: 250x).
+  for (const double F : {lens.PowerAlongAxis(), lens.PowerAcrossAxis()}) {
+    const double magnification = 1 / (1 - vertex_m * F);
+    Require(magnification >= 0.5 && magnification <= 2,
+            "worn lens '" + rx + "' at " + Shortest(vertex_m * 1e3) +
+                " mm: spectacle magnification 1/(1 - vF) = " + Shortest(magnification) +
+                " along a meridian of " + Shortest(F) +
+                " D, beyond any worn lens (0.5..2): a lower power or a smaller vertex distance");
+  }
   return lens;
 }
 

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "core/error.h"
+#include "core/text_io.h"
 
 namespace lgtsim {
 
@@ -42,8 +43,8 @@ std::pair<int, int> OsaOrders(int j) {
 }
 
 ZernikeWavefront ReadZernikeFile(const std::string& path) {
-  std::ifstream in(path);
-  Require(in.good(), "cannot read Zernike file '" + path + "'");
+  // A coefficient list: a few hundred bytes; 1 MiB bounds a wrong file.
+  std::istringstream in(ReadTextFile(path, size_t{1} << 20));
   ZernikeWavefront w;
   std::string line;
   int line_no = 0;

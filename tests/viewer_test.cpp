@@ -123,6 +123,24 @@ TEST_F(Viewer, RefusedMessagesChangeNothing) {
   EXPECT_EQ(p.Apply(R"({"set": {"sphere": 1}})")->seq, before->seq + 1);  // refusals took no number
 }
 
+// JSON integers are what they are: 2^64 - 1 is not -1 D (it was, read as
+// long long); a subnormal vertex distance is refused, and every message
+// after it still works (std::stod threw on it in every later message).
+TEST_F(Viewer, IntegersAndSubnormalsAreReadAsWhatTheyAre) {
+  ViewParameters p(scene, {{"method", "tree"}});
+  EXPECT_THROW(p.Apply(R"({"set": {"sphere": 18446744073709551615}})"), Error);
+  EXPECT_EQ(p.current()->values.count("sphere"), 0u);
+  EXPECT_THROW(p.Apply(R"({"set": {"sphere": -9223372036854775808}})"), Error);
+  EXPECT_THROW(p.Apply(R"({"set": {"wearing": "1 0 x 0", "vertex-mm": 1e-320}})"), Error);
+  // As text, CLI11 takes it (it is in 0..100 mm); what reads it back must too.
+  p.Apply(R"({"set": {"wearing": "1 0 x 0", "vertex-mm": "1e-320"}})");
+  const auto s = p.Apply(R"({"set": {"sphere": 1}})");
+  EXPECT_EQ(s->values.at("sphere"), "1");
+  EXPECT_THROW(p.Apply(R"({"set": {"wearing": "+83 0 x 0", "vertex-mm": 12}})"), Error);
+  EXPECT_THROW(p.Apply(R"({"set": {"wearing": ""}})"), Error);
+  EXPECT_EQ(p.Apply(R"({"set": {"axis": 10}})")->values.at("wearing"), "1 0 x 0");
+}
+
 TEST_F(Viewer, FocusAtAPixelAccommodatesToItsDepthWithinTheAmplitude) {
   ViewParameters p(scene, {{"method", "tree"}});
   const float depth = scene->depth_m.at<float>(10, 20);

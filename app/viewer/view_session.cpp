@@ -10,6 +10,7 @@
 #include <csetjmp>
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
 
 #include "core/error.h"
 #include "core/image.h"
@@ -33,9 +34,16 @@ std::string Text(double v) {
 
 // A JSON value as its flag's text: numbers as written, strings as given.
 std::string FlagText(const std::string& key, const nlohmann::json& v) {
-  if (v.is_number_integer()) return std::to_string(v.get<long long>());
+  // Unsigned first: nlohmann's is_number_integer() is true of unsigned values
+  // too, and 2^64 - 1 read as long long would be -1.
   if (v.is_number_unsigned()) return std::to_string(v.get<unsigned long long>());
-  if (v.is_number_float()) return Text(v.get<double>());
+  if (v.is_number_integer()) return std::to_string(v.get<long long>());
+  if (v.is_number_float()) {
+    const double d = v.get<double>();
+    Require(d == 0 || std::abs(d) >= std::numeric_limits<double>::min(),
+            key + ": " + Text(d) + " is below the smallest normal number; give 0 or a value in range");
+    return Text(d);
+  }
   Require(v.is_string(), key + ": expected a number, a string or null, got " + std::string(v.type_name()));
   const std::string& s = v.get_ref<const std::string&>();
   Require(s.size() <= kMaxValueChars, key + ": a value of " + std::to_string(s.size()) +
@@ -79,9 +87,13 @@ std::shared_ptr<const cv::Mat> DistanceThroughLens(const RgbdScene& input, const
   return out;
 }
 
+// A value CLI11 accepted, read back as a double: strtod, which (unlike
+// std::stod) takes a subnormal such as 1e-320 without throwing.
+double ParsedNumber(const std::string& text) { return std::strtod(text.c_str(), nullptr); }
+
 double ValueOr(const std::map<std::string, std::string>& v, const std::string& key, double fallback) {
   const auto it = v.find(key);
-  return it == v.end() ? fallback : std::stod(it->second);
+  return it == v.end() ? fallback : ParsedNumber(it->second);
 }
 
 }  // namespace
@@ -357,7 +369,7 @@ Frame FrameEncoder::Encode(const RenderedFrame& r) {
   f.jpeg = CompressJpeg(rgb, quality_);
   const double jpeg_ms = MsSince(jpeg_start);
   if (const auto it = s.values.find("focus"); it != s.values.end()) {
-    const double object_D = 1 / std::stod(it->second);
+    const double object_D = 1 / ParsedNumber(it->second);
     const std::string model = Name(s.settings.model) + std::to_string(s.settings.rays) + "/" +
                               std::to_string(s.settings.lattice_radius);
     if (!psf_key_ || !(psf_key_->first == s.eye) || psf_key_->second != object_D || psf_model_ != model ||

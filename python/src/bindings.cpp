@@ -216,7 +216,10 @@ cv::Mat PointSpread(const Flags& eye_flags, double diopters, double focal_px, in
 
 // As `lgtsim compare`: both images encoded to 8-bit sRGB as files hold them.
 std::string CompareImages(const ColorArray& a, const ColorArray& b) {
-  const cv::Mat ea = EncodeEightBit(ColorView(a, "a")), eb = EncodeEightBit(ColorView(b, "b"));
+  const cv::Mat va = ColorView(a, "a"), vb = ColorView(b, "b");
+  // Encoding maps NaN and infinity to 0: an image of NaN would compare equal to black.
+  Require(cv::checkRange(va) && cv::checkRange(vb), "compare: an image holds NaN or infinite values");
+  const cv::Mat ea = EncodeEightBit(va), eb = EncodeEightBit(vb);
   Require(ea.size() == eb.size(), "cannot compare images of different sizes");
   return ComparisonJson(Compare(ea, eb)).dump();
 }

@@ -28,6 +28,7 @@ export LSAN_OPTIONS=${LSAN_OPTIONS:-suppressions=$(realpath "$(dirname "$0")/../
 # ---- inputs -------------------------------------------------------------
 mkdir -p "$I/scene"; cp "$SCENE"/{im0.png,disp0.pfm,calib.txt} "$I/scene/"
 ln -s "$I/scene/im0.png" "$I/link_im0.png"; ln "$I/scene/disp0.pfm" "$I/hard_disp0.pfm"
+mkfifo "$I/fifo"
 S="--scene $I/scene"
 setup() { "$L" "$@" >/dev/null 2>&1 || { echo "campaign: setup failed: lgtsim $*" >&2; exit 1; }; }
 setup render $S --depth-scale 0.4 --crop 300,200,64,48 -o "$I/c.png"
@@ -53,6 +54,8 @@ def png(path, w, h, bits, channels, body):
 # depth maps for the 64x48 colour image
 pfm(f"{d}/depth_m.pfm", 64, 48, [1.0 + 3.0 * x / 63 for y in range(48) for x in range(64)])
 pfm(f"{d}/depth_nan.pfm", 64, 48, [float("nan")] * (64 * 48))
+pfm(f"{d}/nan.pfm", 16, 8, [float("nan")] * (16 * 8))
+pfm(f"{d}/zeros.pfm", 16, 8, [0.0] * (16 * 8))
 pfm(f"{d}/depth_small.pfm", 32, 24, [2.0] * (32 * 24))
 rows16 = b"".join(b"\0" + b"".join(struct.pack(">H", 1500 + 40 * x) for x in range(64)) for y in range(48))
 png(f"{d}/depth_mm16.png", 64, 48, 16, 1, rows16)
@@ -196,6 +199,19 @@ case_ "names the input --color" render $CD -o "$I/c.png"
 case_ "names the input --depth" render $CD -o "$I/depth_m.pfm"
 case_ "names the input --color" render $CD -o "../in/./c.png"
 case_ "name the same file" render $S -o x.png --save-planes ./x.png
+# worn lenses beyond physical use, prescriptions that are none, inputs that are no files
+case_ "spectacle magnification 1/(1 - vF) = 250" render $S --wearing "+83 0 x 0" -o x.png
+case_ "spectacle magnification 1/(1 - vF) = 1000" render $S --wearing "+33.3 0 x 0" --vertex-mm 30 -o x.png
+case_ "lens powers lie within -30..30 D" render $S --wearing "+40 0 x 0" --vertex-mm 0 -o x.png
+case_ "leaves a residual error of 56.3" render $S --sphere 30 --wearing "+20 0 x 0" -o x.png
+case_ "an empty prescription" render $S --wearing "" -o x.png
+case_ "an empty prescription" render $S --wearing "  " -o x.png
+case_ "cannot parse worn lens '1,,0,,0'" render $S --wearing "1,,0,,0" -o x.png
+case_ "cannot parse prescription '1,,0,,0'" render $S --rx "1,,0,,0" -o x.png
+case_ "not a regular file" render $S --zernike "$I/fifo" -o x.png
+case_ "not a regular file" render $S --zernike /dev/zero -o x.png
+case_ "not a regular file" psf --diopters 1 --zernike "$I/fifo" -o p.png
+case_ "has a non-finite value" compare "$I/nan.pfm" "$I/zeros.pfm"
 # the scene folder's own files, by name, through a symbolic and a hard link
 case_ "names the input --scene's im0.png" render $S --rays 21 -o "$I/scene/im0.png"
 case_ "names the input --scene's disp0.pfm" render $S --rays 21 -o "$I/scene/disp0.pfm"

@@ -1,5 +1,6 @@
 """The package's own behaviour: refusals, the persistent renderer, threads,
 the GIL, arrays in and out."""
+import os
 import threading
 import time
 
@@ -157,3 +158,14 @@ for ext in ("png", "jpg", "tif", "exr", "pfm", "npy"):
         line = next(l for l in lines if l.startswith(ext + ":"))
         assert "cannot write" in line and "File too large" in line, line
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_nan_images_and_non_files_are_refused(tmp_path):
+    a = np.full((32, 32, 3), np.nan, dtype=np.float32)
+    with pytest.raises(ValueError, match="NaN"):
+        lgtsim.compare(a, np.zeros_like(a))
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for path in (str(fifo), "/dev/zero"):  # a FIFO once blocked forever, /dev/zero was read to 4 GiB
+        with pytest.raises(ValueError, match="not a regular file"):
+            lgtsim.Eye(sphere=1, zernike=path)
