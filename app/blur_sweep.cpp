@@ -242,7 +242,8 @@ void PrintBlurSweep(const nlohmann::json& sweep) {
   auto num = [](const nlohmann::json& v) { return v.is_string() ? INFINITY : v.get<double>(); };
   for (const auto& size : sweep["sizes"]) {
     std::printf(
-        "\n%dx%d, %d planes; SSIM / PSNR (dB) against %d-spp stratified traces on windows; band = within "
+        "\n%dx%d, %d planes; SSIM / PSNR (dB) against %d-spp stratified traces of each method's own model "
+        "on windows (against an independent thin lens: tests/reference/score_suite.py); band = within "
         "%d px of depth edges\n",
         size["width"].get<int>(), size["height"].get<int>(), sweep["planes"].get<int>(),
         sweep["reference_spp"].get<int>(), sweep["edge_band_px"].get<int>());

@@ -22,6 +22,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import thin_lens_suite  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REPORTS = os.path.join(ROOT, "reports")
 FIG = os.path.join(REPORTS, "figures")
@@ -82,6 +85,8 @@ def main():
     ap.add_argument("--scene", default=os.path.join(ROOT, "data", "motorcycle"))
     ap.add_argument("--quick", action="store_true", help="smaller sample counts (a smoke run, not the report)")
     ap.add_argument("--reuse", action="store_true", help="reuse bench/table2/study data already in reports/data")
+    ap.add_argument("--reuse-suite", action="store_true", help="reuse reports/data/thin_lens_suite.json (the "
+                    "thin-lens suite's scores, about 10 minutes on 2 busy cores)")
     ap.add_argument("--reuse-sweep", action="store_true", help="reuse reports/data/blur_sweep.json (the blur sweep "
                     "takes about 6 minutes on 2 quiet cores, an hour on busy ones)")
     a = ap.parse_args()
@@ -133,7 +138,9 @@ def main():
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
     f_speed = savefig(fig, "speed_accuracy.png", " ".join(["lgtsim"] + bench_cmd[1:]).replace(ROOT + "/", ""))
-    md.append("## Speed against accuracy\n")
+    md.append("## Speed against accuracy, against the trace of the same plane stack\n")
+    md.append("Each method against the converged trace of the plane stack it renders (its own model; the "
+              "independent reference is the thin-lens suite below).\n")
     md.append(f"![speed against accuracy]({f_speed})\n")
     md.append("| size | tree build ms | tree gather ms | tree SSIM | tree PSNR | footprint build + gather ms | "
               "footprint SSIM | footprint PSNR | footprint / 1-spp trace | ray tracer 1 spp ms | "
@@ -242,7 +249,7 @@ def main():
         axq.legend(fontsize=7)
         axt.legend(fontsize=7)
     f_sweep = savefig(fig, "blur_sweep.png", " ".join(["lgtsim"] + sweep_cmd[1:]).replace(ROOT + "/", ""))
-    md.append("## Any blur: the blur sweep\n")
+    md.append("## Any blur: the blur sweep, against each method's own model\n")
     md.append("A relaxed myope whose far plane blurs by 1 to 100 px (the sphere set per point), 4 mm pupil, 14 "
               f"planes; each method scored on a {pts[0]['window'][2]}x{pts[0]['window'][3]} window chosen for the "
               f"most depth-edge pixels, against {sweep['reference_spp']}-spp stratified traces: the footprint gather "
@@ -272,6 +279,17 @@ def main():
                       f'{rt["equal_quality"]["spp"]}{"" if rt["equal_quality"]["reached"] else " (not reached)"}, '
                       f'{rt["equal_quality"]["time_over_default"]:.1f}x | {fp["ms"] / rt["one_spp_ms"]:.2f} |')
     md.append(f"\nCommand: `{' '.join(['lgtsim'] + sweep_cmd[1:]).replace(ROOT + '/', '')}`.\n")
+
+    # ---- Against Mitsuba's thin lens (tests/reference/suite.py): the sweep every method is scored by.
+    suite_json = os.path.join(DATA, "thin_lens_suite.json")
+    suite_cmd = [sys.executable, os.path.join(ROOT, "tests", "reference", "score_suite.py"), "--departures",
+                 "--json", suite_json, "--markdown", thin_lens_suite.case_table_path(REPORTS)]
+    if not ((a.reuse or a.reuse_suite) and os.path.exists(suite_json)):
+        env_path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(L))), "python")
+        os.environ["PYTHONPATH"] = env_path + os.pathsep + os.environ.get("PYTHONPATH", "")
+        run(suite_cmd)
+    thin_lens_suite.section(md, json.load(open(suite_json)), savefig,
+                            "PYTHONPATH=build/python python3 " + " ".join(suite_cmd[1:]).replace(ROOT + "/", ""))
 
     # ---- Table 2.
     t2dir = os.path.join(DATA, "table2")

@@ -109,8 +109,18 @@ if(LGTSIM_PYTHON)
   # Defocus against an independent renderer, Mitsuba 3's thin-lens camera
   # (tests/reference): each method's image against Mitsuba's (about 45 s).
   add_test(NAME mitsuba_defocus
-           COMMAND ${Python_EXECUTABLE} -m pytest -q -s -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/reference)
+           COMMAND ${Python_EXECUTABLE} -m pytest -q -s -p no:cacheprovider
+                   ${CMAKE_CURRENT_SOURCE_DIR}/reference/test_mitsuba_defocus.py)
   set_tests_properties(mitsuba_defocus PROPERTIES TIMEOUT 600 LABELS "python;reference"
+                       ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python")
+  # The thin-lens reference suite (tests/reference/suite.py, its Mitsuba
+  # renders cached in tests/reference/data/suite.npz): the default, the
+  # layered baseline and the exact trace on 5 scenes x 6 blurs x 2 pupils,
+  # the table printed (about 2 minutes; Mitsuba is not run).
+  add_test(NAME mitsuba_suite
+           COMMAND ${Python_EXECUTABLE} -m pytest -q -s -rxX -p no:cacheprovider
+                   ${CMAKE_CURRENT_SOURCE_DIR}/reference/test_mitsuba_suite.py)
+  set_tests_properties(mitsuba_suite PROPERTIES TIMEOUT 600 LABELS "python;reference"
                        ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python")
 endif()
 

@@ -26,7 +26,7 @@ from ._lgtsim import Scene, __version__, read_image, read_raw, set_threads, writ
 from . import _lgtsim
 from .batch import batch, jobs as batch_jobs
 
-__all__ = ["Eye", "Scene", "Renderer", "load_scene", "render", "trace", "psf", "compare", "calibrate",
+__all__ = ["Eye", "Scene", "Renderer", "load_scene", "render", "trace", "layered", "psf", "compare", "calibrate",
            "read_image", "read_raw", "write_image", "set_threads", "batch", "batch_jobs", "__version__"]
 
 
@@ -145,6 +145,13 @@ def trace(scene: Scene, eye: Eye, *, spp: int = 256, sampling: str = "stratified
     model = _flags(reconstruction=reconstruction, plane_merge=plane_merge, match_spread=match_spread,
                    lattice=lattice)
     return _lgtsim._trace(scene, eye.flags(), _flags(**render_options), model, spp, sampling, seed, method)
+
+
+def layered(scene: Scene, eye: Eye, *, rays: int = 0, **render_options) -> np.ndarray:
+    """The layered-convolution baseline (each plane blurred alone, composited front to back), as ``lgtsim bench``
+    runs it: ``rays`` pupil rays for its kernels (0: the tree's --rays auto count, at most 20,000). Render
+    options: planes, mix (not the gather's)."""
+    return _lgtsim._layered(scene, eye.flags(), _flags(**render_options), rays)
 
 
 def psf(eye: Eye, diopters: float, focal_px: float, *, size: int = 0, gather: str = "footprint",

@@ -27,6 +27,8 @@
 #include "core/version.h"
 #include "core/worn_lens.h"
 #include "lgt/diffraction.h"
+#include "lgt/layered_convolution.h"
+#include "lgt/model_budget.h"
 #include "lgt/point_spread.h"
 #include "validate/chart.h"
 #include "validate/metrics.h"
@@ -199,6 +201,18 @@ cv::Mat Trace(const RgbdScene& scene, const Flags& eye_flags, const Flags& rende
   return tracer.Trace(r.eye, settings);
 }
 
+// The layered-convolution baseline (lgt/layered_convolution.h), as `lgtsim
+// bench` runs it: the render's planes, and `rays` pupil rays for its kernels
+// (0: the tree's --rays auto count, at most 20,000).
+cv::Mat Layered(const RgbdScene& scene, const Flags& eye_flags, const Flags& render_flags, int rays) {
+  Require(rays >= 0 && rays <= kMaxPupilRays, "rays must be 0 (auto) to " + std::to_string(kMaxPupilRays));
+  const ResolvedEye r = Resolve(eye_flags);
+  const RgbdScene s = cli::SceneForEye(scene, r.notes);
+  const RenderSettings render = cli::MakeRenderSettings(ParseTracePlaneModel(render_flags), s, &r.eye);
+  if (rays == 0) rays = std::min(ChooseModel(s.depth_m, r.eye, s.focal_px).rays, 20000);
+  return RenderLayered(s.color, MakePlaneStack(s, render.planes), r.eye, MakePupilGrid(rays), s.focal_px);
+}
+
 // As `lgtsim psf` (app/cmd_psf.cpp) without --lca: the image of a point at
 // `diopters` (seen through the worn lens when there is one).
 cv::Mat PointSpread(const Flags& eye_flags, double diopters, double focal_px, int size,
@@ -265,6 +279,17 @@ void BindFunctions(nb::module_& m) {
       },
       "scene"_a, "eye_flags"_a, "render_flags"_a, "model_flags"_a, "spp"_a, "sampling"_a, "seed"_a,
       "method"_a);
+  m.def(
+      "_layered",
+      [](const RgbdScene& s, const Flags& eye, const Flags& render, int rays) {
+        cv::Mat image;
+        {
+          nb::gil_scoped_release unlocked;
+          image = Layered(s, eye, render, rays);
+        }
+        return ToArray(std::move(image));
+      },
+      "scene"_a, "eye_flags"_a, "render_flags"_a, "rays"_a);
   m.def(
       "_psf",
       [](const Flags& eye, double diopters, double focal_px, int size, const std::string& gather, int rays,
