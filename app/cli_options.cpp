@@ -554,7 +554,7 @@ void SetPupil(const EyeArgs& a, Eye& e, EyeNotes& notes) {
 void ApplyZernike(const EyeArgs& a, Eye& e) {
   const std::optional<ZernikeWavefront> preset = ZernikePreset(a.zernike);
   const ZernikeWavefront measured = preset ? *preset : ReadZernikeFile(a.zernike);
-  const double hoa_rms = HigherOrderRms(measured);
+  const double hoa_rms = HigherOrderRms(measured) + TiltRms(measured);
   Require(e.pupil_mm <= measured.pupil_mm || hoa_rms == 0,
           "--zernike: the pupil (" + Format("%.2f", e.pupil_mm) + " mm) is larger than the " +
               Format("%.2f", measured.pupil_mm) + " mm the higher orders were measured over");
@@ -568,7 +568,8 @@ void ApplyZernike(const EyeArgs& a, Eye& e) {
                                             "with --rx/--sphere/--cylinder/--axis, not both");
   Info("lgtsim: --zernike%s: over %.2f mm the second order is %+.3f %+.3f x %.1f (clinical)",
        preset ? (" " + a.zernike).c_str() : "", w.pupil_mm, rx.sphere_D, rx.cylinder_D, rx.axis_deg);
-  if (hoa_rms > 0) Info(", higher orders RMS %.4f um (in the rays)", HigherOrderRms(w));
+  if (HigherOrderRms(w) > 0) Info(", higher orders RMS %.4f um (in the rays)", HigherOrderRms(w));
+  if (TiltRms(w) > 0) Info(", tilt RMS %.4f um (the image's shift)", TiltRms(w));
   Info("%s", eye_given ? ", added to the given refraction\n" : "\n");
   const Refraction from_zernike = FromPrescription(rx.sphere_D, rx.cylinder_D, rx.axis_deg);
   e.refraction =

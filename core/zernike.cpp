@@ -193,7 +193,7 @@ HigherOrderWavefront::HigherOrderWavefront(const ZernikeWavefront& w) {
   for (const auto& [j, c] : w.coefficients_um) {
     const auto [n, m] = OsaOrders(j);
     Require(std::isfinite(c), "Zernike coefficients must be finite");
-    if (n < 3 || c == 0) continue;
+    if (n == 0 || n == 2 || c == 0) continue;  // piston moves nothing; the second order is the refraction
     Require(n <= kMaxOrder, "Zernike terms above order 10 are not supported");
     w_.coefficients_um[j] = c;
     AddTermMonomials(n, m, c * 1e-6, monomials_m_);
@@ -260,5 +260,14 @@ double HigherOrderRms(const ZernikeWavefront& w) {
     if (OsaOrders(j).first >= 3) s += c * c;
   return std::sqrt(s);
 }
+
+double TiltRms(const ZernikeWavefront& w) {
+  double s = 0;
+  for (const auto& [j, c] : w.coefficients_um)
+    if (OsaOrders(j).first == 1) s += c * c;
+  return std::sqrt(s);
+}
+
+bool HasOrderAboveTwo(const HigherOrderWavefront& w) { return HigherOrderRms(w.zernike()) > 0; }
 
 }  // namespace lgtsim

@@ -25,7 +25,8 @@
 //   axis = atan2(J45, J0) / 2 (minus-cylinder form).
 //
 // Higher orders in the image (HigherOrderWavefront): the terms of radial
-// order >= 3 as one polynomial in pupil x, y with its analytic gradient;
+// order 1 (tilt, a shift of the whole image by f grad W, as the prism it is)
+// and >= 3 as one polynomial in pupil x, y with its analytic gradient;
 // each pupil ray's slope gets -grad W (core/eye.h's TraceEyeRays), the sign
 // that makes c(2,0) > 0 a myope's rays (OSA: W > 0 where the wavefront
 // leads). A point's image then lies at +f grad W on screen (x right, y up).
@@ -64,19 +65,24 @@ ZernikeWavefront ZernikeFromPrescription(const SphereCylinder& rx, double pupil_
 
 // RMS (um) of the terms of radial order >= 3.
 double HigherOrderRms(const ZernikeWavefront& w);
+// RMS (um) of the tilt terms (order 1).
+double TiltRms(const ZernikeWavefront& w);
+// Whether a term of order >= 3 is non-zero: its rays' Jacobian then varies
+// across the pupil (tilt alone moves every ray alike).
+bool HasOrderAboveTwo(const HigherOrderWavefront& w);
 
 // The value of Z_j (unit-variance OSA normalisation) at polar (rho, theta).
 double ZernikeValue(int j, double rho, double theta_rad);
 
-// The terms of radial order >= 3 of a display-frame (wearer's view)
+// The terms of radial order 1 and >= 3 of a display-frame (wearer's view)
 // wavefront, W(x, y) = sum c_j Z_j(x / R, y / R), R the radius it is stated
 // over, expanded once into monomials u^p v^q (u = x / R): value and gradient
-// are then exact polynomial evaluations. Lower orders are left out (they are
-// the Eye's Refraction). Immutable, so one object may serve many threads.
+// are then exact polynomial evaluations. Piston (no effect on the image) and
+// the second order (the Eye's Refraction) are left out. Immutable, so one object may serve many threads.
 class HigherOrderWavefront {
  public:
   explicit HigherOrderWavefront(const ZernikeWavefront& display_frame);
-  const ZernikeWavefront& zernike() const { return w_; }  // the kept terms (order >= 3)
+  const ZernikeWavefront& zernike() const { return w_; }  // the kept terms (orders 1 and >= 3)
   double pupil_mm() const { return w_.pupil_mm; }
   bool empty() const { return w_.coefficients_um.empty(); }
   // W in metres at pupil point (x, y), metres, display frame.
@@ -105,7 +111,7 @@ std::optional<ZernikeWavefront> ZernikePreset(const std::string& name);
 
 // The higher orders of a wavefront given in the OSA frame over the stated
 // pupil, as the Eye takes them: rescaled to `pupil_mm`, mirrored into the
-// wearer's view; null when no term of order >= 3 is non-zero.
+// wearer's view; null when no term of order 1 or >= 3 is non-zero.
 std::shared_ptr<const HigherOrderWavefront> EyeHigherOrders(const ZernikeWavefront& osa_frame,
                                                             double pupil_mm);
 

@@ -80,7 +80,9 @@ int FootprintRays::max_level() const {
 int FootprintRays::reach_px() const {
   double m = 0;
   for (const Footprint& f : footprint) {
-    const double texel = std::ldexp(1.0, f.level);
+    // A tap's sample lies within a sample spacing (2^L) of the box's edge,
+    // and a level-L sample's box reaches 2^(L-1) + 1/2 px beyond it.
+    const double texel = f.level == 0 ? 1.0 : std::ldexp(1.5, f.level) + 0.5;
     m = std::max({m, std::abs(f.ox) + f.wx / 2 + texel, std::abs(f.oy) + f.wy / 2 + texel});
   }
   return static_cast<int>(std::ceil(m)) + 1;
@@ -182,13 +184,21 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
     }
     const int level = w < 2 ? 0 : static_cast<int>(std::floor(std::log2(w)));
     for (int r = 0; r < nr; ++r) out.footprint[size_t(r) * np + k].level = level;
+    // A plane in focus (its image within kInFocusPx of a point) is a group of
+    // its own, so that it is the input itself whatever lies around it.
+    double reach = 0;
+    for (int r = 0; r < nr; ++r) {
+      const Footprint& f = out.footprint[size_t(r) * np + k];
+      reach = std::max({reach, std::abs(f.ox) + f.wx / 2.0, std::abs(f.oy) + f.wy / 2.0});
+    }
     if (level == 0) MatchLevelZeroSpread(out, k);
     // merge_px times the power of two at or below the widest footprint
     // (2^L on level L >= 1, finer on level 0), at least merge_px / 8: a
     // fixed fraction of the beams' size, so that a plane in focus is moved
     // by at most merge_px / 16 (docs/model-choices.md, 2026-12-22).
     if (merge_px > 0)
-      out.merge_tolerance.push_back(std::ldexp(merge_px, w > 0.125 ? int(std::floor(std::log2(w))) : -3));
+      out.merge_tolerance.push_back(2 * reach < kInFocusPx ? 0.0
+                                    : std::ldexp(merge_px, w > 0.125 ? int(std::floor(std::log2(w))) : -3));
   }
   for (int r = 0; r < nr; ++r) {
     out.group_begin.push_back(static_cast<int>(out.groups.size()));
@@ -200,70 +210,51 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
 
 namespace {
 
-// Pyramid levels are planar: `channels` rows of `width` floats side by side
-// in each row of a CV_32FC1 Mat, with kRowSlack floats to spare at the end,
-// so that a kernel can load a whole vector from any texel of a row.
-constexpr int kRowSlack = 16;
-cv::Mat PlanarLevel(int rows, int width, int channels) {
-  return cv::Mat(rows, channels * width + kRowSlack, CV_32FC1, cv::Scalar(0));
-}
-
-// 2 x 2 box means of a planar level `width` texels wide, the last
-// row/column repeated when a side is odd.
-cv::Mat HalveBox(const cv::Mat& in, int width, int channels) {
-  const int W = (width + 1) / 2, H = (in.rows + 1) / 2;
-  cv::Mat out = PlanarLevel(H, W, channels);
-  tbb::parallel_for(0, H, [&](int y) {
-    const float* r0 = in.ptr<float>(std::min(2 * y, in.rows - 1));
-    const float* r1 = in.ptr<float>(std::min(2 * y + 1, in.rows - 1));
-    float* o = out.ptr<float>(y);
-    for (int c = 0; c < channels; ++c)
-      for (int x = 0; x < W; ++x) {
-        const int x0 = c * width + 2 * x, x1 = c * width + std::min(2 * x + 1, width - 1);
-        o[c * W + x] = 0.25f * (r0[x0] + r0[x1] + r1[x0] + r1[x1]);
+// Level L >= 1 is not decimated: at every padded pixel p it holds the mean
+// over the 2^L x 2^L box of pixels p - 2^(L-1) .. p + 2^(L-1) - 1 (its
+// centre half a pixel up and left of p), channel after channel in one
+// continuous CV_32FC1 Mat of `channels` times the padded image's rows. A
+// footprint then reads the same offsets from every pixel, so its image moves
+// with its input (a decimated pyramid moves a point to its texel's centre).
+// Level 1 comes from the pixels (`value(x, y, c)`), level L from L - 1 as
+// the mean of its four boxes, 2^(L-2) px from p on each axis (a trous): the
+// same additions in the same order at every pixel, whatever the threads.
+// Rows and columns beyond the padded image repeat its last (no footprint
+// reads there: the pad covers their reach).
+// Level 1 of `channels` planes that `row(y, c)` gives (floats, `cols` a
+// row), each value times the row's mask (`mask(y)`: 1 or 0 per pixel; null
+// for none).
+template <class Row, class Mask>
+cv::Mat BoxLevel1(int rows, int cols, int channels, Row row, Mask mask) {
+  cv::Mat out(channels * rows, cols, CV_32FC1);
+  tbb::parallel_for(0, rows, [&](int y) {
+    const int ya = std::max(y - 1, 0);
+    const float *m0 = mask(ya), *m1 = mask(y);
+    for (int c = 0; c < channels; ++c) {
+      const float *r0 = row(ya, c), *r1 = row(y, c);
+      float* o = out.ptr<float>(c * rows + y);
+      for (int x = 0; x < cols; ++x) {
+        const int xa = std::max(x - 1, 0);
+        o[x] = m0 ? 0.25f * (m0[xa] * r0[xa] + m0[x] * r0[x] + m1[xa] * r1[xa] + m1[x] * r1[x])
+                  : 0.25f * (r0[xa] + r0[x] + r1[xa] + r1[x]);
       }
-  });
-  return out;
-}
-
-// Level 1 of the colour (CV_32FC3, interleaved) as a planar level.
-cv::Mat ColorLevel1(const cv::Mat& color) {
-  const int W = (color.cols + 1) / 2, H = (color.rows + 1) / 2;
-  cv::Mat out = PlanarLevel(H, W, 3);
-  tbb::parallel_for(0, H, [&](int y) {
-    const float* r0 = color.ptr<float>(std::min(2 * y, color.rows - 1));
-    const float* r1 = color.ptr<float>(std::min(2 * y + 1, color.rows - 1));
-    float* o = out.ptr<float>(y);
-    for (int x = 0; x < W; ++x) {
-      const int x0 = 3 * 2 * x, x1 = 3 * std::min(2 * x + 1, color.cols - 1);
-      for (int c = 0; c < 3; ++c) o[c * W + x] = 0.25f * (r0[x0 + c] + r0[x1 + c] + r1[x0 + c] + r1[x1 + c]);
     }
   });
   return out;
 }
-
-// Level 1 of plane k: the 2 x 2 means of [P <= k] and I [P <= k] (planar:
-// Q, then S r g b), taken straight from the pixels (the sums HalveBox would
-// add, in its order, the last row/column repeated when a side is odd),
-// without a full-size copy.
-cv::Mat PlaneLevel1(const cv::Mat& color, const cv::Mat& index, int k) {
-  const int W = (color.cols + 1) / 2, H = (color.rows + 1) / 2;
-  cv::Mat out = PlanarLevel(H, W, 4);
-  tbb::parallel_for(0, H, [&](int y) {
-    const int ya = std::min(2 * y, color.rows - 1), yb = std::min(2 * y + 1, color.rows - 1);
-    const uint8_t* p0 = index.ptr<uint8_t>(ya);
-    const uint8_t* p1 = index.ptr<uint8_t>(yb);
-    const float* c0 = color.ptr<float>(ya);
-    const float* c1 = color.ptr<float>(yb);
-    float* o = out.ptr<float>(y);
-    for (int x = 0; x < W; ++x) {
-      const int xa = 2 * x, xb = std::min(2 * x + 1, color.cols - 1);
-      const float i00 = p0[xa] <= k ? 1.f : 0.f, i01 = p0[xb] <= k ? 1.f : 0.f;
-      const float i10 = p1[xa] <= k ? 1.f : 0.f, i11 = p1[xb] <= k ? 1.f : 0.f;
-      o[x] = 0.25f * (i00 + i01 + i10 + i11);
-      for (int c = 0; c < 3; ++c)
-        o[(1 + c) * W + x] = 0.25f * (i00 * c0[3 * xa + c] + i01 * c0[3 * xb + c] + i10 * c1[3 * xa + c] +
-                                      i11 * c1[3 * xb + c]);
+cv::Mat BoxLevelUp(const cv::Mat& in, int rows, int cols, int channels, int level) {
+  const int h = 1 << (level - 2);
+  cv::Mat out(in.size(), CV_32FC1);
+  tbb::parallel_for(0, rows, [&](int y) {
+    const int ya = std::max(y - h, 0), yb = std::min(y + h, rows - 1);
+    for (int c = 0; c < channels; ++c) {
+      const float* r0 = in.ptr<float>(c * rows + ya);
+      const float* r1 = in.ptr<float>(c * rows + yb);
+      float* o = out.ptr<float>(c * rows + y);
+      for (int x = 0; x < cols; ++x) {
+        const int xa = std::max(x - h, 0), xb = std::min(x + h, cols - 1);
+        o[x] = 0.25f * (r0[xa] + r0[xb] + r1[xa] + r1[xb]);
+      }
     }
   });
   return out;
@@ -290,22 +281,29 @@ PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int le
   cv::split(padded_color, channels_);
   planes_.assign(levels, std::vector<cv::Mat>(plane_count - 1));
   if (levels == 0) return;
-  widths_.push_back((padded_color.cols + 1) / 2);
-  for (int L = 2; L <= levels; ++L) widths_.push_back((widths_.back() + 1) / 2);
-  color_.push_back(ColorLevel1(padded_color));
-  for (int L = 2; L <= levels; ++L) color_.push_back(HalveBox(color_.back(), widths_[L - 2], 3));
+  const int rows = padded_color.rows, cols = padded_color.cols;
+  auto colour_row = [&](int y, int c) { return channels_[c].ptr<float>(y); };
+  color_.push_back(BoxLevel1(rows, cols, 3, colour_row, [](int) { return (const float*)nullptr; }));
+  for (int L = 2; L <= levels; ++L) color_.push_back(BoxLevelUp(color_.back(), rows, cols, 3, L));
   auto want = [&](int L, int k) {
     return wanted.empty() || (k < int(wanted[L - 1].size()) && wanted[L - 1][k]);
   };
-  // Plane by plane: level 1 from the pixels, each further level from the one
-  // below, kept where wanted.
+  // Plane by plane: level 1 of [P <= k] (Q) and I [P <= k] (S r, g, b) from
+  // the pixels, each further level from the one below, kept where wanted.
   tbb::parallel_for(0, plane_count - 1, [&](int k) {
     int top = 0;
     for (int L = 1; L <= levels; ++L)
       if (want(L, k)) top = L;
-    cv::Mat level;
+    if (top == 0) return;
+    cv::Mat mask;  // [P <= k]
+    cv::compare(plane_map_, float(k), mask, cv::CMP_LE);
+    mask.convertTo(mask, CV_32FC1, 1.0 / 255);
+    auto row = [&](int y, int c) { return c == 0 ? mask.ptr<float>(y) : channels_[c - 1].ptr<float>(y); };
+    // Q = the mean of the mask (times itself), S = the mean of I times it.
+    auto masked = [&](int y) { return static_cast<const float*>(mask.ptr<float>(y)); };
+    cv::Mat level = BoxLevel1(rows, cols, 4, row, masked);
     for (int L = 1; L <= top; ++L) {
-      level = L == 1 ? PlaneLevel1(padded_color, index_, k) : HalveBox(level, widths_[L - 2], 4);
+      if (L > 1) level = BoxLevelUp(level, rows, cols, 4, L);
       if (want(L, k)) planes_[L - 1][k] = level;
     }
   });
@@ -333,8 +331,8 @@ namespace {
 // pixel centres (at integers) is the linear interpolation of its samples (a
 // tent per sample): an in-focus footprint (w = 0 at an integer) is the pixel
 // itself, and any sub-pixel offset or width blends neighbours. At levels
-// L >= 1 (footprints 1 to 2 texels wide) a texel is a 2^L box (texel j
-// covering [j, j + 1) in texel units), which adds little smear.
+// L >= 1 (footprints 1 to 2 texels wide) the samples are the texels' means,
+// at their centres, read the same way.
 struct AxisWeights {
   int j0;
   float w[4];  // samples j0 .. j0 + 3 (a footprint under 2 samples wide touches at most 4)
@@ -417,33 +415,13 @@ void MatchLevelZeroSpread(FootprintRays& rays, int k) {
   std::tie(c.centre_y, c.scale_y) = MatchAxisSpread(rays, k, true);
 }
 
-// w in [1, 2) texels here, so at most 3 texels.
-AxisWeights BoxWeights(double u, double w) {
-  const double lo = u - w / 2, hi = u + w / 2;
-  AxisWeights a{int(std::floor(lo)), {0, 0, 0, 0}};
-  for (int i = 0; i < 4; ++i) {
-    const double a0 = std::max(lo, double(a.j0 + i)), a1 = std::min(hi, double(a.j0 + i + 1));
-    a.w[i] = a1 > a0 ? float((a1 - a0) / w) : 0.f;
-  }
-  return a;
-}
-
-// One beam's step on one plane, precomputed for every pixel. Level 0: the
-// weights are the same for every pixel (the offset's fractional part is);
-// level L: they depend on the pixel's phase (padded coordinate mod 2^L).
+// One beam's step on one plane group, the same for every pixel: its taps,
+// each a weight and an offset in the padded images (row-major, `stride`
+// floats a row) from the pixel, in the order every sum takes them (rows,
+// then columns). On level L the samples are the level's box means 2^L px
+// apart, whose centres lie half a pixel up and left of their pixel.
 constexpr int kLanes = 16;
 
-// At level L >= 1 the kLanes pixels of a packet share texels: for a packet
-// whose first pixel has phase p, lane l's weight for the packet's q-th texel
-// (from the first lane's first one, `first[p]`) is lanes[p][q * kLanes + l].
-struct PacketWeights {
-  std::vector<int> first, texels;
-  std::vector<std::vector<float>> lanes;
-};
-
-// A level-0 step's nonzero taps: each tap's weight and its offset in the
-// padded level-0 images (row-major, `stride` floats a row) from the pixel,
-// in the order every level-0 sum takes them (rows, then columns).
 struct BaseTap {
   float w;
   int offset;
@@ -452,91 +430,38 @@ struct BaseTaps {
   int n = 0;
   BaseTap tap[16];
 };
-BaseTaps TapsOf(const AxisWeights& ax, const AxisWeights& ay, int stride) {
+BaseTaps TapsOf(const AxisWeights& ax, const AxisWeights& ay, int stride, int spacing) {
   BaseTaps t;
   for (int j = 0; j < 4; ++j) {
     if (ay.w[j] == 0) continue;
     for (int i = 0; i < 4; ++i) {
       const float w = ax.w[i] * ay.w[j];
-      if (w != 0) t.tap[t.n++] = {w, (ay.j0 + j) * stride + ax.j0 + i};
+      if (w != 0) t.tap[t.n++] = {w, ((ay.j0 + j) * stride + ax.j0 + i) * spacing};
     }
   }
   return t;
 }
 
-// Level L >= 1, one slice of a packet's lanes (all 16, or 8 from lane 0 or
-// 8): lane l's texel for weight slot i is base + index[l] + i (from the
-// packet's first texel, x0 >> L) and its weight w[i][l].
-struct SliceWeights {
-  int base, slots;
-  int32_t index[kLanes];
-  float w[4][kLanes];
-};
-
 struct Step {
   int first, last;  // the planes of the beam's group
   int level;
-  std::vector<AxisWeights> x, y;  // level 0: one each; level L: 2^L phases
-  PacketWeights packet;           // level L >= 1
-  std::vector<std::array<SliceWeights, 3>>
-      slices;     // level L >= 1, per packet phase: 16 lanes, 8 from 0, 8 from 8
-  BaseTaps taps;  // level 0
+  AxisWeights x, y;  // per axis, over samples 2^level px apart
+  BaseTaps taps;
 };
-
-SliceWeights MakeSliceWeights(const std::vector<AxisWeights>& x, int level, int p, int h, int lanes) {
-  const int mask = (1 << level) - 1;
-  auto rel = [&](int l) { return ((p + h + l) >> level) + x[(p + h + l) & mask].j0; };
-  SliceWeights sw{1 << 30, 0, {}, {}};
-  for (int l = 0; l < lanes; ++l) sw.base = std::min(sw.base, rel(l));
-  for (int l = 0; l < lanes; ++l) {
-    sw.index[l] = rel(l) - sw.base;
-    for (int i = 0; i < 4; ++i) {
-      sw.w[i][l] = x[(p + h + l) & mask].w[i];
-      if (sw.w[i][l] != 0) sw.slots = std::max(sw.slots, i + 1);
-    }
-  }
-  return sw;
-}
-
-PacketWeights MakePacketWeights(const std::vector<AxisWeights>& x, int level) {
-  const int n = 1 << level;
-  PacketWeights pw;
-  for (int p = 0; p < n; ++p) {
-    int lo = 1 << 30, hi = -(1 << 30);
-    auto rel = [&](int l) { return ((p + l) >> level) + x[(p + l) & (n - 1)].j0; };
-    for (int l = 0; l < kLanes; ++l) {
-      lo = std::min(lo, rel(l));
-      hi = std::max(hi, rel(l) + 3);
-    }
-    std::vector<float> w(size_t(hi - lo + 1) * kLanes, 0.f);
-    for (int l = 0; l < kLanes; ++l)
-      for (int i = 0; i < 4; ++i) w[size_t(rel(l) - lo + i) * kLanes + l] = x[(p + l) & (n - 1)].w[i];
-    pw.first.push_back(lo);
-    pw.texels.push_back(hi - lo + 1);
-    pw.lanes.push_back(std::move(w));
-  }
-  return pw;
-}
 
 Step MakeStep(const FootprintGroup& group, int stride) {
   const Footprint& f = group.footprint;
-  Step s{group.first, group.last, f.level, {}, {}, {}, {}, {}};
+  Step s{group.first, group.last, f.level, {}, {}, {}};
   if (f.level == 0) {
-    s.x.push_back(TentWeights(f.ox, f.wx));
-    s.y.push_back(TentWeights(f.oy, f.wy));
-    s.taps = TapsOf(s.x[0], s.y[0], stride);
-    return s;
+    s.x = TentWeights(f.ox, f.wx);
+    s.y = TentWeights(f.oy, f.wy);
+  } else {
+    // Sample j (j 2^L px from the pixel) has its centre at j 2^L - 1/2.
+    const double n = std::ldexp(1.0, f.level);
+    s.x = TentWeights((f.ox + 0.5) / n, f.wx / n);
+    s.y = TentWeights((f.oy + 0.5) / n, f.wy / n);
   }
-  const int n = 1 << f.level;
-  for (int phase = 0; phase < n; ++phase) {
-    s.x.push_back(BoxWeights((phase + f.ox + 0.5) / n, f.wx / n));
-    s.y.push_back(BoxWeights((phase + f.oy + 0.5) / n, f.wy / n));
-  }
-  s.packet = MakePacketWeights(s.x, f.level);
-  for (int p = 0; p < n; ++p)
-    s.slices.push_back({MakeSliceWeights(s.x, f.level, p, 0, kLanes),
-                        MakeSliceWeights(s.x, f.level, p, 0, kLanes / 2),
-                        MakeSliceWeights(s.x, f.level, p, kLanes / 2, kLanes / 2)});
+  s.taps = TapsOf(s.x, s.y, stride, 1 << f.level);
   return s;
 }
 
@@ -593,6 +518,7 @@ struct GatherContext {
   const cv::Mat& last_plane;             // CV_8UC1, unpadded: the farthest
   const float* plane;  // the padded level-0 plane map (as floats) and colour channels, continuous
   const float* channel[3];
+  size_t level_floats;  // floats from one channel of a level L >= 1 to the next (the padded image's)
 };
 
 // Level 0, the slice of W lanes from `pixel` (the offset of its first lane
@@ -641,57 +567,44 @@ LGTSIM_INLINE void SeeBase(const GatherContext& g, const Step& st, int k0, int k
     SeeBaseTaps<W, false, false>(g, st, pixel, s);
 }
 
-// Level L >= 1: for each of the slice's lanes and each weight slot, the
-// texel is fetched by one vector load and a permutation (the level is
-// planar), from the cumulative means up to the group's last plane (1 and the
-// mean colour for the farthest plane) and up to the plane before its first
-// (0 for the nearest). The packet's texels lie within its reach, planes
-// k0 .. k1: when the group's last plane is at or beyond k1, the means up to
-// it are exactly 1 and the mean colour (the same sums of the same pixels),
-// and when its first is at or before k0, those before it are exactly 0, so
-// that part of the pyramid need not be read. A = Q_last - Q_before, N =
-// Q_before, C = S_last - S_before, F the mean colour.
+// Level L >= 1: each tap is one vector load per channel from the level's
+// box means, cumulative up to the group's last plane (1 and the mean colour
+// for the farthest plane) and up to the plane before its first (0 for the
+// nearest). When the group's last plane is at or beyond k1, the farthest
+// plane within the packet's reach, the cumulative means up to it are exactly
+// 1 and the mean colour (the same sums of the same pixels), and when its
+// first is at or before k0, those before it are exactly 0, so that part of
+// the pyramid need not be read. A = Q_last - Q_before, N = Q_before,
+// C = S_last - S_before, F the mean colour.
 template <int W>
-LGTSIM_INLINE void SeeLevel(const PlanePyramid& pyr, const Step& st, int k0, int k1, int x0, int y0, int h,
+LGTSIM_INLINE void SeeLevel(const GatherContext& g, const Step& st, int k0, int k1, int pixel,
                             typename Slice<W>::Seen& s) {
   using V = Slice<W>;
   using F = typename V::F;
-  static_assert(W == kLanes || W == kLanes / 2);
-  const int L = st.level, mask = (1 << L) - 1, width = pyr.width(L);
-  const SliceWeights& sw = st.slices[x0 & mask][W == kLanes ? 0 : 1 + h / W];
-  const AxisWeights& ay = st.y[y0 & mask];
-  const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + sw.base;
-  const bool farthest = st.last >= k1, nearest = st.first <= k0;
-  typename V::I index;
-  std::memcpy(&index, sw.index, sizeof index);
+  const PlanePyramid& pyr = g.pyramid;
+  const size_t plane = g.level_floats;
+  const float* color = pyr.color(st.level).ptr<float>() + pixel;
+  const float* last = st.last >= k1 ? nullptr : pyr.plane(st.level, st.last).ptr<float>() + pixel;
+  const float* before = st.first <= k0 ? nullptr : pyr.plane(st.level, st.first - 1).ptr<float>() + pixel;
   F q1 = {}, q0 = {}, s1[3] = {}, s0[3] = {};
-  for (int j = 0; j < 4; ++j) {
-    if (ay.w[j] == 0) continue;
-    const float wy = ay.w[j];
-    const float* color = pyr.color(L).ptr<float>(ty + j) + tx;
-    const float* last = farthest ? nullptr : pyr.plane(L, st.last).ptr<float>(ty + j) + tx;
-    const float* before = nearest ? nullptr : pyr.plane(L, st.first - 1).ptr<float>(ty + j) + tx;
-    for (int i = 0; i < sw.slots; ++i) {
-      const F w = V::Load(sw.w[i]) * wy;
-      auto texel = [&](const float* row, int channel) __attribute__((always_inline)) {
-        return __builtin_shuffle(V::Load(row + channel * width + i), index);
-      };
-      F col[3];
-      for (int ch = 0; ch < 3; ++ch) {
-        col[ch] = texel(color, ch);
-        s.f[ch] += w * col[ch];
-      }
-      if (last) {
-        q1 += w * texel(last, 0);
-        for (int ch = 0; ch < 3; ++ch) s1[ch] += w * texel(last, 1 + ch);
-      } else {
-        q1 += w;
-        for (int ch = 0; ch < 3; ++ch) s1[ch] += w * col[ch];
-      }
-      if (before) {
-        q0 += w * texel(before, 0);
-        for (int ch = 0; ch < 3; ++ch) s0[ch] += w * texel(before, 1 + ch);
-      }
+  for (int t = 0; t < st.taps.n; ++t) {
+    const BaseTap tap = st.taps.tap[t];
+    const F w = F{} + tap.w;
+    F col[3];
+    for (int ch = 0; ch < 3; ++ch) {
+      col[ch] = V::Load(color + ch * plane + tap.offset);
+      s.f[ch] += w * col[ch];
+    }
+    if (last) {
+      q1 += w * V::Load(last + tap.offset);
+      for (int ch = 0; ch < 3; ++ch) s1[ch] += w * V::Load(last + (1 + ch) * plane + tap.offset);
+    } else {
+      q1 += w;
+      for (int ch = 0; ch < 3; ++ch) s1[ch] += w * col[ch];
+    }
+    if (before) {
+      q0 += w * V::Load(before + tap.offset);
+      for (int ch = 0; ch < 3; ++ch) s0[ch] += w * V::Load(before + (1 + ch) * plane + tap.offset);
     }
   }
   s.a = q1 - q0;
@@ -704,66 +617,35 @@ LGTSIM_INLINE void SeeLevel(const PlanePyramid& pyr, const Step& st, int k0, int
 // zeros and leaves t as it is, so it is skipped, and its mean colour (the next
 // step's parent) is only computed if a later step needs it. Claiming a touch
 // that is not there costs a step but changes nothing.
-bool Untouched(const PlanePyramid& pyr, const Step& st, int x0, int y0) {
+bool Untouched(const GatherContext& g, const Step& st, int pixel) {
+  const PlanePyramid& pyr = g.pyramid;
   if (st.level == 0) {
-    const AxisWeights& ax = st.x[0];
-    const AxisWeights& ay = st.y[0];
-    int i0 = 4, i1 = -1;
-    for (int i = 0; i < 4; ++i)
-      if (ax.w[i] != 0) {
-        i0 = std::min(i0, i);
-        i1 = i;
-      }
-    for (int j = 0; j < 4; ++j) {
-      if (ay.w[j] == 0) continue;
-      const uint8_t* P = pyr.index().ptr<uint8_t>(y0 + ay.j0 + j) + x0 + ax.j0;
+    const uint8_t* P = pyr.index().ptr<uint8_t>() + pixel;
+    for (int t = 0; t < st.taps.n; ++t) {
       uint8_t lo = 255;
-      for (int x = i0; x < i1 + kLanes; ++x) lo = std::min(lo, P[x]);
+      for (int l = 0; l < kLanes; ++l) lo = std::min(lo, P[st.taps.tap[t].offset + l]);
       if (lo <= st.last) return false;
     }
     return true;
   }
   if (st.last == pyr.plane_count() - 1) return false;
-  const int L = st.level, p = x0 & ((1 << L) - 1);
-  const AxisWeights& ay = st.y[y0 & ((1 << L) - 1)];
-  const int ty = (y0 >> L) + ay.j0, tx = (x0 >> L) + st.packet.first[p];
-  for (int j = 0; j < 4; ++j) {
-    if (ay.w[j] == 0) continue;
-    const float* q = pyr.plane(L, st.last).ptr<float>(ty + j) + tx;  // Q, the first channel
-    for (int i = 0; i < st.packet.texels[p]; ++i)
-      if (q[i] > 0) return false;
-  }
+  const float* q = pyr.plane(st.level, st.last).ptr<float>() + pixel;  // Q, the first channel
+  for (int t = 0; t < st.taps.n; ++t)
+    for (int l = 0; l < kLanes; ++l)
+      if (q[st.taps.tap[t].offset + l] > 0) return false;
   return true;
 }
 
 // The beams that a packet whose reach holds planes k0 .. k1 sees wholly hit
 // (the group of each such beam that holds k0 also holds k1), summed into one
 // kernel: each contributes w F and is spent, so their sum is the colour image
-// filtered by the sum of their weights, read once per tap instead of once per
-// beam. At level 0 the taps are the same for every lane; at level L they
-// depend on the lanes' phases: on level 1 there is one kernel per row phase
-// and lane phase (SeeWholeLevel1), on levels 2 to kMaxSummedLevel one per row
-// phase with per-lane weights (levels above it keep one step per beam).
-// `rest`: the other beams, in ray order.
-struct WholeTap {
-  int dy, dx;       // level 0: pixels; level L: texels, from the packet's (y0 >> L, x0 >> L)
-  int offset;       // dy rows and dx columns of the level's images, in floats
-  float w[kLanes];  // per lane
-};
+// (of their level) filtered by the sum of their weights, read once per tap
+// instead of once per beam. `rest`: the other beams, in ray order.
 struct WholeBeams {
-  int level = -1;                         // -1: no beam summed
-  std::vector<int> rest;                  // the beams not summed
-  std::vector<std::vector<WholeTap>> by;  // level L >= 2: per row phase (y0 & (2^L - 1))
-  std::vector<BaseTap> base;              // level 0: one weight for every lane
-  // Level 1: per row phase and lane phase q (pixel x & 1), the kernel of the
-  // packet's 8 lanes of phase q, whose texels are consecutive (so one weight
-  // a tap and one vector load; offsets from the first such lane's texel).
-  std::vector<BaseTap> phase[2][2];
+  int level = -1;              // -1: no beam summed
+  std::vector<int> rest;       // the beams not summed
+  std::vector<BaseTap> taps;   // one weight for every lane
 };
-
-// Packets start at multiples of kLanes = 2^4 pixels, so up to level 4 every
-// packet has the pad's phase and a kernel is needed per row phase only.
-constexpr int kMaxSummedLevel = 4;
 
 // Ray r's group holding plane k (a ray's groups cover every plane).
 int GroupHolding(const FootprintRays& rays, int r, int k) {
@@ -772,106 +654,44 @@ int GroupHolding(const FootprintRays& rays, int r, int k) {
   return gi;
 }
 
-// The summed kernel of `beams` (weight, step) for row phase py and packet
-// phase p: accumulated in double on a dense box, then its nonzero taps in
-// row-major order.
-std::vector<WholeTap> SumTaps(const std::vector<std::pair<float, const Step*>>& beams, int py, int p,
-                              int stride) {
+// The summed kernel of `beams` (weight, step; one level): accumulated in
+// double on a dense box of samples, then its nonzero taps in row-major order.
+std::vector<BaseTap> SumTaps(const std::vector<std::pair<float, const Step*>>& beams, int stride) {
   int y0 = 1 << 30, y1 = -(1 << 30), x0 = 1 << 30, x1 = -(1 << 30);
   for (const auto& [w, st] : beams) {
-    const int a = st->level == 0 ? st->x[0].j0 : st->packet.first[p];
-    y0 = std::min(y0, st->y[py].j0);
-    y1 = std::max(y1, st->y[py].j0 + 3);
-    x0 = std::min(x0, a);
-    x1 = std::max(x1, st->level == 0 ? a + 3 : a + st->packet.texels[p] - 1);
+    y0 = std::min(y0, st->y.j0);
+    y1 = std::max(y1, st->y.j0 + 3);
+    x0 = std::min(x0, st->x.j0);
+    x1 = std::max(x1, st->x.j0 + 3);
   }
-  const int cols = x1 - x0 + 1, rows = y1 - y0 + 1;
-  std::vector<double> k(size_t(cols) * rows * kLanes, 0.0);
-  for (const auto& [w, st] : beams) {
-    const AxisWeights& ay = st->y[py];
-    for (int j = 0; j < 4; ++j) {
-      double* row = &k[size_t(ay.j0 + j - y0) * cols * kLanes];
-      const double wy = double(w) * ay.w[j];
-      if (st->level == 0) {
-        for (int i = 0; i < 4; ++i)
-          for (int l = 0; l < kLanes; ++l)
-            row[size_t(st->x[0].j0 + i - x0) * kLanes + l] += wy * st->x[0].w[i];
-      } else {
-        const std::vector<float>& lw = st->packet.lanes[p];
-        for (int i = 0; i < st->packet.texels[p]; ++i)
-          for (int l = 0; l < kLanes; ++l)
-            row[size_t(st->packet.first[p] + i - x0) * kLanes + l] += wy * lw[i * kLanes + l];
-      }
-    }
-  }
-  std::vector<WholeTap> taps;
-  for (int j = 0; j < rows; ++j)
-    for (int i = 0; i < cols; ++i) {
-      const double* v = &k[(size_t(j) * cols + i) * kLanes];
-      if (std::all_of(v, v + kLanes, [](double d) { return d == 0; })) continue;
-      WholeTap t{y0 + j, x0 + i, (y0 + j) * stride + x0 + i, {}};
-      for (int l = 0; l < kLanes; ++l) t.w[l] = float(v[l]);
-      taps.push_back(t);
-    }
-  return taps;
-}
-
-// `stride[L]`: floats a row of the padded level-0 images (L = 0) and of
-// level L's colour; `pad`: the pyramid's, which fixes the packets' phase.
-// Level 1: the summed kernel of row phase py for the lanes of phase q, in
-// double on a dense box, then its nonzero taps in row-major order: lane l's
-// weights are those of SumTaps, summed in the same order.
-std::vector<BaseTap> PhaseTaps(const std::vector<std::pair<float, const Step*>>& beams, int py, int q,
-                               int stride) {
-  int y0 = 1 << 30, y1 = -(1 << 30), x0 = 1 << 30, x1 = -(1 << 30);
-  for (const auto& [w, st] : beams) {
-    y0 = std::min(y0, st->y[py].j0);
-    y1 = std::max(y1, st->y[py].j0 + 3);
-    x0 = std::min(x0, st->x[q].j0);
-    x1 = std::max(x1, st->x[q].j0 + 3);
-  }
-  const int cols = x1 - x0 + 1, rows = y1 - y0 + 1;
+  const int cols = x1 - x0 + 1, rows = y1 - y0 + 1, spacing = 1 << beams[0].second->level;
   std::vector<double> k(size_t(cols) * rows, 0.0);
-  for (const auto& [w, st] : beams) {
-    const AxisWeights &ay = st->y[py], &ax = st->x[q];
+  for (const auto& [w, st] : beams)
     for (int j = 0; j < 4; ++j) {
-      const double wy = double(w) * ay.w[j];
-      for (int i = 0; i < 4; ++i) k[size_t(ay.j0 + j - y0) * cols + ax.j0 + i - x0] += wy * ax.w[i];
+      const double wy = double(w) * st->y.w[j];
+      for (int i = 0; i < 4; ++i) k[size_t(st->y.j0 + j - y0) * cols + st->x.j0 + i - x0] += wy * st->x.w[i];
     }
-  }
   std::vector<BaseTap> taps;
   for (int j = 0; j < rows; ++j)
     for (int i = 0; i < cols; ++i)
       if (const double v = k[size_t(j) * cols + i]; v != 0)
-        taps.push_back({float(v), (y0 + j) * stride + x0 + i});
+        taps.push_back({float(v), ((y0 + j) * stride + x0 + i) * spacing});
   return taps;
 }
 
-WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& steps, int k0, int k1,
-                          const std::vector<int>& stride, int pad) {
+WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& steps, int k0, int k1, int stride) {
   WholeBeams wb;
-  const int level = rays.footprint[k0].level;
   std::vector<std::pair<float, const Step*>> beams;
   for (int r = 0; r < rays.ray_count(); ++r) {
     const int gi = GroupHolding(rays, r, k0);
-    if (level <= kMaxSummedLevel && steps[gi].last >= k1)
+    if (steps[gi].last >= k1)
       beams.push_back({rays.weight[r], &steps[gi]});
     else
       wb.rest.push_back(r);
   }
   if (beams.empty()) return wb;
-  wb.level = level;
-  if (level == 0) {
-    for (const WholeTap& t : SumTaps(beams, 0, 0, stride[0])) wb.base.push_back({t.w[0], t.offset});
-    return wb;
-  }
-  if (level == 1) {
-    for (int py = 0; py < 2; ++py)
-      for (int q = 0; q < 2; ++q) wb.phase[py][q] = PhaseTaps(beams, py, q, stride[1]);
-    return wb;
-  }
-  const int phases = 1 << level;
-  for (int py = 0; py < phases; ++py) wb.by.push_back(SumTaps(beams, py, pad & (phases - 1), stride[level]));
+  wb.level = beams[0].second->level;
+  wb.taps = SumTaps(beams, stride);
   return wb;
 }
 
@@ -895,73 +715,30 @@ LGTSIM_INLINE void SumKernel(const std::vector<T>& taps, Tap tap, F& r, F& g, F&
   b = b0 + b1;
 }
 
-// The kernel with one weight per tap (levels 0 and 1) over the lanes' vector
-// loads from each channel's c[ch] + offset.
+// The summed whole beams' colour for the slice at `pixel` (the padded
+// offset of its first lane), added to acc: one vector load per tap and
+// channel from the beams' level.
 template <int W>
-LGTSIM_INLINE void SumBaseKernel(const std::vector<BaseTap>& taps, const float* c0, const float* c1,
-                                 const float* c2, typename Slice<W>::F rgb[3]) {
+LGTSIM_INLINE void SeeWhole(const GatherContext& g, const WholeBeams& wb, int pixel,
+                            typename Slice<W>::F acc[3]) {
   using V = Slice<W>;
   using F = typename V::F;
+  if (wb.level < 0) return;
+  const float* c0 = wb.level == 0 ? g.channel[0] + pixel : g.pyramid.color(wb.level).ptr<float>() + pixel;
+  const size_t step = wb.level == 0 ? size_t(g.channel[1] - g.channel[0]) : g.level_floats;
+  const float *c1 = wb.level == 0 ? g.channel[1] + pixel : c0 + step;
+  const float *c2 = wb.level == 0 ? g.channel[2] + pixel : c0 + 2 * step;
   auto tap = [&](const BaseTap& t, F& r, F& gr, F& b) __attribute__((always_inline)) {
     const F w = F{} + t.w;
     r += w * V::Load(c0 + t.offset);
     gr += w * V::Load(c1 + t.offset);
     b += w * V::Load(c2 + t.offset);
   };
-  SumKernel(taps, tap, rgb[0], rgb[1], rgb[2]);
-}
-
-// The summed whole beams' colour for the slice h of the packet at padded
-// (x0, y0), added to acc; level 1: SeeWholeLevel1, per packet.
-template <int W>
-LGTSIM_INLINE void SeeWhole(const GatherContext& g, const WholeBeams& wb, int x0, int y0, int h,
-                            typename Slice<W>::F acc[3]) {
-  using V = Slice<W>;
-  using F = typename V::F;
-  const PlanePyramid& pyr = g.pyramid;
   F r = {}, gr = {}, b = {};
-  if (wb.level == 0) {
-    const int at = y0 * pyr.index().cols + x0 + h;
-    F rgb[3];
-    SumBaseKernel<W>(wb.base, g.channel[0] + at, g.channel[1] + at, g.channel[2] + at, rgb);
-    r = rgb[0];
-    gr = rgb[1];
-    b = rgb[2];
-  } else if (wb.level > 1) {
-    const int L = wb.level, width = pyr.width(L);
-    const float* c0 = pyr.color(L).ptr<float>(y0 >> L) + (x0 >> L);
-    const float *c1 = c0 + width, *c2 = c0 + 2 * width;
-    auto tap = [&](const WholeTap& t, F& tr, F& tg, F& tb) __attribute__((always_inline)) {
-      const F w = V::Load(t.w + h);
-      tr += w * c0[t.offset];
-      tg += w * c1[t.offset];
-      tb += w * c2[t.offset];
-    };
-    SumKernel(wb.by[y0 & ((1 << L) - 1)], tap, r, gr, b);
-  }
+  SumKernel(wb.taps, tap, r, gr, b);
   acc[0] += r;
   acc[1] += gr;
   acc[2] += b;
-}
-
-// Level 1, per packet: for each lane phase q the packet's 8 lanes of that
-// phase (l_q, l_q + 2, ...) read consecutive texels, so their kernel has one
-// weight per tap and a tap is one 8-lane load per channel; the sums go to
-// their lanes in `sum` (channel-major, kLanes per channel). Every lane sums
-// the same products in the same order whatever the kernel's width.
-LGTSIM_INLINE void SeeWholeLevel1(const GatherContext& g, const WholeBeams& wb, int x0, int y0,
-                                  float sum[3 * kLanes]) {
-  using F = Slice<kLanes / 2>::F;
-  const PlanePyramid& pyr = g.pyramid;
-  const int width = pyr.width(1);
-  for (int q = 0; q < 2; ++q) {
-    const int lq = (q - x0) & 1;  // the first lane of phase q
-    const float* c0 = pyr.color(1).ptr<float>(y0 >> 1) + ((x0 + lq) >> 1);
-    F rgb[3];
-    SumBaseKernel<kLanes / 2>(wb.phase[y0 & 1][q], c0, c0 + width, c0 + 2 * width, rgb);
-    for (int ch = 0; ch < 3; ++ch)
-      for (int l = 0; l < kLanes / 2; ++l) sum[ch * kLanes + lq + 2 * l] = rgb[ch][l];
-  }
 }
 
 // The slice h .. h + W - 1 of a packet of kLanes adjacent pixels from
@@ -980,22 +757,17 @@ struct UntouchedMemo {
   }
 };
 
-// `whole1`: the packet's level-1 summed beams (SeeWholeLevel1), when its
-// kernel is on level 1.
 template <int W>
 LGTSIM_INLINE void GatherSlice(const GatherContext& g, int cx, int cy, int h, int k0, int k1,
-                               UntouchedMemo& untouched, const float* whole1, float* out) {
+                               UntouchedMemo& untouched, float* out) {
   using V = Slice<W>;
   using F = typename V::F;
   const PlanePyramid& pyr = g.pyramid;
-  const int pad = pyr.pad(), x0 = cx + pad, y0 = cy + pad, pixel = y0 * pyr.index().cols + x0 + h;
+  const int packet = (cy + pyr.pad()) * pyr.index().cols + cx + pyr.pad(), pixel = packet + h;
   const WholeBeams& wb = g.whole[k0 * pyr.plane_count() + k1];
   F acc[3] = {}, center[3];
-  if (wb.level == 1)
-    for (int ch = 0; ch < 3; ++ch) acc[ch] = V::Load(whole1 + ch * kLanes + h);
-  else
-    SeeWhole<W>(g, wb, x0, y0, h, acc);
-  for (int ch = 0; ch < 3; ++ch) center[ch] = V::Load(pyr.channel(ch).ptr<float>(y0) + x0 + h);
+  SeeWhole<W>(g, wb, pixel, acc);
+  for (int ch = 0; ch < 3; ++ch) center[ch] = V::Load(g.channel[ch] + pixel);
   const F zero = {}, one = zero + 1.f, eps = zero + 1e-7f;
   for (const int r : wb.rest) {
     const float weight = g.rays.weight[r];
@@ -1007,13 +779,13 @@ LGTSIM_INLINE void GatherSlice(const GatherContext& g, int cx, int cy, int h, in
       if (st.level == 0)
         SeeBase<W>(g, st, k0, k1, pixel, s);
       else
-        SeeLevel<W>(pyr, st, k0, k1, x0, y0, h, s);
+        SeeLevel<W>(g, st, k0, k1, pixel, s);
     };
     for (int gi = g.rays.group_begin[r]; gi < g.rays.group_begin[r + 1]; ++gi) {
       const Step& st = g.steps[gi];
       if (st.last < k0) continue;                          // nearer than every plane in reach
       const bool whole = st.first <= k0 && st.last >= k1;  // every tap hits (a level kept per beam)
-      if (!whole && st.last < k1 && untouched.Of(gi, [&] { return Untouched(pyr, st, x0, y0); })) {
+      if (!whole && st.last < k1 && untouched.Of(gi, [&] { return Untouched(g, st, packet); })) {
         pending = gi;
         continue;
       }
@@ -1054,11 +826,7 @@ LGTSIM_INLINE void GatherPacketOf(const GatherContext& g, int cx, int cy, int la
   const auto [k0, k1] = PacketPlanes(g, cx, cy, lanes);
   thread_local UntouchedMemo untouched;
   untouched.known.assign(g.steps.size(), -1);
-  const PlanePyramid& pyr = g.pyramid;
-  const WholeBeams& wb = g.whole[k0 * pyr.plane_count() + k1];
-  float whole1[3 * kLanes];
-  if (wb.level == 1) SeeWholeLevel1(g, wb, cx + pyr.pad(), cy + pyr.pad(), whole1);
-  for (int h = 0; h < kLanes; h += W) GatherSlice<W>(g, cx, cy, h, k0, k1, untouched, whole1, out);
+  for (int h = 0; h < kLanes; h += W) GatherSlice<W>(g, cx, cy, h, k0, k1, untouched, out);
 }
 void GatherPacket(const GatherContext& g, int cx, int cy, int lanes, float* out) {
   GatherPacketOf<kLanes / 2>(g, cx, cy, lanes, out);
@@ -1145,10 +913,8 @@ cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const 
       used[k0 * np + k1] = 1;
     }
   std::vector<WholeBeams> whole(size_t(np) * np);
-  std::vector<int> strides{pyramid.index().cols};
-  for (int L = 1; L <= pyramid.levels(); ++L) strides.push_back(int(pyramid.color(L).step1()));
   tbb::parallel_for(0, np * np, [&](int i) {
-    if (used[i]) whole[i] = MakeWholeBeams(rays, steps, i / np, i % np, strides, pyramid.pad());
+    if (used[i]) whole[i] = MakeWholeBeams(rays, steps, i / np, i % np, pyramid.index().cols);
   });
   for (int ch = 0; ch < 3; ++ch)
     Require(pyramid.channel(ch).isContinuous() && pyramid.plane_map().isContinuous(),
@@ -1161,7 +927,8 @@ cv::Mat GatherFootprints(const FootprintRays& rays, const cv::Mat& color, const 
       first_plane,
       last_plane,
       pyramid.plane_map().ptr<float>(),
-      {pyramid.channel(0).ptr<float>(), pyramid.channel(1).ptr<float>(), pyramid.channel(2).ptr<float>()}};
+      {pyramid.channel(0).ptr<float>(), pyramid.channel(1).ptr<float>(), pyramid.channel(2).ptr<float>()},
+      pyramid.plane_map().total()};
   cv::Mat out(window.size(), CV_32FC3);
   tbb::parallel_for(tbb::blocked_range<int>(0, window.height), [&](const tbb::blocked_range<int>& rows) {
     float packet[3 * kLanes];

@@ -7,9 +7,11 @@
 // exactly up to the cells the rim cuts. At the plane of dioptric distance D_k
 // a cell's rays cover a footprint around the ray's (fractional, unrounded)
 // offset; the footprint is approximated by an axis-aligned box of the cell's
-// extent, and the plane images are box-filtered over it: exactly for
-// footprints under a pixel, and from a box pyramid of the plane stack (the
-// level whose texels are at least as large as the footprint) above that.
+// extent, and the plane images are box-filtered over it: by linear
+// interpolation of the pixels for footprints under 2 px, and above that of
+// the box means of the plane stack at the level whose boxes are 1/2 to 1 of
+// the footprint, sampled 2^L px apart from each pixel (the levels are not
+// decimated, so the image is shift-invariant).
 // A ray becomes a beam with a transmission t (1 at the pupil). At plane k the
 // filtered footprint has a fraction A on plane k (hit), N on nearer planes
 // (the optics model's disocclusion: the parent footprint's mean colour), and
@@ -25,8 +27,8 @@
 // The cost per pixel is rays x groups visited, independent of the blur once
 // the lattice is capped (ChooseLattice). The beams a packet of 16 pixels sees
 // wholly hit (their group holds every plane within the packet's reach) are
-// summed into one kernel per packet type, so they cost one read of the
-// colour per tap of the kernel, not per beam.
+// summed into one kernel, so they cost one read of the colour per tap of
+// the kernel, not per beam.
 #pragma once
 #include <opencv2/core.hpp>
 #include <vector>
@@ -77,6 +79,9 @@ struct FootprintGroup {
 // footprint moves across the planes of one group at pyramid level 0; at level
 // L it is 2^L times this (a fixed fraction of the texel).
 inline constexpr double kPlaneMergePx = 0.5;
+// A plane whose every footprint lies within a disc of this diameter (pixels)
+// about the pixel is in focus: it is never merged with another plane.
+inline constexpr double kInFocusPx = 0.1;
 
 struct FootprintRays {
   int radius_steps = 0;
@@ -108,14 +113,16 @@ FootprintRays MakeFootprintRays(const Eye& eye, int radius_steps, const DepthPla
 
 // The plane stack as the footprint gather reads it, padded by `pad` pixels
 // on every side by the border rule: the plane map (bytes, and floats for the
-// kernel's vector loads) and the colour channels
-// (level 0), and a box pyramid: for each level L >= 1 and plane k below the
-// farthest, the 2^L x 2^L means of [plane <= k] and I [plane <= k]
-// (cumulative, so a group of planes first .. last is two lookups), and the
-// means of I. Eye-independent: built once per scene, plane stack and border (a pad of
-// at least FootprintPad(rays)). Only the (level, plane) pairs in `wanted`
-// are built (wanted[L - 1][k]; empty: all), as a beam's group reads the
-// planes before its first and at its last plane only (PyramidPlanesFor).
+// kernel's vector loads) and the colour channels (level 0), and box levels:
+// for each level L >= 1, at every padded pixel, the means over its 2^L x 2^L
+// box of [plane <= k] and I [plane <= k] for each plane k below the farthest
+// (cumulative, so a group of planes first .. last is two lookups), and of I.
+// The levels are not decimated, so a footprint reads the same offsets from
+// every pixel and the image moves with its input. Eye-independent: built
+// once per scene, plane stack and border (a pad of at least
+// FootprintPad(rays)). Only the (level, plane) pairs in `wanted` are built
+// (wanted[L - 1][k]; empty: all), as a beam's group reads the planes before
+// its first and at its last plane only (PyramidPlanesFor).
 using PyramidPlanes = std::vector<std::vector<bool>>;
 class PlanePyramid {
  public:
@@ -129,10 +136,10 @@ class PlanePyramid {
   const cv::Mat& index() const { return index_; }          // CV_8UC1, padded
   const cv::Mat& plane_map() const { return plane_map_; }  // the same as CV_32FC1 (one vector load per tap)
   const cv::Mat& channel(int c) const { return channels_[c]; }  // CV_32FC1 R, G, B, padded
-  // Level L >= 1, planar (CV_32FC1 rows of width(L) texels per channel, side
-  // by side, with floats to spare at the end): Q, S r, S g, S b of
+  // Level L >= 1, one continuous CV_32FC1 Mat of the channels one under the
+  // other, each the padded image's size (the mean over the box of pixels
+  // p - 2^(L-1) .. p + 2^(L-1) - 1 at pixel p): Q, S r, S g, S b of
   // [plane <= k], k < plane_count() - 1; r, g, b of the mean colour.
-  int width(int level) const { return widths_[level - 1]; }
   const cv::Mat& plane(int level, int k) const { return planes_[level - 1][k]; }
   bool has(int level, int k) const { return !planes_[level - 1][k].empty(); }
   // Whether every pair in `wanted` is built; the built pairs (for a rebuild).
@@ -148,7 +155,6 @@ class PlanePyramid {
   std::vector<cv::Mat> channels_;
   std::vector<std::vector<cv::Mat>> planes_;
   std::vector<cv::Mat> color_;
-  std::vector<int> widths_;
 };
 
 // The footprint gather over `window` (empty = whole image) of the scene the

@@ -8,6 +8,7 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "core/timer.h"
+#include "core/zernike.h"
 
 namespace lgtsim {
 
@@ -20,7 +21,7 @@ double MaxBlurPx(const Eye& eye, const DepthPlanes& planes, double focal_px) {
 FootprintRays FootprintRaysFor(const Eye& eye, const DepthPlanes& planes, double focal_px, int lattice_radius,
                                double plane_merge_px) {
   const int n = lattice_radius > 0 ? lattice_radius
-                : eye.higher_order ? kHigherOrderLattice
+                : eye.higher_order && HasOrderAboveTwo(*eye.higher_order) ? kHigherOrderLattice
                                    : ChooseLattice(MaxBlurPx(eye, planes, focal_px));
   return MakeFootprintRays(eye, n, planes, focal_px, plane_merge_px);
 }
@@ -100,9 +101,15 @@ bool Renderer::EnsurePyramid() {
     return false;
   const int grown_levels = pyramid_ ? std::max(levels, pyramid_->levels()) : levels;
   const int grown_need = pyramid_ ? std::max(need, pyramid_->pad()) : need;
-  // The first pyramid holds only the planes these rays' groups read; a
-  // Renderer that needs more serves many eyes, so a grown one holds them all.
-  const PyramidPlanes grown = pyramid_ ? PyramidPlanes{} : wanted;
+  // The pyramid holds the planes these rays' groups read and those it held
+  // (a level is the padded image's size for each plane, so not all of them).
+  PyramidPlanes grown(grown_levels, std::vector<bool>(std::max(0, stack_.count() - 1), false));
+  auto add = [&](const PyramidPlanes& p) {
+    for (size_t L = 0; L < p.size(); ++L)
+      for (size_t k = 0; k < p[L].size(); ++k) grown[L][k] = grown[L][k] || p[L][k];
+  };
+  add(wanted);
+  if (pyramid_) add(pyramid_->built());
   pyramid_.reset();  // free the old one before building the larger
   pyramid_.emplace(source_, stack_, grown_levels, AlignedPad(grown_need, grown_levels), settings_.border,
                    grown);

@@ -47,6 +47,9 @@ lgtsim_test(eye_test eye_test.cpp)
 target_link_libraries(eye_test PRIVATE lgtsim_validate lgtsim_cli)
 lgtsim_test(footprint_test footprint_test.cpp)
 target_link_libraries(footprint_test PRIVATE lgtsim_raytrace lgtsim_validate)
+# The default against analytic answers: focus, shift, centroids, tilt.
+lgtsim_test(physics_test physics_test.cpp)
+target_link_libraries(physics_test PRIVATE lgtsim_validate)
 # Higher-order aberrations; prysm (tests/python/prysm_psf.py) is the reference.
 lgtsim_test(hoa_test hoa_test.cpp)
 target_link_libraries(hoa_test PRIVATE lgtsim_raytrace lgtsim_validate)
