@@ -128,7 +128,7 @@ void GroupPlanes(FootprintRays& rays, int r) {
   }
 }
 
-void MatchLevelZeroSpread(FootprintRays& rays, int k);
+void MatchSpread(FootprintRays& rays, int k);
 }  // namespace
 
 FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes, double focal_px,
@@ -191,7 +191,7 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
       const Footprint& f = out.footprint[size_t(r) * np + k];
       reach = std::max({reach, std::abs(f.ox) + f.wx / 2.0, std::abs(f.oy) + f.wy / 2.0});
     }
-    if (level == 0) MatchLevelZeroSpread(out, k);
+    MatchSpread(out, k);
     // merge_px times the power of two at or below the widest footprint
     // (2^L on level L >= 1, finer on level 0), at least merge_px / 8: a
     // fixed fraction of the beams' size, so that a plane in focus is moved
@@ -216,28 +216,48 @@ namespace {
 // continuous CV_32FC1 Mat of `channels` times the padded image's rows. A
 // footprint then reads the same offsets from every pixel, so its image moves
 // with its input (a decimated pyramid moves a point to its texel's centre).
-// Level 1 comes from the pixels (`value(x, y, c)`), level L from L - 1 as
-// the mean of its four boxes, 2^(L-2) px from p on each axis (a trous): the
-// same additions in the same order at every pixel, whatever the threads.
-// Rows and columns beyond the padded image repeat its last (no footprint
-// reads there: the pad covers their reach).
+// Level 1 comes from the pixels, level L from L - 1 as the mean of its four
+// boxes, 2^(L-2) px from p on each axis (a trous): the same additions in the
+// same order at every pixel, whatever the threads. Rows and columns beyond
+// the padded image repeat its last (no footprint reads there: the pad covers
+// their reach). Hand-written: OpenCV's boxFilter keeps running sums whose
+// rounding depends on where its threads' stripes begin.
+//
+// out[x] = 0.25 (a[x - h] + a[x + h] + b[x - h] + b[x + h]) over `cols`,
+// the indices clamped to the row; `lo` = h here, h = 1/2 read as x - 1, x.
+// The clamp-free middle is its own loop so that it vectorises.
+inline void QuadMean(const float* a, const float* b, float* out, int cols, int lo, int hi) {
+  auto at = [&](int x) {
+    const int xa = std::max(x - lo, 0), xb = std::min(x + hi, cols - 1);
+    out[x] = 0.25f * (a[xa] + a[xb] + b[xa] + b[xb]);
+  };
+  const int x0 = std::min(lo, cols), x1 = std::max(x0, cols - hi);
+  for (int x = 0; x < x0; ++x) at(x);
+  for (int x = x0; x < x1; ++x) out[x] = 0.25f * (a[x - lo] + a[x + hi] + b[x - lo] + b[x + hi]);
+  for (int x = x1; x < cols; ++x) at(x);
+}
+
 // Level 1 of `channels` planes that `row(y, c)` gives (floats, `cols` a
-// row), each value times the row's mask (`mask(y)`: 1 or 0 per pixel; null
-// for none).
+// row), each value times the row's mask (`mask(y)`, 1 or 0 per pixel) when
+// `masked`.
 template <class Row, class Mask>
-cv::Mat BoxLevel1(int rows, int cols, int channels, Row row, Mask mask) {
+cv::Mat BoxLevel1(int rows, int cols, int channels, Row row, Mask mask, bool masked) {
   cv::Mat out(channels * rows, cols, CV_32FC1);
   tbb::parallel_for(0, rows, [&](int y) {
     const int ya = std::max(y - 1, 0);
-    const float *m0 = mask(ya), *m1 = mask(y);
+    std::vector<float> a(cols), b(cols);
     for (int c = 0; c < channels; ++c) {
       const float *r0 = row(ya, c), *r1 = row(y, c);
-      float* o = out.ptr<float>(c * rows + y);
-      for (int x = 0; x < cols; ++x) {
-        const int xa = std::max(x - 1, 0);
-        o[x] = m0 ? 0.25f * (m0[xa] * r0[xa] + m0[x] * r0[x] + m1[xa] * r1[xa] + m1[x] * r1[x])
-                  : 0.25f * (r0[xa] + r0[x] + r1[xa] + r1[x]);
+      if (masked) {
+        const float *m0 = mask(ya), *m1 = mask(y);
+        for (int x = 0; x < cols; ++x) {
+          a[x] = m0[x] * r0[x];
+          b[x] = m1[x] * r1[x];
+        }
+        r0 = a.data();
+        r1 = b.data();
       }
+      QuadMean(r0, r1, out.ptr<float>(c * rows + y), cols, 1, 0);
     }
   });
   return out;
@@ -247,15 +267,8 @@ cv::Mat BoxLevelUp(const cv::Mat& in, int rows, int cols, int channels, int leve
   cv::Mat out(in.size(), CV_32FC1);
   tbb::parallel_for(0, rows, [&](int y) {
     const int ya = std::max(y - h, 0), yb = std::min(y + h, rows - 1);
-    for (int c = 0; c < channels; ++c) {
-      const float* r0 = in.ptr<float>(c * rows + ya);
-      const float* r1 = in.ptr<float>(c * rows + yb);
-      float* o = out.ptr<float>(c * rows + y);
-      for (int x = 0; x < cols; ++x) {
-        const int xa = std::max(x - h, 0), xb = std::min(x + h, cols - 1);
-        o[x] = 0.25f * (r0[xa] + r0[xb] + r1[xa] + r1[xb]);
-      }
-    }
+    for (int c = 0; c < channels; ++c)
+      QuadMean(in.ptr<float>(c * rows + ya), in.ptr<float>(c * rows + yb), out.ptr<float>(c * rows + y), cols, h, h);
   });
   return out;
 }
@@ -283,7 +296,7 @@ PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int le
   if (levels == 0) return;
   const int rows = padded_color.rows, cols = padded_color.cols;
   auto colour_row = [&](int y, int c) { return channels_[c].ptr<float>(y); };
-  color_.push_back(BoxLevel1(rows, cols, 3, colour_row, [](int) { return (const float*)nullptr; }));
+  color_.push_back(BoxLevel1(rows, cols, 3, colour_row, [](int) { return (const float*)nullptr; }, false));
   for (int L = 2; L <= levels; ++L) color_.push_back(BoxLevelUp(color_.back(), rows, cols, 3, L));
   auto want = [&](int L, int k) {
     return wanted.empty() || (k < int(wanted[L - 1].size()) && wanted[L - 1][k]);
@@ -301,7 +314,7 @@ PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int le
     auto row = [&](int y, int c) { return c == 0 ? mask.ptr<float>(y) : channels_[c - 1].ptr<float>(y); };
     // Q = the mean of the mask (times itself), S = the mean of I times it.
     auto masked = [&](int y) { return static_cast<const float*>(mask.ptr<float>(y)); };
-    cv::Mat level = BoxLevel1(rows, cols, 4, row, masked);
+    cv::Mat level = BoxLevel1(rows, cols, 4, row, masked, true);
     for (int L = 1; L <= top; ++L) {
       if (L > 1) level = BoxLevelUp(level, rows, cols, 4, L);
       if (want(L, k)) planes_[L - 1][k] = level;
@@ -369,12 +382,13 @@ double TentSpread(double x, double w) {
 // The interpolation's spread adds to the blur's, and the image's pixels are
 // already box means of the scene, so a small blur came out too wide:
 // against Mitsuba's thin lens a 0.54 px blur was further from the truth than
-// no blur at all (tests/reference). On a level-0 plane the beams' offsets
-// and widths are therefore scaled about their centroid, per axis, by the s
-// in [0, 1] at which the beams' total second moment, interpolation
-// included, equals the pupil's alone, sum w_r ((o_r - m)^2 + w_r^2 / 12).
-// The cells still tile the (smaller) disc and every weight stays >= 0, so
-// the disocclusion rule and the cost are unchanged; at large blurs s -> 1.
+// no blur at all (tests/reference); on level L the samples' own boxes add
+// theirs. On every plane the beams' offsets and widths are therefore scaled
+// about their centroid, per axis, by the s in [0, 1] at which the beams'
+// total second moment, interpolation and boxes included, equals the
+// pupil's alone, sum w_r ((o_r - m)^2 + w_r^2 / 12). The cells still tile
+// the (smaller) disc and every weight stays >= 0, so the disocclusion rule
+// and the cost are unchanged; at large blurs s -> 1.
 // Returns the centroid and s applied.
 std::pair<double, double> MatchAxisSpread(FootprintRays& rays, int k, bool y_axis) {
   const int nr = rays.ray_count(), np = rays.plane_count;
@@ -390,11 +404,18 @@ std::pair<double, double> MatchAxisSpread(FootprintRays& rays, int k, bool y_axi
   for (int r = 0; r < nr; ++r) mean += rays.weight[r] * o(r);
   for (int r = 0; r < nr; ++r)
     target += rays.weight[r] * ((o(r) - mean) * (o(r) - mean) + w(r) * w(r) / 12.0);
+  // A beam's own spread: the interpolation's, and on level L (samples n =
+  // 2^L px apart) the samples' n-px boxes, (n^2 - 1) / 12.
+  const int level = rays.footprint[k].level;
+  const double n = std::ldexp(1.0, level), box = (n * n - 1) / 12;
+  auto own = [&](double x, double width) {
+    return level == 0 ? TentSpread(x, width) : n * n * TentSpread((x + 0.5) / n, width / n) + box;
+  };
   auto spread = [&](double s) {
     double m2 = 0;
     for (int r = 0; r < nr; ++r) {
       const double d = s * (o(r) - mean);
-      m2 += rays.weight[r] * (d * d + TentSpread(mean + d, s * w(r)));
+      m2 += rays.weight[r] * (d * d + own(mean + d, s * w(r)));
     }
     return m2;
   };
@@ -409,7 +430,7 @@ std::pair<double, double> MatchAxisSpread(FootprintRays& rays, int k, bool y_axi
   }
   return {mean, s};
 }
-void MatchLevelZeroSpread(FootprintRays& rays, int k) {
+void MatchSpread(FootprintRays& rays, int k) {
   CrossingScale& c = rays.crossing_scale[k];
   std::tie(c.centre_x, c.scale_x) = MatchAxisSpread(rays, k, false);
   std::tie(c.centre_y, c.scale_y) = MatchAxisSpread(rays, k, true);

@@ -96,7 +96,7 @@ struct FootprintRays {
   std::vector<FootprintGroup> groups;  // ray r's are groups[group_begin[r]] .. groups[group_begin[r + 1] - 1]
   std::vector<int> group_begin;        // ray_count() + 1 entries
   // Per plane, the spread match applied to the beams' offsets and widths
-  // (level-0 planes; the identity above; docs/model-choices.md): what
+  // (docs/model-choices.md; the identity at large blurs): what
   // `trace --match-spread` reads its crossings by (TraceSettings::crossing_scale).
   std::vector<CrossingScale> crossing_scale;
   int ray_count() const { return static_cast<int>(weight.size()); }

@@ -125,16 +125,20 @@ TEST(FootprintPsf, EllipseHasTheMeridians) {
   // S = 1, C = 2 at display axis 30: a point at 1 + 6/4 D has blur diameters
   // f A |D - S| = 6 px along 30 degrees and f A |D - S - C| = 2 px across,
   // convolved with the tent. Major axis within 3 %, orientation within 2
-  // degrees; the minor axis within 6 %: footprints are boxes along the
+  // degrees; the minor axis within 9 %: footprints are boxes along the
   // display axes, so an oblique ellipse's narrow side is widened by about a
-  // cell (measured +4.8 % with the default lattice of radius 4).
+  // cell (+4.8 % with the default lattice of radius 4 on the decimated
+  // pyramid), and on level 1 the samples' 2 px boxes and their
+  // interpolation add about 0.7 px^2 in every direction, which the spread
+  // match (per display axis) cannot take out of an oblique minor axis:
+  // +8.1 % measured since the levels are not decimated.
   Eye e;
   e.refraction = {1, 2, 30};
   const double f = 4000, D = 1 + 24.0 / (f * 4e-3);
   const cv::Mat psf = RenderFootprintPointSpread(e, 0, D, f);
   const testing::Moments m = MeasureSpread(psf);
   EXPECT_NEAR(m.major_diameter / (4 * std::sqrt(24.0 * 24 / 16 + 1.0 / 6)), 1.0, 0.03);
-  EXPECT_NEAR(m.minor_diameter / (4 * std::sqrt(8.0 * 8 / 16 + 1.0 / 6)), 1.0, 0.06);
+  EXPECT_NEAR(m.minor_diameter / (4 * std::sqrt(8.0 * 8 / 16 + 1.0 / 6)), 1.0, 0.09);
   EXPECT_NEAR(m.major_angle_deg, 30, 2);
 }
 
@@ -500,16 +504,20 @@ TEST(FootprintRender, EqualsTheConvergedTraceOfItsOwnModel) {
   std::printf("depth edges: PSNR with the spread match %.2f dB, without %.2f dB\n", with, without);
   EXPECT_GE(with, 44);
   EXPECT_GE(with, without + 10);
-  // 3. The match acts on level-0 planes only: at S = 20 D (36 px of blur,
-  //    every plane on the pyramid) every scale is the identity, so the
-  //    option changes nothing there.
+  // 3. On the box levels the match takes out what the samples' boxes and
+  //    their interpolation add: at S = 20 D (36 px of blur, every plane on
+  //    level 1 or above) the scales are 0.976 (measured: about 5 % of the
+  //    variance). Bounds 0.95 to 0.995: the identity (no match, as the
+  //    box levels had before they were not decimated) fails.
   const FootprintRays large =
       FootprintRaysFor(Myope(20.0), tracer.planes(), banded.focal_px, 0, kPlaneMergePx);
   ASSERT_EQ(large.crossing_scale.size(), 14u);
   for (int k = 0; k < 14; ++k) {
     EXPECT_GE(large.footprint[k].level, 1) << k;
-    EXPECT_EQ(large.crossing_scale[k].scale_x, 1) << k;
-    EXPECT_EQ(large.crossing_scale[k].scale_y, 1) << k;
+    for (const double s : {large.crossing_scale[k].scale_x, large.crossing_scale[k].scale_y}) {
+      EXPECT_GE(s, 0.95) << k;
+      EXPECT_LE(s, 0.995) << k;
+    }
   }
 }
 
