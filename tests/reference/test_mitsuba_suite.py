@@ -73,8 +73,10 @@ SHORT_OF_TRACE = {
     ("halves", 3.0): "far focus away: 42.2 against 43.9 dB",
     ("halves", 10.0): "near focus away: 48.6 against 54.9 dB",
     ("halves", 30.0): "far focus away: 57.8 against 63.3 dB",
-    ("card", 0.5): "far focus (the card blurred by 0.5 px, grouped with the sharp background) away: 33.9 against "
-                   "58.6 dB",
+    # The card's texels are its pixels (48 over 48 px, edges on pixel boundaries): linear interpolation of
+    # such an image is the exact box filter of the shifted texture, and the spread match (up to -16 dB
+    # here, score_suite.py --departures) takes away what is not there to take.
+    ("card", 0.5): "far focus away: 33.9 against 58.6 dB",
     ("card", 1.0): "far focus away: 30.2 against 59.0 dB",
     ("card", 3.0): "far focus away: 40.7 against 59.1 dB",
     ("card", 10.0): "near focus away: 46.8 against 53.9 dB",
