@@ -1,4 +1,6 @@
 #include "app/cli_options.h"
+
+#include "app/cost_budget.h"
 #include "app/messages.h"
 
 #include <charconv>
@@ -380,6 +382,16 @@ void AddEyeOptions(CLI::App* app, EyeArgs& a) {
 }
 
 void AddRenderOptions(CLI::App* app, RenderArgs& a) {
+  app->add_option("--max-seconds", a.max_seconds,
+                  "refuse, before any work, a render estimated to take longer (app/cost_budget.h)")
+      ->check(InRange(1, 1e7, "s"))
+      ->capture_default_str()
+      ->group("Budget");
+  app->add_option("--max-memory", a.max_memory_gb,
+                  "refuse, before any work, a render estimated to need more (GB)")
+      ->check(InRange(0.1, 1e4, "GB"))
+      ->capture_default_str()
+      ->group("Budget");
   app->add_option(
          "--planes", a.planes,
          "depth planes, evenly spaced in diopters, or 'auto': the fewest that keep the blur-size error "
@@ -764,6 +776,9 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
   s.lattice_radius = ParseLattice(a.lattice);
   s.border = a.border == "mirror" ? BorderRule::kMirror : BorderRule::kClamp;
   s.plane_merge_px = a.plane_merge;
+  if (eye != nullptr)  // before any work: the estimate and the budget (app/cost_budget.h)
+    RequireWithinBudget("render", EstimateRender(s, scene, *eye), {a.max_seconds, a.max_memory_gb},
+                        "lower --planes, --rays or --lattice, or render a --crop");
   return s;
 }
 

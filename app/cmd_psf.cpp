@@ -7,6 +7,7 @@
 
 #include "app/cli_options.h"
 #include "app/commands.h"
+#include "app/cost_budget.h"
 #include "app/lca_render.h"
 #include "app/messages.h"
 #include "app/provenance.h"
@@ -16,6 +17,7 @@
 #include "core/timer.h"
 #include "core/worn_lens.h"
 #include "lgt/diffraction.h"
+#include "lgt/footprint_gather.h"
 #include "lgt/point_spread.h"
 
 namespace lgtsim::cli {
@@ -49,6 +51,21 @@ struct PsfCommand {
     const double D = notes.worn_lens ? RenderDiopters(object_D, *notes.worn_lens) : object_D;
     Require(lattice >= 0 && lattice <= 64, "--lattice must be 0 (auto) to 64 cells");
     const bool tree = gather == "tree";
+    // Before any work: the image's size from the largest ray offset, and the Airy kernels.
+    const double side = 2 * MaxRayOffsetPx(e, D, focal_px) + 3;
+    CostEstimate cost;
+    cost.bytes = side * side * 3 * 4 * 4;  // three channels and the working copies (and DFT) beside them
+    cost.seconds = side * side * (lca ? 3 : 1) *
+                   (tree ? rays : double(PupilCells(lattice ? lattice : 4).size())) / 1e9 * (tree ? 1 : 14);
+    char what[96];
+    std::snprintf(what, sizeof what, "a point spread image of %.0f x %.0f pixels", side, side);
+    cost.what = what;
+    if (diffraction) {
+      const CostEstimate airy = EstimateAiry(e.pupil_mm, focal_px);
+      cost.seconds += airy.seconds;
+      cost.what += " and " + airy.what;
+    }
+    RequireWithinBudget("psf", cost, {}, "lower --focal-px, the defocus or the pupil");
     const PupilGrid grid = tree ? MakePupilGrid(rays) : PupilGrid{};
     cv::Mat psf;
     if (tree) {

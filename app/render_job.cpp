@@ -2,6 +2,7 @@
 
 #include <chrono>
 
+#include "app/cost_budget.h"
 #include "app/lca_render.h"
 #include "app/messages.h"
 #include "app/provenance.h"
@@ -103,7 +104,11 @@ RenderOutcome RunRender(const RenderJob& job, SceneCache& cache) {
   const std::shared_ptr<const RgbdScene> loaded = cache.Get(job.scene, &o.load_ms);
   const auto start = std::chrono::steady_clock::now();
   const RgbdScene s = SceneForEye(*loaded, o.notes);
-  o.settings = MakeRenderSettings(job.model, s, &o.eye);
+  o.settings = MakeRenderSettings(job.model, s, &o.eye);  // refuses a render beyond the budget
+  if (job.diffraction)
+    RequireWithinBudget("render", EstimateAiry(o.eye.pupil_mm, s.focal_px),
+                        {job.model.max_seconds, job.model.max_memory_gb},
+                        "leave out --diffraction at this focal length");
   if (job.lca) Info("%s", LcaMessage().c_str());
   o.result = job.lca ? RenderWithLca(s, o.eye, o.settings) : Render(s, o.eye, o.settings);
   if (job.diffraction) {  // each channel at its primary's wavelength (core/chromatic_eye.h)

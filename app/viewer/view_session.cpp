@@ -22,8 +22,9 @@ namespace lgtsim::viewer {
 
 namespace {
 
-constexpr size_t kMaxValueChars = 200;  // a prescription is some 20 characters
-constexpr int kMaxPsfSide = 301;        // the PSF panel's largest image (odd: the point at its centre)
+constexpr size_t kMaxValueChars = 200;   // a prescription is some 20 characters
+constexpr double kMaxFrameSeconds = 20;  // the estimate a frame may have (MakeRenderSettings refuses beyond)
+constexpr int kMaxPsfSide = 301;         // the PSF panel's largest image (odd: the point at its centre)
 
 // The shortest text that reads back as `v` (0.1 stays "0.1").
 std::string Text(double v) {
@@ -75,6 +76,7 @@ void ParseAsFlags(const std::map<std::string, std::string>& values, cli::EyeArgs
   }
   Require(model.planes != "auto" && model.rays != "auto",
           "planes, rays: the viewer takes counts ('auto' is lgtsim render's)");
+  model.max_seconds = kMaxFrameSeconds;  // a frame, not a batch job: refused beyond (app/cost_budget.h)
 }
 
 // The object distance behind each displayed pixel: the input's depth, moved
