@@ -9,11 +9,13 @@ target_link_libraries(lgtsim PRIVATE lgtsim_calibration lgtsim_experiments)
 # lgtsim animate: MP4 through FFmpeg's libavformat, libavcodec and libswscale
 # (Debian's libavformat-dev, libavcodec-dev, libswscale-dev, libavutil-dev:
 # already installed as dependencies of libopencv-dev, whose video writer wraps
-# the same FFmpeg but cannot set the encoder's quality), GIFs through OpenImageIO.
+# the same FFmpeg but cannot set the encoder's quality), GIFs through giflib
+# (Debian's libgif-dev: one palette per frame, no transparency; see video_output.cpp).
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBAV REQUIRED IMPORTED_TARGET libavformat libavcodec libswscale libavutil)
+find_package(GIF 5 REQUIRED)
 target_sources(lgtsim PRIVATE cmd_animate.cpp video_output.cpp)
-target_link_libraries(lgtsim PRIVATE PkgConfig::LIBAV)
+target_link_libraries(lgtsim PRIVATE PkgConfig::LIBAV GIF::GIF)
 
 # lgtsim view (app/viewer/): needs Boost.Beast (header-only); without Boost the
 # command is there and says so.

@@ -146,7 +146,8 @@ std::vector<BatchJob> ParseManifest(const nlohmann::json& m, const std::string& 
 }
 
 std::vector<BatchJob> ReadManifest(const std::string& path) {
-  return ParseManifest(ReadJsonFile(path), fs::path(path).parent_path().string());
+  return AsInputError(
+      [&] { return ParseManifest(ReadJsonFile(path), fs::path(path).parent_path().string()); });
 }
 
 const char* Name(BatchJobResult::Status s) {

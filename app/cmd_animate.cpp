@@ -3,6 +3,8 @@
 // of its own eye flags (app/animation.h), rendered with one held plane stack
 // and pyramid (app/render_job.h's HeldSceneRenderer) and written as MP4, GIF
 // or PNG frames (app/video_output.h).
+#include <unistd.h>
+
 #include <chrono>
 #include <cstdio>
 #include <future>
@@ -54,7 +56,7 @@ struct AnimateCommand {
   SceneArgs scene;
   EyeArgs eye;
   RenderArgs model;
-  bool lca = false, diffraction = false, sweep = false, no_sidecar = false;
+  bool lca = false, diffraction = false, sweep = false, no_sidecar = false, progress = false;
   std::string focus_pull, pupil_change, keyframes;
   int frames = 48, threads = 0, quality = kDefaultVideoQuality;
   double fps = 24;
@@ -118,7 +120,7 @@ struct AnimateCommand {
     }
     Require(sub.get_option("--frames")->count() == 0,
             "--keyframes gives each segment's frames (\"frames\" or \"seconds\"): leave out --frames");
-    return KeyframePath(base, ReadJsonFile(keyframes), fps, keyframes);
+    return AsInputError([&] { return KeyframePath(base, ReadJsonFile(keyframes), fps, keyframes); });
   }
 
   // Every frame's eye, resolved before any render: a bad frame fails at once.
@@ -144,6 +146,9 @@ struct AnimateCommand {
     const double load_ms = MsSince(load_start);
     const std::vector<FrameEye> frame_eyes = ResolveFrames(PathFrames(sub, s));
     const int n = static_cast<int>(frame_eyes.size());
+    // A frame counter rewritten in place on a terminal; a line per frame in a
+    // log only when --progress asks for it.
+    const bool on_terminal = !Quiet() && ::isatty(STDERR_FILENO) == 1;
     HeldSceneRenderer held(std::move(s), model);
     std::vector<std::unique_ptr<FrameWriter>> writers;
     nlohmann::json frames_json = nlohmann::json::array();
@@ -182,10 +187,11 @@ struct AnimateCommand {
       frames_json.push_back({{"eye_flags", FlagList(f.flags)},
                              {"accommodation_D", f.eye.accommodation_D},
                              {"pupil_mm", f.eye.pupil_mm}});
-      if (!Quiet()) std::fprintf(stderr, "\ranimate: frame %d/%d", k + 1, n);
+      if (on_terminal) std::fprintf(stderr, "\ranimate: frame %d/%d", k + 1, n);
+      if (progress && !Quiet() && !on_terminal) std::fprintf(stderr, "animate: frame %d/%d\n", k + 1, n);
     }
     FinishWriting(writing);
-    if (!Quiet()) std::fprintf(stderr, "\n");
+    if (on_terminal) std::fprintf(stderr, "\n");
     const double total_ms = MsSince(start);
     for (double ms : output_ms) encode_ms += ms;
     nlohmann::json fields = CommandJson(sub, "animate", {"--output"});
@@ -209,8 +215,11 @@ struct AnimateCommand {
     for (size_t i = 0; i < outputs.size(); ++i) {
       fields["format"] = writers[i]->Format();
       fields["timings_ms"]["encode_this_output"] = output_ms[i];
-      if (!no_sidecar)
-        sidecars.push_back(WriteTextPending(SidecarOf(outputs[i]), Sidecar(fields).dump(2) + "\n"));
+      if (!no_sidecar) {
+        nlohmann::json side = Sidecar(fields);
+        AddRelativePaths(side, SidecarOf(outputs[i]));
+        sidecars.push_back(WriteTextPending(SidecarOf(outputs[i]), side.dump(2) + "\n"));
+      }
     }
     for (auto& w : writers) w->Commit();
     for (PendingFile& p : sidecars) p.Commit();  // last: a sidecar means its video is complete
@@ -277,6 +286,9 @@ void AddAnimateCommand(CLI::App& app) {
       ->required()
       ->group("Output");
   sub->add_flag("--no-sidecar", cmd->no_sidecar, "write no OUT.json beside each output")->group("Output");
+  sub->add_flag("--progress", cmd->progress,
+                "a line per frame on stderr when it is not a terminal (on a terminal a counter shows anyway)")
+      ->group("Output");
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd, sub] { cmd->Run(*sub); });
 }

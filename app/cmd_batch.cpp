@@ -65,9 +65,9 @@ struct BatchCommand {
     if (!failed.empty()) {
       std::string names;
       for (const std::string& n : failed) names += (names.empty() ? "" : ", ") + n;
-      throw Error("batch: " + std::to_string(failed.size()) + " of " + std::to_string(jobs.size()) +
-                  " jobs failed (" + names +
-                  "); the others are written, and a rerun redoes only the unfinished");
+      throw RunTimeError("batch: " + std::to_string(failed.size()) + " of " + std::to_string(jobs.size()) +
+                         " jobs failed (" + names +
+                         "); the others are written, and a rerun redoes only the unfinished");
     }
   }
 };
@@ -81,7 +81,7 @@ void AddBatchCommand(CLI::App& app) {
       "Render every job of a manifest (scenes x eyes, JSON; the README's `batch` entry and app/batch.h "
       "describe "
       "it) in one process: each scene is loaded once; a job whose output and sidecar exist is skipped "
-      "(resumable); a failed job is reported and the others run; exit status 2 when any failed.");
+      "(resumable); a failed job is reported and the others run; exit status 4 when any failed.");
   sub->add_option("manifest", cmd->manifest, "the manifest (JSON)")->required();
   sub->add_flag("--list", cmd->list, "print each job as its `lgtsim render` command line, and run nothing");
   AddThreadsOption(sub, cmd->threads);

@@ -51,7 +51,7 @@ struct Table2Command {
       o.photos[rows[0]] = {reference, capture};
     }
     if (!photos_dir.empty()) {
-      Require(fs::is_directory(photos_dir), "--photos '" + photos_dir + "' is not a folder");
+      RequireInput(fs::is_directory(photos_dir), "--photos '" + photos_dir + "' is not a folder");
       for (int r = 1; r <= 5; ++r) {
         const fs::path d = fs::path(photos_dir) / ("row" + std::to_string(r));
         const std::string ref = FindPhoto(d, "reference"), cap = FindPhoto(d, "capture");
@@ -66,10 +66,12 @@ struct Table2Command {
     }
     if (!layout_path.empty()) o.photo_layout = ReadChartLayout(layout_path);
     if (!corrections_dir.empty()) {
-      Require(fs::is_directory(corrections_dir), "--corrections '" + corrections_dir + "' is not a folder");
+      RequireInput(fs::is_directory(corrections_dir),
+                   "--corrections '" + corrections_dir + "' is not a folder");
       for (int r = 1; r <= 5; ++r) {
         const fs::path f = fs::path(corrections_dir) / ("row" + std::to_string(r) + ".json");
-        if (fs::is_regular_file(f)) o.corrections[r] = CorrectionsFromJson(ReadJsonFile(f.string()));
+        if (fs::is_regular_file(f))
+          o.corrections[r] = AsInputError([&] { return CorrectionsFromJson(ReadJsonFile(f.string())); });
       }
     }
     // The calibration fits each row's corrections (rows with --corrections files keep those).

@@ -3,7 +3,8 @@
 // against). A thin layer of subcommands over the libraries.
 //
 // Every failure, the command line's included, ends the same way: a message
-// "lgtsim: ..." on stderr that names the problem, and exit status 2.
+// "lgtsim: ..." on stderr that names the problem, and an exit status that
+// says its kind (kExitStatuses, printed by --help): 2 usage, 3 input, 4 run-time.
 #include <CLI/CLI.hpp>
 
 #include <csignal>
@@ -48,6 +49,14 @@ std::string UsageMessage(CLI::App& app, const CLI::ParseError& e) {
   return where + e.what();
 }
 
+// What --help says of the exit statuses (README "Exit status" says the same).
+constexpr const char* kExitStatuses =
+    "Exit status: 0 success; 2 usage error (an unknown flag, a bad or out-of-range value, a run refused as "
+    "too long, an output that names an input); 3 input error (an input file missing, unreadable, "
+    "truncated or malformed, or holding values lgtsim refuses); 4 run-time failure (a write that failed, "
+    "a full disk, out of memory). A signal ends it with 128 + the signal's number, leaving no partial "
+    "output.\n";
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -61,6 +70,7 @@ int main(int argc, char** argv) {
       "light-gathering trees (Cunha Lima et al.). Distances in metres, powers in diopters, the pupil in mm, "
       "angles in degrees."};
   app.require_subcommand(1);
+  app.footer(kExitStatuses);
   app.set_version_flag("--version", std::string("lgtsim ") + lgtsim::Version(), "print the version and exit");
   // --quiet before or after the command's name: the commands fall through to it.
   app.fallthrough();
@@ -91,13 +101,13 @@ int main(int argc, char** argv) {
     return 2;
   } catch (const lgtsim::Error& e) {
     std::fprintf(stderr, "lgtsim: %s\n", e.what());
-    return 2;
+    return lgtsim::ExitStatus(e.kind());
   } catch (const std::bad_alloc&) {
     std::fprintf(stderr, "lgtsim: out of memory\n");
-    return 2;
+    return lgtsim::ExitStatus(lgtsim::ErrorKind::kRunTime);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "lgtsim: error: %s\n", e.what());
-    return 2;
+    return lgtsim::ExitStatus(lgtsim::ErrorKind::kRunTime);
   }
   return 0;
 }

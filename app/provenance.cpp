@@ -2,8 +2,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <cstdlib>
 #include <ctime>
 #include <filesystem>
+#include <regex>
 
 #include "app/cli_options.h"
 #include "core/error.h"
@@ -33,6 +36,23 @@ std::string UtcNow() {
 }
 
 bool IsFlag(const CLI::Option* o) { return o->get_expected_max() == 0; }
+
+// An option's value as JSON: a number where the text is a decimal number
+// ("60" -> 60, "0.4" -> 0.4), else the text ("300,200,64,48", "auto").
+nlohmann::json ValueJson(const std::string& text) {
+  static const std::regex kNumber(R"([-+]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?)");
+  if (!std::regex_match(text, kNumber)) return text;
+  if (text.find_first_of(".eE") == std::string::npos && text.size() < 16) return std::stoll(text);
+  const double v = std::strtod(text.c_str(), nullptr);
+  return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(text);
+}
+
+nlohmann::json ValuesJson(const std::vector<std::string>& values) {
+  if (values.size() == 1) return ValueJson(values[0]);
+  nlohmann::json out = nlohmann::json::array();
+  for (const std::string& v : values) out.push_back(ValueJson(v));
+  return out;
+}
 }  // namespace
 
 std::string SidecarPath(const std::string& output) { return output + ".json"; }
@@ -48,7 +68,7 @@ nlohmann::json CommandJson(const CLI::App& app, const std::string& name,
       const std::string d = o->get_default_str();
       parameters[key] = IsFlag(o)   ? nlohmann::json(false)
                         : d.empty() ? nlohmann::json(nullptr)
-                                    : nlohmann::json(d);
+                                    : ValueJson(d);
       continue;
     }
     std::vector<std::string> values = o->results();
@@ -56,9 +76,7 @@ nlohmann::json CommandJson(const CLI::App& app, const std::string& name,
       for (std::string& v : values)
         if (!(flag == "--zernike" && ZernikePreset(v)))
           v = fs::absolute(v).lexically_normal().string();  // a preset is a name
-    parameters[key] = IsFlag(o)            ? nlohmann::json(true)
-                      : values.size() == 1 ? nlohmann::json(values[0])
-                                           : nlohmann::json(values);
+    parameters[key] = IsFlag(o) ? nlohmann::json(true) : ValuesJson(values);
     if (not_replayed.count(flag)) continue;
     if (IsFlag(o)) {
       command.push_back(flag);
@@ -115,6 +133,13 @@ nlohmann::json EyeJson(const Eye& e, const EyeNotes& n) {
   return j;
 }
 
+void AddRelativePaths(nlohmann::json& sidecar, const std::string& sidecar_path) {
+  if (!sidecar.contains("inputs")) return;
+  const fs::path dir = fs::absolute(sidecar_path).lexically_normal().parent_path();
+  for (auto& in : sidecar["inputs"])
+    if (in.contains("path")) in["path_from_sidecar"] = fs::path(in["path"]).lexically_relative(dir).string();
+}
+
 nlohmann::json Sidecar(nlohmann::json fields) {
   nlohmann::json j = {{"lgtsim_version", Version()}, {"sidecar_format", 1}, {"written_utc", UtcNow()}};
   j.update(fields);
@@ -132,6 +157,7 @@ std::vector<PendingFile> WriteImageWithSidecarPending(const std::string& path, c
                                                       bool write_sidecar) {
   nlohmann::json full = sidecar;
   full["output"] = fs::path(path).filename().string();
+  AddRelativePaths(full, SidecarPath(path));
   ImageMetadata metadata = {{"Software", std::string("lgtsim ") + Version()}};
   // The JSON in EXR, TIFF and PNG headers; not in JPEG's EXIF, where a few KB
   // of text pushes the image data out of the truncation check's reach.
@@ -149,11 +175,13 @@ void RequireInputsUnchanged(const nlohmann::json& sidecar, const std::string& fi
   if (!sidecar.contains("inputs")) return;
   for (const auto& in : sidecar["inputs"]) {
     const std::string path = in.value("path", "");
-    Require(fs::is_regular_file(path), "--from-sidecar '" + file + "': its input '" + path + "' is gone");
-    Require(Sha256File(path) == in.value("sha256", ""),
-            "--from-sidecar '" + file + "': its input '" + path +
-                "' changed since the sidecar was written (SHA-256 differs): the replay would not be the same "
-                "render");
+    RequireInput(fs::is_regular_file(path),
+                 "--from-sidecar '" + file + "': its input '" + path + "' is gone");
+    RequireInput(
+        Sha256File(path) == in.value("sha256", ""),
+        "--from-sidecar '" + file + "': its input '" + path +
+            "' changed since the sidecar was written (SHA-256 differs): the replay would not be the same "
+            "render");
   }
 }
 }  // namespace
@@ -174,8 +202,8 @@ std::vector<std::string> ExpandFromSidecar(const std::vector<std::string>& argv)
   while (sub < argv.size() && !argv[sub].empty() && argv[sub][0] == '-') ++sub;  // top-level flags (-q)
   Require(sub < at, "--from-sidecar follows the command's name: lgtsim render --from-sidecar FILE -o OUT");
   const nlohmann::json j = ReadJsonFile(file);
-  Require(j.contains("command") && j["command"].is_array() && !j["command"].empty(),
-          "--from-sidecar '" + file + "': not an lgtsim sidecar (no \"command\")");
+  RequireInput(j.contains("command") && j["command"].is_array() && !j["command"].empty(),
+               "--from-sidecar '" + file + "': not an lgtsim sidecar (no \"command\")");
   const std::vector<std::string> stored = j["command"].get<std::vector<std::string>>();
   Require(stored[0] == argv[sub],
           "--from-sidecar '" + file + "' records a '" + stored[0] + "' command, not '" + argv[sub] + "'");

@@ -32,7 +32,7 @@ struct EyeNotes;
 std::string SidecarPath(const std::string& output);
 
 // {"command": [NAME, flags and values as given, paths made absolute], "parameters":
-// {every option: its value, or its default}} of a parsed (sub)command;
+// {every option: its value, or its default, numbers as JSON numbers}} of a parsed (sub)command;
 // options in `not_replayed` (the outputs) are left out of "command".
 nlohmann::json CommandJson(const CLI::App& app, const std::string& name,
                            const std::set<std::string>& not_replayed);
@@ -43,6 +43,10 @@ nlohmann::json InputsJson(const std::vector<std::pair<std::string, std::string>>
 
 // The eye as simulated: refraction (paper sign), pupil, accommodation, worn lens, warnings.
 nlohmann::json EyeJson(const Eye& eye, const EyeNotes& notes);
+
+// Beside each input's absolute "path", its "path_from_sidecar": relative to
+// the folder of the sidecar at `sidecar_path` (a folder moved with its inputs).
+void AddRelativePaths(nlohmann::json& sidecar, const std::string& sidecar_path);
 
 // A sidecar's common fields: version, time of writing, and `fields` merged in.
 nlohmann::json Sidecar(nlohmann::json fields);

@@ -1,7 +1,6 @@
 #include "app/video_output.h"
 
-#include <OpenImageIO/filesystem.h>
-#include <OpenImageIO/imageio.h>
+#include <gif_lib.h>
 extern "C" {
 #include <libavcodec/avcodec.h>
 #include <libavformat/avformat.h>
@@ -12,13 +11,18 @@ extern "C" {
 #include <unistd.h>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
+#include <array>
 #include <cerrno>
+#include <climits>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <set>
 #include <vector>
 
+#include "app/messages.h"
 #include "core/error.h"
 #include "core/image.h"
 #include "core/text_io.h"
@@ -45,6 +49,13 @@ std::string Trimmed(std::string path) {
   return path;
 }
 
+// A number as it reads best: "24", "23.8".
+std::string ShortText(double v) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof buffer, "%.3g", v);
+  return buffer;
+}
+
 void CheckFrame(const cv::Mat& linear, cv::Size size, const std::string& target) {
   Require(linear.type() == CV_32FC3 && linear.size() == size,
           "animate: frame of " + std::to_string(linear.cols) + "x" + std::to_string(linear.rows) + " for '" +
@@ -59,18 +70,23 @@ void CheckFrame(const cv::Mat& linear, cv::Size size, const std::string& target)
 // could not be chosen through it. x264 at CRF 51 (100 - Q) / 100, 4:2:0,
 // limited-range BT.601 YUV tagged as such with sRGB transfer; without
 // libx264, MPEG-4 part 2 at qscale 1 + 30 (100 - Q) / 100. Odd widths and
-// heights lose their last column or row, as OpenCV's writer did (4:2:0 needs
-// even sizes).
+// heights are padded to even (4:2:0 needs even sizes) by repeating the last
+// column or row, said on stderr and in the format the sidecar records.
 class Mp4Writer final : public FrameWriter {
  public:
   Mp4Writer(const std::string& target, cv::Size size, double fps, int quality)
       : target_(target),
         tmp_(TemporaryPathFor(target).string()),
         size_(size),
-        coded_(size.width & ~1, size.height & ~1),
+        coded_((size.width + 1) & ~1, (size.height + 1) & ~1),
         pending_(tmp_, target) {
-    Require(coded_.width >= 2 && coded_.height >= 2,
-            "cannot write '" + target + "': an MP4 needs frames of at least 2x2 pixels");
+    if (coded_ != size_)
+      Info(
+          "animate: '%s' is %dx%d: the %dx%d frames are padded by repeating the last %s (4:2:0 needs even "
+          "sizes)\n",
+          target.c_str(), coded_.width, coded_.height, size_.width, size_.height,
+          coded_.width != size_.width ? (coded_.height != size_.height ? "column and row" : "column")
+                                      : "row");
     try {
       Open(fps, quality);
     } catch (...) {
@@ -81,7 +97,10 @@ class Mp4Writer final : public FrameWriter {
   ~Mp4Writer() override { Close(); }
   void Add(const cv::Mat& linear) override {
     CheckFrame(linear, size_, target_);
-    const cv::Mat rgb = EncodeEightBit(linear)(cv::Rect(cv::Point(0, 0), coded_));
+    cv::Mat rgb = EncodeEightBit(linear);
+    if (coded_ != size_)
+      cv::copyMakeBorder(rgb, rgb, 0, coded_.height - size_.height, 0, coded_.width - size_.width,
+                         cv::BORDER_REPLICATE);
     Check(av_frame_make_writable(frame_), "frame buffer");
     const uint8_t* src[1] = {rgb.data};
     const int stride[1] = {static_cast<int>(rgb.step[0])};
@@ -97,14 +116,17 @@ class Mp4Writer final : public FrameWriter {
     SyncFile();
     pending_.Commit();
   }
-  std::string Format() const override { return format_; }
+  std::string Format() const override {
+    if (coded_ == size_) return format_;
+    return format_ + ", padded to " + std::to_string(coded_.width) + "x" + std::to_string(coded_.height);
+  }
 
  private:
   void Check(int err, const char* what) const {
     if (err >= 0) return;
     char text[AV_ERROR_MAX_STRING_SIZE] = {};
     av_strerror(err, text, sizeof text);
-    throw Error("cannot write '" + target_ + "': FFmpeg " + what + ": " + text);
+    throw RunTimeError("cannot write '" + target_ + "': FFmpeg " + what + ": " + text);
   }
 
   // The temporary's data on disk before the rename (a late ENOSPC or EIO shows here).
@@ -113,7 +135,7 @@ class Mp4Writer final : public FrameWriter {
     const bool ok = fd >= 0 && ::fsync(fd) == 0;
     const int err = errno;
     if (fd >= 0) ::close(fd);
-    if (!ok) throw Error("cannot write '" + target_ + "': " + std::strerror(err));
+    if (!ok) throw RunTimeError("cannot write '" + target_ + "': " + std::strerror(err));
   }
 
   void Open(double fps, int quality) {
@@ -206,57 +228,141 @@ class Mp4Writer final : public FrameWriter {
   int64_t next_pts_ = 0;
 };
 
-// GIF frames encoded in memory (OpenImageIO's IOProxy) and written whole at
-// the end by WriteFileDurably: giflib's own file writes go unchecked.
+// giflib's median cut histograms 5 bits a channel and maps each pixel through
+// that 32x32x32 grid (about 7 levels of 255 off on Motorcycle); two k-means
+// (Lloyd) steps at 8 bits, each pixel to its nearest colour exactly, bring it
+// to about 3 (hand-written: neither giflib, OpenCV nor FFmpeg's libavcodec
+// offers a palette refinement).
+void RefinePalette(const std::vector<cv::Mat>& rgb, int count, std::vector<GifColorType>& colours,
+                   std::vector<GifByteType>& index) {
+  const size_t n = index.size();
+  std::vector<GifByteType> nearest(size_t{1} << 24);  // by colour: far fewer colours than pixels
+  std::vector<bool> known(size_t{1} << 24);
+  for (int step = 0; step < 3; ++step) {
+    std::fill(known.begin(), known.end(), false);
+    for (size_t i = 0; i < n; ++i) {
+      const int r = rgb[0].data[i], g = rgb[1].data[i], b = rgb[2].data[i];
+      const uint32_t key = (r << 16) | (g << 8) | b;
+      if (!known[key]) {
+        int best = INT32_MAX, best_c = 0;
+        for (int c = 0; c < count; ++c) {
+          const int dr = r - colours[c].Red, dg = g - colours[c].Green, db = b - colours[c].Blue;
+          const int d = dr * dr + dg * dg + db * db;
+          if (d < best) best = d, best_c = c;
+        }
+        nearest[key] = static_cast<GifByteType>(best_c);
+        known[key] = true;
+      }
+      index[i] = nearest[key];
+    }
+    if (step == 2) break;  // the last pass only maps
+    std::vector<std::array<double, 4>> sum(count, {0, 0, 0, 0});
+    for (size_t i = 0; i < n; ++i) {
+      std::array<double, 4>& s = sum[index[i]];
+      s[0] += rgb[0].data[i], s[1] += rgb[1].data[i], s[2] += rgb[2].data[i], s[3] += 1;
+    }
+    for (int c = 0; c < count; ++c)
+      if (sum[c][3] > 0)
+        colours[c] = {static_cast<GifByteType>(std::lround(sum[c][0] / sum[c][3])),
+                      static_cast<GifByteType>(std::lround(sum[c][1] / sum[c][3])),
+                      static_cast<GifByteType>(std::lround(sum[c][2] / sum[c][3]))};
+  }
+}
+
+// GIF through giflib: every frame a full, opaque image with its own palette
+// (giflib's median cut, GifQuantizeBuffer, refined), so that each frame decodes alike
+// (OpenImageIO's GIF writer makes the unchanged pixels of later frames
+// transparent: readers then give the first frame as a palette image, the rest
+// as RGBA). Delays are whole centiseconds: frame k lasts
+// round(100 (k + 1) / fps) - round(100 k / fps) cs, so 24 fps alternates 4 and
+// 5 cs (4, 4, 5, 4, 4, 4, ...) and plays 24 frames in exactly 1 s. Encoded
+// in memory, written whole at the end by WriteFileDurably (giflib's own file
+// writes go unchecked).
 class GifWriter final : public FrameWriter {
  public:
   GifWriter(const std::string& target, cv::Size size, double fps)
       : target_(target),
         tmp_(TemporaryPathFor(target).string()),
         pending_(tmp_, target),
-        spec_(size.width, size.height, 3, OIIO::TypeDesc::UINT8),
-        memory_(encoded_),
-        out_(OIIO::ImageOutput::create(target)) {
-    Require(out_ != nullptr,
-            "cannot write '" + target + "': this OpenImageIO has no GIF writer (" + OIIO::geterror() + ")");
-    Require(out_->supports("appendsubimage") != 0 && out_->supports("ioproxy") != 0,
-            "cannot write '" + target + "': this OpenImageIO's GIF writer cannot append frames in memory");
-    const int rate[2] = {static_cast<int>(std::lround(fps * 1000)), 1000};
-    spec_.attribute("FramesPerSecond", OIIO::TypeRational, rate);
-    spec_.attribute("oiio:Movie", 1);
-    void* proxy = &memory_;
-    spec_.attribute("oiio:ioproxy", OIIO::TypeDesc::PTR, &proxy);
+        size_(size),
+        fps_(fps) {
+    int err = 0;
+    gif_ = EGifOpen(&encoded_, &AppendBytes, &err);
+    if (gif_ == nullptr) throw RunTimeError("cannot write '" + target_ + "': " + GifErrorString(err));
+    EGifSetGifVersion(gif_, true);
+    Check(EGifPutScreenDesc(gif_, size.width, size.height, 8, 0, nullptr));
+    // The NETSCAPE2.0 application extension: loop forever.
+    static const GifByteType kNetscape[] = "NETSCAPE2.0";
+    static const GifByteType kLoop[] = {1, 0, 0};
+    Check(EGifPutExtensionLeader(gif_, APPLICATION_EXT_FUNC_CODE));
+    Check(EGifPutExtensionBlock(gif_, 11, kNetscape));
+    Check(EGifPutExtensionBlock(gif_, 3, kLoop));
+    Check(EGifPutExtensionTrailer(gif_));
   }
   ~GifWriter() override {
-    if (out_ && opened_) out_->close();
+    int err = 0;
+    if (gif_ != nullptr) EGifCloseFile(gif_, &err);
   }
   void Add(const cv::Mat& linear) override {
-    CheckFrame(linear, cv::Size(spec_.width, spec_.height), target_);
-    const cv::Mat rgb = EncodeEightBit(linear);
-    const bool ok =
-        out_->open(target_, spec_, opened_ ? OIIO::ImageOutput::AppendSubimage : OIIO::ImageOutput::Create) &&
-        out_->write_image(OIIO::TypeDesc::UINT8, rgb.data);
-    opened_ = true;
-    Require(ok, "cannot write '" + target_ + "': " + out_->geterror());
+    CheckFrame(linear, size_, target_);
+    std::vector<cv::Mat> rgb;
+    cv::split(EncodeEightBit(linear), rgb);  // contiguous planes
+    const int w = size_.width, h = size_.height;
+    std::vector<GifByteType> index(static_cast<size_t>(w) * h);
+    std::vector<GifColorType> colours(256);
+    int count = 256;
+    Check(
+        GifQuantizeBuffer(w, h, &count, rgb[0].data, rgb[1].data, rgb[2].data, index.data(), colours.data()));
+    RefinePalette(rgb, count, colours, index);
+    const std::unique_ptr<ColorMapObject, void (*)(ColorMapObject*)> map(
+        GifMakeMapObject(256, colours.data()), GifFreeMapObject);
+    if (map == nullptr) throw RunTimeError("cannot write '" + target_ + "': out of memory");
+    const int delay =
+        static_cast<int>(std::lround(100.0 * (frames_ + 1) / fps_) - std::lround(100.0 * frames_ / fps_));
+    ++frames_;
+    delays_.insert(delay);
+    GraphicsControlBlock gcb{DISPOSAL_UNSPECIFIED, false, delay, NO_TRANSPARENT_COLOR};
+    GifByteType ext[4];
+    EGifGCBToExtension(&gcb, ext);
+    Check(EGifPutExtension(gif_, GRAPHICS_EXT_FUNC_CODE, 4, ext));
+    Check(EGifPutImageDesc(gif_, 0, 0, w, h, false, map.get()));
+    for (int y = 0; y < h; ++y) Check(EGifPutLine(gif_, index.data() + static_cast<size_t>(y) * w, w));
   }
   void Commit() override {
-    const bool ok = out_->close();
-    opened_ = false;
-    Require(ok, "cannot write '" + target_ + "': " + out_->geterror());
+    int err = 0;
+    const int ok = EGifCloseFile(gif_, &err);
+    gif_ = nullptr;
+    if (ok != GIF_OK) throw RunTimeError("cannot write '" + target_ + "': " + GifErrorString(err));
     WriteFileDurably(
         tmp_, {std::string_view(reinterpret_cast<const char*>(encoded_.data()), encoded_.size())}, target_);
     pending_.Commit();
   }
-  std::string Format() const override { return "GIF"; }
+  std::string Format() const override {
+    std::string d;
+    for (int cs : delays_) d += (d.empty() ? "" : "/") + std::to_string(cs);
+    return "GIF (delays of " + d + " cs, " + ShortText(100.0 * frames_ / std::max(1, TotalCs())) + " fps)";
+  }
 
  private:
+  void Check(int status) const {
+    if (status == GIF_ERROR)
+      throw RunTimeError("cannot write '" + target_ + "': " + GifErrorString(gif_ ? gif_->Error : 0));
+  }
+  int TotalCs() const { return static_cast<int>(std::lround(100.0 * frames_ / fps_)); }
+  static int AppendBytes(GifFileType* gif, const GifByteType* data, int n) {
+    auto* out = static_cast<std::vector<GifByteType>*>(gif->UserData);
+    out->insert(out->end(), data, data + n);
+    return n;
+  }
+
   std::string target_, tmp_;
   PendingFile pending_;
-  OIIO::ImageSpec spec_;
-  std::vector<unsigned char> encoded_;
-  OIIO::Filesystem::IOVecOutput memory_;
-  std::unique_ptr<OIIO::ImageOutput> out_;
-  bool opened_ = false;
+  cv::Size size_;
+  double fps_;
+  std::vector<GifByteType> encoded_;
+  GifFileType* gif_ = nullptr;
+  int frames_ = 0;
+  std::set<int> delays_;
 };
 
 // PNG frames in a hidden temporary folder, renamed onto the target at the
@@ -284,13 +390,14 @@ class PngFolderWriter final : public FrameWriter {
       const std::string what = e.what();
       const size_t why = what.find("': ");
       throw Error("cannot write '" + target_ + "' (" + name +
-                  "): " + (why == std::string::npos ? what : what.substr(why + 3)));
+                      "): " + (why == std::string::npos ? what : what.substr(why + 3)),
+                  e.kind());
     }
   }
   void Commit() override {
     std::error_code ec;
     fs::rename(tmp_, target_, ec);  // onto a missing or empty folder
-    Require(!ec, "cannot write '" + target_ + "': " + ec.message());
+    if (ec) throw RunTimeError("cannot write '" + target_ + "': " + ec.message());
     done_ = true;
   }
   std::string Format() const override { return "PNG frames"; }

@@ -1,12 +1,11 @@
 // The files `lgtsim animate` writes its frames to, chosen by the output's
 // name: .mp4 through FFmpeg's libavcodec (H.264 by libx264 at a chosen
-// quality, else MPEG-4 part 2; 4:2:0), .gif through OpenImageIO (one subimage
-// per frame, "FramesPerSecond" and "oiio:Movie" set; GIF delays are whole
-// centiseconds), or a folder of PNG frames (a name ending in '/' or with no
-// extension: frame_00000.png ..., 8-bit sRGB exactly as `render -o x.png`
-// writes it). Each is written to a hidden temporary beside the target and
-// renamed into place by Commit, so a failure leaves no partial file and
-// never touches an existing one.
+// quality, else MPEG-4 part 2; 4:2:0, odd sizes padded to even), .gif through
+// giflib (each frame opaque with its own palette; delays are whole
+// centiseconds, alternated to average the asked rate), or a folder of PNG frames (a name ending in '/' or
+// with no extension: frame_00000.png ..., 8-bit sRGB exactly as `render -o x.png` writes it). Each is written
+// to a hidden temporary beside the target and renamed into place by Commit, so a failure leaves no partial
+// file and never touches an existing one.
 #pragma once
 #include <opencv2/core.hpp>
 

@@ -207,8 +207,8 @@ JpegDecoded DecodeJpegExactColour(const std::vector<uint8_t>& bytes, const std::
   cv::Size size;
   const bool decoded =
       DecodePlanes(bytes, err, planes, out.quantisation, size);  // before reading err.message
-  Require(decoded, name + " is not a readable JPEG: " + err.message);
-  Require(size.width > 0 && size.height > 0, name + " is an empty JPEG");
+  RequireInput(decoded, name + " is not a readable JPEG: " + err.message);
+  RequireInput(size.width > 0 && size.height > 0, name + " is an empty JPEG");
   std::vector<cv::Mat> full;
   for (const Plane& p : planes)
     full.push_back(UpsampleAxis(UpsampleAxis(p.samples, p.h_factor, true), p.v_factor,
@@ -232,7 +232,7 @@ JpegDecoded DecodeJpegExactColour(const std::vector<uint8_t>& bytes, const std::
 
 JpegDecoded ReadJpegExactColour(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
-  Require(in.good(), "cannot open JPEG '" + path + "'");
+  RequireInput(in.good(), "cannot open JPEG '" + path + "'");
   const std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   return DecodeJpegExactColour(bytes, "'" + path + "'");
 }

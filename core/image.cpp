@@ -87,8 +87,8 @@ NpyHeader ReadNpyHeader(const std::string& path, long long file_size) {
   char magic[10] = {};
   in.read(magic, 10);
   const std::string bad = "cannot read '" + path + "': ";
-  Require(in.gcount() == 10 && std::string(magic, 6) == "\x93NUMPY",
-          bad + "not a .npy file (no \\x93NUMPY magic)");
+  RequireInput(in.gcount() == 10 && std::string(magic, 6) == "\x93NUMPY",
+               bad + "not a .npy file (no \\x93NUMPY magic)");
   const int major = static_cast<unsigned char>(magic[6]);
   long long header_len = static_cast<unsigned char>(magic[8]) | (static_cast<unsigned char>(magic[9]) << 8);
   long long offset = 10;
@@ -99,8 +99,8 @@ NpyHeader ReadNpyHeader(const std::string& path, long long file_size) {
                   (static_cast<long long>(static_cast<unsigned char>(more[1])) << 24);
     offset = 12;
   }
-  Require(header_len > 0 && header_len < (1 << 20) && offset + header_len <= file_size,
-          bad + "truncated .npy header");
+  RequireInput(header_len > 0 && header_len < (1 << 20) && offset + header_len <= file_size,
+               bad + "truncated .npy header");
   std::string h(static_cast<size_t>(header_len), '\0');
   in.read(h.data(), header_len);
   NpyHeader n;
@@ -109,11 +109,12 @@ NpyHeader ReadNpyHeader(const std::string& path, long long file_size) {
     n.element_bytes = 4;
   else if (h.find("'<f8'") != std::string::npos)
     n.element_bytes = 8;
-  Require(n.element_bytes > 0,
-          bad + "a .npy image must hold little-endian float32 or float64 ('<f4', '<f8')");
-  Require(h.find("'fortran_order': False") != std::string::npos, bad + "a .npy image must be in C order");
+  RequireInput(n.element_bytes > 0,
+               bad + "a .npy image must hold little-endian float32 or float64 ('<f4', '<f8')");
+  RequireInput(h.find("'fortran_order': False") != std::string::npos,
+               bad + "a .npy image must be in C order");
   const auto open = h.find('(', h.find("'shape'")), close = h.find(')', open);
-  Require(open != std::string::npos && close != std::string::npos, bad + "no shape in the .npy header");
+  RequireInput(open != std::string::npos && close != std::string::npos, bad + "no shape in the .npy header");
   std::stringstream dims(h.substr(open + 1, close - open - 1));
   std::string item;
   while (std::getline(dims, item, ',')) {
@@ -123,43 +124,43 @@ NpyHeader ReadNpyHeader(const std::string& path, long long file_size) {
       d = std::stoll(item);
     } catch (const std::exception&) {
     }
-    Require(d > 0 && d <= (1LL << 31), bad + "bad .npy shape dimension '" + item + "'");
+    RequireInput(d > 0 && d <= (1LL << 31), bad + "bad .npy shape dimension '" + item + "'");
     n.shape.push_back(d);
   }
-  Require(n.shape.size() == 2 || (n.shape.size() == 3 && n.shape[2] <= 4),
-          bad + "a .npy image has shape (H, W) or (H, W, C) with C <= 4");
+  RequireInput(n.shape.size() == 2 || (n.shape.size() == 3 && n.shape[2] <= 4),
+               bad + "a .npy image has shape (H, W) or (H, W, C) with C <= 4");
   return n;
 }
 
 }  // namespace
 
 ImageFileInfo ProbeImage(const std::string& path) {
-  Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
+  RequireInput(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
   std::error_code ec;
   const long long size = static_cast<long long>(std::filesystem::file_size(path, ec));
-  Require(!ec, "cannot read '" + path + "': " + ec.message());
+  RequireInput(!ec, "cannot read '" + path + "': " + ec.message());
   if (Extension(path) == ".npy") {
     const NpyHeader n = ReadNpyHeader(path, size);
     ImageFileInfo info{static_cast<int>(n.shape[1]), static_cast<int>(n.shape[0]),
                        n.shape.size() == 3 ? static_cast<int>(n.shape[2]) : 1, true, n.element_bytes * 8};
     const long long pixels = n.shape[0] * n.shape[1];
-    Require(pixels <= kMaxImagePixels && pixels * info.channels * 4 <= kMaxImageBytes,
-            "cannot read '" + path + "': its header declares " + std::to_string(info.width) + "x" +
-                std::to_string(info.height) + ", over the limit of " + std::to_string(kMaxImagePixels) +
-                " pixels");
-    Require(size - n.data_offset >= pixels * info.channels * n.element_bytes,
-            "cannot read '" + path + "': truncated: the header declares more data than the file holds");
+    RequireInput(pixels <= kMaxImagePixels && pixels * info.channels * 4 <= kMaxImageBytes,
+                 "cannot read '" + path + "': its header declares " + std::to_string(info.width) + "x" +
+                     std::to_string(info.height) + ", over the limit of " + std::to_string(kMaxImagePixels) +
+                     " pixels");
+    RequireInput(size - n.data_offset >= pixels * info.channels * n.element_bytes,
+                 "cannot read '" + path + "': truncated: the header declares more data than the file holds");
     return info;
   }
   // Before OpenImageIO: its JPEG reader may fail on a truncated file's header
   // with libjpeg's text, which names no cause.
-  Require(!IsJpegPath(path) || JpegHasEnd(path, size),
-          "cannot read '" + path + "': truncated JPEG (no end-of-image marker)");
+  RequireInput(!IsJpegPath(path) || JpegHasEnd(path, size),
+               "cannot read '" + path + "': truncated JPEG (no end-of-image marker)");
   auto in = OIIO::ImageInput::open(path);
   if (!in) {
     const std::string why = OIIO::geterror();
-    throw Error("cannot read '" + path +
-                "': " + (why.empty() ? "not an image file this program reads" : why));
+    throw InputError("cannot read '" + path +
+                     "': " + (why.empty() ? "not an image file this program reads" : why));
   }
   const OIIO::ImageSpec& spec = in->spec();
   ImageFileInfo info;
@@ -170,27 +171,30 @@ ImageFileInfo ProbeImage(const std::string& path) {
   info.bits = static_cast<int>(spec.format.size() * 8);
   const std::string format = in->format_name();
   in->close();
-  Require(info.width > 0 && info.height > 0 && info.channels > 0, "cannot read '" + path + "': empty image");
+  RequireInput(info.width > 0 && info.height > 0 && info.channels > 0,
+               "cannot read '" + path + "': empty image");
   const long long pixels = static_cast<long long>(info.width) * info.height;
   const long long float_bytes = pixels * info.channels * 4;
   const std::string declared = std::to_string(info.width) + "x" + std::to_string(info.height) + " with " +
                                std::to_string(info.channels) + " channels";
-  Require(pixels <= kMaxImagePixels && float_bytes <= kMaxImageBytes,
-          "cannot read '" + path + "': its header declares " + declared + " (" + Bytes(float_bytes) +
-              " as float), over the limit of " + std::to_string(kMaxImagePixels) + " pixels and " +
-              Bytes(kMaxImageBytes));
+  RequireInput(pixels <= kMaxImagePixels && float_bytes <= kMaxImageBytes,
+               "cannot read '" + path + "': its header declares " + declared + " (" + Bytes(float_bytes) +
+                   " as float), over the limit of " + std::to_string(kMaxImagePixels) + " pixels and " +
+                   Bytes(kMaxImageBytes));
   const long long stored = pixels * info.channels * (info.bits / 8);
   if (format == "pfm") {
     const long long body = size - PfmHeaderBytes(path);
-    Require(body >= stored, "cannot read '" + path + "': truncated: its header declares " + declared + " (" +
-                                std::to_string(stored) + " bytes of pixels) but " +
-                                std::to_string(std::max(0LL, body)) + " bytes follow the header");
+    RequireInput(body >= stored, "cannot read '" + path + "': truncated: its header declares " + declared +
+                                     " (" + std::to_string(stored) + " bytes of pixels) but " +
+                                     std::to_string(std::max(0LL, body)) + " bytes follow the header");
   } else if (format == "png") {
-    Require(stored <= 1032 * size + (1 << 20),
-            "cannot read '" + path + "': its header declares " + declared + ", more than a " + Bytes(size) +
-                " PNG can hold (deflate compresses at most 1032:1): the file is corrupt or truncated");
+    RequireInput(stored <= 1032 * size + (1 << 20),
+                 "cannot read '" + path + "': its header declares " + declared + ", more than a " +
+                     Bytes(size) +
+                     " PNG can hold (deflate compresses at most 1032:1): the file is corrupt or truncated");
   } else if (format == "jpeg") {
-    Require(JpegHasEnd(path, size), "cannot read '" + path + "': truncated JPEG (no end-of-image marker)");
+    RequireInput(JpegHasEnd(path, size),
+                 "cannot read '" + path + "': truncated JPEG (no end-of-image marker)");
   }
   return info;
 }
@@ -219,7 +223,8 @@ cv::Mat LinearToSrgb(const cv::Mat& linear) {
 
 cv::Mat ReadNpy(const std::string& path) {
   const ImageFileInfo info = ProbeImage(path);
-  Require(Extension(path) == ".npy", "cannot read '" + path + "' as .npy: the name does not end in .npy");
+  RequireInput(Extension(path) == ".npy",
+               "cannot read '" + path + "' as .npy: the name does not end in .npy");
   std::error_code ec;
   const NpyHeader n = ReadNpyHeader(path, static_cast<long long>(std::filesystem::file_size(path, ec)));
   std::ifstream in(path, std::ios::binary);
@@ -233,7 +238,7 @@ cv::Mat ReadNpy(const std::string& path) {
     in.read(reinterpret_cast<char*>(d.data()), static_cast<std::streamsize>(count * 8));
     for (size_t i = 0; i < count; ++i) out.ptr<float>()[i] = static_cast<float>(d[i]);
   }
-  Require(static_cast<bool>(in), "cannot read '" + path + "': truncated .npy data");
+  RequireInput(static_cast<bool>(in), "cannot read '" + path + "': truncated .npy data");
   return out;
 }
 
@@ -242,15 +247,16 @@ cv::Mat ReadRaw(const std::string& path, bool integer_values) {
   if (Extension(path) == ".npy") return ReadNpy(path);
   auto in = OIIO::ImageInput::open(path);
   if (!in) {
-    throw Error("cannot read '" + path + "': " + OIIO::geterror());
+    throw InputError("cannot read '" + path + "': " + OIIO::geterror());
   }
   const OIIO::ImageSpec& spec = in->spec();
-  Require(spec.width > 0 && spec.height > 0 && spec.nchannels > 0, "cannot read '" + path + "': empty image");
+  RequireInput(spec.width > 0 && spec.height > 0 && spec.nchannels > 0,
+               "cannot read '" + path + "': empty image");
   cv::Mat out(spec.height, spec.width, CV_MAKETYPE(CV_32F, spec.nchannels));
   if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, out.ptr<float>())) {
     const std::string why = in->geterror();
-    throw Error("cannot read '" + path +
-                "': " + (why.empty() ? "the pixel data is truncated or corrupt" : why));
+    throw InputError("cannot read '" + path +
+                     "': " + (why.empty() ? "the pixel data is truncated or corrupt" : why));
   }
   if (integer_values && !spec.format.is_floating_point()) {
     const double full_scale = spec.format.basetype == OIIO::TypeDesc::UINT8 ? 255.0 : 65535.0;
@@ -285,7 +291,7 @@ cv::Mat ReadColor(const std::string& path) {
   for (int r = 0; r < rgb.rows; ++r) {
     const float* p = rgb.ptr<float>(r);
     for (int i = 0; i < rgb.cols * 3; ++i)
-      Require(std::isfinite(p[i]), "colour image '" + path + "' has a non-finite value");
+      RequireInput(std::isfinite(p[i]), "colour image '" + path + "' has a non-finite value");
   }
   return rgb;
 }
@@ -391,6 +397,12 @@ PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, boo
                        eight_bit ? OIIO::TypeDesc::UINT8 : OIIO::TypeDesc::FLOAT);
   if (ext == ".jpg" || ext == ".jpeg") spec.attribute("Compression", "jpeg:" + std::to_string(jpeg_quality));
   if (!eight_bit && ext == ".exr") spec.attribute("compression", "zip");
+  // Zip without OpenImageIO's default floating-point predictor, which tifffile
+  // and imageio read only with imagecodecs installed (OpenCV not at all).
+  if (ext == ".tif" || ext == ".tiff") {
+    spec.attribute("compression", "zip");
+    spec.attribute("tiff:Predictor", 1);
+  }
   for (const auto& [name, value] : metadata) spec.attribute(name, value);
 
   // Encoded in memory (OpenImageIO's IOProxy), then written beside the target
@@ -398,7 +410,7 @@ PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, boo
   // one checked error, never a truncated file a codec did not notice (PNG) or
   // libjpeg's exit() from its stdio destination (JPEG). The caller's Commit renames.
   auto out = OIIO::ImageOutput::create(path);
-  if (!out) throw Error("cannot write '" + path + "': " + OIIO::geterror());
+  if (!out) throw RunTimeError("cannot write '" + path + "': " + OIIO::geterror());
   Require(out->supports("ioproxy") != 0, "cannot write '" + path + "': this OpenImageIO's " +
                                              out->format_name() + " writer cannot encode in memory");
   std::vector<unsigned char> encoded;
@@ -407,7 +419,7 @@ PendingFile WriteImagePending(const std::string& path, const cv::Mat& image, boo
   spec.attribute("oiio:ioproxy", OIIO::TypeDesc::PTR, &proxy);
   const bool ok =
       out->open(path, spec) && out->write_image(OIIO::TypeDesc::FLOAT, data.ptr<float>()) && out->close();
-  if (!ok) throw Error("cannot write '" + path + "': " + out->geterror());
+  if (!ok) throw RunTimeError("cannot write '" + path + "': " + out->geterror());
   out.reset();
   WriteFileDurably(tmp, {std::string_view(reinterpret_cast<const char*>(encoded.data()), encoded.size())},
                    path);
@@ -498,12 +510,12 @@ cv::Mat DecodeEightBit(const cv::Mat& encoded) {
 }
 
 cv::Mat ReadEightBit(const std::string& path) {
-  Require(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
+  RequireInput(std::filesystem::is_regular_file(path), "cannot read '" + path + "': no such file");
   ProbeImage(path);  // sizes and a truncated JPEG, before OpenImageIO opens it
   bool eight_bit = false;
   {
     auto in = OIIO::ImageInput::open(path);
-    if (!in) throw Error("cannot read '" + path + "': " + OIIO::geterror());
+    if (!in) throw InputError("cannot read '" + path + "': " + OIIO::geterror());
     eight_bit = in->spec().format.basetype == OIIO::TypeDesc::UINT8;
     in->close();
   }

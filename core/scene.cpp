@@ -29,14 +29,14 @@ double CalibNumber(const std::string& text, const std::string& key, const std::s
   std::istringstream in(text);
   double v;
   std::string rest;
-  Require(static_cast<bool>(in >> v) && !(in >> rest) && std::isfinite(v),
-          "calibration '" + path + "': " + key + " must be a number, got '" + text + "'");
+  RequireInput(static_cast<bool>(in >> v) && !(in >> rest) && std::isfinite(v),
+               "calibration '" + path + "': " + key + " must be a number, got '" + text + "'");
   return v;
 }
 
 int CalibSize(double v, const std::string& key, const std::string& path) {
-  Require(v >= 0 && v <= 1e6 && v == std::floor(v),
-          "calibration '" + path + "': " + key + " must be a whole number of pixels, got " + Num(v));
+  RequireInput(v >= 0 && v <= 1e6 && v == std::floor(v),
+               "calibration '" + path + "': " + key + " must be a whole number of pixels, got " + Num(v));
   return static_cast<int>(v);
 }
 
@@ -44,7 +44,7 @@ int CalibSize(double v, const std::string& key, const std::string& path) {
 
 MiddleburyCalib ReadMiddleburyCalib(const std::string& path) {
   std::ifstream in(path);
-  Require(in.good(), "cannot read Middlebury calibration '" + path + "'");
+  RequireInput(in.good(), "cannot read Middlebury calibration '" + path + "'");
   MiddleburyCalib c;
   bool have_cam0 = false, have_doffs = false, have_baseline = false;
   std::string line;
@@ -59,8 +59,8 @@ MiddleburyCalib ReadMiddleburyCalib(const std::string& path) {
       std::istringstream v(value);
       double k[9];
       for (double& x : k) v >> x;
-      Require(!v.fail() && std::isfinite(k[0]) && std::isfinite(k[2]) && std::isfinite(k[5]),
-              "calibration '" + path + "': cannot parse cam0");
+      RequireInput(!v.fail() && std::isfinite(k[0]) && std::isfinite(k[2]) && std::isfinite(k[5]),
+                   "calibration '" + path + "': cannot parse cam0");
       c.focal_px = k[0];
       c.cx = k[2];
       c.cy = k[5];
@@ -77,10 +77,10 @@ MiddleburyCalib ReadMiddleburyCalib(const std::string& path) {
       c.height = CalibSize(CalibNumber(value, key, path), key, path);
     }
   }
-  Require(have_cam0 && have_doffs && have_baseline,
-          "calibration '" + path + "' lacks cam0, doffs or baseline");
-  Require(c.focal_px > 0 && c.baseline_mm > 0,
-          "calibration '" + path + "': focal length and baseline must be positive");
+  RequireInput(have_cam0 && have_doffs && have_baseline,
+               "calibration '" + path + "' lacks cam0, doffs or baseline");
+  RequireInput(c.focal_px > 0 && c.baseline_mm > 0,
+               "calibration '" + path + "': focal length and baseline must be positive");
   return c;
 }
 
@@ -90,7 +90,7 @@ int FillInvalidDepth(cv::Mat& depth) {
   int invalid = 0;
   for (int y = 0; y < depth.rows; ++y)
     for (int x = 0; x < depth.cols; ++x) invalid += !Valid(original.at<float>(y, x));
-  Require(invalid < static_cast<int>(depth.total()), "depth map has no valid pixel");
+  RequireInput(invalid < static_cast<int>(depth.total()), "depth map has no valid pixel");
   // 1. Along the row (the stereo baseline), a hole is usually the background
   //    seen by one camera only: take the farther of the nearest valid depths
   //    to its left and right. 2. A row with no valid pixel: the same along the
@@ -140,7 +140,7 @@ int PrepareDepth(cv::Mat& depth, const SceneOptions& options, const std::string&
   int bad = 0;
   for (int y = 0; y < depth.rows; ++y)
     for (int x = 0; x < depth.cols; ++x) bad += !Valid(depth.at<float>(y, x));
-  Require(bad < static_cast<int>(depth.total()), what + " has no valid depth pixel");
+  RequireInput(bad < static_cast<int>(depth.total()), what + " has no valid depth pixel");
   // Plausibility: a map in the wrong units (metres read as millimetres puts
   // the scene at 500 D) or a wrong scale would otherwise render a blur of
   // thousands of pixels without a word. (A far scene is legitimate: a depth
@@ -177,14 +177,14 @@ RgbdScene MakeScene(cv::Mat color, cv::Mat depth, double focal_px, const SceneOp
 
 RgbdScene LoadMiddlebury(const std::string& dir, const SceneOptions& options) {
   namespace fs = std::filesystem;
-  Require(fs::is_directory(dir), "scene folder '" + dir + "' does not exist");
+  RequireInput(fs::is_directory(dir), "scene folder '" + dir + "' does not exist");
   const MiddleburyCalib calib = ReadMiddleburyCalib((fs::path(dir) / "calib.txt").string());
   cv::Mat color = ReadColor((fs::path(dir) / "im0.png").string());
   // OpenImageIO returns PFM rows top to bottom (it undoes the bottom-to-top
   // storage), so rows already match im0.png; the loader test checks this.
   cv::Mat disp = ReadRaw((fs::path(dir) / "disp0.pfm").string());
-  Require(disp.channels() == 1, "disp0.pfm must have one channel");
-  Require(disp.size() == color.size(), "im0.png and disp0.pfm differ in size");
+  RequireInput(disp.channels() == 1, "disp0.pfm must have one channel");
+  RequireInput(disp.size() == color.size(), "im0.png and disp0.pfm differ in size");
   cv::Mat depth(disp.size(), CV_32FC1);
   for (int y = 0; y < disp.rows; ++y)
     for (int x = 0; x < disp.cols; ++x) {
@@ -338,9 +338,9 @@ RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) {
           "depth map '" + f.depth_path + "' has " + std::to_string(info.bits) + "-bit samples" +
               " (integers without units): state what they are with the depth units (m, mm) or "
               "the depth kind (disparity, inverse, diopters)");
-  Require(info.is_float || info.channels <= 2, "depth map '" + f.depth_path + "' is an integer image with " +
-                                                   std::to_string(info.channels) +
-                                                   " channels: a depth map has one");
+  RequireInput(info.is_float || info.channels <= 2,
+               "depth map '" + f.depth_path + "' is an integer image with " + std::to_string(info.channels) +
+                   " channels: a depth map has one");
   // Integer files give the integers stored.
   cv::Mat raw = ReadRaw(f.depth_path, /*integer_values=*/true);
   cv::Mat values;
@@ -349,9 +349,9 @@ RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) {
   } else {
     cv::extractChannel(raw, values, 0);
   }
-  Require(values.size() == color.size(),
-          "colour (" + std::to_string(color.cols) + "x" + std::to_string(color.rows) + ") and depth (" +
-              std::to_string(values.cols) + "x" + std::to_string(values.rows) + ") differ in size");
+  RequireInput(values.size() == color.size(),
+               "colour (" + std::to_string(color.cols) + "x" + std::to_string(color.rows) + ") and depth (" +
+                   std::to_string(values.cols) + "x" + std::to_string(values.rows) + ") differ in size");
   DepthEncoding e = f.depth;
   if (e.kind == DepthKind::kDisparity && e.disparity_focal_px == 0) e.disparity_focal_px = focal;
   return MakeScene(color, DepthFromValues(values, e, "depth map '" + f.depth_path + "'"), focal, options);

@@ -81,14 +81,14 @@ std::string Sha256Hex(const std::string& bytes) {
 
 std::string Sha256File(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
-  Require(static_cast<bool>(in), "cannot read '" + path + "' to hash it");
+  RequireInput(static_cast<bool>(in), "cannot read '" + path + "' to hash it");
   Sha256 h;
   std::vector<char> buf(1 << 16);
   while (in) {
     in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
     h.Update(buf.data(), static_cast<size_t>(in.gcount()));
   }
-  Require(in.eof(), "cannot read '" + path + "' to hash it");
+  RequireInput(in.eof(), "cannot read '" + path + "' to hash it");
   return h.HexDigest();
 }
 

@@ -24,6 +24,15 @@ void ValidateTrialLens(const TrialLens& l) {
           "the lens's focus lies at the camera (1 - v P <= 0): magnification undefined");
 }
 
+namespace {
+// "-2 -1 x 180": the three numbers as the prescription form writes them.
+std::string ExampleOf(const std::vector<double>& v) {
+  std::ostringstream o;
+  o << v[0] << " " << v[1] << " x " << v[2];
+  return o.str();
+}
+}  // namespace
+
 SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::string& what,
                                            const std::string& form) {
   const std::string message = "cannot parse " + what + " '" + text + "': expected \"" + form +
@@ -48,6 +57,11 @@ SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::s
     Require(used == tok.size() && std::isfinite(v.back()), message);
   }
   if (v.size() == 1) return {v[0], 0.0, 0.0};
+  // A prescription's form names its axis with an x: "-2 -1 180" could be a
+  // typo for "-2 -1 x 18" or "-2 x 180" as well, so it is not guessed.
+  Require(form.find(" x ") == std::string::npos || text.find_first_of("xX@") != std::string::npos,
+          "cannot parse " + what + " '" + text + "': write the axis after an x, as on a prescription: \"" +
+              ExampleOf(v) + "\" (SPH CYL x AXIS, or a sphere alone)");
   return {v[0], v[1], v[2]};
 }
 

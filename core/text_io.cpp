@@ -34,7 +34,7 @@ void CommitWrittenFile(const std::filesystem::path& tmp, const std::string& path
   std::filesystem::rename(tmp, path, ec);
   if (ec) {
     std::remove(tmp.c_str());
-    throw Error("cannot write '" + path + "': " + ec.message());
+    throw RunTimeError("cannot write '" + path + "': " + ec.message());
   }
   // The rename itself on disk: best effort (some file systems refuse a folder's fsync).
   const std::filesystem::path dir = std::filesystem::path(path).parent_path();
@@ -50,7 +50,7 @@ void WriteFileDurably(const std::filesystem::path& file, std::initializer_list<s
   auto fail = [&](int fd, int err) {
     if (fd >= 0) ::close(fd);
     ::unlink(file.c_str());
-    throw Error("cannot write '" + target + "': " + std::strerror(err));
+    throw RunTimeError("cannot write '" + target + "': " + std::strerror(err));
   };
   const int fd = ::open(file.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
   if (fd < 0) fail(-1, errno);
@@ -243,7 +243,7 @@ std::string ReadTextFile(const std::string& path, size_t max_bytes) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
   if (fd < 0) {
     const int err = errno;
-    throw Error("cannot read '" + path + "': " + (err == ENOENT ? "no such file" : std::strerror(err)));
+    throw InputError("cannot read '" + path + "': " + (err == ENOENT ? "no such file" : std::strerror(err)));
   }
   struct stat st {};
   const bool regular = ::fstat(fd, &st) == 0 && S_ISREG(st.st_mode);
@@ -265,10 +265,10 @@ std::string ReadTextFile(const std::string& path, size_t max_bytes) {
     text.resize(got);  // a file that shrank meanwhile: what it holds now
   }
   ::close(fd);
-  Require(regular, "cannot read '" + path + "': not a regular file (a pipe, a device or a folder)");
-  Require(fits, "cannot read '" + path + "': " + std::to_string(st.st_size) + " bytes, over the limit of " +
-                    std::to_string(max_bytes) + " for this input");
-  if (err != 0) throw Error("cannot read '" + path + "': " + std::strerror(err));
+  RequireInput(regular, "cannot read '" + path + "': not a regular file (a pipe, a device or a folder)");
+  RequireInput(fits, "cannot read '" + path + "': " + std::to_string(st.st_size) +
+                         " bytes, over the limit of " + std::to_string(max_bytes) + " for this input");
+  if (err != 0) throw InputError("cannot read '" + path + "': " + std::strerror(err));
   return text;
 }
 
@@ -277,7 +277,7 @@ nlohmann::json ReadJsonFile(const std::string& path) {
   try {
     return nlohmann::json::parse(text);
   } catch (const nlohmann::json::exception& e) {
-    throw Error("cannot parse '" + path + "' as JSON: " + e.what());
+    throw InputError("cannot parse '" + path + "' as JSON: " + e.what());
   }
 }
 

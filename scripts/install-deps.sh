@@ -8,6 +8,7 @@ PACKAGES=(
   libcli11-dev libgtest-dev libtbb-dev libeigen3-dev libbenchmark-dev nlohmann-json3-dev
   libboost-dev libjpeg-dev chromium clang-format
   libavformat-dev libavcodec-dev libswscale-dev libavutil-dev  # animate's MP4 (already there with libopencv-dev)
+  libgif-dev  # animate's GIF
 )
 missing=()
 for p in "${PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
@@ -51,4 +52,10 @@ fi
 if ! python3 -c "import playwright.sync_api" >/dev/null 2>&1; then
   python3 -m pip install --quiet "playwright==1.66.0" ||
     python3 -m pip install --quiet --break-system-packages "playwright==1.66.0"
+fi
+# tifffile, imageio, OpenCV's wheel, Pillow: the readers that tests/outputs
+# reads every output format with (docs/outputs.md says which reads what).
+if ! python3 -c "import tifffile, imageio, cv2, PIL" >/dev/null 2>&1; then
+  python3 -m pip install --quiet tifffile imageio opencv-python-headless pillow ||
+    python3 -m pip install --quiet --break-system-packages tifffile imageio opencv-python-headless pillow
 fi

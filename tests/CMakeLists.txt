@@ -127,6 +127,14 @@ if(LGTSIM_PYTHON)
                        ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python")
 endif()
 
+# Every output format the CLI writes, read by numpy, PIL, tifffile, imageio and
+# OpenCV where installed (tests/outputs): the readers docs/outputs.md names
+# read the same pixels; the MP4 and GIF decode at their size and frame rate.
+add_test(NAME output_readers
+         COMMAND Python3::Interpreter -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/outputs)
+set_tests_properties(output_readers PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 300 LABELS python
+                     ENVIRONMENT "LGTSIM_EXE=$<TARGET_FILE:lgtsim>;LGTSIM_SCENE_DIR=${LGTSIM_SCENE_DIR}")
+
 # lgtsim view (app/viewer/, built when Boost is found): the session without
 # the network (viewer_test: messages, frames, coalescing, 1,000 random
 # messages, memory over 10,000 frames), and the real browser test

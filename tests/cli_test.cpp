@@ -97,11 +97,22 @@ TEST_F(Cli, VersionQuietAndUsageErrors) {
       {"render " + scene + " -o x.png --bogus", "lgtsim: render: unknown option or extra argument '--bogus'"},
       {"--quiet psf --diopters 1 -o x.png --bogus",
        "lgtsim: psf: unknown option or extra argument '--bogus'"},
-      {"render " + scene, "lgtsim: render: --output"}};
+      {"render " + scene, "lgtsim: render: --output"},
+      {"render " + scene + " -o x.png --rx \"-2 -1 180\"",
+       "lgtsim: cannot parse prescription '-2 -1 180': write the axis after an x, as on a prescription: \"-2 "
+       "-1 x "
+       "180\""}};
   for (const auto& [args, needle] : usage) {
     EXPECT_EQ(testing::RunLgtsim(args, log.string()), 2) << args;
     EXPECT_EQ(testing::ReadText(log).rfind(needle, 0), 0u) << args << ": " << testing::ReadText(log);
   }
+  // An input file's fault is status 3; --help says so.
+  EXPECT_EQ(testing::RunLgtsim("render --scene " + (dir / "none").string() + " -o x.png", log.string()), 3);
+  EXPECT_NE(testing::ReadText(log).find("does not exist"), std::string::npos) << testing::ReadText(log);
+  ASSERT_EQ(testing::RunLgtsim("--help", log.string()), 0);
+  EXPECT_NE(testing::ReadText(log).find("Exit status: 0 success; 2 usage error"), std::string::npos);
+  EXPECT_NE(testing::ReadText(log).find("3 input error"), std::string::npos);
+  EXPECT_NE(testing::ReadText(log).find("4 run-time failure"), std::string::npos);
 }
 
 TEST_F(Cli, RenderWritesPngAndExrAndPlaneMap) {
@@ -269,10 +280,16 @@ TEST_F(Cli, OutputsPeopleCanReadAndTheirSidecars) {
   EXPECT_EQ(side["output"], "r.png");
   EXPECT_EQ(side["eye"]["sphere_D"], 2.0);
   EXPECT_EQ(side["eye"]["pupil_mm"], 5.0);
-  EXPECT_EQ(side["parameters"]["sphere"], "2");
-  EXPECT_EQ(side["parameters"]["planes"], "14");  // a default, recorded too
-  ASSERT_EQ(side["inputs"].size(), 3u);           // the scene's im0.png, disp0.pfm, calib.txt
-  for (const auto& in : side["inputs"]) EXPECT_EQ(in["sha256"].get<std::string>().size(), 64u);
+  EXPECT_EQ(side["parameters"]["sphere"], 2);   // numbers as JSON numbers
+  EXPECT_EQ(side["parameters"]["planes"], 14);  // a default, recorded too
+  EXPECT_EQ(side["parameters"]["crop"], "300,200,40,24");
+  ASSERT_EQ(side["inputs"].size(), 3u);  // the scene's im0.png, disp0.pfm, calib.txt
+  for (const auto& in : side["inputs"]) {
+    EXPECT_EQ(in["sha256"].get<std::string>().size(), 64u);
+    // The path from the sidecar's folder leads to the same file.
+    EXPECT_TRUE(
+        fs::equivalent(dir / in["path_from_sidecar"].get<std::string>(), in["path"].get<std::string>()));
+  }
   EXPECT_GT(side["timings_ms"]["gather"].get<double>(), 0);
   // The same JSON in the EXR's and PNG's metadata.
   for (const char* name : {"r.exr", "r.png"}) {
@@ -383,7 +400,7 @@ TEST_F(Cli, BatchReportsABadJobAndKeepsTheOthers) {
   m["eyes"]["far"] = {{"sphere", 1e20}};
   WriteTextFile((dir / "m.json").string(), m.dump(2));
   const fs::path log = dir / "bad.txt";
-  EXPECT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 2);
+  EXPECT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 4);  // a run-time failure
   const std::string text = testing::ReadText(log);
   EXPECT_NE(text.find("moto_bad: FAILED: --sphere: 'abc' is not a number"), std::string::npos) << text;
   EXPECT_NE(text.find("moto_far: FAILED: --sphere: 1e+20 is outside -30..30 D"), std::string::npos) << text;

@@ -248,7 +248,7 @@ ChartLayout ReadChartLayout(const std::string& path) {
   try {
     return ChartLayoutFromJson(ReadJsonFile(path));
   } catch (const Error& e) {
-    throw Error("'" + path + "': " + e.what());
+    throw Error("'" + path + "': " + e.what(), e.kind() == ErrorKind::kUsage ? ErrorKind::kInput : e.kind());
   }
 }
 

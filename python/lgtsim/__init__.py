@@ -22,12 +22,23 @@ from typing import Optional, Union
 
 import numpy as np
 
-from ._lgtsim import Scene, __version__, read_image, read_raw, set_threads, write_image
+from ._lgtsim import Scene, __version__, read_image, read_raw, set_threads
 from . import _lgtsim
 from .batch import batch, jobs as batch_jobs
 
 __all__ = ["Eye", "Scene", "Renderer", "load_scene", "render", "trace", "layered", "psf", "compare", "calibrate",
            "read_image", "read_raw", "write_image", "set_threads", "batch", "batch_jobs", "__version__"]
+
+
+def write_image(path: Union[str, os.PathLike], image: np.ndarray, encode_srgb: bool = True,
+                metadata: Optional[dict] = None, sidecar: bool = True) -> None:
+    """Writes linear float32 (H, W[, 3]) atomically; 8-bit formats are sRGB-encoded (unless
+    encode_srgb=False). Like ``lgtsim render``, it writes PATH.json beside it (unless sidecar=False):
+    lgtsim's version, the time, and ``metadata`` (a JSON-serialisable dict, e.g. the eye) under
+    "metadata"; the same JSON goes into the image's own metadata (not JPEG's)."""
+    text = "" if metadata is None else json.dumps(metadata, allow_nan=False)
+    _lgtsim._write_image(os.fspath(path), np.ascontiguousarray(image, dtype=np.float32), encode_srgb, text,
+                         sidecar)
 
 
 def _flags(**options) -> list[str]:

@@ -15,6 +15,7 @@
 #include "app/calibrate_job.h"
 #include "app/cli_options.h"
 #include "app/lca_render.h"
+#include "app/provenance.h"
 #include "app/render_job.h"
 #include "arrays.h"
 #include "bindings.h"
@@ -303,20 +304,21 @@ void BindFunctions(nb::module_& m) {
       "read_raw", [](const std::string& path) { return ToArray(ReadRaw(path)); }, "path"_a,
       "Reads a 1- or 3-channel image as float32, values unchanged (integers scaled to [0, 1]).");
   m.def(
-      "write_image",
-      [](const std::string& path, nb::ndarray<const float, nb::c_contig, nb::device::cpu> a,
-         bool encode_srgb) {
+      "_write_image",
+      [](const std::string& path, nb::ndarray<const float, nb::c_contig, nb::device::cpu> a, bool encode_srgb,
+         const std::string& metadata_json, bool sidecar) {
         Require(a.ndim() == 2 || (a.ndim() == 3 && (a.shape(2) == 3 || a.shape(2) == 1)),
                 "write_image: expected (H, W) or (H, W, 3) float32");
         const int type = a.ndim() == 2 || a.shape(2) == 1 ? CV_32FC1 : CV_32FC3;
         const cv::Mat view(static_cast<int>(a.shape(0)), static_cast<int>(a.shape(1)), type,
                            const_cast<float*>(a.data()));
+        nlohmann::json fields = {{"written_by", "lgtsim.write_image (Python)"}, {"encode_srgb", encode_srgb}};
+        if (!metadata_json.empty()) fields["metadata"] = nlohmann::json::parse(metadata_json);
+        const nlohmann::json side = cli::Sidecar(fields);
         nb::gil_scoped_release unlocked;
-        WriteImage(path, view, encode_srgb);
+        cli::WriteImageWithSidecar(path, view, encode_srgb, side, sidecar);
       },
-      "path"_a, "image"_a, "encode_srgb"_a = true,
-      "Writes linear float32 (H, W[, 3]) atomically; 8-bit formats are sRGB-encoded (unless "
-      "encode_srgb=False).");
+      "path"_a, "image"_a, "encode_srgb"_a, "metadata_json"_a, "sidecar"_a);
   m.def(
       "set_threads",
       [](int n) {

@@ -4,7 +4,9 @@
 # truncated and huge files, absurd and overflowing numbers, outputs that name
 # inputs, unwritable outputs, parameters that would run for hours, a full disk
 # (SIGXFSZ) and command-line mistakes. Every case must
-#   - exit with status 2 (no crash: no signal; no sanitizer report),
+#   - exit with its documented status (lgtsim --help): 2 for a usage error
+#     (case_), 3 for an input file's fault (input_), 4 for a failed write
+#     (the full disk); no crash: no signal; no sanitizer report,
 #   - print a "lgtsim: " message that contains the case's expected text,
 #   - finish within the time limit (no hang),
 #   - leave every file in the input and output folders byte-identical, and
@@ -112,11 +114,12 @@ SHARD_K=${CAMPAIGN_SHARD%/*}; SHARD_N=${CAMPAIGN_SHARD#*/}
 [ -z "${CAMPAIGN_SHARD:-}" ] && { SHARD_K=1; SHARD_N=1; }
 # skip_: true when case n belongs to another shard.
 skip_() { [ $(( (n - 1) % SHARD_N + 1 )) -ne "$SHARD_K" ]; }
-# case NEEDLE ARGS...: lgtsim ARGS must be refused as described above.
+# case_ NEEDLE ARGS...: lgtsim ARGS must be refused as described above, as a
+# usage error (status 2; WANT=N case_ ... expects status N).
 case_() {
-  local needle=$1; shift
+  local needle=$1 want=${WANT:-2}; shift
   n=$((n + 1))
-  if [ -n "${LIST:-}" ]; then echo "$n: lgtsim $* => $needle"; return; fi
+  if [ -n "${LIST:-}" ]; then echo "$n: lgtsim $* => $want $needle"; return; fi
   skip_ && return
   [ -n "${CAMPAIGN_ONLY:-}" ] && ! [[ "$needle $*" =~ $CAMPAIGN_ONLY ]] && return
   local rc why=""
@@ -124,7 +127,7 @@ case_() {
   if [ $rc -eq 137 ]; then why="hang (killed after ${LIMIT}s)"
   elif [ $rc -gt 128 ]; then why="crash (signal $((rc - 128)))"
   elif grep -qE "runtime error:|AddressSanitizer|LeakSanitizer|UndefinedBehaviorSanitizer" "$W/log"; then why="sanitizer report"
-  elif [ $rc -ne 2 ]; then why="exit status $rc, not 2"
+  elif [ $rc -ne "$want" ]; then why="exit status $rc, not $want"
   elif ! grep -q "^lgtsim: " "$W/log"; then why="no 'lgtsim: ' message"
   elif ! grep -qF -- "$needle" "$W/log"; then why="message lacks '$needle'"
   fi
@@ -140,6 +143,8 @@ case_() {
   fi
   if [ "$now" != "$BASE" ]; then echo "campaign: the folders changed; later cases are unreliable" >&2; exit 1; fi
 }
+# input_ NEEDLE ARGS...: refused as an input error (status 3).
+input_() { WANT=3 case_ "$@"; }
 [ "${4:-}" = "--list" ] && LIST=1
 
 # ---- the command line ------------------------------------------------------
@@ -170,6 +175,7 @@ case_ "outside 0.05..1e+09 m" render $S --focus -2 -o x.png
 case_ "outside 0..20 D" render $S --amplitude -1 -o x.png
 case_ "outside 0..120 years" render $S --age 500 -o x.png
 case_ "sphere and cylinder must lie within" render $S --rx "-50 -1 x 20" -o x.png
+case_ 'write the axis after an x, as on a prescription: "-2 -1 x 180"' render $S --rx "-2 -1 180" -o x.png
 case_ "outside 0.001..1000" render $S --depth-scale 1e-30 -o x.png
 case_ "outside 0.001..1000" render $S --depth-scale -1 -o x.png
 case_ "outside 1..16" render $S --upscale 0 -o x.png
@@ -231,35 +237,35 @@ case_ "cannot write '/nonexistent/x.npy'" render $S -o /nonexistent/x.npy
 case_ "unknown output extension" render $S -o x.npz
 
 # ---- sidecars and batch --------------------------------------------------------
-case_ "no such file" render --from-sidecar "$I/none.json" -o x.png
-case_ "not an lgtsim sidecar" render --from-sidecar "$O/existing.json" -o x.png
+input_ "no such file" render --from-sidecar "$I/none.json" -o x.png
+input_ "not an lgtsim sidecar" render --from-sidecar "$O/existing.json" -o x.png
 case_ "--from-sidecar needs a sidecar JSON file" render -o x.png --from-sidecar
 case_ "records a 'render' command, not 'psf'" psf --from-sidecar "$I/c.png.json" -o p.png
 case_ "--output" render --from-sidecar "$I/c.png.json"
 case_ "outside -30..30 D" render --from-sidecar "$I/c.png.json" --sphere 1e20 -o x.png
-case_ "no such file" batch "$I/none.json"
-case_ "unknown key \"keep\"" batch "$O/existing.json"
-case_ "cannot parse" batch "$I/corr/row1.json"
+input_ "no such file" batch "$I/none.json"
+input_ "unknown key \"keep\"" batch "$O/existing.json"
+input_ "cannot parse" batch "$I/corr/row1.json"
 
 # ---- render: files -----------------------------------------------------------
-case_ "does not exist" render --scene /nonexistent -o x.png
-case_ "doffs must be a number" render --scene "$I/scene_badcalib" -o x.png
-case_ "lacks cam0" render --scene "$I/scene_nocam" -o x.png
-case_ "truncated" render --scene "$I/scene_truncpfm" -o x.png
-case_ "over the limit" render --scene "$I/scene_hugepfm" -o x.png
-case_ "over the limit" render --color "$I/huge.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
-case_ "more than a" render --color "$I/short.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
-case_ "cannot read '$I/huge.exr'" render --color "$I/huge.exr" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
-case_ "cannot read '$I/huge.exr'" render --color "$I/c.png" --depth "$I/huge.exr" --focal-px 100 -o x.png
-case_ "truncated JPEG" render --color "$I/trunc.jpg" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
-case_ "cannot read" render --color "$I/trunc.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
-case_ "cannot read" render --color "$I/empty.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
-case_ "cannot read" render --color "$I/text.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
-case_ "no such file" render --color "$I/none.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+input_ "does not exist" render --scene /nonexistent -o x.png
+input_ "doffs must be a number" render --scene "$I/scene_badcalib" -o x.png
+input_ "lacks cam0" render --scene "$I/scene_nocam" -o x.png
+input_ "truncated" render --scene "$I/scene_truncpfm" -o x.png
+input_ "over the limit" render --scene "$I/scene_hugepfm" -o x.png
+input_ "over the limit" render --color "$I/huge.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+input_ "more than a" render --color "$I/short.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+input_ "cannot read '$I/huge.exr'" render --color "$I/huge.exr" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+input_ "cannot read '$I/huge.exr'" render --color "$I/c.png" --depth "$I/huge.exr" --focal-px 100 -o x.png
+input_ "truncated JPEG" render --color "$I/trunc.jpg" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+input_ "cannot read" render --color "$I/trunc.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+input_ "cannot read" render --color "$I/empty.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+input_ "cannot read" render --color "$I/text.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
+input_ "no such file" render --color "$I/none.png" --depth "$I/depth_m.pfm" --focal-px 100 -o x.png
 case_ "8-bit samples" render --color "$I/c.png" --depth "$I/c.png" --focal-px 100 -o x.png
 case_ "nearer than 0.01 m" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-units mm --focal-px 100 -o x.png
 case_ "nearer than 0.01 m" render $S --depth-scale 0.001 -o x.png
-case_ "no valid depth pixel" render --color "$I/c.png" --depth "$I/depth_nan.pfm" --focal-px 100 -o x.png
+input_ "no valid depth pixel" render --color "$I/c.png" --depth "$I/depth_nan.pfm" --focal-px 100 -o x.png
 case_ "16-bit samples (integers without units)" render --color "$I/c.png" --depth "$I/depth_mm16.png" --focal-px 100 -o x.png
 case_ "same value" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-anchor 0,0,1 --depth-anchor 0,5,2 --focal-px 100 -o x.png
 case_ "lies outside the 64x48 map" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-anchor 0,0,1 --depth-anchor 64,5,2 --focal-px 100 -o x.png
@@ -268,7 +274,7 @@ case_ "expected X,Y,METRES" render --color "$I/c.png" --depth "$I/depth_m.pfm" -
 case_ "expected A,B" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-scale-shift 1,nan --focal-px 100 -o x.png
 case_ "scale must be finite and non-zero" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind inverse --depth-scale-shift 0,1 --focal-px 100 -o x.png
 case_ "needs --calib" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind disparity --focal-px 100 -o x.png
-case_ "cannot read Middlebury calibration" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind disparity --calib "$I/none.txt" -o x.png
+input_ "cannot read Middlebury calibration" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind disparity --calib "$I/none.txt" -o x.png
 case_ "outside 0.001..1e+06 mm" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind disparity --baseline 0 --focal-px 100 -o x.png
 case_ "--depth-units applies to --depth-kind metric only" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind diopters --depth-units mm --focal-px 100 -o x.png
 case_ "--depth-kind" render --color "$I/c.png" --depth "$I/depth_m.pfm" --depth-kind log --focal-px 100 -o x.png
@@ -278,7 +284,7 @@ case_ "exactly one of --focal-px, --hfov" render --color "$I/c.png" --distance 2
 case_ "--view-distance and --pixel-pitch go together" render --color "$I/c.png" --distance 2 --view-distance 0.5 -o x.png
 case_ "outside 0.01..10000 px/degree" render --color "$I/c.png" --distance 2 --ppd 0 -o x.png
 case_ "apply to --color" render $S --depth-kind disparity -o x.png
-case_ "differ in size" render --color "$I/c.png" --depth "$I/depth_small.pfm" --focal-px 100 -o x.png
+input_ "differ in size" render --color "$I/c.png" --depth "$I/depth_small.pfm" --focal-px 100 -o x.png
 case_ "unknown depth" render $S --invalid-depth error -o x.png
 
 # ---- psf -----------------------------------------------------------------------
@@ -316,18 +322,18 @@ case_ "outside 1..1048576" trace $S --sampling grid --rays 2147483647 -o t.png
 case_ "would take about" trace $S --sampling grid --rays 1000000 -o t.png
 case_ "outside -30..30 D" trace $S --sphere 1e20 -o t.png
 case_ "names the input --color" trace $CD -o "$I/c.png"
-case_ "truncated JPEG" trace --color "$I/trunc.jpg" --depth "$I/depth_m.pfm" --focal-px 100 -o t.png
+input_ "truncated JPEG" trace --color "$I/trunc.jpg" --depth "$I/depth_m.pfm" --focal-px 100 -o t.png
 
 # ---- compare -------------------------------------------------------------------
 case_ "names the input A" compare "$I/c.png" "$I/c.jpg" --json "$I/c.png"
 case_ "names the input B" compare "$I/c.png" "$I/c.jpg" --ssim-map "$I/c.jpg"
-case_ "no such file" compare "$I/c.png" "$I/none.png"
+input_ "no such file" compare "$I/c.png" "$I/none.png"
 case_ "differ in size" compare "$I/c.png" "$I/wide.png"
 case_ "lies outside" compare "$I/c.png" "$I/c.jpg" --roi 0,0,2147483647,2147483647
 case_ "lies outside" compare "$I/c.png" "$I/c.jpg" --roi -5,0,10,10
 case_ "expected X,Y,W,H" compare "$I/c.png" "$I/c.jpg" --roi 1,2,3
-case_ "truncated JPEG" compare "$I/trunc.jpg" "$I/c.jpg"
-case_ "over the limit" compare "$I/huge.png" "$I/c.png"
+input_ "truncated JPEG" compare "$I/trunc.jpg" "$I/c.jpg"
+input_ "over the limit" compare "$I/huge.png" "$I/c.png"
 case_ "does not exist" compare "$I/c.png" "$I/c.jpg" --json /nonexistent/r.json
 
 # ---- chart ---------------------------------------------------------------------
@@ -345,7 +351,7 @@ case_ "unknown output extension" chart -o ch.xyz
 case_ "outside 0..9007199254740991" chart -o ch.png --seed -1
 
 # ---- capture -------------------------------------------------------------------
-case_ "no such file" capture --chart "$I/none.png" -o cap.jpg
+input_ "no such file" capture --chart "$I/none.png" -o cap.jpg
 case_ "outside -30..30 D" capture --chart "$I/chart.png" --sphere 1e20 -o cap.jpg
 case_ "outside -30..30 D" capture --chart "$I/chart.png" --cylinder -1e20 -o cap.jpg
 case_ "outside 0..180 degrees" capture --chart "$I/chart.png" --axis 400 -o cap.jpg
@@ -358,20 +364,20 @@ case_ "outside 0..100" capture --chart "$I/chart.png" --jpeg-quality 101 -o cap.
 case_ "outside 0..1" capture --chart "$I/chart.png" --white-level 2 -o cap.jpg
 case_ "must name a .jpg" capture --chart "$I/chart.png" -o cap.png
 case_ "names the input --chart" capture --chart "$I/cap.jpg" -o "$I/cap.jpg"
-case_ "truncated JPEG" capture --chart "$I/trunc.jpg" -o cap.jpg
+input_ "truncated JPEG" capture --chart "$I/trunc.jpg" -o cap.jpg
 case_ "outside 0..9007199254740991" capture --chart "$I/chart.png" --seed -1 -o cap.jpg
 
 # ---- calibrate -----------------------------------------------------------------
 C="--reference $I/cap_reference.jpg --capture $I/cap.jpg --layout $I/chart.json"
-case_ "no such file" calibrate --reference "$I/none.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
+input_ "no such file" calibrate --reference "$I/none.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
 case_ "lens" calibrate $C --lens "abc" --json r.json
 case_ "outside" calibrate $C --lens "1e20 0 0" --json r.json
 case_ "--vertex-guess" calibrate $C --lens "1 0 0" --vertex-guess 0 --json r.json
 case_ "--center wants X,Y" calibrate $C --lens "1 0 0" --center abc --json r.json
 case_ "names the input --capture" calibrate $C --lens "1 0 0" --json "$I/cap.jpg"
-case_ "truncated JPEG" calibrate --reference "$I/trunc.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
+input_ "truncated JPEG" calibrate --reference "$I/trunc.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
 case_ "--jpeg-systematics" calibrate $C --lens "1 0 0" --jpeg-systematics maybe --json r.json
-case_ "Corrupt JPEG data" calibrate --reference "$I/garbled.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
+input_ "Corrupt JPEG data" calibrate --reference "$I/garbled.jpg" --capture "$I/cap.jpg" --lens "1 0 0" --json r.json
 
 # ---- animate -------------------------------------------------------------------
 A="animate $S --depth-scale 0.4 --crop 300,200,64,48"
@@ -393,31 +399,31 @@ case_ "unknown output extension '.avi'" $A --pupil-change 2:6 -o v.avi
 case_ "unknown output extension" $A --pupil-change 2:6 -o existing.png
 case_ "is not an empty folder" $A --pupil-change 2:6 -o t2/
 case_ "does not exist" $A --pupil-change 2:6 -o nowhere/v.mp4
-case_ "as JSON" $A --keyframes "$I/corr/row1.json" -o v.mp4
-case_ "no such file" $A --keyframes "$I/none.json" -o v.mp4
-case_ "unknown key 'spere'" $A --keyframes "$I/kf_unknown.json" -o v.mp4
-case_ "keyframe 2: --sphere" $A --keyframes "$I/kf_range.json" -o v.mp4
-case_ "whole number of frames" $A --keyframes "$I/kf_zero.json" -o v.mp4
-case_ "whole number of frames" $A --keyframes "$I/kf_huge.json" -o v.gif
-case_ "no earlier value" $A --keyframes "$I/kf_noearlier.json" -o v.gif
-case_ "at least one" $A --keyframes "$I/kf_empty.json" -o frames/
+input_ "as JSON" $A --keyframes "$I/corr/row1.json" -o v.mp4
+input_ "no such file" $A --keyframes "$I/none.json" -o v.mp4
+input_ "unknown key 'spere'" $A --keyframes "$I/kf_unknown.json" -o v.mp4
+input_ "keyframe 2: --sphere" $A --keyframes "$I/kf_range.json" -o v.mp4
+input_ "whole number of frames" $A --keyframes "$I/kf_zero.json" -o v.mp4
+input_ "whole number of frames" $A --keyframes "$I/kf_huge.json" -o v.gif
+input_ "no earlier value" $A --keyframes "$I/kf_noearlier.json" -o v.gif
+input_ "at least one" $A --keyframes "$I/kf_empty.json" -o frames/
 case_ "leave out --frames" $A --keyframes "$I/kf_range.json" --frames 3 -o v.mp4
 case_ "outside -30..30 D" $A --pupil-change 2:6 --sphere 1e20 -o v.mp4
 
 # ---- table2 --------------------------------------------------------------------
-case_ "--corrections '/nonexistent'" table2 --out t2 --corrections /nonexistent
-case_ "row1.json" table2 --out t2 --corrections "$I/corr"
+input_ "--corrections '/nonexistent'" table2 --out t2 --corrections /nonexistent
+input_ "row1.json" table2 --out t2 --corrections "$I/corr"
 case_ "outside 0..1048576" table2 --out t2 --rays -1
 case_ "--row 1 is given twice" table2 --out t2 --row 1 --row 1
 case_ "--row" table2 --out t2 --row 6
 case_ "is not a folder" table2 --out "$O/existing.json"
-case_ "--photos" table2 --out t2 --photos /nonexistent
+input_ "--photos" table2 --out t2 --photos /nonexistent
 case_ "give both --reference and --capture" table2 --out t2 --row 1 --reference "$I/cap_reference.jpg"
 case_ "outside 16..16384" table2 --out t2 --width 0
 case_ "outside 0.1..100 m" table2 --out t2 --distance 0
 case_ "outside 0..100 mm" table2 --out t2 --vertex-mm -1
 case_ "outside 0..9007199254740991" table2 --out t2 --seed -1
-case_ "no such file" table2 --out t2 --layout /nonexistent.json
+input_ "no such file" table2 --out t2 --layout /nonexistent.json
 
 # ---- bench and study -------------------------------------------------------------
 case_ "outside -30..30 D" bench $S --sphere 1e20
@@ -435,7 +441,7 @@ case_ "lies outside" study $S --window 0,0,2147483647,10 --out st
 # ---- a full disk: writes fail with EFBIG (SIGXFSZ ignored), nothing is left ----
 ulimit_case() {
   local needle=$1; shift
-  (ulimit -f 4; failed=0; case_ "$needle" "$@"; exit $failed)
+  (ulimit -f 4; failed=0; WANT=4 case_ "$needle" "$@"; exit $failed)
   local f=$?; failed=$((failed + f)); n=$((n + 1))
 }
 if [ -z "${LIST:-}" ]; then
@@ -464,7 +470,7 @@ fi
 
 # ---- view ----------------------------------------------------------------------
 # Refused before serving: the scene, the address, a port another process holds.
-case_ "none" view --scene "$I/none" --port 0
+input_ "none" view --scene "$I/none" --port 0
 case_ "outside 0..65535" view $S --port 70000
 case_ "outside 0..65535" view $S --port -1
 case_ "is not an IP address" view $S --host nowhere.example --port 0

@@ -1,5 +1,6 @@
 """The package's own behaviour: refusals, the persistent renderer, threads,
 the GIL, arrays in and out."""
+import json
 import os
 import threading
 import time
@@ -82,6 +83,13 @@ def test_stats_and_write_read_round_trip(scene, tmp_path):
     path = tmp_path / "x.exr"
     lgtsim.write_image(str(path), img)
     assert np.array_equal(lgtsim.read_raw(str(path)), img)
+    # A sidecar, as the CLI writes one; metadata goes into it.
+    side = json.loads((tmp_path / "x.exr.json").read_text())
+    assert side["lgtsim_version"] == lgtsim.__version__ and side["output"] == "x.exr"
+    lgtsim.write_image(tmp_path / "y.png", img, metadata={"sphere": 0.5})
+    assert json.loads((tmp_path / "y.png.json").read_text())["metadata"] == {"sphere": 0.5}
+    lgtsim.write_image(tmp_path / "z.png", img, sidecar=False)
+    assert not (tmp_path / "z.png.json").exists()
     with pytest.raises(ValueError):
         lgtsim.write_image(str(tmp_path / "x.bogus"), img)
 
