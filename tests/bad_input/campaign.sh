@@ -220,10 +220,10 @@ case_ "an empty prescription" render $S --wearing "" -o x.png
 case_ "an empty prescription" render $S --wearing "  " -o x.png
 case_ "cannot parse worn lens '1,,0,,0'" render $S --wearing "1,,0,,0" -o x.png
 case_ "cannot parse prescription '1,,0,,0'" render $S --rx "1,,0,,0" -o x.png
-case_ "not a regular file" render $S --zernike "$I/fifo" -o x.png
-case_ "not a regular file" render $S --zernike /dev/zero -o x.png
-case_ "not a regular file" psf --diopters 1 --zernike "$I/fifo" -o p.png
-case_ "has a non-finite value" compare "$I/nan.pfm" "$I/zeros.pfm"
+input_ "not a regular file" render $S --zernike "$I/fifo" -o x.png
+input_ "not a regular file" render $S --zernike /dev/zero -o x.png
+input_ "not a regular file" psf --diopters 1 --zernike "$I/fifo" -o p.png
+input_ "has a non-finite value" compare "$I/nan.pfm" "$I/zeros.pfm"
 # the scene folder's own files, by name, through a symbolic and a hard link
 case_ "names the input --scene's im0.png" render $S --rays 21 -o "$I/scene/im0.png"
 case_ "names the input --scene's disp0.pfm" render $S --rays 21 -o "$I/scene/disp0.pfm"
