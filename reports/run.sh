@@ -4,7 +4,9 @@
 # (about 10-15 minutes on 2 cores) and writes the report; the eye presets' PSF gallery comes from reports/psf_presets.py.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+bash scripts/install-deps.sh
 bash scripts/build.sh
+bash scripts/install-python.sh
 python3 scripts/fetch_motorcycle.py data/motorcycle
 python3 -c "import matplotlib" 2>/dev/null || python3 -m pip install --quiet "matplotlib>=3.7"
 python3 -c "import prysm" 2>/dev/null || python3 -m pip install --quiet "prysm==0.21.1"

@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
-# Installs the dependencies, builds lgtsim (Release) into ${BUILD_DIR:-build} and
-# installs its Python package (pip, from that build) for python3.
+# Builds lgtsim (Release) into ${BUILD_DIR:-build} and installs its Python
+# package (pip, from that build) for python3. Dependencies: install-deps.sh.
+#   build.sh          the executable `lgtsim` and the Python module only
+#                     (LGTSIM_BUILD_TESTS and LGTSIM_BUILD_BENCHMARKS off)
+#   build.sh --tests  everything: also the tests and the microbenchmarks
+# The compiler's output goes to the caller's log (scripts/steps.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/install-deps.sh
-cmake -S . -B "${BUILD_DIR:-build}" -DCMAKE_BUILD_TYPE=Release -DLGTSIM_PYTHON=ON >/dev/null
-cmake --build "${BUILD_DIR:-build}" -j"$(nproc)"
-# The Python package, installed for python3 from the same build folder (only
-# the module's install step runs: everything is built already).
-# The generator must match the folder's (scikit-build-core would pick Ninja when it has it).
-PIP_INSTALL=(env CMAKE_GENERATOR="Unix Makefiles" python3 -m pip install --quiet --root-user-action=ignore --no-build-isolation --no-deps -C build-dir="${BUILD_DIR:-build}" -C cmake.define.CMAKE_MAKE_PROGRAM="$(command -v make)" .)
-"${PIP_INSTALL[@]}" 2>/dev/null || "${PIP_INSTALL[@]}" --break-system-packages
-(cd / && python3 -c "import lgtsim; print('lgtsim', lgtsim.__version__, 'Python package installed:', lgtsim.__file__)")
+B=${BUILD_DIR:-build}
+if [ "${1:-}" = "--tests" ]; then
+  EXTRAS=ON; TARGETS=()
+else
+  EXTRAS=OFF; TARGETS=(--target lgtsim _lgtsim _lgtsim_stub)
+fi
+cmake -S . -B "$B" -DCMAKE_BUILD_TYPE=Release -DLGTSIM_PYTHON=ON -DLGTSIM_BUILD_TESTS=$EXTRAS \
+  -DLGTSIM_BUILD_BENCHMARKS=$EXTRAS
+cmake --build "$B" -j"$(nproc)" "${TARGETS[@]}"

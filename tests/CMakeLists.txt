@@ -135,6 +135,24 @@ add_test(NAME output_readers
 set_tests_properties(output_readers PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 300 LABELS python
                      ENVIRONMENT "LGTSIM_EXE=$<TARGET_FILE:lgtsim>;LGTSIM_SCENE_DIR=${LGTSIM_SCENE_DIR}")
 
+# `pip install .` in a fresh virtual environment (tests/pip_install): the
+# build requirements of pyproject.toml from PyPI, the module compiled again
+# (through ccache when it is on PATH: a few minutes after a build, 15 or more
+# cold on 2 cores), then `import lgtsim` and a render from the venv.
+add_test(NAME pip_install_fresh_venv
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/pip_install/fresh_venv.sh ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_CURRENT_BINARY_DIR}/pip_install_work ${LGTSIM_SCENE_DIR})
+set_tests_properties(pip_install_fresh_venv PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 3600
+                     LABELS "python;pip;long")
+
+# The README's commands (tests/readme/readme_smoke.py): every ```bash and
+# ```python block runs in a fresh folder with this build and the test scene,
+# except the setup commands (marked `<!-- smoke: skip -->`; CI runs them).
+add_test(NAME readme_smoke
+         COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/readme/readme_smoke.py ${PROJECT_SOURCE_DIR}/README.md
+                 ${CMAKE_BINARY_DIR} ${LGTSIM_SCENE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/readme_work)
+set_tests_properties(readme_smoke PROPERTIES FIXTURES_REQUIRED motorcycle TIMEOUT 600 LABELS "python;docs")
+
 # lgtsim view (app/viewer/, built when Boost is found): the session without
 # the network (viewer_test: messages, frames, coalescing, 1,000 random
 # messages, memory over 10,000 frames), and the real browser test
