@@ -45,6 +45,15 @@ void AddCalibrateOptions(CLI::App* app, CalibrateArgs& a) {
          "moved), where a spherical lens cannot tell it from its own magnification: it enters the vertex "
          "distance's standard error (a cylinder's meridians fit it instead)")
       ->capture_default_str();
+  app->add_option(
+      "--exposure-ratio", a.exposure_ratio,
+      "the capture's exposure over the reference's (exposure time / f-number^2 x ISO), where the files' "
+      "metadata do not state it: the gains are divided by it (default: from both files' EXIF, else 1)");
+  app->add_option(
+      "--tilt", a.tilt,
+      "the trial lens's tilt DEG[,AXIS]: tilted by DEG degrees about the meridian AXIS (camera's view, "
+      "default 0 "
+      "= about the horizontal: pantoscopic tilt); the fit uses the tilted lens's powers (Martin's formulas)");
   app->add_flag(
       "--strict", a.strict,
       "refuse (exit 2) when the measured blur disagrees with the nominal lens's defocus, instead of warning");
@@ -96,6 +105,12 @@ calibration::LensCalibration RunCalibration(const CalibrateArgs& a) {
     Require(std::isfinite(a.distance_m) && a.distance_m > 0.1, "--distance must be > 0.1 m");
     options.chart_distance_m = a.distance_m;
   }
+  if (a.exposure_ratio != 0) {
+    Require(std::isfinite(a.exposure_ratio) && a.exposure_ratio > 0.01 && a.exposure_ratio < 100,
+            "--exposure-ratio must be in (0.01, 100)");
+    options.exposure_ratio = a.exposure_ratio;
+  }
+  if (!a.tilt.empty()) options.tilt = calibration::ParseLensTilt(a.tilt);
   options.jpeg_systematics =
       a.jpeg_systematics == "on" ||
       (a.jpeg_systematics == "auto" && (IsJpegPath(a.reference) || IsJpegPath(a.capture)));
@@ -111,6 +126,11 @@ calibration::LensCalibration RunCalibration(const CalibrateArgs& a) {
     return d.linear;
   };
   const cv::Mat ref = read(a.reference, 0), cap = read(a.capture, 1);
+  // Floating-point files (linear TIFF, OpenEXR) hold linear light: no tone curve to assume.
+  options.linear_input = !IsJpegPath(a.reference) && !IsJpegPath(a.capture) &&
+                         ProbeImage(a.reference).is_float && ProbeImage(a.capture).is_float;
+  options.exposure = {calibration::ReadExposureSettings(a.reference),
+                      calibration::ReadExposureSettings(a.capture)};
   if (IsJpegPath(a.reference) && IsJpegPath(a.capture)) options.undo_jpeg_colour = false;
   return calibration::CalibrateCapture(ref, cap, l, options);
 }

@@ -16,8 +16,9 @@
 namespace lgtsim::cli {
 
 struct CalibrateArgs {
-  std::string reference, capture, lens, layout, center, json, camera, jpeg_systematics = "auto";
+  std::string reference, capture, lens, layout, center, json, camera, jpeg_systematics = "auto", tilt;
   double vertex_guess_mm = 54, distance_m = 0, pupil_mm = 4.0, focal_px = 0, scale_tolerance_pct = 0.05;
+  double exposure_ratio = 0;  // 0: from the files' metadata, else taken as 1
   bool strict = false;
 };
 

@@ -14,6 +14,7 @@
 #include <numbers>
 #include <sstream>
 
+#include "calibration/fit_steps.h"
 #include "calibration/residuals.h"
 #include "core/error.h"
 #include "core/image.h"
@@ -23,28 +24,16 @@ namespace lgtsim::calibration {
 
 namespace {
 
-constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-constexpr double kDeg = std::numbers::pi / 180.0;
+using detail::BlockStd;
+using detail::FitVertexAndDispersion;
+using detail::Fmt;
+using detail::kDeg;
+using detail::kNaN;
+using detail::SmallProblemOptions;
 // RefineCentroid's background ring reaches this far beyond its window.
 constexpr double kRingReachPx = 6.0;
-// No trial lens sits closer to the camera's pupil than this (its mount).
-constexpr double kMinVertexM = 0.005;
 // A libjpeg-decoded image inverts for all but ~0.1 % of its pixels (clipped ones).
 constexpr double kMinUndoneFraction = 0.9;
-
-std::string Fmt(double v, int digits = 4) {
-  std::ostringstream s;
-  s.precision(digits);
-  s << v;
-  return s.str();
-}
-
-// The chi-square distribution's 99.9 % point for k degrees of freedom
-// (Wilson-Hilferty; within 1 % of the exact value from k = 1 up).
-double ChiSquareQuantile999(int k) {
-  const double z = 3.0902, a = 2.0 / (9.0 * k);
-  return k * std::pow(1 - a + z * std::sqrt(a), 3);
-}
 
 // 1.4826 x median absolute deviation: sigma of the Gaussian core of `v`.
 double RobustSigma(const std::vector<double>& v) {
@@ -201,35 +190,6 @@ void SolveMagnification(const std::vector<DotPair>& pairs, const cv::Point2d& c,
       fit.residuals.push_back(res[0]);
       fit.residuals.push_back(res[1]);
     }
-}
-
-// Standard deviations of the blocks' entries from ceres::Covariance, times `scale`.
-bool BlockStd(ceres::Problem& problem, const std::vector<std::pair<double*, int>>& blocks, double scale,
-              std::vector<std::vector<double>>& out) {
-  ceres::Covariance::Options options;
-  options.algorithm_type = ceres::DENSE_SVD;
-  ceres::Covariance cov(options);
-  std::vector<std::pair<const double*, const double*>> pairs;
-  for (const auto& b : blocks) pairs.emplace_back(b.first, b.first);
-  out.assign(blocks.size(), {});
-  if (!cov.Compute(pairs, &problem)) return false;
-  for (size_t i = 0; i < blocks.size(); ++i) {
-    const int n = blocks[i].second;
-    std::vector<double> c(n * n);
-    cov.GetCovarianceBlock(blocks[i].first, blocks[i].first, c.data());
-    for (int k = 0; k < n; ++k) out[i].push_back(scale * std::sqrt(std::max(0.0, c[k * n + k])));
-  }
-  return true;
-}
-
-ceres::Solver::Options SmallProblemOptions() {
-  ceres::Solver::Options o;
-  o.linear_solver_type = ceres::DENSE_QR;
-  o.max_num_iterations = 200;
-  o.function_tolerance = 1e-14;
-  o.parameter_tolerance = 1e-14;
-  o.gradient_tolerance = 1e-16;
-  return o;
 }
 
 // Step 5: the corrections table2 applies, from the fit.
@@ -797,198 +757,6 @@ MagnificationFit FitMagnification(std::vector<DotPair>& pairs, const cv::Matx23d
       e.std = e.budget.Total();
     }
   return fit;
-}
-
-// ---- Step 3: vertex distance and dispersion from the observable meridians ---------------
-
-// A meridian with |P| below min_power_D says nothing on v: flagged, and
-// checked for a magnification that contradicts a plano meridian.
-void CheckMeridians(const std::array<double, 2>& power, const CalibrationOptions& opt, LensCalibration& out) {
-  const char* meridian_name[2] = {"along the axis", "across the axis"};
-  for (int k = 0; k < 2; ++k) {
-    out.meridian_observable[k] = std::abs(power[k]) >= opt.min_power_D;
-    const Estimate& g = out.magnification[1][k];
-    if (!out.meridian_observable[k]) {
-      out.warnings.push_back(std::string("the lens has power ") + Fmt(power[k]) + " D " + meridian_name[k] +
-                             ": that meridian says nothing about the vertex distance or the dispersion");
-      if (std::abs(power[0] - power[1]) < opt.min_scale_power_difference_D &&
-          std::abs(g.value - 1) > 5 * g.std + 1e-3)
-        out.warnings.push_back(std::string("magnification ") + Fmt(g.value, 6) + " " + meridian_name[k] +
-                               " where the nominal lens is plano: is the nominal lens right?");
-    }
-  }
-}
-
-// A common-mode error dM of every magnification (the JPEG luma floor, the
-// distortion's share) does not average down over the six magnifications as
-// the independent parts do: carried to v whole, through the strongest
-// observable meridian, dv = dM / |dM/dv|, dM/dv = M^2 P (1 - 2 v / d)
-// (the derivative of 1 / (1 - v P (1 - v / d))).
-double CommonModeToVertex(const std::array<double, 2>& power, const LensCalibration& out, double vertex,
-                          const std::array<double, 2>& dm) {
-  double dv = 0;
-  bool any = false;
-  for (int k = 0; k < 2; ++k) {
-    if (!out.meridian_observable[k]) continue;
-    const double m = out.magnification[1][k].value, d = out.chart_distance_m;
-    const double slope = std::abs(m * m * power[k] * (std::isfinite(d) ? 1 - 2 * vertex / d : 1.0));
-    const double here = dm[k] / slope;
-    dv = any ? std::min(dv, here) : here;
-    any = true;
-  }
-  return dv;
-}
-
-// Step 3's problem: one VertexMagnificationResidual per channel and meridian
-// used, each with the standard error `sigma(ch, k)`; the camera scale free
-// (scale_free) or under its stated prior. Returns the degrees of freedom.
-template <typename Sigma>
-int BuildVertexProblem(ceres::Problem& vp, const std::array<double, 2>& power, bool scale_free,
-                       const CalibrationOptions& opt, const LensCalibration& out, Sigma sigma, double* vertex,
-                       double* index, double* scale) {
-  int n = 0;
-  for (int ch = 0; ch < 3; ++ch)
-    for (int k = 0; k < 2; ++k)
-      if (out.meridian_observable[k] || scale_free) {
-        vp.AddResidualBlock(
-            VertexMagnificationResidual::Create(out.magnification[ch][k].value, std::max(sigma(ch, k), 1e-9),
-                                                power[k], kLensIndexYellow, out.chart_distance_m),
-            nullptr, vertex, &index[ch], scale);
-        ++n;
-      }
-  vp.SetParameterBlockConstant(&index[1]);  // green is the reference wavelength
-  if (!scale_free) {
-    if (opt.camera_scale_tolerance > 0)
-      vp.AddResidualBlock(CameraScalePriorResidual::Create(opt.camera_scale_tolerance), nullptr, scale);
-    else
-      vp.SetParameterBlockConstant(scale);
-  }
-  return n - (scale_free ? 4 : 3);
-}
-
-// Step 3's standard errors of v, mu_r, mu_b (and s): from the problem as it
-// stands, then (a sphere's prior) with s held, then with the statistical
-// parts of the magnifications alone; inflated by sqrt(chi2) when above 1.
-// Fills the budgets' statistical, camera_scale and jpeg parts.
-bool VertexBudget(ceres::Problem& vp, const std::array<double, 2>& power, bool scale_free,
-                  const CalibrationOptions& opt, const LensCalibration& out, double inflate, double* vertex,
-                  double* index, double* scale, std::array<ErrorBudget, 3>& budget, double& scale_std) {
-  std::vector<std::pair<double*, int>> blocks = {{vertex, 1}, {&index[0], 1}, {&index[2], 1}};
-  const bool prior = !scale_free && opt.camera_scale_tolerance > 0;
-  std::vector<std::vector<double>> all, held, stat;
-  if (scale_free || prior) blocks.push_back({scale, 1});
-  if (!BlockStd(vp, blocks, inflate, all)) return false;
-  scale_std = blocks.size() > 3 ? all[3][0] : 0.0;
-  if (prior) {
-    vp.SetParameterBlockConstant(scale);
-    blocks.pop_back();
-    if (!BlockStd(vp, blocks, inflate, held)) return false;
-  } else {
-    held = all;
-  }
-  ceres::Problem sp;  // the same point, the magnifications' statistical parts only
-  double v = *vertex, mu[3] = {index[0], index[1], index[2]}, s = *scale;
-  BuildVertexProblem(
-      sp, power, scale_free, opt, out,
-      [&](int ch, int k) { return out.magnification[ch][k].budget.statistical; }, &v, mu, &s);
-  if (prior) sp.SetParameterBlockConstant(&s);
-  std::vector<std::pair<double*, int>> sblocks = {{&v, 1}, {&mu[0], 1}, {&mu[2], 1}};
-  if (scale_free) sblocks.push_back({&s, 1});
-  if (!BlockStd(sp, sblocks, inflate, stat)) return false;
-  for (int i = 0; i < 3; ++i) {
-    budget[i].statistical = stat[i][0];
-    budget[i].jpeg = std::sqrt(std::max(0.0, held[i][0] * held[i][0] - stat[i][0] * stat[i][0]));
-    budget[i].camera_scale = std::sqrt(std::max(0.0, all[i][0] * all[i][0] - held[i][0] * held[i][0]));
-  }
-  return true;
-}
-
-// Step 3: M_c = 1 / (1 - v P (mu_c - 1) / (mu_y - 1)) per channel and
-// observable meridian, unknowns v, mu_r and mu_b (green fixed at mu_y).
-void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt, LensCalibration& out) {
-  const std::array<double, 2> power = {lens.PowerAlongAxis(), lens.PowerAcrossAxis()};
-  CheckMeridians(power, opt, out);
-  if (!out.meridian_observable[0] && !out.meridian_observable[1]) {
-    out.vertex_distance_m = {kNaN, kNaN, false};
-    for (auto& e : out.refractive_index) e = {kNaN, kNaN, false};
-    for (auto& p : out.channel_power_D) p = {kNaN, kNaN};
-    out.warnings.push_back(
-        "the vertex distance and the dispersion are not observable: the lens has no power");
-    return;
-  }
-  double vertex = lens.vertex_m, scale = 1;
-  double index[3] = {kLensIndex[0], kLensIndexYellow, kLensIndex[2]};
-  // The camera's scale change is told from the lens where the meridians'
-  // powers differ (a cylinder: its plano meridian, or the ratio of the two,
-  // fixes s); otherwise (a sphere) only s M is seen, and s takes its stated
-  // tolerance, which then shows in v's standard error. The magnifications
-  // enter with their independent parts (statistical, JPEG); the common-mode
-  // ones are carried to v whole (CommonModeToVertex).
-  const bool scale_free = std::abs(power[0] - power[1]) >= opt.min_scale_power_difference_D;
-  ceres::Problem vp;
-  const int dof = BuildVertexProblem(
-      vp, power, scale_free, opt, out,
-      [&](int ch, int k) {
-        const ErrorBudget& b = out.magnification[ch][k].budget;
-        return std::hypot(b.statistical, b.jpeg);
-      },
-      &vertex, index, &scale);
-  ceres::Solver::Summary summary;
-  ceres::Solve(SmallProblemOptions(), &vp, &summary);
-  const double chi2 = dof > 0 ? 2 * summary.final_cost / dof : 1.0;
-  std::array<ErrorBudget, 3> budget{};  // v, mu_r, mu_b
-  double scale_std = 0;
-  const bool vcov = VertexBudget(vp, power, scale_free, opt, out, std::sqrt(std::max(1.0, chi2)), &vertex,
-                                 index, &scale, budget, scale_std);
-  if (!vcov)
-    for (auto& b : budget) b.statistical = kNaN;
-  out.converged = out.converged && summary.termination_type == ceres::CONVERGENCE && vcov;
-  // The common-mode parts: JPEG's luma floor, the distortion's share (green's, both meridians).
-  const std::array<double, 2> luma = {opt.jpeg_systematics ? opt.jpeg_magnification_sigma : 0.0,
-                                      opt.jpeg_systematics ? opt.jpeg_magnification_sigma : 0.0};
-  const std::array<double, 2> dist = {out.magnification[1][0].budget.distortion,
-                                      out.magnification[1][1].budget.distortion};
-  budget[0].jpeg = std::hypot(budget[0].jpeg, CommonModeToVertex(power, out, vertex, luma));
-  budget[0].distortion = CommonModeToVertex(power, out, vertex, dist);
-  out.vertex_distance_m = {vertex, budget[0].Total(), true, budget[0]};
-  out.camera_scale = {scale, scale_std, scale_free};
-  if (!scale_free)
-    out.warnings.push_back(
-        "the lens's magnification cannot be told from a change of the camera's scale between the shots (the "
-        "lens "
-        "has the same power in both meridians): camera scale taken as 1 +- " +
-        Fmt(100 * opt.camera_scale_tolerance, 3) +
-        " % (--camera-scale-tolerance), included in v's standard error; "
-        "lock focus and zoom and keep the camera still (docs/validation.md, \"Shooting your own captures\")");
-  out.refractive_index = {Estimate{index[0], budget[1].Total(), true, budget[1]},
-                          Estimate{kLensIndexYellow, 0},
-                          Estimate{index[2], budget[2].Total(), true, budget[2]}};
-  const double vsd0 = budget[0].Total(), idx_sd_r = budget[1].Total(), idx_sd_b = budget[2].Total();
-  // Disagreement means a chi-square beyond its 0.1 % tail for n - 3 degrees
-  // of freedom, with standard errors that carry the systematic budget.
-  if (dof > 0 && 2 * summary.final_cost > ChiSquareQuantile999(dof))
-    out.warnings.push_back(
-        "the channels' magnifications disagree with one lens of one vertex distance (chi2 " +
-        Fmt(2 * summary.final_cost) + " for " + std::to_string(dof) +
-        " degrees of freedom, beyond its 0.1 % tail); standard errors inflated to match");
-  // A lens magnifies: v near 0 is the reference given again, or a capture without the lens.
-  Require(vertex >= kMinVertexM,
-          "calibration: the capture shows no magnification of the nominal lens (fitted vertex distance " +
-              Fmt(vertex * 1000) + " +- " + Fmt(vsd0 * 1000, 2) +
-              " mm): is it the reference again, or a photograph taken without the lens?");
-  if (!(vertex < 0.3))
-    out.warnings.push_back("fitted vertex distance " + Fmt(vertex * 1000) +
-                           " mm is implausible: check the nominal lens");
-  for (int ch = 0; ch < 3; ++ch)
-    for (int k = 0; k < 2; ++k) out.channel_power_D[ch][k] = ChromaticPower(power[k], index[ch]);
-  // Lateral colour seen? Blue's index minus red's, against its standard error.
-  const double spread = index[2] - index[0];
-  out.dispersion_resolved = spread > 3 * std::hypot(idx_sd_r, idx_sd_b);
-  if (!out.dispersion_resolved)
-    out.warnings.push_back(
-        "no lateral colour resolved (mu_b - mu_r = " + Fmt(spread, 3) + " +- " +
-        Fmt(std::hypot(idx_sd_r, idx_sd_b), 2) +
-        "): the lens is too weak for it, or the capture has none; the indices say no dispersion");
 }
 
 // ---- Step 4: gain per channel from white cells clear of ink -----------------------------
@@ -1567,14 +1335,15 @@ void VignettingTerm(const Images& raw, const ReferenceDots& dots, const DotWindo
 double ErrorBudget::Total() const {
   return std::sqrt(statistical * statistical + camera_scale * camera_scale + distortion * distortion +
                    vignetting * vignetting + quantisation * quantisation + jpeg * jpeg +
-                   tone_curve * tone_curve);
+                   tone_curve * tone_curve + exposure * exposure + tilt * tilt);
 }
 
 LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& capture_in,
-                                 const TrialLens& lens, const CalibrationOptions& opt) {
-  RequireInputs(reference_in, capture_in, lens);
+                                 const TrialLens& nominal_lens, const CalibrationOptions& opt) {
+  RequireInputs(reference_in, capture_in, nominal_lens);
+  const TrialLens lens = detail::FittedLens(nominal_lens, opt);  // tilted when given
   LensCalibration out;
-  out.lens = lens;
+  out.lens = lens, out.nominal_lens = nominal_lens;
   Images im = PrepareImages(reference_in, capture_in, opt, out);  // 0. JPEG colour rounding undone
   out.center_px =
       opt.center_px.value_or(cv::Point2d((im.capture.cols - 1) / 2.0, (im.capture.rows - 1) / 2.0));
@@ -1608,9 +1377,12 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   const double focal_px = FocalLength(opt, dots, im.reference.size());
   const MagnificationFit fit = FitMagnification(pairs, matches.affine, c, axis_rad, power,
                                                 im.reference.size(), focal_px, opt, out);  // 2.
-  FitVertexAndDispersion(lens, opt, out);                                                  // 3.
-  FitGain(im, dots, windows, blur, fit, c, axis_rad, opt, out);                            // 4.
+  detail::CheckAxis(opt, out);
+  detail::VertexStep(opt, out);                                  // 3.
+  FitGain(im, dots, windows, blur, fit, c, axis_rad, opt, out);  // 4.
   if (out.falloff_fitted) VignettingTerm(unflattened, dots, windows, matches, blur, focal_px, opt, out);
+  detail::ApplyExposure(opt, out);
+  detail::CheckGains(opt, out);
   CheckGainColour(opt, out);
   if (!out.converged)
     out.warnings.push_back("a solve did not converge or a covariance failed: treat the values with care");
@@ -1631,104 +1403,6 @@ cv::Matx23d LensCalibration::Geometry(int channel) const {
                       lens_map(1, 2), 0, 0, 1);
   const cv::Matx33d g = l * pose;
   return {g(0, 0), g(0, 1), g(0, 2), g(1, 0), g(1, 1), g(1, 2)};
-}
-
-nlohmann::json ToJson(const LensCalibration& c) {
-  using nlohmann::json;
-  auto num = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
-  auto values = [&](const auto& es, double scale = 1.0) {
-    json a = json::array();
-    for (const Estimate& e : es) a.push_back(num(e.value * scale));
-    return a;
-  };
-  auto stds = [&](const auto& es, double scale = 1.0) {
-    json a = json::array();
-    for (const Estimate& e : es) a.push_back(num(e.std * scale));
-    return a;
-  };
-  auto budget = [&](const Estimate& e, double scale = 1.0) {
-    const ErrorBudget& b = e.budget;
-    return json{{"statistical", num(b.statistical * scale)},   {"camera_scale", num(b.camera_scale * scale)},
-                {"distortion", num(b.distortion * scale)},     {"vignetting", num(b.vignetting * scale)},
-                {"quantisation", num(b.quantisation * scale)}, {"jpeg", num(b.jpeg * scale)},
-                {"tone_curve", num(b.tone_curve * scale)}};
-  };
-  json j;
-  j["lens"] = {
-      {"sphere_D", c.lens.sphere_D}, {"cylinder_D", c.lens.cylinder_D}, {"axis_deg", c.lens.axis_deg}};
-  j["center_px"] = {c.center_px.x, c.center_px.y};
-  j["chart_distance_m"] = num(c.chart_distance_m);  // null: infinity (eq. 5)
-  j["vertex_distance_mm"] = num(c.vertex_distance_m.value * 1000);
-  j["vertex_distance_std_mm"] = num(c.vertex_distance_m.std * 1000);
-  j["vertex_distance_observable"] = c.vertex_distance_m.observable;
-  j["meridian_observable"] = {c.meridian_observable[0], c.meridian_observable[1]};
-  j["magnification"] = values(c.magnification[1]);
-  j["magnification_std"] = stds(c.magnification[1]);
-  j["magnification_per_channel"] = {values(c.magnification[0]), values(c.magnification[1]),
-                                    values(c.magnification[2])};
-  j["magnification_per_channel_std"] = {stds(c.magnification[0]), stds(c.magnification[1]),
-                                        stds(c.magnification[2])};
-  j["axis_offset_deg"] = num(c.axis_offset_deg.value);
-  j["axis_offset_std_deg"] = num(c.axis_offset_deg.std);
-  j["rotation_deg"] = num(c.rotation_deg.value);
-  j["camera_scale"] = num(c.camera_scale.value);
-  j["camera_scale_std"] = num(c.camera_scale.std);
-  j["camera_scale_fitted"] = c.camera_scale.observable;  // false: taken as 1 within its stated tolerance
-  j["translation_px"] = values(c.translation_px);
-  j["distortion_fitted"] = c.distortion.observable;  // no camera model: kappa fitted about the image centre
-  j["distortion_kappa"] = num(c.distortion.value);
-  j["distortion_kappa_std"] = num(c.distortion.std);
-  j["distortion_kappa2"] = num(c.distortion_kappa2.value);
-  j["distortion_kappa2_std"] = num(c.distortion_kappa2.std);
-  j["distortion_k2"] = num(c.distortion_k2);
-  j["distortion_k1"] = num(c.distortion_k1);  // OpenCV's k1 it amounts to (null: focal length unknown)
-  // Each standard error's parts (ErrorBudget; docs/model-choices.md): the std is their root sum of squares.
-  json mb = json::array();
-  for (const auto& ch : c.magnification) mb.push_back({budget(ch[0]), budget(ch[1])});
-  json gb = json::array(), ib = json::array();
-  for (const Estimate& e : c.gain) gb.push_back(budget(e));
-  for (const Estimate& e : c.refractive_index) ib.push_back(budget(e));
-  j["standard_error_budget"] = {{"vertex_distance_mm", budget(c.vertex_distance_m, 1000)},
-                                {"magnification_per_channel", mb},
-                                {"refractive_index", ib},
-                                {"gain", gb}};
-  j["gain"] = values(c.gain);
-  j["gain_std"] = stds(c.gain);
-  j["gain_observable"] = c.gain[0].observable;
-  j["refractive_index"] = values(c.refractive_index);
-  j["refractive_index_std"] = stds(c.refractive_index);
-  j["refractive_index_observable"] = c.refractive_index[0].observable;
-  j["dispersion_resolved"] = c.dispersion_resolved;
-  j["refractive_index_reference"] = "green fixed at mu_y = 1.5085 (the paper's reference wavelength)";
-  json power = json::array();
-  for (const auto& p : c.channel_power_D) power.push_back({num(p[0]), num(p[1])});
-  j["channel_power_D"] = power;  // [channel][axis, perp], the lens' power per channel
-  j["fiducials_reference"] = c.fiducials_reference;
-  j["fiducials_matched"] = c.fiducials_matched;
-  j["white_cells"] = c.white_cells;
-  j["white_cells_rejected"] = c.white_cells_rejected;
-  j["white_balance_change_suspected"] = c.white_balance_change_suspected;
-  j["falloff_fitted"] = c.falloff_fitted;
-  // from the chart's step wedge: log u = g1 log d + g2 (log d)^2
-  j["tone_curve_fitted"] = c.tone_curve_fitted;
-  j["tone_curve"] = {c.tone_curve[0], c.tone_curve[1]};
-  j["tone_curve_rms"] = c.tone_curve_rms;
-  j["falloff_corner"] = c.falloff_corner;  // the field at the darker corner over the centre
-  j["fiducials_occluded"] = c.fiducials_occluded;
-  j["fiducials_lost"] = c.fiducials_lost;
-  j["rms_residual_px"] = c.rms_residual_px;
-  j["blur_px"] = c.blur_px;
-  j["blur_expected_px"] = num(c.blur_expected_px);  // null: not checked (focal length unknown)
-  j["blur_std_px"] = c.blur_std_px;
-  j["blur_agrees"] = c.blur_agrees;
-  j["jpeg_colour_undone_fraction"] = {c.jpeg_colour_undone[0], c.jpeg_colour_undone[1]};
-  j["jpeg_dc_steps"] = {{c.jpeg_dc_steps[0][0], c.jpeg_dc_steps[0][1]},
-                        {c.jpeg_dc_steps[1][0], c.jpeg_dc_steps[1][1]}};
-  j["undistorted"] = c.undistorted;  // both photographs undistorted with the camera model (--camera)
-  j["converged"] = c.converged;
-  j["warnings"] = c.warnings;
-  j["corrections"] = CorrectionsToJson(c.corrections);
-  return j;
 }
 
 }  // namespace lgtsim::calibration

@@ -100,6 +100,7 @@
 #include <vector>
 
 #include "calibration/camera_optics.h"
+#include "calibration/capture_inputs.h"
 #include "calibration/fiducials.h"
 #include "calibration/jpeg_colour.h"
 #include "core/spectacle_lens.h"
@@ -197,6 +198,37 @@ struct CalibrationOptions {
   // errors) are warned of as a white-balance change between the shots.
   double max_lens_colour_change = 0.025;
   double jpeg_chroma_lateral_fraction = 1.0;
+  // What the photographs alone cannot show (calibration/capture_checks.h).
+  // Exposure: the capture's light over the reference's (t / N^2 x ISO),
+  // given (--exposure-ratio), else from both files' metadata (exposure), else
+  // taken as 1; the gains are divided by it. exposure_tolerance: its relative
+  // uncertainty, a budget term of every gain (0: taken as exact). A gain
+  // above 1 beyond 3 standard errors is refused (more light through a lens
+  // than without it); one below min_clear_transmission with the exposure
+  // unknown is warned of (the reference exposed more, or a tinted lens).
+  std::optional<double> exposure_ratio;
+  std::array<std::optional<ExposureSettings>, 2> exposure;
+  double exposure_tolerance = 0;
+  double min_clear_transmission = 0.88;
+  // The images are linear light (RAW, linear TIFF): no tone curve to fit or
+  // assume. Else, without a step wedge in the layout, sRGB's curve is assumed
+  // and the gains carry a tone-curve term: the camera's curve's log-log slope
+  // off sRGB's by up to tone_slope_tolerance (relative) at the white level.
+  bool linear_input = false;
+  double tone_slope_tolerance = 0.2;
+  // The lens's tilt (--tilt DEG[,AXIS]): the fit uses the tilted lens's
+  // powers (core/spectacle_lens.h's TiltedLens), within given_tilt_tolerance_deg.
+  // Not given: a sphere's tilt is measured from its meridians'
+  // magnifications (a tilt beyond 3 standard errors is warned of); a
+  // cylinder's cannot be told from its vertex distance, and v's standard
+  // error carries a tilt of up to tilt_tolerance_deg about the worst axis.
+  std::optional<LensTilt> tilt;
+  double given_tilt_tolerance_deg = 1.0;
+  double tilt_tolerance_deg = 3.0;
+  // A gain's JPEG term above this (relative; low quality, subsampled chroma): warned of.
+  double max_gain_jpeg_term = 0.002;
+  // The fitted cylinder axis more than max(3 standard errors, this) from the nominal one: warned of.
+  double max_axis_offset_deg = 5.0;
 };
 
 // A reported standard error's parts, in the quantity's own units; the
@@ -211,10 +243,19 @@ struct CalibrationOptions {
 //   quantisation  8-bit levels that the noise does not dither (gains);
 //   jpeg          the codec's systematic floors (jpeg_systematics; the
 //                 gains' from the files' quantisation tables when known);
-//   tone_curve    the step wedge's tone curve's covariance (gains).
+//   tone_curve    the step wedge's tone curve's covariance (gains); without
+//                 a wedge on 8-bit input, the assumed sRGB curve's slope
+//                 tolerance (tone_slope_tolerance);
+//   exposure      the exposure ratio's stated tolerance (gains);
+//   tilt          the lens's tilt: a sphere's measured one (the change of v
+//                 a tilt of the data's standard error makes, or the
+//                 detected tilt's whole effect), a cylinder's stated
+//                 tolerance, a given tilt's tolerance (v, indices).
+// A sphere's camera-scale ambiguity is not in v's standard error: it is an
+// interval (LensCalibration::vertex_interval_m), not a random error.
 struct ErrorBudget {
   double statistical = 0, camera_scale = 0, distortion = 0, vignetting = 0, quantisation = 0, jpeg = 0;
-  double tone_curve = 0;
+  double tone_curve = 0, exposure = 0, tilt = 0;
   double Total() const;
 };
 
@@ -237,6 +278,24 @@ struct LensCalibration {
   // Step 3.
   Estimate vertex_distance_m;
   Estimate camera_scale{1, 0, false};
+  // A sphere (camera scale not fitted): v for a camera scale of 1 -+ the
+  // stated tolerance, the range the scale prior allows (NaN: scale fitted).
+  std::array<double, 2> vertex_interval_m{std::numeric_limits<double>::quiet_NaN(),
+                                          std::numeric_limits<double>::quiet_NaN()};
+  // The lens as fitted (the nominal one, tilted when CalibrationOptions::tilt
+  // is given) is `lens`; the nominal one as given:
+  TrialLens nominal_lens;
+  // A sphere's tilt as its meridians' magnifications show it (tan^2 t, signed:
+  // + about the axis meridian, - across it; observable: a sphere without a
+  // given tilt), and the tilt in degrees and its axis that follow.
+  Estimate tilt_tan2{0, 0, false};
+  double tilt_deg = 0, tilt_axis_deg = 0;
+  bool tilt_suspected = false;  // beyond 3 standard errors: warned of
+  // The exposure ratio the gains were divided by and where it came from:
+  // "given", "metadata", or "assumed" (1: unknown).
+  double exposure_ratio = 1;
+  std::string exposure_source = "assumed";
+  bool axis_offset_suspected = false;  // the fitted cylinder axis off the nominal: warned of
   // Step 2 without a camera model: kappa1 and kappa2 of residuals.h's
   // RadialUndistortion (observable: fitted), and OpenCV's k1 and k2 they
   // amount to (NaN when the focal length is not known).

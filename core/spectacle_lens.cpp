@@ -85,6 +85,44 @@ double VertexFromMagnification(double magnification, double power_D, double obje
   return 2 * q / power_D / (1 + std::sqrt(disc));
 }
 
+TrialLens TiltedLens(const TrialLens& lens, double tilt_deg, double tilt_axis_deg, double index) {
+  Require(std::isfinite(tilt_deg) && std::abs(tilt_deg) < 60 && std::isfinite(tilt_axis_deg),
+          "lens tilt must be finite and under 60 degrees");
+  constexpr double kDeg = std::numbers::pi / 180;
+  const double t = tilt_deg * kDeg, a = tilt_axis_deg * kDeg, phi = lens.axis_deg * kDeg;
+  // Power matrix in a right-handed frame with y up (display angles are counter-clockwise there).
+  const cv::Vec2d ua(std::cos(phi), std::sin(phi)), wa(-std::sin(phi), std::cos(phi));
+  const cv::Matx22d p = lens.PowerAlongAxis() * (ua * ua.t()) + lens.PowerAcrossAxis() * (wa * wa.t());
+  // The tilt frame: rows its axis and the meridian across it.
+  const cv::Matx22d r(std::cos(a), std::sin(a), -std::sin(a), std::cos(a));
+  const cv::Matx22d d(1, 0, 0, 1 / std::cos(t));
+  const double k = 1 + std::sin(t) * std::sin(t) / (2 * index);
+  const cv::Matx22d pt = r.t() * (k * (d * (r * p * r.t()) * d)) * r;
+  // Eigen decomposition of the symmetric 2 x 2.
+  const double tr = pt(0, 0) + pt(1, 1), det = pt(0, 0) * pt(1, 1) - pt(0, 1) * pt(1, 0);
+  const double disc = std::sqrt(std::max(0.0, tr * tr / 4 - det));
+  const double l1 = tr / 2 + disc, l2 = tr / 2 - disc;
+  // Eigenvector angle of l1: tan(2 theta) = 2 p01 / (p00 - p11).
+  double th1 = 0.5 * std::atan2(2 * pt(0, 1), pt(0, 0) - pt(1, 1));
+  if (disc < 1e-12) th1 = lens.cylinder_D != 0 ? phi : a;  // isotropic: keep the axis
+  // Candidates (S along theta, S + C across): (l1 at th1) or (l2 at th1 + 90).
+  const double ref_axis = lens.cylinder_D != 0 ? phi : a;
+  auto gap = [](double x, double y) {  // angle between two meridians, 0..90 deg
+    double g = std::fmod(std::abs(x - y), std::numbers::pi);
+    return std::min(g, std::numbers::pi - g);
+  };
+  TrialLens out = lens;
+  bool first = gap(th1, ref_axis) <= gap(th1 + std::numbers::pi / 2, ref_axis);
+  if (lens.cylinder_D != 0 && ((l2 - l1) * lens.cylinder_D < 0) == first) first = !first;
+  const double axis = first ? th1 : th1 + std::numbers::pi / 2;
+  out.sphere_D = first ? l1 : l2;
+  out.cylinder_D = first ? l2 - l1 : l1 - l2;
+  double deg = std::fmod(axis / kDeg, 180.0);
+  if (deg < 0) deg += 180;
+  out.axis_deg = deg;
+  return out;
+}
+
 LensOptics LensOpticsFor(const TrialLens& lens, bool chromatic, double d) {
   ValidateTrialLens(lens);
   Require(!(d <= lens.vertex_m), "the chart must lie beyond the lens (distance > vertex distance)");

@@ -117,6 +117,21 @@ struct SphereCylinderAxis {
 SphereCylinderAxis ParseSphereCylinderAxis(const std::string& text, const std::string& what,
                                            const std::string& form);
 
+// A trial lens tilted by `tilt_deg` about the meridian at `tilt_axis_deg`
+// (display convention; pantoscopic tilt: about the horizontal, 0): the thin
+// lens's oblique-incidence powers (Martin's formulas). A sphere S becomes
+//   S' = S (1 + sin^2 t / (2 n)) along the tilt axis and S' (1 + tan^2 t)
+// across it (an induced cylinder C = S' tan^2 t, axis the tilt axis); a
+// sphero-cylinder's power matrix in the (tilt axis, across) frame is scaled
+// by 1 + sin^2 t / (2 n) and stretched by sec t across the tilt axis (each
+// side of the matrix: D P D, D = diag(1, sec t)), which is Martin's for a
+// sphere, and read back as (S, C, phi) with C of the nominal's sign (a
+// sphere: phi the tilt axis). Its magnification follows from these powers
+// per meridian (SpectacleMagnification). `index` is the glass's at the
+// reference wavelength. Vertex distance and transmission are kept.
+TrialLens TiltedLens(const TrialLens& lens, double tilt_deg, double tilt_axis_deg,
+                     double index = kLensIndexYellow);
+
 // What a lens does to the image behind it (appendix A), nominal (mu_y) and
 // per colour channel (R, G, B). `chromatic` false: every channel nominal.
 struct LensOptics {

@@ -348,9 +348,12 @@ TEST(Calibration, RecoversEachTable2Lens) {
 
 TEST(Calibration, StandardErrorsAreStatisticalWithoutJpeg) {
   // Without JPEG (8-bit PNG-like recording) nothing is systematic: the
-  // covariance alone must cover the truth, with the JPEG floors off.
+  // covariance alone must cover the truth, with the JPEG floors off and the
+  // lens declared square to the camera (as modelled; a cylinder's v would
+  // otherwise carry its stated 3 deg tilt tolerance, 0.2 mm).
   CalibrationOptions o;
   o.jpeg_systematics = false;
+  o.tilt = calibration::LensTilt{0, 0}, o.given_tilt_tolerance_deg = 0;
   for (int row : {1, 2}) {
     CaptureSpec s;
     s.lens = kTable2[row];

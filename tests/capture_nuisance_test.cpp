@@ -8,6 +8,7 @@
 // The photographs come from tests/nuisance_camera.h, a simulator that shares
 // only the optics formulas with the fit (see its header for the path). Small
 // frames (900 x 630, 34 dots) keep each case near a second.
+#include <OpenImageIO/imageio.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -20,6 +21,7 @@
 #include "calibration/jpeg_colour.h"
 #include "calibration/lens_calibration.h"
 #include "core/error.h"
+#include "core/image.h"
 #include "nuisance_camera.h"
 
 namespace lgtsim {
@@ -89,11 +91,13 @@ void PrintFit(const LensCalibration& f, const Case& k, const std::string& name) 
   const TrialLens& nominal = *k.capture.lens;
   const calibration::ErrorBudget& vb = f.vertex_distance_m.budget;
   std::printf(
-      "%-26s v budget (mm): stat %.3f scale %.3f dist %.3f vign %.3f jpeg %.3f; gain std %.3f%% %.3f%% "
+      "%-26s v budget (mm): stat %.3f scale %.3f dist %.3f vign %.3f jpeg %.3f tilt %.3f; gain std %.3f%% "
+      "%.3f%% "
       "%.3f%% (quant %.3f%%, vign %.3f%%, jpeg %.3f%%); k1 %.4f +- kappa %.5f\n",
       name.c_str(), vb.statistical * 1e3, vb.camera_scale * 1e3, vb.distortion * 1e3, vb.vignetting * 1e3,
-      vb.jpeg * 1e3, 100 * f.gain[0].std / f.gain[0].value, 100 * f.gain[1].std / f.gain[1].value,
-      100 * f.gain[2].std / f.gain[2].value, 100 * f.gain[2].budget.quantisation / f.gain[2].value,
+      vb.jpeg * 1e3, vb.tilt * 1e3, 100 * f.gain[0].std / f.gain[0].value,
+      100 * f.gain[1].std / f.gain[1].value, 100 * f.gain[2].std / f.gain[2].value,
+      100 * f.gain[2].budget.quantisation / f.gain[2].value,
       100 * f.gain[2].budget.vignetting / f.gain[2].value, 100 * f.gain[2].budget.jpeg / f.gain[2].value,
       f.distortion_k1, f.distortion.std);
   if (f.distortion.observable)
@@ -119,8 +123,8 @@ void PrintFit(const LensCalibration& f, const Case& k, const std::string& name) 
 // term finite and >= 0 (1e-12 relative: the same arithmetic).
 void ExpectBudget(const calibration::Estimate& e, const std::string& what) {
   const calibration::ErrorBudget& b = e.budget;
-  for (double t :
-       {b.statistical, b.camera_scale, b.distortion, b.vignetting, b.quantisation, b.jpeg, b.tone_curve}) {
+  for (double t : {b.statistical, b.camera_scale, b.distortion, b.vignetting, b.quantisation, b.jpeg,
+                   b.tone_curve, b.exposure, b.tilt}) {
     EXPECT_TRUE(std::isfinite(t)) << what;
     EXPECT_GE(t, 0) << what;
   }
@@ -135,12 +139,18 @@ void ExpectRecovers(const Result& r, const std::string& what, bool linear_data =
     ExpectBudget(f.gain[ch], "gain");
     for (int k = 0; k < 2; ++k) ExpectBudget(f.magnification[ch][k], "magnification");
   }
-  const TrialLens& lens = *r.truth.lens;
+  const TrialLens lens = *nuisance::SeenLens(r.truth);  // tilted when the shot is
   EXPECT_TRUE(f.converged);
   ASSERT_TRUE(f.vertex_distance_m.observable);
   const double err = f.vertex_distance_m.value - lens.vertex_m;
   EXPECT_LT(std::abs(err), kVertexTolM);
-  EXPECT_LT(std::abs(err), kSigmas * f.vertex_distance_m.std) << "std " << f.vertex_distance_m.std;
+  if (f.camera_scale.observable) {
+    EXPECT_LT(std::abs(err), kSigmas * f.vertex_distance_m.std) << "std " << f.vertex_distance_m.std;
+  } else {  // a sphere: within 3 SE of the interval its camera-scale tolerance allows
+    const double lo = f.vertex_interval_m[0], hi = f.vertex_interval_m[1];
+    EXPECT_LT(std::max({0.0, lo - lens.vertex_m, lens.vertex_m - hi}), kSigmas * f.vertex_distance_m.std)
+        << "interval " << lo << " .. " << hi << " std " << f.vertex_distance_m.std;
+  }
   // Gains within 0.5 % (the target) on linear data, and through
   // JPEG at quality >= 85 decoded from the coefficients in floating point
   // (jpeg_colour.h): what is left there is the DC quantisation of each
@@ -295,7 +305,9 @@ TEST(CaptureNuisance, CameraScaleAmbiguityForASphere) {
   const Result r = Calibrate(k, {}, "scale 0.04 %, sphere");
   ExpectRecovers(r, "scale 0.04 %, sphere");
   EXPECT_FALSE(r.fit.camera_scale.observable);
-  EXPECT_GT(r.fit.vertex_distance_m.std, 0.1e-3);  // the tolerance, not the centroids' 0.003 mm
+  // The tolerance's interval (0.2 mm each side at 2.25 D), not in the standard error (the centroids').
+  EXPECT_GT(r.fit.vertex_interval_m[1] - r.fit.vertex_interval_m[0], 0.2e-3);
+  EXPECT_LT(r.fit.vertex_distance_m.std, 0.1e-3);
   EXPECT_TRUE(Warned(r.fit, "cannot be told from a change of the camera's scale"));
   // The 0.3 %: v is off by ~1.2 mm and the warning is what says why.
   Case big = k;
@@ -303,6 +315,8 @@ TEST(CaptureNuisance, CameraScaleAmbiguityForASphere) {
   const Result b = Calibrate(big, {}, "scale 0.3 %, sphere");
   EXPECT_GT(std::abs(b.fit.vertex_distance_m.value - 0.054), 1e-3);
   EXPECT_TRUE(Warned(b.fit, "cannot be told from a change of the camera's scale"));
+  EXPECT_TRUE(Warned(b.fit, "focus breathing"));  // the cause named
+  EXPECT_TRUE(Warned(b.fit, "zoom creep"));
 }
 
 // ---- 6. Camera optics ------------------------------------------------------------------
@@ -660,6 +674,234 @@ TEST(CaptureNuisance, JpegChromaIsDecodedAsCodedWhateverTheRgbDecoder) {
   }
   std::filesystem::remove(rp), std::filesystem::remove(cp);
   EXPECT_THROW(calibration::ReadJpegExactColour(rp), Error);
+}
+
+// ---- 9. What the photographs cannot show: tilt, exposure, tone curve, axis, JPEG -----------
+
+TEST(CaptureNuisance, TiltedSphereIsMeasuredAndWarned) {
+  // A sphere tilted 10 deg about the horizontal (pantoscopic): Martin's
+  // induced cylinder (0.071 D at 2.25 D) makes the meridians' magnifications
+  // differ; the fit measures the tilt from them (within 1.5 deg: tan^2 t is
+  // measured to about 5 %) and names it. With --tilt given it is within the targets.
+  for (const TrialLens& lens : {kSphere, kPlus1}) {
+    Case k = Basic(lens, 111);
+    k.capture.tilt_deg = 10, k.capture.tilt_axis_deg = 0;
+    const Result r = Calibrate(k, {}, "tilt 10 deg, sphere");
+    EXPECT_TRUE(r.fit.tilt_suspected);
+    EXPECT_TRUE(Warned(r.fit, "the data prefer a lens tilted by"));
+    EXPECT_NEAR(r.fit.tilt_deg, 10, 1.5);
+    EXPECT_NEAR(std::min(r.fit.tilt_axis_deg, 180 - r.fit.tilt_axis_deg), 0, 3);
+    CalibrationOptions o;
+    o.tilt = calibration::LensTilt{10, 0};
+    const Result g = Calibrate(k, o, "tilt 10 deg given, sphere");
+    ExpectRecovers(g, "tilt given, sphere");
+    EXPECT_FALSE(Warned(g.fit, "the data prefer a lens tilted by"));
+  }
+  // Square to the camera: no tilt warning, the tilt term small (a tilt of
+  // the data's standard error).
+  const Result clean = Calibrate(Basic(kSphere, 112), {}, "no tilt, sphere");
+  EXPECT_FALSE(clean.fit.tilt_suspected);
+  EXPECT_FALSE(Warned(clean.fit, "the data prefer a lens tilted by"));
+  EXPECT_LT(clean.fit.tilt_deg, 3);
+  ExpectRecovers(clean, "no tilt");
+}
+
+TEST(CaptureNuisance, TiltedCylinderIsInTheBudgetOrGiven) {
+  // A cylinder tilted 10 deg: its meridians and the free camera scale leave
+  // nothing that shows a tilt, so v's standard error carries the stated
+  // tolerance (3 deg) and the note names tilt and what twice that costs; given
+  // (--tilt 10,0), the fit is within the targets.
+  Case k = Basic(kCylinder, 113);
+  k.capture.tilt_deg = 10, k.capture.tilt_axis_deg = 0;
+  const Result r = Calibrate(k, {}, "tilt 10 deg, cylinder");
+  EXPECT_TRUE(Warned(r.fit, "a tilt of the lens cannot be told from a cylinder's vertex distance"));
+  EXPECT_GT(r.fit.vertex_distance_m.budget.tilt, 0);
+  EXPECT_LT(std::abs(r.fit.vertex_distance_m.value - 0.054), kVertexTolM);
+  CalibrationOptions o;
+  o.tilt = calibration::LensTilt{10, 0};
+  const Result g = Calibrate(k, o, "tilt 10 deg given, cylinder");
+  ExpectRecovers(g, "tilt given, cylinder");
+  EXPECT_FALSE(Warned(g.fit, "cannot be told from a cylinder's"));
+  EXPECT_LT(g.fit.vertex_distance_m.budget.tilt,
+            0.2e-3);  // the given tilt's 1 deg tolerance (0.13 mm at 10 deg)
+}
+
+TEST(CaptureNuisance, ExposureChangeIsRefusedWarnedOrCorrected) {
+  // The capture exposed 1.1x: every gain 10 % high, green 1.01 > 1:
+  // refused as physically impossible, the exposure named.
+  Case up = Basic(kSphere, 121);
+  up.capture.exposure = 1.1;
+  try {
+    Calibrate(up, {}, "capture exposed 1.1x");
+    ADD_FAILURE() << "a gain above 1 was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("exposed more than the reference"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("--exposure-ratio"), std::string::npos) << e.what();
+  }
+  // The same with the ratio known, from metadata (1/110 s against 1/100 s
+  // at f/5 and ISO 100) or given: divided out, within the targets.
+  CalibrationOptions meta;
+  meta.exposure = {calibration::ExposureSettings{1 / 110.0, 5, 100},
+                   calibration::ExposureSettings{0.01, 5, 100}};
+  const Result m = Calibrate(up, meta, "capture 1.1x, metadata");
+  ExpectRecovers(m, "exposure from metadata");
+  EXPECT_EQ(m.fit.exposure_source, "metadata");
+  EXPECT_NEAR(m.fit.exposure_ratio, 1.1, 1e-12);
+  CalibrationOptions given;
+  given.exposure_ratio = 1.1;
+  ExpectRecovers(Calibrate(up, given, "capture 1.1x, ratio given"), "exposure ratio given");
+  // The reference exposed 1.1x (the capture 1 / 1.1 of it): gains 9 % low,
+  // below any clear lens's transmission, warned of; with metadata, corrected.
+  Case down = Basic(kCylinder, 122);
+  down.capture.exposure = 1 / 1.1;
+  const Result d = Calibrate(down, {}, "reference exposed 1.1x");
+  EXPECT_TRUE(Warned(d.fit, "below what a clear lens transmits"));
+  CalibrationOptions meta2;
+  meta2.exposure = {calibration::ExposureSettings{0.011, 5, 100},
+                    calibration::ExposureSettings{0.01, 5, 100}};
+  const Result dm = Calibrate(down, meta2, "reference 1.1x, metadata");
+  ExpectRecovers(dm, "reference exposure from metadata");
+  EXPECT_FALSE(Warned(dm.fit, "below what a clear lens transmits"));
+  // Equal exposures: no exposure warning.
+  EXPECT_FALSE(Warned(Calibrate(Basic(kCylinder, 123), {}, "equal exposures").fit, "clear lens transmits"));
+}
+
+TEST(CaptureNuisance, ToneCurveWithoutAStepWedgeIsWarnedWithItsSize) {
+  // A power-law camera curve (code = l^(1 / 2.8)) and no wedge in the
+  // layout: the gains are off by 1.2-1.3 %; the warning states the size the
+  // curve can cause and the standard errors carry it (3 SE).
+  Case k = Basic(kCylinder, 131);
+  k.camera.tone_gamma = 2.8;
+  CalibrationOptions o;
+  o.layout = nuisance::FrameLayout(HiChart(k.camera).layout, k.camera);
+  o.layout->grey_steps.clear();
+  const Result r = Calibrate(k, o, "tone 2.8, no wedge");
+  EXPECT_TRUE(Warned(r.fit, "no step wedge in the layout"));
+  ExpectRecovers(r, "tone curve without wedge", /*linear_data=*/false);
+  for (int ch = 0; ch < 3; ++ch) EXPECT_GT(r.fit.gain[ch].budget.tone_curve, 0.01 * r.fit.gain[ch].value);
+  // Linear input: nothing to assume, no warning, no term.
+  Case lin = Basic(kCylinder, 132);
+  lin.camera.linear_output = true;
+  CalibrationOptions ol = o;
+  ol.linear_input = true;
+  const Result l = Calibrate(lin, ol, "linear, no wedge");
+  EXPECT_FALSE(Warned(l.fit, "no step wedge"));
+  EXPECT_EQ(l.fit.gain[1].budget.tone_curve, 0);
+  ExpectRecovers(l, "linear input without wedge");
+}
+
+TEST(CaptureNuisance, NominalAxisOffIsWarned) {
+  // The lens's axis 20 deg from the nominal one (69 against 89): the fitted
+  // axis offset follows the photographs and the warning names the axis.
+  Case k = Basic(kCylinder, 141);
+  TrialLens truth = kCylinder;
+  truth.axis_deg = 89;
+  k.capture.lens = truth;
+  CalibrationOptions o;
+  o.layout = nuisance::FrameLayout(HiChart(k.camera).layout, k.camera);
+  Shot ref;
+  ref.seed = k.reference_seed;
+  const cv::Mat reference = nuisance::Photograph(HiChart(k.camera), k.camera, ref);
+  const cv::Mat capture = nuisance::Photograph(HiChart(k.camera), k.camera, k.capture);
+  o.jpeg_systematics = false;
+  const LensCalibration f = CalibrateCapture(reference, capture, kCylinder, o);
+  PrintFit(f, k, "axis 20 deg off");
+  EXPECT_TRUE(f.axis_offset_suspected);
+  EXPECT_TRUE(Warned(f, "the fitted cylinder axis is"));
+  EXPECT_NEAR(f.axis_offset_deg.value, 20, 1);
+  // The right axis: no warning.
+  EXPECT_FALSE(Warned(Calibrate(Basic(kCylinder, 142), {}, "axis right").fit, "the fitted cylinder axis is"));
+}
+
+TEST(CaptureNuisance, JpegQuality75WithSubsampledChromaIsWarnedOrWithinTargets) {
+  // libjpeg's quality 75 with 4:2:0 chroma (OpenCV's default): the gains'
+  // JPEG term from the tables grows past 0.2 % and is warned of, naming the
+  // quality and the subsampling; the error stays within 3 SE.
+  for (const TrialLens& lens : {kSphere, kCylinder}) {
+    Case k = Basic(lens, 151);
+    k.camera.jpeg_quality = 75;
+    const Result r = Calibrate(k, {}, "JPEG q75 4:2:0");
+    ExpectRecovers(r, "JPEG q75", /*linear_data=*/false);
+    bool within = true;
+    for (int ch = 0; ch < 3; ++ch)
+      within = within && std::abs(r.fit.gain[ch].value / k.capture.transmission[ch] - 1) < kGainTolRel;
+    EXPECT_TRUE(within || Warned(r.fit, "JPEG quantisation leaves the gains uncertain"));
+    EXPECT_TRUE(Warned(r.fit, "subsampled 2x2"));
+  }
+}
+
+// ---- 10. Linear input: a float TIFF pair with its metadata ---------------------------------
+
+// `linear` (RGB) as a 32-bit float TIFF carrying an exposure in its EXIF.
+void WriteLinearTiff(const std::string& path, const cv::Mat& linear, const calibration::ExposureSettings& e) {
+  OIIO::ImageSpec spec(linear.cols, linear.rows, 3, OIIO::TypeDesc::FLOAT);
+  spec.attribute("ExposureTime", static_cast<float>(e.time_s));
+  spec.attribute("FNumber", static_cast<float>(e.f_number));
+  spec.attribute("Exif:PhotographicSensitivity", static_cast<int>(e.iso));
+  auto out = OIIO::ImageOutput::create(path);
+  ASSERT_TRUE(out && out->open(path, spec)) << OIIO::geterror();
+  const cv::Mat c = linear.isContinuous() ? linear : linear.clone();
+  ASSERT_TRUE(out->write_image(OIIO::TypeDesc::FLOAT, c.ptr<float>()));
+  out->close();
+}
+
+TEST(CaptureNuisance, LinearTiffPairCalibratesAsTheSimulatedLinearData) {
+  // The camera's linear values (RAW developed linear, before any tone
+  // curve), the capture exposed 1.1x (1/100 s against 1/110 s), written as
+  // float TIFFs with their exposures in EXIF, read back as `lgtsim
+  // calibrate` reads them (ReadColor: floats as linear; the metadata through
+  // OpenImageIO): the same fit as the data in memory with the ratio given,
+  // to the last bit (float TIFF is lossless), and within the targets.
+  Case k = Basic(kCylinder, 161);
+  k.camera.linear_output = true;
+  k.capture.exposure = 1.1;
+  Shot ref;
+  ref.seed = 5;
+  const lgtsim::Chart& chart = HiChart(k.camera);
+  const cv::Mat reference = nuisance::Photograph(chart, k.camera, ref);
+  const cv::Mat capture = nuisance::Photograph(chart, k.camera, k.capture);
+  const auto dir = std::filesystem::temp_directory_path();
+  const std::string rp = (dir / "lgtsim_linear_ref.tif").string(),
+                    cp = (dir / "lgtsim_linear_cap.tif").string();
+  WriteLinearTiff(rp, reference, {1 / 110.0, 5.6, 100});
+  WriteLinearTiff(cp, capture, {1 / 100.0, 5.6, 100});
+  CalibrationOptions o;
+  o.layout = nuisance::FrameLayout(chart.layout, k.camera);
+  o.jpeg_systematics = false, o.linear_input = true;
+  CalibrationOptions from_files = o;
+  from_files.exposure = {calibration::ReadExposureSettings(rp), calibration::ReadExposureSettings(cp)};
+  ASSERT_TRUE(from_files.exposure[0] && from_files.exposure[1]);
+  EXPECT_NEAR(from_files.exposure[0]->time_s, 1 / 110.0, 1e-7);
+  EXPECT_NEAR(from_files.exposure[1]->f_number, 5.6, 1e-6);
+  // OpenImageIO's TIFF writer drops the ISO (its JPEG writer keeps it): taken as equal where neither states
+  // it.
+  EXPECT_EQ(from_files.exposure[0]->iso, from_files.exposure[1]->iso);
+  const LensCalibration file = CalibrateCapture(ReadColor(rp), ReadColor(cp), kCylinder, from_files);
+  std::filesystem::remove(rp), std::filesystem::remove(cp);
+  o.exposure_ratio = 1.1;
+  const LensCalibration memory = CalibrateCapture(reference, capture, kCylinder, o);
+  PrintFit(file, k, "linear TIFF pair");
+  EXPECT_EQ(file.exposure_source, "metadata");
+  // The metadata's float exposure times: the ratio to 1e-6.
+  EXPECT_NEAR(file.exposure_ratio, 1.1, 1e-6);
+  EXPECT_NEAR(file.vertex_distance_m.value, memory.vertex_distance_m.value, 1e-12);
+  for (int ch = 0; ch < 3; ++ch)
+    EXPECT_NEAR(file.gain[ch].value, memory.gain[ch].value, 1e-6 * memory.gain[ch].value);
+  ExpectRecovers({file, k.capture, k.camera}, "linear TIFF pair");
+  EXPECT_FALSE(Warned(file, "tone curve"));
+  // No metadata in a file: none read.
+  const std::string bare = (dir / "lgtsim_linear_bare.tif").string();
+  {
+    OIIO::ImageSpec spec(8, 8, 3, OIIO::TypeDesc::FLOAT);
+    auto out = OIIO::ImageOutput::create(bare);
+    ASSERT_TRUE(out && out->open(bare, spec));
+    std::vector<float> px(8 * 8 * 3, 0.5f);
+    out->write_image(OIIO::TypeDesc::FLOAT, px.data());
+    out->close();
+  }
+  EXPECT_FALSE(calibration::ReadExposureSettings(bare).has_value());
+  std::filesystem::remove(bare);
+  EXPECT_THROW(calibration::ReadExposureSettings(bare), Error);
 }
 
 }  // namespace

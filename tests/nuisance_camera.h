@@ -11,7 +11,8 @@
 //  2. for every pixel of a 2x-resolution frame, backwards through the
 //     camera: OpenCV radial distortion undone (cv::undistortPoints with the
 //     camera's K and (k1, k2)), the trial lens's magnification per channel
-//     about its optical centre (possibly decentred), the camera's own motion
+//     about its optical centre (possibly decentred; a tilted lens through
+//     its oblique powers, core/spectacle_lens.h's TiltedLens), the camera's own motion
 //     since the reference (a similarity: scale, rotation, shift about the
 //     frame centre), to chart coordinates; cv::remap samples the chart there
 //     (a grey wall beyond it), cv::resize INTER_AREA brings it to the frame;
@@ -20,7 +21,8 @@
 //     then a small Gaussian for the camera's own optics;
 //  4. vignetting (cos^4 falloff 1 / (1 + r^2 / f_v^2)^2 about the frame
 //     centre), the lens's transmission per channel, exposure (the chart's
-//     white at 80 % of the full well);
+//     white at 80 % of the full well, times the shot's exposure factor:
+//     a longer exposure time, a wider aperture, a higher ISO);
 //  5. optionally an RGGB Bayer mosaic, shot and read noise on it, 12 bits,
 //     OpenCV's demosaic; else noise per channel;
 //  6. the camera's white balance (per-channel multipliers on the raw values,
@@ -29,7 +31,8 @@
 //     (cv::imencode; PhotographJpeg returns the file, which the tests decode
 //     with the calibration's reader as `lgtsim calibrate` does); decoded
 //     back to "linear" as sRGB, as a user who does not know the camera's
-//     curve would.
+//     curve would. Or (linear_output) the raw values themselves, floating
+//     point: a RAW or linear-TIFF capture.
 // The chart has a grey step wedge (ChartOptions::step_wedge) from which the
 // calibration fits the tone curve.
 #pragma once
@@ -63,8 +66,9 @@ struct Camera {
   double read_noise_e = 3;
   bool noise = true;
   bool bayer = false;
-  int jpeg_quality = 0;   // 0: 8-bit sRGB, no JPEG
-  double tone_gamma = 0;  // 0: sRGB; else code = l^(1 / tone_gamma)
+  int jpeg_quality = 0;        // 0: 8-bit sRGB, no JPEG
+  double tone_gamma = 0;       // 0: sRGB; else code = l^(1 / tone_gamma)
+  bool linear_output = false;  // step 6 skipped: the white-balanced raw values, float
 };
 
 struct Shot {
@@ -78,9 +82,17 @@ struct Shot {
                                       1};  // an extra scale per channel (a test of inconsistent channels)
   cv::Point2d camera_shift{0, 0};
   std::array<double, 3> white_balance{1, 1, 1};  // the camera's channel multipliers for this shot
+  double exposure = 1;                           // light collected over the reference's (t / N^2 x ISO)
+  double tilt_deg = 0, tilt_axis_deg = 0;        // the trial lens tilted about this meridian
   std::optional<cv::Rect> occluder;              // a dark bar on the chart, frame pixels
   uint64_t seed = 1;
 };
+
+// The lens as the camera sees it: tilted (TiltedLens) when the shot says so.
+inline std::optional<TrialLens> SeenLens(const Shot& s) {
+  if (!s.lens || s.tilt_deg == 0) return s.lens;
+  return TiltedLens(*s.lens, s.tilt_deg, s.tilt_axis_deg);
+}
 
 inline cv::Point2d FrameCentre(const Camera& cam) {
   return {(cam.frame.width - 1) / 2.0, (cam.frame.height - 1) / 2.0};
@@ -160,11 +172,11 @@ inline cv::Mat Geometry(const cv::Mat& chart, const cv::Mat& undistorted, const 
   const cv::Size render(kHi * cam.frame.width, kHi * cam.frame.height);
   const cv::Point2d c = FrameCentre(cam), o = c + s.optical_centre_offset;
   cv::Matx22d a_inv = cv::Matx22d::eye();
-  if (s.lens) {
+  if (const std::optional<TrialLens> lens = SeenLens(s)) {
     const double k = (s.mu[ch] - 1) / (kLensIndexYellow - 1);
-    const double ma = SpectacleMagnification(s.lens->PowerAlongAxis() * k, s.lens->vertex_m, cam.distance_m);
-    const double mp = SpectacleMagnification(s.lens->PowerAcrossAxis() * k, s.lens->vertex_m, cam.distance_m);
-    const double phi = s.lens->axis_deg * std::numbers::pi / 180;
+    const double ma = SpectacleMagnification(lens->PowerAlongAxis() * k, lens->vertex_m, cam.distance_m);
+    const double mp = SpectacleMagnification(lens->PowerAcrossAxis() * k, lens->vertex_m, cam.distance_m);
+    const double phi = lens->axis_deg * std::numbers::pi / 180;
     const cv::Vec2d u(std::cos(phi), -std::sin(phi)), w(std::sin(phi), std::cos(phi));
     a_inv = (u * u.t()) * (1 / ma) + (w * w.t()) * (1 / mp);
   }
@@ -191,7 +203,8 @@ inline cv::Mat Geometry(const cv::Mat& chart, const cv::Mat& undistorted, const 
 }
 
 // Steps 5-6 up to the 8-bit frame (BGR, as OpenCV's encoders take it): noise
-// (on a Bayer mosaic or per channel), white balance, tone curve, 8 bits.
+// (on a Bayer mosaic or per channel), white balance, tone curve, 8 bits
+// (linear_output: the linear RGB floats, before the tone curve).
 inline cv::Mat EightBitFrame(const std::vector<cv::Mat>& electrons, const Camera& cam, const Shot& shot) {
   const uint64_t seed = shot.seed;
   cv::RNG rng(seed);
@@ -222,6 +235,7 @@ inline cv::Mat EightBitFrame(const std::vector<cv::Mat>& electrons, const Camera
               linear.mul(cv::Scalar(shot.white_balance[0], shot.white_balance[1], shot.white_balance[2])),
           rgb_code;
   cv::min(cv::max(balanced, 0.0), 1.0, balanced);
+  if (cam.linear_output) return balanced;  // CV_32FC3 RGB, linear
   if (cam.tone_gamma > 0) {
     cv::Mat code;
     cv::pow(balanced, 1 / cam.tone_gamma, code);
@@ -245,6 +259,7 @@ inline std::vector<uint8_t> JpegFile(const cv::Mat& bgr8, int quality) {
 // libjpeg to rounded RGB) when jpeg_quality > 0.
 inline cv::Mat Record(const std::vector<cv::Mat>& electrons, const Camera& cam, const Shot& shot) {
   cv::Mat bgr8 = EightBitFrame(electrons, cam, shot);
+  if (cam.linear_output) return bgr8;  // already linear RGB float
   if (cam.jpeg_quality > 0) bgr8 = cv::imdecode(JpegFile(bgr8, cam.jpeg_quality), cv::IMREAD_COLOR);
   cv::Mat rgb8;
   cv::cvtColor(bgr8, rgb8, cv::COLOR_BGR2RGB);
@@ -274,17 +289,17 @@ inline std::vector<cv::Mat> Exposure(const lgtsim::Chart& hi_chart, const Camera
   std::vector<cv::Mat> electrons(3);
   for (int ch = 0; ch < 3; ++ch) {
     cv::Mat img = Geometry(chart, undistorted, cam, s, ch);
-    if (s.lens) {
+    if (const std::optional<TrialLens> lens = SeenLens(s)) {
       const double k = (s.mu[ch] - 1) / (kLensIndexYellow - 1);
-      const double fa = EffectivePower(s.lens->PowerAlongAxis(), s.lens->vertex_m) * k;
-      const double fp = EffectivePower(s.lens->PowerAcrossAxis(), s.lens->vertex_m) * k;
+      const double fa = EffectivePower(lens->PowerAlongAxis(), lens->vertex_m) * k;
+      const double fp = EffectivePower(lens->PowerAcrossAxis(), lens->vertex_m) * k;
       const double px_per_d = cam.focal_px * cam.pupil_mm * 1e-3;
-      cv::filter2D(img, img, -1, Pillbox(px_per_d * std::abs(fa), px_per_d * std::abs(fp), s.lens->axis_deg),
+      cv::filter2D(img, img, -1, Pillbox(px_per_d * std::abs(fa), px_per_d * std::abs(fp), lens->axis_deg),
                    {-1, -1}, 0, cv::BORDER_REPLICATE);
     }
     cv::GaussianBlur(img, img, {0, 0}, cam.blur_sigma_px);
     const double t = s.lens ? s.transmission[ch] : 1.0;
-    electrons[ch] = img.mul(vignetting) * (0.8 * cam.full_well_e * t);
+    electrons[ch] = img.mul(vignetting) * (0.8 * cam.full_well_e * t * s.exposure);
   }
   return electrons;
 }

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <limits>
+#include <numbers>
 
 #include "core/error.h"
 #include "core/eye.h"
@@ -83,6 +84,38 @@ TEST(SpectacleLens, OpticsPerChannelAndMagnificationMap) {
   EXPECT_NEAR(cv::norm(a * along - cv::Vec2d(c.x, c.y)), 1.1, 1e-12);
   EXPECT_NEAR(cv::norm(a * across - cv::Vec2d(c.x, c.y)), 0.9, 1e-12);
   EXPECT_EQ(MagnificationMap(1.1, 0.9, 30, cv::Size(1000, 700)), a);
+}
+
+TEST(SpectacleLens, TiltedLensFollowsMartinsFormulas) {
+  // A +2.25 D sphere tilted 10 deg about the horizontal: S' = S (1 + sin^2 t
+  // / (2 n)), C = S' tan^2 t along the tilt axis (1e-12: the same formula).
+  const double t = 10 * std::numbers::pi / 180, n = kLensIndexYellow;
+  const TrialLens s = TiltedLens(TrialLens{2.25, 0, 0}, 10, 0);
+  const double sp = 2.25 * (1 + std::sin(t) * std::sin(t) / (2 * n));
+  EXPECT_NEAR(s.sphere_D, sp, 1e-12);
+  EXPECT_NEAR(s.cylinder_D, sp * std::tan(t) * std::tan(t), 1e-12);
+  EXPECT_NEAR(s.axis_deg, 0, 1e-9);
+  // A minus sphere about the vertical: a minus cylinder, axis 90.
+  const TrialLens m = TiltedLens(TrialLens{-3, 0, 0}, 20, 90);
+  EXPECT_NEAR(m.cylinder_D,
+              -3 * (1 + std::pow(std::sin(0.349066), 2) / (2 * n)) * std::pow(std::tan(0.349066), 2), 1e-5);
+  EXPECT_NEAR(m.axis_deg, 90, 1e-9);
+  // A cylinder tilted about its own axis: the axis meridian keeps S', the
+  // other meridian (S + C)' sec^2 t; the axis and the cylinder's sign kept.
+  const TrialLens c = TiltedLens(TrialLens{-0.25, -2.25, 69}, 10, 69);
+  const double k = 1 + std::sin(t) * std::sin(t) / (2 * n);
+  EXPECT_NEAR(c.sphere_D, -0.25 * k, 1e-12);
+  EXPECT_NEAR(c.sphere_D + c.cylinder_D, -2.5 * k / std::pow(std::cos(t), 2), 1e-12);
+  EXPECT_NEAR(c.axis_deg, 69, 1e-9);
+  // No tilt: the lens itself; an oblique tilt turns a cylinder's axis a little.
+  const TrialLens z = TiltedLens(TrialLens{-0.25, -2.25, 69}, 0, 0);
+  EXPECT_NEAR(z.sphere_D, -0.25, 1e-12);
+  EXPECT_NEAR(z.cylinder_D, -2.25, 1e-12);
+  EXPECT_NEAR(z.axis_deg, 69, 1e-9);
+  const TrialLens o = TiltedLens(TrialLens{-0.25, -2.25, 69}, 10, 0);
+  EXPECT_LT(o.cylinder_D, -2.25);
+  EXPECT_NEAR(o.axis_deg, 69, 3);
+  EXPECT_THROW(TiltedLens(TrialLens{1, 0, 0}, 70, 0), Error);
 }
 
 TEST(SpectacleLens, RefusesUnphysicalLenses) {

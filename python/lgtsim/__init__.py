@@ -182,7 +182,7 @@ def calibrate(reference: Union[str, os.PathLike], capture: Union[str, os.PathLik
     """Fits a trial lens from photographs of a chart without it (``reference``) and through it
     (``capture``), as ``lgtsim calibrate``: ``lens`` is the nominal "S C AXIS", the other options are
     the command's flags as keywords (layout, distance, camera, aperture_mm, focal_px,
-    camera_scale_tolerance, strict, center, vertex_guess, jpeg_systematics).
+    camera_scale_tolerance, exposure_ratio, tilt, strict, center, vertex_guess, jpeg_systematics).
 
     Returns the fit as the dict ``lgtsim calibrate --json`` writes, key for key and value for value:
     vertex_distance_mm (and _std_mm), magnification, gain, refractive_index, corrections (what
