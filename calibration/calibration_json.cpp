@@ -40,6 +40,8 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["vertex_distance_observable"] = c.vertex_distance_m.observable;
   // A sphere: v for a camera scale within its stated tolerance (null: the scale was fitted).
   j["vertex_distance_interval_mm"] = {num(c.vertex_interval_m[0] * 1000), num(c.vertex_interval_m[1] * 1000)};
+  j["refractive_index_scale_halfwidth"] = {c.index_scale_halfwidth[0], c.index_scale_halfwidth[1],
+                                           c.index_scale_halfwidth[2]};
   j["nominal_lens"] = {{"sphere_D", c.nominal_lens.sphere_D},
                        {"cylinder_D", c.nominal_lens.cylinder_D},
                        {"axis_deg", c.nominal_lens.axis_deg}};

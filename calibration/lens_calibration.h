@@ -251,8 +251,9 @@ struct CalibrationOptions {
 //                 a tilt of the data's standard error makes, or the
 //                 detected tilt's whole effect), a cylinder's stated
 //                 tolerance, a given tilt's tolerance (v, indices).
-// A sphere's camera-scale ambiguity is not in v's standard error: it is an
-// interval (LensCalibration::vertex_interval_m), not a random error.
+// A sphere's camera-scale ambiguity is not in v's nor the indices' standard
+// errors: it is an interval (LensCalibration::vertex_interval_m,
+// index_scale_halfwidth), not a random error.
 struct ErrorBudget {
   double statistical = 0, camera_scale = 0, distortion = 0, vignetting = 0, quantisation = 0, jpeg = 0;
   double tone_curve = 0, exposure = 0, tilt = 0;
@@ -282,6 +283,9 @@ struct LensCalibration {
   // stated tolerance, the range the scale prior allows (NaN: scale fitted).
   std::array<double, 2> vertex_interval_m{std::numeric_limits<double>::quiet_NaN(),
                                           std::numeric_limits<double>::quiet_NaN()};
+  // ... and how far the red and blue indices move with v over that range
+  // (RGB order, green 0; 0 where the scale is fitted).
+  std::array<double, 3> index_scale_halfwidth{};
   // The lens as fitted (the nominal one, tilted when CalibrationOptions::tilt
   // is given) is `lens`; the nominal one as given:
   TrialLens nominal_lens;

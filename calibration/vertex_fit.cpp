@@ -218,6 +218,12 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
   if (!scale_free) {
     out.vertex_interval_m = {vertex - half, vertex + half};
     budget[0].camera_scale = 0;
+    // The indices move with v along the same ambiguity: their share is stated
+    // beside them (index_scale_halfwidth), not in their standard errors.
+    for (int i : {1, 2}) {
+      out.index_scale_halfwidth[i == 1 ? 0 : 2] = budget[i].camera_scale / std::sqrt(std::max(1.0, chi2));
+      budget[i].camera_scale = 0;
+    }
   }
   out.vertex_distance_m = {vertex, budget[0].Total(), true, budget[0]};
   out.camera_scale = {scale, scale_std, scale_free};
