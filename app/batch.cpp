@@ -1,5 +1,7 @@
 #include "app/batch.h"
 
+#include <sys/stat.h>
+
 #include <chrono>
 #include <filesystem>
 #include <set>
@@ -127,6 +129,7 @@ std::vector<BatchJob> ParseManifest(const nlohmann::json& m, const std::string& 
   }
   std::vector<BatchJob> jobs;
   std::set<std::string> outputs, names;
+  std::set<std::pair<dev_t, ino_t>> identities;
   for (const Spec& s : specs) {
     const std::string where = "manifest: job '" + s.name + "'";
     nlohmann::json merged = nlohmann::json::object();
@@ -136,8 +139,16 @@ std::vector<BatchJob> ParseManifest(const nlohmann::json& m, const std::string& 
     AppendOptions(s.options, where + ": its options", merged);
     BatchJob job{s.name, ArgsOf(merged, base, where)};
     const std::string output = Resolve(out_dir, s.output);
-    Require(outputs.insert(fs::absolute(output).lexically_normal().string()).second,
-            where + " writes '" + output + "', as another job does");
+    // The same file by any path: symbolic links resolved, and an existing
+    // file by its device and inode (a hard link).
+    std::error_code ec;
+    const fs::path canonical = fs::weakly_canonical(fs::absolute(output), ec);
+    struct stat st {};
+    const bool exists = ::stat(output.c_str(), &st) == 0;
+    Require(
+        outputs.insert(ec ? fs::absolute(output).lexically_normal().string() : canonical.string()).second &&
+            (!exists || identities.insert({st.st_dev, st.st_ino}).second),
+        where + " writes '" + output + "', the same file as another job's output");
     Require(names.insert(s.name).second, where + ": two jobs have this name");
     job.args.insert(job.args.end(), {"--output", output});
     jobs.push_back(std::move(job));

@@ -104,6 +104,11 @@ EOF
 # existing outputs that a failed command must leave alone
 cp "$I/c.png" "$O/existing.png"; cp "$I/c.exr" "$O/existing.exr"; echo '{"keep": true}' > "$O/existing.json"
 mkdir -p "$O/t2"; echo keep > "$O/t2/table2.csv"
+# two jobs' outputs that are one file through a symbolic link
+ln -s "$O" "$I/outlink"
+echo "{\"scenes\": {\"s\": {\"scene\": \"$I/scene\"}}, \"eyes\": {\"e\": {}}, \"jobs\": [
+  {\"scene\": \"s\", \"eye\": \"e\", \"name\": \"one\", \"output\": \"$O/same.png\"},
+  {\"scene\": \"s\", \"eye\": \"e\", \"name\": \"two\", \"output\": \"$I/outlink/same.png\"}]}" > "$I/same_output.json"
 CD="--color $I/c.png --depth $I/depth_m.pfm --focal-px 100"
 
 snapshot() { (cd "$W" && find in out -print0 | sort -z | xargs -0 -I{} sh -c 'if [ -f "{}" ]; then md5sum "{}"; else echo "dir {}"; fi'); }
@@ -246,6 +251,7 @@ case_ "outside -30..30 D" render --from-sidecar "$I/c.png.json" --sphere 1e20 -o
 input_ "no such file" batch "$I/none.json"
 input_ "unknown key \"keep\"" batch "$O/existing.json"
 input_ "cannot parse" batch "$I/corr/row1.json"
+input_ "the same file as another job's output" batch "$I/same_output.json"
 
 # ---- render: files -----------------------------------------------------------
 input_ "does not exist" render --scene /nonexistent -o x.png
