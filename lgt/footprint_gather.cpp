@@ -197,8 +197,9 @@ FootprintRays MakeFootprintRays(const Eye& eye, int n, const DepthPlanes& planes
     // fixed fraction of the beams' size, so that a plane in focus is moved
     // by at most merge_px / 16 (docs/model-choices.md, 2026-12-22).
     if (merge_px > 0)
-      out.merge_tolerance.push_back(2 * reach < kInFocusPx ? 0.0
-                                    : std::ldexp(merge_px, w > 0.125 ? int(std::floor(std::log2(w))) : -3));
+      out.merge_tolerance.push_back(
+          2 * reach < kInFocusPx ? 0.0
+                                 : std::ldexp(merge_px, w > 0.125 ? int(std::floor(std::log2(w))) : -3));
   }
   for (int r = 0; r < nr; ++r) {
     out.group_begin.push_back(static_cast<int>(out.groups.size()));
@@ -268,7 +269,8 @@ cv::Mat BoxLevelUp(const cv::Mat& in, int rows, int cols, int channels, int leve
   tbb::parallel_for(0, rows, [&](int y) {
     const int ya = std::max(y - h, 0), yb = std::min(y + h, rows - 1);
     for (int c = 0; c < channels; ++c)
-      QuadMean(in.ptr<float>(c * rows + ya), in.ptr<float>(c * rows + yb), out.ptr<float>(c * rows + y), cols, h, h);
+      QuadMean(in.ptr<float>(c * rows + ya), in.ptr<float>(c * rows + yb), out.ptr<float>(c * rows + y), cols,
+               h, h);
   });
   return out;
 }
@@ -296,7 +298,8 @@ PlanePyramid::PlanePyramid(const cv::Mat& color, const PlaneStack& stack, int le
   if (levels == 0) return;
   const int rows = padded_color.rows, cols = padded_color.cols;
   auto colour_row = [&](int y, int c) { return channels_[c].ptr<float>(y); };
-  color_.push_back(BoxLevel1(rows, cols, 3, colour_row, [](int) { return (const float*)nullptr; }, false));
+  color_.push_back(BoxLevel1(
+      rows, cols, 3, colour_row, [](int) { return (const float*)nullptr; }, false));
   for (int L = 2; L <= levels; ++L) color_.push_back(BoxLevelUp(color_.back(), rows, cols, 3, L));
   auto want = [&](int L, int k) {
     return wanted.empty() || (k < int(wanted[L - 1].size()) && wanted[L - 1][k]);
@@ -663,9 +666,9 @@ bool Untouched(const GatherContext& g, const Step& st, int pixel) {
 // (of their level) filtered by the sum of their weights, read once per tap
 // instead of once per beam. `rest`: the other beams, in ray order.
 struct WholeBeams {
-  int level = -1;              // -1: no beam summed
-  std::vector<int> rest;       // the beams not summed
-  std::vector<BaseTap> taps;   // one weight for every lane
+  int level = -1;             // -1: no beam summed
+  std::vector<int> rest;      // the beams not summed
+  std::vector<BaseTap> taps;  // one weight for every lane
 };
 
 // Ray r's group holding plane k (a ray's groups cover every plane).
@@ -700,7 +703,8 @@ std::vector<BaseTap> SumTaps(const std::vector<std::pair<float, const Step*>>& b
   return taps;
 }
 
-WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& steps, int k0, int k1, int stride) {
+WholeBeams MakeWholeBeams(const FootprintRays& rays, const std::vector<Step>& steps, int k0, int k1,
+                          int stride) {
   WholeBeams wb;
   std::vector<std::pair<float, const Step*>> beams;
   for (int r = 0; r < rays.ray_count(); ++r) {
@@ -747,8 +751,8 @@ LGTSIM_INLINE void SeeWhole(const GatherContext& g, const WholeBeams& wb, int pi
   if (wb.level < 0) return;
   const float* c0 = wb.level == 0 ? g.channel[0] + pixel : g.pyramid.color(wb.level).ptr<float>() + pixel;
   const size_t step = wb.level == 0 ? size_t(g.channel[1] - g.channel[0]) : g.level_floats;
-  const float *c1 = wb.level == 0 ? g.channel[1] + pixel : c0 + step;
-  const float *c2 = wb.level == 0 ? g.channel[2] + pixel : c0 + 2 * step;
+  const float* c1 = wb.level == 0 ? g.channel[1] + pixel : c0 + step;
+  const float* c2 = wb.level == 0 ? g.channel[2] + pixel : c0 + 2 * step;
   auto tap = [&](const BaseTap& t, F& r, F& gr, F& b) __attribute__((always_inline)) {
     const F w = F{} + t.w;
     r += w * V::Load(c0 + t.offset);

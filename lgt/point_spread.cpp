@@ -60,7 +60,9 @@ cv::Mat RenderFootprintPointSpread(const Eye& eye, int n, double D, double focal
                               " (the blur is too large)");
   }
   if (n == 0)
-    n = eye.higher_order && HasOrderAboveTwo(*eye.higher_order) ? kHigherOrderLattice : ChooseLattice(2 * MaxRayOffsetPx(eye, D, focal_px));
+    n = eye.higher_order && HasOrderAboveTwo(*eye.higher_order)
+            ? kHigherOrderLattice
+            : ChooseLattice(2 * MaxRayOffsetPx(eye, D, focal_px));
   const FootprintRays rays = MakeFootprintRays(eye, n, plane, focal_px);
   if (size == 0) size = std::max(PointSpreadSize(eye, D, focal_px), 2 * rays.reach_px() + 1);
   const PointScene p = MakePointScene(eye, D, focal_px, size);

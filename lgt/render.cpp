@@ -21,8 +21,9 @@ double MaxBlurPx(const Eye& eye, const DepthPlanes& planes, double focal_px) {
 FootprintRays FootprintRaysFor(const Eye& eye, const DepthPlanes& planes, double focal_px, int lattice_radius,
                                double plane_merge_px) {
   const int n = lattice_radius > 0 ? lattice_radius
-                : eye.higher_order && HasOrderAboveTwo(*eye.higher_order) ? kHigherOrderLattice
-                                   : ChooseLattice(MaxBlurPx(eye, planes, focal_px));
+                : eye.higher_order && HasOrderAboveTwo(*eye.higher_order)
+                    ? kHigherOrderLattice
+                    : ChooseLattice(MaxBlurPx(eye, planes, focal_px));
   return MakeFootprintRays(eye, n, planes, focal_px, plane_merge_px);
 }
 

@@ -7,7 +7,6 @@
 // thin-lens and wave-optics references are tests/reference and hoa_test.
 #include <gtest/gtest.h>
 
-
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -88,7 +87,8 @@ RgbdScene PointScene(int size, double focal_px, int x, int y, double distance_m)
 // neighbours' planes and blurred it to 46 dB; an exact copy is infinite).
 TEST(Faithful, PlaneInFocusIsItsInputInATwoDepthScene) {
   const RgbdScene scene = NoiseScene(200, 120, 800, [](int x) { return x < 100 ? 0.5 : 2.0; });
-  for (const auto& [S, roi] : {std::pair{2.0, cv::Rect(10, 10, 80, 100)}, std::pair{0.5, cv::Rect(110, 10, 80, 100)}}) {
+  for (const auto& [S, roi] :
+       {std::pair{2.0, cv::Rect(10, 10, 80, 100)}, std::pair{0.5, cv::Rect(110, 10, 80, 100)}}) {
     const RenderResult r = Render(scene, Sphere(S, 6), RenderSettings{});
     const double db = Psnr(r.image, scene.color, roi);
     std::printf("S = %.1f D: the half in focus %.1f dB from the input\n", S, db);
@@ -173,8 +173,8 @@ TEST(Faithful, ComaCentroidIsTheMeanGradientForEveryPhase) {
     for (int phase = 0; phase < 4; ++phase) {
       const int x = 80 + phase, y = 80 + (phase * 3) % 4;  // the flare reaches about 60 px
       const auto [cx, cy] = Centroid(Render(PointScene(164, f, x, y, 1e6), e, RenderSettings{}).image);
-      std::printf("%s at (%d, %d): centroid (%+.4f, %+.4f), expected (%+.4f, 0)\n", c.name, x, y, cx - x, cy - y,
-                  c.dx);
+      std::printf("%s at (%d, %d): centroid (%+.4f, %+.4f), expected (%+.4f, 0)\n", c.name, x, y, cx - x,
+                  cy - y, c.dx);
       worst = std::max({worst, std::abs(cx - x - c.dx), std::abs(cy - y)});
     }
     EXPECT_LE(worst, 0.05) << c.name;
@@ -201,7 +201,8 @@ TEST(Faithful, ZernikeTiltShiftsTheImage) {
   };
   for (const Case& c : cases) {
     Eye e = Sphere(0, c.pupil_mm);
-    e.higher_order = EyeHigherOrders(ZernikeWavefront{c.stated_mm, {{OsaIndex(c.n, c.m), c.c_um}}}, c.pupil_mm);
+    e.higher_order =
+        EyeHigherOrders(ZernikeWavefront{c.stated_mm, {{OsaIndex(c.n, c.m), c.c_um}}}, c.pupil_mm);
     ASSERT_TRUE(e.higher_order) << c.n << " " << c.m;
     const auto [cx, cy] = Centroid(Render(PointScene(65, c.f, 32, 32, 1e6), e, RenderSettings{}).image);
     std::printf("Z(%d,%d) %.2f um: centroid (%+.3f, %+.3f) px, expected (%+.3f, %+.3f)\n", c.n, c.m, c.c_um,

@@ -304,7 +304,7 @@ case_ "outside 1..1048576" psf --diopters 1 --rays 2147483647 -o p.png
 case_ "outside 1..1048576" psf --diopters 1 --rays 0 -o p.png
 case_ "odd" psf --diopters 1 --size 4 -o p.png
 case_ "outside 0..8191" psf --diopters 1 --size 100000 -o p.png
-case_ "8191" psf --diopters 100 --sphere -30 --pupil 12 --focal-px 1e6 -o p.png
+case_ "would take about" psf --diopters 100 --sphere -30 --pupil 12 --focal-px 1e6 -o p.png
 case_ "unknown output extension" psf --diopters 1 -o p.txt
 
 # ---- trace ---------------------------------------------------------------------
@@ -465,7 +465,8 @@ if [ -z "${LIST:-}" ]; then
     --save-planes planes.png -o big.exr
   ulimit_case "File too large" render $S --depth-scale 0.4 --rays 21 --save-planes planes.png -o big.jpg
   ulimit_case "File too large" trace $S --depth-scale 0.4 --crop 300,200,64,48 --spp 1 --no-sidecar -o t.exr
-  ulimit_case "File too large" psf --diopters 10 --pupil 6 --no-sidecar -o p.exr
+  # 9.8 KB of EXR, over the 4 KiB limit (at the default f the PSF compresses to 3.8 KB)
+  ulimit_case "File too large" psf --diopters 10 --pupil 6 --focal-px 4000 --no-sidecar -o p.exr
   for out in a.gif a.mp4 frames/; do
     ulimit_case "File too large" animate $S --depth-scale 0.4 --frames 2 --pupil-change 2:6 --no-sidecar -o $out
   done
