@@ -60,11 +60,11 @@ def _shortfalls(rows, scene, blur, other, margin_db):
     return out
 
 
-# Groups where the default is short of the target today (measured by this
-# test on main at 04919fa, the worst case of each group quoted); the work on
-# the footprint gather (in-focus planes exact, shift invariance, cheaper and
-# truer small blurs) is what should lift them: strict=False, so a group that
-# meets the target shows as XPASS.
+# Groups where the default is short of the target (the worst case of each
+# group quoted as measured on 04919fa; with the full-size box levels and the
+# in-focus group the figures moved by up to 0.8 dB and halves 3 px meets the
+# target: reports/data/thin_lens_suite.md has the current ones). strict=False,
+# so a group that meets the target shows as XPASS.
 SHORT_OF_TRACE = {
     ("plane", 10.0): "far focus away: 49.1 against 53.2 dB",
     ("plane", 30.0): "near focus away: 56.1 against 60.6 dB",
