@@ -1,5 +1,5 @@
-add_library(lgtsim_cli cli_options.cpp cost_budget.cpp lca_render.cpp messages.cpp provenance.cpp render_job.cpp batch.cpp animation.cpp calibrate_job.cpp)
-target_link_libraries(lgtsim_cli PUBLIC lgtsim_lgt lgtsim_raytrace lgtsim_calibration CLI11::CLI11)
+add_library(lgtsim_cli cli_options.cpp lca_render.cpp messages.cpp provenance.cpp render_job.cpp batch.cpp animation.cpp calibrate_job.cpp)
+target_link_libraries(lgtsim_cli PUBLIC lgtsim_view lgtsim_lgt lgtsim_raytrace lgtsim_calibration CLI11::CLI11)
 
 add_executable(lgtsim main.cpp cmd_render.cpp cmd_psf.cpp cmd_trace.cpp cmd_compare.cpp cmd_table2.cpp cmd_chart.cpp cmd_capture.cpp cmd_bench.cpp blur_sweep.cpp cmd_study.cpp cmd_batch.cpp)
 target_link_libraries(lgtsim PRIVATE lgtsim_cli lgtsim_raytrace lgtsim_validate)

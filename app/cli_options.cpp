@@ -1,7 +1,7 @@
 #include "app/cli_options.h"
 
-#include "app/cost_budget.h"
 #include "app/messages.h"
+#include "view/cost_budget.h"
 
 #include <charconv>
 #include <cmath>
@@ -383,7 +383,7 @@ void AddEyeOptions(CLI::App* app, EyeArgs& a) {
 
 void AddRenderOptions(CLI::App* app, RenderArgs& a) {
   app->add_option("--max-seconds", a.max_seconds,
-                  "refuse, before any work, a render estimated to take longer (app/cost_budget.h)")
+                  "refuse, before any work, a render estimated to take longer (view/cost_budget.h)")
       ->check(InRange(1, 1e7, "s"))
       ->capture_default_str()
       ->group("Budget");
@@ -776,7 +776,7 @@ RenderSettings MakeRenderSettings(const RenderArgs& a, const RgbdScene& scene, c
   s.lattice_radius = ParseLattice(a.lattice);
   s.border = a.border == "mirror" ? BorderRule::kMirror : BorderRule::kClamp;
   s.plane_merge_px = a.plane_merge;
-  if (eye != nullptr)  // before any work: the estimate and the budget (app/cost_budget.h)
+  if (eye != nullptr)  // before any work: the estimate and the budget (view/cost_budget.h)
     RequireWithinBudget("render", EstimateRender(s, scene, *eye), {a.max_seconds, a.max_memory_gb},
                         "lower --planes, --rays or --lattice, or render a --crop");
   return s;

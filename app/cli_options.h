@@ -60,7 +60,7 @@ struct RenderArgs {
   std::string gather = "footprint", lattice = "auto", border = "clamp";  // AddGatherOptions
   double plane_merge = kPlaneMergePx;                                    // AddGatherOptions
   double max_seconds = 300,
-         max_memory_gb = 8;  // the budget (app/cost_budget.h), checked by MakeRenderSettings
+         max_memory_gb = 8;  // the budget (view/cost_budget.h), checked by MakeRenderSettings
 };
 
 // What `trace` reads at each crossing (AddTraceModelOptions): the optics

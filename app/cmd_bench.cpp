@@ -70,6 +70,34 @@ struct BenchCommand {
     if (!json_path.empty()) WriteTextFile(json_path, sweep.dump(2) + "\n");
   }
 
+  // The ray tracer at 1, 2, 4, ... spp on the full frame, scored on the
+  // window by `score`; `ms_per_spp` receives the 1-spp time.
+  template <class Score>
+  nlohmann::json TraceSweep(PlaneStackTracer& tracer, const Eye& e, const RenderSettings& settings,
+                            const Score& score, double& ms_per_spp) const {
+    nlohmann::json rt = nlohmann::json::array();
+    for (int spp = 1; spp <= max_spp; spp *= 2) {
+      TraceSettings t;
+      t.planes = settings.planes;
+      t.sampling = PupilSampling::kStratified;
+      t.spp = spp;
+      t.seed = seed;
+      t.mix_encoded = settings.mix_encoded;
+      TraceStats stats;
+      const cv::Mat img = tracer.Trace(e, t, &stats);
+      const ImageComparison c = score(img);
+      if (spp == 1) ms_per_spp = stats.trace_ms;
+      rt.push_back({{"spp", spp},
+                    {"ms", stats.trace_ms},
+                    {"rays_per_s", stats.rays_per_s},
+                    {"ssim", c.ssim},
+                    {"psnr", JsonNumber(c.psnr)}});
+      Info("bench: ray tracer %3d spp: %9.1f ms, %.1f Mrays/s, SSIM %.4f\n", spp, stats.trace_ms,
+           stats.rays_per_s * 1e-6, c.ssim);
+    }
+    return rt;
+  }
+
   nlohmann::json RunSize(const RgbdScene& base, int factor, const Eye& e) const {
     const RgbdScene s = Upscale(base, factor);
     RenderSettings settings = MakeRenderSettings(model, s, &e);
@@ -186,29 +214,8 @@ struct BenchCommand {
                             {"sampling", "stratified"},
                             {"window", {win.x, win.y, win.width, win.height}}}}};
 
-    // The ray tracer at 1, 2, 4, ... spp on the full frame.
-    nlohmann::json rt = nlohmann::json::array();
     double ms_per_spp = 0;
-    for (int spp = 1; spp <= max_spp; spp *= 2) {
-      TraceSettings t;
-      t.planes = settings.planes;
-      t.sampling = PupilSampling::kStratified;
-      t.spp = spp;
-      t.seed = seed;
-      t.mix_encoded = settings.mix_encoded;
-      TraceStats stats;
-      const cv::Mat img = tracer.Trace(e, t, &stats);
-      const ImageComparison c = score(img);
-      if (spp == 1) ms_per_spp = stats.trace_ms;
-      rt.push_back({{"spp", spp},
-                    {"ms", stats.trace_ms},
-                    {"rays_per_s", stats.rays_per_s},
-                    {"ssim", c.ssim},
-                    {"psnr", JsonNumber(c.psnr)}});
-      Info("bench: ray tracer %3d spp: %9.1f ms, %.1f Mrays/s, SSIM %.4f\n", spp, stats.trace_ms,
-           stats.rays_per_s * 1e-6, c.ssim);
-    }
-    out["raytrace"] = rt;
+    out["raytrace"] = TraceSweep(tracer, e, settings, score, ms_per_spp);
     // Layered convolution.
     const auto t0 = Clock::now();
     cv::Mat layered = RenderLayered(source, stack, e, grid, s.focal_px);

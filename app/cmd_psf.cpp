@@ -7,7 +7,6 @@
 
 #include "app/cli_options.h"
 #include "app/commands.h"
-#include "app/cost_budget.h"
 #include "app/lca_render.h"
 #include "app/messages.h"
 #include "app/provenance.h"
@@ -19,6 +18,7 @@
 #include "lgt/diffraction.h"
 #include "lgt/footprint_gather.h"
 #include "lgt/point_spread.h"
+#include "view/cost_budget.h"
 
 namespace lgtsim::cli {
 

@@ -66,6 +66,33 @@ std::string Num(double v) {
   return buf;
 }
 
+// The edge band on `win`: pixels within `band_px` of a change of more than
+// one plane in the plane index.
+cv::Mat EdgeBand(const cv::Mat& index, int band_px, cv::Rect win) {
+  cv::Mat edges = cv::Mat::zeros(index.size(), CV_8U);
+  for (int y = 1; y < index.rows; ++y)
+    for (int x = 1; x < index.cols; ++x)
+      if (std::abs(index.at<uchar>(y, x) - index.at<uchar>(y, x - 1)) > 1 ||
+          std::abs(index.at<uchar>(y, x) - index.at<uchar>(y - 1, x)) > 1)
+        edges.at<uchar>(y, x) = 255;
+  cv::Mat band;
+  cv::dilate(edges, band, cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * band_px + 1, 2 * band_px + 1}));
+  return band(win).clone();
+}
+
+// The input's pixels of unknown depth (filled) on `win`, from a Middlebury
+// folder's raw disparity; none for other scenes.
+cv::Mat FilledMask(const std::string& scene_dir, cv::Size size, cv::Rect win) {
+  cv::Mat filled = cv::Mat::zeros(size, CV_8U);
+  if (!scene_dir.empty()) {
+    const cv::Mat disp = ReadRaw((fs::path(scene_dir) / "disp0.pfm").string());
+    for (int y = 0; y < disp.rows; ++y)
+      for (int x = 0; x < disp.cols; ++x)
+        filled.at<uchar>(y, x) = std::isfinite(disp.at<float>(y, x)) ? 0 : 255;
+  }
+  return filled(win).clone();
+}
+
 struct StudyCommand {
   SceneArgs scene;
   EyeArgs eye;
@@ -152,31 +179,13 @@ struct StudyCommand {
     t.seed = 7;
     t.window = win;
     const cv::Mat ref = EncodeEightBit(tracer.Trace(e0, t));
-    // The edge band: pixels within the blur radius of a plane change.
-    const cv::Mat index = tracer.plane_index();
-    cv::Mat edges = cv::Mat::zeros(index.size(), CV_8U);
-    for (int y = 1; y < index.rows; ++y)
-      for (int x = 1; x < index.cols; ++x)
-        if (std::abs(index.at<uchar>(y, x) - index.at<uchar>(y, x - 1)) > 1 ||
-            std::abs(index.at<uchar>(y, x) - index.at<uchar>(y - 1, x)) > 1)
-          edges.at<uchar>(y, x) = 255;
     const double blur =
         base.focal_px * e0.pupil_mm * 1e-3 * std::abs(1.0 / cv::mean(base.depth_m)[0] - e0.PowerAlongAxis());
     const int band_px = std::max(2, static_cast<int>(std::ceil(blur / 2)));
-    cv::Mat band;
-    cv::dilate(edges, band, cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * band_px + 1, 2 * band_px + 1}));
-    band = band(win).clone();
+    const cv::Mat band = EdgeBand(tracer.plane_index(), band_px, win);
     cv::Mat off_band;
     cv::bitwise_not(band, off_band);
-    // Filled (unknown-depth) pixels of the input, from the raw disparity.
-    cv::Mat filled = cv::Mat::zeros(base.color.size(), CV_8U);
-    if (!scene.scene_dir.empty()) {
-      const cv::Mat disp = ReadRaw((fs::path(scene.scene_dir) / "disp0.pfm").string());
-      for (int y = 0; y < disp.rows; ++y)
-        for (int x = 0; x < disp.cols; ++x)
-          filled.at<uchar>(y, x) = std::isfinite(disp.at<float>(y, x)) ? 0 : 255;
-    }
-    filled = filled(win).clone();
+    const cv::Mat filled = FilledMask(scene.scene_dir, base.color.size(), win);
     cv::Mat not_filled;
     cv::bitwise_not(filled, not_filled);
     std::ostringstream regions;

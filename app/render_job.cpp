@@ -2,7 +2,6 @@
 
 #include <chrono>
 
-#include "app/cost_budget.h"
 #include "app/lca_render.h"
 #include "app/messages.h"
 #include "app/provenance.h"
@@ -11,6 +10,7 @@
 #include "core/planes.h"
 #include "core/timer.h"
 #include "lgt/diffraction.h"
+#include "view/cost_budget.h"
 
 namespace lgtsim::cli {
 

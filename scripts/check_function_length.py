@@ -19,7 +19,7 @@ import pathlib
 import re
 import sys
 
-LIBRARIES = ("core", "lgt", "raytrace", "validate", "calibration", "experiments")
+LIBRARIES = ("core", "lgt", "raytrace", "validate", "calibration", "experiments", "view", "app", "python/src")
 SCOPE_WORDS = re.compile(r"\b(namespace|class|struct|union|enum)\b|\bextern\s*$")
 
 

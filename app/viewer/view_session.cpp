@@ -76,7 +76,7 @@ void ParseAsFlags(const std::map<std::string, std::string>& values, cli::EyeArgs
   }
   Require(model.planes != "auto" && model.rays != "auto",
           "planes, rays: the viewer takes counts ('auto' is lgtsim render's)");
-  model.max_seconds = kMaxFrameSeconds;  // a frame, not a batch job: refused beyond (app/cost_budget.h)
+  model.max_seconds = kMaxFrameSeconds;  // a frame, not a batch job: refused beyond (view/cost_budget.h)
 }
 
 // The object distance behind each displayed pixel: the input's depth, moved

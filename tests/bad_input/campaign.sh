@@ -210,7 +210,7 @@ case_ "names the input --color" render $CD -o "$I/c.png"
 case_ "names the input --depth" render $CD -o "$I/depth_m.pfm"
 case_ "names the input --color" render $CD -o "../in/./c.png"
 case_ "name the same file" render $S -o x.png --save-planes ./x.png
-# work of hours refused up front by the cost budget (app/cost_budget.h)
+# work of hours refused up front by the cost budget (view/cost_budget.h)
 case_ "beyond --max-memory 8 GB" render $S --gather tree --rays 1048576 --planes 255 --sphere 3 --pupil 8 -o x.png
 case_ "the Airy pattern would reach" psf --diopters 100 --sphere -30 --pupil 0.5 --focal-px 1e5 --lca --diffraction -o p.png
 case_ "raise --max-seconds" render --color "$I/c.png" --distance 2 --focal-px 10 --diffraction -o x.png

@@ -21,7 +21,7 @@
 #include "core/scene.h"
 #include "lgt/render.h"
 
-namespace lgtsim::cli {
+namespace lgtsim {
 
 struct Budget {
   double max_seconds = 300;  // --max-seconds
@@ -46,4 +46,4 @@ CostEstimate EstimateAiry(double pupil_mm, double focal_px);
 void RequireWithinBudget(const std::string& command, const CostEstimate& e, const Budget& b,
                          const std::string& advice);
 
-}  // namespace lgtsim::cli
+}  // namespace lgtsim

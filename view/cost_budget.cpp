@@ -1,4 +1,4 @@
-#include "app/cost_budget.h"
+#include "view/cost_budget.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,7 +9,7 @@
 #include "lgt/footprint_gather.h"
 #include "lgt/model_budget.h"
 
-namespace lgtsim::cli {
+namespace lgtsim {
 
 namespace {
 constexpr double kTreeBuildPerSecond = 3e6;   // ray-plane nodes
@@ -102,4 +102,4 @@ void RequireWithinBudget(const std::string& command, const CostEstimate& e, cons
               " if it is meant");
 }
 
-}  // namespace lgtsim::cli
+}  // namespace lgtsim
