@@ -215,6 +215,66 @@ void VertexStep(const CalibrationOptions& opt, LensCalibration& out) {
       "DEG,AXIS");
 }
 
+// 1e. The measured blur against the nominal lens's defocus: a geometric
+// pillbox of radius f D |F M| / 2 per meridian (f the focal length in px, D
+// the aperture diameter, F M the effective power), whose second moments
+// give the radius sqrt((b_axis^2 + b_across^2) / 2) that EstimateBlur
+// measures. They agree within 3 standard errors of the measurement plus
+// CalibrationOptions::blur_tolerance of the expectation plus 0.5 px (aperture
+// and focus not exactly known, diffraction, the windows' truncation of the
+// blurred dots' tails), plus 2 px for JPEG inputs. A wrong nominal power (or no lens) breaks that:
+// warned, refused with `strict_blur`.
+void CheckBlur(const Blur& b, const TrialLens& lens, double focal_px, const CalibrationOptions& opt,
+               LensCalibration& out) {
+  if (!(focal_px > 0) || !(opt.camera_pupil_mm > 0)) {
+    out.warnings.push_back(
+        "the blur was not checked against the nominal lens: the focal length in pixels is not "
+        "known (no layout, no --focal-px)");
+    return;
+  }
+  const double px_per_d = 0.5 * focal_px * opt.camera_pupil_mm * 1e-3;
+  const double ba = px_per_d * std::abs(EffectivePower(lens.PowerAlongAxis(), lens.vertex_m));
+  const double bp = px_per_d * std::abs(EffectivePower(lens.PowerAcrossAxis(), lens.vertex_m));
+  out.blur_expected_px = std::sqrt((ba * ba + bp * bp) / 2);
+  out.blur_std_px = b.capture_std_px;
+  // JPEG's 8 x 8 quantisation widens a blurred, low-contrast dot's second
+  // moments more than a sharp one's: measured up to +1.4 px on validate's
+  // captures (JPEG 90, the -0.5 D cylinder's 3.2 px blur); 2 px allowed.
+  const double allowed = 3 * b.capture_std_px + opt.blur_tolerance * out.blur_expected_px + 0.5 +
+                         (opt.jpeg_systematics ? 2.0 : 0.0);
+  out.blur_agrees = std::abs(b.capture_px - out.blur_expected_px) <= allowed;
+  if (out.blur_agrees) return;
+  const std::string message = "the capture's blur (radius " + Fmt(b.capture_px, 3) + " +- " +
+                              Fmt(b.capture_std_px, 2) + " px) disagrees with the nominal lens's defocus (" +
+                              Fmt(out.blur_expected_px, 3) + " px for " + Fmt(lens.sphere_D) + " " +
+                              Fmt(lens.cylinder_D) + " D at an aperture of " + Fmt(opt.camera_pupil_mm) +
+                              " mm, allowed +- " + Fmt(allowed, 2) +
+                              " px): is the nominal lens right, and the capture taken through it?";
+  Require(!opt.strict_blur, "calibration: " + message + " (refused: --strict)");
+  out.warnings.push_back(message);
+}
+
+// A white-balance change between the shots multiplies each channel as the
+// lens's transmission does, so the gain carries it; what gives it away is
+// colour: a clear lens is grey within max_lens_colour_change, a white
+// balance (auto, or another preset) moves red / green or blue / green by
+// several per cent. Beyond that and 3 standard errors: warned of, reported.
+void CheckGainColour(const CalibrationOptions& opt, LensCalibration& out) {
+  if (!out.gain[1].observable) return;
+  const Estimate& g = out.gain[1];
+  for (int ch : {0, 2}) {
+    const Estimate& c = out.gain[ch];
+    const double ratio = c.value / g.value, sd = ratio * std::hypot(c.std / c.value, g.std / g.value);
+    if (std::abs(ratio - 1) <= opt.max_lens_colour_change + 3 * sd) continue;
+    out.white_balance_change_suspected = true;
+    out.warnings.push_back(std::string(ch == 0 ? "red" : "blue") + " / green of the gains is " + Fmt(ratio) +
+                           " (+- " + Fmt(sd, 2) + "), more coloured than a clear lens (within " +
+                           Fmt(100 * opt.max_lens_colour_change, 2) +
+                           " %): a white-balance change between the shots (or a tinted lens)? The gains "
+                           "include it; lock the white balance");
+    return;
+  }
+}
 void CheckAxis(const CalibrationOptions& opt, LensCalibration& out) {
   if (IsSphere(out.lens, opt)) return;
   const Estimate& d = out.axis_offset_deg;

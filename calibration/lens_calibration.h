@@ -1,94 +1,32 @@
-// Calibration of a trial lens from two photographs of an eye chart: the
-// reference (no lens) and the capture (through the lens). It fits the three
-// corrections of the paper's appendix A that the paper takes from nominal
-// values: the lens' anisotropic magnification (hence its vertex distance v),
-// its transmission (a gain per colour channel) and its dispersion (a
-// refractive index per channel, hence a power per channel).
+// Calibration of a trial lens from two photographs of an eye chart, the
+// reference (no lens) and the capture (through it): the three corrections the
+// paper's appendix A takes from nominal values, fitted. They are the lens's
+// anisotropic magnification (hence its vertex distance v), its transmission
+// (a gain per channel) and its dispersion (an index per channel).
 //
-// The model, in the capture's pixels (x right, y down, pixel centres at
-// integers) about the optical centre c (default: the image centre):
-//   x_cap = c + A (R(theta) (x_ref - c) + t),
-//   A = M_axis u u^T + M_perp w w^T,  u = (cos phi', -sin phi'), w = (sin phi', cos phi'),
-// i.e. the chart may move (t) and turn (theta) between the two photographs
-// (nuisance), then the lens, fixed to the camera, magnifies by M_axis along
-// its axis phi' = phi + dphi and by M_perp across it (phi counter-clockwise
-// from the horizontal as displayed, as in optics-model.md; dphi, the lens'
-// mounting error, has a prior of a few degrees so that an isotropic lens,
-// which cannot tell it, still has a covariance). Each colour channel has its
-// own (M_axis, M_perp): that is the lateral colour of a dispersive lens.
-// A change of the camera's scale between the photographs (refocusing, zoom
-// creep, the camera moved) multiplies every M by s: step 3 fits s where the
-// meridians' powers differ (a cylinder) and otherwise takes s = 1 within a
-// stated tolerance (CalibrationOptions::camera_scale_tolerance), which then
-// enters v's standard error.
+// The model (residuals.h's LensMagnificationResidual, the one place it is
+// written), in the capture's pixels about the optical centre c:
+//   x_cap = c + A (R(theta) (x_ref - c) + t),  A = M_axis u u^T + M_perp w w^T,
+// the chart's pose (theta, t) a nuisance, (M_axis, M_perp) per channel along
+// and across the lens's axis phi + dphi (dphi its mounting error, under a
+// prior). Then M_c = s / (1 - v P_c (1 - v / d)) per channel and meridian
+// (eq. 5 at the chart's distance d, P_c the chromatic power, s the camera's
+// scale change: fitted for a cylinder, a stated prior for a sphere).
 //
-// The steps (CalibrateCapture):
-//  0. the camera's distortion undone with an OpenCV camera model when given
-//     (camera_optics.h); 0c. (after the reference's dots are found) the
-//     camera's tone curve fitted to the layout's grey step wedge and both
-//     shots mapped to linear light by it (FitToneCurve); 0b. the camera's
-//     falloff (vignetting): a smooth field fitted to the reference's white
-//     cells, divided out of both shots (FlattenFalloff);
-//  0. JPEG inputs (CalibrationOptions::jpeg_systematics): the decoder's
-//     rounded colour conversion is undone (calibration/jpeg_colour.h) for the
-//     fiducial steps, which would otherwise see red's colour fringes shrunk
-//     and blue's stretched (images from ReadJpegExactColour, the chroma
-//     decoded as YCbCr, need none: undo_jpeg_colour off);
-//  1. fiducials: dark dots are found in the reference (or taken from the
-//     chart layout and refined there), the capture is coarsely aligned to the
-//     reference (ECC affine on reduced images, started from the nominal
-//     lens), each dot is looked for near its predicted place in the capture,
-//     and both are centroided per channel to sub-pixel accuracy (fiducials.h);
-//  2. magnification: a Ceres problem, one LensMagnificationResidual (px) per
-//     dot and channel, Huber loss at three robust sigmas, a prior on dphi;
-//     without a camera model, the camera's radial distortion kappa1, kappa2 too
-//     (residuals.h's RadialUndistortion, about the image centre);
-//  3. vertex distance and dispersion: a second Ceres problem, one
-//     VertexMagnificationResidual per channel and observable meridian,
-//     M_c = 1 / (1 - v P_c (1 - v / d)), P_c = P (mu_c - 1) / (mu_y - 1)
-//     (eq. 5 for a chart at distance d, core/spectacle_lens.h, with the
-//     chromatic power of appendix A), unknowns v, mu_r and mu_b. Green is the reference
-//     wavelength (mu_g = mu_y = 1.5085, the paper's values), which fixes the
-//     otherwise free scale between v and (mu - 1). A meridian with |P| below
-//     CalibrationOptions::min_power_D carries no information on v: it is left
-//     out and flagged; with no observable meridian v and the indices are not
-//     reported (NaN) and a warning says so;
-//  4. gain: a third problem, one ChannelGainResidual per white cell (a block
-//     of pixels of a white patch, or of bare paper when no layout is given,
-//     kept clear of ink by more than the capture's blur), capture = gain x
-//     reference at the place the fitted model maps it to, Huber loss.
-//  5. corrections: what Table 2 applies (validate/corrections.h), from the
-//     fit (LensCalibration::corrections).
-// Each step is a function of lens_calibration.cpp (PrepareImages,
-// FindReferenceDots, MatchInCapture, EstimateBlur, ChannelCentroids,
-// FitMagnification, FitVertexAndDispersion, FitGain, FittedCorrections);
-// CalibrateCapture runs them in this order.
-// Standard errors: each reported one (magnifications, v, indices, gains) is
-// the root sum of squares of a budget (ErrorBudget, in Estimate::budget):
-// the statistical part from ceres::Covariance, scaled by the robust (MAD)
-// estimate of the residuals' sigma (step 3 propagates step 2's and is
-// inflated by its own reduced chi-square when that exceeds 1), and the
-// systematic terms: the camera-scale tolerance, the camera's distortion, the
-// vignetting field's truncation, 8-bit quantisation and JPEG's floors
-// (CalibrationOptions::jpeg_systematics). A term common to every channel
-// (the distortion's share, JPEG's luma floor, vignetting) is carried to v
-// whole, not averaged over the channels.
+// The program follows Ceres' examples/bundle_adjuster.cc: the data
+// (measurements.h: images, fiducials, white cells), the residuals
+// (residuals.h), the problems built and solved (magnification_fit.cpp,
+// vertex_fit.cpp, gain_fit.cpp, solver.cpp), and the report: the standard
+// errors' budget (error_budget.cpp), the warnings (capture_checks.cpp) and
+// the JSON (calibration_json.cpp). docs/model-choices.md says why each
+// piece is as it is; docs/validation.md what the nuisance tests measured.
 //
-// Sanity checks (warnings, in LensCalibration::warnings): the measured blur
-// against the nominal lens's defocus (step 1e; refused with strict_blur),
-// dots whose background ring is not paper (refused, counted), white cells
-// that disagree with the rest (left out; too few agreeing: no gain), the
-// channels' disagreement beyond the chi-square's 0.1 % tail, a sphere's
-// camera-scale ambiguity, an unknown chart distance, gains too coloured for
-// a clear lens (a white-balance change between the shots).
-//
-// Refusals (lgtsim::Error, never a converged-looking answer): images of
-// different sizes or not CV_32FC3, no fiducials in the reference, fewer than
-// min_matched fiducials (or under min_matched_fraction of those expected in
-// the frame) found in the capture, a fit whose rms residual exceeds
-// max_rms_px (a capture of another chart), a fitted v under 5 mm (no lens:
-// the reference given twice), or, with strict_blur, a blur the nominal lens
-// cannot give.
+// CalibrateCapture refuses (lgtsim::Error) rather than return a
+// converged-looking answer: images of different sizes or not CV_32FC3, no
+// fiducials or too few matched, an rms residual over max_rms_px (another
+// chart), a fitted v under 5 mm (no lens), a gain above 1 beyond 3 SE, or
+// with strict_blur a blur the nominal lens cannot give. What it can only
+// suspect it warns of (LensCalibration::warnings).
 #pragma once
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
@@ -118,26 +56,17 @@ struct CalibrationOptions {
   // distance_m, else infinity (eq. 5, with a warning: v then comes out
   // short by about v^2 / d).
   std::optional<double> chart_distance_m;
-  // The camera's own optics (camera_optics.h: cv::calibrateCamera's K and
-  // distortion coefficients): both photographs are undistorted with them
-  // first (step 0), and the model's k1 is taken as known within
-  // camera_k1_tolerance (a budget term). Without a model, step 2 fits a
-  // radial distortion kappa1 rho^2 + kappa2 rho^4 about the image centre
-  // (fit_distortion; a magnified dot at r moves by kappa1 (M^2 - 1) r^3 / R^2
-  // + kappa2 (M^4 - 1) r^5 / R^4, which the dots' spread in r tells from M,
-  // the covariance saying how well), with a weak prior distortion_prior on each.
+  // The camera's own optics (camera_optics.h): both photographs undistorted
+  // with them, k1 known within camera_k1_tolerance. Without them step 2 fits
+  // residuals.h's RadialUndistortion (fit_distortion) under distortion_prior.
   std::optional<CameraOptics> camera;
   double camera_k1_tolerance = 0.002;
   bool fit_distortion = true;
   double distortion_prior = 0.2;
-  // Camera motion between the shots (step 3): the rotation and shift are
-  // fitted always (step 2's pose); the scale s where the lens's meridians
-  // differ in power by at least min_scale_power_difference_D (a cylinder),
-  // else s = 1 +- camera_scale_tolerance (a prior, which enters v's
-  // standard error: about tolerance / (|P| M), 0.2 mm at 2.25 D), with a
-  // warning. 0.05 %: the scale change of a camera left on a tripod with
-  // focus and zoom locked (a 7 m chart moved 3.5 mm, or focus breathing of
-  // a locked lens); refocusing or zoom creep give 0.1-1 %.
+  // The camera's scale change between the shots: fitted where the meridians'
+  // powers differ by min_scale_power_difference_D (a cylinder), else 1 within
+  // camera_scale_tolerance (a tripod with focus and zoom locked), which gives
+  // a sphere's v as an interval (LensCalibration::vertex_interval_m).
   double camera_scale_tolerance = 5e-4;
   double min_scale_power_difference_D = 0.25;
   double axis_prior_deg = 3.0;        // sigma of the lens' mounting error dphi
@@ -145,83 +74,50 @@ struct CalibrationOptions {
   int min_matched = 8;                // fewer fiducials than this: refuse (the 10-parameter model)
   double min_matched_fraction = 0.5;  // of the reference fiducials expected in the frame
   double max_rms_px = 1.0;            // a worse fit is not this chart: refuse
-  // Sanity check of the nominal lens (step 1e): the camera's focal length in
-  // the images' pixels (default the layout's focal_px, scaled to the
-  // reference) and aperture diameter (focal length / f-number; default the
-  // paper's camera, 20 mm at f/5), which give the defocus blur the nominal
-  // lens should show; a measured blur further off than 3 of its standard
-  // errors + blur_tolerance of the expectation + 0.5 px is warned of, or
-  // refused with strict_blur.
+  // The check of the measured blur against the nominal lens's defocus: the
+  // focal length in the images' pixels (default the layout's) and the
+  // aperture diameter give the expected blur; a blur off by more than
+  // blur_tolerance of it (and its standard error) is warned of, or refused
+  // with strict_blur.
   std::optional<double> focal_px;
   double camera_pupil_mm = 4.0;
   double blur_tolerance = 0.2;
   bool strict_blur = false;
-  // The inputs went through 8-bit JPEG (photographs, modelled captures): add
-  // the codec's systematic errors, which no amount of averaging removes and
-  // the residuals cannot show, to the standard errors. JPEG's colour
-  // conversion and 4:2:0 chroma coding shift a uniform colour by up to about
-  // half an 8-bit level per channel (gain: sigma = half a level at the white
-  // level found, linear and relative, / sqrt(3), for each image); its 8 x 8
-  // quantisation moves a blurred, low-contrast dot in every channel, green
-  // included, by a few hundredths of a pixel much alike over the ring (every
-  // magnification: jpeg_magnification_sigma, measured on validate's captures
-  // up to 1.5e-4 at 2.25 D with standard errors of 3.5e-5 without it). On top
-  // of that, for red and blue in quadrature, a fraction of the lateral colour
-  // itself (|M_c - M_g|, the larger of the fitted and the paper's-dispersion
-  // one, over both meridians), jpeg_chroma_lateral_fraction / sqrt(dots): the
-  // codec's chroma quantisation erases or distorts part of the red/blue
-  // fringes of blurred dots. Measured on validate's wave-optics captures
-  // (JPEG 90) with its earlier 12-dot chart (radius 8 px): red/blue minus
-  // green magnification errors up to 0.57 of the lateral colour, i.e. sigma
-  // 0.29 (half that) = 1.0 / sqrt(12); with today's 28 dots of radius 16 px
-  // and the colour rounding undone the indices land within 0.5 of these
-  // standard errors, on this library's 150-dot tests within 2.
+  // The inputs went through 8-bit JPEG: the codec's systematic errors, which
+  // the residuals cannot show, enter the standard errors (ErrorBudget::jpeg:
+  // jpeg_magnification_sigma on every magnification, a fraction
+  // jpeg_chroma_lateral_fraction / sqrt(dots) of the lateral colour on red's
+  // and blue's; the gains' from jpeg_quantisation).
   bool jpeg_systematics = true;
-  // With jpeg_systematics: first undo the JPEG decoder's rounded colour
-  // conversion (calibration/jpeg_colour.h), which otherwise shrinks red's
-  // fringes and stretches blue's alike at every dot. Off where the images
-  // come from ReadJpegExactColour (the chroma as coded, nothing to undo:
-  // `lgtsim calibrate` with JPEG files).
+  // With jpeg_systematics: undo the decoder's rounded colour conversion
+  // (jpeg_colour.h) before the centroids; off for ReadJpegExactColour's images.
   bool undo_jpeg_colour = true;
-  // The inputs' JPEG quantisation (jpeg_colour.h: ReadJpegExactColour gives
-  // the file's own tables), reference and capture. With it the gains' JPEG
-  // term is the flat-area error the tables leave at each shot's white
-  // (FlatAreaLevelError, through the sRGB slope and the tone curve there);
-  // unknown (images decoded elsewhere, RGB-rounded): half a level of each
-  // shot's white / sqrt(3).
+  // The reference's and the capture's JPEG tables (jpeg_colour.h), for the
+  // gains' JPEG term; unknown: half a level of each shot's white / sqrt(3).
   std::array<std::optional<JpegQuantisation>, 2> jpeg_quantisation;
   double jpeg_magnification_sigma = 5e-5;
-  // A clear trial lens's transmission is grey within this (its Fresnel
-  // losses at n_r = 1.4998 and n_b = 1.5152 differ by 0.3 %; the paper's
-  // transmissions 0.925 / 0.918 / 0.905 by 2.2 % red to blue): gains whose
-  // red / green or blue / green differ from 1 by more (and 3 standard
-  // errors) are warned of as a white-balance change between the shots.
+  // A clear lens is grey within this (the paper's transmissions differ by
+  // 2.2 % red to blue): gains more coloured, beyond 3 SE, are warned of as a
+  // white-balance change between the shots.
   double max_lens_colour_change = 0.025;
   double jpeg_chroma_lateral_fraction = 1.0;
-  // What the photographs alone cannot show (calibration/capture_checks.h).
-  // Exposure: the capture's light over the reference's (t / N^2 x ISO),
-  // given (--exposure-ratio), else from both files' metadata (exposure), else
-  // taken as 1; the gains are divided by it. exposure_tolerance: its relative
-  // uncertainty, a budget term of every gain (0: taken as exact). A gain
-  // above 1 beyond 3 standard errors is refused (more light through a lens
-  // than without it); one below min_clear_transmission with the exposure
-  // unknown is warned of (the reference exposed more, or a tinted lens).
+  // The capture's light over the reference's (t / N^2 x ISO): given, else
+  // from both files' metadata, else 1; the gains are divided by it, with
+  // exposure_tolerance as a budget term. Unknown exposure and a gain below
+  // min_clear_transmission: warned of.
   std::optional<double> exposure_ratio;
   std::array<std::optional<ExposureSettings>, 2> exposure;
   double exposure_tolerance = 0;
   double min_clear_transmission = 0.88;
-  // The images are linear light (RAW, linear TIFF): no tone curve to fit or
-  // assume. Else, without a step wedge in the layout, sRGB's curve is assumed
-  // and the gains carry a tone-curve term: the camera's curve's log-log slope
-  // off sRGB's by up to tone_slope_tolerance (relative) at the white level.
+  // Linear light (RAW, linear TIFF): no tone curve. Else, without a step
+  // wedge, sRGB's is assumed and the gains carry tone_slope_tolerance of its
+  // log-log slope as a term, with a warning.
   bool linear_input = false;
   double tone_slope_tolerance = 0.2;
-  // The lens's tilt (--tilt DEG[,AXIS]): the fit uses the tilted lens's
-  // powers (core/spectacle_lens.h's TiltedLens), within given_tilt_tolerance_deg.
-  // Not given: a sphere's tilt is measured from its meridians'
-  // magnifications (a tilt beyond 3 standard errors is warned of); a
-  // cylinder's cannot be told from its vertex distance, and v's standard
-  // error carries a tilt of up to tilt_tolerance_deg about the worst axis.
+  // The lens's tilt: given, the fit uses TiltedLens's powers within
+  // given_tilt_tolerance_deg; not given, a sphere's is measured from its
+  // meridians (warned of beyond 3 SE) and a cylinder's v carries
+  // tilt_tolerance_deg about the worst axis.
   std::optional<LensTilt> tilt;
   double given_tilt_tolerance_deg = 1.0;
   double tilt_tolerance_deg = 3.0;
