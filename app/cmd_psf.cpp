@@ -1,4 +1,6 @@
 // lgtsim psf: the image of a single point at a given distance.
+#include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -52,7 +54,16 @@ struct PsfCommand {
     Require(lattice >= 0 && lattice <= 64, "--lattice must be 0 (auto) to 64 cells");
     const bool tree = gather == "tree";
     // Before any work: the image's size from the largest ray offset, and the Airy kernels.
-    const double side = 2 * MaxRayOffsetPx(e, D, focal_px) + 3;
+    // --diffraction renders on a finer grid (AiryOversampling); one channel: the refraction's
+    // 555 nm; with --lca each primary's own.
+    const double ref_nm = kLcaReferenceWavelengthUm * 1e3;
+    const std::array<double, 3> nm = lca ? ChannelWavelengthsNm() : std::array{ref_nm, ref_nm, ref_nm};
+    const double blur_side = 2 * MaxRayOffsetPx(e, D, focal_px) + 3;  // an absurd eye's is 1e20 or more
+    const int fine = diffraction && blur_side < 1e9
+                         ? AiryOversampling(e.pupil_mm, std::min({nm[0], nm[1], nm[2]}), focal_px,
+                                            static_cast<int>(blur_side))
+                         : 1;
+    const double side = blur_side * fine;
     CostEstimate cost;
     cost.bytes = side * side * 3 * 4 * 4;  // three channels and the working copies (and DFT) beside them
     cost.seconds = side * side * (lca ? 3 : 1) *
@@ -61,34 +72,33 @@ struct PsfCommand {
     std::snprintf(what, sizeof what, "a point spread image of %.0f x %.0f pixels", side, side);
     cost.what = what;
     if (diffraction) {
-      const CostEstimate airy = EstimateAiry(e.pupil_mm, focal_px);
+      const CostEstimate airy = EstimateAiry(e.pupil_mm, focal_px * fine);
       cost.seconds += airy.seconds;
       cost.what += " and " + airy.what;
     }
     RequireWithinBudget("psf", cost, {}, "lower --focal-px, the defocus or the pupil");
     const PupilGrid grid = tree ? MakePupilGrid(rays) : PupilGrid{};
-    cv::Mat psf;
-    if (tree) {
-      psf = lca ? PointSpreadWithLca(e, grid, D, focal_px, size)
-                : RenderPointSpread(e, grid, D, focal_px, size);
-    } else if (!lca) {
-      psf = RenderFootprintPointSpread(e, lattice, D, focal_px, size);
-    } else {  // one footprint PSF per channel eye, on one common size
-      int side = size;
-      for (int c = 0; c < 3 && size == 0; ++c)
-        side = std::max(side, RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, focal_px).rows);
+    // The point's geometric image at focal length f, side n (0: fits the blur).
+    auto geometric = [&](double f, int n) {
+      if (tree) return lca ? PointSpreadWithLca(e, grid, D, f, n) : RenderPointSpread(e, grid, D, f, n);
+      if (!lca) return RenderFootprintPointSpread(e, lattice, D, f, n);
+      int side = n;  // one footprint PSF per channel eye, on one common size
+      for (int c = 0; c < 3 && n == 0; ++c)
+        side = std::max(side, RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, f).rows);
       std::vector<cv::Mat> channels(3);
       for (int c = 0; c < 3; ++c)
-        channels[c] = RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, focal_px, side);
-      cv::merge(channels, psf);
-    }
-    if (diffraction) {  // one channel: the refraction's 555 nm; with --lca each primary's own
-      const double ref_nm = kLcaReferenceWavelengthUm * 1e3;
-      psf = PointSpreadWithDiffraction(
-          psf, e.pupil_mm, focal_px, lca ? ChannelWavelengthsNm() : std::array{ref_nm, ref_nm, ref_nm}, size);
+        channels[c] = RenderFootprintPointSpread(ChannelEye(e, c), lattice, D, f, side);
+      cv::Mat merged;
+      cv::merge(channels, merged);
+      return merged;
+    };
+    cv::Mat psf;
+    if (diffraction) {
+      psf = PointSpreadWithDiffraction(geometric, e.pupil_mm, focal_px, nm, size);
       Info("lgtsim: --diffraction: Airy first zero %.3f px at %g nm\n",
-           AiryFirstZeroPx(e.pupil_mm, lca ? ChannelWavelengthsNm()[1] : ref_nm, focal_px),
-           lca ? ChannelWavelengthsNm()[1] : ref_nm);
+           AiryFirstZeroPx(e.pupil_mm, nm[1], focal_px), nm[1]);
+    } else {
+      psf = geometric(focal_px, size);
     }
     double peak;
     cv::minMaxLoc(psf.reshape(1), nullptr, &peak);  // one peak over all channels keeps the colours

@@ -7,11 +7,14 @@
 // the image: at focus the PSF is the Airy pattern exactly, at large defocus
 // the variances add as the wave PSF's do (docs/model-choices.md, "Diffraction",
 // says what is left out: the ring structure of a slightly defocused PSF).
-// Each colour channel takes its own wavelength.
+// Each colour channel takes its own wavelength. A point's spread (`psf`)
+// combines blur and Airy pattern on a grid fine enough for the Airy core and
+// integrates the sum over each pixel once, as a sensor does.
 #pragma once
 #include <opencv2/core.hpp>
 
 #include <array>
+#include <functional>
 
 namespace lgtsim {
 
@@ -33,7 +36,27 @@ cv::Mat WithDiffraction(const cv::Mat& image, double pupil_mm, double focal_px,
 
 // A point spread image with diffraction: zero-padded to hold the widest
 // channel's Airy pattern too, then convolved; `side` > 0 crops the centre to it.
+// This is render's rule (the image convolved at its own pixels).
 cv::Mat PointSpreadWithDiffraction(const cv::Mat& psf, double pupil_mm, double focal_px,
+                                   const std::array<double, 3>& wavelengths_nm, int side = 0);
+
+// The fine grid's factor for a point's spread: the least odd s that puts the
+// shortest wavelength's first zero at >= 2 px of focal_px * s (1 when it is
+// already), lowered (odd, >= 1) so the fine image of `side` px stays under
+// 1024 px a side (a blur that large dwarfs the pixel and the Airy core).
+int AiryOversampling(double pupil_mm, double shortest_wavelength_nm, double focal_px, int side);
+
+// A point's spread with diffraction as a sensor records it: the point's
+// geometric image, rendered by `geometric(focal_px * s, side * s)` (odd side;
+// one channel per wavelength, or one for all three) with s =
+// AiryOversampling, is convolved there with each channel's Airy pattern and
+// each pixel sums its s x s cells. When both the blur and the Airy core are
+// under a pixel, convolving their pixel images instead integrates over the
+// pixel twice (and the footprint gather's sub-pixel spread not at all); the
+// fine grid integrates once. Sides as PointSpreadWithDiffraction's; with
+// `side` 0, `geometric(focal_px, 0)` gives the geometric image's side.
+using GeometricPointSpread = std::function<cv::Mat(double focal_px, int side)>;
+cv::Mat PointSpreadWithDiffraction(const GeometricPointSpread& geometric, double pupil_mm, double focal_px,
                                    const std::array<double, 3>& wavelengths_nm, int side = 0);
 
 }  // namespace lgtsim
