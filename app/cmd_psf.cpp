@@ -58,9 +58,12 @@ struct PsfCommand {
     // 555 nm; with --lca each primary's own.
     const double ref_nm = kLcaReferenceWavelengthUm * 1e3;
     const std::array<double, 3> nm = lca ? ChannelWavelengthsNm() : std::array{ref_nm, ref_nm, ref_nm};
-    const double blur_side = 2 * MaxRayOffsetPx(e, D, focal_px) + 3;  // an absurd eye's is 1e20 or more
+    const double blur_side = 2 * MaxRayOffsetPx(e, D, focal_px) + 3;  // an absurd eye's is 1e20 px or more
+    double blur_px = blur_side - 3;
+    for (int c = 0; c < 3 && lca; ++c)
+      blur_px = std::max(blur_px, 2 * MaxRayOffsetPx(ChannelEye(e, c), D, focal_px));
     const int fine = diffraction && blur_side < 1e9
-                         ? AiryOversampling(e.pupil_mm, std::min({nm[0], nm[1], nm[2]}), focal_px,
+                         ? AiryOversampling(e.pupil_mm, std::min({nm[0], nm[1], nm[2]}), focal_px, blur_px,
                                             static_cast<int>(blur_side))
                          : 1;
     const double side = blur_side * fine;
@@ -94,7 +97,7 @@ struct PsfCommand {
     };
     cv::Mat psf;
     if (diffraction) {
-      psf = PointSpreadWithDiffraction(geometric, e.pupil_mm, focal_px, nm, size);
+      psf = PointSpreadWithDiffraction(geometric, blur_px, e.pupil_mm, focal_px, nm, size);
       Info("lgtsim: --diffraction: Airy first zero %.3f px at %g nm\n",
            AiryFirstZeroPx(e.pupil_mm, nm[1], focal_px), nm[1]);
     } else {

@@ -95,22 +95,23 @@ cv::Mat PointSpreadWithDiffraction(const cv::Mat& psf, double pupil_mm, double f
   return out(cv::Rect(o, o, side, side)).clone();
 }
 
-int AiryOversampling(double pupil_mm, double shortest_wavelength_nm, double focal_px, int side) {
+int AiryOversampling(double pupil_mm, double shortest_wavelength_nm, double focal_px, double blur_px,
+                     int side) {
   const double zero = AiryFirstZeroPx(pupil_mm, shortest_wavelength_nm, focal_px);
-  int s = zero >= 2 ? 1 : static_cast<int>(std::ceil(2 / zero));
+  int s = zero >= 2 || !(blur_px < 8) ? 1 : static_cast<int>(std::ceil(2 / zero));
   s = std::min(s, std::max(1, 1023 / std::max(1, side)));
   return s % 2 == 1 ? s : s - 1;
 }
 
-cv::Mat PointSpreadWithDiffraction(const GeometricPointSpread& geometric, double pupil_mm, double focal_px,
-                                   const std::array<double, 3>& wavelengths_nm, int side) {
+cv::Mat PointSpreadWithDiffraction(const GeometricPointSpread& geometric, double blur_px, double pupil_mm,
+                                   double focal_px, const std::array<double, 3>& wavelengths_nm, int side) {
   const cv::Mat coarse = side > 0 ? cv::Mat() : geometric(focal_px, 0);
   const int n = side > 0 ? side : coarse.rows;
   int reach = 0;  // the widest channel's Airy radius in pixels of focal_px
   for (const double nm : wavelengths_nm)
     reach = std::max(reach, AiryPattern(pupil_mm, nm, focal_px).rows / 2);
   const double shortest = *std::min_element(wavelengths_nm.begin(), wavelengths_nm.end());
-  const int s = AiryOversampling(pupil_mm, shortest, focal_px, n + 2 * reach);
+  const int s = AiryOversampling(pupil_mm, shortest, focal_px, blur_px, n + 2 * reach);
   if (s == 1)
     return PointSpreadWithDiffraction(side > 0 ? geometric(focal_px, n) : coarse, pupil_mm, focal_px,
                                       wavelengths_nm, side);

@@ -43,8 +43,11 @@ cv::Mat PointSpreadWithDiffraction(const cv::Mat& psf, double pupil_mm, double f
 // The fine grid's factor for a point's spread: the least odd s that puts the
 // shortest wavelength's first zero at >= 2 px of focal_px * s (1 when it is
 // already), lowered (odd, >= 1) so the fine image of `side` px stays under
-// 1024 px a side (a blur that large dwarfs the pixel and the Airy core).
-int AiryOversampling(double pupil_mm, double shortest_wavelength_nm, double focal_px, int side);
+// 1024 px a side; 1 for a geometric blur `blur_px` of 8 px or more across,
+// whose variance dwarfs the pixel's 1/12 px^2 (the fine grid would change its
+// moment diameter by under 1 %, at up to s^2 the cost).
+int AiryOversampling(double pupil_mm, double shortest_wavelength_nm, double focal_px, double blur_px,
+                     int side);
 
 // A point's spread with diffraction as a sensor records it: the point's
 // geometric image, rendered by `geometric(focal_px * s, side * s)` (odd side;
@@ -54,9 +57,11 @@ int AiryOversampling(double pupil_mm, double shortest_wavelength_nm, double foca
 // under a pixel, convolving their pixel images instead integrates over the
 // pixel twice (and the footprint gather's sub-pixel spread not at all); the
 // fine grid integrates once. Sides as PointSpreadWithDiffraction's; with
-// `side` 0, `geometric(focal_px, 0)` gives the geometric image's side.
+// `side` 0, `geometric(focal_px, 0)` gives the geometric image's side;
+// `blur_px` the geometric blur's largest diameter at focal_px.
 using GeometricPointSpread = std::function<cv::Mat(double focal_px, int side)>;
-cv::Mat PointSpreadWithDiffraction(const GeometricPointSpread& geometric, double pupil_mm, double focal_px,
-                                   const std::array<double, 3>& wavelengths_nm, int side = 0);
+cv::Mat PointSpreadWithDiffraction(const GeometricPointSpread& geometric, double blur_px, double pupil_mm,
+                                   double focal_px, const std::array<double, 3>& wavelengths_nm,
+                                   int side = 0);
 
 }  // namespace lgtsim
