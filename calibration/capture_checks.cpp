@@ -17,7 +17,7 @@ namespace lgtsim::calibration {
 
 std::optional<ExposureSettings> ReadExposureSettings(const std::string& path) {
   auto in = OIIO::ImageInput::open(path);
-  if (!in) throw Error("cannot read the metadata of '" + path + "': " + OIIO::geterror());
+  if (!in) throw InputError("cannot read the metadata of '" + path + "': " + OIIO::geterror());
   const OIIO::ImageSpec& s = in->spec();
   ExposureSettings e;
   e.time_s = s.get_float_attribute("ExposureTime", 0);

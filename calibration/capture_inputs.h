@@ -20,7 +20,7 @@ struct ExposureSettings {
 // The file's "ExposureTime" and "FNumber" (OpenImageIO's names for EXIF's
 // tags), finite and positive, else none; and its ISO,
 // "Exif:PhotographicSensitivity" (or "Exif:ISOSpeedRatings"), where stated.
-// Throws lgtsim::Error when the file cannot be opened.
+// Throws an input Error (exit status 3) when the file cannot be opened.
 std::optional<ExposureSettings> ReadExposureSettings(const std::string& path);
 
 // The capture's light over the reference's, (t / N^2 x ISO) over the same,

@@ -34,8 +34,9 @@ double ChiSquareQuantile999(int k);
 bool BlockStd(ceres::Problem& problem, const std::vector<std::pair<double*, int>>& blocks, double scale,
               std::vector<std::vector<double>>& out);
 
-// Dense, tight tolerances: the calibration's small problems.
-ceres::Solver::Options SmallProblemOptions();
+// The one Solver::Options of every calibration problem: dense QR (a few to
+// a few dozen parameters), tolerances far below the standard errors.
+ceres::Solver::Options SolverOptions();
 
 // Step 2's problem: pose, axis offset, per-channel magnifications and the
 // camera's radial distortion (kappa, fitted when `fit_kappa`).

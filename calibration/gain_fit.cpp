@@ -108,7 +108,7 @@ Estimate FitChannelGain(const std::vector<std::pair<double, double>>& cells, boo
   for (const auto& [r, q] : cells)
     gp.AddResidualBlock(ChannelGainResidual::Create(r, q), new ceres::HuberLoss(3 * s), &gain);
   ceres::Solver::Summary summary;
-  ceres::Solve(SmallProblemOptions(), &gp, &summary);
+  ceres::Solve(SolverOptions(), &gp, &summary);
   std::vector<std::vector<double>> gsd;
   const bool gcov = BlockStd(gp, {{&gain, 1}}, s, gsd);
   converged = converged && summary.termination_type == ceres::CONVERGENCE && gcov;

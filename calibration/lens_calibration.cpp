@@ -3,6 +3,8 @@
 // problems and budget fit_steps.h's, the JSON calibration_json.cpp's.
 #include "calibration/lens_calibration.h"
 
+#include <ceres/jet.h>
+
 #include <cmath>
 #include <limits>
 #include <string>
@@ -108,6 +110,7 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   Require(InsideWithMargin(out.center_px, im.capture.size(), 0),
           "calibration: the optical centre must lie in the image");
   const cv::Point2d c = out.center_px;
+  out.fit_axis_deg = lens.axis_deg;
   const double axis_rad = lens.axis_deg * kDeg;
   const std::array<double, 2> power = {lens.PowerAlongAxis(), lens.PowerAcrossAxis()};
   out.chart_distance_m = ChartDistance(opt, lens, out);
@@ -148,19 +151,23 @@ LensCalibration CalibrateCapture(const cv::Mat& reference_in, const cv::Mat& cap
   return out;
 }
 
+// The residual's own map (LensMagnificationResidual::Map), affine in the
+// point: its value and derivatives at the centre (ceres::Jet) are the 2x3.
 cv::Matx23d LensCalibration::Geometry(int channel) const {
-  const cv::Matx23d lens_map =
-      MagnificationMap(magnification[channel][0].value, magnification[channel][1].value,
-                       lens.axis_deg + axis_offset_deg.value, center_px);
-  // x_cap = c + A (R (x - c) + t) = lens_map(c + R (x - c) + t).
-  const double th = rotation_deg.value * kDeg, ct = std::cos(th), st = std::sin(th);
-  const cv::Matx33d pose(ct, st, center_px.x - ct * center_px.x - st * center_px.y + translation_px[0].value,
-                         -st, ct, center_px.y + st * center_px.x - ct * center_px.y + translation_px[1].value,
-                         0, 0, 1);
-  const cv::Matx33d l(lens_map(0, 0), lens_map(0, 1), lens_map(0, 2), lens_map(1, 0), lens_map(1, 1),
-                      lens_map(1, 2), 0, 0, 1);
-  const cv::Matx33d g = l * pose;
-  return {g(0, 0), g(0, 1), g(0, 2), g(1, 0), g(1, 1), g(1, 2)};
+  using J = ceres::Jet<double, 2>;
+  const LensMagnificationResidual model(0, 0, 0, 0, center_px.x, center_px.y, fit_axis_deg * kDeg);
+  const J pose[3] = {J(translation_px[0].value), J(translation_px[1].value), J(rotation_deg.value * kDeg)};
+  const J offset(axis_offset_deg.value * kDeg);
+  const J m[2] = {J(magnification[channel][0].value), J(magnification[channel][1].value)};
+  J p[2];
+  model.Map(pose, &offset, m, J(center_px.x, 0), J(center_px.y, 1), p);
+  cv::Matx23d g;
+  for (int r = 0; r < 2; ++r) {
+    g(r, 0) = p[r].v[0];
+    g(r, 1) = p[r].v[1];
+    g(r, 2) = p[r].a - p[r].v[0] * center_px.x - p[r].v[1] * center_px.y;
+  }
+  return g;
 }
 
 }  // namespace lgtsim::calibration

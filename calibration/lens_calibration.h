@@ -168,7 +168,10 @@ struct LensCalibration {
   TrialLens lens;
   cv::Point2d center_px;
   double chart_distance_m = 0;  // used in the magnification (infinity: eq. 5)
-  // Step 2: magnifications [channel][0 = axis, 1 = perp], RGB order.
+  // Step 2: magnifications [channel][0 = axis, 1 = perp], RGB order, along
+  // and across fit_axis_deg + axis_offset_deg (fit_axis_deg: the lens's axis
+  // when step 2 ran; a sphere's measured tilt may turn `lens` afterwards).
+  double fit_axis_deg = 0;
   std::array<std::array<Estimate, 2>, 3> magnification;
   Estimate axis_offset_deg, rotation_deg;  // dphi, theta (counter-clockwise as displayed)
   std::array<Estimate, 2> translation_px;

@@ -51,13 +51,8 @@ void SolveMagnification(const std::vector<DotPair>& pairs, const cv::Point2d& c,
   // The prior in px units (dphi sigma_px / sigma_phi), so that scaling the
   // covariance by sigma_px^2 leaves it the stated prior.
   problem.AddResidualBlock(AxisPriorResidual::Create(axis_prior_rad / sigma_px), nullptr, &fit.axis_offset);
-  ceres::Solver::Options options;
-  options.linear_solver_type = ceres::DENSE_QR;
-  options.max_num_iterations = 200;
-  options.function_tolerance = 1e-12;
-  options.parameter_tolerance = 1e-12;
   ceres::Solver::Summary summary;
-  ceres::Solve(options, &problem, &summary);
+  ceres::Solve(SolverOptions(), &problem, &summary);
   fit.converged = summary.termination_type == ceres::CONVERGENCE;
   fit.residuals.clear();
   for (const DotPair& p : pairs)

@@ -45,7 +45,7 @@ bool BlockStd(ceres::Problem& problem, const std::vector<std::pair<double*, int>
   return true;
 }
 
-ceres::Solver::Options SmallProblemOptions() {
+ceres::Solver::Options SolverOptions() {
   ceres::Solver::Options o;
   o.linear_solver_type = ceres::DENSE_QR;
   o.max_num_iterations = 200;

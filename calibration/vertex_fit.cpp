@@ -152,7 +152,7 @@ void FitVertexAndDispersion(const TrialLens& lens, const CalibrationOptions& opt
       },
       &vertex, index, &scale);
   ceres::Solver::Summary summary;
-  ceres::Solve(SmallProblemOptions(), &vp, &summary);
+  ceres::Solve(SolverOptions(), &vp, &summary);
   const double chi2 = dof > 0 ? 2 * summary.final_cost / dof : 1.0;
   std::array<ErrorBudget, 3> budget{};  // v, mu_r, mu_b
   double scale_std = 0;

@@ -901,7 +901,12 @@ TEST(CaptureNuisance, LinearTiffPairCalibratesAsTheSimulatedLinearData) {
   }
   EXPECT_FALSE(calibration::ReadExposureSettings(bare).has_value());
   std::filesystem::remove(bare);
-  EXPECT_THROW(calibration::ReadExposureSettings(bare), Error);
+  try {  // a file that cannot be read is an input error (exit status 3), not a usage error
+    calibration::ReadExposureSettings(bare);
+    ADD_FAILURE() << "no error for a missing file";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput) << e.what();
+  }
 }
 
 }  // namespace
