@@ -51,6 +51,9 @@ nlohmann::json ToJson(const LensCalibration& c) {
   j["tilt_tan2"] = num(c.tilt_tan2.value);
   j["tilt_tan2_std"] = num(c.tilt_tan2.std);
   j["tilt_suspected"] = c.tilt_suspected;
+  // A cylinder without --tilt: how far a tilt within the stated tolerance moves v and the indices.
+  j["vertex_distance_tilt_halfwidth_mm"] = c.tilt_halfwidth[0] * 1000;
+  j["refractive_index_tilt_halfwidth"] = {c.tilt_halfwidth[1], 0.0, c.tilt_halfwidth[2]};
   j["axis_offset_suspected"] = c.axis_offset_suspected;
   j["exposure_ratio"] = c.exposure_ratio;  // the gains are divided by it
   j["exposure_source"] = c.exposure_source;

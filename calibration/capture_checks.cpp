@@ -202,14 +202,15 @@ void VertexStep(const CalibrationOptions& opt, LensCalibration& out) {
   }
   // A cylinder: its two meridians and the camera scale leave no room to see a tilt.
   const std::vector<double> axes = {axis, std::fmod(axis + 90, 180), 0, 90, 45, 135};
+  // A bound, not a random error (a tilt only adds power): beside v, not in its standard error.
   const std::array<double, 3> term = TiltChange(lens, opt.tilt_tolerance_deg, axes, opt, out);
   const std::array<double, 3> twice = TiltChange(lens, 2 * opt.tilt_tolerance_deg, axes, opt, out);
-  AddTiltTerm(term, out);
+  out.tilt_halfwidth = term;
   out.warnings.push_back(
       "a tilt of the lens cannot be told from a cylinder's vertex distance (the camera scale takes it up): "
-      "v's "
-      "standard error carries a tilt of up to " +
-      Fmt(opt.tilt_tolerance_deg, 3) + " deg (" + Fmt(term[0] * 1000, 2) + " mm); a tilt of " +
+      "a tilt of up to " +
+      Fmt(opt.tilt_tolerance_deg, 3) + " deg moves v by up to " + Fmt(term[0] * 1000, 2) +
+      " mm (vertex_distance_tilt_halfwidth_mm, beside its standard error); a tilt of " +
       Fmt(2 * opt.tilt_tolerance_deg, 3) + " deg moves v by up to " + Fmt(twice[0] * 1000, 2) +
       " mm (a frame's pantoscopic tilt of 8-10 deg, more): square the lens to the camera, or give --tilt "
       "DEG,AXIS");

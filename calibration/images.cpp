@@ -213,7 +213,8 @@ std::vector<cv::Rect> PaperWhiteCells(const cv::Mat& ref_gray, double r_dot, int
 // warning) when the curve is not increasing over the wedge's range.
 void FitToneCurve(Images& im, const ReferenceDots& dots, const CalibrationOptions& opt,
                   LensCalibration& out) {
-  if (!opt.layout || opt.layout->grey_steps.size() < 3) return;
+  // Linear input has no tone curve: fitting one would only add the steps' noise to the gains.
+  if (opt.linear_input || !opt.layout || opt.layout->grey_steps.size() < 3) return;
   cv::Mat a(0, 2, CV_64F), b(0, 1, CV_64F);
   double lo = 0, hi = -1e9;
   for (const GreyStep& g : opt.layout->grey_steps) {

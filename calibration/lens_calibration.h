@@ -145,11 +145,12 @@ struct CalibrationOptions {
 //   exposure      the exposure ratio's stated tolerance (gains);
 //   tilt          the lens's tilt: a sphere's measured one (the change of v
 //                 a tilt of the data's standard error makes, or the
-//                 detected tilt's whole effect), a cylinder's stated
-//                 tolerance, a given tilt's tolerance (v, indices).
-// A sphere's camera-scale ambiguity is not in v's nor the indices' standard
-// errors: it is an interval (LensCalibration::vertex_interval_m,
-// index_scale_halfwidth), not a random error.
+//                 detected tilt's whole effect), a given tilt's
+//                 tolerance (v, indices).
+// A sphere's camera-scale ambiguity and a cylinder's unmeasurable tilt are
+// not in the standard errors: bounds on what the photographs cannot show,
+// not random errors, they are stated beside them
+// (LensCalibration::vertex_interval_m, index_scale_halfwidth, tilt_halfwidth).
 struct ErrorBudget {
   double statistical = 0, camera_scale = 0, distortion = 0, vignetting = 0, quantisation = 0, jpeg = 0;
   double tone_curve = 0, exposure = 0, tilt = 0;
@@ -194,6 +195,10 @@ struct LensCalibration {
   Estimate tilt_tan2{0, 0, false};
   double tilt_deg = 0, tilt_axis_deg = 0;
   bool tilt_suspected = false;  // beyond 3 standard errors: warned of
+  // A cylinder without a given tilt: how far a tilt of up to
+  // CalibrationOptions::tilt_tolerance_deg (about the worst axis) moves v (m)
+  // and the red and blue indices, stated beside their standard errors.
+  std::array<double, 3> tilt_halfwidth{};  // v, mu_r, mu_b
   // The exposure ratio the gains were divided by and where it came from:
   // "given", "metadata", or "assumed" (1: unknown).
   double exposure_ratio = 1;

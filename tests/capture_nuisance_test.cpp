@@ -708,14 +708,15 @@ TEST(CaptureNuisance, TiltedSphereIsMeasuredAndWarned) {
 
 TEST(CaptureNuisance, TiltedCylinderIsInTheBudgetOrGiven) {
   // A cylinder tilted 10 deg: its meridians and the free camera scale leave
-  // nothing that shows a tilt, so v's standard error carries the stated
-  // tolerance (3 deg) and the note names tilt and what twice that costs; given
-  // (--tilt 10,0), the fit is within the targets.
+  // nothing that shows a tilt, so v carries the stated tolerance (3 deg) as
+  // a half-width beside its standard error and the note names tilt and what
+  // twice that costs; given (--tilt 10,0), the fit is within the targets.
   Case k = Basic(kCylinder, 113);
   k.capture.tilt_deg = 10, k.capture.tilt_axis_deg = 0;
   const Result r = Calibrate(k, {}, "tilt 10 deg, cylinder");
   EXPECT_TRUE(Warned(r.fit, "a tilt of the lens cannot be told from a cylinder's vertex distance"));
-  EXPECT_GT(r.fit.vertex_distance_m.budget.tilt, 0);
+  EXPECT_GT(r.fit.tilt_halfwidth[0], 0);
+  EXPECT_EQ(r.fit.vertex_distance_m.budget.tilt, 0);
   EXPECT_LT(std::abs(r.fit.vertex_distance_m.value - 0.054), kVertexTolM);
   CalibrationOptions o;
   o.tilt = calibration::LensTilt{10, 0};
