@@ -27,57 +27,42 @@ std::string Num(double v) {
 }
 }  // namespace
 
+namespace {
+CLI::Validator Validator(const FieldCheck& check) {
+  return CLI::Validator([check](std::string& text) { return check.Why(text); }, check.Description());
+}
+}  // namespace
+
 CLI::Validator InRange(double lo, double hi, const std::string& unit) {
-  const std::string range = Num(lo) + ".." + Num(hi) + (unit.empty() ? "" : " " + unit);
-  return CLI::Validator(
-      [lo, hi, range](std::string& text) -> std::string {
-        double v = 0;
-        if (!CLI::detail::lexical_cast(text, v)) return "'" + text + "' is not a number";
-        if (!(v >= lo && v <= hi)) return text + " is outside " + range;
-        return {};
-      },
-      "[" + range + "]");
+  return Validator(InRangeCheck(lo, hi, unit));
 }
-
 CLI::Validator WholeInRange(long long lo, long long hi, const std::string& unit) {
-  const std::string range = std::to_string(lo) + ".." + std::to_string(hi) + (unit.empty() ? "" : " " + unit);
-  return CLI::Validator(
-      [lo, hi, range](std::string& text) -> std::string {
-        long long v = 0;
-        const char* end = text.data() + text.size();
-        const auto [ptr, ec] = std::from_chars(text.data() + (!text.empty() && text[0] == '+'), end, v);
-        if (ec == std::errc::result_out_of_range) return text + " is outside " + range;
-        if (ec != std::errc() || ptr != end || text.empty()) return "'" + text + "' is not a whole number";
-        if (v < lo || v > hi) return text + " is outside " + range;
-        return {};
-      },
-      "[" + range + "]");
+  return Validator(WholeRangeCheck(lo, hi, unit));
 }
-
 CLI::Validator NumberOrAuto(double lo, double hi, const std::string& unit) {
-  const CLI::Validator range = InRange(lo, hi, unit);
-  return CLI::Validator(
-      [range](std::string& text) -> std::string {
-        double v = 0;
-        if (text == "auto" || !CLI::detail::lexical_cast(text, v)) return {};  // the option's parser names it
-        std::string t = text;
-        const std::string why = range(t);
-        return why.empty() ? why : why + " (or 'auto')";
-      },
-      "[" + Num(lo) + ".." + Num(hi) + " " + unit + " or auto]");
+  return Validator(NumberOrAutoCheck(lo, hi, unit));
 }
+CLI::Validator CountOrAuto(long long lo, long long hi) { return Validator(CountOrAutoCheck(lo, hi)); }
 
-CLI::Validator CountOrAuto(long long lo, long long hi) {
-  const CLI::Validator whole = WholeInRange(lo, hi);
-  return CLI::Validator(
-      [whole](std::string& text) -> std::string {
-        if (text == "auto") return {};
-        std::string t = text;
-        const std::string why = whole(t);
-        return why.empty() ? why : why + " (or 'auto')";
-      },
-      "[" + std::to_string(lo) + ".." + std::to_string(hi) + " or auto]");
+template <class Args>
+void AddFieldOptions(CLI::App* app, const std::vector<Field<Args>>& fields, Args& args) {
+  for (const Field<Args>& f : fields) {
+    auto set = [&f, &args](const CLI::results_t& r) {
+      SetField(f, args, r.at(0));
+      return true;
+    };
+    CLI::Option* o = app->add_option("--" + f.name, set, f.help, false,
+                                     [&f, &args] { return FieldText(f, args).value_or(""); });
+    o->type_name(std::holds_alternative<std::string Args::*>(f.member) ? "TEXT" : "FLOAT");
+    o->type_size(1, 1);
+    o->expected(1);
+    o->check(Validator(f.check));
+    o->group(f.group);
+    if (f.show_default) o->capture_default_str();
+  }
 }
+template void AddFieldOptions(CLI::App*, const std::vector<Field<EyeArgs>>&, EyeArgs&);
+template void AddFieldOptions(CLI::App*, const std::vector<Field<RenderArgs>>&, RenderArgs&);
 
 void RequireDistinctFiles(const std::vector<std::pair<std::string, std::string>>& outputs,
                           const std::vector<std::pair<std::string, std::string>>& inputs) {
@@ -310,141 +295,29 @@ RgbdFiles MakeRgbdFiles(const SceneArgs& a) {
   return f;
 }
 
-void AddEyeOptions(CLI::App* app, EyeArgs& a) {
-  app->add_option("--sphere", a.sphere, "refractive error S in diopters, paper sign (+ myopia) [default: 0]")
-      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))
-      ->group("Eye");
-  app->add_option("--cylinder", a.cylinder, "cylinder C in diopters, extra power along axis+90 [default: 0]")
-      ->check(InRange(-kMaxPowerD, kMaxPowerD, "D"))
-      ->group("Eye");
-  app->add_option("--axis", a.axis,
-                  "cylinder axis phi in degrees, 0..180, counter-clockwise on screen as the wearer sees it "
-                  "[default: 0]")
-      ->check(InRange(0, 180, "degrees"))
-      ->group("Eye");
-  app->add_option("--rx", a.rx,
-                  "spectacle prescription \"SPH CYL x AXIS\" (clinical sign, plus or minus cylinder, axis by "
-                  "ISO 8429 as written on a prescription: seen facing the wearer, so the wearer's view has "
-                  "phi = 180 - AXIS); instead of --sphere/--cylinder/--axis")
-      ->group("Eye");
-  app->add_option(
-         "--zernike", a.zernike,
-         "OSA/ANSI Zernike coefficients, a file ('pupil_mm D', then 'j c_um' lines) or a preset (young: "
-         "the mean young eye's spherical aberration; keratoconus: vertical coma), rescaled to --pupil "
-         "(Schwiegerling 2002): the second order gives the refraction (instead of --rx/--sphere), the "
-         "higher orders bend each pupil ray by the wavefront's gradient")
-      ->group("Eye");
-  app->add_option(
-         "--pupil", a.pupil,
-         "pupil diameter in mm, or 'auto': Watson & Yellott's (2012) unified formula from --luminance, "
-         "--adapting-field and --age")
-      ->check(NumberOrAuto(kMinPupilMm, kMaxPupilMm, "mm"))
-      ->capture_default_str()
-      ->group("Eye");
-  app->add_option("--luminance", a.luminance_cd_m2, "adapting luminance in cd/m^2, for --pupil auto")
-      ->check(InRange(1e-6, 1e9, "cd/m^2"))
-      ->group("Eye");
-  app->add_option("--adapting-field", a.adapting_field_deg,
-                  "diameter in degrees of the adapting field seen by both eyes, for --pupil auto")
-      ->check(InRange(0.1, 180, "degrees"))
-      ->capture_default_str()
-      ->group("Eye");
-  app->add_option("--focus", a.focus_m,
-                  "focus (accommodate) at this distance in metres: a = clamp(1/d - (S + C/2), 0, amplitude) "
-                  "[default: relaxed eye, a = 0]")
-      ->check(InRange(kMinFocusM, 1e9, "m"))
-      ->group("Eye");
-  app->add_option("--accommodation", a.accommodation_D, "accommodation in diopters, instead of --focus")
-      ->check(InRange(0, kMaxAccommodationD, "D"))
-      ->group("Eye");
-  app->add_option("--amplitude", a.amplitude_D, "amplitude of accommodation in diopters [default: unlimited]")
-      ->check(InRange(0, kMaxAccommodationD, "D"))
-      ->group("Eye");
-  app->add_option("--age", a.age, "age in years: amplitude = 18.5 - 0.3 * age (Hofstetter)")
-      ->check(InRange(0, 120, "years"))
-      ->group("Eye");
-  app->add_option(
-         "--wearing", a.wearing,
-         "a worn correction \"SPH CYL x AXIS\" as prescribed (clinical axis): the eye sees through it, "
-         "with its effective power F/(1 - vF) and spectacle magnification 1/(1 - vF) per meridian")
-      ->check(CLI::Validator(
-          [](std::string& text) -> std::string {
-            return text.find_first_not_of(" \t") == std::string::npos
-                       ? "an empty prescription: give \"SPH CYL x AXIS\" (or leave --wearing out)"
-                       : "";
-          },
-          "SPH CYL x AXIS"))
-      ->group("Eye");
-  app->add_option("--vertex-mm", a.vertex_mm, "vertex distance of --wearing in mm (0: a contact lens)")
-      ->check(InRange(0, 100, "mm"))
-      ->capture_default_str()
-      ->group("Eye");
+void AddEyeOptions(CLI::App* app, EyeArgs& a) { AddFieldOptions(app, EyeFields(), a); }
+
+namespace {
+bool IsGatherField(const std::string& name) {
+  return name == "gather" || name == "lattice" || name == "plane-merge" || name == "border";
 }
+std::vector<Field<RenderArgs>> ModelFieldsWhere(bool gather) {
+  std::vector<Field<RenderArgs>> out;
+  for (const Field<RenderArgs>& f : ModelFields())
+    if (IsGatherField(f.name) == gather) out.push_back(f);
+  return out;
+}
+}  // namespace
 
 void AddRenderOptions(CLI::App* app, RenderArgs& a) {
-  app->add_option("--max-seconds", a.max_seconds,
-                  "refuse, before any work, a render estimated to take longer (view/cost_budget.h)")
-      ->check(InRange(1, 1e7, "s"))
-      ->capture_default_str()
-      ->group("Budget");
-  app->add_option("--max-memory", a.max_memory_gb,
-                  "refuse, before any work, a render estimated to need more (GB)")
-      ->check(InRange(0.1, 1e4, "GB"))
-      ->capture_default_str()
-      ->group("Budget");
-  app->add_option(
-         "--planes", a.planes,
-         "depth planes, evenly spaced in diopters, or 'auto': the fewest that keep the blur-size error "
-         "under 0.25 px")
-      ->check(CountOrAuto(1, 255))
-      ->capture_default_str()
-      ->group("Model");
-  app->add_option("--rays", a.rays,
-                  "pupil-grid rays requested; the closest square-grid count is used (314 -> 317); or 'auto': "
-                  "the fewest whose cells lie at most 0.2 px apart at the scene's largest blur")
-      ->check(CountOrAuto(1, kMaxPupilRays))
-      ->capture_default_str()
-      ->group("Model");
-  app->add_option("--mix", a.mix,
-                  "mix colours in linear light, or in sRGB-encoded values (the paper, literally)")
-      ->check(CLI::IsMember({"linear", "encoded"}))
-      ->capture_default_str()
-      ->group("Model");
-  app->add_option("--crop", a.crop, "render only the window X,Y,W,H (pixels) of the full view")
-      ->group("Model");
+  static const std::vector<Field<RenderArgs>> plane_model = ModelFieldsWhere(false);
+  AddFieldOptions(app, BudgetFields(), a);
+  AddFieldOptions(app, plane_model, a);
 }
 
 void AddGatherOptions(CLI::App* app, RenderArgs& a) {
-  app->add_option(
-         "--gather", a.gather,
-         "footprint: pupil cells as beams over box-filtered planes, clean at any blur for a bounded cost "
-         "(the default); tree: the paper's light-gathering tree of --rays point rays, equal to "
-         "'trace --sampling grid'")
-      ->check(CLI::IsMember({"footprint", "tree"}))
-      ->capture_default_str()
-      ->group("Model");
-  app->add_option(
-         "--lattice", a.lattice,
-         "footprint gather: pupil lattice radius in cells (1-64), or 'auto': cells at most 2 px apart "
-         "at the largest blur, 3 to 4")
-      ->capture_default_str()
-      ->group("Model");
-  app->add_option(
-         "--plane-merge", a.plane_merge,
-         "footprint gather: a beam sees consecutive planes through which its footprint moves by at most "
-         "this times 2^floor(log2 w) pixels (w: the plane's widest footprint; at least this / 8) as one "
-         "plane "
-         "(0-8; 0 = every plane on its own)")
-      ->check(CLI::Range(0.0, 8.0))
-      ->capture_default_str()
-      ->group("Model");
-  app->add_option(
-         "--border", a.border,
-         "what lies beyond the image: clamp (repeat the edge), mirror, or crop (write only the pixels "
-         "that do not depend on the border rule)")
-      ->check(CLI::IsMember({"clamp", "mirror", "crop"}))
-      ->capture_default_str()
-      ->group("Model");
+  static const std::vector<Field<RenderArgs>> gather = ModelFieldsWhere(true);
+  AddFieldOptions(app, gather, a);
 }
 
 void AddTraceModelOptions(CLI::App* app, TraceModelArgs& a) {
@@ -481,10 +354,42 @@ void AddThreadsOption(CLI::App* app, int& threads) {
       ->capture_default_str();
 }
 
-RgbdScene LoadScene(const SceneArgs& a) {
+namespace {
+SceneOptions OptionsOf(const SceneArgs& a) {
   SceneOptions o;
   o.depth_scale = a.depth_scale;
   o.invalid = a.invalid_depth == "error" ? InvalidDepth::kError : InvalidDepth::kFill;
+  return o;
+}
+
+void RequireOneFocalLength(const FocalSpec& g) {
+  Require(
+      g.focal_px.has_value() + g.hfov_deg.has_value() + (g.view_distance_m || g.pixel_pitch_mm) +
+              g.pixels_per_degree.has_value() ==
+          1,
+      "give exactly one of --focal-px, --hfov, --view-distance with --pixel-pitch, and --ppd for a --color "
+      "scene");
+  Require(!g.view_distance_m == !g.pixel_pitch_mm, "--view-distance and --pixel-pitch go together");
+}
+
+// Upscales, and tells on stderr what loading decided or doubts.
+RgbdScene Finish(RgbdScene s, const SceneArgs& a, const SceneNotes& notes) {
+  if (a.upscale != 1) s = Upscale(s, a.upscale);
+  if (s.filled_pixels > 0)
+    Info("lgtsim: filled %d pixels of unknown depth (%.1f %%) from the background side\n", s.filled_pixels,
+         100.0 * s.filled_pixels / (s.width() * s.height()));
+  if (notes.inverse_scale_shift)
+    Info("lgtsim: --depth-anchor: 1/Z[m] = %.9g * value + %.9g through the two anchors\n",
+         notes.inverse_scale_shift->first, notes.inverse_scale_shift->second);
+  for (const std::string& w : notes.warnings)
+    if (WarningsOnStderr()) std::fprintf(stderr, "lgtsim: warning: %s\n", w.c_str());
+  return s;
+}
+}  // namespace
+
+RgbdScene LoadScene(const SceneArgs& a, SceneNotes* notes_out) {
+  const SceneOptions o = OptionsOf(a);
+  SceneNotes notes;
   RgbdScene s;
   if (!a.scene_dir.empty()) {
     Require(a.color_path.empty() && a.depth_path.empty() && !a.flat_distance_m,
@@ -499,20 +404,28 @@ RgbdScene LoadScene(const SceneArgs& a) {
     Require(!a.color_path.empty() && (!a.depth_path.empty() || a.flat_distance_m),
             "give --scene DIR, or --color with --depth (or --distance for a flat image)");
     const RgbdFiles f = MakeRgbdFiles(a);
-    const FocalSpec& g = f.focal;
-    Require(
-        g.focal_px.has_value() + g.hfov_deg.has_value() + (g.view_distance_m || g.pixel_pitch_mm) +
-                g.pixels_per_degree.has_value() ==
-            1,
-        "give exactly one of --focal-px, --hfov, --view-distance with --pixel-pitch, and --ppd for a --color "
-        "scene");
-    Require(!g.view_distance_m == !g.pixel_pitch_mm, "--view-distance and --pixel-pitch go together");
-    s = LoadRgbd(f, o);
+    RequireOneFocalLength(f.focal);
+    s = LoadRgbd(f, o, &notes);
   }
-  if (a.upscale != 1) s = Upscale(s, a.upscale);
-  if (s.filled_pixels > 0)
-    Info("lgtsim: filled %d pixels of unknown depth (%.1f %%) from the background side\n", s.filled_pixels,
-         100.0 * s.filled_pixels / (s.width() * s.height()));
+  s = Finish(std::move(s), a, notes);
+  if (notes_out) *notes_out = std::move(notes);
+  return s;
+}
+
+RgbdScene SceneFromValues(const SceneArgs& a, cv::Mat color_linear, const cv::Mat& depth_values,
+                          SceneNotes* notes_out) {
+  Require(a.scene_dir.empty() && a.color_path.empty() && a.depth_path.empty() && !a.flat_distance_m,
+          "a scene from arrays takes its colour and depth from them: no scene folder, colour or depth file, "
+          "or distance");
+  SceneArgs named = a;
+  named.depth_path = "(array)";
+  const RgbdFiles f = MakeRgbdFiles(named);
+  RequireOneFocalLength(f.focal);
+  SceneNotes notes;
+  RgbdScene s =
+      MakeRgbd(std::move(color_linear), depth_values, f.depth, f.focal, OptionsOf(a), "depth", &notes);
+  s = Finish(std::move(s), a, notes);
+  if (notes_out) *notes_out = std::move(notes);
   return s;
 }
 
@@ -607,8 +520,6 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
   if (!a.zernike.empty()) ApplyZernike(a, e);
   notes.eye_error = e.refraction;
   if (!a.wearing.empty()) {
-    Require(std::isfinite(a.vertex_mm) && a.vertex_mm >= 0 && a.vertex_mm <= 30,
-            "--vertex-mm must be in [0, 30] mm, got " + std::to_string(a.vertex_mm));
     const TrialLens lens = WornLensFromPrescription(a.wearing, a.vertex_mm * 1e-3);
     for (const double F : {lens.PowerAlongAxis(), lens.PowerAcrossAxis()})
       Require(std::abs(F) <= kMaxPowerD, "--wearing '" + a.wearing + "': a meridian of " + Num(F) +
@@ -630,7 +541,7 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
         e.refraction.axis_deg, SpectacleMagnification(lens.PowerAlongAxis(), lens.vertex_m), lens.axis_deg,
         SpectacleMagnification(lens.PowerAcrossAxis(), lens.vertex_m), PrescriptionText(full).c_str());
   } else {
-    Require(a.vertex_mm == 12, "--vertex-mm is used only with --wearing");
+    Require(a.vertex_mm == kDefaultVertexMm, "--vertex-mm is used only with --wearing");
   }
   Require(!(a.amplitude_D && a.age), "give --amplitude or --age, not both");
   Require(!(a.focus_m && a.accommodation_D), "give --focus or --accommodation, not both");

@@ -10,9 +10,11 @@
 
 #include "core/eye.h"
 #include "core/scene.h"
+#include "core/scene_values.h"
 #include "core/spectacle_lens.h"
 #include "lgt/render.h"
 #include "raytrace/plane_stack_tracer.h"
+#include "view/parameters.h"
 
 namespace lgtsim::cli {
 
@@ -30,17 +32,14 @@ struct SceneArgs {
 // (core/scene.h), with --calib read; throws naming the flag at fault.
 RgbdFiles MakeRgbdFiles(const SceneArgs& a);
 
-struct EyeArgs {
-  std::optional<double> sphere, cylinder, axis;
-  std::string rx;
-  std::string pupil = "4";  // mm, or "auto" (Watson & Yellott 2012 from --luminance)
-  std::optional<double> luminance_cd_m2;
-  double adapting_field_deg = 60;
-  std::optional<double> focus_m, amplitude_D, age, accommodation_D;
-  std::string zernike;    // OSA/ANSI Zernike file or preset name
-  std::string wearing;    // a worn correction "SPH CYL x AXIS"
-  double vertex_mm = 12;  // its vertex distance (0: contact lens)
-};
+// The eye's and the render model's fields (view/parameters.h), here as the CLI names them.
+using lgtsim::EyeArgs;
+using lgtsim::kMaxAccommodationD;
+using lgtsim::kMaxPowerD;
+using lgtsim::kMaxPupilMm;
+using lgtsim::kMinFocusM;
+using lgtsim::kMinPupilMm;
+using lgtsim::RenderArgs;
 
 // What MakeEye decided about the eye and told the user on stderr, for the
 // commands' stats and JSON.
@@ -54,15 +53,6 @@ struct EyeNotes {
   std::vector<std::string> warnings;    // as printed, without the "lgtsim: warning: " prefix
 };
 
-struct RenderArgs {
-  std::string planes = "14", rays = "314";  // a count, or "auto"
-  std::string mix = "linear", crop;
-  std::string gather = "footprint", lattice = "auto", border = "clamp";  // AddGatherOptions
-  double plane_merge = kPlaneMergePx;                                    // AddGatherOptions
-  double max_seconds = 300,
-         max_memory_gb = 8;  // the budget (view/cost_budget.h), checked by MakeRenderSettings
-};
-
 // What `trace` reads at each crossing (AddTraceModelOptions): the optics
 // model's cell or the linearly interpolated images, and for the latter the
 // default footprint gather's plane groups and spread match, so that trace
@@ -74,12 +64,7 @@ struct TraceModelArgs {
   std::string lattice = "auto";            // --lattice N|auto: the gather whose groups and match those take
 };
 
-// Physical ranges of the command-line values: a value outside is refused while
-// the command line is parsed, before any work, with the range in the message.
-inline constexpr double kMaxPowerD = 30;          // |sphere|, |cylinder|, trial lens powers
-inline constexpr double kMaxAccommodationD = 20;  // accommodation and its amplitude
-inline constexpr double kMinPupilMm = 0.5, kMaxPupilMm = 12;
-inline constexpr double kMinFocusM = 0.05;  // 20 D
+// Ranges of the other command-line values (the eye's are in view/parameters.h).
 inline constexpr double kMinFocalPx = 1, kMaxFocalPx = 1e6;
 inline constexpr long long kMaxSeed = (1LL << 53) - 1;  // seeds: exact in JSON's doubles
 inline constexpr int kMaxImageSide = 16384;             // images the commands draw (charts, PSFs)
@@ -120,17 +105,28 @@ cv::Rect ParseCrop(const std::string& text, cv::Size image, const std::string& f
 PupilSampling ParsePupilSampling(const std::string& text);
 TraceMethod ParseTraceMethod(const std::string& text);
 
+// The flag --NAME for each field of a table (view/parameters.h), bound to
+// `args`: checked by the field's FieldCheck, set by SetField.
+template <class Args>
+void AddFieldOptions(CLI::App* app, const std::vector<Field<Args>>& fields, Args& args);
+
 void AddSceneOptions(CLI::App* app, SceneArgs& a);
-void AddEyeOptions(CLI::App* app, EyeArgs& a);
+void AddEyeOptions(CLI::App* app, EyeArgs& a);  // EyeFields()
+// BudgetFields(), and ModelFields() but the gather's.
 void AddRenderOptions(CLI::App* app, RenderArgs& a);
-// --gather footprint|tree, --lattice N|auto, --border clamp|mirror|crop.
+// ModelFields()' gather, lattice, plane-merge and border.
 void AddGatherOptions(CLI::App* app, RenderArgs& a);
 void AddThreadsOption(CLI::App* app, int& threads);
 // trace's --reconstruction nearest|linear, --plane-merge PX, --match-spread.
 void AddTraceModelOptions(CLI::App* app, TraceModelArgs& a);
 
-// Loads the scene and reports filled depth on stderr.
-RgbdScene LoadScene(const SceneArgs& a);
+// Loads the scene and reports on stderr filled depth, the scale and shift
+// fitted through --depth-anchor, and the scene's warnings.
+RgbdScene LoadScene(const SceneArgs& a, SceneNotes* notes = nullptr);
+// The same from memory (Python's arrays): linear colour and the depth
+// source's values, which the scene options say how to read.
+RgbdScene SceneFromValues(const SceneArgs& a, cv::Mat color_linear, const cv::Mat& depth_values,
+                          SceneNotes* notes = nullptr);
 // The eye. Prints on stderr the accommodation used when a focus distance was
 // given, and warnings: a target the eye cannot focus (with the defocus left
 // there), a requested accommodation clamped by the amplitude, a pupil outside

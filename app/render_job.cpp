@@ -71,22 +71,26 @@ void CheckRenderOutputs(const RenderJob& job) {
   RequireDistinctFiles(outputs, RenderInputs(job));
 }
 
-std::shared_ptr<const RgbdScene> SceneCache::Get(const SceneArgs& args, double* load_ms) {
+std::shared_ptr<const RgbdScene> SceneCache::Get(const SceneArgs& args, double* load_ms, SceneNotes* notes) {
   const std::string key = SceneKey(args);
   {
     std::lock_guard<std::mutex> lock(mutex_);
     if (auto it = scenes_.find(key); it != scenes_.end()) {
       ++hits_;
       if (load_ms) *load_ms = 0;
-      return it->second;
+      if (notes) *notes = it->second.second;
+      return it->second.first;
     }
   }
   const auto start = std::chrono::steady_clock::now();
-  auto scene = std::make_shared<const RgbdScene>(LoadScene(args));
+  SceneNotes loaded;
+  auto scene = std::make_shared<const RgbdScene>(LoadScene(args, &loaded));
   if (load_ms) *load_ms = MsSince(start);
   std::lock_guard<std::mutex> lock(mutex_);
   ++loads_;
-  return scenes_.emplace(key, scene).first->second;
+  const auto& entry = scenes_.emplace(key, std::make_pair(scene, loaded)).first->second;
+  if (notes) *notes = entry.second;
+  return entry.first;
 }
 
 cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image) {
@@ -101,7 +105,7 @@ cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image) {
 RenderOutcome RunRender(const RenderJob& job, SceneCache& cache) {
   RenderOutcome o;
   o.eye = MakeEye(job.eye, &o.notes);
-  const std::shared_ptr<const RgbdScene> loaded = cache.Get(job.scene, &o.load_ms);
+  const std::shared_ptr<const RgbdScene> loaded = cache.Get(job.scene, &o.load_ms, &o.scene_notes);
   const auto start = std::chrono::steady_clock::now();
   const RgbdScene s = SceneForEye(*loaded, o.notes);
   o.settings = MakeRenderSettings(job.model, s, &o.eye);  // refuses a render beyond the budget
@@ -157,6 +161,10 @@ void WriteRenderOutputs(const RenderJob& job, const RenderOutcome& o, const nloh
                      {"height", o.scene_size.height},
                      {"focal_px", o.focal_px},
                      {"filled_depth_pixels", o.filled_pixels}};
+  if (const auto& fit =
+          o.scene_notes.inverse_scale_shift)  // 1/Z[m] = scale * value + shift, through the anchors
+    fields["scene"]["inverse_depth_fit"] = {{"scale", fit->first}, {"shift", fit->second}};
+  if (!o.scene_notes.warnings.empty()) fields["scene"]["warnings"] = o.scene_notes.warnings;
   fields["model"] = {{"gather", Name(o.settings.model)},
                      {"rays", r.ray_count},
                      {"planes", r.plane_diopters.size()},

@@ -48,14 +48,15 @@ void CheckRenderOutputs(const RenderJob& job);
 class SceneCache {
  public:
   // The scene for `args` (loaded on first use); `load_ms` receives the time
-  // spent loading it now (0 when it was cached).
-  std::shared_ptr<const RgbdScene> Get(const SceneArgs& args, double* load_ms = nullptr);
+  // spent loading it now (0 when it was cached), `notes` what loading found.
+  std::shared_ptr<const RgbdScene> Get(const SceneArgs& args, double* load_ms = nullptr,
+                                       SceneNotes* notes = nullptr);
   int loads() const { return loads_; }
   int hits() const { return hits_; }
 
  private:
   std::mutex mutex_;
-  std::map<std::string, std::shared_ptr<const RgbdScene>> scenes_;
+  std::map<std::string, std::pair<std::shared_ptr<const RgbdScene>, SceneNotes>> scenes_;
   int loads_ = 0, hits_ = 0;
 };
 
@@ -68,6 +69,7 @@ struct RenderOutcome {
   cv::Size scene_size;
   double focal_px = 0;
   int filled_pixels = 0;
+  SceneNotes scene_notes;  // the scale and shift fitted through --depth-anchor, the scene's warnings
   double load_ms = 0, render_ms = 0;
 };
 

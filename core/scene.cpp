@@ -2,6 +2,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -9,9 +10,11 @@
 #include <numbers>
 #include <sstream>
 #include <tuple>
+#include <vector>
 
 #include "core/error.h"
 #include "core/image.h"
+#include "core/scene_values.h"
 
 namespace lgtsim {
 namespace {
@@ -319,7 +322,9 @@ double ResolveFocalPx(const FocalSpec& f, int width) {
   return focal;
 }
 
-RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) {
+RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) { return LoadRgbd(f, options, nullptr); }
+
+RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options, SceneNotes* notes) {
   cv::Mat color = ReadColor(f.color_path);
   const double focal = ResolveFocalPx(f.focal, color.cols);
   if (f.depth_path.empty()) {
@@ -352,9 +357,7 @@ RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options) {
   RequireInput(values.size() == color.size(),
                "colour (" + std::to_string(color.cols) + "x" + std::to_string(color.rows) + ") and depth (" +
                    std::to_string(values.cols) + "x" + std::to_string(values.rows) + ") differ in size");
-  DepthEncoding e = f.depth;
-  if (e.kind == DepthKind::kDisparity && e.disparity_focal_px == 0) e.disparity_focal_px = focal;
-  return MakeScene(color, DepthFromValues(values, e, "depth map '" + f.depth_path + "'"), focal, options);
+  return MakeRgbd(color, values, f.depth, f.focal, options, "depth map '" + f.depth_path + "'", notes);
 }
 
 RgbdScene Upscale(const RgbdScene& s, int factor) {

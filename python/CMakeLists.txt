@@ -10,7 +10,7 @@ endif()
 find_package(nanobind CONFIG REQUIRED)
 
 set(LGTSIM_PY_DIR "${CMAKE_BINARY_DIR}/python/lgtsim")
-nanobind_add_module(_lgtsim NB_STATIC src/module.cpp src/bindings.cpp src/arrays.cpp)
+nanobind_add_module(_lgtsim NB_STATIC src/module.cpp src/bindings.cpp src/arrays.cpp src/options.cpp src/scene.cpp)
 target_link_libraries(_lgtsim PRIVATE lgtsim_cli lgtsim_validate lgtsim_calibration)
 target_include_directories(_lgtsim PRIVATE "${PROJECT_SOURCE_DIR}")
 set_target_properties(_lgtsim PROPERTIES LIBRARY_OUTPUT_DIRECTORY "${LGTSIM_PY_DIR}")

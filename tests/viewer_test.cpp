@@ -20,9 +20,11 @@
 #include <fstream>
 #include <future>
 #include <random>
+#include <set>
 #include <thread>
 
 #include "app/messages.h"
+#include "app/render_job.h"
 #include "app/viewer/view_server.h"
 #include "app/viewer/view_session.h"
 #include "core/error.h"
@@ -65,7 +67,7 @@ class Viewer : public ::testing::Test {
 };
 
 TEST_F(Viewer, ValuesAreTheCliFlags) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   const auto s = p.Apply(R"({"set": {"sphere": 1.5, "cylinder": -0.5, "axis": 30, "pupil": "5"}})");
   EXPECT_EQ(s->seq, 1u);
   EXPECT_EQ(s->eye.refraction, (Refraction{1.5, -0.5, 30}));
@@ -85,7 +87,7 @@ TEST_F(Viewer, ValuesAreTheCliFlags) {
 }
 
 TEST_F(Viewer, RefusedMessagesChangeNothing) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   const auto before = p.Apply(R"({"set": {"sphere": 2, "age": 40}})");
   const std::vector<std::pair<std::string, std::string>> bad = {
       {"{", "not JSON"},
@@ -98,7 +100,7 @@ TEST_F(Viewer, RefusedMessagesChangeNothing) {
       {R"({"set": {"sphere": true}})", "sphere: expected a number, a string or null"},
       {R"({"set": {"sphere": [1]}})", "sphere: expected a number"},
       {R"({"set": {"pupil": 0.1}})", "0.1 is outside 0.5..12 mm"},
-      {R"({"set": {"sphere": 3, "method": "magic"}})",
+      {R"({"set": {"sphere": 3, "gather": "magic"}})",
        "magic"},  // a good key beside a bad one: neither applies
       {R"({"set": {"rx": "-1.00"}})", "give --rx or --sphere"},
       {R"({"set": {"rx": "--sphere=3"}})", "--rx"},
@@ -127,7 +129,7 @@ TEST_F(Viewer, RefusedMessagesChangeNothing) {
 // long long); a subnormal vertex distance is refused, and every message
 // after it still works (std::stod threw on it in every later message).
 TEST_F(Viewer, IntegersAndSubnormalsAreReadAsWhatTheyAre) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   EXPECT_THROW(p.Apply(R"({"set": {"sphere": 18446744073709551615}})"), Error);
   EXPECT_EQ(p.current()->values.count("sphere"), 0u);
   EXPECT_THROW(p.Apply(R"({"set": {"sphere": -9223372036854775808}})"), Error);
@@ -142,7 +144,7 @@ TEST_F(Viewer, IntegersAndSubnormalsAreReadAsWhatTheyAre) {
 }
 
 TEST_F(Viewer, FocusAtAPixelAccommodatesToItsDepthWithinTheAmplitude) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   const float depth = scene->depth_m.at<float>(10, 20);
   const auto s = p.Apply(R"({"focus_at": [20, 10]})");
   ASSERT_TRUE(s->notes.focus.has_value());
@@ -164,10 +166,10 @@ TEST_F(Viewer, FocusAtAPixelAccommodatesToItsDepthWithinTheAmplitude) {
 }
 
 TEST_F(Viewer, FrameIsRendersImageAsJpegAndThePsfFollowsTheFocus) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   FrameMaker maker(95);
-  for (const char* message : {R"({"set": {"sphere": 2}})", R"({"set": {"method": "footprint"}})",
-                              R"({"set": {"wearing": "-1.50", "method": "tree"}})"}) {
+  for (const char* message : {R"({"set": {"sphere": 2}})", R"({"set": {"gather": "footprint"}})",
+                              R"({"set": {"wearing": "-1.50", "gather": "tree"}})"}) {
     const auto s = p.Apply(message);
     const viewer::Frame f = maker.Make(*s);
     const RenderResult one_shot = Render(*s->scene, s->eye, s->settings);
@@ -184,7 +186,7 @@ TEST_F(Viewer, FrameIsRendersImageAsJpegAndThePsfFollowsTheFocus) {
 }
 
 TEST_F(Viewer, LoopRendersTheNewestStateAndCoalesces) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   std::mutex m;
   std::vector<uint64_t> seqs;
   FrameLoop* self = nullptr;
@@ -223,7 +225,7 @@ TEST_F(Viewer, LoopRendersTheNewestStateAndCoalesces) {
 // next) delivers, state by state, the frames the serial maker makes: the
 // same JPEG bytes, the PSF where the focus changed.
 TEST_F(Viewer, PipelinedFramesAreTheSerialFrames) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   std::mutex m;
   std::condition_variable cv;
   std::vector<viewer::Frame> frames;
@@ -242,7 +244,7 @@ TEST_F(Viewer, PipelinedFramesAreTheSerialFrames) {
   FrameMaker maker;
   const std::vector<std::string> messages = {R"({"set": {"sphere": 1}})", R"({"focus_at": [50, 30]})",
                                              R"({"set": {"pupil": 6}})",
-                                             R"({"set": {"method": "footprint"}})"};
+                                             R"({"set": {"gather": "footprint"}})"};
   for (size_t i = 0; i < messages.size(); ++i) {
     const auto s = p.Apply(messages[i]);
     loop.Submit(s);
@@ -259,7 +261,7 @@ TEST_F(Viewer, PipelinedFramesAreTheSerialFrames) {
 // network thread, which retires the loop of a socket closed mid-frame, never
 // waits for a render. The frame here is held in `deliver` until released.
 TEST_F(Viewer, RetiringALoopDoesNotWaitForItsFrame) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   std::mutex m;
   std::condition_variable cv;
   bool entered = false, release = false, left = false;
@@ -299,14 +301,14 @@ TEST_F(Viewer, RetiringALoopDoesNotWaitForItsFrame) {
 // asserted (the machine is shared); the browser test's first frame-rate part
 // runs right after four such sockets close.
 TEST_F(Viewer, StoppingALoopCancelsTheRenderInProgress) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   viewer::FrameRenderer whole, cancelled;
   EXPECT_FALSE(whole.Render(p.current()).cancelled);
   cancelled.Cancel();
   EXPECT_TRUE(cancelled.Render(p.current()).cancelled);
 
   ViewParameters slow(SmallScene(741, 500, 400),
-                      {{"method", "tree"}, {"rays", "20000"}, {"pupil", "8"}, {"sphere", "5"}});
+                      {{"gather", "tree"}, {"rays", "20000"}, {"pupil", "8"}, {"sphere", "5"}});
   std::atomic<int> delivered = 0;
   auto loop = std::make_unique<FrameLoop>([&](viewer::Frame) { ++delivered; },
                                           [](const std::string& e) { ADD_FAILURE() << e; });
@@ -330,7 +332,7 @@ TEST_F(Viewer, StoppingALoopCancelsTheRenderInProgress) {
 // refused with lgtsim::Error; a refusal leaves the state in force; afterwards
 // a frame still equals the one-shot render.
 TEST_F(Viewer, ThousandRandomMessages) {
-  ViewParameters p(scene, {{"method", "tree"}});
+  ViewParameters p(scene, {{"gather", "tree"}});
   std::mt19937 rng(12345);
   std::vector<std::string> keys;
   for (const auto& [k, flag] : viewer::MessageKeys()) keys.push_back(k);
@@ -375,7 +377,7 @@ TEST_F(Viewer, ThousandRandomMessages) {
   std::printf("1000 random messages: %d applied, %d refused\n", accepted, refused);
   EXPECT_GT(accepted, 50);  // the campaign reaches states beyond the first
   EXPECT_GT(refused, 500);
-  const auto s = p.Apply(R"({"set": {"rx": null, "sphere": 1, "cylinder": 0, "axis": 0, "method": "tree"}})");
+  const auto s = p.Apply(R"({"set": {"rx": null, "sphere": 1, "cylinder": 0, "axis": 0, "gather": "tree"}})");
   FrameMaker maker;
   EXPECT_EQ(maker.Make(*s).jpeg, viewer::EncodeJpeg(Render(*s->scene, s->eye, s->settings).image, 95));
 }
@@ -386,7 +388,7 @@ TEST_F(Viewer, ThousandRandomMessages) {
 // 2 KiB) per frame would add 18 MiB; the tolerance catches any leak of
 // 240 bytes a frame or more, and leaves room for the allocator's caches.
 TEST_F(Viewer, MemoryStaysFlatOver10000Frames) {
-  ViewParameters p(scene, {{"method", "tree"}, {"rays", "37"}});
+  ViewParameters p(scene, {{"gather", "tree"}, {"rays", "37"}});
   std::mutex m;
   std::condition_variable cv;
   uint64_t delivered = 0;
@@ -432,7 +434,7 @@ struct RunningServer {
     viewer::ServerOptions o;
     o.port = 0;
     o.max_clients = max_clients;
-    o.initial = {{"method", "tree"}, {"rays", "37"}};
+    o.initial = {{"gather", "tree"}, {"rays", "37"}};
     server = std::make_unique<viewer::ViewServer>(scene, o);
     thread = std::thread([this] { server->Run(); });
   }
@@ -563,6 +565,49 @@ TEST_F(Viewer, MemoryStaysFlatOver200Connections) {
   std::printf("RSS %.1f MiB after 20 connections, %.1f MiB after 200\n", rss_at_20 / 1048576.0,
               rss / 1048576.0);
   EXPECT_LT(std::abs(rss - rss_at_20), rss_at_20 / 10);
+}
+
+// The CLI's flags and the viewer's message keys are made from one table
+// (view/parameters.h; Python's keywords: tests/python/test_options.py): the
+// same names, and a row added to the table is a flag at once.
+TEST(OneTable, CliFlagsAndViewerKeysAreTheTablesFields) {
+  std::set<std::string> table, view;
+  for (const auto& f : EyeFields()) table.insert(f.name), view.insert(f.name);
+  for (const auto& f : ModelFields()) table.insert(f.name), view.insert(f.name);
+  for (const auto& f : BudgetFields()) table.insert(f.name);
+  CLI::App app;
+  cli::EyeArgs eye;
+  cli::RenderArgs model;
+  cli::AddEyeOptions(&app, eye);
+  cli::AddRenderOptions(&app, model);
+  cli::AddGatherOptions(&app, model);
+  std::set<std::string> flags;
+  for (const CLI::Option* o : app.get_options())
+    if (!o->get_lnames().empty() && o->get_lnames()[0] != "help") flags.insert(o->get_lnames()[0]);
+  EXPECT_EQ(flags, table);
+  std::set<std::string> keys;
+  for (const auto& [key, flag] : viewer::MessageKeys()) {
+    keys.insert(key);
+    EXPECT_EQ(flag, "--" + key);
+  }
+  EXPECT_EQ(keys, view);
+  // `lgtsim render` has every field's flag, checked by the field.
+  CLI::App render;
+  cli::RenderJob job;
+  cli::AddRenderJobOptions(&render, job);
+  for (const std::string& name : table) EXPECT_NE(render.get_option_no_throw("--" + name), nullptr) << name;
+  EXPECT_THROW(render.parse(std::vector<std::string>{"31", "--sphere"}), CLI::ValidationError);
+
+  auto extended = EyeFields();
+  extended.push_back({"test-only", "Eye", &EyeArgs::age, InRangeCheck(0, 1, "years"), "a row for this test"});
+  CLI::App app2;
+  cli::EyeArgs eye2;
+  cli::AddFieldOptions(&app2, extended, eye2);
+  app2.parse(std::vector<std::string>{"0.5", "--test-only"});
+  EXPECT_EQ(eye2.age, 0.5);
+  CLI::App app3;
+  cli::AddFieldOptions(&app3, extended, eye2);
+  EXPECT_THROW(app3.parse(std::vector<std::string>{"2", "--test-only"}), CLI::ValidationError);
 }
 
 }  // namespace

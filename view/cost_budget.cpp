@@ -42,7 +42,13 @@ CostEstimate EstimateRender(const RenderSettings& s, const RgbdScene& scene, con
     // visited once); the depth scan only when the bound without it is high.
     double visits = rays;
     if (pixels * planes * rays / kTreeVisitsPerSecond > 1) {
-      const double blur = ChooseModel(scene.depth_m, eye, scene.focal_px).max_blur_px;
+      // The largest blur is at an end of the depth range (ChooseModel's bound,
+      // without its plane histogram: a viewer checks every message's frame).
+      double z_min, z_max;
+      cv::minMaxLoc(scene.depth_m, &z_min, &z_max);
+      double blur = 0;
+      for (const double D : {1 / z_min, 1 / z_max})
+        blur = std::max(blur, 2 * MaxRayOffsetPx(eye, D, scene.focal_px));
       visits = std::min(rays, 1 + blur * blur);
     }
     e.seconds = rays * planes / kTreeBuildPerSecond + pixels * planes * visits / kTreeVisitsPerSecond;

@@ -26,7 +26,7 @@ struct ViewCommand {
     o.jpeg_quality = quality;
     o.pipelined = pipeline == "on";
     o.max_clients = max_clients;
-    o.initial = {{"method", gather}};
+    o.initial = {{"gather", gather}};
     const auto loaded = std::make_shared<const RgbdScene>(LoadScene(scene));
     viewer::ViewServer server(loaded, o);
     // The URL alone on stdout (scripts and tests read it), the rest on stderr.

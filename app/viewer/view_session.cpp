@@ -16,6 +16,7 @@
 #include "core/image.h"
 #include "core/timer.h"
 #include "core/worn_lens.h"
+#include "core/zernike.h"
 #include "lgt/point_spread.h"
 
 namespace lgtsim::viewer {
@@ -58,21 +59,19 @@ std::string KeyList() {
   return names;
 }
 
-// The values parsed by the render command's own options: CLI11 reads
-// "--flag=value" (so a value that looks like a flag stays a value).
-void ParseAsFlags(const std::map<std::string, std::string>& values, cli::EyeArgs& eye,
-                  cli::RenderArgs& model) {
-  CLI::App app("lgtsim view");
-  cli::AddEyeOptions(&app, eye);
-  cli::AddRenderOptions(&app, model);
-  cli::AddGatherOptions(&app, model);
-  std::vector<std::string> args;
-  for (const auto& [key, text] : values) args.push_back(MessageKeys().at(key) + "=" + text);
-  std::vector<std::string> reversed(args.rbegin(), args.rend());
-  try {
-    app.parse(reversed);
-  } catch (const CLI::ParseError& e) {
-    throw Error(e.what());
+// The values set on the eye's and the model's fields (view/parameters.h),
+// each checked by its field as the CLI checks its flag.
+void SetFields(const std::map<std::string, std::string>& values, cli::EyeArgs& eye, cli::RenderArgs& model) {
+  for (const auto& [key, text] : values) {
+    // A page names presets only: a file path from the network would read the server's files.
+    Require(key != "zernike" || ZernikePreset(text).has_value(),
+            "zernike: '" + text +
+                "' is not a preset (young, keratoconus); coefficient files are given on the "
+                "command line");
+    if (const auto* f = FindField(EyeFields(), key))
+      SetField(*f, eye, text);
+    else
+      SetField(*FindField(ModelFields(), key), model, text);
   }
   Require(model.planes != "auto" && model.rays != "auto",
           "planes, rays: the viewer takes counts ('auto' is lgtsim render's)");
@@ -101,36 +100,30 @@ double ValueOr(const std::map<std::string, std::string>& v, const std::string& k
 }  // namespace
 
 const std::map<std::string, std::string>& MessageKeys() {
-  static const std::map<std::string, std::string> keys = {{"sphere", "--sphere"},
-                                                          {"cylinder", "--cylinder"},
-                                                          {"axis", "--axis"},
-                                                          {"rx", "--rx"},
-                                                          {"pupil", "--pupil"},
-                                                          {"luminance", "--luminance"},
-                                                          {"adapting-field", "--adapting-field"},
-                                                          {"age", "--age"},
-                                                          {"amplitude", "--amplitude"},
-                                                          {"focus", "--focus"},
-                                                          {"accommodation", "--accommodation"},
-                                                          {"wearing", "--wearing"},
-                                                          {"vertex-mm", "--vertex-mm"},
-                                                          {"method", "--gather"},
-                                                          {"planes", "--planes"},
-                                                          {"rays", "--rays"},
-                                                          {"lattice", "--lattice"}};
+  static const std::map<std::string, std::string> keys = [] {
+    std::map<std::string, std::string> k;
+    for (const auto& f : EyeFields()) k[f.name] = "--" + f.name;
+    for (const auto& f : ModelFields()) k[f.name] = "--" + f.name;
+    return k;
+  }();
   return keys;
 }
 
 nlohmann::json ControlRanges() {
-  using namespace cli;
-  // The sliders' ends; what is accepted is decided by the CLI's checks.
-  return {{"sphere", {-kMaxPowerD, kMaxPowerD}},
-          {"cylinder", {-kMaxPowerD, kMaxPowerD}},
-          {"axis", {0, 180}},
-          {"pupil", {kMinPupilMm, kMaxPupilMm}},
-          {"age", {0, 120}},
-          {"amplitude", {0, kMaxAccommodationD}},
-          {"vertex-mm", {0, 30}}};
+  // The sliders' ends: each numeric field's range; what is accepted is decided by its check.
+  nlohmann::json ranges = nlohmann::json::object();
+  auto add = [&](const auto& fields) {
+    for (const auto& f : fields) {
+      using Kind = FieldCheck::Kind;
+      const Kind k = f.check.kind;
+      if (k == Kind::kRange || k == Kind::kNumberOrAuto || k == Kind::kWholeRange || k == Kind::kCountOrAuto)
+        ranges[f.name] = {f.check.lo, f.check.hi};
+      if (k == Kind::kChoice) ranges[f.name] = f.check.choices;
+    }
+  };
+  add(EyeFields());
+  add(ModelFields());
+  return ranges;
 }
 
 nlohmann::json StateJson(const ViewState& s) {
@@ -177,7 +170,7 @@ std::shared_ptr<const ViewState> ViewParameters::Resolve(std::map<std::string, s
                                                          std::optional<cv::Point> focus_pixel) const {
   cli::EyeArgs eye_args;
   cli::RenderArgs model;
-  ParseAsFlags(values, eye_args, model);
+  SetFields(values, eye_args, model);
   auto s = std::make_shared<ViewState>();
   s->eye = cli::MakeEye(eye_args, &s->notes);
   s->settings = cli::MakeRenderSettings(model, *input_, &s->eye);

@@ -1,10 +1,13 @@
 """lgtsim from Python: simulated myopic, hyperopic and astigmatic vision of RGB-D scenes.
 
-Arrays are numpy float32 in linear light: colour (H, W, 3), depth (H, W) in
-metres. Options are the command line's, spelled as keywords (``focal_px`` for
-``--focal-px``); they are parsed and checked by the same code as ``lgtsim``'s
-flags, so a value means the same and is refused with the same message
-(``ValueError``). Results equal the CLI's bit for bit.
+Images come back as numpy float32 in linear light. ``Scene`` takes colour as
+uint8/uint16 (sRGB-encoded, as imread gives it) or float (linear, or
+color_space="srgb") and depth as the CLI's scene options say. ``Eye`` and
+``RenderOptions`` have one keyword per CLI flag (``vertex_mm`` for
+``--vertex-mm``; ``fields()`` lists them), made from the table the CLI's flags
+come from and checked by the same code, so a value means the same and is
+refused with the same message (``ValueError``). Results equal the CLI's bit
+for bit.
 
     import lgtsim
     scene = lgtsim.load_scene("data/motorcycle", depth_scale=0.4)
@@ -14,7 +17,6 @@ flags, so a value means the same and is refused with the same message
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import warnings
@@ -22,21 +24,29 @@ from typing import Optional, Union
 
 import numpy as np
 
-from ._lgtsim import Scene, __version__, read_image, read_raw, set_threads
+from ._lgtsim import Eye, RenderOptions, Scene, __version__, fields, read_image, read_raw, set_threads
 from . import _lgtsim
 from .batch import batch, jobs as batch_jobs
 
-__all__ = ["Eye", "Scene", "Renderer", "load_scene", "render", "trace", "layered", "psf", "compare", "calibrate",
+__all__ = ["Eye", "RenderOptions", "fields", "Scene", "Renderer", "load_scene", "render", "trace", "layered", "psf", "compare", "calibrate",
            "read_image", "read_raw", "write_image", "set_threads", "batch", "batch_jobs", "__version__"]
 
 
 def write_image(path: Union[str, os.PathLike], image: np.ndarray, encode_srgb: bool = True,
                 metadata: Optional[dict] = None, sidecar: bool = True) -> None:
-    """Writes linear float32 (H, W[, 3]) atomically; 8-bit formats are sRGB-encoded (unless
-    encode_srgb=False). Like ``lgtsim render``, it writes PATH.json beside it (unless sidecar=False):
-    lgtsim's version, the time, and ``metadata`` (a JSON-serialisable dict, e.g. the eye) under
-    "metadata"; the same JSON goes into the image's own metadata (not JPEG's)."""
+    """Writes an image (H, W[, 3]) atomically. Float arrays are linear light: 8/16-bit formats get them
+    sRGB-encoded (unless encode_srgb=False). Integer arrays (uint8, uint16) are written as given, as the
+    encoded values they hold (an 8-bit file stores uint8 values unchanged). Like ``lgtsim render``, it writes
+    PATH.json beside it (unless sidecar=False): lgtsim's version, the time, and ``metadata`` (a
+    JSON-serialisable dict, e.g. the eye) under "metadata"; the same JSON goes into the image's own metadata
+    (not JPEG's)."""
     text = "" if metadata is None else json.dumps(metadata, allow_nan=False)
+    image = np.asarray(image)
+    if image.dtype == np.uint8 or image.dtype == np.uint16:
+        image = image.astype(np.float32) / np.float32(np.iinfo(image.dtype).max)
+        encode_srgb = False
+    elif not np.issubdtype(image.dtype, np.floating):
+        raise ValueError(f"write_image: expected a float, uint8 or uint16 array, got {image.dtype}")
     _lgtsim._write_image(os.fspath(path), np.ascontiguousarray(image, dtype=np.float32), encode_srgb, text,
                          sidecar)
 
@@ -60,39 +70,6 @@ def _flags(**options) -> list[str]:
     return out
 
 
-@dataclasses.dataclass(frozen=True)
-class Eye:
-    """The simulated eye: the CLI's eye options (``lgtsim render --help``, group "Eye").
-
-    Powers in diopters (paper sign: + is myopia for ``sphere``; ``rx`` and
-    ``wearing`` take the clinical form "SPH CYL x AXIS"), the pupil in mm or
-    "auto" (with ``luminance`` in cd/m^2), distances in metres.
-    """
-    sphere: Optional[float] = None
-    cylinder: Optional[float] = None
-    axis: Optional[float] = None
-    rx: Optional[str] = None
-    pupil: Union[float, str] = 4.0
-    luminance: Optional[float] = None
-    adapting_field: Optional[float] = None
-    focus: Optional[float] = None
-    accommodation: Optional[float] = None
-    amplitude: Optional[float] = None
-    age: Optional[float] = None
-    zernike: Optional[str] = None
-    wearing: Optional[str] = None
-    vertex_mm: Optional[float] = None
-
-    def __post_init__(self):
-        _lgtsim._check_eye(self.flags())
-
-    def flags(self) -> list[str]:
-        """The eye as ``lgtsim`` command-line flags."""
-        values = dataclasses.asdict(self)
-        values = {k: (float(v) if isinstance(v, int) and not isinstance(v, bool) else v) for k, v in values.items()}
-        return _flags(**values)
-
-
 def load_scene(scene: Optional[str] = None, **options) -> Scene:
     """Loads a scene as ``lgtsim render`` does: a Middlebury folder, or color=..., depth=... files
     with the scene options (depth_units, depth_scale, focal_px, hfov, invalid_depth, upscale, ...)."""
@@ -105,9 +82,9 @@ def _as_scene(scene_or_color, depth=None, focal_px=None) -> Scene:
             raise ValueError("give a Scene, or color, depth and focal_px, not both")
         return scene_or_color
     if depth is None or focal_px is None:
-        raise ValueError("give a Scene, or color (H, W, 3), depth (H, W) in metres and focal_px")
-    return Scene(np.ascontiguousarray(scene_or_color, dtype=np.float32),
-                 np.ascontiguousarray(depth, dtype=np.float32), float(focal_px))
+        raise ValueError("give a Scene, or color (H, W, 3), depth (H, W) in metres and focal_px (lgtsim.Scene "
+                         "takes the other depth sources and focal-length forms)")
+    return Scene(scene_or_color, depth, float(focal_px))
 
 
 class Renderer:
@@ -118,12 +95,12 @@ class Renderer:
     """
 
     def __init__(self, scene_or_color, depth=None, *, focal_px=None, **render_options):
-        self._r = _lgtsim._Renderer(_as_scene(scene_or_color, depth, focal_px), _flags(**render_options))
+        self._r = _lgtsim._Renderer(_as_scene(scene_or_color, depth, focal_px), RenderOptions(**render_options))
 
     def render(self, eye: Eye, *, lca: bool = False, diffraction: bool = False) -> np.ndarray:
         """The view through ``eye``: float32 (H, W, 3) linear RGB (the GIL is released meanwhile).
         ``lca`` and ``diffraction`` are the CLI's --lca and --diffraction."""
-        return self._r.render(eye.flags(), lca, diffraction)
+        return self._r.render(eye, lca, diffraction)
 
     @property
     def scene(self) -> Scene:
@@ -131,10 +108,9 @@ class Renderer:
 
     @property
     def stats(self) -> dict:
-        """The last render's counts and timings (build_ms, gather_ms, rays, planes, ...), as ``--stats``."""
-        s = self._r.stats()
-        s["eye"] = dict(line.split(" ", 1) for line in s["eye"].splitlines() if " " in line)
-        return s
+        """The last render's counts and timings (build_ms, gather_ms, rays, planes, ...), as ``--stats``, and
+        under "eye" the eye as resolved (pupil_mm, accommodation_D, the focus plan, warnings)."""
+        return self._r.stats()
 
 
 def render(scene_or_color, eye: Eye, depth=None, *, focal_px=None, lca: bool = False, diffraction: bool = False,
@@ -155,26 +131,25 @@ def trace(scene: Scene, eye: Eye, *, spp: int = 256, sampling: str = "stratified
     Render options: planes, rays, mix, crop (not the gather's)."""
     model = _flags(reconstruction=reconstruction, plane_merge=plane_merge, match_spread=match_spread,
                    lattice=lattice)
-    return _lgtsim._trace(scene, eye.flags(), _flags(**render_options), model, spp, sampling, seed, method)
+    return _lgtsim._trace(scene, eye, RenderOptions(**render_options), model, spp, sampling, seed, method)
 
 
 def layered(scene: Scene, eye: Eye, *, rays: int = 0, **render_options) -> np.ndarray:
     """The layered-convolution baseline (each plane blurred alone, composited front to back), as ``lgtsim bench``
     runs it: ``rays`` pupil rays for its kernels (0: the tree's --rays auto count, at most 20,000). Render
     options: planes, mix (not the gather's)."""
-    return _lgtsim._layered(scene, eye.flags(), _flags(**render_options), rays)
+    return _lgtsim._layered(scene, eye, RenderOptions(**render_options), rays)
 
 
 def psf(eye: Eye, diopters: float, focal_px: float, *, size: int = 0, gather: str = "footprint",
         rays: int = 314, lattice: int = 0) -> np.ndarray:
     """The image (H, W) of a point at ``diopters`` (1 / distance in m), as ``lgtsim psf --normalize sum`` (energy 1), without --lca."""
-    return _lgtsim._psf(eye.flags(), float(diopters), float(focal_px), size, gather, rays, lattice)
+    return _lgtsim._psf(eye, float(diopters), float(focal_px), size, gather, rays, lattice)
 
 
 def compare(a: np.ndarray, b: np.ndarray) -> dict:
     """SSIM and PSNR of two linear images after 8-bit sRGB encoding, as ``lgtsim compare --json``."""
-    return json.loads(_lgtsim._compare(np.ascontiguousarray(a, dtype=np.float32),
-                                       np.ascontiguousarray(b, dtype=np.float32)))
+    return _lgtsim._compare(np.ascontiguousarray(a, dtype=np.float32), np.ascontiguousarray(b, dtype=np.float32))
 
 
 def calibrate(reference: Union[str, os.PathLike], capture: Union[str, os.PathLike], *, lens: str,
@@ -190,7 +165,7 @@ def calibrate(reference: Union[str, os.PathLike], capture: Union[str, os.PathLik
     """
     flags = _flags(reference=os.fspath(reference), capture=os.fspath(capture), lens=lens,
                    **{k: (os.fspath(v) if isinstance(v, os.PathLike) else v) for k, v in options.items()})
-    result = json.loads(_lgtsim._calibrate(flags))
+    result = _lgtsim._calibrate(flags)
     for w in result.get("warnings", []):
         warnings.warn(f"lgtsim.calibrate: {w}", stacklevel=2)
     return result

@@ -1,8 +1,8 @@
-// The module's bindings. Options reach C++ as the CLI's own flags (a list of
-// strings built by lgtsim/__init__.py from keyword arguments) and are parsed
-// by the CLI's option definitions (app/cli_options.h), so a value means and is
-// checked exactly as on the command line, and a flag added there is at once
-// available from Python.
+// The module's bindings. The eye and the render model arrive as lgtsim.Eye
+// and lgtsim.RenderOptions (python/src/options.h: made from the fields of
+// view/parameters.h, checked as the CLI checks its flags) and are resolved by
+// the CLI's own functions (MakeEye, MakeRenderSettings), so a value means
+// exactly what it means on the command line.
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/pair.h>
 #include <nanobind/stl/string.h>
@@ -31,6 +31,7 @@
 #include "lgt/layered_convolution.h"
 #include "lgt/model_budget.h"
 #include "lgt/point_spread.h"
+#include "options.h"
 #include "validate/chart.h"
 #include "validate/metrics.h"
 
@@ -58,20 +59,13 @@ Args ParseFlags(const Flags& flags, const char* what, Add add) {
   return args;
 }
 
-cli::EyeArgs ParseEye(const Flags& f) { return ParseFlags<cli::EyeArgs>(f, "eye", cli::AddEyeOptions); }
-cli::SceneArgs ParseScene(const Flags& f) {
-  return ParseFlags<cli::SceneArgs>(f, "scene", cli::AddSceneOptions);
-}
-cli::RenderArgs ParseRender(const Flags& f) {
-  return ParseFlags<cli::RenderArgs>(f, "render", [](CLI::App* app, cli::RenderArgs& a) {
-    cli::AddRenderOptions(app, a);
-    cli::AddGatherOptions(app, a);
-  });
-}
-// `lgtsim trace`'s options: the render's plane model without the gather's
-// (trace refuses --gather, --lattice, --border), and its own model options.
-cli::RenderArgs ParseTracePlaneModel(const Flags& f) {
-  return ParseFlags<cli::RenderArgs>(f, "trace", cli::AddRenderOptions);
+// `lgtsim trace`'s render options: the render's plane model and budget
+// without the gather's (trace refuses gather, lattice, plane_merge, border).
+void RequirePlaneModelOnly(const RenderArgs& a) {
+  for (const Field<RenderArgs>& f : ModelFields())
+    if (f.name == "gather" || f.name == "lattice" || f.name == "plane-merge" || f.name == "border")
+      Require(FieldText(f, a) == FieldText(f, RenderArgs{}),
+              "trace: " + Keyword(f.name) + " is the gather's; the trace takes planes, rays, mix, crop");
 }
 cli::TraceModelArgs ParseTraceModel(const Flags& f) {
   return ParseFlags<cli::TraceModelArgs>(f, "trace", cli::AddTraceModelOptions);
@@ -83,43 +77,13 @@ struct ResolvedEye {
   Eye eye;
   cli::EyeNotes notes;
 };
-ResolvedEye Resolve(const Flags& eye_flags) {
+ResolvedEye Resolve(const EyeArgs& args) {
   ResolvedEye r;
-  r.eye = cli::MakeEye(ParseEye(eye_flags), &r.notes);
+  r.eye = cli::MakeEye(args, &r.notes);
   return r;
 }
 
 }  // namespace
-
-void BindEye(nb::module_& m) {
-  m.def(
-      "_check_eye", [](const Flags& f) { Resolve(f); },
-      "Parses and resolves eye flags (the CLI's), raising ValueError as the CLI would refuse them.");
-}
-
-void BindScene(nb::module_& m) {
-  nb::class_<RgbdScene>(m, "Scene",
-                        "An RGB-D scene: colour (H, W, 3) linear RGB, depth (H, W) metres, focal_px.")
-      .def(
-          "__init__",
-          [](RgbdScene* s, const ColorArray& color, const DepthArray& depth, double focal_px) {
-            const cv::Mat c = ColorView(color, "color"), d = DepthView(depth, "depth");
-            Require(c.size() == d.size(), "color and depth sizes differ");
-            new (s) RgbdScene(MakeScene(c.clone(), d.clone(), focal_px));
-          },
-          "color"_a, "depth"_a, "focal_px"_a)
-      .def_prop_ro(
-          "color", [](const RgbdScene& s) { return ToArray(s.color.clone()); }, nb::rv_policy::move)
-      .def_prop_ro(
-          "depth", [](const RgbdScene& s) { return ToArray(s.depth_m.clone()); }, nb::rv_policy::move)
-      .def_ro("focal_px", &RgbdScene::focal_px)
-      .def_ro("filled_pixels", &RgbdScene::filled_pixels)
-      .def_prop_ro("width", &RgbdScene::width)
-      .def_prop_ro("height", &RgbdScene::height);
-  m.def(
-      "_load_scene", [](const Flags& f) { return cli::LoadScene(ParseScene(f)); }, "flags"_a,
-      nb::call_guard<nb::gil_scoped_release>());
-}
 
 namespace {
 
@@ -130,41 +94,49 @@ namespace {
 // one renderer are serialised.
 class PersistentRenderer {
  public:
-  PersistentRenderer(RgbdScene scene, const Flags& render_flags)
-      : held_(std::move(scene), ParseRender(render_flags)) {}
+  PersistentRenderer(RgbdScene scene, const RenderArgs& options) : held_(std::move(scene), options) {}
 
-  FloatArray Render(const Flags& eye_flags, bool lca, bool diffraction) {
+  FloatArray Render(const EyeArgs& eye_args, bool lca, bool diffraction) {
     cv::Mat image;
     {
       nb::gil_scoped_release release;
       std::lock_guard lock(mutex_);
-      const ResolvedEye r = Resolve(eye_flags);
-      image = held_.Render(r.eye, r.notes, lca, diffraction);
-      eye_stats_ = cli::EyeNotesStats(r.eye, r.notes);
+      last_eye_ = Resolve(eye_args);
+      image = held_.Render(last_eye_->eye, last_eye_->notes, lca, diffraction);
     }
     return ToArray(std::move(image));
   }
 
   nb::dict Stats() const {
-    std::lock_guard lock(mutex_);
-    const RenderResult& last = held_.last();
+    RenderResult last;
+    GatherModel model;
+    int ray_builds = 0;
+    std::optional<ResolvedEye> eye;
+    {
+      nb::gil_scoped_release unlocked;  // a render in another thread holds the lock: wait without the GIL
+      std::lock_guard lock(mutex_);
+      last = held_.last();
+      model = held_.settings().model;
+      ray_builds = held_.ray_builds();
+      eye = last_eye_;
+    }
     nb::dict d;
-    d["gather"] = Name(held_.settings().model);
+    d["gather"] = Name(model);
     d["rays"] = last.ray_count;
     d["planes"] = static_cast<int>(last.plane_diopters.size());
     d["plane_diopters"] = last.plane_diopters;
     d["border_band_px"] = last.border_band_px;
     d["build_ms"] = last.build_ms;
     d["gather_ms"] = last.gather_ms;
-    d["ray_builds"] = held_.ray_builds();
-    d["eye"] = eye_stats_;
+    d["ray_builds"] = ray_builds;
+    if (eye) d["eye"] = NotesDict(eye->eye, eye->notes);
     return d;
   }
   const RgbdScene& scene() const { return held_.scene(); }
 
  private:
   cli::HeldSceneRenderer held_;
-  std::string eye_stats_;
+  std::optional<ResolvedEye> last_eye_;
   mutable std::mutex mutex_;
 };
 
@@ -172,8 +144,8 @@ class PersistentRenderer {
 
 void BindRenderer(nb::module_& m) {
   nb::class_<PersistentRenderer>(m, "_Renderer")
-      .def(nb::init<RgbdScene, const Flags&>(), "scene"_a, "render_flags"_a)
-      .def("render", &PersistentRenderer::Render, "eye_flags"_a, "lca"_a = false, "diffraction"_a = false)
+      .def(nb::init<RgbdScene, const RenderArgs&>(), "scene"_a, "options"_a)
+      .def("render", &PersistentRenderer::Render, "eye"_a, "lca"_a = false, "diffraction"_a = false)
       .def("stats", &PersistentRenderer::Stats)
       .def_prop_ro("scene", &PersistentRenderer::scene, nb::rv_policy::reference_internal);
 }
@@ -182,7 +154,7 @@ namespace {
 
 // As `lgtsim trace` (app/cmd_trace.cpp): the tracer over the scene's plane
 // stack; `model_flags` are its --reconstruction, --plane-merge, --match-spread.
-cv::Mat Trace(const RgbdScene& scene, const Flags& eye_flags, const Flags& render_flags,
+cv::Mat Trace(const RgbdScene& scene, const EyeArgs& eye_args, const RenderArgs& render_args,
               const Flags& model_flags, int spp, const std::string& sampling, uint64_t seed,
               const std::string& method) {
   Require(spp >= 1, "spp must be >= 1 (samples per pixel), got " + std::to_string(spp));
@@ -191,9 +163,10 @@ cv::Mat Trace(const RgbdScene& scene, const Flags& eye_flags, const Flags& rende
   settings.method = cli::ParseTraceMethod(method);
   const cli::TraceModelArgs model = ParseTraceModel(model_flags);
   settings.reconstruction = cli::ParseTraceModel(model);
-  const ResolvedEye r = Resolve(eye_flags);
+  RequirePlaneModelOnly(render_args);
+  const ResolvedEye r = Resolve(eye_args);
   const RgbdScene s = cli::SceneForEye(scene, r.notes);
-  const RenderSettings render = cli::MakeRenderSettings(ParseTracePlaneModel(render_flags), s, &r.eye);
+  const RenderSettings render = cli::MakeRenderSettings(render_args, s, &r.eye);
   cli::CopyPlaneModel(render, settings);
   settings.spp = spp;
   settings.seed = seed;
@@ -205,38 +178,39 @@ cv::Mat Trace(const RgbdScene& scene, const Flags& eye_flags, const Flags& rende
 // The layered-convolution baseline (lgt/layered_convolution.h), as `lgtsim
 // bench` runs it: the render's planes, and `rays` pupil rays for its kernels
 // (0: the tree's --rays auto count, at most 20,000).
-cv::Mat Layered(const RgbdScene& scene, const Flags& eye_flags, const Flags& render_flags, int rays) {
+cv::Mat Layered(const RgbdScene& scene, const EyeArgs& eye_args, const RenderArgs& render_args, int rays) {
   Require(rays >= 0 && rays <= kMaxPupilRays, "rays must be 0 (auto) to " + std::to_string(kMaxPupilRays));
-  const ResolvedEye r = Resolve(eye_flags);
+  RequirePlaneModelOnly(render_args);
+  const ResolvedEye r = Resolve(eye_args);
   const RgbdScene s = cli::SceneForEye(scene, r.notes);
-  const RenderSettings render = cli::MakeRenderSettings(ParseTracePlaneModel(render_flags), s, &r.eye);
+  const RenderSettings render = cli::MakeRenderSettings(render_args, s, &r.eye);
   if (rays == 0) rays = std::min(ChooseModel(s.depth_m, r.eye, s.focal_px).rays, 20000);
   return RenderLayered(s.color, MakePlaneStack(s, render.planes), r.eye, MakePupilGrid(rays), s.focal_px);
 }
 
 // As `lgtsim psf` (app/cmd_psf.cpp) without --lca: the image of a point at
 // `diopters` (seen through the worn lens when there is one).
-cv::Mat PointSpread(const Flags& eye_flags, double diopters, double focal_px, int size,
+cv::Mat PointSpread(const EyeArgs& eye_args, double diopters, double focal_px, int size,
                     const std::string& gather, int rays, int lattice) {
   Require(std::isfinite(diopters) && diopters > 0, "diopters must be > 0");
   Require(std::isfinite(focal_px) && focal_px > 0, "focal_px must be > 0");
   Require(gather == "tree" || gather == "footprint",
           "gather must be 'footprint' or 'tree', got '" + gather + "'");
   Require(lattice >= 0 && lattice <= 64, "lattice must be 0 (auto) to 64 cells");
-  const ResolvedEye r = Resolve(eye_flags);
+  const ResolvedEye r = Resolve(eye_args);
   const double D = r.notes.worn_lens ? RenderDiopters(diopters, *r.notes.worn_lens) : diopters;
   if (gather == "tree") return RenderPointSpread(r.eye, MakePupilGrid(rays), D, focal_px, size);
   return RenderFootprintPointSpread(r.eye, lattice, D, focal_px, size);
 }
 
 // As `lgtsim compare`: both images encoded to 8-bit sRGB as files hold them.
-std::string CompareImages(const ColorArray& a, const ColorArray& b) {
+nlohmann::json CompareImages(const ColorArray& a, const ColorArray& b) {
   const cv::Mat va = ColorView(a, "a"), vb = ColorView(b, "b");
   // Encoding maps NaN and infinity to 0: an image of NaN would compare equal to black.
   Require(cv::checkRange(va) && cv::checkRange(vb), "compare: an image holds NaN or infinite values");
   const cv::Mat ea = EncodeEightBit(va), eb = EncodeEightBit(vb);
   Require(ea.size() == eb.size(), "cannot compare images of different sizes");
-  return ComparisonJson(Compare(ea, eb)).dump();
+  return ComparisonJson(Compare(ea, eb));
 }
 
 // `lgtsim batch`'s jobs, one process's scene cache shared by its calls.
@@ -269,7 +243,7 @@ void BindFunctions(nb::module_& m) {
   const auto release = nb::call_guard<nb::gil_scoped_release>();
   m.def(
       "_trace",
-      [](const RgbdScene& s, const Flags& eye, const Flags& render, const Flags& model, int spp,
+      [](const RgbdScene& s, const EyeArgs& eye, const RenderArgs& render, const Flags& model, int spp,
          const std::string& sampling, uint64_t seed, const std::string& method) {
         cv::Mat image;
         {
@@ -278,11 +252,10 @@ void BindFunctions(nb::module_& m) {
         }
         return ToArray(std::move(image));
       },
-      "scene"_a, "eye_flags"_a, "render_flags"_a, "model_flags"_a, "spp"_a, "sampling"_a, "seed"_a,
-      "method"_a);
+      "scene"_a, "eye"_a, "options"_a, "model_flags"_a, "spp"_a, "sampling"_a, "seed"_a, "method"_a);
   m.def(
       "_layered",
-      [](const RgbdScene& s, const Flags& eye, const Flags& render, int rays) {
+      [](const RgbdScene& s, const EyeArgs& eye, const RenderArgs& render, int rays) {
         cv::Mat image;
         {
           nb::gil_scoped_release unlocked;
@@ -290,13 +263,24 @@ void BindFunctions(nb::module_& m) {
         }
         return ToArray(std::move(image));
       },
-      "scene"_a, "eye_flags"_a, "render_flags"_a, "rays"_a);
+      "scene"_a, "eye"_a, "options"_a, "rays"_a);
   m.def(
       "_psf",
-      [](const Flags& eye, double diopters, double focal_px, int size, const std::string& gather, int rays,
+      [](const EyeArgs& eye, double diopters, double focal_px, int size, const std::string& gather, int rays,
          int lattice) { return ToArray(PointSpread(eye, diopters, focal_px, size, gather, rays, lattice)); },
-      "eye_flags"_a, "diopters"_a, "focal_px"_a, "size"_a, "gather"_a, "rays"_a, "lattice"_a);
-  m.def("_compare", &CompareImages, "a"_a, "b"_a, release);
+      "eye"_a, "diopters"_a, "focal_px"_a, "size"_a, "gather"_a, "rays"_a, "lattice"_a);
+  m.def(
+      "_compare",
+      [](const ColorArray& a, const ColorArray& b) {
+        nlohmann::json j;
+        {
+          nb::gil_scoped_release unlocked;
+          j = CompareImages(a, b);
+        }
+        return ToPython(j);
+      },
+      "a"_a, "b"_a,
+      "SSIM and PSNR of two linear images after 8-bit sRGB encoding, as ``lgtsim compare --json``: a dict.");
   m.def(
       "read_image", [](const std::string& path) { return ToArray(ReadColor(path)); }, "path"_a,
       "Reads a colour image as linear RGB float32 (H, W, 3): 8/16-bit files are sRGB-decoded.");
@@ -346,11 +330,15 @@ void BindFunctions(nb::module_& m) {
   m.def("_run_batch_job", &RunJob, "name"_a, "args"_a);
   m.def(
       "_calibrate",
-      [](const Flags& flags) {  // as `lgtsim calibrate` (app/calibrate_job.h), its --json as text
+      [](const Flags& flags) {  // as `lgtsim calibrate` (app/calibrate_job.h): its --json as a dict
         const cli::CalibrateArgs args =
             ParseFlags<cli::CalibrateArgs>(flags, "calibrate", cli::AddCalibrateOptions);
-        nb::gil_scoped_release unlocked;
-        return cli::CalibrationJson(args, cli::RunCalibration(args)).dump();
+        nlohmann::json j;
+        {
+          nb::gil_scoped_release unlocked;
+          j = cli::CalibrationJson(args, cli::RunCalibration(args));
+        }
+        return ToPython(j);
       },
       "flags"_a);
   m.attr("__version__") = Version();

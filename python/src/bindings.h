@@ -3,7 +3,6 @@
 #include <nanobind/nanobind.h>
 
 namespace lgtsim::python {
-void BindEye(nanobind::module_& m);        // lgtsim.Eye: the CLI's eye options
 void BindScene(nanobind::module_& m);      // lgtsim.Scene, load_scene
 void BindRenderer(nanobind::module_& m);   // lgtsim.Renderer: the persistent renderer
 void BindFunctions(nanobind::module_& m);  // trace, psf, compare, calibrate, read/write_image, threads

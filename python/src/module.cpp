@@ -16,6 +16,7 @@
 #include "arrays.h"
 #include "bindings.h"
 #include "core/error.h"
+#include "options.h"
 
 namespace nb = nanobind;
 
@@ -29,7 +30,7 @@ NB_MODULE(_lgtsim, m) {
       PyErr_SetString(PyExc_ValueError, e.what());
     }
   });
-  lgtsim::python::BindEye(m);
+  lgtsim::python::BindOptions(m);
   lgtsim::python::BindScene(m);
   lgtsim::python::BindRenderer(m);
   lgtsim::python::BindFunctions(m);

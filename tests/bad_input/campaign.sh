@@ -221,8 +221,8 @@ case_ "spectacle magnification 1/(1 - vF) = 250" render $S --wearing "+83 0 x 0"
 case_ "spectacle magnification 1/(1 - vF) = 1000" render $S --wearing "+33.3 0 x 0" --vertex-mm 30 -o x.png
 case_ "lens powers lie within -30..30 D" render $S --wearing "+40 0 x 0" --vertex-mm 0 -o x.png
 case_ "leaves a residual error of 56.3" render $S --sphere 30 --wearing "+20 0 x 0" -o x.png
-case_ "an empty prescription" render $S --wearing "" -o x.png
-case_ "an empty prescription" render $S --wearing "  " -o x.png
+case_ "--wearing: an empty value" render $S --wearing "" -o x.png
+case_ "--wearing: an empty value" render $S --wearing "  " -o x.png
 case_ "cannot parse worn lens '1,,0,,0'" render $S --wearing "1,,0,,0" -o x.png
 case_ "cannot parse prescription '1,,0,,0'" render $S --rx "1,,0,,0" -o x.png
 input_ "not a regular file" render $S --zernike "$I/fifo" -o x.png

@@ -22,7 +22,7 @@ def test_bad_eye_is_refused_with_the_cli_message():
 
 def test_bad_scene_arrays_are_refused(scene):
     c, d = scene.color, scene.depth
-    with pytest.raises(ValueError, match="sizes differ"):
+    with pytest.raises(ValueError, match="differ in size"):
         lgtsim.Scene(c, d[:-1], scene.focal_px)
     with pytest.raises(ValueError, match="shape"):
         lgtsim.Scene(np.ascontiguousarray(c[..., :2]), d, scene.focal_px)

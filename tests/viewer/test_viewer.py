@@ -103,10 +103,10 @@ def shown_image(page):
 
 
 def cli_render(params, tmp):
-    """`lgtsim render` with the viewer's parameters as flags (method = --gather)."""
+    """`lgtsim render` with the viewer's parameters as flags."""
     flags = []
     for key, value in params.items():
-        flags += ["--gather" if key == "method" else "--" + key, value]
+        flags += ["--" + key, value]
     out = os.path.join(tmp, "cli.png")
     r = subprocess.run([EXE, "render", "--scene", SCENE, *flags, "-o", out, "--no-sidecar"], capture_output=True,
                        text=True, timeout=300)
@@ -178,7 +178,7 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
     sent = page.evaluate("""() => {
       const V = window.lgtsimViewer, junk = ['', '{', 'null', '[]', '{"set": 1}', '{"set": {"sphere": "x"}}',
         '{"set": {"sphere": 1e999}}', '{"set": {"nope": 1}}', '{"focus_at": [-1, 5]}', '{"focus_at": [1e9, 1]}',
-        '{"set": {"pupil": 99}}', '{"set": {"method": "magic"}}', '{"set": {"rx": "--sphere=3"}}',
+        '{"set": {"pupil": 99}}', '{"set": {"gather": "magic"}}', '{"set": {"rx": "--sphere=3"}}',
         '['.repeat(5000), '{"set": {"sphere": 1, "cylinder": "nan"}}', '\\u0000\\u0001\\u00ff'];
       let n = 0, seed = 1;
       const rand = () => (seed = (seed * 16807) % 2147483647) / 2147483647;
@@ -201,7 +201,7 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
       let open = 0;
       for (let i = 0; i < 4; ++i) {
         const s = new WebSocket(window.lgtsimViewer.wsUrl);
-        s.onopen = () => { s.send(JSON.stringify({set: {method: 'footprint', sphere: i}})); setTimeout(() => s.close(), 80); };
+        s.onopen = () => { s.send(JSON.stringify({set: {gather: 'footprint', sphere: i}})); setTimeout(() => s.close(), 80); };
         s.onclose = () => { if (++open === 5) done(); };
       }
       const big = new WebSocket(window.lgtsimViewer.wsUrl);
@@ -220,7 +220,7 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
       let closed = 0;
       for (let i = 0; i < 4; ++i) {
         const s = new WebSocket(window.lgtsimViewer.wsUrl);
-        s.onopen = () => { s.send(JSON.stringify({set: {method: 'tree', rays: 20000, sphere: 2 + i, pupil: 8}}));
+        s.onopen = () => { s.send(JSON.stringify({set: {gather: 'tree', rays: 20000, sphere: 2 + i, pupil: 8}}));
                            setTimeout(() => s.close(), 300); };
         s.onclose = () => { if (++closed === 4) {
           const t0 = performance.now(), seq0 = V.state.seq;
@@ -230,7 +230,7 @@ def test_malformed_messages_and_closed_sockets_leave_it_serving(page, server, tm
       }
     })""")
     print(f"\nstate round trip right after 4 sockets closed mid-frame: {round_trip:.1f} ms")
-    page.evaluate("window.lgtsimViewer.send({set: {sphere: 1, axis: 0, pupil: 4, age: null, method: 'tree'}})")
+    page.evaluate("window.lgtsimViewer.send({set: {sphere: 1, axis: 0, pupil: 4, age: null, gather: 'tree'}})")
     page.wait_for_function("window.lgtsimViewer.state.params.sphere === '1'")
     state = settle(page)
     score = ssim(shown_image(page), cli_render(state["params"], tmp_path))
@@ -292,7 +292,7 @@ def test_more_clients_than_max_clients_are_refused(browser):
 
 def bench(page, seconds, coalesce=True):
     # No focus distance: no PSF beside each frame; the frame alone is timed.
-    page.evaluate("window.lgtsimViewer.send({set: {method: 'tree', sphere: 0.5, cylinder: 0, pupil: 4, focus: null}})")
+    page.evaluate("window.lgtsimViewer.send({set: {gather: 'tree', sphere: 0.5, cylinder: 0, pupil: 4, focus: null}})")
     settle(page)
     return page.evaluate(f"window.lgtsimBench({seconds}, 10, {'true' if coalesce else 'false'})")
 
@@ -333,7 +333,7 @@ def test_frame_rate_of_fresh_parameters(browser, page, tmp_path):
 
 def test_screenshot(page):
     page.evaluate("""() => { const V = window.lgtsimViewer;
-      V.send({set: {sphere: 1.5, cylinder: 0.5, axis: 30, pupil: 5, method: 'tree'}}); }""")
+      V.send({set: {sphere: 1.5, cylinder: 0.5, axis: 30, pupil: 5, gather: 'tree'}}); }""")
     page.wait_for_function("window.lgtsimViewer.state.params.sphere === '1.5'")
     settle(page)
     box = page.locator("#frame").bounding_box()
