@@ -8,8 +8,10 @@
 
 #include "app/provenance.h"
 #include "core/error.h"
+#include "core/sha256.h"
 #include "core/text_io.h"
 #include "core/timer.h"
+#include "core/version.h"
 
 namespace lgtsim::cli {
 
@@ -170,6 +172,34 @@ const char* Name(BatchJobResult::Status s) {
   return "?";
 }
 
+namespace {
+// Why an existing output cannot be kept for a job (empty: it can): kept only
+// when its sidecar records this job's parameters and lgtsim version, every
+// input is the file it hashed, and the output is the file it hashed
+// (WriteRenderOutputs' output_sha256). Anything else is rendered again.
+std::string WhyNotKept(const std::string& output, const nlohmann::json& command) {
+  const std::string side = SidecarPath(output);
+  if (!fs::exists(output) || !fs::exists(side)) return "not written";
+  nlohmann::json j;
+  try {
+    j = ReadJsonFile(side);
+  } catch (const std::exception&) {
+    return "its sidecar is unreadable";
+  }
+  if (j.value("lgtsim_version", "") != Version()) return "written by another lgtsim version";
+  if (!j.contains("parameters") || j["parameters"] != command["parameters"])
+    return "its sidecar records other parameters";
+  for (const auto& in : j.value("inputs", nlohmann::json::array())) {
+    const std::string path = in.value("path", "");
+    if (!fs::is_regular_file(path) || Sha256File(path) != in.value("sha256", ""))
+      return "its input '" + path + "' changed";
+  }
+  if (!j.contains("output_sha256") || Sha256File(output) != j["output_sha256"].get<std::string>())
+    return "the output is not the file its sidecar describes";
+  return {};
+}
+}  // namespace
+
 BatchJobResult RunBatchJob(const BatchJob& job, SceneCache& cache) {
   const auto start = std::chrono::steady_clock::now();
   BatchJobResult r;
@@ -182,17 +212,19 @@ BatchJobResult RunBatchJob(const BatchJob& job, SceneCache& cache) {
     app.parse(reversed);
     r.output = rj.output;
     Require(!rj.no_sidecar, "no-sidecar: a batch resumes by the sidecars, so every job writes one");
-    if (fs::exists(rj.output) && fs::exists(SidecarPath(rj.output))) {
+    nlohmann::json command = CommandJson(app, "render", {"--output", "--save-planes", "--from-sidecar"});
+    command["batch_job"] = job.name;
+    const std::string stale = WhyNotKept(rj.output, command);
+    if (stale.empty()) {
       r.status = BatchJobResult::Status::kSkipped;
     } else {
+      if (stale != "not written") r.message = "rendered again: " + stale;
       const fs::path folder = fs::path(rj.output).parent_path();
       std::error_code ec;
       if (!folder.empty()) fs::create_directories(folder, ec);  // the manifest's output folders
       Require(!ec, "cannot create the folder '" + folder.string() + "': " + ec.message());
       CheckRenderOutputs(rj);
       const RenderOutcome o = RunRender(rj, cache);
-      nlohmann::json command = CommandJson(app, "render", {"--output", "--save-planes", "--from-sidecar"});
-      command["batch_job"] = job.name;
       WriteRenderOutputs(rj, o, command);
       r.status = BatchJobResult::Status::kDone;
     }

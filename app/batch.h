@@ -1,7 +1,9 @@
 // `lgtsim batch manifest.json`: many renders (scenes x eyes) in one process,
 // so the libraries load once and each scene is read once (SceneCache).
-// Resumable: a job whose output and sidecar JSON both exist is skipped (the
-// sidecar is written last, so its presence means the output is complete);
+// Resumable: a job is skipped only when its output's sidecar records the
+// job's parameters and lgtsim version, the SHA-256 of every input as it is now
+// and of the output itself (a changed eye, input or a truncated output is
+// rendered again);
 // every output is written atomically. One bad job is reported with its name
 // and message, and the others still run.
 //

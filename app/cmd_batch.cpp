@@ -54,8 +54,9 @@ struct BatchCommand {
         continue;
       }
       (r.status == BatchJobResult::Status::kDone ? done : skipped) += 1;
-      Info("lgtsim: batch [%zu/%zu] %s: %s in %.0f ms -> %s\n", i + 1, jobs.size(), r.name.c_str(),
-           Name(r.status), r.ms, r.output.c_str());
+      Info("lgtsim: batch [%zu/%zu] %s: %s in %.0f ms -> %s%s%s\n", i + 1, jobs.size(), r.name.c_str(),
+           Name(r.status), r.ms, r.output.c_str(), r.message.empty() ? "" : " (",
+           r.message.empty() ? "" : (r.message + ")").c_str());
     }
     const double s = MsSince(start) / 1000;
     Info(

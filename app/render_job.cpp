@@ -8,6 +8,7 @@
 #include "core/error.h"
 #include "core/image.h"
 #include "core/planes.h"
+#include "core/sha256.h"
 #include "core/timer.h"
 #include "lgt/diffraction.h"
 #include "view/cost_budget.h"
@@ -186,6 +187,18 @@ void WriteRenderOutputs(const RenderJob& job, const RenderOutcome& o, const nloh
   for (PendingFile& p : WriteImageWithSidecarPending(job.output, o.image, true, sidecar, !job.no_sidecar))
     files.push_back(std::move(p));
   for (PendingFile& p : files) p.Commit();
+  if (job.no_sidecar) return;
+  // The output's own hash, for a batch to check what it keeps (the image's
+  // embedded copy cannot hold it); a failure here leaves a sidecar without
+  // it, which a batch renders again.
+  try {
+    nlohmann::json written = ReadJsonFile(SidecarPath(job.output));
+    written["output_sha256"] = Sha256File(job.output);
+    WriteTextFile(SidecarPath(job.output), written.dump(2) + "\n");
+  } catch (const std::exception& e) {  // the output and its sidecar are whole: the run succeeded
+    Info("lgtsim: warning: the sidecar of '%s' holds no output_sha256 (%s): a batch will render it again\n",
+         job.output.c_str(), e.what());
+  }
 }
 
 }  // namespace lgtsim::cli

@@ -48,10 +48,11 @@ RgbdScene MakeRgbd(cv::Mat color, const cv::Mat& values, DepthEncoding e, const 
   constexpr double kFarMedianM = 1000;
   if (const double median = MedianDepth(s.depth_m); e.kind == DepthKind::kMetric && median > kFarMedianM) {
     const bool mm = e.units == DepthUnits::kMillimetres;
-    notes->warnings.push_back(what + ": the median depth is " + Num(median) + " m, over 1 km, with the values read as " +
-                         (mm ? "millimetres" : "metres") +
-                         (options.depth_scale != 1 ? " and a depth scale of " + Num(options.depth_scale) : "") +
-                         (mm ? "" : ": if they are millimetres, give the depth units as mm"));
+    notes->warnings.push_back(
+        what + ": the median depth is " + Num(median) + " m, over 1 km, with the values read as " +
+        (mm ? "millimetres" : "metres") +
+        (options.depth_scale != 1 ? " and a depth scale of " + Num(options.depth_scale) : "") +
+        (mm ? "" : ": if they are millimetres, give the depth units as mm"));
   }
   return s;
 }

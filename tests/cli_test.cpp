@@ -348,6 +348,35 @@ nlohmann::json SmallManifest(int eyes) {
   return m;
 }
 
+// A batch keeps an output only when its sidecar records this job's
+// parameters, the inputs it hashed and the output's own hash: a changed eye
+// and a truncated or replaced output are rendered again, the rest kept.
+TEST_F(Cli, BatchResumeKeepsOnlyWhatItCanCheck) {
+  nlohmann::json m = SmallManifest(4);
+  m["output_dir"] = "resume";  // the fixture's folder is the other batch tests' too
+  WriteTextFile((dir / "m.json").string(), m.dump(2));
+  const fs::path log = dir / "batch.txt";
+  ASSERT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 0)
+      << testing::ReadText(log);
+  EXPECT_TRUE(ReadJsonFile((dir / "resume/moto_s1.exr.json").string()).contains("output_sha256"));
+  m["eyes"]["s1"] = {{"sphere", 2.5}};  // the eye changed in the manifest
+  WriteTextFile((dir / "m.json").string(), m.dump(2));
+  fs::resize_file(dir / "resume/moto_s2.exr", fs::file_size(dir / "resume/moto_s2.exr") / 2);  // truncated
+  fs::copy_file(dir / "resume/moto_s0.exr", dir / "resume/moto_s3.exr", fs::copy_options::overwrite_existing);
+  ASSERT_EQ(testing::RunLgtsim("batch " + (dir / "m.json").string(), log.string()), 0)
+      << testing::ReadText(log);
+  const std::string text = testing::ReadText(log);
+  EXPECT_NE(text.find("3 done, 1 skipped (already written), 0 failed"), std::string::npos) << text;
+  EXPECT_NE(text.find("other parameters"), std::string::npos) << text;
+  EXPECT_NE(text.find("not the file its sidecar describes"), std::string::npos) << text;
+  ASSERT_EQ(testing::RunLgtsim("-q render " + scene + " --crop 300,200,32,24 --pupil 4 --sphere 2.5 -o " +
+                               (dir / "one.exr").string()),
+            0);
+  EXPECT_EQ(
+      testing::MaxAbsDiff(ReadRaw((dir / "resume/moto_s1.exr").string()), ReadRaw((dir / "one.exr").string())),
+      0);
+}
+
 TEST_F(Cli, BatchRunsInOneProcessAndResumes) {
   // 20 jobs in one process: the scene is loaded once.
   WriteTextFile((dir / "m.json").string(), SmallManifest(20).dump(2));

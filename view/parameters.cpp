@@ -54,12 +54,9 @@ std::string WhyNotInRange(const FieldCheck& c, const std::string& text) {
 
 std::string FieldCheck::Why(const std::string& text) const {
   switch (kind) {
-    case Kind::kAny:
-      return {};
-    case Kind::kRange:
-      return WhyNotInRange(*this, text);
-    case Kind::kWholeRange:
-      return WhyNotWhole(*this, text);
+    case Kind::kAny: return {};
+    case Kind::kRange: return WhyNotInRange(*this, text);
+    case Kind::kWholeRange: return WhyNotWhole(*this, text);
     case Kind::kNumberOrAuto: {
       double v = 0;
       if (text == "auto" || !ReadNumber(text, v)) return {};  // the field's own parser names it
@@ -80,7 +77,8 @@ std::string FieldCheck::Why(const std::string& text) const {
       return "'" + text + "' is not one of " + list;
     }
     case Kind::kNonEmpty:
-      return text.find_first_not_of(" \t") == std::string::npos ? "an empty value (give one, or leave it out)" : "";
+      return text.find_first_not_of(" \t") == std::string::npos ? "an empty value (give one, or leave it out)"
+                                                                : "";
   }
   return {};
 }
@@ -88,18 +86,15 @@ std::string FieldCheck::Why(const std::string& text) const {
 std::string FieldCheck::Description() const {
   switch (kind) {
     case Kind::kRange:
-    case Kind::kWholeRange:
-      return "[" + RangeText(*this) + "]";
+    case Kind::kWholeRange: return "[" + RangeText(*this) + "]";
     case Kind::kNumberOrAuto:
-    case Kind::kCountOrAuto:
-      return "[" + RangeText(*this) + " or auto]";
+    case Kind::kCountOrAuto: return "[" + RangeText(*this) + " or auto]";
     case Kind::kChoice: {
       std::string list;
       for (const std::string& c : choices) list += (list.empty() ? "" : "|") + c;
       return "[" + list + "]";
     }
-    default:
-      return {};
+    default: return {};
   }
 }
 
@@ -133,13 +128,23 @@ const std::vector<Field<EyeArgs>>& EyeFields() {
       {"cylinder", "Eye", &E::cylinder, InRangeCheck(-kMaxPowerD, kMaxPowerD, "D"),
        "cylinder C in diopters, extra power along axis+90 [default: 0]"},
       {"axis", "Eye", &E::axis, InRangeCheck(0, 180, "degrees"),
-       "cylinder axis phi in degrees, 0..180, counter-clockwise on screen as the wearer sees it [default: 0]"},
-      {"rx", "Eye", &E::rx, {},
-       "spectacle prescription \"SPH CYL x AXIS\" (clinical sign, plus or minus cylinder, axis by ISO 8429 as "
-       "written on a prescription: seen facing the wearer, so the wearer's view has phi = 180 - AXIS); instead "
+       "cylinder axis phi in degrees, 0..180, counter-clockwise on screen as the wearer sees it [default: "
+       "0]"},
+      {"rx",
+       "Eye",
+       &E::rx,
+       {},
+       "spectacle prescription \"SPH CYL x AXIS\" (clinical sign, plus or minus cylinder, axis by ISO 8429 "
+       "as "
+       "written on a prescription: seen facing the wearer, so the wearer's view has phi = 180 - AXIS); "
+       "instead "
        "of --sphere/--cylinder/--axis"},
-      {"zernike", "Eye", &E::zernike, {},
-       "OSA/ANSI Zernike coefficients, a file ('pupil_mm D', then 'j c_um' lines) or a preset (young: the mean "
+      {"zernike",
+       "Eye",
+       &E::zernike,
+       {},
+       "OSA/ANSI Zernike coefficients, a file ('pupil_mm D', then 'j c_um' lines) or a preset (young: the "
+       "mean "
        "young eye's spherical aberration; keratoconus: vertical coma), rescaled to --pupil (Schwiegerling "
        "2002): the second order gives the refraction (instead of --rx/--sphere), the higher orders bend each "
        "pupil ray by the wavefront's gradient"},
@@ -160,8 +165,12 @@ const std::vector<Field<EyeArgs>>& EyeFields() {
        "amplitude of accommodation in diopters [default: unlimited]"},
       {"age", "Eye", &E::age, InRangeCheck(0, 120, "years"),
        "age in years: amplitude = 18.5 - 0.3 * age (Hofstetter)"},
-      {"wearing", "Eye", &E::wearing, {FieldCheck::Kind::kNonEmpty},
-       "a worn correction \"SPH CYL x AXIS\" as prescribed (clinical axis): the eye sees through it, with its "
+      {"wearing",
+       "Eye",
+       &E::wearing,
+       {FieldCheck::Kind::kNonEmpty},
+       "a worn correction \"SPH CYL x AXIS\" as prescribed (clinical axis): the eye sees through it, with "
+       "its "
        "effective power F/(1 - vF) and spectacle magnification 1/(1 - vF) per meridian"},
       {"vertex-mm", "Eye", &E::vertex_mm, InRangeCheck(0, kMaxVertexMm, "mm"),
        "vertex distance of --wearing in mm (0: a contact lens)", true},
@@ -185,7 +194,8 @@ const std::vector<Field<RenderArgs>>& ModelFields() {
       {"crop", "Model", &R::crop, {}, "render only the window X,Y,W,H (pixels) of the full view"},
       {"gather", "Model", &R::gather, ChoiceCheck({"footprint", "tree"}),
        "footprint: pupil cells as beams over box-filtered planes, clean at any blur for a bounded cost (the "
-       "default); tree: the paper's light-gathering tree of --rays point rays, equal to 'trace --sampling grid'",
+       "default); tree: the paper's light-gathering tree of --rays point rays, equal to 'trace --sampling "
+       "grid'",
        true},
       {"lattice", "Model", &R::lattice, CountOrAutoCheck(1, 64),
        "footprint gather: pupil lattice radius in cells (1-64), or 'auto': cells at most 2 px apart at the "

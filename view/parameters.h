@@ -24,8 +24,8 @@ namespace lgtsim {
 inline constexpr double kMaxPowerD = 30;          // |sphere|, |cylinder|, trial lens powers
 inline constexpr double kMaxAccommodationD = 20;  // accommodation and its amplitude
 inline constexpr double kMinPupilMm = 0.5, kMaxPupilMm = 12;
-inline constexpr double kMinFocusM = 0.05;     // 20 D
-inline constexpr double kMaxVertexMm = 30;     // spectacles sit 0 (contact lens) to ~20 mm from the cornea
+inline constexpr double kMinFocusM = 0.05;      // 20 D
+inline constexpr double kMaxVertexMm = 30;      // spectacles sit 0 (contact lens) to ~20 mm from the cornea
 inline constexpr double kDefaultVertexMm = 12;  // the usual spectacle vertex distance
 
 // The eye as asked for: unresolved (app/cli_options.h's MakeEye resolves it).

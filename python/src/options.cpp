@@ -30,11 +30,11 @@ const char* Keep(const std::string& text) {
 // A Python value as its field's text: numbers as their shortest round-trip
 // text (the double the CLI reads from that text), strings as given.
 std::string ValueText(const std::string& name, const nb::handle& v) {
-  if (nb::isinstance<nb::bool_>(v))
-    throw Error(Keyword(name) + ": expected a number or text, got a bool");
+  if (nb::isinstance<nb::bool_>(v)) throw Error(Keyword(name) + ": expected a number or text, got a bool");
   if (nb::isinstance<nb::str>(v)) return nb::cast<std::string>(v);
   if (PyIndex_Check(v.ptr())) return nb::cast<std::string>(nb::str(nb::int_(v)));  // int, numpy integers
-  if (nb::hasattr(v, "__float__")) return ShortestText(nb::cast<double>(nb::float_(v)));  // float, numpy floats
+  if (nb::hasattr(v, "__float__"))
+    return ShortestText(nb::cast<double>(nb::float_(v)));  // float, numpy floats
   throw Error(Keyword(name) + ": expected a number or text, got " +
               nb::cast<std::string>(nb::str(v.type().attr("__name__"))));
 }
@@ -88,8 +88,8 @@ nb::list FieldList(const auto& fields, const auto& defaults) {
     d["default"] = FieldValue(f, defaults);
     d["unit"] = f.check.unit;
     using Kind = FieldCheck::Kind;
-    if (f.check.kind == Kind::kRange || f.check.kind == Kind::kWholeRange || f.check.kind == Kind::kNumberOrAuto ||
-        f.check.kind == Kind::kCountOrAuto)
+    if (f.check.kind == Kind::kRange || f.check.kind == Kind::kWholeRange ||
+        f.check.kind == Kind::kNumberOrAuto || f.check.kind == Kind::kCountOrAuto)
       d["range"] = nb::make_tuple(f.check.lo, f.check.hi);
     if (f.check.kind == Kind::kChoice) d["choices"] = f.check.choices;
     out.append(d);
@@ -103,14 +103,13 @@ template <class Args, class Check>
 void BindFieldClass(nb::module_& m, const char* name, const char* doc,
                     std::vector<const std::vector<Field<Args>>*> tables, Check check) {
   nb::class_<Args> cls(m, name, doc);
-  cls.def(
-         "__init__",
-         [tables, check](Args* self, const nb::kwargs& kw) {
-           Args a;
-           SetFromKeywords(a, kw, tables);
-           check(a);
-           new (self) Args(std::move(a));
-         })
+  cls.def("__init__",
+          [tables, check](Args* self, const nb::kwargs& kw) {
+            Args a;
+            SetFromKeywords(a, kw, tables);
+            check(a);
+            new (self) Args(std::move(a));
+          })
       .def(
           "replace",
           [tables, check](const Args& self, const nb::kwargs& kw) {
@@ -139,7 +138,8 @@ void BindFieldClass(nb::module_& m, const char* name, const char* doc,
         std::string s = std::string(name) + "(";
         bool first = true;
         for (const auto& [f, text] : Changed(self, tables)) {
-          s += (first ? "" : ", ") + Keyword(f->name) + "=" + nb::cast<std::string>(nb::repr(FieldValue(*f, self)));
+          s += (first ? "" : ", ") + Keyword(f->name) + "=" +
+               nb::cast<std::string>(nb::repr(FieldValue(*f, self)));
           first = false;
         }
         return s + ")";
@@ -171,7 +171,8 @@ void SetFromKeywords(Args& args, const nb::kwargs& kwargs,
       SetField(*f, args, ValueText(f->name, value));
   }
 }
-template void SetFromKeywords(EyeArgs&, const nb::kwargs&, const std::vector<const std::vector<Field<EyeArgs>>*>&);
+template void SetFromKeywords(EyeArgs&, const nb::kwargs&,
+                              const std::vector<const std::vector<Field<EyeArgs>>*>&);
 template void SetFromKeywords(RenderArgs&, const nb::kwargs&,
                               const std::vector<const std::vector<Field<RenderArgs>>*>&);
 
@@ -196,18 +197,12 @@ nb::dict NotesDict(const Eye& e, const cli::EyeNotes& n) {
 
 nb::object ToPython(const nlohmann::json& j) {
   switch (j.type()) {
-    case nlohmann::json::value_t::null:
-      return nb::none();
-    case nlohmann::json::value_t::boolean:
-      return nb::bool_(j.get<bool>());
-    case nlohmann::json::value_t::number_integer:
-      return nb::int_(j.get<long long>());
-    case nlohmann::json::value_t::number_unsigned:
-      return nb::int_(j.get<unsigned long long>());
-    case nlohmann::json::value_t::number_float:
-      return nb::float_(j.get<double>());
-    case nlohmann::json::value_t::string:
-      return nb::str(j.get_ref<const std::string&>().c_str());
+    case nlohmann::json::value_t::null: return nb::none();
+    case nlohmann::json::value_t::boolean: return nb::bool_(j.get<bool>());
+    case nlohmann::json::value_t::number_integer: return nb::int_(j.get<long long>());
+    case nlohmann::json::value_t::number_unsigned: return nb::int_(j.get<unsigned long long>());
+    case nlohmann::json::value_t::number_float: return nb::float_(j.get<double>());
+    case nlohmann::json::value_t::string: return nb::str(j.get_ref<const std::string&>().c_str());
     case nlohmann::json::value_t::array: {
       nb::list l;
       for (const auto& v : j) l.append(ToPython(v));
@@ -225,7 +220,8 @@ void BindOptions(nb::module_& m) {
   BindFieldClass<EyeArgs>(
       m, "Eye",
       "The simulated eye, by keyword: the CLI's eye options (``lgtsim render --help``, group Eye; "
-      "``lgtsim.fields('eye')``). Powers in diopters (paper sign: + is myopia for sphere; rx and wearing take "
+      "``lgtsim.fields('eye')``). Powers in diopters (paper sign: + is myopia for sphere; rx and wearing "
+      "take "
       "the clinical form \"SPH CYL x AXIS\"), the pupil in mm or \"auto\", distances in metres. Raises "
       "ValueError as the CLI refuses a value.",
       {&EyeFields()}, [](const EyeArgs& a) { cli::MakeEye(a); });
@@ -243,7 +239,8 @@ void BindOptions(nb::module_& m) {
         throw Error("fields: expected 'eye', 'model' or 'budget', got '" + which + "'");
       },
       "which"_a,
-      "The table the CLI's flags, these keywords and the viewer's message keys are made from: a dict per field "
+      "The table the CLI's flags, these keywords and the viewer's message keys are made from: a dict per "
+      "field "
       "(name, keyword, flag, group, help, default, unit, range or choices).");
 }
 

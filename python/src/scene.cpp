@@ -31,10 +31,10 @@ namespace {
 
 std::string DtypeName(const AnyArray& a) {
   const nb::dlpack::dtype t = a.dtype();
-  const char* kind = t.code == uint8_t(nb::dlpack::dtype_code::Int)    ? "int"
-                     : t.code == uint8_t(nb::dlpack::dtype_code::UInt) ? "uint"
+  const char* kind = t.code == uint8_t(nb::dlpack::dtype_code::Int)     ? "int"
+                     : t.code == uint8_t(nb::dlpack::dtype_code::UInt)  ? "uint"
                      : t.code == uint8_t(nb::dlpack::dtype_code::Float) ? "float"
-                                                                         : "other";
+                                                                        : "other";
   return std::string(kind) + std::to_string(t.bits);
 }
 
@@ -61,17 +61,20 @@ bool Is(const AnyArray& a, nb::dlpack::dtype_code code, int bits) {
 }
 
 cv::Mat ColorFromArray(const AnyArray& a, const std::string& color_space) {
-  Require(a.ndim() == 3 && a.shape(2) == 3, "color: expected shape (H, W, 3), got " + std::to_string(a.ndim()) +
-                                                " dimensions" + (a.ndim() == 3 ? " with " + std::to_string(a.shape(2)) + " channels" : ""));
+  Require(a.ndim() == 3 && a.shape(2) == 3,
+          "color: expected shape (H, W, 3), got " + std::to_string(a.ndim()) + " dimensions" +
+              (a.ndim() == 3 ? " with " + std::to_string(a.shape(2)) + " channels" : ""));
   Require(a.shape(0) > 0 && a.shape(1) > 0, "color: empty image");
   Require(color_space.empty() || color_space == "srgb" || color_space == "linear",
           "color_space: expected 'srgb' or 'linear', got '" + color_space + "'");
   using Code = nb::dlpack::dtype_code;
   if (Is(a, Code::UInt, 8) || Is(a, Code::UInt, 16)) {
     Require(color_space != "linear",
-            "color: " + DtypeName(a) + " values are sRGB-encoded (as image files hold them); for linear light "
-            "give floats");
-    return DecodeIntegerColor(Is(a, Code::UInt, 8) ? CopyAs<uint8_t>(a, CV_8U, 3) : CopyAs<uint16_t>(a, CV_16U, 3));
+            "color: " + DtypeName(a) +
+                " values are sRGB-encoded (as image files hold them); for linear light "
+                "give floats");
+    return DecodeIntegerColor(Is(a, Code::UInt, 8) ? CopyAs<uint8_t>(a, CV_8U, 3)
+                                                   : CopyAs<uint16_t>(a, CV_16U, 3));
   }
   cv::Mat c;
   if (Is(a, Code::Float, 32))
@@ -79,7 +82,8 @@ cv::Mat ColorFromArray(const AnyArray& a, const std::string& color_space) {
   else if (Is(a, Code::Float, 64))
     c = CopyAs<double>(a, CV_32F, 3);
   else
-    throw Error("color: " + DtypeName(a) + " is not a colour type: give uint8 or uint16 (sRGB-encoded) or "
+    throw Error("color: " + DtypeName(a) +
+                " is not a colour type: give uint8 or uint16 (sRGB-encoded) or "
                 "float32/float64 (linear, or color_space='srgb')");
   Require(cv::checkRange(c), "color: the array holds NaN or infinite values");
   return color_space == "srgb" ? SrgbToLinear(c) : c;
@@ -93,10 +97,12 @@ cv::Mat DepthValuesFromArray(const AnyArray& a, bool stated) {
   if (Is(a, Code::Float, 32)) return CopyAs<float>(a, CV_32F, 1);
   if (Is(a, Code::Float, 64)) return CopyAs<double>(a, CV_32F, 1);
   const bool integer = Is(a, Code::UInt, 8) || Is(a, Code::UInt, 16) || Is(a, Code::Int, 32);
-  Require(integer, "depth: " + DtypeName(a) + " is not a depth type: give float32/float64, or integers with "
-                   "depth_units or depth_kind");
-  Require(stated, "depth: " + DtypeName(a) + " integers have no unit: state them with depth_units ('m', 'mm') "
-                  "or depth_kind ('disparity', 'inverse', 'diopters')");
+  Require(integer, "depth: " + DtypeName(a) +
+                       " is not a depth type: give float32/float64, or integers with "
+                       "depth_units or depth_kind");
+  Require(stated, "depth: " + DtypeName(a) +
+                      " integers have no unit: state them with depth_units ('m', 'mm') "
+                      "or depth_kind ('disparity', 'inverse', 'diopters')");
   if (Is(a, Code::UInt, 8)) return CopyAs<uint8_t>(a, CV_32F, 1);
   if (Is(a, Code::UInt, 16)) return CopyAs<uint16_t>(a, CV_32F, 1);
   return CopyAs<int32_t>(a, CV_32F, 1);
@@ -174,7 +180,8 @@ void BindScene(nb::module_& m) {
               const bool stated = !args.depth_units.empty() || args.depth_kind != "metric";
               values = DepthValuesFromArray(*depth, stated);
             } else {
-              Require(args.flat_distance_m.has_value(), "give depth (H, W), or distance=metres for a flat image");
+              Require(args.flat_distance_m.has_value(),
+                      "give depth (H, W), or distance=metres for a flat image");
               values = cv::Mat(c.size(), CV_32FC1, cv::Scalar(*args.flat_distance_m));
               args.flat_distance_m.reset();
             }
@@ -184,9 +191,10 @@ void BindScene(nb::module_& m) {
               nb::gil_scoped_release unlocked;
               built = cli::SceneFromValues(args, c, values, &notes);
             }
-            if (!depth) notes.warnings.clear();  // a flat image's distance is as given, however far
+            if (!depth) notes.warnings.clear();          // a flat image's distance is as given, however far
             for (const std::string& w : notes.warnings)  // Python's warnings, as the CLI's on stderr
-              if (PyErr_WarnEx(PyExc_UserWarning, ("lgtsim.Scene: " + w).c_str(), 1) != 0) throw nb::python_error();
+              if (PyErr_WarnEx(PyExc_UserWarning, ("lgtsim.Scene: " + w).c_str(), 1) != 0)
+                throw nb::python_error();
             new (s) RgbdScene(std::move(built));
           },
           "color"_a, "depth"_a = nb::none(), "focal_px"_a = nb::none(), "options"_a)
