@@ -372,9 +372,9 @@ TEST_F(Cli, BatchResumeKeepsOnlyWhatItCanCheck) {
   ASSERT_EQ(testing::RunLgtsim("-q render " + scene + " --crop 300,200,32,24 --pupil 4 --sphere 2.5 -o " +
                                (dir / "one.exr").string()),
             0);
-  EXPECT_EQ(
-      testing::MaxAbsDiff(ReadRaw((dir / "resume/moto_s1.exr").string()), ReadRaw((dir / "one.exr").string())),
-      0);
+  EXPECT_EQ(testing::MaxAbsDiff(ReadRaw((dir / "resume/moto_s1.exr").string()),
+                                ReadRaw((dir / "one.exr").string())),
+            0);
 }
 
 TEST_F(Cli, BatchRunsInOneProcessAndResumes) {
