@@ -11,3 +11,9 @@ if(TARGET lgtsim_viewer)
   target_link_libraries(viewer_bench PRIVATE lgtsim_viewer)
   target_compile_definitions(viewer_bench PRIVATE LGTSIM_SCENE_DIR="${LGTSIM_SCENE_DIR}")
 endif()
+
+# The cost model (view/cost_budget.h) against measured one-thread renders, run by hand:
+#   build/bench/cost_model_check --json reports/data/cost_model.json --md reports/cost_model.md
+add_executable(cost_model_check cost_model_check.cpp)
+target_link_libraries(cost_model_check PRIVATE lgtsim_view)
+target_compile_definitions(cost_model_check PRIVATE LGTSIM_SCENE_DIR="${LGTSIM_SCENE_DIR}")

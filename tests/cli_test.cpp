@@ -23,6 +23,7 @@
 #include "core/text_io.h"
 #include "core/version.h"
 #include "test_util.h"
+#include "view/cost_budget.h"
 
 namespace lgtsim {
 namespace {
@@ -548,6 +549,84 @@ TEST_F(Cli, BadInputIsRefusedCleanly) {
   const fs::path bad_ext = dir / "out.bmpx";
   ExpectRefused("render " + scene + " -o " + bad_ext.string(), "unknown output extension", bad_ext);
   ExpectRefused("psf --diopters 0.5 --sphere 3 -o " + bad_ext.string(), "unknown output extension", bad_ext);
+}
+
+// The cost model's inputs (view/cost_budget.h); its rates against measured
+// renders are shown by bench/cost_model_check, not asserted here.
+TEST(CostBudget, EstimateGrowsWithTheWorkAndDividesByThreads) {
+  const RgbdScene scene = LoadMiddlebury(testing::MotorcycleDir());
+  Eye eye;
+  eye.refraction.sphere_D = 3;
+  eye.pupil_mm = 4;
+  RenderSettings s;
+  double last = 0;
+  for (const int n : {4, 8, 16, 32}) {  // more cells, more taps
+    s.lattice_radius = n;
+    const CostEstimate e = EstimateRender(s, scene, eye, 1, 1);
+    EXPECT_GT(e.seconds, last) << "lattice " << n;
+    last = e.seconds;
+    const FootprintWork w = CountFootprintWork(
+        FootprintRaysFor(eye, MakePlaneStack(scene, s.planes).planes, scene.focal_px, n, s.plane_merge_px),
+        scene.color.size());
+    // Every group has 1 to 4 x 4 taps, and none is counted twice.
+    const double taps = w.whole_taps + w.base_taps + w.level_taps;
+    EXPECT_GE(taps, w.groups);
+    EXPECT_LE(taps, 16.0 * w.groups);
+  }
+  s = TreeSettings();
+  last = 0;
+  for (const int rays : {317, 1024, 4096}) {
+    s.rays = rays;
+    const CostEstimate e = EstimateRender(s, scene, eye, 1, 1);
+    EXPECT_GT(e.seconds, last) << rays << " rays";
+    last = e.seconds;
+    EXPECT_DOUBLE_EQ(EstimateRender(s, scene, eye, 3, 1).seconds, 3 * e.seconds);  // --lca's three renders
+    EXPECT_LE(EstimateRender(s, scene, eye, 1, 2).seconds, e.seconds);
+  }
+  s.rays = 1024;
+  const double fewer = EstimateRender(s, scene, eye, 1, 1).bytes;
+  s.planes = 64;
+  EXPECT_GT(EstimateRender(s, scene, eye, 1, 1).bytes, fewer);
+}
+
+// Past the trees it counts, the estimate extrapolates from smaller ones: no
+// jump at the boundary (the bound it replaced was 400 times the count there).
+TEST(CostBudget, TreeExtrapolationMeetsTheCountedTree) {
+  const RgbdScene scene = LoadMiddlebury(testing::MotorcycleDir());
+  Eye eye;
+  eye.refraction.sphere_D = 3;
+  eye.pupil_mm = 8;
+  RenderSettings s = TreeSettings();
+  s.planes = 255;
+  const PlaneStack stack = MakePlaneStack(scene, s.planes);
+  s.rays = 15600;  // 3.98e6 ray-plane steps: counted
+  const TreeWork counted = CountTreeWork(s, stack, scene, eye);
+  s.rays = 15700;  // past 4e6: extrapolated
+  const TreeWork extrapolated = CountTreeWork(s, stack, scene, eye);
+  ASSERT_TRUE(counted.counted);
+  ASSERT_FALSE(extrapolated.counted);
+  // 0.6 % more rays: the extrapolation within 25 % of the count (the two
+  // grids differ, and runs grow as rays^0.5 to rays^1).
+  EXPECT_NEAR(extrapolated.runs / counted.runs, 1, 0.25);
+  EXPECT_NEAR(extrapolated.visits / counted.visits, 1, 0.25);
+}
+
+TEST(CostBudget, RefusalNamesTheEstimateAndTheOption) {
+  CostEstimate e;
+  e.seconds = 7200;
+  e.bytes = 1e9;
+  e.what = "a test render";
+  try {
+    RequireWithinBudget("render", e, {300, 8}, "lower --planes");
+    FAIL() << "not refused";
+  } catch (const Error& error) {
+    const std::string m = error.what();
+    EXPECT_NE(m.find("a test render would take about 2.0 hours and 1.00 GB"), std::string::npos) << m;
+    EXPECT_NE(m.find("raise --max-seconds"), std::string::npos) << m;
+  }
+  EXPECT_NO_THROW(RequireWithinBudget("render", e, {7200, 1}, "lower --planes"));
+  e.bytes = 2e9;
+  EXPECT_THROW(RequireWithinBudget("render", e, {7200, 1}, "lower --planes"), Error);
 }
 
 }  // namespace

@@ -2,23 +2,21 @@
 // (`--max-seconds`, `--max-memory`): render, animate, batch jobs and viewer
 // frames go through MakeRenderSettings, which checks the gather; psf and
 // --diffraction check the Airy kernel; trace keeps its own ray count check
-// (RequireFeasible). The rates are measured on the 2-core development
-// machine (741x500 Motorcycle, quiet): the tree builds ~3e6 ray-plane nodes
-// a second (65,101 rays x 255 planes: 4.4 s) and gathers ~2e9 node visits a
-// second, a pixel visiting at most min(rays, 1 + blur^2) nodes a plane (317
-// rays, 14 planes, S = 30 D: 0.87 s measured, 0.82 s estimated); the
-// footprint gather visits cells x planes a pixel at ~1e9 a second (lattice
-// 16, S = 3 D: 4.5 s measured and estimated; plane groups make large blurs
-// cheaper, so this bounds them from above). Memory: the plane stack and its
-// box pyramid (planes x pixels x 16 bytes x 4/3), the tree's nodes
-// (~32 bytes each).
+// (RequireFeasible). The estimate counts the work the render will do (the
+// footprint gather's cells, plane groups and taps, its pyramid's levels;
+// the tree's ray-plane steps and the runs each pixel visits) at rates of one
+// thread's CPU time, divided by the threads the render may use. The rates
+// and how close the estimate comes to measured renders:
+// bench/cost_model_check, reports/cost_model.md.
 #pragma once
 #include <opencv2/core.hpp>
 
 #include <string>
+#include <vector>
 
 #include "core/eye.h"
 #include "core/scene.h"
+#include "lgt/footprint_gather.h"
 #include "lgt/render.h"
 
 namespace lgtsim {
@@ -33,10 +31,35 @@ struct CostEstimate {
   std::string what;  // what was counted, for the message
 };
 
+// What the footprint gather's cost is counted in (per output pixel, taps
+// summed over the rays' plane groups): groups that hold every plane (summed
+// into one kernel), other groups on level 0 (the colour and plane map) and
+// on the box levels (four pyramid loads a tap); the pyramid's planes times
+// levels built, its colour levels and its padded pixels.
+struct FootprintWork {
+  double whole_taps = 0, base_taps = 0, level_taps = 0;
+  double plane_levels = 0, colour_levels = 0, padded_pixels = 0;
+  int cells = 0, groups = 0;
+};
+FootprintWork CountFootprintWork(const FootprintRays& rays, cv::Size image);
+// The tree's runs each pixel visits (lgt/packed_tree.h), weighted by the
+// share of pixels at or beyond a run's first plane (a nearer plane stops the
+// ray), and its runs: counted on the packed tree when it is cheap to build
+// (`counted`), else extrapolated from two smaller trees.
+struct TreeWork {
+  double visits = 0, runs = 0;
+  bool counted = false;
+};
+TreeWork CountTreeWork(const RenderSettings& settings, const PlaneStack& stack, const RgbdScene& scene,
+                       const Eye& eye);
+
 // The render of `scene` (its window when settings.window is set) with
-// `settings` for `eye`; `renders` renders of it (3 with --lca).
+// `settings` for `eye`; `renders` renders of it (3 with --lca), on `threads`
+// threads (0: as many as TBB may use, at most the cores). Builds the
+// footprint rays or the tree to count them where that is cheap (at most 2e5
+// footprints or 4e6 ray-plane steps, about half a second).
 CostEstimate EstimateRender(const RenderSettings& settings, const RgbdScene& scene, const Eye& eye,
-                            int renders = 1);
+                            int renders = 1, int threads = 0);
 // The Airy kernels of --diffraction (3 channels): (2R + 1)^2 pixels of sub^2
 // samples each (lgt/diffraction.h), ~5e6 samples a second; throws, as
 // AiryPattern would after the render, beyond R = 1024 px.

@@ -211,10 +211,13 @@ case_ "names the input --depth" render $CD -o "$I/depth_m.pfm"
 case_ "names the input --color" render $CD -o "../in/./c.png"
 case_ "name the same file" render $S -o x.png --save-planes ./x.png
 # work of hours refused up front by the cost budget (view/cost_budget.h)
-case_ "beyond --max-memory 8 GB" render $S --gather tree --rays 1048576 --planes 255 --sphere 3 --pupil 8 -o x.png
+# 1,048,576 rays x 255 planes: about 90 s of one thread and 3 GB measured, estimated 3.4 GB
+case_ "beyond --max-memory 2 GB" render $S --gather tree --rays 1048576 --planes 255 --sphere 3 --pupil 8 --max-memory 2 -o x.png
 case_ "the Airy pattern would reach" psf --diopters 100 --sphere -30 --pupil 0.5 --focal-px 1e5 --lca --diffraction -o p.png
 case_ "raise --max-seconds" render --color "$I/c.png" --distance 2 --focal-px 10 --diffraction -o x.png
-case_ "raise --max-seconds" render $S --lattice 64 --sphere 3 --pupil 8 --max-seconds 10 -o x.png
+case_ "raise --max-seconds" render $S --lattice 64 --sphere 3 --pupil 8 --threads 1 --max-seconds 10 -o x.png
+# 13,149 cells in 20,369 plane groups: 33 s of one thread measured, so the default budget lets it run
+case_ "cells (lattice 64) in" render $S --lattice 64 --sphere 30 --pupil 12 --threads 1 --max-seconds 10 -o x.png
 case_ "--max-seconds" render $S --max-seconds 0 -o x.png
 # worn lenses beyond physical use, prescriptions that are none, inputs that are no files
 case_ "spectacle magnification 1/(1 - vF) = 250" render $S --wearing "+83 0 x 0" -o x.png
