@@ -65,7 +65,7 @@ struct PlaneModelSettings {
 // crossing's offset o from its pixel (pixels, columns right, rows down) is
 // read at centre + scale (o - centre), per axis. The footprint gather's
 // spread match sets it on each level-0 plane (FootprintRays::crossing_scale,
-// lgt/footprint_gather.cpp; docs/model-choices.md, "The interpolation's
+// lgt/footprint_rays.cpp; docs/model-choices.md, "The interpolation's
 // spread"), and the ray tracer's linear reconstruction takes it as given
 // (TraceSettings::crossing_scale), so both read the same model. The default
 // is the identity.

@@ -29,6 +29,11 @@
 // wholly hit (their group holds every plane within the packet's reach) are
 // summed into one kernel, so they cost one read of the colour per tap of
 // the kernel, not per beam.
+// The stages, one file each: the pupil lattice (footprint_lattice.cpp), the
+// rays and their plane groups (footprint_rays.cpp), the box-level pyramid
+// (footprint_pyramid.cpp) and the packet kernels (footprint_kernels.cpp,
+// whose opening comment gives the gather's words: beam, step, tap, packet,
+// reach, wholly hit).
 #pragma once
 #include <opencv2/core.hpp>
 #include <vector>

@@ -71,7 +71,7 @@ def scores(sharp):
 # is under 0.5 dB): the sub-pixel blur is applied, and in the right amount
 # (issue 11: "a blur of 0.5-1 px changes the image"). Before level-0 beams
 # were scaled for the interpolation's spread (MatchAxisSpread in
-# lgt/footprint_gather.cpp) the default scored 31.0 and 37.0 dB at 0.54
+# lgt/footprint_rays.cpp) the default scored 31.0 and 37.0 dB at 0.54
 # and 3 px: worse than no blur at all, and short of 40.
 @pytest.mark.parametrize("case", CASES, ids=["0.5px", "3px", "10px", "30px"])
 def test_default_equals_a_thin_lens(scores, case):
