@@ -9,6 +9,7 @@
 // before and after, and writes JSON and a markdown table.
 //   build/bench/cost_model_check [--sizes 1,2,4] [--blurs 1,3,10,30,100]
 //       [--json reports/data/cost_model.json] [--md reports/cost_model.md] [SCENE_DIR]
+#include <malloc.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -109,6 +110,7 @@ Measured Measure(const RgbdScene& scene, const Eye& eye, const RenderSettings& s
   if (pid == 0) {
     close(fd[0]);
     SetThreadCount(1);
+    malloc_trim(0);  // the parent's freed heap would otherwise hold pages the render reuses unseen
     { std::ofstream("/proc/self/clear_refs") << "5"; }  // reset VmHWM to the current RSS
     const double rss0 = StatusKb("VmRSS:") * 1024;
     const double c0 = Clock(CLOCK_PROCESS_CPUTIME_ID), w0 = Clock(CLOCK_MONOTONIC);

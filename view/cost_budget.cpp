@@ -46,15 +46,18 @@ constexpr double kPadded = 25e-9, kColourLevel = 13e-9, kPlaneLevel = 20e-9, kFo
 constexpr double kWholeTap = 0.04e-9, kTap = 0.09e-9;
 constexpr double kRayPlane = 130e-9, kRunVisit = 1.0e-9;
 constexpr double kAiryPerSecond = 5e6;  // kernel samples: 2.3e9 of them (f = 10 px) ran past 120 s
-// Memory: an output pixel holds the output and the plane map (18 B with
-// the copies beside them: 14 to 26 B measured); a
-// padded pixel the pyramid's plane map (as bytes and floats) and colour
-// (17 B), 12 B a colour level and 16 B a plane level; a packed tree run and
-// its node ~64 B, a ray and plane of the tree's build 12.5 B (65,536 rays x
-// 255 planes: 209 MB). Against the peak resident
-// set less that before the render, as the table shows.
-constexpr double kPixelBytes = 18, kPaddedBytes = 17, kColourLevelBytes = 12, kPlaneLevelBytes = 16;
-constexpr double kRunBytes = 64, kRayPlaneBytes = 12.5;
+// Memory, against the peak resident set less that before the render (the
+// table): an image pixel holds the plane map and the renderer's copy of the
+// scene (14 B), an output pixel the output (12 B; the two measured: 26 to
+// 32 B); a padded pixel the pyramid's plane map (as bytes and floats) and
+// colour (17 B), 12 B a colour level and 16 B a plane level; a packed tree
+// run and its node ~64 B, a ray and plane of the tree's build 12.5 B
+// (65,536 rays x 255 planes: 209 MB); a footprint 24 B and a plane group's
+// step in the gather ~200 B (lattice 64 at 3 D, 8 mm: 117,333 groups, 52 MB
+// on a crop).
+constexpr double kPixelBytes = 14, kOutputBytes = 12, kPaddedBytes = 17, kColourLevelBytes = 12,
+                 kPlaneLevelBytes = 16;
+constexpr double kRunBytes = 64, kRayPlaneBytes = 12.5, kFootprintBytes = 24, kGroupBytes = 200;
 // Above these the tree or the footprint rays are not built to be counted
 // (their build alone would take about half a second): the tree's work is
 // extrapolated from smaller trees, the footprint gather's bounded from each
@@ -191,7 +194,7 @@ CostEstimate EstimateRender(const RenderSettings& s, const RgbdScene& scene, con
   const PlaneStack stack = MakePlaneStack(scene, s.planes);
   CostEstimate e;
   double cpu = full * kPixel;
-  e.bytes = full * kPixelBytes;
+  e.bytes = full * kPixelBytes + pixels * kOutputBytes;
   char what[200];
   if (s.model == GatherModel::kTree) {
     const TreeWork t = CountTreeWork(s, stack, scene, eye);
@@ -212,8 +215,9 @@ CostEstimate EstimateRender(const RenderSettings& s, const RgbdScene& scene, con
     cpu += footprints * kFootprintRay +
            w.padded_pixels * (kPadded + w.colour_levels * kColourLevel + w.plane_levels * kPlaneLevel) +
            pixels * (w.whole_taps * kWholeTap + (w.base_taps + w.level_taps) * kTap * (1 + 5 * spill));
-    e.bytes += w.padded_pixels *
-               (kPaddedBytes + w.colour_levels * kColourLevelBytes + w.plane_levels * kPlaneLevelBytes);
+    e.bytes += footprints * kFootprintBytes + w.groups * kGroupBytes +
+               w.padded_pixels *
+                   (kPaddedBytes + w.colour_levels * kColourLevelBytes + w.plane_levels * kPlaneLevelBytes);
     std::snprintf(
         what, sizeof what,
         "footprint gather, %d cells (lattice %d) in %d plane groups x %.0f planes over %dx%d pixels", w.cells,
