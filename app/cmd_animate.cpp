@@ -1,7 +1,7 @@
 // lgtsim animate: a video of a path through eye parameters (an accommodation
 // sweep, a focus pull, a pupil change, or keyframes), each frame the `render`
 // of its own eye flags (app/animation.h), rendered with one held plane stack
-// and pyramid (app/render_job.h's HeldSceneRenderer) and written as MP4, GIF
+// and pyramid (view/held_renderer.h) and written as MP4, GIF
 // or PNG frames (app/video_output.h).
 #include <unistd.h>
 
@@ -66,7 +66,9 @@ struct AnimateCommand {
   static EyeFlags BaseFlags(const CLI::App& sub) {
     EyeFlags base;
     for (const CLI::Option* o : sub.get_options())
-      if (o->get_group() == "Eye" && o->count() > 0) base.emplace_back(o->get_name(), o->results().back());
+      // Not the flags (--lca, --diffraction): they hold for the whole animation, not per frame.
+      if (o->get_group() == "Eye" && o->count() > 0 && o->get_expected_max() != 0)
+        base.emplace_back(o->get_name(), o->results().back());
     return base;
   }
 
@@ -149,7 +151,9 @@ struct AnimateCommand {
     // A frame counter rewritten in place on a terminal; a line per frame in a
     // log only when --progress asks for it.
     const bool on_terminal = !Quiet() && ::isatty(STDERR_FILENO) == 1;
-    HeldSceneRenderer held(std::move(s), model);
+    HeldRenderer held(std::move(s));
+    const RenderExtras extras = {
+        lca, diffraction, model.border == "crop", {model.max_seconds, model.max_memory_gb}};
     std::vector<std::unique_ptr<FrameWriter>> writers;
     nlohmann::json frames_json = nlohmann::json::array();
     double build_ms = 0, gather_ms = 0, encode_ms = 0;
@@ -162,7 +166,8 @@ struct AnimateCommand {
       cv::Mat image;
       {
         const QuietScope quiet;  // --planes/--rays auto would print their choice per frame
-        image = held.Render(f.eye, f.notes, lca, diffraction);
+        const RenderSettings settings = MakeRenderSettings(model, *held.SceneFor(f.notes.worn_lens), &f.eye);
+        image = held.Render(f.eye, f.notes.worn_lens, settings, extras);
       }
       build_ms += held.last().build_ms;
       gather_ms += held.last().gather_ms;

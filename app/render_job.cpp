@@ -94,64 +94,32 @@ std::shared_ptr<const RgbdScene> SceneCache::Get(const SceneArgs& args, double* 
   return entry.first;
 }
 
-cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image) {
-  if (window.empty()) window = {0, 0, image.width, image.height};
-  const int b = r.border_band_px;
-  const cv::Rect inner = cv::Rect(b, b, image.width - 2 * b, image.height - 2 * b) & window;
-  Require(inner.area() > 0, "--border crop: every pixel depends on the border rule (the blur reaches " +
-                                std::to_string(b) + " px)");
-  return r.image(inner - window.tl()).clone();
-}
-
 RenderOutcome RunRender(const RenderJob& job, SceneCache& cache) {
   RenderOutcome o;
   o.eye = MakeEye(job.eye, &o.notes);
-  const std::shared_ptr<const RgbdScene> loaded = cache.Get(job.scene, &o.load_ms, &o.scene_notes);
+  HeldRenderer held(cache.Get(job.scene, &o.load_ms, &o.scene_notes), /*keep_tree=*/true);
   const auto start = std::chrono::steady_clock::now();
-  const RgbdScene s = SceneForEye(*loaded, o.notes);
-  o.settings = MakeRenderSettings(job.model, s, &o.eye);  // refuses a render beyond the budget
-  if (job.diffraction)
-    RequireWithinBudget("render", EstimateAiry(o.eye.pupil_mm, s.focal_px),
-                        {job.model.max_seconds, job.model.max_memory_gb},
-                        "leave out --diffraction at this focal length");
+  const std::shared_ptr<const RgbdScene> s = held.SceneFor(o.notes.worn_lens);
+  o.settings = MakeRenderSettings(job.model, *s, &o.eye);  // refuses a render beyond the budget
   if (job.lca) Info("%s", LcaMessage().c_str());
-  o.result = job.lca ? RenderWithLca(s, o.eye, o.settings) : Render(s, o.eye, o.settings);
+  o.image = held.Render(o.eye, o.notes.worn_lens, o.settings,
+                        {job.lca,
+                         job.diffraction,
+                         job.model.border == "crop",
+                         {job.model.max_seconds, job.model.max_memory_gb}});
   if (job.diffraction) {  // each channel at its primary's wavelength (core/chromatic_eye.h)
     const std::array<double, 3> nm = ChannelWavelengthsNm();
-    o.result.image = WithDiffraction(o.result.image, o.eye.pupil_mm, s.focal_px, nm);
     Info("lgtsim: --diffraction: Airy first zero %.3f/%.3f/%.3f px (R/G/B)\n",
-         AiryFirstZeroPx(o.eye.pupil_mm, nm[0], s.focal_px),
-         AiryFirstZeroPx(o.eye.pupil_mm, nm[1], s.focal_px),
-         AiryFirstZeroPx(o.eye.pupil_mm, nm[2], s.focal_px));
+         AiryFirstZeroPx(o.eye.pupil_mm, nm[0], s->focal_px),
+         AiryFirstZeroPx(o.eye.pupil_mm, nm[1], s->focal_px),
+         AiryFirstZeroPx(o.eye.pupil_mm, nm[2], s->focal_px));
   }
-  o.image =
-      job.model.border == "crop" ? InteriorOf(o.result, o.settings.window, s.color.size()) : o.result.image;
+  o.result = held.last();
   o.render_ms = MsSince(start);
-  o.scene_size = s.color.size();
-  o.focal_px = s.focal_px;
-  o.filled_pixels = s.filled_pixels;
+  o.scene_size = s->color.size();
+  o.focal_px = s->focal_px;
+  o.filled_pixels = s->filled_pixels;
   return o;
-}
-
-HeldSceneRenderer::HeldSceneRenderer(RgbdScene scene, RenderArgs args)
-    : scene_(std::move(scene)), args_(std::move(args)) {}
-
-cv::Mat HeldSceneRenderer::Render(const Eye& eye, const EyeNotes& notes, bool lca, bool diffraction) {
-  const RgbdScene worn = notes.worn_lens ? SceneForEye(scene_, notes) : RgbdScene{};
-  const RgbdScene& s = notes.worn_lens ? worn : scene_;
-  settings_ = MakeRenderSettings(args_, s, &eye);
-  if (lca || notes.worn_lens) {  // another scene per channel / per lens: one-off renders
-    last_ = lca ? RenderWithLca(s, eye, settings_) : lgtsim::Render(s, eye, settings_);
-  } else {  // the held plane stack and pyramid; the rays only when the eye changed
-    if (!renderer_) renderer_.emplace(scene_, settings_);
-    renderer_->SetSettings(settings_);
-    last_ = renderer_->Render(eye);
-  }
-  if (diffraction)  // as RunRender: each channel at its primary's wavelength
-    last_.image = WithDiffraction(last_.image, eye.pupil_mm, s.focal_px, ChannelWavelengthsNm());
-  last_.tree = {};  // the result keeps the image and the counts, not the tree
-  if (args_.border == "crop") return InteriorOf(last_, settings_.window, s.color.size());
-  return last_.image;
 }
 
 void WriteRenderOutputs(const RenderJob& job, const RenderOutcome& o, const nlohmann::json& command) {

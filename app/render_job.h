@@ -3,7 +3,8 @@
 // its outputs are written (WriteRenderOutputs: image, plane map, sidecar
 // JSON). The render command and the batch (app/batch.h) both run renders
 // through these, so a batch job is exactly the render command with the same
-// flags; the Python package binds the same functions.
+// flags; the Python package binds the same functions. Held renders (animate,
+// Python's Renderer, the viewer) go through view/held_renderer.h too.
 #pragma once
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -17,6 +18,7 @@
 #include <vector>
 
 #include "app/cli_options.h"
+#include "view/held_renderer.h"
 
 namespace lgtsim::cli {
 
@@ -73,35 +75,9 @@ struct RenderOutcome {
   double load_ms = 0, render_ms = 0;
 };
 
-// Builds the eye, takes the scene from the cache, renders.
-// The part of the rendered window whose pixels do not depend on the border
-// rule (--border crop): at least border_band_px from every image edge.
-cv::Mat InteriorOf(const RenderResult& r, cv::Rect window, cv::Size image);
+// Builds the eye, takes the scene from the cache, renders (view/held_renderer.h:
+// the renderer under every front end, here for one render).
 RenderOutcome RunRender(const RenderJob& job, SceneCache& cache);
-
-// One scene rendered for many eyes, each exactly as RunRender renders it (the
-// same image bit for bit): through lgt/render.h's Renderer, which keeps the
-// plane stack and pyramid and rebuilds the rays only when the eye changes. An
-// eye wearing a lens (another scene per lens) or --lca (one per channel) gets
-// a one-off render. The Python package's Renderer and `lgtsim animate`
-// render through it. One Render at a time.
-class HeldSceneRenderer {
- public:
-  HeldSceneRenderer(RgbdScene scene, RenderArgs args);
-  // The image as `render` writes it (the window, or its interior with --border crop).
-  cv::Mat Render(const Eye& eye, const EyeNotes& notes, bool lca, bool diffraction);
-  const RgbdScene& scene() const { return scene_; }
-  const RenderResult& last() const { return last_; }  // the last render, without the tree
-  const RenderSettings& settings() const { return settings_; }
-  int ray_builds() const { return renderer_ ? renderer_->ray_builds() : 0; }
-
- private:
-  RgbdScene scene_;
-  RenderArgs args_;
-  std::optional<Renderer> renderer_;  // over scene_, made on the first render that can use it
-  RenderSettings settings_;
-  RenderResult last_;
-};
 
 // Writes the image (and --save-planes), each output with its sidecar JSON:
 // `command` is CommandJson of the parsed options; timings are added here.

@@ -98,6 +98,11 @@ cv::Matx23d WornLensMagnificationMap(const TrialLens& lens, cv::Size size) {
 RgbdScene SceneThroughLens(const RgbdScene& s, const TrialLens& lens) {
   ValidateTrialLens(lens);
   RgbdScene out = s;
+  // New images: out's headers share s's pixels, and warpAffine into a
+  // destination of the source's size writes into that buffer, which the
+  // depth loop below then changes too (the input scene was overwritten).
+  out.color = cv::Mat();
+  out.depth_m = cv::Mat();
   const cv::Matx23d map = WornLensMagnificationMap(lens, s.color.size());
   cv::warpAffine(s.color, out.color, cv::Mat(map), s.color.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
   cv::warpAffine(s.depth_m, out.depth_m, cv::Mat(map), s.depth_m.size(), cv::INTER_NEAREST,

@@ -254,6 +254,8 @@ std::optional<ZernikeWavefront> ZernikePreset(const std::string& name) {
   return w;
 }
 
+std::vector<std::string> ZernikePresetNames() { return {"young", "keratoconus"}; }
+
 double HigherOrderRms(const ZernikeWavefront& w) {
   double s = 0;
   for (const auto& [j, c] : w.coefficients_um)

@@ -108,6 +108,8 @@ class HigherOrderWavefront {
 // vertical coma c(3,-1) = -2.0 um of an inferior cone. Higher orders only.
 // Empty for any other name.
 std::optional<ZernikeWavefront> ZernikePreset(const std::string& name);
+// The presets' names, in the order above.
+std::vector<std::string> ZernikePresetNames();
 
 // The higher orders of a wavefront given in the OSA frame over the stated
 // pupil, as the Eye takes them: rescaled to `pupil_mm`, mirrored into the

@@ -258,6 +258,29 @@ TEST(Animate, FocusPullAccommodatesToEachPixelsDepth) {
   fs::remove_all(dir);
 }
 
+// Through a worn lens, with --lca and --diffraction: every frame is still
+// `render` of its eye, pixel for pixel. (--lca and --diffraction were taken
+// for per-frame eye flags and refused; the scene seen through the lens was
+// written back into the held scene, so each frame saw it through one more lens:
+// frame 2 of 3 differed from its render by up to 105 levels of 255.)
+TEST(Animate, FramesThroughAWornLensWithLcaAndDiffractionAreTheirRenders) {
+  const fs::path dir = testing::TempDir("animate_worn");
+  const std::string common = "--scene " + testing::MotorcycleDir() + kWindow + "--lca --diffraction ";
+  const std::string log = (dir / "log.txt").string();
+  ASSERT_EQ(testing::RunLgtsim("animate " + common +
+                                   "--wearing -1 --sphere -1.5 --pupil-change 3:5 --frames 3 -o " +
+                                   (dir / "frames/").string(),
+                               log),
+            0)
+      << testing::ReadText(log);
+  const json sidecar = ReadJsonFile((dir / "frames.json").string());
+  ASSERT_EQ(sidecar["frames"].size(), 3u);
+  for (int k = 0; k < 3; ++k)
+    EXPECT_EQ(testing::MaxAbsDiff(PngFrame(dir / "frames", k), RenderOfFrame(sidecar, k, common, dir)), 0)
+        << k;
+  fs::remove_all(dir);
+}
+
 // The names in `dir`, hidden ones included.
 std::vector<std::string> Names(const fs::path& dir) {
   std::vector<std::string> names;

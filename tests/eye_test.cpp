@@ -371,6 +371,26 @@ TEST(WornLens, MagnificationIsTheCalibrationsFormula) {
   EXPECT_NEAR(map(0, 0) * 370 + map(0, 1) * 249.5 + map(0, 2), 370, 1e-9);
 }
 
+// The scene seen through a lens is a new scene: the input stays as it was
+// (its pixels were overwritten, the copy's headers sharing them), and seeing
+// through the same lens twice gives the same scene exactly.
+TEST(WornLens, SeeingThroughALensLeavesTheInputAlone) {
+  cv::Mat colour(48, 64, CV_32FC3), depth(48, 64, CV_32FC1);
+  cv::RNG rng(3);
+  rng.fill(colour, cv::RNG::UNIFORM, 0.0, 1.0);
+  rng.fill(depth, cv::RNG::UNIFORM, 0.5, 4.0);
+  const RgbdScene input = MakeScene(colour, depth, 80);
+  const cv::Mat colour0 = input.color.clone(), depth0 = input.depth_m.clone();
+  const TrialLens lens = WornLensFromPrescription("-3.00 -1.00 x 20", 0.012);
+  const RgbdScene once = SceneThroughLens(input, lens), twice = SceneThroughLens(input, lens);
+  EXPECT_EQ(cv::norm(input.color, colour0, cv::NORM_INF), 0);
+  EXPECT_EQ(cv::norm(input.depth_m, depth0, cv::NORM_INF), 0);
+  EXPECT_NE(once.color.data, input.color.data);
+  EXPECT_GT(cv::norm(once.color, colour0, cv::NORM_INF), 0);  // the lens does change what is seen
+  EXPECT_EQ(cv::norm(once.color, twice.color, cv::NORM_INF), 0);
+  EXPECT_EQ(cv::norm(once.depth_m, twice.depth_m, cv::NORM_INF), 0);
+}
+
 // Full correction, spectacles at 12 mm (oblique astigmat, the lens from
 // FullCorrection) and the prescription as a contact lens: the far Motorcycle
 // (depths x 1000, 1-2 km) looks as sharp as to an emmetrope looking through

@@ -28,6 +28,7 @@
 #include "app/viewer/view_server.h"
 #include "app/viewer/view_session.h"
 #include "core/error.h"
+#include "core/image.h"
 #include "core/timer.h"
 #include "lgt/render.h"
 #include "test_util.h"
@@ -81,7 +82,10 @@ TEST_F(Viewer, ValuesAreTheCliFlags) {
   EXPECT_EQ(rx->values.count("sphere"), 0u);
   const auto worn = p.Apply(R"({"set": {"wearing": "-1.00 -0.50 x 20", "vertex-mm": 12}})");
   ASSERT_TRUE(worn->notes.worn_lens.has_value());
-  EXPECT_NE(worn->scene, rx->scene);  // the scene through the lens
+  // The scene as loaded (the frame renderer sees it through the lens, off the
+  // network thread); the depth behind each displayed pixel moves with the lens.
+  EXPECT_EQ(worn->scene, rx->scene);
+  EXPECT_NE(worn->distance_m, rx->distance_m);
   // A fully corrected eye at 12 mm is left with (almost) nothing: the effective power at the eye.
   EXPECT_NEAR(worn->eye.refraction.sphere_D, 0, 0.02);
 }
@@ -172,7 +176,7 @@ TEST_F(Viewer, FrameIsRendersImageAsJpegAndThePsfFollowsTheFocus) {
                               R"({"set": {"wearing": "-1.50", "gather": "tree"}})"}) {
     const auto s = p.Apply(message);
     const viewer::Frame f = maker.Make(*s);
-    const RenderResult one_shot = Render(*s->scene, s->eye, s->settings);
+    const RenderResult one_shot = Render(cli::SceneForEye(*s->scene, s->notes), s->eye, s->settings);
     // The same image through the same deterministic encoder: the same bytes.
     EXPECT_EQ(f.jpeg, viewer::EncodeJpeg(one_shot.image, 95)) << message;
     EXPECT_EQ(f.info["seq"], s->seq);
@@ -183,6 +187,67 @@ TEST_F(Viewer, FrameIsRendersImageAsJpegAndThePsfFollowsTheFocus) {
   EXPECT_FALSE(f.psf_png.empty());
   EXPECT_NEAR(f.psf_info["distance_m"].get<double>(), scene->depth_m.at<float>(30, 50), 1e-6);
   EXPECT_TRUE(maker.Make(*focused).psf_png.empty() || focused->notes.worn_lens);  // unchanged: not resent
+}
+
+// The eye features beyond the gather, each as `lgtsim render` gives it: a
+// frame's image equals the render's float output (.npy) bit for bit, and so
+// its JPEG the JPEG of that output. The Motorcycle scene, the viewer's tree.
+TEST_F(Viewer, FramesAreLgtsimRenderBitForBitWithLcaDiffractionAndZernike) {
+  cli::SceneArgs args;
+  args.scene_dir = testing::MotorcycleDir();
+  const auto moto = std::make_shared<const RgbdScene>(cli::LoadScene(args));
+  const std::filesystem::path dir = testing::TempDir("viewer_features");
+  const std::string coefficients = (dir / "eye.zer").string();
+  { std::ofstream(coefficients) << "pupil_mm 6\n7 0.6\n12 0.1\n"; }  // coma and spherical aberration
+  // As `lgtsim view --zernike FILE`: the file and the presets are the choices.
+  ViewParameters p(moto, {{"gather", "tree"}, {"zernike", coefficients}});
+  EXPECT_EQ(p.zernike_choices(), (std::vector<std::string>{"young", "keratoconus", coefficients}));
+  viewer::FrameRenderer renderer;
+  viewer::FrameEncoder encoder(95);
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {R"({"set": {"pupil": 5}})", "--zernike " + coefficients + " --pupil 5"},
+      {R"({"set": {"zernike": null, "lca": true, "sphere": 1.5}})", "--lca --sphere 1.5 --pupil 5"},
+      {R"({"set": {"lca": false, "diffraction": true, "pupil": 2}})", "--diffraction --sphere 1.5 --pupil 2"},
+      {R"({"set": {"diffraction": null, "zernike": "keratoconus", "pupil": 6}})",
+       "--zernike keratoconus --sphere 1.5 --pupil 6"},
+      {R"({"set": {"zernike": null, "lca": true, "diffraction": true, "wearing": "-1"}})",
+       "--lca --diffraction --wearing -1 --sphere 1.5 --pupil 6"},
+  };
+  for (const auto& [message, flags] : cases) {
+    const auto s = p.Apply(message);
+    const viewer::RenderedFrame f = renderer.Render(s);
+    ASSERT_FALSE(f.cancelled);
+    const std::string out = (dir / "render.npy").string();
+    ASSERT_EQ(testing::RunLgtsim("render --scene " + args.scene_dir + " --gather tree " + flags + " -o " +
+                                 out + " --no-sidecar"),
+              0)
+        << flags;
+    const cv::Mat cli = ReadNpy(out);
+    ASSERT_EQ(cli.size(), f.image.size()) << flags;
+    ASSERT_EQ(cli.type(), f.image.type()) << flags;
+    EXPECT_EQ(cv::norm(cli, f.image, cv::NORM_INF), 0) << message << " vs render " << flags;
+    EXPECT_EQ(encoder.Encode(f).jpeg, viewer::EncodeJpeg(cli, 95)) << message;
+  }
+  // A message names a preset or the command line's file, no other file.
+  const auto before = p.current();
+  for (const std::string other : {"/etc/passwd", "/dev/zero", "sharp"}) {
+    try {
+      p.Apply(R"({"set": {"zernike": ")" + other + R"("}})");
+      ADD_FAILURE() << "accepted zernike " << other;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("is not one of young, keratoconus, " + coefficients),
+                std::string::npos)
+          << e.what();
+    }
+    EXPECT_EQ(p.current(), before);
+  }
+  for (const char* bad : {R"({"set": {"lca": 1}})", R"({"set": {"lca": "yes"}})"}) {
+    EXPECT_THROW(p.Apply(bad), Error) << bad;
+    EXPECT_EQ(p.current(), before);
+  }
+  EXPECT_EQ(p.Apply(R"({"set": {"zernike": ")" + coefficients + R"("}})")->values.at("zernike"),
+            coefficients);
+  std::filesystem::remove_all(dir);
 }
 
 TEST_F(Viewer, LoopRendersTheNewestStateAndCoalesces) {
@@ -379,7 +444,8 @@ TEST_F(Viewer, ThousandRandomMessages) {
   EXPECT_GT(refused, 500);
   const auto s = p.Apply(R"({"set": {"rx": null, "sphere": 1, "cylinder": 0, "axis": 0, "gather": "tree"}})");
   FrameMaker maker;
-  EXPECT_EQ(maker.Make(*s).jpeg, viewer::EncodeJpeg(Render(*s->scene, s->eye, s->settings).image, 95));
+  EXPECT_EQ(maker.Make(*s).jpeg,
+            viewer::EncodeJpeg(Render(cli::SceneForEye(*s->scene, s->notes), s->eye, s->settings).image, 95));
 }
 
 // 10,000 frames, each of a new eye (its tree rebuilt), through the loop
@@ -590,6 +656,10 @@ TEST(OneTable, CliFlagsAndViewerKeysAreTheTablesFields) {
     keys.insert(key);
     EXPECT_EQ(flag, "--" + key);
   }
+  // Beside the table, the switches --lca and --diffraction (app/lca_render.h;
+  // Python's render(lca=, diffraction=)) are viewer keys too.
+  view.insert("lca");
+  view.insert("diffraction");
   EXPECT_EQ(keys, view);
   // `lgtsim render` has every field's flag, checked by the field.
   CLI::App render;

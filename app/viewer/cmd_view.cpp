@@ -5,6 +5,7 @@
 
 #include "app/cli_options.h"
 #include "app/commands.h"
+#include "app/lca_render.h"
 #include "app/messages.h"
 #include "app/viewer/view_server.h"
 #include "core/error.h"
@@ -15,7 +16,8 @@ namespace {
 
 struct ViewCommand {
   SceneArgs scene;
-  std::string host = "127.0.0.1", gather = "tree", pipeline = "on";
+  std::string host = "127.0.0.1", gather = "tree", pipeline = "on", zernike;
+  bool lca = false, diffraction = false;
   int port = 8765, quality = 95, threads = 0, max_clients = 8;
 
   void Run() const {
@@ -27,6 +29,9 @@ struct ViewCommand {
     o.pipelined = pipeline == "on";
     o.max_clients = max_clients;
     o.initial = {{"gather", gather}};
+    if (lca) o.initial["lca"] = "true";
+    if (diffraction) o.initial["diffraction"] = "true";
+    if (!zernike.empty()) o.initial["zernike"] = zernike;
     const auto loaded = std::make_shared<const RgbdScene>(LoadScene(scene));
     viewer::ViewServer server(loaded, o);
     // The URL alone on stdout (scripts and tests read it), the rest on stderr.
@@ -75,6 +80,12 @@ void AddViewCommand(CLI::App& app) {
                   "open pages (WebSockets) at most; one more is refused (HTTP 503) until one closes")
       ->check(WholeInRange(1, 256))
       ->capture_default_str();
+  AddLcaOption(sub, cmd->lca);
+  AddDiffractionOption(sub, cmd->diffraction);
+  sub->add_option("--zernike", cmd->zernike,
+                  "the eye's higher orders the page starts with: a preset (young, keratoconus) or a file "
+                  "('pupil_mm D', then 'j c_um' lines); the page chooses among the presets and this file")
+      ->group("Eye");
   AddThreadsOption(sub, cmd->threads);
   sub->callback([cmd] { cmd->Run(); });
 }

@@ -370,12 +370,15 @@ ViewServer::ViewServer(std::shared_ptr<const RgbdScene> scene, const ServerOptio
   shared->token = o.token.empty() ? RandomToken() : o.token;
   Require(o.max_clients >= 1, "--max-clients must be at least 1, got " + std::to_string(o.max_clients));
   shared->max_clients = o.max_clients;
-  ViewParameters check(scene, o.initial);  // refuses bad initial parameters before binding
-  (void)check;
+  const ViewParameters check(scene, o.initial);  // refuses bad initial parameters before binding
   shared->input_jpeg = std::make_shared<const std::string>(EncodeJpeg(scene->color, o.jpeg_quality));
-  const nlohmann::json hello = {{"type", "hello"},           {"width", scene->width()},
-                                {"height", scene->height()}, {"focal_px", scene->focal_px},
-                                {"version", Version()},      {"ranges", ControlRanges()}};
+  const nlohmann::json hello = {{"type", "hello"},
+                                {"width", scene->width()},
+                                {"height", scene->height()},
+                                {"focal_px", scene->focal_px},
+                                {"version", Version()},
+                                {"ranges", ControlRanges()},
+                                {"zernike", check.zernike_choices()}};
   shared->hello = std::make_shared<const std::string>(hello.dump());
 
   error_code ec;

@@ -6,7 +6,8 @@
 // renders the newest state and the network thread writes its frames.
 //
 // Messages to the page are JSON text, each binary message announced by the
-// text message before it: {"type": "hello"} (scene size, control ranges),
+// text message before it: {"type": "hello"} (scene size, control ranges, the
+// "zernike" choices),
 // {"type": "input"} + the sharp input (JPEG), {"type": "state"} after every
 // accepted message, {"type": "error", "message"} for a refused one (nothing
 // changed), {"type": "frame"} (timings) + the frame (JPEG), {"type": "psf"} +

@@ -4,6 +4,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <charconv>
 #include <chrono>
 #include <cmath>
@@ -34,8 +35,16 @@ std::string Text(double v) {
   return ec == std::errc() ? std::string(buf, end) : std::to_string(v);
 }
 
-// A JSON value as its flag's text: numbers as written, strings as given.
+// The keys of flags that take no value (--lca): true or false.
+bool IsSwitch(const std::string& key) { return key == "lca" || key == "diffraction"; }
+
+// A JSON value as its flag's text: numbers as written, strings as given, a
+// switch's true as "true" (Apply takes false as null).
 std::string FlagText(const std::string& key, const nlohmann::json& v) {
+  if (IsSwitch(key)) {
+    Require(v.is_boolean(), key + ": expected true, false or null, got " + std::string(v.type_name()));
+    return "true";
+  }
   // Unsigned first: nlohmann's is_number_integer() is true of unsigned values
   // too, and 2^64 - 1 read as long long would be -1.
   if (v.is_number_unsigned()) return std::to_string(v.get<unsigned long long>());
@@ -60,22 +69,27 @@ std::string KeyList() {
 }
 
 // The values set on the eye's and the model's fields (view/parameters.h),
-// each checked by its field as the CLI checks its flag.
-void SetFields(const std::map<std::string, std::string>& values, cli::EyeArgs& eye, cli::RenderArgs& model) {
+// each checked by its field as the CLI checks its flag, and the switches
+// --lca and --diffraction. (A message's "zernike" is checked against the
+// presets and the command line's file in Apply: a file path from the network
+// would read the server's files.)
+void SetFields(const std::map<std::string, std::string>& values, cli::EyeArgs& eye, cli::RenderArgs& model,
+               RenderExtras& extras) {
   for (const auto& [key, text] : values) {
-    // A page names presets only: a file path from the network would read the server's files.
-    Require(key != "zernike" || ZernikePreset(text).has_value(),
-            "zernike: '" + text +
-                "' is not a preset (young, keratoconus); coefficient files are given on the "
-                "command line");
-    if (const auto* f = FindField(EyeFields(), key))
+    if (key == "lca" || key == "diffraction") {
+      Require(text == "true", key + ": expected true, false or null, got '" + text + "'");
+      (key == "lca" ? extras.lca : extras.diffraction) = true;
+    } else if (const auto* f = FindField(EyeFields(), key)) {
       SetField(*f, eye, text);
-    else
+    } else {
       SetField(*FindField(ModelFields(), key), model, text);
+    }
   }
   Require(model.planes != "auto" && model.rays != "auto",
           "planes, rays: the viewer takes counts ('auto' is lgtsim render's)");
   model.max_seconds = kMaxFrameSeconds;  // a frame, not a batch job: refused beyond (view/cost_budget.h)
+  extras.crop_border = model.border == "crop";
+  extras.budget = {model.max_seconds, model.max_memory_gb};
 }
 
 // The object distance behind each displayed pixel: the input's depth, moved
@@ -104,6 +118,8 @@ const std::map<std::string, std::string>& MessageKeys() {
     std::map<std::string, std::string> k;
     for (const auto& f : EyeFields()) k[f.name] = "--" + f.name;
     for (const auto& f : ModelFields()) k[f.name] = "--" + f.name;
+    k["lca"] = "--lca";  // the switches beside the table (app/lca_render.h)
+    k["diffraction"] = "--diffraction";
     return k;
   }();
   return keys;
@@ -163,6 +179,12 @@ ViewParameters::ViewParameters(std::shared_ptr<const RgbdScene> scene,
     : input_(std::move(scene)), input_distance_(std::make_shared<const cv::Mat>(input_->depth_m)) {
   for (const auto& [key, text] : initial)
     Require(MessageKeys().count(key), "unknown viewer parameter '" + key + "' (keys: " + KeyList() + ")");
+  zernike_choices_ = ZernikePresetNames();
+  if (const auto it = initial.find("zernike"); it != initial.end() && !ZernikePreset(it->second))
+    zernike_choices_.push_back(it->second);
+  double nearest = 0;
+  cv::minMaxLoc(input_->depth_m, &nearest);
+  nearest_m_ = static_cast<float>(nearest);
   current_ = Resolve(std::move(initial), std::nullopt);
 }
 
@@ -170,23 +192,22 @@ std::shared_ptr<const ViewState> ViewParameters::Resolve(std::map<std::string, s
                                                          std::optional<cv::Point> focus_pixel) const {
   cli::EyeArgs eye_args;
   cli::RenderArgs model;
-  SetFields(values, eye_args, model);
   auto s = std::make_shared<ViewState>();
+  SetFields(values, eye_args, model, s->extras);
   s->eye = cli::MakeEye(eye_args, &s->notes);
   s->settings = cli::MakeRenderSettings(model, *input_, &s->eye);
-  if (s->notes.worn_lens) {
+  if (s->extras.diffraction)  // as the held renderer will, before the state is accepted
+    RequireWithinBudget("render", EstimateAiry(s->eye.pupil_mm, input_->focal_px), s->extras.budget,
+                        "leave out --diffraction at this focal length");
+  s->scene = input_;  // the frame renderer resamples it through the lens, off this thread
+  if (const std::optional<TrialLens>& lens = s->notes.worn_lens) {
+    Require(lens->vertex_m == 0 || nearest_m_ > lens->vertex_m,
+            "the scene has a point at or before the worn lens's vertex distance");
     const bool same_lens = current_ && current_->notes.worn_lens && current_->values.count("wearing") &&
                            current_->values.at("wearing") == values.at("wearing") &&
                            ValueOr(current_->values, "vertex-mm", 12) == ValueOr(values, "vertex-mm", 12);
-    if (same_lens) {
-      s->scene = current_->scene;
-      s->distance_m = current_->distance_m;
-    } else {
-      s->scene = std::make_shared<const RgbdScene>(cli::SceneForEye(*input_, s->notes));
-      s->distance_m = DistanceThroughLens(*input_, *s->notes.worn_lens);
-    }
+    s->distance_m = same_lens ? current_->distance_m : DistanceThroughLens(*input_, *lens);
   } else {
-    s->scene = input_;
     s->distance_m = input_distance_;
   }
   s->values = std::move(values);
@@ -205,10 +226,19 @@ std::shared_ptr<const ViewState> ViewParameters::Apply(const std::string& messag
     Require(set->is_object(), "set: expected an object of KEY: VALUE");
     for (const auto& [key, v] : set->items()) {
       Require(MessageKeys().count(key), "unknown key '" + key + "' (keys: " + KeyList() + ")");
-      if (v.is_null() || (v.is_string() && v.get_ref<const std::string&>().empty()))
+      if (v.is_null() || (IsSwitch(key) && v.is_boolean() && !v.get<bool>()) ||
+          (v.is_string() && v.get_ref<const std::string&>().empty()))
         values.erase(key);
       else
         values[key] = FlagText(key, v);
+      if (key == "zernike" && values.count(key)) {  // a preset, or the file named on the command line
+        const std::vector<std::string>& c = zernike_choices_;
+        std::string names;
+        for (const std::string& n : c) names += (names.empty() ? "" : ", ") + n;
+        Require(std::find(c.begin(), c.end(), values[key]) != c.end(),
+                "zernike: '" + values[key] + "' is not one of " + names +
+                    " (the presets, and a file given as lgtsim view --zernike FILE)");
+      }
       if (key == "focus" || key == "accommodation") focus_pixel.reset();
     }
   } else if (const auto at = j.find("focus_at"); at != j.end()) {
@@ -332,20 +362,20 @@ std::string PsfPng(const ViewState& s, double object_D, nlohmann::json& info) {
 RenderedFrame FrameRenderer::Render(std::shared_ptr<const ViewState> s) {
   RenderedFrame out;
   out.start = std::chrono::steady_clock::now();
-  if (!renderer_ || scene_ != s->scene) {
-    renderer_.emplace(*s->scene, s->settings);
-    scene_ = s->scene;
-  } else {
-    renderer_->SetSettings(s->settings);
+  if (!held_ || &held_->scene() != s->scene.get()) {
+    held_.reset();  // the old scene's plane stack first
+    held_.emplace(s->scene);
   }
-  std::optional<RenderResult> r;
+  bool rendered = false;
   tbb::task_group group(context_);  // the gather's parallel loops run bound to context_
-  group.run_and_wait([&] { r.emplace(renderer_->Render(s->eye)); });
-  out.cancelled = context_.is_group_execution_cancelled() || !r;
-  if (r) {
-    out.image = std::move(r->image);
-    out.build_ms = r->build_ms;
-    out.gather_ms = r->gather_ms;
+  group.run_and_wait([&] {
+    out.image = held_->Render(s->eye, s->notes.worn_lens, s->settings, s->extras);
+    rendered = true;
+  });
+  out.cancelled = context_.is_group_execution_cancelled() || !rendered;
+  if (rendered) {
+    out.build_ms = held_->last().build_ms;
+    out.gather_ms = held_->last().gather_ms;
   }
   out.state = std::move(s);
   return out;

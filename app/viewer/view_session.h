@@ -4,12 +4,13 @@
 // distance) and the loop that always renders the newest state, encoding one
 // frame while it renders the next (FrameLoop).
 //
-// Parameters are the CLI's flags. A message's keys name flags ("sphere" is
-// --sphere, "method" is --gather) and its values become their text; the whole
-// parameter set is parsed by the very options `lgtsim render` defines
-// (app/cli_options.h: AddEyeOptions, AddRenderOptions, AddGatherOptions) and
-// resolved by MakeEye / MakeRenderSettings, so every range, default and
-// message is the CLI's and a viewer frame is `lgtsim render` with those flags.
+// Parameters are the CLI's flags. A message's keys are the fields of
+// view/parameters.h ("sphere" is --sphere, "gather" --gather) and the
+// switches "lca" and "diffraction"; each value is checked by its field as the
+// CLI checks its flag, the set resolved by MakeEye / MakeRenderSettings, and a
+// frame is rendered by the held renderer `lgtsim render` uses
+// (view/held_renderer.h), so every range, default and message is the CLI's
+// and a viewer frame is `lgtsim render` with those flags, bit for bit.
 // A message is applied all or nothing: any fault throws lgtsim::Error naming
 // it, and the state in force stays as it was.
 #pragma once
@@ -31,12 +32,13 @@
 
 #include "app/cli_options.h"
 #include "lgt/render.h"
+#include "view/held_renderer.h"
 
 namespace lgtsim::viewer {
 
-// The flags a message may set, by message key ("vertex-mm" -> "--vertex-mm",
-// "method" -> "--gather"), and the ranges the page's controls use (the CLI's
-// constants, app/cli_options.h).
+// The flags a message may set, by message key ("vertex-mm" -> "--vertex-mm";
+// "lca": true is --lca), and the ranges the page's controls use (the fields'
+// checks, view/parameters.h).
 const std::map<std::string, std::string>& MessageKeys();
 nlohmann::json ControlRanges();
 
@@ -48,7 +50,8 @@ struct ViewState {
   Eye eye;
   cli::EyeNotes notes;
   RenderSettings settings;
-  std::shared_ptr<const RgbdScene> scene;     // what the eye sees: through the worn lens when there is one
+  RenderExtras extras;                        // --lca, --diffraction; the frame's budget
+  std::shared_ptr<const RgbdScene> scene;     // as loaded (the renderer sees it through notes.worn_lens)
   std::shared_ptr<const cv::Mat> distance_m;  // CV_32FC1 object distance (m) behind each displayed pixel
   std::optional<cv::Point> focus_pixel;       // the pixel clicked to focus, while "focus" is its depth
 };
@@ -69,6 +72,9 @@ class ViewParameters {
   // makes it current; throws lgtsim::Error naming the fault and changes nothing.
   std::shared_ptr<const ViewState> Apply(const std::string& message);
   std::shared_ptr<const ViewState> current() const { return current_; }
+  // What "zernike" may name: the presets, and the file `lgtsim view --zernike`
+  // gave (a message names no other file).
+  const std::vector<std::string>& zernike_choices() const { return zernike_choices_; }
 
  private:
   std::shared_ptr<const ViewState> Resolve(std::map<std::string, std::string> values,
@@ -76,6 +82,8 @@ class ViewParameters {
   std::shared_ptr<const RgbdScene> input_;
   std::shared_ptr<const cv::Mat> input_distance_;
   std::shared_ptr<const ViewState> current_;
+  std::vector<std::string> zernike_choices_;
+  float nearest_m_ = 0;  // the input's nearest depth: a worn lens must lie before it
   uint64_t next_seq_ = 1;
 };
 
@@ -99,8 +107,9 @@ struct RenderedFrame {
   bool cancelled = false;                       // FrameRenderer::Cancel ended it early: `image` is not whole
 };
 
-// The render stage: one lgt/render.h Renderer (rebuilt when the scene the eye
-// sees changes, i.e. the worn lens; its rays when the eye changes).
+// The render stage: view/held_renderer.h's HeldRenderer over the state's scene
+// (its plane stack rebuilt when the worn lens changes, its rays when the eye
+// changes), run in a TBB context of its own so that Cancel stops it.
 class FrameRenderer {
  public:
   RenderedFrame Render(std::shared_ptr<const ViewState> s);
@@ -112,8 +121,7 @@ class FrameRenderer {
 
  private:
   tbb::task_group_context context_;
-  std::shared_ptr<const RgbdScene> scene_;
-  std::optional<Renderer> renderer_;
+  std::optional<HeldRenderer> held_;  // over the scene of the last state rendered
 };
 
 // The encode stage: the JPEG of a rendered frame, and the PSF at the focus

@@ -89,12 +89,12 @@ namespace {
 
 // lgtsim.Renderer: a scene and render options held across frames, rendered
 // for one eye at a time as `lgtsim render` renders it, through
-// app/render_job.h's HeldSceneRenderer (lgt/render.h's Renderer: the plane
+// view/held_renderer.h's HeldRenderer (lgt/render.h's Renderer: the plane
 // stack and pyramid built once, the rays only when the eye changes). Calls on
 // one renderer are serialised.
 class PersistentRenderer {
  public:
-  PersistentRenderer(RgbdScene scene, const RenderArgs& options) : held_(std::move(scene), options) {}
+  PersistentRenderer(RgbdScene scene, const RenderArgs& options) : held_(std::move(scene)), model_(options) {}
 
   FloatArray Render(const EyeArgs& eye_args, bool lca, bool diffraction) {
     cv::Mat image;
@@ -102,7 +102,12 @@ class PersistentRenderer {
       nb::gil_scoped_release release;
       std::lock_guard lock(mutex_);
       last_eye_ = Resolve(eye_args);
-      image = held_.Render(last_eye_->eye, last_eye_->notes, lca, diffraction);
+      const ResolvedEye& r = *last_eye_;
+      const RenderSettings settings =
+          cli::MakeRenderSettings(model_, *held_.SceneFor(r.notes.worn_lens), &r.eye);
+      image = held_.Render(
+          r.eye, r.notes.worn_lens, settings,
+          {lca, diffraction, model_.border == "crop", {model_.max_seconds, model_.max_memory_gb}});
     }
     return ToArray(std::move(image));
   }
@@ -135,7 +140,8 @@ class PersistentRenderer {
   const RgbdScene& scene() const { return held_.scene(); }
 
  private:
-  cli::HeldSceneRenderer held_;
+  HeldRenderer held_;
+  RenderArgs model_;
   std::optional<ResolvedEye> last_eye_;
   mutable std::mutex mutex_;
 };
