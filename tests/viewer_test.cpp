@@ -14,7 +14,9 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
 
+#include <sys/resource.h>
 #include <unistd.h>
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <fstream>
@@ -614,22 +616,26 @@ TEST_F(Viewer, MoreClientsThanTheCapAreRefused) {
 }
 
 // 200 pages opened (hello, input, state, first frame read) and closed:
-// resident memory after the 200th within 10 % of after the 20th (a leak of
-// a connection's frame loop, a thread and its stack, would add 8 MiB or more).
+// resident memory after the 200th within 10 % of after the first (the issue's
+// bound), and within 10 % of after the 20th, when the allocator and TBB have
+// their pools (a leak of a connection's frame loop, a thread and its stack,
+// would add 8 MiB or more over the 180).
 TEST_F(Viewer, MemoryStaysFlatOver200Connections) {
   RunningServer s(scene);
-  long rss_at_20 = 0;
+  long rss_at_1 = 0, rss_at_20 = 0;
   for (int i = 1; i <= 200; ++i) {
     Client c(s.server->port(), s.server->token());
     ASSERT_EQ(c.status, 101u);
     while (c.ReadText().find(R"("type":"frame")") == std::string::npos) {
     }
     c.ws.close(websocket::close_code::normal);
+    if (i == 1) rss_at_1 = ResidentBytes();
     if (i == 20) rss_at_20 = ResidentBytes();
   }
   const long rss = ResidentBytes();
-  std::printf("RSS %.1f MiB after 20 connections, %.1f MiB after 200\n", rss_at_20 / 1048576.0,
-              rss / 1048576.0);
+  std::printf("RSS %.1f MiB after the first connection, %.1f MiB after 20, %.1f MiB after 200\n",
+              rss_at_1 / 1048576.0, rss_at_20 / 1048576.0, rss / 1048576.0);
+  EXPECT_LT(std::abs(rss - rss_at_1), rss_at_1 / 10);
   EXPECT_LT(std::abs(rss - rss_at_20), rss_at_20 / 10);
 }
 
@@ -678,6 +684,60 @@ TEST(OneTable, CliFlagsAndViewerKeysAreTheTablesFields) {
   CLI::App app3;
   cli::AddFieldOptions(&app3, extended, eye2);
   EXPECT_THROW(app3.parse(std::vector<std::string>{"2", "--test-only"}), CLI::ValidationError);
+}
+
+// The CPU time this process has used (user + system), in seconds.
+double CpuSeconds() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_utime.tv_sec + u.ru_stime.tv_sec + 1e-6 * (u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
+
+// A page asks for a frame of seconds (741x500, the tree with 20,000 rays,
+// pupil 8 mm, S = 5 D: some 4 s on the 2-core machine) and closes its socket
+// 300 ms into it. The render stops within 1 s of the close: from 1 s after it,
+// the process uses under 0.05 s of CPU in 0.5 s, and under a tenth of the
+// rate it rendered at before the close (a render still running would use
+// 0.5 to 1 s there on an idle 2-core machine, and on a shared one its rate
+// before the close; the network thread and the client idle). The render must
+// be seen running before the close (over 0.05 s of CPU in the 300 ms: 0.12
+// to 0.6 s measured, the machine shared or not), or the test proves nothing.
+// The moment the CPU falls quiet is printed (0.27 s measured).
+TEST_F(Viewer, AHugeFrameStopsWithinASecondOfItsSocketClosing) {
+  RunningServer s(SmallScene(741, 500, 400));
+  Client c(s.server->port(), s.server->token());
+  ASSERT_EQ(c.status, 101u);
+  while (c.ReadText().find(R"("type":"frame")") == std::string::npos) {
+  }
+  c.ws.text(true);
+  c.ws.write(net::buffer(std::string(R"({"set": {"rays": 20000, "pupil": 8, "sphere": 5}})")));
+  for (std::string m = c.ReadText(); m.find(R"("type":"state")") == std::string::npos; m = c.ReadText())
+    ASSERT_EQ(m.find(R"("type":"error")"), std::string::npos) << m;
+  const double cpu_begun = CpuSeconds();
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const double rendering_cpu = CpuSeconds() - cpu_begun;
+  // What came meanwhile (a frame would come as text then binary) is unread:
+  // the close below is the page's, mid-frame.
+  const auto closed = std::chrono::steady_clock::now();
+  beast::error_code ec;
+  c.ws.next_layer().close(ec);  // the tab closed: no close handshake
+  double quiet_at_s = -1, last_cpu = CpuSeconds();
+  for (int k = 1; k <= 40 && quiet_at_s < 0; ++k) {  // 50 ms steps, for the printout
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const double cpu = CpuSeconds();
+    if (cpu - last_cpu < 0.005) quiet_at_s = MsSince(closed) / 1000 - 0.05;
+    last_cpu = cpu;
+  }
+  std::this_thread::sleep_until(closed + std::chrono::milliseconds(1000));
+  const double cpu_at_1s = CpuSeconds();
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  const double after = CpuSeconds() - cpu_at_1s;
+  std::printf(
+      "a frame of 20,000 rays at 741x500: %.2f s CPU in its first 300 ms; socket closed, CPU quiet %.2f s "
+      "later; %.3f s CPU from 1 to 1.5 s after the close\n",
+      rendering_cpu, quiet_at_s, after);
+  ASSERT_GT(rendering_cpu, 0.05);
+  EXPECT_LT(after, std::min(0.05, 0.1 * rendering_cpu / 0.3 * 0.5));
 }
 
 }  // namespace

@@ -106,7 +106,10 @@ def cli_render(params, tmp):
     """`lgtsim render` with the viewer's parameters as flags."""
     flags = []
     for key, value in params.items():
-        flags += ["--" + key, value]
+        if key in ("lca", "diffraction"):  # switches: present ("true") or absent
+            flags.append("--" + key)
+        else:
+            flags += ["--" + key, value]
     out = os.path.join(tmp, "cli.png")
     r = subprocess.run([EXE, "render", "--scene", SCENE, *flags, "-o", out, "--no-sidecar"], capture_output=True,
                        text=True, timeout=300)
@@ -148,6 +151,30 @@ def test_sphere_slider_changes_the_image_and_matches_render(page, tmp_path):
     score = ssim(after, cli_render(state["params"], tmp_path))
     print(f"\nsphere 2 D: mean change {change:.1f} grey levels; SSIM against lgtsim render {score:.4f}")
     assert score >= SSIM_MIN
+
+
+def test_optics_controls_are_renders_flags(page, tmp_path):
+    """The higher-orders selector offers the presets the hello lists; the LCA and diffraction boxes and a
+    preset each send their flag, and the frame is `lgtsim render` with it (SSIM as above: the JPEG's
+    loss). Everything is set back after, for the tests that follow on this page."""
+    assert page.eval_on_selector_all("#zernike option", "os => os.map(o => o.value)") == ["", "young",
+                                                                                          "keratoconus"]
+    steps = [(lambda: page.check("#lca"), "p.lca === 'true'"),
+             (lambda: page.select_option("#zernike", "keratoconus"), "p.zernike === 'keratoconus'"),
+             (lambda: page.uncheck("#lca"), "p.lca === undefined"),
+             (lambda: page.check("#diffraction"), "p.diffraction === 'true'")]
+    for act, condition in steps:
+        act()
+        page.wait_for_function(f"(p => {condition})(window.lgtsimViewer.state.params)")
+        state = settle(page)
+        score = ssim(shown_image(page), cli_render(state["params"], tmp_path))
+        print(f"\n{state['params']}: SSIM against lgtsim render {score:.4f}")
+        assert score >= SSIM_MIN
+    page.uncheck("#diffraction")
+    page.select_option("#zernike", "")
+    page.wait_for_function("(p => p.zernike === undefined && p.diffraction === undefined)"
+                           "(window.lgtsimViewer.state.params)")
+    settle(page)
 
 
 def test_click_focuses_at_that_pixels_depth(page):
