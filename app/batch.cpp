@@ -12,6 +12,7 @@
 #include "core/text_io.h"
 #include "core/timer.h"
 #include "core/version.h"
+#include "core/zernike.h"
 
 namespace lgtsim::cli {
 
@@ -58,7 +59,8 @@ std::vector<std::string> ArgsOf(const nlohmann::json& merged, const fs::path& ba
     const nlohmann::json values = value.is_array() ? value : nlohmann::json::array({value});
     for (const auto& v : values) {
       std::string text = ValueText(v, at);
-      if (kPathKeys.count(key)) text = Resolve(base, text);
+      if (kPathKeys.count(key) && !(key == "zernike" && ZernikePreset(text)))
+        text = Resolve(base, text);  // a preset is a name
       args.push_back(flag);
       args.push_back(text);
     }

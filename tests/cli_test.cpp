@@ -463,6 +463,14 @@ TEST(Batch, ManifestParsing) {
   nlohmann::json fine = one_output;
   fine["output"] = "{scene}{eye}.png";
   EXPECT_EQ(cli::ParseManifest(fine, ".").size(), 2u);
+  // A Zernike preset is a name; a coefficient file a path from the manifest's folder.
+  for (const auto& [value, want] :
+       {std::pair<std::string, std::string>{"keratoconus", "keratoconus"}, {"z.txt", "/data/z.txt"}}) {
+    const nlohmann::json zm = {{"scenes", {{"a", {{"scene", "s"}}}}},
+                               {"eyes", {{"e", {{"zernike", value}}}}}};
+    const std::vector<std::string> args = cli::ParseManifest(zm, "/data")[0].args;
+    EXPECT_NE(std::find(args.begin(), args.end(), want), args.end()) << value;
+  }
 }
 
 TEST_F(Cli, AutoPlanesAndRaysArePrintedAndUsed) {
