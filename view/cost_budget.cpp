@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <mutex>
+#include <optional>
 #include <thread>
 #include <utility>
 #include <vector>
@@ -187,11 +189,29 @@ int LatticeFor(const Eye& eye, const DepthPlanes& planes, double focal_px, int l
 }
 }  // namespace
 
+// The plane stack of (scene, planes), kept for the next estimate: the viewer
+// estimates every message's frame over one scene, and the index map is a pass
+// over every pixel (17 ms a message at 1482x1000). The kept depth map holds
+// its buffer, so the same data pointer is the same scene.
+PlaneStack StackFor(const RgbdScene& scene, int planes) {
+  static std::mutex mutex;
+  static cv::Mat depth;
+  static int count = 0;
+  static std::optional<PlaneStack> stack;
+  std::lock_guard lock(mutex);
+  if (!stack || depth.data != scene.depth_m.data || depth.size() != scene.depth_m.size() || count != planes) {
+    stack = MakePlaneStack(scene, planes);
+    depth = scene.depth_m;
+    count = planes;
+  }
+  return *stack;
+}
+
 CostEstimate EstimateRender(const RenderSettings& s, const RgbdScene& scene, const Eye& eye, int renders,
                             int threads) {
   const cv::Size size = s.window.empty() ? scene.color.size() : s.window.size();
   const double pixels = double(size.area()), planes = s.planes, full = double(scene.color.size().area());
-  const PlaneStack stack = MakePlaneStack(scene, s.planes);
+  const PlaneStack stack = StackFor(scene, s.planes);
   CostEstimate e;
   double cpu = full * kPixel;
   e.bytes = full * kPixelBytes + pixels * kOutputBytes;
