@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/number_text.h"
 #include "core/pupil.h"
 #include "core/pupil_model.h"
 #include "core/threads.h"
@@ -18,14 +19,6 @@
 #include "lgt/model_budget.h"
 
 namespace lgtsim::cli {
-
-namespace {
-std::string Num(double v) {
-  std::ostringstream s;
-  s << v;
-  return s.str();
-}
-}  // namespace
 
 namespace {
 CLI::Validator Validator(const FieldCheck& check) {
@@ -510,8 +503,8 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
     Require(!a.sphere && !a.cylinder && !a.axis, "give --rx or --sphere/--cylinder/--axis, not both");
     e.refraction = ParsePrescription(a.rx);
     Require(std::abs(e.refraction.sphere_D) <= kMaxPowerD && std::abs(e.refraction.cylinder_D) <= kMaxPowerD,
-            "--rx '" + a.rx + "': sphere and cylinder must lie within -" + Num(kMaxPowerD) + ".." +
-                Num(kMaxPowerD) + " D");
+            "--rx '" + a.rx + "': sphere and cylinder must lie within -" + NumberText(kMaxPowerD) + ".." +
+                NumberText(kMaxPowerD) + " D");
   } else {
     e.refraction = {a.sphere.value_or(0), a.cylinder.value_or(0), a.axis.value_or(0)};
   }
@@ -522,16 +515,17 @@ Eye MakeEye(const EyeArgs& a, EyeNotes* notes_out) {
   if (!a.wearing.empty()) {
     const TrialLens lens = WornLensFromPrescription(a.wearing, a.vertex_mm * 1e-3);
     for (const double F : {lens.PowerAlongAxis(), lens.PowerAcrossAxis()})
-      Require(std::abs(F) <= kMaxPowerD, "--wearing '" + a.wearing + "': a meridian of " + Num(F) +
-                                             " D; lens powers lie within -" + Num(kMaxPowerD) + ".." +
-                                             Num(kMaxPowerD) + " D, as --sphere's");
+      Require(std::abs(F) <= kMaxPowerD, "--wearing '" + a.wearing + "': a meridian of " + NumberText(F) +
+                                             " D; lens powers lie within -" + NumberText(kMaxPowerD) + ".." +
+                                             NumberText(kMaxPowerD) + " D, as --sphere's");
     notes.worn_lens = lens;
     e.refraction = ResidualRefraction(notes.eye_error, lens);
     const double residual[] = {e.refraction.sphere_D, e.refraction.sphere_D + e.refraction.cylinder_D};
     for (const double r : residual)
       Require(std::abs(r) <= kMaxPowerD, "--wearing '" + a.wearing + "' leaves a residual error of " +
-                                             Num(r) + " D along a meridian, beyond the -" + Num(kMaxPowerD) +
-                                             ".." + Num(kMaxPowerD) + " D the renderer takes");
+                                             NumberText(r) + " D along a meridian, beyond the -" +
+                                             NumberText(kMaxPowerD) + ".." + NumberText(kMaxPowerD) +
+                                             " D the renderer takes");
     const TrialLens full = FullCorrection(notes.eye_error, lens.vertex_m);
     Info(
         "lgtsim: wearing %s at %g mm: residual error %+.3f D, cylinder %+.3f D x %.1f deg on screen (paper "

@@ -14,18 +14,13 @@
 
 #include "core/error.h"
 #include "core/image.h"
+#include "core/number_text.h"
 #include "core/scene_values.h"
 
 namespace lgtsim {
 namespace {
 
 bool Valid(float z) { return std::isfinite(z) && z > 0.0f; }
-
-std::string Num(double v) {
-  std::ostringstream s;
-  s << v;
-  return s.str();
-}
 
 // The number `text` (the value of `key` in calibration `path`), or Error.
 double CalibNumber(const std::string& text, const std::string& key, const std::string& path) {
@@ -38,8 +33,9 @@ double CalibNumber(const std::string& text, const std::string& key, const std::s
 }
 
 int CalibSize(double v, const std::string& key, const std::string& path) {
-  RequireInput(v >= 0 && v <= 1e6 && v == std::floor(v),
-               "calibration '" + path + "': " + key + " must be a whole number of pixels, got " + Num(v));
+  RequireInput(
+      v >= 0 && v <= 1e6 && v == std::floor(v),
+      "calibration '" + path + "': " + key + " must be a whole number of pixels, got " + NumberText(v));
   return static_cast<int>(v);
 }
 
@@ -137,8 +133,8 @@ int FillInvalidDepth(cv::Mat& depth) {
 int PrepareDepth(cv::Mat& depth, const SceneOptions& options, const std::string& what) {
   Require(std::isfinite(options.depth_scale) && options.depth_scale >= kMinDepthScale &&
               options.depth_scale <= kMaxDepthScale,
-          "depth scale must be in " + Num(kMinDepthScale) + ".." + Num(kMaxDepthScale) + ", got " +
-              Num(options.depth_scale));
+          "depth scale must be in " + NumberText(kMinDepthScale) + ".." + NumberText(kMaxDepthScale) +
+              ", got " + NumberText(options.depth_scale));
   depth *= options.depth_scale;
   int bad = 0;
   for (int y = 0; y < depth.rows; ++y)
@@ -152,8 +148,9 @@ int PrepareDepth(cv::Mat& depth, const SceneOptions& options, const std::string&
   for (int y = 0; y < depth.rows; ++y)
     for (int x = 0; x < depth.cols; ++x)
       if (Valid(depth.at<float>(y, x))) nearest = std::min(nearest, double(depth.at<float>(y, x)));
-  Require(nearest >= kMinDepthM, what + ": the nearest depth is " + Num(nearest) + " m (" + Num(1 / nearest) +
-                                     " D), nearer than " + Num(kMinDepthM) + " m (" + Num(1 / kMinDepthM) +
+  Require(nearest >= kMinDepthM, what + ": the nearest depth is " + NumberText(nearest) + " m (" +
+                                     NumberText(1 / nearest) + " D), nearer than " + NumberText(kMinDepthM) +
+                                     " m (" + NumberText(1 / kMinDepthM) +
                                      " D): are the depth units or the depth scale wrong?");
   if (bad == 0) return 0;
   Require(
@@ -169,7 +166,8 @@ RgbdScene MakeScene(cv::Mat color, cv::Mat depth, double focal_px, const SceneOp
   Require(color.size() == depth.size(),
           "colour (" + std::to_string(color.cols) + "x" + std::to_string(color.rows) + ") and depth (" +
               std::to_string(depth.cols) + "x" + std::to_string(depth.rows) + ") differ in size");
-  Require(std::isfinite(focal_px) && focal_px > 0, "focal length must be positive, got " + Num(focal_px));
+  Require(std::isfinite(focal_px) && focal_px > 0,
+          "focal length must be positive, got " + NumberText(focal_px));
   RgbdScene s;
   s.color = color;
   s.depth_m = depth.clone();
@@ -207,7 +205,7 @@ RgbdScene LoadMiddlebury(const std::string& dir, const SceneOptions& options) {
 
 double FocalFromHfov(int width, double hfov_deg) {
   Require(std::isfinite(hfov_deg) && hfov_deg > 0 && hfov_deg < 180,
-          "horizontal field of view must be in (0, 180) degrees, got " + Num(hfov_deg));
+          "horizontal field of view must be in (0, 180) degrees, got " + NumberText(hfov_deg));
   return (width / 2.0) / std::tan(hfov_deg * std::numbers::pi / 360.0);
 }
 
@@ -241,10 +239,10 @@ std::pair<double, double> InverseDepthThroughAnchors(const cv::Mat& values,
                 std::to_string(values.rows) + " map");
     Require(std::isfinite(a.depth_m) && a.depth_m > 0, what + ": " + name + ": the distance must be > 0 m");
     v[i] = values.at<float>(a.y, a.x);
-    Require(std::isfinite(v[i]), what + ": " + name + " has no value (" + Num(v[i]) + ")");
+    Require(std::isfinite(v[i]), what + ": " + name + " has no value (" + NumberText(v[i]) + ")");
     inv[i] = 1 / a.depth_m;
   }
-  Require(v[0] != v[1], what + ": the two anchors hold the same value " + Num(v[0]) +
+  Require(v[0] != v[1], what + ": the two anchors hold the same value " + NumberText(v[0]) +
                             ": no scale and shift pass through both; choose pixels at different distances");
   const double scale = (inv[0] - inv[1]) / (v[0] - v[1]);
   return {scale, inv[0] - scale * v[0]};
@@ -318,7 +316,7 @@ double ResolveFocalPx(const FocalSpec& f, int width) {
     focal = *f.view_distance_m / (*f.pixel_pitch_mm * 1e-3);
   }
   if (f.pixels_per_degree) focal = *f.pixels_per_degree * 180 / std::numbers::pi;
-  Require(std::isfinite(focal) && focal > 0, "focal length must be positive, got " + Num(focal));
+  Require(std::isfinite(focal) && focal > 0, "focal length must be positive, got " + NumberText(focal));
   return focal;
 }
 
@@ -332,7 +330,7 @@ RgbdScene LoadRgbd(const RgbdFiles& f, const SceneOptions& options, SceneNotes* 
     Require(!f.depth.stated() && !f.depth.scale && f.depth.anchors.empty(),
             "a flat image at a single distance takes no depth kind, units, scale or anchors");
     Require(std::isfinite(*f.flat_distance_m) && *f.flat_distance_m > 0,
-            "the distance must be > 0 m, got " + Num(*f.flat_distance_m));
+            "the distance must be > 0 m, got " + NumberText(*f.flat_distance_m));
     return MakeScene(color, cv::Mat(color.size(), CV_32FC1, cv::Scalar(*f.flat_distance_m)), focal, options);
   }
   Require(!f.flat_distance_m, "give a depth map or a single distance, not both");

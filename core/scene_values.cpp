@@ -8,16 +8,11 @@
 
 #include "core/error.h"
 #include "core/image.h"
+#include "core/number_text.h"
 
 namespace lgtsim {
 
 namespace {
-std::string Num(double v) {
-  std::ostringstream s;
-  s << v;
-  return s.str();
-}
-
 // The median of the finite depths (nth_element on a copy).
 double MedianDepth(const cv::Mat& depth_m) {
   std::vector<float> v;
@@ -49,9 +44,9 @@ RgbdScene MakeRgbd(cv::Mat color, const cv::Mat& values, DepthEncoding e, const 
   if (const double median = MedianDepth(s.depth_m); e.kind == DepthKind::kMetric && median > kFarMedianM) {
     const bool mm = e.units == DepthUnits::kMillimetres;
     notes->warnings.push_back(
-        what + ": the median depth is " + Num(median) + " m, over 1 km, with the values read as " +
+        what + ": the median depth is " + NumberText(median) + " m, over 1 km, with the values read as " +
         (mm ? "millimetres" : "metres") +
-        (options.depth_scale != 1 ? " and a depth scale of " + Num(options.depth_scale) : "") +
+        (options.depth_scale != 1 ? " and a depth scale of " + NumberText(options.depth_scale) : "") +
         (mm ? "" : ": if they are millimetres, give the depth units as mm"));
   }
   return s;

@@ -6,16 +6,11 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/number_text.h"
 
 namespace lgtsim {
 
 namespace {
-
-std::string Num(double v) {
-  std::ostringstream s;
-  s << v;
-  return s.str();
-}
 
 // The whole text as a double (strtod: a subnormal such as 1e-320 reads
 // without an error); false when it is not a number.
@@ -28,8 +23,8 @@ bool ReadNumber(const std::string& text, double& v) {
 
 std::string RangeText(const FieldCheck& c) {
   const bool whole = c.kind == FieldCheck::Kind::kWholeRange || c.kind == FieldCheck::Kind::kCountOrAuto;
-  const std::string lo = whole ? std::to_string(static_cast<long long>(c.lo)) : Num(c.lo);
-  const std::string hi = whole ? std::to_string(static_cast<long long>(c.hi)) : Num(c.hi);
+  const std::string lo = whole ? std::to_string(static_cast<long long>(c.lo)) : NumberText(c.lo);
+  const std::string hi = whole ? std::to_string(static_cast<long long>(c.hi)) : NumberText(c.hi);
   return lo + ".." + hi + (c.unit.empty() ? "" : " " + c.unit);
 }
 
@@ -117,7 +112,7 @@ FieldCheck ChoiceCheck(std::vector<std::string> choices) {
 std::string ShortestText(double v) {
   char buf[40];
   const auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);
-  return ec == std::errc() ? std::string(buf, end) : Num(v);
+  return ec == std::errc() ? std::string(buf, end) : NumberText(v);
 }
 
 const std::vector<Field<EyeArgs>>& EyeFields() {
